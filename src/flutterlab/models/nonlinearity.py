@@ -1,0 +1,226 @@
+"""Structural nonlinearities f_nl with analytic derivatives.
+
+A nonlinearity acts on the *displacements* of one or more named DoFs and returns
+the restoring force (or moment) added on the left-hand side of the equation of
+motion, ``(M - A) x'' + (D - B) x' + (K - C) x + E f_nl(x_n) = 0`` (thesis Eq 3.1;
+aerofoil.md §4).  Units follow the DoF: N for a translation in m, N*m for a
+rotation in rad.
+
+Every class is vectorised over trailing axes: ``force(x)`` takes ``x`` of shape
+``(k, ...)`` (k = number of DoFs the nonlinearity depends on) and returns the
+same shape; ``jacobian(x)`` returns ``(k, k, ...)`` with
+``J[i, j] = d f_i / d x_j``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Callable, Mapping
+
+import numpy as np
+
+from ..errors import ParameterError, check_finite
+
+
+class Nonlinearity:
+    """Base class. Subclasses set ``dofs`` and ``parameters`` and implement
+    :meth:`force` and :meth:`jacobian`."""
+
+    dofs: tuple[str, ...] = ()
+    #: polynomial degree (for an exact AFT), or None when not a polynomial
+    degree: int | None = None
+
+    @property
+    def parameters(self) -> dict[str, float]:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def force(self, x: np.ndarray) -> np.ndarray:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def jacobian(self, x: np.ndarray) -> np.ndarray:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def with_parameters(self, **values: float) -> "Nonlinearity":  # pragma: no cover
+        raise NotImplementedError
+
+    def describe(self) -> str:
+        return f"{type(self).__name__} on {', '.join(self.dofs)}"
+
+
+@dataclass(frozen=True)
+class Polynomial(Nonlinearity):
+    """Polynomial restoring force ``f(x) = sum_j c_j x^{p_j}`` on one DoF.
+
+    ``Ka2 a^2 + Ka3 a^3`` (thesis Eq 3.32) is ``Polynomial("alpha", (2, 3),
+    (Ka2, Ka3), names=("Ka2", "Ka3"))``; coefficients are signed (aerofoil.md §4.3).
+    Derivative: ``sum_j p_j c_j x^{p_j - 1}`` (thesis Eq 3.34).
+    """
+
+    dof: str
+    powers: tuple[int, ...]
+    coefficients: tuple[float, ...]
+    names: tuple[str, ...] | None = None
+
+    def __post_init__(self):
+        powers = tuple(int(p) for p in self.powers)
+        coeffs = tuple(check_finite(f"coefficient of x^{p}", c) for p, c in zip(powers, self.coefficients))
+        if len(powers) != len(tuple(self.coefficients)):
+            raise ParameterError(
+                f"polynomial on {self.dof!r}: {len(powers)} powers but {len(tuple(self.coefficients))} coefficients"
+            )
+        if not powers:
+            raise ParameterError(f"polynomial on {self.dof!r}: no powers given")
+        if any(p < 1 for p in powers):
+            raise ParameterError(f"polynomial on {self.dof!r}: powers must be integers >= 1, got {powers}")
+        if len(set(powers)) != len(powers):
+            raise ParameterError(f"polynomial on {self.dof!r}: repeated power in {powers}")
+        names = self.names
+        if names is None:
+            names = tuple(f"k{p}_{self.dof}" for p in powers)
+        names = tuple(str(n) for n in names)
+        if len(names) != len(powers):
+            raise ParameterError(f"polynomial on {self.dof!r}: {len(names)} names for {len(powers)} powers")
+        object.__setattr__(self, "powers", powers)
+        object.__setattr__(self, "coefficients", coeffs)
+        object.__setattr__(self, "names", names)
+
+    @property
+    def dofs(self) -> tuple[str, ...]:  # type: ignore[override]
+        return (self.dof,)
+
+    @property
+    def degree(self) -> int:  # type: ignore[override]
+        return max(self.powers)
+
+    @property
+    def parameters(self) -> dict[str, float]:
+        return dict(zip(self.names, self.coefficients))
+
+    def force(self, x):
+        x = np.asarray(x, dtype=float)
+        f = np.zeros_like(x)
+        for p, c in zip(self.powers, self.coefficients):
+            if c != 0.0:
+                f += c * x**p
+        return f
+
+    def jacobian(self, x):
+        x = np.asarray(x, dtype=float)
+        d = np.zeros_like(x)
+        for p, c in zip(self.powers, self.coefficients):
+            if c != 0.0:
+                d += (p * c) * x ** (p - 1) if p > 1 else c
+        return d[np.newaxis]  # (1, 1, ...)
+
+    def with_parameters(self, **values):
+        coeffs = list(self.coefficients)
+        for key, val in values.items():
+            coeffs[self.names.index(key)] = check_finite(key, val)
+        return Polynomial(self.dof, self.powers, tuple(coeffs), self.names)
+
+    def describe(self) -> str:
+        terms = " + ".join(f"{n} {self.dof}^{p}" for n, p in zip(self.names, self.powers))
+        return f"polynomial on {self.dof}: {terms}"
+
+
+@dataclass(frozen=True)
+class Freeplay(Nonlinearity):
+    """Freeplay: zero stiffness inside ``|x| < gap``, ``stiffness`` outside (thesis Eq 3.33).
+
+    ``f = K (x + gap)`` for ``x <= -gap``, ``0`` inside, ``K (x - gap)`` for
+    ``x >= gap``; ``df/dx = K`` outside and ``0`` inside (Eq 3.35).  ``gap`` in
+    the DoF's unit (rad for pitch), ``stiffness`` in N*m/rad (or N/m).
+    The force is not smooth: the AFT of it has Gibbs error, reduced but never
+    removed by more harmonics and time samples (thesis §3.4).
+    """
+
+    dof: str
+    gap: float
+    stiffness: float
+    names: tuple[str, str] = ("delta", "Knl")
+
+    def __post_init__(self):
+        gap = check_finite(self.names[0], self.gap)
+        k = check_finite(self.names[1], self.stiffness)
+        if gap < 0:
+            raise ParameterError(f"freeplay gap {self.names[0]!r} must be >= 0, got {gap}")
+        object.__setattr__(self, "gap", gap)
+        object.__setattr__(self, "stiffness", k)
+        object.__setattr__(self, "names", tuple(self.names))
+
+    @property
+    def dofs(self) -> tuple[str, ...]:  # type: ignore[override]
+        return (self.dof,)
+
+    @property
+    def parameters(self) -> dict[str, float]:
+        return {self.names[0]: self.gap, self.names[1]: self.stiffness}
+
+    def force(self, x):
+        x = np.asarray(x, dtype=float)
+        return self.stiffness * (x - np.clip(x, -self.gap, self.gap))
+
+    def jacobian(self, x):
+        x = np.asarray(x, dtype=float)
+        return (self.stiffness * (np.abs(x) > self.gap))[np.newaxis].astype(float)
+
+    def with_parameters(self, **values):
+        gap, k = self.gap, self.stiffness
+        for key, val in values.items():
+            if key == self.names[0]:
+                gap = val
+            elif key == self.names[1]:
+                k = val
+        return Freeplay(self.dof, gap, k, self.names)
+
+    def describe(self) -> str:
+        return f"freeplay on {self.dof}: gap {self.names[0]}={self.gap:g}, stiffness {self.names[1]}={self.stiffness:g}"
+
+
+@dataclass(frozen=True)
+class UserNonlinearity(Nonlinearity):
+    """A user function with its derivative, over one or more DoFs.
+
+    ``force(x, **parameters)`` maps ``(k, ...)`` to ``(k, ...)`` and
+    ``jacobian(x, **parameters)`` to ``(k, k, ...)``; for one DoF a jacobian
+    returning ``(1, ...)`` or ``(...)`` is accepted.  ``degree`` may be given when
+    the function is a polynomial, so that the AFT can be made exact.
+    """
+
+    dofs_: tuple[str, ...]
+    force_fn: Callable
+    jacobian_fn: Callable
+    params: Mapping[str, float] = field(default_factory=dict)
+    degree_: int | None = None
+    label: str = "user nonlinearity"
+
+    @property
+    def dofs(self) -> tuple[str, ...]:  # type: ignore[override]
+        return tuple(self.dofs_)
+
+    @property
+    def degree(self):  # type: ignore[override]
+        return self.degree_
+
+    @property
+    def parameters(self) -> dict[str, float]:
+        return dict(self.params)
+
+    def force(self, x):
+        x = np.asarray(x, dtype=float)
+        return np.asarray(self.force_fn(x, **self.params), dtype=float).reshape(x.shape)
+
+    def jacobian(self, x):
+        x = np.asarray(x, dtype=float)
+        k = x.shape[0]
+        j = np.asarray(self.jacobian_fn(x, **self.params), dtype=float)
+        return j.reshape((k, k) + x.shape[1:])
+
+    def with_parameters(self, **values):
+        p = dict(self.params)
+        for key, val in values.items():
+            p[key] = check_finite(key, val)
+        return UserNonlinearity(self.dofs_, self.force_fn, self.jacobian_fn, p, self.degree_, self.label)
+
+    def describe(self) -> str:
+        return f"{self.label} on {', '.join(self.dofs)}"
