@@ -61,7 +61,9 @@ class _Field:
     """The vector field of ``system`` at a fixed speed V, with matrices evaluated once.
 
     ``f(t, X)`` is thesis Eq 3.3; ``jac(X)`` is ``Q + q_n (df/dx_n) E_v``; ``variational(t, Y)`` is the
-    combined state + variational right-hand side for ``Y = [X; vec(Phi)]`` (Phi row-major).
+    combined state + variational right-hand side.  The combined state is stored as the row-major
+    ``(2N, 2N + 1)`` matrix ``Y = [X | Phi]`` so that one product ``Q @ Y`` serves both the state and
+    the variational equations; the nonlinear part adds ``q_n [f, (df/dx_n) Phi_v]`` (a rank-m update).
     """
 
     def __init__(self, system, V: float):
@@ -73,26 +75,23 @@ class _Field:
         self.m = len(self.idx)
         self.qn = np.ascontiguousarray(system.q_n(self.V), dtype=float) if self.m else np.zeros((self.n, 0))
         nd = list(system.nonlinear_dofs)
-        # (nonlinearity, positions of its DoFs among the nonlinear DoFs); a single nonlinearity over
-        # all nonlinear DoFs in order (the common case) is called without any re-indexing.
+        # (nonlinearity, positions of its DoFs among the nonlinear DoFs)
         self._parts = [(nl, np.array([nd.index(d) for d in nl.dofs], dtype=int)) for nl in system.nonlinearities]
-        self._single = len(self._parts) == 1 and list(self._parts[0][1]) == list(range(self.m))
-        if self._single:
-            self._nl = self._parts[0][0]
-            self._qn_col = self.qn[:, 0].copy() if self.m == 1 else None
+        self._scalar = None
+        if self.m == 1 and len(self._parts) == 1:
+            self._scalar = _scalar_law(self._parts[0][0])
+            self._v = int(self.idx[0])
+            self._qcol = self.qn[:, 0].copy()
+            self._qcol2 = self._qcol[:, None].copy()
 
     # ---------------------------------------------------------------- pieces
     def force(self, xn: np.ndarray) -> np.ndarray:
-        if self._single:
-            return self._nl.force(xn)
         out = np.zeros_like(xn)
         for nl, pos in self._parts:
             out[pos] += nl.force(xn[pos])
         return out
 
     def dforce(self, xn: np.ndarray) -> np.ndarray:
-        if self._single:
-            return self._nl.jacobian(xn)
         out = np.zeros((self.m, self.m) + xn.shape[1:])
         for nl, pos in self._parts:
             out[np.ix_(pos, pos)] += nl.jacobian(xn[pos])
@@ -101,13 +100,17 @@ class _Field:
     # ---------------------------------------------------------------- fields
     def f(self, t, X):
         out = self.Q @ X
-        if self.m:
+        if self._scalar is not None:
+            out += self._qcol * self._scalar[0](float(X[self._v]))
+        elif self.m:
             out += self.qn @ self.force(X[self.idx])
         return out
 
     def jac(self, X) -> np.ndarray:
         J = self.Q.copy()
-        if self.m:
+        if self._scalar is not None:
+            J[:, self._v] += self._qcol * self._scalar[1](float(X[self._v]))
+        elif self.m:
             J[:, self.idx] += self.qn @ self.dforce(X[self.idx])
         return J
 
@@ -116,23 +119,54 @@ class _Field:
 
     def variational(self, t, Y):
         n = self.n
-        X = Y[:n]
-        P = Y[n:].reshape(n, n)
-        out = np.empty_like(Y)
-        if self.m == 0:
-            out[:n] = self.Q @ X
-            out[n:] = (self.Q @ P).ravel()
-            return out
-        xn = X[self.idx]
-        out[:n] = self.Q @ X + self.qn @ self.force(xn)
-        dP = self.Q @ P
-        if self._single and self.m == 1:
-            # one nonlinear DoF: J = Q + qn df e_v^T, so J P = Q P + qn (df * P[v, :])
-            dP += np.outer(self._qn_col, float(self._nl.jacobian(xn).ravel()[0]) * P[self.idx[0]])
-        else:
-            dP += self.qn @ (self.dforce(xn) @ P[self.idx])
-        out[n:] = dP.ravel()
-        return out
+        Yr = Y.reshape(n, n + 1)
+        out = self.Q @ Yr
+        if self._scalar is not None:
+            x = float(Yr[self._v, 0])
+            row = self._scalar[1](x) * Yr[self._v]
+            row[0] = self._scalar[0](x)
+            out += self._qcol2 * row
+        elif self.m:
+            xn = Yr[self.idx, 0]
+            rows = self.dforce(xn) @ Yr[self.idx]
+            rows[:, 0] = self.force(xn)
+            out += self.qn @ rows
+        return out.ravel()
+
+
+def _scalar_law(nl):
+    """``(f, df)`` as plain-float functions for a one-DoF nonlinearity (fast inside the integrator)."""
+    from .models.nonlinearity import Freeplay, Polynomial
+
+    if isinstance(nl, Polynomial):
+        terms = [(int(p), float(c)) for p, c in zip(nl.powers, nl.coefficients) if c != 0.0]
+        dterms = [(p - 1, p * c) for p, c in terms]
+
+        def f(x):
+            return sum(c * x**p for p, c in terms)
+
+        def df(x):
+            return sum(c * x**p for p, c in dterms)
+
+        return f, df
+    if isinstance(nl, Freeplay):
+        g, k = float(nl.gap), float(nl.stiffness)
+
+        def f(x):
+            return k * (x - g) if x > g else (k * (x + g) if x < -g else 0.0)
+
+        def df(x):
+            return k if abs(x) > g else 0.0
+
+        return f, df
+
+    def f(x):
+        return float(np.asarray(nl.force(np.array([x]))).ravel()[0])
+
+    def df(x):
+        return float(np.asarray(nl.jacobian(np.array([x]))).ravel()[0])
+
+    return f, df
 
 
 def rhs_function(system, V: float):
@@ -189,21 +223,31 @@ def _dof_index(dofs, dof) -> int:
     return list(dofs).index(dof)
 
 
-def _half_peak_to_peak(y: np.ndarray) -> float:
-    """Half peak-to-peak of samples ``y``, extremes refined by a parabola through the 3 nearest samples."""
+def _half_peak_to_peak(y: np.ndarray, periodic: bool = False) -> float:
+    """Half peak-to-peak of samples ``y``, extremes refined by a parabola through the 3 nearest samples.
+
+    With ``periodic=True`` the samples cover exactly one period (``y[-1]`` repeats ``y[0]``) and the
+    neighbours wrap around, so an extreme at the record's ends is refined too.
+    """
     y = np.asarray(y, dtype=float)
     if y.size == 0:
         return float("nan")
+    if periodic and y.size > 3:
+        y = y[:-1]
 
     def extreme(sign: float) -> float:
         z = sign * y
         k = int(np.argmax(z))
         best = z[k]
-        if 0 < k < len(z) - 1:
+        if periodic and z.size >= 3:
+            a, b, c = z[k - 1], z[k], z[(k + 1) % z.size]
+        elif 0 < k < len(z) - 1:
             a, b, c = z[k - 1], z[k], z[k + 1]
-            den = a - 2 * b + c
-            if den < 0:
-                best = b - 0.125 * (a - c) ** 2 / den
+        else:
+            return sign * best
+        den = a - 2 * b + c
+        if den < 0:
+            best = b - 0.125 * (a - c) ** 2 / den
         return sign * best
 
     return 0.5 * (extreme(1.0) - extreme(-1.0))
@@ -445,26 +489,26 @@ def monodromy(system, V: float, X0, period: float, rtol: float = 1e-11, atol: fl
 
 def _monodromy(fld: _Field, X0, period, rtol, atol, method="DOP853"):
     n = fld.n
-    Y0 = np.concatenate([X0, np.eye(n).ravel()])
+    Y0 = np.hstack([X0[:, None], np.eye(n)]).ravel()
     kw = {}
     if method in ("Radau", "BDF", "LSODA"):
         def jac_var(t, Y):  # block-diagonal part only (the d(J P)/dX coupling is dropped: a quasi-Newton matrix)
-            return _var_jac(fld.jac(Y[:n]), n)
+            return _var_jac(fld.jac(Y.reshape(n, n + 1)[:, 0]), n)
         kw["jac"] = jac_var
     with np.errstate(over="ignore", invalid="ignore"):
         sol = solve_ivp(fld.variational, (0.0, period), Y0, method=method, rtol=rtol, atol=atol, **kw)
     if sol.status != 0 or not np.all(np.isfinite(sol.y[:, -1])):
         raise ConvergenceError(f"monodromy integration failed at V = {fld.V:g} m/s ({method}): {sol.message}")
-    Y = sol.y[:, -1]
-    return Y[:n].copy(), Y[n:].reshape(n, n).copy()
+    Y = sol.y[:, -1].reshape(n, n + 1)
+    return Y[:, 0].copy(), Y[:, 1:].copy()
 
 
 def _var_jac(J: np.ndarray, n: int) -> np.ndarray:
-    """Approximate Jacobian of the combined system: J on the state block, J (x) I on vec(Phi) (row-major)."""
-    out = np.zeros((n + n * n, n + n * n))
-    out[:n, :n] = J
-    out[n:, n:] = np.kron(J, np.eye(n))
-    return out
+    """Approximate Jacobian of the combined system ``Y = [X | Phi]`` (row-major): ``J (x) I_(n+1)``.
+
+    The coupling ``d(J(X) Phi)/dX`` is dropped; implicit solvers only need an approximation.
+    """
+    return np.kron(J, np.eye(n + 1))
 
 
 def floquet(Phi, f0=None) -> tuple[np.ndarray, int]:
@@ -501,9 +545,10 @@ def floquet(Phi, f0=None) -> tuple[np.ndarray, int]:
         nf = np.linalg.norm(f)
         if nf > 0 and np.all(np.isfinite(f)):
             cos = np.abs(vec.conj().T @ f) / (np.linalg.norm(vec, axis=0) * nf)
-            # among near-real multipliers (the trivial one is real), take the best-aligned eigenvector
-            score = cos - 10.0 * np.abs(lam.imag)
-            return lam.astype(complex), int(np.argmax(score))
+            # the trivial multiplier is real: prefer real candidates, then the best-aligned eigenvector
+            real = np.abs(lam.imag) <= 1e-8 * np.maximum(1.0, np.abs(lam))
+            cand = np.where(real)[0] if np.any(real) else np.arange(lam.size)
+            return lam.astype(complex), int(cand[np.argmax(cos[cand])])
     return lam.astype(complex), int(np.argmin(np.abs(lam - 1.0)))
 
 
@@ -583,7 +628,7 @@ class PeriodicOrbit:
         """Half peak-to-peak of the displacement of ``dof`` over one period (needs :attr:`cycle`)."""
         if self.cycle is None:
             raise ParameterError("this PeriodicOrbit has no sampled cycle; call find_periodic_orbit(..., n_samples>0)")
-        return self.cycle.amplitude(dof, tail=1.0)
+        return _half_peak_to_peak(self.cycle.displacement(dof), periodic=True)
 
     def amplitudes(self) -> dict:
         return {d: self.amplitude(d) for d in self.dofs} if self.cycle is not None else {}
@@ -630,7 +675,7 @@ def find_periodic_orbit(
     phase: "str | int" = "poincare",
     rtol: float = 1e-11,
     atol: float = 1e-12,
-    n_samples: int = 256,
+    n_samples: int = 1024,
     min_norm: float = 1e-9,
 ) -> PeriodicOrbit:
     """Periodic orbit through single shooting: solve ``X(T; X0) - X0 = 0`` for ``(X0, T)``.
@@ -751,6 +796,7 @@ def settle_to_lco(
     max_periods: int = 3000,
     settle_tol: float = 2e-3,
     decay_tol: float = 1e-6,
+    decay_rel: float = 1e-3,
     dof=None,
     tol: float = 1e-10,
     rtol: float = 1e-10,
@@ -771,7 +817,7 @@ def settle_to_lco(
     ------
     ConvergenceError
         The response decays to the equilibrium (amplitude below ``decay_tol`` in the DoF's unit, or
-        steadily shrinking with no settling before ``max_periods``), diverges (``max |X| > blowup``),
+        below ``decay_rel`` times the largest amplitude seen so far), diverges (``max |X| > blowup``),
         does not settle within ``max_periods`` periods, or the shooting refinement fails.  Messages name V.
     """
     V = _check_V(V)
@@ -782,6 +828,7 @@ def settle_to_lco(
             raise ParameterError(f"parameter {name!r} must be an integer >= 1, got {val!r}")
     settle_tol = _check_positive("settle_tol", settle_tol)
     decay_tol = _check_positive("decay_tol", decay_tol)
+    decay_rel = _check_positive("decay_rel", decay_rel)
     fld = _Field(system, V)
     dofs = tuple(system.dofs)
     if dof is None:
@@ -798,6 +845,7 @@ def settle_to_lco(
     X = X0
     periods_done = 0
     last_amp = None
+    amp_seen = 0.0
     n_chunk = int(n_periods_transient)
     while True:
         hist = simulate(system, V, X, t + n_chunk * T_est, t_start=t, dt_out=T_est / spp, rtol=rtol, atol=atol,
@@ -808,10 +856,11 @@ def settle_to_lco(
         y = hist.displacement(k_dof)
         half = hist.t >= hist.t[0] + 0.5 * (hist.t[-1] - hist.t[0])
         amp = _half_peak_to_peak(y[half])
-        if amp < decay_tol:
+        amp_seen = max(amp_seen, _half_peak_to_peak(y))
+        if amp < decay_tol or amp < decay_rel * amp_seen:
             raise ConvergenceError(
                 f"the response decays to the equilibrium at V = {V:g} m/s (amplitude of {dofs[k_dof]!r} {amp:.3g} "
-                f"< {decay_tol:g} after {hist.t[-1]:.4g} s); start from a larger X0 or a higher V"
+                f"after {hist.t[-1]:.4g} s); start from a larger X0 or a higher V"
             )
         level = float(np.mean(y[half]))
         tc = _upward_crossings(hist.t[half], y[half], level)
