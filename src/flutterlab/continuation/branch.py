@@ -1,0 +1,257 @@
+"""A branch of LCOs as a result value: arrays per point, special points, status; CSV/JSON I/O.
+
+Amplitude words (design conventions): ``a1`` first-harmonic amplitude ``sqrt(c_1^2 + s_1^2)``,
+``amp`` half peak-to-peak of the reconstructed signal, ``max``/``min`` its extremes; all per
+second-order DoF, in the DoF's units (m, rad).  V in m/s, omega in rad/s, s the scaled
+pseudo-arclength (dimensionless).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..hbm.fourier import evaluate
+
+__all__ = ["BranchPoint", "Branch", "signal_measures"]
+
+
+def signal_measures(X: np.ndarray, n_dof: int, n_samples: int = 512) -> dict[str, np.ndarray]:
+    """a1, amp, max, min of every displacement DoF from full-state real coefficients (2H+1, 2N).
+
+    The extremes are found on ``n_samples`` phases and refined by a parabola through the
+    neighbours of the sampled extreme (error ~ (2 pi H / n)^4 relative for smooth signals).
+    """
+    disp = X[:, n_dof:]
+    a1 = np.hypot(disp[1], disp[2])
+    theta = 2.0 * np.pi * np.arange(n_samples) / n_samples
+    x = evaluate(disp, theta)  # (ns, N)
+    out_max, out_min = np.empty(n_dof), np.empty(n_dof)
+    for j in range(n_dof):
+        out_max[j] = _refine_extreme(x[:, j], +1)
+        out_min[j] = _refine_extreme(x[:, j], -1)
+    return {"a1": a1, "amp": 0.5 * (out_max - out_min), "max": out_max, "min": out_min}
+
+
+def _refine_extreme(y: np.ndarray, sign: int) -> float:
+    i = int(np.argmax(sign * y))
+    ym, y0, yp = y[i - 1], y[i], y[(i + 1) % len(y)]
+    den = ym - 2 * y0 + yp
+    if den == 0:
+        return float(y0)
+    d = 0.5 * (ym - yp) / den
+    return float(y0 - 0.25 * (ym - yp) * d)
+
+
+@dataclass
+class BranchPoint:
+    """One converged LCO.
+
+    ``coefficients`` (2H+1, m) of the nonlinear DoFs, ``states`` (2H+1, 2N) of the full state
+    (real Fourier coefficients, harmonic-major), ``floquet`` a
+    :class:`flutterlab.stability.Floquet` or None, ``kind`` ``"regular"``, ``"hopf-start"``,
+    ``"fold"`` or ``"stability-change"``.
+    """
+
+    s: float
+    V: float
+    omega: float
+    coefficients: np.ndarray
+    states: np.ndarray
+    measures: dict
+    floquet: object = None
+    newton_iterations: int = 0
+    kind: str = "regular"
+    tangent_V: float = float("nan")
+
+    @property
+    def frequency_hz(self) -> float:
+        return self.omega / (2 * np.pi)
+
+    @property
+    def period(self) -> float:
+        return 2 * np.pi / self.omega
+
+    @property
+    def mu_max(self) -> float:
+        return self.floquet.mu_max if self.floquet is not None else float("nan")
+
+    @property
+    def stable(self):
+        return self.floquet.stable if self.floquet is not None else None
+
+    def initial_state(self) -> np.ndarray:
+        """Full state X(t=0) (2N,) of the reconstructed orbit."""
+        return evaluate(self.states, np.array([0.0]))[0]
+
+
+@dataclass
+class Branch:
+    """A continued branch of LCOs with its special points and how the run ended.
+
+    ``status`` is one of ``"v_max reached"``, ``"v_min reached"``, ``"amplitude limit"``,
+    ``"max points"``, ``"returned to equilibrium"``, ``"cancelled"``, ``"failed"``; ``message``
+    says why in words.  ``hopf`` holds the linear flutter point the branch started from,
+    ``folds`` and ``stability_changes`` the refined special points (dicts with V, omega, s,
+    a1_<dof>, and for stability changes the kind and crossing multiplier).
+    """
+
+    model: str
+    dofs: tuple
+    nonlinear_dofs: tuple
+    harmonics: int
+    n_time: int
+    stability: str
+    parameters: dict
+    points: list = field(default_factory=list)
+    hopf: list = field(default_factory=list)
+    folds: list = field(default_factory=list)
+    stability_changes: list = field(default_factory=list)
+    status: str = "running"
+    message: str = ""
+    wall_time_s: float = 0.0
+    timings: dict = field(default_factory=dict)
+
+    # ---------------------------------------------------------------- arrays
+    def __len__(self) -> int:
+        return len(self.points)
+
+    def _arr(self, name):
+        return np.array([getattr(p, name) for p in self.points], dtype=float)
+
+    @property
+    def s(self):
+        return self._arr("s")
+
+    @property
+    def V(self):
+        return self._arr("V")
+
+    @property
+    def omega(self):
+        return self._arr("omega")
+
+    @property
+    def mu_max(self):
+        return self._arr("mu_max")
+
+    @property
+    def stable(self) -> np.ndarray:
+        """Boolean array (False where stability was not computed)."""
+        return np.array([bool(p.stable) for p in self.points], dtype=bool)
+
+    @property
+    def kinds(self) -> list:
+        return [p.kind for p in self.points]
+
+    def measure(self, name: str, dof: str) -> np.ndarray:
+        """``a1``, ``amp``, ``max`` or ``min`` of DoF ``dof`` along the branch."""
+        if name not in ("a1", "amp", "max", "min"):
+            raise KeyError(f"unknown measure {name!r}; use a1, amp, max or min")
+        j = self.dofs.index(dof)
+        return np.array([p.measures[name][j] for p in self.points], dtype=float)
+
+    def multipliers(self) -> np.ndarray:
+        """``(P, 2N)`` complex Floquet multipliers (NaN where not computed)."""
+        n = 2 * len(self.dofs)
+        out = np.full((len(self.points), n), np.nan + 0j)
+        for i, p in enumerate(self.points):
+            if p.floquet is not None:
+                out[i] = p.floquet.multipliers
+        return out
+
+    @property
+    def coefficients(self) -> np.ndarray:
+        return np.array([p.coefficients for p in self.points])
+
+    # ---------------------------------------------------------------- tables
+    def to_table(self) -> dict[str, np.ndarray]:
+        """Columns of ``branch.csv``: s, V, omega, stable, mu_max, a1_/amp_/max_/min_<dof>, kind."""
+        cols = {"s": self.s, "V": self.V, "omega": self.omega,
+                "stable": np.array([("" if p.stable is None else int(p.stable)) for p in self.points], dtype=object),
+                "mu_max": self.mu_max}
+        for d in self.dofs:
+            for name in ("a1", "amp", "max", "min"):
+                cols[f"{name}_{d}"] = self.measure(name, d)
+        cols["kind"] = np.array(self.kinds, dtype=object)
+        return cols
+
+    def to_csv(self, path) -> Path:
+        path = Path(path)
+        table = self.to_table()
+        keys = list(table)
+        with path.open("w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(keys)
+            for i in range(len(self.points)):
+                w.writerow([_fmt(table[k][i]) for k in keys])
+        return path
+
+    def special_point(self, p: BranchPoint) -> dict:
+        d = {"V": p.V, "omega": p.omega, "s": p.s}
+        for j, dof in enumerate(self.dofs):
+            d[f"a1_{dof}"] = float(p.measures["a1"][j])
+            d[f"amp_{dof}"] = float(p.measures["amp"][j])
+        return d
+
+    def summary(self) -> dict:
+        """The ``summary.json`` record."""
+        return {
+            "model": self.model,
+            "status": self.status,
+            "message": self.message,
+            "hopf": self.hopf,
+            "folds": self.folds,
+            "stability_changes": self.stability_changes,
+            "n_points": len(self.points),
+            "harmonics": self.harmonics,
+            "n_time": self.n_time,
+            "stability": self.stability,
+            "parameters": self.parameters,
+            "wall_time_s": self.wall_time_s,
+            "timings": self.timings,
+        }
+
+    def save(self, directory) -> Path:
+        """Write ``branch.csv``, ``summary.json`` and ``branch.npz`` (all coefficients and multipliers)."""
+        d = Path(directory)
+        d.mkdir(parents=True, exist_ok=True)
+        self.to_csv(d / "branch.csv")
+        (d / "summary.json").write_text(json.dumps(_jsonable(self.summary()), indent=2))
+        np.savez_compressed(
+            d / "branch.npz",
+            s=self.s, V=self.V, omega=self.omega,
+            coefficients=self.coefficients if self.points else np.zeros((0,)),
+            states=np.array([p.states for p in self.points]) if self.points else np.zeros((0,)),
+            multipliers=self.multipliers(),
+            kinds=np.array(self.kinds, dtype=str),
+        )
+        return d
+
+
+def _fmt(v):
+    if isinstance(v, (float, np.floating)):
+        return repr(float(v))
+    return v
+
+
+def _jsonable(o):
+    if isinstance(o, dict):
+        return {str(k): _jsonable(v) for k, v in o.items()}
+    if isinstance(o, (list, tuple)):
+        return [_jsonable(v) for v in o]
+    if isinstance(o, (np.floating,)):
+        return float(o)
+    if isinstance(o, (np.integer,)):
+        return int(o)
+    if isinstance(o, (np.bool_,)):
+        return bool(o)
+    if isinstance(o, complex):
+        return [o.real, o.imag]
+    if isinstance(o, np.ndarray):
+        return _jsonable(o.tolist())
+    return o

@@ -1,0 +1,473 @@
+"""Pseudo-arclength continuation of LCOs from the Hopf point (thesis §3.2.3, App. A).
+
+Unknowns ``z = [a (nonlinear DoFs' real Fourier coefficients), omega, V]`` of the condensed
+harmonic-balance residual (:class:`flutterlab.hbm.HBMProblem`).  Two more equations close the
+system (thesis Eqs 3.13-3.14):
+
+* the integral phase condition ``int x_n . x_n,ref' dt = 0`` against the previous point,
+  i.e. ``sum_k k (c_k s_k^ref - s_k c_k^ref) = 0`` over all nonlinear DoFs;
+* the pseudo-arclength condition ``t_prev . S (z - z_prev) = ds`` with the unit tangent
+  ``t_prev`` in scaled variables ``S z = [a / a_ref, omega / omega_H, V / V_H]``.
+
+Start.  At the first flutter (Hopf) speed V_H of the linear analysis, the first harmonic is
+set to ``eps * phi_n`` (the flutter eigenvector on the nonlinear DoFs, scaled so that its
+largest entry is ``eps``), omega = omega_H; Newton on the residual with the amplitude and
+phase of that DoF fixed converges to the small LCO.  No random guesses: the same inputs give
+the same branch.
+
+Predictor-corrector.  The tangent solves ``[dR/dz; phase row; t_prev^T] t = [0; 0; 1]``, so its
+orientation carries through folds in either direction.  The step length adapts to the Newton
+iteration count and to the angle between successive tangents; a failed corrector halves it.
+
+Special points.  A fold (turning point in V) is a sign change of the tangent's V component;
+a stability change a sign change of ``log mu_max``.  Both are refined by the Illinois
+(modified regula falsi) method on the arclength inside the step, each trial point converged
+by Newton, until the speed changes by less than ``rel_tol_special * V`` (1e-8 by default).
+
+Units: V in m/s, omega in rad/s, coefficients in the DoFs' units (m, rad).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.linalg
+
+from ..errors import ConvergenceError, NoHopfError, ParameterError, check_finite
+from ..hbm.residual import HBMProblem
+from ..linear import linear_analysis
+from ..stability import compute_stability
+from ..stability.floquet import classify_crossing
+from .branch import Branch, BranchPoint, signal_measures
+
+__all__ = ["ContinuationOptions", "Continuation", "continue_lco"]
+
+
+@dataclass
+class ContinuationOptions:
+    """Settings of a continuation run.
+
+    v_min, v_max
+        Speed range in m/s; the run stops when the branch leaves it.  The Hopf point is the
+        first flutter onset inside it.
+    max_points
+        Point budget (including the start point and refined special points).
+    amplitude_max
+        Stop when the first-harmonic amplitude of any nonlinear DoF exceeds this (DoF units).
+    amplitude_scale
+        ``a_ref``: scale of the coefficients in the arclength norm (DoF units).
+    start_amplitude
+        First-harmonic amplitude of the start point, relative to ``a_ref``.
+    step, min_step, max_step
+        Initial, smallest and largest arclength step (scaled units).
+    max_angle_deg
+        Largest angle between successive tangents before a step is rejected and halved.
+    newton_tol
+        Convergence of the corrector: scaled step norm below this.
+    max_newton
+        Iterations per corrector before the step is declared failed.
+    rel_tol_special
+        Relative speed tolerance of fold and stability-change refinement.
+    """
+
+    v_min: float | None = None
+    v_max: float | None = None
+    max_points: int = 400
+    amplitude_max: float = math.inf
+    amplitude_scale: float = 0.1
+    start_amplitude: float = 1e-3
+    step: float = 0.01
+    min_step: float = 1e-7
+    max_step: float = 0.05
+    max_angle_deg: float = 15.0
+    newton_tol: float = 1e-10
+    max_newton: int = 10
+    target_newton: int = 3
+    rel_tol_special: float = 1e-8
+    locate_folds: bool = True
+    locate_stability_changes: bool = True
+
+    def validate(self):
+        for name in ("amplitude_scale", "start_amplitude", "step", "min_step", "max_step", "newton_tol",
+                     "rel_tol_special", "max_angle_deg"):
+            v = check_finite(name, getattr(self, name))
+            if v <= 0:
+                raise ParameterError(f"option {name!r} must be > 0, got {v:g}")
+        if self.min_step > self.max_step:
+            raise ParameterError(f"min_step ({self.min_step:g}) must be <= max_step ({self.max_step:g})")
+        if int(self.max_points) < 2:
+            raise ParameterError(f"max_points must be >= 2, got {self.max_points}")
+        if not (self.amplitude_max > 0):
+            raise ParameterError(f"amplitude_max must be > 0, got {self.amplitude_max}")
+        for name in ("v_min", "v_max"):
+            v = getattr(self, name)
+            if v is not None:
+                check_finite(name, v)
+        if self.v_min is not None and self.v_max is not None and self.v_min >= self.v_max:
+            raise ParameterError(f"need v_min < v_max, got {self.v_min:g} >= {self.v_max:g}")
+
+
+@dataclass
+class _State:
+    z: np.ndarray  # unknowns [a, omega, V]
+    t: np.ndarray  # unit tangent in scaled variables
+    s: float
+    iters: int
+    dF: np.ndarray
+    cond: object
+
+
+class Continuation:
+    """A continuation run as an iterator of :class:`BranchPoint` (the app streams it).
+
+    ``Continuation(system, harmonics=5, stability="hill", **options)``; iterate over it, or
+    call :meth:`run`.  :attr:`branch` holds everything found so far at any moment;
+    :meth:`cancel` stops the run after the current point (status ``"cancelled"``).
+    """
+
+    def __init__(self, system, harmonics: int = 5, stability: str = "hill", n_time: int | None = None,
+                 hopf=None, progress=None, **options):
+        self.system = system
+        self.problem = HBMProblem(system, harmonics, n_time)
+        if stability not in ("hill", "koopman", "time", "none"):
+            raise ParameterError(f"stability must be hill, koopman, time or none, got {stability!r}")
+        self.stability = stability
+        unknown = set(options) - set(ContinuationOptions.__dataclass_fields__)
+        if unknown:
+            raise ParameterError(f"unknown continuation option(s): {', '.join(sorted(unknown))}")
+        self.options = ContinuationOptions(**options)
+        self.options.validate()
+        self.progress = progress
+        self._cancel = False
+        self._hopf = hopf
+        p = self.problem
+        self.branch = Branch(
+            model=system.name, dofs=tuple(system.dofs), nonlinear_dofs=tuple(system.nonlinear_dofs),
+            harmonics=p.harmonics, n_time=p.n_time, stability=stability, parameters=dict(system.parameters),
+        )
+        self._t_cont = 0.0
+        self._t_stab = 0.0
+        self._states: list[_State] = []  # converged states of the regular points (for points_at_speed)
+
+    # ------------------------------------------------------------------ api
+    def cancel(self):
+        self._cancel = True
+
+    def run(self) -> Branch:
+        for _ in self:
+            pass
+        return self.branch
+
+    def __iter__(self):
+        t0 = time.perf_counter()
+        try:
+            yield from self._iterate()
+        finally:
+            self.branch.wall_time_s = time.perf_counter() - t0
+            self.branch.timings = {"continuation_s": self._t_cont, "stability_s": self._t_stab}
+
+    # -------------------------------------------------------------- helpers
+    def _phase_row(self, a_ref: np.ndarray) -> np.ndarray:
+        """Row of the integral phase condition against reference coefficients (2H+1, m)."""
+        row = np.zeros_like(a_ref)
+        k = np.arange(1, self.problem.harmonics + 1)[:, None]
+        row[1::2] = k * a_ref[2::2]
+        row[2::2] = -k * a_ref[1::2]
+        nrm = np.linalg.norm(row)
+        return (row / nrm).ravel() if nrm > 0 else row.ravel()
+
+    def _newton(self, z0, extra_rows, extra_rhs_fn, max_iter=None):
+        """Newton on [R(z); extra(z)] = 0 in scaled variables; extra equations are linear in z.
+
+        ``extra_rows`` (2, M+2) in scaled variables, ``extra_rhs_fn(zeta)`` their values.
+        Returns (z, iterations, R-Jacobian, dF, cond) at the converged point (Jacobian
+        re-evaluated there), or raises ConvergenceError.
+        """
+        p, sc = self.problem, self._scale
+        M = p.size
+        max_iter = max_iter or self.options.max_newton
+        z = z0.copy()
+        prev_norm = math.inf
+        for it in range(1, max_iter + 1):
+            R, J, cond, dF = p.residual(z[:M], z[M], z[M + 1])
+            if not np.all(np.isfinite(R)):
+                raise ConvergenceError("non-finite residual in Newton corrector")
+            A = np.vstack([J * sc / self._rscale, extra_rows])
+            b = -np.concatenate([R / self._rscale[:, 0], extra_rhs_fn(z / sc)])
+            try:
+                dzeta = scipy.linalg.solve(A, b, check_finite=False)
+            except (np.linalg.LinAlgError, ValueError) as exc:
+                raise ConvergenceError(f"singular Newton matrix: {exc}") from None
+            z = z + dzeta * sc
+            nrm = float(np.max(np.abs(dzeta)))
+            if not math.isfinite(nrm) or (it > 2 and nrm > 2 * prev_norm) or z[M] <= 0:
+                raise ConvergenceError(f"Newton diverged (step norm {nrm:.3g} after {it} iterations)")
+            prev_norm = nrm
+            if nrm < self.options.newton_tol:
+                R, J, cond, dF = p.residual(z[:M], z[M], z[M + 1])
+                return z, it, J, dF, cond
+        raise ConvergenceError(f"Newton did not converge in {max_iter} iterations (last step {prev_norm:.3g})")
+
+    def _tangent(self, J, phase_row, t_prev):
+        sc = self._scale
+        if phase_row.size == self.problem.size:
+            phase_row = np.concatenate([phase_row, [0.0, 0.0]])
+        A = np.vstack([J * sc / self._rscale, phase_row, t_prev])
+        b = np.zeros(A.shape[0])
+        b[-1] = 1.0
+        t = scipy.linalg.solve(A, b, check_finite=False)
+        return t / np.linalg.norm(t)
+
+    def _make_point(self, st: _State, kind="regular") -> BranchPoint:
+        p = self.problem
+        M = p.size
+        a = st.z[:M].reshape(2 * p.harmonics + 1, p.m).copy()
+        states = p.full_state(a, st.cond)
+        meas = signal_measures(states, self.system.n_dof)
+        t0 = time.perf_counter()
+        fl = compute_stability(self.stability, p, a, st.z[M], st.z[M + 1], dF=st.dF, states=states)
+        self._t_stab += time.perf_counter() - t0
+        return BranchPoint(s=st.s, V=float(st.z[M + 1]), omega=float(st.z[M]), coefficients=a, states=states,
+                           measures=meas, floquet=fl, newton_iterations=st.iters, kind=kind,
+                           tangent_V=float(st.t[M + 1]))
+
+    def _correct(self, prev: _State, sigma: float, t_dir=None) -> _State:
+        """Predict ``sigma`` along ``prev.t`` and correct onto the branch (arclength from prev)."""
+        p, sc = self.problem, self._scale
+        M = p.size
+        t_dir = prev.t if t_dir is None else t_dir
+        zeta_prev = prev.z / sc
+        z_pred = (zeta_prev + sigma * t_dir) * sc
+        phase = self._phase_row(prev.z[:M].reshape(-1, p.m))
+        rows = np.vstack([np.concatenate([phase, [0.0, 0.0]]), t_dir])
+
+        def extra(zeta):
+            return np.array([rows[0] @ (zeta - zeta_prev), t_dir @ (zeta - zeta_prev) - sigma])
+
+        z, it, J, dF, cond = self._newton(z_pred, rows, extra)
+        t = self._tangent(J, rows[0], t_dir)
+        return _State(z, t, prev.s + sigma, it, dF, cond)
+
+    # ------------------------------------------------------------- the run
+    def _hopf_point(self):
+        if self._hopf is not None:
+            return self._hopf
+        o = self.options
+        v_min = 0.0 if o.v_min is None else o.v_min
+        v_max = 100.0 if o.v_max is None else o.v_max
+        la = linear_analysis(self.system, v_min, v_max)
+        onsets = [c for c in la.flutter if c.direction > 0]
+        if not onsets:
+            raise NoHopfError(f"no flutter (Hopf) point of {self.system.name!r} in [{v_min:g}, {v_max:g}] m/s")
+        return onsets[0]
+
+    def _start(self) -> _State:
+        p, o = self.problem, self.options
+        M, m, H = p.size, p.m, p.harmonics
+        hopf = self._hopf_point()
+        phi = np.asarray(hopf.eigenvector)[self.system.nl_state_index]
+        j = int(np.argmax(np.abs(phi)))
+        phi = phi / phi[j]
+        eps = o.start_amplitude * o.amplitude_scale
+        a0 = np.zeros((2 * H + 1, m))
+        a0[1] = eps * phi.real
+        a0[2] = -eps * phi.imag
+        self._scale = np.concatenate([np.full(M, o.amplitude_scale), [hopf.omega, hopf.V]])
+        cond = p.condense(hopf.omega, hopf.V)
+        # row scaling of the residual: each harmonic's rows by the size of its dynamic stiffness
+        # (W_1 is near-singular at the Hopf point, so it is floored at 1e-3 of the largest)
+        wk = np.linalg.norm(cond.W, axis=(1, 2))
+        wk = np.maximum(wk, 1e-3 * wk.max()) * o.amplitude_scale
+        rows_k = np.concatenate([[0], np.repeat(np.arange(1, H + 1), 2)])
+        self._rscale = np.repeat(wk[rows_k], m)[:, None]
+        z0 = np.concatenate([a0.ravel(), [hopf.omega, hopf.V]])
+        rows = np.zeros((2, M + 2))
+        rows[0, 1 * m + j] = 1.0  # c_1 of DoF j fixed at eps
+        rows[1, 2 * m + j] = 1.0  # s_1 of DoF j = 0 (phase)
+        eps_s = eps / o.amplitude_scale
+
+        def extra(zeta):
+            return np.array([zeta[1 * m + j] - eps_s, zeta[2 * m + j]])
+
+        try:
+            z, it, J, dF, cond = self._newton(z0, rows, extra, max_iter=20)
+        except ConvergenceError as exc:
+            raise ConvergenceError(f"no LCO found next to the Hopf point at V = {hopf.V:.6g} m/s: {exc}") from None
+        t = self._tangent(J, self._phase_row(z[:M].reshape(-1, m)), rows[0])
+        if t[1 * m + j] < 0:
+            t = -t
+        self.branch.hopf = [{"V": float(hopf.V), "omega": float(hopf.omega)}]
+        self._eps = eps
+        return _State(z, t, 0.0, it, dF, cond)
+
+    def _stop_reason(self, pt: BranchPoint):
+        o = self.options
+        p = self.problem
+        if o.v_max is not None and pt.V > o.v_max:
+            return "v_max reached", f"branch left the speed range at V = {pt.V:.6g} m/s > v_max = {o.v_max:g}"
+        if o.v_min is not None and pt.V < o.v_min:
+            return "v_min reached", f"branch left the speed range at V = {pt.V:.6g} m/s < v_min = {o.v_min:g}"
+        a1 = np.hypot(pt.coefficients[1], pt.coefficients[2])
+        if np.max(a1) > o.amplitude_max:
+            return "amplitude limit", f"first-harmonic amplitude {np.max(a1):.6g} exceeds amplitude_max = {o.amplitude_max:g}"
+        if len(self.branch.points) > 3 and np.max(a1) < 0.5 * self._eps:
+            return "returned to equilibrium", f"amplitude fell to {np.max(a1):.3g} at V = {pt.V:.6g} m/s"
+        if len(self.branch.points) >= o.max_points:
+            return "max points", f"point budget of {o.max_points} reached"
+        return None
+
+    def points_at_speed(self, V: float) -> list:
+        """LCOs of the continued branch at speed ``V`` (m/s), converged to solver tolerance.
+
+        Every step of the branch that brackets ``V`` is refined (Illinois on the arclength,
+        Newton at each trial), so coexisting LCOs (unstable and stable) are all returned.
+        """
+        V = check_finite("V", V)
+        M = self.problem.size
+        out = []
+        for k in range(len(self._states) - 1):
+            a, b = self._states[k], self._states[k + 1]
+            ga, gb = a.z[M + 1] - V, b.z[M + 1] - V
+            if ga == 0:
+                out.append(self._make_point(a))
+                continue
+            if np.sign(ga) == np.sign(gb):
+                continue
+            ds = b.s - a.s
+            st = self._refine(a, ds, lambda s_, pt_: s_.z[M + 1] - V, ga, gb, tol=1e-13)
+            if st is not None:
+                out.append(self._make_point(st))
+        return out
+
+    def _emit(self, pt: BranchPoint, state=None):
+        if state is not None:
+            self._states.append(state)
+        self.branch.points.append(pt)
+        if self.progress is not None:
+            self.progress(len(self.branch.points), pt)
+        return pt
+
+    def _iterate(self):
+        o = self.options
+        p = self.problem
+        M = p.size
+        br = self.branch
+        t0 = time.perf_counter()
+        st = self._start()
+        self._t_cont += time.perf_counter() - t0
+        pt = self._emit(self._make_point(st, "hopf-start"), st)
+        yield pt
+        ds = o.step
+        cos_max = math.cos(math.radians(o.max_angle_deg))
+        while True:
+            if self._cancel:
+                br.status, br.message = "cancelled", f"cancelled after {len(br.points)} points"
+                return
+            reason = self._stop_reason(br.points[-1])
+            if reason:
+                br.status, br.message = reason
+                return
+            t0 = time.perf_counter()
+            try:
+                new = self._correct(st, ds)
+                ok = float(new.t @ st.t) >= cos_max or ds <= o.min_step * 1.0000001
+            except ConvergenceError:
+                new, ok = None, False
+            if not ok:
+                self._t_cont += time.perf_counter() - t0
+                ds *= 0.5
+                if ds < o.min_step:
+                    br.status = "failed"
+                    br.message = (f"corrector failed with the smallest step {o.min_step:g} at V = "
+                                  f"{st.z[M + 1]:.6g} m/s after {len(br.points)} points")
+                    return
+                continue
+            # adapt the step to the corrector's effort
+            if new.iters <= o.target_newton - 1:
+                ds_next = ds * 1.6
+            elif new.iters <= o.target_newton:
+                ds_next = ds * 1.2
+            elif new.iters >= o.target_newton + 2:
+                ds_next = ds * 0.6
+            else:
+                ds_next = ds
+            ds_next = min(max(ds_next, o.min_step), o.max_step)
+            self._t_cont += time.perf_counter() - t0
+            prev_pt = br.points[-1]
+            new_pt = self._make_point(new)
+            # special points inside the step (refined points are inserted before the new one)
+            specials = []
+            if o.locate_folds and np.sign(st.t[M + 1]) != np.sign(new.t[M + 1]) and st.t[M + 1] != 0:
+                fold = self._refine(st, ds, lambda s_, pt_: s_.t[M + 1], st.t[M + 1], new.t[M + 1])
+                if fold is not None:
+                    fpt = self._make_point(fold, "fold")
+                    br.folds.append(br.special_point(fpt))
+                    specials.append(fpt)
+            if (o.locate_stability_changes and self.stability != "none" and prev_pt.floquet is not None
+                    and new_pt.floquet is not None and prev_pt.stable != new_pt.stable):
+                g0, g1 = math.log(max(prev_pt.mu_max, 1e-300)), math.log(max(new_pt.mu_max, 1e-300))
+                sc = self._refine(st, ds, lambda s_, pt_: math.log(max(pt_.mu_max, 1e-300)), g0, g1, need_point=True)
+                if sc is not None:
+                    spt = self._make_point(sc, "stability-change")
+                    rec = br.special_point(spt)
+                    crit = spt.floquet.critical
+                    rec.update({"kind": classify_crossing(crit), "multiplier": [crit.real, crit.imag],
+                                "from_stable": bool(prev_pt.stable), "to_stable": bool(new_pt.stable)})
+                    br.stability_changes.append(rec)
+                    specials.append(spt)
+            for spt in sorted(specials, key=lambda q: q.s):
+                yield self._emit(spt)
+            yield self._emit(new_pt, new)
+            st, ds = new, ds_next
+
+    def _refine(self, st: _State, ds: float, g, g0: float, g1: float, need_point=False, tol=None):
+        """Illinois root of g along the step from ``st`` (sigma in (0, ds)); a converged _State or None."""
+        tol = self.options.rel_tol_special if tol is None else tol
+        M = self.problem.size
+        lo, hi, glo, ghi = 0.0, ds, g0, g1
+        side = 0
+        best = None
+        V_last = None
+        t0 = time.perf_counter()
+        for _ in range(60):
+            sigma = (lo * ghi - hi * glo) / (ghi - glo) if ghi != glo else 0.5 * (lo + hi)
+            if not (lo < sigma < hi):
+                sigma = 0.5 * (lo + hi)
+            try:
+                cand = self._correct(st, sigma)
+            except ConvergenceError:
+                break
+            pt = self._make_point(cand) if need_point else None
+            gv = g(cand, pt)
+            best = cand
+            V = cand.z[M + 1]
+            if gv == 0 or (V_last is not None and abs(V - V_last) < tol * abs(V)) or hi - lo < 1e-14:
+                break
+            V_last = V
+            if np.sign(gv) == np.sign(glo):
+                lo, glo = sigma, gv
+                if side == -1:
+                    ghi *= 0.5
+                side = -1
+            else:
+                hi, ghi = sigma, gv
+                if side == +1:
+                    glo *= 0.5
+                side = +1
+        self._t_cont += time.perf_counter() - t0
+        return best
+
+
+def continue_lco(system, harmonics: int = 5, stability: str = "hill", **options) -> Branch:
+    """Continue the LCO branch of ``system`` from its first Hopf point; returns the :class:`Branch`.
+
+    ``options`` are those of :class:`ContinuationOptions` plus ``n_time``, ``hopf`` (a
+    :class:`flutterlab.linear.Crossing` to start from) and ``progress`` (callable(n, point)).
+    Raises :class:`NoHopfError` if no flutter onset lies in the speed range and
+    :class:`ConvergenceError` if no LCO can be found next to it; a failure later returns the
+    points found so far with ``status = "failed"``.
+    """
+    return Continuation(system, harmonics, stability, **options).run()

@@ -1,0 +1,218 @@
+"""Harmonic-balance residual with the linear DoFs condensed harmonic by harmonic (thesis §3.2.2-3.2.3).
+
+The first-order system ``X' = Q(V) X + q_n f_nl(x_n)`` (thesis Eq 3.3) with the periodic
+ansatz ``X(t) = Re sum_k Xhat_k exp(i k omega t)`` gives, harmonic by harmonic (Eq 3.9),
+
+    (i k omega I - Q(V)) Xhat_k = q_n Fhat_k ,      k = 0..H,
+
+where ``Fhat_k`` are the Fourier coefficients of the nonlinear force evaluated on the
+nonlinear DoFs' displacements ``x_n = E_v X``.  Condensing the linear DoFs (Eqs 3.10-3.12)
+leaves the nonlinear DoFs' coefficients ``ahat_k = E_v Xhat_k`` as the only unknowns
+besides omega and V.  We condense through the *bordered* matrix
+
+    B_k = [[i k omega I - Q,  -q_n],
+           [E_v,               0  ]]      ((2N+m) x (2N+m)),
+
+solving ``B_k [Y_k; W_k] = [0; I_m]``.  Then ``Xhat_k = Y_k ahat_k`` and the residual is
+
+    R_k = W_k ahat_k - Fhat_k(ahat) = 0,
+
+``W_k`` being the inverse of the receptance ``E_v (i k omega I - Q)^-1 q_n``.  The bordered
+form stays regular when ``i k omega I - Q`` itself is singular (for example ``k = 0`` with a
+structural zero, ``K_alpha = 0`` in the freeplay model), which a direct receptance would not.
+
+Real form.  Coefficients are real, harmonic-major ``a`` of shape (2H+1, m) with rows
+``[a_0, c_1, s_1, ..., c_H, s_H]`` (see :mod:`flutterlab.hbm.fourier`; ``ahat_k = c_k - i s_k``).
+With ``W_k = Wr + i Wi`` the two real rows of harmonic k are
+``[[Wr, Wi], [-Wi, Wr]] [c_k; s_k] - [Fc_k; Fs_k]``.
+
+Derivatives (for the analytic Jacobian, Eqs 3.15-3.17):
+``dW_k/domega = -i k B_k^-1[n:, :n] Y_k`` and
+``dW_k/dV = B_k^-1[n:, :n] (Q'(V) Y_k + q_n'(V) W_k)``; the AFT part is
+``dF/da = P diag(df_nl/dx_n(t_j)) E`` per pair of nonlinear DoFs.
+
+Units: forces as in the model's second-order equations (N or N m per unit of E), omega in
+rad/s, V in m/s, coefficients in the units of the DoFs (m, rad).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..errors import ParameterError, ShapeError
+from .fourier import FourierBasis, default_time_samples, fourier_basis, to_complex, to_real
+
+__all__ = ["HBMProblem", "Condensation"]
+
+
+@dataclass(frozen=True)
+class Condensation:
+    """Harmonic-wise condensation at one (omega, V): complex arrays over k = 0..H.
+
+    ``Y`` (H+1, 2N, m) maps nonlinear-DoF coefficients to full-state coefficients,
+    ``W`` (H+1, m, m) the dynamic stiffness seen by the nonlinear DoFs, ``dW_domega`` and
+    ``dW_dV`` their derivatives (per rad/s and per m/s).
+    """
+
+    omega: float
+    V: float
+    Y: np.ndarray
+    W: np.ndarray
+    dW_domega: np.ndarray
+    dW_dV: np.ndarray
+
+
+@dataclass
+class HBMProblem:
+    """Harmonic-balance problem for ``system`` with ``harmonics`` harmonics.
+
+    Parameters
+    ----------
+    system
+        A :class:`flutterlab.models.System` with at least one nonlinear DoF.
+    harmonics
+        Number of harmonics H (>= 1).
+    n_time
+        AFT time samples per period; default exact for polynomial forces,
+        ``(p+1)H+1`` (thesis §3.2.2), else ``16(2H+1)`` (freeplay: Gibbs error, see §3.4).
+    """
+
+    system: object
+    harmonics: int
+    n_time: int | None = None
+    basis: FourierBasis = field(init=False)
+
+    def __post_init__(self):
+        H = int(self.harmonics)
+        if H != self.harmonics or H < 1:
+            raise ParameterError(f"harmonics must be an integer >= 1, got {self.harmonics!r}")
+        self.harmonics = H
+        if self.system.n_nonlinear == 0:
+            raise ParameterError(f"model {self.system.name!r} has no nonlinear DoF: nothing to continue")
+        if self.n_time is None:
+            self.n_time = default_time_samples(H, self.system.polynomial_degree)
+        self.n_time = int(self.n_time)
+        self.basis = fourier_basis(H, self.n_time)
+        self.m = self.system.n_nonlinear
+        self.n = self.system.n_state
+        self.size = self.m * (2 * H + 1)
+        self._k = np.arange(H + 1)
+        self._Ev = np.zeros((self.m, self.n))
+        self._Ev[np.arange(self.m), self.system.nl_state_index] = 1.0
+        self._qn_const = self.system.q_n_const is not None
+
+    # ------------------------------------------------------------ condensation
+    def condense(self, omega: float, V: float) -> Condensation:
+        """Bordered condensation of every harmonic at (omega [rad/s], V [m/s])."""
+        n, m, H = self.n, self.m, self.harmonics
+        sys = self.system
+        Q = sys.Q(V)
+        qn = sys.q_n(V)
+        B = np.zeros((H + 1, n + m, n + m), dtype=complex)
+        B[:, :n, :n] = -Q
+        idx = np.arange(n)
+        B[:, idx, idx] += 1j * omega * self._k[:, None]
+        B[:, :n, n:] = -qn
+        B[:, n:, :n] = self._Ev
+        Binv = np.linalg.inv(B)
+        Y = Binv[:, :n, n:]
+        W = Binv[:, n:, n:]
+        Bn = Binv[:, n:, :n]  # (H+1, m, n)
+        dW_domega = -1j * self._k[:, None, None] * (Bn @ Y)
+        dQ = sys.dQ_dV(V)
+        rhs = dQ @ Y
+        if not self._qn_const:
+            rhs = rhs + sys.dq_n_dV(V) @ W
+        dW_dV = Bn @ rhs
+        return Condensation(omega, V, Y, W, dW_domega, dW_dV)
+
+    def _real_operator(self, Wc: np.ndarray) -> np.ndarray:
+        """Real (M x M) matrix of the complex harmonic blocks ``Wc`` (H+1, m, m)."""
+        m, H = self.m, self.harmonics
+        L = np.zeros((self.size, self.size))
+        L[:m, :m] = Wc[0].real
+        for k in range(1, H + 1):
+            r0, r1, r2 = (2 * k - 1) * m, 2 * k * m, (2 * k + 1) * m
+            Wr, Wi = Wc[k].real, Wc[k].imag
+            L[r0:r1, r0:r1] = Wr
+            L[r0:r1, r1:r2] = Wi
+            L[r1:r2, r0:r1] = -Wi
+            L[r1:r2, r1:r2] = Wr
+        return L
+
+    def _apply_real(self, Wc: np.ndarray, a: np.ndarray) -> np.ndarray:
+        """``_real_operator(Wc) @ a.ravel()`` without forming the matrix; a (2H+1, m)."""
+        out = np.empty_like(a)
+        out[0] = Wc[0].real @ a[0]
+        c, s = a[1::2], a[2::2]  # (H, m)
+        Wr, Wi = Wc[1:].real, Wc[1:].imag
+        out[1::2] = np.einsum("kij,kj->ki", Wr, c) + np.einsum("kij,kj->ki", Wi, s)
+        out[2::2] = np.einsum("kij,kj->ki", Wr, s) - np.einsum("kij,kj->ki", Wi, c)
+        return out
+
+    # --------------------------------------------------------------------- AFT
+    def aft(self, a: np.ndarray, jacobian: bool = True):
+        """Fourier coefficients of the nonlinear force, ``F`` (2H+1, m), and ``dF/da`` (M, M).
+
+        Alternating frequency-time scheme (thesis §3.2.2): synthesise ``x_n(t_j) = E a``,
+        evaluate ``f_nl`` and ``df_nl/dx_n`` pointwise, project back with ``P``.  The Jacobian
+        is harmonic-major: row ``r*m + i``, column ``c*m + j``.
+        """
+        E, P = self.basis.E, self.basis.P
+        x = E @ a  # (nt, m)
+        f = self.system.f_nl(x.T)  # (m, nt)
+        F = P @ f.T
+        if not jacobian:
+            return F, None
+        df = self.system.df_nl(x.T)  # (m, m, nt)
+        if self.m == 1:
+            J = P @ (df[0, 0][:, None] * E)
+        else:
+            J = np.einsum("rt,ijt,tc->ricj", P, df, E, optimize=True).reshape(self.size, self.size)
+        return F, J
+
+    # ---------------------------------------------------------------- residual
+    def split(self, u: np.ndarray) -> np.ndarray:
+        """Unknown vector (M,) -> coefficients (2H+1, m)."""
+        return np.asarray(u, dtype=float).reshape(2 * self.harmonics + 1, self.m)
+
+    def residual(self, a: np.ndarray, omega: float, V: float, jacobian: bool = True):
+        """Condensed residual ``R`` (M,) and its Jacobian ``[dR/da, dR/domega, dR/dV]`` (M, M+2).
+
+        ``a`` has shape (2H+1, m) or (M,).  Returns ``(R, J, cond, dF)`` where ``cond`` is the
+        :class:`Condensation` and ``dF`` the AFT Jacobian (reused by the Hill matrix).
+        """
+        a = self.split(a)
+        cond = self.condense(omega, V)
+        F, dF = self.aft(a, jacobian)
+        R = (self._apply_real(cond.W, a) - F).ravel()
+        if not jacobian:
+            return R, None, cond, None
+        J = np.empty((self.size, self.size + 2))
+        J[:, : self.size] = self._real_operator(cond.W) - dF
+        J[:, self.size] = self._apply_real(cond.dW_domega, a).ravel()
+        J[:, self.size + 1] = self._apply_real(cond.dW_dV, a).ravel()
+        return R, J, cond, dF
+
+    # --------------------------------------------------------- reconstruction
+    def full_state(self, a: np.ndarray, cond: Condensation) -> np.ndarray:
+        """Full-state real coefficients (2H+1, 2N) from the nonlinear DoFs' ones: ``Xhat_k = Y_k ahat_k``."""
+        ahat = to_complex(self.split(a))  # (H+1, m)
+        Xhat = np.einsum("knm,km->kn", cond.Y, ahat)
+        return to_real(Xhat)
+
+    def full_state_residual(self, Xr: np.ndarray, omega: float, V: float) -> np.ndarray:
+        """Uncondensed residual ``i k omega Xhat_k - Q Xhat_k - q_n Fhat_k`` in real form (2H+1, 2N).
+
+        A cross-check of the condensation (thesis Eq 3.9 on all states).
+        """
+        Xr = np.asarray(Xr, dtype=float)
+        if Xr.shape != (2 * self.harmonics + 1, self.n):
+            raise ShapeError(f"full-state coefficients must have shape {(2 * self.harmonics + 1, self.n)}, got {Xr.shape}")
+        sys = self.system
+        Q, qn = sys.Q(V), sys.q_n(V)
+        F, _ = self.aft(Xr[:, sys.nl_state_index], jacobian=False)
+        Xd = omega * (self.basis.D @ Xr)  # coefficients of X'
+        return Xd - Xr @ Q.T - F @ qn.T

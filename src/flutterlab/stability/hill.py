@@ -1,0 +1,118 @@
+"""Hill's method and the Koopman-Hill monodromy approximation (thesis §3.2.4, Eqs 3.19-3.29).
+
+Perturbing an LCO ``X(t)`` by ``y(t) = exp(lambda t) p(t)`` with p periodic gives, in the real
+Fourier basis of :mod:`flutterlab.hbm.fourier` (harmonic-major, 2N states per harmonic),
+the truncated Hill eigenproblem ``Hill p = lambda p`` with
+
+    Hill = I (x) Q(V) - omega (D (x) I_2N) + (I (x) q_n) dF/da (I (x) E_v),
+
+``dF/da`` being the AFT Galerkin matrix of ``df_nl/dx_n`` at the *converged* LCO (the same
+matrix as in the Newton Jacobian, re-evaluated at the solution, never one iterate old).
+
+Sorting (Hill).  Of the 2N(2H+1) eigenvalues, the 2N Floquet exponents are those whose
+eigenvectors carry the largest weight on the central (k = 0) harmonic of the complex
+exponential basis ``p(t) = sum_k P_k exp(i k omega t)``, ``P_0 = a_0``, ``P_{+-k} = (c_k -+ i s_k)/2``.
+Sorting by the smallest imaginary part alone fails where exponents approach omega/2.
+
+Koopman-Hill projection (Bayer & Leine 2023; thesis Eq 3.29).  The monodromy matrix is
+approximated by ``Phi_T ~ C exp(Hill T) W`` with ``W`` placing the initial state on the
+constant harmonic and ``C`` evaluating the Fourier series at t = 0 (``a_0 + sum_k c_k``);
+only 2N eigenvalues (of Phi) are needed.
+
+Units: omega in rad/s, exponents in 1/s, multipliers dimensionless.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.linalg
+
+from .floquet import Floquet, from_exponents, from_multipliers
+
+__all__ = ["select_exponents", "hill_matrix", "hill_stability", "koopman_stability", "koopman_monodromy", "central_weights"]
+
+
+def hill_matrix(problem, dF: np.ndarray, omega: float, V: float) -> np.ndarray:
+    """Real Hill matrix ``(2N(2H+1), 2N(2H+1))`` of the LCO whose AFT Jacobian is ``dF``.
+
+    ``problem`` is the :class:`flutterlab.hbm.HBMProblem`; ``dF`` its ``aft(a)[1]`` at the
+    converged coefficients ``a``, omega in rad/s, V in m/s.
+    """
+    sys = problem.system
+    n, m, R = problem.n, problem.m, 2 * problem.harmonics + 1
+    Q, qn = sys.Q(V), sys.q_n(V)
+    Hm = np.zeros((R, n, R, n))
+    idx = np.arange(R)
+    Hm[idx, :, idx, :] = Q
+    D = problem.basis.D
+    for r in range(1, R):
+        c = r + 1 if r % 2 == 1 else r - 1
+        Hm[r, :, c, :] -= omega * D[r, c] * np.eye(n)
+    dF4 = dF.reshape(R, m, R, m)
+    # (I x q_n) dF (I x E_v): only the nonlinear displacement columns are non-zero
+    Hm[:, :, :, sys.nl_state_index] += np.einsum("pi,ricj->rpcj", qn, dF4)
+    return Hm.reshape(R * n, R * n)
+
+
+def central_weights(vectors: np.ndarray, harmonics: int, n_state: int) -> np.ndarray:
+    """Fraction of each eigenvector's norm on the central harmonic of the exponential basis."""
+    R = 2 * harmonics + 1
+    v = vectors.reshape(R, n_state, -1)
+    p0 = np.sum(np.abs(v[0]) ** 2, axis=0)
+    c, s = v[1::2], v[2::2]
+    side = 0.5 * np.sum(np.abs(c - 1j * s) ** 2 + np.abs(c + 1j * s) ** 2, axis=(0, 1)) / 2.0
+    return p0 / (p0 + side)
+
+
+def hill_stability(problem, dF: np.ndarray, omega: float, V: float, hill: np.ndarray | None = None) -> Floquet:
+    """Floquet exponents and multipliers by Hill's method with central-harmonic sorting."""
+    if hill is None:
+        hill = hill_matrix(problem, dF, omega, V)
+    lam, vec = scipy.linalg.eig(hill, check_finite=False, overwrite_a=True)
+    w = central_weights(vec, problem.harmonics, problem.n)
+    pick = select_exponents(lam, w, omega, problem.n)
+    return from_exponents(lam[pick], 2.0 * np.pi / omega, "hill")
+
+
+def select_exponents(lam: np.ndarray, weights: np.ndarray, omega: float, n: int) -> np.ndarray:
+    """Indices of the n Floquet exponents: largest central weight first, one per class mod i omega.
+
+    Eigenvalues ``lambda + i k omega`` of the truncated Hill matrix are copies of one exponent.
+    The trivial exponent's eigenvector (the LCO's time derivative) has *no* constant harmonic,
+    so its copies at ``+- i omega`` outweigh it; taking one representative per class keeps a
+    copy from displacing a genuine exponent (the multiplier ``exp(lambda T)`` is the same).
+    """
+    order = np.argsort(-weights, kind="stable")
+    chosen: list[int] = []
+    scale = max(omega, 1e-300)
+    for i in order:
+        li = lam[i]
+        dup = False
+        for j in chosen:
+            d = (li - lam[j]) / scale
+            if abs(d.real) < 1e-6 and abs(d.imag - round(d.imag)) < 1e-4 and round(d.imag) != 0:
+                dup = True
+                break
+        if not dup:
+            chosen.append(int(i))
+            if len(chosen) == n:
+                break
+    return np.array(chosen, dtype=int)
+
+
+def koopman_monodromy(problem, dF: np.ndarray, omega: float, V: float, hill: np.ndarray | None = None) -> np.ndarray:
+    """Koopman-Hill approximation of the monodromy matrix, ``C expm(Hill T) W`` (2N x 2N)."""
+    if hill is None:
+        hill = hill_matrix(problem, dF, omega, V)
+    n, H = problem.n, problem.harmonics
+    T = 2.0 * np.pi / omega
+    # exp(Hill T) W: only the constant-harmonic block columns are needed
+    E = scipy.linalg.expm(hill * T)
+    EW = E[:, :n].reshape(2 * H + 1, n, n)
+    return EW[0] + EW[1::2].sum(axis=0)
+
+
+def koopman_stability(problem, dF: np.ndarray, omega: float, V: float, hill: np.ndarray | None = None) -> Floquet:
+    """Floquet multipliers as the eigenvalues of the Koopman-Hill monodromy approximation."""
+    Phi = koopman_monodromy(problem, dF, omega, V, hill)
+    return from_multipliers(np.linalg.eigvals(Phi), "koopman")
