@@ -22,10 +22,19 @@ __all__ = ["Floquet", "compute_stability", "point_stability", "hill_matrix", "hi
 METHODS = ("hill", "koopman", "time", "none")
 
 
-def time_stability(system, V: float, X0: np.ndarray, period: float) -> Floquet:
-    """Multipliers of the time-domain monodromy matrix from the reconstructed orbit's X(0)."""
-    from ..timedomain import monodromy
+def time_stability(system, V: float, X0: np.ndarray, period: float, shooting: bool = True) -> Floquet:
+    """Multipliers of the time-domain monodromy matrix (thesis Eq 3.18).
 
+    With ``shooting`` (default) the orbit is first converged in the time domain by single
+    shooting from the harmonic-balance guess ``(X0, period)``, so the multipliers are those of
+    the exact orbit at speed V (independent of the harmonic truncation); otherwise the
+    variational equations are integrated from the reconstructed ``X0`` directly.
+    """
+    from ..timedomain import find_periodic_orbit, monodromy
+
+    if shooting:
+        orbit = find_periodic_orbit(system, V, X0, period, n_samples=0)
+        return from_multipliers(orbit.multipliers, "time")
     _, Phi = monodromy(system, V, X0, period)
     return from_multipliers(np.linalg.eigvals(Phi), "time")
 

@@ -1,0 +1,266 @@
+"""The ``flutterlab`` command line: a contract that scripts rely on (see README).
+
+Commands
+--------
+``flutterlab models``                         list the built-in presets
+``flutterlab flutter MODEL [--v-min A --v-max B] [--json]``
+``flutterlab continue MODEL --harmonics H [--stability hill|koopman|time|none] [--v-max B]
+                       [--max-points N] [--set NAME=VALUE ...] --out DIR``
+``flutterlab simulate MODEL --speed V [--t-end T] [--alpha0 A | --x0 ...] [--out FILE.csv]``
+``flutterlab serve [--port P] [--address A]``
+``flutterlab identify ...`` and ``flutterlab select ...`` (identification engine)
+
+MODEL is a preset name or the path of a TOML model file.  Exit status 0 on success, 2 on bad
+input (the message names the problem), 1 on a failed computation.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .errors import ConvergenceError, FlutterlabError
+
+__all__ = ["main", "build_parser"]
+
+
+def _parse_sets(items) -> dict[str, float]:
+    out = {}
+    for it in items or []:
+        if "=" not in it:
+            raise FlutterlabError(f"--set expects NAME=VALUE, got {it!r}")
+        k, v = it.split("=", 1)
+        try:
+            out[k.strip()] = float(v)
+        except ValueError:
+            raise FlutterlabError(f"--set {k}: value {v!r} is not a number") from None
+    return out
+
+
+def _model(name, sets=None):
+    from .models import get_model
+
+    return get_model(name, **(sets or {}))
+
+
+class _Progress:
+    """A one-line progress indicator on stderr (silent when not a terminal unless forced)."""
+
+    def __init__(self, label: str, enabled: bool | None = None):
+        self.label = label
+        self.enabled = sys.stderr.isatty() if enabled is None else enabled
+        self.t0 = time.perf_counter()
+
+    def __call__(self, n, point=None):
+        if not self.enabled:
+            return
+        extra = f" V = {point.V:.4f} m/s" if point is not None and hasattr(point, "V") else ""
+        sys.stderr.write(f"\r{self.label}: {n} points{extra}  ({time.perf_counter() - self.t0:.1f} s)   ")
+        sys.stderr.flush()
+
+    def done(self):
+        if self.enabled:
+            sys.stderr.write("\n")
+
+
+# ---------------------------------------------------------------------- commands
+def cmd_models(args):
+    from .models import get_model, list_presets
+
+    for name in list_presets():
+        sysm = get_model(name)
+        print(f"{name:24s} dofs={','.join(sysm.dofs):14s} nonlinear={','.join(sysm.nonlinear_dofs)}  "
+              f"params: {', '.join(f'{k}={v:g}' for k, v in sysm.nonlinear_parameters.items())}")
+    return 0
+
+
+def cmd_flutter(args):
+    from .linear import linear_analysis
+
+    sysm = _model(args.model, _parse_sets(args.set))
+    v_min = 0.0 if args.v_min is None else args.v_min
+    v_max = 100.0 if args.v_max is None else args.v_max
+    la = linear_analysis(sysm, v_min, v_max)
+    if args.json:
+        print(json.dumps({
+            "flutter": [{"V": c.V, "omega": c.omega, "frequency_Hz": c.omega / (2 * np.pi), "direction": c.direction}
+                        for c in la.flutter],
+            "divergence": [{"V": c.V, "direction": c.direction} for c in la.divergence],
+        }, indent=2))
+        return 0
+    print(f"model {sysm.name}: speed range [{v_min:g}, {v_max:g}] m/s")
+    if not la.flutter:
+        print("  no flutter speed in range")
+    for c in la.flutter:
+        kind = "onset" if c.direction > 0 else "restabilisation"
+        print(f"  flutter ({kind}): V = {c.V:.6f} m/s, omega = {c.omega:.5f} rad/s ({c.omega / (2 * np.pi):.5f} Hz)")
+    if not la.divergence:
+        print("  no divergence speed in range")
+    for c in la.divergence:
+        print(f"  divergence: V = {c.V:.6f} m/s")
+    return 0
+
+
+def cmd_continue(args):
+    from .continuation import Continuation
+
+    sysm = _model(args.model, _parse_sets(args.set))
+    opts = {}
+    for k in ("v_min", "v_max", "max_points", "amplitude_max", "max_step", "step"):
+        v = getattr(args, k, None)
+        if v is not None:
+            opts[k] = v
+    prog = _Progress(f"continuation of {sysm.name} (H = {args.harmonics})", True if args.progress else None)
+    cont = Continuation(sysm, args.harmonics, args.stability, n_time=args.n_time, progress=prog, **opts)
+    branch = cont.run()
+    prog.done()
+    out = Path(args.out)
+    branch.save(out)
+    print(f"{branch.status}: {branch.message}")
+    print(f"{len(branch)} points in {branch.wall_time_s:.3f} s -> {out / 'branch.csv'}, {out / 'summary.json'}")
+    for h in branch.hopf:
+        print(f"  Hopf: V = {h['V']:.6f} m/s, omega = {h['omega']:.5f} rad/s")
+    for f in branch.folds:
+        print(f"  fold: V = {f['V']:.7f} m/s, omega = {f['omega']:.5f} rad/s")
+    for s in branch.stability_changes:
+        print(f"  stability change ({s['kind']}): V = {s['V']:.7f} m/s")
+    return 0 if branch.status != "failed" else 1
+
+
+def cmd_simulate(args):
+    from .timedomain import simulate
+
+    sysm = _model(args.model, _parse_sets(args.set))
+    n = sysm.n_state
+    if args.x0:
+        X0 = np.array([float(v) for v in args.x0.split(",")])
+    else:
+        X0 = np.zeros(n)
+        dof = args.dof or (sysm.nonlinear_dofs[0] if sysm.nonlinear_dofs else sysm.dofs[-1])
+        X0[sysm.n_dof + sysm.dofs.index(dof)] = args.initial
+    th = simulate(sysm, args.speed, X0, args.t_end)
+    if args.out:
+        th.to_csv(args.out)
+        print(f"wrote {len(th.t)} samples to {args.out}")
+    for d in sysm.dofs:
+        print(f"  {d}: half peak-to-peak over the last 15 % = {th.amplitude(d):.6g}")
+    return 0
+
+
+def cmd_serve(args):
+    from .ui.serve import serve
+
+    return serve(port=args.port, address=args.address, show=args.show)
+
+
+def cmd_identify(args):
+    from .identify.cli import run_identify
+
+    return run_identify(args)
+
+
+def cmd_select(args):
+    from .identify.cli import run_select
+
+    return run_select(args)
+
+
+# ------------------------------------------------------------------------ parser
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="flutterlab", description="LCO continuation and identification for nonlinear aeroelastic systems")
+    sub = p.add_subparsers(dest="command", required=True)
+
+    s = sub.add_parser("models", help="list built-in presets")
+    s.set_defaults(func=cmd_models)
+
+    s = sub.add_parser("flutter", help="linear flutter and divergence speeds")
+    s.add_argument("model")
+    s.add_argument("--v-min", type=float)
+    s.add_argument("--v-max", type=float)
+    s.add_argument("--set", action="append", metavar="NAME=VALUE")
+    s.add_argument("--json", action="store_true")
+    s.set_defaults(func=cmd_flutter)
+
+    s = sub.add_parser("continue", help="continue the LCO branch from the Hopf point")
+    s.add_argument("model")
+    s.add_argument("--harmonics", "-H", type=int, required=True)
+    s.add_argument("--stability", choices=["hill", "koopman", "time", "none"], default="hill")
+    s.add_argument("--v-min", type=float)
+    s.add_argument("--v-max", type=float)
+    s.add_argument("--max-points", type=int)
+    s.add_argument("--amplitude-max", type=float)
+    s.add_argument("--max-step", type=float)
+    s.add_argument("--step", type=float)
+    s.add_argument("--n-time", type=int)
+    s.add_argument("--set", action="append", metavar="NAME=VALUE")
+    s.add_argument("--out", required=True)
+    s.add_argument("--progress", action="store_true", help="show progress even when not on a terminal")
+    s.set_defaults(func=cmd_continue)
+
+    s = sub.add_parser("simulate", help="time-domain simulation")
+    s.add_argument("model")
+    s.add_argument("--speed", type=float, required=True)
+    s.add_argument("--t-end", type=float, default=60.0)
+    s.add_argument("--initial", type=float, default=0.1, help="initial displacement of --dof (default 0.1)")
+    s.add_argument("--dof")
+    s.add_argument("--x0", help="full initial state, comma separated [velocities..., displacements...]")
+    s.add_argument("--set", action="append", metavar="NAME=VALUE")
+    s.add_argument("--out")
+    s.set_defaults(func=cmd_simulate)
+
+    s = sub.add_parser("serve", help="start the browser app")
+    s.add_argument("--port", type=int, default=5006)
+    s.add_argument("--address", default="localhost")
+    s.add_argument("--show", action="store_true")
+    s.set_defaults(func=cmd_serve)
+
+    for name, fn in (("identify", cmd_identify), ("select", cmd_select)):
+        s = sub.add_parser(name, help=f"{name} (identification engine)")
+        _add_identify_args(s, select=name == "select")
+        s.set_defaults(func=fn)
+    return p
+
+
+def _add_identify_args(s, select=False):
+    s.add_argument("model")
+    s.add_argument("--data", required=True)
+    s.add_argument("--dof", required=True)
+    s.add_argument("--columns", action="append", default=[])
+    s.add_argument("--where", action="append", default=[])
+    s.add_argument("--params", required=not select)
+    s.add_argument("--prior", action="append", default=[])
+    s.add_argument("--method", choices=["sdb", "idb", "pidb"], default="pidb")
+    s.add_argument("--sampler", choices=["tmcmc", "mcmc", "smc"], default="tmcmc")
+    s.add_argument("--sigma", type=float, default=0.6)
+    s.add_argument("--harmonics", type=int, default=5)
+    s.add_argument("--seed", type=int, default=1)
+    s.add_argument("--scheduler")
+    s.add_argument("--store")
+    s.add_argument("--out", required=True)
+    if select:
+        s.add_argument("--candidates", default="ka2ka3,ka2neg,ka3ka5")
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except ConvergenceError as exc:
+        print(f"flutterlab {args.command}: failed: {exc}", file=sys.stderr)
+        return 1
+    except FlutterlabError as exc:
+        print(f"flutterlab {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except FileNotFoundError as exc:
+        print(f"flutterlab {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
