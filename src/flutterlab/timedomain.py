@@ -139,14 +139,24 @@ def _scalar_law(nl):
     from .models.nonlinearity import Freeplay, Polynomial
 
     if isinstance(nl, Polynomial):
-        terms = [(int(p), float(c)) for p, c in zip(nl.powers, nl.coefficients) if c != 0.0]
-        dterms = [(p - 1, p * c) for p, c in terms]
+        deg = max(nl.powers)
+        dense = [0.0] * (deg + 1)  # dense[p] = coefficient of x^p
+        for p, c in zip(nl.powers, nl.coefficients):
+            dense[int(p)] += float(c)
+        fc = tuple(reversed(dense))  # Horner order, highest power first
+        dc = tuple(reversed([p * dense[p] for p in range(1, deg + 1)]))
 
         def f(x):
-            return sum(c * x**p for p, c in terms)
+            r = 0.0
+            for c in fc:
+                r = r * x + c
+            return r
 
         def df(x):
-            return sum(c * x**p for p, c in dterms)
+            r = 0.0
+            for c in dc:
+                r = r * x + c
+            return r
 
         return f, df
     if isinstance(nl, Freeplay):
@@ -803,6 +813,7 @@ def settle_to_lco(
     atol: float = 1e-12,
     blowup: float = 1e3,
     refine: bool = True,
+    progress=None,
 ) -> PeriodicOrbit:
     """Integrate from ``X0`` until the response settles on a stable LCO, then refine it by shooting.
 
@@ -812,6 +823,11 @@ def settle_to_lco(
     DoF) changes by less than ``settle_tol`` (relative) between chunks.  The period is then estimated
     from the upward crossings of the chunk's mean level, and the state at the last crossing and that
     period start :func:`find_periodic_orbit` (Poincaré phase condition).
+
+    ``refine=False`` skips the shooting and returns the settled cycle as it is (``converged = False``,
+    NaN multipliers; amplitudes still available).  ``progress(t, amp)``, when given, is called after
+    every chunk with the simulated time (s) and the current amplitude; returning ``False`` cancels
+    (raises :class:`ConvergenceError`).
 
     Raises
     ------
@@ -867,6 +883,8 @@ def settle_to_lco(
         if tc.size >= 3:
             T_est = float(np.mean(np.diff(tc)))
         t, X = float(hist.t[-1]), hist.X[-1].copy()
+        if progress is not None and progress(t, amp) is False:
+            raise ConvergenceError(f"settling at V = {V:g} m/s cancelled at t = {t:.4g} s")
         if last_amp is not None and abs(amp - last_amp) <= settle_tol * amp and tc.size >= 3:
             break
         if periods_done >= max_periods:
