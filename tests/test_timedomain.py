@@ -303,3 +303,10 @@ def test_time_history_amplitude_and_files(tmp_path):
         h.amplitude("h", tail=0.0)
     with pytest.raises(ShapeError):
         TimeHistory(t, X[:, :3], 1.0, ("h", "alpha"))
+
+
+def test_settle_progress_and_cancel(rig):
+    seen = []
+    with pytest.raises(ConvergenceError, match="cancelled"):
+        settle_to_lco(rig, 16.0, pitch_start(rig, 0.15), progress=lambda t, amp: seen.append((t, amp)) or False)
+    assert len(seen) == 1 and seen[0][0] > 0 and seen[0][1] > 0.05

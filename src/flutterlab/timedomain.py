@@ -883,7 +883,7 @@ def settle_to_lco(
         if tc.size >= 3:
             T_est = float(np.mean(np.diff(tc)))
         t, X = float(hist.t[-1]), hist.X[-1].copy()
-        if progress is not None and progress(t, amp) is False:
+        if progress is not None and progress(t, float(amp)) is False:
             raise ConvergenceError(f"settling at V = {V:g} m/s cancelled at t = {t:.4g} s")
         if last_amp is not None and abs(amp - last_amp) <= settle_tol * amp and tc.size >= 3:
             break
