@@ -1,0 +1,301 @@
+"""Shared machinery of the samplers: random generators, the counted likelihood, resampling,
+weighted moments, tempering by bisection and progress/cancel plumbing.
+
+Nothing here is public API; the samplers (:mod:`.mcmc`, :mod:`.tmcmc`, :mod:`.smc`) build on it.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+import warnings
+from typing import Callable
+
+import numpy as np
+from scipy.special import logsumexp
+
+from ..errors import ParameterError, ShapeError
+
+__all__ = [
+    "as_rng",
+    "CountedLikelihood",
+    "Reporter",
+    "systematic_resample",
+    "multinomial_resample",
+    "weighted_mean_cov",
+    "normalise_log_weights",
+    "kish_ess",
+    "next_beta_cov",
+    "next_beta_ess",
+    "check_positive_int",
+    "check_fraction",
+]
+
+
+def as_rng(rng) -> np.random.Generator:
+    """Return a :class:`numpy.random.Generator` from a Generator, a seed or ``None``."""
+    if isinstance(rng, np.random.Generator):
+        return rng
+    if rng is None or isinstance(rng, (int, np.integer, np.random.SeedSequence)):
+        return np.random.default_rng(rng)
+    raise ParameterError(f"parameter 'rng' must be a numpy Generator, an int seed or None, got {rng!r}")
+
+
+def check_positive_int(name: str, value, minimum: int = 1) -> int:
+    """``value`` as int >= ``minimum``, else :class:`ParameterError` naming ``name``."""
+    try:
+        iv = int(value)
+    except (TypeError, ValueError) as exc:
+        raise ParameterError(f"parameter {name!r} must be an integer, got {value!r}") from exc
+    if iv != value or iv < minimum:
+        raise ParameterError(f"parameter {name!r} must be an integer >= {minimum}, got {value!r}")
+    return iv
+
+
+def check_fraction(name: str, value, lo: float = 0.0, hi: float = 1.0, *, open_lo=True, open_hi=False) -> float:
+    """``value`` as float in (lo, hi] (by default), else :class:`ParameterError`."""
+    try:
+        v = float(value)
+    except (TypeError, ValueError) as exc:
+        raise ParameterError(f"parameter {name!r} must be a number, got {value!r}") from exc
+    bad = (not math.isfinite(v) or (v <= lo if open_lo else v < lo) or (v >= hi if open_hi else v > hi))
+    if bad:
+        lb = "(" if open_lo else "["
+        rb = ")" if open_hi else "]"
+        raise ParameterError(f"parameter {name!r} must lie in {lb}{lo}, {hi}{rb}, got {value!r}")
+    return v
+
+
+class CountedLikelihood:
+    """Wrap a population log-likelihood ``(n, d) -> (n,)``: check shapes, count rows evaluated.
+
+    * Output of any other shape than ``(n,)`` raises :class:`ShapeError` naming the shape.
+    * ``+inf`` raises :class:`ParameterError` (an improper likelihood).
+    * ``NaN`` is treated as ``-inf`` (zero likelihood) with one :class:`RuntimeWarning`; the count is
+      kept in :attr:`n_nan` and reported in the diagnostics.
+    * Only rows passed in are counted: samplers never evaluate rows outside the prior support.
+    """
+
+    def __init__(self, fn: Callable, dim: int):
+        if not callable(fn):
+            raise ParameterError(f"parameter 'log_likelihood' must be callable, got {fn!r}")
+        self.fn = fn
+        self.dim = dim
+        self.n_evaluations = 0
+        self.n_calls = 0
+        self.n_nan = 0
+        self._warned = False
+
+    def __call__(self, theta: np.ndarray) -> np.ndarray:
+        theta = np.asarray(theta, dtype=float)
+        n = theta.shape[0]
+        if n == 0:
+            return np.empty(0)
+        out = self.fn(theta)
+        try:
+            arr = np.asarray(out, dtype=float)
+        except (TypeError, ValueError) as exc:
+            raise ShapeError(
+                f"log_likelihood must return a float array of shape ({n},) for {n} parameter rows, "
+                f"got {type(out).__name__} that does not convert to floats") from exc
+        if arr.shape != (n,):
+            hint = ""
+            if arr.shape in ((n, 1), (1, n)):
+                hint = " (flatten it, e.g. return values.ravel())"
+            elif arr.ndim == 0:
+                hint = " (a scalar: the function must evaluate the whole population, one value per row)"
+            elif arr.ndim == 2 and arr.shape[0] == n:
+                hint = " (one value per row is expected: sum over observations?)"
+            raise ShapeError(
+                f"log_likelihood returned shape {arr.shape} for {n} parameter rows of dimension "
+                f"{theta.shape[1]}; expected ({n},){hint}")
+        self.n_evaluations += n
+        self.n_calls += 1
+        if np.any(np.isposinf(arr)):
+            raise ParameterError("log_likelihood returned +inf; the likelihood must be bounded")
+        nan = np.isnan(arr)
+        if nan.any():
+            arr = arr.copy()
+            arr[nan] = -np.inf
+            self.n_nan += int(nan.sum())
+            if not self._warned:
+                warnings.warn("log_likelihood returned NaN; treated as -inf (zero likelihood)",
+                              RuntimeWarning, stacklevel=3)
+                self._warned = True
+        return arr
+
+    def where(self, theta: np.ndarray, mask: np.ndarray) -> np.ndarray:
+        """Evaluate only the rows where ``mask`` is True; the others get ``-inf`` (not counted)."""
+        out = np.full(theta.shape[0], -np.inf)
+        if mask.any():
+            out[mask] = self(theta[mask])
+        return out
+
+
+class Reporter:
+    """Progress callback and cancellation flag, both optional, plus a wall clock."""
+
+    def __init__(self, progress: Callable | None, cancel: Callable | None):
+        if progress is not None and not callable(progress):
+            raise ParameterError(f"parameter 'progress' must be callable or None, got {progress!r}")
+        if cancel is not None and not callable(cancel):
+            raise ParameterError(f"parameter 'cancel' must be callable or None, got {cancel!r}")
+        self._progress = progress
+        self._cancel = cancel
+        self.t0 = time.perf_counter()
+        self.cancelled = False
+
+    def report(self, fraction: float, message: str) -> None:
+        if self._progress is not None:
+            self._progress(float(min(max(fraction, 0.0), 1.0)), message)
+
+    def should_stop(self) -> bool:
+        if self._cancel is not None and bool(self._cancel()):
+            self.cancelled = True
+        return self.cancelled
+
+    def elapsed(self) -> float:
+        return time.perf_counter() - self.t0
+
+
+# --------------------------------------------------------------------------- weights
+def normalise_log_weights(logw: np.ndarray) -> np.ndarray:
+    """Normalised weights from log weights (``-inf`` allowed, at least one finite)."""
+    logw = np.asarray(logw, dtype=float)
+    m = np.max(logw)
+    if not np.isfinite(m):
+        raise ParameterError("all weights are zero (every log weight is -inf)")
+    w = np.exp(logw - m)
+    return w / w.sum()
+
+
+def kish_ess(weights: np.ndarray) -> float:
+    """Kish effective sample size ``(sum w)^2 / sum w^2``."""
+    w = np.asarray(weights, dtype=float)
+    s = w.sum()
+    return float(s * s / np.sum(w * w)) if s > 0 else 0.0
+
+
+def systematic_resample(weights: np.ndarray, n: int, rng: np.random.Generator) -> np.ndarray:
+    """Indices of a systematic resample of size ``n`` (one uniform, ``n`` evenly spaced points)."""
+    w = np.asarray(weights, dtype=float)
+    c = np.cumsum(w)
+    c /= c[-1]
+    u = (rng.random() + np.arange(n)) / n
+    idx = np.searchsorted(c, u, side="right")
+    return np.minimum(idx, w.size - 1)
+
+
+def multinomial_resample(weights: np.ndarray, n: int, rng: np.random.Generator) -> np.ndarray:
+    """Indices of a multinomial resample of size ``n``."""
+    w = np.asarray(weights, dtype=float)
+    return rng.choice(w.size, size=n, replace=True, p=w / w.sum())
+
+
+def weighted_mean_cov(x: np.ndarray, w: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Weighted mean and (reliability-weighted, unbiased) covariance of rows of ``x``."""
+    x = np.asarray(x, dtype=float)
+    n, d = x.shape
+    if w is None:
+        w = np.full(n, 1.0 / n)
+    else:
+        w = np.asarray(w, dtype=float) / np.sum(w)
+    mu = w @ x
+    xc = x - mu
+    cov = (xc * w[:, None]).T @ xc
+    denom = 1.0 - np.sum(w * w)
+    if denom > 1e-12:
+        cov /= denom
+    return mu, cov
+
+
+# --------------------------------------------------------------------------- tempering
+def _cov_of_weights(loglik_finite: np.ndarray, n_total: int, dbeta: float) -> float:
+    """COV (std/mean) of ``exp(dbeta * loglik)`` over ``n_total`` particles, zeros for the missing."""
+    lw = dbeta * loglik_finite
+    lw = lw - lw.max()
+    w = np.exp(lw)
+    mean = w.sum() / n_total
+    var = (w * w).sum() / n_total - mean * mean
+    return math.sqrt(max(var, 0.0)) / mean
+
+
+def next_beta_cov(loglik: np.ndarray, beta: float, target_cov: float = 1.0,
+                  n_bisect: int = 200) -> tuple[float, str]:
+    """Next tempering exponent: the COV of the incremental weights ``L^(beta' - beta)`` equals ``target_cov``.
+
+    Solved by bisection on ``dbeta = beta' - beta`` in ``(0, 1 - beta]``; the COV is computed in log
+    space (weights rescaled by their maximum), so likelihoods of any magnitude are safe.  Particles
+    with ``-inf`` log-likelihood carry zero weight.  If they are so many that even ``dbeta -> 0``
+    exceeds the target, the target is applied to the particles with finite likelihood only (the
+    zero weights are then removed by the resampling that follows); the returned note says so.
+    """
+    loglik = np.asarray(loglik, dtype=float)
+    fin = loglik[np.isfinite(loglik)]
+    if fin.size == 0:
+        raise ParameterError("all log-likelihood values are -inf: the likelihood is zero on every sample")
+    n_total = loglik.size
+    note = ""
+    cov0 = math.sqrt((n_total - fin.size) / fin.size)  # COV of the indicator weights as dbeta -> 0+
+    if cov0 >= target_cov:
+        n_total = fin.size
+        note = f"{loglik.size - fin.size} of {loglik.size} particles have zero likelihood"
+    hi = 1.0 - beta
+    if _cov_of_weights(fin, n_total, hi) <= target_cov:
+        return 1.0, note
+    lo = 0.0
+    for _ in range(n_bisect):
+        mid = 0.5 * (lo + hi)
+        if mid <= lo or mid >= hi:
+            break
+        if _cov_of_weights(fin, n_total, mid) > target_cov:
+            hi = mid
+        else:
+            lo = mid
+    dbeta = lo if lo > 0 else hi
+    return min(beta + dbeta, 1.0), note
+
+
+def next_beta_ess(loglik: np.ndarray, weights: np.ndarray, beta: float, target: float,
+                  n_bisect: int = 200) -> float:
+    """Next tempering exponent by the conditional ESS (Zhou, Johansen & Aston 2016).
+
+    ``CESS(dbeta) = N (sum W_i w_i)^2 / sum W_i w_i^2`` with ``w_i = L_i^dbeta`` and current
+    normalised weights ``W_i``; the next exponent makes ``CESS / N`` equal to ``target``.
+    """
+    loglik = np.asarray(loglik, dtype=float)
+    W = np.asarray(weights, dtype=float)
+    ok = np.isfinite(loglik) & (W > 0)
+    if not ok.any():
+        raise ParameterError("all log-likelihood values are -inf: the likelihood is zero on every sample")
+    l, W = loglik[ok], W[ok]
+    Wsum = W.sum()
+
+    def cess(db):
+        lw = db * l
+        lw = lw - lw.max()
+        w = np.exp(lw)
+        a = np.sum(W * w)
+        b = np.sum(W * w * w)
+        return a * a / (b * Wsum)
+
+    hi = 1.0 - beta
+    if cess(hi) >= target:
+        return 1.0
+    lo = 0.0
+    for _ in range(n_bisect):
+        mid = 0.5 * (lo + hi)
+        if mid <= lo or mid >= hi:
+            break
+        if cess(mid) < target:
+            hi = mid
+        else:
+            lo = mid
+    dbeta = lo if lo > 0 else hi
+    return min(beta + dbeta, 1.0)
+
+
+def log_mean_exp(x: np.ndarray) -> float:
+    """``log(mean(exp(x)))`` computed stably (``-inf`` entries allowed)."""
+    x = np.asarray(x, dtype=float)
+    return float(logsumexp(x) - math.log(x.size))
