@@ -1,0 +1,1 @@
+"""Execution: run store and executors."""
