@@ -272,6 +272,11 @@ class Continuation:
         j = int(np.argmax(np.abs(phi)))
         phi = phi / phi[j]
         eps = o.start_amplitude * o.amplitude_scale
+        dead = max([getattr(nl, "dead_zone", 0.0) for nl in self.system.nonlinearities] + [0.0])
+        if dead > 0:
+            # freeplay: below the gap every amplitude is an LCO of the linear system at V_H (a
+            # vertical segment of the diagram); start where the force acts
+            eps = max(eps, 1.2 * dead)
         a0 = np.zeros((2 * H + 1, m))
         a0[1] = eps * phi.real
         a0[2] = -eps * phi.imag
@@ -293,7 +298,7 @@ class Continuation:
             return np.array([zeta[1 * m + j] - eps_s, zeta[2 * m + j]])
 
         try:
-            z, it, J, dF, cond = self._newton(z0, rows, extra, max_iter=20)
+            z, it, J, dF, cond = self._newton(z0, rows, extra, max_iter=2 * o.max_newton)
         except ConvergenceError as exc:
             raise ConvergenceError(f"no LCO found next to the Hopf point at V = {hopf.V:.6g} m/s: {exc}") from None
         t = self._tangent(J, self._phase_row(z[:M].reshape(-1, m)), rows[0])
@@ -301,6 +306,7 @@ class Continuation:
             t = -t
         self.branch.hopf = [{"V": float(hopf.V), "omega": float(hopf.omega)}]
         self._eps = eps
+        self._dead = dead > 0
         return _State(z, t, 0.0, it, dF, cond)
 
     def _stop_reason(self, pt: BranchPoint):
@@ -313,7 +319,7 @@ class Continuation:
         a1 = np.hypot(pt.coefficients[1], pt.coefficients[2])
         if np.max(a1) > o.amplitude_max:
             return "amplitude limit", f"first-harmonic amplitude {np.max(a1):.6g} exceeds amplitude_max = {o.amplitude_max:g}"
-        if len(self.branch.points) > 3 and np.max(a1) < 0.5 * self._eps:
+        if len(self.branch.points) > 3 and np.max(a1) < 0.5 * self._eps and not self._dead:
             return "returned to equilibrium", f"amplitude fell to {np.max(a1):.3g} at V = {pt.V:.6g} m/s"
         if len(self.branch.points) >= o.max_points:
             return "max points", f"point budget of {o.max_points} reached"
@@ -401,7 +407,7 @@ class Continuation:
             # special points inside the step (refined points are inserted before the new one)
             specials = []
             if o.locate_folds and np.sign(st.t[M + 1]) != np.sign(new.t[M + 1]) and st.t[M + 1] != 0:
-                fold = self._refine(st, ds, lambda s_, pt_: s_.t[M + 1], st.t[M + 1], new.t[M + 1])
+                fold = self._refine(st, ds, lambda s_, pt_: s_.t[M + 1], st.t[M + 1], new.t[M + 1], g_tol=1e-9)
                 if fold is not None:
                     fpt = self._make_point(fold, "fold")
                     br.folds.append(br.special_point(fpt))
@@ -423,7 +429,7 @@ class Continuation:
             yield self._emit(new_pt, new)
             st, ds = new, ds_next
 
-    def _refine(self, st: _State, ds: float, g, g0: float, g1: float, need_point=False, tol=None):
+    def _refine(self, st: _State, ds: float, g, g0: float, g1: float, need_point=False, tol=None, g_tol=None):
         """Illinois root of g along the step from ``st`` (sigma in (0, ds)); a converged _State or None."""
         tol = self.options.rel_tol_special if tol is None else tol
         M = self.problem.size
@@ -444,7 +450,11 @@ class Continuation:
             gv = g(cand, pt)
             best = cand
             V = cand.z[M + 1]
-            if gv == 0 or (V_last is not None and abs(V - V_last) < tol * abs(V)) or hi - lo < 1e-14:
+            if g_tol is not None:
+                converged = abs(gv) < g_tol
+            else:
+                converged = V_last is not None and abs(V - V_last) < tol * abs(V)
+            if gv == 0 or converged or hi - lo < 1e-14:
                 break
             V_last = V
             if np.sign(gv) == np.sign(glo):

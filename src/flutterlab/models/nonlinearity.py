@@ -46,6 +46,15 @@ class Nonlinearity:
     def describe(self) -> str:
         return f"{type(self).__name__} on {', '.join(self.dofs)}"
 
+    @property
+    def dead_zone(self) -> float:
+        """Half-width (DoF units) of a region about 0 where the force vanishes identically.
+
+        Inside it the system is linear and the LCO amplitude at the Hopf point undetermined,
+        so the continuation starts just outside it.  0 for smooth nonlinearities.
+        """
+        return 0.0
+
 
 @dataclass(frozen=True)
 class Polynomial(Nonlinearity):
@@ -163,6 +172,10 @@ class Freeplay(Nonlinearity):
     def jacobian(self, x):
         x = np.asarray(x, dtype=float)
         return (self.stiffness * (np.abs(x) > self.gap))[np.newaxis].astype(float)
+
+    @property
+    def dead_zone(self) -> float:
+        return self.gap
 
     def with_parameters(self, **values):
         gap, k = self.gap, self.stiffness

@@ -1,0 +1,177 @@
+"""Continuation from the Hopf point: folds, amplitudes and stop rules against independent truth.
+
+Truth: the fold of rig-cfg1-lee from a high-accuracy collocation run (14.6854 m/s, issue #2) and
+LCO amplitudes from time integration (timedomain.settle_to_lco, 0.02703 m / 0.08134 rad at 16 m/s).
+"""
+
+import json
+
+import numpy as np
+import pytest
+
+from flutterlab import get_model
+from flutterlab.continuation import Continuation, continue_lco, harmonic_convergence
+from flutterlab.errors import ConvergenceError, NoHopfError, ParameterError
+from flutterlab.linear import linear_analysis
+from flutterlab.timedomain import settle_to_lco
+
+FOLD_COLLOCATION = 14.6854  # m/s, high-accuracy collocation (issue #2)
+
+
+def test_starts_at_the_linear_hopf_point(rig, rig_h8):
+    br = rig_h8.branch
+    hopf = linear_analysis(rig, 0, 30).first_flutter()
+    assert br.hopf[0]["V"] == pytest.approx(hopf.V, abs=1e-9)
+    first = br.points[0]
+    assert first.kind == "hopf-start"
+    # small-amplitude LCO: V and omega within O(eps^2) of the Hopf values
+    assert first.V == pytest.approx(hopf.V, rel=1e-5)
+    assert first.omega == pytest.approx(hopf.omega, rel=1e-5)
+
+
+def test_fold_matches_collocation(rig_h8):
+    """Fold located to solver tolerance; agrees with collocation to 1e-4 relative (issue #2)."""
+    br = rig_h8.branch
+    assert len(br.folds) == 1
+    Vf = br.folds[0]["V"]
+    assert Vf == pytest.approx(FOLD_COLLOCATION, rel=1e-4)
+    # refined, not just flagged: no branch point lies below the fold speed
+    assert br.V.min() >= Vf - 1e-8 * Vf
+    fold_pt = [p for p in br.points if p.kind == "fold"][0]
+    assert abs(fold_pt.tangent_V) < 1e-6
+
+
+def test_fold_is_converged_in_harmonics():
+    """Harmonic-convergence study: the fold speed settles to < 1e-7 relative by H = 8."""
+    study = harmonic_convergence(get_model("rig-cfg1-lee"), harmonics=(1, 3, 5, 8, 12), speeds=(16.0,), v_max=18.5)
+    t = study.table()
+    dV = np.abs(np.array(t["fold_dV"]))
+    assert dV[0] > 1e-2  # H = 1 is visibly off (13.6 m/s)
+    assert dV[3] < 1e-7 * FOLD_COLLOCATION  # H = 8 against H = 12
+    assert np.all(np.diff(dV[:-1]) < 0)  # monotone convergence
+
+
+def test_stable_lco_amplitudes_match_time_integration(rig_h8):
+    """Half peak-to-peak amplitudes within 0.1 % of the time-domain values at 16 and 17 m/s."""
+    dofs = rig_h8.system.dofs
+    for V, h_ref, a_ref in [(16.0, 0.02703, 0.08134), (17.0, 0.03088, 0.08762)]:
+        pts = rig_h8.points_at_speed(V)
+        assert len(pts) == 2  # unstable (small) and stable (large) LCO coexist
+        small, large = sorted(pts, key=lambda p: p.measures["amp"][1])
+        assert not small.stable and large.stable
+        assert large.V == pytest.approx(V, abs=1e-9)
+        assert large.measures["amp"][dofs.index("h")] == pytest.approx(h_ref, rel=1e-3)
+        assert large.measures["amp"][dofs.index("alpha")] == pytest.approx(a_ref, rel=1e-3)
+
+
+def test_stable_lco_matches_direct_simulation(rig, rig_h8):
+    """Same LCO from settle_to_lco: amplitude and frequency agree to 1e-5 relative at H = 8."""
+    orbit = settle_to_lco(rig, 16.0, np.array([0, 0, 0, 0, 0.15, 0.0]))
+    large = max(rig_h8.points_at_speed(16.0), key=lambda p: p.measures["amp"][1])
+    assert large.omega == pytest.approx(orbit.omega, rel=1e-5)
+    assert large.measures["amp"][1] == pytest.approx(orbit.amplitude("alpha"), rel=1e-5)
+
+
+def test_one_stability_change_at_the_fold(rig_h8):
+    br = rig_h8.branch
+    assert len(br.stability_changes) == 1
+    sc = br.stability_changes[0]
+    assert sc["kind"] == "fold"
+    assert sc["V"] == pytest.approx(br.folds[0]["V"], rel=1e-6)
+    # unstable before the fold, stable after (subcritical Hopf)
+    Vs, stable = br.V, br.stable
+    i_fold = [i for i, p in enumerate(br.points) if p.kind == "fold"][0]
+    assert not stable[1:i_fold - 2].any()
+    assert stable[i_fold + 2:].all()
+
+
+def test_freeplay_branch_against_time_integration():
+    """Freeplay (K_alpha = 0): stable-branch amplitudes against time integration.
+
+    Gibbs error of the AFT on the kinked force (thesis §3.4) limits the agreement; at H = 12 it is
+    below 0.5 %, stated against settle_to_lco at 25 m/s and the spec's readings at 20/25/29 m/s.
+    """
+    sys_ = get_model("aerofoil-r1-freeplay")
+    cont = Continuation(sys_, 12, "none", v_max=30.0)
+    br = cont.run()
+    assert br.status == "v_max reached"
+    orbit = settle_to_lco(sys_, 25.0, np.array([0, 0, 0, 0.1]))
+    amps = {V: max(p.measures["amp"][1] for p in cont.points_at_speed(V)) for V in (20.0, 25.0, 29.0)}
+    assert amps[25.0] == pytest.approx(orbit.amplitude("alpha"), rel=5e-3)
+    for V, ref in [(20.0, 0.055), (25.0, 0.096), (29.0, 0.255)]:
+        assert amps[V] == pytest.approx(ref, rel=0.02)  # readings given to 2-3 figures
+
+
+def test_passes_two_folds_in_opposite_directions():
+    """Ka3 < 0, Ka5 > 0, Ka7 < 0 ... an S-shaped branch: folds with dV/ds turning both ways."""
+    from flutterlab.models import Polynomial
+
+    base = get_model("rig-cfg1-lee")
+    nl = Polynomial("alpha", (3, 5, 7), (-3000.0, 2.0e6, -3.0e8))
+    sys_ = base.with_nonlinearities([nl])
+    br = continue_lco(sys_, 7, "none", v_max=30.0, amplitude_max=0.12, max_points=600)
+    assert br.status in ("amplitude limit", "v_max reached"), br.message
+    assert len(br.folds) >= 2
+    # tangent V component changes sign at each fold, in alternating directions
+    tv = np.array([p.tangent_V for p in br.points if p.kind == "regular"])
+    signs = np.sign(tv[np.abs(tv) > 1e-9])
+    changes = np.flatnonzero(np.diff(signs))
+    assert len(changes) == len(br.folds)
+    assert signs[changes[0]] != signs[changes[1]]
+
+
+def test_deterministic():
+    sys_ = get_model("rig-cfg1-lee")
+    a = continue_lco(sys_, 5, "none", v_max=20.0)
+    b = continue_lco(sys_, 5, "none", v_max=20.0)
+    assert np.array_equal(a.V, b.V) and np.array_equal(a.coefficients, b.coefficients)
+
+
+def test_stop_rules_and_partial_results(rig):
+    br = continue_lco(rig, 5, "none", v_max=22.0, max_points=10)
+    assert br.status == "max points" and len(br) == 10
+    br = continue_lco(rig, 5, "none", v_max=22.0, amplitude_max=0.03)
+    assert br.status == "amplitude limit"
+    assert np.hypot(br.points[-2].coefficients[1], br.points[-2].coefficients[2]).max() <= 0.03
+    # a corrector that cannot converge: the points found so far are returned with a status
+    br = continue_lco(rig, 5, "none", v_max=22.0, max_newton=1, min_step=1e-3)
+    assert br.status == "failed" and len(br) >= 1 and "corrector failed" in br.message
+
+
+def test_cancel_returns_what_was_found(rig):
+    cont = Continuation(rig, 5, "none", v_max=22.0)
+    for n, _ in enumerate(cont, 1):
+        if n == 5:
+            cont.cancel()
+    assert cont.branch.status == "cancelled" and len(cont.branch) == 5
+
+
+def test_errors(rig):
+    with pytest.raises(NoHopfError, match="no flutter"):
+        continue_lco(rig, 5, v_max=15.0)
+    with pytest.raises(ParameterError, match="stability"):
+        Continuation(rig, 5, "wrong")
+    with pytest.raises(ParameterError, match="unknown continuation option"):
+        Continuation(rig, 5, max_pionts=3)
+    with pytest.raises(ParameterError, match="v_min < v_max"):
+        Continuation(rig, 5, v_min=20.0, v_max=10.0)
+    with pytest.raises(ParameterError, match="finite"):
+        Continuation(rig, 5, step=float("nan"))
+    with pytest.raises(ConvergenceError, match="Hopf"):
+        # Newton allowed 2 iterations at the start cannot converge: a clear error, not a hang
+        continue_lco(rig, 5, v_max=22.0, max_newton=1, newton_tol=1e-14)
+
+
+def test_branch_files(tmp_path, rig_h8):
+    br = rig_h8.branch
+    br.save(tmp_path)
+    header = (tmp_path / "branch.csv").read_text().splitlines()[0].split(",")
+    for col in ["s", "V", "omega", "stable", "mu_max"]:
+        assert col in header
+    for d in ("h", "alpha", "w"):
+        for m in ("a1", "amp", "max", "min"):
+            assert f"{m}_{d}" in header
+    summ = json.loads((tmp_path / "summary.json").read_text())
+    for key in ["status", "message", "hopf", "folds", "stability_changes", "n_points", "harmonics", "wall_time_s"]:
+        assert key in summ
+    assert summ["n_points"] == len(br) and summ["folds"][0]["a1_alpha"] > 0
