@@ -57,9 +57,14 @@ name              default                    meaning / spec regression value of 
 ``wing_aero``     0 (off)                    quasi-steady strip wing aero [A7]; 1 -> 274.1 m/s
 ``C_pq``          0 (off)                    thesis C_pq* in K97 [T8]; 0.667 -> 273.9 m/s
 ``B``, ``r0``     1, 0 (off)                 tip loss / root cut-out; 0.97, 0.1 -> 276.9 m/s
-``omit_D29``      0 (off)                    thesis-literal [T2] (D29 = 0)
-``omit_M49``      0 (off)                    thesis-literal [T3] (M49 = 0)
+``omit_D29``      0 (off)                    thesis-literal [T2] (D29 = 0): 250.66 m/s, 1.051/rev
+                                             (p-dominated; the spec quotes 244 m/s, 1.07/rev)
+``omit_M49``      0 (off)                    thesis-literal [T3] (M49 = 0); with omit_D29: 5.75 m/s
 ================  =========================  ======================================================
+
+The wing-aero lift slope ``a_w`` is not given in the spec; ``a_w = 2 pi`` (default) reproduces
+its wing-aero numbers (274.1 m/s, third onset 347 m/s, det K = 0 at 632 m/s), 5.7 does not
+(350.1, 663 m/s).  ``x_A`` is in fractions of the wing chord c_w.
 
 Beware the thesis' double use of "K_p" ([T7]): here ``K_P`` (capital P) is the pitch-flap
 coupling tan(delta_3) and ``K_p`` (lower-case p) the wing torsion stiffness of Table C.1 in
