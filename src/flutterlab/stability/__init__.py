@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..errors import ParameterError
+from ..errors import ConvergenceError, ParameterError
 from .floquet import Floquet, classify_crossing, from_exponents, from_multipliers
 from .hill import central_weights, hill_matrix, hill_stability, koopman_monodromy, koopman_stability
 
@@ -33,8 +33,12 @@ def time_stability(system, V: float, X0: np.ndarray, period: float, shooting: bo
     from ..timedomain import find_periodic_orbit, monodromy
 
     if shooting:
-        orbit = find_periodic_orbit(system, V, X0, period, n_samples=0)
-        return from_multipliers(orbit.multipliers, "time")
+        try:
+            orbit = find_periodic_orbit(system, V, X0, period, n_samples=0)
+            return from_multipliers(orbit.multipliers, "time")
+        except ConvergenceError:
+            # shooting is singular at a fold (double multiplier 1): use the HBM orbit as it is
+            pass
     _, Phi = monodromy(system, V, X0, period)
     return from_multipliers(np.linalg.eigvals(Phi), "time")
 

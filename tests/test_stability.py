@@ -1,0 +1,108 @@
+"""Hill and Koopman multipliers against time-domain monodromy (shooting), and the two traps.
+
+Truth: Floquet multipliers of the time-domain monodromy matrix of the orbit converged by
+single shooting (flutterlab.timedomain), independent of the harmonic truncation.
+"""
+
+import numpy as np
+import pytest
+
+from flutterlab.continuation import Continuation
+from flutterlab.stability import compute_stability, hill_matrix, point_stability, time_stability
+from flutterlab.stability.hill import central_weights, select_exponents
+
+SPEEDS = (14.8, 16.0, 17.5)
+
+
+@pytest.fixture(scope="module")
+def rig_h12(rig):
+    cont = Continuation(rig, 12, "hill", v_max=19.0)
+    cont.run()
+    return cont
+
+
+def _match_error(mu, ref):
+    """Largest distance from a reference multiplier to the nearest computed one (|mu| > 1e-6)."""
+    return max(np.min(np.abs(mu - r)) for r in ref if abs(r) > 1e-6)
+
+
+@pytest.mark.parametrize("H,tol_hill,tol_koop", [(8, 5e-5, 1e-2), (12, 1e-6, 1e-4)])
+def test_hill_and_koopman_against_time_domain(rig, rig_h8, rig_h12, H, tol_hill, tol_koop):
+    """Stable and unstable LCOs at three speeds.
+
+    Measured: Hill agrees to ~1e-5 at H = 8 and ~1e-8 at H = 12; Koopman to ~5e-3 at H = 8 and
+    ~4e-5 at H = 12 (Koopman converges more slowly with H, as thesis Fig. 3.7 shows).
+    """
+    cont = rig_h8 if H == 8 else rig_h12
+    n_checked = 0
+    for V in SPEEDS:
+        pts = cont.points_at_speed(V)
+        assert len(pts) == 2
+        for pt in pts:
+            ref = time_stability(rig, pt.V, pt.initial_state(), pt.period)
+            hill = compute_stability("hill", cont.problem, pt.coefficients, pt.omega, pt.V)
+            koop = compute_stability("koopman", cont.problem, pt.coefficients, pt.omega, pt.V)
+            assert _match_error(hill.multipliers, ref.multipliers) < tol_hill
+            assert _match_error(koop.multipliers, ref.multipliers) < tol_koop
+            assert hill.stable == ref.stable == koop.stable
+            assert hill.trivial_error < 10 * tol_hill
+            n_checked += 1
+    assert n_checked == 6
+
+
+def test_hill_picks_one_exponent_per_class(rig_h8):
+    """The selection returns 2N exponents, none a copy (lambda + i k omega) of another."""
+    cont = rig_h8
+    pt = cont.points_at_speed(17.5)[0]
+    p = cont.problem
+    Hm = hill_matrix(p, p.aft(pt.coefficients)[1], pt.omega, pt.V)
+    lam, vec = np.linalg.eig(Hm)
+    pick = select_exponents(lam, central_weights(vec, p.harmonics, p.n), pt.omega, p.n)
+    assert len(pick) == p.n
+    sel = lam[pick]
+    for i in range(len(sel)):
+        for j in range(i + 1, len(sel)):
+            d = (sel[i] - sel[j]) / pt.omega
+            assert not (abs(d.real) < 1e-6 and abs(d.imag - round(d.imag)) < 1e-4 and round(d.imag) != 0)
+
+
+def test_stored_multipliers_are_from_the_converged_point(rig, rig_h8):
+    """Trap 1: stability must use the Hill matrix at the converged point, not one Newton iterate old.
+
+    The stored multipliers equal a fresh computation from the point's own coefficients to
+    rounding; a Hill matrix built one iterate old (perturbed coefficients ~ a Newton step)
+    differs by far more, so this check can fail.
+    """
+    cont = rig_h8
+    p = cont.problem
+    for pt in cont.branch.points[5:30:6]:
+        fresh = compute_stability("hill", p, pt.coefficients, pt.omega, pt.V)
+        assert np.allclose(pt.floquet.multipliers, fresh.multipliers, atol=1e-10)
+        old = pt.coefficients * (1 + 1e-3)  # an earlier Newton iterate is off by this much or more
+        stale = compute_stability("hill", p, old, pt.omega, pt.V)
+        assert np.max(np.abs(stale.multipliers - fresh.multipliers)) > 1e-6
+
+
+def test_recomputing_a_stored_point_uses_its_own_jacobian(rig, rig_h8):
+    """Trap 2: no cached Jacobian of another point leaks into a recomputation."""
+    pts = rig_h8.branch.points
+    a, b = pts[8], pts[25]
+    fa1 = point_stability(rig, a, 8, "hill")
+    fb = point_stability(rig, b, 8, "hill")
+    fa2 = point_stability(rig, a, 8, "hill")
+    assert np.array_equal(fa1.multipliers, fa2.multipliers)
+    assert np.allclose(fa1.multipliers, a.floquet.multipliers, atol=1e-10)
+    assert np.allclose(fb.multipliers, b.floquet.multipliers, atol=1e-10)
+    assert fa1.mu_max != pytest.approx(fb.mu_max, rel=1e-3)
+
+
+def test_continuation_with_each_stability_method(rig):
+    """Koopman and time-domain stability give the same stable/unstable split as Hill at H = 8."""
+    res = {}
+    for m in ("hill", "koopman", "time"):
+        br = Continuation(rig, 8, m, v_max=18.0, max_step=0.1).run()
+        res[m] = br
+        assert len(br.stability_changes) == 1 and br.stability_changes[0]["kind"] == "fold"
+    Vh = res["hill"].stability_changes[0]["V"]
+    assert res["koopman"].stability_changes[0]["V"] == pytest.approx(Vh, rel=1e-6)
+    assert res["time"].stability_changes[0]["V"] == pytest.approx(Vh, rel=1e-6)
