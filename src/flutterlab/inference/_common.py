@@ -299,3 +299,52 @@ def log_mean_exp(x: np.ndarray) -> float:
     """``log(mean(exp(x)))`` computed stably (``-inf`` entries allowed)."""
     x = np.asarray(x, dtype=float)
     return float(logsumexp(x) - math.log(x.size))
+
+
+# --------------------------------------------------------------------------- islands
+def island_logsum(logw: np.ndarray, island: np.ndarray, n_islands: int) -> np.ndarray:
+    """``log sum exp`` of ``logw`` within each island, shape ``(n_islands,)`` (``-inf`` for empty mass)."""
+    out = np.full(n_islands, -np.inf)
+    for b in range(n_islands):
+        sel = logw[island == b]
+        if sel.size and np.any(np.isfinite(sel)):
+            m = np.max(sel)
+            out[b] = m + math.log(np.sum(np.exp(sel - m)))
+    return out
+
+
+def island_normalise(logw: np.ndarray, island: np.ndarray, n_islands: int) -> np.ndarray:
+    """Weights normalised to sum to one within each island (zero in islands with no mass)."""
+    ls = island_logsum(logw, island, n_islands)
+    with np.errstate(invalid="ignore"):
+        w = np.exp(logw - ls[island])
+    return np.where(np.isfinite(ls[island]), w, 0.0)
+
+
+def island_resample(W: np.ndarray, island: np.ndarray, n_islands: int, rng: np.random.Generator,
+                    resampler=systematic_resample, which=None) -> np.ndarray:
+    """Resample within each island (sizes kept); ``which`` selects islands to resample (default all)."""
+    idx = np.arange(W.size)
+    for b in range(n_islands):
+        if which is not None and not which[b]:
+            continue
+        members = np.nonzero(island == b)[0]
+        wb = W[members]
+        if members.size == 0 or wb.sum() <= 0:
+            continue
+        idx[members] = members[resampler(wb, members.size, rng)]
+    return idx
+
+
+def combine_islands(log_z_b: np.ndarray) -> tuple[float, float | None]:
+    """``log mean_b Z_b`` and its standard error from the spread of the island estimates."""
+    B = log_z_b.size
+    m = np.max(log_z_b)
+    if not np.isfinite(m):
+        return -math.inf, None
+    z = np.exp(log_z_b - m)
+    mean = z.mean()
+    lz = float(math.log(mean) + m)
+    if B < 2:
+        return lz, None
+    return lz, float(z.std(ddof=1) / (mean * math.sqrt(B)))

@@ -47,9 +47,10 @@ import math
 import numpy as np
 
 from ..errors import ParameterError
-from ._common import (CountedLikelihood, Reporter, as_rng, check_fraction, check_positive_int, kish_ess,
-                      log_mean_exp, multinomial_resample, next_beta_cov, normalise_log_weights,
-                      systematic_resample, weighted_mean_cov)
+from ._common import (CountedLikelihood, Reporter, as_rng, check_fraction, check_positive_int, combine_islands,
+                      island_logsum, island_normalise, island_resample, kish_ess, log_mean_exp,
+                      multinomial_resample, next_beta_cov, normalise_log_weights, systematic_resample,
+                      weighted_mean_cov)
 from ._mixture import importance_evidence
 from .posterior import Posterior
 from .priors import Prior
@@ -112,6 +113,7 @@ def mh_moves(loglik, prior, theta, ll, lp, beta, chol_cov, scale, rng, *, target
 def tmcmc(log_likelihood, prior: Prior, n_samples: int = 1000, rng=None, *, target_cov: float = 1.0,
           target_acceptance: float = 0.25, proposal_scale: float | None = None, n_moves: float = 2.0,
           min_steps: int = 2, max_steps: int = 25, max_stages: int = 200, resample: str = "systematic",
+          n_islands: int = 1,
           evidence: str = "importance", n_importance: int = 8000, evidence_tol: float = 0.005,
           defensive: float = 0.05, widen: float = 1.2, progress=None, cancel=None) -> Posterior:
     """Sample ``prior * L`` by transitional MCMC and estimate the evidence (see the module docstring).
@@ -135,6 +137,10 @@ def tmcmc(log_likelihood, prior: Prior, n_samples: int = 1000, rng=None, *, targ
         ``n_moves``, with at least ``min_steps`` and at most ``max_steps`` steps.
     resample
         ``"systematic"`` (default, lower variance) or ``"multinomial"`` (as in Ching & Chen).
+    n_islands
+        With ``B > 1`` the particles are resampled within ``B`` islands (shared schedule and
+        proposal), each giving its own Eq 4.7 product ``Z_b``; the tempering estimate is then
+        ``log mean_b Z_b`` with the standard error from their spread (see :func:`smc`).
     evidence
         ``"importance"`` (default; final importance-sampling stage) or ``"tempering"`` (Eq 4.7 only).
     n_importance, evidence_tol, defensive, widen
@@ -163,6 +169,11 @@ def tmcmc(log_likelihood, prior: Prior, n_samples: int = 1000, rng=None, *, targ
         raise ParameterError(f"parameter 'evidence' must be 'importance' or 'tempering', got {evidence!r}")
     check_fraction("defensive", defensive, 0.0, 1.0, open_hi=True)
     resampler = systematic_resample if resample == "systematic" else multinomial_resample
+    B = check_positive_int("n_islands", n_islands, 1)
+    if B > 1 and N < 10 * B:
+        raise ParameterError(f"parameter 'n_islands' = {B} needs n_samples >= {10 * B} (10 particles per island)")
+    island = np.arange(N) % B
+    sizes = np.bincount(island, minlength=B)
     rng = as_rng(rng)
     rep = Reporter(progress, cancel)
     loglik = CountedLikelihood(log_likelihood, d)
@@ -181,6 +192,7 @@ def tmcmc(log_likelihood, prior: Prior, n_samples: int = 1000, rng=None, *, targ
     beta = 0.0
     log_z = 0.0
     var_log_z = 0.0
+    log_z_b = np.zeros(B)
     betas = [0.0]
     log_s = []
     scales, n_steps, acc_stage, ess_stage, notes = [], [], [], [], []
@@ -207,7 +219,11 @@ def tmcmc(log_likelihood, prior: Prior, n_samples: int = 1000, rng=None, *, targ
         log_s.append(ls)
         ess_stage.append(kish_ess(W))
         _, C = weighted_mean_cov(theta, W)
-        idx = resampler(W, N, rng)
+        if B > 1:
+            log_z_b += island_logsum(dlw, island, B) - np.log(sizes)
+            idx = island_resample(island_normalise(dlw, island, B), island, B, rng, resampler)
+        else:
+            idx = resampler(W, N, rng)
         theta, ll, lp = theta[idx], ll[idx], lp[idx]
         beta = beta_new
         betas.append(beta)
@@ -246,6 +262,10 @@ def tmcmc(log_likelihood, prior: Prior, n_samples: int = 1000, rng=None, *, targ
         diagnostics["message"] = f"cancelled at stage {len(betas) - 1}, beta = {beta:.4g}"
     lz_temp = log_z if finished else None
     err_temp = math.sqrt(var_log_z) if finished else None
+    if finished and B > 1:
+        lz_temp, err_temp = combine_islands(log_z_b)
+        diagnostics["log_evidence_islands"] = log_z_b.tolist()
+        diagnostics["log_evidence_pooled"] = log_z
     diagnostics["log_evidence_tempering"] = lz_temp
     diagnostics["log_evidence_tempering_error"] = err_temp
 
