@@ -515,18 +515,33 @@ def _matern_cross(A, B, constant, length_scale, nu):
         return k(A, B)
     a = A / length_scale
     b = B / length_scale
-    d2 = (a * a).sum(axis=1)[:, None] + (b * b).sum(axis=1)[None, :] - 2.0 * (a @ b.T)
+    d2 = a @ b.T
+    d2 *= -2.0
+    d2 += (a * a).sum(axis=1)[:, None]
+    d2 += (b * b).sum(axis=1)[None, :]
     np.maximum(d2, 0.0, out=d2)
     if nu == np.inf:
-        return constant * np.exp(-0.5 * d2)
-    r = np.sqrt(d2)
+        d2 *= -0.5
+        np.exp(d2, out=d2)
+        d2 *= constant
+        return d2
+    r = np.sqrt(d2, out=d2)
     if nu == 0.5:
-        return constant * np.exp(-r)
+        r *= -1.0
+        np.exp(r, out=r)
+        r *= constant
+        return r
+    r *= math.sqrt(3.0) if nu == 1.5 else math.sqrt(5.0)
+    e = np.exp(-r)
     if nu == 1.5:
-        r *= math.sqrt(3.0)
-        return constant * (1.0 + r) * np.exp(-r)
-    r *= math.sqrt(5.0)
-    return constant * (1.0 + r + r * r / 3.0) * np.exp(-r)
+        poly = r
+        poly += 1.0
+    else:  # 1 + r + r^2 / 3
+        poly = r * (r * (1.0 / 3.0) + 1.0)
+        poly += 1.0
+    poly *= e
+    poly *= constant
+    return poly
 
 
 class StabilitySurrogate(MultiOutputKriging):
