@@ -40,6 +40,7 @@ Non-finite *inputs* always raise.
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import math
 import warnings
@@ -58,6 +59,26 @@ from ..errors import ParameterError, ShapeError
 __all__ = ["MultiOutputKriging", "StabilitySurrogate", "probability_stable", "rrms"]
 
 _NAN_POLICIES = ("drop", "impute", "raise")
+_CONTROLLER = None
+
+
+def _blas_limit(n_threads):
+    """Context limiting BLAS threads (process-wide) to ``n_threads``; None: no change.
+
+    The matrices here (a few hundred rows) gain little from threading, while a
+    multi-threaded BLAS on a busy machine loses an order of magnitude.
+    """
+    global _CONTROLLER
+    if n_threads is None:
+        return contextlib.nullcontext()
+    try:
+        if _CONTROLLER is None:
+            from threadpoolctl import ThreadpoolController
+
+            _CONTROLLER = ThreadpoolController()
+        return _CONTROLLER.limit(limits=int(n_threads), user_api="blas")
+    except Exception:  # pragma: no cover - threadpoolctl missing or failing
+        return contextlib.nullcontext()
 
 
 def _lbfgs(obj_func, initial_theta, bounds, maxiter=200):
@@ -257,6 +278,11 @@ class MultiOutputKriging(RegressorMixin, BaseEstimator):
         Add the fitted white-noise variance to the predictive variance.
     random_state : int, Generator or None
         Seed of the restarts and of the optimisation subset.
+    blas_threads : int or None
+        BLAS threads used inside ``fit``/``predict`` (default 1: several times
+        faster than a threaded BLAS when the cores are shared with other work,
+        e.g. executor workers); None keeps the library setting.  The limit is
+        process-wide while a call runs.
 
     Attributes (after ``fit``)
     --------------------------
@@ -279,6 +305,7 @@ class MultiOutputKriging(RegressorMixin, BaseEstimator):
         max_iter: int = 200,
         include_noise: bool = False,
         random_state=None,
+        blas_threads: int | None = 1,
     ):
         self.length_scale_bounds = length_scale_bounds
         self.nu = nu
@@ -292,6 +319,7 @@ class MultiOutputKriging(RegressorMixin, BaseEstimator):
         self.max_iter = max_iter
         self.include_noise = include_noise
         self.random_state = random_state
+        self.blas_threads = blas_threads
 
     # ------------------------------------------------------------------ helpers
     def _check_params(self, d):
@@ -365,6 +393,10 @@ class MultiOutputKriging(RegressorMixin, BaseEstimator):
     # ---------------------------------------------------------------- interface
     def fit(self, X, Y):
         """Fit to inputs ``X`` (n, d) and outputs ``Y`` (n, p) or (n,); return self."""
+        with _blas_limit(self.blas_threads):
+            return self._fit(X, Y)
+
+    def _fit(self, X, Y):
         X = self._as_2d(X, "X")
         Y_in = np.asarray(Y, dtype=float)
         self._y_1d = Y_in.ndim == 1
@@ -480,6 +512,10 @@ class MultiOutputKriging(RegressorMixin, BaseEstimator):
         output's scale.  A 1-D training ``Y`` gives 1-D (m,) results.
         """
         self._check_fitted()
+        with _blas_limit(self.blas_threads):
+            return self._predict(X, return_std)
+
+    def _predict(self, X, return_std):
         X = self._as_2d(X, "X")
         if X.shape[1] != self.n_features_in_:
             if self.n_features_in_ == 1 and X.shape[0] == 1:
