@@ -46,6 +46,24 @@ def die_once_run(item):
     return {"y": np.array([10.0 * item["x"]])}
 
 
+def die_once_each_run(item):
+    """Every item with kill=True kills its worker the first time it runs."""
+    marker = os.path.join(item["dir"], f"died-{item['x']}")
+    if item["kill"] and not os.path.exists(marker):
+        with open(marker, "w"):
+            pass
+        os._exit(1)
+    return {"y": item["x"] + 0.5}
+
+
+def store_writer_run(item):
+    """Writes to a shared store from inside a worker process."""
+    store = RunStore(item["path"])
+    for i in range(item["n"]):
+        store.put(f"{item['x']}-{i}", {"i": np.arange(i)})
+    return {"pid": os.getpid()}
+
+
 def always_die_run(item):
     if item["x"] == 0:
         os._exit(3)
@@ -208,6 +226,27 @@ def test_local_executor_survives_a_dying_worker(tmp_path):
     assert out.counts == (6, 0, 0) and out.retried >= 1
     assert [r["y"][0] for r in out.results] == [10.0 * i for i in range(6)]
     assert store.count("ok") == 6 and store.count("failed") == 0
+
+
+def test_local_executor_several_deaths_in_one_batch(tmp_path):
+    items = [{"x": i, "kill": i in (1, 2, 5), "dir": str(tmp_path)} for i in range(8)]
+    with LocalExecutor(max_workers=2) as ex:
+        out = ex.map_runs(die_once_each_run, items, retries=3)
+    assert out.counts == (8, 0, 0)
+    assert [r["y"] for r in out.results] == [i + 0.5 for i in range(8)]
+    assert sorted(os.listdir(tmp_path)) == ["died-1", "died-2", "died-5"]
+
+
+def test_store_shared_by_worker_processes(tmp_path):
+    path = str(tmp_path / "runs.db")
+    RunStore(path)
+    items = [{"x": x, "n": 25, "path": path} for x in range(4)]
+    with LocalExecutor(max_workers=2) as ex:
+        out = ex.map_runs(store_writer_run, items)
+    assert out.counts == (4, 0, 0)
+    store = RunStore(path)
+    assert store.count() == 100
+    np.testing.assert_array_equal(store.get("3-24").result["i"], np.arange(24))
 
 
 def test_local_executor_gives_up_after_retries(tmp_path):

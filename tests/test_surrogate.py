@@ -223,6 +223,8 @@ def test_amplitude_grid_features_uses_monotone_part_only():
     assert Vg[0] == pytest.approx(9.5) and np.isnan(Vg[1])
     with pytest.raises(ShapeError):
         amplitude_grid_features(V, np.c_[amp, amp], mu, [0.1])
+    Vd, _ = amplitude_grid_features(V, np.c_[2 * amp, amp], mu, [0.05], dof=1)  # column of one DoF
+    assert Vd[0] == pytest.approx(9.5)
     with pytest.raises(ShapeError):
         amplitude_grid_features(V[:-1], amp, mu, [0.1])
 

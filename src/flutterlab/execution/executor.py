@@ -75,7 +75,15 @@ SCHEDULER_ENV = "FLUTTERLAB_SCHEDULER"
 
 
 class WorkerDied(RuntimeError):
-    """The process running a task died before returning (internal signal)."""
+    """The process running a task died before returning (internal signal).
+
+    ``source`` names what broke (for a process pool: the pool object), so that
+    late reports from an already replaced pool do not reset the new one.
+    """
+
+    def __init__(self, message="", source=None):
+        super().__init__(message)
+        self.source = source
 
 
 @dataclass
@@ -163,7 +171,7 @@ class Executor:
         for f in futures:
             f.cancel()
 
-    def _after_worker_death(self):
+    def _after_worker_death(self, sources=()):
         """Hook: repair the backend after a worker died (e.g. rebuild a broken pool)."""
 
     def close(self):
@@ -284,18 +292,18 @@ class Executor:
                     i = pending.popleft()
                     try:
                         fut = self._submit(fn, items[i])
-                    except WorkerDied:
-                        self._after_worker_death()
+                    except WorkerDied as exc:
+                        self._after_worker_death({exc.source})
                         fut = self._submit(fn, items[i])
                     in_flight[fut] = i
                 finished = list(self._wait(list(in_flight), 0.25))
-                died = False
+                died = set()
                 for fut in finished:
                     i = in_flight.pop(fut)
                     try:
                         res = self._outcome(fut)
                     except WorkerDied as exc:
-                        died = True
+                        died.add(exc.source)
                         attempts[i] += 1
                         if attempts[i] <= retries:
                             out.retried += 1
@@ -315,7 +323,7 @@ class Executor:
                             store.put(keys[i], res, status="ok")
                         settle(i, "made", res)
                 if died:
-                    self._after_worker_death()
+                    self._after_worker_death(died)
         finally:
             if in_flight or pending:
                 self._cancel(list(in_flight))
@@ -422,24 +430,32 @@ class LocalExecutor(Executor):
         return self._pool
 
     def _submit(self, fn, item):
+        pool = self._get_pool()
         try:
-            return self._get_pool().submit(fn, item)
+            fut = pool.submit(fn, item)
         except cf.process.BrokenProcessPool as exc:
-            raise WorkerDied(str(exc)) from exc
+            raise WorkerDied(str(exc), source=pool) from exc
+        fut.flutterlab_pool = pool
+        return fut
 
     def _wait(self, futures, timeout):
         done, _ = cf.wait(futures, timeout=timeout, return_when=cf.FIRST_COMPLETED)
         return done
 
     def _outcome(self, future):
+        pool = getattr(future, "flutterlab_pool", None)
         try:
             return future.result()
         except cf.process.BrokenProcessPool as exc:
-            raise WorkerDied(str(exc) or "a worker process terminated abruptly") from exc
+            raise WorkerDied(str(exc) or "a worker process terminated abruptly", source=pool) from exc
+        except cf.CancelledError as exc:  # cancelled by a pool shutdown, not by the task
+            raise WorkerDied("the run was cancelled by a pool restart", source=None) from exc
 
-    def _after_worker_death(self):
-        pool, self._pool = self._pool, None
-        if pool is not None:
+    def _after_worker_death(self, sources=()):
+        # Rebuild only if the current pool is the one that broke; reports that
+        # arrive late from an earlier, already replaced pool change nothing.
+        if self._pool is not None and self._pool in sources:
+            pool, self._pool = self._pool, None
             pool.shutdown(wait=False, cancel_futures=True)
 
     def close(self):
@@ -509,7 +525,7 @@ class DaskExecutor(Executor):
         try:
             return future.result()
         except KilledWorker as exc:
-            raise WorkerDied(str(exc)) from exc
+            raise WorkerDied(str(exc), source="dask") from exc
         finally:
             future.release()
 

@@ -34,15 +34,21 @@ from ..errors import ParameterError, ShapeError
 __all__ = ["amplitude_grid_features", "arclength_features", "monotone_prefix"]
 
 
-def _branch_arrays(V, amp, mu_max):
+def _branch_arrays(V, amp, mu_max, dof=None):
     V = np.asarray(V, dtype=float)
     amp = np.asarray(amp, dtype=float)
+    if dof is not None:
+        if amp.ndim != 2:
+            raise ShapeError(f"with 'dof' given, amp must be 2-D (N, n_dof), got shape {amp.shape}")
+        if not (-amp.shape[1] <= int(dof) < amp.shape[1]):
+            raise ParameterError(f"parameter 'dof' must index one of the {amp.shape[1]} amplitude columns, got {dof!r}")
+        amp = amp[:, int(dof)]
     mu = np.asarray(mu_max, dtype=float)
     for name, a in (("V", V), ("amp", amp), ("mu_max", mu)):
         if a.ndim != 1:
             raise ShapeError(
                 f"{name} must be a 1-D array along the branch, got shape {a.shape}"
-                + (" (select one DoF column of the amplitude)" if name == "amp" and a.ndim == 2 else "")
+                + (" (select one DoF column of the amplitude, or pass dof=)" if name == "amp" and a.ndim == 2 else "")
             )
     if not (V.size == amp.size == mu.size):
         raise ShapeError(f"V, amp and mu_max must have the same length, got {V.size}, {amp.size}, {mu.size}")
@@ -64,7 +70,7 @@ def monotone_prefix(amp) -> int:
     return int(dec[0]) + 1 if dec.size else int(a.size)
 
 
-def amplitude_grid_features(V, amp, mu_max, grid):
+def amplitude_grid_features(V, amp, mu_max, grid, *, dof=None):
     """Speed and largest multiplier modulus at fixed amplitudes.
 
     Parameters
@@ -74,6 +80,8 @@ def amplitude_grid_features(V, amp, mu_max, grid):
         is the Hopf point.
     grid : array (g,)
         Amplitudes at which to read the branch, same unit as ``amp``.
+    dof : int, optional
+        If given, ``amp`` is (N, n_dof) and column ``dof`` is used.
 
     Returns
     -------
@@ -83,7 +91,7 @@ def amplitude_grid_features(V, amp, mu_max, grid):
         turning point, is not used).  Grid amplitudes outside
         ``[amp[0], max amp of that part]`` give NaN.
     """
-    V, amp, mu = _branch_arrays(V, amp, mu_max)
+    V, amp, mu = _branch_arrays(V, amp, mu_max, dof)
     g = np.asarray(grid, dtype=float)
     if g.ndim != 1:
         raise ShapeError(f"grid must be 1-D, got shape {g.shape}")
@@ -104,7 +112,9 @@ def amplitude_grid_features(V, amp, mu_max, grid):
     return out_V, out_mu
 
 
-def arclength_features(V, amp, mu_max, n: int = 50, *, V_scale=None, amp_scale=None, kind: str = "cubic"):
+def arclength_features(
+    V, amp, mu_max, n: int = 50, *, V_scale=None, amp_scale=None, kind: str = "cubic", dof=None
+):
     """Resample a branch at ``n`` equally spaced values of normalised arclength.
 
     The arclength is the cumulative chord length of the polyline
@@ -124,6 +134,9 @@ def arclength_features(V, amp, mu_max, n: int = 50, *, V_scale=None, amp_scale=N
         own ``V`` / ``amp`` (1 if the range is zero).  Pass fixed values (e.g. the
         prior's typical flutter speed and the amplitude of interest) to compare
         branches of different parameters on one scale.
+    kind : {"cubic", "linear"}
+    dof : int, optional
+        If given, ``amp`` is (N, n_dof) and column ``dof`` is used.
 
     Returns
     -------
@@ -134,7 +147,7 @@ def arclength_features(V, amp, mu_max, n: int = 50, *, V_scale=None, amp_scale=N
         raise ParameterError(f"parameter 'n' must be an integer >= 2, got {n!r}")
     if kind not in ("cubic", "linear"):
         raise ParameterError(f"parameter 'kind' must be 'cubic' or 'linear', got {kind!r}")
-    V, amp, mu = _branch_arrays(V, amp, mu_max)
+    V, amp, mu = _branch_arrays(V, amp, mu_max, dof)
     nan = np.full(int(n), np.nan)
     if V.size < 2:
         return nan.copy(), nan.copy(), nan.copy()
