@@ -21,7 +21,7 @@ FOLD_COLLOCATION = 14.6854  # m/s, high-accuracy collocation (issue #2)
 def test_starts_at_the_linear_hopf_point(rig, rig_h8):
     br = rig_h8.branch
     hopf = linear_analysis(rig, 0, 30).first_flutter()
-    assert br.hopf[0]["V"] == pytest.approx(hopf.V, abs=1e-9)
+    assert br.hopf[0]["V"] == pytest.approx(hopf.V, abs=2e-8)  # both refined to 1e-8 m/s
     first = br.points[0]
     assert first.kind == "hopf-start"
     # small-amplitude LCO: V and omega within O(eps^2) of the Hopf values

@@ -106,3 +106,20 @@ def test_continuation_with_each_stability_method(rig):
     Vh = res["hill"].stability_changes[0]["V"]
     assert res["koopman"].stability_changes[0]["V"] == pytest.approx(Vh, rel=1e-6)
     assert res["time"].stability_changes[0]["V"] == pytest.approx(Vh, rel=1e-6)
+
+
+@pytest.mark.parametrize("H,tol", [(8, 1e-5), (12, 1e-10)])
+def test_tracked_hill_equals_dense_hill(rig, H, tol):
+    """The root-tracking Hill path (used during continuation) against the dense eigen-solution.
+
+    Both solve the same truncated Hill problem; at H = 8 the tracker may follow another copy
+    lambda + i k omega of an exponent than the dense sorting picks, whose multiplier differs by
+    the truncation error (~1e-6 measured); at H = 12 they agree to rounding.
+    """
+    cont = Continuation(rig, H, "hill", v_max=22.0, max_step=0.015)
+    br = cont.run()
+    assert cont._tracker.n_tracked > 0.8 * len(br)
+    for pt in br.points:
+        dense = compute_stability("hill", cont.problem, pt.coefficients, pt.omega, pt.V)
+        err = max(np.min(np.abs(pt.floquet.multipliers - mu)) for mu in dense.multipliers)
+        assert err < tol

@@ -34,13 +34,13 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
-import scipy.linalg
 
 from ..errors import ConvergenceError, NoHopfError, ParameterError, check_finite
 from ..hbm.residual import HBMProblem
 from ..linear import linear_analysis
 from ..stability import compute_stability
 from ..stability.floquet import classify_crossing
+from ..stability.hill_tracking import HillTracker
 from .branch import Branch, BranchPoint, signal_measures
 
 __all__ = ["ContinuationOptions", "Continuation", "continue_lco"]
@@ -129,7 +129,7 @@ class Continuation:
     """
 
     def __init__(self, system, harmonics: int = 5, stability: str = "hill", n_time: int | None = None,
-                 hopf=None, progress=None, **options):
+                 hopf=None, progress=None, hill_tracking: bool = True, **options):
         self.system = system
         self.problem = HBMProblem(system, harmonics, n_time)
         if stability not in ("hill", "koopman", "time", "none"):
@@ -150,6 +150,7 @@ class Continuation:
         )
         self._t_cont = 0.0
         self._t_stab = 0.0
+        self._tracker = HillTracker(self.problem) if stability == "hill" and hill_tracking else None
         self._states: list[_State] = []  # converged states of the regular points (for points_at_speed)
 
     # ------------------------------------------------------------------ api
@@ -198,7 +199,7 @@ class Continuation:
             A = np.vstack([J * sc / self._rscale, extra_rows])
             b = -np.concatenate([R / self._rscale[:, 0], extra_rhs_fn(z / sc)])
             try:
-                dzeta = scipy.linalg.solve(A, b, check_finite=False)
+                dzeta = np.linalg.solve(A, b)
             except (np.linalg.LinAlgError, ValueError) as exc:
                 raise ConvergenceError(f"singular Newton matrix: {exc}") from None
             z = z + dzeta * sc
@@ -218,7 +219,7 @@ class Continuation:
         A = np.vstack([J * sc / self._rscale, phase_row, t_prev])
         b = np.zeros(A.shape[0])
         b[-1] = 1.0
-        t = scipy.linalg.solve(A, b, check_finite=False)
+        t = np.linalg.solve(A, b)
         return t / np.linalg.norm(t)
 
     def _make_point(self, st: _State, kind="regular") -> BranchPoint:
@@ -228,7 +229,10 @@ class Continuation:
         states = p.full_state(a, st.cond)
         meas = signal_measures(states, self.system.n_dof)
         t0 = time.perf_counter()
-        fl = compute_stability(self.stability, p, a, st.z[M], st.z[M + 1], dF=st.dF, states=states)
+        if self._tracker is not None:
+            fl = self._tracker(a, st.z[M], st.z[M + 1], dF=st.dF)
+        else:
+            fl = compute_stability(self.stability, p, a, st.z[M], st.z[M + 1], dF=st.dF, states=states)
         self._t_stab += time.perf_counter() - t0
         return BranchPoint(s=st.s, V=float(st.z[M + 1]), omega=float(st.z[M]), coefficients=a, states=states,
                            measures=meas, floquet=fl, newton_iterations=st.iters, kind=kind,
@@ -258,7 +262,7 @@ class Continuation:
         o = self.options
         v_min = 0.0 if o.v_min is None else o.v_min
         v_max = 100.0 if o.v_max is None else o.v_max
-        la = linear_analysis(self.system, v_min, v_max)
+        la = linear_analysis(self.system, v_min, v_max, dv=max(0.25, (v_max - v_min) / 400))
         onsets = [c for c in la.flutter if c.direction > 0]
         if not onsets:
             raise NoHopfError(f"no flutter (Hopf) point of {self.system.name!r} in [{v_min:g}, {v_max:g}] m/s")

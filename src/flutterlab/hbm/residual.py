@@ -110,12 +110,13 @@ class HBMProblem:
         sys = self.system
         Q = sys.Q(V)
         qn = sys.q_n(V)
-        B = np.zeros((H + 1, n + m, n + m), dtype=complex)
+        B = np.empty((H + 1, n + m, n + m), dtype=complex)
         B[:, :n, :n] = -Q
         idx = np.arange(n)
         B[:, idx, idx] += 1j * omega * self._k[:, None]
         B[:, :n, n:] = -qn
         B[:, n:, :n] = self._Ev
+        B[:, n:, n:] = 0.0
         Binv = np.linalg.inv(B)
         Y = Binv[:, :n, n:]
         W = Binv[:, n:, n:]
@@ -129,27 +130,40 @@ class HBMProblem:
         return Condensation(omega, V, Y, W, dW_domega, dW_dV)
 
     def _real_operator(self, Wc: np.ndarray) -> np.ndarray:
-        """Real (M x M) matrix of the complex harmonic blocks ``Wc`` (H+1, m, m)."""
+        """Real (M x M) matrix of the complex harmonic blocks ``Wc`` (H+1, m, m).
+
+        Block k >= 1 acting on ``[c_k; s_k]`` is ``[[Wr, Wi], [-Wi, Wr]]``; k = 0 is ``W_0`` (real).
+        """
         m, H = self.m, self.harmonics
-        L = np.zeros((self.size, self.size))
-        L[:m, :m] = Wc[0].real
-        for k in range(1, H + 1):
-            r0, r1, r2 = (2 * k - 1) * m, 2 * k * m, (2 * k + 1) * m
-            Wr, Wi = Wc[k].real, Wc[k].imag
-            L[r0:r1, r0:r1] = Wr
-            L[r0:r1, r1:r2] = Wi
-            L[r1:r2, r0:r1] = -Wi
-            L[r1:r2, r1:r2] = Wr
-        return L
+        R = 2 * H + 1
+        L4 = np.zeros((R, m, R, m))
+        L4[0, :, 0, :] = Wc[0].real
+        c = np.arange(1, R, 2)
+        sidx = c + 1
+        Wr, Wi = Wc[1:].real, Wc[1:].imag
+        L4[c, :, c, :] = Wr
+        L4[c, :, sidx, :] = Wi
+        L4[sidx, :, c, :] = -Wi
+        L4[sidx, :, sidx, :] = Wr
+        return L4.reshape(self.size, self.size)
 
     def _apply_real(self, Wc: np.ndarray, a: np.ndarray) -> np.ndarray:
-        """``_real_operator(Wc) @ a.ravel()`` without forming the matrix; a (2H+1, m)."""
+        """``_real_operator(Wc) @ a.ravel()`` without forming the matrix; a (2H+1, m).
+
+        In complex form this is ``W_k ahat_k`` with ``ahat_k = c_k - i s_k``.
+        """
+        ahat = np.empty((self.harmonics + 1, self.m), dtype=complex)
+        ahat[0] = a[0]
+        ahat[1:] = a[1::2] - 1j * a[2::2]
+        if self.m == 1:
+            prod = Wc[:, 0, 0] * ahat[:, 0]
+            prod = prod[:, None]
+        else:
+            prod = np.einsum("kij,kj->ki", Wc, ahat)
         out = np.empty_like(a)
-        out[0] = Wc[0].real @ a[0]
-        c, s = a[1::2], a[2::2]  # (H, m)
-        Wr, Wi = Wc[1:].real, Wc[1:].imag
-        out[1::2] = np.einsum("kij,kj->ki", Wr, c) + np.einsum("kij,kj->ki", Wi, s)
-        out[2::2] = np.einsum("kij,kj->ki", Wr, s) - np.einsum("kij,kj->ki", Wi, c)
+        out[0] = prod[0].real
+        out[1::2] = prod[1:].real
+        out[2::2] = -prod[1:].imag
         return out
 
     # --------------------------------------------------------------------- AFT
