@@ -288,6 +288,14 @@ def test_training_loop_converges_on_smooth_function():
     assert rrms(sin_products(Xt, p=5), res.surrogate.predict(Xt)) < 0.02
 
 
+def test_training_loop_is_reproducible():
+    f = lambda th: sin_products(th, p=3)  # noqa: E731
+    a = train_surrogate(f, [0, 0], [1, 1], 8, accuracy=1e-3, rng=np.random.default_rng(11))
+    b = train_surrogate(f, [0, 0], [1, 1], 8, accuracy=1e-3, rng=np.random.default_rng(11))
+    assert a.history == b.history
+    np.testing.assert_array_equal(a.X_train, b.X_train)
+
+
 def test_training_loop_limits_and_generator():
     rough = lambda th: np.sin(40 * th[:, :1]) * np.cos(37 * th[:, 1:2])  # noqa: E731
     res = train_surrogate(rough, [0, 0], [1, 1], 5, accuracy=0.0, max_train=15, rng=1)
