@@ -162,9 +162,11 @@ class HillTracker:
                     gs = self._logderiv_batch(lam[idx], omega, TG, nu, Cm, Bm)
                 else:
                     gs = np.array([self._logderiv(lam[i], omega, TG, nu, Cm, Bm) for i in idx])
-                for g, i in zip(gs, idx):
-                    g = g - np.sum(1.0 / (lam[i] - np.delete(lam, i)))
-                    step = 1.0 / g
+                diff = lam[idx, None] - lam[None, :]
+                diff[np.arange(len(idx)), idx] = np.inf  # exclude j = i
+                sep = np.sum(1.0 / diff, axis=1)
+                for g, sp, i in zip(gs, sep, idx):
+                    step = 1.0 / (g - sp)
                     new[i] = lam[i] - step
                     if abs(step) < self.tol * scale:
                         done[i] = True
