@@ -147,6 +147,15 @@ def test_nan_policies():
         MultiOutputKriging(nan_policy="raise").fit(X, Y_nan)
     with pytest.raises(ParameterError):
         MultiOutputKriging().fit(X, np.full((50, 2), np.nan))
+    # a grid point no run reached: that column is left out and predicted NaN
+    Y_col = Y.copy()
+    Y_col[:, 0] = np.nan
+    Y_col[:5, 2] = np.nan
+    m = MultiOutputKriging(random_state=0).fit(X, Y_col)
+    assert list(m.output_mask_) == [False, True, True, True] and m.n_dropped_ == 5
+    mean, std = m.predict(Xt, return_std=True)
+    assert np.all(np.isnan(mean[:, 0])) and np.all(np.isnan(std[:, 0]))
+    assert rrms(sin_products(Xt, p=4)[:, 1:], mean[:, 1:]) < 1e-2 and np.all(std[:, 1:] >= 0)
 
 
 def test_kriging_is_an_sklearn_estimator():

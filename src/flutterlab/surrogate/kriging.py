@@ -21,7 +21,8 @@ to zero at the training inputs and grows away from them.  ``include_noise=True``
 adds the fitted white-noise variance.
 
 Missing outputs (NaN/inf, e.g. an amplitude a branch never reached) are handled
-by ``nan_policy``:
+by ``nan_policy`` (output columns with fewer than two finite values are always
+left out, and predicted as NaN):
 
 ``"drop"`` (default)
     rows with any non-finite output are left out of the fit (``n_dropped_``
@@ -287,7 +288,8 @@ class MultiOutputKriging(RegressorMixin, BaseEstimator):
     Attributes (after ``fit``)
     --------------------------
     kernel_ : the fitted sklearn kernel; length_scale_ (d,), noise_level_,
-    constant_value_; X_lower_, X_range_ (d,); y_mean_, y_scale_ (p,);
+    constant_value_; X_lower_, X_range_ (d,); y_mean_, y_scale_ (p,, NaN for
+    left-out columns); output_mask_ (p,) columns used;
     n_features_in_, n_outputs_, n_train_, n_dropped_; log_marginal_likelihood_.
     """
 
@@ -410,6 +412,14 @@ class MultiOutputKriging(RegressorMixin, BaseEstimator):
         finite = np.isfinite(Y)
         if self.nan_policy == "raise" and not finite.all():
             raise ParameterError("training outputs Y contain non-finite values (nan_policy='raise')")
+        # Output columns with fewer than 2 finite values (e.g. an amplitude no
+        # run reached) are left out; their predictions are NaN.
+        p_all = Y.shape[1]
+        col_ok = finite.sum(axis=0) >= 2
+        if not col_ok.any():
+            raise ParameterError("no output column has at least 2 finite training values")
+        self.output_mask_ = col_ok
+        Y, finite = Y[:, col_ok], finite[:, col_ok]
 
         # Input box.
         if self.bounds is not None:
@@ -423,7 +433,7 @@ class MultiOutputKriging(RegressorMixin, BaseEstimator):
         rng_ = np.where(rng_ > 0, rng_, 1.0)
         self.X_lower_, self.X_range_ = lower, rng_
         self.n_features_in_ = d
-        self.n_outputs_ = Y.shape[1]
+        self.n_outputs_ = p_all
 
         rows_ok = finite.all(axis=1)
         if self.nan_policy == "drop":
@@ -443,11 +453,11 @@ class MultiOutputKriging(RegressorMixin, BaseEstimator):
             warnings.simplefilter("ignore", RuntimeWarning)
             mu = np.nanmean(np.where(finite, Y, np.nan), axis=0)
             sd = np.nanstd(np.where(finite, Y, np.nan), axis=0)
-        if np.any(~np.isfinite(mu)):
-            bad = int(np.flatnonzero(~np.isfinite(mu))[0])
-            raise ParameterError(f"output column {bad} has no finite training value")
         sd = np.where(np.isfinite(sd) & (sd > 0), sd, 1.0)
-        self.y_mean_, self.y_scale_ = mu, sd
+        self._mu, self._sd = mu, sd
+        self.y_mean_ = np.full(p_all, np.nan)
+        self.y_scale_ = np.full(p_all, np.nan)
+        self.y_mean_[col_ok], self.y_scale_[col_ok] = mu, sd
         U = self._to_unit(X)
         Z = np.where(finite, (Y - mu) / sd, 0.0)
 
@@ -524,7 +534,12 @@ class MultiOutputKriging(RegressorMixin, BaseEstimator):
                 raise ShapeError(f"X must have {self.n_features_in_} columns, got {X.shape[1]}")
         U = self._to_unit(X)
         Ks = _matern_cross(U, self.U_train_, self.constant_value_, self.length_scale_, self.nu)  # (m, n)
-        mean = (Ks @ self.alpha_) * self.y_scale_ + self.y_mean_
+        mean = (Ks @ self.alpha_) * self._sd + self._mu
+        full = not self.output_mask_.all()
+        if full:
+            m_full = np.full((mean.shape[0], self.n_outputs_), np.nan)
+            m_full[:, self.output_mask_] = mean
+            mean = m_full
         if not return_std:
             return mean[:, 0] if self._y_1d else mean
         V = Ks @ self._Linv.T  # rows: L^-1 k_*
@@ -532,7 +547,7 @@ class MultiOutputKriging(RegressorMixin, BaseEstimator):
         if self.include_noise:
             var = var + self.noise_level_
         std0 = np.sqrt(np.maximum(var, 0.0))
-        std = std0[:, None] * self.y_scale_
+        std = std0[:, None] * self.y_scale_  # NaN in left-out columns
         if self._y_1d:
             return mean[:, 0], std[:, 0]
         return mean, std
@@ -540,8 +555,9 @@ class MultiOutputKriging(RegressorMixin, BaseEstimator):
     def predictive_std(self, X):
         """Shared latent std in standardised units, shape (m,)."""
         _, std = self.predict(X, return_std=True)
-        s = std if std.ndim == 1 else std[:, 0]
-        return s / self.y_scale_[0]
+        j = int(np.flatnonzero(self.output_mask_)[0])
+        s = std if std.ndim == 1 else std[:, j]
+        return s / self.y_scale_[j]
 
 
 def _matern_cross(A, B, constant, length_scale, nu):

@@ -29,6 +29,7 @@ first training increment together, so an executor can run them in parallel.
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass, field
 from typing import Callable, Iterator
 
@@ -183,7 +184,8 @@ def iter_training(
         std = std.reshape(Yv.shape)
         A = rrms(Yv, mean)
         conv = abs(A - prev) if prev is not None else float("nan")
-        with np.errstate(invalid="ignore"):
+        with np.errstate(invalid="ignore"), warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN columns -> NaN
             mstd = np.nanmean(np.where(np.isfinite(Yv), std, np.nan), axis=0) if Yv.size else np.array([])
         prev = A
         if it >= 2 and np.isfinite(conv) and conv <= accuracy:
