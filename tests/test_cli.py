@@ -46,3 +46,30 @@ def test_bad_input_exits_2_with_message(argv, msg, capsys, tmp_path, monkeypatch
     monkeypatch.chdir(tmp_path)
     assert main(argv) == 2
     assert msg in capsys.readouterr().err
+
+
+def test_convergence_json(capsys):
+    assert main(["convergence", "rig-cfg1-lee", "--harmonics", "2,5,8", "--speeds", "16", "--v-max", "18.5", "--json"]) == 0
+    t = json.loads(capsys.readouterr().out)["table"]
+    assert t["H"] == [2, 5, 8]
+    assert abs(t["fold_V"][-1] - 14.6854) < 1e-3 and abs(t["fold_dV"][0]) > abs(t["fold_dV"][1])
+
+
+def test_continue_from_a_model_file(tmp_path):
+    """A user's TOML model file (second-order form written from a preset) goes through the CLI."""
+    from flutterlab import get_model
+    from flutterlab.models import dumps_model
+
+    path = tmp_path / "rig.toml"
+    path.write_text(dumps_model(get_model("rig-cfg1-lee-2dof")))
+    out = tmp_path / "out"
+    assert main(["continue", str(path), "-H", "5", "--v-max", "25", "--out", str(out)]) == 0
+    summ = json.loads((out / "summary.json").read_text())
+    assert summ["n_points"] > 10 and summ["hopf"][0]["V"] > 0
+
+
+def test_malformed_model_file_exits_2(tmp_path, capsys):
+    path = tmp_path / "bad.toml"
+    path.write_text("name = 'x'\ndofs = ['h']\n[first_order]\nQ = [[[0, 1]]]\nq_n = [1, 0]\n")
+    assert main(["flutter", str(path)]) == 2
+    assert "Q" in capsys.readouterr().err

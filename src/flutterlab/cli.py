@@ -132,6 +132,25 @@ def cmd_continue(args):
     return 0 if branch.status != "failed" else 1
 
 
+def cmd_convergence(args):
+    from .continuation import harmonic_convergence
+
+    sysm = _model(args.model, _parse_sets(args.set))
+    Hs = [int(h) for h in args.harmonics.split(",")]
+    speeds = [float(v) for v in args.speeds.split(",")] if args.speeds else []
+    opts = {k: getattr(args, k) for k in ("v_min", "v_max") if getattr(args, k) is not None}
+    study = harmonic_convergence(sysm, Hs, speeds, dof=args.dof, stability="none", **opts)
+    table = study.table()
+    keys = list(table)
+    if args.json:
+        print(json.dumps({"model": sysm.name, "dof": study.dof, "table": table}, indent=2))
+        return 0
+    print("  ".join(f"{k:>16s}" for k in keys))
+    for i in range(len(table["H"])):
+        print("  ".join(f"{table[k][i]:16.8g}" for k in keys))
+    return 0
+
+
 def cmd_simulate(args):
     from .timedomain import simulate
 
@@ -201,6 +220,17 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--out", required=True)
     s.add_argument("--progress", action="store_true", help="show progress even when not on a terminal")
     s.set_defaults(func=cmd_continue)
+
+    s = sub.add_parser("convergence", help="harmonic-convergence study: fold speeds and amplitudes against H")
+    s.add_argument("model")
+    s.add_argument("--harmonics", default="1,2,3,4,5,6,8,10,12", help="comma-separated harmonic orders")
+    s.add_argument("--speeds", default="", help="comma-separated speeds (m/s) at which to report amplitudes")
+    s.add_argument("--dof")
+    s.add_argument("--v-min", type=float)
+    s.add_argument("--v-max", type=float)
+    s.add_argument("--set", action="append", metavar="NAME=VALUE")
+    s.add_argument("--json", action="store_true")
+    s.set_defaults(func=cmd_convergence)
 
     s = sub.add_parser("simulate", help="time-domain simulation")
     s.add_argument("model")
