@@ -235,6 +235,10 @@ class SamplePrior(Prior):
             if not np.all(np.isfinite(w)) or np.any(w < 0) or w.sum() <= 0:
                 raise ParameterError("weights must be finite, non-negative and not all zero")
             w = w / w.sum()
+            x, w = x[w > 0], w[w > 0]
+            if x.shape[0] < 2:
+                raise ParameterError("weights must give at least two samples a positive weight")
+        n, d = x.shape
         n_eff = float(1.0 / np.sum(w * w))
         if isinstance(bandwidth, str):
             if bandwidth == "scott":

@@ -110,8 +110,8 @@ def mh_moves(loglik, prior, theta, ll, lp, beta, chol_cov, scale, rng, *, target
     return theta, ll, lp, scale, accs
 
 
-def tmcmc(log_likelihood, prior: Prior, n_samples: int = 1000, rng=None, *, target_cov: float = 1.0,
-          target_acceptance: float = 0.25, proposal_scale: float | None = None, n_moves: float = 2.0,
+def tmcmc(log_likelihood, prior: Prior, n_samples: int = 500, rng=None, *, target_cov: float = 1.0,
+          target_acceptance: float = 0.25, proposal_scale: float | None = None, n_moves: float = 1.0,
           min_steps: int = 2, max_steps: int = 25, max_stages: int = 200, resample: str = "systematic",
           n_islands: int = 1,
           evidence: str = "importance", n_importance: int = 8000, evidence_tol: float = 0.005,
