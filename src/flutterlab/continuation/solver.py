@@ -198,6 +198,9 @@ class Continuation:
                 raise ConvergenceError("non-finite residual in Newton corrector")
             A = np.vstack([J * sc / self._rscale, extra_rows])
             b = -np.concatenate([R / self._rscale[:, 0], extra_rhs_fn(z / sc)])
+            if it > 1 and float(np.max(np.abs(b))) < 0.1 * self.options.newton_tol:
+                # converged on the residual: R, J and dF are those of this very point
+                return z, it - 1, J, dF, cond
             try:
                 dzeta = np.linalg.solve(A, b)
             except (np.linalg.LinAlgError, ValueError) as exc:
@@ -416,8 +419,17 @@ class Continuation:
                     fpt = self._make_point(fold, "fold")
                     br.folds.append(br.special_point(fpt))
                     specials.append(fpt)
-            if (o.locate_stability_changes and self.stability != "none" and prev_pt.floquet is not None
-                    and new_pt.floquet is not None and prev_pt.stable != new_pt.stable):
+            changed = (o.locate_stability_changes and self.stability != "none" and prev_pt.floquet is not None
+                       and new_pt.floquet is not None and prev_pt.stable != new_pt.stable)
+            if changed and specials and specials[0].kind == "fold" and _real_positive(prev_pt, new_pt):
+                # a saddle-node of cycles: the multiplier +1 crosses exactly at the refined fold
+                fpt = specials[0]
+                rec = br.special_point(fpt)
+                rec.update({"kind": "fold", "multiplier": [1.0, 0.0],
+                            "from_stable": bool(prev_pt.stable), "to_stable": bool(new_pt.stable)})
+                br.stability_changes.append(rec)
+                changed = False
+            if changed:
                 g0, g1 = math.log(max(prev_pt.mu_max, 1e-300)), math.log(max(new_pt.mu_max, 1e-300))
                 sc = self._refine(st, ds, lambda s_, pt_: math.log(max(pt_.mu_max, 1e-300)), g0, g1, need_point=True)
                 if sc is not None:
@@ -473,6 +485,15 @@ class Continuation:
                 side = +1
         self._t_cont += time.perf_counter() - t0
         return best
+
+
+def _real_positive(*points) -> bool:
+    """Whether the critical multiplier on both sides of a step is real and positive (a fold crossing)."""
+    for pt in points:
+        c = pt.floquet.critical
+        if not (c.real > 0 and abs(c.imag) < 1e-6 * max(1.0, abs(c))):
+            return False
+    return True
 
 
 def continue_lco(system, harmonics: int = 5, stability: str = "hill", **options) -> Branch:
