@@ -60,7 +60,7 @@ def time_stability_per_point(cont, method, repeat=3):
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--repeat", type=int, default=5)
-    ap.add_argument("--max-step", type=float, default=0.015)
+    ap.add_argument("--max-step", type=float, default=0.013)
     args = ap.parse_args()
     ctx = threadpool_limits(1) if threadpool_limits else None
     if ctx:

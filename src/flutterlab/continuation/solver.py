@@ -164,9 +164,13 @@ class Continuation:
 
     def __iter__(self):
         t0 = time.perf_counter()
+        # the matrices are small: BLAS threads only cost (and oversubscribe a busy machine)
+        limiter = _blas_single_thread()
         try:
             yield from self._iterate()
         finally:
+            if limiter is not None:
+                limiter.restore_original_limits()
             self.branch.wall_time_s = time.perf_counter() - t0
             self.branch.timings = {"continuation_s": self._t_cont, "stability_s": self._t_stab}
 
@@ -485,6 +489,14 @@ class Continuation:
                 side = +1
         self._t_cont += time.perf_counter() - t0
         return best
+
+
+def _blas_single_thread():
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:  # pragma: no cover - threadpoolctl comes with scikit-learn
+        return None
+    return threadpool_limits(limits=1, user_api="blas")
 
 
 def _real_positive(*points) -> bool:
