@@ -63,7 +63,7 @@ def test_hill_picks_one_exponent_per_class(rig_h8):
     for i in range(len(sel)):
         for j in range(i + 1, len(sel)):
             d = (sel[i] - sel[j]) / pt.omega
-            assert not (abs(d.real) < 1e-6 and abs(d.imag - round(d.imag)) < 1e-4 and round(d.imag) != 0)
+            assert not (abs(d.real) < 1e-3 and abs(d.imag - round(d.imag)) < 1e-2 and round(d.imag) != 0)
 
 
 def test_stored_multipliers_are_from_the_converged_point(rig, rig_h8):
@@ -123,3 +123,20 @@ def test_tracked_hill_equals_dense_hill(rig, H, tol):
         dense = compute_stability("hill", cont.problem, pt.coefficients, pt.omega, pt.V)
         err = max(np.min(np.abs(pt.floquet.multipliers - mu)) for mu in dense.multipliers)
         assert err < tol
+
+
+def test_low_order_hill_does_not_count_the_trivial_multiplier_twice():
+    """rig-cfg1 at H = 5, 19 m/s: the truncated copies of the trivial exponent sit at
+    0.0044 +- 15.5267i (omega = 15.5284); taking both made mu_max = 1.0018 (false instability).
+    The stable LCO's time-domain mu_max is 0.4821."""
+    from flutterlab import get_model
+
+    sys_ = get_model("rig-cfg1")
+    cont = Continuation(sys_, 5, "hill", v_max=20.0)
+    cont.run()
+    (pt,) = cont.points_at_speed(19.0)
+    ref = time_stability(sys_, pt.V, pt.initial_state(), pt.period)
+    dense = compute_stability("hill", cont.problem, pt.coefficients, pt.omega, pt.V)
+    assert ref.mu_max == pytest.approx(0.4821, abs=1e-3)
+    assert dense.mu_max == pytest.approx(ref.mu_max, abs=2e-3)  # H = 5 truncation
+    assert pt.floquet.mu_max == pytest.approx(ref.mu_max, abs=2e-3)

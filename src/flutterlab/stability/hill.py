@@ -74,6 +74,14 @@ def hill_stability(problem, dF: np.ndarray, omega: float, V: float, hill: np.nda
     return from_exponents(lam[pick], 2.0 * np.pi / omega, "hill")
 
 
+#: two exponents are copies of one class (lambda + i k omega, k != 0) when, relative to omega, their
+#: real parts agree to CLASS_TOL_RE and their imaginary parts differ by an integer to CLASS_TOL_IM.
+#: The tolerances are loose because at low H the copies differ by the truncation error (measured
+#: 2e-4 at H = 5 on the rig); two genuine exponents that close have nearly equal multipliers.
+CLASS_TOL_RE = 1e-3
+CLASS_TOL_IM = 1e-2
+
+
 def select_exponents(lam: np.ndarray, weights: np.ndarray, omega: float, n: int) -> np.ndarray:
     """Indices of the n Floquet exponents: largest central weight first, one per class mod i omega.
 
@@ -90,7 +98,7 @@ def select_exponents(lam: np.ndarray, weights: np.ndarray, omega: float, n: int)
         dup = False
         for j in chosen:
             d = (li - lam[j]) / scale
-            if abs(d.real) < 1e-6 and abs(d.imag - round(d.imag)) < 1e-4 and round(d.imag) != 0:
+            if abs(d.real) < CLASS_TOL_RE and abs(d.imag - round(d.imag)) < CLASS_TOL_IM and round(d.imag) != 0:
                 dup = True
                 break
         if not dup:

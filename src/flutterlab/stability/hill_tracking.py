@@ -27,7 +27,7 @@ from __future__ import annotations
 import numpy as np
 
 from .floquet import Floquet, from_exponents
-from .hill import hill_stability
+from .hill import CLASS_TOL_IM, CLASS_TOL_RE, hill_stability
 
 __all__ = ["HillTracker"]
 
@@ -187,7 +187,7 @@ class HillTracker:
         # is one multiplier counted twice (a complex pair of multipliers has just become real)
         dd = (lam[:, None] - lam[None, :]) / omega
         kk = np.round(dd.imag)
-        same = (np.abs(dd.real) < 1e-6) & (np.abs(dd.imag - kk) < 1e-4) & (kk != 0)
+        same = (np.abs(dd.real) < CLASS_TOL_RE) & (np.abs(dd.imag - kk) < CLASS_TOL_IM) & (kk != 0)
         if same.any():
             return None
         return lam
