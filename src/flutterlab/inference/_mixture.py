@@ -50,12 +50,11 @@ class GaussianMixture:
         """``(n, K)`` array of ``log pi_k + log N(x; mu_k, S_k)``."""
         x = np.asarray(x, dtype=float)
         n, d = x.shape
-        out = np.empty((n, self.n_components))
+        q = np.empty((n, self.n_components))
         for k in range(self.n_components):
             z = (x - self.means[k]) @ self._inv_chols[k].T
-            out[:, k] = (math.log(self.weights[k]) - 0.5 * np.einsum("ij,ij->i", z, z)
-                         - 0.5 * self.logdets[k] - 0.5 * d * _LOG2PI)
-        return out
+            q[:, k] = np.sum(z * z, axis=1)
+        return np.log(self.weights) - 0.5 * q - 0.5 * self.logdets - 0.5 * d * _LOG2PI
 
     def logpdf(self, x: np.ndarray) -> np.ndarray:
         return _lse_rows(self.component_logpdf(x))
@@ -86,7 +85,7 @@ def _kmeanspp(x, w, K, rng):
     return np.array(centres)
 
 
-def _em(x, w, K, rng, reg, n_iter=100, tol=1e-6):
+def _em(x, w, K, rng, reg, n_iter=60, tol=1e-4):
     """Weighted EM for a K-component Gaussian mixture; returns (mixture, weighted log-likelihood)."""
     n, d = x.shape
     # standardise so k-means++ distances are meaningful
