@@ -440,7 +440,12 @@ class Continuation:
                     spt = self._make_point(sc, "stability-change")
                     rec = br.special_point(spt)
                     crit = spt.floquet.critical
-                    rec.update({"kind": classify_crossing(crit), "multiplier": [crit.real, crit.imag],
+                    kind = classify_crossing(crit)
+                    if kind == "fold":
+                        # multiplier +1 without a turning point: a branch point of LCOs
+                        # (symmetry-breaking pitchfork or transcritical)
+                        kind = "branch-point"
+                    rec.update({"kind": kind, "multiplier": [crit.real, crit.imag],
                                 "from_stable": bool(prev_pt.stable), "to_stable": bool(new_pt.stable)})
                     br.stability_changes.append(rec)
                     specials.append(spt)

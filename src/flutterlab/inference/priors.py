@@ -21,7 +21,6 @@ import math
 from typing import Sequence
 
 import numpy as np
-from scipy.special import logsumexp
 
 from ..errors import ParameterError, ShapeError
 from ._common import as_rng, weighted_mean_cov
@@ -315,11 +314,20 @@ class SamplePrior(Prior):
         Linv = np.linalg.inv(self._chol)
         zc = self._centres @ Linv.T
         const = -0.5 * self._logdet - 0.5 * self.dim * math.log(2 * math.pi)
-        chunk = max(1, 2_000_000 // max(1, zc.shape[0]))
+        chunk = max(1, 500_000 // max(1, zc.shape[0]))
+        cn = np.sum(zc * zc, axis=1) - 2.0 * self._logw
         for s in range(0, t.shape[0], chunk):
             zt = t[s:s + chunk] @ Linv.T
-            d2 = (np.sum(zt * zt, axis=1)[:, None] - 2.0 * zt @ zc.T + np.sum(zc * zc, axis=1)[None, :])
-            out[s:s + chunk] = logsumexp(self._logw[None, :] - 0.5 * np.maximum(d2, 0.0), axis=1) + const
+            a = zt @ zc.T
+            a *= 2.0
+            a -= np.sum(zt * zt, axis=1)[:, None]
+            a -= cn[None, :]
+            a *= 0.5  # a = logw - d2 / 2 (d2 = squared Mahalanobis distance to each centre)
+            np.minimum(a, self._logw[None, :], out=a)
+            mx = np.max(a, axis=1)
+            a -= mx[:, None]
+            np.exp(a, out=a)
+            out[s:s + chunk] = np.log(np.sum(a, axis=1)) + mx + const
         out -= self._log_mass
         if self.support is not None:
             out[~self.support.contains(t)] = -np.inf
