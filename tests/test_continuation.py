@@ -175,3 +175,17 @@ def test_branch_files(tmp_path, rig_h8):
     for key in ["status", "message", "hopf", "folds", "stability_changes", "n_points", "harmonics", "wall_time_s"]:
         assert key in summ
     assert summ["n_points"] == len(br) and summ["folds"][0]["a1_alpha"] > 0
+
+
+def test_branch_round_trip(tmp_path, rig_h8):
+    """save/load keeps every point's coefficients, multipliers and the special points."""
+    from flutterlab.continuation import Branch
+
+    br = rig_h8.branch
+    br.save(tmp_path)
+    again = Branch.load(tmp_path)
+    assert len(again) == len(br) and again.folds == json.loads(json.dumps(br.folds))
+    assert np.array_equal(again.coefficients, br.coefficients)
+    assert np.allclose(again.multipliers(), br.multipliers())
+    assert np.array_equal(again.stable, br.stable)
+    assert np.allclose(again.measure("amp", "alpha"), br.measure("amp", "alpha"))

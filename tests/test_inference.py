@@ -101,8 +101,8 @@ def test_sample_prior_normalised_and_truncated():
     x = rng.normal([0.5, 0.0], [0.3, 1.0], size=(400, 2))
     sp = SamplePrior(x)
     # integrates to one (midpoint rule over +-6 sd; cell edges fall on the box edge 0.5 below)
-    h1, h2 = 6 / 240, 14 / 280
-    g1, g2 = np.meshgrid(-2.5 + h1 * (np.arange(240) + 0.5), -7 + h2 * (np.arange(280) + 0.5), indexing="ij")
+    h1, h2 = 6 / 120, 14 / 140
+    g1, g2 = np.meshgrid(-2.5 + h1 * (np.arange(120) + 0.5), -7 + h2 * (np.arange(140) + 0.5), indexing="ij")
     pts = np.column_stack([g1.ravel(), g2.ravel()])
     dx = h1 * h2
     assert np.exp(sp.logpdf(pts)).sum() * dx == pytest.approx(1.0, abs=5e-3)

@@ -212,6 +212,8 @@ class Branch:
         """The ``summary.json`` record."""
         return {
             "model": self.model,
+            "dofs": list(self.dofs),
+            "nonlinear_dofs": list(self.nonlinear_dofs),
             "status": self.status,
             "message": self.message,
             "hopf": self.hopf,
@@ -238,9 +240,46 @@ class Branch:
             coefficients=self.coefficients if self.points else np.zeros((0,)),
             states=np.array([p.states for p in self.points]) if self.points else np.zeros((0,)),
             multipliers=self.multipliers(),
+            trivial=np.array([p.floquet.trivial_index if p.floquet is not None else -1 for p in self.points]),
+            iterations=np.array([p.newton_iterations for p in self.points]),
+            tangent_V=np.array([p.tangent_V for p in self.points]),
             kinds=np.array(self.kinds, dtype=str),
         )
         return d
+
+    @classmethod
+    def load(cls, directory) -> "Branch":
+        """Read a branch written by :meth:`save` (summary.json + branch.npz)."""
+        from ..errors import DataFileError
+        from ..stability.floquet import Floquet
+
+        d = Path(directory)
+        try:
+            summ = json.loads((d / "summary.json").read_text())
+            data = np.load(d / "branch.npz")
+        except (OSError, ValueError) as exc:
+            raise DataFileError(f"cannot read a branch from {str(d)!r}: {exc}") from exc
+        dofs = tuple(summ.get("dofs", ()))
+        br = cls(model=summ["model"], dofs=dofs, nonlinear_dofs=tuple(summ.get("nonlinear_dofs", ())),
+                 harmonics=int(summ["harmonics"]), n_time=int(summ.get("n_time", 0)),
+                 stability=summ.get("stability", "none"), parameters=summ.get("parameters", {}),
+                 hopf=summ.get("hopf", []), folds=summ.get("folds", []),
+                 stability_changes=summ.get("stability_changes", []), status=summ["status"],
+                 message=summ["message"], wall_time_s=summ.get("wall_time_s", 0.0), timings=summ.get("timings", {}))
+        n_dof = len(dofs)
+        method = summ.get("stability", "none")
+        for i in range(len(data["V"])):
+            states = data["states"][i]
+            mu = data["multipliers"][i]
+            fl = None
+            if method != "none" and np.all(np.isfinite(mu)):
+                fl = Floquet(mu, int(data["trivial"][i]), method)
+            br.points.append(BranchPoint(
+                s=float(data["s"][i]), V=float(data["V"][i]), omega=float(data["omega"][i]),
+                coefficients=data["coefficients"][i], states=states, measures=signal_measures(states, n_dof),
+                floquet=fl, newton_iterations=int(data["iterations"][i]), kind=str(data["kinds"][i]),
+                tangent_V=float(data["tangent_V"][i])))
+        return br
 
 
 def _fmt(v):
