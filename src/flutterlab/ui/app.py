@@ -1,0 +1,92 @@
+"""The app's page: Explore (continuation), Identify (IDB/PIDB iterations), Model selection.
+
+:func:`create_app` builds one session's page (called once per browser session by
+``panel serve app/app.py`` and by ``flutterlab serve``); :func:`configure` loads the Panel
+extensions the page needs, with every resource served by the Panel server itself (no CDN,
+no web fonts), so the app works offline.
+"""
+
+from __future__ import annotations
+
+import logging
+
+__all__ = ["configure", "create_app", "APP_CSS"]
+
+log = logging.getLogger(__name__)
+
+APP_CSS = """
+body { font-family: system-ui, -apple-system, "Segoe UI", Roboto, Helvetica, Arial, sans-serif; }
+.fl-header { background: #1f3b73; color: white; padding: 6px 16px; }
+.fl-header h1 { margin: 4px 0; font-size: 22px; }
+"""
+
+_configured = False
+
+
+def configure():
+    """Load the Panel extensions of the app (idempotent); resources are served locally."""
+    global _configured
+    import panel as pn
+
+    if _configured and pn.state.curdoc is None:
+        return
+    pn.extension("tabulator", raw_css=[APP_CSS], design="native", notifications=False, inline=False)
+    _configured = True
+
+
+def create_app(model: str | None = None, threaded: bool | None = None):
+    """One session's page: a ``pn.Column`` with the header and the tabs.
+
+    When served, closing the tab cancels the session's background work.
+    """
+    import panel as pn
+
+    from .explorer import Explorer
+    from .picker import DEFAULT_MODEL
+
+    explorer = Explorer(model=model or DEFAULT_MODEL, threaded=threaded)
+    viewers = [explorer]
+
+    def identify_tab():
+        try:
+            from .identify import IdentifyViewer
+        except ImportError as exc:  # the identification engine is optional for the explorer
+            return pn.pane.Alert(f"identification is not available: {exc}", alert_type="warning")
+        iv = IdentifyViewer(threaded=threaded)
+        viewers.append(iv)
+        return iv
+
+    def selection_tab():
+        try:
+            from .identify import SelectionViewer
+        except ImportError as exc:
+            return pn.pane.Alert(f"model selection is not available: {exc}", alert_type="warning")
+        sv = SelectionViewer(threaded=threaded)
+        viewers.append(sv)
+        return sv
+
+    header = pn.pane.HTML(
+        "<h1>flutterlab</h1><div>limit-cycle oscillations of nonlinear aeroelastic systems: harmonic-balance "
+        "continuation, Floquet stability, Bayesian identification</div>",
+        css_classes=["fl-header"], sizing_mode="stretch_width",
+    )
+    tabs = pn.Tabs(
+        ("Explore", explorer),
+        ("Identify", pn.param.ParamFunction(identify_tab, lazy=True)),
+        ("Model selection", pn.param.ParamFunction(selection_tab, lazy=True)),
+        dynamic=True, sizing_mode="stretch_width",
+    )
+
+    def cleanup(session_context):
+        for v in viewers:
+            try:
+                v.close()
+            except Exception:  # pragma: no cover
+                log.exception("flutterlab ui: closing a viewer failed")
+
+    if pn.state.curdoc is not None and pn.state.curdoc.session_context is not None:
+        pn.state.on_session_destroyed(cleanup)
+    page = pn.Column(header, tabs, sizing_mode="stretch_width")
+    page.explorer = explorer  # handles for tests and notebooks
+    page.viewers = viewers
+    return page

@@ -1,0 +1,47 @@
+"""``flutterlab serve``: the app of ``panel serve app/app.py`` on a Panel server, offline."""
+
+from __future__ import annotations
+
+import sys
+
+__all__ = ["serve", "MAX_MESSAGE_BYTES"]
+
+MAX_MESSAGE_BYTES = 16 * 1024 * 1024  # caps an upload's websocket message (files are checked again, smaller)
+
+
+def serve(port: int = 5006, address: str = "localhost", show: bool = False, threaded: bool = True,
+          **kwargs) -> int:
+    """Serve :func:`flutterlab.ui.app.create_app` at ``http://address:port/`` until interrupted.
+
+    Every browser session gets its own app (own state and worker threads).  All JavaScript and
+    CSS is served by this server (no CDN).  Returns 0 on a clean stop, 2 if the port is taken.
+    """
+    import panel as pn
+
+    from .app import configure, create_app
+
+    configure()
+    try:
+        server = pn.serve(
+            {"app": create_app}, port=int(port), address=address, show=bool(show), start=False,
+            title="flutterlab", websocket_max_message_size=MAX_MESSAGE_BYTES,
+            websocket_origin=kwargs.pop("websocket_origin", "*"), threaded=False, **kwargs,
+        )
+    except OSError as exc:
+        print(f"flutterlab serve: error: cannot listen on {address}:{port}: {exc}", file=sys.stderr)
+        return 2
+    url = f"http://{address}:{server.port}/app"
+    print(f"flutterlab app at {url}", flush=True)
+    try:
+        server.start()
+        if show:
+            server.show("/app")
+        server.io_loop.start()
+    except KeyboardInterrupt:
+        pass
+    finally:
+        try:
+            server.stop()
+        except Exception:
+            pass
+    return 0
