@@ -489,3 +489,22 @@ def test_gaussian_likelihood_eq_4_3():
     # end to end: the regression slope and intercept are recovered
     r = tmcmc(L, Uniform([0, -1], [4, 2]), rng=0)
     np.testing.assert_allclose(r.mean(), [2.0, 0.5], atol=0.05)
+
+
+@pytest.mark.parametrize("which", ["tmcmc", "smc", "mcmc"])
+def test_never_evaluates_outside_box_and_results_serialise(which):
+    # a likelihood peaked at the corner of the box: many proposals fall outside and must be rejected
+    # without evaluating the likelihood (prior logpdf = -inf there)
+    prior = Uniform([0, 0], [1, 1])
+    base = _gauss2([0.02, 0.98], 0.05)
+
+    def ll(t):
+        assert np.all(prior.contains(t)), "likelihood evaluated outside the prior box"
+        return base(t)
+
+    f = {"tmcmc": tmcmc, "smc": smc, "mcmc": mcmc}[which]
+    r = f(ll, prior, rng=3)
+    assert np.all(prior.contains(r.samples))
+    d = json.loads(json.dumps(r.to_dict()))
+    assert d["method"] == which and d["n_evaluations"] == r.n_evaluations
+    assert Posterior.from_dict(d).samples.shape == r.samples.shape
