@@ -351,7 +351,7 @@ def test_bad_options():
     with pytest.raises(ParameterError, match="target_ess"):
         smc(ll, pr, target_ess=1.5)
     with pytest.raises(ParameterError, match="n_islands"):
-        smc(ll, pr, n_samples=50)
+        smc(ll, pr, n_samples=50, n_islands=10)
     with pytest.raises(ParameterError, match="rng"):
         mcmc(ll, pr, rng="seed")
     with pytest.raises(ParameterError, match="callable"):

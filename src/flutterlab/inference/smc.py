@@ -39,13 +39,13 @@ from ._common import (CountedLikelihood, Reporter, as_rng, check_fraction, check
                       normalise_log_weights, weighted_mean_cov)
 from ._mixture import importance_evidence
 from .posterior import Posterior
-from .tmcmc import _check_prior, _proposal_chol, mh_moves
+from .tmcmc import _check_importance, _check_prior, _proposal_chol, mh_moves
 
 __all__ = ["smc"]
 
 
 def smc(log_likelihood, prior, n_samples: int = 1000, rng=None, *, target_ess: float = 0.9,
-        resample_threshold: float = 0.5, n_steps: int = 1, n_islands: int = 10, target_acceptance: float = 0.25,
+        resample_threshold: float = 0.5, n_steps: int = 1, n_islands: int | None = None, target_acceptance: float = 0.25,
         proposal_scale: float | None = None, max_stages: int = 500, evidence: str = "tempering",
         n_importance: int = 8000, evidence_tol: float = 0.005, defensive: float = 0.05, widen: float = 1.2,
         final_resample: bool = False, progress=None, cancel=None) -> Posterior:
@@ -62,7 +62,8 @@ def smc(log_likelihood, prior, n_samples: int = 1000, rng=None, *, target_ess: f
     n_steps
         MH rejuvenation steps per particle and stage.
     n_islands
-        Independent islands for the evidence error (``1 <= n_islands <= N / 10``).
+        Independent islands for the evidence error (``1 <= n_islands <= N / 10``); default
+        ``min(10, N // 10)``.
     evidence
         ``"tempering"`` (default) or ``"importance"`` (adds an importance-sampling stage).
     final_resample
@@ -76,7 +77,7 @@ def smc(log_likelihood, prior, n_samples: int = 1000, rng=None, *, target_ess: f
     check_fraction("target_ess", target_ess, 0.0, 1.0, open_hi=True)
     check_fraction("resample_threshold", resample_threshold, 0.0, 1.0)
     check_positive_int("n_steps", n_steps, 1)
-    B = check_positive_int("n_islands", n_islands, 1)
+    B = max(1, min(10, N // 10)) if n_islands is None else check_positive_int("n_islands", n_islands, 1)
     if B > 1 and N < 10 * B:
         raise ParameterError(f"parameter 'n_islands' = {B} needs n_samples >= {10 * B} (10 particles per island)")
     check_positive_int("max_stages", max_stages, 1)
@@ -193,6 +194,7 @@ def smc(log_likelihood, prior, n_samples: int = 1000, rng=None, *, target_ess: f
             lz, lz_err = res["log_z"], res["se"]
             diagnostics["importance"] = {k: res[k] for k in ("n_draws", "ess", "cv2", "n_components",
                                                              "defensive", "widen")}
+            _check_importance(diagnostics, lz, lz_err, lz_t, err_t)
         if rep.cancelled:
             diagnostics["status"] = "cancelled"
             diagnostics["message"] = "cancelled during the importance-sampling evidence stage"

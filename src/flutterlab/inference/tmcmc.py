@@ -33,11 +33,20 @@ give the unbiased ``Z = mean(L p / q)``.  Since ``q >= a p`` the weights are bou
 so their variance is finite and the CLT standard error ``sd(w) / (mean(w) sqrt(M))`` is a valid
 error estimate.  Draws are added in batches until that error is below ``evidence_tol`` (or
 ``n_importance`` draws).  Why: with ``N`` particles and ``m`` stages the product estimator has a
-variance of roughly ``m * tau / N`` (tau > 1 from particle correlation), which for realistic prior
-to posterior contractions needs 10^5+ evaluations to reach 0.03 nats; the importance stage reaches
-0.005 nats with a few thousand.  The returned sample is then the importance sample with its
-weights (the equally weighted TMCMC particles are in ``diagnostics["particles"]``); the tempering
-estimate is kept in ``diagnostics["log_evidence_tempering"]``.
+variance of roughly ``m * tau / N`` (tau > 1 from particle correlation).  Measured on the 2-D
+benchmarks (20 seeds, ``bench/bench_inference.py``) its spread is 0.13-0.17 nats with the
+defaults (7-14k rows) and still 0.06-0.08 nats with N = 1000 and twice the MH steps (27-52k
+rows), while the importance stage brings the spread to 0.005-0.008 nats for 14-22k rows in all.
+The returned sample is then the importance sample with its weights (the equally weighted TMCMC
+particles are in ``diagnostics["particles"]``); the tempering estimate is kept in
+``diagnostics["log_evidence_tempering"]`` and ``diagnostics["evidence_check"]`` is the z-score
+of the difference of the two estimates (a note is added beyond 4, e.g. when the mixture missed a
+mode).
+
+Defaults: ``N = 500`` particles, one accepted move per particle and stage on average (2-8 MH
+steps), COV target 1, acceptance target 0.25, importance tolerance 0.005 nats (at most 8000
+draws): about 14-22k likelihood rows on the benchmarks (15.5k on a thesis-like problem whose
+posterior sd is 2 % of the prior width).
 """
 
 from __future__ import annotations
@@ -63,6 +72,26 @@ def _check_prior(prior) -> None:
         if not hasattr(prior, attr):
             raise ParameterError(f"parameter 'prior' must be a prior (Uniform, Gaussian, SamplePrior, ...); "
                                  f"{prior!r} has no {attr!r}")
+
+
+def _check_importance(diagnostics: dict, lz, lz_err, lz_temp, err_temp) -> None:
+    """Cross-check the importance estimate against the tempering one and note inefficiency.
+
+    ``evidence_check`` is the z-score ``(lz_is - lz_temp) / sqrt(se_is^2 + se_temp^2)``; beyond 4 a
+    note says the two disagree (e.g. the mixture missed a mode the tempering run saw, or the other
+    way round).  An importance ESS below 10 % of the draws is noted too."""
+    imp = diagnostics["importance"]
+    if imp["ess"] < 0.1 * imp["n_draws"]:
+        diagnostics.setdefault("notes", []).append(
+            f"importance stage inefficient: ESS {imp['ess']:.0f} of {imp['n_draws']} draws; the mixture "
+            "fits the posterior poorly and the evidence error may be underestimated")
+    if lz_temp is not None and err_temp:
+        z = (lz - lz_temp) / math.hypot(lz_err or 0.0, err_temp)
+        diagnostics["evidence_check"] = float(z)
+        if abs(z) > 4:
+            diagnostics.setdefault("notes", []).append(
+                f"importance ({lz:.4f}) and tempering ({lz_temp:.4f}) evidence estimates differ by "
+                f"{abs(z):.1f} combined standard errors")
 
 
 def _proposal_chol(cov: np.ndarray, scale: float) -> np.ndarray:
@@ -281,6 +310,7 @@ def tmcmc(log_likelihood, prior: Prior, n_samples: int = 500, rng=None, *, targe
             lz, lz_err = res["log_z"], res["se"]
             diagnostics["importance"] = {k: res[k] for k in ("n_draws", "ess", "cv2", "n_components",
                                                              "defensive", "widen")}
+            _check_importance(diagnostics, lz, lz_err, lz_temp, err_temp)
         if rep.cancelled:
             diagnostics["status"] = "cancelled"
             diagnostics["message"] = "cancelled during the importance-sampling evidence stage"
