@@ -1,0 +1,785 @@
+"""SDB, IDB and PIDB identification (thesis §5.2-5.3, Algorithms 1-2) as an iterator of records.
+
+One *iteration* ``n`` of :class:`Identification`:
+
+1. **Training (Algorithm 1).**  In the current prior box, Latin-hypercube increments of
+   ``n_increment`` HBM runs (plus one fixed set of ``n_validation`` comparison runs) are added to
+   the runs *held* from earlier iterations that lie inside the box, until the validation RRMS of
+   the V surrogate changes by at most ``accuracy`` (or ``max_train`` training runs).  Each run goes
+   through the executor and the run store: a run already stored is never recomputed (Algorithm 2,
+   line 11).  The mean predictive std of the converged surrogate over the validation runs is
+   ``surrogate_std`` (``sigma_i``).
+2. **Width parameter.**  SDB: ``sigma_p``.  IDB: ``(L + 1 - n) sigma_p`` (Eq 5.2), L =
+   ``n_iterations``.  PIDB: ``sigma_i`` (Eq 5.4); when ``sigma_i < sigma_p`` the iteration is the
+   last and uses ``sigma_p`` (also at ``max_iterations``).
+3. **Bayesian updating** with the chosen sampler over the box prior (uniform), likelihood
+   :class:`~flutterlab.identify.model.LCOLikelihood`.
+4. **Polymorphic UQ**: bands of the probabilistic bifurcation diagram (p-box, Eqs 5.5-5.6) from
+   ``n_band_samples`` posterior draws.
+5. **Next prior**: the posterior's box, ``mean +- box_sigmas * std`` (3-sigma rule, Algorithm 2
+   line 26) or its support (``box_rule="support"``: the 0.1 / 99.9 % quantiles, widened by 5 %),
+   intersected with the current box.  Runs (training and comparison) inside it are held.
+
+Each finished iteration is an :class:`IterationRecord`; :meth:`Identification.iterate` yields them
+as they finish (the app steps through them), :meth:`Identification.run` runs to the end, and
+:attr:`Identification.result` is the :class:`IdentificationResult` of what is done so far.
+Randomness comes from ``numpy.random.default_rng([seed, iteration, stage])`` streams and run
+results do not depend on the executor, so the same seed gives the same records on the local or a
+Dask executor, and a resumed identification over the same store gives them again without running
+one HBM continuation.
+
+Evidence.  Each iteration's sampler gives ``log Z`` with respect to that iteration's box prior;
+``log_evidence`` is corrected to the initial prior by ``log(vol box / vol initial)`` (exact when the
+posterior has no mass outside the box, which is how the box is chosen).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import time
+from dataclasses import asdict, dataclass, field, fields
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import FlutterlabError, ParameterError
+from ..execution import RunStore, get_executor
+from ..inference import Posterior, Uniform, mcmc, smc, tmcmc
+from ..surrogate import iter_training
+from .model import LCOLikelihood, LCOSurrogate
+from .observations import Observations
+from .pbox import BAND_KEYS, fraction_in_band, pbox_bands
+from .runs import RunSpec, branch_features, hbm_branch
+
+__all__ = ["Identification", "IdentificationSettings", "IterationRecord", "IdentificationResult", "METHODS",
+           "SAMPLERS"]
+
+METHODS = ("sdb", "idb", "pidb")
+SAMPLERS = {"tmcmc": tmcmc, "mcmc": mcmc, "smc": smc}
+
+
+class _Cancelled(Exception):
+    pass
+
+
+@dataclass
+class IdentificationSettings:
+    """Tuning of an identification (keyword ``**settings`` of :class:`Identification`).
+
+    n_increment      N0, HBM runs added per step of Algorithm 1 (default 20).
+    n_validation     comparison runs drawn once per iteration (default 20).
+    accuracy         A: stop Algorithm 1 when the validation RRMS changes by <= A (fraction; default
+                     0.005 for SDB, 0.02 for IDB / PIDB as in thesis Table 5.1).
+    max_train        cap on training runs per iteration, held ones included (default 400 SDB, 160 else).
+    max_runs         cap on the new HBM runs of the whole identification (None: no cap).
+    n_iterations     L of IDB (default 3).
+    max_iterations   safety cap of PIDB iterations (default 6).
+    n_grid           amplitudes in the surrogate's grid (default 40).
+    amplitude_range  (low, high) of the grid in the observed DoF's units (default 0.25 x the smallest
+                     to 1.15 x the largest observed amplitude).
+    v_max            speed at which runs stop; also the censoring speed (default 1.5 x the larger of
+                     the Hopf speed and the largest observed speed).
+    max_step, max_points   continuation step cap and point budget per run.
+    measure          amplitude measure compared with the data: "amp" (half peak-to-peak) or "a1".
+    stability_weight, stability_floor   the stability term of the likelihood (see LCOLikelihood).
+    n_samples        sampler population / kept draws (default 1000; 4000 for mcmc).
+    sampler_options  extra keywords for the sampler.
+    n_band_samples   posterior draws for the p-box bands (default 1000).
+    box_rule         "3sigma" (default) or "support"; box_sigmas (default 3).
+    pbox_width       c of the p-box: bands of y -+ c sigma (default 1, Eq 5.6).
+    form             nonlinear form imposed on the model (None, "quadratic-cubic", "cubic-quintic").
+    nu               Matern smoothness of the Kriging models (default 2.5).
+    """
+
+    n_increment: int = 20
+    n_validation: int = 20
+    accuracy: float | None = None
+    max_train: int | None = None
+    max_runs: int | None = None
+    n_iterations: int = 3
+    max_iterations: int = 6
+    n_grid: int = 40
+    amplitude_range: tuple | None = None
+    v_max: float | None = None
+    max_step: float = 0.1
+    max_points: int = 150
+    measure: str = "amp"
+    stability_weight: float = 1.0
+    stability_floor: float = 0.05
+    n_samples: int | None = None
+    sampler_options: dict = field(default_factory=dict)
+    n_band_samples: int = 1000
+    box_rule: str = "3sigma"
+    box_sigmas: float = 3.0
+    pbox_width: float = 1.0
+    form: str | None = None
+    nu: float = 2.5
+
+
+@dataclass
+class IterationRecord:
+    """Everything one iteration produced (a viewer steps through these; JSON/CSV-able).
+
+    Arrays: ``prior_lower``/``prior_upper`` (d,) the box; ``theta_train`` (n, d) the training runs
+    (held ones first) and ``is_new`` (n,) True for runs drawn in this iteration; ``theta_validation``
+    (m, d) the comparison runs.  Counts: ``runs_made`` HBM runs computed in this iteration,
+    ``runs_reused`` drawn in this iteration but found in the store, ``runs_held`` kept from earlier
+    iterations, ``runs_failed`` failed runs.  ``rrms`` the validation RRMS (``accuracy = 1 - rrms``),
+    ``surrogate_std`` the mean predictive std sigma_i (m/s), ``sigma_p`` the width parameter used.
+    ``posterior`` the :class:`~flutterlab.inference.Posterior`; ``mean``, ``std``, ``cov`` (COV =
+    std / |mean|) per parameter; ``ci95_low``/``ci95_high`` its 95 % equal-tailed interval;
+    ``log_evidence`` relative to the initial prior.  ``bands``: dict of (g,) arrays with keys
+    ``amplitude, mean, aleatory_lo, aleatory_hi, polymorphic_lo, polymorphic_hi,
+    stability_probability``; ``in_band`` per observation.  ``surrogate`` (not serialised) the
+    fitted :class:`~flutterlab.identify.model.LCOSurrogate` of this iteration.
+    """
+
+    index: int
+    names: tuple
+    sigma_p: float
+    prior_lower: np.ndarray
+    prior_upper: np.ndarray
+    theta_train: np.ndarray
+    is_new: np.ndarray
+    theta_validation: np.ndarray
+    runs_made: int
+    runs_reused: int
+    runs_held: int
+    runs_failed: int
+    rrms: float
+    surrogate_std: float
+    training_history: list
+    training_status: str
+    posterior: Posterior
+    mean: np.ndarray
+    std: np.ndarray
+    cov: np.ndarray
+    ci95_low: np.ndarray
+    ci95_high: np.ndarray
+    log_evidence: float | None
+    log_evidence_box: float | None
+    log_evidence_error: float | None
+    acceptance: float
+    bands: dict
+    in_band: np.ndarray
+    fraction_in_band: float
+    fraction_in_aleatory_band: float
+    last: bool
+    message: str
+    wall_time_s: float
+    stage_times_s: dict = field(default_factory=dict)
+    surrogate: object = field(default=None, repr=False, compare=False)
+    observations: object = field(default=None, repr=False, compare=False)
+    settings: dict = field(default_factory=dict, repr=False)
+
+    @property
+    def accuracy(self) -> float:
+        return 1.0 - self.rrms
+
+    @property
+    def n_train(self) -> int:
+        return int(self.theta_train.shape[0])
+
+    @property
+    def runs_new(self) -> int:
+        """HBM runs drawn in this iteration (computed or found in the store)."""
+        return int(self.runs_made + self.runs_reused)
+
+    def to_row(self) -> dict:
+        """One line of ``iterations.csv`` (the columns of thesis Tables 5.2-5.3 and more)."""
+        row = {"iteration": self.index, "runs_new": self.runs_new, "runs_held": self.runs_held,
+               "runs_made": self.runs_made, "runs_reused": self.runs_reused, "runs_failed": self.runs_failed,
+               "n_train": self.n_train, "n_validation": int(self.theta_validation.shape[0]),
+               "accuracy": self.accuracy, "rrms": self.rrms, "surrogate_std": self.surrogate_std,
+               "sigma_p": self.sigma_p}
+        for j, nm in enumerate(self.names):
+            row[f"{nm}_mean"] = float(self.mean[j])
+            row[f"{nm}_std"] = float(self.std[j])
+            row[f"{nm}_cov"] = float(self.cov[j])
+            row[f"{nm}_ci95_low"] = float(self.ci95_low[j])
+            row[f"{nm}_ci95_high"] = float(self.ci95_high[j])
+            row[f"{nm}_prior_lower"] = float(self.prior_lower[j])
+            row[f"{nm}_prior_upper"] = float(self.prior_upper[j])
+        row.update({"log_evidence": self.log_evidence, "acceptance": self.acceptance,
+                    "fraction_in_band": self.fraction_in_band,
+                    "fraction_in_aleatory_band": self.fraction_in_aleatory_band,
+                    "last": int(self.last), "wall_time_s": self.wall_time_s})
+        return row
+
+    def to_dict(self) -> dict:
+        """JSON-able dict of every field but the surrogate (posterior included in full)."""
+        out = {}
+        for f in fields(self):
+            if f.name in ("surrogate", "observations"):
+                continue
+            v = getattr(self, f.name)
+            if f.name == "posterior":
+                v = v.to_dict()
+            out[f.name] = _jsonable(v)
+        return out
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "IterationRecord":
+        kw = dict(d)
+        kw["posterior"] = Posterior.from_dict(kw["posterior"])
+        for k in ("prior_lower", "prior_upper", "theta_train", "theta_validation", "mean", "std", "cov",
+                  "ci95_low", "ci95_high", "in_band"):
+            kw[k] = np.asarray(kw[k], dtype=float)
+        kw["is_new"] = np.asarray(kw["is_new"], dtype=bool)
+        kw["in_band"] = kw["in_band"].astype(bool)
+        d_ = len(kw["names"])
+        for k in ("theta_train", "theta_validation"):
+            kw[k] = kw[k].reshape(-1, d_)
+        kw["bands"] = {k: np.asarray([np.nan if v is None else v for v in kw["bands"][k]], dtype=float)
+                       for k in kw["bands"]}
+        kw["names"] = tuple(kw["names"])
+        known = {f.name for f in fields(cls)}
+        return cls(**{k: v for k, v in kw.items() if k in known})
+
+
+def _jsonable(v):
+    if isinstance(v, np.ndarray):
+        return _jsonable(v.tolist())
+    if isinstance(v, dict):
+        return {str(k): _jsonable(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_jsonable(x) for x in v]
+    if isinstance(v, (np.bool_, bool)):
+        return bool(v)
+    if isinstance(v, (np.integer,)):
+        return int(v)
+    if isinstance(v, (float, np.floating)):
+        x = float(v)
+        return x if math.isfinite(x) else None
+    return v
+
+
+@dataclass
+class IdentificationResult:
+    """The records of an identification and what they add up to.
+
+    ``posterior`` is the last record's; ``status`` ``"completed"``, ``"cancelled"`` or ``"running"``.
+    :meth:`summary` gives the ``summary.json`` dict, :meth:`save` writes ``posterior.csv``,
+    ``iterations.csv``, ``bands.csv`` and ``summary.json`` (and ``records.json`` with ``full=True``).
+    """
+
+    method: str
+    sampler: str
+    names: tuple
+    sigma: float
+    records: list
+    observations: Observations | None = None
+    status: str = "running"
+    message: str = ""
+    wall_time_s: float = 0.0
+    model: str = ""
+    dof: str = ""
+    prior_lower: np.ndarray | None = None
+    prior_upper: np.ndarray | None = None
+    seed: int | None = None
+    settings: dict = field(default_factory=dict)
+
+    @property
+    def posterior(self) -> Posterior | None:
+        return self.records[-1].posterior if self.records else None
+
+    @property
+    def last(self) -> IterationRecord | None:
+        return self.records[-1] if self.records else None
+
+    @property
+    def runs_made(self) -> int:
+        return int(sum(r.runs_made for r in self.records))
+
+    @property
+    def runs_reused(self) -> int:
+        return int(sum(r.runs_reused for r in self.records))
+
+    @property
+    def hbm_runs(self) -> int:
+        """Distinct HBM runs of the design (made now or found in the store), all iterations."""
+        return int(sum(r.runs_new for r in self.records))
+
+    @property
+    def bands(self) -> dict | None:
+        return self.records[-1].bands if self.records else None
+
+    def summary(self) -> dict:
+        """The ``summary.json`` dict (keys of issue #3 plus details)."""
+        rec = self.last
+        params = {}
+        if rec is not None:
+            for j, nm in enumerate(self.names):
+                params[nm] = {"mean": float(rec.mean[j]), "std": float(rec.std[j]), "cov": float(rec.cov[j]),
+                              "ci95": [float(rec.ci95_low[j]), float(rec.ci95_high[j])]}
+        out = {
+            "method": self.method,
+            "parameters": params,
+            "log_evidence": None if rec is None else rec.log_evidence,
+            "runs_made": self.runs_made,
+            "runs_reused": self.runs_reused,
+            "iterations": len(self.records),
+            "fraction_in_band": None if rec is None else rec.fraction_in_band,
+            "wall_time_s": self.wall_time_s,
+            # details
+            "status": self.status,
+            "message": self.message,
+            "model": self.model,
+            "dof": self.dof,
+            "sampler": self.sampler,
+            "sigma": self.sigma,
+            "seed": self.seed,
+            "hbm_runs": self.hbm_runs,
+            "runs_held": [r.runs_held for r in self.records],
+            "log_evidence_error": None if rec is None else rec.log_evidence_error,
+            "fraction_in_aleatory_band": None if rec is None else rec.fraction_in_aleatory_band,
+            "in_band": [] if rec is None else [bool(b) for b in rec.in_band],
+            "n_observations": 0 if self.observations is None else len(self.observations),
+            "prior": {nm: [float(self.prior_lower[j]), float(self.prior_upper[j])]
+                      for j, nm in enumerate(self.names)} if self.prior_lower is not None else {},
+            "accuracy": None if rec is None else rec.accuracy,
+            "surrogate_std": None if rec is None else rec.surrogate_std,
+            "settings": self.settings,
+        }
+        return _jsonable(out)
+
+    def iterations_table(self) -> list[dict]:
+        return [r.to_row() for r in self.records]
+
+    def save(self, directory, full: bool = False) -> Path:
+        """Write ``posterior.csv``, ``iterations.csv``, ``bands.csv``, ``summary.json`` (+ ``records.json``)."""
+        d = Path(directory)
+        d.mkdir(parents=True, exist_ok=True)
+        if self.posterior is not None:
+            self.posterior.to_csv(d / "posterior.csv")
+        else:
+            (d / "posterior.csv").write_text(",".join(list(self.names) + ["weight"]) + "\n")
+        rows = self.iterations_table()
+        _write_csv(d / "iterations.csv", rows, header=None if rows else ["iteration"])
+        b = self.bands
+        if b is not None:
+            n = len(b["amplitude"])
+            _write_csv(d / "bands.csv", [{k: float(b[k][i]) for k in BAND_KEYS} for i in range(n)])
+        else:
+            _write_csv(d / "bands.csv", [], header=list(BAND_KEYS))
+        (d / "summary.json").write_text(json.dumps(self.summary(), indent=2))
+        if full:
+            (d / "records.json").write_text(json.dumps({
+                "records": [r.to_dict() for r in self.records],
+                "observations": None if self.observations is None else self.observations.to_dict()}))
+        return d
+
+    @classmethod
+    def load(cls, directory) -> "IdentificationResult":
+        """Read a directory written by :meth:`save` (records in full only if ``records.json`` exists)."""
+        d = Path(directory)
+        s = json.loads((d / "summary.json").read_text())
+        names = tuple(s["parameters"]) or tuple(s.get("prior", {}))
+        records, obs = [], None
+        if (d / "records.json").exists():
+            doc = json.loads((d / "records.json").read_text())
+            records = [IterationRecord.from_dict(r) for r in doc["records"]]
+            if doc.get("observations"):
+                obs = Observations.from_dict(doc["observations"])
+        prior = s.get("prior", {})
+        return cls(method=s["method"], sampler=s.get("sampler", ""), names=names, sigma=s.get("sigma", float("nan")),
+                   records=records, observations=obs, status=s.get("status", ""), message=s.get("message", ""),
+                   wall_time_s=s.get("wall_time_s", 0.0), model=s.get("model", ""), dof=s.get("dof", ""),
+                   prior_lower=np.array([prior[n][0] for n in names]) if prior else None,
+                   prior_upper=np.array([prior[n][1] for n in names]) if prior else None,
+                   seed=s.get("seed"), settings=s.get("settings", {}))
+
+
+def _fmt(v):
+    if v is None:
+        return ""
+    if isinstance(v, (float, np.floating)):
+        return repr(float(v)) if math.isfinite(v) else ""
+    return v
+
+
+def _write_csv(path, rows, header=None):
+    with open(path, "w", newline="") as fh:
+        w = csv.writer(fh)
+        keys = header if header is not None else (list(rows[0]) if rows else [])
+        w.writerow(keys)
+        for r in rows:
+            w.writerow([_fmt(r.get(k)) for k in keys])
+
+
+def _box_from_posterior(post: Posterior, lo, hi, rule: str, k: float, lo0, hi0):
+    if rule == "3sigma":
+        m, s = post.mean(), post.std()
+        nlo, nhi = m - k * s, m + k * s
+    else:
+        q = post.quantile([0.001, 0.999])
+        w = q[1] - q[0]
+        nlo, nhi = q[0] - 0.05 * w, q[1] + 0.05 * w
+    nlo, nhi = np.maximum(lo, nlo), np.minimum(hi, nhi)
+    tiny = 1e-6 * (hi0 - lo0)
+    bad = ~(nhi - nlo > tiny)
+    if np.any(bad):
+        c = 0.5 * (nlo + nhi)
+        nlo = np.where(bad, np.maximum(lo, c - tiny), nlo)
+        nhi = np.where(bad, np.minimum(hi, c + tiny), nhi)
+    return nlo, nhi
+
+
+class Identification:
+    """An SDB / IDB / PIDB identification of nonlinear parameters from LCO observations.
+
+    Parameters
+    ----------
+    model : str
+        Preset name or TOML model file.
+    dof : str
+        DoF of the observed amplitudes.
+    params : sequence of str
+        Parameters to identify (e.g. ``("Ka2", "Ka3")``).
+    prior : dict
+        ``{name: (low, high)}`` uniform prior box of every parameter.
+    observations : Observations
+    method : "sdb" | "idb" | "pidb"
+    sampler : "tmcmc" | "mcmc" | "smc"
+    sigma : float
+        sigma_p, the data width parameter (m/s).
+    harmonics : int
+        Harmonics of every HBM run.
+    seed : int
+        Seed of every random stream (LHS designs, Kriging restarts, sampler, band draws).
+    store : None, path or RunStore
+        Run store (SQLite); with one, repeated or resumed identifications recompute no run.
+    executor : Executor, optional
+        Default :func:`~flutterlab.execution.get_executor` (local processes, or Dask when
+        ``FLUTTERLAB_SCHEDULER`` is set); an executor created here is closed at the end.
+    progress : callable ``(fraction, message)``, optional
+        ``fraction`` is the progress of the current stage (HBM runs of a batch, sampler tempering).
+    **settings
+        See :class:`IdentificationSettings`.
+    """
+
+    def __init__(self, model, dof, params, prior, observations, method="pidb", sampler="tmcmc", sigma=0.6,
+                 harmonics=5, seed=1, store=None, executor=None, progress=None, **settings):
+        if method not in METHODS:
+            raise ParameterError(f"parameter 'method' must be one of {', '.join(METHODS)}, got {method!r}")
+        if sampler not in SAMPLERS:
+            raise ParameterError(f"parameter 'sampler' must be one of {', '.join(SAMPLERS)}, got {sampler!r}")
+        unknown = set(settings) - {f.name for f in fields(IdentificationSettings)}
+        if unknown:
+            raise ParameterError(f"unknown identification setting(s): {', '.join(sorted(unknown))}")
+        self.settings = IdentificationSettings(**settings)
+        st = self.settings
+        if isinstance(params, str):
+            params = [p.strip() for p in params.split(",") if p.strip()]
+        self.names = tuple(params)
+        if not self.names:
+            raise ParameterError("parameter 'params' must name at least one parameter")
+        prior = dict(prior or {})
+        missing = [n for n in self.names if n not in prior]
+        if missing:
+            raise ParameterError(f"no prior range for parameter(s) {missing}; give --prior NAME=LO:HI")
+        extra = [n for n in prior if n not in self.names]
+        if extra:
+            raise ParameterError(f"prior given for {extra}, which are not among the identified parameters {self.names}")
+        self.lower0 = np.array([float(prior[n][0]) for n in self.names])
+        self.upper0 = np.array([float(prior[n][1]) for n in self.names])
+        Uniform(self.lower0, self.upper0, self.names)  # validates the box
+        if not isinstance(observations, Observations):
+            raise ParameterError(f"parameter 'observations' must be an Observations, got {type(observations).__name__}")
+        self.obs = observations
+        self.dof = str(dof)
+        if observations.dof and observations.dof != self.dof:
+            raise ParameterError(f"observations are of DoF {observations.dof!r}, the identification of {self.dof!r}")
+        sigma = float(sigma)
+        if not (math.isfinite(sigma) and sigma > 0):
+            raise ParameterError(f"parameter 'sigma' must be positive and finite, got {sigma!r}")
+        self.sigma = sigma
+        self.method = method
+        self.sampler = sampler
+        self.harmonics = int(harmonics)
+        self.seed = int(seed)
+        self.model = str(model)
+        self.progress = progress
+        if st.measure not in ("amp", "a1"):
+            raise ParameterError(f"setting 'measure' must be 'amp' or 'a1', got {st.measure!r}")
+        if st.box_rule not in ("3sigma", "support"):
+            raise ParameterError(f"setting 'box_rule' must be '3sigma' or 'support', got {st.box_rule!r}")
+        for name in ("n_increment", "n_validation", "n_grid", "n_iterations", "max_iterations", "n_band_samples"):
+            v = getattr(st, name)
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < (2 if name == "n_grid" else 1):
+                raise ParameterError(f"setting {name!r} must be a positive integer, got {v!r}")
+        self.accuracy = st.accuracy if st.accuracy is not None else (0.005 if method == "sdb" else 0.02)
+        self.max_train = st.max_train if st.max_train is not None else (400 if method == "sdb" else 160)
+        if self.max_train < st.n_increment:
+            raise ParameterError(f"setting 'max_train' ({self.max_train}) must be >= n_increment ({st.n_increment})")
+
+        # grid, speed range and the run description
+        a = observations.amplitude
+        lo_a, hi_a = st.amplitude_range if st.amplitude_range is not None else (0.25 * a.min(), 1.15 * a.max())
+        if not (0 < lo_a < hi_a):
+            raise ParameterError(f"setting 'amplitude_range' must satisfy 0 < low < high, got {(lo_a, hi_a)}")
+        self.grid = np.linspace(lo_a, hi_a, int(st.n_grid))
+        if st.v_max is None:
+            from ..linear import linear_analysis
+            from .runs import build_system
+
+            base = build_system(self.model, st.form, {n: 0.5 * (l + h) for n, l, h in
+                                                      zip(self.names, self.lower0, self.upper0)})
+            la = linear_analysis(base, 0.0, max(100.0, 3 * float(observations.V.max())))
+            onsets = [c.V for c in la.flutter if c.direction > 0]
+            vh = onsets[0] if onsets else float(observations.V.max())
+            self.v_max = 1.5 * max(vh, float(observations.V.max()))
+        else:
+            self.v_max = float(st.v_max)
+        self.spec = RunSpec(self.model, self.names, self.dof, self.harmonics, form=st.form,
+                            options={"v_max": self.v_max, "max_step": float(st.max_step),
+                                     "max_points": int(st.max_points), "amplitude_stop": float(1.02 * hi_a),
+                                     "measure": st.measure})
+        # store and executor
+        if store is None or isinstance(store, RunStore):
+            self.store = store
+        else:
+            self.store = RunStore(store)
+        self._own_executor = executor is None
+        self._executor = executor
+        self._cancel = False
+        self.records: list[IterationRecord] = []
+        self._status, self._message = "running", ""
+        self._t0 = None
+        self._wall = 0.0
+        # pool of every run of this identification: theta row bytes -> (theta, V, logmu)
+        self._pool: dict[bytes, tuple] = {}
+        self._pool_order: list[bytes] = []
+
+    # ------------------------------------------------------------------ public
+    @property
+    def executor(self):
+        if self._executor is None:
+            self._executor = get_executor()
+        return self._executor
+
+    def cancel(self):
+        """Stop after the current stage (runs in flight may be lost; finished ones are stored)."""
+        self._cancel = True
+
+    @property
+    def cancelled(self) -> bool:
+        return self._cancel
+
+    @property
+    def result(self) -> IdentificationResult:
+        return IdentificationResult(
+            method=self.method, sampler=self.sampler, names=self.names, sigma=self.sigma, records=list(self.records),
+            observations=self.obs, status=self._status, message=self._message,
+            wall_time_s=self._wall + (time.perf_counter() - self._t0 if self._t0 is not None else 0.0),
+            model=self.model, dof=self.dof, prior_lower=self.lower0, prior_upper=self.upper0, seed=self.seed,
+            settings=_jsonable({**asdict(self.settings), "accuracy": self.accuracy, "max_train": self.max_train,
+                                "v_max": self.v_max, "harmonics": self.harmonics,
+                                "grid": [float(self.grid[0]), float(self.grid[-1]), int(self.grid.size)]}))
+
+    def run(self) -> IdentificationResult:
+        for _ in self.iterate():
+            pass
+        return self.result
+
+    def iterate(self):
+        """Yield an :class:`IterationRecord` as each iteration finishes."""
+        self._t0 = time.perf_counter()
+        try:
+            yield from self._iterate()
+            if self._status == "running":
+                self._status = "completed"
+        except _Cancelled:
+            self._status = "cancelled"
+            self._message = f"cancelled after {len(self.records)} complete iteration(s)"
+        finally:
+            self._wall += time.perf_counter() - self._t0
+            self._t0 = None
+            if self._own_executor and self._executor is not None:
+                self._executor.close()
+                self._executor = None
+
+    # ------------------------------------------------------------------ internals
+    def _report(self, fraction, message):
+        if self.progress is not None:
+            self.progress(float(fraction), message)
+
+    def _check_cancel(self):
+        if self._cancel:
+            raise _Cancelled()
+
+    def _rng(self, n, stage):
+        return np.random.default_rng([self.seed, int(n), int(stage)])
+
+    def _run_batch(self, X, n, counts):
+        """Run (or fetch) the HBM runs of X through executor and store; return V features (m, g)."""
+        self._check_cancel()
+        X = np.asarray(X, dtype=float)
+        items = [self.spec.item(x) for x in X]
+        label = f"iteration {n}: HBM runs"
+
+        def prog(done, total):
+            self._report(done / max(total, 1), f"{label} {done}/{total}")
+
+        out = self.executor.map_runs(hbm_branch, items, store=self.store, key_fn=self.spec.key, progress=prog,
+                                     cancel=lambda: self._cancel, rerun_failed=False)
+        counts["made"] += out.made
+        counts["reused"] += out.reused
+        counts["failed"] += out.failed
+        if out.cancelled:
+            raise _Cancelled()
+        V = np.empty((X.shape[0], self.grid.size))
+        for i, (x, res) in enumerate(zip(X, out.results)):
+            Vg, lm = branch_features(res, self.grid, self.v_max)
+            V[i] = Vg
+            k = x.tobytes()
+            if k not in self._pool:
+                self._pool_order.append(k)
+            self._pool[k] = (x.copy(), Vg, lm)
+        return V
+
+    def _held(self, lo, hi):
+        X, V, M = [], [], []
+        for k in self._pool_order:
+            x, v, m = self._pool[k]
+            if np.all(x >= lo) and np.all(x <= hi) and np.all(np.isfinite(v)):
+                X.append(x)
+                V.append(v)
+                M.append(m)
+        d = len(self.names)
+        g = self.grid.size
+        if not X:
+            return np.empty((0, d)), np.empty((0, g)), np.empty((0, g))
+        return np.array(X), np.array(V), np.array(M)
+
+    def _iterate(self):
+        st = self.settings
+        lo, hi = self.lower0.copy(), self.upper0.copy()
+        n = 0
+        runs_so_far = 0
+        while True:
+            n += 1
+            t_it = time.perf_counter()
+            times = {}
+            self._check_cancel()
+            Xh, Vh, Mh = self._held(lo, hi)
+            n_held = Xh.shape[0]
+            counts = {"made": 0, "reused": 0, "failed": 0}
+            max_train = self.max_train
+            if st.max_runs is not None:
+                remaining = int(st.max_runs) - runs_so_far
+                max_train = min(max_train, n_held + max(remaining - st.n_validation, 2 * st.n_increment))
+            max_train = max(max_train, n_held + st.n_increment)
+            self._report(0.0, f"iteration {n}: training in box {np.round(lo, 6).tolist()} - "
+                              f"{np.round(hi, 6).tolist()} ({n_held} runs held)")
+            t0 = time.perf_counter()
+            gen = iter_training(lambda X: self._run_batch(X, n, counts), lo, hi, int(st.n_increment),
+                                n_validation=int(st.n_validation), accuracy=float(self.accuracy),
+                                max_train=int(max_train), X_init=Xh if n_held else None,
+                                Y_init=Vh if n_held else None, rng=self._rng(n, 0), cancel=lambda: self._cancel)
+            history = []
+            while True:
+                try:
+                    state = next(gen)
+                except StopIteration as stop:
+                    tres = stop.value
+                    break
+                history.append({"n_train": state.n_train, "rrms": state.rrms, "conv": state.conv,
+                                "mean_std": float(np.nanmean(state.mean_std))})
+                self._report(1.0, f"iteration {n}: surrogate of {state.n_train} runs, RRMS {state.rrms:.4f}")
+            if tres.status == "cancelled":
+                raise _Cancelled()
+            times["training_s"] = time.perf_counter() - t0
+            runs_so_far += counts["made"] + counts["reused"]
+
+            # surrogates (V from Algorithm 1, log mu_max on the same runs)
+            t0 = time.perf_counter()
+            Xt = tres.X_train
+            Mt = np.array([self._pool[x.tobytes()][2] if x.tobytes() in self._pool else
+                           np.full(self.grid.size, np.nan) for x in Xt])
+            for i in range(n_held):  # held rows come first, exactly as passed
+                Mt[i] = Mh[i]
+            surr = LCOSurrogate(self.grid, lo, hi, self.v_max, random_state=int(self._rng(n, 3).integers(2**31 - 1)),
+                                nu=st.nu).fit(Xt, tres.Y_train, Mt, V_model=tres.surrogate)
+            sigma_i = float(np.nanmean(tres.mean_std))
+            rr = float(tres.history[-1][1])
+            times["surrogate_s"] = time.perf_counter() - t0
+
+            # width parameter and convergence (Algorithm 2, lines 22-30)
+            if self.method == "sdb":
+                sig, last, msg = self.sigma, True, "single iteration"
+            elif self.method == "idb":
+                L = int(st.n_iterations)
+                sig = (L + 1 - n) * self.sigma
+                last = n >= L
+                msg = f"IDB iteration {n} of {L}"
+            else:
+                if sigma_i < self.sigma:
+                    sig, last, msg = self.sigma, True, (f"surrogate std {sigma_i:.4g} < sigma_p {self.sigma:.4g}: "
+                                                        "converged")
+                elif n >= st.max_iterations:
+                    sig, last, msg = self.sigma, True, (f"max_iterations {st.max_iterations} reached with surrogate "
+                                                        f"std {sigma_i:.4g} >= sigma_p {self.sigma:.4g}")
+                else:
+                    sig, last, msg = sigma_i, False, f"sigma_p^{n} = surrogate std {sigma_i:.4g}"
+            self._check_cancel()
+
+            # Bayesian updating
+            t0 = time.perf_counter()
+            prior = Uniform(lo, hi, self.names)
+            ll = LCOLikelihood(surr, self.obs, sig, st.stability_weight, st.stability_floor)
+            post = self._sample(ll, prior, n)
+            times["sampling_s"] = time.perf_counter() - t0
+            if post.diagnostics.get("status") == "cancelled":
+                raise _Cancelled()
+
+            # polymorphic UQ
+            t0 = time.perf_counter()
+            draws = post.resample(int(st.n_band_samples), self._rng(n, 2))
+            bands = pbox_bands(surr, draws, pbox_width=st.pbox_width)
+            frac, inside = fraction_in_band(bands, self.obs, "polymorphic")
+            frac_a, _ = fraction_in_band(bands, self.obs, "aleatory")
+            times["bands_s"] = time.perf_counter() - t0
+
+            mean, std = post.mean(), post.std()
+            ci_lo, ci_hi = post.interval(0.95)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                cov = np.where(mean != 0, std / np.abs(mean), np.inf)
+            vol = float(np.sum(np.log(hi - lo)) - np.sum(np.log(self.upper0 - self.lower0)))
+            lz_box = post.log_evidence
+            lz = None if lz_box is None else float(lz_box) + vol
+            acc = float(np.mean(post.acceptance_rates)) if len(post.acceptance_rates) else float("nan")
+            rec = IterationRecord(
+                index=n, names=self.names, sigma_p=float(sig), prior_lower=lo.copy(), prior_upper=hi.copy(),
+                theta_train=Xt.copy(), is_new=np.arange(Xt.shape[0]) >= n_held, theta_validation=tres.X_val.copy(),
+                runs_made=counts["made"], runs_reused=counts["reused"], runs_held=n_held, runs_failed=counts["failed"],
+                rrms=rr, surrogate_std=sigma_i, training_history=history, training_status=tres.status,
+                posterior=post, mean=mean, std=std, cov=cov, ci95_low=ci_lo, ci95_high=ci_hi, log_evidence=lz,
+                log_evidence_box=None if lz_box is None else float(lz_box),
+                log_evidence_error=post.log_evidence_error, acceptance=acc, bands=bands, in_band=inside,
+                fraction_in_band=frac, fraction_in_aleatory_band=frac_a, last=last, message=msg,
+                wall_time_s=time.perf_counter() - t_it, stage_times_s=times, surrogate=surr, observations=self.obs,
+                settings={"v_max": self.v_max})
+            self.records.append(rec)
+            self._message = msg
+            yield rec
+            if last:
+                return
+            lo, hi = _box_from_posterior(post, lo, hi, st.box_rule, st.box_sigmas, self.lower0, self.upper0)
+
+    def _sample(self, ll, prior, n):
+        st = self.settings
+        fn = SAMPLERS[self.sampler]
+        ns = st.n_samples if st.n_samples is not None else (4000 if self.sampler == "mcmc" else 1000)
+        opts = dict(st.sampler_options)
+        if self.sampler == "mcmc":
+            opts.setdefault("evidence", True)
+        label = f"iteration {n}: {self.sampler.upper()}"
+
+        def prog(frac, message):
+            self._report(frac, f"{label}: {message}")
+
+        return fn(ll, prior, n_samples=int(ns), rng=self._rng(n, 1), progress=prog, cancel=lambda: self._cancel,
+                  **opts)

@@ -1,0 +1,3 @@
+CANDIDATES = {}
+class SelectionResult: pass
+def select_models(*a, **k): raise NotImplementedError

@@ -1,0 +1,2 @@
+class SigmaSensitivity: pass
+def sigma_sensitivity(*a, **k): raise NotImplementedError
