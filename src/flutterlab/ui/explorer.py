@@ -150,6 +150,9 @@ class Explorer(param.Parameterized):
         try:
             self._set_dofs(system)
             self.nonlinear = dict(system.nonlinear_parameters)
+            v_range = _speed_range(system)
+            if v_range is not None:
+                self.v_min, self.v_max = v_range
         finally:
             self._suspend = False
         self._rebuild_nl_widgets()
@@ -475,7 +478,7 @@ class Explorer(param.Parameterized):
         for k, v in system.nonlinear_parameters.items():
             unit = system.units.get(k, "") if getattr(system, "units", None) else ""
             span = 2 * abs(v) if v != 0 else 1.0
-            w = pn.widgets.EditableFloatSlider(name=f"{k} ({unit})" if unit else k, value=float(self.nonlinear.get(k, v)),
+            w = pn.widgets.EditableFloatSlider(label=f"{k} ({unit})" if unit else k, value=float(self.nonlinear.get(k, v)),
                                                start=float(v - span), end=float(v + span), step=float(span / 1000),
                                                format="0[.]00000", sizing_mode="stretch_width",
                                                css_classes=[f"nl-{k}"])
@@ -505,17 +508,17 @@ class Explorer(param.Parameterized):
         if self._layout is not None:
             return self._layout
         self._nl_box = pn.Column(*self._nl_widgets(), sizing_mode="stretch_width")
-        run_btn = pn.widgets.Button(name="Run", button_type="primary", width=80)
-        stop_btn = pn.widgets.Button(name="Stop", button_type="danger", width=80)
-        keep_btn = pn.widgets.Button(name="Keep branch", width=110)
-        clear_btn = pn.widgets.Button(name="Clear kept", width=100)
+        run_btn = pn.widgets.Button(label="Run", color="primary", width=80)
+        stop_btn = pn.widgets.Button(label="Stop", color="danger", width=80)
+        keep_btn = pn.widgets.Button(label="Keep branch", width=110)
+        clear_btn = pn.widgets.Button(label="Clear kept", width=100)
         run_btn.on_click(lambda e: self.run())
         stop_btn.on_click(lambda e: self.stop())
         keep_btn.on_click(lambda e: self.keep())
         clear_btn.on_click(lambda e: self.clear_kept())
-        integ_btn = pn.widgets.Button(name="Check by time integration", width=200)
+        integ_btn = pn.widgets.Button(label="Check by time integration", width=200)
         integ_btn.on_click(lambda e: self.integrate_selected())
-        recheck_btn = pn.widgets.Button(name="Recompute multipliers", width=170)
+        recheck_btn = pn.widgets.Button(label="Recompute multipliers", width=170)
         recheck_btn.on_click(lambda e: self.recheck_selected())
 
         progress = pn.indicators.Progress(active=False, value=-1, width=150, height=14, bar_color="primary",
@@ -538,27 +541,27 @@ class Explorer(param.Parameterized):
         self.param.watch(on_error, "error")
 
         csv_dl = pn.widgets.FileDownload(callback=lambda: io.StringIO(self.branches_csv()), filename="branches.csv",
-                                         label="Branches CSV", button_type="light", width=130)
+                                         label="Branches CSV", color="light", width=130)
         html_dl = pn.widgets.FileDownload(callback=lambda: io.StringIO(self.html()), filename="flutterlab_plots.html",
-                                          label="Plots HTML", button_type="light", width=120)
-        png_btn = pn.widgets.Button(name="Diagram PNG", button_type="light", width=120)
+                                          label="Plots HTML", color="light", width=120)
+        png_btn = pn.widgets.Button(label="Diagram PNG", color="light", width=120)
         png_btn.js_on_click(args={"tool": self.figs.save_tool("bifurcation")}, code="tool.do.emit(undefined)")
 
         w = pn.widgets
         inputs = pn.Column(
-            w.IntInput.from_param(self.param.harmonics, name="Harmonics H", width=120),
-            w.RadioButtonGroup.from_param(self.param.stability, name="Stability", button_type="default"),
-            pn.Row(w.FloatInput.from_param(self.param.v_min, name="V min (m/s)", width=110),
-                   w.FloatInput.from_param(self.param.v_max, name="V max (m/s)", width=110)),
-            w.IntInput.from_param(self.param.max_points, name="Max points", width=120),
+            w.IntInput.from_param(self.param.harmonics, label="Harmonics H", width=120),
+            w.RadioButtonGroup.from_param(self.param.stability, label="Stability", color="default"),
+            pn.Row(w.FloatInput.from_param(self.param.v_min, label="V min (m/s)", width=110),
+                   w.FloatInput.from_param(self.param.v_max, label="V max (m/s)", width=110)),
+            w.IntInput.from_param(self.param.max_points, label="Max points", width=120),
             sizing_mode="stretch_width",
         )
         view = pn.Column(
-            pn.Row(w.Select.from_param(self.param.dof, name="DoF", width=110),
-                   w.Select.from_param(self.param.measure, name="Measure", width=140)),
-            w.Checkbox.from_param(self.param.hover_select, name="hover selects a point"),
-            w.Checkbox.from_param(self.param.show_data, name="show measured LCOs (rig)"),
-            w.Checkbox.from_param(self.param.auto_run, name="rerun on every change"),
+            pn.Row(w.Select.from_param(self.param.dof, label="DoF", width=110),
+                   w.Select.from_param(self.param.measure, label="Measure", width=140)),
+            w.Checkbox.from_param(self.param.hover_select, label="hover selects a point"),
+            w.Checkbox.from_param(self.param.show_data, label="show measured LCOs (rig)"),
+            w.Checkbox.from_param(self.param.auto_run, label="rerun on every change"),
         )
         self._controls = pn.Column(
             pn.pane.Markdown("### Model"), self.picker.widgets(),
@@ -568,15 +571,15 @@ class Explorer(param.Parameterized):
             pn.pane.Markdown("### View"), view,
             pn.Row(keep_btn, clear_btn),
             pn.pane.Markdown("### Export"), pn.Row(csv_dl, html_dl), png_btn,
-            width=330, sizing_mode="fixed",
+            width=330, sizing_mode=None,
         )
-        sel_slider = w.IntInput.from_param(self.param.selected, name="Selected point", width=120)
+        sel_slider = w.IntInput.from_param(self.param.selected, label="Selected point", width=120)
         B = pn.pane.Bokeh
         plots = pn.Column(
             pn.Row(B(self.figs.bifurcation), pn.Column(B(self.figs.floquet), B(self.figs.mu_max))),
-            pn.Row(sel_slider, w.Select.from_param(self.param.recheck_method, name="method", width=100),
+            pn.Row(sel_slider, w.Select.from_param(self.param.recheck_method, label="method", width=100),
                    pn.Column(pn.Spacer(height=18), recheck_btn),
-                   w.FloatInput.from_param(self.param.integrate_periods, name="periods", width=90),
+                   w.FloatInput.from_param(self.param.integrate_periods, label="periods", width=90),
                    pn.Column(pn.Spacer(height=18), integ_btn)),
             pn.Tabs(("Time history", B(self.figs.time_history)),
                     ("Root locus", pn.param.ParamFunction(lambda: pn.Row(B(self.figs.locus_damping),
@@ -591,6 +594,21 @@ class Explorer(param.Parameterized):
         self.dispatcher.close()
         self.worker.close()
         self.aux.close()
+
+
+def _speed_range(system, v_top: float = 400.0):
+    """A speed range holding the model's first flutter onset: (0, 1.25 V_f), or None if none below v_top."""
+    try:
+        la = linear_analysis(system, 0.0, v_top, dv=0.5)
+    except FlutterlabError:
+        return None
+    ons = [c.V for c in la.flutter if c.direction > 0]
+    if not ons:
+        return None
+    vf = min(ons)
+    top = 1.25 * vf
+    mag = 10 ** math.floor(math.log10(top))
+    return 0.0, float(math.ceil(top / (mag / 2)) * (mag / 2))
 
 
 def _fmt(v):

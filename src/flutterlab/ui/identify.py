@@ -93,6 +93,7 @@ class IterationViewer(param.Parameterized):
     """Step through the iterations of an identification (see the module docstring)."""
 
     index = param.Integer(default=0, bounds=(0, None), doc="iteration shown (0-based into records)")
+    observations = param.Parameter(default=None, doc="Observations drawn on the diagram")
     x_param = param.Selector(default=None, objects=[], doc="parameter on the horizontal axis")
     y_param = param.Selector(default=None, objects=[], doc="parameter on the vertical axis")
     n_scatter = param.Integer(default=1500, bounds=(10, 20000), doc="posterior draws shown")
@@ -101,9 +102,9 @@ class IterationViewer(param.Parameterized):
     def __init__(self, records=None, observations=None, **params):
         super().__init__(**params)
         self.records: list = []
-        self.observations = observations
         self._layout = None
         self._build_figures()
+        self.observations = observations
         if records:
             self.set_records(records)
 
@@ -177,6 +178,8 @@ class IterationViewer(param.Parameterized):
                              "polymorphic_hi": [], "stability_probability": []}),
             "obs": S(data={"V": [], "amplitude": [], "stability": [], "inside": [], "color": [], "fill": []}),
         }
+        for k, v in self.src.items():
+            v.name = f"it_{k}"
         s = self.src
         bf = figure(width=360, height=330, tools=tools, title="Prior box and training runs", name="prior_box")
         bf.add_tools(SaveTool(filename="prior_box"))
@@ -264,7 +267,7 @@ class IterationViewer(param.Parameterized):
                 s[k].data = {"left": [], "right": [], "top": []}
             s["conv"].data = iteration_columns([], -1)
             s["bands"].data = {k: [] for k in s["bands"].data}
-            s["obs"].data = {k: [] for k in s["obs"].data}
+            self._draw_observations(None)
             self._draw_table()
             return
         names = list(rec.names)
@@ -311,21 +314,35 @@ class IterationViewer(param.Parameterized):
         self.acc_span.location = int(rec.index)
         b = rec.bands
         s["bands"].data = {k: np.asarray(b[k], dtype=float).tolist() for k in s["bands"].data}
-        obs = self.observations if self.observations is not None else getattr(rec, "observations", None)
-        if obs is not None:
-            inside = np.asarray(rec.in_band, dtype=bool) if rec.in_band is not None and len(rec.in_band) == len(obs.V) \
-                else np.zeros(len(obs.V), dtype=bool)
-            stab = ["stable" if bool(x) else "unstable" for x in obs.stable]
-            s["obs"].data = {"V": np.asarray(obs.V, float).tolist(), "amplitude": np.asarray(obs.amplitude, float).tolist(),
-                             "stability": [f"{w} (data)" for w in stab], "inside": ["yes" if x else "no" for x in inside],
-                             "color": ["#2ca02c" if w == "stable" else "#d62728" for w in stab],
-                             "fill": ["#2ca02c" if w == "stable" else "white" for w in stab]}
-            unit = {"h": "m", "alpha": "rad"}.get(getattr(obs, "dof", ""), "")
-            self.fig_pbd.yaxis.axis_label = f"{obs.dof} amplitude" + (f" ({unit})" if unit else "")
-            self.fig_stab.xaxis.axis_label = self.fig_pbd.yaxis.axis_label
+        self._draw_observations(rec)
         self.fig_pbd.title.text = (f"Iteration {rec.index}: probabilistic bifurcation diagram "
                                    f"({100 * rec.fraction_in_band:.0f} % of the data in the polymorphic band)")
         self._draw_table()
+
+    @param.depends("observations", watch=True)
+    def _observations_changed(self):
+        if self.record is None:
+            self._draw_observations(None)
+
+    def _draw_observations(self, rec):
+        s = self.src
+        obs = self.observations if self.observations is not None else getattr(rec, "observations", None)
+        if obs is None:
+            s["obs"].data = {k: [] for k in s["obs"].data}
+            return
+        n = len(obs.V)
+        inside = np.zeros(n, dtype=bool)
+        if rec is not None and rec.in_band is not None and len(rec.in_band) == n:
+            inside = np.asarray(rec.in_band, dtype=bool)
+        stab = ["stable" if bool(x) else "unstable" for x in obs.stable]
+        s["obs"].data = {"V": np.asarray(obs.V, float).tolist(), "amplitude": np.asarray(obs.amplitude, float).tolist(),
+                         "stability": [f"{w} (data)" for w in stab],
+                         "inside": ["yes" if x else "no" for x in inside] if rec is not None else ["n/a"] * n,
+                         "color": ["#2ca02c" if w == "stable" else "#d62728" for w in stab],
+                         "fill": ["#2ca02c" if w == "stable" else "white" for w in stab]}
+        unit = {"h": "m", "alpha": "rad"}.get(getattr(obs, "dof", ""), "")
+        self.fig_pbd.yaxis.axis_label = f"{obs.dof} amplitude" + (f" ({unit})" if unit else "")
+        self.fig_stab.xaxis.axis_label = self.fig_pbd.yaxis.axis_label
 
     def _draw_table(self):
         if self._layout is None:
@@ -350,14 +367,14 @@ class IterationViewer(param.Parameterized):
 
         if self._layout is not None:
             return self._layout
-        prev_btn = pn.widgets.Button(name="< Previous", width=100, css_classes=["it-prev"])
-        next_btn = pn.widgets.Button(name="Next >", width=100, css_classes=["it-next"])
+        prev_btn = pn.widgets.Button(label="< Previous", width=100, css_classes=["it-prev"])
+        next_btn = pn.widgets.Button(label="Next >", width=100, css_classes=["it-next"])
         prev_btn.on_click(lambda e: self.previous())
         next_btn.on_click(lambda e: self.next())
         player = pn.widgets.Player(start=0, end=max(len(self.records) - 1, 1), value=self.index, interval=1200,
                                    loop_policy="once", width=330, show_loop_controls=False,
                                    visible_buttons=["first", "previous", "pause", "play", "next", "last"])
-        slider = pn.widgets.IntSlider(name="iteration", start=1, end=max(len(self.records), 2),
+        slider = pn.widgets.IntSlider(label="iteration", start=1, end=max(len(self.records), 2),
                                       value=self.index + 1, width=220, css_classes=["it-slider"])
 
         def sync_from_index(event=None):
@@ -390,8 +407,8 @@ class IterationViewer(param.Parameterized):
         B = pn.pane.Bokeh
         self._layout = pn.Column(
             pn.Row(prev_btn, next_btn, slider, player,
-                   pn.widgets.Select.from_param(self.param.x_param, name="x", width=90),
-                   pn.widgets.Select.from_param(self.param.y_param, name="y", width=90)),
+                   pn.widgets.Select.from_param(self.param.x_param, label="x", width=90),
+                   pn.widgets.Select.from_param(self.param.y_param, label="y", width=90)),
             self._info,
             pn.Row(B(self.fig_box), pn.Column(B(self.fig_post)), pn.Column(B(self.fig_hx), B(self.fig_hy))),
             pn.Row(B(self.fig_pbd), pn.Column(B(self.fig_conv), B(self.fig_acc))),
@@ -675,8 +692,8 @@ class IdentifyViewer(param.Parameterized):
             rows = []
             for n in self.params:
                 lo, hi = self.prior.get(n, (-1.0, 1.0))
-                wlo = w.FloatInput(name=f"{n} low", value=float(lo), width=120)
-                whi = w.FloatInput(name=f"{n} high", value=float(hi), width=120)
+                wlo = w.FloatInput(label=f"{n} low", value=float(lo), width=120)
+                whi = w.FloatInput(label=f"{n} high", value=float(hi), width=120)
 
                 def upd(event, n=n, which=0):
                     d = dict(self.prior)
@@ -692,8 +709,8 @@ class IdentifyViewer(param.Parameterized):
 
         self.param.watch(build_prior, ["params", "model"])
         build_prior()
-        run_btn = w.Button(name="Run identification", button_type="primary", width=150, css_classes=["ident-run"])
-        stop_btn = w.Button(name="Stop", button_type="danger", width=80, css_classes=["ident-stop"])
+        run_btn = w.Button(label="Run identification", color="primary", width=150, css_classes=["ident-run"])
+        stop_btn = w.Button(label="Stop", color="danger", width=80, css_classes=["ident-stop"])
         run_btn.on_click(lambda e: self.run())
         stop_btn.on_click(lambda e: self.stop())
         progress = pn.indicators.Progress(value=0, max=100, width=200, height=14, visible=False)
@@ -714,34 +731,34 @@ class IdentifyViewer(param.Parameterized):
         status = pn.pane.Markdown(self.param.status, sizing_mode="stretch_width", styles={"font-size": "12px"},
                                   css_classes=["ident-status"])
         it_dl = w.FileDownload(callback=lambda: io.StringIO(self.iterations_csv()), filename="iterations.csv",
-                               label="Iterations CSV", button_type="light", width=130)
+                               label="Iterations CSV", color="light", width=130)
         post_dl = w.FileDownload(callback=lambda: io.StringIO(self.posterior_csv()), filename="posterior.csv",
-                                 label="Posterior CSV", button_type="light", width=130)
+                                 label="Posterior CSV", color="light", width=130)
         controls = pn.Column(
             pn.pane.Markdown("### Observations"),
-            w.Select.from_param(self.param.data_source, name="Data", sizing_mode="stretch_width"),
+            w.Select.from_param(self.param.data_source, label="Data", sizing_mode="stretch_width"),
             pn.pane.Markdown(f"or upload a CSV (V, amplitude, stability[, frequency_Hz]; up to "
                              f"{MAX_DATA_BYTES // 1024} kB):", styles={"font-size": "12px"}),
             upload,
-            w.TextInput.from_param(self.param.columns, name="Column mapping", sizing_mode="stretch_width"),
-            w.TextInput.from_param(self.param.where, name="Row filters", sizing_mode="stretch_width"),
+            w.TextInput.from_param(self.param.columns, label="Column mapping", sizing_mode="stretch_width"),
+            w.TextInput.from_param(self.param.where, label="Row filters", sizing_mode="stretch_width"),
             pn.pane.Markdown("### Model and prior"),
-            w.Select.from_param(self.param.model, name="Model", sizing_mode="stretch_width"),
-            pn.Row(w.Select.from_param(self.param.dof, name="DoF", width=100),
-                   w.FloatInput.from_param(self.param.sigma, name="sigma_p (m/s)", width=120)),
-            w.CheckBoxGroup.from_param(self.param.params, name="Parameters", inline=True),
+            w.Select.from_param(self.param.model, label="Model", sizing_mode="stretch_width"),
+            pn.Row(w.Select.from_param(self.param.dof, label="DoF", width=100),
+                   w.FloatInput.from_param(self.param.sigma, label="sigma_p (m/s)", width=120)),
+            w.CheckBoxGroup.from_param(self.param.params, label="Parameters", inline=True),
             prior_box,
             pn.pane.Markdown("### Scheme"),
-            w.RadioButtonGroup.from_param(self.param.method, name="Scheme"),
-            w.RadioButtonGroup.from_param(self.param.sampler, name="Sampler"),
-            pn.Row(w.IntInput.from_param(self.param.harmonics, name="Harmonics", width=100),
-                   w.IntInput.from_param(self.param.seed, name="Seed", width=100)),
-            pn.Row(w.Select.from_param(self.param.budget, name="Budget", width=110),
-                   w.Select.from_param(self.param.executor, name="HBM runs in", width=110)),
-            w.Checkbox.from_param(self.param.use_store, name="reuse stored runs"),
+            w.RadioButtonGroup.from_param(self.param.method, label="Scheme"),
+            w.RadioButtonGroup.from_param(self.param.sampler, label="Sampler"),
+            pn.Row(w.IntInput.from_param(self.param.harmonics, label="Harmonics", width=100),
+                   w.IntInput.from_param(self.param.seed, label="Seed", width=100)),
+            pn.Row(w.Select.from_param(self.param.budget, label="Budget", width=110),
+                   w.Select.from_param(self.param.executor, label="HBM runs in", width=110)),
+            w.Checkbox.from_param(self.param.use_store, label="reuse stored runs"),
             pn.Row(run_btn, stop_btn), progress, status, alert,
             pn.Row(it_dl, post_dl),
-            width=330, sizing_mode="fixed",
+            width=330, sizing_mode=None,
         )
         self._layout = pn.Row(controls, self.iterations, sizing_mode="stretch_width")
         return self._layout

@@ -99,8 +99,8 @@ class ModelPicker(param.Parameterized):
         import panel as pn
 
         if self._widgets is None:
-            select = pn.widgets.Select.from_param(self.param.model, name="Model", sizing_mode="stretch_width")
-            upload = pn.widgets.FileInput(accept=".toml", name="Upload a TOML model file", sizing_mode="stretch_width")
+            select = pn.widgets.Select.from_param(self.param.model, label="Model", sizing_mode="stretch_width")
+            upload = pn.widgets.FileInput(accept=".toml", label="Upload a TOML model file", sizing_mode="stretch_width")
 
             def on_upload(event):
                 if event.new is not None:

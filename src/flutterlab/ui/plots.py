@@ -151,20 +151,22 @@ class ExplorerFigures:
                                   SaveTool, Span, TapTool)
         from bokeh.plotting import figure
 
-        S = ColumnDataSource
-        self.points = S(data=_empty_points())
-        self.stable = S(data={"xs": [], "ys": []})
-        self.unstable = S(data={"xs": [], "ys": []})
-        self.unknown = S(data={"xs": [], "ys": []})
-        self.special = S(data={"V": [], "y": [], "kind": [], "label": []})
-        self.kept_stable = S(data={"xs": [], "ys": [], "color": [], "label": []})
-        self.kept_unstable = S(data={"xs": [], "ys": [], "color": [], "label": []})
-        self.mult = S(data={"re": [], "im": [], "mod": [], "which": []})
-        self.mult_other = S(data={"re": [], "im": [], "mod": [], "which": []})
-        self.th_rec = S(data={"t": [], "x": []})
-        self.th_int = S(data={"t": [], "x": []})
-        self.locus = S(data={"xs": [], "damping": [], "freq": [], "color": [], "mode": []})
-        self.observations = S(data={"V": [], "y": [], "stability": []})
+        def S(data, name):
+            return ColumnDataSource(data=data, name=f"src_{name}")
+
+        self.points = S(_empty_points(), "points")
+        self.stable = S({"xs": [], "ys": []}, "stable")
+        self.unstable = S({"xs": [], "ys": []}, "unstable")
+        self.unknown = S({"xs": [], "ys": []}, "unknown")
+        self.special = S({"V": [], "y": [], "kind": [], "label": []}, "special")
+        self.kept_stable = S({"xs": [], "ys": [], "color": [], "label": []}, "kept_stable")
+        self.kept_unstable = S({"xs": [], "ys": [], "color": [], "label": []}, "kept_unstable")
+        self.mult = S({"re": [], "im": [], "mod": [], "which": []}, "mult")
+        self.mult_other = S({"re": [], "im": [], "mod": [], "which": []}, "mult_other")
+        self.th_rec = S({"t": [], "x": []}, "th_rec")
+        self.th_int = S({"t": [], "x": []}, "th_int")
+        self.locus = S({"xs": [], "damping": [], "freq": [], "color": [], "mode": []}, "locus")
+        self.observations = S({"V": [], "y": [], "stability": []}, "observations")
 
         tools = "pan,wheel_zoom,box_zoom,reset"
         # ---- bifurcation diagram
