@@ -237,7 +237,7 @@ class Continuation:
         meas = signal_measures(states, self.system.n_dof)
         t0 = time.perf_counter()
         if self._tracker is not None:
-            fl = self._tracker(a, st.z[M], st.z[M + 1], dF=st.dF)
+            fl = self._tracker(a, st.z[M], st.z[M + 1], dF=st.dF, s=st.s if kind == "regular" else None)
         else:
             fl = compute_stability(self.stability, p, a, st.z[M], st.z[M + 1], dF=st.dF, states=states)
         self._t_stab += time.perf_counter() - t0

@@ -63,6 +63,7 @@ class LCOSurrogate:
         self.nu = nu
         self.V_model = None
         self.mu_model = None
+        self.std_scale = 1.0
 
     def fit(self, X, V, logmu=None, V_model=None):
         """Fit on training inputs ``X`` (n, d), V features (n, g) and log mu features (n, g).
@@ -81,7 +82,28 @@ class LCOSurrogate:
         return self
 
     def predict_V(self, theta, return_std: bool = True):
-        return self.V_model.predict(np.atleast_2d(theta), return_std=return_std)
+        """Mean (n, g) and, with ``return_std``, the std (n, g) of V on the grid (m/s).
+
+        The std is the Kriging predictive std times :attr:`std_scale` (see :meth:`calibrate`)."""
+        out = self.V_model.predict(np.atleast_2d(theta), return_std=return_std)
+        if return_std:
+            return out[0], out[1] * self.std_scale
+        return out
+
+    def calibrate(self, X_val, V_val) -> dict:
+        """Scale the V std so that it matches the errors on comparison runs (never below 1).
+
+        ``std_scale = max(1, sqrt(sum e^2 / sum s^2))`` over every finite validation entry, ``e`` the
+        error of the mean and ``s`` the Kriging std.  Returns the raw and calibrated mean std and the
+        validation RMS error."""
+        m, s = self.V_model.predict(np.atleast_2d(X_val), return_std=True)
+        ok = np.isfinite(V_val) & np.isfinite(m)
+        e2 = float(np.sum((m[ok] - V_val[ok]) ** 2))
+        s2 = float(np.sum(s[ok] ** 2))
+        raw = float(np.mean(s[ok])) if ok.any() else float("nan")
+        self.std_scale = max(1.0, math.sqrt(e2 / s2)) if s2 > 0 else 1.0
+        rmse = math.sqrt(e2 / max(int(ok.sum()), 1))
+        return {"raw_std": raw, "std": raw * self.std_scale, "std_scale": self.std_scale, "rmse": rmse}
 
     def predict_logmu(self, theta):
         """Mean and std of log mu_max on the grid, ``(n, g)`` each (None if no stability model)."""

@@ -18,7 +18,10 @@ One *iteration* ``n`` of :class:`Identification`:
    ``n_band_samples`` posterior draws.
 5. **Next prior**: the posterior's box, ``mean +- box_sigmas * std`` (3-sigma rule, Algorithm 2
    line 26) or its support (``box_rule="support"``: the 0.1 / 99.9 % quantiles, widened by 5 %),
-   intersected with the current box.  Runs (training and comparison) inside it are held.
+   within the initial prior.  An edge of the current box that the posterior presses against (its
+   0.1 / 99.9 % quantile within 1 % of the width) moves out by half the box width, and a last
+   iteration whose posterior presses against its box is not the last (``extend_on_edge``): a box
+   must not truncate the posterior.  Runs (training and comparison) inside the box are held.
 
 Each finished iteration is an :class:`IterationRecord`; :meth:`Identification.iterate` yields them
 as they finish (the app steps through them), :meth:`Identification.run` runs to the end, and
@@ -91,6 +94,12 @@ class IdentificationSettings:
     pbox_width       c of the p-box: bands of y -+ c sigma (default 1, Eq 5.6).
     form             nonlinear form imposed on the model (None, "quadratic-cubic", "cubic-quintic").
     nu               Matern smoothness of the Kriging models (default 2.5).
+    extend_on_edge   when the last iteration's posterior presses against an edge of its box (inside the
+                     initial prior), run one more iteration with that edge moved out (IDB and PIDB,
+                     up to max_iterations; default True).
+    calibrate_std    scale the Kriging std so that it matches the errors on the comparison runs
+                     (default True; see LCOSurrogate.calibrate).  It sets surrogate_std (PIDB's
+                     sigma_p^n) and the p-box width.  False: the raw Kriging std, as in the thesis.
     """
 
     n_increment: int = 20
@@ -116,6 +125,8 @@ class IdentificationSettings:
     pbox_width: float = 1.0
     form: str | None = None
     nu: float = 2.5
+    calibrate_std: bool = True
+    extend_on_edge: bool = True
 
 
 @dataclass
@@ -127,7 +138,9 @@ class IterationRecord:
     (m, d) the comparison runs.  Counts: ``runs_made`` HBM runs computed in this iteration,
     ``runs_reused`` drawn in this iteration but found in the store, ``runs_held`` kept from earlier
     iterations, ``runs_failed`` failed runs.  ``rrms`` the validation RRMS (``accuracy = 1 - rrms``),
-    ``surrogate_std`` the mean predictive std sigma_i (m/s), ``sigma_p`` the width parameter used.
+    ``surrogate_std`` the mean predictive std sigma_i (m/s; calibrated on the comparison runs, the
+    raw Kriging value is ``surrogate_std_raw``, the factor ``std_scale``, the comparison runs' RMS
+    error ``validation_rmse``), ``sigma_p`` the width parameter used.
     ``posterior`` the :class:`~flutterlab.inference.Posterior`; ``mean``, ``std``, ``cov`` (COV =
     std / |mean|) per parameter; ``ci95_low``/``ci95_high`` its 95 % equal-tailed interval;
     ``log_evidence`` relative to the initial prior.  ``bands``: dict of (g,) arrays with keys
@@ -150,6 +163,9 @@ class IterationRecord:
     runs_failed: int
     rrms: float
     surrogate_std: float
+    surrogate_std_raw: float
+    std_scale: float
+    validation_rmse: float
     training_history: list
     training_status: str
     posterior: Posterior
@@ -193,6 +209,7 @@ class IterationRecord:
                "runs_made": self.runs_made, "runs_reused": self.runs_reused, "runs_failed": self.runs_failed,
                "n_train": self.n_train, "n_validation": int(self.theta_validation.shape[0]),
                "accuracy": self.accuracy, "rrms": self.rrms, "surrogate_std": self.surrogate_std,
+               "surrogate_std_raw": self.surrogate_std_raw, "validation_rmse": self.validation_rmse,
                "sigma_p": self.sigma_p}
         for j, nm in enumerate(self.names):
             row[f"{nm}_mean"] = float(self.mean[j])
@@ -409,7 +426,20 @@ def _write_csv(path, rows, header=None):
             w.writerow([_fmt(r.get(k)) for k in keys])
 
 
+def _touching(post: Posterior, lo, hi, lo0, hi0, tol: float = 0.01):
+    """Box edges (inside the initial prior) that the posterior's 0.1 / 99.9 % quantiles come within
+    ``tol`` box widths of: ``(low_touch, high_touch)`` boolean arrays."""
+    q = post.quantile([0.001, 0.999])
+    w = hi - lo
+    eps = 1e-9 * (hi0 - lo0)
+    t_lo = (q[0] - lo < tol * w) & (lo > lo0 + eps)
+    t_hi = (hi - q[1] < tol * w) & (hi < hi0 - eps)
+    return t_lo, t_hi
+
+
 def _box_from_posterior(post: Posterior, lo, hi, rule: str, k: float, lo0, hi0):
+    """Next prior box: the posterior's box (3-sigma rule or support) within the initial prior; an
+    edge of the current box that the posterior presses against moves out by half the box width."""
     if rule == "3sigma":
         m, s = post.mean(), post.std()
         nlo, nhi = m - k * s, m + k * s
@@ -417,13 +447,17 @@ def _box_from_posterior(post: Posterior, lo, hi, rule: str, k: float, lo0, hi0):
         q = post.quantile([0.001, 0.999])
         w = q[1] - q[0]
         nlo, nhi = q[0] - 0.05 * w, q[1] + 0.05 * w
-    nlo, nhi = np.maximum(lo, nlo), np.minimum(hi, nhi)
+    t_lo, t_hi = _touching(post, lo, hi, lo0, hi0)
+    w = hi - lo
+    nlo = np.where(t_lo, np.minimum(nlo, lo - 0.5 * w), nlo)
+    nhi = np.where(t_hi, np.maximum(nhi, hi + 0.5 * w), nhi)
+    nlo, nhi = np.maximum(lo0, nlo), np.minimum(hi0, nhi)
     tiny = 1e-6 * (hi0 - lo0)
     bad = ~(nhi - nlo > tiny)
     if np.any(bad):
         c = 0.5 * (nlo + nhi)
-        nlo = np.where(bad, np.maximum(lo, c - tiny), nlo)
-        nhi = np.where(bad, np.minimum(hi, c + tiny), nhi)
+        nlo = np.where(bad, np.maximum(lo0, c - tiny), nlo)
+        nhi = np.where(bad, np.minimum(hi0, c + tiny), nhi)
     return nlo, nhi
 
 
@@ -703,7 +737,9 @@ class Identification:
                 Mt[i] = Mh[i]
             surr = LCOSurrogate(self.grid, lo, hi, self.v_max, random_state=int(self._rng(n, 3).integers(2**31 - 1)),
                                 nu=st.nu).fit(Xt, tres.Y_train, Mt, V_model=tres.surrogate)
-            sigma_i = float(np.nanmean(tres.mean_std))
+            cal = surr.calibrate(tres.X_val, tres.Y_val) if st.calibrate_std else {
+                "raw_std": float(np.nanmean(tres.mean_std)), "std_scale": 1.0, "rmse": float("nan")}
+            sigma_i = float(np.nanmean(tres.mean_std)) * surr.std_scale
             rr = float(tres.history[-1][1])
             times["surrogate_s"] = time.perf_counter() - t0
 
@@ -743,6 +779,14 @@ class Identification:
             frac_a, _ = fraction_in_band(bands, self.obs, "aleatory")
             times["bands_s"] = time.perf_counter() - t0
 
+            t_lo, t_hi = _touching(post, lo, hi, self.lower0, self.upper0)
+            if last and (t_lo.any() or t_hi.any()) and self.method != "sdb" and st.extend_on_edge:
+                edges = [f"{nm} {'low' if a else 'high'}" for nm, a, b in zip(self.names, t_lo, t_hi) if a or b]
+                if n < st.max_iterations:
+                    last = False
+                    msg += f"; posterior presses against the box ({', '.join(edges)}): one more iteration"
+                else:
+                    msg += f"; posterior presses against the box ({', '.join(edges)}) at max_iterations"
             mean, std = post.mean(), post.std()
             ci_lo, ci_hi = post.interval(0.95)
             with np.errstate(divide="ignore", invalid="ignore"):
@@ -755,7 +799,8 @@ class Identification:
                 index=n, names=self.names, sigma_p=float(sig), prior_lower=lo.copy(), prior_upper=hi.copy(),
                 theta_train=Xt.copy(), is_new=np.arange(Xt.shape[0]) >= n_held, theta_validation=tres.X_val.copy(),
                 runs_made=counts["made"], runs_reused=counts["reused"], runs_held=n_held, runs_failed=counts["failed"],
-                rrms=rr, surrogate_std=sigma_i, training_history=history, training_status=tres.status,
+                rrms=rr, surrogate_std=sigma_i, surrogate_std_raw=float(np.nanmean(tres.mean_std)),
+                std_scale=float(surr.std_scale), validation_rmse=float(cal["rmse"]), training_history=history, training_status=tres.status,
                 posterior=post, mean=mean, std=std, cov=cov, ci95_low=ci_lo, ci95_high=ci_hi, log_evidence=lz,
                 log_evidence_box=None if lz_box is None else float(lz_box),
                 log_evidence_error=post.log_evidence_error, acceptance=acc, bands=bands, in_band=inside,

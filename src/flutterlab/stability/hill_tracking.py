@@ -44,6 +44,8 @@ class HillTracker:
         self.max_move = max_move
         self._lam = None
         self._lam_prev = None
+        self._hist = []
+        self._s = None
         self._since_dense = 0
         self.n_dense = 0
         self.n_tracked = 0
@@ -59,6 +61,7 @@ class HillTracker:
     def reset(self):
         self._lam = None
         self._lam_prev = None
+        self._hist = []
 
     # ------------------------------------------------------------------ pieces
     def _setup(self, a, omega, V):
@@ -114,7 +117,9 @@ class HillTracker:
         return inv.sum(axis=(1, 2)) - np.sum(diag * dR, axis=1)
 
     # -------------------------------------------------------------------- api
-    def __call__(self, a, omega: float, V: float, dF=None) -> Floquet:
+    def __call__(self, a, omega: float, V: float, dF=None, s: float | None = None) -> Floquet:
+        """Multipliers at the LCO ``a`` (omega rad/s, V m/s); ``s`` its arclength (for the predictor)."""
+        self._s = s
         p = self.problem
         if self._lam is None or self._since_dense >= self.verify_every:
             return self._dense(a, omega, V, dF)
@@ -125,6 +130,8 @@ class HillTracker:
         if lam is None:
             return self._dense(a, omega, V, dF)
         self._lam_prev, self._lam = self._lam, lam
+        self._hist.append((self._s, lam))
+        self._hist = self._hist[-3:]
         self._since_dense += 1
         self.n_tracked += 1
         return from_exponents(lam, 2 * np.pi / omega, "hill")
@@ -136,22 +143,41 @@ class HillTracker:
         fl = hill_stability(p, dF, omega, V)
         self._lam = np.asarray(fl.exponents, dtype=complex).copy()
         self._lam_prev = None
+        self._hist = [(self._s, self._lam)]
         self._since_dense = 0
         self.n_dense += 1
         return fl
+
+    def _predict(self):
+        """Lagrange extrapolation in arclength from the last (up to 3) tracked points."""
+        hist = [h for h in self._hist if h[0] is not None]
+        if self._s is None or len(hist) < 2 or len(hist) != len(self._hist):
+            if self._lam_prev is not None and self._s is None:
+                return 2 * self._lam - self._lam_prev
+            return None
+        ss = np.array([h[0] for h in hist])
+        if np.any(np.diff(ss) <= 0) or self._s <= ss[-1]:
+            return None
+        pred = np.zeros_like(self._lam)
+        for j, (sj, lj) in enumerate(hist):
+            w = 1.0
+            for k, (sk, _) in enumerate(hist):
+                if k != j:
+                    w *= (self._s - sk) / (sj - sk)
+            pred = pred + w * lj
+        return pred
 
     def _track(self, a, omega, V):
         TG, nu, Cm, Bm = self._setup(a, omega, V)
         lam = self._lam.copy()
         start = lam.copy()
-        if self._lam_prev is not None:
-            # linear extrapolation from the last two points (steps are similar in arclength)
-            pred = 2 * self._lam - self._lam_prev
-            if np.all(np.abs(pred - lam) < 0.05 * omega):
-                lam = pred
+        pred = self._predict()
+        if pred is not None and np.all(np.abs(pred - lam) < 0.05 * omega):
+            lam = pred
         n = len(lam)
         scale = max(omega, 1.0)
         done = np.zeros(n, dtype=bool)
+        last = np.full(n, np.inf)
         self.iterations = 0
         with np.errstate(divide="raise", invalid="raise", over="raise"):
             for _ in range(self.max_iter):
@@ -168,8 +194,13 @@ class HillTracker:
                 for g, sp, i in zip(gs, sep, idx):
                     step = 1.0 / (g - sp)
                     new[i] = lam[i] - step
-                    if abs(step) < self.tol * scale:
+                    a_step = abs(step)
+                    # converged: a tiny step, or a small step that shrank superlinearly (Aberth is
+                    # cubic: the remaining error is ~ step^3 / previous^2)
+                    isolated = np.min(np.abs(diff[list(idx).index(i)])) > 1e-2 * scale
+                    if a_step < self.tol * scale or (isolated and a_step < 1e-6 * scale and a_step < 1e-3 * last[i]):
                         done[i] = True
+                    last[i] = a_step
                 lam = new
                 if done.all():
                     break
