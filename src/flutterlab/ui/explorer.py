@@ -14,6 +14,7 @@ Without a server session (tests, notebooks run headless) the work runs inline, s
 from __future__ import annotations
 
 import csv
+import html
 import io
 import math
 import time
@@ -531,11 +532,11 @@ class Explorer(param.Parameterized):
         self.param.watch(on_running, "running")
         status = pn.pane.Markdown(self.param.status, sizing_mode="stretch_width",
                                   styles={"font-size": "12px"}, css_classes=["run-status"])
-        alert = pn.pane.Alert(self.error, alert_type="danger", visible=bool(self.error), sizing_mode="stretch_width",
+        alert = pn.pane.Alert(html.escape(self.error), alert_type="danger", visible=bool(self.error), sizing_mode="stretch_width",
                               css_classes=["run-error"])
 
         def on_error(event):
-            alert.object = event.new
+            alert.object = html.escape(event.new)
             alert.visible = bool(event.new)
 
         self.param.watch(on_error, "error")

@@ -17,6 +17,7 @@
 
 from __future__ import annotations
 
+import html
 import io
 import math
 import os
@@ -139,9 +140,12 @@ class IterationViewer(param.Parameterized):
         if list(self.param.x_param.objects) != names:
             self.param.x_param.objects = names
             self.param.y_param.objects = names
-            with param.parameterized.discard_events(self):
-                self.x_param = names[0] if names else None
-                self.y_param = names[1] if len(names) > 1 else (names[0] if names else None)
+            self._quiet = True
+            try:
+                self.param.update(x_param=names[0] if names else None,
+                                  y_param=names[1] if len(names) > 1 else (names[0] if names else None))
+            finally:
+                self._quiet = False
 
     @property
     def record(self):
@@ -255,6 +259,8 @@ class IterationViewer(param.Parameterized):
 
     @param.depends("index", "x_param", "y_param", watch=True)
     def _draw(self):
+        if getattr(self, "_quiet", False):
+            return
         s = self.src
         rec = self.record
         empty4 = {"left": [], "right": [], "bottom": [], "top": []}
@@ -315,8 +321,8 @@ class IterationViewer(param.Parameterized):
         b = rec.bands
         s["bands"].data = {k: np.asarray(b[k], dtype=float).tolist() for k in s["bands"].data}
         self._draw_observations(rec)
-        self.fig_pbd.title.text = (f"Iteration {rec.index}: probabilistic bifurcation diagram "
-                                   f"({100 * rec.fraction_in_band:.0f} % of the data in the polymorphic band)")
+        self.fig_pbd.title.text = (f"Iteration {rec.index}: probabilistic bifurcation diagram, "
+                                   f"{100 * rec.fraction_in_band:.0f} % of the data in the 95 % p-box")
         self._draw_table()
 
     @param.depends("observations", watch=True)
@@ -656,7 +662,8 @@ class IdentifyViewer(param.Parameterized):
         self.progress = 1.0
         s = res.summary()
         params = ", ".join(f"{n} = {v['mean']:.5g} (COV {100 * v['cov']:.1f} %)" for n, v in s["parameters"].items())
-        self.status = (f"{res.status}: {len(res.records)} iteration(s), {s['runs_made']} HBM runs made, "
+        state = res.status if res.status != "running" else "stopped by an error"
+        self.status = (f"{state}: {len(res.records)} iteration(s), {s['runs_made']} HBM runs made, "
                        f"{s['runs_reused']} reused, {wall:.1f} s. {params}")
 
     def _show_error(self, run_id, msg):
@@ -720,11 +727,11 @@ class IdentifyViewer(param.Parameterized):
             progress.value = int(100 * self.progress)
 
         self.param.watch(on_prog, ["progress", "running"])
-        alert = pn.pane.Alert(self.error, alert_type="danger", visible=bool(self.error), sizing_mode="stretch_width",
+        alert = pn.pane.Alert(html.escape(self.error), alert_type="danger", visible=bool(self.error), sizing_mode="stretch_width",
                               css_classes=["ident-error"])
 
         def on_error(event):
-            alert.object = event.new
+            alert.object = html.escape(event.new)
             alert.visible = bool(event.new)
 
         self.param.watch(on_error, "error")
@@ -854,8 +861,8 @@ class SelectionViewer(param.Parameterized):
             return self._layout
         self._table = pn.widgets.Tabulator(pd.DataFrame(self.rows), disabled=True, show_index=False,
                                            sizing_mode="stretch_width", height=220)
-        alert = pn.pane.Alert(self.error, alert_type="danger", visible=bool(self.error))
-        self.param.watch(lambda e: (setattr(alert, "object", e.new), setattr(alert, "visible", bool(e.new))), "error")
+        alert = pn.pane.Alert(html.escape(self.error), alert_type="danger", visible=bool(self.error))
+        self.param.watch(lambda e: (setattr(alert, "object", html.escape(e.new)), setattr(alert, "visible", bool(e.new))), "error")
         self._layout = pn.Column(
             pn.pane.Markdown("### Model selection\nCandidate nonlinearities ranked by TMCMC evidence and quality "
                              "(thesis Tables 4.4-4.6). Load observations in the Identify tab, then run."),

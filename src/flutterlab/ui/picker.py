@@ -8,6 +8,7 @@ the current model in place and puts the engine's message (which names the offend
 
 from __future__ import annotations
 
+import html
 import param
 
 from .. import FlutterlabError, get_model, list_presets
@@ -75,9 +76,10 @@ class ModelPicker(param.Parameterized):
             self.error = f"{label}: not a UTF-8 text file (byte {exc.start})"
             return False
         try:
-            system = loads_model(text)
+            system = loads_model(text, source=label)
         except FlutterlabError as exc:
-            self.error = f"{label}: {exc}"
+            msg = str(exc)
+            self.error = msg if msg.startswith(label) else f"{label}: {msg}"
             return False
         except Exception as exc:  # any other parser failure is still just bad input
             self.error = f"{label}: cannot read the model ({type(exc).__name__}: {exc})"
@@ -107,11 +109,11 @@ class ModelPicker(param.Parameterized):
                     self.load_bytes(event.new, upload.filename)
 
             upload.param.watch(on_upload, "value")
-            alert = pn.pane.Alert(self.error, alert_type="danger", visible=bool(self.error),
+            alert = pn.pane.Alert(html.escape(self.error), alert_type="danger", visible=bool(self.error),
                                   sizing_mode="stretch_width", css_classes=["model-error"])
 
             def on_error(event):
-                alert.object = event.new
+                alert.object = html.escape(event.new)
                 alert.visible = bool(event.new)
 
             self.param.watch(on_error, "error")

@@ -25,7 +25,11 @@ def serve(port: int = 5006, address: str = "localhost", show: bool = False, thre
         server = pn.serve(
             {"app": create_app}, port=int(port), address=address, show=bool(show), start=False,
             title="flutterlab", websocket_max_message_size=MAX_MESSAGE_BYTES,
-            websocket_origin=kwargs.pop("websocket_origin", "*"), threaded=False, **kwargs,
+            websocket_origin=kwargs.pop("websocket_origin", "*"), threaded=False,
+            # a closed tab's session (and its background work) ends within seconds
+            check_unused_sessions_milliseconds=kwargs.pop("check_unused_sessions_milliseconds", 2000),
+            unused_session_lifetime_milliseconds=kwargs.pop("unused_session_lifetime_milliseconds", 5000),
+            **kwargs,
         )
     except OSError as exc:
         print(f"flutterlab serve: error: cannot listen on {address}:{port}: {exc}", file=sys.stderr)

@@ -1,0 +1,222 @@
+"""The app in a real browser: Playwright driving Debian's Chromium against ``flutterlab serve``.
+
+One server (a subprocess on a free port) and one browser serve every test of the module; each
+test gets its own browser context (its own session).  Requests that leave the machine are
+blocked and must not happen (the app works offline).  Every test leaves a screenshot in
+``tests/artifacts/``.
+"""
+
+import json
+import re
+import time
+from pathlib import Path
+
+import pytest
+
+pytestmark = pytest.mark.browser
+
+sync_api = pytest.importorskip("playwright.sync_api")
+from flutterlab.ui.testing import (JS_DATA, JS_SET_SELECTED, AppServer, block_external, chromium_path,  # noqa: E402
+                                   launch_chromium, wait_for_js)
+
+if chromium_path() is None:
+    pytest.skip("chromium is not installed (apt-get install chromium)", allow_module_level=True)
+
+ROOT = Path(__file__).resolve().parents[1]
+ARTIFACTS = Path(__file__).resolve().parent / "artifacts"
+DATA = Path("/work/shared/data/bristol_cbc_lco_data.csv")
+
+
+@pytest.fixture(scope="module")
+def server():
+    srv = AppServer(how="cli", timeout=90)
+    srv.start()
+    yield srv
+    srv.stop()
+
+
+@pytest.fixture(scope="module")
+def browser():
+    with sync_api.sync_playwright() as p:
+        b = launch_chromium(p)
+        yield b
+        b.close()
+
+
+@pytest.fixture
+def page(browser, server, request):
+    ARTIFACTS.mkdir(exist_ok=True)
+    ctx = browser.new_context(viewport={"width": 1500, "height": 1150})
+    pg = ctx.new_page()
+    pg.blocked = block_external(pg)
+    pg.errors = []
+    pg.on("console", lambda m: m.type == "error" and pg.errors.append(m.text))
+    pg.on("pageerror", lambda e: pg.errors.append(str(e)))
+    yield pg
+    try:
+        pg.screenshot(path=str(ARTIFACTS / f"{request.node.name}_end.png"), full_page=True)
+    finally:
+        ctx.close()
+    assert pg.blocked == [], f"requests left the machine: {pg.blocked}"
+    assert server.alive(), "the server died"
+
+
+def data(pg, name, col):
+    return pg.evaluate(JS_DATA, [name, col])
+
+
+def wait_data(pg, name, col, cond_js, arg=None, timeout=30.0):
+    """Wait until ``cond_js(d, arg)`` holds for the column (JS expression over d and arg)."""
+    fn = "([n, c, a]) => { const d = (" + JS_DATA + ")([n, c]); return d !== null && (" + cond_js + "); }"
+    return wait_for_js(pg, fn, [name, col, arg], timeout=timeout)
+
+
+def text_of(pg, selector):
+    loc = pg.locator(selector)
+    return loc.inner_text() if loc.count() else ""
+
+
+def open_app(pg, server):
+    pg.goto(server.url)
+    wait_data(pg, "src_points", "V", "d.length > 10", timeout=60)
+    t_end = time.time() + 30
+    while "v_max reached" not in text_of(pg, ".run-status p") and time.time() < t_end:
+        time.sleep(0.1)
+
+
+def shot(pg, name):
+    pg.screenshot(path=str(ARTIFACTS / f"{name}.png"), full_page=True)
+
+
+# ----------------------------------------------------------------------------- tests
+def test_open_app_and_change_nonlinear_parameter(page, server):
+    open_app(page, server)
+    assert "Ka3=5007.38" in text_of(page, ".run-status p")
+    assert page.errors == []
+    y0 = data(page, "src_points", "y")
+    folds0 = data(page, "src_special", "label")
+    assert any(lb.startswith("fold 14.68") for lb in folds0)
+    shot(page, "explore_default")
+
+    entry = page.locator(".nl-Ka3 input")
+    entry.fill("7000")
+    entry.press("Enter")
+    wait_data(page, "src_points", "y", "JSON.stringify(d) !== JSON.stringify(a)", y0)
+    t_end = time.time() + 30
+    while not re.search(r"v_max reached.*Ka3=7000", text_of(page, ".run-status p")) and time.time() < t_end:
+        time.sleep(0.1)
+    status = text_of(page, ".run-status p")
+    assert "Ka3=7000" in status and "v_max reached" in status
+    y1 = data(page, "src_points", "y")
+    assert y1 != y0
+    labels = data(page, "src_special", "label")
+    fold = [lb for lb in labels if lb.startswith("fold")]
+    assert fold and not fold[0].startswith("fold 14.68")  # the fold moved
+    time.sleep(0.3)
+    shot(page, "explore_after_ka3_change")
+
+
+def test_selection_in_one_plot_updates_the_others(page, server):
+    open_app(page, server)
+    mult0 = data(page, "src_mult", "re")
+    th0 = data(page, "src_th_rec", "x")
+    assert page.evaluate(JS_SET_SELECTED, ["src_points", 3])
+    wait_data(page, "src_mult", "re", "JSON.stringify(d) !== JSON.stringify(a)", mult0)
+    wait_data(page, "src_th_rec", "x", "JSON.stringify(d) !== JSON.stringify(a)", th0)
+    assert len(data(page, "src_mult", "re")) == 6
+    # request the time-integration check of the selected LCO
+    page.get_by_role("button", name="Check by time integration").click()
+    wait_data(page, "src_th_int", "t", "d.length > 100", timeout=60)
+    time.sleep(0.3)
+    shot(page, "explore_selected_point_integrated")
+
+
+def test_upload_bad_model_file_shows_error(page, server):
+    open_app(page, server)
+    n0 = len(data(page, "src_points", "V"))
+    page.locator("input[type=file]").first.set_input_files(
+        files=[{"name": "broken.toml", "mimeType": "text/plain",
+                "buffer": b"name = 'broken'\ndofs = ['h', 'alpha']\n[first_order]\nQ = [[1, 2], [3]]\nq_n = [0, 0, 0, 0]\n"}])
+    t_end = time.time() + 20
+    while "broken.toml" not in text_of(page, ".model-error p") and time.time() < t_end:
+        time.sleep(0.1)
+    msg = text_of(page, ".model-error p")
+    assert "broken.toml" in msg and "Q" in msg
+    assert len(data(page, "src_points", "V")) == n0  # the diagram is kept
+    shot(page, "upload_bad_model_error")
+    # a valid file is taken and continued
+    page.locator("input[type=file]").first.set_input_files(str(ROOT / "assets" / "example_model.toml"))
+    t_end = time.time() + 30
+    while "my-aerofoil" not in text_of(page, ".run-status p") and time.time() < t_end:
+        time.sleep(0.1)
+    assert "my-aerofoil" in text_of(page, ".run-status p")
+    assert not page.locator(".model-error").is_visible() or text_of(page, ".model-error p").strip() == ""
+    shot(page, "upload_good_model")
+
+
+@pytest.mark.skipif(not DATA.exists(), reason="rig data not present")
+def test_run_small_idb_and_step_iterations(page, server):
+    pytest.importorskip("flutterlab.identify")
+    open_app(page, server)
+    page.get_by_text("Identify", exact=True).click()
+    page.get_by_role("button", name="Run identification").wait_for(timeout=30000)
+    page.get_by_role("button", name="idb", exact=True).click()
+    harm = page.locator(".bk-input-group", has_text="Harmonics").locator("input").first
+    harm.fill("3")
+    harm.press("Enter")
+    page.locator("select").filter(has_text="processes").select_option("thread")
+    page.get_by_role("button", name="Run identification").click()
+    wait_data(page, "it_conv", "iteration", "d.length >= 2", timeout=150)
+    t_end = time.time() + 60
+    while text_of(page, ".ident-status p").startswith("running") and time.time() < t_end:
+        time.sleep(0.2)
+    status = text_of(page, ".ident-status p")
+    assert re.match(r"(completed|stopped by an error): \d iteration", status), status
+    if status.startswith("stopped"):  # an engine failure is shown in the page, iterations kept
+        assert "identification failed" in text_of(page, ".ident-error p")
+    assert data(page, "it_conv", "sigma_p")[:2] == [pytest.approx(1.2), pytest.approx(0.6)]  # (L + 1 - n) sigma_p
+    n_it = len(data(page, "it_conv", "iteration"))
+    left_last = data(page, "it_box", "left")[0]
+    assert left_last > -1000.0
+    assert len(data(page, "it_bands", "amplitude")) > 5
+    assert len(data(page, "it_obs", "V")) == 8
+    time.sleep(0.5)
+    shot(page, "identify_idb_last_iteration")
+    page.get_by_role("button", name="< Previous").click()
+    if n_it > 2:
+        page.get_by_role("button", name="< Previous").click()
+    wait_data(page, "it_box", "left", "d[0] === -1000")
+    assert data(page, "it_box", "top") == [10000.0]
+    assert f"Iteration 1 of {n_it}" in text_of(page, ".it-info p")
+    time.sleep(0.3)
+    shot(page, "identify_idb_first_iteration")
+    for _ in range(n_it - 1):
+        page.get_by_role("button", name="Next >").click()
+    wait_data(page, "it_box", "left", "d[0] === a", left_last)
+
+
+def test_sessions_keep_separate_state(browser, server):
+    ctxs = [browser.new_context(viewport={"width": 1400, "height": 1000}) for _ in range(2)]
+    try:
+        a, b = (c.new_page() for c in ctxs)
+        blocked = block_external(a) + block_external(b)
+        open_app(a, server)
+        open_app(b, server)
+        yb = data(b, "src_points", "y")
+        entry = a.locator(".nl-Ka2 input")
+        entry.fill("900")
+        entry.press("Enter")
+        t_end = time.time() + 30
+        while not re.search(r"v_max reached.*Ka2=900", text_of(a, ".run-status p")) and time.time() < t_end:
+            time.sleep(0.1)
+        assert "Ka2=900" in text_of(a, ".run-status p")
+        time.sleep(0.5)
+        assert data(b, "src_points", "y") == yb
+        assert "Ka2=750.67" in text_of(b, ".run-status p")
+        a.screenshot(path=str(ARTIFACTS / "sessions_a.png"), full_page=True)
+        b.screenshot(path=str(ARTIFACTS / "sessions_b.png"), full_page=True)
+        assert blocked == []
+    finally:
+        for c in ctxs:
+            c.close()
+    assert server.alive()
