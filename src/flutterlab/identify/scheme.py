@@ -18,8 +18,8 @@ One *iteration* ``n`` of :class:`Identification`:
    ``n_band_samples`` posterior draws.
 5. **Next prior**: the posterior's box, ``mean +- box_sigmas * std`` (3-sigma rule, Algorithm 2
    line 26) or its support (``box_rule="support"``: the 0.1 / 99.9 % quantiles, widened by 5 %),
-   within the initial prior.  An edge of the current box that the posterior presses against (its
-   0.1 / 99.9 % quantile within 1 % of the width) moves out by half the box width, and a last
+   within the initial prior.  An edge of the current box that the posterior presses against (more
+   than 2 % of its mass within 5 % of the width) moves out by half the box width, and a last
    iteration whose posterior presses against its box is not the last (``extend_on_edge``): a box
    must not truncate the posterior.  Runs (training and comparison) inside the box are held.
 
@@ -426,15 +426,18 @@ def _write_csv(path, rows, header=None):
             w.writerow([_fmt(r.get(k)) for k in keys])
 
 
-def _touching(post: Posterior, lo, hi, lo0, hi0, tol: float = 0.01):
-    """Box edges (inside the initial prior) that the posterior's 0.1 / 99.9 % quantiles come within
-    ``tol`` box widths of: ``(low_touch, high_touch)`` boolean arrays."""
-    q = post.quantile([0.001, 0.999])
+def _touching(post: Posterior, lo, hi, lo0, hi0, edge: float = 0.05, mass: float = 0.02):
+    """Box edges (inside the initial prior) that the posterior presses against: more than ``mass``
+    of its weight lies within ``edge`` box widths of the edge.  ``(low_touch, high_touch)`` bool arrays.
+
+    An untruncated Gaussian posterior in its own 3-sigma box puts 0.35 % there, one cut at 1.4 sigma 3.8 %."""
     w = hi - lo
+    wts = post._w()
+    x = post.samples
     eps = 1e-9 * (hi0 - lo0)
-    t_lo = (q[0] - lo < tol * w) & (lo > lo0 + eps)
-    t_hi = (hi - q[1] < tol * w) & (hi < hi0 - eps)
-    return t_lo, t_hi
+    m_lo = wts @ (x <= lo + edge * w)
+    m_hi = wts @ (x >= hi - edge * w)
+    return (m_lo > mass) & (lo > lo0 + eps), (m_hi > mass) & (hi < hi0 - eps)
 
 
 def _box_from_posterior(post: Posterior, lo, hi, rule: str, k: float, lo0, hi0):

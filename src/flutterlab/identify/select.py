@@ -1,3 +1,192 @@
-CANDIDATES = {}
-class SelectionResult: pass
-def select_models(*a, **k): raise NotImplementedError
+"""Model selection among candidate nonlinearities (thesis §4.2.3, §4.6, Tables 4.4-4.6).
+
+Each candidate is a nonlinear form on the pitch DoF with its own prior box:
+
+========  ==========================  ==============================================
+name      f_nl(alpha)                 prior (thesis §4.5-4.6)
+========  ==========================  ==============================================
+ka2ka3    Ka2 a^2 + Ka3 a^3           Ka2 in [0, 1500], Ka3 in [0, 1e4]
+ka2neg    -|Ka2| a^2 + Ka3 a^3        Ka2 in [-1500, 0], Ka3 in [0, 1e4]
+ka3ka5    -|Ka3| a^3 + Ka5 a^5        Ka3 in [-1e4, 0], Ka5 in [0, 3e5]
+========  ==========================  ==============================================
+
+(the signs live in the prior: Ka2 a^2 with negative Ka2 is the softening quadratic).  For every
+candidate an :class:`~flutterlab.identify.Identification` (SDB by default, as in Chapter 4) gives the
+TMCMC evidence ``log P(z | f)`` (relative to the candidate's prior box) and the posterior; the
+*quality* is the mean over observations of ``sqrt(bias^2 + COV^2)`` (Eqs 4.13-4.14), ``bias = |mu -
+V_i| / V_i`` and ``COV = std / mu`` of the predicted speed at the observation's amplitude over
+posterior draws.  Candidates are ranked by evidence (higher first) and by quality (lower first).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import ParameterError
+from ..execution import get_executor
+from ..inference import metrics
+from .scheme import Identification, _jsonable
+
+__all__ = ["CANDIDATES", "SelectionResult", "select_models", "prediction_quality"]
+
+CANDIDATES = {
+    "ka2ka3": {"label": "Ka2 a^2 + Ka3 a^3", "form": "quadratic-cubic", "params": ("Ka2", "Ka3"),
+               "prior": {"Ka2": (0.0, 1500.0), "Ka3": (0.0, 1.0e4)}},
+    "ka2neg": {"label": "-Ka2 a^2 + Ka3 a^3", "form": "quadratic-cubic", "params": ("Ka2", "Ka3"),
+               "prior": {"Ka2": (-1500.0, 0.0), "Ka3": (0.0, 1.0e4)}},
+    "ka3ka5": {"label": "-Ka3 a^3 + Ka5 a^5", "form": "cubic-quintic", "params": ("Ka3", "Ka5"),
+               "prior": {"Ka3": (-1.0e4, 0.0), "Ka5": (0.0, 3.0e5)}},
+}
+
+
+def prediction_quality(record, observations, n_draws: int = 1000, seed: int = 0) -> dict:
+    """Per-observation bias, COV and quality of the predicted speed (Eqs 4.13-4.14) for one record."""
+    draws = record.posterior.resample(int(n_draws), np.random.default_rng(seed))
+    y, _ = record.surrogate.predict_V(draws, return_std=True)
+    W = record.surrogate.at(observations.amplitude)
+    v = y @ W.T  # (n_draws, n_obs)
+    mu, sd = v.mean(axis=0), v.std(axis=0, ddof=1)
+    q = metrics.quality_metrics(mu, sd, observations.V)
+    return {"mean": mu, "std": sd, "bias": np.asarray(q["bias"]), "cov": np.asarray(q["cov"]),
+            "quality": np.asarray(q["quality"])}
+
+
+@dataclass
+class SelectionResult:
+    """Ranking of candidates: ``entries`` (one dict per candidate, best evidence first) and the
+    :class:`~flutterlab.identify.IdentificationResult` of each in ``results``."""
+
+    entries: list
+    results: dict = field(default_factory=dict)
+    sigma: float = float("nan")
+
+    @property
+    def by_evidence(self) -> list[str]:
+        return [e["candidate"] for e in sorted(self.entries, key=lambda e: -_num(e["log_evidence"]))]
+
+    @property
+    def by_quality(self) -> list[str]:
+        return [e["candidate"] for e in sorted(self.entries, key=lambda e: _num(e["quality"], math.inf))]
+
+    def rows(self) -> list[dict]:
+        out = []
+        for e in self.entries:
+            r = {k: e[k] for k in ("rank_evidence", "rank_quality", "candidate", "label", "log_evidence",
+                                   "log_evidence_error", "quality", "fraction_in_band", "hbm_runs", "runs_made")}
+            for j, nm in enumerate(e["params"]):
+                r[f"param{j + 1}"] = nm
+                r[f"param{j + 1}_mean"] = e["mean"][j]
+                r[f"param{j + 1}_cov"] = e["cov"][j]
+            out.append(r)
+        return out
+
+    def to_csv(self, path) -> None:
+        rows = self.rows()
+        keys = list(rows[0]) if rows else ["candidate"]
+        with open(path, "w", newline="") as fh:
+            w = csv.DictWriter(fh, fieldnames=keys)
+            w.writeheader()
+            for r in rows:
+                w.writerow({k: ("" if v is None else v) for k, v in r.items()})
+
+    def to_dict(self) -> dict:
+        return _jsonable({"sigma": self.sigma, "by_evidence": self.by_evidence, "by_quality": self.by_quality,
+                          "candidates": self.entries})
+
+    def to_json(self, path) -> None:
+        Path(path).write_text(json.dumps(self.to_dict(), indent=2))
+
+    def save(self, directory, results: bool = True) -> Path:
+        """``ranking.csv``, ``ranking.json`` and (``results``) one identification directory per candidate."""
+        d = Path(directory)
+        d.mkdir(parents=True, exist_ok=True)
+        self.to_csv(d / "ranking.csv")
+        self.to_json(d / "ranking.json")
+        if results:
+            for name, res in self.results.items():
+                res.save(d / name)
+        return d
+
+
+def _num(v, default=-math.inf):
+    return default if v is None or not math.isfinite(float(v)) else float(v)
+
+
+def select_models(model, observations, dof: str = "h", candidates=None, sigma: float = 0.6, method: str = "sdb",
+                  sampler: str = "tmcmc", harmonics: int = 5, seed: int = 1, store=None, executor=None,
+                  progress=None, priors=None, **settings) -> SelectionResult:
+    """Identify every candidate nonlinearity and rank them by evidence and quality (module docstring).
+
+    Parameters
+    ----------
+    model : str
+        Preset or model file whose pitch nonlinearity is replaced by each candidate form.
+    candidates : sequence of names from :data:`CANDIDATES`, or dicts of the same shape; default all.
+    priors : dict, optional
+        ``{candidate: {param: (lo, hi)}}`` overriding the default prior boxes.
+    method, sampler, sigma, harmonics, seed, store, executor, progress, **settings
+        As for :class:`~flutterlab.identify.Identification` (one executor serves every candidate).
+    """
+    if candidates is None:
+        candidates = list(CANDIDATES)
+    if isinstance(candidates, str):
+        candidates = [c.strip() for c in candidates.split(",") if c.strip()]
+    specs = {}
+    for c in candidates:
+        if isinstance(c, dict):
+            specs[c["name"]] = c
+        elif c in CANDIDATES:
+            specs[c] = {"name": c, **CANDIDATES[c]}
+        else:
+            raise ParameterError(f"unknown candidate {c!r}; known: {', '.join(CANDIDATES)}")
+    priors = priors or {}
+    own = executor is None
+    ex = get_executor() if own else executor
+    entries, results = [], {}
+    try:
+        for i, (name, spec) in enumerate(specs.items()):
+            prior = dict(spec["prior"])
+            prior.update(priors.get(name, {}))
+
+            def prog(frac, msg, _name=name):
+                if progress is not None:
+                    progress(frac, f"{_name}: {msg}")
+
+            ident = Identification(model, dof, spec["params"], prior, observations, method=method, sampler=sampler,
+                                   sigma=sigma, harmonics=harmonics, seed=seed, store=store, executor=ex,
+                                   progress=prog, form=spec.get("form"), **settings)
+            res = ident.run()
+            results[name] = res
+            rec = res.last
+            q = prediction_quality(rec, observations, seed=seed) if rec is not None else None
+            entries.append({
+                "candidate": name, "label": spec.get("label", name), "form": spec.get("form"),
+                "params": list(spec["params"]), "prior": {k: list(v) for k, v in prior.items()},
+                "log_evidence": None if rec is None else rec.log_evidence,
+                "log_evidence_error": None if rec is None else rec.log_evidence_error,
+                "mean": [] if rec is None else rec.mean.tolist(), "std": [] if rec is None else rec.std.tolist(),
+                "cov": [] if rec is None else rec.cov.tolist(),
+                "quality": None if q is None else float(np.mean(q["quality"])),
+                "quality_per_observation": None if q is None else q["quality"].tolist(),
+                "bias_per_observation": None if q is None else q["bias"].tolist(),
+                "fraction_in_band": None if rec is None else rec.fraction_in_band,
+                "hbm_runs": res.hbm_runs, "runs_made": res.runs_made, "status": res.status,
+                "wall_time_s": res.wall_time_s,
+            })
+    finally:
+        if own:
+            ex.close()
+    ev = sorted(range(len(entries)), key=lambda k: -_num(entries[k]["log_evidence"]))
+    ql = sorted(range(len(entries)), key=lambda k: _num(entries[k]["quality"], math.inf))
+    for r, k in enumerate(ev):
+        entries[k]["rank_evidence"] = r + 1
+    for r, k in enumerate(ql):
+        entries[k]["rank_quality"] = r + 1
+    entries = [entries[k] for k in ev]
+    return SelectionResult(entries=entries, results=results, sigma=float(sigma))
