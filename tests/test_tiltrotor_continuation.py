@@ -1,12 +1,20 @@
-"""TR9 tiltrotor: LCO continuation from the Hopf point, validated against the time domain (issue #5).
+"""TR9 tiltrotor: LCO continuation from the Hopf points, validated against the time domain (issue #5).
 
-Truth set: dataset 2 of thesis Table 6.2, (Kb2, Kb3) = (-20.04, 379.0).  Both thesis sets give a
-subcritical branch from the beta_0 flutter onset (273.805 m/s, 1.819/rev) of the reconstruction
-with one fold and a short stable stretch ending in a Neimark-Sacker bifurcation; set 2's stable
-stretch is the wider one (258.03-264.87 m/s, set 1: 250.39-254.48 m/s), so it carries the stable
-LCOs that time integration can check.  Range of interest 150-400 m/s.
+Truth set: dataset 2 of thesis Table 6.2, (Kb2, Kb3) = (-20.04, 379.0), speeds 150-350 (400) m/s.
+The reconstruction has two Hopf points below 300 m/s and a branch from each:
 
-Reference figures at H = 8 (measured, stated in the issue note and bench/results/tr9.json):
+* the **beta_0 branch** from the first onset (273.805 m/s, 1.819/rev, collective flap): one fold
+  and a short stable stretch between two Neimark-Sacker points (set 2: 258.03-264.87 m/s; set 1
+  gives 250.39-254.48 m/s, the narrower one);
+* the **whirl branch** from the second onset (296.22 m/s, 0.503/rev, wing-chord whirl; the
+  equilibrium is already unstable there): strongly subcritical, fold 234.595 m/s, stable up to a
+  Neimark-Sacker point at 335.12 m/s with beta_1C amplitudes 0.18-0.26 rad (the spec's "cyclic
+  tilt ~ 0.2 rad" sustained motion), then two more folds (407.6 and 347.1 m/s at H = 8) before
+  450 m/s.  These are the nicer subcritical LCOs (100 m/s of stable branch inside the range), so
+  the whirl branch of set 2 is the truth branch for identification; time integration from a
+  generic state (beta_0 = 0.3 rad) at 261.5 m/s settles on it, not on the beta_0 branch.
+
+Reference figures of the beta_0 branch at H = 8 (measured, also in bench/results/tr9.json):
 
 * fold 257.96993 m/s (H = 5..16 agree to 1e-5 m/s; H = 3, 4: 257.9625; only odd harmonics are
   excited by the odd flap spring, so H = 2k-1 and 2k give the same orbit);
@@ -17,8 +25,15 @@ Reference figures at H = 8 (measured, stated in the issue note and bench/results
   < 1e-3 at H = 8 (3e-5 at 300 m/s); Koopman-Hill needs H = 12 for the same (at H = 8 its error
   is 2e-2 at 300 m/s, 5e-4 on the stable stretch).
 
-The H <= 20 robustness run and the full harmonic-convergence study (thesis Fig. 6.7) are in
-bench/bench_tr9.py; here H = 16 (slow-marked) and a light H = 3/5/8 convergence check.
+Whirl branch: amplitudes within 1 % of time integration at H = 8 up to 320 m/s (0.6 % there);
+Hill multipliers converge more slowly at large amplitude: mu_max within 2e-4 up to 260 m/s at
+H = 8, but 5 % off at 300 m/s until H = 12 (Hill's central-weight sorting picks wrong copies
+there at H = 8-10; the trivial exponent and the critical real one are in the Hill spectrum), all
+18 multipliers within 2e-4 at H = 16.
+
+The full-branch Hill run at H = 20 and the harmonic-convergence study (thesis Fig. 6.7) are in
+bench/bench_tr9.py; here the H = 20 whirl branch through its three folds (slow-marked), Hill at
+H = 16, and a light H = 1/3/5/8 convergence check.
 """
 
 from __future__ import annotations
@@ -39,6 +54,9 @@ OMEGA = 48.0  # rad/s, rotor speed (per-rev unit)
 FOLD_V = 257.96993  # m/s, H >= 5
 NS_V = (258.027, 264.865)  # m/s, H = 8 (to stable, to unstable)
 STABLE_SPEEDS = (260.5, 263.5)  # m/s, inside the stable stretch
+WHIRL_OPTS = dict(v_min=150.0, v_max=350.0, amplitude_max=1.0)
+WHIRL_FOLD_V = 234.5951  # m/s, H >= 8 (H = 5: 234.5961)
+WHIRL_NS_V = 335.1175  # m/s, H = 8
 
 
 @pytest.fixture(scope="module")
@@ -51,6 +69,23 @@ def tr9_h8(tr9):
     cont = Continuation(tr9, 8, "hill", **OPTS)
     cont.run()
     return cont
+
+
+def whirl_hopf(system, v_max=450.0):
+    """The second flutter onset (wing-chord whirl, 296.22 m/s)."""
+    return [c for c in linear_analysis(system, 150.0, v_max).flutter if c.direction > 0][1]
+
+
+@pytest.fixture(scope="module")
+def whirl_h8(tr9):
+    cont = Continuation(tr9, 8, "hill", hopf=whirl_hopf(tr9), **WHIRL_OPTS)
+    cont.run()
+    return cont
+
+
+def _whirl_lco(cont, V):
+    """The large (stable) whirl LCO at speed V."""
+    return max(cont.points_at_speed(V), key=lambda p: p.measures["amp"][0])
 
 
 def _lcos(cont, V):
@@ -172,18 +207,83 @@ def test_harmonic_convergence_of_fold_and_amplitude(tr9):
     assert rel[1] > 1e-3 and rel[2] < 1e-4
 
 
+def test_whirl_branch_from_the_second_hopf_point(tr9, whirl_h8):
+    br = whirl_h8.branch
+    assert br.status == "v_max reached", br.message
+    assert br.hopf[0]["V"] == pytest.approx(296.22, abs=0.01)
+    assert br.hopf[0]["omega"] / OMEGA == pytest.approx(0.503, abs=1e-3)
+    assert br.points[0].stable is False  # the beta_0 mode is already unstable at 296 m/s
+    assert len(br.folds) == 1 and br.folds[0]["V"] == pytest.approx(WHIRL_FOLD_V, abs=1e-3)
+    # the multiplier that crosses at the fold is the fold's own (+1), then stable up to the NS point
+    kinds = [(c["kind"], c["to_stable"]) for c in br.stability_changes]
+    assert kinds == [("fold", True), ("Neimark-Sacker", False)]
+    assert br.stability_changes[0]["V"] == pytest.approx(br.folds[0]["V"], rel=1e-6)
+    assert br.stability_changes[1]["V"] == pytest.approx(WHIRL_NS_V, abs=5e-3)
+    s0, s1 = (c["s"] for c in br.stability_changes)
+    for p in br.points:
+        if p.kind == "regular":
+            assert p.stable == (s0 < p.s < s1), (p.V, p.mu_max)
+    # large cyclic tilt on the stable part
+    b1c = br.measure("amp", "beta_1C")[br.stable]
+    assert 0.17 < b1c.min() and b1c.max() < 0.27
+
+
+@pytest.mark.parametrize("V", (250.0, 300.0))
+def test_whirl_stable_lcos_match_time_integration(tr9, whirl_h8, V):
+    p = _whirl_lco(whirl_h8, V)
+    assert p.stable
+    orbit = settle_to_lco(tr9, V, 1.03 * p.initial_state(), refine=False, settle_tol=2e-4, rtol=1e-9, atol=1e-11)
+    td = np.array([orbit.amplitude(d) for d in tr9.dofs])
+    np.testing.assert_allclose(p.measures["amp"], td, rtol=1e-2)
+    assert 2 * np.pi / p.omega == pytest.approx(orbit.period, rel=1e-3)
+
+
+def test_whirl_multipliers_against_time_domain_monodromy(tr9, whirl_h8):
+    """Hill at H = 8 is right at moderate amplitude; at 300 m/s it takes H >= 12 (all 18 at H = 16)."""
+    for V in (240.0, 260.0):
+        p = _whirl_lco(whirl_h8, V)
+        ref = time_stability(tr9, V, p.initial_state(), 2 * np.pi / p.omega)
+        assert p.stable and ref.stable
+        assert p.mu_max == pytest.approx(ref.mu_max, rel=1e-3)
+    cont16 = Continuation(tr9, 16, "none", hopf=whirl_hopf(tr9), **WHIRL_OPTS)
+    cont16.run()
+    for V in (260.0, 300.0):
+        q = _whirl_lco(cont16, V)
+        ref = time_stability(tr9, V, q.initial_state(), 2 * np.pi / q.omega)
+        hill = compute_stability("hill", cont16.problem, q.coefficients, q.omega, q.V)
+        assert hill.mu_max == pytest.approx(ref.mu_max, rel=1e-4)
+        assert _set_error(hill.multipliers, ref.multipliers) < 1e-3
+        koop = compute_stability("koopman", cont16.problem, q.coefficients, q.omega, q.V)
+        assert koop.mu_max == pytest.approx(ref.mu_max, rel=2e-3)
+
+
+def test_whirl_branch_passes_three_folds(tr9):
+    """To 450 m/s the whirl branch turns three times (S-shape beyond the NS point), at H = 8."""
+    br = Continuation(tr9, 8, "none", hopf=whirl_hopf(tr9), v_min=150.0, v_max=450.0, amplitude_max=1.0,
+                      max_points=800).run()
+    assert br.status == "v_max reached", br.message
+    Vf = [f["V"] for f in br.folds]
+    assert len(Vf) == 3
+    assert Vf[0] == pytest.approx(WHIRL_FOLD_V, abs=1e-3)
+    assert 395 < Vf[1] < 415 and 340 < Vf[2] < 355
+    tv = np.array([p.tangent_V for p in br.points if p.kind == "regular"])
+    signs = np.sign(tv[np.abs(tv) > 1e-9])
+    assert np.count_nonzero(np.diff(signs)) == 3
+    # beyond the folds the (V, beta_1C amplitude) curve crosses itself: V is no function of the amplitude
+    V = br.V
+    assert np.count_nonzero(np.diff(np.sign(np.diff(V)))) >= 3
+
+
 @pytest.mark.slow
-def test_high_harmonic_order_h16(tr9, tr9_h8):
-    """H = 16 (Hill matrix 594 x 594, tracked): same fold and stability changes as H = 8."""
-    cont = Continuation(tr9, 16, "hill", v_min=150.0, v_max=300.0, amplitude_max=0.6)
+def test_whirl_branch_at_h20(tr9, whirl_h8):
+    """H = 20 (41 harmonics per DoF, Hill matrix 738 x 738): the continuation passes every fold to 450 m/s."""
+    cont = Continuation(tr9, 20, "none", hopf=whirl_hopf(tr9), v_min=150.0, v_max=450.0, amplitude_max=1.0,
+                        max_points=800)
     br = cont.run()
     assert br.status == "v_max reached", br.message
-    assert len(br.folds) == 1 and br.folds[0]["V"] == pytest.approx(FOLD_V, abs=1e-4)
-    sc = br.stability_changes
-    assert len(sc) == 2
-    for a, b in zip(sc, tr9_h8.branch.stability_changes):
-        assert a["V"] == pytest.approx(b["V"], abs=2e-3)
-    # the stable LCO amplitude is converged: H = 8 and H = 16 agree to 1e-5 (measured 1.0e-5 on beta_1C)
-    for V in STABLE_SPEEDS:
-        a8, a16 = _lcos(tr9_h8, V)[1], _lcos(cont, V)[1]
-        np.testing.assert_allclose(a16.measures["amp"][:6], a8.measures["amp"][:6], rtol=5e-5)
+    assert br.folds[0]["V"] == pytest.approx(WHIRL_FOLD_V, abs=1e-4)
+    assert len(br.folds) >= 3
+    # the stable part is converged: H = 20 and H = 8 amplitudes agree to 1 % up to 320 m/s
+    for V in (250.0, 300.0, 320.0):
+        np.testing.assert_allclose(_whirl_lco(cont, V).measures["amp"], _whirl_lco(whirl_h8, V).measures["amp"],
+                                   rtol=1e-2)
