@@ -272,6 +272,9 @@ def _add_identify_args(s, select=False):
     s.add_argument("--scheduler")
     s.add_argument("--store")
     s.add_argument("--out", required=True)
+    s.add_argument("--setting", action="append", default=[], metavar="NAME=VALUE",
+                   help="identification setting (n_increment, n_validation, accuracy, max_train, max_runs, "
+                        "n_iterations, max_iterations, n_samples, ...; see flutterlab.identify.IdentificationSettings)")
     if select:
         s.add_argument("--candidates", default="ka2ka3,ka2neg,ka3ka5")
 

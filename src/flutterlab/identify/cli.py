@@ -4,6 +4,10 @@
 Ka3=-10000:10000 --method pidb --sigma 0.6 --seed 1 --out DIR`` writes ``DIR/posterior.csv``,
 ``DIR/iterations.csv``, ``DIR/bands.csv`` and ``DIR/summary.json``; progress goes to stderr.
 
+``--setting NAME=VALUE`` (repeatable) sets any :class:`~flutterlab.identify.IdentificationSettings`
+field (``n_increment``, ``n_validation``, ``accuracy``, ``max_train``, ``max_runs``, ``n_iterations``,
+``n_samples``, ``amplitude_range=LO:HI`` ...).
+
 ``flutterlab select MODEL --data FILE --dof h [--candidates ka2ka3,ka2neg,ka3ka5] --out DIR`` writes
 ``DIR/ranking.csv``, ``DIR/ranking.json`` and one identification directory per candidate.
 
@@ -18,7 +22,51 @@ import time
 from ..errors import FlutterlabError, ParameterError
 from .observations import read_observations
 
-__all__ = ["run_identify", "run_select", "parse_priors"]
+__all__ = ["run_identify", "run_select", "parse_priors", "parse_settings"]
+
+
+def _value(text: str):
+    t = text.strip()
+    low = t.lower()
+    if low in ("none", "null", ""):
+        return None
+    if low in ("true", "yes", "on"):
+        return True
+    if low in ("false", "no", "off"):
+        return False
+    if ":" in t:  # a range, e.g. amplitude_range=0.002:0.05
+        return tuple(_value(p) for p in t.split(":"))
+    try:
+        return int(t)
+    except ValueError:
+        pass
+    try:
+        return float(t)
+    except ValueError:
+        return t
+
+
+def parse_settings(items) -> dict:
+    """``["n_increment=10", "accuracy=0.01", "amplitude_range=0.002:0.05"]`` -> typed settings dict."""
+    from dataclasses import fields
+
+    from .scheme import IdentificationSettings
+
+    known = {f.name for f in fields(IdentificationSettings)}
+    out = {}
+    for it in items or []:
+        for part in str(it).split(","):
+            part = part.strip()
+            if not part:
+                continue
+            if "=" not in part:
+                raise ParameterError(f"--setting expects NAME=VALUE, got {part!r}")
+            k, v = part.split("=", 1)
+            k = k.strip()
+            if k not in known:
+                raise ParameterError(f"--setting: unknown setting {k!r}; known: {', '.join(sorted(known))}")
+            out[k] = _value(v)
+    return out
 
 
 def parse_priors(items) -> dict:
@@ -88,7 +136,7 @@ def run_identify(args) -> int:
     prog = _StderrProgress()
     ident = Identification(args.model, args.dof, params, prior, obs, method=args.method, sampler=args.sampler,
                            sigma=args.sigma, harmonics=args.harmonics, seed=args.seed, store=args.store,
-                           executor=_executor(args), progress=prog)
+                           executor=_executor(args), progress=prog, **parse_settings(getattr(args, "setting", [])))
     try:
         for rec in ident.iterate():
             prog.done()
@@ -131,7 +179,7 @@ def run_select(args) -> int:
     ex = _executor(args)
     sel = select_models(args.model, obs, dof=args.dof, candidates=names, sigma=args.sigma, method=args.method,
                         sampler=args.sampler, harmonics=args.harmonics, seed=args.seed, store=args.store,
-                        executor=ex, progress=prog, priors=priors)
+                        executor=ex, progress=prog, priors=priors, **parse_settings(getattr(args, "setting", [])))
     prog.done()
     if ex is not None:
         ex.close()

@@ -94,6 +94,9 @@ class IdentificationSettings:
     pbox_width       c of the p-box: bands of y -+ c sigma (default 1, Eq 5.6).
     form             nonlinear form imposed on the model (None, "quadratic-cubic", "cubic-quintic").
     nu               Matern smoothness of the Kriging models (default 2.5).
+    surrogate_variance  widen the likelihood to sqrt(sigma_p^n^2 + sigma_i^2), sigma_i the (calibrated)
+                     surrogate std, except where sigma_p^n already is sigma_i (PIDB before its last
+                     iteration).  Default True; False: the thesis' likelihood (Eq 4.3 with sigma_p^n).
     extend_on_edge   when the last iteration's posterior presses against an edge of its box (inside the
                      initial prior), run one more iteration with that edge moved out (IDB and PIDB,
                      up to max_iterations; default True).
@@ -127,6 +130,7 @@ class IdentificationSettings:
     nu: float = 2.5
     calibrate_std: bool = True
     extend_on_edge: bool = True
+    surrogate_variance: bool = True
 
 
 @dataclass
@@ -140,7 +144,8 @@ class IterationRecord:
     iterations, ``runs_failed`` failed runs.  ``rrms`` the validation RRMS (``accuracy = 1 - rrms``),
     ``surrogate_std`` the mean predictive std sigma_i (m/s; calibrated on the comparison runs, the
     raw Kriging value is ``surrogate_std_raw``, the factor ``std_scale``, the comparison runs' RMS
-    error ``validation_rmse``), ``sigma_p`` the width parameter used.
+    error ``validation_rmse``), ``sigma_p`` the width parameter sigma_p^n of the scheme and
+    ``sigma_likelihood`` the width the likelihood used (see ``surrogate_variance``).
     ``posterior`` the :class:`~flutterlab.inference.Posterior`; ``mean``, ``std``, ``cov`` (COV =
     std / |mean|) per parameter; ``ci95_low``/``ci95_high`` its 95 % equal-tailed interval;
     ``log_evidence`` relative to the initial prior.  ``bands``: dict of (g,) arrays with keys
@@ -152,6 +157,7 @@ class IterationRecord:
     index: int
     names: tuple
     sigma_p: float
+    sigma_likelihood: float
     prior_lower: np.ndarray
     prior_upper: np.ndarray
     theta_train: np.ndarray
@@ -210,7 +216,7 @@ class IterationRecord:
                "n_train": self.n_train, "n_validation": int(self.theta_validation.shape[0]),
                "accuracy": self.accuracy, "rrms": self.rrms, "surrogate_std": self.surrogate_std,
                "surrogate_std_raw": self.surrogate_std_raw, "validation_rmse": self.validation_rmse,
-               "sigma_p": self.sigma_p}
+               "sigma_p": self.sigma_p, "sigma_likelihood": self.sigma_likelihood}
         for j, nm in enumerate(self.names):
             row[f"{nm}_mean"] = float(self.mean[j])
             row[f"{nm}_std"] = float(self.std[j])
@@ -768,7 +774,10 @@ class Identification:
             # Bayesian updating
             t0 = time.perf_counter()
             prior = Uniform(lo, hi, self.names)
-            ll = LCOLikelihood(surr, self.obs, sig, st.stability_weight, st.stability_floor)
+            sig_l = sig
+            if st.surrogate_variance and not (self.method == "pidb" and not last):
+                sig_l = math.hypot(sig, sigma_i)
+            ll = LCOLikelihood(surr, self.obs, sig_l, st.stability_weight, st.stability_floor)
             post = self._sample(ll, prior, n)
             times["sampling_s"] = time.perf_counter() - t0
             if post.diagnostics.get("status") == "cancelled":
@@ -799,7 +808,7 @@ class Identification:
             lz = None if lz_box is None else float(lz_box) + vol
             acc = float(np.mean(post.acceptance_rates)) if len(post.acceptance_rates) else float("nan")
             rec = IterationRecord(
-                index=n, names=self.names, sigma_p=float(sig), prior_lower=lo.copy(), prior_upper=hi.copy(),
+                index=n, names=self.names, sigma_p=float(sig), sigma_likelihood=float(sig_l), prior_lower=lo.copy(), prior_upper=hi.copy(),
                 theta_train=Xt.copy(), is_new=np.arange(Xt.shape[0]) >= n_held, theta_validation=tres.X_val.copy(),
                 runs_made=counts["made"], runs_reused=counts["reused"], runs_held=n_held, runs_failed=counts["failed"],
                 rrms=rr, surrogate_std=sigma_i, surrogate_std_raw=float(np.nanmean(tres.mean_std)),
