@@ -131,8 +131,8 @@ def branch_features(result: dict | None, grid: np.ndarray, v_cap: float):
       the features smooth across parameters, a constant would put a kink in them).  Any other
       unreached amplitude (failed run) gives NaN, and the surrogates leave such runs out.
     * ``logmu_grid``: ``log(mu_max)`` clipped to ``[-1, 1]`` (stability only depends on its sign, the
-      clip keeps very unstable branches from dominating the scale), read the same way; unreached
-      amplitudes repeat the last value.
+      clip keeps very unstable branches from dominating the scale), read the same way; amplitudes
+      beyond the branch take its last multiplier.
     """
     g = np.asarray(grid, dtype=float)
     nan = np.full(g.shape, np.nan)
@@ -151,6 +151,9 @@ def branch_features(result: dict | None, grid: np.ndarray, v_cap: float):
         slope = max((V[-1] - V[-2]) / (amp[-1] - amp[-2]), 0.0)
         ext = V[-1] + slope * (g[above] - amp[-1])
         Vg[above] = np.clip(ext, float(v_cap), 2.0 * float(v_cap))
+    mu_fin = mu[np.isfinite(mu) & (mu > 0)]
+    if mu_fin.size:
+        mug[above] = mu_fin[-1]  # beyond the branch: its last multiplier
     with np.errstate(divide="ignore", invalid="ignore"):
         lm = np.clip(np.log(np.where(mug > 0, mug, np.nan)), -1.0, 1.0)
     fin = np.flatnonzero(np.isfinite(lm))

@@ -1,0 +1,347 @@
+"""Tests of the identification engine: observations, pseudo data, SDB/IDB/PIDB, resume, records, CLI.
+
+Budgets are small (tens of HBM runs at H = 5); the Bristol benchmark lives in bench/bench_identify.py.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from flutterlab import get_model
+from flutterlab.errors import DataFileError, ParameterError
+from flutterlab.execution import LocalExecutor, RunStore, SerialExecutor
+from flutterlab.identify import (
+    IdentificationResult,
+    Identification,
+    IterationRecord,
+    Observations,
+    branch_features,
+    pseudo_data,
+    read_observations,
+    select_models,
+    sigma_sensitivity,
+)
+
+DATA = Path("/work/shared/data/bristol_cbc_lco_data.csv")
+BRISTOL = {"V": "wind_speed_m_s", "amplitude": "heave_amp_m"}
+TRUTH = {"Ka2": 750.67, "Ka3": 5007.38}  # rig-cfg1-lee
+TINY = dict(n_increment=8, n_validation=8, max_train=16, accuracy=0.01, n_samples=400, n_band_samples=300)
+
+needs_data = pytest.mark.skipif(not DATA.exists(), reason="Bristol data file not available")
+
+
+# ------------------------------------------------------------------------------------------ observations
+@needs_data
+def test_bristol_file_reads_with_the_issue_mapping():
+    o1 = read_observations(DATA, dof="h", columns=BRISTOL, where={"config": "1", "in_8_11_subset": "1"})
+    o2 = read_observations(DATA, dof="h", columns=["V=wind_speed_m_s", "amplitude=heave_amp_m"],
+                           where=["config=2", "in_8_11_subset=1"])
+    assert len(o1) == 8 and len(o2) == 11
+    assert (o1.n_stable, o1.n_unstable) == (4, 4)
+    assert (o2.n_stable, o2.n_unstable) == (4, 7)
+    assert 15.8 not in o1.V.tolist()  # the dropped cfg 1 point
+    np.testing.assert_allclose(o1.V[:4], [14.9, 15.7, 16.5, 17.2])
+    np.testing.assert_allclose(o1.amplitude[-1], 0.0447739)
+    assert o1.dof == "h" and "config=1" in o1.source
+    # freq_Hz found under its alias; blank for stable points
+    assert o1.frequency_hz is not None
+    assert np.all(np.isnan(o1.frequency_hz[o1.stable])) and np.all(np.isfinite(o1.frequency_hz[~o1.stable]))
+    # without the subset filter cfg 1 has the extra point
+    assert len(read_observations(DATA, columns=BRISTOL, where={"config": "1"})) == 9
+
+
+def test_observation_csv_round_trip(tmp_path):
+    o = Observations(V=[15.0, 16.0, 17.5], amplitude=[0.01, 0.02, 0.03], stable=[False, True, True],
+                     frequency_hz=[2.4, np.nan, np.nan], dof="h", source="test")
+    p = tmp_path / "obs.csv"
+    o.to_csv(p)
+    assert p.read_text().splitlines()[0] == "V,amplitude,stability,frequency_Hz"
+    back = read_observations(p, dof="h")
+    np.testing.assert_array_equal(back.V, o.V)
+    np.testing.assert_array_equal(back.amplitude, o.amplitude)
+    np.testing.assert_array_equal(back.stable, o.stable)
+    np.testing.assert_array_equal(np.isnan(back.frequency_hz), np.isnan(o.frequency_hz))
+
+
+@pytest.mark.parametrize("body, where, message", [
+    ("V,amplitude\n15,0.01\n", None, "line 1: missing column 'stability'"),
+    ("V,amplitude,stability\n15,0.01,stable\n16,abc,unstable\n", None, "line 3: 'amplitude'"),
+    ("V,amplitude,stability\n15,0.01,stable\n16,inf,unstable\n", None, "line 3: 'amplitude' (column 'amplitude') is not finite"),
+    ("V,amplitude,stability\n15,0.01,stable\n\n16,0.02,wobbly\n", None, "line 4: stability"),
+    ("V,amplitude,stability\n15,0.01\n", None, "line 2: 2 fields, expected 3"),
+    ("V,amplitude,stability\n-15,0.01,stable\n", None, "line 2: 'V' (column 'V') must be > 0"),
+    ("V,amplitude,stability,config\n15,0.01,stable,1\n", {"config": "2"}, "no observation rows matching config=2"),
+    ("V,amplitude,stability\n15,0.01,stable\n", {"config": "2"}, "filter column 'config' is not in the header"),
+    ("", None, "line 1: the file is empty"),
+])
+def test_malformed_observation_files_name_the_line(tmp_path, body, where, message):
+    p = tmp_path / "bad.csv"
+    p.write_text(body)
+    with pytest.raises(DataFileError) as exc:
+        read_observations(p, dof="h", where=where)
+    assert message in str(exc.value)
+    assert str(p) in str(exc.value)
+
+
+def test_unknown_column_mapping_is_rejected(tmp_path):
+    p = tmp_path / "o.csv"
+    p.write_text("speed,a,stability\n15,0.01,stable\n")
+    with pytest.raises(DataFileError, match="column 'wind'"):
+        read_observations(p, columns={"V": "wind", "amplitude": "a"})
+    with pytest.raises(ParameterError, match="unknown observation column"):
+        read_observations(p, columns={"Velocity": "speed"})
+    o = read_observations(p, columns={"V": "speed", "amplitude": "a"})
+    assert len(o) == 1 and o.frequency_hz is None
+
+
+# ------------------------------------------------------------------------------------------ pseudo data
+def test_pseudo_data_lies_on_the_branch_and_is_seeded():
+    rig = get_model("rig-cfg1-lee")
+    clean = pseudo_data(rig, k=6, noise=0.0, rng=3, dof="h", harmonics=5)
+    assert len(clean) == 6 and clean.n_unstable == 3 and clean.n_stable == 3
+    np.testing.assert_allclose(clean.V, clean.meta["V_true"])
+    # the unstable points sit below the stable ones in amplitude (subcritical branch)
+    assert clean.amplitude[~clean.stable].max() < clean.amplitude[clean.stable].min()
+    a = pseudo_data(rig, k=6, noise=0.05, rng=3, dof="h", harmonics=5)
+    b = pseudo_data(rig, k=6, noise=0.05, rng=3, dof="h", harmonics=5)
+    np.testing.assert_array_equal(a.V, b.V)
+    np.testing.assert_array_equal(a.amplitude, b.amplitude)
+    rel = np.abs(a.V / clean.V - 1)
+    assert 0 < rel.max() < 0.25
+    c = pseudo_data(rig, k=6, noise=0.05, rng=4, dof="h", harmonics=5)
+    assert not np.array_equal(a.V, c.V)
+
+
+def test_branch_features_censor_and_first_passage():
+    grid = np.linspace(0.001, 0.05, 6)
+    res = {"V": np.array([18.0, 17.0, 16.0, 17.0]), "amp": np.array([0.0, 0.01, 0.02, 0.03]),
+           "mu_max": np.array([1.0, 1.1, 0.9, 0.8]), "status": "v_max reached"}
+    V, lm = branch_features(res, grid, v_cap=20.0)
+    assert np.all(np.isfinite(V)) and np.all(V[grid > 0.03] >= 20.0)  # censored beyond the branch
+    np.testing.assert_allclose(V[1], np.interp(grid[1], res["amp"], res["V"]))
+    assert lm[-1] == pytest.approx(math.log(0.8))
+    res["status"] = "failed"
+    V2, _ = branch_features(res, grid, v_cap=20.0)
+    assert np.isnan(V2[-1])  # failed runs are not censored
+    # amplitude turning back: read on the first passage
+    res2 = {"V": np.array([18.0, 16.0, 15.0, 14.0, 15.0]), "amp": np.array([0.0, 0.02, 0.015, 0.01, 0.04]),
+            "mu_max": np.ones(5), "status": "amplitude reached"}
+    V3, _ = branch_features(res2, np.array([0.01, 0.03]), v_cap=20.0)
+    np.testing.assert_allclose(V3, [17.0, 15.5])
+
+
+# ------------------------------------------------------------------------------------------ identification
+@pytest.fixture(scope="module")
+def pseudo_obs():
+    return pseudo_data(get_model("rig-cfg1-lee"), k=8, noise=0.02, rng=1, dof="h", harmonics=5)
+
+
+@pytest.fixture(scope="module")
+def pidb_result(pseudo_obs, tmp_path_factory):
+    """PIDB on pseudo data of rig-cfg1-lee (known Ka2, Ka3), default settings, wide prior."""
+    store = tmp_path_factory.mktemp("pidb") / "runs.sqlite"
+    ex = LocalExecutor(max_workers=2)
+    seen = []
+    try:
+        ident = Identification("rig-cfg1-lee", "h", ("Ka2", "Ka3"), {"Ka2": (300.0, 1200.0), "Ka3": (1000.0, 9000.0)},
+                               pseudo_obs, method="pidb", sigma=0.5, seed=2, store=store, executor=ex,
+                               progress=lambda f, m: seen.append((f, m)))
+        recs = list(ident.iterate())
+    finally:
+        ex.close()
+    return ident, recs, seen, store
+
+
+def test_pidb_on_pseudo_data_brackets_the_truth(pidb_result):
+    ident, recs, seen, _ = pidb_result
+    res = ident.result
+    assert res.status == "completed"
+    assert recs[-1].last and not any(r.last for r in recs[:-1])
+    last = recs[-1]
+    for j, name in enumerate(("Ka2", "Ka3")):
+        assert last.ci95_low[j] < TRUTH[name] < last.ci95_high[j], (name, last.ci95_low[j], last.ci95_high[j])
+    # the intervals are informative: much narrower than the prior box
+    assert np.all(last.ci95_high - last.ci95_low < 0.35 * (np.array([900.0, 8000.0])))
+    # PIDB: sigma_p^n is the surrogate std until it falls below sigma_p, then sigma_p
+    for r in recs[:-1]:
+        assert r.sigma_p == pytest.approx(r.surrogate_std) and r.surrogate_std >= 0.5
+    assert last.sigma_p == 0.5
+    assert res.hbm_runs <= 300 and res.runs_made == res.hbm_runs
+    # boxes shrink, runs are held from one iteration to the next
+    if len(recs) > 1:
+        assert np.all(recs[1].prior_upper - recs[1].prior_lower < recs[0].prior_upper - recs[0].prior_lower)
+        assert recs[1].runs_held > 0
+    assert any("HBM runs" in m for _, m in seen) and any("TMCMC" in m for _, m in seen)
+    assert all(0.0 <= f <= 1.0 for f, _ in seen)
+
+
+def test_records_carry_what_the_viewer_needs(pidb_result, pseudo_obs, tmp_path):
+    ident, recs, _, _ = pidb_result
+    g = ident.grid.size
+    for r in recs:
+        assert isinstance(r, IterationRecord)
+        n, d = r.theta_train.shape
+        assert d == 2 and r.is_new.shape == (n,) and r.is_new.dtype == bool
+        assert int((~r.is_new).sum()) == r.runs_held
+        assert r.theta_validation.shape[1] == 2
+        assert np.all(r.theta_train >= r.prior_lower - 1e-9) and np.all(r.theta_train <= r.prior_upper + 1e-9)
+        assert r.posterior.samples.shape[1] == 2 and r.mean.shape == r.std.shape == r.cov.shape == (2,)
+        np.testing.assert_allclose(r.cov, r.std / np.abs(r.mean))
+        assert set(r.bands) == {"amplitude", "mean", "aleatory_lo", "aleatory_hi", "polymorphic_lo",
+                                "polymorphic_hi", "stability_probability"}
+        b = r.bands
+        assert all(np.shape(v) == (g,) for v in b.values())
+        assert np.all(b["polymorphic_lo"] <= b["aleatory_lo"] + 1e-9) and np.all(b["aleatory_hi"] <= b["polymorphic_hi"] + 1e-9)
+        assert np.all(b["aleatory_lo"] <= b["mean"] + 1e-9) and np.all(b["mean"] <= b["aleatory_hi"] + 1e-9)
+        assert np.all((b["stability_probability"] >= 0) & (b["stability_probability"] <= 1))
+        assert r.in_band.shape == (len(pseudo_obs),) and 0 <= r.fraction_in_band <= 1
+        assert 0 < r.rrms < 1 and r.surrogate_std > 0 and r.wall_time_s > 0 and r.log_evidence is not None
+        json.dumps(r.to_dict())
+        row = r.to_row()
+        for col in ("iteration", "runs_new", "runs_held", "accuracy", "surrogate_std", "sigma_p", "Ka2_mean",
+                    "Ka2_cov", "Ka3_mean", "Ka3_cov"):
+            assert col in row
+    last = recs[-1]
+    # the stability probability follows the data: unstable at the smallest amplitude, stable at the largest
+    p = last.surrogate.probability_stable(last.mean[None], pseudo_obs.amplitude)[0]
+    assert p[np.argmin(pseudo_obs.amplitude)] < 0.2 and p[np.argmax(pseudo_obs.amplitude)] > 0.8
+    # save / load
+    res = ident.result
+    out = res.save(tmp_path / "out", full=True)
+    for f in ("posterior.csv", "iterations.csv", "bands.csv", "summary.json"):
+        assert (out / f).exists()
+    s = json.loads((out / "summary.json").read_text())
+    for key in ("method", "parameters", "log_evidence", "runs_made", "runs_reused", "iterations",
+                "fraction_in_band", "wall_time_s"):
+        assert key in s
+    assert s["method"] == "pidb" and s["iterations"] == len(recs)
+    assert set(s["parameters"]["Ka2"]) >= {"mean", "std", "cov", "ci95"} and len(s["parameters"]["Ka2"]["ci95"]) == 2
+    lines = (out / "iterations.csv").read_text().splitlines()
+    assert len(lines) == 1 + len(recs)
+    assert (out / "bands.csv").read_text().splitlines()[0].startswith("amplitude,mean,aleatory_lo")
+    back = IdentificationResult.load(out)
+    assert len(back.records) == len(recs)
+    np.testing.assert_allclose(back.records[-1].mean, last.mean)
+    np.testing.assert_allclose(back.records[-1].bands["polymorphic_hi"], last.bands["polymorphic_hi"])
+
+
+def test_sigma_sensitivity_widens_with_sigma(pidb_result):
+    _, recs, _, _ = pidb_result
+    sens = sigma_sensitivity(recs[-1], [0.3, 1.0, 3.0], n_samples=400, seed=1)
+    w = sens.upper - sens.lower
+    assert w.shape == (3, 2)
+    assert np.all(w[0] < w[-1])
+    assert np.all(sens.lower <= sens.mean) and np.all(sens.mean <= sens.upper)
+    assert sens.to_rows()[0]["sigma_p"] == 0.3
+
+
+def test_resume_from_store_recomputes_nothing_and_executors_agree(pseudo_obs, tmp_path):
+    args = ("rig-cfg1-lee", "h", ("Ka2", "Ka3"), {"Ka2": (600.0, 900.0), "Ka3": (3500.0, 6500.0)}, pseudo_obs)
+    store = tmp_path / "runs.sqlite"
+    ex = LocalExecutor(max_workers=2)
+    try:
+        first = Identification(*args, method="idb", sigma=0.5, seed=5, store=store, executor=ex, n_iterations=2,
+                               **TINY).run()
+    finally:
+        ex.close()
+    assert first.status == "completed" and first.runs_made > 0 and first.runs_reused == 0
+    n_stored = RunStore(store).count()
+    assert n_stored == first.hbm_runs
+    again = Identification(*args, method="idb", sigma=0.5, seed=5, store=store, executor=SerialExecutor(),
+                           n_iterations=2, **TINY).run()
+    assert again.runs_made == 0 and again.runs_reused == first.hbm_runs
+    assert RunStore(store).count() == n_stored
+    assert len(again.records) == len(first.records) == 2
+    assert [r.sigma_p for r in first.records] == [1.0, 0.5]  # IDB: (L + 1 - n) sigma_p
+    for a, b in zip(first.records, again.records):
+        np.testing.assert_array_equal(a.theta_train, b.theta_train)
+        np.testing.assert_allclose(a.mean, b.mean, rtol=1e-12)
+        np.testing.assert_allclose(a.bands["mean"], b.bands["mean"], rtol=1e-12)
+
+
+def test_cancel_keeps_finished_runs_and_records(pseudo_obs, tmp_path):
+    store = tmp_path / "runs.sqlite"
+    args = ("rig-cfg1-lee", "h", ("Ka2", "Ka3"), {"Ka2": (600.0, 900.0), "Ka3": (3500.0, 6500.0)}, pseudo_obs)
+    holder = {}
+
+    def prog(frac, msg):
+        if msg.startswith("iteration 2: HBM runs") and frac > 0:
+            holder["ident"].cancel()
+
+    ident = Identification(*args, method="idb", sigma=0.5, seed=5, store=store, executor=SerialExecutor(),
+                           progress=prog, n_iterations=3, **TINY)
+    holder["ident"] = ident
+    recs = list(ident.iterate())
+    res = ident.result
+    assert res.status == "cancelled" and len(recs) == 1 and len(res.records) == 1
+    stored = RunStore(store).count()
+    assert stored > recs[0].runs_new  # part of iteration 2 is stored
+    resumed = Identification(*args, method="idb", sigma=0.5, seed=5, store=store, executor=SerialExecutor(),
+                             n_iterations=3, **TINY).run()
+    assert resumed.status == "completed" and len(resumed.records) == 3
+    assert resumed.runs_reused >= stored and resumed.runs_made == resumed.hbm_runs - resumed.runs_reused
+
+
+def test_bad_arguments_are_named(pseudo_obs):
+    base = dict(model="rig-cfg1-lee", dof="h", params=("Ka2", "Ka3"), observations=pseudo_obs)
+    with pytest.raises(ParameterError, match="no prior range"):
+        Identification(prior={"Ka2": (0, 1)}, **base)
+    with pytest.raises(ParameterError, match="method"):
+        Identification(prior={"Ka2": (0, 1), "Ka3": (0, 1)}, method="xdb", **base)
+    with pytest.raises(ParameterError, match="unknown identification setting"):
+        Identification(prior={"Ka2": (0, 1), "Ka3": (0, 1)}, n_incremnet=3, **base)
+    with pytest.raises(ParameterError, match="Kb9"):
+        Identification(model="rig-cfg1-lee", dof="h", params=("Kb9",), prior={"Kb9": (0, 1)}, observations=pseudo_obs)
+    with pytest.raises(ParameterError, match="lower < upper"):
+        Identification(prior={"Ka2": (1, 0), "Ka3": (0, 1)}, **base)
+
+
+# ------------------------------------------------------------------------------------------ selection, CLI
+def test_select_models_ranks_candidates(pseudo_obs, tmp_path):
+    sel = select_models("rig-cfg1-lee", pseudo_obs, dof="h", candidates=["ka2ka3", "ka3ka5"], sigma=0.5, seed=3,
+                        executor=SerialExecutor(), store=tmp_path / "s.sqlite",
+                        priors={"ka2ka3": {"Ka2": (500.0, 1000.0), "Ka3": (3000.0, 7000.0)}}, **TINY)
+    names = [e["candidate"] for e in sel.entries]
+    assert sorted(names) == ["ka2ka3", "ka3ka5"]
+    lz = [e["log_evidence"] for e in sel.entries]
+    assert lz == sorted(lz, reverse=True) and all(math.isfinite(v) for v in lz)
+    # the data come from the quadratic-cubic model: it must win on evidence
+    assert sel.by_evidence[0] == "ka2ka3"
+    assert all(e["quality"] > 0 for e in sel.entries)
+    out = sel.save(tmp_path / "sel")
+    assert (out / "ranking.csv").read_text().splitlines()[0].startswith("rank_evidence,rank_quality,candidate")
+    doc = json.loads((out / "ranking.json").read_text())
+    assert doc["by_evidence"][0] == "ka2ka3" and (out / "ka3ka5" / "summary.json").exists()
+
+
+def test_cli_identify_writes_the_four_files(pseudo_obs, tmp_path, capsys):
+    from flutterlab.cli import main
+
+    data = tmp_path / "obs.csv"
+    pseudo_obs.to_csv(data)
+    out = tmp_path / "out"
+    argv = ["identify", "rig-cfg1-lee", "--data", str(data), "--dof", "h", "--params", "Ka2,Ka3",
+            "--prior", "Ka2=600:900", "--prior", "Ka3=3500:6500", "--method", "sdb", "--sigma", "0.5",
+            "--seed", "4", "--scheduler", "serial", "--store", str(tmp_path / "cli.sqlite"), "--out", str(out)]
+    for k, v in TINY.items():
+        argv += ["--setting", f"{k}={v}"]
+    assert main(argv) == 0
+    s = json.loads((out / "summary.json").read_text())
+    assert s["method"] == "sdb" and s["iterations"] == 1 and s["runs_made"] > 0
+    assert {p.name for p in out.iterdir()} == {"posterior.csv", "iterations.csv", "bands.csv", "summary.json"}
+    err = capsys.readouterr().err
+    assert "iteration 1" in err and "HBM runs" in err
+    # bad input: exit status 2 with the line named
+    bad = tmp_path / "bad.csv"
+    bad.write_text("V,amplitude,stability\n15,x,stable\n")
+    argv[argv.index("--data") + 1] = str(bad)
+    assert main(argv) == 2
+    assert "line 2" in capsys.readouterr().err
+    argv[argv.index("--data") + 1] = str(data)
+    assert main(argv + ["--setting", "n_incremnet=3"]) == 2
+    assert "unknown setting 'n_incremnet'" in capsys.readouterr().err
