@@ -345,3 +345,21 @@ def test_cli_identify_writes_the_four_files(pseudo_obs, tmp_path, capsys):
     argv[argv.index("--data") + 1] = str(data)
     assert main(argv + ["--setting", "n_incremnet=3"]) == 2
     assert "unknown setting 'n_incremnet'" in capsys.readouterr().err
+
+
+def test_dask_executor_gives_the_same_identification(pseudo_obs, tmp_path):
+    distributed = pytest.importorskip("distributed")
+    from flutterlab.execution import get_executor
+
+    args = ("rig-cfg1-lee", "h", ("Ka2", "Ka3"), {"Ka2": (600.0, 900.0), "Ka3": (3500.0, 6500.0)}, pseudo_obs)
+    kw = dict(method="sdb", sigma=0.5, seed=11, **TINY)
+    local = Identification(*args, executor=SerialExecutor(), **kw).run()
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                  dashboard_address=None) as cluster, distributed.Client(cluster) as client:
+        dask = Identification(*args, executor=get_executor(client), store=tmp_path / "d.sqlite", **kw).run()
+    assert dask.runs_made == local.runs_made > 0
+    a, b = local.records[-1], dask.records[-1]
+    np.testing.assert_array_equal(a.theta_train, b.theta_train)
+    np.testing.assert_allclose(a.mean, b.mean, rtol=1e-12)
+    np.testing.assert_allclose(a.ci95_high, b.ci95_high, rtol=1e-12)
+    assert a.log_evidence == pytest.approx(b.log_evidence, rel=1e-12)
