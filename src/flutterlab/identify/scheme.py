@@ -5,9 +5,10 @@ One *iteration* ``n`` of :class:`Identification`:
 1. **Training (Algorithm 1).**  In the current prior box, Latin-hypercube increments of
    ``n_increment`` HBM runs (plus one fixed set of ``n_validation`` comparison runs) are added to
    the runs *held* from earlier iterations that lie inside the box, until the validation RRMS of
-   the V surrogate changes by at most ``accuracy`` (or ``max_train`` training runs).  Each run goes
-   through the executor and the run store: a run already stored is never recomputed (Algorithm 2,
-   line 11).  The mean predictive std of the converged surrogate over the validation runs is
+   the V surrogate changes by at most ``accuracy`` (after at least ``min_train`` new runs; or
+   ``max_train`` training runs).  Each run goes through the executor and the run store: a run
+   already stored is never recomputed (Algorithm 2, line 11).  The mean predictive std of the
+   converged surrogate over the validation runs, calibrated against their errors, is
    ``surrogate_std`` (``sigma_i``).
 2. **Width parameter.**  SDB: ``sigma_p``.  IDB: ``(L + 1 - n) sigma_p`` (Eq 5.2), L =
    ``n_iterations``.  PIDB: ``sigma_i`` (Eq 5.4); when ``sigma_i < sigma_p`` the iteration is the
@@ -44,13 +45,15 @@ import math
 import time
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 
 from ..errors import FlutterlabError, ParameterError
 from ..execution import RunStore, get_executor
 from ..inference import Posterior, Uniform, mcmc, smc, tmcmc
-from ..surrogate import iter_training
+from ..sampling import latin_hypercube
+from ..surrogate import MultiOutputKriging, rrms
 from .model import LCOLikelihood, LCOSurrogate
 from .observations import Observations
 from .pbox import BAND_KEYS, fraction_in_band, pbox_bands
@@ -76,6 +79,10 @@ class IdentificationSettings:
     accuracy         A: stop Algorithm 1 when the validation RRMS changes by <= A (fraction; default
                      0.005 for SDB, 0.02 for IDB / PIDB as in thesis Table 5.1).
     max_train        cap on training runs per iteration, held ones included (default 400 SDB, 160 else).
+    min_train        new training runs an iteration draws before the accuracy test may stop it
+                     (default 300 for SDB, whose one surrogate must cover the whole prior; 2 n_increment
+                     else, i.e. Algorithm 1's "i >= 2").
+    patience         consecutive accuracy tests that must pass (default 1, as in Algorithm 1).
     max_runs         cap on the new HBM runs of the whole identification (None: no cap).
     n_iterations     L of IDB (default 3).
     max_iterations   safety cap of PIDB iterations (default 6).
@@ -109,6 +116,8 @@ class IdentificationSettings:
     n_validation: int = 20
     accuracy: float | None = None
     max_train: int | None = None
+    min_train: int | None = None
+    patience: int = 1
     max_runs: int | None = None
     n_iterations: int = 3
     max_iterations: int = 6
@@ -555,6 +564,8 @@ class Identification:
                 raise ParameterError(f"setting {name!r} must be a positive integer, got {v!r}")
         self.accuracy = st.accuracy if st.accuracy is not None else (0.005 if method == "sdb" else 0.02)
         self.max_train = st.max_train if st.max_train is not None else (400 if method == "sdb" else 160)
+        self.min_train = st.min_train if st.min_train is not None else (
+            min(300, self.max_train) if method == "sdb" else 2 * st.n_increment)
         if self.max_train < st.n_increment:
             raise ParameterError(f"setting 'max_train' ({self.max_train}) must be >= n_increment ({st.n_increment})")
 
@@ -697,6 +708,53 @@ class Identification:
             return np.empty((0, d)), np.empty((0, g)), np.empty((0, g))
         return np.array(X), np.array(V), np.array(M)
 
+    def _train(self, n, lo, hi, Xh, Vh, counts, max_train):
+        """Algorithm 1 in the box [lo, hi]: LHS increments until the validation RRMS settles.
+
+        Stops when ``|A_i - A_{i-1}| <= accuracy`` has held ``patience`` times in a row and at least
+        ``min_train`` new training runs were drawn, or when another increment would exceed
+        ``max_train`` training runs (held ones included)."""
+        st = self.settings
+        gen = self._rng(n, 0)
+        d = len(self.names)
+        N0, nv = int(st.n_increment), int(st.n_validation)
+        min_new = self.min_train
+        Xv = latin_hypercube(lo, hi, nv, gen)
+        new = latin_hypercube(lo, hi, N0, gen)
+        both = self._run_batch(np.vstack([Xv, new]), n, counts)
+        Yv, Yn = both[:nv], both[nv:]
+        Xt = np.vstack([Xh.reshape(-1, d), new])
+        Yt = np.vstack([Vh.reshape(-1, self.grid.size), Yn])
+        n_new = N0
+        seed = int(gen.integers(0, 2**31 - 1))
+        prev, streak, history = None, 0, []
+        status = "running"
+        while True:
+            model = MultiOutputKriging(bounds=np.vstack([lo, hi]), random_state=seed, nu=st.nu).fit(Xt, Yt)
+            mean, std = model.predict(Xv, return_std=True)
+            A = rrms(Yv, mean)
+            conv = abs(A - prev) if prev is not None else float("nan")
+            streak = streak + 1 if (prev is not None and conv <= self.accuracy) else 0
+            with np.errstate(invalid="ignore"):
+                mstd = np.nanmean(np.where(np.isfinite(Yv), std, np.nan), axis=0)
+            prev = A
+            history.append({"n_train": int(Xt.shape[0]), "n_new": int(n_new), "rrms": float(A), "conv": float(conv),
+                            "mean_std": float(np.nanmean(mstd))})
+            self._report(1.0, f"iteration {n}: surrogate of {Xt.shape[0]} runs, RRMS {A:.4f}")
+            if streak >= int(st.patience) and n_new >= min_new:
+                status = "converged"
+            elif Xt.shape[0] + N0 > max_train:
+                status = "max_train"
+            if status != "running":
+                break
+            self._check_cancel()
+            new = latin_hypercube(lo, hi, N0, gen)
+            Yn = self._run_batch(new, n, counts)
+            Xt, Yt = np.vstack([Xt, new]), np.vstack([Yt, Yn])
+            n_new += N0
+        return SimpleNamespace(X_train=Xt, Y_train=Yt, X_val=Xv, Y_val=Yv, surrogate=model, mean_std=mstd,
+                               history=history, status=status)
+
     def _iterate(self):
         st = self.settings
         lo, hi = self.lower0.copy(), self.upper0.copy()
@@ -718,22 +776,8 @@ class Identification:
             self._report(0.0, f"iteration {n}: training in box {np.round(lo, 6).tolist()} - "
                               f"{np.round(hi, 6).tolist()} ({n_held} runs held)")
             t0 = time.perf_counter()
-            gen = iter_training(lambda X: self._run_batch(X, n, counts), lo, hi, int(st.n_increment),
-                                n_validation=int(st.n_validation), accuracy=float(self.accuracy),
-                                max_train=int(max_train), X_init=Xh if n_held else None,
-                                Y_init=Vh if n_held else None, rng=self._rng(n, 0), cancel=lambda: self._cancel)
-            history = []
-            while True:
-                try:
-                    state = next(gen)
-                except StopIteration as stop:
-                    tres = stop.value
-                    break
-                history.append({"n_train": state.n_train, "rrms": state.rrms, "conv": state.conv,
-                                "mean_std": float(np.nanmean(state.mean_std))})
-                self._report(1.0, f"iteration {n}: surrogate of {state.n_train} runs, RRMS {state.rrms:.4f}")
-            if tres.status == "cancelled":
-                raise _Cancelled()
+            tres = self._train(n, lo, hi, Xh, Vh, counts, int(max_train))
+            history = tres.history
             times["training_s"] = time.perf_counter() - t0
             runs_so_far += counts["made"] + counts["reused"]
 
@@ -749,7 +793,7 @@ class Identification:
             cal = surr.calibrate(tres.X_val, tres.Y_val) if st.calibrate_std else {
                 "raw_std": float(np.nanmean(tres.mean_std)), "std_scale": 1.0, "rmse": float("nan")}
             sigma_i = float(np.nanmean(tres.mean_std)) * surr.std_scale
-            rr = float(tres.history[-1][1])
+            rr = float(tres.history[-1]["rrms"])
             times["surrogate_s"] = time.perf_counter() - t0
 
             # width parameter and convergence (Algorithm 2, lines 22-30)
