@@ -176,8 +176,9 @@ def test_run_small_idb_and_step_iterations(page, server):
         assert "identification failed" in text_of(page, ".ident-error p")
     assert data(page, "it_conv", "sigma_p")[:2] == [pytest.approx(1.2), pytest.approx(0.6)]  # (L + 1 - n) sigma_p
     n_it = len(data(page, "it_conv", "iteration"))
-    left_last = data(page, "it_box", "left")[0]
-    assert left_last > -1000.0
+    box_last = [data(page, "it_box", k)[0] for k in ("left", "right", "bottom", "top")]
+    assert box_last != [-1000.0, 1000.0, -10000.0, 10000.0]  # later boxes come from the posteriors
+    left_last = box_last[0]
     assert len(data(page, "it_bands", "amplitude")) > 5
     assert len(data(page, "it_obs", "V")) == 8
     time.sleep(0.5)

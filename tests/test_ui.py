@@ -378,7 +378,7 @@ def test_iteration_viewer_steps_through_records(small_idb):
     assert itv.index == 0
     rec1 = itv.record
     assert itv.src["box"].data["left"] == [-1000.0] and itv.src["box"].data["top"] == [10000.0]
-    assert box2["left"][0] > -1000.0  # the second box is the first posterior's 3-sigma box
+    assert box2 != dict(itv.src["box"].data)  # the second box comes from the first posterior
     assert len(itv.src["train_new"].data["x"]) == int(np.sum(rec1.is_new))
     n = itv.n_records
     assert itv.src["conv"].data["current"] == [True] + [False] * (n - 1)

@@ -85,6 +85,7 @@ class Explorer(param.Parameterized):
     hover_select = param.Boolean(default=True, doc="hovering a branch point selects it")
     show_data = param.Boolean(default=True, doc="overlay the rig's measured LCOs when available")
     integrate_periods = param.Number(default=10.0, bounds=(0.5, 500), doc="periods integrated on request")
+    stream_interval = param.Number(default=0.25, bounds=(0.02, 5.0), doc="seconds between streamed plot updates")
     recheck_method = param.Selector(default="time", objects=["hill", "koopman", "time"],
                                     doc="method for recomputing the selected point's multipliers")
 
@@ -121,6 +122,7 @@ class Explorer(param.Parameterized):
         self.last_run_s = float("nan")
         self._layout = None
         self._suspend = False
+        self._linear_cache: dict = {}
         self._set_dofs(system)
         self.picker.param.watch(self._on_model, "system")
         self._draw_observations()
@@ -187,18 +189,31 @@ class Explorer(param.Parameterized):
         self._t_run = time.perf_counter()
         v_lo, v_hi = float(self.v_min), float(self.v_max)
         disp = self.dispatcher
+        H, method, n_max = int(self.harmonics), self.stability, int(self.max_points)
+        key = (id(self.picker.system), max(v_lo, 0.0), v_hi)
+        holder = {"cont": cont}
 
         def work(job):
-            la = linear_analysis(system, max(v_lo, 0.0), v_hi, dv=0.1)
+            # the linear analysis does not depend on the nonlinear parameters: one per model and range
+            la = self._linear_cache.get(key)
+            if la is None:
+                la = linear_analysis(system, max(v_lo, 0.0), v_hi, dv=0.1)
+                self._linear_cache = {key: la}
             disp.call(lambda: self._show_linear(run_id, la))
-            job.on_cancel = cont.cancel
+            ons = [c for c in la.flutter if c.direction > 0 and v_lo <= c.V <= v_hi]
+            c = Continuation(system, H, method, hopf=min(ons, key=lambda c: c.V) if ons else None,
+                             v_min=v_lo, v_max=v_hi, max_points=n_max)
+            holder["cont"] = c
+            job.on_cancel = c.cancel
             if job.cancelled:
-                cont.cancel()
-            for _ in cont:
-                disp.throttled("branch", lambda: self._show_branch(run_id, cont.branch, system, label, False), 0.1)
+                c.cancel()
+            for _ in c:
+                disp.throttled("branch", lambda: self._show_branch(run_id, c.branch, system, label, False),
+                               self.stream_interval)
 
         def done():
-            disp.flush_now("branch", lambda: self._show_branch(run_id, cont.branch, system, label, True))
+            c = holder["cont"]
+            disp.flush_now("branch", lambda: self._show_branch(run_id, c.branch, system, label, True))
 
         def failed(msg):
             disp.call(lambda: self._show_error(run_id, msg))
@@ -261,6 +276,8 @@ class Explorer(param.Parameterized):
             self.generation += 1
         else:
             self.status = f"running: {len(pts)} points, V = {pts[-1].V:.4f} m/s ({label})"
+        self.figs.run.data = {"generation": [self.generation], "label": [label], "final": [bool(final)],
+                              "n": [len(pts)]}
 
     def _show_error(self, run_id, msg):
         if run_id != self._run_id:
@@ -354,7 +371,7 @@ class Explorer(param.Parameterized):
         if list(figs.points.selected.indices) != [self.selected]:
             figs.points.selected.indices = [self.selected]
         figs.mult.data = multiplier_columns(pt.floquet)
-        figs.th_rec.data = reconstruct(pt, self.branch.dofs, self.dof)
+        figs.th_rec.data = reconstruct(pt, self.branch.dofs, self.dof, n=128)
         st = "n/a" if pt.stable is None else ("stable" if pt.stable else "unstable")
         figs.floquet.title.text = f"Floquet multipliers at V = {pt.V:.4f} m/s ({st})"
         figs.time_history.title.text = (f"LCO at V = {pt.V:.4f} m/s, f = {pt.frequency_hz:.4f} Hz "
@@ -522,11 +539,10 @@ class Explorer(param.Parameterized):
         recheck_btn = pn.widgets.Button(label="Recompute multipliers", width=170)
         recheck_btn.on_click(lambda e: self.recheck_selected())
 
-        progress = pn.indicators.Progress(active=False, value=-1, width=150, height=14, bar_color="primary",
-                                          visible=False)
+        progress = pn.indicators.Progress(active=False, value=0, width=150, height=14, bar_color="primary")
 
-        def on_running(event):
-            progress.visible = event.new
+        def on_running(event):  # no visibility toggling: it would re-lay out the page on every run
+            progress.value = -1 if event.new else 0
             progress.active = event.new
 
         self.param.watch(on_running, "running")

@@ -90,6 +90,19 @@ def _hist(x, w, lo, hi, bins=30):
     return {"left": e[:-1].tolist(), "right": e[1:].tolist(), "top": h.tolist()}
 
 
+def _support(x, w, lo, hi):
+    """Histogram range: the 0.1-99.9 % weighted quantiles widened by 10 %, inside the box."""
+    x = np.asarray(x, dtype=float)
+    if x.size == 0:
+        return float(lo), float(hi)
+    w = np.full(x.size, 1.0 / x.size) if w is None else np.asarray(w, dtype=float) / np.sum(w)
+    o = np.argsort(x)
+    c = np.cumsum(w[o])
+    a, b = x[o][np.searchsorted(c, 0.001)], x[o][min(np.searchsorted(c, 0.999), x.size - 1)]
+    pad = 0.1 * (b - a) if b > a else 0.05 * (hi - lo)
+    return float(max(lo, a - pad)), float(min(hi, b + pad))
+
+
 class IterationViewer(param.Parameterized):
     """Step through the iterations of an identification (see the module docstring)."""
 
@@ -305,8 +318,8 @@ class IterationViewer(param.Parameterized):
         s["mean"].data = xy(np.asarray(rec.mean)[None, :])
         w = post.weights
         lo, hi = rec.prior_lower, rec.prior_upper
-        s["hx"].data = _hist(post.samples[:, jx], w, float(lo[jx]), float(hi[jx]))
-        s["hy"].data = _hist(post.samples[:, jy], w, float(lo[jy]), float(hi[jy]))
+        s["hx"].data = _hist(post.samples[:, jx], w, *_support(post.samples[:, jx], w, lo[jx], hi[jx]))
+        s["hy"].data = _hist(post.samples[:, jy], w, *_support(post.samples[:, jy], w, lo[jy], hi[jy]))
         xn, yn = names[jx], names[jy]
         for f in (self.fig_box, self.fig_post):
             f.xaxis.axis_label = xn

@@ -167,6 +167,8 @@ class ExplorerFigures:
         self.th_int = S({"t": [], "x": []}, "th_int")
         self.locus = S({"xs": [], "damping": [], "freq": [], "color": [], "mode": []}, "locus")
         self.observations = S({"V": [], "y": [], "stability": []}, "observations")
+        # run marker, changed after the branch data of every update (tests and the benchmark wait on it)
+        self.run = S({"generation": [0], "label": [""], "final": [False], "n": [0]}, "run")
 
         tools = "pan,wheel_zoom,box_zoom,reset"
         # ---- bifurcation diagram
@@ -205,6 +207,7 @@ class ExplorerFigures:
         hover.callback = self._hover_select
         bif.add_tools(hover, hover_sp, TapTool(renderers=[r_pts]))
         self.bifurcation = bif
+        bif.tags = [self.run]  # keeps the run marker in the page's document
         self.hover = hover
         del r_ks
 

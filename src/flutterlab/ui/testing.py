@@ -19,8 +19,8 @@ import time
 import urllib.request
 from pathlib import Path
 
-__all__ = ["CHROMIUM", "CHROMIUM_ARGS", "AppServer", "free_port", "chromium_path", "launch_chromium",
-           "block_external", "JS_DATA", "JS_SET_SELECTED", "wait_for_js"]
+__all__ = ["CHROMIUM", "CHROMIUM_ARGS", "OFFLINE_ARGS", "AppServer", "free_port", "chromium_path", "launch_chromium",
+           "block_external", "record_external", "JS_DATA", "JS_SET_SELECTED", "wait_for_js"]
 
 CHROMIUM = "/usr/bin/chromium"
 CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update",
@@ -137,9 +137,26 @@ class AppServer:
         self.stop()
 
 
-def launch_chromium(playwright, headless: bool = True):
-    """Chromium through Playwright (Debian's binary, flags this machine needs)."""
-    return playwright.chromium.launch(executable_path=chromium_path(), args=CHROMIUM_ARGS, headless=headless)
+# every host name but the local ones resolves to nothing: requests that leave the machine fail
+# inside Chromium, without a Python route handler in the way (used for timing)
+OFFLINE_ARGS = ["--host-resolver-rules=MAP * ~NOTFOUND, EXCLUDE localhost, EXCLUDE 127.0.0.1"]
+
+
+def launch_chromium(playwright, headless: bool = True, offline: bool = False):
+    """Chromium through Playwright (Debian's binary, flags this machine needs).
+
+    ``offline=True`` also makes every non-local host name unresolvable (see :func:`record_external`).
+    """
+    args = CHROMIUM_ARGS + (OFFLINE_ARGS if offline else [])
+    return playwright.chromium.launch(executable_path=chromium_path(), args=args, headless=headless)
+
+
+def record_external(page) -> list:
+    """Collect the URLs of requests to other machines (with ``offline=True`` they fail)."""
+    seen: list[str] = []
+    local = ("http://127.0.0.1", "ws://127.0.0.1", "http://localhost", "ws://localhost", "data:", "blob:")
+    page.on("request", lambda r: None if r.url.startswith(local) else seen.append(r.url))
+    return seen
 
 
 def block_external(page) -> list:
