@@ -410,3 +410,43 @@ def test_identify_viewer_bad_upload_and_prior(tmp_path):
     iv.prior = {"Ka2": (5.0, 1.0), "Ka3": (0.0, 1.0)}
     assert iv.run() is None
     assert "low < high" in iv.error
+
+
+def test_selection_viewer_ranks_candidates():
+    pytest.importorskip("flutterlab.identify")
+    from flutterlab.ui.explorer import rig_data_path
+    from flutterlab.ui.identify import IdentifyViewer, SelectionViewer
+
+    if rig_data_path() is None:
+        pytest.skip("rig data not present")
+    iv = IdentifyViewer(threaded=False, use_store=False)
+    iv.harmonics = 3
+    iv.settings = {"n_samples": 200, "n_band_samples": 100, "n_grid": 15, "max_points": 60}
+    sv = SelectionViewer(source=iv, threaded=False)
+    assert set(sv.candidates) == {"ka2ka3", "ka2neg", "ka3ka5"}
+    sv.candidates = ["ka2ka3", "ka2neg"]
+    sv.run()
+    assert sv.error == "", sv.error
+    ev = sv.src.data["log_evidence"]
+    assert len(ev) == 2 and ev[0] >= ev[1]
+    assert [r["rank_evidence"] for r in sv.rows] == [1, 2]
+    assert sv.fig_ev.y_range.factors == sv.src.data["candidate"][::-1]
+    best = sv.candidate
+    assert best == sv.src.data["candidate"][0]
+    assert sv.iterations.records == sv.result.results[best].records
+    other = next(c for c in sv.param.candidate.objects if c != best)
+    sv.candidate = other
+    assert sv.iterations.records == sv.result.results[other].records
+    assert "by evidence" in sv.status
+
+
+def test_selection_viewer_needs_observations():
+    pytest.importorskip("flutterlab.identify")
+    from flutterlab.ui.identify import SelectionViewer
+
+    sv = SelectionViewer(threaded=False)
+    assert sv.run() is None
+    assert "no observations" in sv.error
+    sv.set_rows([{"candidate": "a", "log_evidence": -5.0, "quality": 0.1},
+                 {"candidate": "b", "log_evidence": -2.0, "quality": 0.3}])
+    assert sv.src.data["candidate"] == ["b", "a"]

@@ -47,21 +47,29 @@ def create_app(model: str | None = None, threaded: bool | None = None):
     explorer = Explorer(model=model or DEFAULT_MODEL, threaded=threaded)
     viewers = [explorer]
 
+    shared = {}
+
+    def identify_viewer():
+        if "identify" not in shared:
+            from .identify import IdentifyViewer
+
+            shared["identify"] = IdentifyViewer(threaded=threaded)
+            viewers.append(shared["identify"])
+        return shared["identify"]
+
     def identify_tab():
         try:
-            from .identify import IdentifyViewer
+            return identify_viewer()
         except ImportError as exc:  # the identification engine is optional for the explorer
             return pn.pane.Alert(f"identification is not available: {exc}", alert_type="warning")
-        iv = IdentifyViewer(threaded=threaded)
-        viewers.append(iv)
-        return iv
 
     def selection_tab():
         try:
             from .identify import SelectionViewer
+
+            sv = SelectionViewer(source=identify_viewer(), threaded=threaded)
         except ImportError as exc:
             return pn.pane.Alert(f"model selection is not available: {exc}", alert_type="warning")
-        sv = SelectionViewer(threaded=threaded)
         viewers.append(sv)
         return sv
 
