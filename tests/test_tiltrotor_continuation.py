@@ -8,9 +8,9 @@ The reconstruction has two Hopf points below 300 m/s and a branch from each:
   gives 250.39-254.48 m/s, the narrower one);
 * the **whirl branch** from the second onset (296.22 m/s, 0.503/rev, wing-chord whirl; the
   equilibrium is already unstable there): strongly subcritical, fold 234.595 m/s, stable up to a
-  Neimark-Sacker point at 335.12 m/s with beta_1C amplitudes 0.18-0.26 rad (the spec's "cyclic
-  tilt ~ 0.2 rad" sustained motion), then two more folds (407.6 and 347.1 m/s at H = 8) before
-  450 m/s.  These are the nicer subcritical LCOs (100 m/s of stable branch inside the range), so
+  Neimark-Sacker point at ~346.6 m/s (time-domain monodromy: mu_max 0.970 at 345, 1.024 at
+  348 m/s) with beta_1C amplitudes 0.18-0.27 rad (the spec's "cyclic tilt ~ 0.2 rad" sustained
+  motion), then two more folds (407.6 and 347.1 m/s at H = 8, not converged in H) before 450 m/s.  These are the nicer subcritical LCOs (100 m/s of stable branch inside the range), so
   the whirl branch of set 2 is the truth branch for identification; time integration from a
   generic state (beta_0 = 0.3 rad) at 261.5 m/s settles on it, not on the beta_0 branch.
 
@@ -25,11 +25,13 @@ Reference figures of the beta_0 branch at H = 8 (measured, also in bench/results
   < 1e-3 at H = 8 (3e-5 at 300 m/s); Koopman-Hill needs H = 12 for the same (at H = 8 its error
   is 2e-2 at 300 m/s, 5e-4 on the stable stretch).
 
-Whirl branch: amplitudes within 1 % of time integration at H = 8 up to 320 m/s (0.6 % there);
-Hill multipliers converge more slowly at large amplitude: mu_max within 2e-4 up to 260 m/s at
-H = 8, but 5 % off at 300 m/s until H = 12 (Hill's central-weight sorting picks wrong copies
-there at H = 8-10; the trivial exponent and the critical real one are in the Hill spectrum), all
-18 multipliers within 2e-4 at H = 16.
+Whirl branch: amplitudes within 1 % of time integration at H = 8 up to 320 m/s (0.6 % there,
+1.2-1.7 % at 335-348 m/s); Hill multipliers converge more slowly at large amplitude: mu_max within
+2e-4 up to 260 m/s at H = 8, but 5 % off at 300 m/s until H = 12 (Hill's central-weight sorting
+picks badly converged copies there; the right exponents are in the Hill spectrum), all 18
+multipliers within 2e-4 at H = 16 at 300 m/s.  Consequently the Neimark-Sacker point moves with
+H: 335.12 (H = 8), 338.86 (10), 345.76 (12), 345.37 (16), 346.38 m/s (20); only its bracket is
+asserted here.
 
 The full-branch Hill run at H = 20 and the harmonic-convergence study (thesis Fig. 6.7) are in
 bench/bench_tr9.py; here the H = 20 whirl branch through its three folds (slow-marked), Hill at
@@ -56,7 +58,7 @@ NS_V = (258.027, 264.865)  # m/s, H = 8 (to stable, to unstable)
 STABLE_SPEEDS = (260.5, 263.5)  # m/s, inside the stable stretch
 WHIRL_OPTS = dict(v_min=150.0, v_max=350.0, amplitude_max=1.0)
 WHIRL_FOLD_V = 234.5951  # m/s, H >= 8 (H = 5: 234.5961)
-WHIRL_NS_V = 335.1175  # m/s, H = 8
+WHIRL_NS_RANGE = (330.0, 350.0)  # m/s: Hill at H = 8 gives 335.12, H = 20 346.38, time domain ~346.6
 
 
 @pytest.fixture(scope="module")
@@ -218,7 +220,7 @@ def test_whirl_branch_from_the_second_hopf_point(tr9, whirl_h8):
     kinds = [(c["kind"], c["to_stable"]) for c in br.stability_changes]
     assert kinds == [("fold", True), ("Neimark-Sacker", False)]
     assert br.stability_changes[0]["V"] == pytest.approx(br.folds[0]["V"], rel=1e-6)
-    assert br.stability_changes[1]["V"] == pytest.approx(WHIRL_NS_V, abs=5e-3)
+    assert WHIRL_NS_RANGE[0] < br.stability_changes[1]["V"] < WHIRL_NS_RANGE[1]
     s0, s1 = (c["s"] for c in br.stability_changes)
     for p in br.points:
         if p.kind == "regular":

@@ -675,14 +675,18 @@ def arclength_pseudo_data(branch, k: int = 6, noise: float = 0.05, rng=None, qua
 
 
 def tr9_pseudo_data(dataset: int = 1, rng=None, *, k: int = 6, noise: float = 0.05, Kb2=None, Kb3=None,
-                    harmonics: int = 8, hopf: int = 1, v_min: float = 150.0, v_max: float = 350.0,
+                    harmonics: int = 12, hopf: int = 1, v_min: float = 150.0, v_max: float = 350.0,
                     stability: str = "hill", return_branch: bool = False, **continuation_options):
     """Thesis §6.5 pseudo data for the TR9 model: dataset 1 on the beta_1C amplitude, 2 on the tip deflection.
 
     Parameters default to thesis Table 6.2 (dataset 1: Kb2 = -31.32, Kb3 = 590.6; dataset 2:
     -20.04, 379.0); the branch is continued at ``harmonics`` from flutter onset number ``hopf``
     (0: the collective-flap onset at 273.8 m/s, 1 (default): the wing-chord whirl onset at
-    296.2 m/s, whose subcritical branch carries the wide stable part) over ``[v_min, v_max]``.
+    296.2 m/s, whose subcritical branch carries the wide stable part; onsets are counted in
+    ``[v_min, 450]`` m/s) over ``[v_min, v_max]``.  ``harmonics = 12`` by default: at H = 8 Hill's
+    multipliers on the whirl branch are off near its Neimark-Sacker point (set 2: 335.1 m/s at
+    H = 8 against 345.8 at H = 12 and ~346.6 m/s from time-domain monodromy), which would mislabel
+    the stability of points there.
     Returns a :class:`PseudoData` (and the Branch with ``return_branch``).
     """
     from ..continuation import Continuation
