@@ -16,7 +16,7 @@ import pytest
 pytestmark = pytest.mark.browser
 
 sync_api = pytest.importorskip("playwright.sync_api")
-from flutterlab.ui.testing import (JS_DATA, JS_SET_SELECTED, AppServer, block_external, chromium_path,  # noqa: E402
+from flutterlab.ui.testing import (JS_DATA, JS_POINT_XY, AppServer, block_external, chromium_path,  # noqa: E402
                                    launch_chromium, wait_for_js)
 
 if chromium_path() is None:
@@ -116,14 +116,31 @@ def test_open_app_and_change_nonlinear_parameter(page, server):
     shot(page, "explore_after_ka3_change")
 
 
+def selected(pg):
+    return pg.evaluate("() => Array.from(Bokeh.documents[0].get_model_by_name('src_points').selected.indices)")
+
+
 def test_selection_in_one_plot_updates_the_others(page, server):
     open_app(page, server)
+    time.sleep(0.5)
     mult0 = data(page, "src_mult", "re")
     th0 = data(page, "src_th_rec", "x")
-    assert page.evaluate(JS_SET_SELECTED, ["src_points", 3])
+    # hovering a point of the bifurcation diagram selects it in every plot
+    x, y = page.evaluate(JS_POINT_XY, ["bifurcation", "src_points", 3, "V", "y"])
+    page.mouse.move(x, y)
+    wait_for_js(page, "() => JSON.stringify(Array.from(Bokeh.documents[0].get_model_by_name('src_points')"
+                      ".selected.indices)) === '[3]'", timeout=10)
     wait_data(page, "src_mult", "re", "JSON.stringify(d) !== JSON.stringify(a)", mult0)
     wait_data(page, "src_th_rec", "x", "JSON.stringify(d) !== JSON.stringify(a)", th0)
     assert len(data(page, "src_mult", "re")) == 6
+    shot(page, "explore_hover_selects")
+    # tapping a point of the mu_max plot selects that one
+    mult3 = data(page, "src_mult", "re")
+    x, y = page.evaluate(JS_POINT_XY, ["mu_max", "src_points", 12, "V", "mu"])
+    page.mouse.click(x, y)
+    wait_for_js(page, "() => Bokeh.documents[0].get_model_by_name('src_points').selected.indices[0] === 12", timeout=10)
+    wait_data(page, "src_mult", "re", "JSON.stringify(d) !== JSON.stringify(a)", mult3)
+    assert selected(page) == [12]
     # request the time-integration check of the selected LCO
     page.get_by_role("button", name="Check by time integration").click()
     wait_data(page, "src_th_int", "t", "d.length > 100", timeout=60)

@@ -539,7 +539,8 @@ class Explorer(param.Parameterized):
         recheck_btn = pn.widgets.Button(label="Recompute multipliers", width=170)
         recheck_btn.on_click(lambda e: self.recheck_selected())
 
-        progress = pn.indicators.Progress(active=False, value=0, width=150, height=14, bar_color="primary")
+        progress = pn.indicators.Progress(active=False, value=0, width=290, height=10, bar_color="primary",
+                                          margin=(0, 10))
 
         def on_running(event):  # no visibility toggling: it would re-lay out the page on every run
             progress.value = -1 if event.new else 0
@@ -584,7 +585,7 @@ class Explorer(param.Parameterized):
             pn.pane.Markdown("### Model"), self.picker.widgets(),
             pn.pane.Markdown("### Nonlinear parameters"), self._nl_box,
             pn.pane.Markdown("### Continuation"), inputs,
-            pn.Row(run_btn, stop_btn, progress), status, alert,
+            pn.Row(run_btn, stop_btn), progress, status, alert,
             pn.pane.Markdown("### View"), view,
             pn.Row(keep_btn, clear_btn),
             pn.pane.Markdown("### Export"), pn.Row(csv_dl, html_dl), png_btn,

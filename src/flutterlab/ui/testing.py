@@ -20,7 +20,7 @@ import urllib.request
 from pathlib import Path
 
 __all__ = ["CHROMIUM", "CHROMIUM_ARGS", "OFFLINE_ARGS", "AppServer", "free_port", "chromium_path", "launch_chromium",
-           "block_external", "record_external", "JS_DATA", "JS_SET_SELECTED", "wait_for_js"]
+           "block_external", "record_external", "JS_DATA", "JS_POINT_XY", "JS_SET_SELECTED", "wait_for_js"]
 
 CHROMIUM = "/usr/bin/chromium"
 CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update",
@@ -41,6 +41,20 @@ JS_SET_SELECTED = """([name, i]) => {
     if (m) { m.selected.indices = [i]; return true; }
   }
   return false;
+}"""
+
+
+# page coordinates of point i of source `src` (columns x, y) in figure `fig`
+JS_POINT_XY = """([fig, src, i, xcol, ycol]) => {
+  for (const doc of Bokeh.documents) {
+    const f = doc.get_model_by_name(fig), s = doc.get_model_by_name(src);
+    if (!f || !s) continue;
+    const view = Bokeh.index.find_one(f);
+    if (!view) return null;
+    const r = view.canvas_view.el.getBoundingClientRect();
+    return [r.left + view.frame.x_scale.compute(s.data[xcol][i]), r.top + view.frame.y_scale.compute(s.data[ycol][i])];
+  }
+  return null;
 }"""
 
 
