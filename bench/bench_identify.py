@@ -53,6 +53,21 @@ THESIS = {
 }
 
 
+def _modes(post) -> dict:
+    """Mean and std of the posterior on either side of Ka2 = 0 (the model is symmetric in the sign of
+    Ka2: (h, alpha, w) -> -(h, alpha, w) maps the LCOs of Ka2 onto those of -Ka2, same amplitudes)."""
+    w, x = post._w(), post.samples
+    out = {}
+    for name, sel in (("Ka2>0", x[:, 0] > 0), ("Ka2<0", x[:, 0] < 0)):
+        m = float(w[sel].sum())
+        if m > 1e-3:
+            ww = w[sel] / m
+            mu = ww @ x[sel]
+            sd = np.sqrt(ww @ (x[sel] - mu) ** 2)
+            out[name] = {"mass": m, "mean": mu.tolist(), "std": sd.tolist()}
+    return out
+
+
 def run_one(cfg: str, method: str, workers: int, seed: int = 1) -> dict:
     c = CONFIGS[cfg]
     obs = read_observations(DATA, dof="h", columns={"V": "wind_speed_m_s", "amplitude": "heave_amp_m"},
@@ -87,6 +102,8 @@ def run_one(cfg: str, method: str, workers: int, seed: int = 1) -> dict:
         "hbm_runs": res.hbm_runs, "runs_made": res.runs_made, "iterations": len(res.records),
         "wall_time_s": wall, "stage_times_s": stage,
         "accuracy": last.accuracy, "surrogate_std": last.surrogate_std, "validation_rmse": last.validation_rmse,
+        "posterior_mass_Ka2_negative": float(last.posterior._w() @ (last.posterior.samples[:, 0] < 0)),
+        "modes": _modes(last.posterior),
         "log_evidence": last.log_evidence,
         "in_polymorphic_band": int(last.in_band.sum()), "in_aleatory_band":
             int(round(last.fraction_in_aleatory_band * len(obs))), "in_band_per_point": [bool(b) for b in last.in_band],
@@ -131,7 +148,8 @@ def main(argv=None):
     doc = {
         "benchmark": "bench/bench_identify.py",
         "command": "OPENBLAS_NUM_THREADS=1 PYTHONPATH=src python bench/bench_identify.py",
-        "machine": {"cpus": os.cpu_count(), "python": platform.python_version(), "platform": platform.platform()},
+        "machine": {"cpus": os.cpu_count(), "python": platform.python_version(), "platform": platform.platform(),
+                    "load_average_at_end": list(os.getloadavg())},
         "workers": a.workers,
         "prior": PRIOR,
         "target": "PIDB configuration 1 in < 120 s wall on 2 cores with <= 300 HBM runs",

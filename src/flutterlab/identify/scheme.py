@@ -19,10 +19,11 @@ One *iteration* ``n`` of :class:`Identification`:
    ``n_band_samples`` posterior draws.
 5. **Next prior**: the posterior's box, ``mean +- box_sigmas * std`` (3-sigma rule, Algorithm 2
    line 26) or its support (``box_rule="support"``: the 0.1 / 99.9 % quantiles, widened by 5 %),
-   within the initial prior.  An edge of the current box that the posterior presses against (more
-   than 2 % of its mass within 5 % of the width) moves out by half the box width, and a last
-   iteration whose posterior presses against its box is not the last (``extend_on_edge``): a box
-   must not truncate the posterior.  Runs (training and comparison) inside the box are held.
+   within the initial prior.  Runs (training and comparison) inside the box are held.  A last
+   iteration whose posterior presses against an edge of its box (more than 2 % of its mass within
+   5 % of the width, an edge inside the initial prior) is not the last: the next box contains the
+   current one and reaches half a width beyond the pressed edges (at most ``max_extensions``
+   times), since a box must not truncate the final posterior.
 
 Each finished iteration is an :class:`IterationRecord`; :meth:`Identification.iterate` yields them
 as they finish (the app steps through them), :meth:`Identification.run` runs to the end, and
@@ -104,9 +105,9 @@ class IdentificationSettings:
     surrogate_variance  widen the likelihood to sqrt(sigma_p^n^2 + sigma_i^2), sigma_i the (calibrated)
                      surrogate std, except where sigma_p^n already is sigma_i (PIDB before its last
                      iteration).  Default True; False: the thesis' likelihood (Eq 4.3 with sigma_p^n).
-    extend_on_edge   when the last iteration's posterior presses against an edge of its box (inside the
-                     initial prior), run one more iteration with that edge moved out (IDB and PIDB,
-                     up to max_iterations; default True).
+    max_extensions   when the last iteration's posterior presses against an edge of its box (inside the
+                     initial prior), run one more iteration in a box reaching half a width beyond that
+                     edge, at most this many times (IDB and PIDB; default 2; 0 switches it off).
     calibrate_std    scale the Kriging std so that it matches the errors on the comparison runs
                      (default True; see LCOSurrogate.calibrate).  It sets surrogate_std (PIDB's
                      sigma_p^n) and the p-box width.  False: the raw Kriging std, as in the thesis.
@@ -138,7 +139,7 @@ class IdentificationSettings:
     form: str | None = None
     nu: float = 2.5
     calibrate_std: bool = True
-    extend_on_edge: bool = True
+    max_extensions: int = 2
     surrogate_variance: bool = True
 
 
@@ -455,9 +456,12 @@ def _touching(post: Posterior, lo, hi, lo0, hi0, edge: float = 0.05, mass: float
     return (m_lo > mass) & (lo > lo0 + eps), (m_hi > mass) & (hi < hi0 - eps)
 
 
-def _box_from_posterior(post: Posterior, lo, hi, rule: str, k: float, lo0, hi0):
-    """Next prior box: the posterior's box (3-sigma rule or support) within the initial prior; an
-    edge of the current box that the posterior presses against moves out by half the box width."""
+def _box_from_posterior(post: Posterior, lo, hi, rule: str, k: float, lo0, hi0, extend=None):
+    """Next prior box: the posterior's box (3-sigma rule or support) within the initial prior.
+
+    ``extend = (low_touch, high_touch)``: the posterior pressed against those edges of the current
+    box in what should have been the last iteration; the next box then contains the current one and
+    reaches half a box width beyond each pressed edge."""
     if rule == "3sigma":
         m, s = post.mean(), post.std()
         nlo, nhi = m - k * s, m + k * s
@@ -465,10 +469,12 @@ def _box_from_posterior(post: Posterior, lo, hi, rule: str, k: float, lo0, hi0):
         q = post.quantile([0.001, 0.999])
         w = q[1] - q[0]
         nlo, nhi = q[0] - 0.05 * w, q[1] + 0.05 * w
-    t_lo, t_hi = _touching(post, lo, hi, lo0, hi0)
-    w = hi - lo
-    nlo = np.where(t_lo, np.minimum(nlo, lo - 0.5 * w), nlo)
-    nhi = np.where(t_hi, np.maximum(nhi, hi + 0.5 * w), nhi)
+    if extend is not None:
+        t_lo, t_hi = extend
+        w = hi - lo
+        nlo, nhi = np.minimum(nlo, lo), np.maximum(nhi, hi)
+        nlo = np.where(t_lo, np.minimum(nlo, lo - 0.5 * w), nlo)
+        nhi = np.where(t_hi, np.maximum(nhi, hi + 0.5 * w), nhi)
     nlo, nhi = np.maximum(lo0, nlo), np.minimum(hi0, nhi)
     tiny = 1e-6 * (hi0 - lo0)
     bad = ~(nhi - nlo > tiny)
@@ -758,6 +764,7 @@ class Identification:
     def _iterate(self):
         st = self.settings
         lo, hi = self.lower0.copy(), self.upper0.copy()
+        extensions = 0
         n = 0
         runs_so_far = 0
         while True:
@@ -835,14 +842,17 @@ class Identification:
             frac_a, _ = fraction_in_band(bands, self.obs, "aleatory")
             times["bands_s"] = time.perf_counter() - t0
 
-            t_lo, t_hi = _touching(post, lo, hi, self.lower0, self.upper0)
-            if last and (t_lo.any() or t_hi.any()) and self.method != "sdb" and st.extend_on_edge:
-                edges = [f"{nm} {'low' if a else 'high'}" for nm, a, b in zip(self.names, t_lo, t_hi) if a or b]
-                if n < st.max_iterations:
-                    last = False
-                    msg += f"; posterior presses against the box ({', '.join(edges)}): one more iteration"
-                else:
-                    msg += f"; posterior presses against the box ({', '.join(edges)}) at max_iterations"
+            extend = None
+            if last and self.method != "sdb" and st.max_extensions > 0:
+                t_lo, t_hi = _touching(post, lo, hi, self.lower0, self.upper0)
+                if t_lo.any() or t_hi.any():
+                    edges = [f"{nm} {'low' if a else 'high'}" for nm, a, b in zip(self.names, t_lo, t_hi) if a or b]
+                    if extensions < st.max_extensions:
+                        last, extend = False, (t_lo, t_hi)
+                        extensions += 1
+                        msg += f"; posterior presses against the box ({', '.join(edges)}): box extended"
+                    else:
+                        msg += f"; posterior presses against the box ({', '.join(edges)}) after {extensions} extension(s)"
             mean, std = post.mean(), post.std()
             ci_lo, ci_hi = post.interval(0.95)
             with np.errstate(divide="ignore", invalid="ignore"):
@@ -868,7 +878,8 @@ class Identification:
             yield rec
             if last:
                 return
-            lo, hi = _box_from_posterior(post, lo, hi, st.box_rule, st.box_sigmas, self.lower0, self.upper0)
+            lo, hi = _box_from_posterior(post, lo, hi, st.box_rule, st.box_sigmas, self.lower0, self.upper0,
+                                         extend=extend)
 
     def _sample(self, ll, prior, n):
         st = self.settings
