@@ -217,14 +217,20 @@ def test_whirl_branch_from_the_second_hopf_point(tr9, whirl_h8):
     assert br.points[0].stable is False  # the beta_0 mode is already unstable at 296 m/s
     assert len(br.folds) == 1 and br.folds[0]["V"] == pytest.approx(WHIRL_FOLD_V, abs=1e-3)
     # the multiplier that crosses at the fold is the fold's own (+1), then stable up to the NS point
-    kinds = [(c["kind"], c["to_stable"]) for c in br.stability_changes]
-    assert kinds == [("fold", True), ("Neimark-Sacker", False)]
-    assert br.stability_changes[0]["V"] == pytest.approx(br.folds[0]["V"], rel=1e-6)
-    assert WHIRL_NS_RANGE[0] < br.stability_changes[1]["V"] < WHIRL_NS_RANGE[1]
-    s0, s1 = (c["s"] for c in br.stability_changes)
+    sc = br.stability_changes
+    assert (sc[0]["kind"], sc[0]["to_stable"]) == ("fold", True)
+    assert sc[0]["V"] == pytest.approx(br.folds[0]["V"], rel=1e-6)
+    assert (sc[-1]["kind"], sc[-1]["to_stable"]) == ("Neimark-Sacker", False)
+    assert WHIRL_NS_RANGE[0] < sc[-1]["V"] < WHIRL_NS_RANGE[1]
+    # (at H = 8 a real multiplier of 0.98-0.99 near 306 m/s may be put just above 1 by the
+    # truncation, depending on Hill's sorting: allowed in between, but the flags must follow the changes)
+    assert all(a["to_stable"] != b["to_stable"] for a, b in zip(sc, sc[1:]))
     for p in br.points:
         if p.kind == "regular":
-            assert p.stable == (s0 < p.s < s1), (p.V, p.mu_max)
+            k = sum(c["s"] < p.s for c in sc)
+            assert p.stable == (k > 0 and sc[k - 1]["to_stable"]), (p.V, p.mu_max)
+    for V in (240.0, 260.0, 280.0, 320.0):  # stable by time-domain monodromy (0.85, 0.81, 0.82, 0.94)
+        assert _whirl_lco(whirl_h8, V).stable
     # large cyclic tilt on the stable part
     b1c = br.measure("amp", "beta_1C")[br.stable]
     assert 0.17 < b1c.min() and b1c.max() < 0.27
