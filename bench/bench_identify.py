@@ -56,7 +56,8 @@ THESIS = {
 def _modes(post) -> dict:
     """Mean and std of the posterior on either side of Ka2 = 0 (the model is symmetric in the sign of
     Ka2: (h, alpha, w) -> -(h, alpha, w) maps the LCOs of Ka2 onto those of -Ka2, same amplitudes)."""
-    w, x = post._w(), post.samples
+    x = post.samples
+    w = np.full(x.shape[0], 1.0 / x.shape[0]) if post.weights is None else post.weights
     out = {}
     for name, sel in (("Ka2>0", x[:, 0] > 0), ("Ka2<0", x[:, 0] < 0)):
         m = float(w[sel].sum())
@@ -102,7 +103,7 @@ def run_one(cfg: str, method: str, workers: int, seed: int = 1) -> dict:
         "hbm_runs": res.hbm_runs, "runs_made": res.runs_made, "iterations": len(res.records),
         "wall_time_s": wall, "stage_times_s": stage,
         "accuracy": last.accuracy, "surrogate_std": last.surrogate_std, "validation_rmse": last.validation_rmse,
-        "posterior_mass_Ka2_negative": float(last.posterior._w() @ (last.posterior.samples[:, 0] < 0)),
+        "posterior_mass_Ka2_negative": _modes(last.posterior).get("Ka2<0", {}).get("mass", 0.0),
         "modes": _modes(last.posterior),
         "log_evidence": last.log_evidence,
         "in_polymorphic_band": int(last.in_band.sum()), "in_aleatory_band":

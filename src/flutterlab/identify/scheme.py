@@ -50,7 +50,7 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from ..errors import FlutterlabError, ParameterError
+from ..errors import ConvergenceError, ParameterError
 from ..execution import RunStore, get_executor
 from ..inference import Posterior, Uniform, mcmc, smc, tmcmc
 from ..sampling import latin_hypercube
@@ -448,8 +448,8 @@ def _touching(post: Posterior, lo, hi, lo0, hi0, edge: float = 0.05, mass: float
 
     An untruncated Gaussian posterior in its own 3-sigma box puts 0.35 % there, one cut at 1.4 sigma 3.8 %."""
     w = hi - lo
-    wts = post._w()
     x = post.samples
+    wts = np.full(x.shape[0], 1.0 / x.shape[0]) if post.weights is None else post.weights
     eps = 1e-9 * (hi0 - lo0)
     m_lo = wts @ (x <= lo + edge * w)
     m_hi = wts @ (x >= hi - edge * w)
@@ -610,6 +610,7 @@ class Identification:
         self._t0 = None
         self._wall = 0.0
         # pool of every run of this identification: theta row bytes -> (theta, V, logmu)
+        self._failures: list[str] = []
         self._pool: dict[bytes, tuple] = {}
         self._pool_order: list[bytes] = []
 
@@ -688,6 +689,9 @@ class Identification:
         counts["made"] += out.made
         counts["reused"] += out.reused
         counts["failed"] += out.failed
+        for st_, msg_ in zip(out.statuses, out.messages):
+            if st_ == "failed" and len(self._failures) < 20:
+                self._failures.append(msg_)
         if out.cancelled:
             raise _Cancelled()
         V = np.empty((X.shape[0], self.grid.size))
@@ -736,6 +740,11 @@ class Identification:
         prev, streak, history = None, 0, []
         status = "running"
         while True:
+            ok = int(np.all(np.isfinite(Yt), axis=1).sum())
+            if ok < 2:
+                first = self._failures[0] if self._failures else "features not finite"
+                raise ConvergenceError(f"iteration {n}: only {ok} of {Yt.shape[0]} HBM runs in the box "
+                                       f"{lo.tolist()} - {hi.tolist()} gave a usable branch; first failure: {first}")
             model = MultiOutputKriging(bounds=np.vstack([lo, hi]), random_state=seed, nu=st.nu).fit(Xt, Yt)
             mean, std = model.predict(Xv, return_std=True)
             A = rrms(Yv, mean)
@@ -808,7 +817,7 @@ class Identification:
                 sig, last, msg = self.sigma, True, "single iteration"
             elif self.method == "idb":
                 L = int(st.n_iterations)
-                sig = (L + 1 - n) * self.sigma
+                sig = max(L + 1 - n, 1) * self.sigma  # (extension iterations beyond L use sigma_p)
                 last = n >= L
                 msg = f"IDB iteration {n} of {L}"
             else:
