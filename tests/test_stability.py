@@ -143,3 +143,21 @@ def test_low_order_hill_does_not_count_the_trivial_multiplier_twice():
     assert ref.mu_max == pytest.approx(0.4821, abs=1e-3)
     assert dense.mu_max == pytest.approx(ref.mu_max, abs=2e-3)  # H = 5 truncation
     assert pt.floquet.mu_max == pytest.approx(ref.mu_max, abs=2e-3)
+
+
+@pytest.mark.parametrize("sorting,tol", [("imag", 1e-7), ("hybrid", 1e-7), ("weight", 5e-5)])
+def test_hill_sorting_rules_against_time_domain(rig, rig_h8, sorting, tol):
+    """All three selection rules find the right classes on the rig at H = 8; the copy nearest the
+    real axis ("imag", "hybrid") is the better converged one (measured 8e-9 against 1.6e-6)."""
+    for V in SPEEDS:
+        for pt in rig_h8.points_at_speed(V):
+            ref = time_stability(rig, pt.V, pt.initial_state(), pt.period)
+            f = compute_stability("hill", rig_h8.problem, pt.coefficients, pt.omega, pt.V, hill_sorting=sorting)
+            assert _match_error(f.multipliers, ref.multipliers) < tol
+
+
+def test_bad_sorting_name(rig):
+    from flutterlab.errors import ParameterError
+
+    with pytest.raises(ParameterError, match="hill_sorting"):
+        Continuation(rig, 5, "hill", hill_sorting="alphabetical")

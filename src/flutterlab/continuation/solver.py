@@ -129,7 +129,7 @@ class Continuation:
     """
 
     def __init__(self, system, harmonics: int = 5, stability: str = "hill", n_time: int | None = None,
-                 hopf=None, progress=None, hill_tracking: bool = True, **options):
+                 hopf=None, progress=None, hill_tracking: bool = True, hill_sorting: str = "imag", **options):
         self.system = system
         self.problem = HBMProblem(system, harmonics, n_time)
         if stability not in ("hill", "koopman", "time", "none"):
@@ -150,7 +150,10 @@ class Continuation:
         )
         self._t_cont = 0.0
         self._t_stab = 0.0
-        self._tracker = HillTracker(self.problem) if stability == "hill" and hill_tracking else None
+        if hill_sorting not in ("imag", "weight", "hybrid"):
+            raise ParameterError(f"hill_sorting must be imag, weight or hybrid, got {hill_sorting!r}")
+        self.hill_sorting = hill_sorting
+        self._tracker = HillTracker(self.problem, sorting=hill_sorting) if stability == "hill" and hill_tracking else None
         self._states: list[_State] = []  # converged states of the regular points (for points_at_speed)
 
     # ------------------------------------------------------------------ api
@@ -239,7 +242,8 @@ class Continuation:
         if self._tracker is not None:
             fl = self._tracker(a, st.z[M], st.z[M + 1], dF=st.dF, s=st.s if kind == "regular" else None)
         else:
-            fl = compute_stability(self.stability, p, a, st.z[M], st.z[M + 1], dF=st.dF, states=states)
+            fl = compute_stability(self.stability, p, a, st.z[M], st.z[M + 1], dF=st.dF, states=states,
+                                   hill_sorting=self.hill_sorting)
         self._t_stab += time.perf_counter() - t0
         return BranchPoint(s=st.s, V=float(st.z[M + 1]), omega=float(st.z[M]), coefficients=a, states=states,
                            measures=meas, floquet=fl, newton_iterations=st.iters, kind=kind,
@@ -508,7 +512,7 @@ def _real_positive(*points) -> bool:
     """Whether the critical multiplier on both sides of a step is real and positive (a fold crossing)."""
     for pt in points:
         c = pt.floquet.critical
-        if not (c.real > 0 and abs(c.imag) < 1e-6 * max(1.0, abs(c))):
+        if not (c.real > 0 and abs(np.angle(c)) < 0.1):  # the test of classify_crossing
             return False
     return True
 

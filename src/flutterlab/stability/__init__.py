@@ -43,7 +43,7 @@ def time_stability(system, V: float, X0: np.ndarray, period: float, shooting: bo
     return from_multipliers(np.linalg.eigvals(Phi), "time")
 
 
-def compute_stability(method: str, problem, a, omega: float, V: float, dF=None, states=None):
+def compute_stability(method: str, problem, a, omega: float, V: float, dF=None, states=None, hill_sorting: str = "imag"):
     """Floquet multipliers of the LCO with coefficients ``a`` (2H+1, m) at omega (rad/s), V (m/s).
 
     ``method``: ``"hill"``, ``"koopman"``, ``"time"`` or ``"none"`` (returns None).
@@ -61,13 +61,15 @@ def compute_stability(method: str, problem, a, omega: float, V: float, dF=None, 
     if dF is None:
         dF = problem.aft(a)[1]
     if method == "hill":
-        return hill_stability(problem, dF, omega, V)
+        return hill_stability(problem, dF, omega, V, sorting=hill_sorting)
     return koopman_stability(problem, dF, omega, V)
 
 
-def point_stability(system, point, harmonics: int, method: str = "hill", n_time: int | None = None) -> Floquet:
+def point_stability(system, point, harmonics: int, method: str = "hill", n_time: int | None = None,
+                    hill_sorting: str = "imag") -> Floquet:
     """Recompute the stability of a stored :class:`BranchPoint` from its own coefficients."""
     from ..hbm.residual import HBMProblem
 
     problem = HBMProblem(system, harmonics, n_time)
-    return compute_stability(method, problem, point.coefficients, point.omega, point.V, states=point.states)
+    return compute_stability(method, problem, point.coefficients, point.omega, point.V, states=point.states,
+                             hill_sorting=hill_sorting)

@@ -27,6 +27,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.linalg
 
+from ..errors import ParameterError
 from .floquet import Floquet, from_exponents, from_multipliers
 
 __all__ = ["select_exponents", "hill_matrix", "hill_stability", "koopman_stability", "koopman_monodromy", "central_weights"]
@@ -64,13 +65,38 @@ def central_weights(vectors: np.ndarray, harmonics: int, n_state: int) -> np.nda
     return p0 / (p0 + side)
 
 
-def hill_stability(problem, dF: np.ndarray, omega: float, V: float, hill: np.ndarray | None = None) -> Floquet:
-    """Floquet exponents and multipliers by Hill's method with central-harmonic sorting."""
+def hill_stability(problem, dF: np.ndarray, omega: float, V: float, hill: np.ndarray | None = None,
+                   sorting: str = "imag") -> Floquet:
+    """Floquet exponents and multipliers by Hill's method (thesis Eqs 3.19-3.20).
+
+    The 2N exponents are chosen one per class modulo ``i omega`` (copies ``lambda + i k omega``
+    of one exponent give the same multiplier), ranked by
+
+    * ``sorting="imag"`` (default): smallest ``|Im lambda|``, the classical rule; no eigenvectors;
+    * ``"weight"``: eigenvector weight on the central harmonic (exponential basis);
+    * ``"hybrid"``: classes by weight, each reported by its copy with the smallest ``|Im|``.
+
+    Measured against time-domain monodromy (tests/test_stability.py, bench/bench_tr9.py): on the rig
+    all three pick the right classes, "imag"/"hybrid" reporting better-converged copies (1e-8 against
+    1e-6 at H = 8); on the TR9 whirl branch near its Neimark-Sacker point "weight" and "hybrid" pick
+    poorly converged classes below H = 16 (mu_max 0.91 against 0.89), "imag" stays within 3e-3.
+    Hence the default.
+    """
     if hill is None:
         hill = hill_matrix(problem, dF, omega, V)
-    lam, vec = scipy.linalg.eig(hill, check_finite=False, overwrite_a=True)
-    w = central_weights(vec, problem.harmonics, problem.n)
-    pick = select_exponents(lam, w, omega, problem.n)
+    if sorting in ("weight", "hybrid"):
+        lam, vec = scipy.linalg.eig(hill, check_finite=False, overwrite_a=True)
+        score = central_weights(vec, problem.harmonics, problem.n)
+        pick = select_exponents(lam, score, omega, problem.n)
+        if sorting == "hybrid":
+            pick = central_copies(lam, pick, omega)
+        return from_exponents(lam[pick], 2.0 * np.pi / omega, "hill")
+    elif sorting == "imag":
+        lam = scipy.linalg.eigvals(hill, check_finite=False, overwrite_a=True)
+        score = -np.abs(lam.imag)
+    else:
+        raise ParameterError(f"Hill sorting must be 'hybrid', 'weight' or 'imag', got {sorting!r}")
+    pick = select_exponents(lam, score, omega, problem.n)
     return from_exponents(lam[pick], 2.0 * np.pi / omega, "hill")
 
 
@@ -80,6 +106,24 @@ def hill_stability(problem, dF: np.ndarray, omega: float, V: float, hill: np.nda
 #: 2e-4 at H = 5 on the rig); two genuine exponents that close have nearly equal multipliers.
 CLASS_TOL_RE = 1e-3
 CLASS_TOL_IM = 1e-2
+
+
+def central_copies(lam: np.ndarray, pick: np.ndarray, omega: float) -> np.ndarray:
+    """For each chosen exponent, the copy ``lambda + i k omega`` of its class with the smallest ``|Im|``.
+
+    The classes are chosen by eigenvector weight; within a class the copy nearest the real axis
+    is the best converged (measured against time-domain monodromy on the rig: 1e-8 instead of
+    1e-6 at H = 8).
+    """
+    out = []
+    for i in pick:
+        d = (lam - lam[i]) / omega
+        k = np.round(d.imag)
+        same = (np.abs(d.real) < CLASS_TOL_RE) & (np.abs(d.imag - k) < CLASS_TOL_IM)
+        members = np.flatnonzero(same)
+        members = [j for j in members if j not in out]
+        out.append(int(members[np.argmin(np.abs(lam[members].imag))]) if members else int(i))
+    return np.array(out, dtype=int)
 
 
 def select_exponents(lam: np.ndarray, weights: np.ndarray, omega: float, n: int) -> np.ndarray:

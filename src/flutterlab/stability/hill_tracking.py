@@ -36,7 +36,8 @@ class HillTracker:
     """Floquet exponents by Hill's method, tracked from point to point (see module docstring)."""
 
     def __init__(self, problem, verify_every: int = 50, tol: float = 1e-10, max_iter: int = 12,
-                 max_move: float = 0.2):
+                 max_move: float = 0.2, sorting: str = "imag"):
+        self.sorting = sorting
         self.problem = problem
         self.verify_every = int(verify_every)
         self.tol = tol
@@ -140,7 +141,7 @@ class HillTracker:
         p = self.problem
         if dF is None:
             dF = p.aft(p.split(a))[1]
-        fl = hill_stability(p, dF, omega, V)
+        fl = hill_stability(p, dF, omega, V, sorting=self.sorting)
         self._lam = np.asarray(fl.exponents, dtype=complex).copy()
         self._lam_prev = None
         self._hist = [(self._s, self._lam)]
