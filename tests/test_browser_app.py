@@ -76,6 +76,14 @@ def text_of(pg, selector):
     return loc.inner_text() if loc.count() else ""
 
 
+def wait_text(pg, selector, needle, timeout=30.0):
+    t_end = time.time() + timeout
+    while needle not in text_of(pg, selector):
+        if time.time() > t_end:
+            raise AssertionError(f"{needle!r} not in {text_of(pg, selector)!r}")
+        time.sleep(0.1)
+
+
 def open_app(pg, server):
     pg.goto(server.url)
     wait_data(pg, "src_points", "V", "d.length > 10", timeout=60)
@@ -193,24 +201,24 @@ def test_run_small_idb_and_step_iterations(page, server):
         assert "identification failed" in text_of(page, ".ident-error p")
     assert data(page, "it_conv", "sigma_p")[:2] == [pytest.approx(1.2), pytest.approx(0.6)]  # (L + 1 - n) sigma_p
     n_it = len(data(page, "it_conv", "iteration"))
+    wait_text(page, ".it-info p", f"Iteration {n_it} of {n_it}")
     box_last = [data(page, "it_box", k)[0] for k in ("left", "right", "bottom", "top")]
     assert box_last != [-1000.0, 1000.0, -10000.0, 10000.0]  # later boxes come from the posteriors
-    left_last = box_last[0]
     assert len(data(page, "it_bands", "amplitude")) > 5
     assert len(data(page, "it_obs", "V")) == 8
     time.sleep(0.5)
     shot(page, "identify_idb_last_iteration")
-    page.get_by_role("button", name="< Previous").click()
-    if n_it > 2:
+    for _ in range(n_it - 1):
         page.get_by_role("button", name="< Previous").click()
+    wait_text(page, ".it-info p", f"Iteration 1 of {n_it}")
     wait_data(page, "it_box", "left", "d[0] === -1000")
-    assert data(page, "it_box", "top") == [10000.0]
-    assert f"Iteration 1 of {n_it}" in text_of(page, ".it-info p")
+    assert [data(page, "it_box", k)[0] for k in ("left", "right", "bottom", "top")] == [-1000.0, 1000.0, -10000.0, 10000.0]
     time.sleep(0.3)
     shot(page, "identify_idb_first_iteration")
     for _ in range(n_it - 1):
         page.get_by_role("button", name="Next >").click()
-    wait_data(page, "it_box", "left", "d[0] === a", left_last)
+    wait_text(page, ".it-info p", f"Iteration {n_it} of {n_it}")
+    assert [data(page, "it_box", k)[0] for k in ("left", "right", "bottom", "top")] == box_last
 
 
 def test_sessions_keep_separate_state(browser, server):
