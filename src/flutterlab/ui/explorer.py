@@ -127,10 +127,10 @@ class Explorer(param.Parameterized):
         self.picker.param.watch(self._on_model, "system")
         self._draw_observations()
         if run:
-            if doc is not None:  # start once the page is on screen (keeps the first load light)
-                import panel as pn
-
-                pn.state.onload(self.run)
+            if doc is not None:
+                # start as soon as the session's page has been sent: the branch is computed while the
+                # browser loads the scripts, and is in the document (or streaming) when it connects
+                doc.add_next_tick_callback(self.dispatcher._wrap(self.run))
             else:
                 self.run()
 
