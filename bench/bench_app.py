@@ -70,7 +70,7 @@ def main(argv=None):
     ap = argparse.ArgumentParser()
     ap.add_argument("--repeats", type=int, default=5, help="fresh page loads")
     ap.add_argument("--changes", type=int, default=10, help="parameter changes")
-    ap.add_argument("--stability", default="koopman", choices=["hill", "koopman", "time", "none"])
+    ap.add_argument("--stability", default="hill", choices=["hill", "koopman", "time", "none"])
     ap.add_argument("--out", default=str(ROOT / "bench" / "results" / "app.json"))
     args = ap.parse_args(argv)
     if chromium_path() is None:
@@ -93,7 +93,7 @@ def main(argv=None):
                 ctx.close()
                 time.sleep(1.0)
         # parameter changes in the last page
-        if args.stability != "koopman":
+        if args.stability != "hill":  # the app default
             page.get_by_role("button", name=args.stability, exact=True).click()
             page.evaluate(JS_WAIT_FINAL, [f"H=5 {args.stability}"])
         entry = page.locator(".nl-Ka3 input")

@@ -39,7 +39,7 @@ def _pts(ex):
 def test_default_is_rig_cfg1_lee_at_h5(explorer):
     ex = explorer
     assert ex.picker.model == "rig-cfg1-lee"
-    assert ex.harmonics == 5
+    assert ex.harmonics == 5 and ex.stability == "hill"
     assert ex.nonlinear == {"Ka2": 750.67, "Ka3": 5007.38}
     assert ex.branch is not None and ex.branch.status == "v_max reached"
     assert ex.generation >= 1 and not ex.running
@@ -160,8 +160,8 @@ def test_parameter_change_reruns_and_changes_plot():
     y1 = np.array(_pts(ex)["y"])
     assert y1.shape != y0.shape or not np.allclose(y1, y0)
     # harmonic order and stability method are inputs too
-    ex.param.update(harmonics=3, stability="hill")
-    assert ex.branch.harmonics == 3 and ex.branch.stability == "hill"
+    ex.param.update(harmonics=3, stability="koopman")
+    assert ex.branch.harmonics == 3 and ex.branch.stability == "koopman"
 
 
 def test_bad_input_shows_error_and_keeps_result():

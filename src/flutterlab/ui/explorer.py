@@ -72,7 +72,7 @@ class Explorer(param.Parameterized):
     """Continuation explorer for one session (see the module docstring)."""
 
     harmonics = param.Integer(default=5, bounds=(1, 40), doc="harmonic order H")
-    stability = param.Selector(default="koopman", objects=["hill", "koopman", "time", "none"],
+    stability = param.Selector(default="hill", objects=["hill", "koopman", "time", "none"],
                                doc="Floquet stability method")
     v_min = param.Number(default=0.0, doc="lowest speed of the branch (m/s)")
     v_max = param.Number(default=22.0, doc="highest speed of the branch (m/s)")
