@@ -267,10 +267,11 @@ def test_resume_from_store_recomputes_nothing_and_executors_agree(pseudo_obs, tm
 def test_cancel_keeps_finished_runs_and_records(pseudo_obs, tmp_path):
     store = tmp_path / "runs.sqlite"
     args = ("rig-cfg1-lee", "h", ("Ka2", "Ka3"), {"Ka2": (600.0, 900.0), "Ka3": (3500.0, 6500.0)}, pseudo_obs)
-    holder = {}
+    holder = {"armed": True}
 
     def prog(frac, msg):
-        if msg.startswith("iteration 2: HBM runs") and frac > 0:
+        if holder["armed"] and msg.startswith("iteration 2: HBM runs") and frac > 0:
+            holder["armed"] = False
             holder["ident"].cancel()
 
     ident = Identification(*args, method="idb", sigma=0.5, seed=5, store=store, executor=SerialExecutor(),
@@ -281,10 +282,11 @@ def test_cancel_keeps_finished_runs_and_records(pseudo_obs, tmp_path):
     assert res.status == "cancelled" and len(recs) == 1 and len(res.records) == 1
     stored = RunStore(store).count()
     assert stored > recs[0].runs_new  # part of iteration 2 is stored
-    resumed = Identification(*args, method="idb", sigma=0.5, seed=5, store=store, executor=SerialExecutor(),
-                             n_iterations=3, **TINY).run()
+    # iterating again resumes: nothing stored is computed again
+    resumed = ident.run()
     assert resumed.status == "completed" and len(resumed.records) == 3
     assert resumed.runs_reused >= stored and resumed.runs_made == resumed.hbm_runs - resumed.runs_reused
+    np.testing.assert_array_equal(resumed.records[0].mean, recs[0].mean)
 
 
 def test_bad_arguments_are_named(pseudo_obs):
@@ -360,6 +362,6 @@ def test_dask_executor_gives_the_same_identification(pseudo_obs, tmp_path):
     assert dask.runs_made == local.runs_made > 0
     a, b = local.records[-1], dask.records[-1]
     np.testing.assert_array_equal(a.theta_train, b.theta_train)
-    np.testing.assert_allclose(a.mean, b.mean, rtol=1e-12)
+    np.testing.assert_allclose(a.mean, b.mean, rtol=1e-12, err_msg=f"local {a.mean}, dask {b.mean}")
     np.testing.assert_allclose(a.ci95_high, b.ci95_high, rtol=1e-12)
     assert a.log_evidence == pytest.approx(b.log_evidence, rel=1e-12)

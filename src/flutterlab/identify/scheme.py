@@ -646,7 +646,14 @@ class Identification:
         return self.result
 
     def iterate(self):
-        """Yield an :class:`IterationRecord` as each iteration finishes."""
+        """Yield an :class:`IterationRecord` as each iteration finishes.
+
+        Calling it again (e.g. after :meth:`cancel`) starts over; with a run store no HBM run that
+        finished before is computed again, so this is how a cancelled identification resumes."""
+        self.records = []
+        self._status, self._message = "running", ""
+        self._cancel = False
+        self._wall = 0.0
         self._t0 = time.perf_counter()
         try:
             yield from self._iterate()
