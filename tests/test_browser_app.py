@@ -179,6 +179,28 @@ def test_upload_bad_model_file_shows_error(page, server):
     shot(page, "upload_good_model")
 
 
+def test_exports_download(browser, server):
+    ctx = browser.new_context(accept_downloads=True, viewport={"width": 1500, "height": 1150})
+    try:
+        page = ctx.new_page()
+        blocked = block_external(page)
+        open_app(page, server)
+        got = {}
+        for label in ("Diagram PNG", "Branches CSV", "Plots HTML"):
+            with page.expect_download(timeout=30000) as dl:
+                page.get_by_role("button", name=label).click()
+            d = dl.value
+            got[d.suggested_filename] = Path(d.path()).read_bytes()
+        assert got["bifurcation.png"][:8] == b"\x89PNG\r\n\x1a\n"
+        assert got["branches.csv"].decode().startswith("branch,s,V,omega,stable,mu_max")
+        html = got["flutterlab_plots.html"].decode()
+        assert "<html" in html.lower() and "src_points" in html
+        (ARTIFACTS / "exported_bifurcation.png").write_bytes(got["bifurcation.png"])
+        assert blocked == []
+    finally:
+        ctx.close()
+
+
 @pytest.mark.skipif(not DATA.exists(), reason="rig data not present")
 def test_run_small_idb_and_step_iterations(page, server):
     pytest.importorskip("flutterlab.identify")
@@ -222,6 +244,7 @@ def test_run_small_idb_and_step_iterations(page, server):
 
 
 def test_sessions_keep_separate_state(browser, server):
+    """Two sessions: their state is their own, and one's identification does not block the other's page."""
     ctxs = [browser.new_context(viewport={"width": 1400, "height": 1000}) for _ in range(2)]
     try:
         a, b = (c.new_page() for c in ctxs)
@@ -229,16 +252,32 @@ def test_sessions_keep_separate_state(browser, server):
         open_app(a, server)
         open_app(b, server)
         yb = data(b, "src_points", "y")
+        # session b starts a (fresh, uncached) identification in its background
+        b.get_by_text("Identify", exact=True).click()
+        b.get_by_role("button", name="Run identification").wait_for(timeout=30000)
+        b.locator(".bk-input-group", has_text="Seed").locator("input").first.fill("7")
+        b.locator(".bk-input-group", has_text="Seed").locator("input").first.press("Enter")
+        b.get_by_role("button", name="Run identification").click()
+        wait_text(b, ".ident-status p", "running")
+        # meanwhile session a changes a parameter and gets its new diagram promptly
         entry = a.locator(".nl-Ka2 input")
         entry.fill("900")
+        t0 = time.time()
         entry.press("Enter")
-        t_end = time.time() + 30
-        while not re.search(r"v_max reached.*Ka2=900", text_of(a, ".run-status p")) and time.time() < t_end:
-            time.sleep(0.1)
-        assert "Ka2=900" in text_of(a, ".run-status p")
-        time.sleep(0.5)
+        wait_text(a, ".run-status p", "Ka2=900")
+        while "v_max reached" not in text_of(a, ".run-status p") and time.time() < t0 + 30:
+            time.sleep(0.05)
+        dt = time.time() - t0
+        assert "v_max reached" in text_of(a, ".run-status p")
+        assert dt < 5.0, f"session a waited {dt:.1f} s while session b identified"
+        assert data(a, "src_points", "y") != yb
+        # session b's explorer is untouched
         assert data(b, "src_points", "y") == yb
-        assert "Ka2=750.67" in text_of(b, ".run-status p")
+        b.get_by_text("Explore", exact=True).click()
+        wait_text(b, ".run-status p", "Ka2=750.67")
+        b.get_by_text("Identify", exact=True).click()
+        b.get_by_role("button", name="Stop").last.click()
+        wait_text(b, ".ident-status p", "cancelled", timeout=60)
         a.screenshot(path=str(ARTIFACTS / "sessions_a.png"), full_page=True)
         b.screenshot(path=str(ARTIFACTS / "sessions_b.png"), full_page=True)
         assert blocked == []

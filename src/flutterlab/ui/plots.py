@@ -192,8 +192,9 @@ class ExplorerFigures:
         r_pts.selection_glyph.size = 13
         r_sp = bif.scatter("V", "y", source=self.special, marker="diamond", size=14, color="#e6a100",
                            line_color="black", name="special")
-        bif.add_layout(LabelSet(x="V", y="y", text="label", source=self.special, x_offset=8, y_offset=6,
-                                text_font_size="11px", text_color="#333333"))
+        bif.add_layout(LabelSet(x="V", y="y", text="label", source=self.special, x_offset=10, y_offset=-4,
+                                text_font_size="11px", text_color="#333333", background_fill_color="white",
+                                background_fill_alpha=0.85, text_baseline="middle"))
         bif.legend.location = "top_left"
         bif.legend.label_text_font_size = "10px"
         bif.legend.background_fill_alpha = 0.6
