@@ -450,3 +450,20 @@ def test_selection_viewer_needs_observations():
     sv.set_rows([{"candidate": "a", "log_evidence": -5.0, "quality": 0.1},
                  {"candidate": "b", "log_evidence": -2.0, "quality": 0.3}])
     assert sv.src.data["candidate"] == ["b", "a"]
+
+
+def test_flutterlab_serve_reports_a_taken_port():
+    import os
+    import socket
+    import subprocess
+    import sys
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen(1)
+        port = s.getsockname()[1]
+        env = dict(os.environ, PYTHONPATH=str(ROOT / "src"), OPENBLAS_NUM_THREADS="1")
+        r = subprocess.run([sys.executable, "-m", "flutterlab.cli", "serve", "--port", str(port), "--address",
+                            "127.0.0.1"], capture_output=True, text=True, timeout=120, env=env)
+    assert r.returncode == 2
+    assert "cannot listen" in r.stderr and str(port) in r.stderr

@@ -38,8 +38,6 @@ def serve(port: int = 5006, address: str = "localhost", show: bool = False, warm
     from .app import configure, create_app
 
     configure()
-    if warm:
-        warm_up()
     try:
         server = pn.serve(
             {"app": create_app}, port=int(port), address=address, show=bool(show), start=False,
@@ -53,6 +51,8 @@ def serve(port: int = 5006, address: str = "localhost", show: bool = False, warm
     except OSError as exc:
         print(f"flutterlab serve: error: cannot listen on {address}:{port}: {exc}", file=sys.stderr)
         return 2
+    if warm:  # after binding: a taken port is reported at once
+        warm_up()
     url = f"http://{address}:{server.port}/app"
     print(f"flutterlab app at {url}", flush=True)
     try:
