@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from flutterlab.execution import LocalExecutor
-from flutterlab.identify import Identification, read_observations
+from flutterlab.identify import Identification, read_observations, sigma_sensitivity
 
 DATA = Path(os.environ.get("FLUTTERLAB_BRISTOL_DATA", "/work/shared/data/bristol_cbc_lco_data.csv"))
 PRIOR = {"Ka2": (-1000.0, 1000.0), "Ka3": (-10000.0, 10000.0)}
@@ -92,6 +92,12 @@ def run_one(cfg: str, method: str, workers: int, seed: int = 1) -> dict:
     res = ident.result
     s = res.summary()
     last = res.last
+    sens = {}
+    if method == "pidb":  # thesis §5.5: 95 % intervals against sigma_p with the first two surrogates
+        for rec in res.records[:2]:
+            ss = sigma_sensitivity(rec, [0.5 * c["sigma"], c["sigma"], 2.0, 3.5, 5.0], n_samples=1000, seed=1)
+            sens[f"iteration_{rec.index}"] = {"sigma_p_used": rec.sigma_p, "prior_lower": rec.prior_lower.tolist(),
+                                              "prior_upper": rec.prior_upper.tolist(), "rows": ss.to_rows()}
     stage = {}
     for r in res.records:
         for k, v in r.stage_times_s.items():
@@ -116,6 +122,7 @@ def run_one(cfg: str, method: str, workers: int, seed: int = 1) -> dict:
                                   for k in ("mean", "aleatory_lo", "aleatory_hi", "polymorphic_lo", "polymorphic_hi",
                                             "stability_probability")},
         "settings": s["settings"],
+        "sigma_sensitivity": sens,
         "thesis": THESIS[cfg][method],
     }
 

@@ -651,6 +651,7 @@ class Identification:
         Calling it again (e.g. after :meth:`cancel`) starts over; with a run store no HBM run that
         finished before is computed again, so this is how a cancelled identification resumes."""
         self.records = []
+        self._pool, self._pool_order, self._failures = {}, [], []
         self._status, self._message = "running", ""
         self._cancel = False
         self._wall = 0.0
