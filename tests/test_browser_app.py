@@ -285,3 +285,27 @@ def test_sessions_keep_separate_state(browser, server):
         for c in ctxs:
             c.close()
     assert server.alive()
+
+
+def test_closing_the_tab_ends_the_sessions_work(browser, server):
+    ctx = browser.new_context(viewport={"width": 1400, "height": 1000})
+    page = ctx.new_page()
+    block_external(page)
+    open_app(page, server)
+    # a long run (about a minute): many harmonics and a wide speed range
+    page.locator(".bk-input-group", has_text="Max points").locator("input").first.fill("5000")
+    page.locator(".bk-input-group", has_text="Max points").locator("input").first.press("Enter")
+    vmax = page.locator(".bk-input-group", has_text="V max").locator("input").first
+    vmax.fill("500")
+    vmax.press("Enter")
+    h = page.locator(".bk-input-group", has_text="Harmonics H").locator("input").first
+    h.fill("40")
+    h.press("Enter")
+    wait_text(page, ".run-status p", "H=40")
+    n_before = server.log().count("closed; cancelled its continuation")
+    ctx.close()
+    t_end = time.time() + 30
+    while server.log().count("closed; cancelled its continuation") == n_before and time.time() < t_end:
+        time.sleep(0.2)
+    assert server.log().count("closed; cancelled its continuation") > n_before, server.log()[-1500:]
+    assert server.alive()

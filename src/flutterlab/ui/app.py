@@ -86,11 +86,18 @@ def create_app(model: str | None = None, threaded: bool | None = None):
     )
 
     def cleanup(session_context):
+        busy = []
         for v in viewers:
+            for w in (getattr(v, "worker", None), getattr(v, "aux", None)):
+                if w is not None and w.busy and w.current is not None:
+                    busy.append(w.current.name)
             try:
                 v.close()
             except Exception:  # pragma: no cover
                 log.exception("flutterlab ui: closing a viewer failed")
+        sid = getattr(session_context, "id", "?")
+        print(f"flutterlab: session {sid} closed" + (f"; cancelled its {', '.join(busy)}" if busy else ""),
+              flush=True)
 
     if pn.state.curdoc is not None and pn.state.curdoc.session_context is not None:
         pn.state.on_session_destroyed(cleanup)
