@@ -221,6 +221,10 @@ class RunSpec:
                 "harmonics": int(self.harmonics), "stability": self.stability, "options": dict(self.options)}
 
     def key(self, item: dict) -> str:
-        settings = {"format": RUN_FORMAT, "dof": item["dof"], "harmonics": item["harmonics"],
+        from .. import __version__
+        from ..continuation import SOLVER_VERSION
+
+        settings = {"format": RUN_FORMAT, "flutterlab": __version__, "solver": SOLVER_VERSION,
+                    "dof": item["dof"], "harmonics": item["harmonics"],
                     "stability": item["stability"], "options": item["options"]}
         return run_key(self.model, self._fp, item["params"], settings)
