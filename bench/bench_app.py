@@ -72,6 +72,7 @@ def main(argv=None):
     ap.add_argument("--changes", type=int, default=10, help="parameter changes")
     ap.add_argument("--stability", default="hill", choices=["hill", "koopman", "time", "none"])
     ap.add_argument("--out", default=str(ROOT / "bench" / "results" / "app.json"))
+    ap.add_argument("--screenshot", help="save the page after the last update to this PNG file")
     args = ap.parse_args(argv)
     if chromium_path() is None:
         print("chromium not installed; nothing measured", file=sys.stderr)
@@ -108,7 +109,8 @@ def main(argv=None):
             if t_first is not None:
                 firsts.append((t_first - t0) / 1000.0)
             time.sleep(0.3)
-        page.screenshot(path=str(ROOT / "bench" / "results" / "app_last_update.png"))
+        if args.screenshot:
+            page.screenshot(path=args.screenshot)
         n_points = page.evaluate("""() => { for (const d of Bokeh.documents) { const m = d.get_model_by_name("src_run");
                                            if (m) return m.data.n[0]; } return null; }""")
         ctx.close()

@@ -44,8 +44,8 @@ def serve(port: int = 5006, address: str = "localhost", show: bool = False, warm
             title="flutterlab", websocket_max_message_size=MAX_MESSAGE_BYTES,
             websocket_origin=kwargs.pop("websocket_origin", _origins(address, int(port))), threaded=False,
             # a closed tab's session (and its background work) ends within seconds
-            check_unused_sessions_milliseconds=kwargs.pop("check_unused_sessions_milliseconds", 2000),
-            unused_session_lifetime_milliseconds=kwargs.pop("unused_session_lifetime_milliseconds", 5000),
+            check_unused_sessions_milliseconds=kwargs.pop("check_unused_sessions_milliseconds", 1000),
+            unused_session_lifetime_milliseconds=kwargs.pop("unused_session_lifetime_milliseconds", 3000),
             **kwargs,
         )
     except OSError as exc:
