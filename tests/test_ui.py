@@ -467,3 +467,19 @@ def test_flutterlab_serve_reports_a_taken_port():
                             "127.0.0.1"], capture_output=True, text=True, timeout=120, env=env)
     assert r.returncode == 2
     assert "cannot listen" in r.stderr and str(port) in r.stderr
+
+
+def test_switching_models_changes_dofs_and_parameters():
+    ex = Explorer(threaded=False)
+    ex.dof = "w"  # the rig's aerodynamic lag state; the next model has no such DoF
+    ex.picker.model = "aerofoil-r1-freeplay"
+    assert ex.error == ""
+    assert ex.param.dof.objects == ["h", "alpha"] and ex.dof == "h"
+    assert set(ex.nonlinear) == {"delta", "Knl"}
+    assert ex.branch.model == "aerofoil-r1-freeplay"
+    assert np.allclose(_pts(ex)["y"], ex.branch.measure("amp", "h"))
+    # a linear model (no nonlinearity) is refused with a message, the last diagram stays
+    text = (ROOT / "assets" / "example_model.toml").read_text()
+    assert ex.picker.load_bytes(text[:text.index("[[nonlinearity]]")].encode(), "linear.toml")
+    assert "no nonlinear DoF" in ex.error
+    assert ex.branch.model == "aerofoil-r1-freeplay"

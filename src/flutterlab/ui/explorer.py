@@ -292,8 +292,8 @@ class Explorer(param.Parameterized):
         return system.units.get(self.dof, "") if getattr(system, "units", None) else ""
 
     def _draw_branch(self):
-        if not self.points or self.branch is None:
-            return
+        if not self.points or self.branch is None or self.dof not in self.branch.dofs:
+            return  # (a branch of another model stays as drawn until the new model's arrives)
         cols = branch_columns(self.points, self.branch.dofs, self.dof, self.measure)
         segs = segments(cols["V"], cols["y"], cols["stability"])
         spec = special_columns(self.branch, self.branch.dofs, self.dof, self.measure, self.points)
@@ -364,7 +364,7 @@ class Explorer(param.Parameterized):
         figs = self.figs
         figs.mult_other.data = {"re": [], "im": [], "mod": [], "which": []}
         figs.th_int.data = {"t": [], "x": []}
-        if pt is None:
+        if pt is None or self.dof not in self.branch.dofs:
             figs.mult.data = {"re": [], "im": [], "mod": [], "which": []}
             figs.th_rec.data = {"t": [], "x": []}
             return
@@ -381,7 +381,7 @@ class Explorer(param.Parameterized):
     def integrate_selected(self):
         """Time-integrate the selected LCO from its reconstructed initial state (background)."""
         pt, system = self.selected_point, self.branch_system
-        if pt is None:
+        if pt is None or self.dof not in self.branch.dofs:
             self.error = "select a branch point first"
             return None
         from ..timedomain import simulate

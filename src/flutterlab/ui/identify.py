@@ -786,6 +786,9 @@ class IdentifyViewer(param.Parameterized):
     def close(self):
         self.dispatcher.close()
         self.worker.close()
+        import shutil
+
+        shutil.rmtree(self._tmpdir, ignore_errors=True)
 
 
 class _Stopped(Exception):
