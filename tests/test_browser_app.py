@@ -24,7 +24,9 @@ if chromium_path() is None:
 
 ROOT = Path(__file__).resolve().parents[1]
 ARTIFACTS = Path(__file__).resolve().parent / "artifacts"
-DATA = Path("/work/shared/data/bristol_cbc_lco_data.csv")
+from flutterlab.ui.explorer import rig_data_path  # noqa: E402
+
+DATA = rig_data_path() or Path("/nonexistent")
 
 
 @pytest.fixture(scope="module")

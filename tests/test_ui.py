@@ -143,7 +143,9 @@ def test_view_change_redraws_without_recomputing(explorer):
 
 def test_observations_overlay_for_the_rig(explorer):
     obs = explorer.figs.observations.data
-    assert len(obs["V"]) >= 8 or not Path("/work/shared/data/bristol_cbc_lco_data.csv").exists()
+    from flutterlab.ui.explorer import rig_data_path
+
+    assert len(obs["V"]) >= 8 or rig_data_path() is None
 
 
 # --------------------------------------------------------------- parameter changes
