@@ -28,7 +28,7 @@ from scipy.special import ndtr
 from ..errors import ParameterError
 from ..surrogate import MultiOutputKriging, StabilitySurrogate
 
-__all__ = ["LCOSurrogate", "LCOLikelihood", "interp_matrix"]
+__all__ = ["LCOSurrogate", "LCOLikelihood", "interp_matrix", "ArclengthLCOSurrogate", "arclength_likelihood"]
 
 
 def interp_matrix(grid, x) -> np.ndarray:
@@ -189,3 +189,114 @@ class LCOLikelihood:
         speed, stab = self.parts(theta)
         out = speed + stab
         return np.where(np.isfinite(out), out, -np.inf)
+
+
+class ArclengthLCOSurrogate:
+    """The identification's surrogate of a complex branch on a normalised-arclength grid (issue #5).
+
+    A thin layer over :class:`~flutterlab.surrogate.arclength.ArclengthSurrogate` (Kriging models of
+    ``V``, the amplitude and ``log mu_max`` at ``n`` values of normalised arclength ``s``) that adds
+    the calibration of the V and amplitude stds on the comparison runs (:meth:`calibrate`) and the
+    interface of :class:`LCOSurrogate` that the scheme uses: :attr:`grid` is the arclength grid ``s``,
+    :meth:`predict_V` gives V along ``s``.  :meth:`predict` returns the (calibrated)
+    :class:`~flutterlab.surrogate.arclength.ArclengthPrediction`, the predictor of
+    :class:`~flutterlab.surrogate.arclength.CurveLikelihood`.
+    """
+
+    features = "arclength"
+
+    def __init__(self, n, lower, upper, v_cap: float, V_scale: float, amp_scale: float, random_state=0,
+                 nu: float = 2.5):
+        self.n = int(n)
+        self.grid = np.linspace(0.0, 1.0, self.n)
+        self.lower = np.asarray(lower, dtype=float)
+        self.upper = np.asarray(upper, dtype=float)
+        self.v_cap = float(v_cap)
+        self.V_scale = float(V_scale)
+        self.amp_scale = float(amp_scale)
+        self.random_state = random_state
+        self.nu = nu
+        self.curves = None
+        self.std_scale = 1.0
+        self.amp_std_scale = 1.0
+
+    def fit(self, X, V, amp, mu_max, V_model=None):
+        """Fit on training inputs ``X`` (n, d) and arclength features ``(n, g)`` (rows with a NaN left out).
+
+        ``V_model`` may be the V Kriging model Algorithm 1 converged with (same features)."""
+        from ..surrogate.arclength import ArclengthSurrogate
+
+        X = np.asarray(X, dtype=float)
+        V, amp, mu_max = (np.asarray(a, dtype=float) for a in (V, amp, mu_max))
+        ok = np.all(np.isfinite(V), axis=1) & np.all(np.isfinite(amp), axis=1) & np.all(np.isfinite(mu_max), axis=1)
+        if ok.sum() < 2:
+            raise ParameterError(f"only {int(ok.sum())} training runs have finite arclength features")
+        self.curves = ArclengthSurrogate(self.n, V_scale=self.V_scale, amp_scale=self.amp_scale,
+                                         bounds=np.vstack([self.lower, self.upper]),
+                                         kriging={"random_state": self.random_state, "nu": self.nu})
+        self.curves.fit_features(X[ok], V[ok], amp[ok], mu_max[ok], _scales=(self.V_scale, self.amp_scale))
+        if V_model is not None:
+            self.curves.models_["V"] = V_model
+        return self
+
+    def predict(self, theta):
+        """Calibrated :class:`~flutterlab.surrogate.arclength.ArclengthPrediction` at ``theta`` (q, d)."""
+        from ..surrogate.arclength import ArclengthPrediction
+
+        pr = self.curves.predict(np.atleast_2d(np.asarray(theta, dtype=float)))
+        return ArclengthPrediction(pr.s, pr.V, pr.amp, pr.mu_max, pr.V_std * self.std_scale,
+                                   pr.amp_std * self.amp_std_scale, pr.mu_std, pr.p_stable)
+
+    def predict_V(self, theta, return_std: bool = True):
+        """Mean (q, g) and, with ``return_std``, the calibrated std of V along ``s`` (m/s)."""
+        out = self.curves.models_["V"].predict(np.atleast_2d(theta), return_std=return_std)
+        if return_std:
+            return out[0], out[1] * self.std_scale
+        return out
+
+    def calibrate(self, X_val, V_val, amp_val=None) -> dict:
+        """Scale the V (and amplitude) stds to the errors on comparison runs (never below 1), as
+        :meth:`LCOSurrogate.calibrate`."""
+        pr = self.curves.predict(np.atleast_2d(X_val))
+        out = {}
+        for key, m, s, y in (("V", pr.V, pr.V_std, V_val), ("amp", pr.amp, pr.amp_std, amp_val)):
+            if y is None:
+                continue
+            y = np.asarray(y, dtype=float)
+            ok = np.isfinite(y) & np.isfinite(m)
+            e2 = float(np.sum((m[ok] - y[ok]) ** 2))
+            s2 = float(np.sum(s[ok] ** 2))
+            scale = max(1.0, math.sqrt(e2 / s2)) if s2 > 0 else 1.0
+            out[key] = (float(np.mean(s[ok])) if ok.any() else float("nan"), scale,
+                        math.sqrt(e2 / max(int(ok.sum()), 1)))
+        raw, self.std_scale, rmse = out["V"]
+        if "amp" in out:
+            self.amp_std_scale = out["amp"][1]
+        return {"raw_std": raw, "std": raw * self.std_scale, "std_scale": self.std_scale, "rmse": rmse,
+                "amp_std_scale": self.amp_std_scale}
+
+    def probability_stable(self, theta, amplitudes=None):
+        """``P(mu_max < 1)`` along ``s``: ``(q, g)`` (``amplitudes`` is not supported here)."""
+        if amplitudes is not None:
+            raise ParameterError("an arclength surrogate gives P(stable) along the arclength, not at amplitudes")
+        return self.curves.predict(np.atleast_2d(theta)).p_stable
+
+
+def arclength_likelihood(surrogate: ArclengthLCOSurrogate, observations, sigma_V: float, sigma_amp,
+                         stability_weight: float = 1.0, stability_floor: float = 0.05,
+                         include_predictive_std: bool = True, n_fine: int | None = 200):
+    """:class:`~flutterlab.surrogate.arclength.CurveLikelihood` of ``observations`` against the curve of
+    ``surrogate``: V width ``sigma_V`` (m/s), amplitude width ``sigma_amp`` (scalar or per observation),
+    stability labels with error probability ``stability_floor`` (left out when ``stability_weight`` is
+    0), the surrogate's own stds added with ``include_predictive_std``."""
+    from ..surrogate.arclength import CurveLikelihood
+
+    sigma_V = float(sigma_V)
+    if not (math.isfinite(sigma_V) and sigma_V > 0):
+        raise ParameterError(f"parameter 'sigma' must be positive and finite, got {sigma_V!r}")
+    if not (0 < stability_floor < 0.5):
+        raise ParameterError(f"parameter 'stability_floor' must lie in (0, 0.5), got {stability_floor!r}")
+    stable = observations.stable if stability_weight > 0 else None
+    return CurveLikelihood(surrogate.predict, observations.V, observations.amplitude, stable, sigma_V=sigma_V,
+                           sigma_amp=sigma_amp, label_error=float(stability_floor), n_fine=n_fine,
+                           include_predictive_std=include_predictive_std)

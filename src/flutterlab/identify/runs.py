@@ -8,6 +8,9 @@ workers and keys the run store)::
      "stability": "hill", "options": {"v_max": 22.4, "max_step": 0.1, "max_points": 150,
      "amplitude_stop": 0.052, "measure": "amp"}}
 
+Options ``hopf_index`` (flutter onset to start from, 0 = the first; only present when not 0, so
+that keys of first-onset runs are unchanged) and ``v_min`` (lower speed limit) are optional.
+
 :func:`hbm_branch` (top level, picklable) builds the system, continues the LCO branch from the Hopf
 point with Hill stability and stops when the observed DoF's amplitude passes ``amplitude_stop`` or
 the speed passes ``v_max``.  It returns the branch as arrays (``V``, ``amp`` of the observed DoF,
@@ -33,7 +36,8 @@ import numpy as np
 from ..errors import ParameterError
 from ..execution import run_key
 
-__all__ = ["RunSpec", "hbm_branch", "build_system", "branch_features", "FORMS", "RUN_FORMAT"]
+__all__ = ["RunSpec", "hbm_branch", "build_system", "branch_features", "arclength_branch_features", "is_monotone",
+           "FORMS", "RUN_FORMAT"]
 
 #: bump when the worker's output changes, so old store entries are not reused
 RUN_FORMAT = "flutterlab.identify.hbm_branch/1"
@@ -79,7 +83,11 @@ def hbm_branch(item: dict) -> dict:
     j = sysm.dofs.index(dof)
     opts.setdefault("locate_folds", False)
     opts.setdefault("locate_stability_changes", False)
-    cont = Continuation(sysm, int(item.get("harmonics", 5)), item.get("stability", "hill"), **opts)
+    hopf_index = int(opts.pop("hopf_index", 0))
+    hopf = None
+    if hopf_index:
+        hopf = _onset(sysm, opts.get("v_min"), opts.get("v_max"), hopf_index)
+    cont = Continuation(sysm, int(item.get("harmonics", 5)), item.get("stability", "hill"), hopf=hopf, **opts)
     stopped = False
     for pt in cont:
         if pt.measures[measure][j] > a_stop:
@@ -102,6 +110,60 @@ def hbm_branch(item: dict) -> dict:
         "hopf_V": float(br.hopf[0]["V"]) if br.hopf else float("nan"),
         "wall_time_s": time.perf_counter() - t0,
     }
+
+
+def _onset(sysm, v_min, v_max, index: int):
+    """Flutter onset number ``index`` (0: the first) of ``sysm`` in ``[v_min, max(v_max, 450)]`` m/s.
+
+    The range is that of :func:`~flutterlab.surrogate.arclength.tr9_pseudo_data` (``v_min`` None: 0),
+    so that index 1 of the TR9 model is its second onset, the wing-chord whirl at 296.2 m/s."""
+    from ..errors import NoHopfError
+    from ..linear import linear_analysis
+
+    lo = 0.0 if v_min is None else float(v_min)
+    hi = max(450.0, float(v_max) if v_max is not None else 0.0)
+    onsets = [c for c in linear_analysis(sysm, lo, hi).flutter if c.direction > 0]
+    if not 0 <= index < len(onsets):
+        raise NoHopfError(f"flutter onset {index} of {sysm.name!r} does not exist ({len(onsets)} onsets in "
+                          f"[{lo:g}, {hi:g}] m/s)")
+    return onsets[index]
+
+
+def is_monotone(result: dict | None, tol: float = 0.02) -> bool:
+    """True when the observed amplitude of a run never falls back by more than ``tol`` of its range
+    (``V = f(amp)`` is then a function on the branch); failed runs count as monotone."""
+    if result is None:
+        return True
+    a = np.asarray(result["amp"], dtype=float)
+    a = a[np.isfinite(a)]
+    if a.size < 3:
+        return True
+    drop = np.maximum.accumulate(a) - a
+    return bool(drop.max() <= tol * max(float(np.ptp(a)), 1e-300))
+
+
+def arclength_branch_features(result: dict | None, n: int, V_scale: float, amp_scale: float, v_range=None,
+                              amp_max=None):
+    """Arclength features of one run: ``(V, amp, mu_max)`` each ``(n,)`` at ``n`` equally spaced values of
+    normalised arclength (:func:`~flutterlab.surrogate.arclength.resample_branch` on the fixed metric
+    ``(V_scale, amp_scale)``, the branch cut exactly at ``v_range`` / ``amp_max``); NaN for a failed run."""
+    from ..surrogate.arclength import resample_branch
+
+    nan = np.full(int(n), np.nan)
+    if result is None:
+        return nan, nan.copy(), nan.copy()
+    V, amp, mu = (np.asarray(result[k], dtype=float) for k in ("V", "amp", "mu_max"))
+    ok = np.isfinite(V) & np.isfinite(amp) & np.isfinite(mu)
+    bad = np.flatnonzero(~ok)
+    k = int(bad[0]) if bad.size else V.size
+    if k < 4:
+        return nan, nan.copy(), nan.copy()
+    try:
+        rb = resample_branch((V[:k], amp[:k], mu[:k]), int(n), V_scale=V_scale, amp_scale=amp_scale,
+                             v_range=v_range, amp_max=amp_max)
+    except Exception:  # noqa: BLE001 - a degenerate branch is a failed run for the surrogate
+        return nan, nan.copy(), nan.copy()
+    return rb.V, rb.amp, rb.mu_max
 
 
 def _envelope(V, amp, mu):

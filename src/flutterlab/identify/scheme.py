@@ -55,15 +55,19 @@ from ..execution import RunStore, get_executor
 from ..inference import Posterior, Uniform, mcmc, smc, tmcmc
 from ..sampling import latin_hypercube
 from ..surrogate import MultiOutputKriging, rrms
-from .model import LCOLikelihood, LCOSurrogate
+from .model import ArclengthLCOSurrogate, LCOLikelihood, LCOSurrogate, arclength_likelihood
 from .observations import Observations
-from .pbox import BAND_KEYS, fraction_in_band, pbox_bands
-from .runs import RunSpec, branch_features, hbm_branch
+from .pbox import (ARCLENGTH_BAND_KEYS, BAND_KEYS, arclength_bands, arclength_fraction_in_band, fraction_in_band,
+                   pbox_bands)
+from .runs import RunSpec, arclength_branch_features, branch_features, hbm_branch, is_monotone
 
 __all__ = ["Identification", "IdentificationSettings", "IterationRecord", "IdentificationResult", "METHODS",
            "SAMPLERS"]
 
 METHODS = ("sdb", "idb", "pidb")
+FEATURES = ("amplitude", "arclength", "auto")
+#: models whose branches are identified on the arclength with ``features="auto"``
+ARCLENGTH_MODELS = ("tr9",)
 SAMPLERS = {"tmcmc": tmcmc, "mcmc": mcmc, "smc": smc}
 
 
@@ -111,6 +115,18 @@ class IdentificationSettings:
     calibrate_std    scale the Kriging std so that it matches the errors on the comparison runs
                      (default True; see LCOSurrogate.calibrate).  It sets surrogate_std (PIDB's
                      sigma_p^n) and the p-box width.  False: the raw Kriging std, as in the thesis.
+    features         surrogate features (issue #5): "amplitude" (default; V on a fixed amplitude grid,
+                     thesis §4.4), "arclength" (V, amplitude and mu_max at n_arclength values of
+                     normalised arclength, ArclengthSurrogate, likelihood CurveLikelihood: for branches
+                     on which V is not a function of the amplitude, thesis §6.4) or "auto" (arclength
+                     for the tr9 model, or when a run of the first batch is not monotone in amplitude).
+    hopf_index       flutter onset each run starts from (0: the first, default; 1: the second, e.g. the
+                     TR9 wing-chord whirl at 296.2 m/s).  Onsets are counted in [v_min (or 0),
+                     max(v_max, 450)] m/s.  Part of the run-store key when not 0.
+    v_min            lower speed limit of the runs (None: none); part of the store key when set.
+    n_arclength      arclength grid points of the arclength features (default 50).
+    sigma_amp        arclength features: amplitude width of the likelihood at sigma_p (observed
+                     units; None: 5 % of each observed amplitude).  It is scaled with sigma_p^n / sigma_p.
     """
 
     n_increment: int = 20
@@ -141,6 +157,11 @@ class IdentificationSettings:
     calibrate_std: bool = True
     max_extensions: int = 2
     surrogate_variance: bool = True
+    features: str = "amplitude"
+    hopf_index: int = 0
+    v_min: float | None = None
+    n_arclength: int = 50
+    sigma_amp: float | None = None
 
 
 @dataclass
@@ -162,6 +183,15 @@ class IterationRecord:
     ``amplitude, mean, aleatory_lo, aleatory_hi, polymorphic_lo, polymorphic_hi,
     stability_probability``; ``in_band`` per observation.  ``surrogate`` (not serialised) the
     fitted :class:`~flutterlab.identify.model.LCOSurrogate` of this iteration.
+
+    With ``features="arclength"`` the bands are along the normalised arclength s (see
+    :func:`~flutterlab.identify.pbox.arclength_bands`), keys :data:`~flutterlab.identify.pbox.ARCLENGTH_BAND_KEYS`:
+    ``s``; the predicted mean curve ``V_mean, amp_mean``; the 95 % percentile bands of the means
+    ``V_aleatory_lo/hi, amp_aleatory_lo/hi`` and the p-box bands ``V_polymorphic_lo/hi,
+    amp_polymorphic_lo/hi``; the envelope ellipses (centre ``ellipse_V, ellipse_amp``, semi-axes
+    ``ellipse_V_half, ellipse_amp_half``); ``stability_probability``.  ``in_band`` is then "inside
+    the union of the polymorphic ellipses", ``surrogate`` an
+    :class:`~flutterlab.identify.model.ArclengthLCOSurrogate`, ``settings["features"]`` "arclength".
     """
 
     index: int
@@ -393,8 +423,9 @@ class IdentificationResult:
         _write_csv(d / "iterations.csv", rows, header=None if rows else ["iteration"])
         b = self.bands
         if b is not None:
-            n = len(b["amplitude"])
-            _write_csv(d / "bands.csv", [{k: float(b[k][i]) for k in BAND_KEYS} for i in range(n)])
+            keys = BAND_KEYS if "amplitude" in b else [k for k in ARCLENGTH_BAND_KEYS if k in b]
+            n = len(b[keys[0]])
+            _write_csv(d / "bands.csv", [{k: float(b[k][i]) for k in keys} for i in range(n)], header=list(keys))
         else:
             _write_csv(d / "bands.csv", [], header=list(BAND_KEYS))
         (d / "summary.json").write_text(json.dumps(self.summary(), indent=2))
@@ -562,6 +593,21 @@ class Identification:
         self.progress = progress
         if st.measure not in ("amp", "a1"):
             raise ParameterError(f"setting 'measure' must be 'amp' or 'a1', got {st.measure!r}")
+        if st.features not in FEATURES:
+            raise ParameterError(f"setting 'features' must be one of {', '.join(FEATURES)}, got {st.features!r}")
+        if isinstance(st.hopf_index, bool) or not isinstance(st.hopf_index, (int, np.integer)) or st.hopf_index < 0:
+            raise ParameterError(f"setting 'hopf_index' must be an integer >= 0, got {st.hopf_index!r}")
+        if isinstance(st.n_arclength, bool) or not isinstance(st.n_arclength, (int, np.integer)) or st.n_arclength < 4:
+            raise ParameterError(f"setting 'n_arclength' must be an integer >= 4, got {st.n_arclength!r}")
+        if st.sigma_amp is not None and not (math.isfinite(float(st.sigma_amp)) and float(st.sigma_amp) > 0):
+            raise ParameterError(f"setting 'sigma_amp' must be positive, got {st.sigma_amp!r}")
+        # feature mode: None while "auto" waits for the first batch of runs
+        if st.features == "auto":
+            stem = Path(self.model).stem.lower() if self.model.lower().endswith(".toml") else self.model.lower()
+            self.features = "arclength" if stem in ARCLENGTH_MODELS else None
+        else:
+            self.features = st.features
+        self._features0 = self.features
         if st.box_rule not in ("3sigma", "support"):
             raise ParameterError(f"setting 'box_rule' must be '3sigma' or 'support', got {st.box_rule!r}")
         for name in ("n_increment", "n_validation", "n_grid", "n_iterations", "max_iterations", "n_band_samples"):
@@ -587,16 +633,29 @@ class Identification:
 
             base = build_system(self.model, st.form, {n: 0.5 * (l + h) for n, l, h in
                                                       zip(self.names, self.lower0, self.upper0)})
-            la = linear_analysis(base, 0.0, max(100.0, 3 * float(observations.V.max())))
+            v_lo = 0.0 if st.v_min is None else float(st.v_min)
+            la = linear_analysis(base, v_lo, max(100.0, 3 * float(observations.V.max()), 450.0 if st.hopf_index else 0.0))
             onsets = [c.V for c in la.flutter if c.direction > 0]
-            vh = onsets[0] if onsets else float(observations.V.max())
+            k = int(st.hopf_index)
+            vh = onsets[k] if len(onsets) > k else float(observations.V.max())
             self.v_max = 1.5 * max(vh, float(observations.V.max()))
         else:
             self.v_max = float(st.v_max)
-        self.spec = RunSpec(self.model, self.names, self.dof, self.harmonics, form=st.form,
-                            options={"v_max": self.v_max, "max_step": float(st.max_step),
-                                     "max_points": int(st.max_points), "amplitude_stop": float(1.02 * hi_a),
-                                     "measure": st.measure})
+        opts = {"v_max": self.v_max, "max_step": float(st.max_step), "max_points": int(st.max_points),
+                "amplitude_stop": float(1.02 * hi_a), "measure": st.measure}
+        if st.hopf_index:
+            opts["hopf_index"] = int(st.hopf_index)
+        if st.v_min is not None:
+            opts["v_min"] = float(st.v_min)
+            if not float(st.v_min) < self.v_max:
+                raise ParameterError(f"setting 'v_min' ({st.v_min}) must be below v_max ({self.v_max})")
+        self.spec = RunSpec(self.model, self.names, self.dof, self.harmonics, form=st.form, options=opts)
+        # arclength metric and cut of every run (fixed, so that all runs line up)
+        Vo = observations.V
+        self._arc = {"n": int(st.n_arclength), "V_scale": max(float(np.ptp(Vo)), 0.05 * float(np.mean(Vo))),
+                     "amp_scale": float(hi_a),
+                     "v_range": (-math.inf if st.v_min is None else float(st.v_min), self.v_max),
+                     "amp_max": float(hi_a)}
         # store and executor
         if store is None or isinstance(store, RunStore):
             self.store = store
@@ -637,6 +696,7 @@ class Identification:
             wall_time_s=self._wall + (time.perf_counter() - self._t0 if self._t0 is not None else 0.0),
             model=self.model, dof=self.dof, prior_lower=self.lower0, prior_upper=self.upper0, seed=self.seed,
             settings=_jsonable({**asdict(self.settings), "accuracy": self.accuracy, "max_train": self.max_train,
+                                "features_used": self.features,
                                 "v_max": self.v_max, "harmonics": self.harmonics,
                                 "grid": [float(self.grid[0]), float(self.grid[-1]), int(self.grid.size)]}))
 
@@ -651,6 +711,7 @@ class Identification:
         Calling it again (e.g. after :meth:`cancel`) starts over; with a run store no HBM run that
         finished before is computed again, so this is how a cancelled identification resumes."""
         self.records = []
+        self.features = self._features0
         self._pool, self._pool_order, self._failures = {}, [], []
         self._status, self._message = "running", ""
         self._cancel = False
@@ -702,29 +763,45 @@ class Identification:
                 self._failures.append(msg_)
         if out.cancelled:
             raise _Cancelled()
-        V = np.empty((X.shape[0], self.grid.size))
-        for i, (x, res) in enumerate(zip(X, out.results)):
+        if self.features is None:  # "auto": arclength as soon as one run is not monotone in amplitude
+            mono = all(is_monotone(r) for r in out.results)
+            self.features = "amplitude" if mono else "arclength"
+            self._report(1.0, f"iteration {n}: {'all runs monotone in amplitude' if mono else 'a run is not monotone in amplitude'}: "
+                              f"{self.features} features")
+        a = self._arc
+        for x, res in zip(X, out.results):
             Vg, lm = branch_features(res, self.grid, self.v_max)
-            V[i] = Vg
+            arc = arclength_branch_features(res, a["n"], a["V_scale"], a["amp_scale"], a["v_range"], a["amp_max"])
             k = x.tobytes()
             if k not in self._pool:
                 self._pool_order.append(k)
-            self._pool[k] = (x.copy(), Vg, lm)
-        return V
+            self._pool[k] = (x.copy(), (Vg, lm), arc)
+        return np.array([self._feat(x)[0] for x in X]).reshape(X.shape[0], -1)
+
+    def _feat(self, x):
+        """Feature arrays of a pooled run in the current mode: (V, logmu) or (V, amp, mu_max) along s."""
+        e = self._pool.get(np.asarray(x, dtype=float).tobytes())
+        if e is None:
+            g = self._n_features
+            return tuple(np.full(g, np.nan) for _ in range(2 if self.features == "amplitude" else 3))
+        return e[1] if self.features == "amplitude" else e[2]
+
+    @property
+    def _n_features(self) -> int:
+        return int(self.grid.size) if self.features == "amplitude" else int(self._arc["n"])
 
     def _held(self, lo, hi):
-        X, V, M = [], [], []
+        X, V = [], []
         for k in self._pool_order:
-            x, v, m = self._pool[k]
-            if np.all(x >= lo) and np.all(x <= hi) and np.all(np.isfinite(v)):
+            x = self._pool[k][0]
+            f = self._feat(x)
+            if np.all(x >= lo) and np.all(x <= hi) and all(np.all(np.isfinite(a)) for a in f):
                 X.append(x)
-                V.append(v)
-                M.append(m)
+                V.append(f[0])
         d = len(self.names)
-        g = self.grid.size
         if not X:
-            return np.empty((0, d)), np.empty((0, g)), np.empty((0, g))
-        return np.array(X), np.array(V), np.array(M)
+            return np.empty((0, d)), np.empty((0, self._n_features))
+        return np.array(X), np.array(V)
 
     def _train(self, n, lo, hi, Xh, Vh, counts, max_train):
         """Algorithm 1 in the box [lo, hi]: LHS increments until the validation RRMS settles.
@@ -742,7 +819,7 @@ class Identification:
         both = self._run_batch(np.vstack([Xv, new]), n, counts)
         Yv, Yn = both[:nv], both[nv:]
         Xt = np.vstack([Xh.reshape(-1, d), new])
-        Yt = np.vstack([Vh.reshape(-1, self.grid.size), Yn])
+        Yt = np.vstack([Vh.reshape(-1, Yn.shape[1]), Yn])
         n_new = N0
         seed = int(gen.integers(0, 2**31 - 1))
         prev, streak, history = None, 0, []
@@ -789,7 +866,7 @@ class Identification:
             t_it = time.perf_counter()
             times = {}
             self._check_cancel()
-            Xh, Vh, Mh = self._held(lo, hi)
+            Xh, Vh = self._held(lo, hi)
             n_held = Xh.shape[0]
             counts = {"made": 0, "reused": 0, "failed": 0}
             max_train = self.max_train
@@ -808,14 +885,24 @@ class Identification:
             # surrogates (V from Algorithm 1, log mu_max on the same runs)
             t0 = time.perf_counter()
             Xt = tres.X_train
-            Mt = np.array([self._pool[x.tobytes()][2] if x.tobytes() in self._pool else
-                           np.full(self.grid.size, np.nan) for x in Xt])
-            for i in range(n_held):  # held rows come first, exactly as passed
-                Mt[i] = Mh[i]
-            surr = LCOSurrogate(self.grid, lo, hi, self.v_max, random_state=int(self._rng(n, 3).integers(2**31 - 1)),
-                                nu=st.nu).fit(Xt, tres.Y_train, Mt, V_model=tres.surrogate)
-            cal = surr.calibrate(tres.X_val, tres.Y_val) if st.calibrate_std else {
-                "raw_std": float(np.nanmean(tres.mean_std)), "std_scale": 1.0, "rmse": float("nan")}
+            arcl = self.features == "arclength"
+            rs = int(self._rng(n, 3).integers(2**31 - 1))
+            if arcl:
+                F = [self._feat(x) for x in Xt]
+                At = np.array([f[1] for f in F])
+                Mt = np.array([f[2] for f in F])
+                surr = ArclengthLCOSurrogate(self._arc["n"], lo, hi, self.v_max, self._arc["V_scale"],
+                                             self._arc["amp_scale"], random_state=rs, nu=st.nu).fit(
+                    Xt, tres.Y_train, At, Mt, V_model=tres.surrogate)
+                Av = np.array([self._feat(x)[1] for x in tres.X_val])
+                cal = surr.calibrate(tres.X_val, tres.Y_val, Av) if st.calibrate_std else {
+                    "raw_std": float(np.nanmean(tres.mean_std)), "std_scale": 1.0, "rmse": float("nan")}
+            else:
+                Mt = np.array([self._feat(x)[1] for x in Xt])
+                surr = LCOSurrogate(self.grid, lo, hi, self.v_max, random_state=rs,
+                                    nu=st.nu).fit(Xt, tres.Y_train, Mt, V_model=tres.surrogate)
+                cal = surr.calibrate(tres.X_val, tres.Y_val) if st.calibrate_std else {
+                    "raw_std": float(np.nanmean(tres.mean_std)), "std_scale": 1.0, "rmse": float("nan")}
             sigma_i = float(np.nanmean(tres.mean_std)) * surr.std_scale
             rr = float(tres.history[-1]["rrms"])
             times["surrogate_s"] = time.perf_counter() - t0
@@ -843,9 +930,18 @@ class Identification:
             t0 = time.perf_counter()
             prior = Uniform(lo, hi, self.names)
             sig_l = sig
-            if st.surrogate_variance and not (self.method == "pidb" and not last):
+            add_std = st.surrogate_variance and not (self.method == "pidb" and not last)
+            if add_std:
                 sig_l = math.hypot(sig, sigma_i)
-            ll = LCOLikelihood(surr, self.obs, sig_l, st.stability_weight, st.stability_floor)
+            if arcl:
+                # the curve distance adds the surrogate's own std at each curve point (add_std), so the
+                # V width passed is sigma_p^n; sigma_likelihood records the mean total width
+                sa0 = (0.05 * self.obs.amplitude if st.sigma_amp is None
+                       else np.full(len(self.obs), float(st.sigma_amp)))
+                ll = arclength_likelihood(surr, self.obs, sig, sa0 * (sig / self.sigma), st.stability_weight,
+                                          st.stability_floor, include_predictive_std=add_std)
+            else:
+                ll = LCOLikelihood(surr, self.obs, sig_l, st.stability_weight, st.stability_floor)
             post = self._sample(ll, prior, n)
             times["sampling_s"] = time.perf_counter() - t0
             if post.diagnostics.get("status") == "cancelled":
@@ -854,9 +950,14 @@ class Identification:
             # polymorphic UQ
             t0 = time.perf_counter()
             draws = post.resample(int(st.n_band_samples), self._rng(n, 2))
-            bands = pbox_bands(surr, draws, pbox_width=st.pbox_width)
-            frac, inside = fraction_in_band(bands, self.obs, "polymorphic")
-            frac_a, _ = fraction_in_band(bands, self.obs, "aleatory")
+            if arcl:
+                bands = arclength_bands(surr, draws, pbox_width=st.pbox_width)
+                frac, inside = arclength_fraction_in_band(bands, self.obs, "polymorphic")
+                frac_a, _ = arclength_fraction_in_band(bands, self.obs, "aleatory")
+            else:
+                bands = pbox_bands(surr, draws, pbox_width=st.pbox_width)
+                frac, inside = fraction_in_band(bands, self.obs, "polymorphic")
+                frac_a, _ = fraction_in_band(bands, self.obs, "aleatory")
             times["bands_s"] = time.perf_counter() - t0
 
             extend = None
@@ -889,7 +990,7 @@ class Identification:
                 log_evidence_error=post.log_evidence_error, acceptance=acc, bands=bands, in_band=inside,
                 fraction_in_band=frac, fraction_in_aleatory_band=frac_a, last=last, message=msg,
                 wall_time_s=time.perf_counter() - t_it, stage_times_s=times, surrogate=surr, observations=self.obs,
-                settings={"v_max": self.v_max})
+                settings={"v_max": self.v_max, "features": self.features})
             self.records.append(rec)
             self._message = msg
             yield rec

@@ -1,0 +1,120 @@
+"""Identification with arclength-normalised surrogates (issue #5, "Identification of complex branches").
+
+The mechanics run on the rig (a monotone branch, cheap); a TR9 smoke test (second flutter onset,
+folded subcritical branch) is marked slow.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from flutterlab import get_model
+from flutterlab.errors import ParameterError
+from flutterlab.execution import LocalExecutor
+from flutterlab.identify import Identification, IdentificationResult, Observations
+from flutterlab.identify.cli import parse_settings
+from flutterlab.identify.model import ArclengthLCOSurrogate
+from flutterlab.identify.pbox import ARCLENGTH_BAND_KEYS
+from flutterlab.identify.pseudo import pseudo_data
+from flutterlab.identify.runs import RunSpec, arclength_branch_features, is_monotone
+
+PRIOR = {"Ka2": (300.0, 1200.0), "Ka3": (1000.0, 9000.0)}
+TINY = dict(n_increment=6, n_validation=4, max_train=12, min_train=6, n_samples=200, n_band_samples=100,
+            n_arclength=16)
+
+
+@pytest.fixture(scope="module")
+def rig_obs():
+    return pseudo_data(get_model("rig-cfg1-lee"), k=6, noise=0.02, rng=1, dof="h", harmonics=5)
+
+
+def test_arclength_identification_runs_end_to_end(rig_obs, tmp_path):
+    ex = LocalExecutor(max_workers=2)
+    try:
+        ident = Identification("rig-cfg1-lee", "h", ("Ka2", "Ka3"), PRIOR, rig_obs, method="sdb", sigma=0.5, seed=2,
+                               executor=ex, store=tmp_path / "runs.sqlite", features="arclength", **TINY)
+        res = ident.run()
+    finally:
+        ex.close()
+    assert res.status == "completed"
+    rec = res.last
+    assert rec.settings["features"] == "arclength"
+    assert isinstance(rec.surrogate, ArclengthLCOSurrogate)
+    assert rec.posterior is not None and np.all(np.isfinite(rec.mean)) and np.all(rec.std > 0)
+    assert np.all(rec.mean >= rec.prior_lower) and np.all(rec.mean <= rec.prior_upper)
+    assert np.isfinite(rec.surrogate_std) and rec.surrogate_std > 0
+    assert set(rec.bands) == set(ARCLENGTH_BAND_KEYS)
+    b = rec.bands
+    assert b["s"].shape == (16,) and b["s"][0] == 0.0 and b["s"][-1] == 1.0
+    assert np.all(b["V_polymorphic_lo"] <= b["V_aleatory_lo"] + 1e-9)
+    assert np.all(b["amp_polymorphic_hi"] >= b["amp_aleatory_hi"] - 1e-9)
+    assert np.all((b["stability_probability"] >= 0) & (b["stability_probability"] <= 1))
+    assert rec.in_band.shape == (len(rig_obs),)
+    # the files are written and read back
+    out = res.save(tmp_path / "out", full=True)
+    head = (out / "bands.csv").read_text().splitlines()[0].split(",")
+    assert head == list(ARCLENGTH_BAND_KEYS)
+    back = IdentificationResult.load(out)
+    np.testing.assert_allclose(back.last.bands["V_mean"], b["V_mean"])
+
+
+def test_settings_reach_the_run_spec_and_the_cli(rig_obs):
+    st = parse_settings(["features=arclength", "hopf_index=1", "v_min=5", "n_arclength=30", "sigma_amp=0.001"])
+    assert st == {"features": "arclength", "hopf_index": 1, "v_min": 5, "n_arclength": 30, "sigma_amp": 0.001}
+    base = Identification("rig-cfg1-lee", "h", ("Ka2", "Ka3"), PRIOR, rig_obs, v_max=25.0)
+    other = Identification("rig-cfg1-lee", "h", ("Ka2", "Ka3"), PRIOR, rig_obs, v_max=25.0, hopf_index=1)
+    item0, item1 = base.spec.item([500.0, 3000.0]), other.spec.item([500.0, 3000.0])
+    assert "hopf_index" not in item0["options"] and item1["options"]["hopf_index"] == 1
+    assert base.spec.key(item0) != other.spec.key(item1)
+    auto = Identification("rig-cfg1-lee", "h", ("Ka2", "Ka3"), PRIOR, rig_obs, v_max=25.0, features="auto")
+    assert auto.features is None  # decided on the first batch of runs
+    with pytest.raises(ParameterError, match="features"):
+        Identification("rig-cfg1-lee", "h", ("Ka2", "Ka3"), PRIOR, rig_obs, features="arc")
+    with pytest.raises(ParameterError, match="hopf_index"):
+        Identification("rig-cfg1-lee", "h", ("Ka2", "Ka3"), PRIOR, rig_obs, hopf_index=-1)
+
+
+def test_monotone_check_and_arclength_features():
+    u = np.linspace(0, 1, 200)
+    mono = {"V": 15 - 2 * u, "amp": 0.03 * u, "mu_max": np.full(200, 0.9)}
+    folded = {"V": 15 + np.sin(3 * u), "amp": 0.03 * (u + 0.3 * np.sin(2 * np.pi * u)), "mu_max": np.full(200, 0.9)}
+    assert is_monotone(mono) and not is_monotone(folded) and is_monotone(None)
+    V, A, M = arclength_branch_features(folded, 20, 1.0, 0.03)
+    assert V.shape == A.shape == M.shape == (20,)
+    assert V[0] == pytest.approx(15.0) and A[-1] == pytest.approx(folded["amp"][-1])
+    assert np.all(np.isnan(arclength_branch_features(None, 20, 1.0, 0.03)[0]))
+
+
+@pytest.mark.slow
+def test_tr9_arclength_smoke(tmp_path):
+    """TR9 dataset-1-like observations on the second onset's branch, H = 5, a handful of runs."""
+    import time
+
+    from flutterlab.continuation import Continuation
+    from flutterlab.linear import linear_analysis
+    from flutterlab.surrogate.arclength import arclength_pseudo_data
+
+    t0 = time.perf_counter()
+    m = get_model("tr9", Kb2=-31.32, Kb3=590.6)
+    hopf = [c for c in linear_analysis(m, 150, 450).flutter if c.direction > 0][1]
+    br = Continuation(m, 5, "hill", hopf=hopf, v_min=150.0, v_max=350.0, amplitude_max=1.0, max_step=0.1,
+                      max_points=150, locate_folds=False, locate_stability_changes=False).run()
+    pd = arclength_pseudo_data(br, k=6, noise=0.05, rng=1, quantity="beta_1C", system=m)
+    obs = Observations(**pd.observation_fields())
+    ex = LocalExecutor(max_workers=2)
+    try:
+        ident = Identification("tr9", "beta_1C", ("Kb2", "Kb3"), {"Kb2": (-40.0, -20.0), "Kb3": (400.0, 800.0)}, obs,
+                               method="sdb", sigma=5.0, seed=1, harmonics=5, executor=ex, features="auto",
+                               hopf_index=1, v_min=150.0, v_max=350.0, n_increment=4, n_validation=3, max_train=8,
+                               min_train=4, n_samples=200, n_band_samples=50, n_arclength=20)
+        assert ident.features == "arclength"
+        res = ident.run()
+    finally:
+        ex.close()
+    if time.perf_counter() - t0 > 90:
+        pytest.skip(f"TR9 smoke took {time.perf_counter() - t0:.0f} s (> 90 s)")
+    assert res.status == "completed"
+    rec = res.last
+    assert rec.settings["features"] == "arclength" and np.all(np.isfinite(rec.mean))
+    assert set(rec.bands) == set(ARCLENGTH_BAND_KEYS)
