@@ -6,7 +6,6 @@ blocked and must not happen (the app works offline).  Every test leaves a screen
 ``tests/artifacts/``.
 """
 
-import json
 import re
 import time
 from pathlib import Path

@@ -6,7 +6,6 @@ committed notebooks stay without outputs).  Then one ``panel serve`` process ser
 """
 
 import os
-import shutil
 import subprocess
 import sys
 import time

@@ -4,7 +4,6 @@ Viewers are built with ``threaded=False`` (work runs inline) unless a test is ab
 thread; the plot data checked is exactly what the Bokeh sources send to the page.
 """
 
-import math
 import threading
 import time
 from pathlib import Path
@@ -18,7 +17,7 @@ from flutterlab import get_model  # noqa: E402
 from flutterlab.models import dumps_model  # noqa: E402
 from flutterlab.ui import Explorer, ModelPicker  # noqa: E402
 from flutterlab.ui._worker import Dispatcher, Job, Worker  # noqa: E402
-from flutterlab.ui.plots import branch_columns, segments  # noqa: E402
+from flutterlab.ui.plots import segments  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 

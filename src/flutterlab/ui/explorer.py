@@ -309,15 +309,12 @@ class Explorer(param.Parameterized):
                 continue
             cols = branch_columns(k["points"], k["branch"].dofs, self.dof, self.measure)
             segs = segments(cols["V"], cols["y"], cols["stability"])
-            first = True
             for name, tgt in (("stable", ks), ("unknown", ks), ("unstable", ku)):
                 for xs, ys in zip(segs[name]["xs"], segs[name]["ys"]):
                     tgt["xs"].append(xs)
                     tgt["ys"].append(ys)
                     tgt["color"].append(k["color"])
-                    tgt["label"].append(k["label"] if (tgt is ks) else k["label"])
-                    first = False
-            del first
+                    tgt["label"].append(k["label"])
         self.figs.set_kept(ks, ku)
 
     def _draw_observations(self):
@@ -458,7 +455,6 @@ class Explorer(param.Parameterized):
     # ---------------------------------------------------------------- export
     def branches_csv(self) -> str:
         """CSV of the current and the kept branches (the columns of ``branch.csv`` plus ``branch``)."""
-        rows = []
         entries = ([{"branch": self.branch, "points": self.points, "label": self.branch_label}] if self.points else [])
         entries += self.kept
         out = io.StringIO()
@@ -475,7 +471,6 @@ class Explorer(param.Parameterized):
                 w.writerow(header)
             for i in range(len(sub.points)):
                 w.writerow([e["label"]] + [_fmt(table[k][i]) for k in keys])
-            rows.append(len(sub.points))
         return out.getvalue()
 
     def html(self) -> str:

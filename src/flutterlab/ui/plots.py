@@ -147,7 +147,7 @@ class ExplorerFigures:
     """
 
     def __init__(self, width: int = 620, height: int = 420):
-        from bokeh.models import (ColumnDataSource, CustomJS, HoverTool, Label, LabelSet, Legend,
+        from bokeh.models import (ColumnDataSource, CustomJS, HoverTool, LabelSet,
                                   SaveTool, Span, TapTool)
         from bokeh.plotting import figure
 
