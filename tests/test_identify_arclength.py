@@ -17,6 +17,7 @@ from flutterlab.identify.cli import parse_settings
 from flutterlab.identify.model import ArclengthLCOSurrogate
 from flutterlab.identify.pbox import ARCLENGTH_BAND_KEYS
 from flutterlab.identify.pseudo import pseudo_data
+from flutterlab.identify.select import prediction_quality
 from flutterlab.identify.runs import RunSpec, arclength_branch_features, is_monotone
 
 PRIOR = {"Ka2": (300.0, 1200.0), "Ka3": (1000.0, 9000.0)}
@@ -51,6 +52,9 @@ def test_arclength_identification_runs_end_to_end(rig_obs, tmp_path):
     assert np.all(b["amp_polymorphic_hi"] >= b["amp_aleatory_hi"] - 1e-9)
     assert np.all((b["stability_probability"] >= 0) & (b["stability_probability"] <= 1))
     assert rec.in_band.shape == (len(rig_obs),)
+    q = prediction_quality(rec, rig_obs, n_draws=50)
+    assert q["mean"].shape == (len(rig_obs),) and np.all(np.isfinite(q["mean"]))
+    assert np.all(np.abs(q["mean"] / rig_obs.V - 1) < 0.2)
     # the files are written and read back
     out = res.save(tmp_path / "out", full=True)
     head = (out / "bands.csv").read_text().splitlines()[0].split(",")

@@ -10,7 +10,7 @@
 - :func:`sigma_sensitivity`: posterior intervals against the width parameter (thesis §5.5).
 """
 
-from .model import LCOLikelihood, LCOSurrogate
+from .model import ArclengthLCOSurrogate, LCOLikelihood, LCOSurrogate
 from .observations import Observations, read_observations
 from .pbox import fraction_in_band, pbox_bands
 from .pseudo import pseudo_data
@@ -20,6 +20,7 @@ from .select import CANDIDATES, SelectionResult, select_models
 from .sensitivity import SigmaSensitivity, sigma_sensitivity
 
 __all__ = [
+    "ArclengthLCOSurrogate",
     "CANDIDATES",
     "Identification",
     "IdentificationResult",

@@ -6,7 +6,9 @@ Ka3=-10000:10000 --method pidb --sigma 0.6 --seed 1 --out DIR`` writes ``DIR/pos
 
 ``--setting NAME=VALUE`` (repeatable) sets any :class:`~flutterlab.identify.IdentificationSettings`
 field (``n_increment``, ``n_validation``, ``accuracy``, ``max_train``, ``max_runs``, ``n_iterations``,
-``n_samples``, ``amplitude_range=LO:HI`` ...).
+``n_samples``, ``amplitude_range=LO:HI`` ...), e.g. for a branch on which V is not a function of the
+amplitude (TR9's whirl branch from its second flutter onset): ``--setting
+features=arclength,hopf_index=1,v_min=150,v_max=350`` (``features=auto`` picks arclength for tr9).
 
 ``flutterlab select MODEL --data FILE --dof h [--candidates ka2ka3,ka2neg,ka3ka5] --out DIR`` writes
 ``DIR/ranking.csv``, ``DIR/ranking.json`` and one identification directory per candidate.

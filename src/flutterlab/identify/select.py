@@ -46,11 +46,23 @@ CANDIDATES = {
 
 
 def prediction_quality(record, observations, n_draws: int = 1000, seed: int = 0) -> dict:
-    """Per-observation bias, COV and quality of the predicted speed (Eqs 4.13-4.14) for one record."""
+    """Per-observation bias, COV and quality of the predicted speed (Eqs 4.13-4.14) for one record.
+
+    With an arclength surrogate the predicted speed of an observation is that of the nearest point of
+    each draw's curve (in the metric of the arclength features)."""
     draws = record.posterior.resample(int(n_draws), np.random.default_rng(seed))
-    y, _ = record.surrogate.predict_V(draws, return_std=True)
-    W = record.surrogate.at(observations.amplitude)
-    v = y @ W.T  # (n_draws, n_obs)
+    if getattr(record.surrogate, "features", "amplitude") == "arclength":
+        # V of the curve point nearest to each observation (metric of the arclength features)
+        sur = record.surrogate
+        pr = sur.predict(draws).refine(200)
+        dv = (pr.V[:, None, :] - observations.V[None, :, None]) / sur.V_scale
+        da = (pr.amp[:, None, :] - observations.amplitude[None, :, None]) / sur.amp_scale
+        j = np.argmin(dv * dv + da * da, axis=2)  # (n_draws, n_obs)
+        v = np.take_along_axis(pr.V, j, axis=1)
+    else:
+        y, _ = record.surrogate.predict_V(draws, return_std=True)
+        W = record.surrogate.at(observations.amplitude)
+        v = y @ W.T  # (n_draws, n_obs)
     mu, sd = v.mean(axis=0), v.std(axis=0, ddof=1)
     q = metrics.quality_metrics(mu, sd, observations.V)
     return {"mean": mu, "std": sd, "bias": np.asarray(q["bias"]), "cov": np.asarray(q["cov"]),
