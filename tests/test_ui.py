@@ -484,3 +484,26 @@ def test_switching_models_changes_dofs_and_parameters():
     assert ex.picker.load_bytes(text[:text.index("[[nonlinearity]]")].encode(), "linear.toml")
     assert "no nonlinear DoF" in ex.error
     assert ex.branch.model == "aerofoil-r1-freeplay"
+
+
+def test_engine_exception_mid_run_keeps_the_points_found(monkeypatch):
+    import flutterlab.ui.explorer as explorer_mod
+    from flutterlab.continuation import Continuation
+
+    class Breaking(Continuation):
+        def __iter__(self):
+            for k, p in enumerate(super().__iter__()):
+                if k == 5:
+                    raise RuntimeError("numerical trouble")
+                yield p
+
+    ex = Explorer(threaded=False)
+    monkeypatch.setattr(explorer_mod, "Continuation", Breaking)
+    ex.nonlinear = {**ex.nonlinear, "Ka3": 6000.0}
+    assert "RuntimeError: numerical trouble" in ex.error
+    assert len(ex.points) == 6 and len(_pts(ex)["V"]) == 6  # what was computed is on the plot
+    assert ex.status.startswith("stopped by an error")
+    assert not ex.running
+    monkeypatch.setattr(explorer_mod, "Continuation", Continuation)
+    ex.nonlinear = {**ex.nonlinear, "Ka3": 6100.0}
+    assert ex.error == "" and ex.branch.status == "v_max reached"

@@ -263,7 +263,7 @@ class Explorer(param.Parameterized):
             self.running = False
             self.last_run_s = time.perf_counter() - self._t_run
             if pts:
-                st = branch.status if branch.status != "running" else "done"
+                st = branch.status if branch.status != "running" else "stopped by an error"
                 self.status = f"{st}: {branch.message} - {len(pts)} points in {branch.wall_time_s:.2f} s ({label})"
                 if branch.status == "failed":
                     self.error = f"continuation failed: {branch.message} (the points found so far are shown)"
