@@ -122,3 +122,10 @@ def test_tr9_arclength_smoke(tmp_path):
     rec = res.last
     assert rec.settings["features"] == "arclength" and np.all(np.isfinite(rec.mean))
     assert set(rec.bands) == set(ARCLENGTH_BAND_KEYS)
+
+
+def test_tip_deflection_is_an_observable_of_models_with_wing_bending():
+    with pytest.raises(ParameterError, match="q1"):
+        RunSpec("rig-cfg1-lee", ("Ka2",), "tip_deflection")
+    spec = RunSpec("tr9", ("Kb2", "Kb3"), "tip_deflection")  # TR9 dataset 2 observes y_Tw * q1
+    assert spec.item([-20.04, 379.0])["dof"] == "tip_deflection"

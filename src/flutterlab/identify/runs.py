@@ -78,9 +78,14 @@ def hbm_branch(item: dict) -> dict:
     measure = opts.pop("measure", "amp")
     a_stop = float(opts.pop("amplitude_stop", math.inf))
     sysm = build_system(item["model"], item.get("form"), item["params"], item.get("nl_dof", "alpha"))
-    if dof not in sysm.dofs:
+    factor = 1.0
+    if dof == TIP_DEFLECTION:  # wing-tip vertical deflection y_Tw * q1 (thesis Eq 6.1, TR9 dataset 2)
+        factor = _tip_factor(sysm)
+        j = sysm.dofs.index("q1")
+    elif dof not in sysm.dofs:
         raise ParameterError(f"model {sysm.name!r} has no DoF {dof!r}; DoFs are {', '.join(sysm.dofs)}")
-    j = sysm.dofs.index(dof)
+    else:
+        j = sysm.dofs.index(dof)
     opts.setdefault("locate_folds", False)
     opts.setdefault("locate_stability_changes", False)
     hopf_index = int(opts.pop("hopf_index", 0))
@@ -90,7 +95,7 @@ def hbm_branch(item: dict) -> dict:
     cont = Continuation(sysm, int(item.get("harmonics", 5)), item.get("stability", "hill"), hopf=hopf, **opts)
     stopped = False
     for pt in cont:
-        if pt.measures[measure][j] > a_stop:
+        if factor * pt.measures[measure][j] > a_stop:
             stopped = True
             break
     br = cont.branch
@@ -100,7 +105,7 @@ def hbm_branch(item: dict) -> dict:
         message = f"{measure} of {dof} passed {a_stop:.6g} at V = {br.points[-1].V:.6g} m/s"
     return {
         "V": br.V,
-        "amp": br.measure(measure, dof),
+        "amp": factor * br.measure(measure, sysm.dofs[j]),
         "mu_max": br.mu_max,
         "stable": br.stable,
         "omega": br.omega,
@@ -110,6 +115,20 @@ def hbm_branch(item: dict) -> dict:
         "hopf_V": float(br.hopf[0]["V"]) if br.hopf else float("nan"),
         "wall_time_s": time.perf_counter() - t0,
     }
+
+
+TIP_DEFLECTION = "tip_deflection"
+
+
+def _tip_factor(sysm) -> float:
+    """``y_Tw`` of a model with a wing bending DoF ``q1`` (the tip deflection is ``y_Tw * q1``)."""
+    if "q1" not in sysm.dofs:
+        raise ParameterError(f"{TIP_DEFLECTION!r} needs a DoF 'q1' (wing beamwise bending); model "
+                             f"{sysm.name!r} has {', '.join(sysm.dofs)}")
+    for src in (getattr(sysm, "physical", None), getattr(sysm, "parameters", None)):
+        if src and "y_Tw" in src:
+            return float(src["y_Tw"])
+    raise ParameterError(f"{TIP_DEFLECTION!r} needs the wing semispan 'y_Tw' of model {sysm.name!r}")
 
 
 def _onset(sysm, v_min, v_max, index: int):
@@ -266,7 +285,9 @@ class RunSpec:
             if unknown:
                 raise ParameterError(f"model {self.model!r} has no parameter(s) {unknown}; known: "
                                      f"{', '.join(sorted(sysm.parameters))}")
-            if self.dof not in sysm.dofs:
+            if self.dof == TIP_DEFLECTION:
+                _tip_factor(sysm)
+            elif self.dof not in sysm.dofs:
                 raise ParameterError(f"model {self.model!r} has no DoF {self.dof!r}; DoFs are {', '.join(sysm.dofs)}")
         else:
             allowed = FORMS[self.form][1] if self.form in FORMS else ()
