@@ -139,6 +139,21 @@ class IterationViewer(param.Parameterized):
         else:
             self.index = max(new_index, 0)
 
+    def preview(self, names, prior: dict):
+        """Before any iteration: draw the prior box that the first iteration will train in."""
+        if self.records or len(names) < 1:
+            return
+        names = list(names)
+        x, y = names[0], names[1] if len(names) > 1 else None
+        lx, hx = prior.get(x, (0.0, 1.0))
+        ly, hy = prior.get(y, (-0.5, 0.5)) if y else (-0.5, 0.5)
+        box = {"left": [float(lx)], "right": [float(hx)], "bottom": [float(ly)], "top": [float(hy)]}
+        self.src["box0"].data = dict(box)
+        self.src["box"].data = dict(box)
+        self.fig_box.xaxis.axis_label = x
+        self.fig_box.yaxis.axis_label = y or ""
+        self.fig_box.title.text = "Prior box of iteration 1 (no runs yet)"
+
     def append(self, record, follow: bool = True):
         self.set_records(self.records + [record], follow=follow)
 
@@ -497,6 +512,11 @@ class IdentifyViewer(param.Parameterized):
             self.data_source = sources[0]
         self._model_changed()
         self._source_changed()
+        self._preview()
+
+    @param.depends("params", "prior", watch=True)
+    def _preview(self):
+        self.iterations.preview(self.params, self.prior)
 
     # ----------------------------------------------------------------- setup
     @param.depends("model", watch=True)
@@ -630,6 +650,7 @@ class IdentifyViewer(param.Parameterized):
         self.error = ""
         self.identification = ident
         self.iterations.clear()
+        self._preview()
         self.running = True
         self.progress = 0.0
         self.status = f"running {self.method.upper()} with {self.sampler.upper()} on {self.model} ..."
