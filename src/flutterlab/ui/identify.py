@@ -213,7 +213,7 @@ class IterationViewer(param.Parameterized):
         for k, v in self.src.items():
             v.name = f"it_{k}"
         s = self.src
-        bf = figure(width=360, height=330, tools=tools, title="Prior box and training runs", name="prior_box")
+        bf = figure(width=380, height=360, tools=tools, title="Prior box and training runs", name="prior_box")
         bf.add_tools(SaveTool(filename="prior_box"))
         bf.quad(left="left", right="right", bottom="bottom", top="top", source=s["box0"], fill_alpha=0.0,
                 line_color="#999999", line_dash="dotted", legend_label="initial prior")
@@ -224,8 +224,12 @@ class IterationViewer(param.Parameterized):
         bf.scatter("x", "y", source=s["train_new"], size=6, color=_NEW, legend_label="new runs")
         bf.scatter("x", "y", source=s["validation"], marker="x", size=7, color=_VAL, legend_label="comparison runs")
         bf.legend.label_text_font_size = "9px"
-        bf.legend.background_fill_alpha = 0.5
-        bf.legend.location = "top_left"
+        bf.legend.orientation = "horizontal"
+        bf.legend.glyph_width = 12
+        bf.legend.label_standoff = 2
+        bf.legend.spacing = 4
+        bf.legend.padding = 2
+        bf.add_layout(bf.legend[0], "below")  # outside the frame: never over the runs
         self.fig_box = bf
 
         pf = figure(width=360, height=330, tools=tools, title="Posterior", name="posterior")
