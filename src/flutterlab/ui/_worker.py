@@ -115,6 +115,11 @@ class Dispatcher:
             except Exception:
                 self.closed = True
 
+    def hold(self, key: str) -> None:
+        """Start a new burst under ``key``: its first throttled call waits a full interval."""
+        with self._lock:
+            self._last[key] = time.perf_counter()
+
     def flush_now(self, key: str, fn: Callable[[], None]) -> None:
         """Drop any pending throttled call under ``key`` and schedule ``fn`` at once."""
         with self._lock:

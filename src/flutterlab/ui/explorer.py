@@ -193,6 +193,8 @@ class Explorer(param.Parameterized):
         key = (id(self.picker.system), max(v_lo, 0.0), v_hi)
         holder = {"cont": cont}
 
+        disp.hold("branch")  # a run shorter than stream_interval goes to the page in one update
+
         def work(job):
             # the linear analysis does not depend on the nonlinear parameters: one per model and range
             la = self._linear_cache.get(key)
@@ -267,10 +269,15 @@ class Explorer(param.Parameterized):
                 self.status = f"{st}: {branch.message} - {len(pts)} points in {branch.wall_time_s:.2f} s ({label})"
                 if branch.status == "failed":
                     self.error = f"continuation failed: {branch.message} (the points found so far are shown)"
-                if not (0 <= self.selected < len(pts)):
-                    self.selected = len(pts) - 1
-                else:
-                    self._draw_selected()
+                # the diagram goes first; the selected point's plots follow in the next update
+                def select():
+                    if run_id != self._run_id:
+                        return
+                    if not (0 <= self.selected < len(self.points)):
+                        self.selected = len(self.points) - 1
+                    else:
+                        self._draw_selected()
+                self.dispatcher.call(select)
             elif not self.error:
                 self.status = f"{branch.status}: {branch.message}"
             self.generation += 1
