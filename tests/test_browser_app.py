@@ -253,13 +253,15 @@ def test_sessions_keep_separate_state(browser, server):
         open_app(a, server)
         open_app(b, server)
         yb = data(b, "src_points", "y")
-        # session b starts a (fresh, uncached) identification in its background
+        # session b starts a long identification (thesis budget, a seed not in the run store)
         b.get_by_text("Identify", exact=True).click()
         b.get_by_role("button", name="Run identification").wait_for(timeout=30000)
-        b.locator(".bk-input-group", has_text="Seed").locator("input").first.fill("7")
-        b.locator(".bk-input-group", has_text="Seed").locator("input").first.press("Enter")
+        b.locator("select").filter(has_text="demo").select_option("thesis")
+        seed = b.locator(".bk-input-group", has_text="Seed").locator("input").first
+        seed.fill(str(int(time.time()) % 100000 + 1000))
+        seed.press("Enter")
         b.get_by_role("button", name="Run identification").click()
-        wait_text(b, ".ident-status p", "running")
+        wait_text(b, ".ident-status p", "HBM runs", timeout=60)
         # meanwhile session a changes a parameter and gets its new diagram promptly
         entry = a.locator(".nl-Ka2 input")
         entry.fill("900")

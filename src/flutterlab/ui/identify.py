@@ -644,28 +644,41 @@ class IdentifyViewer(param.Parameterized):
             def progress(frac, message):
                 disp.throttled("ident-progress", lambda: self._show_progress(run_id, frac, message), 0.25)
 
-            ident = Identification(model=self.model, dof=self.dof, params=tuple(self.params), prior=prior,
-                                   observations=self.observations, method=self.method, sampler=self.sampler,
-                                   sigma=float(self.sigma), harmonics=int(self.harmonics), seed=int(self.seed),
-                                   store=store, executor=executor, progress=progress, **self._settings())
+            kwargs = dict(model=self.model, dof=self.dof, params=tuple(self.params), prior=prior,
+                          observations=self.observations, method=self.method, sampler=self.sampler,
+                          sigma=float(self.sigma), harmonics=int(self.harmonics), seed=int(self.seed),
+                          store=store, executor=executor, progress=progress, **self._settings())
         except (FlutterlabError, KeyError) as exc:
             self.error = f"{type(exc).__name__}: {exc}"
             return None
         self.error = ""
-        self.identification = ident
+        self.identification = None
         self.iterations.clear()
         self._preview()
         self.running = True
         self.progress = 0.0
-        self.status = f"running {self.method.upper()} with {self.sampler.upper()} on {self.model} ..."
+        self.status = f"starting {self.method.upper()} with {self.sampler.upper()} on {self.model} ..."
         t0 = time.perf_counter()
+        holder = {}
 
         def work(job):
+            # set-up (speed range, run store) runs here too, so the click answers at once
+            ident = Identification(**kwargs)
+            holder["ident"] = ident
+            self.identification = ident
             job.on_cancel = ident.cancel
+            if job.cancelled:
+                ident.cancel()
+            disp.call(lambda: self._show_progress(run_id, 0.0, f"{self.method.upper()} with {self.sampler.upper()} "
+                                                               f"on {self.model}"))
             for rec in ident.iterate():
                 disp.call(lambda rec=rec: self._show_record(run_id, rec))
 
         def done():
+            ident = holder.get("ident")
+            if ident is None:
+                disp.call(lambda: setattr(self, "running", False))
+                return
             res = ident.result
             disp.flush_now("ident-progress", lambda: self._show_done(run_id, res, time.perf_counter() - t0))
 
