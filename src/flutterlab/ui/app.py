@@ -78,12 +78,20 @@ def create_app(model: str | None = None, threaded: bool | None = None):
         "continuation, Floquet stability, Bayesian identification</div>",
         css_classes=["fl-header"], sizing_mode="stretch_width",
     )
-    tabs = pn.Tabs(
-        ("Explore", explorer),
-        ("Identify", pn.param.ParamFunction(identify_tab, lazy=True)),
-        ("Model selection", pn.param.ParamFunction(selection_tab, lazy=True)),
-        dynamic=True, sizing_mode="stretch_width",
-    )
+    # the Identify and Model selection panes are built the first time their tab is opened (once:
+    # the placeholder's content is set a single time, so no widget is ever re-rendered under the user)
+    lazy = {1: (pn.Column(sizing_mode="stretch_width"), identify_tab),
+            2: (pn.Column(sizing_mode="stretch_width"), selection_tab)}
+    tabs = pn.Tabs(("Explore", explorer), ("Identify", lazy[1][0]), ("Model selection", lazy[2][0]),
+                   dynamic=True, sizing_mode="stretch_width")
+
+    def on_tab(event):
+        entry = lazy.pop(event.new, None)
+        if entry is not None:
+            holder, build = entry
+            holder.objects = [build()]
+
+    tabs.param.watch(on_tab, "active")
 
     def cleanup(session_context):
         busy = []
