@@ -22,7 +22,7 @@ import sys
 import time
 
 from ..errors import FlutterlabError, ParameterError
-from .observations import read_observations
+from .observations import _parse_mapping, read_observations
 
 __all__ = ["run_identify", "run_select", "parse_priors", "parse_settings"]
 
@@ -56,18 +56,10 @@ def parse_settings(items) -> dict:
 
     known = {f.name for f in fields(IdentificationSettings)}
     out = {}
-    for it in items or []:
-        for part in str(it).split(","):
-            part = part.strip()
-            if not part:
-                continue
-            if "=" not in part:
-                raise ParameterError(f"--setting expects NAME=VALUE, got {part!r}")
-            k, v = part.split("=", 1)
-            k = k.strip()
-            if k not in known:
-                raise ParameterError(f"--setting: unknown setting {k!r}; known: {', '.join(sorted(known))}")
-            out[k] = _value(v)
+    for k, v in _parse_mapping(list(items or []), "--setting").items():
+        if k not in known:
+            raise ParameterError(f"--setting: unknown setting {k!r}; known: {', '.join(sorted(known))}")
+        out[k] = _value(v)
     return out
 
 
