@@ -57,6 +57,7 @@ from dataclasses import dataclass, field
 from typing import Any, Callable, Iterable
 
 from ..errors import ParameterError
+from .._cancel import is_cancelled
 from .store import RunStore, run_key
 
 __all__ = [
@@ -137,12 +138,6 @@ def default_key(item, fn=None) -> str:
     return run_key(_fn_name(fn) if fn is not None else "item", None, item)
 
 
-def _is_cancelled(cancel) -> bool:
-    if cancel is None:
-        return False
-    if hasattr(cancel, "is_set"):
-        return bool(cancel.is_set())
-    return bool(cancel())
 
 
 def _failure_text(exc: BaseException) -> str:
@@ -285,7 +280,7 @@ class Executor:
         cap = self.capacity or max(1, len(pending))
         try:
             while pending or in_flight:
-                if _is_cancelled(cancel):
+                if is_cancelled(cancel):
                     out.cancelled = True
                     break
                 while pending and len(in_flight) < cap:

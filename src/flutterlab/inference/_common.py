@@ -159,6 +159,29 @@ class Reporter:
 
 
 # --------------------------------------------------------------------------- weights
+def proposal_scale_or_default(proposal_scale, d: int) -> float:
+    """The random-walk scale: ``2.38 / sqrt(d)`` (Roberts et al.) unless given; must be > 0."""
+    scale = 2.38 / math.sqrt(d) if proposal_scale is None else float(proposal_scale)
+    if not (math.isfinite(scale) and scale > 0):
+        raise ParameterError(f"parameter 'proposal_scale' must be positive, got {proposal_scale!r}")
+    return scale
+
+
+def prior_population(prior, n: int, rng: np.random.Generator, loglik):
+    """``n`` prior draws with their log prior and log likelihood (evaluated inside the support only).
+
+    Raises :class:`ParameterError` when every draw has zero likelihood.
+    """
+    theta = prior.sample(n, rng)
+    lp = prior.logpdf(theta)
+    ll = loglik.where(theta, np.isfinite(lp))
+    if not np.any(np.isfinite(ll)):
+        raise ParameterError(
+            f"all {n} prior samples have log-likelihood -inf (zero likelihood everywhere sampled); "
+            "check the likelihood, the data and the prior bounds")
+    return theta, lp, ll
+
+
 def normalise_log_weights(logw: np.ndarray) -> np.ndarray:
     """Normalised weights from log weights (``-inf`` allowed, at least one finite)."""
     logw = np.asarray(logw, dtype=float)

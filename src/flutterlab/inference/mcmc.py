@@ -28,7 +28,7 @@ import numpy as np
 
 from ..errors import ParameterError, ShapeError
 from ._common import (CountedLikelihood, Reporter, as_rng, check_fraction, check_positive_int,
-                      normalise_log_weights, systematic_resample, weighted_mean_cov)
+                      normalise_log_weights, prior_population, systematic_resample, weighted_mean_cov)
 from ._mixture import importance_evidence
 from .metrics import effective_sample_size, split_rhat
 from .posterior import Posterior
@@ -94,13 +94,7 @@ def mcmc(log_likelihood, prior, n_samples: int = 10000, rng=None, *, n_chains: i
         C0 = prior.cov() * 0.01 if proposal_cov is None else None
     else:
         n0 = max(20 * m, 200) if n_init is None else check_positive_int("n_init", n_init, m)
-        t0 = prior.sample(n0, rng)
-        lp0 = prior.logpdf(t0)
-        ll0 = loglik.where(t0, np.isfinite(lp0))
-        if not np.any(np.isfinite(ll0)):
-            raise ParameterError(
-                f"all {n0} prior samples have log-likelihood -inf (zero likelihood everywhere sampled); "
-                "check the likelihood, the data and the prior bounds")
+        t0, lp0, ll0 = prior_population(prior, n0, rng, loglik)
         W0 = normalise_log_weights(ll0)
         idx = systematic_resample(W0, m, rng)
         x, lp, ll = t0[idx].copy(), lp0[idx].copy(), ll0[idx].copy()

@@ -36,7 +36,7 @@ from scipy.special import logsumexp
 from ..errors import ParameterError
 from ._common import (CountedLikelihood, Reporter, as_rng, check_fraction, check_positive_int, combine_islands,
                       island_logsum, island_normalise, island_resample, kish_ess, next_beta_ess,
-                      normalise_log_weights, weighted_mean_cov)
+                      normalise_log_weights, prior_population, proposal_scale_or_default, weighted_mean_cov)
 from ._mixture import importance_evidence
 from .posterior import Posterior
 from .tmcmc import _check_importance, _check_prior, _proposal_chol, mh_moves
@@ -87,19 +87,11 @@ def smc(log_likelihood, prior, n_samples: int = 1000, rng=None, *, target_ess: f
     rng = as_rng(rng)
     rep = Reporter(progress, cancel)
     loglik = CountedLikelihood(log_likelihood, d)
-    scale = 2.38 / math.sqrt(d) if proposal_scale is None else float(proposal_scale)
-    if not (math.isfinite(scale) and scale > 0):
-        raise ParameterError(f"parameter 'proposal_scale' must be positive, got {proposal_scale!r}")
+    scale = proposal_scale_or_default(proposal_scale, d)
     island = np.arange(N) % B
     sizes = np.bincount(island, minlength=B)
 
-    theta = prior.sample(N, rng)
-    lp = prior.logpdf(theta)
-    ll = loglik.where(theta, np.isfinite(lp))
-    if not np.any(np.isfinite(ll)):
-        raise ParameterError(
-            f"all {N} prior samples have log-likelihood -inf (zero likelihood everywhere sampled); "
-            "check the likelihood, the data and the prior bounds")
+    theta, lp, ll = prior_population(prior, N, rng, loglik)
     n_dead0 = int(np.sum(~np.isfinite(ll)))
     # zero-likelihood particles carry no weight; each island starts with log Z_b = log(alive fraction)
     logW = np.where(np.isfinite(ll), 0.0, -np.inf)

@@ -59,7 +59,7 @@ from ..errors import ParameterError
 from ._common import (CountedLikelihood, Reporter, as_rng, check_fraction, check_positive_int, combine_islands,
                       island_logsum, island_normalise, island_resample, kish_ess, log_mean_exp,
                       multinomial_resample, next_beta_cov, normalise_log_weights, systematic_resample,
-                      weighted_mean_cov)
+                      weighted_mean_cov, prior_population, proposal_scale_or_default)
 from ._mixture import importance_evidence
 from .posterior import Posterior
 from .priors import Prior
@@ -206,17 +206,9 @@ def tmcmc(log_likelihood, prior: Prior, n_samples: int = 500, rng=None, *, targe
     rng = as_rng(rng)
     rep = Reporter(progress, cancel)
     loglik = CountedLikelihood(log_likelihood, d)
-    scale = 2.38 / math.sqrt(d) if proposal_scale is None else float(proposal_scale)
-    if not (math.isfinite(scale) and scale > 0):
-        raise ParameterError(f"parameter 'proposal_scale' must be positive, got {proposal_scale!r}")
+    scale = proposal_scale_or_default(proposal_scale, d)
 
-    theta = prior.sample(N, rng)
-    lp = prior.logpdf(theta)
-    ll = loglik.where(theta, np.isfinite(lp))
-    if not np.any(np.isfinite(ll)):
-        raise ParameterError(
-            f"all {N} prior samples have log-likelihood -inf (zero likelihood everywhere sampled); "
-            "check the likelihood, the data and the prior bounds")
+    theta, lp, ll = prior_population(prior, N, rng, loglik)
 
     beta = 0.0
     log_z = 0.0

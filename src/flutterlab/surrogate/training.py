@@ -36,6 +36,7 @@ from typing import Callable, Iterator
 import numpy as np
 from sklearn.base import clone
 
+from .._cancel import is_cancelled
 from ..errors import ParameterError, ShapeError
 from ..sampling import as_generator, check_box, latin_hypercube
 from .kriging import MultiOutputKriging, rrms
@@ -88,12 +89,6 @@ class TrainingResult:
         return int(self.X_train.shape[0] + self.X_val.shape[0])
 
 
-def _is_cancelled(cancel) -> bool:
-    if cancel is None:
-        return False
-    if hasattr(cancel, "is_set"):
-        return bool(cancel.is_set())
-    return bool(cancel())
 
 
 def _call(run_batch, X, d):
@@ -192,14 +187,14 @@ def iter_training(
             status, message = "converged", f"RRMS changed by {conv:.3g} <= {accuracy:.3g} at {Xt.shape[0]} runs"
         elif Xt.shape[0] + n_increment > max_train:
             status, message = "max_train", f"stopped at max_train={max_train} training runs (RRMS {A:.3g})"
-        elif _is_cancelled(cancel):
+        elif is_cancelled(cancel):
             status, message = "cancelled", f"cancelled after {it} iterations"
         state = TrainingState(it, int(Xt.shape[0]), float(A), float(conv), mstd, model, status != "running", status)
         states.append(state)
         yield state
         if status != "running":
             break
-        if _is_cancelled(cancel):
+        if is_cancelled(cancel):
             status, message = "cancelled", f"cancelled after {it} iterations"
             break
         new_X = latin_hypercube(lo, hi, int(n_increment), gen)
