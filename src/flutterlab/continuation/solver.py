@@ -179,13 +179,17 @@ class Continuation:
 
     # -------------------------------------------------------------- helpers
     def _phase_row(self, a_ref: np.ndarray) -> np.ndarray:
-        """Row of the integral phase condition against reference coefficients (2H+1, m)."""
+        """Row (M+2,) of the integral phase condition against reference coefficients (2H+1, m).
+
+        Zero on omega and V; normalised to unit length.
+        """
         row = np.zeros_like(a_ref)
         k = np.arange(1, self.problem.harmonics + 1)[:, None]
         row[1::2] = k * a_ref[2::2]
         row[2::2] = -k * a_ref[1::2]
         nrm = np.linalg.norm(row)
-        return (row / nrm).ravel() if nrm > 0 else row.ravel()
+        row = row / nrm if nrm > 0 else row
+        return np.concatenate([row.ravel(), [0.0, 0.0]])
 
     def _newton(self, z0, extra_rows, extra_rhs_fn, max_iter=None):
         """Newton on [R(z); extra(z)] = 0 in scaled variables; extra equations are linear in z.
@@ -224,8 +228,6 @@ class Continuation:
 
     def _tangent(self, J, phase_row, t_prev):
         sc = self._scale
-        if phase_row.size == self.problem.size:
-            phase_row = np.concatenate([phase_row, [0.0, 0.0]])
         A = np.vstack([J * sc / self._rscale, phase_row, t_prev])
         b = np.zeros(A.shape[0])
         b[-1] = 1.0
@@ -257,7 +259,7 @@ class Continuation:
         zeta_prev = prev.z / sc
         z_pred = (zeta_prev + sigma * t_dir) * sc
         phase = self._phase_row(prev.z[:M].reshape(-1, p.m))
-        rows = np.vstack([np.concatenate([phase, [0.0, 0.0]]), t_dir])
+        rows = np.vstack([phase, t_dir])
 
         def extra(zeta):
             return np.array([rows[0] @ (zeta - zeta_prev), t_dir @ (zeta - zeta_prev) - sigma])
@@ -466,7 +468,7 @@ class Continuation:
         side = 0
         best = None
         V_last = None
-        t0 = time.perf_counter()
+        t0, stab0 = time.perf_counter(), self._t_stab
         for _ in range(60):
             sigma = (lo * ghi - hi * glo) / (ghi - glo) if ghi != glo else 0.5 * (lo + hi)
             if not (lo < sigma < hi):
@@ -496,7 +498,8 @@ class Continuation:
                 if side == +1:
                     glo *= 0.5
                 side = +1
-        self._t_cont += time.perf_counter() - t0
+        # trial points' stability is already counted in _t_stab
+        self._t_cont += time.perf_counter() - t0 - (self._t_stab - stab0)
         return best
 
 
