@@ -502,7 +502,9 @@ class IdentifyViewer(param.Parameterized):
         self.result = None
         self._uploaded_path: Path | None = None
         self._tmpdir = tempfile.mkdtemp(prefix="flutterlab-ui-")
-        self.store_path = Path(store_path) if store_path else Path(tempfile.gettempdir()) / "flutterlab-app-runs.sqlite"
+        # one store shared by the server's sessions (runs are reused); FLUTTERLAB_APP_STORE overrides it
+        default_store = os.environ.get("FLUTTERLAB_APP_STORE") or Path(tempfile.gettempdir()) / "flutterlab-app-runs.sqlite"
+        self.store_path = Path(store_path) if store_path else Path(default_store)
         self._layout = None
         self._run_id = 0
         presets = [p for p in list_presets()]

@@ -14,6 +14,7 @@ import os
 import shutil
 import socket
 import subprocess
+import tempfile
 import sys
 import time
 import urllib.request
@@ -97,6 +98,8 @@ class AppServer:
         env.setdefault("OPENBLAS_NUM_THREADS", "1")
         src = str(self.root / "src")
         env["PYTHONPATH"] = src + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+        # a cold run store per server: results stored by earlier test runs must not shortcut this one
+        env["FLUTTERLAB_APP_STORE"] = os.path.join(tempfile.mkdtemp(prefix="flutterlab-app-store-"), "runs.sqlite")
         if self.env:
             env.update(self.env)
         if self.how == "cli":
@@ -104,8 +107,6 @@ class AppServer:
         else:
             cmd = [sys.executable, "-m", "panel", "serve", str(self.root / "app" / "app.py"), "--port", str(self.port),
                    "--address", "127.0.0.1", "--allow-websocket-origin", f"127.0.0.1:{self.port}", "--warm"]
-        import tempfile
-
         fd, self.log_path = tempfile.mkstemp(prefix="flutterlab-app-", suffix=".log")
         self._log = os.fdopen(fd, "w")
         self.proc = subprocess.Popen(cmd, cwd=str(self.root), env=env, stdout=self._log, stderr=subprocess.STDOUT)
