@@ -118,14 +118,19 @@ def test_tracked_hill_equals_dense_hill(rig, H, tol):
     Both solve the same truncated Hill problem; at H = 8 the tracker may follow another copy
     lambda + i k omega of an exponent than the dense sorting picks, whose multiplier differs by
     the truncation error (~1e-6 measured); at H = 12 they agree to rounding.
+    The trivial multiplier is compared apart: the tracker holds it at exactly 1 (its exponent is
+    exactly 0 for the converged polynomial problem), the dense eigensolver reports it within the
+    solution's Newton tolerance and its own rounding (1e-10 ... 2e-7 measured, the latter at the
+    fold, where it is a double eigenvalue).
     """
     cont = Continuation(rig, H, "hill", v_max=22.0, max_step=0.015)
     br = cont.run()
     assert cont._tracker.n_tracked > 0.8 * len(br)
     for pt in br.points:
         dense = compute_stability("hill", cont.problem, pt.coefficients, pt.omega, pt.V)
-        err = max(np.min(np.abs(pt.floquet.multipliers - mu)) for mu in dense.multipliers)
+        err = max(np.min(np.abs(pt.floquet.nontrivial - mu)) for mu in dense.nontrivial)
         assert err < tol
+        assert pt.floquet.trivial_error <= dense.trivial_error + 1e-9
 
 
 def test_low_order_hill_does_not_count_the_trivial_multiplier_twice():

@@ -209,11 +209,18 @@ def _track(prev: np.ndarray, pred: np.ndarray, new: np.ndarray) -> np.ndarray:
     return new[col]
 
 
-def _tracked_eigenvalues(system, Vs: np.ndarray) -> np.ndarray:
+def _Q_stack(system, Vs: np.ndarray) -> np.ndarray:
+    """Q(V) at every speed of ``Vs``, shape (n, 2N, 2N)."""
+    return np.array([system.Q(float(V)) for V in Vs])
+
+
+def _tracked_eigenvalues(system, Vs: np.ndarray, Qs: np.ndarray | None = None) -> np.ndarray:
     n = len(Vs)
+    Qs = _Q_stack(system, Vs) if Qs is None else Qs
+    raw = np.linalg.eigvals(Qs)  # one batched call
     out = np.empty((n, system.n_state), dtype=complex)
-    for i, V in enumerate(Vs):
-        lam = np.linalg.eigvals(system.Q(float(V)))
+    for i in range(n):
+        lam = raw[i]
         if i == 0:
             out[i] = lam[np.lexsort((-lam.imag, -lam.real))]
             continue
@@ -227,8 +234,9 @@ def _tracked_eigenvalues(system, Vs: np.ndarray) -> np.ndarray:
     return out
 
 
-def _zero_mask(system, Vs, lam, zero_tol) -> np.ndarray:
-    thr = np.array([_zero_threshold(system.Q(float(V)), zero_tol) for V in Vs])
+def _zero_mask(system, Vs, lam, zero_tol, Qs: np.ndarray | None = None) -> np.ndarray:
+    Qs = _Q_stack(system, Vs) if Qs is None else Qs
+    thr = zero_tol * np.maximum(1.0, np.linalg.norm(Qs, 2, axis=(1, 2)))
     return np.abs(lam) < thr[:, None]
 
 
@@ -243,8 +251,9 @@ def root_locus(system, v_min: float, v_max: float, n: int = 201, *, zero_tol: fl
     if int(n) != n or n < 2:
         raise ParameterError(f"parameter 'n' must be an integer >= 2, got {n!r}")
     Vs = np.linspace(v_min, v_max, int(n))
-    lam = _tracked_eigenvalues(system, Vs)
-    return RootLocus(Vs, lam, _zero_mask(system, Vs, lam, zero_tol))
+    Qs = _Q_stack(system, Vs)
+    lam = _tracked_eigenvalues(system, Vs, Qs)
+    return RootLocus(Vs, lam, _zero_mask(system, Vs, lam, zero_tol, Qs))
 
 
 def _nearest(lam: np.ndarray, target: complex, upper: bool) -> complex:
@@ -371,8 +380,9 @@ def linear_analysis(
     if n >= 2 and Vs[-1] <= Vs[-2]:
         Vs = Vs[:-1]
         Vs[-1] = v_max
-    lam = _tracked_eigenvalues(system, Vs)
-    zero = _zero_mask(system, Vs, lam, zero_tol)
+    Qs = _Q_stack(system, Vs)
+    lam = _tracked_eigenvalues(system, Vs, Qs)
+    zero = _zero_mask(system, Vs, lam, zero_tol, Qs)
     locus = RootLocus(Vs, lam, zero)
 
     flutter: list[Crossing] = []

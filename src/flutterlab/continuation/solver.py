@@ -195,8 +195,11 @@ class Continuation:
         """Newton on [R(z); extra(z)] = 0 in scaled variables; extra equations are linear in z.
 
         ``extra_rows`` (2, M+2) in scaled variables, ``extra_rhs_fn(zeta)`` their values.
-        Returns (z, iterations, R-Jacobian, dF, cond) at the converged point (Jacobian
-        re-evaluated there), or raises ConvergenceError.
+        Converged when the scaled residual is below ``0.1 newton_tol`` or the next Newton step
+        (solved with this point's own Jacobian) is below ``newton_tol``; that step is not taken,
+        so the returned point is the one whose Jacobian is returned (never one iterate old).
+        Returns (z, iterations, R-Jacobian, dF, cond) at the converged point, or raises
+        ConvergenceError.
         """
         p, sc = self.problem, self._scale
         M = p.size
@@ -216,8 +219,11 @@ class Continuation:
                 dzeta = np.linalg.solve(A, b)
             except (np.linalg.LinAlgError, ValueError) as exc:
                 raise ConvergenceError(f"singular Newton matrix: {exc}") from None
-            z = z + dzeta * sc
             nrm = float(np.max(np.abs(dzeta)))
+            if it > 1 and nrm < self.options.newton_tol:
+                # the next step is below tol: this point is converged, and R, J, dF are its own
+                return z, it - 1, J, dF, cond
+            z = z + dzeta * sc
             if not math.isfinite(nrm) or (it > 2 and nrm > 2 * prev_norm) or z[M] <= 0:
                 raise ConvergenceError(f"Newton diverged (step norm {nrm:.3g} after {it} iterations)")
             prev_norm = nrm
@@ -234,7 +240,12 @@ class Continuation:
         t = np.linalg.solve(A, b)
         return t / np.linalg.norm(t)
 
-    def _make_point(self, st: _State, kind="regular") -> BranchPoint:
+    def _make_point(self, st: _State, kind="regular", trial: bool = False) -> BranchPoint:
+        """The branch point of a converged state; ``trial`` for the trial points of a refinement.
+
+        Refined special points and trial points are not the next point of the branch: the Hill
+        tracker evaluates them from its state without moving it.
+        """
         p = self.problem
         M = p.size
         a = st.z[:M].reshape(2 * p.harmonics + 1, p.m).copy()
@@ -242,7 +253,8 @@ class Continuation:
         meas = signal_measures(states, self.system.n_dof)
         t0 = time.perf_counter()
         if self._tracker is not None:
-            fl = self._tracker(a, st.z[M], st.z[M + 1], dF=st.dF, s=st.s if kind == "regular" else None)
+            transient = trial or kind in ("fold", "stability-change")
+            fl = self._tracker(a, st.z[M], st.z[M + 1], dF=st.dF, s=None if transient else st.s, transient=transient)
         else:
             fl = compute_stability(self.stability, p, a, st.z[M], st.z[M + 1], dF=st.dF, states=states,
                                    hill_sorting=self.hill_sorting)
@@ -251,20 +263,56 @@ class Continuation:
                            measures=meas, floquet=fl, newton_iterations=st.iters, kind=kind,
                            tangent_V=float(st.t[M + 1]))
 
+    def _extrapolate(self, prev: _State, sigma: float, z_tan: np.ndarray):
+        """Cubic predictor: the Lagrange polynomial in arclength through the last four points.
+
+        Its error is O(sigma^4) against O(sigma^2) for the tangent, so that one Newton step
+        usually converges (measured on the rig at H = 8: median error 1e-6 against 1e-4 in scaled
+        variables).  None (use the tangent) without four increasing points ending at ``prev``, or
+        when it leaves the tangent predictor by more than a tenth of the step.
+        """
+        hist = self._states[-4:]
+        if len(hist) < 4 or hist[-1] is not prev:
+            return None
+        ss = [h.s for h in hist]
+        if any(b <= a for a, b in zip(ss, ss[1:])):
+            return None
+        s1 = prev.s + sigma
+        pred = np.zeros_like(z_tan)
+        for j, hj in enumerate(hist):
+            w = 1.0
+            for k, sk in enumerate(ss):
+                if k != j:
+                    w *= (s1 - sk) / (ss[j] - sk)
+            pred += w * hj.z
+        dev = np.max(np.abs((pred - z_tan) / self._scale))
+        if not math.isfinite(dev) or dev > 0.1 * sigma:
+            return None
+        return pred
+
     def _correct(self, prev: _State, sigma: float, t_dir=None) -> _State:
         """Predict ``sigma`` along ``prev.t`` and correct onto the branch (arclength from prev)."""
         p, sc = self.problem, self._scale
         M = p.size
+        along_branch = t_dir is None
         t_dir = prev.t if t_dir is None else t_dir
         zeta_prev = prev.z / sc
-        z_pred = (zeta_prev + sigma * t_dir) * sc
+        z_tan = (zeta_prev + sigma * t_dir) * sc
+        z_pred = self._extrapolate(prev, sigma, z_tan) if along_branch else None
         phase = self._phase_row(prev.z[:M].reshape(-1, p.m))
         rows = np.vstack([phase, t_dir])
 
         def extra(zeta):
             return np.array([rows[0] @ (zeta - zeta_prev), t_dir @ (zeta - zeta_prev) - sigma])
 
-        z, it, J, dF, cond = self._newton(z_pred, rows, extra)
+        if z_pred is not None:
+            try:
+                z, it, J, dF, cond = self._newton(z_pred, rows, extra)
+                t = self._tangent(J, rows[0], t_dir)
+                return _State(z, t, prev.s + sigma, it, dF, cond)
+            except ConvergenceError:
+                pass  # the tangent predictor below
+        z, it, J, dF, cond = self._newton(z_tan, rows, extra)
         t = self._tangent(J, rows[0], t_dir)
         return _State(z, t, prev.s + sigma, it, dF, cond)
 
@@ -477,7 +525,7 @@ class Continuation:
                 cand = self._correct(st, sigma)
             except ConvergenceError:
                 break
-            pt = self._make_point(cand) if need_point else None
+            pt = self._make_point(cand, trial=True) if need_point else None
             gv = g(cand, pt)
             best = cand
             V = cand.z[M + 1]

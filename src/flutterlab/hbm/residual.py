@@ -102,30 +102,66 @@ class HBMProblem:
         self._Ev = np.zeros((self.m, self.n))
         self._Ev[np.arange(self.m), self.system.nl_state_index] = 1.0
         self._qn_const = self.system.q_n_const is not None
+        sys_ = self.system
+        n, m = self.n, self.m
+        # Q(V) as a stacked polynomial in V (Horner), when the model gives its coefficients
+        self._Qc = None if sys_.Q_coeffs is None else np.array(sys_.Q_coeffs, dtype=float)
+        if self._Qc is not None:
+            d = self._Qc.shape[0]
+            self._dQc = (np.arange(1, d)[:, None, None] * self._Qc[1:]) if d > 1 else np.zeros_like(self._Qc[:1])
+        self._mat_V = None
+        # bordered matrices: the V- and omega-independent parts are filled once
+        self._B = np.zeros((H + 1, n + m, n + m), dtype=complex)
+        self._B[:, n:, :n] = self._Ev
+        if self._qn_const:
+            self._B[:, :n, n:] = -sys_.q_n_const
+        self._diag = np.arange(n)
+        self._ik = 1j * self._k[:, None] * np.ones(n)  # (H+1, n)
+        self._ik3 = -1j * self._k[:, None, None]
+
+    def matrices(self, V: float):
+        """``(Q, dQ/dV, q_n, dq_n/dV)`` at V [m/s]; the last speed's are cached (Newton, Hill and the
+        reconstruction of one point all ask for the same V)."""
+        if self._mat_V is not None and self._mat_V[0] == V:
+            return self._mat_V[1]
+        sys_ = self.system
+        if self._Qc is not None:
+            Q = self._Qc[-1].copy()
+            for c in self._Qc[-2::-1]:
+                Q *= V
+                Q += c
+            dQ = self._dQc[-1].copy()
+            for c in self._dQc[-2::-1]:
+                dQ *= V
+                dQ += c
+        else:
+            Q, dQ = sys_.Q(V), sys_.dQ_dV(V)
+        if self._qn_const:
+            qn, dqn = sys_.q_n_const, None
+        else:
+            qn, dqn = sys_.q_n(V), sys_.dq_n_dV(V)
+        out = (Q, dQ, qn, dqn)
+        self._mat_V = (float(V), out)
+        return out
 
     # ------------------------------------------------------------ condensation
     def condense(self, omega: float, V: float) -> Condensation:
         """Bordered condensation of every harmonic at (omega [rad/s], V [m/s])."""
-        n, m, H = self.n, self.m, self.harmonics
-        sys = self.system
-        Q = sys.Q(V)
-        qn = sys.q_n(V)
-        B = np.empty((H + 1, n + m, n + m), dtype=complex)
+        n = self.n
+        Q, dQ, qn, dqn = self.matrices(V)
+        B = self._B
         B[:, :n, :n] = -Q
-        idx = np.arange(n)
-        B[:, idx, idx] += 1j * omega * self._k[:, None]
-        B[:, :n, n:] = -qn
-        B[:, n:, :n] = self._Ev
-        B[:, n:, n:] = 0.0
+        B[:, self._diag, self._diag] += omega * self._ik
+        if not self._qn_const:
+            B[:, :n, n:] = -qn
         Binv = np.linalg.inv(B)
         Y = Binv[:, :n, n:]
         W = Binv[:, n:, n:]
         Bn = Binv[:, n:, :n]  # (H+1, m, n)
-        dW_domega = -1j * self._k[:, None, None] * (Bn @ Y)
-        dQ = sys.dQ_dV(V)
+        dW_domega = self._ik3 * (Bn @ Y)
         rhs = dQ @ Y
         if not self._qn_const:
-            rhs = rhs + sys.dq_n_dV(V) @ W
+            rhs = rhs + dqn @ W
         dW_dV = Bn @ rhs
         return Condensation(omega, V, Y, W, dW_domega, dW_dV)
 
@@ -176,11 +212,10 @@ class HBMProblem:
         """
         E, P = self.basis.E, self.basis.P
         x = E @ a  # (nt, m)
-        f = self.system.f_nl(x.T)  # (m, nt)
-        F = P @ f.T
         if not jacobian:
-            return F, None
-        df = self.system.df_nl(x.T)  # (m, m, nt)
+            return P @ self.system.f_nl(x.T).T, None
+        f, df = self.system.f_and_df_nl(x.T)  # (m, nt), (m, m, nt)
+        F = P @ f.T
         if self.m == 1:
             J = P @ (df[0, 0][:, None] * E)
         else:

@@ -21,6 +21,8 @@ appearance); ``q_n`` has one column per nonlinear DoF.
 
 from __future__ import annotations
 
+import functools
+
 from dataclasses import dataclass, field, replace
 from typing import Callable, Sequence
 
@@ -308,6 +310,8 @@ class System:
     def f_nl(self, xn: np.ndarray) -> np.ndarray:
         """Nonlinear forces at nonlinear-DoF displacements ``xn`` of shape (m, ...)."""
         xn = np.asarray(xn, dtype=float)
+        if self._single_nonlinearity:
+            return self.nonlinearities[0].force(xn)
         out = np.zeros_like(xn)
         nd = self.nonlinear_dofs
         for nl in self.nonlinearities:
@@ -315,9 +319,21 @@ class System:
             out[idx] += nl.force(xn[idx])
         return out
 
+    def f_and_df_nl(self, xn: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(f_nl(xn), df_nl(xn))`` in one call (the AFT needs both at the same samples)."""
+        return self.f_nl(xn), self.df_nl(xn)
+
+    @functools.cached_property
+    def _single_nonlinearity(self) -> bool:
+        """One nonlinearity acting on every nonlinear DoF, in order (its force needs no scatter)."""
+        nls = self.nonlinearities
+        return len(nls) == 1 and tuple(nls[0].dofs) == tuple(self.nonlinear_dofs)
+
     def df_nl(self, xn: np.ndarray) -> np.ndarray:
         """Jacobian d f_nl / d x_n, shape (m, m, ...)."""
         xn = np.asarray(xn, dtype=float)
+        if self._single_nonlinearity:
+            return self.nonlinearities[0].jacobian(xn)
         m = xn.shape[0]
         out = np.zeros((m, m) + xn.shape[1:])
         nd = self.nonlinear_dofs

@@ -15,11 +15,27 @@ Its logarithmic derivative, ``sum_{k,i} 1/(s + i k omega - nu_i) - tr((I - T_G D
 updated by ``s_i <- s_i - 1 / (p'/p(s_i) - sum_{j != i} 1/(s_i - s_j))``, which keeps the roots
 apart (important near folds, where a critical exponent meets the trivial one).
 
+Three properties of the problem make a step cheap (bench/bench_continuation.py):
+
+* the trivial exponent is exactly 0 (mod i omega) when the AFT is exact (polynomial forces with
+  the default ``(p+1)H+1`` samples): the Galerkin residual is then equivariant under time shifts,
+  so the derivative of the orbit is an exact eigenvector.  It is held fixed and only enters the
+  separation sum (deflation) instead of being iterated;
+* ``p`` has real coefficients up to the shift ``s -> s + i omega``, so the tracked set is closed
+  under conjugation: ``p'/p`` is evaluated at the real exponents and at one member of each
+  conjugate pair, the other member is its mirror image;
+* the iteration of the tracked roots (only 2N of the 2N(2H+1) roots of ``p``) converges
+  quadratically, ``e' ~ e (e + e_j) / d`` with ``d`` the distance to the nearest other root: a
+  correction whose square is below the tolerance is accepted without a confirming iteration.
+
 This is the same truncated Hill eigenproblem as the dense method (the Galerkin matrix of the AFT
-equals ``T_G`` built from the same time samples), so the exponents agree to rounding; the
+equals ``T_G`` built from the same time samples), so the exponents agree to rounding.  The
 tracker falls back to the dense method, and re-seeds from it, at the first point, every
-``verify_every`` points, and whenever a root fails to converge, two roots merge or a root moves
-by more than ``max_move * omega`` (a jump to a shifted copy).
+``verify_every`` points, and whenever a root fails to converge, two roots merge, a root moves by
+more than ``max_move * omega`` (a jump to a shifted copy) or the exponents stop satisfying
+Liouville's formula (the sum of the exponents equals the mean trace of the periodic Jacobian;
+the truncation error of that sum drifts slowly along the branch, so a change from the previous
+point of more than ``liouville_tol`` relative means a root was lost).
 """
 
 from __future__ import annotations
@@ -29,28 +45,57 @@ import numpy as np
 from .floquet import Floquet, from_exponents
 from .hill import CLASS_TOL_IM, CLASS_TOL_RE, hill_stability
 
+from scipy.linalg.lapack import dgeev as _dgeev, zgesv as _zgesv, zgetrf as _zgetrf, zgetri as _zgetri  # noqa: E402
+
+
+def _eig_real(Q):
+    """Eigenvalues and right eigenvectors of a real matrix (LAPACK dgeev; numpy's eig costs twice
+    as much on 6 x 6).  Complex pairs come as columns ``v, conj(v)``."""
+    wr, wi, _, vr, info = _dgeev(Q, compute_vl=0)
+    if info != 0:
+        raise np.linalg.LinAlgError("eigenvalues of Q(V) did not converge")
+    nu = wr + 1j * wi
+    Phi = vr.astype(complex)
+    j = 0
+    n = len(wr)
+    while j < n:
+        if wi[j] != 0.0 and j + 1 < n:
+            Phi[:, j] = vr[:, j] + 1j * vr[:, j + 1]
+            Phi[:, j + 1] = vr[:, j] - 1j * vr[:, j + 1]
+            j += 2
+        else:
+            j += 1
+    return nu, Phi
+
 __all__ = ["HillTracker"]
 
 
 class HillTracker:
     """Floquet exponents by Hill's method, tracked from point to point (see module docstring)."""
 
-    def __init__(self, problem, verify_every: int = 50, tol: float = 1e-10, max_iter: int = 12,
-                 max_move: float = 0.2, sorting: str = "imag"):
+    def __init__(self, problem, verify_every: int = 200, tol: float = 1e-10, max_iter: int = 10,
+                 max_move: float = 0.2, sorting: str = "imag", liouville_tol: float = 1e-4):
         self.sorting = sorting
         self.problem = problem
         self.verify_every = int(verify_every)
         self.tol = tol
         self.max_iter = max_iter
         self.max_move = max_move
+        self.liouville_tol = liouville_tol
         self._lam = None
         self._lam_prev = None
         self._hist = []
         self._s = None
         self._since_dense = 0
+        self._itriv = None
+        self._liou_offset = 0.0
         self.n_dense = 0
         self.n_tracked = 0
+        self.iterations = 0
         H, m = problem.harmonics, problem.m
+        deg = problem.system.polynomial_degree
+        #: the trivial exponent is exact (see module docstring): deflate it instead of tracking it
+        self.exact_trivial = deg is not None and problem.n_time >= (deg + 1) * H + 1
         self._kc = np.arange(-H, H + 1)  # complex harmonic indices
         nt = problem.n_time
         theta = 2 * np.pi * np.arange(nt) / nt
@@ -58,6 +103,10 @@ class HillTracker:
         self._fourier = np.exp(-1j * np.outer(self._l, theta)) / nt  # (4H+1, nt)
         kk = self._kc[:, None] - self._kc[None, :]  # k - j
         self._toep_idx = kk + 2 * H
+        self._eye = np.eye(m * (2 * H + 1))
+        self._triu = {}
+        sys_ = problem.system
+        self._nl_rows = np.asarray(sys_.nl_state_index)
 
     def reset(self):
         self._lam = None
@@ -70,67 +119,121 @@ class HillTracker:
         sys = p.system
         H, m = p.harmonics, p.m
         x = p.basis.E @ p.split(a)  # (nt, m)
-        df = sys.df_nl(x.T)  # (m, m, nt)
-        G = np.einsum("lt,ijt->lij", self._fourier, df)  # (4H+1, m, m)
-        TG = G[self._toep_idx]  # (2H+1, 2H+1, m, m): block (k, j) = G_{k-j}
-        TG = TG.transpose(0, 2, 1, 3).reshape((2 * H + 1) * m, (2 * H + 1) * m)
-        Q, qn = sys.Q(V), sys.q_n(V)
-        nu, Phi = np.linalg.eig(Q)
-        Cm = Phi[sys.nl_state_index]  # E_v Phi (m, n)
-        Bm = np.linalg.solve(Phi, qn)  # Phi^-1 q_n (n, m)
-        return TG, nu, Cm, Bm
-
-    def _logderiv(self, s, omega, TG, nu, Cm, Bm):
-        """p'(s)/p(s) for the Hill characteristic polynomial."""
-        m = Cm.shape[0]
-        inv = 1.0 / (s + 1j * omega * self._kc[:, None] - nu[None, :])  # (2H+1, n)
-        M = TG.shape[0]
+        df = sys.f_and_df_nl(x.T)[1]  # (m, m, nt)
+        Q, _, qn, _ = p.matrices(V)
+        qv = qn[self._nl_rows]  # E_v q_n (m, m)
         if m == 1:
-            r = Cm[0] * Bm[:, 0]  # residues of the scalar receptance
-            R = inv @ r
-            dR = -(inv * inv) @ r
-            A = np.eye(M) - TG * R[None, :]
-            X = np.linalg.solve(A, TG)
-            return inv.sum() - np.dot(np.diagonal(X), dR)
-        R = np.einsum("mi,ki,ij->kmj", Cm, inv, Bm)
-        dR = -np.einsum("mi,ki,ij->kmj", Cm, inv * inv, Bm)
-        K = len(self._kc)
-        DR = np.zeros((M, M), dtype=complex)
-        DdR = np.zeros((M, M), dtype=complex)
-        for k in range(K):
-            sl = slice(k * m, (k + 1) * m)
-            DR[sl, sl] = R[k]
-            DdR[sl, sl] = dR[k]
-        A = np.eye(M) - TG @ DR
-        X = np.linalg.solve(A, TG @ DdR)
-        return inv.sum() - np.trace(X)
+            G = self._fourier @ df[0, 0]  # (4H+1,)
+            TG = G[self._toep_idx]
+            g0 = G[2 * H].real * qv[0, 0]
+        else:
+            G = np.einsum("lt,ijt->lij", self._fourier, df)  # (4H+1, m, m)
+            TG = G[self._toep_idx]  # (2H+1, 2H+1, m, m): block (k, j) = G_{k-j}
+            TG = TG.transpose(0, 2, 1, 3).reshape((2 * H + 1) * m, (2 * H + 1) * m)
+            g0 = float(np.sum(G[2 * H].real * qv.T))
+        nu, Phi = _eig_real(Q)
+        Cm = Phi[self._nl_rows]  # E_v Phi (m, n)
+        lu, piv, Bm, info = _zgesv(Phi, qn.astype(complex))  # Phi^-1 q_n (n, m)
+        if info != 0:
+            raise np.linalg.LinAlgError("Q(V) is not diagonalisable")
+        # Liouville: sum of the exponents = mean trace of Q + q_n df/dx_n E_v over the period
+        liou = float(np.trace(Q).real + g0)
+        return TG, nu, Cm, Bm, liou
 
-    def _logderiv_batch(self, svals, omega, TG, nu, Cm, Bm):
-        """p'/p at several points at once (one batched solve; m = 1 only)."""
+    @staticmethod
+    def _inverse_diagonals(A, m):
+        """Diagonal (m = 1) or diagonal m x m blocks of the inverse of each matrix of ``A`` (r, M, M).
+
+        LAPACK getrf/getri matrix by matrix: for these small matrices it costs less than numpy's
+        batched solve (measured 9 against 16 us per 17 x 17 complex matrix).
+        """
+        r, M, _ = A.shape
+        out = np.empty((r, M // m, m, m), dtype=complex) if m > 1 else np.empty((r, M), dtype=complex)
+        blocks = np.arange(M // m)
+        for i in range(r):
+            lu, piv, info = _zgetrf(A[i])
+            if info != 0:
+                raise np.linalg.LinAlgError("singular Hill determinant matrix")
+            inv, info = _zgetri(lu, piv)
+            if info != 0:
+                raise np.linalg.LinAlgError("singular Hill determinant matrix")
+            if m == 1:
+                out[i] = inv.diagonal()
+            else:
+                out[i] = inv.reshape(M // m, m, M // m, m)[blocks, :, blocks, :]
+        return out
+
+    def _logderiv(self, svals, omega, TG, nu, Cm, Bm):
+        """p'(s)/p(s) of the Hill characteristic polynomial at each of ``svals``.
+
+        With ``A = I - T_G D_R`` the second term is ``tr(A^-1 T_G D_R') = tr((A^-1 - I) D_R^-1 D_R')``
+        (since ``A^-1 T_G D_R = A^-1 - I``): only the diagonal (blocks) of ``A^-1`` are needed.
+        """
+        svals = np.asarray(svals, dtype=complex)
         inv = 1.0 / (svals[:, None, None] + 1j * omega * self._kc[None, :, None] - nu[None, None, :])  # (r, K, n)
-        r = Cm[0] * Bm[:, 0]
-        R = inv @ r  # (r, K)
-        dR = -(inv * inv) @ r
+        m = Cm.shape[0]
         M = TG.shape[0]
-        A = np.eye(M)[None] - TG[None] * R[:, None, :]
-        X = np.linalg.solve(A, np.broadcast_to(TG, A.shape))
-        diag = np.diagonal(X, axis1=1, axis2=2)
-        return inv.sum(axis=(1, 2)) - np.sum(diag * dR, axis=1)
+        r_ = len(svals)
+        if m == 1:
+            res = Cm[0] * Bm[:, 0]  # residues of the scalar receptance
+            R = inv @ res  # (r, K)
+            dlogR = -((inv * inv) @ res) / R
+            A = self._eye[None] - TG[None] * R[:, None, :]
+            d = self._inverse_diagonals(A, 1)
+            return inv.sum(axis=(1, 2)) - np.sum((d - 1.0) * dlogR, axis=1)
+        K = len(self._kc)
+        CB = Cm[None, None] * inv[:, :, None, :]  # (r, K, m, n)
+        R = CB @ Bm  # (r, K, m, m)
+        dR = -(CB * inv[:, :, None, :]) @ Bm
+        # T_G D_R: block (k, j) = G_{k-j} R_j, one batched product over j
+        TGt = TG.reshape(K, m, K, m).transpose(2, 0, 1, 3).reshape(K, M, m)  # (j, (k, a), b)
+        TDR = (TGt[None] @ R).transpose(0, 2, 1, 3).reshape(r_, M, M)  # (r, (k, a), (j, c))
+        d = self._inverse_diagonals(self._eye[None] - TDR, m)  # (r, K, m, m)
+        d = d - np.eye(m)
+        RdR = np.linalg.solve(R, dR)  # R_k^-1 R_k'
+        return inv.sum(axis=(1, 2)) - np.einsum("rkab,rkba->r", d, RdR)
 
     # -------------------------------------------------------------------- api
-    def __call__(self, a, omega: float, V: float, dF=None, s: float | None = None) -> Floquet:
-        """Multipliers at the LCO ``a`` (omega rad/s, V m/s); ``s`` its arclength (for the predictor)."""
+    def __call__(self, a, omega: float, V: float, dF=None, s: float | None = None,
+                 transient: bool = False) -> Floquet:
+        """Multipliers at the LCO ``a`` (omega rad/s, V m/s); ``s`` its arclength (for the predictor).
+
+        ``transient=True`` for points that are not the next point of the branch (trial points of a
+        refinement, refined special points): they are tracked from the current state, which they
+        do not change.
+        """
+        if transient:
+            lam = None
+            if self._lam is not None:
+                try:
+                    lam = self._track(a, omega, V, predict=False)
+                except (np.linalg.LinAlgError, FloatingPointError, ZeroDivisionError):
+                    lam = None
+            if lam is None:
+                if dF is None:
+                    dF = self.problem.aft(self.problem.split(a))[1]
+                self.n_dense += 1
+                return hill_stability(self.problem, dF, omega, V, sorting=self.sorting)
+            self.n_tracked += 1
+            return from_exponents(lam, 2 * np.pi / omega, "hill")
         self._s = s
-        p = self.problem
         if self._lam is None or self._since_dense >= self.verify_every:
             return self._dense(a, omega, V, dF)
-        try:
-            lam = self._track(a, omega, V)
-        except (np.linalg.LinAlgError, FloatingPointError, ZeroDivisionError):
-            lam = None
+        lam = None
+        for symmetric in (True, False):  # conjugate pairs that split into two real exponents need the
+            try:                          # asymmetric iteration
+                lam = self._track(a, omega, V, symmetric=symmetric)
+            except (np.linalg.LinAlgError, FloatingPointError, ZeroDivisionError):
+                lam = None
+            if lam is not None:
+                break
         if lam is None:
             return self._dense(a, omega, V, dF)
+        if np.any(self._shift != 0):  # the history in the shifted copies, so that it stays smooth
+            self._hist = [(h[0], h[1] - self._shift) for h in self._hist]
+            self._lam = self._lam - self._shift
         self._lam_prev, self._lam = self._lam, lam
+        self._liou_offset = self._liou_next
         self._hist.append((self._s, lam))
         self._hist = self._hist[-3:]
         self._since_dense += 1
@@ -142,84 +245,246 @@ class HillTracker:
         if dF is None:
             dF = p.aft(p.split(a))[1]
         fl = hill_stability(p, dF, omega, V, sorting=self.sorting)
-        self._lam = np.asarray(fl.exponents, dtype=complex).copy()
-        self._lam_prev = None
-        self._hist = [(self._s, self._lam)]
+        lam = np.asarray(fl.exponents, dtype=complex).copy()
+        T = 2 * np.pi / omega
+        *_, liou = self._setup(a, omega, V)
+        kept = self._continue_history(lam, omega)
+        if kept is None:
+            self._itriv = int(np.argmin(np.abs(np.exp(lam * T) - 1.0)))
+            self._lam_prev = None
+            self._hist = [(self._s, lam)]
+        else:
+            lam = kept
+            self._lam_prev = self._lam
+            self._hist = (self._hist + [(self._s, lam)])[-3:]
+        if self.exact_trivial:  # snap it to its exact value (the copy the sorting reported)
+            lam[self._itriv] = 1j * omega * np.round(lam[self._itriv].imag / omega)
+        self._liou_offset = float(np.sum(lam.real)) - liou
+        self._lam = lam
         self._since_dense = 0
         self.n_dense += 1
         return fl
 
+    def _continue_history(self, lam, omega):
+        """The dense exponents ordered and shifted (by multiples of i omega) to continue the tracked
+        history, so that the predictor survives a fallback; None when they do not match it.
+
+        Each exponent is assigned to the predicted one nearest modulo i omega (optimal assignment);
+        the history of that root is moved to the dense copy.  The trivial one keeps its place.
+        """
+        if self._lam is None or self._s is None or len(self._lam) != len(lam) or self._itriv is None:
+            return None
+        pred = self._predict()
+        pred = self._lam if pred is None else pred
+        diff = pred[:, None] - lam[None, :]
+        k = np.round(diff.imag / omega)
+        wrapped = diff - 1j * omega * k
+        cost = np.abs(wrapped)
+        from scipy.optimize import linear_sum_assignment
+
+        rows, cols = linear_sum_assignment(cost)
+        if np.max(cost[rows, cols]) > self.max_move * omega:
+            return None
+        out = np.empty_like(lam)
+        out[rows] = lam[cols]
+        shift = 1j * omega * k[rows, cols]  # history copy = dense copy + shift
+        shift_full = np.zeros(len(lam), dtype=complex)
+        shift_full[rows] = shift
+        self._hist = [(h[0], h[1] - shift_full) for h in self._hist]
+        self._lam = self._lam - shift_full
+        return out
+
     def _predict(self):
         """Lagrange extrapolation in arclength from the last (up to 3) tracked points."""
-        hist = [h for h in self._hist if h[0] is not None]
-        if self._s is None or len(hist) < 2 or len(hist) != len(self._hist):
+        hist = self._hist
+        if self._s is None or len(hist) < 2 or any(h[0] is None for h in hist):
             if self._lam_prev is not None and self._s is None:
                 return 2 * self._lam - self._lam_prev
             return None
-        ss = np.array([h[0] for h in hist])
-        if np.any(np.diff(ss) <= 0) or self._s <= ss[-1]:
+        ss = [h[0] for h in hist]
+        if any(b <= a for a, b in zip(ss, ss[1:])) or self._s <= ss[-1]:
             return None
-        pred = np.zeros_like(self._lam)
+        pred = 0.0
         for j, (sj, lj) in enumerate(hist):
             w = 1.0
-            for k, (sk, _) in enumerate(hist):
+            for k, sk in enumerate(ss):
                 if k != j:
                     w *= (self._s - sk) / (sj - sk)
             pred = pred + w * lj
         return pred
 
-    def _track(self, a, omega, V):
-        TG, nu, Cm, Bm = self._setup(a, omega, V)
-        lam = self._lam.copy()
-        start = lam.copy()
-        pred = self._predict()
-        if pred is not None and np.all(np.abs(pred - lam) < 0.05 * omega):
-            lam = pred
+    @staticmethod
+    def _conjugate_structure(lam, active, scale):
+        """Split the active roots into real ones, pair leaders (Im > 0) with their mirror, and others.
+
+        ``lam`` is a list of complex, symmetrised in place.  Returns ``(evaluate, real, mirror)``:
+        the indices at which p'/p is evaluated, the set of real roots, and pairs
+        ``(leader, follower)``.
+        """
+        small, close = 1e-8 * scale, 1e-6 * scale
+        real = set()
+        upper, lower = [], []
+        for i in active:
+            im = lam[i].imag
+            if abs(im) < small:
+                real.add(i)
+                lam[i] = complex(lam[i].real, 0.0)
+            elif im > 0:
+                upper.append(i)
+            else:
+                lower.append(i)
+        mirror = []
+        for i in upper:
+            if not lower:
+                break
+            c = lam[i].conjugate()
+            j = min(lower, key=lambda q: abs(lam[q] - c))
+            if abs(lam[j] - c) < close:
+                lam[j] = c
+                mirror.append((i, j))
+                lower.remove(j)
+        followers = {j for _, j in mirror}
+        evaluate = [i for i in active if i not in followers]
+        return evaluate, real, mirror
+
+    def _track(self, a, omega, V, symmetric: bool = True, predict: bool = True):
+        TG, nu, Cm, Bm, liou = self._setup(a, omega, V)
+        start = self._lam
+        pred = self._predict() if predict else None
+        if pred is not None:  # root by root: an extrapolation that moves a root far is not trusted
+            lam = [complex(q if abs(q - z) < 0.1 * omega else z) for q, z in zip(pred, start)]
+        else:
+            lam = [complex(z) for z in start]
         n = len(lam)
+        fixed = self._itriv if self.exact_trivial else None
+        active = [i for i in range(n) if i != fixed]
+        if fixed is not None:
+            lam[fixed] = complex(start[fixed])
+        # keep every exponent in the central strip |Im| <= omega / 2: a root that drifts out of it is
+        # moved to the copy of its class nearest the real axis (the best converged one, the copy the
+        # dense "imag" rule reports), far from the truncation's spurious roots at large |Im|
+        shift = np.zeros(n, dtype=complex)
+        for i in active:
+            k = round(lam[i].imag / omega)
+            if k != 0:
+                shift[i] = 1j * k * omega
+                lam[i] -= shift[i]
+        start = start - shift
         scale = max(omega, 1.0)
-        done = np.zeros(n, dtype=bool)
-        last = np.full(n, np.inf)
+        if symmetric:
+            evaluate, real, mirror = self._conjugate_structure(lam, active, scale)
+        else:
+            # every root on its own, nudged by 1e-4 omega in distinct directions: the conjugate
+            # iteration keeps a symmetric start symmetric, so two real roots that have met could not
+            # leave the real axis, nor a complex pair that meets on it split into two real roots
+            evaluate, real, mirror = list(active), set(), []
+            for q, i in enumerate(active):
+                lam[i] += 1e-4 * scale * complex(np.exp(1j * (0.7 + 2.1 * q)))
+        done = [i == fixed for i in range(n)]
+        last = [0.0] * n  # size of each root's last step
+        copies = np.array([0.0, 0.0, 0.0]) + 1j * omega * np.array([-1.0, 0.0, 1.0])
+        tol_abs = self.tol * scale
+        half = 0.5 * omega
         self.iterations = 0
         with np.errstate(divide="raise", invalid="raise", over="raise"):
-            for _ in range(self.max_iter):
+            # the asymmetric retry starts off the branch of roots it had: more iterations
+            for _ in range(self.max_iter if symmetric else 3 * self.max_iter):
                 self.iterations += 1
-                new = lam.copy()
-                idx = np.flatnonzero(~done)
-                if Cm.shape[0] == 1:
-                    gs = self._logderiv_batch(lam[idx], omega, TG, nu, Cm, Bm)
-                else:
-                    gs = np.array([self._logderiv(lam[i], omega, TG, nu, Cm, Bm) for i in idx])
-                diff = lam[idx, None] - lam[None, :]
-                diff[np.arange(len(idx)), idx] = np.inf  # exclude j = i
-                sep = np.sum(1.0 / diff, axis=1)
-                for g, sp, i in zip(gs, sep, idx):
-                    step = 1.0 / (g - sp)
-                    new[i] = lam[i] - step
-                    a_step = abs(step)
-                    # converged: a tiny step, or a small step that shrank superlinearly (Aberth is
-                    # cubic: the remaining error is ~ step^3 / previous^2)
-                    isolated = np.min(np.abs(diff[list(idx).index(i)])) > 1e-2 * scale
-                    if a_step < self.tol * scale or (isolated and a_step < 1e-6 * scale and a_step < 1e-3 * last[i]):
+                idx = [i for i in evaluate if not done[i]]
+                gs = self._logderiv(np.array([lam[i] for i in idx]), omega, TG, nu, Cm, Bm)
+                # separation from the other tracked roots and from the copies +-i omega of all of
+                # them: copies are roots of p too, and without them an iterate can slide onto the
+                # copy of another class.  The fixed points stay the exact roots of p (a step is
+                # zero only where p'/p is infinite), the copies only shape the convergence.
+                Z = np.array(lam)
+                Zc = Z[None, :] + copies[:, None]  # (3, n)
+                Si = Z[idx]
+                diff = Si[:, None, None] - Zc[None, :, :]  # (r, 3, n)
+                diff[np.arange(len(idx)), 1, idx] = np.inf  # not the root itself
+                if np.any(diff == 0):
+                    raise ZeroDivisionError("two tracked roots coincide")
+                sep = (1.0 / diff).sum(axis=(1, 2))
+                st_arr = 1.0 / (gs - sep)
+                steps = {}
+                for i, st in zip(idx, st_arr.tolist()):
+                    steps[i] = complex(st.real, 0.0) if i in real else st
+                for i, j in mirror:
+                    if i in steps:
+                        steps[j] = steps[i].conjugate()
+                for i, st in steps.items():
+                    last[i] = abs(st)
+                # converged: a step below tol, or one whose remaining error is estimated below it.
+                # Only the tracked roots are iterated together (the others are exact in p'/p), so
+                # the convergence is Newton's, quadratic: e_i' ~ e_i^2 / d_i + e_i^2 sum_j e_j / d_ij^2,
+                # d_i the distance to the nearest other root (copies of a root sit i omega away:
+                # capped at omega / 2).  The fixed trivial root counts: it is exact only to the
+                # orbit's Newton tolerance, and near the Hopf point and at folds the critical root
+                # is close enough to it for that to matter (measured on TR9: trivial exponent
+                # 9e-9 1/s, critical 3e-5 1/s)
+                for i in idx:
+                    a_st = last[i]
+                    if a_st < tol_abs:
                         done[i] = True
-                    last[i] = a_step
-                lam = new
-                if done.all():
+                        continue
+                    li = lam[i]
+                    d_i, cross = half, 0.0
+                    for j in range(n):
+                        if j != i:
+                            dz = abs(li - lam[j])
+                            d_i = min(d_i, dz)
+                            cross += last[j] / (dz * dz)
+                    if a_st * a_st * (1.0 / d_i + cross) < 0.1 * tol_abs:
+                        done[i] = True
+                for i, st in steps.items():
+                    lam[i] = lam[i] - st
+                for i, j in mirror:
+                    lam[j] = lam[i].conjugate()
+                    done[j] = done[i]
+                if all(done):
                     break
             else:
                 return None
-        # sanity: roots distinct, none jumped to a shifted copy
-        if np.any(np.abs(lam - start) > self.max_move * omega):
-            return None
-        d = np.abs(lam[:, None] - lam[None, :]) + np.eye(n) * 1e300
-        if d.min() < 1e-7 * scale:
-            return None
+        lam = np.array(lam)
         if not np.all(np.isfinite(lam)):
             return None
-        # one exponent per class modulo i omega: a conjugate pair whose members sit at +-i omega
-        # is one multiplier counted twice (a complex pair of multipliers has just become real)
-        dd = (lam[:, None] - lam[None, :]) / omega
+        # sanity: none jumped to a shifted copy, roots distinct, Liouville's sum kept, one exponent
+        # per class modulo i omega (a conjugate pair whose members sit at +-i omega is one
+        # multiplier counted twice: a complex pair of multipliers has just become real)
+        self._shift = shift
+        if np.max(np.abs(lam - start)) > self.max_move * omega:
+            return None
+        ref = liou + self._liou_offset
+        re = lam.real
+        if abs(re.sum() - ref) > self.liouville_tol * (np.abs(re).sum() + scale):
+            return None
+        self._liou_next = float(re.sum()) - liou
+        flags = self._class_pairs(lam, omega)
+        if flags is None:
+            return None
+        if np.any(flags & ~self._class_pairs(start, omega, distinct=False)):
+            return None
+        return lam
+
+    def _class_pairs(self, lam, omega, distinct: bool = True):
+        """Flags of the pairs (upper triangle) of exponents in one class modulo i omega.
+
+        None when two exponents coincide (``distinct``).  The dense Hill selection may report two
+        exponents of one class at low H (a pair near +-i omega / 2 that the truncation has split):
+        only a pair that was not flagged at the previous point means a root jumped to a copy.
+        """
+        n = len(lam)
+        iu = self._triu.get(n)
+        if iu is None:
+            iu = self._triu[n] = np.triu_indices(n, 1)
+        dd = ((lam[:, None] - lam[None, :]) / omega)[iu]
+        if distinct and np.min(np.abs(dd)) < 1e-7 * max(omega, 1.0) / omega:
+            return None
         kk = np.round(dd.imag)
         same = (np.abs(dd.real) < CLASS_TOL_RE) & (np.abs(dd.imag - kk) < CLASS_TOL_IM) & (kk != 0)
         if same.any():
-            return None
-        return lam
+            # a conjugate pair near +-i omega / 2 (a complex pair of multipliers next to the negative
+            # real axis) is two multipliers as long as it has not met: tracked roots that meet fail
+            # the convergence or distinctness test instead
+            conj_pair = np.abs(lam[iu[0]] - np.conj(lam[iu[1]])) < 1e-9 * max(omega, 1.0)
+            same &= ~conj_pair
+        return same
