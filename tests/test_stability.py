@@ -128,6 +128,12 @@ def test_tracked_hill_equals_dense_hill(rig, H, tol):
     assert cont._tracker.n_tracked > 0.8 * len(br)
     for pt in br.points:
         dense = compute_stability("hill", cont.problem, pt.coefficients, pt.omega, pt.V)
+        if pt.kind == "fold":
+            # +1 is a double multiplier at the fold: the dense eigensolver splits it by ~sqrt(eps)
+            # (2e-7 measured), the tracker (trivial root deflated) puts the critical one on it
+            assert abs(pt.floquet.critical - 1.0) < 1e-6
+            assert np.sum(np.abs(dense.multipliers - 1.0) < 1e-6) == 2
+            continue
         err = max(np.min(np.abs(pt.floquet.nontrivial - mu)) for mu in dense.nontrivial)
         assert err < tol
         assert pt.floquet.trivial_error <= dense.trivial_error + 1e-9

@@ -89,6 +89,9 @@ class HillTracker:
         self._since_dense = 0
         self._itriv = None
         self._liou_offset = 0.0
+        self._flags = None
+        self._flags_next = None
+        self._shift = None
         self.n_dense = 0
         self.n_tracked = 0
         self.iterations = 0
@@ -217,6 +220,10 @@ class HillTracker:
             self.n_tracked += 1
             return from_exponents(lam, 2 * np.pi / omega, "hill")
         self._s = s
+        if self._lam is None and self.exact_trivial:
+            fl = self._seed_linear(a, omega, V)
+            if fl is not None:
+                return fl
         if self._lam is None or self._since_dense >= self.verify_every:
             return self._dense(a, omega, V, dF)
         lam = None
@@ -234,6 +241,7 @@ class HillTracker:
             self._lam = self._lam - self._shift
         self._lam_prev, self._lam = self._lam, lam
         self._liou_offset = self._liou_next
+        self._flags = self._flags_next
         self._hist.append((self._s, lam))
         self._hist = self._hist[-3:]
         self._since_dense += 1
@@ -261,9 +269,55 @@ class HillTracker:
             lam[self._itriv] = 1j * omega * np.round(lam[self._itriv].imag / omega)
         self._liou_offset = float(np.sum(lam.real)) - liou
         self._lam = lam
+        self._flags = None
         self._since_dense = 0
         self.n_dense += 1
         return fl
+
+    def _seed_linear(self, a, omega, V):
+        """The first point without the dense eigensolver, when its orbit is small (the Hopf start).
+
+        The Hill matrix of a small orbit is that of the averaged linear system ``Q + q_n G_0 E_v``
+        (block diagonal, eigenvalues ``nu + i k omega``) plus a coupling of the order of the
+        amplitude: its eigenvalues shifted into the central strip are accurate seeds.  The critical
+        pair +-i omega_H lands on 0 twice: one is the trivial exponent (held at 0), the other the
+        critical one (seeded at 1e-6 omega).  Accepted only if every exponent moves by less than
+        1e-2 omega from its seed (the orbit really is small); else None (dense method).
+        """
+        p = self.problem
+        x = p.basis.E @ p.split(a)
+        G0 = p.system.df_nl(x.T).mean(axis=-1)  # (m, m)
+        Q, _, qn, _ = p.matrices(V)
+        J0 = Q.copy()
+        J0[:, self._nl_rows] += qn @ G0
+        nu = np.linalg.eigvals(J0)
+        nu = nu - 1j * omega * np.round(nu.imag / omega)
+        order = np.argsort(np.abs(nu))
+        itriv, icrit = int(order[0]), int(order[1])
+        if abs(nu[icrit]) > 1e-2 * omega:  # no double root at 0: not a Hopf start
+            return None
+        seeds = nu.copy()
+        seeds[itriv] = 0.0
+        seeds[icrit] = 1e-6 * omega
+        for i in range(len(seeds)):  # real seeds exactly real (the conjugate iteration keeps them so)
+            if abs(seeds[i].imag) < 1e-8 * max(omega, 1.0):
+                seeds[i] = seeds[i].real
+        self._lam, self._itriv, self._lam_prev, self._hist = seeds, itriv, None, []
+        self._liou_offset, self._flags = 0.0, None  # Liouville: sum(seeds) = mean trace exactly
+        try:
+            lam = self._track(a, omega, V, predict=False)
+        except (np.linalg.LinAlgError, FloatingPointError, ZeroDivisionError):
+            lam = None
+        if lam is None or np.max(np.abs(lam - (seeds - self._shift))) > 1e-2 * omega:
+            self._lam = None
+            return None
+        self._lam = lam
+        self._liou_offset = self._liou_next
+        self._flags = self._flags_next
+        self._hist = [(self._s, lam)]
+        self._since_dense = 0
+        self.n_tracked += 1
+        return from_exponents(lam, 2 * np.pi / omega, "hill")
 
     def _continue_history(self, lam, omega):
         """The dense exponents ordered and shifted (by multiples of i omega) to continue the tracked
@@ -458,14 +512,18 @@ class HillTracker:
         if abs(re.sum() - ref) > self.liouville_tol * (np.abs(re).sum() + scale):
             return None
         self._liou_next = float(re.sum()) - liou
-        flags = self._class_pairs(lam, omega)
+        # at a refined fold (a transient point) the critical exponent meets the trivial one
+        flags = self._class_pairs(lam, omega, skip=fixed if not predict else None)
         if flags is None:
             return None
-        if np.any(flags & ~self._class_pairs(start, omega, distinct=False)):
+        if self._flags is None or len(self._flags) != len(flags) or np.any(self._shift != 0):
+            self._flags = self._class_pairs(start, omega, distinct=False)
+        if np.any(flags & ~self._flags):
             return None
+        self._flags_next = flags
         return lam
 
-    def _class_pairs(self, lam, omega, distinct: bool = True):
+    def _class_pairs(self, lam, omega, distinct: bool = True, skip=None):
         """Flags of the pairs (upper triangle) of exponents in one class modulo i omega.
 
         None when two exponents coincide (``distinct``).  The dense Hill selection may report two
@@ -477,8 +535,12 @@ class HillTracker:
         if iu is None:
             iu = self._triu[n] = np.triu_indices(n, 1)
         dd = ((lam[:, None] - lam[None, :]) / omega)[iu]
-        if distinct and np.min(np.abs(dd)) < 1e-7 * max(omega, 1.0) / omega:
-            return None
+        if distinct:
+            close = np.abs(dd) < 1e-7 * max(omega, 1.0) / omega
+            if skip is not None:  # pairs with this root may meet
+                close &= (iu[0] != skip) & (iu[1] != skip)
+            if close.any():
+                return None
         kk = np.round(dd.imag)
         same = (np.abs(dd.real) < CLASS_TOL_RE) & (np.abs(dd.imag - kk) < CLASS_TOL_IM) & (kk != 0)
         if same.any():
