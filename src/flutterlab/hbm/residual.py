@@ -110,13 +110,16 @@ class HBMProblem:
             d = self._Qc.shape[0]
             self._dQc = (np.arange(1, d)[:, None, None] * self._Qc[1:]) if d > 1 else np.zeros_like(self._Qc[:1])
         self._mat_V = None
+        if self._Qc is not None:  # Q(V) = sum_j V^j Q_j as one product with the powers of V
+            self._Qflat = self._Qc.reshape(self._Qc.shape[0], -1).T.copy()
+            self._dQflat = self._dQc.reshape(self._dQc.shape[0], -1).T.copy()
+            self._pow = np.arange(self._Qc.shape[0], dtype=float)
         # bordered matrices: the V- and omega-independent parts are filled once
         self._B = np.zeros((H + 1, n + m, n + m), dtype=complex)
         self._B[:, n:, :n] = self._Ev
         if self._qn_const:
             self._B[:, :n, n:] = -sys_.q_n_const
-        self._diag = np.arange(n)
-        self._ik = 1j * self._k[:, None] * np.ones(n)  # (H+1, n)
+        self._ikI = 1j * self._k[:, None, None] * np.eye(n)  # (H+1, n, n)
         self._ik3 = -1j * self._k[:, None, None]
 
     def matrices(self, V: float):
@@ -126,14 +129,8 @@ class HBMProblem:
             return self._mat_V[1]
         sys_ = self.system
         if self._Qc is not None:
-            Q = self._Qc[-1].copy()
-            for c in self._Qc[-2::-1]:
-                Q *= V
-                Q += c
-            dQ = self._dQc[-1].copy()
-            for c in self._dQc[-2::-1]:
-                dQ *= V
-                dQ += c
+            Q = (self._Qflat @ V ** self._pow).reshape(self.n, self.n)
+            dQ = (self._dQflat @ V ** self._pow[: self._dQflat.shape[1]]).reshape(self.n, self.n)
         else:
             Q, dQ = sys_.Q(V), sys_.dQ_dV(V)
         if self._qn_const:
@@ -150,8 +147,7 @@ class HBMProblem:
         n = self.n
         Q, dQ, qn, dqn = self.matrices(V)
         B = self._B
-        B[:, :n, :n] = -Q
-        B[:, self._diag, self._diag] += omega * self._ik
+        np.subtract(omega * self._ikI, Q, out=B[:, :n, :n])
         if not self._qn_const:
             B[:, :n, n:] = -qn
         Binv = np.linalg.inv(B)
@@ -249,7 +245,10 @@ class HBMProblem:
     def full_state(self, a: np.ndarray, cond: Condensation) -> np.ndarray:
         """Full-state real coefficients (2H+1, 2N) from the nonlinear DoFs' ones: ``Xhat_k = Y_k ahat_k``."""
         ahat = to_complex(self.split(a))  # (H+1, m)
-        Xhat = np.einsum("knm,km->kn", cond.Y, ahat)
+        if self.m == 1:
+            Xhat = cond.Y[:, :, 0] * ahat
+        else:
+            Xhat = np.einsum("knm,km->kn", cond.Y, ahat)
         return to_real(Xhat)
 
     def full_state_residual(self, Xr: np.ndarray, omega: float, V: float) -> np.ndarray:

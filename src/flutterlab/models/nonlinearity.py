@@ -105,20 +105,32 @@ class Polynomial(Nonlinearity):
     def parameters(self) -> dict[str, float]:
         return dict(zip(self.names, self.coefficients))
 
+    def _dense_coefficients(self) -> tuple[float, ...]:
+        """Coefficients of x^0 .. x^degree (Horner's scheme; x**3 is a slow generic power)."""
+        c = [0.0] * (max(self.powers) + 1)
+        for p, v in zip(self.powers, self.coefficients):
+            c[p] += v
+        return tuple(c)
+
     def force(self, x):
         x = np.asarray(x, dtype=float)
-        f = np.zeros_like(x)
-        for p, c in zip(self.powers, self.coefficients):
-            if c != 0.0:
-                f += c * x**p
+        c = self._dense_coefficients()
+        f = np.full_like(x, c[-1])
+        for v in c[-2::-1]:
+            f *= x
+            if v != 0.0:
+                f += v
         return f
 
     def jacobian(self, x):
         x = np.asarray(x, dtype=float)
-        d = np.zeros_like(x)
-        for p, c in zip(self.powers, self.coefficients):
-            if c != 0.0:
-                d += (p * c) * x ** (p - 1) if p > 1 else c
+        c = self._dense_coefficients()
+        dc = [k * v for k, v in enumerate(c)][1:] or [0.0]
+        d = np.full_like(x, dc[-1])
+        for v in dc[-2::-1]:
+            d *= x
+            if v != 0.0:
+                d += v
         return d[np.newaxis]  # (1, 1, ...)
 
     def with_parameters(self, **values):
