@@ -507,3 +507,260 @@ def test_engine_exception_mid_run_keeps_the_points_found(monkeypatch):
     monkeypatch.setattr(explorer_mod, "Continuation", Continuation)
     ex.nonlinear = {**ex.nonlinear, "Ka3": 6100.0}
     assert ex.error == "" and ex.branch.status == "v_max reached"
+
+
+# -------------------------------------------------------------------- TR9 on the arclength (issue #5)
+def _arc_checks(itv, rec):
+    """The arclength diagram of ``rec`` as drawn: finite ellipses centred on the record's envelope, mean
+    curve pieces that are contiguous slices of the record's mean curve, P(stable) along s."""
+    from flutterlab.identify.pbox import ARCLENGTH_BAND_KEYS
+
+    b = rec.bands
+    assert set(b) == set(ARCLENGTH_BAND_KEYS) and itv.diagram == "arclength"
+    ell = itv.src["arc_ellipses"].data
+    finite = (np.isfinite(b["ellipse_V"]) & np.isfinite(b["ellipse_amp"]) & np.isfinite(b["ellipse_V_half"])
+              & np.isfinite(b["ellipse_amp_half"]))
+    n_finite = int(finite.sum())
+    assert n_finite == len(b["s"]) and len(ell["xs"]) == n_finite
+    np.testing.assert_allclose(ell["V"], np.asarray(b["ellipse_V"])[finite])
+    np.testing.assert_allclose(ell["amp_half"], np.asarray(b["ellipse_amp_half"])[finite])
+    for xs, ys, V, A, hV, hA in zip(ell["xs"], ell["ys"], ell["V"], ell["amp"], ell["V_half"], ell["amp_half"]):
+        xs, ys = np.asarray(xs), np.asarray(ys)
+        assert np.all(np.isfinite(xs)) and np.all(np.isfinite(ys)) and len(xs) > 20
+        assert np.ptp(xs) == pytest.approx(2 * hV, rel=1e-6, abs=1e-9) and np.mean(xs[:-1]) == pytest.approx(V)
+        assert np.ptp(ys) == pytest.approx(2 * hA, rel=1e-6, abs=1e-12) and np.mean(ys[:-1]) == pytest.approx(A)
+    p = np.asarray(ell["p_stable"])
+    assert np.all((p >= 0) & (p <= 1))
+    assert len(itv.src["arc_aleatory"].data["xs"]) == n_finite
+    # the mean curve: pieces are contiguous runs of the curve (no line jumps between pieces)
+    V, A = np.asarray(b["V_mean"]), np.asarray(b["amp_mean"])
+    pieces = itv.src["arc_mean_stable"].data["xs"] + itv.src["arc_mean_unstable"].data["xs"]
+    ypieces = itv.src["arc_mean_stable"].data["ys"] + itv.src["arc_mean_unstable"].data["ys"]
+    assert pieces and sum(len(x) for x in pieces) >= len(V)
+    for xs, ys in zip(pieces, ypieces):
+        assert np.all(np.isfinite(xs)) and np.all(np.isfinite(ys)) and len(xs) >= 2
+        k = int(np.argmin(np.abs(V - xs[0]) + np.abs(A - ys[0])))
+        np.testing.assert_allclose(xs, V[k:k + len(xs)])
+        np.testing.assert_allclose(ys, A[k:k + len(ys)])
+    st = itv.src["stab"].data
+    np.testing.assert_allclose(st["x"], b["s"])
+    # the renderers of the arclength diagram are the ones shown
+    fig = itv.fig_pbd
+    shown = {r.name for r in fig.renderers if r.visible and r.name}
+    assert {"pbd_ellipses", "pbd_aleatory", "pbd_mean_stable", "pbd_mean_unstable"} <= shown
+    assert "ellipses" in fig.title.text
+
+
+@pytest.fixture(scope="module")
+def tr9_idb():
+    """TR9 pseudo data 1 chosen in the Identify viewer, a PIDB run of the demo budget with one LHS
+    increment per iteration (7 HBM runs each at H = 5)."""
+    pytest.importorskip("flutterlab.identify")
+    from flutterlab.ui.identify import IdentifyViewer
+
+    iv = IdentifyViewer(threaded=False, use_store=False)
+    iv.model = "tr9"  # offers the pseudo data and generates data set 1 (seed 1) inline
+    assert iv.error == ""
+    iv.param.update(budget="demo", method="pidb")
+    iv.settings = {"max_train": 4, "n_band_samples": 60, "max_extensions": 0}
+    t0 = time.perf_counter()
+    iv.run()
+    iv.wall = time.perf_counter() - t0
+    return iv
+
+
+@pytest.mark.slow
+def test_tr9_identification_from_the_viewer_on_the_arclength(tr9_idb):
+    iv = tr9_idb
+    assert iv.data_source == "TR9 pseudo data 1 (beta_1C)" and iv.dof == "beta_1C"
+    obs = iv.observations
+    assert len(obs) == 6 and obs.dof == "beta_1C" and obs.meta["truth"] == {"Kb2": -31.32, "Kb3": 590.6}
+    assert iv.error == "" and iv.result.status == "completed", (iv.error, iv.status)
+    itv = iv.iterations
+    assert itv.n_records == 2 and itv.index == 1  # PIDB stops at the demo's max_iterations
+    rec = itv.record
+    assert rec.settings["features"] == "arclength" and np.all(np.isfinite(rec.mean))
+    assert np.all(rec.prior_lower >= [-40.0, 300.0]) and np.all(rec.prior_upper <= [-15.0, 800.0])
+    assert iv.result.settings["hopf_index"] == 1 and iv.result.settings["v_min"] == 150.0
+    assert iv.result.settings["v_max"] == 350.0
+    _arc_checks(itv, rec)
+    # the observations and the truth are drawn
+    np.testing.assert_allclose(itv.src["obs"].data["V"], obs.V)
+    np.testing.assert_allclose(itv.src["obs"].data["amplitude"], obs.amplitude)
+    assert itv.src["obs"].data["inside"] == ["yes" if x else "no" for x in rec.in_band]
+    assert itv.src["truth"].data == {"x": [-31.32], "y": [590.6]}
+    assert itv.fig_pbd.yaxis.axis_label == "beta_1C amplitude (rad)"
+    assert "arclength" in itv.fig_stab.xaxis.axis_label
+    # stepping: previous, next and the slider of the pane redraw the diagram of that iteration
+    last = {k: list(v) for k, v in itv.src["arc_ellipses"].data.items() if k != "xs" and k != "ys"}
+    itv.previous()
+    assert itv.index == 0 and itv.record is iv.result.records[0]
+    _arc_checks(itv, itv.record)
+    first = {k: list(v) for k, v in itv.src["arc_ellipses"].data.items() if k != "xs" and k != "ys"}
+    assert first != last
+    itv.next()
+    assert itv.src["arc_ellipses"].data["V"] == last["V"]
+    import panel as pn
+
+    layout = pn.panel(itv)
+    slider = [w for w in layout.select(pn.widgets.IntSlider) if "it-slider" in (w.css_classes or [])][0]
+    slider.value = 1
+    assert itv.index == 0 and itv.src["arc_ellipses"].data["V"] == first["V"]
+    slider.value = 2
+    assert itv.index == 1 and itv.src["arc_ellipses"].data["V"] == last["V"]
+    print(f"TR9 identification from the viewer: {iv.wall:.1f} s, {iv.status}")
+
+
+@pytest.mark.slow
+def test_tr9_records_download_and_open_again(tr9_idb):
+    from flutterlab.ui.identify import IdentifyViewer
+
+    text = tr9_idb.records_json()
+    other = IdentifyViewer(threaded=False, use_store=False)
+    assert other.load_records(text.encode(), "records.json"), other.error
+    itv = other.iterations
+    assert itv.n_records == 2 and itv.index == 1 and "opened records.json: 2 iteration(s) (arclength" in other.status
+    _arc_checks(itv, itv.record)
+    assert itv.src["arc_ellipses"].data["V"] == tr9_idb.iterations.src["arc_ellipses"].data["V"]
+    assert itv.src["truth"].data == {"x": [-31.32], "y": [590.6]}  # the observations' truth travels along
+    assert len(itv.src["obs"].data["V"]) == 6
+
+
+def test_tr9_setup_offers_the_pseudo_data_and_the_arclength_settings():
+    pytest.importorskip("flutterlab.identify")
+    from flutterlab.ui.identify import ARCLENGTH_BUDGETS, IdentifyViewer
+
+    iv = IdentifyViewer(threaded=False, use_store=False, model="tr9", data_source="upload")  # nothing generated
+    assert iv.param.data_source.objects == ["TR9 pseudo data 1 (beta_1C)", "TR9 pseudo data 2 (tip deflection)",
+                                            "upload"]
+    assert "tip_deflection" in iv.param.dof.objects and "beta_1C" in iv.param.dof.objects
+    assert iv.params == ["Kb2", "Kb3"] and iv.sigma == 10.0
+    (l2, h2), (l3, h3) = iv.prior["Kb2"], iv.prior["Kb3"]
+    for kb2, kb3 in ((-31.32, 590.6), (-20.04, 379.0)):  # both truth sets of thesis Table 6.2
+        assert l2 < kb2 < h2 and l3 < kb3 < h3
+    st = iv._settings()
+    assert iv.arclength and st["features"] == "auto"
+    assert (st["hopf_index"], st["v_min"], st["v_max"]) == (1, 150.0, 350.0)
+    assert all(st[k] == v for k, v in ARCLENGTH_BUDGETS["demo"].items())
+    assert 2 * (ARCLENGTH_BUDGETS["demo"]["max_train"] + ARCLENGTH_BUDGETS["demo"]["n_validation"]) <= 22
+    iv.features = "amplitude"
+    assert not iv.arclength and "n_grid" in iv._settings()
+    # back to the rig: its sources, DoFs and sigma_p
+    iv.model = "rig-cfg1-lee"
+    assert "upload" in iv.param.data_source.objects and not any("TR9" in s for s in iv.param.data_source.objects)
+    assert iv.param.dof.objects == ["h", "alpha", "w"] and iv.sigma == 0.6
+    assert "hopf_index" not in iv._settings()
+
+
+def test_arclength_columns_cut_the_curve_at_gaps_and_split_by_stability():
+    from flutterlab.identify.pbox import ARCLENGTH_BAND_KEYS
+    from flutterlab.ui.identify import arclength_columns
+
+    s = np.linspace(0, 1, 9)
+    V = 300 - 60 * np.sin(np.pi * s)
+    A = 0.3 * s
+    V[4] = np.nan  # a gap: the two sides must not be joined
+    P = np.array([0.0, 0.1, 0.2, 0.9, 0.9, 0.9, 0.8, 0.2, 0.1])
+    b = {k: np.zeros(9) for k in ARCLENGTH_BAND_KEYS}
+    b.update({"s": s, "V_mean": V, "amp_mean": A, "ellipse_V": V, "ellipse_amp": A, "ellipse_V_half": np.full(9, 3.0),
+              "ellipse_amp_half": np.full(9, 0.01), "stability_probability": P,
+              "V_aleatory_lo": V - 1, "V_aleatory_hi": V + 1, "amp_aleatory_lo": A - 0.001, "amp_aleatory_hi": A + 0.001})
+    c = arclength_columns(b)
+    # runs of one stability end on the next run's first point; nothing crosses the gap at s[4]
+    assert c["mean_unstable"]["xs"] == [list(V[0:4]), list(V[7:9])]
+    assert c["mean_stable"]["xs"] == [list(V[5:8])] and c["mean_stable"]["ys"] == [list(A[5:8])]
+    assert len(c["ellipses"]["xs"]) == 8 and 4 not in [round(x * 8) for x in c["ellipses"]["s"]]
+    assert c["stability"]["x"] == list(s)
+
+
+def test_saved_tr9_iterations_open_and_step():
+    """The precomputed TR9 iterations of the browser test (tests/data/make_tr9_records.py) open and step."""
+    pytest.importorskip("flutterlab.identify")
+    from flutterlab.ui.identify import IdentifyViewer
+
+    iv = IdentifyViewer(threaded=False, use_store=False)
+    assert iv.load_records((ROOT / "tests" / "data" / "tr9_pseudo1_records.json").read_bytes(), "tr9.json"), iv.error
+    itv = iv.iterations
+    assert itv.n_records == 2 and itv.index == 1 and iv.observations is not None
+    assert itv.observations.dof == "beta_1C" and len(itv.src["obs"].data["V"]) == 6
+    _arc_checks(itv, itv.record)
+    last = list(itv.src["arc_ellipses"].data["V"])
+    itv.previous()
+    _arc_checks(itv, itv.record)
+    assert itv.index == 0 and itv.src["arc_ellipses"].data["V"] != last
+    assert itv.src["box"].data == {"left": [-40.0], "right": [-15.0], "bottom": [300.0], "top": [800.0]}
+    assert itv.src["truth"].data == {"x": [-31.32], "y": [590.6]} and itv.fig_post.legend[0].visible
+    # the CSV exports work on opened records
+    assert iv.iterations_csv().count("\n") == 3 and iv.posterior_csv().startswith("Kb2,Kb3,weight")
+
+
+def test_opening_bad_records_is_refused_and_keeps_the_iterations(small_idb):
+    from flutterlab.ui.identify import MAX_RECORDS_BYTES, IdentifyViewer
+
+    iv = IdentifyViewer(threaded=False, use_store=False)
+    assert not iv.load_records(b"{not json", "broken.json") and iv.error.startswith("broken.json: not saved iterations")
+    assert not iv.load_records(b'{"records": [{"index": 1}]}', "partial.json") and "partial.json" in iv.error
+    assert not iv.load_records(b'{"records": []}', "empty.json") and "holds no iterations" in iv.error
+    assert not iv.load_records(b" " * (MAX_RECORDS_BYTES + 1), "big.json") and "larger than the limit" in iv.error
+    assert iv.iterations.n_records == 0
+    # amplitude records: the bands are drawn, the arclength glyphs hidden and empty
+    itv = small_idb.iterations
+    assert itv.diagram == "amplitude" and len(itv.src["bands"].data["amplitude"]) > 0
+    assert all(len(itv.src[k].data["xs"]) == 0 for k in ("arc_ellipses", "arc_mean_stable", "arc_aleatory"))
+    assert not any(r.visible for r in itv.fig_pbd.renderers if r.name and r.name.startswith("pbd_"))
+    labels = [getattr(it.label, "value", None) or getattr(it.label, "field", None) for it in itv.fig_pbd.legend[0].items]
+    assert labels == ["polymorphic 95 %", "aleatory 95 %", "mean", "stability"]
+    assert itv.src["stab"].data["x"] == itv.src["bands"].data["amplitude"]
+    assert itv.src["truth"].data == {"x": [], "y": []} and not itv.fig_post.legend[0].visible
+
+
+def test_tr9_pseudo_data_load_in_the_background_and_a_run_waits_for_them(monkeypatch):
+    """Threaded: choosing tr9 starts the pseudo data in the data worker (the page is not blocked); a run
+    started meanwhile waits for the same data (generated once), then identifies; Stop cancels it.
+    The pseudo data function is replaced by one that returns the saved data set 1 when released."""
+    import json
+
+    import flutterlab.surrogate as surrogate
+    import flutterlab.ui.identify as U
+    from flutterlab.surrogate import PseudoData
+
+    saved = json.loads((ROOT / "tests" / "data" / "tr9_pseudo1_records.json").read_text())["observations"]
+    gate, calls = threading.Event(), []
+
+    def fake(dataset, rng=None, **kw):
+        calls.append((dataset, rng))
+        assert gate.wait(60)
+        V, A = np.asarray(saved["V"]), np.asarray(saved["amplitude"])
+        return PseudoData(V, A, np.asarray(saved["stable"]), np.linspace(0.1, 0.9, V.size), V, A,
+                          np.full(V.size, np.nan), "beta_1C", 0.05, "saved pseudo data",
+                          {"truth": {"Kb2": -31.32, "Kb3": 590.6}, "dataset": dataset})
+
+    monkeypatch.setattr(surrogate, "tr9_pseudo_data", fake)
+    monkeypatch.setattr(U, "_PSEUDO_CACHE", {})
+    monkeypatch.setattr(U, "_PSEUDO_LOCKS", {})
+    iv = U.IdentifyViewer(threaded=True, use_store=False)
+    try:
+        iv.param.update(executor="thread", data_seed=7)
+        t0 = time.perf_counter()
+        iv.model = "tr9"
+        assert time.perf_counter() - t0 < 2.0  # the choice answers at once
+        assert iv.loading and iv.observations is None and iv.status.startswith("generating TR9 pseudo data 1 (seed 7)")
+        iv.run()
+        t_end = time.time() + 10
+        while "waiting for TR9 pseudo data 1 (seed 7)" not in iv.status and time.time() < t_end:
+            time.sleep(0.05)
+        assert "waiting for TR9 pseudo data 1 (seed 7)" in iv.status
+        gate.set()
+        t_end = time.time() + 60
+        while "HBM runs" not in iv.status and time.time() < t_end:
+            time.sleep(0.05)
+        assert "HBM runs" in iv.status, iv.status
+        assert calls == [(1, 7)]  # generated once, for the data worker and the run
+        assert iv.observations is not None and len(iv.observations) == 6 and not iv.loading
+        assert iv.identification is not None and iv.identification.features == "arclength"
+        iv.stop()
+        assert iv.wait(60)
+        assert iv.result is not None and iv.result.status == "cancelled" and not iv.running
+    finally:
+        gate.set()
+        iv.close()

@@ -6,22 +6,33 @@
   accuracy and std against sigma_p^n over the iterations, the probabilistic bifurcation diagram
   (mean, aleatory and polymorphic 95 % bands) with the observations, the stability likelihood,
   and a table of all iterations (the columns of thesis Table 5.2).  It never recomputes: every
-  plot is drawn from the records.
+  plot is drawn from the records.  Records of an arclength identification (bands along the
+  normalised arclength ``s``, issue #5) are drawn as V-amplitude curves: the mean curve (solid
+  where P(stable) >= 0.5, dashed elsewhere, never joined across a gap), the polymorphic envelope
+  ellipses of the predicted points (:class:`flutterlab.surrogate.Ellipse`) filled by P(stable),
+  the aleatory ellipses, and P(stable) against ``s``.
 * :class:`IdentifyViewer` loads observations (the Bristol rig file as it is when present, or an
   uploaded CSV in the documented format or with a column mapping), takes the model, DoF,
   parameters, prior box, sigma_p, scheme and sampler, runs the identification in the session's
   worker thread with progress and Stop, and feeds its records to an :class:`IterationViewer` as
-  they arrive.
+  they arrive.  With the ``tr9`` model it offers the thesis' TR9 pseudo data (§6.5, dataset 1 on
+  the beta_1C amplitude, dataset 2 on the wing-tip deflection; generated in the worker thread by
+  :func:`flutterlab.surrogate.tr9_pseudo_data` and kept per (dataset, seed) for the server's
+  sessions) and identifies Kb2, Kb3 on the whirl branch from the second flutter onset with
+  arclength surrogates.  Saved records (``records.json``) can be downloaded and opened again.
 * :class:`SelectionViewer` ranks candidate nonlinearities by evidence and quality.
 """
 
 from __future__ import annotations
 
+import copy
 import html
 import io
+import json
 import math
 import os
 import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -32,10 +43,14 @@ from .. import FlutterlabError, get_model, list_presets
 from ._worker import Dispatcher, Job, Worker, current_document
 from .explorer import rig_data_path
 
-__all__ = ["IterationViewer", "IdentifyViewer", "SelectionViewer", "MAX_DATA_BYTES", "records_table",
-           "BUDGETS", "iteration_columns"]
+__all__ = ["IterationViewer", "IdentifyViewer", "SelectionViewer", "MAX_DATA_BYTES", "MAX_RECORDS_BYTES",
+           "records_table", "BUDGETS", "ARCLENGTH_BUDGETS", "MODEL_SETTINGS", "TR9_SOURCES", "iteration_columns",
+           "arclength_columns", "tr9_observations", "records_json"]
 
 MAX_DATA_BYTES = 1024 * 1024  # an observation file has tens of rows; 1 MB is generous
+# a records.json holds every posterior draw (~0.8 MB for a TR9 demo run); uploads travel base64-encoded in
+# one websocket message, capped at 16 MB by flutterlab serve (ui.serve.MAX_MESSAGE_BYTES)
+MAX_RECORDS_BYTES = 8 * 1024 * 1024
 
 # settings of Identification for the "budget" choice: "demo" runs in seconds (teaching, tests),
 # "thesis" uses the engine's defaults (Table 5.1).
@@ -47,7 +62,71 @@ BUDGETS = {
     "thesis": {},
 }
 
+# budgets of identifications on the arclength (TR9: one run at H = 5 takes 1-3 s on an idle core, so the
+# demo's at most 2 x 11 runs take about a minute; "thesis" is the engine's defaults, n_arclength = 50)
+ARCLENGTH_BUDGETS = {
+    "demo": dict(n_increment=4, n_validation=3, max_train=8, min_train=4, n_iterations=2, max_iterations=2,
+                 n_samples=200, n_band_samples=100, n_arclength=20),
+    "standard": dict(n_increment=8, n_validation=6, max_train=32, n_iterations=3, max_iterations=4, n_samples=500,
+                     n_band_samples=300, n_arclength=30),
+    "thesis": {},
+}
+
+# settings every identification of a model needs (user ``settings`` override them): TR9 is identified on
+# the whirl branch from its second flutter onset (296.2 m/s) over [150, 350] m/s (thesis §6.5)
+MODEL_SETTINGS = {"tr9": dict(hopf_index=1, v_min=150.0, v_max=350.0)}
+# presets that features="auto" identifies on the arclength (the engine's rule, IdentificationSettings.features)
+_ARCLENGTH_PRESETS = ("tr9",)
+# default sigma_p (m/s) per model where the rig's 0.6 m/s does not fit (TR9 speeds are ~250 m/s)
+_SIGMA_DEFAULTS = {"tr9": 10.0}
+_RIG_SIGMAS = (0.6, 0.85)
+
+#: data sources of the tr9 model: label -> dataset of flutterlab.surrogate.tr9_pseudo_data
+TR9_SOURCES = {"TR9 pseudo data 1 (beta_1C)": 1, "TR9 pseudo data 2 (tip deflection)": 2}
+_TR9_QUANTITY = {1: "beta_1C", 2: "tip_deflection"}  # flutterlab.surrogate.TR9_DATASETS[d][0]
+
 _NEW, _HELD, _VAL = "#d62728", "#1f77b4", "#7f7f7f"
+# P(stable) from 0 (red, unstable) to 1 (green, stable): ColorBrewer RdYlGn, low to high
+_P_STABLE_PALETTE = ("#a50026", "#d73027", "#f46d43", "#fdae61", "#fee08b", "#ffffbf", "#d9ef8b", "#a6d96a",
+                     "#66bd63", "#1a9850", "#006837")
+_UNITS = {"h": "m", "alpha": "rad", "tip_deflection": "m"}
+
+# ------------------------------------------------------------------ TR9 pseudo data, shared
+# (dataset, seed) -> Observations fields.  Pure values (the same call gives the same data), so the
+# server's sessions share them; a per-key lock makes a second request wait for the first one's result.
+_PSEUDO_CACHE: dict = {}
+_PSEUDO_LOCKS: dict = {}
+_PSEUDO_GUARD = threading.Lock()
+
+
+def tr9_observations(dataset: int, seed: int):
+    """The TR9 pseudo observations of thesis §6.5 (dataset 1: beta_1C, 2: tip deflection) for ``seed``.
+
+    :func:`flutterlab.surrogate.tr9_pseudo_data` (``dataset, rng=seed``; a continuation at H = 12,
+    tens of seconds) the first time, kept for the process afterwards.  Returns a new
+    :class:`~flutterlab.identify.Observations` on every call."""
+    from ..identify import Observations
+
+    key = (int(dataset), int(seed))
+    with _PSEUDO_GUARD:
+        fields = _PSEUDO_CACHE.get(key)
+        lock = _PSEUDO_LOCKS.setdefault(key, threading.Lock())
+    if fields is None:
+        with lock:
+            fields = _PSEUDO_CACHE.get(key)
+            if fields is None:
+                from ..surrogate import tr9_pseudo_data
+
+                pd = tr9_pseudo_data(key[0], rng=key[1])
+                fields = pd.observation_fields()
+                with _PSEUDO_GUARD:
+                    _PSEUDO_CACHE[key] = fields
+    return Observations(**copy.deepcopy(fields))
+
+
+def _tr9_cached(dataset: int, seed: int) -> bool:
+    with _PSEUDO_GUARD:
+        return (int(dataset), int(seed)) in _PSEUDO_CACHE
 
 
 # ------------------------------------------------------------------------- pure data
@@ -61,6 +140,86 @@ def iteration_columns(records, index: int) -> dict:
         "accuracy": [float(1.0 - r.rrms) for r in records],
         "current": [k == index for k in range(len(records))],
     }
+
+
+def _finite_runs(mask):
+    """``(start, stop)`` of the runs of True in ``mask``."""
+    runs, start = [], None
+    for k, ok in enumerate(list(mask) + [False]):
+        if ok and start is None:
+            start = k
+        elif not ok and start is not None:
+            runs.append((start, k))
+            start = None
+    return runs
+
+
+def _ellipse_outlines(s, V, A, hV, hA, p, n: int = 48):
+    """Outlines of the ellipses with centres (V, A) and semi-axes (hV, hA) (finite ones only), by
+    :meth:`flutterlab.surrogate.Ellipse.polygon`; columns for a Bokeh ``patches`` glyph."""
+    from ..surrogate import Ellipse
+
+    out = {"xs": [], "ys": [], "s": [], "V": [], "amp": [], "V_half": [], "amp_half": [], "p_stable": []}
+    for j in range(len(s)):
+        vals = (V[j], A[j], hV[j], hA[j])
+        if not all(math.isfinite(float(x)) for x in vals):
+            continue
+        e = Ellipse(float(s[j]), float(V[j]), float(A[j]), max(float(hV[j]), 0.0), max(float(hA[j]), 0.0),
+                    float("nan"), float(p[j]))
+        x, y = e.polygon(1.0, n)
+        out["xs"].append(x.tolist())
+        out["ys"].append(y.tolist())
+        for key, v in (("s", e.s), ("V", e.V), ("amp", e.amp), ("V_half", e.V_std), ("amp_half", e.amp_std),
+                       ("p_stable", e.p_stable)):
+            out[key].append(float(v) if math.isfinite(v) else float("nan"))
+    return out
+
+
+def arclength_columns(bands: dict) -> dict:
+    """Plot columns of the bands of an arclength record (keys ``ARCLENGTH_BAND_KEYS``).
+
+    ``mean_stable`` / ``mean_unstable``: ``{"xs", "ys"}`` pieces of the mean curve (V, amplitude)
+    where P(stable) >= 0.5 / < 0.5 (pieces of one stability share their end points; the curve is cut
+    where a value is not finite, so no line joins separate pieces); ``ellipses``: the polymorphic
+    envelope ellipses (outlines ``xs, ys`` and ``s, V, amp, V_half, amp_half, p_stable`` per ellipse);
+    ``aleatory``: the ellipses of the aleatory percentile boxes; ``stability``: ``{"x": s, "p"}``.
+    """
+    from .plots import segments
+
+    g = {k: np.asarray(bands[k], dtype=float) for k in bands}
+    s, V, A, P = g["s"], g["V_mean"], g["amp_mean"], g["stability_probability"]
+    ok = np.isfinite(V) & np.isfinite(A)
+    mean = {"stable": {"xs": [], "ys": []}, "unstable": {"xs": [], "ys": []}}
+    for a, b in _finite_runs(ok):
+        word = ["stable" if (math.isfinite(x) and x >= 0.5) else "unstable" for x in P[a:b]]
+        seg = segments(V[a:b], A[a:b], word)
+        for k in mean:
+            mean[k]["xs"] += seg[k]["xs"]
+            mean[k]["ys"] += seg[k]["ys"]
+    ell = _ellipse_outlines(s, g["ellipse_V"], g["ellipse_amp"], g["ellipse_V_half"], g["ellipse_amp_half"], P)
+    al = _ellipse_outlines(s, 0.5 * (g["V_aleatory_lo"] + g["V_aleatory_hi"]),
+                           0.5 * (g["amp_aleatory_lo"] + g["amp_aleatory_hi"]),
+                           0.5 * (g["V_aleatory_hi"] - g["V_aleatory_lo"]),
+                           0.5 * (g["amp_aleatory_hi"] - g["amp_aleatory_lo"]), P)
+    return {"mean_stable": mean["stable"], "mean_unstable": mean["unstable"], "ellipses": ell,
+            "aleatory": {"xs": al["xs"], "ys": al["ys"]},
+            "stability": {"x": s.tolist(), "p": [float(x) if math.isfinite(x) else float("nan") for x in P]}}
+
+
+def records_json(records, observations=None) -> str:
+    """``records.json`` of :meth:`flutterlab.identify.IdentificationResult.save` (``full=True``) for
+    ``records`` (and their observations): what :meth:`IdentifyViewer.load_records` opens."""
+    obs = observations
+    if obs is None and records:
+        obs = getattr(records[0], "observations", None)
+    od = None
+    if obs is not None:
+        od = obs.to_dict()
+        try:  # the pseudo data's truth and settings (JSON-able); Observations.from_dict ignores the key
+            od["meta"] = json.loads(json.dumps(obs.meta or {}))
+        except (TypeError, ValueError):
+            pass
+    return json.dumps({"records": [r.to_dict() for r in records], "observations": od})
 
 
 def records_table(records):
@@ -112,10 +271,14 @@ class IterationViewer(param.Parameterized):
     y_param = param.Selector(default=None, objects=[], doc="parameter on the vertical axis")
     n_scatter = param.Integer(default=1500, bounds=(10, 20000), doc="posterior draws shown")
     n_records = param.Integer(default=0, doc="number of records (read only)")
+    diagram = param.Selector(default="amplitude", objects=["amplitude", "arclength"],
+                             doc="kind of bifurcation diagram drawn (read only): bands over the amplitude grid, "
+                                 "or curves and ellipses along the arclength")
 
     def __init__(self, records=None, observations=None, **params):
         super().__init__(**params)
         self.records: list = []
+        self.units = dict(_UNITS)  # DoF -> unit of its amplitude (IdentifyViewer adds the model's)
         self._layout = None
         self._build_figures()
         self.observations = observations
@@ -153,6 +316,8 @@ class IterationViewer(param.Parameterized):
         self.fig_box.xaxis.axis_label = x
         self.fig_box.yaxis.axis_label = y or ""
         self.fig_box.title.text = "Prior box of iteration 1 (no runs yet)"
+        self._preview_names = names
+        self._draw_truth(None, names)
 
     def append(self, record, follow: bool = True):
         self.set_records(self.records + [record], follow=follow)
@@ -191,7 +356,7 @@ class IterationViewer(param.Parameterized):
 
     # ---------------------------------------------------------------- figures
     def _build_figures(self):
-        from bokeh.models import ColumnDataSource as S, HoverTool, SaveTool, Span
+        from bokeh.models import ColorBar, ColumnDataSource as S, HoverTool, LinearColorMapper, SaveTool, Span
         from bokeh.plotting import figure
 
         tools = "pan,wheel_zoom,box_zoom,reset"
@@ -209,6 +374,14 @@ class IterationViewer(param.Parameterized):
             "bands": S(data={"amplitude": [], "mean": [], "aleatory_lo": [], "aleatory_hi": [], "polymorphic_lo": [],
                              "polymorphic_hi": [], "stability_probability": []}),
             "obs": S(data={"V": [], "amplitude": [], "stability": [], "inside": [], "color": [], "fill": []}),
+            # arclength records (bands along s): the mean curve split by stability, the ellipses, P(stable) of s
+            "arc_mean_stable": S(data={"xs": [], "ys": []}),
+            "arc_mean_unstable": S(data={"xs": [], "ys": []}),
+            "arc_ellipses": S(data={"xs": [], "ys": [], "s": [], "V": [], "amp": [], "V_half": [], "amp_half": [],
+                                    "p_stable": []}),
+            "arc_aleatory": S(data={"xs": [], "ys": []}),
+            "stab": S(data={"x": [], "p": []}),
+            "truth": S(data={"x": [], "y": []}),
         }
         for k, v in self.src.items():
             v.name = f"it_{k}"
@@ -223,6 +396,7 @@ class IterationViewer(param.Parameterized):
                    legend_label="held runs")
         bf.scatter("x", "y", source=s["train_new"], size=6, color=_NEW, legend_label="new runs")
         bf.scatter("x", "y", source=s["validation"], marker="x", size=7, color=_VAL, legend_label="comparison runs")
+        bf.scatter("x", "y", source=s["truth"], marker="star", size=13, fill_color="#ffd92f", line_color="black")
         bf.legend.label_text_font_size = "9px"
         bf.legend.orientation = "horizontal"
         bf.legend.glyph_width = 12
@@ -236,10 +410,18 @@ class IterationViewer(param.Parameterized):
         pf.add_tools(SaveTool(filename="posterior"))
         pf.scatter("x", "y", source=s["post"], size=3, alpha=0.35, color="#2c7fb8")
         pf.scatter("x", "y", source=s["mean"], marker="cross", size=16, line_width=3, color="#d62728")
+        pf.scatter("x", "y", source=s["truth"], marker="star", size=15, fill_color="#ffd92f", line_color="black",
+                   legend_label="truth (pseudo data)")
+        pf.legend.label_text_font_size = "9px"
+        pf.legend.background_fill_alpha = 0.5
+        pf.legend.location = "top_right"
+        pf.legend.visible = False  # shown with a truth
         self.fig_post = pf
         hx = figure(width=360, height=160, tools=tools, title="marginal", x_range=pf.x_range, name="hist_x")
         hx.quad(left="left", right="right", bottom=0, top="top", source=s["hx"], fill_color="#2c7fb8", line_color="white")
-        hy = figure(width=360, height=160, tools=tools, title="marginal", name="hist_y", x_range=pf.y_range)
+        # not pf.y_range: BokehJS would take that shared range's bounds over every plot in the dimension of
+        # the plot updating it, so the histogram's zero baseline would stretch the posterior's y axis to 0
+        hy = figure(width=360, height=160, tools=tools, title="marginal", name="hist_y")
         hy.quad(left="left", right="right", bottom=0, top="top", source=s["hy"], fill_color="#2c7fb8", line_color="white")
         self.fig_hx, self.fig_hy = hx, hy
 
@@ -266,11 +448,27 @@ class IterationViewer(param.Parameterized):
         df = figure(width=520, height=360, tools=tools, title="Probabilistic bifurcation diagram", x_axis_label="V (m/s)",
                     y_axis_label="amplitude", name="pbd")
         df.add_tools(SaveTool(filename="probabilistic_bifurcation"))
-        df.harea(x1="polymorphic_lo", x2="polymorphic_hi", y="amplitude", source=s["bands"], fill_color="#9ecae1",
-                 fill_alpha=0.45, legend_label="polymorphic 95 %")
-        df.harea(x1="aleatory_lo", x2="aleatory_hi", y="amplitude", source=s["bands"], fill_color="#3182bd",
-                 fill_alpha=0.45, legend_label="aleatory 95 %")
-        df.line("mean", "amplitude", source=s["bands"], line_width=2, color="black", legend_label="mean")
+        # amplitude records: bands over the amplitude grid
+        amp_r = [df.harea(x1="polymorphic_lo", x2="polymorphic_hi", y="amplitude", source=s["bands"],
+                          fill_color="#9ecae1", fill_alpha=0.45, legend_label="polymorphic 95 %"),
+                 df.harea(x1="aleatory_lo", x2="aleatory_hi", y="amplitude", source=s["bands"], fill_color="#3182bd",
+                          fill_alpha=0.45, legend_label="aleatory 95 %"),
+                 df.line("mean", "amplitude", source=s["bands"], line_width=2, color="black", legend_label="mean")]
+        # arclength records: envelope ellipses coloured by P(stable), aleatory ellipses, mean curve by stability
+        cmap = LinearColorMapper(palette=_P_STABLE_PALETTE, low=0.0, high=1.0, nan_color="#bdbdbd")
+        r_ell = df.patches("xs", "ys", source=s["arc_ellipses"], fill_color={"field": "p_stable", "transform": cmap},
+                           fill_alpha=0.3, line_color={"field": "p_stable", "transform": cmap}, line_alpha=0.9,
+                           line_width=1, legend_label="p-box ellipses (fill: P(stable))", name="pbd_ellipses")
+        arc_r = [r_ell,
+                 df.patches("xs", "ys", source=s["arc_aleatory"], fill_alpha=0.0, line_color="#08519c", line_width=1,
+                            line_dash="dotted", legend_label="aleatory 95 % ellipses", name="pbd_aleatory"),
+                 df.multi_line("xs", "ys", source=s["arc_mean_stable"], line_width=2.5, color="black",
+                               legend_label="mean, stable", name="pbd_mean_stable"),
+                 df.multi_line("xs", "ys", source=s["arc_mean_unstable"], line_width=2.5, color="black",
+                               line_dash="dashed", legend_label="mean, unstable", name="pbd_mean_unstable")]
+        df.add_tools(HoverTool(renderers=[r_ell], tooltips=[("s", "@s{0.000}"), ("V", "@V{0.0} +- @V_half{0.0} m/s"),
+                                                            ("amplitude", "@amp{0.0000} +- @amp_half{0.0000}"),
+                                                            ("P(stable)", "@p_stable{0.00}")]))
         r_obs = df.scatter("V", "amplitude", source=s["obs"], size=9, line_color="color", fill_color="fill",
                            line_width=2, legend_field="stability")
         df.add_tools(HoverTool(renderers=[r_obs], tooltips=[("V", "@V m/s"), ("amplitude", "@amplitude"),
@@ -278,11 +476,34 @@ class IterationViewer(param.Parameterized):
         df.legend.location = "top_left"
         df.legend.label_text_font_size = "9px"
         df.legend.background_fill_alpha = 0.5
+        df.legend.click_policy = "hide"
+        self._colorbar = ColorBar(color_mapper=cmap, title="P(stable)", width=10, title_text_font_size="9px",
+                                  major_label_text_font_size="9px", visible=False)
+        df.add_layout(self._colorbar, "right")
+        items = list(df.legend[0].items)
+        self._legend_items = {
+            "amplitude": [it for it in items if not any(r in arc_r for r in it.renderers)],
+            "arclength": [it for it in items if not any(r in amp_r for r in it.renderers)],
+        }
+        self._mode_renderers = {"amplitude": amp_r, "arclength": arc_r}
         self.fig_pbd = df
         sf = figure(width=520, height=200, tools=tools, title="Stability likelihood P(stable)", x_axis_label="amplitude",
                     y_axis_label="P", y_range=(-0.05, 1.05), name="stability_likelihood")
-        sf.line("amplitude", "stability_probability", source=s["bands"], line_width=2, color="#2ca02c")
+        sf.line("x", "p", source=s["stab"], line_width=2, color="#2ca02c")
         self.fig_stab = sf
+        self._set_mode("amplitude")
+
+    def _set_mode(self, mode: str):
+        """Show the glyphs of amplitude records or of arclength records on the diagram."""
+        self.diagram = mode
+        for m, rs in self._mode_renderers.items():
+            for r in rs:
+                r.visible = m == mode
+        leg = self.fig_pbd.legend[0]
+        leg.items = list(self._legend_items[mode])
+        # a branch from a subcritical Hopf point leaves the lower left of the axes empty
+        leg.location = "bottom_left" if mode == "arclength" else "top_left"
+        self._colorbar.visible = mode == "arclength"
 
     def figures(self) -> dict:
         return {"prior_box": self.fig_box, "posterior": self.fig_post, "hist_x": self.fig_hx, "hist_y": self.fig_hy,
@@ -304,8 +525,9 @@ class IterationViewer(param.Parameterized):
             for k in ("hx", "hy"):
                 s[k].data = {"left": [], "right": [], "top": []}
             s["conv"].data = iteration_columns([], -1)
-            s["bands"].data = {k: [] for k in s["bands"].data}
+            self._draw_bands(None)
             self._draw_observations(None)
+            self._draw_truth(None)
             self._draw_table()
             return
         names = list(rec.names)
@@ -350,17 +572,60 @@ class IterationViewer(param.Parameterized):
         s["conv"].data = iteration_columns(self.records, self.index)
         self.conv_span.location = int(rec.index)
         self.acc_span.location = int(rec.index)
-        b = rec.bands
-        s["bands"].data = {k: np.asarray(b[k], dtype=float).tolist() for k in s["bands"].data}
+        self._draw_bands(rec)
         self._draw_observations(rec)
-        self.fig_pbd.title.text = (f"Iteration {rec.index}: probabilistic bifurcation diagram, "
-                                   f"{100 * rec.fraction_in_band:.0f} % of the data in the 95 % p-box")
+        self._draw_truth(rec)
+        if self.diagram == "arclength":
+            self.fig_pbd.title.text = (f"Iteration {rec.index}: bifurcation diagram, {100 * rec.fraction_in_band:.0f} % "
+                                       "of the data in the p-box ellipses")
+        else:
+            self.fig_pbd.title.text = (f"Iteration {rec.index}: probabilistic bifurcation diagram, "
+                                       f"{100 * rec.fraction_in_band:.0f} % of the data in the 95 % p-box")
         self._draw_table()
+
+    _ARC_SOURCES = ("arc_mean_stable", "arc_mean_unstable", "arc_ellipses", "arc_aleatory")
+
+    def _draw_bands(self, rec):
+        """The diagram of ``rec``: amplitude bands, or curves and ellipses of an arclength record."""
+        s = self.src
+        b = getattr(rec, "bands", None) or {}
+        arcl = "s" in b and "V_mean" in b
+        new = {k: {c: [] for c in s[k].data} for k in self._ARC_SOURCES + ("stab", "bands")}
+        if rec is not None:
+            self._set_mode("arclength" if arcl else "amplitude")
+        if rec is not None and arcl:
+            cols = arclength_columns(b)
+            new.update({"arc_mean_stable": cols["mean_stable"], "arc_mean_unstable": cols["mean_unstable"],
+                        "arc_ellipses": cols["ellipses"], "arc_aleatory": cols["aleatory"], "stab": cols["stability"]})
+            self.fig_stab.xaxis.axis_label = "normalised arclength s (0: Hopf point)"
+            self.fig_stab.title.text = "Stability likelihood P(stable) along the branch"
+        elif rec is not None:
+            new["bands"] = {k: np.asarray(b[k], dtype=float).tolist() for k in s["bands"].data}
+            new["stab"] = {"x": new["bands"]["amplitude"], "p": new["bands"]["stability_probability"]}
+            self.fig_stab.title.text = "Stability likelihood P(stable)"
+        for k, d in new.items():  # one update per source and step
+            s[k].data = d
+
+    def _draw_truth(self, rec, names=None):
+        """The parameters the pseudo observations were made with (``observations.meta["truth"]``), if known,
+        on the prior box and the posterior."""
+        obs = self.observations if self.observations is not None else getattr(rec, "observations", None)
+        truth = (getattr(obs, "meta", None) or {}).get("truth") or {}
+        if names is None:
+            names = list(rec.names) if rec is not None else list(getattr(self, "_preview_names", []))
+        xn = self.x_param if self.x_param in names else (names[0] if names else None)
+        yn = self.y_param if self.y_param in names else (names[min(1, len(names) - 1)] if names else None)
+        if xn in truth and (yn in truth or len(names) == 1):
+            self.src["truth"].data = {"x": [float(truth[xn])], "y": [float(truth[yn]) if len(names) > 1 else 0.0]}
+        else:
+            self.src["truth"].data = {"x": [], "y": []}
+        self.fig_post.legend.visible = bool(self.src["truth"].data["x"])
 
     @param.depends("observations", watch=True)
     def _observations_changed(self):
         if self.record is None:
             self._draw_observations(None)
+            self._draw_truth(None)
 
     def _draw_observations(self, rec):
         s = self.src
@@ -378,9 +643,10 @@ class IterationViewer(param.Parameterized):
                          "inside": ["yes" if x else "no" for x in inside] if rec is not None else ["n/a"] * n,
                          "color": ["#2ca02c" if w == "stable" else "#d62728" for w in stab],
                          "fill": ["#2ca02c" if w == "stable" else "white" for w in stab]}
-        unit = {"h": "m", "alpha": "rad"}.get(getattr(obs, "dof", ""), "")
+        unit = self.units.get(getattr(obs, "dof", ""), "")
         self.fig_pbd.yaxis.axis_label = f"{obs.dof} amplitude" + (f" ({unit})" if unit else "")
-        self.fig_stab.xaxis.axis_label = self.fig_pbd.yaxis.axis_label
+        if self.diagram == "amplitude":
+            self.fig_stab.xaxis.axis_label = self.fig_pbd.yaxis.axis_label
 
     def _draw_table(self):
         if self._layout is None:
@@ -397,7 +663,8 @@ class IterationViewer(param.Parameterized):
         return (f"**Iteration {rec.index} of {len(self.records)}**{' (last)' if rec.last else ''}: {rec.message}.  "
                 f"Runs: {rec.runs_made} made, {rec.runs_reused} from the store, {rec.runs_held} held; "
                 f"accuracy {100 * (1 - rec.rrms):.2f} %, surrogate std {rec.surrogate_std:.4g} m/s, "
-                f"sigma_p^n {rec.sigma_p:.4g} m/s.  {params}.  log evidence {lz}.")
+                f"sigma_p^n {rec.sigma_p:.4g} m/s.  {params}.  log evidence {lz}.  Surrogate on the "
+                f"{'normalised arclength' if self.diagram == 'arclength' else 'amplitude grid'}.")
 
     # ---------------------------------------------------------------- widgets
     def __panel__(self):
@@ -482,14 +749,22 @@ class IdentifyViewer(param.Parameterized):
                               doc="HBM runs in local processes or in the session's worker thread")
     use_store = param.Boolean(default=True, doc="keep HBM runs in a store so that repeated runs reuse them")
     settings = param.Dict(default={}, doc="extra Identification settings (override the budget)")
+    features = param.Selector(default="auto", objects=["auto", "amplitude", "arclength"],
+                              doc="surrogate features: V on an amplitude grid, or V and amplitude along the "
+                                  "normalised arclength (folded branches); auto: arclength for tr9, else decided "
+                                  "on the first runs")
+    data_seed = param.Integer(default=1, doc="random stream of the TR9 pseudo data (their arclengths and noise): "
+                                             "rng of flutterlab.surrogate.tr9_pseudo_data")
 
     status = param.String(default="")
     error = param.String(default="")
     running = param.Boolean(default=False)
+    loading = param.Boolean(default=False, doc="pseudo data are being generated")
     progress = param.Number(default=0.0, bounds=(0, 1))
     observations = param.Parameter(default=None, doc="the loaded Observations")
 
     def __init__(self, threaded: bool | None = None, store_path=None, **params):
+        model, source = params.pop("model", None), params.pop("data_source", None)  # their choices come below
         super().__init__(**params)
         doc = current_document()
         if threaded is None:
@@ -497,6 +772,8 @@ class IdentifyViewer(param.Parameterized):
         self.threaded = threaded
         self.dispatcher = Dispatcher(doc)
         self.worker = Worker("flutterlab-identify", threaded=threaded)
+        # pseudo data have their own lane: generating them neither waits for nor cancels an identification
+        self.data_worker = Worker("flutterlab-identify-data", threaded=threaded)
         self.iterations = IterationViewer()
         self.identification = None
         self.result = None
@@ -509,16 +786,47 @@ class IdentifyViewer(param.Parameterized):
         self._run_id = 0
         presets = [p for p in list_presets()]
         self.param.model.objects = presets
-        sources = []
-        if rig_data_path() is not None:
-            sources += ["rig data, configuration 1", "rig data, configuration 2"]
-        sources.append("upload")
-        self.param.data_source.objects = sources
-        if "data_source" not in params:
-            self.data_source = sources[0]
+        with param.parameterized.discard_events(self):
+            if model is not None:
+                self.model = model
+            sources = self._sources()
+            self.param.data_source.objects = sources
+            self.data_source = source if source in sources else sources[0]
         self._model_changed()
         self._source_changed()
         self._preview()
+
+    def _sources(self, model: str | None = None) -> list:
+        """Data sources offered with ``model``: the TR9 pseudo data for tr9, the rig file (when present)
+        otherwise, and an uploaded file."""
+        model = self.model if model is None else model
+        if model == "tr9":
+            return list(TR9_SOURCES) + ["upload"]
+        out = []
+        if rig_data_path() is not None:
+            out += ["rig data, configuration 1", "rig data, configuration 2"]
+        return out + ["upload"]
+
+    def _pseudo_dataset(self):
+        """The TR9 dataset (1 or 2) of the current source, or None."""
+        return TR9_SOURCES.get(self.data_source) if self.model == "tr9" else None
+
+    def _set_dofs(self, system=None):
+        """DoF choices: the dataset's quantity for TR9 pseudo data, else the model's DoFs (and the
+        wing-tip deflection of models with wing bending ``q1``)."""
+        ds = self._pseudo_dataset()
+        if ds is not None:
+            choices = [_TR9_QUANTITY[ds]]
+        else:
+            if system is None:
+                try:
+                    system = get_model(self.model)
+                except FlutterlabError:  # pragma: no cover
+                    return
+            choices = list(system.dofs) + (["tip_deflection"] if "q1" in system.dofs else [])
+        self.param.dof.objects = choices
+        if self.dof not in choices:
+            self.dof = choices[0]
 
     @param.depends("params", "prior", watch=True)
     def _preview(self):
@@ -532,9 +840,8 @@ class IdentifyViewer(param.Parameterized):
         except FlutterlabError as exc:  # pragma: no cover
             self.error = str(exc)
             return
-        self.param.dof.objects = list(system.dofs)
-        if self.dof not in system.dofs:
-            self.dof = system.dofs[0]
+        units = getattr(system, "units", None) or {}
+        self.iterations.units.update({d: units[d] for d in system.dofs if d in units and len(units[d]) <= 4})
         names = list(system.nonlinear_parameters)
         self.param.params.objects = names
         self.params = [n for n in self.params if n in names] or names
@@ -542,10 +849,20 @@ class IdentifyViewer(param.Parameterized):
         for n in names:
             prior[n] = tuple(self.prior.get(n, _default_prior(n, system.nonlinear_parameters[n])))
         self.prior = prior
+        # sigma_p: the model's default while the user has not chosen another value
+        defaults = set(_RIG_SIGMAS) | set(_SIGMA_DEFAULTS.values())
+        if self.sigma in defaults:
+            self.sigma = _SIGMA_DEFAULTS.get(self.model, 0.6 if self.sigma not in _RIG_SIGMAS else self.sigma)
+        sources = self._sources()
+        self.param.data_source.objects = sources
+        if self.data_source not in sources:
+            self.data_source = sources[0]  # loads its observations (and sets the DoFs)
+        self._set_dofs(system)
 
-    @param.depends("data_source", watch=True)
+    @param.depends("data_source", "data_seed", watch=True)
     def _source_changed(self):
         src = self.data_source
+        self._set_dofs()
         if src.startswith("rig data"):
             cfg = src[-1]
             self.columns = "V=wind_speed_m_s,amplitude=" + ("heave_amp_m" if self.dof == "h" else "pitch_amp_rad")
@@ -559,6 +876,8 @@ class IdentifyViewer(param.Parameterized):
 
     @param.depends("dof", "columns", "where", watch=True)
     def _mapping_changed(self):
+        if self._pseudo_dataset() is not None:
+            return
         if self.data_source.startswith("rig data") or self._uploaded_path is not None:
             self.load_observations()
 
@@ -571,6 +890,9 @@ class IdentifyViewer(param.Parameterized):
         """Read the observations of the current source, mapping and filters (error shown on failure)."""
         from ..identify import read_observations
 
+        ds = self._pseudo_dataset()
+        if ds is not None:
+            return self._load_pseudo(ds)
         path = self._data_path()
         if path is None:
             self.observations = None
@@ -583,12 +905,52 @@ class IdentifyViewer(param.Parameterized):
         except (FlutterlabError, OSError) as exc:
             self.error = f"{type(exc).__name__}: {exc}".replace(str(self._tmpdir) + os.sep, "")
             return False
+        self._set_observations(obs)
+        return True
+
+    def _set_observations(self, obs):
         self.error = ""
         self.observations = obs
         self.iterations.observations = obs
         self.status = (f"{len(obs)} observations of {obs.dof} ({obs.n_stable} stable, {obs.n_unstable} unstable), "
                        f"V {obs.V.min():.4g}-{obs.V.max():.4g} m/s")
-        return True
+        truth = (obs.meta or {}).get("truth") or {}
+        if truth:
+            self.status += (f"; {obs.source}, truth " + ", ".join(f"{n} = {v:g}" for n, v in truth.items()))
+
+    def _load_pseudo(self, dataset: int) -> bool:
+        """TR9 pseudo data of ``dataset`` and ``data_seed``: from the cache at once, else generated in the
+        data worker (inline without a server); the observations appear when they are ready."""
+        seed = int(self.data_seed)
+        key = (dataset, seed)
+        if _tr9_cached(dataset, seed):
+            self._set_observations(tr9_observations(dataset, seed))
+            return True
+        self.observations = None
+        self.iterations.observations = None
+        self.error = ""
+        self.loading = True
+        self.status = (f"generating TR9 pseudo data {dataset} (seed {seed}): {_TR9_QUANTITY[dataset]} on the whirl branch "
+                       "from the second flutter onset, continued at H = 12 with Hill stability (tens of seconds) ...")
+        disp = self.dispatcher
+
+        def work(job):
+            obs = tr9_observations(dataset, seed)
+            disp.call(lambda: self._pseudo_ready(key, obs))
+
+        def failed(msg):
+            disp.call(lambda: setattr(self, "error", f"TR9 pseudo data {dataset} (seed {seed}) failed: {msg}"))
+
+        def done():  # still loading if the source now wants other data that are not ready
+            disp.call(lambda: setattr(self, "loading", self._pseudo_dataset() is not None and not _tr9_cached(
+                self._pseudo_dataset(), int(self.data_seed))))
+
+        self.data_worker.submit(Job(work, f"TR9 pseudo data {dataset}", on_error=failed, on_done=done))
+        return self.observations is not None
+
+    def _pseudo_ready(self, key, obs):
+        if self._pseudo_dataset() == key[0] and int(self.data_seed) == key[1]:
+            self._set_observations(obs)
 
     def load_bytes(self, data: bytes | None, filename: str | None = None) -> bool:
         """Take an uploaded observation file (size-limited; parsed as CSV text, nothing executed)."""
@@ -604,6 +966,7 @@ class IdentifyViewer(param.Parameterized):
         self._uploaded_path = path
         with param.parameterized.discard_events(self):
             self.data_source = "upload"
+        self._set_dofs()
         header = data.split(b"\n", 1)[0].decode("utf-8", "replace")
         with param.parameterized.discard_events(self):
             if "wind_speed_m_s" in header:  # the Bristol file as it is
@@ -615,8 +978,18 @@ class IdentifyViewer(param.Parameterized):
         return self.load_observations()
 
     # ------------------------------------------------------------------- run
+    @property
+    def arclength(self) -> bool:
+        """Whether the identification will use arclength features (before it runs: "auto" decides for
+        tr9 at once, for other models on the first runs, which are then identified with the amplitude budget)."""
+        return self.features == "arclength" or (self.features == "auto" and self.model in _ARCLENGTH_PRESETS)
+
     def _settings(self) -> dict:
-        st = dict(BUDGETS[self.budget])
+        """Identification settings: the budget (of arclength identifications for those), the model's
+        own settings (TR9: second flutter onset, 150-350 m/s), the features, then ``settings``."""
+        st = dict((ARCLENGTH_BUDGETS if self.arclength else BUDGETS)[self.budget])
+        st.update(MODEL_SETTINGS.get(self.model, {}))
+        st["features"] = self.features
         st.update(self.settings)
         return st
 
@@ -624,10 +997,12 @@ class IdentifyViewer(param.Parameterized):
         """Start the identification in the background (cancels a running one)."""
         from ..identify import Identification
 
-        if self.observations is None and not self.load_observations():
+        pseudo = self._pseudo_dataset()
+        if pseudo is None and self.observations is None and not self.load_observations():
             if not self.error:
                 self.error = "no observations loaded"
             return None
+        data_key = (pseudo, int(self.data_seed)) if pseudo is not None else None
         try:
             prior = {n: tuple(float(v) for v in self.prior[n]) for n in self.params}
             for n, (lo, hi) in prior.items():
@@ -664,6 +1039,15 @@ class IdentifyViewer(param.Parameterized):
         holder = {}
 
         def work(job):
+            if kwargs["observations"] is None:
+                # TR9 pseudo data still being generated (by the data worker, or here): wait for them
+                disp.call(lambda: self._show_progress(run_id, 0.0, f"waiting for TR9 pseudo data {data_key[0]} "
+                                                                   f"(seed {data_key[1]})"))
+                obs = tr9_observations(*data_key)
+                kwargs["observations"] = obs
+                disp.call(lambda: self._pseudo_ready(data_key, obs))
+                if job.cancelled:
+                    return
             # set-up (speed range, run store) runs here too, so the click answers at once
             ident = Identification(**kwargs)
             holder["ident"] = ident
@@ -737,6 +1121,51 @@ class IdentifyViewer(param.Parameterized):
         rec.posterior.to_csv(p)
         return p.read_text()
 
+    def records_json(self) -> str:
+        """The shown iterations as ``records.json`` (the format of ``IdentificationResult.save(full=True)``)."""
+        return records_json(self.iterations.records, self.iterations.observations)
+
+    def load_records(self, data: bytes | str, filename: str | None = None) -> bool:
+        """Open saved iterations: a ``records.json`` (written by ``IdentificationResult.save(dir, full=True)``
+        or downloaded here).  Parsed as JSON (nothing executed), size-limited; a running identification is
+        stopped.  The records hold no surrogates; every plot is drawn from their bands."""
+        from ..identify import IterationRecord, Observations
+
+        label = Path(filename or "records.json").name
+        if data is None:
+            return False
+        if len(data) > MAX_RECORDS_BYTES:
+            self.error = (f"{label}: file is {len(data) / 1024 ** 2:.1f} MB, larger than the limit of "
+                          f"{MAX_RECORDS_BYTES // 1024 ** 2} MB for saved iterations")
+            return False
+        try:
+            doc = json.loads(data.decode("utf-8") if isinstance(data, bytes) else data)
+            if not isinstance(doc, dict) or not isinstance(doc.get("records"), list):
+                raise ValueError("expected an object with a list 'records'")
+            records = [IterationRecord.from_dict(r) for r in doc["records"]]
+            obs = Observations.from_dict(doc["observations"]) if doc.get("observations") else None
+            if obs is not None and isinstance(doc["observations"].get("meta"), dict):
+                obs.meta = dict(doc["observations"]["meta"])
+        except (ValueError, KeyError, TypeError, AttributeError, FlutterlabError) as exc:
+            self.error = f"{label}: not saved iterations of an identification ({type(exc).__name__}: {exc})"
+            return False
+        if not records:
+            self.error = f"{label}: holds no iterations"
+            return False
+        self._run_id += 1  # updates of a running identification are dropped from now on
+        self.worker.cancel()
+        self.running = False
+        self.identification = None
+        self.result = None
+        self.error = ""
+        self.iterations.set_records(records, observations=obs, follow=True)
+        last = records[-1]
+        params = ", ".join(f"{n} = {last.mean[j]:.5g} (COV {100 * last.cov[j]:.1f} %)" for j, n in enumerate(last.names))
+        kind = "arclength" if "s" in (last.bands or {}) else "amplitude"
+        self.status = (f"opened {label}: {len(records)} iteration(s) ({kind} surrogates"
+                       f"{f', {len(obs)} observations of {obs.dof}' if obs is not None else ''}). {params}")
+        return True
+
     # --------------------------------------------------------------- widgets
     def __panel__(self):
         import panel as pn
@@ -794,17 +1223,35 @@ class IdentifyViewer(param.Parameterized):
                                label="Iterations CSV", color="light", width=130)
         post_dl = w.FileDownload(callback=lambda: io.StringIO(self.posterior_csv()), filename="posterior.csv",
                                  label="Posterior CSV", color="light", width=130)
+        rec_dl = w.FileDownload(callback=lambda: io.StringIO(self.records_json()), filename="records.json",
+                                label="Records JSON", color="light", width=130, css_classes=["ident-records-download"])
+        rec_up = w.FileInput(accept=".json", sizing_mode="stretch_width", css_classes=["ident-records-upload"])
+        rec_up.param.watch(lambda e: e.new is not None and self.load_records(e.new, rec_up.filename), "value")
+        # (not "seed" in the label: the identification's Seed input is found by that word)
+        seed_in = w.IntInput.from_param(self.param.data_seed, label="Pseudo data draw", width=130)
+        col_in = w.TextInput.from_param(self.param.columns, label="Column mapping", sizing_mode="stretch_width")
+        where_in = w.TextInput.from_param(self.param.where, label="Row filters", sizing_mode="stretch_width")
+
+        def on_source(*_):
+            pseudo = self._pseudo_dataset() is not None
+            seed_in.visible = pseudo
+            col_in.visible = where_in.visible = not pseudo
+
+        self.param.watch(on_source, ["data_source", "model"])
+        on_source()
         controls = pn.Column(
             pn.pane.Markdown("### Observations"),
-            w.Select.from_param(self.param.data_source, label="Data", sizing_mode="stretch_width"),
+            w.Select.from_param(self.param.data_source, label="Data", sizing_mode="stretch_width",
+                                css_classes=["ident-source"]),
+            seed_in,
             pn.pane.Markdown(f"or upload a CSV (V, amplitude, stability[, frequency_Hz]; up to "
                              f"{MAX_DATA_BYTES // 1024} kB):", styles={"font-size": "12px"}),
             upload,
-            w.TextInput.from_param(self.param.columns, label="Column mapping", sizing_mode="stretch_width"),
-            w.TextInput.from_param(self.param.where, label="Row filters", sizing_mode="stretch_width"),
+            col_in,
+            where_in,
             pn.pane.Markdown("### Model and prior"),
-            w.Select.from_param(self.param.model, label="Model", sizing_mode="stretch_width"),
-            pn.Row(w.Select.from_param(self.param.dof, label="DoF", width=100),
+            w.Select.from_param(self.param.model, label="Model", sizing_mode="stretch_width", css_classes=["ident-model"]),
+            pn.Row(w.Select.from_param(self.param.dof, label="DoF", width=100, css_classes=["ident-dof"]),
                    w.FloatInput.from_param(self.param.sigma, label="sigma_p (m/s)", width=120)),
             w.CheckBoxGroup.from_param(self.param.params, label="Parameters", inline=True),
             prior_box,
@@ -815,9 +1262,14 @@ class IdentifyViewer(param.Parameterized):
                    w.IntInput.from_param(self.param.seed, label="Seed", width=100)),
             pn.Row(w.Select.from_param(self.param.budget, label="Budget", width=110),
                    w.Select.from_param(self.param.executor, label="HBM runs in", width=110)),
+            w.Select.from_param(self.param.features, label="Surrogate features", width=150),
             w.Checkbox.from_param(self.param.use_store, label="reuse stored runs"),
             pn.Row(run_btn, stop_btn), progress, status, alert,
             pn.Row(it_dl, post_dl),
+            rec_dl,
+            pn.pane.Markdown(f"open saved iterations (records.json; up to {MAX_RECORDS_BYTES // 1024 ** 2} MB):",
+                             styles={"font-size": "12px"}),
+            rec_up,
             width=330, sizing_mode=None,
         )
         self._layout = pn.Row(controls, self.iterations, sizing_mode="stretch_width")
@@ -826,6 +1278,7 @@ class IdentifyViewer(param.Parameterized):
     def close(self):
         self.dispatcher.close()
         self.worker.close()
+        self.data_worker.close()
         import shutil
 
         shutil.rmtree(self._tmpdir, ignore_errors=True)
@@ -1018,7 +1471,9 @@ class SelectionViewer(param.Parameterized):
 
 def _default_prior(name: str, value: float):
     # thesis Table 5.1 for the rig's stiffnesses; otherwise +-3 |value| around zero
-    table = {"Ka2": (-1000.0, 1000.0), "Ka3": (-10000.0, 10000.0)}
+    # TR9: a box around both truth sets of thesis Table 6.2 (-31.32, 590.6) and (-20.04, 379.0) in which
+    # every run from the second flutter onset gives a branch
+    table = {"Ka2": (-1000.0, 1000.0), "Ka3": (-10000.0, 10000.0), "Kb2": (-40.0, -15.0), "Kb3": (300.0, 800.0)}
     if name in table:
         return table[name]
     span = 3 * abs(value) if value else 1.0
