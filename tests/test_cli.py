@@ -73,3 +73,112 @@ def test_malformed_model_file_exits_2(tmp_path, capsys):
     path.write_text("name = 'x'\ndofs = ['h']\n[first_order]\nQ = [[[0, 1]]]\nq_n = [1, 0]\n")
     assert main(["flutter", str(path)]) == 2
     assert "Q" in capsys.readouterr().err
+
+
+# ------------------------------------------------------------------------------ pseudo (issue #5)
+def _pseudo_files(tmp_path, name="obs"):
+    return tmp_path / f"{name}.csv", tmp_path / f"{name}.json"
+
+
+def test_pseudo_writes_observations_that_identify_reads_back(tmp_path, capsys):
+    import numpy as np
+
+    from flutterlab import get_model
+    from flutterlab.identify import pseudo_data, read_observations
+
+    csv, side = _pseudo_files(tmp_path)
+    argv = ["pseudo", "rig-cfg1-lee", "--out", str(csv), "--k", "6", "--seed", "3", "--noise", "0.05"]
+    assert main(argv) == 0
+    assert "wrote" in capsys.readouterr().out
+    obs = read_observations(csv, dof="h")
+    doc = json.loads(side.read_text())
+    # the CSV round-trips exactly, and holds what the library function gives for the same arguments
+    np.testing.assert_array_equal(obs.V, doc["observations"]["V"])
+    np.testing.assert_array_equal(obs.amplitude, doc["observations"]["amplitude"])
+    assert obs.stable.tolist() == doc["observations"]["stable"]
+    ref = pseudo_data(get_model("rig-cfg1-lee"), k=6, noise=0.05, rng=3, dof="h", harmonics=5)
+    np.testing.assert_array_equal(obs.V, ref.V)
+    np.testing.assert_array_equal(obs.amplitude, ref.amplitude)
+    np.testing.assert_array_equal(obs.stable, ref.stable)
+    assert len(obs) == 6 and 0 < obs.n_stable < 6
+    # sidecar: truth, settings, noise-free values (5 % noise: within 25 % of them)
+    assert doc["truth"] == get_model("rig-cfg1-lee").nonlinear_parameters
+    assert doc["dof"] == "h" and doc["settings"]["seed"] == 3 and doc["settings"]["noise"] == 0.05
+    assert np.all(np.abs(obs.V / np.array(doc["noise_free"]["V_true"]) - 1) < 0.25)
+    assert np.all(np.abs(obs.amplitude / np.array(doc["noise_free"]["amplitude_true"]) - 1) < 0.25)
+    # seeded: the same seed gives the same file, another seed another one
+    again, _ = _pseudo_files(tmp_path, "again")
+    assert main(argv[:3] + [str(again)] + argv[4:]) == 0
+    assert again.read_text() == csv.read_text()
+    other, _ = _pseudo_files(tmp_path, "other")
+    assert main(["pseudo", "rig-cfg1-lee", "--out", str(other), "--k", "6", "--seed", "4"]) == 0
+    assert other.read_text() != csv.read_text()
+    # identify --data reads the file (a tiny SDB on one local worker)
+    out = tmp_path / "id"
+    ident = ["identify", "rig-cfg1-lee", "--data", str(csv), "--dof", "h", "--params", "Ka2,Ka3",
+             "--prior", "Ka2=600:900", "--prior", "Ka3=3500:6500", "--method", "sdb", "--sigma", "0.5",
+             "--seed", "4", "--workers", "1", "--store", str(tmp_path / "runs.sqlite"), "--out", str(out)]
+    for k, v in dict(n_increment=6, n_validation=4, max_train=12, min_train=6, n_samples=200,
+                     n_band_samples=100).items():
+        ident += ["--setting", f"{k}={v}"]
+    capsys.readouterr()
+    assert main(ident) == 0
+    s = json.loads((out / "summary.json").read_text())
+    assert s["n_observations"] == 6 and s["runs_made"] > 0 and s["dof"] == "h"
+    # --workers is checked
+    assert main(ident + ["--workers", "0"]) == 2
+    assert "--workers must be a positive integer" in capsys.readouterr().err
+    assert main(ident + ["--scheduler", "serial"]) == 2
+    assert "--workers" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("extra,msg", [
+    (["rig-cfg1-lee", "--dataset", "1"], "--dataset applies to the tr9 model only"),
+    (["tr9", "--dataset", "3"], "--dataset must be 1"),
+    (["tr9", "--set", "Ka3=1"], "Kb2 and Kb3 only"),
+    (["tr9", "--dof", "h"], "--dof 'h'"),
+    (["tr9", "--dataset", "2", "--dof", "beta_1C"], "dataset 2 observes 'tip_deflection'"),
+    (["rig-cfg1-lee", "--noise", "-0.1"], "--noise"),
+    (["rig-cfg1-lee", "--k", "0"], "--k"),
+    (["rig-cfg1-lee", "--k", "1"], "'k'"),
+    (["rig-cfg1-lee", "--harmonics", "0"], "--harmonics"),
+    (["rig-cfg1-lee", "--dof", "zz"], "no DoF 'zz'"),
+    (["rig-cfg1-lee", "--set", "Kz=1"], "unknown parameter"),
+    (["rig-cfg1-lee", "--set", "Ka3"], "NAME=VALUE"),
+    (["no-such-model"], "unknown model"),
+])
+def test_pseudo_bad_input_exits_2_and_writes_nothing(extra, msg, tmp_path, capsys):
+    csv, side = _pseudo_files(tmp_path)
+    assert main(["pseudo", *extra, "--out", str(csv)]) == 2
+    assert msg in capsys.readouterr().err
+    assert not csv.exists() and not side.exists()
+
+
+def test_pseudo_refuses_a_json_output_path(tmp_path, capsys):
+    assert main(["pseudo", "rig-cfg1-lee", "--out", str(tmp_path / "obs.json")]) == 2
+    assert "CSV" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_pseudo_tr9_dataset_2_tip_deflection(tmp_path):
+    """TR9 dataset 2 (wing-tip deflection) at H = 5, 4 points: the CLI gives tr9_pseudo_data's points."""
+    import numpy as np
+
+    from flutterlab.identify import read_observations
+    from flutterlab.surrogate import tr9_pseudo_data
+
+    csv, side = _pseudo_files(tmp_path)
+    assert main(["pseudo", "tr9", "--dof", "tip_deflection", "--k", "4", "--harmonics", "5", "--seed", "2",
+                 "--out", str(csv)]) == 0
+    doc = json.loads(side.read_text())
+    assert doc["truth"] == {"Kb2": -20.04, "Kb3": 379.0}
+    assert doc["dof"] == "tip_deflection" and doc["settings"]["dataset"] == 2 and doc["settings"]["harmonics"] == 5
+    obs = read_observations(csv, dof="tip_deflection")
+    ref = tr9_pseudo_data(2, rng=2, k=4, harmonics=5)
+    np.testing.assert_array_equal(obs.V, ref.V)
+    np.testing.assert_array_equal(obs.amplitude, ref.amplitude)
+    np.testing.assert_array_equal(obs.stable, ref.stable)
+    np.testing.assert_allclose(doc["noise_free"]["V_true"], ref.V_true)
+    s = np.array(doc["noise_free"]["s"])
+    assert np.all((s > 0) & (s < 1)) and np.all(np.diff(s) > 0)
+    assert np.all((obs.V > 150) & (obs.V < 400))

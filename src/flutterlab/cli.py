@@ -9,6 +9,8 @@ Commands
 ``flutterlab simulate MODEL --speed V [--t-end T] [--alpha0 A | --x0 ...] [--out FILE.csv]``
 ``flutterlab serve [--port P] [--address A]``
 ``flutterlab identify ...`` and ``flutterlab select ...`` (identification engine)
+``flutterlab pseudo MODEL --out FILE.csv [--dataset 1|2] [--k N] [--noise FRAC] [--seed S] [--harmonics H]
+                     [--dof DOF] [--set NAME=VALUE ...]``   pseudo LCO observations (+ FILE.json)
 
 MODEL is a preset name or the path of a TOML model file.  Exit status 0 on success, 2 on bad
 input (the message names the problem), 1 on a failed computation.
@@ -189,6 +191,12 @@ def cmd_select(args):
     return run_select(args)
 
 
+def cmd_pseudo(args):
+    from .identify.cli import run_pseudo
+
+    return run_pseudo(args, _parse_sets(args.set))
+
+
 # ------------------------------------------------------------------------ parser
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="flutterlab", description="LCO continuation and identification for nonlinear aeroelastic systems")
@@ -253,6 +261,18 @@ def build_parser() -> argparse.ArgumentParser:
         s = sub.add_parser(name, help=f"{name} (identification engine)")
         _add_identify_args(s, select=name == "select")
         s.set_defaults(func=fn)
+
+    s = sub.add_parser("pseudo", help="pseudo LCO observations of a model with known parameters (CSV + JSON sidecar)")
+    s.add_argument("model")
+    s.add_argument("--out", required=True, help="observation CSV to write; FILE.json (truth, noise-free values) beside it")
+    s.add_argument("--dataset", type=int, help="tr9 only: 1 (beta_1C amplitude, rad) or 2 (wing-tip deflection, m)")
+    s.add_argument("--k", type=int, help="number of observations (default 6 for tr9, 8 otherwise)")
+    s.add_argument("--noise", type=float, help="relative std of the noise on V and amplitude (default 0.05)")
+    s.add_argument("--seed", type=int, help="seed of the point positions and the noise (default 1)")
+    s.add_argument("--harmonics", "-H", type=int, help="harmonics of the continuation (default 12 for tr9, 5 otherwise)")
+    s.add_argument("--dof", help="observed DoF (default h; tr9: the dataset's quantity)")
+    s.add_argument("--set", action="append", metavar="NAME=VALUE", help="model parameter (tr9: Kb2, Kb3)")
+    s.set_defaults(func=cmd_pseudo)
     return p
 
 
@@ -269,7 +289,8 @@ def _add_identify_args(s, select=False):
     s.add_argument("--sigma", type=float, default=0.6)
     s.add_argument("--harmonics", type=int, default=5)
     s.add_argument("--seed", type=int, default=1)
-    s.add_argument("--scheduler")
+    s.add_argument("--scheduler", help="'local' (default), 'serial' or a Dask scheduler address tcp://host:port")
+    s.add_argument("--workers", type=int, help="local worker processes (default: cores - 1)")
     s.add_argument("--store")
     s.add_argument("--out", required=True)
     s.add_argument("--setting", action="append", default=[], metavar="NAME=VALUE",

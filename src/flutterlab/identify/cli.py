@@ -13,6 +13,14 @@ features=arclength,hopf_index=1,v_min=150,v_max=350`` (``features=auto`` picks a
 ``flutterlab select MODEL --data FILE --dof h [--candidates ka2ka3,ka2neg,ka3ka5] --out DIR`` writes
 ``DIR/ranking.csv``, ``DIR/ranking.json`` and one identification directory per candidate.
 
+``--workers N`` (identify, select) sets the number of local worker processes (default: cores - 1);
+``--scheduler serial`` runs every HBM run in the calling process, ``--scheduler tcp://...`` on Dask.
+
+``flutterlab pseudo MODEL --out FILE.csv [--dataset 1|2] [--k N] [--noise FRAC] [--seed S] [--harmonics H]
+[--dof DOF] [--set NAME=VALUE ...]`` writes pseudo LCO observations of a model with known parameters
+(thesis §6.5) in the observation format that ``identify --data`` reads, and ``FILE.json`` beside it
+with the truth, the noise-free values and the settings (:func:`run_pseudo`).
+
 Exit status 0 on success, 2 on bad input (the message names it), 1 on a failed or cancelled run.
 """
 
@@ -24,7 +32,7 @@ import time
 from ..errors import FlutterlabError, ParameterError
 from .observations import _parse_mapping, read_observations
 
-__all__ = ["run_identify", "run_select", "parse_priors", "parse_settings"]
+__all__ = ["run_identify", "run_select", "run_pseudo", "parse_priors", "parse_settings"]
 
 
 def _value(text: str):
@@ -116,7 +124,14 @@ def _observations(args):
 def _executor(args):
     from ..execution import get_executor
 
-    return get_executor(args.scheduler) if args.scheduler else None
+    workers = getattr(args, "workers", None)
+    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
+        raise ParameterError(f"--workers must be a positive integer, got {workers!r}")
+    if workers is not None and args.scheduler and args.scheduler.strip().lower() not in ("local", "processes"):
+        raise ParameterError(f"--workers sets local worker processes; it does not apply to --scheduler {args.scheduler}")
+    if args.scheduler or workers is not None:
+        return get_executor(args.scheduler or "local", max_workers=workers)
+    return None
 
 
 def run_identify(args) -> int:
@@ -128,18 +143,24 @@ def run_identify(args) -> int:
         raise ParameterError("--params must name the parameters to identify, e.g. --params Ka2,Ka3")
     prior = parse_priors(args.prior)
     prog = _StderrProgress()
-    ident = Identification(args.model, args.dof, params, prior, obs, method=args.method, sampler=args.sampler,
-                           sigma=args.sigma, harmonics=args.harmonics, seed=args.seed, store=args.store,
-                           executor=_executor(args), progress=prog, **parse_settings(getattr(args, "setting", [])))
+    settings = parse_settings(getattr(args, "setting", []))
+    ex = _executor(args)
     try:
-        for rec in ident.iterate():
-            prog.done()
-            ps = ", ".join(f"{n} = {m:.6g} +- {s:.3g}" for n, m, s in zip(rec.names, rec.mean, rec.std))
-            sys.stderr.write(f"iteration {rec.index}: {rec.runs_new} new runs ({rec.runs_made} computed), "
-                             f"{rec.runs_held} held, accuracy {100 * rec.accuracy:.2f} %, surrogate std "
-                             f"{rec.surrogate_std:.3g} m/s, sigma_p {rec.sigma_p:.3g} m/s: {ps}\n")
-    except KeyboardInterrupt:
-        ident.cancel()
+        ident = Identification(args.model, args.dof, params, prior, obs, method=args.method, sampler=args.sampler,
+                               sigma=args.sigma, harmonics=args.harmonics, seed=args.seed, store=args.store,
+                               executor=ex, progress=prog, **settings)
+        try:
+            for rec in ident.iterate():
+                prog.done()
+                ps = ", ".join(f"{n} = {m:.6g} +- {s:.3g}" for n, m, s in zip(rec.names, rec.mean, rec.std))
+                sys.stderr.write(f"iteration {rec.index}: {rec.runs_new} new runs ({rec.runs_made} computed), "
+                                 f"{rec.runs_held} held, accuracy {100 * rec.accuracy:.2f} %, surrogate std "
+                                 f"{rec.surrogate_std:.3g} m/s, sigma_p {rec.sigma_p:.3g} m/s: {ps}\n")
+        except KeyboardInterrupt:
+            ident.cancel()
+    finally:
+        if ex is not None:  # an executor given to Identification is not closed by it
+            ex.close()
     res = ident.result
     out = res.save(args.out)
     s = res.summary()
@@ -187,3 +208,117 @@ def run_select(args) -> int:
     print(f"by evidence: {', '.join(sel.by_evidence)}; by quality: {', '.join(sel.by_quality)}")
     print(f"wrote {out / 'ranking.csv'}, {out / 'ranking.json'}")
     return 0 if all(e["status"] == "completed" for e in sel.entries) else 1
+
+
+def _pseudo_sidecar_path(out):
+    from pathlib import Path
+
+    out = Path(out)
+    if out.suffix.lower() == ".json":
+        raise ParameterError(f"--out {out}: the observations are a CSV file (FILE.csv); FILE.json is written beside it")
+    return out, out.with_suffix(".json")
+
+
+def run_pseudo(args, sets=None) -> int:
+    """``flutterlab pseudo``: pseudo LCO observations of a model with known parameters (thesis §6.5).
+
+    ``args`` carries ``model``, ``out`` (the CSV path), ``dataset``, ``k``, ``noise``, ``seed``,
+    ``harmonics``, ``dof``; ``sets`` the ``--set NAME=VALUE`` overrides (parsed by the caller).
+
+    * ``tr9``: :func:`flutterlab.surrogate.tr9_pseudo_data` -- dataset 1 observes the beta_1C amplitude
+      (rad; truth Kb2 = -31.32, Kb3 = 590.6), dataset 2 the wing-tip deflection ``tip_deflection`` (m;
+      -20.04, 379.0); ``k`` (default 6) points at stratified random arclengths of the branch from the
+      second flutter onset over [150, 350] m/s, continued at ``harmonics`` (default 12).  ``--set``
+      takes ``Kb2`` and ``Kb3`` only; ``--dof`` (optional) must be the dataset's quantity, or picks the
+      dataset when ``--dataset`` is not given.
+    * any other model: :func:`flutterlab.identify.pseudo_data` on ``get_model(MODEL, **sets)`` --
+      ``k`` (default 8) points on the unstable and stable parts of the branch from the first Hopf
+      point, amplitude of ``dof`` (default ``h``), ``harmonics`` default 5.
+
+    ``noise`` (default 0.05) is the relative std of the Gaussian noise on V and on the amplitude; the
+    noise and the point positions are seeded by ``seed`` (default 1).  Writes the documented
+    observation CSV (``V, amplitude, stability, frequency_Hz``; :meth:`Observations.to_csv`) and
+    ``FILE.json`` with the model, observed quantity, truth, settings, the observations and their
+    noise-free values (``V_true`` m/s, ``amplitude_true`` in the observed unit).  Returns 0.
+    """
+    import json
+    import math
+
+    import numpy as np
+
+    from .observations import Observations
+
+    out, side = _pseudo_sidecar_path(args.out)
+    sets = dict(sets or {})
+    k, noise, seed, H = args.k, args.noise, args.seed, args.harmonics
+    if k is not None and k < 1:
+        raise ParameterError(f"--k must be a positive integer, got {k}")
+    if noise is not None and not (math.isfinite(noise) and noise >= 0):
+        raise ParameterError(f"--noise must be a finite fraction >= 0 (0.05 = 5 %), got {noise!r}")
+    if H is not None and H < 1:
+        raise ParameterError(f"--harmonics must be >= 1, got {H}")
+    noise = 0.05 if noise is None else float(noise)
+    seed = 1 if seed is None else int(seed)
+    is_tr9 = str(args.model).strip().lower() == "tr9"
+    settings = {"k": k, "noise": noise, "seed": seed, "harmonics": H}
+    if is_tr9:
+        from ..surrogate.arclength import TR9_DATASETS, tr9_pseudo_data
+
+        dataset = args.dataset
+        if dataset is None and args.dof is not None:
+            by_dof = {q: d for d, (q, _, _) in TR9_DATASETS.items()}
+            if args.dof not in by_dof:
+                raise ParameterError(f"--dof {args.dof!r}: the tr9 pseudo data observe "
+                                     + " or ".join(f"{q!r} (dataset {d})" for q, d in by_dof.items()))
+            dataset = by_dof[args.dof]
+        dataset = 1 if dataset is None else dataset
+        if dataset not in TR9_DATASETS:
+            raise ParameterError(f"--dataset must be 1 (beta_1C) or 2 (tip_deflection), got {dataset!r}")
+        quantity = TR9_DATASETS[dataset][0]
+        if args.dof is not None and args.dof != quantity:
+            raise ParameterError(f"--dof {args.dof!r}: dataset {dataset} observes {quantity!r}")
+        bad = sorted(set(sets) - {"Kb2", "Kb3"})
+        if bad:
+            raise ParameterError(f"--set {', '.join(bad)}: the tr9 pseudo data take Kb2 and Kb3 only")
+        kw = {"k": 6 if k is None else int(k), "noise": noise}
+        if H is not None:
+            kw["harmonics"] = int(H)
+        pd = tr9_pseudo_data(dataset, rng=seed, **kw, **sets)
+        obs = Observations(**pd.observation_fields())
+        _, kb2, kb3 = TR9_DATASETS[dataset]
+        truth = {"Kb2": float(sets.get("Kb2", kb2)), "Kb3": float(sets.get("Kb3", kb3))}
+        truth.update({n: float(v) for n, v in pd.meta.get("truth", {}).items()})
+        settings.update({"dataset": dataset, "k": len(pd), "harmonics": int(pd.meta["harmonics"]),
+                         "hopf_V": float(pd.meta["hopf_V"]), "hopf_index": 1, "v_range": [150.0, 350.0]})
+        noise_free = {"V_true": pd.V_true.tolist(), "amplitude_true": pd.amplitude_true.tolist(), "s": pd.s.tolist()}
+        function = "flutterlab.surrogate.tr9_pseudo_data"
+    else:
+        from ..models import get_model
+        from .pseudo import pseudo_data
+
+        if args.dataset is not None:
+            raise ParameterError(f"--dataset applies to the tr9 model only (thesis §6.5), not to {args.model!r}")
+        sysm = get_model(args.model, **sets)
+        dof = args.dof or "h"
+        kw = {"dof": dof, "noise": noise, "harmonics": 5 if H is None else int(H)}
+        if k is not None:
+            kw["k"] = int(k)
+        obs = pseudo_data(sysm, rng=seed, **kw)
+        truth = {n: float(v) for n, v in obs.meta["truth"].items()}
+        settings.update({"k": len(obs), "harmonics": kw["harmonics"]})
+        noise_free = {"V_true": np.asarray(obs.meta["V_true"]).tolist(),
+                      "amplitude_true": np.asarray(obs.meta["amplitude_true"]).tolist()}
+        function = "flutterlab.identify.pseudo_data"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    obs.to_csv(out)
+    doc = {"model": str(args.model), "dof": obs.dof, "csv": out.name, "source": obs.source, "function": function,
+           "truth": truth, "settings": settings, "observations": obs.to_dict(), "noise_free": noise_free,
+           "read_back": f"flutterlab identify {args.model} --data {out} --dof {obs.dof} ..."}
+    side.write_text(json.dumps(doc, indent=2))
+    print(f"{len(obs)} pseudo observations of {obs.dof} ({obs.n_unstable} unstable, {obs.n_stable} stable) from "
+          f"{args.model} with {', '.join(f'{n} = {v:g}' for n, v in truth.items())}, {100 * noise:g} % noise, seed {seed}")
+    print("         V m/s    amplitude   stability")
+    for v, a, st in zip(obs.V, obs.amplitude, obs.stable):
+        print(f"  {v:12.6g} {a:12.6g}   {'stable' if st else 'unstable'}")
+    print(f"wrote {out}, {side}")
+    return 0
