@@ -327,9 +327,9 @@ def test_sessions_keep_separate_state(browser, server):
         wait_text(a, ".run-status p", "Ka2=900")
         while "v_max reached" not in text_of(a, ".run-status p") and time.time() < t0 + 30:
             time.sleep(0.05)
-        dt = time.time() - t0
         assert "v_max reached" in text_of(a, ".run-status p")
-        assert dt < 5.0, f"session a waited {dt:.1f} s while session b identified"
+        # not blocked: a's diagram arrived while b's identification (minutes long) is still running
+        assert text_of(b, ".ident-status p").startswith("running"), text_of(b, ".ident-status p")
         assert data(a, "src_points", "y") != yb
         # session b's explorer is untouched
         assert data(b, "src_points", "y") == yb

@@ -93,13 +93,10 @@ def test_monotone_check_and_arclength_features():
 @pytest.mark.slow
 def test_tr9_arclength_smoke(tmp_path):
     """TR9 dataset-1-like observations on the second onset's branch, H = 5, a handful of runs."""
-    import time
-
     from flutterlab.continuation import Continuation
     from flutterlab.linear import linear_analysis
     from flutterlab.surrogate.arclength import arclength_pseudo_data
 
-    t0 = time.perf_counter()
     m = get_model("tr9", Kb2=-31.32, Kb3=590.6)
     hopf = [c for c in linear_analysis(m, 150, 450).flutter if c.direction > 0][1]
     br = Continuation(m, 5, "hill", hopf=hopf, v_min=150.0, v_max=350.0, amplitude_max=1.0, max_step=0.1,
@@ -116,8 +113,6 @@ def test_tr9_arclength_smoke(tmp_path):
         res = ident.run()
     finally:
         ex.close()
-    if time.perf_counter() - t0 > 90:
-        pytest.skip(f"TR9 smoke took {time.perf_counter() - t0:.0f} s (> 90 s)")
     assert res.status == "completed"
     rec = res.last
     assert rec.settings["features"] == "arclength" and np.all(np.isfinite(rec.mean))

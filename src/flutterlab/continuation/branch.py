@@ -40,8 +40,8 @@ def signal_measures(X: np.ndarray, n_dof: int, n_samples: int = 256) -> dict[str
     H = (X.shape[0] - 1) // 2
     a1 = np.hypot(disp[1], disp[2]) if H >= 1 else np.zeros(n_dof)
     x = _synthesis(H, n_samples) @ disp  # (ns, N)
-    out_max = _refine_extremes(x)
-    out_min = -_refine_extremes(-x)
+    ext = _refine_extremes(np.concatenate([x, -x], axis=1))  # maxima and minima in one pass
+    out_max, out_min = ext[:n_dof], -ext[n_dof:]
     return {"a1": a1, "amp": 0.5 * (out_max - out_min), "max": out_max, "min": out_min}
 
 

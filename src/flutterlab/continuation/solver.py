@@ -34,6 +34,7 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.linalg.lapack import dgesv as _dgesv
 
 from ..errors import ConvergenceError, NoHopfError, ParameterError, check_finite
 from ..hbm.residual import HBMProblem
@@ -108,6 +109,17 @@ class ContinuationOptions:
                 check_finite(name, v)
         if self.v_min is not None and self.v_max is not None and self.v_min >= self.v_max:
             raise ParameterError(f"need v_min < v_max, got {self.v_min:g} >= {self.v_max:g}")
+
+
+def _solve(A: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``A x = b`` by LAPACK dgesv (numpy's solve costs 3x as much on these 21 x 21 systems);
+    ConvergenceError when A is singular or not finite."""
+    if not math.isfinite(float(np.sum(A))):
+        raise ConvergenceError("singular Newton matrix: non-finite entries")
+    _, _, x, info = _dgesv(A, b)
+    if info != 0:
+        raise ConvergenceError(f"singular Newton matrix (LAPACK dgesv info {info})")
+    return x
 
 
 @dataclass
@@ -206,19 +218,22 @@ class Continuation:
         max_iter = max_iter or self.options.max_newton
         z = z0.copy()
         prev_norm = math.inf
+        A = np.empty((M + 2, M + 2))
+        b = np.empty(M + 2)
+        A[M:] = extra_rows
+        jfac, rfac = self._jfac, self._rfac
         for it in range(1, max_iter + 1):
             R, J, cond, dF = p.residual(z[:M], z[M], z[M + 1])
-            if not np.all(np.isfinite(R)):
+            if not math.isfinite(float(np.sum(R))):
                 raise ConvergenceError("non-finite residual in Newton corrector")
-            A = np.vstack([J * sc / self._rscale, extra_rows])
-            b = -np.concatenate([R / self._rscale[:, 0], extra_rhs_fn(z / sc)])
+            np.multiply(J, jfac, out=A[:M])
+            np.multiply(R, rfac, out=b[:M])
+            b[M:] = extra_rhs_fn(z / sc)
+            np.negative(b, out=b)
             if it > 1 and float(np.max(np.abs(b))) < 0.1 * self.options.newton_tol:
                 # converged on the residual: R, J and dF are those of this very point
                 return z, it - 1, J, dF, cond
-            try:
-                dzeta = np.linalg.solve(A, b)
-            except (np.linalg.LinAlgError, ValueError) as exc:
-                raise ConvergenceError(f"singular Newton matrix: {exc}") from None
+            dzeta = _solve(A, b)
             nrm = float(np.max(np.abs(dzeta)))
             if it > 1 and nrm < self.options.newton_tol:
                 # the next step is below tol: this point is converged, and R, J, dF are its own
@@ -234,10 +249,14 @@ class Continuation:
 
     def _tangent(self, J, phase_row, t_prev):
         sc = self._scale
-        A = np.vstack([J * sc / self._rscale, phase_row, t_prev])
-        b = np.zeros(A.shape[0])
+        M = J.shape[0]
+        A = np.empty((M + 2, M + 2))
+        np.multiply(J, self._jfac, out=A[:M])
+        A[M] = phase_row
+        A[M + 1] = t_prev
+        b = np.zeros(M + 2)
         b[-1] = 1.0
-        t = np.linalg.solve(A, b)
+        t = _solve(A, b)
         return t / np.linalg.norm(t)
 
     def _make_point(self, st: _State, kind="regular", trial: bool = False) -> BranchPoint:
@@ -353,6 +372,8 @@ class Continuation:
         wk = np.maximum(wk, 1e-3 * wk.max()) * o.amplitude_scale
         rows_k = np.concatenate([[0], np.repeat(np.arange(1, H + 1), 2)])
         self._rscale = np.repeat(wk[rows_k], m)[:, None]
+        self._jfac = self._scale[None, :] / self._rscale  # scaled Jacobian = J * jfac
+        self._rfac = 1.0 / self._rscale[:, 0]
         z0 = np.concatenate([a0.ravel(), [hopf.omega, hopf.V]])
         rows = np.zeros((2, M + 2))
         rows[0, 1 * m + j] = 1.0  # c_1 of DoF j fixed at eps

@@ -120,6 +120,10 @@ class HBMProblem:
         if self._qn_const:
             self._B[:, :n, n:] = -sys_.q_n_const
         self._ikI = 1j * self._k[:, None, None] * np.eye(n)  # (H+1, n, n)
+        R_ = 2 * H + 1  # flat positions of the 2 x 2 harmonic blocks of the real operator (m = 1)
+        c_ = np.arange(1, R_, 2)
+        self._cc, self._ss = c_ * R_ + c_, (c_ + 1) * R_ + c_ + 1
+        self._cs, self._sc = c_ * R_ + c_ + 1, (c_ + 1) * R_ + c_
         self._ik3 = -1j * self._k[:, None, None]
 
     def matrices(self, V: float):
@@ -168,6 +172,15 @@ class HBMProblem:
         """
         m, H = self.m, self.harmonics
         R = 2 * H + 1
+        if m == 1:
+            L = np.zeros(R * R)
+            w = Wc[:, 0, 0]
+            L[0] = w[0].real
+            L[self._cc] = w[1:].real
+            L[self._ss] = w[1:].real
+            L[self._cs] = w[1:].imag
+            L[self._sc] = -w[1:].imag
+            return L.reshape(R, R)
         L4 = np.zeros((R, m, R, m))
         L4[0, :, 0, :] = Wc[0].real
         c = np.arange(1, R, 2)
@@ -232,6 +245,21 @@ class HBMProblem:
         a = self.split(a)
         cond = self.condense(omega, V)
         F, dF = self.aft(a, jacobian)
+        if self.m == 1 and jacobian:  # the three products W a, dW/domega a, dW/dV a at once
+            W3 = np.stack([cond.W[:, 0, 0], cond.dW_domega[:, 0, 0], cond.dW_dV[:, 0, 0]])  # (3, H+1)
+            ahat = np.empty(self.harmonics + 1, dtype=complex)
+            ahat[0] = a[0, 0]
+            ahat[1:] = a[1::2, 0] - 1j * a[2::2, 0]
+            P3 = W3 * ahat
+            out = np.empty((3, self.size))
+            out[:, 0] = P3[:, 0].real
+            out[:, 1::2] = P3[:, 1:].real
+            out[:, 2::2] = -P3[:, 1:].imag
+            J = np.empty((self.size, self.size + 2))
+            J[:, : self.size] = self._real_operator(cond.W)
+            J[:, : self.size] -= dF
+            J[:, self.size:] = out[1:].T
+            return out[0] - F[:, 0], J, cond, dF
         R = (self._apply_real(cond.W, a) - F).ravel()
         if not jacobian:
             return R, None, cond, None

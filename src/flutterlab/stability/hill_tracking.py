@@ -243,7 +243,7 @@ class HillTracker:
         self._liou_offset = self._liou_next
         self._flags = self._flags_next
         self._hist.append((self._s, lam))
-        self._hist = self._hist[-3:]
+        self._hist = self._hist[-4:]
         self._since_dense += 1
         self.n_tracked += 1
         return from_exponents(lam, 2 * np.pi / omega, "hill")
@@ -264,7 +264,7 @@ class HillTracker:
         else:
             lam = kept
             self._lam_prev = self._lam
-            self._hist = (self._hist + [(self._s, lam)])[-3:]
+            self._hist = (self._hist + [(self._s, lam)])[-4:]
         if self.exact_trivial:  # snap it to its exact value (the copy the sorting reported)
             lam[self._itriv] = 1j * omega * np.round(lam[self._itriv].imag / omega)
         self._liou_offset = float(np.sum(lam.real)) - liou
@@ -349,7 +349,8 @@ class HillTracker:
         return out
 
     def _predict(self):
-        """Lagrange extrapolation in arclength from the last (up to 3) tracked points."""
+        """Lagrange extrapolation in arclength from the last (up to 4) tracked points (cubic: measured
+        7.0 root evaluations per point on the rig against 9.2 with 3 points)."""
         hist = self._hist
         if self._s is None or len(hist) < 2 or any(h[0] is None for h in hist):
             if self._lam_prev is not None and self._s is None:
