@@ -98,6 +98,12 @@ BUDGETS = {
         "idb": {"max_train": 8, "min_train": 4, "n_iterations": 3},
         "pidb": {"max_train": 8, "min_train": 4, "max_iterations": 3},
     },
+    "medium": {  # what fits in about an hour on two workers: a fifth to a half of the thesis' runs
+        "all": {"n_increment": 10, "n_validation": 20, "n_samples": 2000, "n_band_samples": 1000},
+        "sdb": {"accuracy": 0.005, "max_train": 200, "min_train": 100},
+        "idb": {"accuracy": 0.02, "max_train": 100, "n_iterations": 3},
+        "pidb": {"accuracy": 0.02, "max_train": 100, "max_iterations": 5},
+    },
     "full": {
         "all": {"n_increment": 10, "n_validation": 20, "n_samples": 2000, "n_band_samples": 1000},
         "sdb": {"accuracy": 0.005, "max_train": 500, "min_train": 300},
@@ -285,10 +291,10 @@ def _provenance() -> dict:
 
 
 # ---------------------------------------------------------------------------------------------- steps
-def make_pseudo(dataset: int, seed: int, work: Path) -> dict:
-    csv_path = work / f"pseudo_ds{dataset}_seed{seed}.csv"
-    rc, wall = _cli(["pseudo", "tr9", "--dataset", dataset, "--seed", seed, "--out", csv_path],
-                    work / "logs" / f"pseudo_ds{dataset}_seed{seed}.log")
+def make_pseudo(dataset: int, seed: int, work: Path, harmonics: int = 12) -> dict:
+    csv_path = work / f"pseudo_ds{dataset}_seed{seed}_H{harmonics}.csv"
+    rc, wall = _cli(["pseudo", "tr9", "--dataset", dataset, "--seed", seed, "--harmonics", harmonics,
+                     "--out", csv_path], work / "logs" / f"pseudo_ds{dataset}_seed{seed}_H{harmonics}.log")
     if rc != 0:
         raise SystemExit(f"flutterlab pseudo failed (exit {rc}); see {work / 'logs'}")
     side = json.loads(csv_path.with_suffix(".json").read_text())
@@ -386,6 +392,9 @@ def main(argv=None):
     ap.add_argument("--seed", type=int, default=1, help="seed of the identifications")
     ap.add_argument("--pseudo-seed", type=int, default=1, help="seed of the pseudo data")
     ap.add_argument("--harmonics", type=int, default=5, help="harmonics of the identification runs")
+    ap.add_argument("--pseudo-harmonics", type=int, default=12,
+                    help="harmonics of the branch the pseudo data are taken from (12: converged multipliers; "
+                         "equal to --harmonics: data of the very model that is identified)")
     ap.add_argument("--prior", choices=sorted(PRIORS), default="thesis")
     ap.add_argument("--sigma-rule", choices=["mean5", "thesis"], default="mean5")
     ap.add_argument("--work", default=str(DEFAULT_WORK), help="pseudo data, logs, run store and identification output")
@@ -410,7 +419,7 @@ def main(argv=None):
     rows, pseudo_docs = [], {}
     for d in datasets:
         print(f"dataset {d} ({DATASETS[d][0]}): pseudo data", flush=True)
-        pseudo = make_pseudo(d, a.pseudo_seed, work)
+        pseudo = make_pseudo(d, a.pseudo_seed, work, a.pseudo_harmonics)
         pseudo_docs[d] = pseudo
         for m in methods:
             print(f"dataset {d}, {m.upper()} ({a.budget} budget):", flush=True)
@@ -461,6 +470,7 @@ def main(argv=None):
         "budget_settings": BUDGETS[a.budget],
         "common_settings": COMMON_SETTINGS,
         "harmonics": a.harmonics,
+        "pseudo_harmonics": a.pseudo_harmonics,
         "seed": a.seed,
         "pseudo_seed": a.pseudo_seed,
         "workers": a.workers,
