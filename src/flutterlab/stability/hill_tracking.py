@@ -40,6 +40,8 @@ point of more than ``liouville_tol`` relative means a root was lost).
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from .floquet import Floquet, from_exponents
@@ -107,7 +109,6 @@ class HillTracker:
         kk = self._kc[:, None] - self._kc[None, :]  # k - j
         self._toep_idx = kk + 2 * H
         self._eye = np.eye(m * (2 * H + 1))
-        self._triu = {}
         sys_ = problem.system
         self._nl_rows = np.asarray(sys_.nl_state_index)
 
@@ -499,55 +500,55 @@ class HillTracker:
                     break
             else:
                 return None
-        lam = np.array(lam)
-        if not np.all(np.isfinite(lam)):
-            return None
-        # sanity: none jumped to a shifted copy, roots distinct, Liouville's sum kept, one exponent
-        # per class modulo i omega (a conjugate pair whose members sit at +-i omega is one
-        # multiplier counted twice: a complex pair of multipliers has just become real)
+        # sanity (plain Python: these lists are short): finite, none jumped to a shifted copy,
+        # Liouville's sum kept, roots distinct, one exponent per class modulo i omega (a conjugate
+        # pair whose members sit at +-i omega / 2 and meet is one multiplier counted twice)
         self._shift = shift
-        if np.max(np.abs(lam - start)) > self.max_move * omega:
+        start_l = start.tolist()
+        lim = self.max_move * omega
+        s_re = abs_re = 0.0
+        for z, z0 in zip(lam, start_l):
+            if not (math.isfinite(z.real) and math.isfinite(z.imag)) or abs(z - z0) > lim:
+                return None
+            s_re += z.real
+            abs_re += abs(z.real)
+        if abs(s_re - (liou + self._liou_offset)) > self.liouville_tol * (abs_re + scale):
             return None
-        ref = liou + self._liou_offset
-        re = lam.real
-        if abs(re.sum() - ref) > self.liouville_tol * (np.abs(re).sum() + scale):
-            return None
-        self._liou_next = float(re.sum()) - liou
+        self._liou_next = s_re - liou
         # at a refined fold (a transient point) the critical exponent meets the trivial one
         flags = self._class_pairs(lam, omega, skip=fixed if not predict else None)
         if flags is None:
             return None
-        if self._flags is None or len(self._flags) != len(flags) or np.any(self._shift != 0):
-            self._flags = self._class_pairs(start, omega, distinct=False)
-        if np.any(flags & ~self._flags):
+        if self._flags is None or np.any(self._shift != 0):
+            self._flags = self._class_pairs(start_l, omega, distinct=False)
+        if flags - self._flags:
             return None
         self._flags_next = flags
-        return lam
+        return np.array(lam)
 
-    def _class_pairs(self, lam, omega, distinct: bool = True, skip=None):
-        """Flags of the pairs (upper triangle) of exponents in one class modulo i omega.
+    @staticmethod
+    def _class_pairs(lam, omega, distinct: bool = True, skip=None):
+        """The pairs ``(i, j)`` of exponents (a list of complex) in one class modulo i omega.
 
-        None when two exponents coincide (``distinct``).  The dense Hill selection may report two
-        exponents of one class at low H (a pair near +-i omega / 2 that the truncation has split):
-        only a pair that was not flagged at the previous point means a root jumped to a copy.
+        None when two exponents coincide (``distinct``; pairs with ``skip`` may).  The dense Hill
+        selection may report two exponents of one class at low H (a pair near +-i omega / 2 that
+        the truncation has split): only a pair that was not flagged at the previous point means a
+        root jumped to a copy.  A conjugate pair near +-i omega / 2 (a complex pair of multipliers
+        next to the negative real axis) is two multipliers as long as it has not met.
         """
         n = len(lam)
-        iu = self._triu.get(n)
-        if iu is None:
-            iu = self._triu[n] = np.triu_indices(n, 1)
-        dd = ((lam[:, None] - lam[None, :]) / omega)[iu]
-        if distinct:
-            close = np.abs(dd) < 1e-7 * max(omega, 1.0) / omega
-            if skip is not None:  # pairs with this root may meet
-                close &= (iu[0] != skip) & (iu[1] != skip)
-            if close.any():
-                return None
-        kk = np.round(dd.imag)
-        same = (np.abs(dd.real) < CLASS_TOL_RE) & (np.abs(dd.imag - kk) < CLASS_TOL_IM) & (kk != 0)
-        if same.any():
-            # a conjugate pair near +-i omega / 2 (a complex pair of multipliers next to the negative
-            # real axis) is two multipliers as long as it has not met: tracked roots that meet fail
-            # the convergence or distinctness test instead
-            conj_pair = np.abs(lam[iu[0]] - np.conj(lam[iu[1]])) < 1e-9 * max(omega, 1.0)
-            same &= ~conj_pair
-        return same
+        tiny = 1e-7 * max(omega, 1.0) / omega
+        conj_tol = 1e-9 * max(omega, 1.0)
+        out = set()
+        for i in range(n):
+            li = lam[i]
+            for j in range(i + 1, n):
+                d = (li - lam[j]) / omega
+                if distinct and abs(d) < tiny and skip not in (i, j):
+                    return None
+                if abs(d.imag) > 0.5:  # only then can the difference be a multiple of i omega
+                    k = round(d.imag)
+                    if (abs(d.real) < CLASS_TOL_RE and abs(d.imag - k) < CLASS_TOL_IM
+                            and abs(li - lam[j].conjugate()) >= conj_tol):
+                        out.add((i, j))
+        return frozenset(out)
