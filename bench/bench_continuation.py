@@ -2,10 +2,14 @@
 
 rig-cfg1-lee, H = 8, >= 100 points from the Hopf point through the fold to 22 m/s, with Hill
 stability at every point; the same diagram with Koopman and with time-domain (shooting)
-stability for the ratio.  One core (BLAS threads pinned to 1).  Prints the figures and writes
+stability for the ratio.  One core (BLAS threads pinned to 1).  Best and median of ``--repeat``
+runs (this VM's speed varies by up to 50 % from run to run, and halves when the other core is
+busy: measure on an idle machine); the split between corrector and stability is that of the best
+Hill run (``Branch.timings``; the Hill exponents come from the root tracker, the dense Hill and
+Koopman figures per point are for one standalone evaluation).  Prints the figures and writes
 bench/results/continuation.json.
 
-    python bench/bench_continuation.py [--repeat 5]
+    python bench/bench_continuation.py [--repeat 10]
 """
 
 from __future__ import annotations
@@ -33,16 +37,19 @@ except ImportError:  # pragma: no cover
 
 
 def run(stability, max_step, repeat):
+    """Best of ``repeat`` runs (wall, branch, continuation) and the median wall time."""
     sys_ = get_model("rig-cfg1-lee")
     best = None
+    walls = []
     for _ in range(repeat):
         t0 = time.perf_counter()
         cont = Continuation(sys_, 8, stability, v_max=22.0, max_step=max_step)
         br = cont.run()
         wall = time.perf_counter() - t0
+        walls.append(wall)
         if best is None or wall < best[0]:
             best = (wall, br, cont)
-    return best
+    return (*best, float(np.median(walls)))
 
 
 def time_stability_per_point(cont, method, repeat=3):
@@ -59,29 +66,38 @@ def time_stability_per_point(cont, method, repeat=3):
 
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("--repeat", type=int, default=5)
+    ap.add_argument("--repeat", type=int, default=10)
     ap.add_argument("--max-step", type=float, default=0.013)
     args = ap.parse_args()
     ctx = threadpool_limits(1) if threadpool_limits else None
     if ctx:
         ctx.__enter__()
-    wall_none, br_none, _ = run("none", args.max_step, args.repeat)
-    wall_hill, br_hill, cont = run("hill", args.max_step, args.repeat)
-    wall_koop, br_koop, _ = run("koopman", args.max_step, max(1, args.repeat // 2))
-    wall_time, br_time, _ = run("time", args.max_step, 1)
+    wall_none, br_none, _, med_none = run("none", args.max_step, args.repeat)
+    wall_hill, br_hill, cont, med_hill = run("hill", args.max_step, args.repeat)
+    wall_koop, br_koop, _, _ = run("koopman", args.max_step, max(1, args.repeat // 2))
+    wall_time, br_time, _, _ = run("time", args.max_step, 1)
     n = len(br_hill)
-    hill_pp = time_stability_per_point(cont, "hill")
+    dense_pp = time_stability_per_point(cont, "hill")
     koop_pp = time_stability_per_point(cont, "koopman")
+    tm = br_hill.timings  # split of the best Hill run: corrector (with start) and stability (tracked Hill)
     res = {
-        "model": "rig-cfg1-lee", "harmonics": 8, "v_max": 22.0, "max_step": args.max_step,
+        "model": "rig-cfg1-lee", "harmonics": 8, "v_max": 22.0, "max_step": args.max_step, "repeat": args.repeat,
         "points": n, "status": br_hill.status, "fold_V": br_hill.folds[0]["V"] if br_hill.folds else None,
-        "wall_hill_s": wall_hill, "per_point_hill_ms": 1e3 * wall_hill / n,
-        "wall_continuation_only_s": wall_none, "per_point_continuation_ms": 1e3 * wall_none / len(br_none),
-        "hill_per_point_ms": 1e3 * hill_pp, "koopman_per_point_ms": 1e3 * koop_pp,
+        "wall_hill_s": wall_hill, "wall_hill_median_s": med_hill, "per_point_hill_ms": 1e3 * wall_hill / n,
+        "hill_run_continuation_s": tm["continuation_s"], "hill_run_stability_s": tm["stability_s"],
+        "hill_run_continuation_per_point_ms": 1e3 * tm["continuation_s"] / n,
+        "hill_run_stability_per_point_ms": 1e3 * tm["stability_s"] / n,
+        "hill_dense_points": cont._tracker.n_dense if cont._tracker else None,
+        "hill_tracked_points": cont._tracker.n_tracked if cont._tracker else None,
+        "wall_continuation_only_s": wall_none, "wall_continuation_only_median_s": med_none,
+        "per_point_continuation_ms": 1e3 * wall_none / len(br_none),
+        "dense_hill_per_point_ms": 1e3 * dense_pp, "koopman_per_point_ms": 1e3 * koop_pp,
         "wall_koopman_s": wall_koop, "wall_time_domain_s": wall_time, "points_time_domain": len(br_time),
         "ratio_time_domain_over_hill": wall_time / wall_hill,
         "target_s": 0.15, "meets_target": wall_hill < 0.15,
+        "stability_cheaper_than_continuation": tm["stability_s"] < tm["continuation_s"],
         "machine": platform.processor() or platform.machine(), "python": platform.python_version(),
+        "load_average_1min": os.getloadavg()[0],
     }
     for k, v in res.items():
         print(f"{k:32s} {v:.4g}" if isinstance(v, float) else f"{k:32s} {v}")

@@ -31,7 +31,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 from scipy.linalg.lapack import dgesv as _dgesv
@@ -248,7 +248,6 @@ class Continuation:
         raise ConvergenceError(f"Newton did not converge in {max_iter} iterations (last step {prev_norm:.3g})")
 
     def _tangent(self, J, phase_row, t_prev):
-        sc = self._scale
         M = J.shape[0]
         A = np.empty((M + 2, M + 2))
         np.multiply(J, self._jfac, out=A[:M])

@@ -123,7 +123,7 @@ class HillTracker:
         sys = p.system
         H, m = p.harmonics, p.m
         x = p.basis.E @ p.split(a)  # (nt, m)
-        df = sys.f_and_df_nl(x.T)[1]  # (m, m, nt)
+        df = sys.df_nl(x.T)  # (m, m, nt)
         Q, _, qn, _ = p.matrices(V)
         qv = qn[self._nl_rows]  # E_v q_n (m, m)
         if m == 1:
@@ -142,7 +142,8 @@ class HillTracker:
             raise np.linalg.LinAlgError("Q(V) is not diagonalisable")
         # Liouville: sum of the exponents = mean trace of Q + q_n df/dx_n E_v over the period
         liou = float(np.trace(Q).real + g0)
-        return TG, nu, Cm, Bm, liou
+        base = 1j * omega * self._kc[:, None] - nu[None, :]  # (K, n): 1/(s + base) is the resolvent
+        return TG, base, Cm, Bm, liou
 
     @staticmethod
     def _inverse_diagonals(A, m):
@@ -167,14 +168,14 @@ class HillTracker:
                 out[i] = inv.reshape(M // m, m, M // m, m)[blocks, :, blocks, :]
         return out
 
-    def _logderiv(self, svals, omega, TG, nu, Cm, Bm):
+    def _logderiv(self, svals, omega, TG, base, Cm, Bm):
         """p'(s)/p(s) of the Hill characteristic polynomial at each of ``svals``.
 
         With ``A = I - T_G D_R`` the second term is ``tr(A^-1 T_G D_R') = tr((A^-1 - I) D_R^-1 D_R')``
         (since ``A^-1 T_G D_R = A^-1 - I``): only the diagonal (blocks) of ``A^-1`` are needed.
         """
         svals = np.asarray(svals, dtype=complex)
-        inv = 1.0 / (svals[:, None, None] + 1j * omega * self._kc[None, :, None] - nu[None, None, :])  # (r, K, n)
+        inv = 1.0 / (svals[:, None, None] + base)  # (r, K, n): 1 / (s + i k omega - nu_i)
         m = Cm.shape[0]
         M = TG.shape[0]
         r_ = len(svals)
@@ -404,7 +405,7 @@ class HillTracker:
         return evaluate, real, mirror
 
     def _track(self, a, omega, V, symmetric: bool = True, predict: bool = True):
-        TG, nu, Cm, Bm, liou = self._setup(a, omega, V)
+        TG, base, Cm, Bm, liou = self._setup(a, omega, V)
         start = self._lam
         pred = self._predict() if predict else None
         if pred is not None:  # root by root: an extrapolation that moves a root far is not trusted
@@ -447,7 +448,7 @@ class HillTracker:
             for _ in range(self.max_iter if symmetric else 3 * self.max_iter):
                 self.iterations += 1
                 idx = [i for i in evaluate if not done[i]]
-                gs = self._logderiv(np.array([lam[i] for i in idx]), omega, TG, nu, Cm, Bm)
+                gs = self._logderiv(np.array([lam[i] for i in idx]), omega, TG, base, Cm, Bm)
                 # separation from the other tracked roots and from the copies +-i omega of all of
                 # them: copies are roots of p too, and without them an iterate can slide onto the
                 # copy of another class.  The fixed points stay the exact roots of p (a step is
