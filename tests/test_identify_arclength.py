@@ -18,6 +18,7 @@ from flutterlab.identify.model import ArclengthLCOSurrogate
 from flutterlab.identify.pbox import ARCLENGTH_BAND_KEYS
 from flutterlab.identify.pseudo import pseudo_data
 from flutterlab.identify.select import prediction_quality
+from flutterlab.identify.sensitivity import sigma_sensitivity
 from flutterlab.identify.runs import RunSpec, arclength_branch_features, is_monotone
 
 PRIOR = {"Ka2": (300.0, 1200.0), "Ka3": (1000.0, 9000.0)}
@@ -55,6 +56,14 @@ def test_arclength_identification_runs_end_to_end(rig_obs, tmp_path):
     q = prediction_quality(rec, rig_obs, n_draws=50)
     assert q["mean"].shape == (len(rig_obs),) and np.all(np.isfinite(q["mean"]))
     assert np.all(np.abs(q["mean"] / rig_obs.V - 1) < 0.2)
+    # width sensitivity on the curve-distance likelihood: at the identification's own width it
+    # reproduces its posterior (same likelihood, another sampler seed), wider widths widen it
+    np.testing.assert_allclose(rec.settings["sigma_amp_per_sigma"], 0.05 * rig_obs.amplitude / 0.5)
+    sens = sigma_sensitivity(rec, [0.5, 2.0], n_samples=200, seed=1)
+    assert np.all(np.abs(sens.mean[0] - rec.mean) < 0.5 * rec.std)
+    assert np.all(sens.width_fraction()[1] > sens.width_fraction()[0])
+    with pytest.raises(ParameterError, match="amp_per_sigma"):
+        sigma_sensitivity(rec, [0.5], amp_per_sigma=-1.0)
     # the files are written and read back
     out = res.save(tmp_path / "out", full=True)
     head = (out / "bands.csv").read_text().splitlines()[0].split(",")

@@ -990,7 +990,9 @@ class Identification:
                 log_evidence_error=post.log_evidence_error, acceptance=acc, bands=bands, in_band=inside,
                 fraction_in_band=frac, fraction_in_aleatory_band=frac_a, last=last, message=msg,
                 wall_time_s=time.perf_counter() - t_it, stage_times_s=times, surrogate=surr, observations=self.obs,
-                settings={"v_max": self.v_max, "features": self.features})
+                settings={"v_max": self.v_max, "features": self.features,
+                          # arclength likelihood: amplitude width per m/s of V width (sigma_sensitivity)
+                          **({"sigma_amp_per_sigma": (sa0 / self.sigma).tolist()} if arcl else {})})
             self.records.append(rec)
             self._message = msg
             yield rec

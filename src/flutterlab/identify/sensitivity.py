@@ -14,7 +14,7 @@ import numpy as np
 
 from ..errors import ParameterError
 from ..inference import Uniform
-from .model import LCOLikelihood, LCOSurrogate
+from .model import ArclengthLCOSurrogate, LCOLikelihood, LCOSurrogate, arclength_likelihood
 
 __all__ = ["SigmaSensitivity", "sigma_sensitivity"]
 
@@ -59,7 +59,8 @@ class SigmaSensitivity:
 
 def sigma_sensitivity(source, sigmas, observations=None, prior=None, sampler: str = "tmcmc", n_samples: int = 500,
                       seed: int = 0, level: float = 0.95, stability_weight: float = 1.0,
-                      stability_floor: float = 0.05, names=None, **sampler_options) -> SigmaSensitivity:
+                      stability_floor: float = 0.05, names=None, amp_per_sigma=None,
+                      **sampler_options) -> SigmaSensitivity:
     """Posterior intervals of every parameter against the width parameter.
 
     Parameters
@@ -75,10 +76,22 @@ def sigma_sensitivity(source, sigmas, observations=None, prior=None, sampler: st
     sampler : "tmcmc" | "mcmc" | "smc"
     n_samples, seed, level
         Sampler population, seed (one stream per sigma) and interval level.
+    amp_per_sigma : float or (k_obs,) array, optional
+        Arclength surrogates (the curve-distance likelihood of thesis §6.4): the amplitude width of
+        each observation per m/s of V width, so that a V width ``s`` goes with amplitude widths
+        ``amp_per_sigma * s`` (the identification's own rule).  Default: from the record
+        (``settings["sigma_amp_per_sigma"]``).
     """
     from .scheme import SAMPLERS
 
-    if isinstance(source, LCOSurrogate):
+    arcl = isinstance(source, ArclengthLCOSurrogate) or isinstance(getattr(source, "surrogate", None),
+                                                                     ArclengthLCOSurrogate)
+    if arcl and amp_per_sigma is None:
+        amp_per_sigma = getattr(source, "settings", {}).get("sigma_amp_per_sigma")
+        if amp_per_sigma is None:
+            raise ParameterError("an arclength surrogate needs the amplitude width: pass amp_per_sigma "
+                                 "(amplitude width per m/s of V width)")
+    if isinstance(source, (LCOSurrogate, ArclengthLCOSurrogate)):
         surr = source
         lo, hi = surr.lower, surr.upper
         obs = observations
@@ -105,8 +118,15 @@ def sigma_sensitivity(source, sigmas, observations=None, prior=None, sampler: st
     pr = Uniform(lo, hi, nm)
     k, d = sig.size, lo.size
     mean, std, low, up = (np.empty((k, d)) for _ in range(4))
+    if arcl:
+        ratio = np.broadcast_to(np.asarray(amp_per_sigma, dtype=float), (len(obs),))
+        if not np.all(np.isfinite(ratio) & (ratio > 0)):
+            raise ParameterError(f"parameter 'amp_per_sigma' must be positive, got {amp_per_sigma!r}")
     for i, s in enumerate(sig):
-        ll = LCOLikelihood(surr, obs, float(s), stability_weight, stability_floor)
+        if arcl:
+            ll = arclength_likelihood(surr, obs, float(s), ratio * float(s), stability_weight, stability_floor)
+        else:
+            ll = LCOLikelihood(surr, obs, float(s), stability_weight, stability_floor)
         post = SAMPLERS[sampler](ll, pr, n_samples=int(n_samples), rng=np.random.default_rng([int(seed), i]),
                                  **sampler_options)
         mean[i], std[i] = post.mean(), post.std()
