@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import csv
 import json
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from functools import lru_cache
 from pathlib import Path
@@ -18,7 +19,7 @@ import numpy as np
 
 from ..hbm.fourier import evaluate
 
-__all__ = ["BranchPoint", "Branch", "signal_measures"]
+__all__ = ["BranchPoint", "Branch", "LazyMeasures", "signal_measures"]
 
 
 @lru_cache(maxsize=32)
@@ -43,6 +44,30 @@ def signal_measures(X: np.ndarray, n_dof: int, n_samples: int = 256) -> dict[str
     ext = _refine_extremes(np.concatenate([x, -x], axis=1))  # maxima and minima in one pass
     out_max, out_min = ext[:n_dof], -ext[n_dof:]
     return {"a1": a1, "amp": 0.5 * (out_max - out_min), "max": out_max, "min": out_min}
+
+
+class LazyMeasures(Mapping):
+    """The :func:`signal_measures` of a point's full state, computed on first access (a read-only
+    mapping; continuation runs that never look at the extremes do not pay for them)."""
+
+    __slots__ = ("_states", "_n_dof", "_values")
+
+    def __init__(self, states: np.ndarray, n_dof: int):
+        self._states, self._n_dof, self._values = states, int(n_dof), None
+
+    def _get(self) -> dict:
+        if self._values is None:
+            self._values = signal_measures(self._states, self._n_dof)
+        return self._values
+
+    def __getitem__(self, key):
+        return self._get()[key]
+
+    def __iter__(self):
+        return iter(self._get())
+
+    def __len__(self) -> int:
+        return len(self._get())
 
 
 def _refine_extremes(x: np.ndarray) -> np.ndarray:
@@ -276,7 +301,7 @@ class Branch:
                 fl = Floquet(mu, int(data["trivial"][i]), method)
             br.points.append(BranchPoint(
                 s=float(data["s"][i]), V=float(data["V"][i]), omega=float(data["omega"][i]),
-                coefficients=data["coefficients"][i], states=states, measures=signal_measures(states, n_dof),
+                coefficients=data["coefficients"][i], states=states, measures=LazyMeasures(states, n_dof),
                 floquet=fl, newton_iterations=int(data["iterations"][i]), kind=str(data["kinds"][i]),
                 tangent_V=float(data["tangent_V"][i])))
         return br

@@ -42,7 +42,7 @@ from ..linear import linear_analysis
 from ..stability import compute_stability
 from ..stability.floquet import classify_crossing
 from ..stability.hill_tracking import HillTracker
-from .branch import Branch, BranchPoint, signal_measures
+from .branch import Branch, BranchPoint, LazyMeasures
 
 __all__ = ["ContinuationOptions", "Continuation", "continue_lco"]
 
@@ -268,7 +268,7 @@ class Continuation:
         M = p.size
         a = st.z[:M].reshape(2 * p.harmonics + 1, p.m).copy()
         states = p.full_state(a, st.cond)
-        meas = signal_measures(states, self.system.n_dof)
+        meas = LazyMeasures(states, self.system.n_dof)
         t0 = time.perf_counter()
         if self._tracker is not None:
             transient = trial or kind in ("fold", "stability-change")

@@ -14,6 +14,8 @@ same shape; ``jacobian(x)`` returns ``(k, k, ...)`` with
 
 from __future__ import annotations
 
+import functools
+
 from dataclasses import dataclass, field
 from typing import Callable, Mapping
 
@@ -105,6 +107,7 @@ class Polynomial(Nonlinearity):
     def parameters(self) -> dict[str, float]:
         return dict(zip(self.names, self.coefficients))
 
+    @functools.cached_property
     def _dense_coefficients(self) -> tuple[float, ...]:
         """Coefficients of x^0 .. x^degree (Horner's scheme; x**3 is a slow generic power)."""
         c = [0.0] * (max(self.powers) + 1)
@@ -114,7 +117,7 @@ class Polynomial(Nonlinearity):
 
     def force(self, x):
         x = np.asarray(x, dtype=float)
-        c = self._dense_coefficients()
+        c = self._dense_coefficients
         f = np.full_like(x, c[-1])
         for v in c[-2::-1]:
             f *= x
@@ -124,7 +127,7 @@ class Polynomial(Nonlinearity):
 
     def jacobian(self, x):
         x = np.asarray(x, dtype=float)
-        c = self._dense_coefficients()
+        c = self._dense_coefficients
         dc = [k * v for k, v in enumerate(c)][1:] or [0.0]
         d = np.full_like(x, dc[-1])
         for v in dc[-2::-1]:

@@ -109,6 +109,7 @@ class HillTracker:
         kk = self._kc[:, None] - self._kc[None, :]  # k - j
         self._toep_idx = kk + 2 * H
         self._eye = np.eye(m * (2 * H + 1))
+        self._copies = 1j * np.array([-1.0, 0.0, 1.0])
         sys_ = problem.system
         self._nl_rows = np.asarray(sys_.nl_state_index)
 
@@ -238,7 +239,7 @@ class HillTracker:
                 break
         if lam is None:
             return self._dense(a, omega, V, dF)
-        if np.any(self._shift != 0):  # the history in the shifted copies, so that it stays smooth
+        if self._shift is not None:  # the history in the shifted copies, so that it stays smooth
             self._hist = [(h[0], h[1] - self._shift) for h in self._hist]
             self._lam = self._lam - self._shift
         self._lam_prev, self._lam = self._lam, lam
@@ -310,7 +311,8 @@ class HillTracker:
             lam = self._track(a, omega, V, predict=False)
         except (np.linalg.LinAlgError, FloatingPointError, ZeroDivisionError):
             lam = None
-        if lam is None or np.max(np.abs(lam - (seeds - self._shift))) > 1e-2 * omega:
+        moved = seeds if self._shift is None else seeds - self._shift
+        if lam is None or np.max(np.abs(lam - moved)) > 1e-2 * omega:
             self._lam = None
             return None
         self._lam = lam
@@ -421,12 +423,15 @@ class HillTracker:
         # moved to the copy of its class nearest the real axis (the best converged one, the copy the
         # dense "imag" rule reports), far from the truncation's spurious roots at large |Im|
         shift = np.zeros(n, dtype=complex)
+        shifted = False
         for i in active:
             k = round(lam[i].imag / omega)
             if k != 0:
                 shift[i] = 1j * k * omega
                 lam[i] -= shift[i]
-        start = start - shift
+                shifted = True
+        if shifted:
+            start = start - shift
         scale = max(omega, 1.0)
         if symmetric:
             evaluate, real, mirror = self._conjugate_structure(lam, active, scale)
@@ -439,7 +444,7 @@ class HillTracker:
                 lam[i] += 1e-4 * scale * complex(np.exp(1j * (0.7 + 2.1 * q)))
         done = [i == fixed for i in range(n)]
         last = [0.0] * n  # size of each root's last step
-        copies = np.array([0.0, 0.0, 0.0]) + 1j * omega * np.array([-1.0, 0.0, 1.0])
+        copies = self._copies * omega
         tol_abs = self.tol * scale
         half = 0.5 * omega
         self.iterations = 0
@@ -458,8 +463,6 @@ class HillTracker:
                 Si = Z[idx]
                 diff = Si[:, None, None] - Zc[None, :, :]  # (r, 3, n)
                 diff[np.arange(len(idx)), 1, idx] = np.inf  # not the root itself
-                if np.any(diff == 0):
-                    raise ZeroDivisionError("two tracked roots coincide")
                 sep = (1.0 / diff).sum(axis=(1, 2))
                 st_arr = 1.0 / (gs - sep)
                 steps = {}
@@ -504,7 +507,7 @@ class HillTracker:
         # sanity (plain Python: these lists are short): finite, none jumped to a shifted copy,
         # Liouville's sum kept, roots distinct, one exponent per class modulo i omega (a conjugate
         # pair whose members sit at +-i omega / 2 and meet is one multiplier counted twice)
-        self._shift = shift
+        self._shift = shift if shifted else None
         start_l = start.tolist()
         lim = self.max_move * omega
         s_re = abs_re = 0.0
@@ -520,7 +523,7 @@ class HillTracker:
         flags = self._class_pairs(lam, omega, skip=fixed if not predict else None)
         if flags is None:
             return None
-        if self._flags is None or np.any(self._shift != 0):
+        if self._flags is None or self._shift is not None:
             self._flags = self._class_pairs(start_l, omega, distinct=False)
         if flags - self._flags:
             return None
