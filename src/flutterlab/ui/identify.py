@@ -129,6 +129,13 @@ def _tr9_cached(dataset: int, seed: int) -> bool:
         return (int(dataset), int(seed)) in _PSEUDO_CACHE
 
 
+def _too_large(label: str, size: int, limit: int, what: str) -> str:
+    """The message for an upload over its size limit (kB below 1 MB, else MB)."""
+    if limit < 1024 ** 2:
+        return f"{label}: file is {size / 1024:.0f} kB, larger than the limit of {limit // 1024} kB for {what}"
+    return f"{label}: file is {size / 1024 ** 2:.1f} MB, larger than the limit of {limit // 1024 ** 2} MB for {what}"
+
+
 # ------------------------------------------------------------------------- pure data
 def iteration_columns(records, index: int) -> dict:
     """Summary columns over iterations (for the convergence plot); ``current`` marks ``index``."""
@@ -958,8 +965,7 @@ class IdentifyViewer(param.Parameterized):
         if data is None:
             return False
         if len(data) > MAX_DATA_BYTES:
-            self.error = (f"{label}: file is {len(data) / 1024:.0f} kB, larger than the limit of "
-                          f"{MAX_DATA_BYTES // 1024} kB for an observation file")
+            self.error = _too_large(label, len(data), MAX_DATA_BYTES, "an observation file")
             return False
         path = Path(self._tmpdir) / (label if label.endswith(".csv") else label + ".csv")
         path.write_bytes(data)
@@ -1135,8 +1141,7 @@ class IdentifyViewer(param.Parameterized):
         if data is None:
             return False
         if len(data) > MAX_RECORDS_BYTES:
-            self.error = (f"{label}: file is {len(data) / 1024 ** 2:.1f} MB, larger than the limit of "
-                          f"{MAX_RECORDS_BYTES // 1024 ** 2} MB for saved iterations")
+            self.error = _too_large(label, len(data), MAX_RECORDS_BYTES, "saved iterations")
             return False
         try:
             doc = json.loads(data.decode("utf-8") if isinstance(data, bytes) else data)
