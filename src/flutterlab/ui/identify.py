@@ -1036,8 +1036,9 @@ class IdentifyViewer(param.Parameterized):
             return None
         self.error = ""
         self.identification = None
-        self.iterations.clear()
-        self._preview()
+        # the plots' data sources change on the document's own tick (under its lock): a click can
+        # arrive while the server is busy with another session's work
+        self.dispatcher.call(lambda: (self.iterations.clear(), self._preview()))
         self.running = True
         self.progress = 0.0
         self.status = f"starting {self.method.upper()} with {self.sampler.upper()} on {self.model} ..."
