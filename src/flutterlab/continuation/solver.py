@@ -42,6 +42,7 @@ from ..linear import linear_analysis
 from ..stability import compute_stability
 from ..stability.floquet import classify_crossing
 from ..stability.hill_tracking import HillTracker
+from .._lagrange import lagrange_extrapolate
 from .branch import Branch, BranchPoint, LazyMeasures
 
 __all__ = ["ContinuationOptions", "Continuation", "continue_lco"]
@@ -292,17 +293,9 @@ class Continuation:
         hist = self._states[-4:]
         if len(hist) < 4 or hist[-1] is not prev:
             return None
-        ss = [h.s for h in hist]
-        if any(b <= a for a, b in zip(ss, ss[1:])):
+        pred = lagrange_extrapolate([h.s for h in hist], [h.z for h in hist], prev.s + sigma)
+        if pred is None:
             return None
-        s1 = prev.s + sigma
-        pred = np.zeros_like(z_tan)
-        for j, hj in enumerate(hist):
-            w = 1.0
-            for k, sk in enumerate(ss):
-                if k != j:
-                    w *= (s1 - sk) / (ss[j] - sk)
-            pred += w * hj.z
         dev = np.max(np.abs((pred - z_tan) / self._scale))
         if not math.isfinite(dev) or dev > 0.1 * sigma:
             return None

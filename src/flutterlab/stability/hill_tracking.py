@@ -43,11 +43,17 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from scipy.linalg.lapack import dgeev as _dgeev, zgesv as _zgesv, zgetrf as _zgetrf, zgetri as _zgetri
+from scipy.optimize import linear_sum_assignment
 
+from .._lagrange import lagrange_extrapolate
 from .floquet import Floquet, from_exponents
 from .hill import CLASS_TOL_IM, CLASS_TOL_RE, hill_stability
 
-from scipy.linalg.lapack import dgeev as _dgeev, zgesv as _zgesv, zgetrf as _zgetrf, zgetri as _zgetri  # noqa: E402
+__all__ = ["HillTracker"]
+
+#: what a failed tracking step raises (it then falls back to the dense method)
+_TRACK_ERRORS = (np.linalg.LinAlgError, FloatingPointError, ZeroDivisionError)
 
 
 def _eig_real(Q):
@@ -68,8 +74,6 @@ def _eig_real(Q):
         else:
             j += 1
     return nu, Phi
-
-__all__ = ["HillTracker"]
 
 
 class HillTracker:
@@ -126,25 +130,33 @@ class HillTracker:
         x = p.basis.E @ p.split(a)  # (nt, m)
         df = sys.df_nl(x.T)  # (m, m, nt)
         Q, _, qn, _ = p.matrices(V)
-        qv = qn[self._nl_rows]  # E_v q_n (m, m)
         if m == 1:
             G = self._fourier @ df[0, 0]  # (4H+1,)
             TG = G[self._toep_idx]
-            g0 = G[2 * H].real * qv[0, 0]
+            G0 = G[2 * H].reshape(1, 1)
         else:
             G = np.einsum("lt,ijt->lij", self._fourier, df)  # (4H+1, m, m)
             TG = G[self._toep_idx]  # (2H+1, 2H+1, m, m): block (k, j) = G_{k-j}
             TG = TG.transpose(0, 2, 1, 3).reshape((2 * H + 1) * m, (2 * H + 1) * m)
-            g0 = float(np.sum(G[2 * H].real * qv.T))
+            G0 = G[2 * H]
         nu, Phi = _eig_real(Q)
         Cm = Phi[self._nl_rows]  # E_v Phi (m, n)
         lu, piv, Bm, info = _zgesv(Phi, qn.astype(complex))  # Phi^-1 q_n (n, m)
         if info != 0:
             raise np.linalg.LinAlgError("Q(V) is not diagonalisable")
-        # Liouville: sum of the exponents = mean trace of Q + q_n df/dx_n E_v over the period
-        liou = float(np.trace(Q).real + g0)
+        liou = self._liouville(Q, qn, G0)
         base = 1j * omega * self._kc[:, None] - nu[None, :]  # (K, n): 1/(s + base) is the resolvent
         return TG, base, Cm, Bm, liou
+
+    def _mean_jacobian(self, a):
+        """``G_0`` (m, m): the mean of ``df_nl/dx_n`` over the orbit ``a`` (AFT samples)."""
+        p = self.problem
+        return p.system.df_nl((p.basis.E @ p.split(a)).T).mean(axis=-1)
+
+    def _liouville(self, Q, qn, G0):
+        """Liouville's sum of the Floquet exponents (1/s): the mean trace of the periodic Jacobian,
+        ``tr Q + tr(q_n G_0 E_v)``, ``G_0`` the mean of ``df_nl/dx_n`` over the orbit."""
+        return float(np.trace(Q).real + np.sum(np.real(G0) * qn[self._nl_rows].T))
 
     @staticmethod
     def _inverse_diagonals(A, m):
@@ -199,6 +211,13 @@ class HillTracker:
         RdR = np.linalg.solve(R, dR)  # R_k^-1 R_k'
         return inv.sum(axis=(1, 2)) - np.einsum("rkab,rkba->r", d, RdR)
 
+    def _try_track(self, a, omega, V, **kw):
+        """:meth:`_track`, with a numerical failure (singular matrix, 1/0) reported as None."""
+        try:
+            return self._track(a, omega, V, **kw)
+        except _TRACK_ERRORS:
+            return None
+
     # -------------------------------------------------------------------- api
     def __call__(self, a, omega: float, V: float, dF=None, s: float | None = None,
                  transient: bool = False) -> Floquet:
@@ -209,12 +228,7 @@ class HillTracker:
         do not change.
         """
         if transient:
-            lam = None
-            if self._lam is not None:
-                try:
-                    lam = self._track(a, omega, V, predict=False)
-                except (np.linalg.LinAlgError, FloatingPointError, ZeroDivisionError):
-                    lam = None
+            lam = self._try_track(a, omega, V, predict=False) if self._lam is not None else None
             if lam is None:
                 if dF is None:
                     dF = self.problem.aft(self.problem.split(a))[1]
@@ -229,14 +243,10 @@ class HillTracker:
                 return fl
         if self._lam is None or self._since_dense >= self.verify_every:
             return self._dense(a, omega, V, dF)
-        lam = None
-        for symmetric in (True, False):  # conjugate pairs that split into two real exponents need the
-            try:                          # asymmetric iteration
-                lam = self._track(a, omega, V, symmetric=symmetric)
-            except (np.linalg.LinAlgError, FloatingPointError, ZeroDivisionError):
-                lam = None
-            if lam is not None:
-                break
+        # conjugate pairs that split into two real exponents need the asymmetric iteration
+        lam = self._try_track(a, omega, V, symmetric=True)
+        if lam is None:
+            lam = self._try_track(a, omega, V, symmetric=False)
         if lam is None:
             return self._dense(a, omega, V, dF)
         if self._shift is not None:  # the history in the shifted copies, so that it stays smooth
@@ -258,7 +268,8 @@ class HillTracker:
         fl = hill_stability(p, dF, omega, V, sorting=self.sorting)
         lam = np.asarray(fl.exponents, dtype=complex).copy()
         T = 2 * np.pi / omega
-        *_, liou = self._setup(a, omega, V)
+        Q, _, qn, _ = p.matrices(V)
+        liou = self._liouville(Q, qn, self._mean_jacobian(a))
         kept = self._continue_history(lam, omega)
         if kept is None:
             self._itriv = int(np.argmin(np.abs(np.exp(lam * T) - 1.0)))
@@ -288,8 +299,7 @@ class HillTracker:
         1e-2 omega from its seed (the orbit really is small); else None (dense method).
         """
         p = self.problem
-        x = p.basis.E @ p.split(a)
-        G0 = p.system.df_nl(x.T).mean(axis=-1)  # (m, m)
+        G0 = self._mean_jacobian(a)  # (m, m)
         Q, _, qn, _ = p.matrices(V)
         J0 = Q.copy()
         J0[:, self._nl_rows] += qn @ G0
@@ -307,10 +317,7 @@ class HillTracker:
                 seeds[i] = seeds[i].real
         self._lam, self._itriv, self._lam_prev, self._hist = seeds, itriv, None, []
         self._liou_offset, self._flags = 0.0, None  # Liouville: sum(seeds) = mean trace exactly
-        try:
-            lam = self._track(a, omega, V, predict=False)
-        except (np.linalg.LinAlgError, FloatingPointError, ZeroDivisionError):
-            lam = None
+        lam = self._try_track(a, omega, V, predict=False)
         moved = seeds if self._shift is None else seeds - self._shift
         if lam is None or np.max(np.abs(lam - moved)) > 1e-2 * omega:
             self._lam = None
@@ -338,8 +345,6 @@ class HillTracker:
         k = np.round(diff.imag / omega)
         wrapped = diff - 1j * omega * k
         cost = np.abs(wrapped)
-        from scipy.optimize import linear_sum_assignment
-
         rows, cols = linear_sum_assignment(cost)
         if np.max(cost[rows, cols]) > self.max_move * omega:
             return None
@@ -360,17 +365,7 @@ class HillTracker:
             if self._lam_prev is not None and self._s is None:
                 return 2 * self._lam - self._lam_prev
             return None
-        ss = [h[0] for h in hist]
-        if any(b <= a for a, b in zip(ss, ss[1:])) or self._s <= ss[-1]:
-            return None
-        pred = 0.0
-        for j, (sj, lj) in enumerate(hist):
-            w = 1.0
-            for k, sk in enumerate(ss):
-                if k != j:
-                    w *= (self._s - sk) / (sj - sk)
-            pred = pred + w * lj
-        return pred
+        return lagrange_extrapolate([h[0] for h in hist], [h[1] for h in hist], self._s)
 
     @staticmethod
     def _conjugate_structure(lam, active, scale):

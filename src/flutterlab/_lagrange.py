@@ -1,0 +1,28 @@
+"""Polynomial extrapolation through the last few points of a branch (predictors).
+
+Used by the continuation's predictor (the unknowns against pseudo-arclength) and by the Hill root
+tracker (the Floquet exponents against pseudo-arclength).
+"""
+
+from __future__ import annotations
+
+__all__ = ["lagrange_extrapolate"]
+
+
+def lagrange_extrapolate(nodes, values, x):
+    """Value at ``x`` of the Lagrange polynomial through ``(nodes[j], values[j])``.
+
+    ``nodes`` must increase strictly and ``x`` lie beyond the last one (extrapolation forward
+    along the branch); otherwise None.  ``values`` are numbers or numpy arrays of one shape.
+    """
+    nodes = list(nodes)
+    if len(nodes) < 2 or any(b <= a for a, b in zip(nodes, nodes[1:])) or x <= nodes[-1]:
+        return None
+    out = 0.0
+    for j, (sj, vj) in enumerate(zip(nodes, values)):
+        w = 1.0
+        for k, sk in enumerate(nodes):
+            if k != j:
+                w *= (x - sk) / (sj - sk)
+        out = out + w * vj
+    return out
