@@ -352,7 +352,9 @@ def test_closing_the_tab_ends_the_sessions_work(browser, server):
     page = ctx.new_page()
     block_external(page)
     open_app(page, server)
-    # a long run (about a minute): many harmonics and a wide speed range
+    # a long run (about a minute): many harmonics, a wide speed range and time-domain stability at
+    # every point (with Hill stability the same branch now takes seconds and could end first)
+    page.get_by_role("button", name="time", exact=True).click()
     page.locator(".bk-input-group", has_text="Max points").locator("input").first.fill("5000")
     page.locator(".bk-input-group", has_text="Max points").locator("input").first.press("Enter")
     vmax = page.locator(".bk-input-group", has_text="V max").locator("input").first
@@ -361,7 +363,7 @@ def test_closing_the_tab_ends_the_sessions_work(browser, server):
     h = page.locator(".bk-input-group", has_text="Harmonics H").locator("input").first
     h.fill("40")
     h.press("Enter")
-    wait_text(page, ".run-status p", "H=40")
+    wait_text(page, ".run-status p", "H=40 time")
     n_before = server.log().count("closed; cancelled its continuation")
     ctx.close()
     t_end = time.time() + 30
