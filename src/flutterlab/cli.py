@@ -89,18 +89,22 @@ def cmd_flutter(args):
     v_max = 100.0 if args.v_max is None else args.v_max
     la = linear_analysis(sysm, v_min, v_max)
     if args.json:
+        from .boundaries.cli import hopf_records
+
         print(json.dumps({
-            "flutter": [{"V": c.V, "omega": c.omega, "frequency_Hz": c.omega / (2 * np.pi), "direction": c.direction}
-                        for c in la.flutter],
+            "flutter": hopf_records(sysm, la.flutter),
             "divergence": [{"V": c.V, "direction": c.direction} for c in la.divergence],
         }, indent=2))
         return 0
     print(f"model {sysm.name}: speed range [{v_min:g}, {v_max:g}] m/s")
     if not la.flutter:
         print("  no flutter speed in range")
-    for c in la.flutter:
+    from .boundaries.cli import hopf_records
+
+    for c, rec in zip(la.flutter, hopf_records(sysm, la.flutter)):
         kind = "onset" if c.direction > 0 else "restabilisation"
-        print(f"  flutter ({kind}): V = {c.V:.6f} m/s, omega = {c.omega:.5f} rad/s ({c.omega / (2 * np.pi):.5f} Hz)")
+        crit = f", l1 = {rec['l1']:.6g} ({rec['criticality']})" if "l1" in rec else ""
+        print(f"  flutter ({kind}): V = {c.V:.6f} m/s, omega = {c.omega:.5f} rad/s ({c.omega / (2 * np.pi):.5f} Hz){crit}")
     if not la.divergence:
         print("  no divergence speed in range")
     for c in la.divergence:
@@ -118,15 +122,27 @@ def cmd_continue(args):
         if v is not None:
             opts[k] = v
     prog = _Progress(f"continuation of {sysm.name} (H = {args.harmonics})", True if args.progress else None)
-    cont = Continuation(sysm, args.harmonics, args.stability, n_time=args.n_time, progress=prog, **opts)
+    if getattr(args, "restart", None) or getattr(args, "label", None):  # restart from a label (#12)
+        from .continuation.branch import Branch
+        from .continuation.restart import RestartedContinuation
+
+        if not (args.restart and args.label):
+            raise FlutterlabError("--restart DIR and --label LABEL go together")
+        cont = RestartedContinuation(sysm, Branch.load(args.restart), args.label, args.harmonics, args.stability,
+                                     direction=args.direction, n_time=args.n_time, progress=prog, **opts)
+    else:
+        cont = Continuation(sysm, args.harmonics, args.stability, n_time=args.n_time, progress=prog, **opts)
     branch = cont.run()
     prog.done()
+    from .boundaries.cli import annotate_branch_hopf
+
+    annotate_branch_hopf(branch, sysm)
     out = Path(args.out)
     branch.save(out)
     print(f"{branch.status}: {branch.message}")
     print(f"{len(branch)} points in {branch.wall_time_s:.3f} s -> {out / 'branch.csv'}, {out / 'summary.json'}")
     for h in branch.hopf:
-        print(f"  Hopf: V = {h['V']:.6f} m/s, omega = {h['omega']:.5f} rad/s")
+        print(f"  Hopf: V = {h['V']:.6f} m/s, omega = {h['omega']:.5f} rad/s, {h.get('criticality', '')}")
     for f in branch.folds:
         print(f"  fold: V = {f['V']:.7f} m/s, omega = {f['omega']:.5f} rad/s")
     for s in branch.stability_changes:
@@ -227,7 +243,15 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--set", action="append", metavar="NAME=VALUE")
     s.add_argument("--out", required=True)
     s.add_argument("--progress", action="store_true", help="show progress even when not on a terminal")
+    s.add_argument("--restart", metavar="DIR", help="saved branch folder to restart from (with --label)")
+    s.add_argument("--label", help="label of the restart point on --restart (HB1, LP1, PD1, TR1, BP1, ...)")
+    s.add_argument("--direction", type=int, choices=[1, -1], default=1,
+                   help="restart towards growing (+1, default) or shrinking (-1) amplitude")
     s.set_defaults(func=cmd_continue)
+
+    from .boundaries.cli import add_boundary_parser
+
+    add_boundary_parser(sub)
 
     s = sub.add_parser("convergence", help="harmonic-convergence study: fold speeds and amplitudes against H")
     s.add_argument("model")

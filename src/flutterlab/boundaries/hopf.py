@@ -266,3 +266,28 @@ def hopf_curve(system, param: str, p_from: float, p_to: float, **options) -> Bou
 def bautin_on_hopf_curve(system, param: str, p_from: float, p_to: float, **options):
     """The Bautin special points (dicts) of the Hopf curve between ``p_from`` and ``p_to``."""
     return [sp for sp in hopf_curve(system, param, p_from, p_to, **options).special_points if sp["kind"] == "bautin"]
+
+
+def refine_bautin(system, param: str, p_guess: float, V_guess: float, omega_guess: float, width: float = 0.05,
+                  v_min: float = 0.0, v_max: float = 100.0):
+    """The Bautin point (zero of l1 on the Hopf curve) nearest ``p_guess``, or None.
+
+    Follows the Hopf curve through ``(V_guess, omega_guess)`` over ``p_guess +- width * max(|p_guess|, 1)``
+    and returns its Bautin special point (dict) closest to ``p_guess``.
+    """
+    h = width * max(abs(p_guess), 1.0)
+    best = None
+    for a, b in ((p_guess - h, p_guess + h),):
+        try:
+            sysa = system.with_parameters(**{param: p_guess})
+            hc = HopfCurveContinuation(sysa, param, p_guess, a, v_min=v_min, v_max=v_max, start=(V_guess, omega_guess))
+            lo = hc.run()
+            start = (lo.points[-1].V, lo.points[-1].omega)
+            sysb = system.with_parameters(**{param: lo.points[-1].p})
+            cv = HopfCurveContinuation(sysb, param, lo.points[-1].p, b, v_min=v_min, v_max=v_max, start=start).run()
+        except (ConvergenceError, ParameterError, NoHopfError):
+            return None
+        for sp in cv.special_points:
+            if sp["kind"] == "bautin" and (best is None or abs(sp[param] - p_guess) < abs(best[param] - p_guess)):
+                best = sp
+    return best

@@ -226,6 +226,44 @@ class Branch:
                 w.writerow([_fmt(table[k][i]) for k in keys])
         return path
 
+    # ---------------------------------------------------------------- labels
+    def labels(self) -> list[dict]:
+        """AUTO-style labels of the branch's special points, in continuation order.
+
+        ``HB1`` the Hopf start, ``LP<k>`` folds (limit points of cycles), ``PD<k>`` period
+        doublings, ``TR<k>`` Neimark-Sacker (torus) points, ``BP<k>`` branch points; each a dict
+        ``{"label", "index" (into points), "kind", "V", "omega"}``.  A fold that is also the
+        stability change of a saddle-node keeps its ``LP`` label.
+        """
+        prefix = {"period-doubling": "PD", "Neimark-Sacker": "TR", "branch-point": "BP", "fold": "LP"}
+        sc = {round(float(r["V"]), 10): r.get("kind", "") for r in self.stability_changes}
+        count: dict[str, int] = {}
+        out = []
+        for i, p in enumerate(self.points):
+            if p.kind == "hopf-start":
+                code = "HB"
+            elif p.kind == "fold":
+                code = "LP"
+            elif p.kind == "stability-change":
+                code = prefix.get(sc.get(round(float(p.V), 10), ""), "SC")
+            else:
+                continue
+            count[code] = count.get(code, 0) + 1
+            out.append({"label": f"{code}{count[code]}", "index": i, "kind": p.kind, "V": float(p.V),
+                        "omega": float(p.omega)})
+        return out
+
+    def point_by_label(self, label: str) -> BranchPoint:
+        """The point labelled ``label`` (see :meth:`labels`); ParameterError naming the known labels."""
+        from ..errors import ParameterError
+
+        lab = str(label).strip().upper()
+        for rec in self.labels():
+            if rec["label"] == lab:
+                return self.points[rec["index"]]
+        known = ", ".join(r["label"] for r in self.labels()) or "none"
+        raise ParameterError(f"no point labelled {str(label)[:40]!r} on the branch; labels: {known}")
+
     def special_point(self, p: BranchPoint) -> dict:
         d = {"V": p.V, "omega": p.omega, "s": p.s}
         for j, dof in enumerate(self.dofs):
@@ -244,6 +282,7 @@ class Branch:
             "hopf": self.hopf,
             "folds": self.folds,
             "stability_changes": self.stability_changes,
+            "labels": self.labels(),
             "n_points": len(self.points),
             "harmonics": self.harmonics,
             "n_time": self.n_time,

@@ -1,0 +1,149 @@
+"""``flutterlab boundary``: two-parameter fold and Hopf curves on the command line (issue #12).
+
+``flutterlab boundary MODEL --kind fold|hopf --param NAME --from A --to B [--harmonics H]
+[--set NAME=VALUE ...] [--fold-index K] [--max-step S] [--branch DIR --label LPk] --out DIR``
+
+writes ``DIR/curve.csv`` (columns ``NAME, V, omega``; folds add ``a1_<dof>, amp_<dof>`` for every
+DoF, Hopf curves ``l1, criticality``; a ``kind`` column marks start, end, cusp and Bautin rows; one
+row per point in continuation order) and ``DIR/summary.json`` (``kind, param, status, message,
+n_points, wall_time_s, harmonics, special_points: [{"kind": "bautin"|"cusp", NAME: value, "V":
+value, ...}]``).  A fold curve starts at fold K (default the first, 0-based) of the branch at
+``NAME = A`` (or at the labelled fold ``--label`` of a saved branch ``--branch DIR``) and runs
+towards B.  Exit status 0 when the curve ended regularly (B reached, a Bautin point, a cusp
+that turned the curve back out of the interval, the speed range left), 1 when it failed.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+from pathlib import Path
+
+__all__ = ["add_boundary_parser", "cmd_boundary", "hopf_records", "annotate_branch_hopf"]
+
+_OK = {"to reached", "bautin", "from reached", "speed range left", "frequency to zero", "max points"}
+
+
+def add_boundary_parser(sub, set_type=None):
+    """Register the ``boundary`` subcommand on an argparse subparsers object."""
+    s = sub.add_parser("boundary", help="two-parameter fold or Hopf curve in (NAME, V)",
+                       description=__doc__.split("\n\n", 1)[1] if __doc__ else None)
+    s.add_argument("model", help="preset name or TOML model file")
+    s.add_argument("--kind", choices=["fold", "hopf"], required=True, help="fold (LCO limit points) or hopf (flutter boundary)")
+    s.add_argument("--param", required=True, help="name of the model parameter continued with V (e.g. Ka3, K_alpha)")
+    s.add_argument("--from", dest="p_from", type=float, required=True, help="start value of the parameter")
+    s.add_argument("--to", dest="p_to", type=float, required=True, help="the curve runs towards this value")
+    s.add_argument("--harmonics", "-H", type=int, default=5, help="harmonics of the fold curve (default 5)")
+    s.add_argument("--set", action="append", metavar="NAME=VALUE", help="other model parameters")
+    s.add_argument("--fold-index", type=int, default=0, help="which fold of the start branch (0-based, default 0)")
+    s.add_argument("--hopf-index", type=int, default=0, help="which flutter point (hopf kind; 0-based, default 0)")
+    s.add_argument("--max-step", type=float, help="largest arclength step (scaled, default 0.1 fold / 0.05 hopf)")
+    s.add_argument("--max-points", type=int, default=500, help="point budget (default 500)")
+    s.add_argument("--v-min", type=float, default=0.0, help="lowest speed, m/s (default 0)")
+    s.add_argument("--v-max", type=float, default=100.0, help="highest speed, m/s (default 100)")
+    s.add_argument("--branch", help="saved branch folder (continue --out) to start from, with --label")
+    s.add_argument("--label", help="label of the start point on --branch (LP1, LP2, ... for folds, HB1 for hopf)")
+    s.add_argument("--out", required=True, help="output folder (curve.csv, summary.json)")
+    s.set_defaults(func=cmd_boundary)
+    return s
+
+
+def _parse_sets(items):
+    from ..cli import _parse_sets as ps
+
+    return ps(items)
+
+
+def cmd_boundary(args) -> int:
+    from ..continuation.branch import Branch
+    from ..errors import ParameterError
+    from ..models import get_model
+    from .fold import FoldCurveContinuation
+    from .hopf import HopfCurveContinuation, refine_bautin
+
+    sysm = get_model(args.model, **_parse_sets(args.set))
+    for name in ("p_from", "p_to", "v_min", "v_max"):
+        v = getattr(args, name)
+        if not math.isfinite(v):
+            raise ParameterError(f"--{name.replace('p_', '').replace('_', '-')} must be finite, got {v!r}")
+    if args.param not in sysm.parameters:
+        raise ParameterError(f"unknown parameter {args.param!r} for model {sysm.name!r}; known: "
+                             f"{', '.join(sorted(sysm.parameters))}")
+    if args.max_points < 2:
+        raise ParameterError(f"--max-points must be >= 2, got {args.max_points}")
+    if (args.branch is None) != (args.label is None):
+        raise ParameterError("--branch and --label go together")
+    sys0 = sysm.with_parameters(**{args.param: args.p_from})
+    start = None
+    if args.branch is not None:
+        br = Branch.load(args.branch)
+        pt = br.point_by_label(args.label)
+        if abs(float(br.parameters.get(args.param, args.p_from)) - args.p_from) > 1e-12 * max(1.0, abs(args.p_from)):
+            raise ParameterError(f"the saved branch has {args.param} = {br.parameters.get(args.param)!r}, not --from "
+                                 f"{args.p_from:g}")
+        if args.kind == "fold":
+            if pt.kind != "fold":
+                raise ParameterError(f"label {args.label} is a {pt.kind} point, not a fold (LPk)")
+            from ..continuation.restart import resize_coefficients
+
+            start = (resize_coefficients(pt.coefficients, args.harmonics), pt.omega, pt.V)
+        else:
+            start = (pt.V, pt.omega)
+    opts = {"max_points": args.max_points, "v_min": args.v_min, "v_max": args.v_max}
+    if args.max_step is not None:
+        opts["max_step"] = args.max_step
+    if args.kind == "fold":
+        cont = FoldCurveContinuation(sys0, args.param, args.p_from, args.p_to, args.harmonics, start=start,
+                                     fold_index=args.fold_index, **opts)
+        curve = cont.run()
+        for sp in curve.special_points:
+            if sp["kind"] == "bautin":
+                ref = refine_bautin(sys0, args.param, sp[args.param], sp["V"], sp["omega"], v_min=args.v_min,
+                                    v_max=args.v_max)
+                sp["from_fold_curve"] = {args.param: sp[args.param], "V": sp["V"], "omega": sp["omega"]}
+                if ref is not None:
+                    sp.update({args.param: ref[args.param], "V": ref["V"], "omega": ref["omega"],
+                               "method": "zero of l1 on the Hopf curve, from the fold curve's extrapolation"})
+    else:
+        cont = HopfCurveContinuation(sys0, args.param, args.p_from, args.p_to, hopf_index=args.hopf_index,
+                                     start=start, **opts)
+        curve = cont.run()
+        curve.harmonics = None
+    out = Path(args.out)
+    curve.save(out)
+    print(f"{curve.status}: {curve.message}")
+    print(f"{len(curve)} points in {curve.wall_time_s:.3f} s -> {out / 'curve.csv'}, {out / 'summary.json'}")
+    for sp in curve.special_points:
+        print(f"  {sp['kind']}: {args.param} = {sp[args.param]:.10g}, V = {sp['V']:.10g} m/s")
+    return 0 if curve.status in _OK else 1
+
+
+# ----------------------------------------------------------- criticality in flutter / continue
+def hopf_records(system, crossings) -> list[dict]:
+    """``{V, omega, l1, criticality}`` (plus ``dRe_dV``, ``direction``, ``method``) of flutter crossings."""
+    from .lyapunov import hopf_criticality
+
+    out = []
+    for c in crossings:
+        rec = {"V": c.V, "omega": c.omega, "frequency_Hz": c.omega / (2 * math.pi), "direction": c.direction}
+        if system.n_nonlinear:
+            hc = hopf_criticality(system, c)
+            rec.update({"l1": hc.l1, "criticality": hc.criticality, "dRe_dV": hc.dRe_dV,
+                        "l1_method": hc.method, "l1_normalisation": f"eigenvector displacement of {hc.dof} = 1"})
+        out.append(rec)
+    return out
+
+
+def annotate_branch_hopf(branch, system) -> None:
+    """Add ``l1`` and ``criticality`` to every entry of ``branch.hopf`` (in place)."""
+    from ..errors import ParameterError
+    from .lyapunov import criticality_label, lyapunov_coefficient
+
+    for h in branch.hopf:
+        try:
+            l1, scale, *_ = lyapunov_coefficient(system, h["V"], h["omega"])
+            h["l1"], h["criticality"] = l1, criticality_label(l1, scale)
+        except ParameterError as exc:
+            h["l1"], h["criticality"] = None, "undefined"
+            h["note"] = str(exc)
