@@ -163,9 +163,10 @@ def _multilinear(system, V, D2, D3):
 
 
 def lyapunov_coefficient(system, V: float, omega: float, fd_step: float = 1e-3):
-    """``(l1, scale, q, p, method)`` at a Hopf point (V [m/s], omega [rad/s]) of ``system``.
+    """``(l1, scale, q, p, method, dof)`` at a Hopf point (V [m/s], omega [rad/s]) of ``system``.
 
-    ``q`` is the critical right eigenvector (nonlinear DoF's displacement = 1), ``p`` the left one
+    ``q`` is the critical right eigenvector (displacement of nonlinear DoF ``dof`` = 1: the first
+    nonlinear DoF, or the one moving most when the first does not move), ``p`` the left one
     with ``p^H q = 1``; ``scale`` the sum of the magnitudes of the three terms of Kuznetsov's
     formula (for the degeneracy test).  Raises :class:`ParameterError` if the model has no
     nonlinear DoF or ``i omega`` is not (close to) an eigenvalue of A.
@@ -185,9 +186,12 @@ def lyapunov_coefficient(system, V: float, omega: float, fd_step: float = 1e-3):
         raise ParameterError(f"i*omega = {omega:.6g}i is not an eigenvalue of the linearisation at V = {V:.6g} m/s "
                              f"(nearest {w[k]:.6g})")
     q = vr[:, k]
-    j = int(iv[0])
-    if abs(q[j]) < 1e-10 * np.max(np.abs(q)):
-        raise ParameterError("the flutter mode does not move the nonlinear DoF: l1 is zero by decoupling")
+    qn_abs = np.abs(q[iv])
+    if qn_abs.max() < 1e-10 * np.max(np.abs(q)):
+        raise ParameterError("the flutter mode does not move the nonlinear DoFs: l1 is zero by decoupling")
+    # normalise on the first nonlinear DoF, or the largest one when the first does not move
+    jj = 0 if qn_abs[0] > 1e-8 * qn_abs.max() else int(np.argmax(qn_abs))
+    j = int(iv[jj])
     q = q / q[j]
     p = vl[:, k]
     p = p / np.conj(np.vdot(p, q))  # p^H q = 1
@@ -199,19 +203,19 @@ def lyapunov_coefficient(system, V: float, omega: float, fd_step: float = 1e-3):
     t3 = np.vdot(p, B(qb, np.linalg.solve(2j * omega * I - A, B(q, q))))
     l1 = float(np.real(t1 - 2 * t2 + t3) / (2 * omega))
     scale = float((abs(t1) + 2 * abs(t2) + abs(t3)) / (2 * omega))
-    return l1, scale, q, p, method
+    return l1, scale, q, p, method, system.nonlinear_dofs[jj]
 
 
 def hopf_criticality(system, crossing, fd_step: float = 1e-3) -> HopfCriticality:
     """:class:`HopfCriticality` of a flutter :class:`flutterlab.linear.Crossing` of ``system``."""
     if getattr(crossing, "kind", "flutter") != "flutter":
         raise ParameterError("criticality is defined for flutter (Hopf) crossings only")
-    l1, scale, _, _, method = lyapunov_coefficient(system, crossing.V, crossing.omega, fd_step)
+    l1, scale, _, _, method, dof = lyapunov_coefficient(system, crossing.V, crossing.omega, fd_step)
     crit = criticality_label(l1, scale)
     amp = -4.0 * crossing.dRe_dV / (crossing.omega * l1) if crit != "degenerate" else float("nan")
     return HopfCriticality(V=float(crossing.V), omega=float(crossing.omega), l1=l1, criticality=crit,
                            dRe_dV=float(crossing.dRe_dV), direction=int(crossing.direction), method=method,
-                           amplitude_coefficient=float(amp), dof=system.nonlinear_dofs[0])
+                           amplitude_coefficient=float(amp), dof=dof)
 
 
 def normal_form_amplitude(system, crossing, V) -> np.ndarray:
