@@ -30,6 +30,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .._lagrange import lagrange_extrapolate
 from ..continuation.branch import signal_measures
 from ..continuation.solver import Continuation, _solve
 from ..errors import ConvergenceError, ParameterError, check_finite
@@ -204,7 +205,7 @@ class FoldCurveContinuation:
     def __init__(self, system, param: str, p_from: float, p_to: float, harmonics: int = 5, n_time=None,
                  start=None, fold_index: int = 0, step: float = 0.02, max_step: float = 0.1, min_step: float = 1e-8,
                  max_points: int = 500, v_min: float = 0.0, v_max: float = math.inf, newton_tol: float = 1e-10,
-                 max_newton: int = 12, max_angle_deg: float = 20.0, bautin_ratio: float = 0.03, branch=None,
+                 max_newton: int = 12, max_angle_deg: float = 10.0, bautin_ratio: float = 0.03, branch=None,
                  progress=None):
         self.p_from, self.p_to = check_finite("from", p_from), check_finite("to", p_to)
         if self.p_from == self.p_to:
@@ -316,6 +317,9 @@ class FoldCurveContinuation:
                 raise ConvergenceError("non-finite residual on the fold curve")
             dz = _solve(A.copy(), -rhs)
             nrm = float(np.max(np.abs(dz)))
+            if it > 1 and nrm < tol:
+                # the next step is below tol: this point is converged, and Jf, v, w are its own
+                return u, it - 1, Jf, v, w
             u = u + dz * self._sc
             if not math.isfinite(nrm) or (it > 2 and nrm > 2 * prev) or u[M] <= 0:
                 raise ConvergenceError(f"Newton diverged on the fold curve (step {nrm:.3g} after {it} iterations)")
@@ -347,6 +351,12 @@ class FoldCurveContinuation:
         M = self.handle.problem.size
         zeta_prev = prev.u / self._sc
         u_pred = (zeta_prev + sigma * prev.t) * self._sc
+        hist = self._states[-4:]
+        if fix_p is None and len(hist) == 4 and hist[-1] is prev:
+            # cubic predictor through the last four points (as the one-parameter solver's)
+            ext = lagrange_extrapolate([h.s for h in hist], [h.u for h in hist], prev.s + sigma)
+            if ext is not None and np.max(np.abs((ext - u_pred) / self._sc)) < 0.1 * sigma:
+                u_pred = ext
         self._aref = prev.u[:M]
         ph = self._phase_row(prev.u[:M])
         b = prev.w / np.linalg.norm(prev.w)
@@ -359,6 +369,12 @@ class FoldCurveContinuation:
             rhs = fix_p / self._sc[M + 2]
             u_pred[M + 2] = fix_p
         u, it, Jf, v, w = self._newton(u_pred, ph, b, c, row, rhs)
+        if fix_p is None and sigma > 0:
+            # a corrector that moved far from its predictor may have jumped to another fold sheet
+            # passing close by (seen next to the rig's cusp in Ka2): reject, the step is halved
+            jump = float(np.max(np.abs((u - u_pred) / self._sc)))
+            if jump > 0.25 * sigma + 1e-9:
+                raise ConvergenceError(f"corrector moved {jump:.3g} from its predictor for a step of {sigma:.3g}")
         t = self._tangent(Jf, prev.t)
         return _FState(u, t, prev.s + sigma, it, v, w)
 

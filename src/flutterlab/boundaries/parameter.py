@@ -3,8 +3,9 @@
 Two kinds of parameters (:attr:`flutterlab.models.System.parameters`):
 
 * nonlinear coefficients (``Ka2``, ``Ka3``, ``Knl``, ...): Q(V) does not depend on p; the AFT
-  force and its Jacobian do.  ``dF/dp`` and ``d(dF/da)/dp`` are central differences in p of
-  the analytic AFT quantities, exact to rounding for a polynomial (linear in its coefficients).
+  force and its Jacobian do.  For a polynomial coefficient ``c_k`` of ``x^k`` they are exact,
+  ``dF/dp = P x(t)^k`` and ``d(dF/da)/dp = P diag(k x(t)^(k-1)) E``; for any other nonlinearity
+  central differences in p of the analytic AFT quantities.
 * physical parameters of presets (stiffnesses, air density, ...): the model is rebuilt at p;
   ``dQ/dp`` and ``dq_n/dp`` are central differences of the rebuilt first-order matrices
   (the model gives no derivative in p), and enter the condensation analytically
@@ -39,6 +40,14 @@ class ParameterHandle:
         self.p0 = float(known[name])
         self._p = self.p0
         self._dmat = None
+        self._unit_polynomial = None
+        if self.kind == "nonlinear":
+            from ..models.nonlinearity import Polynomial
+
+            for nl in system.nonlinearities:
+                if name in nl.parameters and isinstance(nl, Polynomial):
+                    power = nl.powers[nl.names.index(name)]
+                    self._unit_polynomial = (system.nonlinear_dofs.index(nl.dof), int(power))
 
     def fd_step(self, p: float) -> float:
         return 1e-5 * max(1.0, abs(p)) if self.kind == "physical" else 1e-3 * max(1.0, abs(p))
@@ -69,6 +78,16 @@ class ParameterHandle:
         a = prob.split(a)
         if self.kind != "nonlinear":
             return np.zeros(M), np.zeros((M, M))
+        unit = self._unit_polynomial
+        if unit is not None:  # exact: a polynomial is linear in its coefficients
+            i, k = unit
+            x = prob.basis.E @ a[:, i]
+            F = np.zeros_like(a)
+            F[:, i] = prob.basis.P @ x ** k
+            m = prob.m
+            J4 = np.zeros((a.shape[0], m, a.shape[0], m))
+            J4[:, i, :, i] = prob.basis.P @ ((k * x ** (k - 1))[:, None] * prob.basis.E)
+            return F.ravel(), J4.reshape(M, M)
         h = self.fd_step(p)
         sp, sm = self.system_at(p + h), self.system_at(p - h)
         keep = prob.system
