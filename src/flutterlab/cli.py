@@ -249,9 +249,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="restart towards growing (+1, default) or shrinking (-1) amplitude")
     s.set_defaults(func=cmd_continue)
 
-    from .boundaries.cli import add_boundary_parser
+    from .boundaries.cli import add_boundary_parser, add_onset_parser
 
     add_boundary_parser(sub)
+    add_onset_parser(sub)
 
     s = sub.add_parser("convergence", help="harmonic-convergence study: fold speeds and amplitudes against H")
     s.add_argument("model")

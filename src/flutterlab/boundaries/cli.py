@@ -147,3 +147,53 @@ def annotate_branch_hopf(branch, system) -> None:
         except ParameterError as exc:
             h["l1"], h["criticality"] = None, "undefined"
             h["note"] = str(exc)
+
+
+# ------------------------------------------------------------------------------- onset
+def add_onset_parser(sub):
+    """Register ``flutterlab onset IDENT_DIR --out DIR`` (probabilistic LCO onset after an identification)."""
+    s = sub.add_parser("onset", help="distribution of the LCO onset and flutter speeds over an identification's posterior",
+                       description="Reads IDENT_DIR/posterior.csv and summary.json (flutterlab identify --out), writes "
+                                   "DIR/onset.csv (V, cdf_onset, cdf_onset_lower, cdf_onset_upper, cdf_flutter), "
+                                   "DIR/draws.csv and DIR/summary.json (onset_speed, flutter_speed: {mean, std, ci95}, "
+                                   "p_subcritical, surrogate validation).")
+    s.add_argument("identification", help="output folder of flutterlab identify")
+    s.add_argument("--model", help="model (default: the identification's)")
+    s.add_argument("--harmonics", "-H", type=int, help="harmonics (default: the identification's)")
+    s.add_argument("--n-draws", type=int, default=2000, help="posterior draws (default 2000)")
+    s.add_argument("--n-design", type=int, default=12, help="first harmonic-balance design size (default 12)")
+    s.add_argument("--max-design", type=int, default=40, help="largest number of harmonic-balance runs (default 40)")
+    s.add_argument("--accuracy", type=float, default=2e-3, help="relative RMS validation error to stop at (default 2e-3)")
+    s.add_argument("--seed", type=int, default=1, help="seed of the draws and the design (default 1)")
+    s.add_argument("--out", required=True, help="output folder")
+    s.set_defaults(func=cmd_onset)
+    return s
+
+
+def cmd_onset(args) -> int:
+    from ..errors import ParameterError
+    from ..identify.onset import onset_from_identification
+
+    for name in ("n_draws", "n_design", "max_design"):
+        v = getattr(args, name)
+        if not 2 <= v <= 100000:
+            raise ParameterError(f"--{name.replace('_', '-')} must be in [2, 100000], got {v}")
+    if not (math.isfinite(args.accuracy) and args.accuracy > 0):
+        raise ParameterError(f"--accuracy must be > 0, got {args.accuracy!r}")
+    od = onset_from_identification(args.identification, model=args.model, harmonics=args.harmonics,
+                                   n_draws=args.n_draws, n_design=args.n_design, max_design=args.max_design,
+                                   accuracy=args.accuracy, rng=args.seed)
+    out = Path(args.out)
+    od.save(out)
+    s = od.summary()
+    print(f"{od.status}: {od.message}")
+    on, fl = s["onset_speed"], s["flutter_speed"]
+    if on["mean"] is not None:
+        print(f"  onset speed: mean {on['mean']:.5g} m/s, std {on['std']:.3g}, 95 % [{on['ci95'][0]:.5g}, {on['ci95'][1]:.5g}]")
+    if fl["mean"] is not None:
+        print(f"  flutter speed: mean {fl['mean']:.5g} m/s, std {fl['std']:.3g}")
+    print(f"  P(subcritical) = {s['p_subcritical']:.4g}")
+    for n in od.notes:
+        print(f"  note: {n}")
+    print(f"-> {out / 'onset.csv'}, {out / 'summary.json'}")
+    return 0 if od.status != "failed" else 1
