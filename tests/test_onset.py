@@ -1,0 +1,86 @@
+"""Probabilistic LCO onset after identification (issue #12, identify/onset.py).
+
+Truths: P(subcritical) against the exact Bautin point (l1 is linear in Ka3 at fixed Ka2, so the
+Hopf is subcritical exactly for Ka3 < Ka3_B = 10420.2137 on the rig, found by the Hopf curve);
+the surrogate's onset speed against direct harmonic-balance continuations at draws outside the
+design (within 3 of its own standard deviations plus 2e-3 relative, the validation accuracy).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+
+import numpy as np
+import pytest
+
+from flutterlab import get_model
+from flutterlab.boundaries import hopf_curve
+from flutterlab.cli import main
+from flutterlab.identify.onset import lco_onset_speed, onset_distribution
+
+H = 3
+
+
+@pytest.fixture(scope="module")
+def rig():
+    return get_model("rig-cfg1-lee")
+
+
+def test_p_subcritical_is_exact_across_the_bautin_point(rig):
+    bt = [sp for sp in hopf_curve(rig, "Ka3", 9000.0, 12000.0, v_max=40.0).special_points if sp["kind"] == "bautin"][0]
+    rng = np.random.default_rng(3)
+    samples = rng.uniform(9000.0, 12000.0, (500, 1))
+    od = onset_distribution(rig, ("Ka3",), samples, harmonics=H, n_draws=400, n_design=6, max_design=10,
+                            v_max=40.0, rng=7)
+    # the draws are a resample of the samples; l1 > 0 exactly where Ka3 < Ka3_B
+    from flutterlab.inference.posterior import Posterior
+
+    draws = Posterior(samples, None, names=("Ka3",)).resample(400, np.random.default_rng(7))
+    np.testing.assert_array_equal(od.l1 > 0, draws[:, 0] < bt["Ka3"])
+    assert od.p_subcritical == pytest.approx(float(np.mean(draws[:, 0] < bt["Ka3"])), abs=1e-12)
+    assert 0.3 < od.p_subcritical < 0.7
+
+
+def test_onset_surrogate_against_direct_continuation(rig):
+    rng = np.random.default_rng(0)
+    samples = np.column_stack([rng.normal(750.67, 20.0, 1000), rng.normal(5007.38, 250.0, 1000)])
+    od = onset_distribution(rig, ("Ka2", "Ka3"), samples, harmonics=H, n_draws=500, n_design=8, max_design=24,
+                            v_max=40.0, rng=1)
+    assert od.status in ("completed", "max design")
+    assert od.p_subcritical == 1.0
+    assert np.all(np.diff(od.cdf_onset) >= -1e-12) and od.cdf_onset[0] < 0.01 and od.cdf_onset[-1] > 0.99
+    assert np.all(od.cdf_onset_lower <= od.cdf_onset + 0.02) and np.all(od.cdf_onset <= od.cdf_onset_upper + 0.02)
+    from flutterlab.inference.posterior import Posterior
+
+    draws = Posterior(samples, None, names=("Ka2", "Ka3")).resample(500, np.random.default_rng(1))
+    check = np.random.default_rng(11).choice(500, 4, replace=False)
+    for i in check:
+        von, vf, status = lco_onset_speed(rig.with_parameters(Ka2=draws[i, 0], Ka3=draws[i, 1]), H, 0.0, 40.0)
+        assert abs(od.onset_mean[i] - von) < 3 * od.onset_std[i] + 2e-3 * von
+        assert vf == pytest.approx(od.flutter_speed[i], rel=1e-9)
+    s = od.summary()
+    assert set(s["onset_speed"]) == {"mean", "std", "ci95"} and set(s["flutter_speed"]) == {"mean", "std", "ci95"}
+    assert s["onset_speed"]["mean"] < s["flutter_speed"]["mean"]  # subcritical: LCOs below the flutter speed
+
+
+def test_cli_onset_from_identification_folder(tmp_path, capsys):
+    ident = tmp_path / "ident"
+    ident.mkdir()
+    rng = np.random.default_rng(2)
+    with (ident / "posterior.csv").open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["Ka2", "Ka3", "weight"])
+        for a, b in zip(rng.normal(750.0, 15.0, 200), rng.normal(5000.0, 200.0, 200)):
+            w.writerow([a, b, 1 / 200])
+    (ident / "summary.json").write_text(json.dumps({"method": "pidb", "model": "rig-cfg1-lee", "status": "completed",
+                                                    "parameters": {"Ka2": {}, "Ka3": {}},
+                                                    "settings": {"harmonics": H, "v_max": 40.0}}))
+    out = tmp_path / "onset"
+    assert main(["onset", str(ident), "--n-draws", "300", "--n-design", "6", "--max-design", "12", "--out", str(out)]) == 0
+    header = (out / "onset.csv").read_text().splitlines()[0]
+    assert header == "V,cdf_onset,cdf_onset_lower,cdf_onset_upper,cdf_flutter"
+    s = json.loads((out / "summary.json").read_text())
+    assert {"onset_speed", "flutter_speed", "p_subcritical"} <= set(s)
+    assert s["p_subcritical"] == 1.0
+    assert main(["onset", str(tmp_path / "missing"), "--out", str(out)]) == 2
