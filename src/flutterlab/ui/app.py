@@ -80,10 +80,18 @@ def create_app(model: str | None = None, threaded: bool | None = None):
     )
     # the Identify and Model selection panes are built the first time their tab is opened (once:
     # the placeholder's content is set a single time, so no widget is ever re-rendered under the user)
+    def boundaries_tab():  # issue #12: fold and Hopf curves; a clicked point opens its branch in Explore
+        from .boundaries import BoundariesViewer
+
+        bv = BoundariesViewer(explorer, threaded=threaded, on_show=lambda: setattr(tabs, "active", 0))
+        viewers.append(bv)
+        return bv
+
     lazy = {1: (pn.Column(sizing_mode="stretch_width"), identify_tab),
-            2: (pn.Column(sizing_mode="stretch_width"), selection_tab)}
+            2: (pn.Column(sizing_mode="stretch_width"), selection_tab),
+            3: (pn.Column(sizing_mode="stretch_width"), boundaries_tab)}
     tabs = pn.Tabs(("Explore", explorer), ("Identify", lazy[1][0]), ("Model selection", lazy[2][0]),
-                   dynamic=True, sizing_mode="stretch_width")
+                   ("Boundaries", lazy[3][0]), dynamic=True, sizing_mode="stretch_width")
 
     def on_tab(event):
         entry = lazy.pop(event.new, None)

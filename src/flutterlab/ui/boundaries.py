@@ -1,0 +1,309 @@
+"""The Boundaries pane: fold and Hopf curves in (p, V), Bautin and cusp points, the current parameter.
+
+:class:`BoundariesViewer` computes, in the session's worker thread, the Hopf curve (flutter
+boundary V_F(p), coloured by the criticality of the Hopf point from l1) and the fold curve
+(LCO onset on a subcritical branch) of the Explore pane's model in the chosen parameter p, with
+:func:`flutterlab.boundaries.hopf_curve` and :class:`flutterlab.boundaries.FoldCurveContinuation`.
+Bautin and cusp points are marked and labelled; a vertical line marks the model's current value
+of p.  Clicking (or :meth:`show_point`) a point of a curve sets p in the Explore pane to that value
+(for a nonlinear coefficient through its nonlinear parameters; for a physical parameter through
+the rebuilt model) so that it recomputes and shows the branch there.
+
+Without a server session the work runs inline (tests, notebooks).
+"""
+
+from __future__ import annotations
+
+import html
+import math
+
+import numpy as np
+import param
+
+from .. import FlutterlabError
+from ..boundaries import FoldCurveContinuation, hopf_curve
+from ._worker import Dispatcher, Job, Worker, current_document
+
+__all__ = ["BoundariesViewer", "curve_columns"]
+
+FOLD_COLOR = "#d62728"
+HOPF_SUB = "#ff7f0e"
+HOPF_SUPER = "#1f77b4"
+SPECIAL_COLOR = "#2ca02c"
+MAX_POINTS = 2000
+
+
+def curve_columns(curve) -> dict:
+    """Plot columns of a :class:`flutterlab.boundaries.BoundaryCurve`: i, p, V, omega, kind, crit."""
+    n = len(curve.points)
+    return {"i": np.arange(n), "p": curve.p, "V": curve.V, "omega": curve.omega,
+            "kind": [q.kind for q in curve.points], "crit": [q.criticality or "" for q in curve.points]}
+
+
+def _special_columns(specials, param_name) -> dict:
+    sp = [s for s in specials if param_name in s and "V" in s]
+    return {"p": [float(s[param_name]) for s in sp], "V": [float(s["V"]) for s in sp],
+            "label": [f"{html.escape(str(s['kind']))} ({float(s[param_name]):.5g}, {float(s['V']):.4f} m/s)" for s in sp]}
+
+
+class BoundariesViewer(param.Parameterized):
+    """Two-parameter boundaries of the Explore pane's model (see the module docstring)."""
+
+    parameter = param.Selector(default=None, objects=[], doc="model parameter p continued with V")
+    p_from = param.Number(default=0.0, doc="start value of p")
+    p_to = param.Number(default=1.0, doc="end value of p")
+    harmonics = param.Integer(default=5, bounds=(1, 40), doc="harmonics of the fold curve")
+    fold_index = param.Integer(default=0, bounds=(0, 20), doc="fold of the start branch (0-based)")
+    max_points = param.Integer(default=300, bounds=(2, MAX_POINTS), doc="point budget of each curve")
+    v_max = param.Number(default=60.0, doc="highest speed (m/s)")
+    compute_fold = param.Boolean(default=True, doc="also continue the fold curve")
+
+    status = param.String(default="")
+    error = param.String(default="")
+    running = param.Boolean(default=False)
+    generation = param.Integer(default=0, doc="increments when curves are drawn")
+
+    def __init__(self, explorer, threaded: bool | None = None, on_show=None, **params):
+        self.explorer = explorer
+        self.on_show = on_show
+        super().__init__(**params)
+        doc = current_document()
+        if threaded is None:
+            threaded = doc is not None
+        self.dispatcher = Dispatcher(doc)
+        self.worker = Worker("flutterlab-boundaries", threaded=threaded)
+        self.fold = None
+        self.hopf = None
+        self._layout = None
+        self._fig = None
+        self._sources = None
+        self._marker = None
+        self._set_model(explorer.system)
+        explorer.picker.param.watch(lambda e: self._set_model(self.explorer.system), "system")
+
+    # -------------------------------------------------------------- model
+    def _set_model(self, system):
+        names = sorted(system.parameters)
+        self.param.parameter.objects = names
+        nl = list(system.nonlinear_parameters)
+        pick = self.parameter if self.parameter in names else (nl[-1] if nl else names[0])
+        p0 = float(system.parameters[pick])
+        self.param.update(parameter=pick, p_from=p0, p_to=2.0 * p0 if p0 != 0 else 1.0)
+        self.v_max = max(float(self.explorer.v_max) * 2.0, 1.0)
+
+    @param.depends("parameter", watch=True)
+    def _param_changed(self):
+        if self.parameter is None:
+            return
+        p0 = float(self.explorer.system.parameters[self.parameter])
+        self.param.update(p_from=p0, p_to=2.0 * p0 if p0 != 0 else 1.0)
+
+    @property
+    def current_value(self) -> float:
+        return float(self.explorer.system.parameters[self.parameter])
+
+    # --------------------------------------------------------------- runs
+    def run(self):
+        """Compute the Hopf curve and (when asked) the fold curve in the worker; errors go to ``error``."""
+        try:
+            for nm in ("p_from", "p_to", "v_max"):
+                v = getattr(self, nm)
+                if v is None or not math.isfinite(v):
+                    raise FlutterlabError(f"{nm} must be a finite number, got {v!r}")
+            if self.p_from == self.p_to:
+                raise FlutterlabError("p from and p to must differ")
+            system = self.explorer.system
+            name = self.parameter
+            if name not in system.parameters:
+                raise FlutterlabError(f"unknown parameter {name!r}")
+            start_sys = system.with_parameters(**{name: self.p_from})
+        except FlutterlabError as exc:
+            self.error = f"{type(exc).__name__}: {exc}"
+            return None
+        self.error = ""
+        self.running = True
+        self.status = f"computing the boundaries in {html.escape(name)} ..."
+        p_from, p_to, H, K, n_max, v_max = (float(self.p_from), float(self.p_to), int(self.harmonics),
+                                            int(self.fold_index), int(self.max_points), float(self.v_max))
+        want_fold = bool(self.compute_fold)
+        holder = {}
+
+        def work(job):
+            hc = hopf_curve(start_sys, name, p_from, p_to, v_max=v_max, max_points=n_max)
+            fc = None
+            fold_msg = ""
+            if want_fold and not job.cancelled:
+                try:
+                    cont = FoldCurveContinuation(start_sys, name, p_from, p_to, H, fold_index=K, max_points=n_max,
+                                                 v_max=v_max)
+                    holder["cont"] = cont
+                    job.on_cancel = cont.cancel
+                    fc = cont.run()
+                except FlutterlabError as exc:
+                    fold_msg = f"no fold curve: {exc}"
+            self.dispatcher.call(lambda: self._show(hc, fc, fold_msg))
+
+        def failed(msg):
+            self.dispatcher.call(lambda: self._fail(msg))
+
+        self.worker.submit(Job(work, name="boundaries", on_error=failed))
+        return True
+
+    def wait(self, timeout: float = 120.0) -> bool:
+        return self.worker.wait(timeout)
+
+    def _fail(self, msg):
+        self.running = False
+        self.error = str(msg)
+        self.status = "failed (the plot shows the last good result)"
+
+    def _show(self, hc, fc, fold_msg):
+        self.hopf, self.fold = hc, fc
+        self.running = False
+        parts = [f"Hopf curve: {len(hc)} points, {hc.status}"]
+        if fc is not None:
+            parts.append(f"fold curve: {len(fc)} points, {fc.status} ({fc.message})")
+        elif fold_msg:
+            parts.append(fold_msg)
+        self.status = html.escape("; ".join(parts))
+        self._draw()
+        self.generation += 1
+
+    # ------------------------------------------------------------- figure
+    def special_points(self) -> list:
+        out = []
+        for cv in (self.hopf, self.fold):
+            if cv is not None:
+                out.extend(cv.special_points)
+        return out
+
+    def _ensure_figure(self):
+        if self._fig is not None:
+            return
+        from bokeh.models import ColumnDataSource, LabelSet, Span, TapTool, HoverTool
+        from bokeh.plotting import figure
+
+        fig = figure(height=420, width=640, tools="pan,wheel_zoom,box_zoom,reset,save,tap",
+                     x_axis_label="parameter", y_axis_label="wind speed V (m/s)",
+                     title="stability boundaries")
+        src = {k: ColumnDataSource({"i": [], "p": [], "V": [], "omega": [], "kind": [], "crit": []})
+               for k in ("fold", "hopf_sub", "hopf_super")}
+        spec = ColumnDataSource({"p": [], "V": [], "label": []})
+        fig.line("p", "V", source=src["fold"], color=FOLD_COLOR, line_width=2, legend_label="fold curve (LCO onset)")
+        pts = fig.scatter("p", "V", source=src["fold"], color=FOLD_COLOR, size=5)
+        fig.scatter("p", "V", source=src["hopf_sub"], color=HOPF_SUB, size=5, legend_label="Hopf, subcritical")
+        fig.scatter("p", "V", source=src["hopf_super"], color=HOPF_SUPER, size=5, legend_label="Hopf, supercritical")
+        fig.scatter("p", "V", source=spec, marker="diamond", color=SPECIAL_COLOR, size=12,
+                    legend_label="Bautin / cusp")
+        fig.add_layout(LabelSet(x="p", y="V", text="label", source=spec, x_offset=6, y_offset=6,
+                                text_font_size="10px"))
+        marker = Span(location=0.0, dimension="height", line_color="#555555", line_dash="dashed", line_width=1)
+        fig.add_layout(marker)
+        fig.add_tools(HoverTool(tooltips=[("p", "@p"), ("V", "@V m/s"), ("kind", "@kind"), ("", "@crit")]))
+        fig.legend.location = "top_left"
+        fig.legend.label_text_font_size = "9px"
+        for key, s in src.items():
+            s.selected.on_change("indices", lambda attr, old, new, key=key: self._on_tap(key, new))
+        self._fig, self._sources, self._spec, self._marker = fig, src, spec, marker
+        self._fold_glyph = pts
+
+    def _draw(self):
+        self._ensure_figure()
+        name = self.parameter
+        self._fig.xaxis.axis_label = name
+        empty = {"i": [], "p": [], "V": [], "omega": [], "kind": [], "crit": []}
+        self._sources["fold"].data = curve_columns(self.fold) if self.fold is not None else dict(empty)
+        if self.hopf is not None:
+            cols = curve_columns(self.hopf)
+            for key, word in (("hopf_sub", "subcritical"), ("hopf_super", "supercritical")):
+                mask = [c == word for c in cols["crit"]]
+                self._sources[key].data = {k: (np.asarray(v)[mask] if isinstance(v, np.ndarray) else
+                                               [x for x, m in zip(v, mask) if m]) for k, v in cols.items()}
+        self._spec.data = _special_columns(self.special_points(), name)
+        try:
+            self._marker.location = self.current_value
+        except (KeyError, TypeError):
+            pass
+
+    # ------------------------------------------------------------- clicks
+    def _on_tap(self, key, indices):
+        if not indices:
+            return
+        data = self._sources[key].data
+        i = int(indices[0])
+        if i < len(data["p"]):
+            self.show_value(float(data["p"][i]), float(data["V"][i]))
+
+    def show_point(self, curve: str, index: int):
+        """Show in the Explore pane the branch at the parameter value of point ``index`` of ``curve``
+        (``"fold"`` or ``"hopf"``)."""
+        cv = self.fold if curve == "fold" else self.hopf
+        if cv is None or not 0 <= int(index) < len(cv.points):
+            self.error = f"no point {int(index)} on the {html.escape(str(curve))} curve"
+            return
+        q = cv.points[int(index)]
+        self.show_value(q.p, q.V)
+
+    def show_value(self, p: float, V: float | None = None):
+        ex = self.explorer
+        name = self.parameter
+        try:
+            upd = {}
+            if V is not None and math.isfinite(V) and V > ex.v_max:
+                upd["v_max"] = float(math.ceil(1.25 * V))
+            if name in ex.system.nonlinear_parameters:
+                nl = dict(ex.nonlinear)
+                nl[name] = float(p)
+                upd["nonlinear"] = nl
+                ex.param.update(**upd)
+            else:  # a physical parameter: the Explore pane takes the rebuilt model
+                if upd:
+                    ex.v_max = upd["v_max"]
+                ex.picker.system = ex.picker.system.with_parameters(**{name: float(p)})
+        except FlutterlabError as exc:
+            self.error = f"{type(exc).__name__}: {exc}"
+            return
+        if self._marker is not None:
+            self._marker.location = float(p)
+        if self.on_show is not None:
+            self.on_show()
+
+    # -------------------------------------------------------------- page
+    def __panel__(self):
+        import panel as pn
+
+        if self._layout is not None:
+            return self._layout
+        self._ensure_figure()
+        w = pn.widgets
+        run_btn = w.Button(label="Compute boundaries", color="primary", width=170)
+        run_btn.on_click(lambda e: self.run())
+        alert = pn.pane.Alert("", alert_type="danger", visible=False, sizing_mode="stretch_width")
+
+        def on_error(event):
+            alert.object = html.escape(event.new)
+            alert.visible = bool(event.new)
+
+        self.param.watch(on_error, "error")
+        status = pn.pane.Markdown(self.param.status, styles={"font-size": "12px"})
+        controls = pn.Column(
+            pn.pane.Markdown("### Boundaries in (p, V)"),
+            w.Select.from_param(self.param.parameter, label="parameter p", width=160),
+            pn.Row(w.FloatInput.from_param(self.param.p_from, label="p from", width=110),
+                   w.FloatInput.from_param(self.param.p_to, label="p to", width=110)),
+            pn.Row(w.IntInput.from_param(self.param.harmonics, label="Harmonics H", width=110),
+                   w.IntInput.from_param(self.param.fold_index, label="fold index", width=90)),
+            pn.Row(w.IntInput.from_param(self.param.max_points, label="Max points", width=110),
+                   w.FloatInput.from_param(self.param.v_max, label="V max (m/s)", width=110)),
+            w.Checkbox.from_param(self.param.compute_fold, label="fold curve too"),
+            run_btn, status, alert,
+            pn.pane.Markdown("Click a point of a curve to see the branch there in the Explore tab."),
+            width=330,
+        )
+        self._layout = pn.Row(controls, pn.pane.Bokeh(self._fig), sizing_mode="stretch_width")
+        return self._layout
+
+    def close(self):
+        self.worker.close()
+        if hasattr(self.dispatcher, "close"):
+            self.dispatcher.close()

@@ -1,0 +1,70 @@
+"""Boundaries pane (issue #12): curves computed through the engine, special points labelled, the
+current parameter marked, a clicked curve point shown as a branch in the Explore pane.  Headless
+(no server: the viewers run inline)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+pytest.importorskip("panel")
+
+from flutterlab.ui.boundaries import BoundariesViewer  # noqa: E402
+from flutterlab.ui.explorer import Explorer  # noqa: E402
+
+
+@pytest.fixture()
+def panes():
+    ex = Explorer(model="rig-cfg1-lee", threaded=False, run=False, stability="none", harmonics=4, v_max=22.0)
+    shown = []
+    bv = BoundariesViewer(ex, threaded=False, on_show=lambda: shown.append(True))
+    yield ex, bv, shown
+    bv.close()
+    ex.close()
+
+
+def test_curves_special_points_and_marker(panes):
+    ex, bv, _ = panes
+    bv.param.update(parameter="Ka3", p_from=5007.38, p_to=20000.0, harmonics=4)
+    assert bv.run()
+    assert bv.wait(120)
+    assert bv.error == "", bv.error
+    assert bv.hopf is not None and bv.fold is not None and bv.fold.status == "bautin"
+    kinds = [sp["kind"] for sp in bv.special_points()]
+    assert kinds.count("bautin") == 2  # one from each curve, at the same point
+    data = bv._spec.data
+    assert len(data["p"]) == 2 and all("bautin" in lab for lab in data["label"])
+    assert abs(data["p"][0] - data["p"][1]) / data["p"][0] < 1e-4
+    assert len(bv._sources["fold"].data["p"]) == len(bv.fold)
+    assert len(bv._sources["hopf_sub"].data["p"]) > 0 and len(bv._sources["hopf_super"].data["p"]) > 0
+    assert bv._marker.location == pytest.approx(5007.38)
+    bv.__panel__()  # the layout builds
+
+
+def test_click_shows_branch_in_explore(panes):
+    ex, bv, shown = panes
+    bv.param.update(parameter="Ka3", p_from=5007.38, p_to=8000.0, harmonics=4)
+    bv.run()
+    bv.wait(120)
+    i = len(bv.fold) // 2
+    q = bv.fold.points[i]
+    bv._sources["fold"].selected.indices = [i]  # what a tap does
+    assert shown == [True]
+    assert ex.nonlinear["Ka3"] == pytest.approx(q.p)
+    assert ex.wait(120)
+    assert ex.branch is not None and ex.branch_system.parameters["Ka3"] == pytest.approx(q.p)
+    # the branch shown has its fold where the fold curve says (H = 4 on both)
+    fV = np.array([f["V"] for f in ex.branch.folds])
+    assert fV.size and np.min(np.abs(fV - q.V)) / q.V < 1e-6
+    assert bv._marker.location == pytest.approx(q.p)
+
+
+def test_bad_input_is_reported(panes):
+    ex, bv, _ = panes
+    bv.param.update(parameter="Ka3", p_from=1.0, p_to=1.0)
+    assert bv.run() is None
+    assert "differ" in bv.error
+    bv.param.update(p_from=20000.0, p_to=30000.0)  # supercritical: no fold, the Hopf curve still drawn
+    bv.run()
+    bv.wait(120)
+    assert bv.fold is None and bv.hopf is not None and "no fold" in bv.status
