@@ -68,3 +68,23 @@ def test_bad_input_is_reported(panes):
     bv.run()
     bv.wait(120)
     assert bv.fold is None and bv.hopf is not None and "no fold" in bv.status
+
+
+def test_onset_from_an_identification_result(panes):
+    from types import SimpleNamespace
+
+    from flutterlab.inference.posterior import Posterior
+
+    ex, bv, _ = panes
+    assert bv.run_onset() is None and "no identification" in bv.error
+    rng = np.random.default_rng(4)
+    post = Posterior(np.column_stack([rng.normal(750.0, 10.0, 300), rng.normal(5000.0, 100.0, 300)]), None,
+                     names=("Ka2", "Ka3"))
+    res = SimpleNamespace(posterior=post, model="rig-cfg1-lee", names=("Ka2", "Ka3"),
+                          settings={"harmonics": 3, "v_max": 40.0})
+    bv.identification = lambda: SimpleNamespace(result=res)
+    assert bv.run_onset(n_draws=200, max_design=10)
+    assert bv.wait(120)
+    assert bv.onset is not None and bv.onset.p_subcritical == 1.0
+    assert len(bv._onset_src.data["V"]) == bv.onset.V.size
+    assert "P(subcritical) = 1" in bv.onset_status

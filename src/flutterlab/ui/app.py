@@ -83,7 +83,8 @@ def create_app(model: str | None = None, threaded: bool | None = None):
     def boundaries_tab():  # issue #12: fold and Hopf curves; a clicked point opens its branch in Explore
         from .boundaries import BoundariesViewer
 
-        bv = BoundariesViewer(explorer, threaded=threaded, on_show=lambda: setattr(tabs, "active", 0))
+        bv = BoundariesViewer(explorer, threaded=threaded, on_show=lambda: setattr(tabs, "active", 0),
+                              identification=lambda: shared.get("identify"))
         viewers.append(bv)
         return bv
 

@@ -63,9 +63,14 @@ class BoundariesViewer(param.Parameterized):
     running = param.Boolean(default=False)
     generation = param.Integer(default=0, doc="increments when curves are drawn")
 
-    def __init__(self, explorer, threaded: bool | None = None, on_show=None, **params):
+    onset_status = param.String(default="", doc="summary of the last onset distribution")
+
+    def __init__(self, explorer, threaded: bool | None = None, on_show=None, identification=None, **params):
         self.explorer = explorer
         self.on_show = on_show
+        self.identification = identification  # callable -> an IdentificationResult (or a viewer with .result)
+        self.onset = None
+        self._onset_fig = None
         super().__init__(**params)
         doc = current_document()
         if threaded is None:
@@ -268,6 +273,77 @@ class BoundariesViewer(param.Parameterized):
         if self.on_show is not None:
             self.on_show()
 
+    # ------------------------------------------------------------- onset
+    def _identification_result(self):
+        src = self.identification() if callable(self.identification) else self.identification
+        return getattr(src, "result", src)
+
+    def run_onset(self, n_draws: int = 1000, max_design: int = 30, seed: int = 1):
+        """Distribution of the LCO onset speed over the last identification's posterior (worker thread)."""
+        from ..identify.onset import onset_distribution
+        from ..models import get_model
+
+        res = self._identification_result()
+        post = getattr(res, "posterior", None)
+        if post is None or post.samples.shape[0] == 0:
+            self.error = "no identification result yet: run one in the Identify tab first"
+            return None
+        try:
+            system = get_model(res.model) if isinstance(res.model, str) and res.model else self.explorer.system
+        except FlutterlabError:
+            system = self.explorer.system
+        st = getattr(res, "settings", {}) or {}
+        H = int(st.get("harmonics") or self.harmonics)
+        v_max = float(st.get("v_max") or self.v_max)
+        names, samples, weights = tuple(post.names or res.names), post.samples, post.weights
+        self.error = ""
+        self.running = True
+        self.onset_status = "computing the onset distribution ..."
+
+        def work(job):
+            od = onset_distribution(system, names, samples, weights, harmonics=H, n_draws=n_draws,
+                                    max_design=max_design, v_max=v_max, rng=seed)
+            self.dispatcher.call(lambda: self._show_onset(od))
+
+        def failed(msg):
+            self.dispatcher.call(lambda: self._fail(msg))
+
+        self.worker.submit(Job(work, name="onset", on_error=failed))
+        return True
+
+    def _ensure_onset_figure(self):
+        if self._onset_fig is not None:
+            return
+        from bokeh.models import ColumnDataSource
+        from bokeh.plotting import figure
+
+        fig = figure(height=300, width=640, tools="pan,wheel_zoom,box_zoom,reset,save",
+                     x_axis_label="wind speed V (m/s)", y_axis_label="probability", title="LCO onset after identification")
+        self._onset_src = ColumnDataSource({"V": [], "cdf": [], "lo": [], "hi": [], "fl": []})
+        fig.varea("V", "lo", "hi", source=self._onset_src, fill_color=FOLD_COLOR, fill_alpha=0.2,
+                  legend_label="surrogate band (+-2 sigma)")
+        fig.line("V", "cdf", source=self._onset_src, color=FOLD_COLOR, line_width=2, legend_label="P(onset < V)")
+        fig.line("V", "fl", source=self._onset_src, color=HOPF_SUPER, line_width=2, line_dash="dashed",
+                 legend_label="P(flutter speed < V)")
+        fig.legend.location = "top_left"
+        fig.legend.label_text_font_size = "9px"
+        self._onset_fig = fig
+
+    def _show_onset(self, od):
+        self.onset = od
+        self.running = False
+        self._ensure_onset_figure()
+        self._onset_src.data = {"V": od.V, "cdf": od.cdf_onset, "lo": od.cdf_onset_lower, "hi": od.cdf_onset_upper,
+                                "fl": od.cdf_flutter}
+        s = od.summary()
+        on = s["onset_speed"]
+        txt = (f"onset speed {on['mean']:.4g} m/s (95 % {on['ci95'][0]:.4g} to {on['ci95'][1]:.4g}); "
+               f"P(subcritical) = {s['p_subcritical']:.3g}; {od.message}") if on["mean"] is not None else od.message
+        if od.notes:
+            txt += " | " + " | ".join(od.notes)
+        self.onset_status = html.escape(txt)
+        self.generation += 1
+
     # -------------------------------------------------------------- page
     def __panel__(self):
         import panel as pn
@@ -300,7 +376,13 @@ class BoundariesViewer(param.Parameterized):
             pn.pane.Markdown("Click a point of a curve to see the branch there in the Explore tab."),
             width=330,
         )
-        self._layout = pn.Row(controls, pn.pane.Bokeh(self._fig), sizing_mode="stretch_width")
+        self._ensure_onset_figure()
+        onset_btn = w.Button(label="Onset distribution (last identification)", width=300)
+        onset_btn.on_click(lambda e: self.run_onset())
+        onset_status = pn.pane.Markdown(self.param.onset_status, styles={"font-size": "12px"})
+        controls.extend([pn.pane.Markdown("### Probabilistic onset"), onset_btn, onset_status])
+        self._layout = pn.Row(controls, pn.Column(pn.pane.Bokeh(self._fig), pn.pane.Bokeh(self._onset_fig)),
+                              sizing_mode="stretch_width")
         return self._layout
 
     def close(self):
