@@ -255,3 +255,14 @@ def test_cli_flutter_json_and_continue_summary(tmp_path, capsys):
                  "--out", str(tmp_path / "c")]) == 0
     h = json.loads((tmp_path / "c" / "summary.json").read_text())["hopf"][0]
     assert h["criticality"] == "subcritical" and h["l1"] == pytest.approx(rec["l1"], rel=1e-6)
+
+
+def test_fold_curve_tr9_three_nonlinear_dofs():
+    """TR9 (three nonlinear DoFs, a non-polynomial averaged flap spring: numerical second derivatives)."""
+    s = get_model("tr9", Kb2=-20.04, Kb3=379.0)
+    cv = fold_curve(s, "Kb3", 379.0, 450.0, harmonics=H, v_min=150.0, v_max=400.0, max_points=40)
+    assert cv.status == "to reached", cv.message
+    end = cv.points[-1]
+    br = continue_lco(s.with_parameters(Kb3=450.0), H, stability="none", v_min=150.0, v_max=400.0, amplitude_max=0.6)
+    fV = np.array([f["V"] for f in br.folds])
+    assert np.min(np.abs(fV - end.V)) / end.V < 1e-7

@@ -196,7 +196,8 @@ class FoldCurveContinuation:
         Arclength steps in scaled variables (p scaled by ``max(|p_from|, |p_to - p_from|)``,
         V by the start V, omega by the start omega, coefficients by the start amplitude).
     max_points, v_min, v_max
-        Point budget; speed range (m/s) outside which the curve stops.
+        Point budget; speed range (m/s) outside which the curve stops (also the range of the start
+        branch, default [0, 100]).
     bautin_ratio
         Stop when the fold's first-harmonic amplitude falls below this fraction of the start one
         (the fold curve runs into a Bautin point).
@@ -204,7 +205,7 @@ class FoldCurveContinuation:
 
     def __init__(self, system, param: str, p_from: float, p_to: float, harmonics: int = 5, n_time=None,
                  start=None, fold_index: int = 0, step: float = 0.02, max_step: float = 0.1, min_step: float = 1e-8,
-                 max_points: int = 500, v_min: float = 0.0, v_max: float = math.inf, newton_tol: float = 1e-10,
+                 max_points: int = 500, v_min: float = 0.0, v_max: float = 100.0, newton_tol: float = 1e-10,
                  max_newton: int = 12, max_angle_deg: float = 10.0, bautin_ratio: float = 0.03, branch=None,
                  progress=None):
         self.p_from, self.p_to = check_finite("from", p_from), check_finite("to", p_to)
@@ -222,8 +223,9 @@ class FoldCurveContinuation:
                          v_max=v_max, newton_tol=newton_tol, max_newton=max_newton,
                          cos_max=math.cos(math.radians(max_angle_deg)), bautin_ratio=bautin_ratio)
         if start is None:
+            bopts = {"v_min": float(v_min), "v_max": float(v_max) if math.isfinite(v_max) else 100.0}
             start = fold_start_from_branch(system, self.handle.harmonics, param, self.p_from, fold_index,
-                                           self.handle.n_time, branch=branch)
+                                           self.handle.n_time, branch=branch, **bopts)
         self._start_guess = start
         self.progress = progress
         self._cancel = False
