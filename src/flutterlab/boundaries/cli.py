@@ -70,8 +70,14 @@ def cmd_boundary(args) -> int:
     if args.param not in sysm.parameters:
         raise ParameterError(f"unknown parameter {args.param!r} for model {sysm.name!r}; known: "
                              f"{', '.join(sorted(sysm.parameters))}")
-    if args.max_points < 2:
-        raise ParameterError(f"--max-points must be >= 2, got {args.max_points}")
+    if not 2 <= args.max_points <= 20000:
+        raise ParameterError(f"--max-points must be in [2, 20000], got {args.max_points}")
+    if not 1 <= args.harmonics <= 100:
+        raise ParameterError(f"--harmonics must be in [1, 100], got {args.harmonics}")
+    if args.max_step is not None and not (math.isfinite(args.max_step) and args.max_step > 0):
+        raise ParameterError(f"--max-step must be a finite number > 0, got {args.max_step!r}")
+    if not args.v_min < args.v_max:
+        raise ParameterError(f"need --v-min < --v-max, got {args.v_min:g} >= {args.v_max:g}")
     if (args.branch is None) != (args.label is None):
         raise ParameterError("--branch and --label go together")
     sys0 = sysm.with_parameters(**{args.param: args.p_from})

@@ -250,7 +250,7 @@ class HopfCurveContinuation:
                 if side == 1:
                     glo *= 0.5
                 side = 1
-            if abs(zz[1] - (best[0][1] if best else 0)) == 0 and abs(g) < 1e-12 * max(abs(l1a), abs(l1b)):
+            if abs(g) < 1e-12 * max(abs(l1a), abs(l1b)):
                 break
         zz, ll, g = best
         pt = CurvePoint(p=float(zz[1]), V=float(zz[0]), omega=float(ll.imag), l1=float(g), criticality="degenerate",

@@ -13,7 +13,8 @@ projection formula (Elements of Applied Bifurcation Theory, 3rd ed., Eq. 3.20) g
                          + <p, B(qbar, (2 i omega I - A)^-1 B(q, q))> ].
 
 Normalisation: the critical eigenvector ``q`` has the displacement entry of the first nonlinear
-DoF equal to 1 (the :class:`flutterlab.linear.Crossing` convention), so ``l1`` is in
+DoF equal to 1 (the :class:`flutterlab.linear.Crossing` convention; when the flutter mode does not
+move that DoF, the nonlinear DoF moving most, reported as ``dof``), so ``l1`` is in
 1/(s * unit^2) of that DoF (1/(s rad^2) for pitch) and the normal form
 ``dz/dt = lambda(V) z + c1 z|z|^2``, ``Re c1 = omega l1``, predicts the LCO born at the Hopf point
 with first-harmonic amplitude in that DoF (``x_n = 2 Re(z q_n e^{i omega t})``)
