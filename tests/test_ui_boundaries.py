@@ -88,3 +88,19 @@ def test_onset_from_an_identification_result(panes):
     assert bv.onset is not None and bv.onset.p_subcritical == 1.0
     assert len(bv._onset_src.data["V"]) == bv.onset.V.size
     assert "P(subcritical) = 1" in bv.onset_status
+
+
+def test_click_on_a_physical_parameter_curve(panes):
+    """A stiffness: the Explore pane gets the rebuilt model; the pane keeps its range."""
+    ex, bv, shown = panes
+    bv.param.update(parameter="K_alpha", p_from=54.1162, p_to=50.0, harmonics=4)
+    bv.run()
+    assert bv.wait(120) and bv.fold is not None and bv.fold.status == "to reached"
+    i = len(bv.fold) // 2
+    q = bv.fold.points[i]
+    bv.show_point("fold", i)
+    assert ex.wait(120)
+    assert ex.branch_system.parameters["K_alpha"] == pytest.approx(q.p)
+    fV = np.array([f["V"] for f in ex.branch.folds])
+    assert fV.size and np.min(np.abs(fV - q.V)) / q.V < 1e-6
+    assert (bv.parameter, bv.p_from, bv.p_to) == ("K_alpha", 54.1162, 50.0)

@@ -83,11 +83,16 @@ class BoundariesViewer(param.Parameterized):
         self._fig = None
         self._sources = None
         self._marker = None
+        self._model_name = None
         self._set_model(explorer.system)
+        self.param.watch(self._on_range, ["parameter", "p_from", "p_to"])
         explorer.picker.param.watch(lambda e: self._set_model(self.explorer.system), "system")
 
     # -------------------------------------------------------------- model
     def _set_model(self, system):
+        if system.name == self._model_name and self.parameter in system.parameters:
+            return  # the same model rebuilt at another parameter value (a clicked curve point): keep the range
+        self._model_name = system.name
         names = sorted(system.parameters)
         self.param.parameter.objects = names
         nl = list(system.nonlinear_parameters)
@@ -96,9 +101,10 @@ class BoundariesViewer(param.Parameterized):
         self.param.update(parameter=pick, p_from=p0, p_to=2.0 * p0 if p0 != 0 else 1.0)
         self.v_max = max(float(self.explorer.v_max) * 2.0, 1.0)
 
-    @param.depends("parameter", watch=True)
-    def _param_changed(self):
-        if self.parameter is None:
+    def _on_range(self, *events):
+        """A new parameter resets the range to (current, 2 x current) unless the range came with it."""
+        names = {e.name for e in events}
+        if "parameter" not in names or names & {"p_from", "p_to"} or self.parameter is None:
             return
         p0 = float(self.explorer.system.parameters[self.parameter])
         self.param.update(p_from=p0, p_to=2.0 * p0 if p0 != 0 else 1.0)
