@@ -17,6 +17,7 @@ import argparse
 import json
 import os
 import platform
+import resource
 import time
 from pathlib import Path
 
@@ -78,6 +79,7 @@ def main():
                                      "relative_difference_Ka3": abs(bt_fold[0] - bt_h["Ka3"]) / bt_h["Ka3"],
                                      "relative_difference_V": abs(bt_fold[1] - bt_h["V"]) / bt_h["V"]},
         "hopf_curve_ka3": {"n_points": len(hc), "best_s": best_h, "median_s": med_h},
+        "peak_rss_MB": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
         "hopf_curve_kalpha": {"n_points": len(hk), "best_s": best_k, "median_s": med_k,
                               "bautin": [sp for sp in hk.special_points if sp["kind"] == "bautin"]},
     }
