@@ -193,6 +193,8 @@ def test_labels_survive_save_and_restart_reproduces_fold(ka2_1000_branch):
     loaded = Branch.load(d)
     assert loaded.labels() == br.labels()
     assert json.loads((d / "summary.json").read_text())["labels"] == br.labels()
+    npz_labels = np.load(d / "branch.npz")["labels"]
+    assert [str(x) for x in npz_labels if x] == labels
     lp2 = loaded.point_by_label("LP2")
     lp3 = loaded.point_by_label("LP3")
     new = restart_continuation(s, loaded, "LP2", harmonics=H, stability="none", v_max=40.0, amplitude_max=1.0)

@@ -308,6 +308,7 @@ class Branch:
             iterations=np.array([p.newton_iterations for p in self.points]),
             tangent_V=np.array([p.tangent_V for p in self.points]),
             kinds=np.array(self.kinds, dtype=str),
+            labels=_point_labels(self),
         )
         return d
 
@@ -344,6 +345,14 @@ class Branch:
                 floquet=fl, newton_iterations=int(data["iterations"][i]), kind=str(data["kinds"][i]),
                 tangent_V=float(data["tangent_V"][i])))
         return br
+
+
+def _point_labels(branch) -> np.ndarray:
+    """Per-point label strings ('' for unlabelled points) for ``branch.npz``."""
+    out = [""] * len(branch.points)
+    for rec in branch.labels():
+        out[rec["index"]] = rec["label"]
+    return np.array(out, dtype=str)
 
 
 def _fmt(v):
