@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 from flutterlab import get_model
+from flutterlab.datasets import dataset_path
 from flutterlab.errors import DataFileError, ParameterError
 from flutterlab.execution import LocalExecutor, RunStore, SerialExecutor
 from flutterlab.identify import (
@@ -27,7 +28,7 @@ from flutterlab.identify import (
     sigma_sensitivity,
 )
 
-DATA = Path("/work/shared/data/bristol_cbc_lco_data.csv")
+DATA = dataset_path("bristol-cfg1")  # shipped package data (flutterlab.datasets)
 BRISTOL = {"V": "wind_speed_m_s", "amplitude": "heave_amp_m"}
 TRUTH = {"Ka2": 750.67, "Ka3": 5007.38}  # rig-cfg1-lee
 TINY = dict(n_increment=8, n_validation=8, max_train=16, accuracy=0.01, n_samples=400, n_band_samples=300)

@@ -118,6 +118,12 @@ class _StderrProgress:
 
 
 def _observations(args):
+    from pathlib import Path
+
+    from .. import datasets
+
+    if datasets.is_dataset(args.data) and not Path(args.data).exists():  # --data bristol-cfg1 (a shipped dataset)
+        return datasets.load(args.data, dof=args.dof, columns=args.columns or None, where=args.where or None)
     return read_observations(args.data, dof=args.dof, columns=args.columns or None, where=args.where or None)
 
 

@@ -25,47 +25,32 @@ import param
 
 from .. import FlutterlabError
 from ..continuation import Continuation
+from ..datasets import bristol_cbc, dataset_path
 from ..linear import linear_analysis
 from ._worker import Dispatcher, Job, Worker, current_document
 from .picker import DEFAULT_MODEL, ModelPicker
 from .plots import (MEASURE_LABELS, PALETTE, ExplorerFigures, branch_columns, locus_columns, multiplier_columns,
                     reconstruct, segments, special_columns, standalone_html)
 
-__all__ = ["Explorer", "RIG_DATA", "rig_observations"]
-
-RIG_DATA = Path("/work/shared/data/bristol_cbc_lco_data.csv")
-_DATA_CANDIDATES = (RIG_DATA, Path(__file__).resolve().parents[3].parent / "shared" / "data" / "bristol_cbc_lco_data.csv")
+__all__ = ["Explorer", "rig_observations"]
 
 
-def rig_data_path() -> Path | None:
-    """The Bristol rig's LCO data file when it is present on this machine."""
-    for p in _DATA_CANDIDATES:
-        if p.exists():
-            return p
-    return None
+def rig_data_path() -> Path:
+    """The Bristol rig's LCO data file shipped with flutterlab (:mod:`flutterlab.datasets`)."""
+    return dataset_path("bristol-cfg1")
 
 
 def rig_observations(model_name: str, dof: str) -> dict | None:
-    """Measured LCO amplitudes of the rig configuration of ``model_name`` (for the overlay)."""
-    path = rig_data_path()
-    if path is None or not model_name.startswith("rig-cfg"):
+    """Measured LCO amplitudes of the rig configuration of ``model_name`` (for the overlay): every
+    stored point of that configuration (:func:`flutterlab.datasets.bristol_cbc` with ``subset=False``)."""
+    if not model_name.startswith("rig-cfg") or model_name[len("rig-cfg"):][:1] not in ("1", "2"):
         return None
-    cfg = model_name[len("rig-cfg")]
-    col = {"h": "heave_amp_m", "alpha": "pitch_amp_rad"}.get(dof)
-    if col is None:
+    try:
+        obs = bristol_cbc(int(model_name[len("rig-cfg")]), dof=dof, subset=False)
+    except FlutterlabError:  # no amplitudes of this DoF in the data
         return None
-    V, y, st = [], [], []
-    with path.open(newline="") as fh:
-        for row in csv.DictReader(fh):
-            if row.get("config") != cfg or not row.get(col):
-                continue
-            try:
-                V.append(float(row["wind_speed_m_s"]))
-                y.append(float(row[col]))
-            except (KeyError, ValueError):
-                continue
-            st.append(row.get("stability", ""))
-    return {"V": V, "y": y, "stability": st} if V else None
+    return {"V": obs.V.tolist(), "y": obs.amplitude.tolist(),
+            "stability": ["stable" if st else "unstable" for st in obs.stable]}
 
 
 class Explorer(param.Parameterized):

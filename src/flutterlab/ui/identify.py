@@ -40,8 +40,8 @@ import numpy as np
 import param
 
 from .. import FlutterlabError, get_model, list_presets
+from ..datasets import dataset_path
 from ._worker import Dispatcher, Job, Worker, current_document
-from .explorer import rig_data_path
 
 __all__ = ["IterationViewer", "IdentifyViewer", "SelectionViewer", "MAX_DATA_BYTES", "MAX_RECORDS_BYTES",
            "records_table", "BUDGETS", "ARCLENGTH_BUDGETS", "MODEL_SETTINGS", "TR9_SOURCES", "iteration_columns",
@@ -809,10 +809,7 @@ class IdentifyViewer(param.Parameterized):
         model = self.model if model is None else model
         if model == "tr9":
             return list(TR9_SOURCES) + ["upload"]
-        out = []
-        if rig_data_path() is not None:
-            out += ["rig data, configuration 1", "rig data, configuration 2"]
-        return out + ["upload"]
+        return ["rig data, configuration 1", "rig data, configuration 2", "upload"]
 
     def _pseudo_dataset(self):
         """The TR9 dataset (1 or 2) of the current source, or None."""
@@ -890,7 +887,7 @@ class IdentifyViewer(param.Parameterized):
 
     def _data_path(self):
         if self.data_source.startswith("rig data"):
-            return rig_data_path()
+            return dataset_path("bristol-cfg1")
         return self._uploaded_path
 
     def load_observations(self) -> bool:
