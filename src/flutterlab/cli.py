@@ -8,6 +8,8 @@ Commands
                        [--max-points N] [--set NAME=VALUE ...] --out DIR``
 ``flutterlab simulate MODEL --speed V [--t-end T] [--alpha0 A | --x0 ...] [--out FILE.csv]``
 ``flutterlab serve [--port P] [--address A]``
+``flutterlab datasets [--source NAME]``       the shipped datasets (``--data NAME``)
+``flutterlab plot DIR|FILE.csv``              figure.png + figure.html of any command's output
 ``flutterlab identify ...`` and ``flutterlab select ...`` (identification engine)
 ``flutterlab pseudo MODEL --out FILE.csv [--dataset 1|2] [--k N] [--noise FRAC] [--seed S] [--harmonics H]
                      [--dof DOF] [--set NAME=VALUE ...]``   pseudo LCO observations (+ FILE.json)
@@ -26,7 +28,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import ConvergenceError, FlutterlabError
+from .errors import ConvergenceError, FlutterlabError, ParameterError
+from .progress import Progress
 
 __all__ = ["main", "build_parser"]
 
@@ -50,24 +53,14 @@ def _model(name, sets=None):
     return get_model(name, **(sets or {}))
 
 
-class _Progress:
-    """A one-line progress indicator on stderr (silent when not a terminal unless forced)."""
+def _plot(path, enabled=True):
+    """The ``--plot`` hook: draw the output at ``path`` (figure.png + figure.html)."""
+    if not enabled:
+        return
+    from .figures import plot_output
 
-    def __init__(self, label: str, enabled: bool | None = None):
-        self.label = label
-        self.enabled = sys.stderr.isatty() if enabled is None else enabled
-        self.t0 = time.perf_counter()
-
-    def __call__(self, n, point=None):
-        if not self.enabled:
-            return
-        extra = f" V = {point.V:.4f} m/s" if point is not None and hasattr(point, "V") else ""
-        sys.stderr.write(f"\r{self.label}: {n} points{extra}  ({time.perf_counter() - self.t0:.1f} s)   ")
-        sys.stderr.flush()
-
-    def done(self):
-        if self.enabled:
-            sys.stderr.write("\n")
+    for f in plot_output(path):
+        print(f"wrote {f}")
 
 
 # ---------------------------------------------------------------------- commands
@@ -117,10 +110,10 @@ def cmd_continue(args):
         v = getattr(args, k, None)
         if v is not None:
             opts[k] = v
-    prog = _Progress(f"continuation of {sysm.name} (H = {args.harmonics})", True if args.progress else None)
-    cont = Continuation(sysm, args.harmonics, args.stability, n_time=args.n_time, progress=prog, **opts)
-    branch = cont.run()
-    prog.done()
+    prog = Progress(f"continuation of {sysm.name} (H = {args.harmonics})", enabled=args.progress or sys.stderr.isatty())
+    with prog:
+        cont = Continuation(sysm, args.harmonics, args.stability, n_time=args.n_time, progress=prog, **opts)
+        branch = cont.run()
     out = Path(args.out)
     branch.save(out)
     print(f"{branch.status}: {branch.message}")
@@ -131,6 +124,7 @@ def cmd_continue(args):
         print(f"  fold: V = {f['V']:.7f} m/s, omega = {f['omega']:.5f} rad/s")
     for s in branch.stability_changes:
         print(f"  stability change ({s['kind']}): V = {s['V']:.7f} m/s")
+    _plot(out, args.plot)
     return 0 if branch.status != "failed" else 1
 
 
@@ -141,16 +135,55 @@ def cmd_convergence(args):
     Hs = [int(h) for h in args.harmonics.split(",")]
     speeds = [float(v) for v in args.speeds.split(",")] if args.speeds else []
     opts = {k: getattr(args, k) for k in ("v_min", "v_max") if getattr(args, k) is not None}
+    if args.plot and not args.out:
+        raise ParameterError("--plot needs --out DIR (the figure is written into the output folder)")
     study = harmonic_convergence(sysm, Hs, speeds, dof=args.dof, stability="none", **opts)
     table = study.table()
     keys = list(table)
+    if args.out:
+        _write_convergence(study, sysm, Path(args.out))
     if args.json:
         print(json.dumps({"model": sysm.name, "dof": study.dof, "table": table}, indent=2))
         return 0
     print("  ".join(f"{k:>16s}" for k in keys))
     for i in range(len(table["H"])):
         print("  ".join(f"{table[k][i]:16.8g}" for k in keys))
+    if args.out:
+        print(f"wrote {Path(args.out) / 'convergence.csv'}, {Path(args.out) / 'summary.json'}")
+        _plot(args.out, args.plot)
     return 0
+
+
+def _write_convergence(study, sysm, out: Path):
+    """``convergence.csv`` (plain; names with units) and ``summary.json`` (units, folds, provenance)."""
+    import csv
+
+    from .provenance import stamp
+
+    unit = (getattr(sysm, "units", None) or {}).get(study.dof, "")
+    safe = unit if unit.replace("_", "").isalnum() else ""
+    cols, units = study.readable_table(safe)
+    out.mkdir(parents=True, exist_ok=True)
+    with (out / "convergence.csv").open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(list(cols))
+        for i in range(len(cols["H"])):
+            w.writerow([repr(float(cols[k][i])) if np.isfinite(cols[k][i]) else "" for k in cols])
+    summary = {"kind": "convergence", "model": sysm.name, "dof": study.dof, "dof_unit": unit,
+               "speeds": study.speeds, "columns": units,
+               "rows": [{"harmonics": r["harmonics"], "folds": r["folds"], "n_points": r["n_points"],
+                         "status": r["status"], "wall_time_s": r["wall_time_s"],
+                         "amplitudes": {f"{V:g}": [{"amp": a, "stable": st} for a, st in r["amplitudes"][V]]
+                                        for V in study.speeds}} for r in study.rows]}
+    (out / "summary.json").write_text(json.dumps(stamp(summary), indent=2, default=_json_default))
+
+
+def _json_default(o):
+    if isinstance(o, (np.bool_,)):
+        return bool(o)
+    if isinstance(o, np.generic):
+        return o.item()
+    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
 
 
 def cmd_simulate(args):
@@ -164,12 +197,52 @@ def cmd_simulate(args):
         X0 = np.zeros(n)
         dof = args.dof or (sysm.nonlinear_dofs[0] if sysm.nonlinear_dofs else sysm.dofs[-1])
         X0[sysm.n_dof + sysm.dofs.index(dof)] = args.initial
-    th = simulate(sysm, args.speed, X0, args.t_end)
+    if args.plot and not args.out:
+        raise ParameterError("--plot needs --out FILE.csv (the figure is written beside it)")
+    t_end = args.t_end
+    if args.dt is not None:  # a uniform step: end on the last multiple of dt
+        if not (np.isfinite(args.dt) and 0 < args.dt < args.t_end):
+            raise ParameterError(f"--dt must be a time step in (0, --t-end) s, got {args.dt!r}")
+        t_end = args.dt * np.floor(args.t_end / args.dt + 1e-9)
+    th = simulate(sysm, args.speed, X0, t_end, dt_out=args.dt)
     if args.out:
-        th.to_csv(args.out)
-        print(f"wrote {len(th.t)} samples to {args.out}")
+        units = {d: (getattr(sysm, "units", None) or {}).get(d, "") for d in sysm.dofs}
+        th.to_csv(args.out, meta={"model": sysm.name, "units": {"t": "s", **{f"{d}_dot": f"{u}/s" if u else ""
+                                                                           for d, u in units.items()}, **units},
+                                  "initial_state": [float(x) for x in X0]})
+        print(f"wrote {len(th.t)} samples to {args.out} (and {Path(args.out).with_suffix('.json')})")
     for d in sysm.dofs:
         print(f"  {d}: half peak-to-peak over the last 15 % = {th.amplitude(d):.6g}")
+    if args.out:
+        _plot(args.out, args.plot)
+    return 0
+
+
+def cmd_datasets(args):
+    from . import datasets
+
+    if args.source:
+        ds = datasets.get_dataset(args.source)
+        print(datasets.source(ds.name))
+        print(datasets.licence(ds.name))
+        return 0
+    for name in datasets.list_datasets():
+        ds = datasets.get_dataset(name)
+        print(f"{name:18s} {ds.description}; model {ds.model}, sigma_p {ds.sigma:g} m/s")
+    print("use as: flutterlab identify MODEL --data NAME --dof h ...; Python: flutterlab.datasets.load(NAME, dof)")
+    return 0
+
+
+def cmd_plot(args):
+    from .figures import plot_output
+
+    if args.width < 400:
+        raise ParameterError(f"--width must be at least 400 px, got {args.width}")
+    t0 = time.perf_counter()
+    files = plot_output(args.path, width_px=args.width, html=not args.no_html)
+    for f in files:
+        print(f"wrote {f}")
+    print(f"plotted in {time.perf_counter() - t0:.2f} s")
     return 0
 
 
@@ -198,106 +271,232 @@ def cmd_pseudo(args):
 
 
 # ------------------------------------------------------------------------ parser
-def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="flutterlab", description="LCO continuation and identification for nonlinear aeroelastic systems")
-    sub = p.add_subparsers(dest="command", required=True)
+class _HelpFormatter(argparse.RawDescriptionHelpFormatter, argparse.ArgumentDefaultsHelpFormatter):
+    """Epilogs kept as written; every option's default appended to its help (unless the help names
+    it already or there is none to show)."""
 
-    s = sub.add_parser("models", help="list built-in presets")
+    def _get_help_string(self, action):
+        text = action.help or ""
+        if ("default" in text or action.default in (None, False, [], argparse.SUPPRESS)
+                or action.required or not action.option_strings):
+            return text
+        return text + " (default: %(default)s)"
+
+
+class _Parser(argparse.ArgumentParser):
+    """Records the command line it parses (written as ``command`` into every summary.json)."""
+
+    def parse_args(self, args=None, namespace=None):
+        from .provenance import set_command
+
+        set_command(sys.argv[1:] if args is None else list(args))
+        return super().parse_args(args, namespace)
+
+
+_MODEL_HELP = "preset name (see 'flutterlab models') or path of a TOML model file"
+_SET_HELP = "override a model parameter by name, SI units (repeatable), e.g. --set Ka3=5000 (default: the preset's values)"
+_PLOT_HELP = "also draw the output: figure.png (matplotlib, 1800 px wide) and figure.html (standalone Bokeh, offline)"
+
+
+def _examples(*lines) -> str:
+    return "example:\n" + "\n".join(f"  {ln}" for ln in lines)
+
+
+def _version() -> str:
+    from . import __version__
+
+    return __version__
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="flutterlab", formatter_class=_HelpFormatter,
+                description="LCO continuation and identification for nonlinear aeroelastic systems "
+                            "(SI units: V in m/s, omega in rad/s, displacements in m or rad)",
+                epilog="Exit status 0 on success, 2 on bad input (the message names it), 1 on a failed "
+                       "computation.\n" + _examples("flutterlab continue rig-cfg1-lee -H 8 --out out/b1 --plot",
+                                                   "flutterlab continue --help"))
+    p.add_argument("--version", action="version", version=f"flutterlab {_version()}")
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND", parser_class=_Parser)
+
+    def command(name, help_, example, description=None):
+        return sub.add_parser(name, help=help_, description=description or help_, formatter_class=_HelpFormatter,
+                              epilog=_examples(*example) if isinstance(example, tuple) else _examples(example))
+
+    s = command("models", "list the built-in presets with their DoFs and nonlinear parameters", "flutterlab models")
     s.set_defaults(func=cmd_models)
 
-    s = sub.add_parser("flutter", help="linear flutter and divergence speeds")
-    s.add_argument("model")
-    s.add_argument("--v-min", type=float)
-    s.add_argument("--v-max", type=float)
-    s.add_argument("--set", action="append", metavar="NAME=VALUE")
-    s.add_argument("--json", action="store_true")
+    s = command("datasets", "list the datasets shipped with flutterlab (usable as --data NAME)",
+                ("flutterlab datasets", "flutterlab datasets --source bristol-cfg1"))
+    s.add_argument("--source", metavar="NAME", help="print the source, licence and column meaning of dataset NAME")
+    s.set_defaults(func=cmd_datasets)
+
+    s = command("flutter", "linear flutter and divergence speeds (eigenvalues of Q(V))",
+                ("flutterlab flutter rig-cfg1-lee --v-max 40 --json",))
+    s.add_argument("model", help=_MODEL_HELP)
+    s.add_argument("--v-min", type=float, metavar="M/S", help="lowest speed searched, m/s (default: 0)")
+    s.add_argument("--v-max", type=float, metavar="M/S", help="highest speed searched, m/s (default: 100)")
+    s.add_argument("--set", action="append", metavar="NAME=VALUE", help=_SET_HELP)
+    s.add_argument("--json", action="store_true", help="print JSON (V in m/s, omega in rad/s, frequency in Hz) instead of text")
     s.set_defaults(func=cmd_flutter)
 
-    s = sub.add_parser("continue", help="continue the LCO branch from the Hopf point")
-    s.add_argument("model")
-    s.add_argument("--harmonics", "-H", type=int, required=True)
-    s.add_argument("--stability", choices=["hill", "koopman", "time", "none"], default="hill")
-    s.add_argument("--v-min", type=float)
-    s.add_argument("--v-max", type=float)
-    s.add_argument("--max-points", type=int)
-    s.add_argument("--amplitude-max", type=float)
-    s.add_argument("--max-step", type=float)
-    s.add_argument("--step", type=float)
-    s.add_argument("--n-time", type=int)
-    s.add_argument("--set", action="append", metavar="NAME=VALUE")
-    s.add_argument("--out", required=True)
-    s.add_argument("--progress", action="store_true", help="show progress even when not on a terminal")
+    s = command("continue", "continue the LCO branch from the Hopf point (harmonic balance, pseudo-arclength)",
+                ("flutterlab continue rig-cfg1-lee -H 8 --stability hill --v-max 22 --set Ka3=5000 --out out/b1 --plot",
+                 "flutterlab plot out/b1   # the figure again, from the folder"),
+                description="Continue the LCO branch of MODEL from its first Hopf point with H harmonics; writes "
+                            "DIR/branch.csv (plain CSV; units in summary.json), DIR/summary.json and DIR/branch.npz.")
+    s.add_argument("model", help=_MODEL_HELP)
+    s.add_argument("--harmonics", "-H", type=int, required=True, metavar="H", help="harmonic order H (number of harmonics, >= 1)")
+    s.add_argument("--stability", choices=["hill", "koopman", "time", "none"], default="hill",
+                   help="Floquet stability method at each point")
+    s.add_argument("--v-min", type=float, metavar="M/S", help="lowest speed of the branch, m/s (default: none)")
+    s.add_argument("--v-max", type=float, metavar="M/S", help="highest speed of the branch, m/s (default: none; "
+                   "the run then stops on the point budget or the amplitude limit)")
+    s.add_argument("--max-points", type=int, metavar="N", help="point budget of the branch (default: 400)")
+    s.add_argument("--amplitude-max", type=float, metavar="A", help="stop when a first-harmonic amplitude "
+                   "exceeds A, in the DoF's unit (m or rad) (default: no limit)")
+    s.add_argument("--max-step", type=float, metavar="DS", help="largest arclength step, scaled units (default: 0.05)")
+    s.add_argument("--step", type=float, metavar="DS", help="initial arclength step, scaled units (default: 0.01)")
+    s.add_argument("--n-time", type=int, metavar="N", help="time samples of the AFT per period (default: (p+1)H+1 "
+                   "for polynomial forces of degree p, exact; 16(2H+1) for freeplay)")
+    s.add_argument("--set", action="append", metavar="NAME=VALUE", help=_SET_HELP)
+    s.add_argument("--out", required=True, metavar="DIR", help="output folder (created)")
+    s.add_argument("--progress", action="store_true", help="show progress even when stderr is not a terminal "
+                   "(default: only on a terminal)")
+    s.add_argument("--plot", action="store_true", help=_PLOT_HELP)
     s.set_defaults(func=cmd_continue)
 
-    s = sub.add_parser("convergence", help="harmonic-convergence study: fold speeds and amplitudes against H")
-    s.add_argument("model")
-    s.add_argument("--harmonics", default="1,2,3,4,5,6,8,10,12", help="comma-separated harmonic orders")
-    s.add_argument("--speeds", default="", help="comma-separated speeds (m/s) at which to report amplitudes")
-    s.add_argument("--dof")
-    s.add_argument("--v-min", type=float)
-    s.add_argument("--v-max", type=float)
-    s.add_argument("--set", action="append", metavar="NAME=VALUE")
-    s.add_argument("--json", action="store_true")
+    s = command("convergence", "harmonic-convergence study: fold speeds and amplitudes against H (thesis §3.4)",
+                ("flutterlab convergence rig-cfg1-lee --harmonics 1,3,5,8,12 --speeds 16 --v-max 18.5 --out out/conv --plot",))
+    s.add_argument("model", help=_MODEL_HELP)
+    s.add_argument("--harmonics", default="1,2,3,4,5,6,8,10,12", metavar="H,H,...", help="comma-separated harmonic orders")
+    s.add_argument("--speeds", default="", metavar="V,V,...",
+                   help="comma-separated speeds, m/s, at which to report the LCO amplitudes (default: none)")
+    s.add_argument("--dof", help="DoF whose amplitudes are reported (default: the model's first nonlinear DoF)")
+    s.add_argument("--v-min", type=float, metavar="M/S", help="lowest speed of each branch, m/s (default: none)")
+    s.add_argument("--v-max", type=float, metavar="M/S", help="highest speed of each branch, m/s (default: none)")
+    s.add_argument("--set", action="append", metavar="NAME=VALUE", help=_SET_HELP)
+    s.add_argument("--json", action="store_true", help="print the table as JSON instead of text")
+    s.add_argument("--out", metavar="DIR", help="also write DIR/convergence.csv (column names carry their unit) "
+                   "and DIR/summary.json (default: print only)")
+    s.add_argument("--plot", action="store_true", help=_PLOT_HELP + "; needs --out")
     s.set_defaults(func=cmd_convergence)
 
-    s = sub.add_parser("simulate", help="time-domain simulation")
-    s.add_argument("model")
-    s.add_argument("--speed", type=float, required=True)
-    s.add_argument("--t-end", type=float, default=60.0)
-    s.add_argument("--initial", type=float, default=0.1, help="initial displacement of --dof (default 0.1)")
-    s.add_argument("--dof")
-    s.add_argument("--x0", help="full initial state, comma separated [velocities..., displacements...]")
-    s.add_argument("--set", action="append", metavar="NAME=VALUE")
-    s.add_argument("--out")
+    s = command("simulate", "time-domain simulation (the reference)",
+                ("flutterlab simulate rig-cfg1-lee --speed 16 --t-end 60 --dt 0.005 --out out/th.csv --plot",),
+                description="Integrate the model at one speed; writes FILE.csv (plain: t in s, velocities, "
+                            "displacements) and FILE.json (V, units, provenance).")
+    s.add_argument("model", help=_MODEL_HELP)
+    s.add_argument("--speed", type=float, required=True, metavar="M/S", help="free-stream speed V, m/s")
+    s.add_argument("--t-end", type=float, default=60.0, metavar="S", help="end time, s")
+    s.add_argument("--dt", type=float, metavar="S", help="uniform output time step, s (the last sample is the last "
+                   "multiple of DT not after --t-end) (default: 1/64 of the fastest oscillation period)")
+    s.add_argument("--initial", type=float, default=0.1, metavar="X0",
+                   help="initial displacement of --dof, in its unit (m or rad)")
+    s.add_argument("--dof", help="DoF displaced at t = 0 (default: the first nonlinear DoF)")
+    s.add_argument("--x0", metavar="X,X,...", help="full initial state, comma separated [velocities..., "
+                   "displacements...], SI (default: zero but --initial on --dof)")
+    s.add_argument("--set", action="append", metavar="NAME=VALUE", help=_SET_HELP)
+    s.add_argument("--out", metavar="FILE.csv", help="write the samples to FILE.csv and FILE.json (default: "
+                   "print the amplitudes only)")
+    s.add_argument("--plot", action="store_true", help=_PLOT_HELP.replace("figure.", "FILE.") + "; needs --out")
     s.set_defaults(func=cmd_simulate)
 
-    s = sub.add_parser("serve", help="start the browser app")
-    s.add_argument("--port", type=int, default=5006)
-    s.add_argument("--address", default="localhost")
-    s.add_argument("--show", action="store_true")
+    s = command("serve", "start the browser app (Panel server)", ("flutterlab serve --port 5006 --show",))
+    s.add_argument("--port", type=int, default=5006, help="TCP port")
+    s.add_argument("--address", default="localhost", help="address to listen on")
+    s.add_argument("--show", action="store_true", help="open a browser tab")
     s.set_defaults(func=cmd_serve)
 
     for name, fn in (("identify", cmd_identify), ("select", cmd_select)):
-        s = sub.add_parser(name, help=f"{name} (identification engine)")
+        if name == "identify":
+            s = command("identify", "Bayesian identification of nonlinear parameters from LCO observations "
+                        "(SDB / IDB / PIDB)",
+                        ("flutterlab identify rig-cfg1 --data bristol-cfg1 --dof h --params Ka2,Ka3 "
+                         "--prior Ka2=-1000:1000 --prior Ka3=-10000:10000 --method pidb --sigma 0.6 --seed 1 "
+                         "--out out/id1 --plot",),
+                        description="Identify --params of MODEL from LCO observations; writes DIR/posterior.csv, "
+                                    "DIR/iterations.csv, DIR/bands.csv and DIR/summary.json.")
+        else:
+            s = command("select", "rank candidate nonlinear forms by evidence and quality",
+                        ("flutterlab select rig-cfg1 --data bristol-cfg1 --dof h --candidates ka2ka3,ka3ka5 "
+                         "--sigma 0.6 --out out/sel",))
         _add_identify_args(s, select=name == "select")
         s.set_defaults(func=fn)
 
-    s = sub.add_parser("pseudo", help="pseudo LCO observations of a model with known parameters (CSV + JSON sidecar)")
-    s.add_argument("model")
-    s.add_argument("--out", required=True, help="observation CSV to write; FILE.json (truth, noise-free values) beside it")
-    s.add_argument("--dataset", type=int, help="tr9 only: 1 (beta_1C amplitude, rad) or 2 (wing-tip deflection, m)")
-    s.add_argument("--k", type=int, help="number of observations (default 6 for tr9, 8 otherwise)")
-    s.add_argument("--noise", type=float, help="relative std of the noise on V and amplitude (default 0.05)")
-    s.add_argument("--seed", type=int, help="seed of the point positions and the noise (default 1)")
-    s.add_argument("--harmonics", "-H", type=int, help="harmonics of the continuation (default 12 for tr9, 5 otherwise)")
-    s.add_argument("--dof", help="observed DoF (default h; tr9: the dataset's quantity)")
-    s.add_argument("--set", action="append", metavar="NAME=VALUE", help="model parameter (tr9: Kb2, Kb3)")
+    s = command("pseudo", "pseudo LCO observations of a model with known parameters (CSV + JSON sidecar)",
+                ("flutterlab pseudo tr9 --dataset 1 --seed 1 --out out/tr9_ds1.csv --plot",))
+    s.add_argument("model", help=_MODEL_HELP)
+    s.add_argument("--out", required=True, metavar="FILE.csv",
+                   help="observation CSV to write; FILE.json (truth, noise-free values) beside it")
+    s.add_argument("--dataset", type=int, help="tr9 only: 1 (beta_1C amplitude, rad) or 2 (wing-tip deflection, m) "
+                   "(default: 1)")
+    s.add_argument("--k", type=int, help="number of observations (default: 6 for tr9, 8 otherwise)")
+    s.add_argument("--noise", type=float, metavar="FRAC",
+                   help="relative std of the Gaussian noise on V and amplitude, a fraction (default: 0.05)")
+    s.add_argument("--seed", type=int, help="seed of the point positions and the noise (default: 1)")
+    s.add_argument("--harmonics", "-H", type=int, metavar="H",
+                   help="harmonics of the continuation (default: 12 for tr9, 5 otherwise)")
+    s.add_argument("--dof", help="observed DoF (default: h; tr9: the dataset's quantity)")
+    s.add_argument("--set", action="append", metavar="NAME=VALUE",
+                   help="model parameter, SI (tr9: Kb2, Kb3) (default: the preset's values)")
+    s.add_argument("--progress", action="store_true", help="show progress even when stderr is not a terminal "
+                   "(default: only on a terminal)")
+    s.add_argument("--plot", action="store_true", help=_PLOT_HELP.replace("figure.", "FILE."))
     s.set_defaults(func=cmd_pseudo)
+
+    s = command("plot", "draw the output of any command: PNG (matplotlib) and standalone HTML (Bokeh)",
+                ("flutterlab plot out/b1            # continue, identify, convergence, boundary folders",
+                 "flutterlab plot out/th.csv        # simulate and pseudo files (with their .json)"),
+                description="Draw the output folder of continue, convergence, identify or a boundary curve "
+                            "(DIR/figure.png, DIR/figure.html), or the CSV file of simulate or pseudo "
+                            "(FILE.png, FILE.html beside it). No browser and no network are needed.")
+    s.add_argument("path", metavar="DIR_OR_FILE", help="output folder (or simulate/pseudo CSV file) to draw")
+    s.add_argument("--width", type=int, default=1800, metavar="PX", help="PNG width, pixels (>= 1600 for print)")
+    s.add_argument("--no-html", action="store_true", help="write the PNG only (default: PNG and HTML)")
+    s.set_defaults(func=cmd_plot)
     return p
 
 
 def _add_identify_args(s, select=False):
-    s.add_argument("model")
-    s.add_argument("--data", required=True)
-    s.add_argument("--dof", required=True)
-    s.add_argument("--columns", action="append", default=[])
-    s.add_argument("--where", action="append", default=[])
-    s.add_argument("--params", required=not select)
-    s.add_argument("--prior", action="append", default=[])
-    s.add_argument("--method", choices=["sdb", "idb", "pidb"], default="pidb")
-    s.add_argument("--sampler", choices=["tmcmc", "mcmc", "smc"], default="tmcmc")
-    s.add_argument("--sigma", type=float, default=0.6)
-    s.add_argument("--harmonics", type=int, default=5)
-    s.add_argument("--seed", type=int, default=1)
-    s.add_argument("--scheduler", help="'local' (default), 'serial' or a Dask scheduler address tcp://host:port")
-    s.add_argument("--workers", type=int, help="local worker processes (default: cores - 1)")
-    s.add_argument("--store")
-    s.add_argument("--out", required=True)
+    from .datasets import list_datasets
+
+    s.add_argument("model", help=_MODEL_HELP)
+    s.add_argument("--data", required=True, metavar="FILE|NAME",
+                   help="observation CSV file, or a shipped dataset: " + ", ".join(list_datasets()))
+    s.add_argument("--dof", required=True, help="DoF the observed amplitudes belong to (e.g. h, alpha, beta_1C)")
+    s.add_argument("--columns", action="append", default=[], metavar="NAME=COL,...",
+                   help="map the canonical columns V, amplitude, stability, frequency_Hz to the file's "
+                        "(default: the names as they are, or the dataset's own map)")
+    s.add_argument("--where", action="append", default=[], metavar="COL=VALUE",
+                   help="keep the rows whose column equals the value (repeatable; default: all rows, or the "
+                        "dataset's own selection)")
+    s.add_argument("--params", required=not select, metavar="P,P,...",
+                   help="nonlinear parameters to identify, e.g. Ka2,Ka3" + (" (default: each candidate's)" if select else ""))
+    s.add_argument("--prior", action="append", default=[], metavar="NAME=LOW:HIGH",
+                   help="uniform prior bounds in the parameter's SI unit (repeatable; default: the model's "
+                        "default box)")
+    s.add_argument("--method", choices=["sdb", "idb", "pidb"], default="pidb",
+                   help="identification scheme (thesis §5.2: single, iterative, progressive iterative)")
+    s.add_argument("--sampler", choices=["tmcmc", "mcmc", "smc"], default="tmcmc", help="posterior sampler")
+    s.add_argument("--sigma", type=float, default=0.6, metavar="M/S", help="width parameter sigma_p of the "
+                   "likelihood, m/s")
+    s.add_argument("--harmonics", type=int, default=5, metavar="H", help="harmonic order of the HBM runs")
+    s.add_argument("--seed", type=int, default=1, help="seed of every random step")
+    s.add_argument("--scheduler", help="'local' (processes), 'serial' (in this process) or a Dask scheduler "
+                   "address tcp://host:port (default: local, or $FLUTTERLAB_SCHEDULER)")
+    s.add_argument("--workers", type=int, metavar="N", help="local worker processes (default: cores - 1)")
+    s.add_argument("--store", metavar="FILE.sqlite", help="run store: finished HBM runs are kept and reused "
+                   "(default: none)")
+    s.add_argument("--out", required=True, metavar="DIR", help="output folder (created)")
     s.add_argument("--setting", action="append", default=[], metavar="NAME=VALUE",
                    help="identification setting (n_increment, n_validation, accuracy, max_train, max_runs, "
-                        "n_iterations, max_iterations, n_samples, ...; see flutterlab.identify.IdentificationSettings)")
+                        "n_iterations, max_iterations, n_samples, ...; see flutterlab.identify.IdentificationSettings; "
+                        "default: the scheme's)")
     if select:
-        s.add_argument("--candidates", default="ka2ka3,ka2neg,ka3ka5")
+        s.add_argument("--candidates", default="ka2ka3,ka2neg,ka3ka5", metavar="C,C,...",
+                       help="candidate nonlinear forms to rank")
+    else:
+        s.add_argument("--plot", action="store_true", help=_PLOT_HELP)
 
 
 def main(argv=None) -> int:

@@ -33,6 +33,7 @@ Amplitude ``amp`` means half peak-to-peak (design notes, Conventions).
 from __future__ import annotations
 
 import csv
+import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -359,31 +360,52 @@ class TimeHistory:
             out[name] = self.X[:, j].tolist()
         return out
 
-    def to_csv(self, path) -> Path:
-        """Write the record as CSV (a ``# V = ... m/s`` comment line, then the :meth:`columns` header)."""
+    def to_csv(self, path, meta: dict | None = None) -> Path:
+        """Write the record as a plain CSV (the :meth:`columns` header, one row per sample: ``t`` in s,
+        velocities in DoF units per s, displacements in DoF units) and ``path.json`` beside it: ``V``
+        (m/s), ``status``, ``dofs``, ``columns``, the provenance (:mod:`flutterlab.provenance`) and
+        ``meta``.  ``pandas.read_csv`` and ``numpy.loadtxt(..., skiprows=1)`` read the CSV as it is."""
+        from .provenance import stamp
+
         path = Path(path)
         with path.open("w", newline="") as fh:
-            fh.write(f"# flutterlab time history: V = {self.V!r} m/s, status {self.status}\n")
             w = csv.writer(fh)
             w.writerow(self.columns())
             for ti, row in zip(self.t, self.X):
                 w.writerow([repr(float(ti))] + [repr(float(v)) for v in row])
+        dt = np.diff(self.t)
+        uniform = bool(dt.size and np.allclose(dt, dt[0], rtol=1e-9, atol=0.0))
+        side = {"kind": "time_history", "csv": path.name, "V": float(self.V), "status": self.status,
+                "message": self.message, "dofs": list(self.dofs), "columns": self.columns(),
+                "n_samples": int(self.t.size), "dt": float(dt[0]) if uniform else None}
+        side.update(meta or {})
+        path.with_suffix(".json").write_text(json.dumps(stamp(side), indent=2))
         return path
 
     @classmethod
     def from_csv(cls, path) -> "TimeHistory":
-        """Read a file written by :meth:`to_csv`."""
+        """Read a file written by :meth:`to_csv` (V and status from the JSON sidecar when present;
+        files of older versions with a leading ``# ... V = ... m/s`` line are read too)."""
         path = Path(path)
-        V = float("nan")
+        V, status = float("nan"), "ok"
+        side = path.with_suffix(".json")
+        if side.exists():
+            try:
+                doc = json.loads(side.read_text())
+                V, status = float(doc.get("V", V)), str(doc.get("status", status))
+            except (ValueError, TypeError):
+                pass
         with path.open() as fh:
             first = fh.readline()
-            if first.startswith("#") and "V =" in first:
-                V = float(first.split("V =")[1].split("m/s")[0])
-            header = fh.readline().strip().split(",")
+            if first.startswith("#"):
+                if "V =" in first:
+                    V = float(first.split("V =")[1].split("m/s")[0])
+                first = fh.readline()
+            header = first.strip().split(",")
             data = np.loadtxt(fh, delimiter=",", ndmin=2)
         n = (len(header) - 1) // 2
         dofs = tuple(header[1 + n:])
-        return cls(data[:, 0], data[:, 1:], V, dofs)
+        return cls(data[:, 0], data[:, 1:], V, dofs, status=status)
 
 
 # --------------------------------------------------------------------------- simulate

@@ -258,7 +258,9 @@ class Branch:
         d = Path(directory)
         d.mkdir(parents=True, exist_ok=True)
         self.to_csv(d / "branch.csv")
-        (d / "summary.json").write_text(json.dumps(_jsonable(self.summary()), indent=2))
+        from ..provenance import stamp
+
+        (d / "summary.json").write_text(json.dumps(_jsonable(stamp(self.summary())), indent=2))
         np.savez_compressed(
             d / "branch.npz",
             s=self.s, V=self.V, omega=self.omega,

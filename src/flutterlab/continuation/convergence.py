@@ -44,6 +44,28 @@ class ConvergenceStudy:
         width = len(cols["H"])
         return {k: v for k, v in cols.items() if len(v) == width}
 
+    def readable_table(self, unit: str = "") -> tuple[dict, dict]:
+        """``(columns, units)``: :meth:`table` with names that say their unit, for CSV files.
+
+        ``H``; ``fold_V_m_s`` (first fold speed, m/s); ``fold_dV_m_s`` (its change to the largest H,
+        m/s); ``wall_time_s``; ``amp_<dof>_<unit>_at_<V>_m_s_lco<j>`` (half peak-to-peak amplitude of
+        the j-th LCO at speed V, counted from the smallest amplitude, in ``unit``, the DoF's unit).
+        ``units`` maps each column to its unit."""
+        u = unit or "1"
+        out, units = {}, {}
+        base = {"H": ("H", "1"), "fold_V": ("fold_V_m_s", "m/s"), "fold_dV": ("fold_dV_m_s", "m/s"),
+                "wall_time_s": ("wall_time_s", "s")}
+        for k, v in self.table().items():
+            if k in base:
+                name, un = base[k]
+            else:  # amp_<dof>@<V>#<j>
+                head, rest = k.split("@", 1)
+                V, j = rest.split("#")
+                name = f"{head}_{unit + '_' if unit else ''}at_{V.replace('.', 'p')}_m_s_lco{int(j) + 1}"
+                un = u
+            out[name], units[name] = v, un
+        return out, units
+
 
 def harmonic_convergence(system, harmonics=(1, 2, 3, 4, 5, 6, 8, 10, 12), speeds=(), dof=None,
                          stability="none", **options) -> ConvergenceStudy:

@@ -189,6 +189,8 @@ class Continuation:
                 limiter.restore_original_limits()
             self.branch.wall_time_s = time.perf_counter() - t0
             self.branch.timings = {"continuation_s": self._t_cont, "stability_s": self._t_stab}
+            if self.progress is not None and self.branch.status not in ("running", ""):
+                self.progress(1.0, f"{len(self.branch.points)} points: {self.branch.status}")
 
     # -------------------------------------------------------------- helpers
     def _phase_row(self, a_ref: np.ndarray) -> np.ndarray:
@@ -430,8 +432,9 @@ class Continuation:
         if state is not None:
             self._states.append(state)
         self.branch.points.append(pt)
-        if self.progress is not None:
-            self.progress(len(self.branch.points), pt)
+        if self.progress is not None:  # the engine's convention: progress(fraction, message)
+            n = len(self.branch.points)
+            self.progress(min(n / self.options.max_points, 1.0), f"{n} points, V = {pt.V:.4f} m/s")
         return pt
 
     def _iterate(self):
@@ -585,7 +588,8 @@ def continue_lco(system, harmonics: int = 5, stability: str = "hill", **options)
     """Continue the LCO branch of ``system`` from its first Hopf point; returns the :class:`Branch`.
 
     ``options`` are those of :class:`ContinuationOptions` plus ``n_time``, ``hopf`` (a
-    :class:`flutterlab.linear.Crossing` to start from) and ``progress`` (callable(n, point)).
+    :class:`flutterlab.linear.Crossing` to start from) and ``progress`` (callable ``(fraction, message)``, :mod:`flutterlab.progress`; the
+    fraction is the share of the ``max_points`` budget used, 1 when the branch ends).
     Raises :class:`NoHopfError` if no flutter onset lies in the speed range and
     :class:`ConvergenceError` if no LCO can be found next to it; a failure later returns the
     points found so far with ``status = "failed"``.

@@ -27,9 +27,9 @@ Exit status 0 on success, 2 on bad input (the message names it), 1 on a failed o
 from __future__ import annotations
 
 import sys
-import time
 
 from ..errors import FlutterlabError, ParameterError
+from ..progress import Progress
 from .observations import _parse_mapping, read_observations
 
 __all__ = ["run_identify", "run_select", "run_pseudo", "parse_priors", "parse_settings"]
@@ -93,28 +93,13 @@ def parse_priors(items) -> dict:
     return out
 
 
-class _StderrProgress:
-    """One updating line on stderr (a plain line per message when stderr is not a terminal)."""
+def _plot(path, enabled):
+    """The ``--plot`` hook: figure.png and figure.html of the output (:mod:`flutterlab.figures`)."""
+    if enabled:
+        from ..figures import plot_output
 
-    def __init__(self):
-        self.tty = sys.stderr.isatty()
-        self.t0 = time.perf_counter()
-        self._last = ""
-        self._last_t = 0.0
-
-    def __call__(self, fraction, message):
-        t = time.perf_counter() - self.t0
-        head = ":".join(message.split(":")[:2])  # "iteration n: stage" changes -> a new line
-        if self.tty:
-            sys.stderr.write(f"\r[{t:7.1f} s] {message[:110]:110s} {100 * fraction:5.1f} %")
-            sys.stderr.flush()
-        elif head != self._last or t - self._last_t > 5.0 or fraction >= 1.0:
-            sys.stderr.write(f"[{t:7.1f} s] {message} ({100 * fraction:.0f} %)\n")
-            self._last, self._last_t = head, t
-
-    def done(self):
-        if self.tty:
-            sys.stderr.write("\n")
+        for f in plot_output(path):
+            print(f"wrote {f}")
 
 
 def _observations(args):
@@ -148,7 +133,7 @@ def run_identify(args) -> int:
     if not params:
         raise ParameterError("--params must name the parameters to identify, e.g. --params Ka2,Ka3")
     prior = parse_priors(args.prior)
-    prog = _StderrProgress()
+    prog = Progress(f"{args.method.upper()} {args.model}")
     settings = parse_settings(getattr(args, "setting", []))
     ex = _executor(args)
     try:
@@ -157,14 +142,14 @@ def run_identify(args) -> int:
                                executor=ex, progress=prog, **settings)
         try:
             for rec in ident.iterate():
-                prog.done()
                 ps = ", ".join(f"{n} = {m:.6g} +- {s:.3g}" for n, m, s in zip(rec.names, rec.mean, rec.std))
-                sys.stderr.write(f"iteration {rec.index}: {rec.runs_new} new runs ({rec.runs_made} computed), "
-                                 f"{rec.runs_held} held, accuracy {100 * rec.accuracy:.2f} %, surrogate std "
-                                 f"{rec.surrogate_std:.3g} m/s, sigma_p {rec.sigma_p:.3g} m/s: {ps}\n")
+                prog.write(f"iteration {rec.index}: {rec.runs_new} new runs ({rec.runs_made} computed), "
+                           f"{rec.runs_held} held, accuracy {100 * rec.accuracy:.2f} %, surrogate std "
+                           f"{rec.surrogate_std:.3g} m/s, sigma_p {rec.sigma_p:.3g} m/s: {ps}")
         except KeyboardInterrupt:
             ident.cancel()
     finally:
+        prog.close()
         if ex is not None:  # an executor given to Identification is not closed by it
             ex.close()
     res = ident.result
@@ -179,6 +164,7 @@ def run_identify(args) -> int:
         print(f"  log evidence {s['log_evidence']:.4f}; observations in the polymorphic 95 % band: "
               f"{s['fraction_in_band']:.3f}")
     print(f"wrote {out / 'posterior.csv'}, {out / 'iterations.csv'}, {out / 'bands.csv'}, {out / 'summary.json'}")
+    _plot(out, getattr(args, "plot", False))
     return 0 if res.status == "completed" else 1
 
 
@@ -196,12 +182,12 @@ def run_select(args) -> int:
         mine = {k: v for k, v in over.items() if k in CANDIDATES[c]["params"]}
         if mine:
             priors[c] = mine
-    prog = _StderrProgress()
+    prog = Progress(f"select {args.model}")
     ex = _executor(args)
     sel = select_models(args.model, obs, dof=args.dof, candidates=names, sigma=args.sigma, method=args.method,
                         sampler=args.sampler, harmonics=args.harmonics, seed=args.seed, store=args.store,
                         executor=ex, progress=prog, priors=priors, **parse_settings(getattr(args, "setting", [])))
-    prog.done()
+    prog.close()
     if ex is not None:
         ex.close()
     out = sel.save(args.out)
@@ -252,6 +238,7 @@ def run_pseudo(args, sets=None) -> int:
 
     import numpy as np
 
+    from ..provenance import stamp
     from .observations import Observations
 
     out, side = _pseudo_sidecar_path(args.out)
@@ -267,6 +254,8 @@ def run_pseudo(args, sets=None) -> int:
     seed = 1 if seed is None else int(seed)
     is_tr9 = str(args.model).strip().lower() == "tr9"
     settings = {"k": k, "noise": noise, "seed": seed, "harmonics": H}
+    prog = Progress(f"pseudo data of {args.model}: continuation",
+                    enabled=bool(getattr(args, "progress", False)) or sys.stderr.isatty())
     if is_tr9:
         from ..surrogate.arclength import TR9_DATASETS, tr9_pseudo_data
 
@@ -289,7 +278,8 @@ def run_pseudo(args, sets=None) -> int:
         kw = {"k": 6 if k is None else int(k), "noise": noise}
         if H is not None:
             kw["harmonics"] = int(H)
-        pd = tr9_pseudo_data(dataset, rng=seed, **kw, **sets)
+        with prog:
+            pd = tr9_pseudo_data(dataset, rng=seed, progress=prog, **kw, **sets)
         obs = Observations(**pd.observation_fields())
         _, kb2, kb3 = TR9_DATASETS[dataset]
         truth = {"Kb2": float(sets.get("Kb2", kb2)), "Kb3": float(sets.get("Kb3", kb3))}
@@ -309,7 +299,8 @@ def run_pseudo(args, sets=None) -> int:
         kw = {"dof": dof, "noise": noise, "harmonics": 5 if H is None else int(H)}
         if k is not None:
             kw["k"] = int(k)
-        obs = pseudo_data(sysm, rng=seed, **kw)
+        with prog:
+            obs = pseudo_data(sysm, rng=seed, progress=prog, **kw)
         truth = {n: float(v) for n, v in obs.meta["truth"].items()}
         settings.update({"k": len(obs), "harmonics": kw["harmonics"]})
         noise_free = {"V_true": np.asarray(obs.meta["V_true"]).tolist(),
@@ -317,14 +308,15 @@ def run_pseudo(args, sets=None) -> int:
         function = "flutterlab.identify.pseudo_data"
     out.parent.mkdir(parents=True, exist_ok=True)
     obs.to_csv(out)
-    doc = {"model": str(args.model), "dof": obs.dof, "csv": out.name, "source": obs.source, "function": function,
+    doc = {"kind": "pseudo_observations", "model": str(args.model), "dof": obs.dof, "csv": out.name, "source": obs.source, "function": function,
            "truth": truth, "settings": settings, "observations": obs.to_dict(), "noise_free": noise_free,
            "read_back": f"flutterlab identify {args.model} --data {out} --dof {obs.dof} ..."}
-    side.write_text(json.dumps(doc, indent=2))
+    side.write_text(json.dumps(stamp(doc), indent=2))
     print(f"{len(obs)} pseudo observations of {obs.dof} ({obs.n_unstable} unstable, {obs.n_stable} stable) from "
           f"{args.model} with {', '.join(f'{n} = {v:g}' for n, v in truth.items())}, {100 * noise:g} % noise, seed {seed}")
     print("         V m/s    amplitude   stability")
     for v, a, st in zip(obs.V, obs.amplitude, obs.stable):
         print(f"  {v:12.6g} {a:12.6g}   {'stable' if st else 'unstable'}")
     print(f"wrote {out}, {side}")
+    _plot(out, getattr(args, "plot", False))
     return 0

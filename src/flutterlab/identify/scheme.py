@@ -428,7 +428,9 @@ class IdentificationResult:
             _write_csv(d / "bands.csv", [{k: float(b[k][i]) for k in keys} for i in range(n)], header=list(keys))
         else:
             _write_csv(d / "bands.csv", [], header=list(BAND_KEYS))
-        (d / "summary.json").write_text(json.dumps(self.summary(), indent=2))
+        from ..provenance import stamp
+
+        (d / "summary.json").write_text(json.dumps(stamp(self.summary()), indent=2))
         if full:
             (d / "records.json").write_text(json.dumps({
                 "records": [r.to_dict() for r in self.records],

@@ -112,7 +112,9 @@ class SelectionResult:
                           "candidates": self.entries})
 
     def to_json(self, path) -> None:
-        Path(path).write_text(json.dumps(self.to_dict(), indent=2))
+        from ..provenance import stamp
+
+        Path(path).write_text(json.dumps(stamp(self.to_dict()), indent=2))
 
     def save(self, directory, results: bool = True) -> Path:
         """``ranking.csv``, ``ranking.json`` and (``results``) one identification directory per candidate."""
