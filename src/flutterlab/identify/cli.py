@@ -102,6 +102,28 @@ def _plot(path, enabled):
             print(f"wrote {f}")
 
 
+def _record_data(out, obs, args):
+    """Keep the observations beside the result (``observations.csv``) and name them in ``summary.json``
+    (``data``, and ``truth`` when they are pseudo data with a sidecar), so that the figure can show them."""
+    import json
+    from pathlib import Path
+
+    obs.to_csv(Path(out) / "observations.csv")
+    summ_path = Path(out) / "summary.json"
+    summ = json.loads(summ_path.read_text())
+    summ["data"] = str(args.data)
+    summ["observations_source"] = obs.source
+    side = Path(str(args.data)).with_suffix(".json")
+    if side.is_file():
+        try:
+            truth = json.loads(side.read_text()).get("truth")
+        except (OSError, ValueError):
+            truth = None
+        if isinstance(truth, dict):
+            summ["truth"] = truth
+    summ_path.write_text(json.dumps(summ, indent=2))
+
+
 def _observations(args):
     from pathlib import Path
 
@@ -154,6 +176,7 @@ def run_identify(args) -> int:
             ex.close()
     res = ident.result
     out = res.save(args.out)
+    _record_data(out, obs, args)
     s = res.summary()
     print(f"{res.method.upper()} {res.status}: {s['iterations']} iteration(s), {res.hbm_runs} HBM runs "
           f"({res.runs_made} computed, {res.runs_reused} from the store), {res.wall_time_s:.1f} s")
