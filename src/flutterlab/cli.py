@@ -168,7 +168,8 @@ def _write_convergence(study, sysm, out: Path):
         w = csv.writer(fh)
         w.writerow(list(cols))
         for i in range(len(cols["H"])):
-            w.writerow([repr(float(cols[k][i])) if np.isfinite(cols[k][i]) else "" for k in cols])
+            w.writerow([str(int(cols[k][i])) if k == "H" else repr(float(cols[k][i])) if np.isfinite(cols[k][i]) else ""
+                        for k in cols])
     summary = {"kind": "convergence", "model": sysm.name, "dof": study.dof, "dof_unit": unit,
                "speeds": study.speeds, "columns": units,
                "rows": [{"harmonics": r["harmonics"], "folds": r["folds"], "n_points": r["n_points"],

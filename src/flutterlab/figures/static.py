@@ -346,7 +346,7 @@ def _fmt(v, integer=False):
 
 def _identification(fig, out: Output):
     d = out.data
-    top, bottom = fig.subfigures(2, 1, height_ratios=[2.2, 1.0])
+    top, bottom = fig.subfigures(2, 1, height_ratios=[2.6, 1.0])
     left, right = top.subfigures(1, 2, width_ratios=[1.5, 1.0])
     ax, axp = left.subplots(1, 2, width_ratios=[3, 1])
     _bands(ax, axp, d)
@@ -359,7 +359,7 @@ def _identification(fig, out: Output):
         tab.auto_set_font_size(False)
         tab.set_fontsize(7)
         tab.scale(1.0, 1.3)
-    axt.set_title("iterations (accuracy: RRMS change, fraction; surrogate std, sigma_p: m/s)", fontsize=9)
+    axt.set_title("iterations (accuracy: fraction; surrogate std, sigma_p: m/s)", fontsize=9)
 
 
 def _boundary(fig, out: Output):

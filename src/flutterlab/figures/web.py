@@ -206,7 +206,7 @@ def _identification(out: Output):
     table = DataTable(source=ColumnDataSource({f"c{i}": [r[i] for r in rows] for i in range(len(header))}),
                       columns=[TableColumn(field=f"c{i}", title=h) for i, h in enumerate(header)],
                       width=1200, height=40 + 28 * max(1, len(rows)), index_position=None)
-    caption = Div(text="<b>iterations</b> (accuracy: RRMS change, fraction; surrogate std, sigma_p: m/s)")
+    caption = Div(text="<b>iterations</b> (accuracy: fraction; surrogate std, sigma_p: m/s)")
     return column(row(p, pp), pair_grid, caption, table)
 
 
