@@ -328,7 +328,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     s = command("datasets", "list the datasets shipped with flutterlab (usable as --data NAME)",
                 ("flutterlab datasets", "flutterlab datasets --source bristol-cfg1"))
-    s.add_argument("--source", metavar="NAME", help="print the source, licence and column meaning of dataset NAME")
+    s.add_argument("--source", metavar="NAME", help="print the source, licence and column meaning of dataset NAME (default: list all datasets)")
     s.set_defaults(func=cmd_datasets)
 
     s = command("flutter", "linear flutter and divergence speeds (eigenvalues of Q(V))",
