@@ -186,7 +186,8 @@ def run_identify(args) -> int:
     if s["log_evidence"] is not None:
         print(f"  log evidence {s['log_evidence']:.4f}; observations in the polymorphic 95 % band: "
               f"{s['fraction_in_band']:.3f}")
-    print(f"wrote {out / 'posterior.csv'}, {out / 'iterations.csv'}, {out / 'bands.csv'}, {out / 'summary.json'}")
+    print(f"wrote {out / 'posterior.csv'}, {out / 'iterations.csv'}, {out / 'bands.csv'}, {out / 'summary.json'}, "
+          f"{out / 'observations.csv'}")
     _plot(out, getattr(args, "plot", False))
     return 0 if res.status == "completed" else 1
 
