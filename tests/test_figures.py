@@ -56,11 +56,32 @@ def outputs(tmp_path_factory):
                  "--prior", "Ka3=2000:8000", "--method", "sdb", "--harmonics", "3", "--scheduler", "serial",
                  "--setting", "n_increment=6,n_validation=4,min_train=6,max_train=12,n_samples=200,n_band_samples=100",
                  "--out", str(d / "id"), "--plot"]) in (0, 1)
+    assert main(["continue", "rig-cfg1-lee", "-H", "2", "--stability", "none", "--v-max", "18.5", "--max-points", "30",
+                 "--out", str(d / "b0")]) == 0
+    # an arclength identification (TR9-like bands along the normalised arclength), written by hand
+    a = d / "arc"
+    a.mkdir()
+    rng = np.random.default_rng(0)
+    x = rng.normal([-30.0, 600.0], [2.0, 30.0], size=(300, 2))
+    (a / "posterior.csv").write_text("Kb2,Kb3,weight\n" + "".join(f"{float(u)!r},{float(v)!r},{1 / 300!r}\n" for u, v in x))
+    s_ = np.linspace(0, 1, 20)
+    cols = {"s": s_, "V_mean": 300 + 40 * s_, "amp_mean": 0.01 + 0.05 * s_ * (1 - s_),
+            "stability_probability": (s_ > 0.5).astype(float)}
+    for kind, w in (("aleatory", 1.0), ("polymorphic", 2.0)):
+        cols[f"V_{kind}_lo"], cols[f"V_{kind}_hi"] = cols["V_mean"] - w, cols["V_mean"] + w
+        cols[f"amp_{kind}_lo"], cols[f"amp_{kind}_hi"] = cols["amp_mean"] - 1e-3 * w, cols["amp_mean"] + 1e-3 * w
+    keys = list(cols)
+    (a / "bands.csv").write_text(",".join(keys) + "\n" + "".join(",".join(repr(float(cols[k][i])) for k in keys) + "\n"
+                                                                 for i in range(20)))
+    (a / "iterations.csv").write_text("iteration,runs_new,n_train,accuracy,Kb2_mean,Kb2_std,Kb3_mean,Kb3_std\n"
+                                      "1,40,40,0.99,-30.1,2.0,601.0,30.0\n")
+    (a / "summary.json").write_text(json.dumps({"method": "pidb", "model": "tr9", "dof": "beta_1C", "status": "completed",
+                                                "parameters": {"Kb2": {}, "Kb3": {}}, "truth": {"Kb2": -31.32, "Kb3": 590.6}}))
     # a boundary folder as the #12 boundary commands write it (curve.csv + summary.json with kind/param)
     b = d / "bnd"
     b.mkdir()
     ka3 = np.linspace(1000, 8000, 8)
-    (b / "curve.csv").write_text("Ka3,V,omega,kind\n" + "".join(f"{k!r},{14 + k / 4000!r},15.0,fold\n" for k in ka3))
+    (b / "curve.csv").write_text("Ka3,V,omega,kind\n" + "".join(f"{float(k)!r},{14 + float(k) / 4000!r},15.0,fold\n" for k in ka3))
     (b / "summary.json").write_text(json.dumps({"kind": "fold", "param": "Ka3", "model": "rig-cfg1-lee",
                                                 "special_points": [{"kind": "cusp", "Ka3": 1000.0, "V": 14.25}]}))
     return d
@@ -109,3 +130,13 @@ def test_boundary_plot_and_width(outputs):
 def test_plot_rejects_what_is_not_an_output(tmp_path):
     assert main(["plot", str(tmp_path)]) == 2
     assert main(["plot", str(tmp_path / "nothing")]) == 2
+
+
+def test_plot_without_stability_and_of_an_arclength_identification(outputs):
+    assert main(["plot", str(outputs / "b0")]) == 0
+    check_png(outputs / "b0" / "figure.png")
+    check_html(outputs / "b0" / "figure.html", ["stability not computed (dotted)", "Hopf point"])
+    assert main(["plot", str(outputs / "arc")]) == 0
+    check_png(outputs / "arc" / "figure.png")
+    check_html(outputs / "arc" / "figure.html", ["polymorphic 95 % ellipses", "normalised arclength s (1)",
+                                                 "beta_1C (rad)", "truth", "Kb2 mean +- std"])

@@ -115,7 +115,7 @@ def cmd_continue(args):
         cont = Continuation(sysm, args.harmonics, args.stability, n_time=args.n_time, progress=prog, **opts)
         branch = cont.run()
     out = Path(args.out)
-    branch.save(out)
+    branch.save(out, units=getattr(sysm, "units", None))
     print(f"{branch.status}: {branch.message}")
     print(f"{len(branch)} points in {branch.wall_time_s:.3f} s -> {out / 'branch.csv'}, {out / 'summary.json'}")
     for h in branch.hopf:

@@ -253,14 +253,28 @@ class Branch:
             "timings": self.timings,
         }
 
-    def save(self, directory) -> Path:
-        """Write ``branch.csv``, ``summary.json`` and ``branch.npz`` (all coefficients and multipliers)."""
+    def column_units(self, units: dict | None = None) -> dict:
+        """Unit of every ``branch.csv`` column; ``units`` maps DoF names to their units (e.g. ``System.units``)."""
+        units = units or {}
+        out = {"s": "1 (scaled arclength)", "V": "m/s", "omega": "rad/s",
+               "stable": "1 stable, 0 unstable, blank not computed", "mu_max": "1 (largest non-trivial |multiplier|)"}
+        for d in self.dofs:
+            for name in ("a1", "amp", "max", "min"):
+                out[f"{name}_{d}"] = units.get(d, "")
+        out["kind"] = "point kind (regular, hopf, fold, ...)"
+        return out
+
+    def save(self, directory, units: dict | None = None) -> Path:
+        """Write ``branch.csv``, ``summary.json`` (with the ``columns`` units of the CSV, ``units`` mapping
+        DoF names to units, and the provenance) and ``branch.npz`` (all coefficients and multipliers)."""
         d = Path(directory)
         d.mkdir(parents=True, exist_ok=True)
         self.to_csv(d / "branch.csv")
         from ..provenance import stamp
 
-        (d / "summary.json").write_text(json.dumps(_jsonable(stamp(self.summary())), indent=2))
+        summ = stamp(self.summary())
+        summ["columns"] = self.column_units(units)
+        (d / "summary.json").write_text(json.dumps(_jsonable(summ), indent=2))
         np.savez_compressed(
             d / "branch.npz",
             s=self.s, V=self.V, omega=self.omega,

@@ -346,16 +346,16 @@ def _fmt(v, integer=False):
 
 def _identification(fig, out: Output):
     d = out.data
-    top, bottom = fig.subfigures(2, 1, height_ratios=[2.6, 1.0])
+    header, rows = iteration_rows(d)
+    top, bottom = fig.subfigures(2, 1, height_ratios=[2.6, 0.3 + 0.12 * max(1, len(rows))])
     left, right = top.subfigures(1, 2, width_ratios=[1.5, 1.0])
     ax, axp = left.subplots(1, 2, width_ratios=[3, 1])
     _bands(ax, axp, d)
     _pairs(right, d)
     axt = bottom.subplots(1, 1)
     axt.axis("off")
-    header, rows = iteration_rows(d)
     if rows:
-        tab = axt.table(cellText=rows, colLabels=header, loc="center", cellLoc="center")
+        tab = axt.table(cellText=rows, colLabels=header, loc="upper center", cellLoc="center")
         tab.auto_set_font_size(False)
         tab.set_fontsize(7)
         tab.scale(1.0, 1.3)
@@ -397,6 +397,9 @@ def build_figure(out: Output, width_px: int = 1800) -> Figure:
     else:
         draw, ratio = _DRAW[out.kind]
         height_in = width_in * ratio
+        if out.kind == "identification":
+            n_rows = len(iteration_rows(out.data)[1])
+            height_in = width_in * (0.58 + 0.03 * max(1, n_rows))
     fig = Figure(figsize=(width_in, height_in), dpi=DPI, layout="constrained")
     FigureCanvasAgg(fig)
     draw(fig, out)

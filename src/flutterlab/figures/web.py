@@ -81,8 +81,8 @@ def _continuation(out: Output):
             p.scatter([s["V"]], [y], marker="triangle", size=10, color="#ff7f0e", legend_label="stability change")
             _label(p, s["V"], y, f"{s.get('kind', 'change')} {s['V']:.3f} m/s", "#ff7f0e")
         _obs(p, diag["observations"])
-        p.legend.location = "top_left"
         p.legend.click_policy = "hide"
+        p.add_layout(p.legend[0], "right")  # beside the diagram: nothing hidden under it
         plots.append(p)
     mu = d["multipliers"]
     p = _fig("Floquet multipliers (trivial one left out)", "Re mu (1)", "Im mu (1)", match_aspect=True)
@@ -100,7 +100,7 @@ def _continuation(out: Output):
     p = _fig("largest non-trivial |mu| (> 1: unstable)", "wind speed V (m/s)", "largest |mu| (1)")
     _curve(p, d["V"], d["mu_max"], d["stable"])
     plots.append(p)
-    return gridplot(plots, ncols=2)
+    return gridplot(plots, ncols=2, width=760, height=440)
 
 
 def _convergence(out: Output):

@@ -102,6 +102,26 @@ def _plot(path, enabled):
             print(f"wrote {f}")
 
 
+def _output_units(summ: dict, dof: str) -> dict:
+    """Units of the columns of the identification's CSV files (SI; parameters as in the model's units table)."""
+    from ..models import get_model
+
+    try:
+        units = getattr(get_model(summ.get("model", "")), "units", None) or {}
+    except FlutterlabError:
+        units = {}
+    amp = units.get(dof, "")
+    params = {n: units.get(n, "") for n in summ.get("parameters", {}) or summ.get("prior", {})}
+    return {"posterior.csv": {**params, "weight": "1 (normalised importance weight)"},
+            "bands.csv": {"amplitude": amp, "s": "1 (normalised arclength)", "stability_probability": "1",
+                          "V": "m/s (columns mean, *_lo, *_hi and V_*)", "amp": f"{amp} (columns amp_*)"},
+            "observations.csv": {"V": "m/s", "amplitude": amp, "stability": "stable/unstable", "frequency_Hz": "Hz"},
+            "iterations.csv": {"surrogate_std": "m/s", "sigma_p": "m/s", "sigma_likelihood": "m/s",
+                               "validation_rmse": "m/s", "accuracy": "1", "wall_time_s": "s",
+                               **{f"{n}_{k}": u for n, u in params.items() for k in ("mean", "std", "ci95_low",
+                                                                                     "ci95_high")}}}
+
+
 def _record_data(out, obs, args):
     """Keep the observations beside the result (``observations.csv``) and name them in ``summary.json``
     (``data``, and ``truth`` when they are pseudo data with a sidecar), so that the figure can show them."""
@@ -113,6 +133,7 @@ def _record_data(out, obs, args):
     summ = json.loads(summ_path.read_text())
     summ["data"] = str(args.data)
     summ["observations_source"] = obs.source
+    summ["units"] = _output_units(summ, obs.dof)
     side = Path(str(args.data)).with_suffix(".json")
     if side.is_file():
         try:
@@ -226,6 +247,17 @@ def run_select(args) -> int:
     return 0 if all(e["status"] == "completed" for e in sel.entries) else 1
 
 
+def _dof_unit(model, dof) -> str:
+    if dof == "tip_deflection":
+        return "m"
+    try:
+        from ..models import get_model
+
+        return (getattr(get_model(model), "units", None) or {}).get(dof, "")
+    except FlutterlabError:
+        return ""
+
+
 def _pseudo_sidecar_path(out):
     from pathlib import Path
 
@@ -332,7 +364,8 @@ def run_pseudo(args, sets=None) -> int:
         function = "flutterlab.identify.pseudo_data"
     out.parent.mkdir(parents=True, exist_ok=True)
     obs.to_csv(out)
-    doc = {"kind": "pseudo_observations", "model": str(args.model), "dof": obs.dof, "csv": out.name, "source": obs.source, "function": function,
+    doc = {"kind": "pseudo_observations", "model": str(args.model), "dof": obs.dof,
+           "units": {"V": "m/s", "amplitude": _dof_unit(args.model, obs.dof), "frequency_Hz": "Hz"}, "csv": out.name, "source": obs.source, "function": function,
            "truth": truth, "settings": settings, "observations": obs.to_dict(), "noise_free": noise_free,
            "read_back": f"flutterlab identify {args.model} --data {out} --dof {obs.dof} ..."}
     side.write_text(json.dumps(stamp(doc), indent=2))
