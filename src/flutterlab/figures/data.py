@@ -151,8 +151,9 @@ def _continuation(d: Path) -> Output:
             "diagrams": [{"dof": dof, "unit": dof_unit(br.model, dof), "amp": br.measure("amp", dof),
                           "observations": _observations_of(br.model, dof)} for dof in shown],
             "summary": summ}
-    return Output("continuation", d, d / "figure", f"{br.model}: LCO branch, H = {br.harmonics}, "
-                  f"{br.stability} stability", data)
+    how = "stability not computed" if br.stability == "none" else f"{br.stability} stability"
+    return Output("continuation", d, d / "figure", f"{br.model}: LCO branch, H = {br.harmonics}, {how} "
+                  f"({br.status})", data)
 
 
 def _convergence(d: Path) -> Output:
@@ -186,7 +187,7 @@ def _identification(d: Path) -> Output:
     try:
         from ..models import get_model
 
-        units = {n: get_model(model).units.get(n, "") for n in names}
+        units = {n: get_model(model).units.get(n, "").split(" (")[0] for n in names}
     except Exception:  # noqa: BLE001
         pass
     return Output("identification", d, d / "figure",

@@ -42,12 +42,22 @@ def runs(flags):
 
 
 def unit_label(name: str, unit: str) -> str:
-    return f"{name} ({unit})" if unit else name
+    """``name (unit)``; a long unit goes on a second line."""
+    if not unit:
+        return name
+    return f"{name} ({unit})" if len(unit) <= 12 else f"{name}\n({unit})"
 
 
-def _legend_handles(has_unknown=False, observations=False, specials=()):
-    h = [Line2D([], [], color=STABLE, lw=2, ls="-", label="stable LCO (solid)"),
-         Line2D([], [], color=UNSTABLE, lw=2, ls="--", label="unstable LCO (dashed)")]
+def _legend_handles(has_unknown=False, observations=False, specials=(), flags=None):
+    """Legend entries; with ``flags`` (the stability flags drawn) only the line styles that occur."""
+    f = None if flags is None else np.asarray(flags, dtype=float)
+    h = []
+    if f is None or np.any(f == 1):
+        h.append(Line2D([], [], color=STABLE, lw=2, ls="-", label="stable LCO (solid)"))
+    if f is None or np.any(f == 0):
+        h.append(Line2D([], [], color=UNSTABLE, lw=2, ls="--", label="unstable LCO (dashed)"))
+    if f is not None and np.any(np.isnan(f)):
+        has_unknown = True
     if has_unknown:
         h.append(Line2D([], [], color=UNKNOWN, lw=1.5, ls=":", label="stability not computed (dotted)"))
     if observations:
@@ -111,8 +121,8 @@ def _diagram(ax, d, diag):
     ax.set_xlabel("wind speed V (m/s)")
     ax.set_ylabel(unit_label(f"{dof} amplitude, half peak-to-peak", diag["unit"]))
     ax.set_title(f"bifurcation diagram: {dof}", fontsize=9)
-    ax.legend(handles=_legend_handles(unknown, diag["observations"] is not None, dict.fromkeys(specials)),
-              fontsize=7, loc="best")
+    ax.legend(handles=_legend_handles(unknown, diag["observations"] is not None, dict.fromkeys(specials), st),
+              fontsize=6.5, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
     ax.grid(alpha=0.3)
 
 
@@ -131,7 +141,7 @@ def _continuation(fig, out: Output):
         ax.set_xlabel("wind speed V (m/s)")
         ax.set_ylabel("LCO frequency (Hz)")
         ax.set_title("frequency", fontsize=9)
-        ax.legend(handles=_legend_handles(), fontsize=7)
+        ax.legend(handles=_legend_handles(flags=d["stable"]), fontsize=7)
         ax.grid(alpha=0.3)
     ax = axes[1, 0]
     mu = d["multipliers"]
@@ -151,6 +161,8 @@ def _continuation(fig, out: Output):
     ax.set_title("Floquet multipliers (trivial one left out)", fontsize=9)
     ax.grid(alpha=0.3)
     ax = axes[1, 1]
+    if not np.isfinite(d["mu_max"]).any():
+        ax.text(0.5, 0.5, "stability not computed", ha="center", va="center", transform=ax.transAxes)
     for a, b, f in runs(d["stable"]):
         ax.plot(d["V"][a:b], d["mu_max"][a:b], ls="-" if f == 1 else (":" if np.isnan(f) else "--"),
                 color=STABLE if f == 1 else (UNKNOWN if np.isnan(f) else UNSTABLE), lw=2)
@@ -158,7 +170,8 @@ def _continuation(fig, out: Output):
     ax.set_xlabel("wind speed V (m/s)")
     ax.set_ylabel("largest |mu| (1)")
     ax.set_title("largest non-trivial multiplier modulus (> 1: unstable)", fontsize=9)
-    ax.legend(handles=_legend_handles(), fontsize=7)
+    if np.isfinite(d["mu_max"]).any():
+        ax.legend(handles=_legend_handles(flags=d["stable"]), fontsize=7)
     ax.grid(alpha=0.3)
 
 
