@@ -77,6 +77,11 @@ def outputs(tmp_path_factory):
                                       "1,40,40,0.99,-30.1,2.0,601.0,30.0\n")
     (a / "summary.json").write_text(json.dumps({"method": "pidb", "model": "tr9", "dof": "beta_1C", "status": "completed",
                                                 "parameters": {"Kb2": {}, "Kb3": {}}, "truth": {"Kb2": -31.32, "Kb3": 590.6}}))
+    assert main(["flutter", "rig-cfg1-lee", "--v-max", "30", "--out", str(d / "fl"), "--plot"]) == 0
+    sel = d / "sel"  # a model-selection folder (ranking.csv as SelectionResult.to_csv writes it)
+    sel.mkdir()
+    (sel / "ranking.csv").write_text("rank_evidence,rank_quality,candidate,label,log_evidence,log_evidence_error,quality\n"
+                                     "1,1,ka2ka3,quadratic-cubic,-8.5,0.01,0.05\n2,2,ka3ka5,cubic-quintic,-9.7,0.02,0.08\n")
     # a boundary folder as the #12 boundary commands write it (curve.csv + summary.json with kind/param)
     b = d / "bnd"
     b.mkdir()
@@ -140,3 +145,14 @@ def test_plot_without_stability_and_of_an_arclength_identification(outputs):
     check_png(outputs / "arc" / "figure.png")
     check_html(outputs / "arc" / "figure.html", ["polymorphic 95 % ellipses", "normalised arclength s (1)",
                                                  "beta_1C (rad)", "truth", "Kb2 mean +- std"])
+
+
+def test_flutter_and_selection_plots(outputs):
+    check_png(outputs / "fl" / "figure.png")
+    check_html(outputs / "fl" / "figure.html", ["damping ratio zeta (1; negative: unstable)", "damped frequency (Hz)",
+                                                "flutter onset"])
+    summ = json.loads((outputs / "fl" / "summary.json").read_text())
+    assert summ["flutter"][0]["V"] == pytest.approx(17.957, abs=1e-3) and summ["columns"]["V_m_s"] == "m/s"
+    assert main(["plot", str(outputs / "sel")]) == 0
+    check_png(outputs / "sel" / "figure.png")
+    check_html(outputs / "sel" / "figure.html", ["log evidence ln Z (1)", "ka3ka5"])

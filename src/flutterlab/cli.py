@@ -81,6 +81,10 @@ def cmd_flutter(args):
     v_min = 0.0 if args.v_min is None else args.v_min
     v_max = 100.0 if args.v_max is None else args.v_max
     la = linear_analysis(sysm, v_min, v_max)
+    if args.out:
+        _write_flutter(la, sysm, v_min, v_max, Path(args.out))
+    elif args.plot:
+        raise ParameterError("--plot needs --out DIR (the figure is written into the output folder)")
     if args.json:
         print(json.dumps({
             "flutter": [{"V": c.V, "omega": c.omega, "frequency_Hz": c.omega / (2 * np.pi), "direction": c.direction}
@@ -98,7 +102,36 @@ def cmd_flutter(args):
         print("  no divergence speed in range")
     for c in la.divergence:
         print(f"  divergence: V = {c.V:.6f} m/s")
+    if args.out:
+        print(f"wrote {Path(args.out) / 'rootlocus.csv'}, {Path(args.out) / 'summary.json'}")
+        _plot(args.out, args.plot)
     return 0
+
+
+def _write_flutter(la, sysm, v_min, v_max, out: Path):
+    """``rootlocus.csv`` (V, then per mode: real part 1/s, frequency Hz, damping ratio) and ``summary.json``."""
+    import csv
+
+    from .provenance import stamp
+
+    loc = la.locus
+    lam = loc.eigenvalues
+    modes = [j for j in range(lam.shape[1]) if np.median(lam[:, j].imag) >= 0]  # one of each conjugate pair
+    cols = {"V_m_s": loc.V}
+    units = {"V_m_s": "m/s"}
+    for k, j in enumerate(modes, start=1):
+        cols[f"mode{k}_real_1_s"], units[f"mode{k}_real_1_s"] = lam[:, j].real, "1/s"
+        cols[f"mode{k}_frequency_Hz"], units[f"mode{k}_frequency_Hz"] = loc.frequency_hz[:, j], "Hz"
+        cols[f"mode{k}_damping_ratio"], units[f"mode{k}_damping_ratio"] = loc.damping_ratio[:, j], "1"
+    out.mkdir(parents=True, exist_ok=True)
+    with (out / "rootlocus.csv").open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(list(cols))
+        for i in range(loc.V.size):
+            w.writerow([repr(float(cols[k][i])) for k in cols])
+    summary = {"kind": "flutter", "model": sysm.name, "v_min": v_min, "v_max": v_max, "columns": units,
+               "n_modes": len(modes), **la.to_dict()}
+    (out / "summary.json").write_text(json.dumps(stamp(summary), indent=2, default=_json_default))
 
 
 def cmd_continue(args):
@@ -332,12 +365,16 @@ def build_parser() -> argparse.ArgumentParser:
     s.set_defaults(func=cmd_datasets)
 
     s = command("flutter", "linear flutter and divergence speeds (eigenvalues of Q(V))",
-                ("flutterlab flutter rig-cfg1-lee --v-max 40 --json",))
+                ("flutterlab flutter rig-cfg1-lee --v-max 40 --json",
+                 "flutterlab flutter rig-cfg1-lee --v-max 40 --out out/fl --plot   # V-g and V-f diagrams"))
     s.add_argument("model", help=_MODEL_HELP)
     s.add_argument("--v-min", type=float, metavar="M/S", help="lowest speed searched, m/s (default: 0)")
     s.add_argument("--v-max", type=float, metavar="M/S", help="highest speed searched, m/s (default: 100)")
     s.add_argument("--set", action="append", metavar="NAME=VALUE", help=_SET_HELP)
     s.add_argument("--json", action="store_true", help="print JSON (V in m/s, omega in rad/s, frequency in Hz) instead of text")
+    s.add_argument("--out", metavar="DIR", help="also write DIR/rootlocus.csv (damping ratio and frequency of every "
+                   "mode against V) and DIR/summary.json (default: print only)")
+    s.add_argument("--plot", action="store_true", help=_PLOT_HELP + "; needs --out")
     s.set_defaults(func=cmd_flutter)
 
     s = command("continue", "continue the LCO branch from the Hopf point (harmonic balance, pseudo-arclength)",
@@ -496,8 +533,8 @@ def _add_identify_args(s, select=False):
     if select:
         s.add_argument("--candidates", default="ka2ka3,ka2neg,ka3ka5", metavar="C,C,...",
                        help="candidate nonlinear forms to rank")
-    else:
-        s.add_argument("--plot", action="store_true", help=_PLOT_HELP)
+    s.add_argument("--plot", action="store_true", help=_PLOT_HELP + ("; select: the ranking and each candidate's "
+                                                                      "folder" if select else ""))
 
 
 def main(argv=None) -> int:

@@ -98,8 +98,12 @@ def load_output(path) -> Output:
             return _identification(p)
         if (p / "curve.csv").exists() and (p / "summary.json").exists():
             return _boundary(p)
+        if (p / "rootlocus.csv").exists():
+            return _flutter(p)
+        if (p / "ranking.csv").exists():
+            return _selection(p)
         raise DataFileError(f"{p}: not a flutterlab output folder (expected branch.npz, convergence.csv, "
-                            f"posterior.csv or curve.csv with summary.json)")
+                            f"posterior.csv, curve.csv, rootlocus.csv or ranking.csv)")
     side = p.with_suffix(".json")
     if p.suffix.lower() == ".json":
         side, p = p, p.with_suffix(".csv")
@@ -239,3 +243,25 @@ def _pseudo(p: Path, doc: dict, stem: Path) -> Output:
                    "amplitude_true": np.asarray(nf.get("amplitude_true", []), dtype=float),
                    "dof": dof, "unit": dof_unit(model, dof), "truth": truth,
                    "noise": (doc.get("settings") or {}).get("noise")})
+
+
+def _flutter(d: Path) -> Output:
+    cols = _read_csv(d / "rootlocus.csv")
+    summ = _read_json(d / "summary.json") if (d / "summary.json").exists() else {}
+    n = int(summ.get("n_modes") or sum(1 for k in cols if k.endswith("_damping_ratio")))
+    modes = [{"frequency_hz": cols[f"mode{k}_frequency_Hz"], "damping_ratio": cols[f"mode{k}_damping_ratio"],
+              "real": cols[f"mode{k}_real_1_s"]} for k in range(1, n + 1) if f"mode{k}_damping_ratio" in cols]
+    div = summ.get("divergence", [])
+    shown = [m for m in modes if div or np.nanmax(m["frequency_hz"]) > 1e-9]  # oscillatory modes (all with divergence)
+    left = len(modes) - len(shown)
+    note = f" ({left} non-oscillatory mode{'s' if left > 1 else ''} left out)" if left else ""
+    return Output("flutter", d, d / "figure", f"{summ.get('model', '')}: linear flutter analysis{note}",
+                  {"V": cols["V_m_s"], "modes": shown, "flutter": summ.get("flutter", []),
+                   "divergence": summ.get("divergence", [])})
+
+
+def _selection(d: Path) -> Output:
+    cols = _read_csv(d / "ranking.csv")
+    doc = _read_json(d / "ranking.json") if (d / "ranking.json").exists() else {}
+    return Output("selection", d, d / "figure", "model selection: evidence and quality of each candidate",
+                  {"columns": cols, "by_evidence": doc.get("by_evidence", []), "sigma": doc.get("sigma")})

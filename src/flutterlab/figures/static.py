@@ -396,7 +396,53 @@ def _boundary(fig, out: Output):
     ax.grid(alpha=0.3)
 
 
-_DRAW = {"continuation": (_continuation, 0.62), "convergence": (_convergence, 0.36), "time_history": (None, 0.0),
+def _flutter(fig, out: Output):
+    d = out.data
+    axes = fig.subplots(1, 2)
+    for k, m in enumerate(d["modes"], start=1):
+        axes[0].plot(d["V"], m["damping_ratio"], lw=1.5, label=f"mode {k}")
+        axes[1].plot(d["V"], m["frequency_hz"], lw=1.5, label=f"mode {k}")
+    axes[0].axhline(0.0, color="k", lw=0.8, ls="--")
+    for c in d["flutter"]:
+        kind = "flutter onset" if c.get("direction", 1) > 0 else "restabilisation"
+        for ax, y in ((axes[0], 0.0), (axes[1], c.get("frequency_hz", c.get("omega", 0.0) / (2 * math.pi)))):
+            ax.plot(c["V"], y, "D", color="#2ca02c", ms=7, zorder=6)
+            _annotate(ax, c["V"], y, f"{kind} {c['V']:.3f} m/s", "#2ca02c")
+    for c in d["divergence"]:
+        axes[0].plot(c["V"], 0.0, "s", color="#9467bd", ms=7, zorder=6)
+        _annotate(axes[0], c["V"], 0.0, f"divergence {c['V']:.3f} m/s", "#9467bd")
+    axes[0].set_ylabel("damping ratio zeta (1; negative: unstable)")
+    axes[1].set_ylabel("damped frequency (Hz)")
+    axes[0].set_title("V-g: damping ratio of each mode", fontsize=9)
+    axes[1].set_title("V-f: frequency of each mode", fontsize=9)
+    for ax in axes:
+        ax.set_xlabel("wind speed V (m/s)")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+
+
+def _selection(fig, out: Output):
+    d = out.data
+    cols = d["columns"]
+    names = [str(c) for c in cols.get("candidate", [])]
+    axes = fig.subplots(1, 2)
+    x = np.arange(len(names))
+    lz = np.asarray(cols.get("log_evidence", np.full(len(names), np.nan)), dtype=float)
+    err = np.asarray(cols.get("log_evidence_error", np.zeros(len(names))), dtype=float)
+    axes[0].bar(x, lz, yerr=np.nan_to_num(err), color=STABLE)
+    axes[0].set_ylabel("log evidence ln Z (1)")
+    axes[0].set_title("evidence (higher is better)", fontsize=9)
+    q = 100 * np.asarray(cols.get("quality", np.full(len(names), np.nan)), dtype=float)
+    axes[1].bar(x, q, color="#ff7f0e")
+    axes[1].set_ylabel("quality (%; lower is better)")
+    axes[1].set_title("quality of the identification", fontsize=9)
+    for ax in axes:
+        ax.set_xticks(x, names)
+        ax.set_xlabel("candidate nonlinear form")
+        ax.grid(alpha=0.3, axis="y")
+
+
+_DRAW = {"flutter": (_flutter, 0.42), "selection": (_selection, 0.42), "continuation": (_continuation, 0.62), "convergence": (_convergence, 0.36), "time_history": (None, 0.0),
          "pseudo": (_pseudo, 0.6), "identification": (_identification, 0.78), "boundary": (_boundary, 0.6)}
 
 

@@ -224,7 +224,42 @@ def _boundary(out: Output):
     return p
 
 
-_BUILD = {"continuation": _continuation, "convergence": _convergence, "time_history": _time_history,
+def _flutter(out: Output):
+    from bokeh.palettes import Category10_10
+
+    d = out.data
+    pg = _fig("V-g: damping ratio of each mode", "wind speed V (m/s)", "damping ratio zeta (1; negative: unstable)")
+    pf = _fig("V-f: frequency of each mode", "wind speed V (m/s)", "damped frequency (Hz)")
+    for k, m in enumerate(d["modes"], start=1):
+        c = Category10_10[(k - 1) % 10]
+        pg.line(d["V"], m["damping_ratio"], color=c, line_width=2, legend_label=f"mode {k}")
+        pf.line(d["V"], m["frequency_hz"], color=c, line_width=2, legend_label=f"mode {k}")
+    for c in d["flutter"]:
+        kind = "flutter onset" if c.get("direction", 1) > 0 else "restabilisation"
+        pg.scatter([c["V"]], [0.0], marker="diamond", size=11, color="#2ca02c", legend_label=kind)
+        _label(pg, c["V"], 0.0, f"{kind} {c['V']:.3f} m/s", "#2ca02c")
+    for c in d["divergence"]:
+        pg.scatter([c["V"]], [0.0], marker="square", size=9, color="#9467bd", legend_label="divergence")
+        _label(pg, c["V"], 0.0, f"divergence {c['V']:.3f} m/s", "#9467bd")
+    return row(pg, pf)
+
+
+def _selection(out: Output):
+    d = out.data
+    cols = d["columns"]
+    names = [str(c) for c in cols.get("candidate", [])]
+    p1 = figure(x_range=names, title="evidence (higher is better)", x_axis_label="candidate nonlinear form",
+                y_axis_label="log evidence ln Z (1)", width=_W, height=_H)
+    p1.vbar(x=names, top=np.nan_to_num(np.asarray(cols.get("log_evidence", [np.nan] * len(names)), dtype=float)),
+            width=0.7, color=STABLE)
+    p2 = figure(x_range=names, title="quality of the identification", x_axis_label="candidate nonlinear form",
+                y_axis_label="quality (%; lower is better)", width=_W, height=_H)
+    p2.vbar(x=names, top=np.nan_to_num(100 * np.asarray(cols.get("quality", [np.nan] * len(names)), dtype=float)),
+            width=0.7, color="#ff7f0e")
+    return row(p1, p2)
+
+
+_BUILD = {"flutter": _flutter, "selection": _selection, "continuation": _continuation, "convergence": _convergence, "time_history": _time_history,
           "pseudo": _pseudo, "identification": _identification, "boundary": _boundary}
 
 

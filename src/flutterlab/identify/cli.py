@@ -244,6 +244,10 @@ def run_select(args) -> int:
               f"{e['fraction_in_band'] if e['fraction_in_band'] is not None else float('nan'):7.3f}   {ps}")
     print(f"by evidence: {', '.join(sel.by_evidence)}; by quality: {', '.join(sel.by_quality)}")
     print(f"wrote {out / 'ranking.csv'}, {out / 'ranking.json'}")
+    if getattr(args, "plot", False):
+        _plot(out, True)
+        for name in sel.results:
+            _plot(out / name, True)
     return 0 if all(e["status"] == "completed" for e in sel.entries) else 1
 
 
