@@ -23,9 +23,23 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .data import Output, load_output
+from .data import Output, branch_output, load_output
 
-__all__ = ["plot_output", "load_output", "Output"]
+__all__ = ["plot_output", "load_output", "branch_output", "Output", "render_png", "render_html"]
+
+
+def render_png(out: Output, path=None, width_px: int = 1800):
+    """PNG of ``out`` (see :mod:`flutterlab.figures.static`)."""
+    from .static import render_png as _png
+
+    return _png(out, path, width_px)
+
+
+def render_html(out: Output, path=None):
+    """Standalone offline HTML of ``out`` (see :mod:`flutterlab.figures.web`)."""
+    from .web import render_html as _html
+
+    return _html(out, path)
 
 
 def plot_output(path, width_px: int = 1800, html: bool = True) -> list[Path]:

@@ -26,7 +26,7 @@ import numpy as np
 
 from ..errors import DataFileError
 
-__all__ = ["Output", "load_output", "dof_unit"]
+__all__ = ["Output", "load_output", "branch_output", "dof_unit"]
 
 _DEFAULT_UNITS = {"h": "m", "alpha": "rad", "beta_1C": "rad", "beta_1S": "rad", "beta_0": "rad", "zeta_0": "rad",
                   "zeta_1C": "rad", "zeta_1S": "rad", "p": "rad", "tip_deflection": "m"}
@@ -136,8 +136,14 @@ def _observations_of(model: str, dof: str):
 def _continuation(d: Path) -> Output:
     from ..continuation import Branch
 
-    br = Branch.load(d)
-    summ = _read_json(d / "summary.json")
+    return branch_output(Branch.load(d), d / "figure", _read_json(d / "summary.json"))
+
+
+def branch_output(br, stem="figure", summary: dict | None = None) -> Output:
+    """The figure data of an in-memory :class:`~flutterlab.continuation.Branch` (e.g. for an app's
+    export: ``render_png(branch_output(branch, "diagram"))`` writes ``diagram.png``)."""
+    d = Path(stem).parent
+    summ = summary if summary is not None else br.summary()
     dofs = list(br.dofs)
     shown = list(br.nonlinear_dofs[:1] or dofs[:1])
     if "h" in dofs and "h" not in shown:
@@ -156,7 +162,7 @@ def _continuation(d: Path) -> Output:
                           "observations": _observations_of(br.model, dof)} for dof in shown],
             "summary": summ}
     how = "stability not computed" if br.stability == "none" else f"{br.stability} stability"
-    return Output("continuation", d, d / "figure", f"{br.model}: LCO branch, H = {br.harmonics}, {how} "
+    return Output("continuation", d, Path(stem), f"{br.model}: LCO branch, H = {br.harmonics}, {how} "
                   f"({br.status})", data)
 
 
