@@ -82,6 +82,16 @@ def outputs(tmp_path_factory):
     sel.mkdir()
     (sel / "ranking.csv").write_text("rank_evidence,rank_quality,candidate,label,log_evidence,log_evidence_error,quality\n"
                                      "1,1,ka2ka3,quadratic-cubic,-8.5,0.01,0.05\n2,2,ka3ka5,cubic-quintic,-9.7,0.02,0.08\n")
+    on = d / "onset"  # an onset folder as `flutterlab onset` (#12) writes it
+    on.mkdir()
+    V = np.linspace(13, 17, 41)
+    cdf = 1 / (1 + np.exp(-(V - 15) / 0.3))
+    (on / "onset.csv").write_text("V,cdf_onset,cdf_onset_lower,cdf_onset_upper,cdf_flutter\n" + "".join(
+        f"{float(v)!r},{float(c)!r},{float(max(c - 0.05, 0))!r},{float(min(c + 0.05, 1))!r},{float(c ** 2)!r}\n"
+        for v, c in zip(V, cdf)))
+    (on / "summary.json").write_text(json.dumps({"model": "rig-cfg1-lee", "p_subcritical": 0.98,
+                                                 "onset_speed": {"mean": 15.0, "std": 0.5, "ci95": [14.0, 16.0]},
+                                                 "flutter_speed": {"mean": 15.5, "std": 0.4, "ci95": [14.7, 16.3]}}))
     # a boundary folder as the #12 boundary commands write it (curve.csv + summary.json with kind/param)
     b = d / "bnd"
     b.mkdir()
@@ -156,3 +166,10 @@ def test_flutter_and_selection_plots(outputs):
     assert main(["plot", str(outputs / "sel")]) == 0
     check_png(outputs / "sel" / "figure.png")
     check_html(outputs / "sel" / "figure.html", ["log evidence ln Z (1)", "ka3ka5"])
+
+
+def test_onset_plot(outputs):
+    assert main(["plot", str(outputs / "onset")]) == 0
+    check_png(outputs / "onset" / "figure.png")
+    check_html(outputs / "onset" / "figure.html", ["cumulative probability (1)", "LCO onset: p-box of the CDF",
+                                                   "flutter speed CDF"])

@@ -492,7 +492,25 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--width", type=int, default=1800, metavar="PX", help="PNG width, pixels (>= 1600 for print)")
     s.add_argument("--no-html", action="store_true", help="write the PNG only (default: PNG and HTML)")
     s.set_defaults(func=cmd_plot)
+    _finish_subparsers(sub)
     return p
+
+
+#: examples of subcommands registered by other modules (their epilogs, when they bring none)
+_EXAMPLES = {
+    "boundary": ("flutterlab boundary rig-cfg1-lee --kind fold --param Ka3 --from 5000 --to 20000 --out out/fold",
+                 "flutterlab plot out/fold"),
+    "onset": ("flutterlab onset out/id1 --out out/onset", "flutterlab plot out/onset"),
+}
+
+
+def _finish_subparsers(sub):
+    """Every subcommand, wherever it is registered, formats its help alike (defaults shown, epilog kept)
+    and has an example."""
+    for name, sp in sub.choices.items():
+        sp.formatter_class = _HelpFormatter
+        if not sp.epilog and name in _EXAMPLES:
+            sp.epilog = _examples(*_EXAMPLES[name])
 
 
 def _add_identify_args(s, select=False):

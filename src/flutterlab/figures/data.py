@@ -98,6 +98,8 @@ def load_output(path) -> Output:
             return _identification(p)
         if (p / "curve.csv").exists() and (p / "summary.json").exists():
             return _boundary(p)
+        if (p / "onset.csv").exists() and (p / "summary.json").exists():
+            return _onset(p)
         if (p / "rootlocus.csv").exists():
             return _flutter(p)
         if (p / "ranking.csv").exists():
@@ -271,3 +273,10 @@ def _selection(d: Path) -> Output:
     doc = _read_json(d / "ranking.json") if (d / "ranking.json").exists() else {}
     return Output("selection", d, d / "figure", "model selection: evidence and quality of each candidate",
                   {"columns": cols, "by_evidence": doc.get("by_evidence", []), "sigma": doc.get("sigma")})
+
+
+def _onset(d: Path) -> Output:
+    cols = _read_csv(d / "onset.csv")
+    summ = _read_json(d / "summary.json")
+    return Output("onset", d, d / "figure", f"{summ.get('model', '')}: LCO onset and flutter speed over the posterior",
+                  {"columns": cols, "summary": summ})

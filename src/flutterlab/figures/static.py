@@ -442,7 +442,38 @@ def _selection(fig, out: Output):
         ax.grid(alpha=0.3, axis="y")
 
 
-_DRAW = {"flutter": (_flutter, 0.42), "selection": (_selection, 0.42), "continuation": (_continuation, 0.62), "convergence": (_convergence, 0.36), "time_history": (None, 0.0),
+def _stat_text(summ, key):
+    st = summ.get(key) or {}
+    if not isinstance(st, dict) or "mean" not in st:
+        return ""
+    ci = st.get("ci95") or [math.nan, math.nan]
+    return f"mean {st['mean']:.3f} m/s, 95 % [{ci[0]:.3f}, {ci[1]:.3f}]"
+
+
+def _onset(fig, out: Output):
+    d = out.data
+    cols, summ = d["columns"], d["summary"]
+    ax = fig.subplots(1, 1)
+    V = cols.get("V")
+    if V is not None and "cdf_onset_lower" in cols and "cdf_onset_upper" in cols:
+        ax.fill_between(V, cols["cdf_onset_lower"], cols["cdf_onset_upper"], color="#aec7e8", alpha=0.7,
+                        label="LCO onset: p-box of the CDF")
+    if V is not None and "cdf_onset" in cols:
+        ax.plot(V, cols["cdf_onset"], color=STABLE, lw=2, label=f"LCO onset speed CDF ({_stat_text(summ, 'onset_speed')})")
+    if V is not None and "cdf_flutter" in cols:
+        ax.plot(V, cols["cdf_flutter"], color=UNSTABLE, lw=2, ls="--",
+                label=f"flutter speed CDF ({_stat_text(summ, 'flutter_speed')})")
+    p_sub = summ.get("p_subcritical")
+    ax.set_title("onset speeds" + (f"; P(subcritical) = {p_sub:.3f}" if isinstance(p_sub, (int, float)) else ""),
+                 fontsize=9)
+    ax.set_xlabel("wind speed V (m/s)")
+    ax.set_ylabel("cumulative probability (1)")
+    ax.set_ylim(-0.02, 1.02)
+    ax.legend(fontsize=7, loc="lower right")
+    ax.grid(alpha=0.3)
+
+
+_DRAW = {"onset": (_onset, 0.5), "flutter": (_flutter, 0.42), "selection": (_selection, 0.42), "continuation": (_continuation, 0.62), "convergence": (_convergence, 0.36), "time_history": (None, 0.0),
          "pseudo": (_pseudo, 0.6), "identification": (_identification, 0.78), "boundary": (_boundary, 0.6)}
 
 

@@ -259,7 +259,27 @@ def _selection(out: Output):
     return row(p1, p2)
 
 
-_BUILD = {"flutter": _flutter, "selection": _selection, "continuation": _continuation, "convergence": _convergence, "time_history": _time_history,
+def _onset(out: Output):
+    from .static import _stat_text
+
+    d = out.data
+    cols, summ = d["columns"], d["summary"]
+    p = _fig("onset speeds", "wind speed V (m/s)", "cumulative probability (1)")
+    V = cols.get("V")
+    if V is not None and "cdf_onset_lower" in cols and "cdf_onset_upper" in cols:
+        p.varea(x=V, y1=cols["cdf_onset_lower"], y2=cols["cdf_onset_upper"], color="#aec7e8", alpha=0.7,
+                legend_label="LCO onset: p-box of the CDF")
+    if V is not None and "cdf_onset" in cols:
+        p.line(V, cols["cdf_onset"], color=STABLE, line_width=2,
+               legend_label=f"LCO onset speed CDF ({_stat_text(summ, 'onset_speed')})")
+    if V is not None and "cdf_flutter" in cols:
+        p.line(V, cols["cdf_flutter"], color=UNSTABLE, line_width=2, line_dash="dashed",
+               legend_label=f"flutter speed CDF ({_stat_text(summ, 'flutter_speed')})")
+    p.legend.location = "bottom_right"
+    return p
+
+
+_BUILD = {"onset": _onset, "flutter": _flutter, "selection": _selection, "continuation": _continuation, "convergence": _convergence, "time_history": _time_history,
           "pseudo": _pseudo, "identification": _identification, "boundary": _boundary}
 
 
