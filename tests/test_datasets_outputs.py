@@ -37,6 +37,18 @@ def test_bristol_data_ships_with_its_licence_and_source():
     assert SRC in datasets.dataset_path().resolve().parents
 
 
+def test_light_reader_agrees_with_the_checked_one():
+    for name in datasets.list_datasets():
+        for dof in ("h", "alpha"):
+            pts = datasets.points(name, dof)
+            if dof not in datasets.get_dataset(name).dofs:
+                assert pts is None
+                continue
+            obs = datasets.load(name, dof)
+            assert pts["V"] == obs.V.tolist() and pts["amplitude"] == obs.amplitude.tolist()
+            assert pts["stable"] == obs.stable.tolist()
+
+
 def test_no_machine_path_in_the_package():
     bad = [str(p.relative_to(SRC)) for p in SRC.rglob("*.py") if "/work/" in p.read_text(encoding="utf-8")]
     assert not bad, f"machine paths in {bad}"

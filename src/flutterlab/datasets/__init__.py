@@ -34,7 +34,7 @@ from pathlib import Path
 
 from ..errors import ParameterError
 
-__all__ = ["Dataset", "DATASETS", "list_datasets", "get_dataset", "is_dataset", "dataset_path", "load",
+__all__ = ["Dataset", "DATASETS", "list_datasets", "get_dataset", "is_dataset", "dataset_path", "load", "points",
            "bristol_cbc", "licence", "source"]
 
 _FILE = "bristol_cbc_lco_data.csv"
@@ -123,6 +123,30 @@ def _data_file(filename: str) -> Path:
 def dataset_path(name: str = "bristol-cfg1") -> Path:
     """Path of the (read-only) file that holds dataset ``name``, inside the installed package."""
     return _data_file(get_dataset(name).file)
+
+
+def points(name: str, dof: str = "h") -> dict | None:
+    """``{"V", "amplitude", "stable"}`` lists of dataset ``name`` for ``dof`` (rows without that amplitude
+    left out), read with the csv module only: light enough for figures and overlays.  None when the
+    dataset has no amplitudes of ``dof``.  :func:`load` is the checked reader for identification."""
+    import csv
+
+    ds = get_dataset(name)
+    if dof not in ds.columns:
+        return None
+    cmap = ds.columns[dof]
+    V, A, S = [], [], []
+    with dataset_path(ds.name).open(newline="", encoding="utf-8") as fh:
+        for row in csv.DictReader(fh):
+            if any((row.get(k) or "").strip() != v for k, v in ds.where.items()):
+                continue
+            a = (row.get(cmap["amplitude"]) or "").strip()
+            if not a:
+                continue
+            V.append(float(row[cmap["V"]]))
+            A.append(float(a))
+            S.append(row[cmap["stability"]].strip().lower() == "stable")
+    return {"V": V, "amplitude": A, "stable": S}
 
 
 def load(name: str, dof: str = "h", columns=None, where=None):

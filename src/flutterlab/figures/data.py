@@ -126,13 +126,14 @@ def _observations_of(model: str, dof: str):
     """The shipped rig measurements of ``model``'s configuration for ``dof`` (None if there are none)."""
     if not str(model).startswith("rig-cfg"):
         return None
-    try:
-        from ..datasets import bristol_cbc
+    from ..datasets import is_dataset, points
 
-        obs = bristol_cbc(int(str(model)[len("rig-cfg")]), dof=dof, subset=False)
-    except Exception:  # noqa: BLE001 - no data for this configuration / DoF
+    name = f"bristol-cfg{str(model)[len('rig-cfg'):][:1]}-all"
+    pts = points(name, dof) if is_dataset(name) else None
+    if not pts or not pts["V"]:
         return None
-    return {"V": obs.V, "amplitude": obs.amplitude, "stable": obs.stable, "label": "Bristol rig CBC data"}
+    return {"V": np.array(pts["V"]), "amplitude": np.array(pts["amplitude"]), "stable": np.array(pts["stable"]),
+            "label": "Bristol rig CBC data"}
 
 
 def _continuation(d: Path) -> Output:
