@@ -99,7 +99,7 @@ class Progress:
             width = shutil.get_terminal_size((100, 20)).columns or 100  # a pty may report 0 columns
             self._bar = tqdm(total=100.0, desc=self.label, file=self.stream, unit="%", ncols=min(max(width, 60), 160),
                              bar_format="{desc}: {percentage:3.0f}%|{bar}| [{elapsed}<{remaining}, "
-                                        "{rate_fmt}] {postfix}", leave=True, initial=100.0 * f, disable=False)
+                                        "{rate_fmt}]{postfix}", leave=True, initial=100.0 * f, disable=False)
         self._bar.set_postfix_str(message[:60], refresh=False)
         self._bar.n = 100.0 * f
         self._bar.refresh()
