@@ -35,16 +35,17 @@ def add_boundary_parser(sub, set_type=None):
     s.add_argument("--from", dest="p_from", type=float, required=True, help="start value of the parameter")
     s.add_argument("--to", dest="p_to", type=float, required=True, help="the curve runs towards this value")
     s.add_argument("--harmonics", "-H", type=int, default=5, help="harmonics of the fold curve (default 5)")
-    s.add_argument("--set", action="append", metavar="NAME=VALUE", help="other model parameters")
+    s.add_argument("--set", action="append", metavar="NAME=VALUE", help="other model parameter, NAME=VALUE in SI units; repeatable (default: the preset's values)")
     s.add_argument("--fold-index", type=int, default=0, help="which fold of the start branch (0-based, default 0)")
     s.add_argument("--hopf-index", type=int, default=0, help="which flutter point (hopf kind; 0-based, default 0)")
     s.add_argument("--max-step", type=float, help="largest arclength step (scaled, default 0.1 fold / 0.05 hopf)")
     s.add_argument("--max-points", type=int, default=500, help="point budget (default 500)")
     s.add_argument("--v-min", type=float, default=0.0, help="lowest speed, m/s (default 0)")
     s.add_argument("--v-max", type=float, default=100.0, help="highest speed, m/s (default 100)")
-    s.add_argument("--branch", help="saved branch folder (continue --out) to start from, with --label")
-    s.add_argument("--label", help="label of the start point on --branch (LP1, LP2, ... for folds, HB1 for hopf)")
+    s.add_argument("--branch", help="saved branch folder (continue --out) to start from, with --label (default: compute the start branch at NAME = A)")
+    s.add_argument("--label", help="label of the start point on --branch: LP1, LP2, ... for folds, HB1 for hopf (default: none)")
     s.add_argument("--out", required=True, help="output folder (curve.csv, summary.json)")
+    s.add_argument("--plot", action="store_true", help="also draw the curve: figure.png and figure.html in the output folder")
     s.set_defaults(func=cmd_boundary)
     return s
 
@@ -118,11 +119,27 @@ def cmd_boundary(args) -> int:
         curve.harmonics = None
     out = Path(args.out)
     curve.save(out)
+    _stamp_summary(out)
     print(f"{curve.status}: {curve.message}")
     print(f"{len(curve)} points in {curve.wall_time_s:.3f} s -> {out / 'curve.csv'}, {out / 'summary.json'}")
     for sp in curve.special_points:
         print(f"  {sp['kind']}: {args.param} = {sp[args.param]:.10g}, V = {sp['V']:.10g} m/s")
+    _plot(out, args.plot)
     return 0 if curve.status in _OK else 1
+
+
+def _stamp_summary(out: Path) -> None:
+    """Add the provenance keys (version, command, time) to ``out/summary.json``."""
+    from ..provenance import stamp
+
+    f = out / "summary.json"
+    f.write_text(json.dumps(stamp(json.loads(f.read_text())), indent=2))
+
+
+def _plot(out: Path, enabled: bool) -> None:
+    from ..cli import _plot as plot
+
+    plot(out, enabled)
 
 
 # ----------------------------------------------------------- criticality in flutter / continue
@@ -172,6 +189,7 @@ def add_onset_parser(sub):
     s.add_argument("--accuracy", type=float, default=2e-3, help="relative RMS validation error to stop at (default 2e-3)")
     s.add_argument("--seed", type=int, default=1, help="seed of the draws and the design (default 1)")
     s.add_argument("--out", required=True, help="output folder")
+    s.add_argument("--plot", action="store_true", help="also draw the CDFs: figure.png and figure.html in the output folder")
     s.set_defaults(func=cmd_onset)
     return s
 
@@ -191,6 +209,7 @@ def cmd_onset(args) -> int:
                                    accuracy=args.accuracy, rng=args.seed)
     out = Path(args.out)
     od.save(out)
+    _stamp_summary(out)
     s = od.summary()
     print(f"{od.status}: {od.message}")
     on, fl = s["onset_speed"], s["flutter_speed"]
@@ -202,4 +221,5 @@ def cmd_onset(args) -> int:
     for n in od.notes:
         print(f"  note: {n}")
     print(f"-> {out / 'onset.csv'}, {out / 'summary.json'}")
+    _plot(out, args.plot)
     return 0 if od.status != "failed" else 1
