@@ -45,9 +45,35 @@ def _parse_sets(items) -> dict[str, float]:
 
 
 def _model(name, sets=None):
+    from . import limits
     from .models import get_model
 
-    return get_model(name, **(sets or {}))
+    sysm = get_model(name, **(sets or {}))
+    limits.check_system(sysm)
+    return sysm
+
+
+def _int_list(text: str, option: str) -> list[int]:
+    try:
+        out = [int(h) for h in str(text).split(",") if h.strip()]
+    except ValueError:
+        raise FlutterlabError(f"{option} expects comma-separated integers, got {text!r}") from None
+    if not out:
+        raise FlutterlabError(f"{option} is empty")
+    return out
+
+
+def _float_list(text: str, option: str) -> list[float]:
+    try:
+        return [float(v) for v in str(text).split(",") if v.strip()]
+    except ValueError:
+        raise FlutterlabError(f"{option} expects comma-separated numbers, got {text!r}") from None
+
+
+def _dof(sysm, dof: str | None, option: str = "--dof"):
+    if dof is not None and dof not in sysm.dofs:
+        raise FlutterlabError(f"{option} {dof!r}: model {sysm.name!r} has the DoFs {', '.join(sysm.dofs)}")
+    return dof
 
 
 class _Progress:
@@ -87,6 +113,9 @@ def cmd_flutter(args):
     sysm = _model(args.model, _parse_sets(args.set))
     v_min = 0.0 if args.v_min is None else args.v_min
     v_max = 100.0 if args.v_max is None else args.v_max
+    from . import limits
+
+    limits.check_speed_range(v_min, v_max, step=0.05)
     la = linear_analysis(sysm, v_min, v_max)
     if args.json:
         print(json.dumps({
@@ -117,6 +146,15 @@ def cmd_continue(args):
         v = getattr(args, k, None)
         if v is not None:
             opts[k] = v
+    from . import limits
+
+    if args.harmonics < 1:
+        raise FlutterlabError(f"--harmonics must be >= 1, got {args.harmonics}")
+    limits.check_system(sysm, args.harmonics, args.n_time)
+    limits.check_speed_range(args.v_min, args.v_max)
+    if args.max_points is not None:
+        limits.check("continuation_points", args.max_points, "--max-points")
+    _check_out_dir(args.out)
     prog = _Progress(f"continuation of {sysm.name} (H = {args.harmonics})", True if args.progress else None)
     cont = Continuation(sysm, args.harmonics, args.stability, n_time=args.n_time, progress=prog, **opts)
     branch = cont.run()
@@ -138,8 +176,18 @@ def cmd_convergence(args):
     from .continuation import harmonic_convergence
 
     sysm = _model(args.model, _parse_sets(args.set))
-    Hs = [int(h) for h in args.harmonics.split(",")]
-    speeds = [float(v) for v in args.speeds.split(",")] if args.speeds else []
+    from . import limits
+
+    Hs = _int_list(args.harmonics, "--harmonics")
+    if min(Hs) < 1:
+        raise FlutterlabError(f"--harmonics must be >= 1, got {min(Hs)}")
+    for H in Hs:
+        limits.check_system(sysm, H)
+    speeds = _float_list(args.speeds, "--speeds") if args.speeds else []
+    for v in speeds:
+        limits.check("speed", v, "--speeds")
+    limits.check_speed_range(args.v_min, args.v_max)
+    _dof(sysm, args.dof)
     opts = {k: getattr(args, k) for k in ("v_min", "v_max") if getattr(args, k) is not None}
     study = harmonic_convergence(sysm, Hs, speeds, dof=args.dof, stability="none", **opts)
     table = study.table()
@@ -156,27 +204,78 @@ def cmd_convergence(args):
 def cmd_simulate(args):
     from .timedomain import simulate
 
+    from . import limits
+
     sysm = _model(args.model, _parse_sets(args.set))
     n = sysm.n_state
     if args.x0:
-        X0 = np.array([float(v) for v in args.x0.split(",")])
+        X0 = np.array(_float_list(args.x0, "--x0"))
+        if X0.shape != (n,):
+            raise FlutterlabError(f"--x0 needs {n} values [velocities of {', '.join(sysm.dofs)}, then their "
+                                  f"displacements], got {X0.size}")
     else:
         X0 = np.zeros(n)
-        dof = args.dof or (sysm.nonlinear_dofs[0] if sysm.nonlinear_dofs else sysm.dofs[-1])
+        dof = _dof(sysm, args.dof) or (sysm.nonlinear_dofs[0] if sysm.nonlinear_dofs else sysm.dofs[-1])
         X0[sysm.n_dof + sysm.dofs.index(dof)] = args.initial
+    limits.check("speed", args.speed, "--speed")
+    _check_simulation_length(sysm, args.speed, args.t_end)
+    if args.out:
+        _check_out_file(args.out)
     th = simulate(sysm, args.speed, X0, args.t_end)
     if args.out:
         th.to_csv(args.out)
         print(f"wrote {len(th.t)} samples to {args.out}")
     for d in sysm.dofs:
         print(f"  {d}: half peak-to-peak over the last 15 % = {th.amplitude(d):.6g}")
+    if th.status != "ok":
+        print(f"flutterlab simulate: {th.status}: the response left the bound at t = {th.t[-1]:.6g} s "
+              f"of {args.t_end:g} s ({th.message}); the amplitudes above are not those of an LCO", file=sys.stderr)
+        return 1
     return 0
+
+
+def _check_simulation_length(sysm, V, t_end, limits_=None):
+    """Output samples of ``simulate`` (64 per period of the fastest mode of Q(V)) against the limit."""
+    from . import limits
+
+    try:
+        t = float(t_end)
+    except (TypeError, ValueError):
+        return
+    if not np.isfinite(t) or t <= 0:
+        return  # simulate reports it
+    lam = np.linalg.eigvals(sysm.Q(float(V))) if np.isfinite(V) else np.array([0.0])
+    w = float(np.max(np.abs(lam.imag))) if lam.size else 0.0
+    w = w if np.isfinite(w) and w > 0 else 2 * np.pi  # no oscillatory mode: assume 1 Hz
+    limits.check("simulation_samples", t * w / (2 * np.pi) * 64, f"--t-end {t:g} s: output samples "
+                 f"(64 per period of the fastest mode, {w / (2 * np.pi):.3g} Hz)", limits=limits_)
+
+
+def _check_out_dir(out) -> Path:
+    """``--out`` must be a directory that can be created and written; checked before any computation."""
+    from .identify.cli import check_out_dir
+
+    return check_out_dir(out)
+
+
+def _check_out_file(out) -> Path:
+    """An output file: its folder must exist or be creatable and writable, and it must not be a folder."""
+    import os
+
+    p = Path(out)
+    if p.is_dir():
+        raise FlutterlabError(f"--out {p}: is a folder, expected a file name")
+    _check_out_dir(p.parent if str(p.parent) else ".")
+    if p.exists() and not os.access(p, os.W_OK):
+        raise FlutterlabError(f"--out {p}: file is not writable")
+    return p
 
 
 def cmd_serve(args):
     from .ui.serve import serve
 
-    return serve(port=args.port, address=args.address, show=args.show)
+    return serve(port=args.port, address=args.address, show=args.show,
+                 allow_websocket_origin=args.allow_websocket_origin or None)
 
 
 def cmd_identify(args):
@@ -253,7 +352,12 @@ def build_parser() -> argparse.ArgumentParser:
 
     s = sub.add_parser("serve", help="start the browser app")
     s.add_argument("--port", type=int, default=5006)
-    s.add_argument("--address", default="localhost")
+    s.add_argument("--address", default="localhost",
+                   help="interface to listen on (default localhost; a non-local address needs --allow-websocket-origin)")
+    s.add_argument("--allow-websocket-origin", action="append", metavar="HOST[:PORT]",
+                   help="host name (and port) the app's pages are served under, as the browser sees it; repeatable. "
+                        "Required with a non-local --address; sessions are then signed (secret from "
+                        "$BOKEH_SECRET_KEY, else generated)")
     s.add_argument("--show", action="store_true")
     s.set_defaults(func=cmd_serve)
 
@@ -293,6 +397,10 @@ def _add_identify_args(s, select=False):
     s.add_argument("--workers", type=int, help="local worker processes (default: cores - 1)")
     s.add_argument("--store")
     s.add_argument("--out", required=True)
+    s.add_argument("--connect-timeout", type=float, default=10.0, metavar="S",
+                   help="seconds to wait for the Dask scheduler to answer (default 10)")
+    s.add_argument("--worker-timeout", type=float, default=180.0, metavar="S",
+                   help="seconds a Dask scheduler may have no worker before the run stops (default 180)")
     s.add_argument("--setting", action="append", default=[], metavar="NAME=VALUE",
                    help="identification setting (n_increment, n_validation, accuracy, max_train, max_runs, "
                         "n_iterations, max_iterations, n_samples, ...; see flutterlab.identify.IdentificationSettings)")
@@ -300,20 +408,73 @@ def _add_identify_args(s, select=False):
         s.add_argument("--candidates", default="ka2ka3,ka2neg,ka3ka5")
 
 
-def main(argv=None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    try:
-        return int(args.func(args) or 0)
-    except ConvergenceError as exc:
-        print(f"flutterlab {args.command}: failed: {exc}", file=sys.stderr)
+def _add_common_options(parser) -> None:
+    """``--debug``, ``--allow-large`` and ``--limit`` on every command (after the command name)."""
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    for s in sub.choices.values():
+        g = s.add_argument_group("errors and limits")
+        g.add_argument("--debug", action="store_true", help="show the traceback of an error")
+        g.add_argument("--allow-large", action="store_true",
+                       help="raise every cost limit 100-fold (see flutterlab.limits)")
+        g.add_argument("--limit", action="append", default=[], metavar="NAME=VALUE",
+                       help="raise one cost limit, e.g. --limit dofs=1000 (names: see flutterlab.limits)")
+
+
+def _one_line(exc: BaseException) -> str:
+    """A one-line message of an expected failure."""
+    import sqlite3
+
+    if isinstance(exc, RecursionError):
+        return "input nested too deeply (a list or table inside thousands of others)"
+    if isinstance(exc, MemoryError):
+        return "out of memory (lower the size of the problem; see flutterlab.limits)"
+    if isinstance(exc, OSError) and exc.filename is not None and exc.strerror:
+        return f"{exc.filename}: {exc.strerror}"
+    if isinstance(exc, sqlite3.Error):
+        return f"run store: {exc}"
+    text = " ".join(str(exc).split()) or type(exc).__name__
+    return text if isinstance(exc, (FlutterlabError, OSError)) else f"{type(exc).__name__}: {text}"
+
+
+def _exit_code(exc: BaseException) -> int:
+    """2: bad input (the message names it); 1: a failed computation or a lost resource (README)."""
+    import sqlite3
+
+    if isinstance(exc, ConvergenceError):
         return 1
-    except FlutterlabError as exc:
-        print(f"flutterlab {args.command}: error: {exc}", file=sys.stderr)
+    if isinstance(exc, (FlutterlabError, ValueError, RecursionError, sqlite3.Error)):
         return 2
-    except FileNotFoundError as exc:
-        print(f"flutterlab {args.command}: error: {exc}", file=sys.stderr)
+    if isinstance(exc, OSError) and not isinstance(exc, (ConnectionError, TimeoutError)):
         return 2
+    return 1
+
+
+def main(argv=None) -> int:
+    """Run a command; every failure becomes a one-line message and exit 1 or 2 (``--debug``: traceback)."""
+    from . import limits
+
+    parser = build_parser()
+    _add_common_options(parser)
+    args = parser.parse_args(argv)
+    debug = getattr(args, "debug", False)
+    try:
+        limits.set_active(limits.parse_limit_options(getattr(args, "limit", []), getattr(args, "allow_large", False)))
+        return int(args.func(args) or 0)
+    except KeyboardInterrupt:
+        if debug:
+            raise
+        print(f"flutterlab {args.command}: interrupted", file=sys.stderr)
+        return 1
+    except Exception as exc:  # the one error boundary of the command line
+        if debug:
+            raise
+        code = _exit_code(exc)
+        kind = "failed" if code == 1 else "error"
+        hint = "" if isinstance(exc, FlutterlabError) or code == 2 else " (--debug shows the traceback)"
+        print(f"flutterlab {args.command}: {kind}: {_one_line(exc)}{hint}", file=sys.stderr)
+        return code
+    finally:
+        limits.set_active(None)
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -67,12 +67,19 @@ __all__ = [
     "DaskExecutor",
     "MapResult",
     "WorkerDied",
+    "SchedulerError",
     "default_key",
     "get_executor",
     "SCHEDULER_ENV",
 ]
 
 SCHEDULER_ENV = "FLUTTERLAB_SCHEDULER"
+
+
+class SchedulerError(RuntimeError):
+    """The Dask scheduler cannot be reached, was lost, or has had no worker for too long.
+
+    Runs finished before are in the store; the message says what to do."""
 
 
 class WorkerDied(RuntimeError):
@@ -297,6 +304,8 @@ class Executor:
                     i = in_flight.pop(fut)
                     try:
                         res = self._outcome(fut)
+                    except SchedulerError:
+                        raise
                     except WorkerDied as exc:
                         died.add(exc.source)
                         attempts[i] += 1
@@ -370,7 +379,33 @@ def _default_context() -> str:
     return "forkserver" if "forkserver" in methods else "spawn"
 
 
-def _worker_init(n_threads):
+def _watch_parent(parent_pid: int, ppid0: int, interval: float = 0.5):
+    """End this worker as soon as the process that started the pool is gone (SIGKILL, SIGTERM)."""
+    while True:
+        time.sleep(interval)
+        gone = os.getppid() != ppid0  # re-parented: whoever forked us (the forkserver) died
+        if not gone:
+            try:
+                os.kill(parent_pid, 0)
+            except ProcessLookupError:
+                gone = True
+            except OSError:
+                pass
+        if gone:
+            os._exit(3)
+
+
+def _worker_init(n_threads, parent_pid=None):
+    import signal
+    import threading
+
+    try:  # Ctrl-C reaches the whole process group: the parent alone decides (and ends the workers)
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+    except (ValueError, OSError):  # pragma: no cover - not the main thread
+        pass
+    if parent_pid is not None:
+        threading.Thread(target=_watch_parent, args=(int(parent_pid), os.getppid()), daemon=True,
+                         name="flutterlab-parent-watch").start()
     if n_threads is None:
         return
     for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
@@ -420,7 +455,7 @@ class LocalExecutor(Executor):
                 max_workers=self.max_workers,
                 mp_context=multiprocessing.get_context(self.mp_context),
                 initializer=_worker_init,
-                initargs=(self.worker_threads,),
+                initargs=(self.worker_threads, os.getpid()),
             )
         return self._pool
 
@@ -458,6 +493,30 @@ class LocalExecutor(Executor):
         if pool is not None:
             pool.shutdown(wait=True, cancel_futures=True)
 
+    def terminate(self, timeout: float = 5.0):
+        """Stop at once: terminate the worker processes (runs in flight are lost), then shut down."""
+        pool, self._pool = self._pool, None
+        if pool is None:
+            return
+        procs = list(getattr(pool, "_processes", {}).values())
+        for p in procs:
+            try:
+                p.terminate()
+            except Exception:  # pragma: no cover - already gone
+                pass
+        t_end = time.perf_counter() + timeout
+        for p in procs:
+            try:
+                p.join(max(0.0, t_end - time.perf_counter()))
+                if p.is_alive():
+                    p.kill()
+            except Exception:  # pragma: no cover
+                pass
+        try:
+            pool.shutdown(wait=True, cancel_futures=True)
+        except Exception:  # pragma: no cover - a broken pool
+            pass
+
 
 class DaskExecutor(Executor):
     """Runs on a Dask ``distributed`` cluster.
@@ -470,11 +529,17 @@ class DaskExecutor(Executor):
         ``FLUTTERLAB_SCHEDULER``.
     client : distributed.Client, optional
         An existing client (not closed by :meth:`close`).
+    connect_timeout : float
+        Seconds to wait for the scheduler to answer (then :class:`SchedulerError`).
+    worker_timeout : float or None
+        Seconds the scheduler may have no worker while runs wait (then :class:`SchedulerError`;
+        default 180; None waits for ever).
     """
 
     capacity = None
 
-    def __init__(self, address: str | None = None, client=None, **client_kwargs):
+    def __init__(self, address: str | None = None, client=None, connect_timeout: float = 10.0,
+                 worker_timeout: float | None = 180.0, **client_kwargs):
         try:
             import distributed  # noqa: F401
         except ImportError as exc:  # pragma: no cover
@@ -483,46 +548,102 @@ class DaskExecutor(Executor):
             address = os.environ.get(SCHEDULER_ENV) or None
             if address is None:
                 raise ParameterError(f"DaskExecutor needs a scheduler address or a client (or ${SCHEDULER_ENV})")
+        if isinstance(address, str) and "://" not in address and ":" not in address:
+            raise ParameterError(f"scheduler {address!r}: not 'local', 'serial' nor a Dask address "
+                                 "(tcp://host:port)")
+        for name, v in (("connect_timeout", connect_timeout), ("worker_timeout", worker_timeout)):
+            if v is not None and not (isinstance(v, (int, float)) and not isinstance(v, bool) and v > 0):
+                raise ParameterError(f"parameter {name!r} must be a positive number of seconds, got {v!r}")
         self.address = address
         self._client = client
         self._own = client is None
+        self.connect_timeout = float(connect_timeout)
+        self.worker_timeout = None if worker_timeout is None else float(worker_timeout)
         self._client_kwargs = client_kwargs
+        self._no_worker_since = None
+        self._checked = 0.0
 
     @property
     def client(self):
         if self._client is None:
             from distributed import Client
 
-            self._client = Client(self.address, **self._client_kwargs)
+            try:
+                self._client = Client(self.address, timeout=self.connect_timeout, **self._client_kwargs)
+            except Exception as exc:  # OSError, TimeoutError, CommClosedError, ValueError of a bad address
+                raise SchedulerError(f"cannot reach the Dask scheduler {self.address}: {_short(exc)} "
+                                     f"(waited {self.connect_timeout:g} s; --connect-timeout sets it)") from None
         return self._client
+
+    def _lost(self, exc):
+        return SchedulerError(f"lost the Dask scheduler {self.address or ''}: {_short(exc)}; the runs finished "
+                              "before are in the store (rerun with the same --store to resume)")
+
+    def _check_workers(self):
+        """Raise :class:`SchedulerError` if the scheduler has had no worker for ``worker_timeout`` s."""
+        if self.worker_timeout is None:
+            return
+        now = time.perf_counter()
+        if now - self._checked < 1.0:
+            return
+        self._checked = now
+        try:
+            n = len(self.client.scheduler_info().get("workers", {}))
+        except SchedulerError:
+            raise
+        except Exception as exc:
+            raise self._lost(exc) from None
+        if n:
+            self._no_worker_since = None
+        elif self._no_worker_since is None:
+            self._no_worker_since = now
+        elif now - self._no_worker_since > self.worker_timeout:
+            raise SchedulerError(f"the Dask scheduler {self.address or ''} has had no worker for "
+                                 f"{self.worker_timeout:g} s; start workers (dask worker {self.address or 'ADDRESS'})"
+                                 " or use --scheduler local (--worker-timeout sets the wait)")
 
     def __repr__(self):
         return f"DaskExecutor(address={self.address!r})" if self.address else f"DaskExecutor(client={self._client!r})"
 
     def _submit(self, fn, item):
-        return self.client.submit(fn, item, pure=False)
+        client = self.client
+        try:
+            return client.submit(fn, item, pure=False)
+        except Exception as exc:
+            raise self._lost(exc) from None
 
     def _wait(self, futures, timeout):
         from distributed import wait
 
         try:
-            return wait(futures, timeout=timeout, return_when="FIRST_COMPLETED").done
+            done = wait(futures, timeout=timeout, return_when="FIRST_COMPLETED").done
         except TimeoutError:
-            return [f for f in futures if f.done()]
-        except Exception as exc:  # distributed's own TimeoutError on older versions
-            if "Timeout" in type(exc).__name__:
-                return [f for f in futures if f.done()]
-            raise
+            done = [f for f in futures if f.done()]
+        except Exception as exc:  # distributed's own TimeoutError on older versions; a closed comm
+            if "Timeout" not in type(exc).__name__:
+                raise self._lost(exc) from None
+            done = [f for f in futures if f.done()]
+        if not done and futures:
+            self._check_workers()
+        return done
 
     def _outcome(self, future):
         from distributed import KilledWorker
 
         try:
+            if future.status == "cancelled" or (self._client is not None and self._client.status != "running"):
+                raise self._lost(RuntimeError(f"client {self._client.status if self._client else 'closed'}, "
+                                              f"future {future.status}"))
             return future.result()
         except KilledWorker as exc:
             raise WorkerDied(str(exc), source="dask") from exc
+        except (OSError, cf.CancelledError) as exc:  # CommClosedError, FuturesCancelledError
+            raise self._lost(exc) from None
         finally:
-            future.release()
+            try:
+                future.release()
+            except Exception:  # pragma: no cover - client gone
+                pass
 
     def _cancel(self, futures):
         if futures:
@@ -537,12 +658,18 @@ class DaskExecutor(Executor):
         self._client = None
 
 
-def get_executor(scheduler=None, max_workers: int | None = None) -> Executor:
+def _short(exc) -> str:
+    text = " ".join(str(exc).split())
+    return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
+
+
+def get_executor(scheduler=None, max_workers: int | None = None, **dask_options) -> Executor:
     """Choose an executor.
 
     ``scheduler``: an :class:`Executor` (returned as is), a ``distributed.Client``,
     a scheduler address, ``"local"`` or ``"serial"``; None -> the environment
     variable ``FLUTTERLAB_SCHEDULER`` if set, else a :class:`LocalExecutor`.
+    ``dask_options`` (``connect_timeout``, ``worker_timeout``) go to a :class:`DaskExecutor`.
     """
     if isinstance(scheduler, Executor):
         return scheduler
@@ -556,11 +683,11 @@ def get_executor(scheduler=None, max_workers: int | None = None) -> Executor:
             return LocalExecutor(max_workers=max_workers)
         if name.lower() in ("serial", "sync", "synchronous"):
             return SerialExecutor()
-        return DaskExecutor(address=name)
+        return DaskExecutor(address=name, **dask_options)
     try:
         from distributed import Client
     except ImportError:  # pragma: no cover
         Client = ()
     if Client and isinstance(scheduler, Client):
-        return DaskExecutor(client=scheduler)
+        return DaskExecutor(client=scheduler, **dask_options)
     raise ParameterError(f"parameter 'scheduler' must be an address, 'local', 'serial', a Client or an Executor, got {scheduler!r}")

@@ -118,7 +118,55 @@ class _StderrProgress:
 
 
 def _observations(args):
-    return read_observations(args.data, dof=args.dof, columns=args.columns or None, where=args.where or None)
+    from pathlib import Path
+
+    from .. import limits
+
+    p = Path(args.data)
+    if p.is_dir():
+        raise ParameterError(f"--data {p}: is a folder, expected an observation file (CSV)")
+    obs = read_observations(args.data, dof=args.dof, columns=args.columns or None, where=args.where or None)
+    limits.check("observations", len(obs), f"--data {p}: observations")
+    limits.check("speed", float(max(abs(obs.V.max()), abs(obs.V.min()))), f"--data {p}: largest speed V")
+    return obs
+
+
+def _check_inputs(args, settings) -> None:
+    """Model size, harmonics and surrogate grid against :mod:`flutterlab.limits`, before any work."""
+    from .. import limits
+    from ..models import get_model
+
+    if args.harmonics is not None and args.harmonics < 1:
+        raise ParameterError(f"--harmonics must be >= 1, got {args.harmonics}")
+    limits.check_system(get_model(args.model), args.harmonics)
+    for name in ("n_grid", "n_arclength"):
+        if name in settings:
+            limits.check("grid_points", settings[name], f"--setting {name}")
+    for name in ("v_min", "v_max"):
+        if settings.get(name) is not None:
+            limits.check("speed", settings[name], f"--setting {name}")
+
+
+def _store(args):
+    """Open ``--store`` (an SQLite run store) now, so that a bad path fails before any work."""
+    import sqlite3
+    from pathlib import Path
+
+    from ..execution import RunStore
+
+    if not args.store:
+        return None
+    p = Path(args.store)
+    if p.is_dir():
+        raise ParameterError(f"--store {p}: is a folder, expected a run-store file (SQLite)")
+    try:
+        store = RunStore(p)
+        store.count()
+    except sqlite3.DatabaseError as exc:
+        raise ParameterError(f"--store {p}: not a flutterlab run store (SQLite): {exc}") from None
+    except (sqlite3.Error, OSError) as exc:
+        raise ParameterError(f"--store {p}: cannot open it: {exc}") from None
+    return store
 
 
 def _executor(args):
@@ -129,9 +177,126 @@ def _executor(args):
         raise ParameterError(f"--workers must be a positive integer, got {workers!r}")
     if workers is not None and args.scheduler and args.scheduler.strip().lower() not in ("local", "processes"):
         raise ParameterError(f"--workers sets local worker processes; it does not apply to --scheduler {args.scheduler}")
-    if args.scheduler or workers is not None:
-        return get_executor(args.scheduler or "local", max_workers=workers)
-    return None
+    opts = {k: getattr(args, k) for k in ("connect_timeout", "worker_timeout") if getattr(args, k, None) is not None}
+    for k, v in opts.items():
+        if not v > 0:
+            raise ParameterError(f"--{k.replace('_', '-')} must be a positive number of seconds, got {v!r}")
+    # always our own executor, so that a cancelled run can end its workers at once
+    return get_executor(args.scheduler or None, max_workers=workers, **opts)
+
+
+def _stop_executor(ex, cancelled: bool) -> None:
+    """Close the executor; after a cancel, terminate local workers instead of waiting for their runs."""
+    if ex is None:
+        return
+    if cancelled and hasattr(ex, "terminate"):
+        ex.terminate()
+    else:
+        ex.close()
+
+
+def check_out_dir(out):
+    """``--out DIR``: creatable, writable and not a file; checked before any computation.
+
+    Returns the path.  Raises :class:`~flutterlab.errors.ParameterError` naming the problem.
+    """
+    import os
+    from pathlib import Path
+
+    d = Path(out)
+    if d.exists() and not d.is_dir():
+        raise ParameterError(f"--out {d}: is a file, expected a folder")
+    p = d
+    while not p.exists():  # the first existing ancestor must be a writable folder
+        if p.parent == p:
+            break
+        p = p.parent
+    if p.exists() and not p.is_dir():
+        raise ParameterError(f"--out {d}: {p} is a file, so the folder cannot be created under it")
+    if not os.access(p, os.W_OK | os.X_OK):
+        raise ParameterError(f"--out {d}: folder {p} is not writable")
+    if d.exists() and any(not os.access(f, os.W_OK) for f in d.iterdir() if f.is_file()):
+        raise ParameterError(f"--out {d}: holds files that are not writable")
+    return d
+
+
+class _Terminate(KeyboardInterrupt):
+    """SIGTERM, handled like Ctrl-C: stop cleanly, keep what is done."""
+
+
+class _stop_on_signals:
+    """While active, SIGTERM raises :class:`_Terminate` in the main thread (SIGINT: KeyboardInterrupt)."""
+
+    def __enter__(self):
+        import signal
+        import threading
+
+        self._old = None
+        if threading.current_thread() is threading.main_thread():
+            def on_term(signum, frame):
+                raise _Terminate()
+
+            self._old = signal.signal(signal.SIGTERM, on_term)
+        return self
+
+    def __exit__(self, *exc):
+        import signal
+
+        if self._old is not None:
+            signal.signal(signal.SIGTERM, self._old)
+        return False
+
+
+def _completed_result(d) -> bool:
+    import json
+    from pathlib import Path
+
+    try:
+        return json.loads((Path(d) / "summary.json").read_text()).get("status") == "completed"
+    except (OSError, ValueError, AttributeError):
+        return False
+
+
+def save_atomic(save, out, cancelled: bool = False):
+    """Write results with ``save(tmpdir)`` into a fresh folder beside ``out``, then move it into place.
+
+    An interrupted write never leaves a half-written ``out``; a cancelled run never replaces a
+    completed result (it goes to ``out.cancelled`` instead).  Returns the folder written.
+    """
+    import os
+    import shutil
+    import tempfile
+    from pathlib import Path
+
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.partial-", dir=out.parent))
+    try:
+        save(tmp)
+        os.chmod(tmp, 0o777 & ~_umask())
+        target = out
+        if cancelled and out.exists() and _completed_result(out):
+            target = out.with_name(out.name + ".cancelled")
+        if target.exists():
+            old = Path(tempfile.mkdtemp(prefix=f".{target.name}.old-", dir=out.parent))
+            os.rmdir(old)
+            os.replace(target, old)
+            os.replace(tmp, target)
+            shutil.rmtree(old, ignore_errors=True)
+        else:
+            os.replace(tmp, target)
+        return target
+    finally:
+        if tmp.exists():
+            shutil.rmtree(tmp, ignore_errors=True)
+
+
+def _umask() -> int:
+    import os
+
+    m = os.umask(0)
+    os.umask(m)
+    return m
 
 
 def run_identify(args) -> int:
@@ -144,25 +309,38 @@ def run_identify(args) -> int:
     prior = parse_priors(args.prior)
     prog = _StderrProgress()
     settings = parse_settings(getattr(args, "setting", []))
-    ex = _executor(args)
-    try:
-        ident = Identification(args.model, args.dof, params, prior, obs, method=args.method, sampler=args.sampler,
-                               sigma=args.sigma, harmonics=args.harmonics, seed=args.seed, store=args.store,
-                               executor=ex, progress=prog, **settings)
+    _check_inputs(args, settings)
+    check_out_dir(args.out)
+    store = _store(args)
+    interrupted = None
+    with _stop_on_signals():
+        ex = _executor(args)
         try:
-            for rec in ident.iterate():
-                prog.done()
-                ps = ", ".join(f"{n} = {m:.6g} +- {s:.3g}" for n, m, s in zip(rec.names, rec.mean, rec.std))
-                sys.stderr.write(f"iteration {rec.index}: {rec.runs_new} new runs ({rec.runs_made} computed), "
-                                 f"{rec.runs_held} held, accuracy {100 * rec.accuracy:.2f} %, surrogate std "
-                                 f"{rec.surrogate_std:.3g} m/s, sigma_p {rec.sigma_p:.3g} m/s: {ps}\n")
-        except KeyboardInterrupt:
-            ident.cancel()
-    finally:
-        if ex is not None:  # an executor given to Identification is not closed by it
-            ex.close()
-    res = ident.result
-    out = res.save(args.out)
+            ident = Identification(args.model, args.dof, params, prior, obs, method=args.method,
+                                   sampler=args.sampler, sigma=args.sigma, harmonics=args.harmonics, seed=args.seed,
+                                   store=store, executor=ex, progress=prog, **settings)
+            try:
+                for rec in ident.iterate():
+                    prog.done()
+                    ps = ", ".join(f"{n} = {m:.6g} +- {s:.3g}" for n, m, s in zip(rec.names, rec.mean, rec.std))
+                    sys.stderr.write(f"iteration {rec.index}: {rec.runs_new} new runs ({rec.runs_made} computed), "
+                                     f"{rec.runs_held} held, accuracy {100 * rec.accuracy:.2f} %, surrogate std "
+                                     f"{rec.surrogate_std:.3g} m/s, sigma_p {rec.sigma_p:.3g} m/s: {ps}\n")
+            except KeyboardInterrupt as exc:
+                interrupted = "SIGTERM" if isinstance(exc, _Terminate) else "Ctrl-C"
+                ident.cancel()
+        finally:  # an executor given to Identification is not closed by it
+            _stop_executor(ex, cancelled=interrupted is not None)
+        res = ident.result
+        if interrupted is not None:
+            prog.done()
+            res.status = "cancelled"
+            res.message = (f"cancelled by {interrupted} after {len(res.records)} complete iteration(s); rerun with "
+                           "the same --store to resume" if store is not None else
+                           f"cancelled by {interrupted} after {len(res.records)} complete iteration(s)")
+        out = save_atomic(res.save, args.out, cancelled=res.status != "completed")
+    if interrupted is not None:
+        sys.stderr.write(f"flutterlab identify: {res.message}; partial results in {out}\n")
     s = res.summary()
     print(f"{res.method.upper()} {res.status}: {s['iterations']} iteration(s), {res.hbm_runs} HBM runs "
           f"({res.runs_made} computed, {res.runs_reused} from the store), {res.wall_time_s:.1f} s")
@@ -191,14 +369,22 @@ def run_select(args) -> int:
         if mine:
             priors[c] = mine
     prog = _StderrProgress()
-    ex = _executor(args)
-    sel = select_models(args.model, obs, dof=args.dof, candidates=names, sigma=args.sigma, method=args.method,
-                        sampler=args.sampler, harmonics=args.harmonics, seed=args.seed, store=args.store,
-                        executor=ex, progress=prog, priors=priors, **parse_settings(getattr(args, "setting", [])))
-    prog.done()
-    if ex is not None:
-        ex.close()
-    out = sel.save(args.out)
+    settings = parse_settings(getattr(args, "setting", []))
+    _check_inputs(args, settings)
+    check_out_dir(args.out)
+    store = _store(args)
+    with _stop_on_signals():
+        ex = _executor(args)
+        ok = False
+        try:
+            sel = select_models(args.model, obs, dof=args.dof, candidates=names, sigma=args.sigma, method=args.method,
+                                sampler=args.sampler, harmonics=args.harmonics, seed=args.seed, store=store,
+                                executor=ex, progress=prog, priors=priors, **settings)
+            ok = True
+        finally:
+            prog.done()
+            _stop_executor(ex, cancelled=not ok)
+        out = save_atomic(sel.save, args.out)
     print("rank  candidate  log evidence   quality %   in band   parameters")
     for e in sel.entries:
         lz = "n/a" if e["log_evidence"] is None else f"{e['log_evidence']:.3f}"
@@ -257,6 +443,15 @@ def run_pseudo(args, sets=None) -> int:
         raise ParameterError(f"--noise must be a finite fraction >= 0 (0.05 = 5 %), got {noise!r}")
     if H is not None and H < 1:
         raise ParameterError(f"--harmonics must be >= 1, got {H}")
+    from .. import limits
+
+    if k is not None:
+        limits.check("observations", k, "--k")
+    if H is not None:
+        limits.check("harmonics", H, "--harmonics")
+    if out.is_dir():
+        raise ParameterError(f"--out {out}: is a folder, expected a file name FILE.csv")
+    check_out_dir(out.parent)
     noise = 0.05 if noise is None else float(noise)
     seed = 1 if seed is None else int(seed)
     is_tr9 = str(args.model).strip().lower() == "tr9"

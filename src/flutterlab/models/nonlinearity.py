@@ -73,7 +73,15 @@ class Polynomial(Nonlinearity):
     names: tuple[str, ...] | None = None
 
     def __post_init__(self):
+        for p in self.powers:  # booleans and non-integral floats are not powers
+            if isinstance(p, (bool, np.bool_)) or not isinstance(p, (int, np.integer, float, np.floating)) \
+                    or not float(p).is_integer():
+                raise ParameterError(f"polynomial on {self.dof!r}: powers must be integers >= 1, got {p!r}")
         powers = tuple(int(p) for p in self.powers)
+        from .. import limits  # the cost of the AFT grows with the power: bounded before any work
+
+        for p in powers:
+            limits.check("polynomial_degree", p, f"polynomial on {self.dof!r}: power")
         coeffs = tuple(check_finite(f"coefficient of x^{p}", c) for p, c in zip(powers, self.coefficients))
         if len(powers) != len(tuple(self.coefficients)):
             raise ParameterError(
