@@ -163,17 +163,17 @@ def test_sigkill_of_identify_leaves_no_process(obs, tmp_path):
     p, proc = _start_until_runs(argv, store)
     procs = _tree(proc)
     assert len(procs) >= 2
-    p.kill()
+    p.kill()  # not reaped yet: the workers must notice a zombie parent too
+    assert not _wait_gone(procs[1:], timeout=20), "worker or helper process left behind"
     p.communicate(timeout=30)
-    assert not _wait_gone(procs, timeout=20), "worker or helper process left behind"
 
 
 def test_sigkilled_worker_is_replaced_and_the_run_completes(obs, tmp_path):
     out, store = tmp_path / "id", tmp_path / "runs.sqlite"
     argv = _identify(obs, out, store, "--workers", "1", max_train=24)
     p, proc = _start_until_runs(argv, store, n_runs=1)
-    workers = [q for q in proc.children(recursive=True) if "forkserver" not in " ".join(q.cmdline())
-               and "resource_tracker" not in " ".join(q.cmdline())]
+    # workers are forked by the forkserver (a child of the command): grandchildren of the command
+    workers = [q for q in proc.children(recursive=True) if q.ppid() != proc.pid]
     assert workers, [q.cmdline() for q in proc.children(recursive=True)]
     for w in workers:
         try:
@@ -186,15 +186,33 @@ def test_sigkilled_worker_is_replaced_and_the_run_completes(obs, tmp_path):
     assert s["status"] == "completed" and s["hbm_runs"] >= 12
 
 
-def test_dask_without_workers_stops_after_the_timeout(obs, tmp_path):
-    distributed = pytest.importorskip("distributed")
-    from distributed import LocalCluster
+def _scheduler():
+    """A Dask scheduler in its own process: (Popen, address)."""
+    pytest.importorskip("distributed")
+    sched = subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_scheduler", "--port", "0",
+                              "--no-dashboard", "--host", "127.0.0.1"], env=_env(), stdout=subprocess.PIPE,
+                             stderr=subprocess.STDOUT, text=True)
+    t_end = time.monotonic() + 60
+    while time.monotonic() < t_end:
+        line = sched.stdout.readline()
+        if "Scheduler at:" in line:
+            return sched, line.split("Scheduler at:")[1].strip()
+        if not line and sched.poll() is not None:
+            break
+    sched.kill()
+    pytest.fail("the Dask scheduler did not start")
 
-    with LocalCluster(n_workers=0, processes=False, dashboard_address=None, scheduler_port=0) as cluster:
+
+def test_dask_without_workers_stops_after_the_timeout(obs, tmp_path):
+    sched, addr = _scheduler()
+    try:
         t0 = time.monotonic()
-        r = _run(*_identify(obs, tmp_path / "id", tmp_path / "runs.sqlite", "--scheduler", cluster.scheduler_address,
+        r = _run(*_identify(obs, tmp_path / "id", tmp_path / "runs.sqlite", "--scheduler", addr,
                             "--worker-timeout", "3"), timeout=90)
         elapsed = time.monotonic() - t0
+    finally:
+        sched.kill()
+        sched.wait(10)
     assert r.returncode == 1, r.stderr
     assert "no worker for 3 s" in r.stderr and "Traceback" not in r.stderr
     assert len(r.stderr.strip().splitlines()[-1]) < 400
@@ -226,17 +244,8 @@ def test_lost_scheduler_is_a_message_and_keeps_finished_runs(obs, tmp_path):
     import sqlite3
 
     store = tmp_path / "runs.sqlite"
-    sched = subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_scheduler", "--port", "0",
-                              "--no-dashboard", "--host", "127.0.0.1"], env=_env(), stdout=subprocess.PIPE,
-                             stderr=subprocess.STDOUT, text=True)
+    sched, addr = _scheduler()
     try:
-        addr = None
-        t_end = time.monotonic() + 60
-        while time.monotonic() < t_end and addr is None:
-            line = sched.stdout.readline()
-            if "Scheduler at:" in line:
-                addr = line.split("Scheduler at:")[1].strip()
-        assert addr, "scheduler did not start"
         worker = subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_worker", addr, "--nworkers", "1",
                                    "--nthreads", "1", "--no-dashboard"], env=_env(), stdout=subprocess.DEVNULL,
                                   stderr=subprocess.DEVNULL)

@@ -470,7 +470,10 @@ def main(argv=None) -> int:
             raise
         code = _exit_code(exc)
         kind = "failed" if code == 1 else "error"
-        hint = "" if isinstance(exc, FlutterlabError) or code == 2 else " (--debug shows the traceback)"
+        from .execution.executor import SchedulerError
+
+        known = (FlutterlabError, SchedulerError, MemoryError, OSError)
+        hint = "" if isinstance(exc, known) or code == 2 else " (--debug shows the traceback)"
         print(f"flutterlab {args.command}: {kind}: {_one_line(exc)}{hint}", file=sys.stderr)
         return code
     finally:

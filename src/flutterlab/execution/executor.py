@@ -391,6 +391,12 @@ def _watch_parent(parent_pid: int, ppid0: int, interval: float = 0.5):
                 gone = True
             except OSError:
                 pass
+        if not gone:  # killed but not yet reaped (a zombie still answers kill 0)
+            try:
+                with open(f"/proc/{parent_pid}/stat", "rb") as fh:
+                    gone = fh.read().rsplit(b")", 1)[1].split()[0] in (b"Z", b"X")
+            except (OSError, IndexError):
+                pass
         if gone:
             os._exit(3)
 

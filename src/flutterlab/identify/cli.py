@@ -182,7 +182,13 @@ def _executor(args):
         if not v > 0:
             raise ParameterError(f"--{k.replace('_', '-')} must be a positive number of seconds, got {v!r}")
     # always our own executor, so that a cancelled run can end its workers at once
-    return get_executor(args.scheduler or None, max_workers=workers, **opts)
+    ex = get_executor(args.scheduler or None, max_workers=workers, **opts)
+    if type(ex).__name__ == "DaskExecutor" and not getattr(args, "debug", False):
+        import logging  # distributed logs its own tracebacks of a lost connection; ours is one line
+
+        for name in ["distributed"] + [n for n in logging.root.manager.loggerDict if n.startswith("distributed.")]:
+            logging.getLogger(name).setLevel(logging.CRITICAL)
+    return ex
 
 
 def _stop_executor(ex, cancelled: bool) -> None:
