@@ -56,7 +56,7 @@ from dataclasses import dataclass
 from .errors import ParameterError
 
 __all__ = ["Limit", "LimitError", "LIMITS", "CLI", "APP", "LARGE_FACTOR", "check", "active", "set_active",
-           "override", "check_system", "check_speed_range", "LIMITS_ENV", "parse_limit_options", "table"]
+           "override", "check_system", "check_speed_range", "LIMITS_ENV", "APP_HOW", "parse_limit_options", "table"]
 
 
 class LimitError(ParameterError):
@@ -87,6 +87,9 @@ LIMITS: dict[str, Limit] = {lim.name: lim for lim in (
     Limit("simulation_samples", 5e6, 1e6, "samples", "output samples of a time integration"),
     Limit("grid_points", 2000, 500, "points", "surrogate grid of an identification"),
 )}
+
+#: how to raise a limit, in the app's messages (a session cannot raise its own limits)
+APP_HOW = "the command line (flutterlab COMMAND --limit NAME=VALUE); the app's limits are fixed"
 
 #: factor by which ``--allow-large`` raises every CLI limit
 LARGE_FACTOR = 100

@@ -18,7 +18,17 @@ from .executor import (
     default_key,
     get_executor,
 )
-from .store import RunRecord, RunStore, canonical_json, decode_result, encode_result, run_key
+from .store import (
+    RESULTS_REVISION,
+    RunRecord,
+    RunStore,
+    canonical_json,
+    decode_result,
+    default_store_path,
+    encode_result,
+    engine_version,
+    run_key,
+)
 
 __all__ = [
     "SCHEDULER_ENV",
@@ -36,4 +46,7 @@ __all__ = [
     "encode_result",
     "get_executor",
     "run_key",
+    "RESULTS_REVISION",
+    "default_store_path",
+    "engine_version",
 ]

@@ -176,6 +176,9 @@ class Executor:
     def _after_worker_death(self, sources=()):
         """Hook: repair the backend after a worker died (e.g. rebuild a broken pool)."""
 
+    def _abandon(self):
+        """Hook: runs in flight are no longer wanted (cancel, interrupt): stop them where possible."""
+
     def close(self):
         """Release workers / connections."""
 
@@ -285,6 +288,7 @@ class Executor:
         attempts = collections.Counter()
         in_flight: dict[Any, int] = {}
         cap = self.capacity or max(1, len(pending))
+        ended = False
         try:
             while pending or in_flight:
                 if is_cancelled(cancel):
@@ -328,7 +332,10 @@ class Executor:
                         settle(i, "made", res)
                 if died:
                     self._after_worker_death(died)
+            ended = True
         finally:
+            if in_flight and (out.cancelled or not ended):
+                self._abandon()  # cancelled or interrupted: runs in flight really stop
             if in_flight or pending:
                 self._cancel(list(in_flight))
                 for i in list(in_flight.values()) + list(pending):
@@ -498,6 +505,10 @@ class LocalExecutor(Executor):
         pool, self._pool = self._pool, None
         if pool is not None:
             pool.shutdown(wait=True, cancel_futures=True)
+
+    def _abandon(self):
+        # a process cannot be asked to stop a run: end the workers (the pool restarts on next use)
+        self.terminate()
 
     def terminate(self, timeout: float = 5.0):
         """Stop at once: terminate the worker processes (runs in flight are lost), then shut down."""

@@ -1,7 +1,7 @@
 """Embedded run store: one SQLite row per high-fidelity run.
 
 A run is identified by :func:`run_key`, the SHA-256 of the canonical JSON of
-``{"model": name, "fingerprint": ..., "params": ..., "settings": ...}`` where
+``{"model": name, "fingerprint": ..., "params": ..., "settings": ..., "engine": version}`` where
 floats are rounded to 12 significant digits (so ``0.1 + 0.2`` and ``0.3`` give
 one key), dict keys are sorted, tuples become lists and numpy values become
 plain Python values.
@@ -31,7 +31,8 @@ import numpy as np
 
 from ..errors import ParameterError
 
-__all__ = ["RunRecord", "RunStore", "canonical_json", "run_key", "encode_result", "decode_result"]
+__all__ = ["RunRecord", "RunStore", "canonical_json", "run_key", "encode_result", "decode_result", "engine_version",
+           "RESULTS_REVISION", "default_store_path"]
 
 _STATUSES = ("ok", "failed")
 _SIG_DIGITS = 12
@@ -69,9 +70,26 @@ def canonical_json(obj, digits: int = _SIG_DIGITS) -> str:
     return json.dumps(_canon(obj, digits), sort_keys=True, separators=(",", ":"), allow_nan=False)
 
 
-def run_key(model: str, fingerprint, params, settings=None, digits: int = _SIG_DIGITS) -> str:
-    """SHA-256 hex key of a run: model name + fingerprint, parameters, solver settings."""
-    doc = {"model": str(model), "fingerprint": fingerprint, "params": params, "settings": settings or {}}
+#: Revision of the numerical results of the engine: bump it with any change that alters what a
+#: stored run holds (HBM residual, continuation, stability, branch features), so that a store
+#: never serves runs computed by older code.  Part of every run key with the package version.
+RESULTS_REVISION = 1
+
+
+def engine_version() -> str:
+    """``"<flutterlab version>+r<RESULTS_REVISION>"``: the engine version that affects results."""
+    from .. import __version__
+
+    return f"{__version__}+r{RESULTS_REVISION}"
+
+
+def run_key(model: str, fingerprint, params, settings=None, digits: int = _SIG_DIGITS, engine: str | None = None) -> str:
+    """SHA-256 hex key of a run: model name + fingerprint, parameters, solver settings, engine version.
+
+    ``engine`` defaults to :func:`engine_version`, so runs of another engine version get other keys.
+    """
+    doc = {"model": str(model), "fingerprint": fingerprint, "params": params, "settings": settings or {},
+           "engine": engine_version() if engine is None else str(engine)}
     return hashlib.sha256(canonical_json(doc, digits).encode("utf-8")).hexdigest()
 
 
@@ -194,6 +212,8 @@ class RunStore:
     def __init__(self, path, timeout: float = 60.0):
         self.path = Path(path)
         self.timeout = float(timeout)
+        if self.path.is_dir():
+            raise ParameterError(f"run store {self.path}: is a folder, expected an SQLite file")
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._local = threading.local()
         self._conn()  # create the schema now, so errors surface here
@@ -296,3 +316,35 @@ class RunStore:
         """Remove run ``key``; True if it existed."""
         cur = self._conn().execute("DELETE FROM runs WHERE key = ?", (str(key),))
         return cur.rowcount > 0
+
+
+def default_store_path(name: str = "app-runs.sqlite") -> Path:
+    """A run store in the user's cache folder (``platformdirs.user_cache_dir("flutterlab")``).
+
+    The folder is created owner-only (0700) and an existing store file is made owner-only (0600),
+    so that other users of the machine can neither read the runs nor plant results in them (a
+    predictable path in the shared temporary folder allowed both).  Without ``platformdirs``,
+    ``~/.cache/flutterlab``.
+    """
+    try:
+        from platformdirs import user_cache_dir
+
+        base = Path(user_cache_dir("flutterlab", appauthor=False))
+    except ImportError:  # pragma: no cover
+        base = Path.home() / ".cache" / "flutterlab"
+    base.mkdir(parents=True, exist_ok=True, mode=0o700)
+    try:
+        os.chmod(base, 0o700)
+    except OSError:  # pragma: no cover - not ours
+        pass
+    path = base / name
+    if not path.exists():
+        fd = os.open(path, os.O_CREAT | os.O_WRONLY, 0o600)
+        os.close(fd)
+    for p in (path, Path(f"{path}-wal"), Path(f"{path}-shm")):
+        try:
+            if p.exists():
+                os.chmod(p, 0o600)
+        except OSError:  # pragma: no cover
+            pass
+    return path

@@ -26,6 +26,7 @@ import param
 from .. import FlutterlabError
 from ..continuation import Continuation
 from ..linear import linear_analysis
+from . import _escape as _esc
 from ._worker import Dispatcher, Job, Worker, current_document
 from .picker import DEFAULT_MODEL, ModelPicker
 from .plots import (MEASURE_LABELS, PALETTE, ExplorerFigures, branch_columns, locus_columns, multiplier_columns,
@@ -174,6 +175,12 @@ class Explorer(param.Parameterized):
             system = self.system
             if not (math.isfinite(self.v_min) and math.isfinite(self.v_max)) or self.v_min >= self.v_max:
                 raise FlutterlabError(f"need v_min < v_max, got {self.v_min:g} >= {self.v_max:g} m/s")
+            from .. import limits  # the app's strict limits, checked before any work
+
+            A = dict(limits=limits.APP, how=limits.APP_HOW)
+            limits.check_system(system, int(self.harmonics), **A)
+            limits.check_speed_range(float(self.v_min), float(self.v_max), **A)
+            limits.check("continuation_points", int(self.max_points), "max points", **A)
             cont = Continuation(system, int(self.harmonics), self.stability, v_min=float(self.v_min),
                                 v_max=float(self.v_max), max_points=int(self.max_points))
         except FlutterlabError as exc:
@@ -498,10 +505,11 @@ class Explorer(param.Parameterized):
         for k, v in system.nonlinear_parameters.items():
             unit = system.units.get(k, "") if getattr(system, "units", None) else ""
             span = 2 * abs(v) if v != 0 else 1.0
-            w = pn.widgets.EditableFloatSlider(label=f"{k} ({unit})" if unit else k, value=float(self.nonlinear.get(k, v)),
+            name = _esc.text(f"{k} ({unit})" if unit else k)  # a user string: escaped, never a raw CSS class
+            w = pn.widgets.EditableFloatSlider(label=name, value=float(self.nonlinear.get(k, v)),
                                                start=float(v - span), end=float(v + span), step=float(span / 1000),
                                                format="0[.]00000", sizing_mode="stretch_width",
-                                               css_classes=[f"nl-{k}"])
+                                               css_classes=[_esc.css_class("nl", k)])
 
             def on_change(event, k=k):
                 if event.new is None:
@@ -549,7 +557,7 @@ class Explorer(param.Parameterized):
             progress.active = event.new
 
         self.param.watch(on_running, "running")
-        status = pn.pane.Markdown(self.param.status, sizing_mode="stretch_width",
+        status = pn.pane.Markdown(_esc.bound_markdown(self.param.status), sizing_mode="stretch_width",
                                   styles={"font-size": "12px"}, css_classes=["run-status"])
         alert = pn.pane.Alert(html.escape(self.error), alert_type="danger", visible=bool(self.error), sizing_mode="stretch_width",
                               css_classes=["run-error"])

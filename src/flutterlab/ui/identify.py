@@ -40,6 +40,7 @@ import numpy as np
 import param
 
 from .. import FlutterlabError, get_model, list_presets
+from . import _escape as _esc
 from ._worker import Dispatcher, Job, Worker, current_document
 from .explorer import rig_data_path
 
@@ -658,14 +659,16 @@ class IterationViewer(param.Parameterized):
     def _draw_table(self):
         if self._layout is None:
             return
-        self._table.value = records_table(self.records)
+        table = records_table(self.records)
+        self._table.param.update(value=table, titles=_esc.titles(table.columns))  # titles render as HTML
         self._info.object = self._info_text()
 
     def _info_text(self) -> str:
         rec = self.record
         if rec is None:
             return "_no iterations yet_"
-        params = "; ".join(f"{n} = {rec.mean[j]:.5g} +- {rec.std[j]:.3g}" for j, n in enumerate(rec.names))
+        params = "; ".join(f"{_esc.markdown_text(n)} = {rec.mean[j]:.5g} +- {rec.std[j]:.3g}"
+                           for j, n in enumerate(rec.names))
         lz = "n/a" if rec.log_evidence is None else f"{rec.log_evidence:.3f}"
         return (f"**Iteration {rec.index} of {len(self.records)}**{' (last)' if rec.last else ''}: {rec.message}.  "
                 f"Runs: {rec.runs_made} made, {rec.runs_reused} from the store, {rec.runs_held} held; "
@@ -712,7 +715,8 @@ class IterationViewer(param.Parameterized):
         slider.param.watch(from_slider, "value")
         self.param.watch(sync_from_index, ["index", "n_records"])
         sync_from_index()
-        self._table = pn.widgets.Tabulator(records_table(self.records), disabled=True, show_index=False,
+        table = records_table(self.records)
+        self._table = pn.widgets.Tabulator(table, disabled=True, show_index=False, titles=_esc.titles(table.columns),
                                            sizing_mode="stretch_width", height=200, css_classes=["it-table"])
         self._info = pn.pane.Markdown(self._info_text(), sizing_mode="stretch_width", css_classes=["it-info"],
                                       styles={"font-size": "12px"})
@@ -787,8 +791,12 @@ class IdentifyViewer(param.Parameterized):
         self._uploaded_path: Path | None = None
         self._tmpdir = tempfile.mkdtemp(prefix="flutterlab-ui-")
         # one store shared by the server's sessions (runs are reused); FLUTTERLAB_APP_STORE overrides it
-        default_store = os.environ.get("FLUTTERLAB_APP_STORE") or Path(tempfile.gettempdir()) / "flutterlab-app-runs.sqlite"
-        self.store_path = Path(store_path) if store_path else Path(default_store)
+        # (default: the user's cache folder, owner-only; never a predictable path in the shared /tmp)
+        if store_path is None and not os.environ.get("FLUTTERLAB_APP_STORE"):
+            from ..execution import default_store_path
+
+            store_path = default_store_path()
+        self.store_path = Path(store_path or os.environ["FLUTTERLAB_APP_STORE"])
         self._layout = None
         self._run_id = 0
         presets = [p for p in list_presets()]
@@ -909,7 +917,12 @@ class IdentifyViewer(param.Parameterized):
         try:
             obs = read_observations(path, dof=self.dof, columns=_mapping(self.columns, "columns"),
                                     where=_mapping(self.where, "where"))
-        except (FlutterlabError, OSError) as exc:
+            from .. import limits  # the app's own (strict) limits, per session
+
+            limits.check("observations", len(obs), "observations", limits=limits.APP, how=limits.APP_HOW)
+            limits.check("speed", float(np.max(np.abs(obs.V))), "largest observed speed V", limits=limits.APP,
+                         how=limits.APP_HOW)
+        except (ValueError, OSError, RecursionError, MemoryError) as exc:  # FlutterlabError is a ValueError
             self.error = f"{type(exc).__name__}: {exc}".replace(str(self._tmpdir) + os.sep, "")
             return False
         self._set_observations(obs)
@@ -1152,7 +1165,10 @@ class IdentifyViewer(param.Parameterized):
             obs = Observations.from_dict(doc["observations"]) if doc.get("observations") else None
             if obs is not None and isinstance(doc["observations"].get("meta"), dict):
                 obs.meta = dict(doc["observations"]["meta"])
-        except (ValueError, KeyError, TypeError, AttributeError, FlutterlabError) as exc:
+        except RecursionError:
+            self.error = f"{label}: nested too deeply to be saved iterations of an identification"
+            return False
+        except (ValueError, KeyError, TypeError, AttributeError, IndexError, FlutterlabError) as exc:
             self.error = f"{label}: not saved iterations of an identification ({type(exc).__name__}: {exc})"
             return False
         if not records:
@@ -1223,8 +1239,8 @@ class IdentifyViewer(param.Parameterized):
             alert.visible = bool(event.new)
 
         self.param.watch(on_error, "error")
-        status = pn.pane.Markdown(self.param.status, sizing_mode="stretch_width", styles={"font-size": "12px"},
-                                  css_classes=["ident-status"])
+        status = pn.pane.Markdown(_esc.bound_markdown(self.param.status), sizing_mode="stretch_width",
+                                  styles={"font-size": "12px"}, css_classes=["ident-status"])
         it_dl = w.FileDownload(callback=lambda: io.StringIO(self.iterations_csv()), filename="iterations.csv",
                                label="Iterations CSV", color="light", width=130)
         post_dl = w.FileDownload(callback=lambda: io.StringIO(self.posterior_csv()), filename="posterior.csv",
@@ -1462,7 +1478,8 @@ class SelectionViewer(param.Parameterized):
                    w.RadioButtonGroup.from_param(self.param.method),
                    w.FloatInput.from_param(self.param.sigma, label="sigma_p (m/s)", width=110)),
             pn.Row(run_btn, stop_btn),
-            pn.pane.Markdown(self.param.status, css_classes=["sel-status"], sizing_mode="stretch_width"), alert,
+            pn.pane.Markdown(_esc.bound_markdown(self.param.status), css_classes=["sel-status"],
+                             sizing_mode="stretch_width"), alert,
             pn.Row(pn.pane.Bokeh(self.fig_ev), pn.pane.Bokeh(self.fig_q)),
             self._table,
             pn.Row(pn.pane.Markdown("#### Iterations of"), w.Select.from_param(self.param.candidate, label="", width=140)),

@@ -9,7 +9,10 @@ the current model in place and puts the engine's message (which names the offend
 from __future__ import annotations
 
 import html
+
 import param
+
+from . import _escape as _esc
 
 from .. import FlutterlabError, get_model, list_presets
 from ..models import loads_model
@@ -77,9 +80,15 @@ class ModelPicker(param.Parameterized):
             return False
         try:
             system = loads_model(text, source=label)
+            from .. import limits  # cost bounded before any work, with the app's strict limits
+
+            limits.check_system(system, limits=limits.APP, how=limits.APP_HOW)
         except FlutterlabError as exc:
             msg = str(exc)
             self.error = msg if msg.startswith(label) else f"{label}: {msg}"
+            return False
+        except RecursionError:
+            self.error = f"{label}: nested too deeply to be a model file"
             return False
         except Exception as exc:  # any other parser failure is still just bad input
             self.error = f"{label}: cannot read the model ({type(exc).__name__}: {exc})"
@@ -117,7 +126,8 @@ class ModelPicker(param.Parameterized):
                 alert.visible = bool(event.new)
 
             self.param.watch(on_error, "error")
-            info = pn.pane.Markdown(self.param.info, sizing_mode="stretch_width", styles={"font-size": "12px"})
+            info = pn.pane.Markdown(_esc.bound_markdown(self.param.info), sizing_mode="stretch_width",
+                                    styles={"font-size": "12px"})
             self._widgets = pn.Column(select, pn.pane.Markdown("Upload a TOML model file (data only, "
                                                                f"up to {self.max_bytes // 1024} kB):",
                                                                styles={"font-size": "12px"}, margin=(0, 10)),

@@ -1,0 +1,54 @@
+"""Escaping of user-provided text for the page (one place; every pane showing user strings calls it).
+
+Model names, descriptions, DoF and parameter names, column names and file names come from
+uploaded files and are hostile until escaped: a parameter named ``<img src=x onerror=...>``
+must show as that text and never run.  Panel's ``Markdown``/``Alert``/``HTML`` panes and
+Tabulator's column titles render HTML, so text shown there goes through :func:`text` (or
+:func:`markdown_text` for panes bound to a parameter); a user string that names a CSS class goes
+through :func:`css_class` (never the raw string).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import html
+import re
+
+__all__ = ["text", "markdown_text", "css_class", "titles", "bound_markdown"]
+
+_MD_LINK = str.maketrans({"[": "&#91;", "]": "&#93;", "`": "&#96;"})
+_CSS_OK = re.compile(r"[^A-Za-z0-9_-]")
+
+
+def text(s) -> str:
+    """``s`` as inert HTML text: ``& < > " '`` become entities (shows the same characters)."""
+    return html.escape("" if s is None else str(s), quote=True)
+
+
+def markdown_text(s) -> str:
+    """Text for a Markdown pane: HTML-escaped and without link/code syntax (``[]`` and backticks).
+
+    Markdown emphasis written by the app itself (``**bold**``, ``_italic_``) still renders.
+    """
+    return text(s).translate(_MD_LINK)
+
+
+def css_class(prefix: str, s) -> str:
+    """A CSS class for a user string: ``prefix-`` + its safe characters (+ a short hash if any were dropped)."""
+    raw = "" if s is None else str(s)
+    safe = _CSS_OK.sub("_", raw)[:40]
+    if safe != raw:
+        safe += "-" + hashlib.sha1(raw.encode("utf-8", "surrogatepass")).hexdigest()[:8]
+    return f"{prefix}-{safe}"
+
+
+def titles(columns) -> dict:
+    """Tabulator ``titles`` (column name -> escaped title): Tabulator renders titles as HTML."""
+    return {str(c): text(c) for c in columns}
+
+
+def bound_markdown(parameter):
+    """``pn.pane.Markdown(bound_markdown(self.param.status))``: the parameter's value, escaped, kept in sync."""
+    import panel as pn
+
+    return pn.bind(markdown_text, parameter)
