@@ -155,6 +155,16 @@ def cmd_continue(args):
     if args.max_points is not None:
         limits.check("continuation_points", args.max_points, "--max-points")
     _check_out_dir(args.out)
+    from .models.nonlinearity import is_linear
+
+    if is_linear(sysm.nonlinearities):
+        from .linear import linear_analysis
+
+        lo, hi = args.v_min or 0.0, args.v_max or 100.0
+        fl = [c.V for c in linear_analysis(sysm, lo, hi).flutter if c.direction > 0]
+        at = f"V = {fl[0]:.6g} m/s" if fl else f"no flutter speed in [{lo:g}, {hi:g}] m/s"
+        raise FlutterlabError(f"model {sysm.name!r}: no nonlinearity: the branch is a vertical line at the flutter "
+                              f"speed ({at}); there is no LCO amplitude to continue")
     prog = _Progress(f"continuation of {sysm.name} (H = {args.harmonics})", True if args.progress else None)
     cont = Continuation(sysm, args.harmonics, args.stability, n_time=args.n_time, progress=prog, **opts)
     branch = cont.run()

@@ -144,6 +144,11 @@ class Continuation:
     def __init__(self, system, harmonics: int = 5, stability: str = "hill", n_time: int | None = None,
                  hopf=None, progress=None, hill_tracking: bool = True, hill_sorting: str = "imag", **options):
         self.system = system
+        from ..models.nonlinearity import is_linear
+
+        if is_linear(system.nonlinearities):  # no LCO to follow: say so instead of tracing spurious folds
+            raise ParameterError(f"model {system.name!r}: no nonlinearity (all nonlinear coefficients are 0): the "
+                                 "branch is a vertical line at the flutter speed (see the linear flutter analysis)")
         self.problem = HBMProblem(system, harmonics, n_time)
         if stability not in ("hill", "koopman", "time", "none"):
             raise ParameterError(f"stability must be hill, koopman, time or none, got {stability!r}")

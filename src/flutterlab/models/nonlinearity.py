@@ -260,3 +260,34 @@ class UserNonlinearity(Nonlinearity):
 
     def describe(self) -> str:
         return f"{self.label} on {', '.join(self.dofs)}"
+
+
+def is_linear(nonlinearities) -> bool:
+    """True when the nonlinear forces are identically linear in the displacements (or absent).
+
+    Polynomials: every coefficient of a power >= 2 is zero; freeplay: zero stiffness; any other
+    nonlinearity: ``f(x) = J(0) x`` at amplitudes 1e-3 .. 1 of each sign (relative 1e-12).
+    Such a model has no LCO: the "branch" from the Hopf point is a vertical line at the
+    flutter speed (any amplitude), so continuing it only produces spurious folds.
+    """
+    for nl in nonlinearities:
+        if isinstance(nl, Polynomial):
+            if any(c != 0.0 for p, c in zip(nl.powers, nl.coefficients) if p >= 2):
+                return False
+        elif isinstance(nl, Freeplay):
+            if nl.stiffness != 0.0:
+                return False
+        else:
+            k = len(nl.dofs)
+            try:
+                j0 = np.asarray(nl.jacobian(np.zeros((k, 1))), dtype=float).reshape(k, k)
+                for s in (1e-3, 1e-2, 0.1, 1.0):
+                    for sign in (1.0, -1.0):
+                        x = np.full((k, 1), sign * s)
+                        f = np.asarray(nl.force(x), dtype=float).reshape(k)
+                        lin = (j0 @ x).reshape(k)
+                        if not np.allclose(f, lin, rtol=1e-12, atol=1e-12 * max(1.0, float(np.max(np.abs(lin))))):
+                            return False
+            except Exception:  # cannot tell: treat as nonlinear
+                return False
+    return True
