@@ -164,8 +164,12 @@ def _positive(name, v) -> float:
 
 
 def _fmt(x) -> str:
+    import numbers
+
+    if isinstance(x, numbers.Integral):
+        return str(int(x))
     x = float(x)
-    return f"{int(x)}" if x.is_integer() and abs(x) < 1e7 else f"{x:g}"
+    return f"{int(x)}" if x.is_integer() and abs(x) < 1e6 else f"{x:g}"
 
 
 def check(name: str, value, what: str | None = None, limits: dict | None = None, how: str | None = None) -> None:

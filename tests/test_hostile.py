@@ -1,0 +1,419 @@
+"""Hostile input (issue #9): each probe of the issue, its exit status and its one-line message.
+
+Every probe ends within seconds (limits are checked before any work starts), with exit 2 for bad
+input or 1 for a failed computation (README), a single line on stderr and no traceback.  The
+faults during a run (signals, dead workers, Dask) are in ``test_hostile_faults.py``; the page
+(escaping, websocket origins, signed sessions) in ``test_hostile_browser.py``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sqlite3
+from pathlib import Path
+
+import pytest
+
+from flutterlab import limits
+from flutterlab.cli import main
+
+ROOT = Path(__file__).resolve().parents[1]
+EXAMPLE = (ROOT / "assets" / "example_model.toml").read_text()
+
+
+def _model_checks_landed() -> bool:
+    """The model-file checks of #16 (mass, duplicate names, booleans) are in this branch."""
+    from flutterlab.models import loads_model
+
+    try:
+        loads_model(EXAMPLE.replace('names = ["Ka2", "Ka3"]', 'names = ["Ka2", "Ka2"]'))
+    except Exception:
+        return True
+    return False
+
+
+needs_16 = pytest.mark.xfail(not _model_checks_landed(), reason="model-file checks land with #16", strict=False)
+
+
+def one_line_error(capsys, code_expected, rc, *needles):
+    """The command's stderr is one line (plus progress lines) naming the problem; no traceback."""
+    err = capsys.readouterr().err
+    assert rc == code_expected, err
+    assert "Traceback" not in err
+    last = [ln for ln in err.strip().splitlines() if ln.startswith("flutterlab ")]
+    assert len(last) == 1, err
+    for n in needles:
+        assert n in last[0], last[0]
+    return last[0]
+
+
+def write(tmp_path, name, text):
+    p = tmp_path / name
+    p.write_text(text)
+    return p
+
+
+@pytest.fixture
+def obs_csv(tmp_path):
+    return write(tmp_path, "obs.csv", "V,amplitude,stability\n15.7,0.0059,unstable\n16.2,0.0100,unstable\n"
+                                      "17.8,0.0232,stable\n16.0,0.0269,stable\n")
+
+
+def identify_argv(data, out, *extra):
+    return ["identify", "rig-cfg1-lee", "--data", str(data), "--dof", "h", "--params", "Ka2,Ka3",
+            "--prior", "Ka2=600:900", "--prior", "Ka3=3500:6500", "--method", "sdb", "--scheduler", "serial",
+            "--out", str(out), "--setting", "max_train=12", "--setting", "n_increment=6", *map(str, extra)]
+
+
+# ------------------------------------------------------------------ bounded cost
+@pytest.mark.parametrize("power", ["1000000", "1000000000"])
+def test_huge_polynomial_power_is_refused_at_once(tmp_path, capsys, power):
+    """A 714-byte file with x^(10^6) pinned a core; x^(10^9) asked for 22 GiB."""
+    p = write(tmp_path, "m.toml", EXAMPLE.replace("powers = [2, 3]", f"powers = [2, {power}]"))
+    rc = main(["continue", str(p), "-H", "5", "--out", str(tmp_path / "o")])
+    one_line_error(capsys, 2, rc, "polynomial_degree = 25", "--limit", power)
+    assert not (tmp_path / "o").exists()
+
+
+def test_polynomial_power_limit_can_be_raised(tmp_path, capsys):
+    p = write(tmp_path, "m.toml", EXAMPLE.replace("powers = [2, 3]", "powers = [2, 30]"))
+    rc = main(["flutter", str(p), "--v-max", "40"])
+    one_line_error(capsys, 2, rc, "polynomial_degree")
+    assert main(["flutter", str(p), "--v-max", "40", "--limit", "polynomial_degree=30"]) == 0
+    assert main(["flutter", str(p), "--v-max", "40", "--allow-large"]) == 0
+    assert "flutter" in capsys.readouterr().out
+    assert limits.active() == limits.CLI  # a command's limits end with it
+
+
+def test_dof_limit_names_the_limit_and_how_to_raise_it(capsys):
+    rc = main(["flutter", "rig-cfg1-lee", "--limit", "dofs=1"])
+    one_line_error(capsys, 2, rc, "number of DoFs = 3", "dofs = 1", "--limit dofs=VALUE")
+
+
+def test_check_system_limits_dofs_and_hbm_size():
+    class Big:
+        name, n_dof, nonlinearities, polynomial_degree = "big", 401, (), 3
+
+    with pytest.raises(limits.LimitError, match="dofs = 400"):
+        limits.check_system(Big())
+    Big.n_dof = 200
+    limits.check_system(Big(), harmonics=20)  # 200 DoFs are legitimate (a reduced model)
+    with pytest.raises(limits.LimitError, match="hbm_unknowns"):
+        limits.check_system(Big(), harmonics=40)  # (2H+1) N = 16200 unknowns: a 2 GB Newton matrix
+    with pytest.raises(limits.LimitError, match="the app's limits are fixed"):
+        limits.check_system(Big(), harmonics=12, limits=limits.APP, how=limits.APP_HOW)
+    with limits.override(hbm_unknowns=20000):
+        limits.check_system(Big(), harmonics=40)
+    assert limits.active() == limits.CLI
+
+
+@pytest.mark.parametrize("argv,needles", [
+    (["continue", "rig-cfg1-lee", "-H", "500", "--out", "o"], ["harmonics H = 500", "harmonics = 100"]),
+    (["continue", "rig-cfg1-lee", "-H", "5", "--n-time", "100000", "--out", "o"], ["time_samples"]),
+    (["continue", "rig-cfg1-lee", "-H", "5", "--v-max", "1e12", "--out", "o"], ["speed = 10000"]),
+    (["continue", "rig-cfg1-lee", "-H", "5", "--max-points", "10000000", "--out", "o"], ["continuation_points"]),
+    (["flutter", "rig-cfg1-lee", "--v-max", "1e12"], ["v_max = 1e+12 m/s", "speed"]),
+    (["flutter", "rig-cfg1-lee", "--v-max", "100", "--limit", "speed_steps=1000"], ["speed_steps = 1000"]),
+    (["convergence", "rig-cfg1-lee", "--harmonics", "1,2,300"], ["harmonics H = 300"]),
+    (["simulate", "rig-cfg1-lee", "--speed", "16", "--t-end", "1e9"], ["simulation_samples", "--t-end 1e+09 s"]),
+    (["simulate", "rig-cfg1-lee", "--speed", "1e12"], ["--speed = 1e+12 m/s"]),
+    (["pseudo", "rig-cfg1-lee", "--out", "p.csv", "--k", "1000000"], ["observations"]),
+])
+def test_size_limits_before_any_work(argv, needles, capsys, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    rc = main(argv)
+    one_line_error(capsys, 2, rc, *needles)
+    assert not (tmp_path / "o").exists()
+
+
+def test_observation_at_a_huge_speed_is_refused(tmp_path, capsys, obs_csv):
+    """One observation at V = 1e12 m/s asked for 437 TiB (the linear scan up to 3 V)."""
+    bad = write(tmp_path, "bad.csv", obs_csv.read_text() + "1e12,0.01,stable\n")
+    rc = main(identify_argv(bad, tmp_path / "id"))
+    one_line_error(capsys, 2, rc, "largest speed V = 1e+12 m/s", "speed = 10000")
+    assert not (tmp_path / "id").exists()
+
+
+def test_too_many_observations_are_refused(tmp_path, capsys):
+    rows = "".join(f"{10 + i * 1e-4},0.01,stable\n" for i in range(10001))
+    bad = write(tmp_path, "many.csv", "V,amplitude,stability\n" + rows)
+    rc = main(identify_argv(bad, tmp_path / "id"))
+    one_line_error(capsys, 2, rc, "observations = 10001")
+
+
+def test_limit_option_is_checked(capsys):
+    one_line_error(capsys, 2, main(["models", "--limit", "nonsense=3"]), "unknown limit 'nonsense'")
+    one_line_error(capsys, 2, main(["models", "--limit", "dofs=-1"]), "must be positive")
+
+
+def test_limits_are_documented():
+    doc = limits.__doc__
+    for name, lim in limits.LIMITS.items():
+        assert name in doc and lim.why and lim.app <= lim.cli
+
+
+# --------------------------------------------------------------- no result lost
+def test_out_is_checked_before_any_computation(tmp_path, capsys, obs_csv):
+    f = write(tmp_path, "afile", "keep me")
+    rc = main(identify_argv(obs_csv, f))
+    one_line_error(capsys, 2, rc, "is a file, expected a folder")
+    rc = main(identify_argv(obs_csv, f / "sub"))
+    one_line_error(capsys, 2, rc, "is a file, so the folder cannot be created under it")
+    rc = main(["continue", "rig-cfg1-lee", "-H", "3", "--out", str(f)])
+    one_line_error(capsys, 2, rc, "is a file")
+    rc = main(["simulate", "rig-cfg1-lee", "--speed", "16", "--t-end", "1", "--out", str(tmp_path)])
+    one_line_error(capsys, 2, rc, "is a folder")
+    assert f.read_text() == "keep me"
+
+
+@pytest.mark.skipif(os.name != "posix" or os.geteuid() == 0, reason="root may write into read-only folders")
+def test_out_in_a_read_only_folder(tmp_path, capsys, obs_csv):
+    ro = tmp_path / "ro"
+    ro.mkdir()
+    ro.chmod(0o500)
+    try:
+        rc = main(identify_argv(obs_csv, ro / "id"))
+        one_line_error(capsys, 2, rc, "is not writable")
+    finally:
+        ro.chmod(0o700)
+
+
+def test_check_out_dir_refuses_read_only_folders(tmp_path, monkeypatch):
+    """The access check itself (root passes ``os.access``; simulate a user who cannot write)."""
+    from flutterlab.errors import ParameterError
+    from flutterlab.identify import cli as icli
+
+    monkeypatch.setattr(icli.os if hasattr(icli, "os") else os, "access", lambda p, m: False)
+    with pytest.raises(ParameterError, match="not writable"):
+        icli.check_out_dir(tmp_path / "new")
+
+
+def test_save_atomic_never_leaves_a_half_written_folder(tmp_path):
+    from flutterlab.identify.cli import save_atomic
+
+    out = tmp_path / "res"
+    save_atomic(lambda d: (d / "summary.json").write_text(json.dumps({"status": "completed"})), out)
+    good = (out / "summary.json").read_text()
+
+    def broken(d):
+        (d / "summary.json").write_text("{")
+        raise OSError(28, "No space left on device")
+
+    with pytest.raises(OSError):
+        save_atomic(broken, out)
+    assert (out / "summary.json").read_text() == good
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["res"]  # no temporary folder left
+    # a cancelled run does not replace a completed one
+    got = save_atomic(lambda d: (d / "summary.json").write_text('{"status": "cancelled"}'), out, cancelled=True)
+    assert got.name == "res.cancelled" and (out / "summary.json").read_text() == good
+
+
+# ------------------------------------------------------- tracebacks -> messages
+@pytest.mark.parametrize("probe", ["data-dir", "store-dir", "store-not-sqlite", "bogus-scheduler"])
+def test_identify_path_and_scheduler_probes(probe, tmp_path, capsys, obs_csv):
+    extra, data, needles = [], obs_csv, []
+    if probe == "data-dir":
+        data, needles = tmp_path, ["--data", "is a folder"]
+    elif probe == "store-dir":
+        (tmp_path / "st").mkdir()
+        extra, needles = ["--store", tmp_path / "st"], ["--store", "is a folder"]
+    elif probe == "store-not-sqlite":
+        extra, needles = ["--store", write(tmp_path, "st.sqlite", "not a database " * 100)], ["not a flutterlab run store"]
+    else:
+        argv = identify_argv(obs_csv, tmp_path / "id")
+        argv[argv.index("serial")] = "bogus"
+        one_line_error(capsys, 2, main(argv), "'bogus'", "tcp://host:port")
+        return
+    rc = main(identify_argv(data, tmp_path / "id", *extra))
+    one_line_error(capsys, 2, rc, *needles)
+
+
+@pytest.mark.parametrize("argv,needles", [
+    (["simulate", "rig-cfg1-lee", "--speed", "16", "--x0", "a,b"], ["--x0 expects comma-separated numbers"]),
+    (["simulate", "rig-cfg1-lee", "--speed", "16", "--x0", "1,2"], ["--x0 needs 6 values"]),
+    (["simulate", "rig-cfg1-lee", "--speed", "16", "--dof", "zeta"], ["--dof 'zeta'", "h, alpha"]),
+    (["convergence", "rig-cfg1-lee", "--harmonics", "a,b"], ["--harmonics expects comma-separated integers"]),
+    (["convergence", "rig-cfg1-lee", "--harmonics", "3", "--dof", "zeta"], ["--dof 'zeta'"]),
+    (["convergence", "rig-cfg1-lee", "--harmonics", "3", "--speeds", "x"], ["--speeds"]),
+])
+def test_malformed_options_are_messages(argv, needles, capsys):
+    one_line_error(capsys, 2, main(argv), *needles)
+
+
+def test_deeply_nested_model_file(tmp_path, capsys):
+    """A 5000-deep nested list: the parser's RecursionError (or #16's depth check) is a message."""
+    p = write(tmp_path, "deep.toml", EXAMPLE.replace("powers = [2, 3]", "powers = " + "[" * 5000 + "]" * 5000))
+    rc = main(["flutter", str(p)])
+    line = one_line_error(capsys, 2, rc)
+    assert "nest" in line.lower() or "deep" in line.lower()
+
+
+def test_debug_shows_the_traceback(tmp_path):
+    p = write(tmp_path, "m.toml", EXAMPLE.replace("powers = [2, 3]", "powers = [2, 1000000]"))
+    from flutterlab.errors import FlutterlabError
+
+    with pytest.raises(FlutterlabError, match="polynomial_degree"):
+        main(["flutter", str(p), "--debug"])
+
+
+def test_unexpected_error_is_one_line_with_exit_1(monkeypatch, capsys):
+    import flutterlab.cli as cli
+
+    def boom(args):
+        raise RuntimeError("something broke\ninside")
+
+    monkeypatch.setattr(cli, "cmd_models", boom)
+    rc = main(["models"])
+    line = one_line_error(capsys, 1, rc, "RuntimeError: something broke inside", "--debug")
+    assert "\n" not in line
+
+
+def test_memory_error_is_exit_1(monkeypatch, capsys):
+    import flutterlab.cli as cli
+
+    monkeypatch.setattr(cli, "cmd_models", lambda a: (_ for _ in ()).throw(MemoryError()))
+    one_line_error(capsys, 1, main(["models"]), "out of memory")
+
+
+# ------------------------------------------------------------------ quiet defects
+def test_diverging_simulation_exits_1_with_its_status(tmp_path, capsys):
+    """A softening cubic above the fold: the response leaves the bound; simulate said 0 and printed amplitudes."""
+    out = tmp_path / "th.csv"
+    rc = main(["simulate", "rig-cfg1-lee", "--speed", "19", "--set", "Ka3=-50000", "--set", "Ka2=0",
+               "--t-end", "60", "--out", str(out)])
+    err = capsys.readouterr().err
+    assert rc == 1, err
+    assert "diverged" in err and "not those of an LCO" in err and "Traceback" not in err
+    assert "status diverged" in out.read_text().splitlines()[0]
+
+
+def test_linear_model_is_reported_as_such(tmp_path, capsys):
+    rc = main(["continue", "rig-cfg1-lee", "-H", "5", "--set", "Ka2=0", "--set", "Ka3=0", "--out", str(tmp_path / "o")])
+    one_line_error(capsys, 2, rc, "no nonlinearity", "vertical line at the flutter speed", "V = 17.957")
+    assert not (tmp_path / "o").exists()
+
+
+def test_linear_model_in_the_library():
+    from flutterlab import get_model
+    from flutterlab.continuation import Continuation
+    from flutterlab.errors import ParameterError
+    from flutterlab.models.nonlinearity import Polynomial, is_linear
+
+    with pytest.raises(ParameterError, match="no nonlinearity"):
+        Continuation(get_model("rig-cfg1-lee").with_parameters(Ka2=0.0, Ka3=0.0), 5)
+    assert is_linear([Polynomial("alpha", (1,), (3.0,))])
+    assert not is_linear([Polynomial("alpha", (1, 3), (3.0, 1e-9))])
+
+
+@needs_16
+@pytest.mark.parametrize("case", ["negative-mass", "duplicate-names", "boolean-entry", "string-entry"])
+def test_model_file_content_checks(case, tmp_path, capsys):
+    if case == "duplicate-names":
+        text = EXAMPLE.replace('names = ["Ka2", "Ka3"]', 'names = ["Ka2", "Ka2"]')
+        needle = "Ka2"
+    elif case == "negative-mass":
+        text = ('name = "neg"\ndofs = ["h", "alpha"]\n[second_order]\nM = [[-1.0, 0.0], [0.0, -1.0]]\n'
+                "D = [[0.1, 0.0], [0.0, 0.1]]\nK = [[10.0, 0.0], [0.0, 20.0]]\nA = [[[0.0, 0.0], [0.0, 0.0]]]\n"
+                "B = [[[0.0, 0.0], [0.0, 0.0]]]\nC = [[[0.0, 0.0], [0.0, 0.0]]]\n"
+                '[[nonlinearity]]\ndof = "alpha"\nkind = "polynomial"\npowers = [3]\ncoefficients = [1.0]\n')
+        needle = "M"
+    elif case == "boolean-entry":
+        text = EXAMPLE.replace("q_n = [2.262276247336621,", "q_n = [true,")
+        needle = "q_n"
+    else:
+        text = EXAMPLE.replace("q_n = [2.262276247336621,", 'q_n = ["x",')
+        needle = "q_n"
+    rc = main(["flutter", str(write(tmp_path, "m.toml", text))])
+    one_line_error(capsys, 2, rc, needle)
+
+
+# ------------------------------------------------------------ store and run keys
+def test_app_store_is_in_the_user_cache_folder_and_private(tmp_path, monkeypatch):
+    import stat
+
+    from flutterlab.execution import RunStore, default_store_path
+
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
+    p = default_store_path()
+    assert p.parent == tmp_path / "cache" / "flutterlab"
+    assert stat.S_IMODE(p.parent.stat().st_mode) == 0o700
+    assert stat.S_IMODE(p.stat().st_mode) == 0o600
+    RunStore(p).put("k", {"x": 1.0})
+    assert stat.S_IMODE(p.stat().st_mode) == 0o600
+    assert not str(p).startswith("/tmp/flutterlab-app")
+
+
+def test_app_identify_pane_uses_the_cache_store(tmp_path, monkeypatch):
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
+    monkeypatch.delenv("FLUTTERLAB_APP_STORE", raising=False)
+    from flutterlab.ui.identify import IdentifyViewer
+
+    pane = IdentifyViewer(threaded=False)
+    try:
+        assert pane.store_path == tmp_path / "cache" / "flutterlab" / "app-runs.sqlite"
+    finally:
+        pane.close()
+
+
+def test_run_keys_include_the_engine_version():
+    from flutterlab.execution import engine_version, run_key
+    from flutterlab.execution.store import RESULTS_REVISION
+
+    import flutterlab
+
+    k = run_key("m", "fp", {"Ka3": 1.0})
+    assert k == run_key("m", "fp", {"Ka3": 1.0}, engine=engine_version())
+    assert k != run_key("m", "fp", {"Ka3": 1.0}, engine="0.0.1+r0")
+    assert engine_version() == f"{flutterlab.__version__}+r{RESULTS_REVISION}"
+
+
+# ------------------------------------------------------------------ app actions
+def test_app_records_upload_deeply_nested_is_a_message():
+    from flutterlab.ui.identify import IdentifyViewer
+
+    pane = IdentifyViewer(threaded=False, store_path=None)
+    try:
+        assert pane.load_records(b'{"records": ' + b"[" * 100000 + b"]" * 100000 + b"}", "deep.json") is False
+        assert "deep.json" in pane.error and "nested too deeply" in pane.error
+        assert pane.load_records(b'{"records": [{"index": "x"}]}', "bad.json") is False
+        assert "bad.json" in pane.error
+    finally:
+        pane.close()
+
+
+def test_app_model_upload_limits_and_nesting():
+    from flutterlab.ui.picker import ModelPicker
+
+    mp = ModelPicker()
+    assert not mp.load_bytes(EXAMPLE.replace("powers = [2, 3]", "powers = [2, 20]").encode(), "p20.toml")
+    assert "polynomial_degree = 15" in mp.error and "the app's limits are fixed" in mp.error
+    assert not mp.load_bytes(EXAMPLE.replace("powers = [2, 3]", "powers = " + "[" * 5000 + "]" * 5000).encode(),
+                             "deep.toml")
+    assert "deep.toml" in mp.error and "Traceback" not in mp.error
+    assert mp.load_bytes(EXAMPLE.encode(), "ok.toml") and mp.error == ""
+
+
+def test_app_explorer_refuses_over_the_limit_before_work():
+    from flutterlab.ui.explorer import Explorer
+
+    ex = Explorer(threaded=False, run=False, auto_run=False)
+    try:
+        ex.param.harmonics.bounds = (1, 1000)  # a page could send any number
+        ex.harmonics = 80
+        assert ex.run() is None
+        assert "harmonics = 60" in ex.error and "not run" in ex.status
+    finally:
+        ex.close()
+
+
+def test_app_observation_upload_limits(tmp_path):
+    from flutterlab.ui.identify import IdentifyViewer
+
+    pane = IdentifyViewer(threaded=False, store_path=tmp_path / "s.sqlite")
+    try:
+        csv = b"V,amplitude,stability\n15.7,0.0059,unstable\n1e12,0.01,stable\n"
+        pane.load_bytes(csv, "huge.csv")
+        assert "speed" in pane.error and "1e+12" in pane.error
+    finally:
+        pane.close()
