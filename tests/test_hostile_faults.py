@@ -266,3 +266,34 @@ def test_lost_scheduler_is_a_message_and_keeps_finished_runs(obs, tmp_path):
     assert "Traceback" not in stderr and "Dask scheduler" in stderr
     with sqlite3.connect(str(store)) as c:
         assert c.execute("SELECT COUNT(*) FROM runs WHERE status = 'ok'").fetchone()[0] >= 2
+
+
+def test_app_stop_and_closed_session_end_the_worker_processes(obs, tmp_path):
+    """Stop in the Identify pane (and closing its session) really ends the HBM worker processes."""
+    from flutterlab.ui.identify import IdentifyViewer
+
+    me = psutil.Process()
+    before = {p.pid for p in me.children(recursive=True)}
+    for how in ("stop", "close"):
+        pane = IdentifyViewer(threaded=True, store_path=tmp_path / f"{how}.sqlite", use_store=True)
+        try:
+            assert pane.load_bytes(obs.read_bytes(), "obs.csv"), pane.error
+            pane.param.update(params=["Ka2", "Ka3"], prior={"Ka2": (600.0, 900.0), "Ka3": (3500.0, 6500.0)},
+                              method="pidb", executor="processes",
+                              settings=dict(BUDGET, max_train=200, accuracy=1e-6))
+            assert pane.run() is not None, pane.error
+            t_end = time.monotonic() + 60
+            new = []
+            while time.monotonic() < t_end and not new:  # the pool's workers (grandchildren via the forkserver)
+                new = [p for p in me.children(recursive=True) if p.pid not in before and p.ppid() != me.pid]
+                time.sleep(0.1)
+            assert new, "no worker process started"
+            time.sleep(1.0)
+            if how == "stop":
+                pane.stop()
+            else:
+                pane.close()
+            assert not _wait_gone(new, timeout=15), f"{how}: worker processes still running"
+            assert pane.wait(30)
+        finally:
+            pane.close()

@@ -442,8 +442,10 @@ def _one_line(exc: BaseException) -> str:
         return f"{exc.filename}: {exc.strerror}"
     if isinstance(exc, sqlite3.Error):
         return f"run store: {exc}"
+    from .execution.executor import SchedulerError
+
     text = " ".join(str(exc).split()) or type(exc).__name__
-    return text if isinstance(exc, (FlutterlabError, OSError)) else f"{type(exc).__name__}: {text}"
+    return text if isinstance(exc, (FlutterlabError, OSError, SchedulerError)) else f"{type(exc).__name__}: {text}"
 
 
 def _exit_code(exc: BaseException) -> int:
