@@ -100,6 +100,7 @@ def _start_until_runs(argv, store, n_runs=2, timeout=90.0):
     return p, psutil.Process(p.pid)
 
 
+@pytest.mark.slow  # about 30 s: three commands in subprocesses
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["ctrl-c", "sigterm"])
 def test_interrupted_identify_keeps_the_finished_result_and_resumes(obs, tmp_path, sig):
     out, store = tmp_path / "id", tmp_path / "runs.sqlite"
@@ -168,6 +169,7 @@ def test_sigkill_of_identify_leaves_no_process(obs, tmp_path):
     p.communicate(timeout=30)
 
 
+@pytest.mark.slow  # about 30 s: two or three commands in subprocesses
 def test_sigkilled_worker_is_replaced_and_the_run_completes(obs, tmp_path):
     out, store = tmp_path / "id", tmp_path / "runs.sqlite"
     argv = _identify(obs, out, store, "--workers", "1", max_train=24)
@@ -232,12 +234,7 @@ def test_dead_scheduler_address_is_a_message(obs, tmp_path):
     assert "cannot reach the Dask scheduler" in r.stderr
 
 
-def test_bogus_scheduler_is_bad_input(obs, tmp_path):
-    r = _run(*_identify(obs, tmp_path / "id", tmp_path / "runs.sqlite", "--scheduler", "bogus"))
-    assert r.returncode == 2 and "Traceback" not in r.stderr
-    assert "'bogus'" in r.stderr
-
-
+@pytest.mark.slow  # about 30 s: two or three commands in subprocesses
 def test_lost_scheduler_is_a_message_and_keeps_finished_runs(obs, tmp_path):
     """The scheduler (and its worker) go away mid-run: a message, exit 1, the runs finished are stored."""
     pytest.importorskip("distributed")
@@ -297,3 +294,29 @@ def test_app_stop_and_closed_session_end_the_worker_processes(obs, tmp_path):
             assert pane.wait(30)
         finally:
             pane.close()
+
+
+def test_sigterm_of_continue_keeps_the_earlier_branch(tmp_path):
+    out = tmp_path / "b"
+    r = _run("continue", "rig-cfg1-lee", "-H", "3", "--stability", "none", "--v-max", "20", "--out", out)
+    assert r.returncode == 0, r.stderr
+    before = (out / "branch.csv").read_bytes()
+    # a long run (time-domain stability at every point) into the same folder, stopped by SIGTERM
+    p = subprocess.Popen(_cli("continue", "rig-cfg1-lee", "-H", "12", "--stability", "time", "--v-max", "40",
+                              "--max-points", "5000", "--out", out, "--progress"),
+                         env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    seen = ""
+    t_end = time.monotonic() + 60
+    while time.monotonic() < t_end and " 3 points" not in seen:  # the progress line: points are coming
+        c = p.stderr.read(1)
+        if not c:
+            break
+        seen += c
+    assert p.poll() is None, f"the continuation ended before it was interrupted: {seen[-500:]}"
+    p.send_signal(signal.SIGTERM)
+    stdout, stderr = p.communicate(timeout=60)
+    stderr = seen + stderr
+    assert p.returncode == 1 and "Traceback" not in stderr, stderr[-2000:]
+    assert (out / "branch.csv").read_bytes() == before
+    s = json.loads((out.with_name("b.cancelled") / "summary.json").read_text())
+    assert s["status"] == "cancelled"

@@ -166,11 +166,20 @@ def cmd_continue(args):
         raise FlutterlabError(f"model {sysm.name!r}: no nonlinearity: the branch is a vertical line at the flutter "
                               f"speed ({at}); there is no LCO amplitude to continue")
     prog = _Progress(f"continuation of {sysm.name} (H = {args.harmonics})", True if args.progress else None)
+    from .identify.cli import _stop_on_signals, save_atomic
+
     cont = Continuation(sysm, args.harmonics, args.stability, n_time=args.n_time, progress=prog, **opts)
-    branch = cont.run()
-    prog.done()
-    out = Path(args.out)
-    branch.save(out)
+    interrupted = False
+    with _stop_on_signals():
+        try:
+            branch = cont.run()
+        except KeyboardInterrupt:  # Ctrl-C, SIGTERM: keep the points found so far
+            interrupted = True
+            branch = cont.branch
+            branch.status = "cancelled"
+            branch.message = f"interrupted after {len(branch)} points"
+        prog.done()
+        out = save_atomic(branch.save, args.out, cancelled=branch.status in ("cancelled", "failed"))
     print(f"{branch.status}: {branch.message}")
     print(f"{len(branch)} points in {branch.wall_time_s:.3f} s -> {out / 'branch.csv'}, {out / 'summary.json'}")
     for h in branch.hopf:
@@ -179,7 +188,7 @@ def cmd_continue(args):
         print(f"  fold: V = {f['V']:.7f} m/s, omega = {f['omega']:.5f} rad/s")
     for s in branch.stability_changes:
         print(f"  stability change ({s['kind']}): V = {s['V']:.7f} m/s")
-    return 0 if branch.status != "failed" else 1
+    return 1 if branch.status == "failed" or interrupted else 0
 
 
 def cmd_convergence(args):

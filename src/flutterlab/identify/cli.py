@@ -254,13 +254,15 @@ class _stop_on_signals:
 
 
 def _completed_result(d) -> bool:
+    """``d/summary.json`` says a finished result (an identification "completed", a branch that ended normally)."""
     import json
     from pathlib import Path
 
     try:
-        return json.loads((Path(d) / "summary.json").read_text()).get("status") == "completed"
+        status = json.loads((Path(d) / "summary.json").read_text()).get("status")
     except (OSError, ValueError, AttributeError):
         return False
+    return status not in (None, "running", "cancelled", "failed")
 
 
 def save_atomic(save, out, cancelled: bool = False):
