@@ -111,7 +111,7 @@ def test_check_system_limits_dofs_and_hbm_size():
 @pytest.mark.parametrize("argv,needles", [
     (["continue", "rig-cfg1-lee", "-H", "500", "--out", "o"], ["harmonics H = 500", "harmonics = 100"]),
     (["continue", "rig-cfg1-lee", "-H", "5", "--n-time", "100000", "--out", "o"], ["time_samples"]),
-    (["continue", "rig-cfg1-lee", "-H", "5", "--v-max", "1e12", "--out", "o"], ["speed = 10000"]),
+    (["continue", "rig-cfg1-lee", "-H", "5", "--v-max", "1e12", "--out", "o"], ["speed = 2000 m/s"]),
     (["continue", "rig-cfg1-lee", "-H", "5", "--max-points", "10000000", "--out", "o"], ["continuation_points"]),
     (["flutter", "rig-cfg1-lee", "--v-max", "1e12"], ["v_max = 1e+12 m/s", "speed"]),
     (["flutter", "rig-cfg1-lee", "--v-max", "100", "--limit", "speed_steps=1000"], ["speed_steps = 1000"]),
@@ -131,7 +131,7 @@ def test_observation_at_a_huge_speed_is_refused(tmp_path, capsys, obs_csv):
     """One observation at V = 1e12 m/s asked for 437 TiB (the linear scan up to 3 V)."""
     bad = write(tmp_path, "bad.csv", obs_csv.read_text() + "1e12,0.01,stable\n")
     rc = main(identify_argv(bad, tmp_path / "id"))
-    one_line_error(capsys, 2, rc, "largest speed V = 1e+12 m/s", "speed = 10000")
+    one_line_error(capsys, 2, rc, "largest speed V = 1e+12 m/s", "speed = 2000 m/s")
     assert not (tmp_path / "id").exists()
 
 

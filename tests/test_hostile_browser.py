@@ -52,47 +52,14 @@ def _free_port():
         return s.getsockname()[1]
 
 
-class Server:
-    """``flutterlab serve ARGS`` in a subprocess until it answers on /app."""
+def Server(*args, env=None):
+    """``flutterlab serve --address 127.0.0.1 ARGS`` in a subprocess (a cold store, no secret unless given)."""
+    from flutterlab.ui.testing import AppServer
 
-    def __init__(self, *args, env=None, timeout=90):
-        self.port = _free_port()
-        self.cmd = [sys.executable, "-m", "flutterlab.cli", "serve", "--port", str(self.port), *args]
-        self.env = env or _env()
-        self.timeout = timeout
-
-    @property
-    def url(self):
-        return f"http://127.0.0.1:{self.port}/app"
-
-    def __enter__(self):
-        self.log = tempfile.TemporaryFile(mode="w+")
-        self.proc = subprocess.Popen(self.cmd, env=self.env, cwd=str(ROOT), stdout=self.log, stderr=subprocess.STDOUT)
-        t_end = time.time() + self.timeout
-        while time.time() < t_end:
-            if self.proc.poll() is not None:
-                raise RuntimeError(f"server exited {self.proc.returncode}: {self.output()}")
-            try:
-                with urllib.request.urlopen(self.url, timeout=10) as r:
-                    if r.status == 200:
-                        return self
-            except Exception:
-                time.sleep(0.3)
-        self.__exit__()
-        raise TimeoutError(self.output())
-
-    def output(self):
-        self.log.seek(0)
-        return self.log.read()[-4000:]
-
-    def __exit__(self, *exc):
-        if self.proc.poll() is None:
-            self.proc.terminate()
-            try:
-                self.proc.wait(15)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait(5)
+    srv = AppServer(how="cli", timeout=90, args=args, env={"BOKEH_SECRET_KEY": "", "FLUTTERLAB_SECRET_KEY": "",
+                                                            **(env or {})})
+    srv.output = srv.log
+    return srv
 
 
 def _ws_handshake(port, origin, path="/app/ws"):
@@ -118,7 +85,7 @@ def test_serve_refuses_open_origins(args, needle):
 
 
 def test_websocket_from_another_origin_is_refused():
-    with Server("--address", "127.0.0.1") as srv:
+    with Server() as srv:
         bad = _ws_handshake(srv.port, "http://evil.example")
         assert " 403" in bad, bad
         good = _ws_handshake(srv.port, f"http://127.0.0.1:{srv.port}")
@@ -127,8 +94,7 @@ def test_websocket_from_another_origin_is_refused():
 
 def test_signed_sessions_refuse_forged_ids():
     secret = "s" * 40
-    with Server("--address", "127.0.0.1", "--allow-websocket-origin", "lab.example:5006",
-                env=_env(BOKEH_SECRET_KEY=secret)) as srv:
+    with Server("--allow-websocket-origin", "lab.example:5006", env={"BOKEH_SECRET_KEY": secret}) as srv:
         assert "sessions signed" in srv.output()
         assert "lab.example:5006" in srv.output()
         with pytest.raises(urllib.error.HTTPError) as e:
@@ -180,7 +146,7 @@ def _wait_text(page, needle, timeout=60.0):
 
 @pytest.mark.skipif(chromium_path() is None, reason="chromium is not installed")
 def test_hostile_names_are_shown_as_text_and_never_run():
-    with Server("--address", "127.0.0.1") as srv, sync_api.sync_playwright() as p:
+    with Server() as srv, sync_api.sync_playwright() as p:
         browser = launch_chromium(p)
         try:
             page = browser.new_page(viewport={"width": 1500, "height": 1150})

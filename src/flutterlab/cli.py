@@ -157,7 +157,7 @@ def cmd_continue(args):
     _check_out_dir(args.out)
     from .models.nonlinearity import is_linear
 
-    if is_linear(sysm.nonlinearities):
+    if sysm.nonlinearities and is_linear(sysm.nonlinearities):
         from .linear import linear_analysis
 
         lo, hi = args.v_min or 0.0, args.v_max or 100.0

@@ -33,8 +33,10 @@ harmonics            100        60         LCOs of the thesis converge by H = 12
 time_samples         8192       4096       AFT samples per period (default (p+1)H+1); 8192 x (2H+1) bases
 hbm_unknowns         12000      4000       (2H+1) N; the dense Newton matrix is its square (12000: 1.2 GB,
                                            4000: 128 MB)
-speed                1e4 m/s    1e4 m/s    every speed (observations, ranges, simulate): ~30 x the speed of
-                                           sound; the linear scan steps through the range (1e12 asked 437 TiB)
+speed                2000 m/s   2000 m/s   every speed (observations, ranges, simulate): Mach 6 at sea level,
+                                           far above flutter of wings and rotors (whirl flutter ~300 m/s); the
+                                           linear scan of an identification steps 0.05 m/s up to 3 x the
+                                           largest observed speed (1e12 asked 437 TiB; 2000 takes seconds)
 speed_steps          1e6        1e5        (v_max - v_min) / step of a linear scan or continuation range
 continuation_points  20000      5000       points of one continuation (the app's budget widget allows 5000)
 observations         10000      2000       rows of an observation file (the Bristol rig file has ~100)
@@ -80,7 +82,7 @@ LIMITS: dict[str, Limit] = {lim.name: lim for lim in (
     Limit("harmonics", 100, 60, "", "LCOs converge by H = 12-20"),
     Limit("time_samples", 8192, 4096, "samples", "AFT samples per period"),
     Limit("hbm_unknowns", 12000, 4000, "unknowns", "(2H+1) N; the dense Newton matrix is its square"),
-    Limit("speed", 1e4, 1e4, "m/s", "about 30 x the speed of sound"),
+    Limit("speed", 2000, 2000, "m/s", "Mach 6 at sea level; the linear scans step through the range"),
     Limit("speed_steps", 1e6, 1e5, "steps", "speed range / step of a scan"),
     Limit("continuation_points", 20000, 5000, "points", "points of one continuation"),
     Limit("observations", 10000, 2000, "rows", "rows of an observation file"),

@@ -146,7 +146,7 @@ class Continuation:
         self.system = system
         from ..models.nonlinearity import is_linear
 
-        if is_linear(system.nonlinearities):  # no LCO to follow: say so instead of tracing spurious folds
+        if system.nonlinearities and is_linear(system.nonlinearities):  # no LCO to follow: say so instead of tracing spurious folds
             raise ParameterError(f"model {system.name!r}: no nonlinearity (all nonlinear coefficients are 0): the "
                                  "branch is a vertical line at the flutter speed (see the linear flutter analysis)")
         self.problem = HBMProblem(system, harmonics, n_time)

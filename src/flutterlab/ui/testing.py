@@ -75,13 +75,14 @@ def free_port() -> int:
 class AppServer:
     """The app served in a subprocess: ``with AppServer() as srv: page.goto(srv.url)``.
 
-    ``how="cli"`` runs ``python -m flutterlab.cli serve``; ``how="panel"`` runs
+    ``how="cli"`` runs ``python -m flutterlab.cli serve`` (plus ``args``); ``how="panel"`` runs
     ``panel serve app/app.py`` from the repository root (``root``).
     """
 
     def __init__(self, how: str = "cli", port: int | None = None, root: str | Path | None = None,
-                 timeout: float = 60.0, env: dict | None = None):
+                 timeout: float = 60.0, env: dict | None = None, args=()):
         self.how = how
+        self.args = [str(a) for a in args]  # more options of the serve command
         self.port = port or free_port()
         self.root = Path(root) if root else Path(__file__).resolve().parents[3]
         self.timeout = timeout
@@ -103,7 +104,8 @@ class AppServer:
         if self.env:
             env.update(self.env)
         if self.how == "cli":
-            cmd = [sys.executable, "-m", "flutterlab.cli", "serve", "--port", str(self.port), "--address", "127.0.0.1"]
+            cmd = [sys.executable, "-m", "flutterlab.cli", "serve", "--port", str(self.port), "--address", "127.0.0.1",
+                   *self.args]
         else:
             cmd = [sys.executable, "-m", "panel", "serve", str(self.root / "app" / "app.py"), "--port", str(self.port),
                    "--address", "127.0.0.1", "--allow-websocket-origin", f"127.0.0.1:{self.port}", "--warm"]
