@@ -48,9 +48,35 @@ def _parse_sets(items) -> dict[str, float]:
 
 
 def _model(name, sets=None):
+    from . import limits
     from .models import get_model
 
-    return get_model(name, **(sets or {}))
+    sysm = get_model(name, **(sets or {}))
+    limits.check_system(sysm)
+    return sysm
+
+
+def _int_list(text: str, option: str) -> list[int]:
+    try:
+        out = [int(h) for h in str(text).split(",") if h.strip()]
+    except ValueError:
+        raise FlutterlabError(f"{option} expects comma-separated integers, got {text!r}") from None
+    if not out:
+        raise FlutterlabError(f"{option} is empty")
+    return out
+
+
+def _float_list(text: str, option: str) -> list[float]:
+    try:
+        return [float(v) for v in str(text).split(",") if v.strip()]
+    except ValueError:
+        raise FlutterlabError(f"{option} expects comma-separated numbers, got {text!r}") from None
+
+
+def _dof(sysm, dof: str | None, option: str = "--dof"):
+    if dof is not None and dof not in sysm.dofs:
+        raise FlutterlabError(f"{option} {dof!r}: model {sysm.name!r} has the DoFs {', '.join(sysm.dofs)}")
+    return dof
 
 
 def _plot(path, enabled=True):
@@ -80,6 +106,9 @@ def cmd_flutter(args):
     sysm = _model(args.model, _parse_sets(args.set))
     v_min = 0.0 if args.v_min is None else args.v_min
     v_max = 100.0 if args.v_max is None else args.v_max
+    from . import limits
+
+    limits.check_speed_range(v_min, v_max, step=0.05)
     la = linear_analysis(sysm, v_min, v_max)
     if args.out:
         _write_flutter(la, sysm, v_min, v_max, Path(args.out))
@@ -147,24 +176,54 @@ def cmd_continue(args):
         v = getattr(args, k, None)
         if v is not None:
             opts[k] = v
+    from . import limits
+
+    if args.harmonics < 1:
+        raise FlutterlabError(f"--harmonics must be >= 1, got {args.harmonics}")
+    limits.check_system(sysm, args.harmonics, args.n_time)
+    limits.check_speed_range(args.v_min, args.v_max)
+    if args.max_points is not None:
+        limits.check("continuation_points", args.max_points, "--max-points")
+    _check_out_dir(args.out)
+    from .models.nonlinearity import is_linear
+
+    if sysm.nonlinearities and is_linear(sysm.nonlinearities):
+        from .linear import linear_analysis
+
+        lo, hi = args.v_min or 0.0, args.v_max or 100.0
+        fl = [c.V for c in linear_analysis(sysm, lo, hi).flutter if c.direction > 0]
+        at = f"V = {fl[0]:.6g} m/s" if fl else f"no flutter speed in [{lo:g}, {hi:g}] m/s"
+        raise FlutterlabError(f"model {sysm.name!r}: no nonlinearity: the branch is a vertical line at the flutter "
+                              f"speed ({at}); there is no LCO amplitude to continue")
+    from .identify.cli import _stop_on_signals, save_atomic
+
     prog = Progress(f"continuation of {sysm.name} (H = {args.harmonics})", enabled=args.progress or sys.stderr.isatty())
-    with prog:
-        if getattr(args, "restart", None) or getattr(args, "label", None):  # restart from a label (#12)
-            from .continuation.branch import Branch
-            from .continuation.restart import RestartedContinuation
+    if getattr(args, "restart", None) or getattr(args, "label", None):  # restart from a label (#12)
+        from .continuation.branch import Branch
+        from .continuation.restart import RestartedContinuation
 
-            if not (args.restart and args.label):
-                raise FlutterlabError("--restart DIR and --label LABEL go together")
-            cont = RestartedContinuation(sysm, Branch.load(args.restart), args.label, args.harmonics, args.stability,
-                                         direction=args.direction, n_time=args.n_time, progress=prog, **opts)
-        else:
-            cont = Continuation(sysm, args.harmonics, args.stability, n_time=args.n_time, progress=prog, **opts)
-        branch = cont.run()
-    from .boundaries.cli import annotate_branch_hopf
+        if not (args.restart and args.label):
+            raise FlutterlabError("--restart DIR and --label LABEL go together")
+        cont = RestartedContinuation(sysm, Branch.load(args.restart), args.label, args.harmonics, args.stability,
+                                     direction=args.direction, n_time=args.n_time, progress=prog, **opts)
+    else:
+        cont = Continuation(sysm, args.harmonics, args.stability, n_time=args.n_time, progress=prog, **opts)
+    interrupted = False
+    with _stop_on_signals():
+        with prog:
+            try:
+                branch = cont.run()
+            except KeyboardInterrupt:  # Ctrl-C, SIGTERM: keep the points found so far
+                interrupted = True
+                branch = cont.branch
+                branch.status = "cancelled"
+                branch.message = f"interrupted after {len(branch)} points"
+        from .boundaries.cli import annotate_branch_hopf
 
-    annotate_branch_hopf(branch, sysm)
-    out = Path(args.out)
-    branch.save(out, units=getattr(sysm, "units", None))
+        annotate_branch_hopf(branch, sysm)
+        units = getattr(sysm, "units", None)
+        out = save_atomic(lambda folder: branch.save(folder, units=units), args.out,
+                          cancelled=branch.status in ("cancelled", "failed"))
     print(f"{branch.status}: {branch.message}")
     print(f"{len(branch)} points in {branch.wall_time_s:.3f} s -> {out / 'branch.csv'}, {out / 'summary.json'}")
     for h in branch.hopf:
@@ -173,16 +232,27 @@ def cmd_continue(args):
         print(f"  fold: V = {f['V']:.7f} m/s, omega = {f['omega']:.5f} rad/s")
     for s in branch.stability_changes:
         print(f"  stability change ({s['kind']}): V = {s['V']:.7f} m/s")
-    _plot(out, args.plot)
-    return 0 if branch.status != "failed" else 1
+    if not interrupted:
+        _plot(out, args.plot)
+    return 1 if branch.status == "failed" or interrupted else 0
 
 
 def cmd_convergence(args):
     from .continuation import harmonic_convergence
 
     sysm = _model(args.model, _parse_sets(args.set))
-    Hs = [int(h) for h in args.harmonics.split(",")]
-    speeds = [float(v) for v in args.speeds.split(",")] if args.speeds else []
+    from . import limits
+
+    Hs = _int_list(args.harmonics, "--harmonics")
+    if min(Hs) < 1:
+        raise FlutterlabError(f"--harmonics must be >= 1, got {min(Hs)}")
+    for H in Hs:
+        limits.check_system(sysm, H)
+    speeds = _float_list(args.speeds, "--speeds") if args.speeds else []
+    for v in speeds:
+        limits.check("speed", v, "--speeds")
+    limits.check_speed_range(args.v_min, args.v_max)
+    _dof(sysm, args.dof)
     opts = {k: getattr(args, k) for k in ("v_min", "v_max") if getattr(args, k) is not None}
     if args.plot and not args.out:
         raise ParameterError("--plot needs --out DIR (the figure is written into the output folder)")
@@ -239,16 +309,25 @@ def _json_default(o):
 def cmd_simulate(args):
     from .timedomain import simulate
 
+    from . import limits
+
     sysm = _model(args.model, _parse_sets(args.set))
     n = sysm.n_state
     if args.x0:
-        X0 = np.array([float(v) for v in args.x0.split(",")])
+        X0 = np.array(_float_list(args.x0, "--x0"))
+        if X0.shape != (n,):
+            raise FlutterlabError(f"--x0 needs {n} values [velocities of {', '.join(sysm.dofs)}, then their "
+                                  f"displacements], got {X0.size}")
     else:
         X0 = np.zeros(n)
-        dof = args.dof or (sysm.nonlinear_dofs[0] if sysm.nonlinear_dofs else sysm.dofs[-1])
+        dof = _dof(sysm, args.dof) or (sysm.nonlinear_dofs[0] if sysm.nonlinear_dofs else sysm.dofs[-1])
         X0[sysm.n_dof + sysm.dofs.index(dof)] = args.initial
     if args.plot and not args.out:
         raise ParameterError("--plot needs --out FILE.csv (the figure is written beside it)")
+    limits.check("speed", args.speed, "--speed")
+    _check_simulation_length(sysm, args.speed, args.t_end)
+    if args.out:
+        _check_out_file(args.out)
     t_end = args.t_end
     if args.dt is not None:  # a uniform step: end on the last multiple of dt
         if not (np.isfinite(args.dt) and 0 < args.dt < args.t_end):
@@ -263,6 +342,10 @@ def cmd_simulate(args):
         print(f"wrote {len(th.t)} samples to {args.out} (and {Path(args.out).with_suffix('.json')})")
     for d in sysm.dofs:
         print(f"  {d}: half peak-to-peak over the last 15 % = {th.amplitude(d):.6g}")
+    if th.status != "ok":
+        print(f"flutterlab simulate: {th.status}: the response left the bound at t = {th.t[-1]:.6g} s "
+              f"of {args.t_end:g} s ({th.message}); the amplitudes above are not those of an LCO", file=sys.stderr)
+        return 1
     if args.out:
         _plot(args.out, args.plot)
     return 0
@@ -296,10 +379,48 @@ def cmd_plot(args):
     return 0
 
 
+def _check_simulation_length(sysm, V, t_end, limits_=None):
+    """Output samples of ``simulate`` (64 per period of the fastest mode of Q(V)) against the limit."""
+    from . import limits
+
+    try:
+        t = float(t_end)
+    except (TypeError, ValueError):
+        return
+    if not np.isfinite(t) or t <= 0:
+        return  # simulate reports it
+    lam = np.linalg.eigvals(sysm.Q(float(V))) if np.isfinite(V) else np.array([0.0])
+    w = float(np.max(np.abs(lam.imag))) if lam.size else 0.0
+    w = w if np.isfinite(w) and w > 0 else 2 * np.pi  # no oscillatory mode: assume 1 Hz
+    limits.check("simulation_samples", t * w / (2 * np.pi) * 64, f"--t-end {t:g} s: output samples "
+                 f"(64 per period of the fastest mode, {w / (2 * np.pi):.3g} Hz)", limits=limits_)
+
+
+def _check_out_dir(out) -> Path:
+    """``--out`` must be a directory that can be created and written; checked before any computation."""
+    from .identify.cli import check_out_dir
+
+    return check_out_dir(out)
+
+
+def _check_out_file(out) -> Path:
+    """An output file: its folder must exist or be creatable and writable, and it must not be a folder."""
+    import os
+
+    p = Path(out)
+    if p.is_dir():
+        raise FlutterlabError(f"--out {p}: is a folder, expected a file name")
+    _check_out_dir(p.parent if str(p.parent) else ".")
+    if p.exists() and not os.access(p, os.W_OK):
+        raise FlutterlabError(f"--out {p}: file is not writable")
+    return p
+
+
 def cmd_serve(args):
     from .ui.serve import serve
 
-    return serve(port=args.port, address=args.address, show=args.show)
+    return serve(port=args.port, address=args.address, show=args.show,
+                 allow_websocket_origin=args.allow_websocket_origin or None)
 
 
 def cmd_identify(args):
@@ -466,9 +587,16 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--plot", action="store_true", help=_PLOT_HELP.replace("figure.", "FILE.") + "; needs --out")
     s.set_defaults(func=cmd_simulate)
 
-    s = command("serve", "start the browser app (Panel server)", ("flutterlab serve --port 5006 --show",))
+    s = command("serve", "start the browser app (Panel server)",
+                ("flutterlab serve --port 5006 --show",
+                 "flutterlab serve --address 0.0.0.0 --allow-websocket-origin lab.example.org:5006"))
     s.add_argument("--port", type=int, default=5006, help="TCP port")
-    s.add_argument("--address", default="localhost", help="address to listen on")
+    s.add_argument("--address", default="localhost",
+                   help="interface to listen on (a non-local address needs --allow-websocket-origin)")
+    s.add_argument("--allow-websocket-origin", action="append", metavar="HOST[:PORT]",
+                   help="host name (and port) the app's pages are served under, as the browser sees it; repeatable. "
+                        "Required with a non-local --address; sessions are then signed (secret from "
+                        "$BOKEH_SECRET_KEY, else generated) (default: local origins only)")
     s.add_argument("--show", action="store_true", help="open a browser tab")
     s.set_defaults(func=cmd_serve)
 
@@ -571,6 +699,10 @@ def _add_identify_args(s, select=False):
     s.add_argument("--store", metavar="FILE.sqlite", help="run store: finished HBM runs are kept and reused "
                    "(default: none)")
     s.add_argument("--out", required=True, metavar="DIR", help="output folder (created)")
+    s.add_argument("--connect-timeout", type=float, default=10.0, metavar="S",
+                   help="seconds to wait for the Dask scheduler to answer")
+    s.add_argument("--worker-timeout", type=float, default=180.0, metavar="S",
+                   help="seconds a Dask scheduler may have no worker before the run stops")
     s.add_argument("--setting", action="append", default=[], metavar="NAME=VALUE",
                    help="identification setting (n_increment, n_validation, accuracy, max_train, max_runs, "
                         "n_iterations, max_iterations, n_samples, ...; see flutterlab.identify.IdentificationSettings; "
@@ -582,20 +714,78 @@ def _add_identify_args(s, select=False):
                                                                       "folder" if select else ""))
 
 
-def main(argv=None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    try:
-        return int(args.func(args) or 0)
-    except ConvergenceError as exc:
-        print(f"flutterlab {args.command}: failed: {exc}", file=sys.stderr)
+def _add_common_options(parser) -> None:
+    """``--debug``, ``--allow-large`` and ``--limit`` on every command (after the command name)."""
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    for s in sub.choices.values():
+        g = s.add_argument_group("errors and limits")
+        g.add_argument("--debug", action="store_true", help="show the traceback of an error")
+        g.add_argument("--allow-large", action="store_true",
+                       help="raise every cost limit 100-fold (see flutterlab.limits)")
+        g.add_argument("--limit", action="append", default=[], metavar="NAME=VALUE",
+                       help="raise one cost limit, e.g. --limit dofs=1000 (names: see flutterlab.limits)")
+
+
+def _one_line(exc: BaseException) -> str:
+    """A one-line message of an expected failure."""
+    import sqlite3
+
+    if isinstance(exc, RecursionError):
+        return "input nested too deeply (a list or table inside thousands of others)"
+    if isinstance(exc, MemoryError):
+        return "out of memory (lower the size of the problem; see flutterlab.limits)"
+    if isinstance(exc, OSError) and exc.filename is not None and exc.strerror:
+        return f"{exc.filename}: {exc.strerror}"
+    if isinstance(exc, sqlite3.Error):
+        return f"run store: {exc}"
+    from .execution.executor import SchedulerError
+
+    text = " ".join(str(exc).split()) or type(exc).__name__
+    return text if isinstance(exc, (FlutterlabError, OSError, SchedulerError)) else f"{type(exc).__name__}: {text}"
+
+
+def _exit_code(exc: BaseException) -> int:
+    """2: bad input (the message names it); 1: a failed computation or a lost resource (README)."""
+    import sqlite3
+
+    if isinstance(exc, ConvergenceError):
         return 1
-    except FlutterlabError as exc:
-        print(f"flutterlab {args.command}: error: {exc}", file=sys.stderr)
+    if isinstance(exc, (FlutterlabError, ValueError, RecursionError, sqlite3.Error)):
         return 2
-    except FileNotFoundError as exc:
-        print(f"flutterlab {args.command}: error: {exc}", file=sys.stderr)
+    if isinstance(exc, OSError) and not isinstance(exc, (ConnectionError, TimeoutError)):
         return 2
+    return 1
+
+
+def main(argv=None) -> int:
+    """Run a command; every failure becomes a one-line message and exit 1 or 2 (``--debug``: traceback)."""
+    from . import limits
+
+    parser = build_parser()
+    _add_common_options(parser)
+    args = parser.parse_args(argv)
+    debug = getattr(args, "debug", False)
+    try:
+        limits.set_active(limits.parse_limit_options(getattr(args, "limit", []), getattr(args, "allow_large", False)))
+        return int(args.func(args) or 0)
+    except KeyboardInterrupt:
+        if debug:
+            raise
+        print(f"flutterlab {args.command}: interrupted", file=sys.stderr)
+        return 1
+    except Exception as exc:  # the one error boundary of the command line
+        if debug:
+            raise
+        code = _exit_code(exc)
+        kind = "failed" if code == 1 else "error"
+        from .execution.executor import SchedulerError
+
+        known = (FlutterlabError, SchedulerError, MemoryError, OSError)
+        hint = "" if isinstance(exc, known) or code == 2 else " (--debug shows the traceback)"
+        print(f"flutterlab {args.command}: {kind}: {_one_line(exc)}{hint}", file=sys.stderr)
+        return code
+    finally:
+        limits.set_active(None)
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -73,7 +73,15 @@ class Polynomial(Nonlinearity):
     names: tuple[str, ...] | None = None
 
     def __post_init__(self):
+        for p in self.powers:  # booleans and non-integral floats are not powers
+            if isinstance(p, (bool, np.bool_)) or not isinstance(p, (int, np.integer, float, np.floating)) \
+                    or not float(p).is_integer():
+                raise ParameterError(f"polynomial on {self.dof!r}: powers must be integers >= 1, got {p!r}")
         powers = tuple(int(p) for p in self.powers)
+        from .. import limits  # the cost of the AFT grows with the power: bounded before any work
+
+        for p in powers:
+            limits.check("polynomial_degree", p, f"polynomial on {self.dof!r}: power")
         coeffs = tuple(check_finite(f"coefficient of x^{p}", c) for p, c in zip(powers, self.coefficients))
         if len(powers) != len(tuple(self.coefficients)):
             raise ParameterError(
@@ -252,3 +260,34 @@ class UserNonlinearity(Nonlinearity):
 
     def describe(self) -> str:
         return f"{self.label} on {', '.join(self.dofs)}"
+
+
+def is_linear(nonlinearities) -> bool:
+    """True when the nonlinear forces are identically linear in the displacements (or absent).
+
+    Polynomials: every coefficient of a power >= 2 is zero; freeplay: zero stiffness; any other
+    nonlinearity: ``f(x) = J(0) x`` at amplitudes 1e-3 .. 1 of each sign (relative 1e-12).
+    Such a model has no LCO: the "branch" from the Hopf point is a vertical line at the
+    flutter speed (any amplitude), so continuing it only produces spurious folds.
+    """
+    for nl in nonlinearities:
+        if isinstance(nl, Polynomial):
+            if any(c != 0.0 for p, c in zip(nl.powers, nl.coefficients) if p >= 2):
+                return False
+        elif isinstance(nl, Freeplay):
+            if nl.stiffness != 0.0:
+                return False
+        else:
+            k = len(nl.dofs)
+            try:
+                j0 = np.asarray(nl.jacobian(np.zeros((k, 1))), dtype=float).reshape(k, k)
+                for s in (1e-3, 1e-2, 0.1, 1.0):
+                    for sign in (1.0, -1.0):
+                        x = np.full((k, 1), sign * s)
+                        f = np.asarray(nl.force(x), dtype=float).reshape(k)
+                        lin = (j0 @ x).reshape(k)
+                        if not np.allclose(f, lin, rtol=1e-12, atol=1e-12 * max(1.0, float(np.max(np.abs(lin))))):
+                            return False
+            except Exception:  # cannot tell: treat as nonlinear
+                return False
+    return True
