@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import html as _html
 import math
+import re
 from pathlib import Path
 
 import numpy as np
@@ -288,9 +289,15 @@ def build_layout(out: Output):
     return column(Div(text=f"<h3>{_html.escape(out.title)}</h3>"), _BUILD[out.kind](out))
 
 
+_SERVER_SCRIPT = re.compile(r'<script\s+src="static/extensions/[^"]*"[^>]*>\s*</script>\s*')
+
+
 def render_html(out: Output, path=None) -> Path:
     """Write the standalone HTML of ``out`` (default ``out.stem.html``); all JavaScript inline."""
     path = Path(path) if path is not None else out.stem.with_suffix(".html")
     text = file_html(build_layout(out), resources=INLINE, title=out.title)
+    # In a process that has imported Panel (the app's export), Bokeh's bundle also names Panel's module shim
+    # by a server-relative src; a plain Bokeh figure does not need it, and the file must work offline.
+    text = _SERVER_SCRIPT.sub("", text)
     path.write_text(text, encoding="utf-8")
     return path
