@@ -72,7 +72,7 @@ def test_second_order_file_matches_preset():
      "[[nonlinearity]]\ndof='q'\nkind='polynomial'\npowers=[3]\ncoefficients=[1.0]", "dof"),
     ("name = 'x'\ndofs = ['h']\n[first_order]\nQ = [[[0, 1], [1, 0]]]\nq_n = [1, 0]\n"
      "[[nonlinearity]]\ndof='h'\nkind='magic'", "kind"),
-    ("name = 'x'\ndofs = ['h', 'a']\n[second_order]\nM = [[1, 2], [0, 1]]\nD = [[0, 0], [0, 0]]\n"
+    ("name = 'x'\ndofs = ['h', 'a']\n[second_order]\nM = [[1, 2], [0.5, 1]]\nD = [[0, 0], [0, 0]]\n"
      "K = [[1, 0], [0, 1]]\nA = []\nB = []\nC = []", "M"),
 ])
 def test_malformed_model_files_name_the_key(text, key):

@@ -17,8 +17,23 @@ stiffness of Q vanishes for every V, or the lag state of the Wagner model at V =
 eigenvalue with ``|psi| < zero_tol * max(1, ||Q(V)||_2)`` is treated as a structural zero
 (aerofoil.md §3.5).
 
+Neutral modes.  An undamped mode (``|Re psi| < neutral_tol * max(1, ||Q||)``, e.g. every structural
+mode at V = 0 when the structural damping is zero) is *neutral*, neither stable nor unstable.  A
+neutral sample never makes a crossing: flutter is reported only where the real part really changes
+sign between two non-neutral samples.  Neutral stretches are reported in
+:attr:`LinearAnalysis.neutral` and :attr:`LinearAnalysis.message` (a model that is neutrally stable
+over the whole range is said to be so).
+
 The speed range is scanned at a step ``dv`` (modes tracked by continuity), then every sign change
 of a tracked eigenvalue's real part is refined with Brent's method to ``tol`` (m/s).
+
+Large models (``n_state > LARGE_STATE``) are scanned adaptively instead: eigenvalues at a few speeds
+(never a stack of matrices), intervals bisected wherever a mode near the imaginary axis is tracked
+ambiguously or its real part could change sign between samples (a quadratic through neighbouring
+samples), and every crossing refined by Newton's method on that single eigenvalue (inverse iteration
+on one LU factorisation per speed, left and right vectors, ``dRe psi/dV`` from eigenvalue
+perturbation).  Cost: a dozen dense eigenvalue solves and a few LU factorisations, memory a few
+copies of Q.
 
 Units: V in m/s, eigenvalues in 1/s (rad/s for the imaginary part), ``dRe/dV`` in 1/m.
 """
@@ -42,10 +57,16 @@ __all__ = [
     "root_locus",
     "linear_analysis",
     "ZERO_TOL",
+    "NEUTRAL_TOL",
+    "NeutralMode",
 ]
 
 #: relative tolerance below which an eigenvalue is a structural zero: ``|psi| < ZERO_TOL * max(1, ||Q||_2)``
 ZERO_TOL = 1e-9
+#: relative tolerance below which an eigenvalue's real part is neutral: ``|Re psi| < NEUTRAL_TOL * max(1, ||Q||)``
+NEUTRAL_TOL = 1e-9
+#: state size above which :func:`linear_analysis` scans adaptively (large reduced-order models)
+LARGE_STATE = 80
 
 
 # --------------------------------------------------------------------------- results
@@ -150,12 +171,68 @@ class RootLocus:
 
 
 @dataclass(frozen=True)
+class NeutralMode:
+    """A stretch of speeds over which one mode is undamped (``Re psi ~ 0``): neutral, not flutter.
+
+    ``V_start``, ``V_end`` bound the neutral samples (model speed unit), ``omega`` is the mode's
+    mean ``|Im psi|`` there, ``after`` what the mode does past the stretch: ``"damped"``,
+    ``"unstable"`` or ``"neutral"`` (to the end of the range); ``before`` likewise before it
+    (``"neutral"`` when the stretch starts the range).
+    """
+
+    V_start: float
+    V_end: float
+    omega: float
+    before: str
+    after: str
+
+    def to_dict(self) -> dict:
+        return {"V_start": self.V_start, "V_end": self.V_end, "omega": self.omega, "before": self.before,
+                "after": self.after}
+
+
+@dataclass(frozen=True)
 class LinearAnalysis:
-    """Flutter and divergence points of a system over a speed range, with the root locus."""
+    """Flutter and divergence points of a system over a speed range, with the root locus.
+
+    ``neutral`` lists undamped stretches of modes (never reported as flutter), ``unstable_at_start``
+    counts eigenvalues with ``Re > 0`` already at the first speed (an instability with no onset in
+    range).
+    """
 
     flutter: list
     divergence: list
     locus: RootLocus
+    neutral: list = field(default_factory=list)
+    unstable_at_start: int = 0
+    speed_unit: str = "m/s"
+
+    @property
+    def neutrally_stable(self) -> bool:
+        """No eigenvalue with ``Re > 0`` anywhere in the scan, but some undamped (neutral) mode."""
+        lam = self.locus.eigenvalues
+        ok = ~self.locus.zero_mask
+        thr = NEUTRAL_TOL * max(1.0, float(np.max(np.abs(lam)))) if lam.size else 0.0
+        return bool(self.neutral) and not np.any((lam.real > thr) & ok)
+
+    @property
+    def message(self) -> str:
+        """What the scan found beyond the crossings (neutral modes, instability at the first speed)."""
+        u = self.speed_unit
+        out = []
+        if self.unstable_at_start:
+            out.append(f"{self.unstable_at_start} eigenvalue(s) already unstable (Re > 0) at the first speed "
+                       f"{self.locus.V[0]:g} {u}: no onset in range")
+        if self.neutral:
+            if self.neutrally_stable:
+                out.append("the model is neutrally stable: undamped modes and no unstable one in range")
+            for nm in self.neutral:
+                span = (f"at V = {nm.V_start:g} {u}" if nm.V_start == nm.V_end
+                        else f"for V in [{nm.V_start:g}, {nm.V_end:g}] {u}")
+                tail = {"damped": "then damped", "unstable": "then unstable (no sign change: not a flutter onset)",
+                        "neutral": "to the end of the range"}[nm.after]
+                out.append(f"neutral (undamped) mode omega = {nm.omega:.6g} {span}, {tail}")
+        return "; ".join(out)
 
     @property
     def onsets(self) -> list:
@@ -177,6 +254,7 @@ class LinearAnalysis:
         return {
             "flutter": [c.to_dict() for c in self.flutter],
             "divergence": [c.to_dict() for c in self.divergence],
+            "neutral": [nm.to_dict() for nm in self.neutral],
         }
 
 
@@ -322,11 +400,13 @@ def _refine(system, kind, Va, Vb, la, lb, tol, direction) -> Crossing:
     )
 
 
-def _sign_changes(re: np.ndarray, zero: np.ndarray, max_gap: int = 2):
+def _sign_changes(re: np.ndarray, zero: np.ndarray, max_gap: int = 2, neutral: np.ndarray | None = None):
     """Index pairs (i, j), i < j, between which ``re`` changes sign, skipping structural zeros.
 
     A run of more than ``max_gap`` structural zeros separates the segments (an eigenvalue
-    that is a structural zero over a range is never a crossing).
+    that is a structural zero over a range is never a crossing).  Neutral samples
+    (``Re ~ 0``) are skipped without separating segments: a crossing needs a non-neutral
+    sample of each sign.
     """
     out = []
     last = None
@@ -337,35 +417,234 @@ def _sign_changes(re: np.ndarray, zero: np.ndarray, max_gap: int = 2):
             if gap > max_gap:
                 last = None
             continue
+        gap = 0
+        if neutral is not None and neutral[k]:
+            continue
         if last is not None and np.sign(re[k]) != np.sign(re[last]) and re[k] != 0.0:
             out.append((last, k))
         last = k
-        gap = 0
+    return out
+
+
+def _neutral_mask(Vs, lam, zero, norms, neutral_tol):
+    return (np.abs(lam.real) < neutral_tol * np.maximum(1.0, norms)[:, None]) & ~zero
+
+
+def _neutral_modes(Vs, lam, zero, neutral) -> list:
+    """Stretches of neutral samples of each tracked column (+i omega members only)."""
+    out = []
+    n = len(Vs)
+    for j in range(lam.shape[1]):
+        col, nz = lam[:, j], neutral[:, j]
+        if not nz.any():
+            continue
+        k = 0
+        while k < n:
+            if not nz[k]:
+                k += 1
+                continue
+            e = k
+            while e + 1 < n and (nz[e + 1] or zero[e + 1, j]):
+                e += 1
+            seg = col[k:e + 1][nz[k:e + 1]]
+            if np.mean(seg.imag) >= 0:  # report each pair once (a real neutral eigenvalue too)
+
+                def state(idx):
+                    r = col[idx].real
+                    return "damped" if r < 0 else "unstable"
+                before = "neutral"
+                for b in range(k - 1, -1, -1):
+                    if not zero[b, j]:
+                        before = state(b)
+                        break
+                after = "neutral"
+                for b in range(e + 1, n):
+                    if not zero[b, j]:
+                        after = state(b)
+                        break
+                out.append(NeutralMode(float(Vs[k]), float(Vs[e]), float(np.mean(np.abs(seg.imag))), before, after))
+            k = e + 1
+    out.sort(key=lambda nm: (nm.V_start, nm.omega))
+    return out
+
+
+# --------------------------------------------------------------------------- large models
+def _fro(Q: np.ndarray) -> float:
+    return float(np.sqrt(np.einsum("ij,ij->", Q, Q)))
+
+
+def _eig_near(system, V: float, mu: complex, iters: int = 3):
+    """Eigenvalue of Q(V) nearest ``mu`` by inverse iteration on one LU factorisation, with its
+    right and left eigenvectors (two-sided Rayleigh quotient)."""
+    Q = system.Q(V)
+    n = Q.shape[0]
+    A = Q.astype(complex)
+    A[np.diag_indices(n)] -= mu
+    lu = scipy.linalg.lu_factor(A, check_finite=False)
+    rng = np.random.default_rng(0)
+    x = rng.standard_normal(n) + 0j
+    y = rng.standard_normal(n) + 0j
+    for _ in range(iters):
+        x = scipy.linalg.lu_solve(lu, x, check_finite=False)
+        x /= np.linalg.norm(x)
+        y = scipy.linalg.lu_solve(lu, y, trans=2, check_finite=False)
+        y /= np.linalg.norm(y)
+    lam = complex((y.conj() @ (Q @ x)) / (y.conj() @ x))
+    return lam, x, y
+
+
+def _refine_newton(system, kind, Va, Vb, la, lb, tol, direction) -> Crossing:
+    """The crossing of one eigenvalue between the scan speeds Va, Vb: safeguarded Newton on
+    ``Re psi(V)`` with ``dpsi/dV = w^H Q' v / w^H v`` (bisection if a step leaves the bracket)."""
+    upper = kind == "flutter"
+    lo, hi = (Va, la), (Vb, lb)
+    fa = la.real
+    # secant start, then Newton
+    V = Va - fa * (Vb - Va) / (lb.real - fa) if lb.real != fa else 0.5 * (Va + Vb)
+    mu = la + (V - Va) / (Vb - Va) * (lb - la)
+    lam, vr, vl = _eig_near(system, V, mu)
+    for _ in range(60):
+        dQ = system.dQ_dV(V)
+        dlam = (vl.conj() @ (dQ @ vr)) / (vl.conj() @ vr)
+        f = lam.real
+        if (f < 0) == (lo[1].real < 0):
+            lo = (V, lam)
+        else:
+            hi = (V, lam)
+        step = -f / dlam.real if dlam.real != 0 else np.inf
+        Vn = V + step
+        a_, b_ = min(lo[0], hi[0]), max(lo[0], hi[0])
+        if not (a_ < Vn < b_):
+            Vn = 0.5 * (lo[0] + hi[0])
+        done = abs(Vn - V) < tol
+        mu = lam + (Vn - V) * dlam
+        V = Vn
+        lam, vr, vl = _eig_near(system, V, mu)
+        if done or abs(hi[0] - lo[0]) < tol:
+            break
+    if upper and lam.imag < 0:
+        lam, vr, vl = lam.conjugate(), vr.conj(), vl.conj()
+    dQ = system.dQ_dV(V)
+    dlam = (vl.conj() @ (dQ @ vr)) / (vl.conj() @ vr)
+    if kind == "divergence":
+        lam = complex(lam.real, 0.0)
+        if np.max(np.abs(vr.imag)) < 1e-8 * np.max(np.abs(vr)):
+            vr = vr.real.astype(complex)
+        else:
+            vr = vr * np.exp(-1j * np.angle(vr[np.argmax(np.abs(vr))]))
+    return Crossing(kind=kind, V=float(V), omega=float(lam.imag) if kind == "flutter" else 0.0, eigenvalue=lam,
+                    eigenvector=_normalise(system, np.asarray(vr, dtype=complex)), direction=int(direction),
+                    dRe_dV=float(np.real(dlam)))
+
+
+def _adaptive_scan(system, v_min, v_max, zero_tol, n_start=7, max_depth=6):
+    """Tracked eigenvalues of a large model at adaptively chosen speeds (module docstring).
+
+    Returns ``(Vs, lam, norms)`` with ``lam`` tracked by continuity and ``norms`` the Frobenius norms
+    of Q (an upper bound of the 2-norm, used for the zero and neutral thresholds).
+    """
+    cache: dict[float, tuple[np.ndarray, float]] = {}
+
+    def at(V):
+        if V not in cache:
+            Q = system.Q(float(V))
+            cache[V] = (np.linalg.eigvals(Q), _fro(Q))
+        return cache[V]
+
+    Vs = list(np.linspace(v_min, v_max, n_start))
+    min_h = (v_max - v_min) / (n_start - 1) / 2 ** max_depth
+    lam = _track_list(Vs, [at(V)[0] for V in Vs])
+    for _ in range(max_depth + 1):
+        norms = np.array([at(V)[1] for V in Vs])
+        bad = set()
+        re = lam.real
+        thr = zero_tol * np.maximum(1.0, norms)
+        for i in range(len(Vs) - 1):
+            h = Vs[i + 1] - Vs[i]
+            if h < 2 * min_h:
+                continue
+            ok = (np.abs(lam[i]) > thr[i]) & (np.abs(lam[i + 1]) > thr[i + 1])
+            # a column whose real part changes sign: its tracking must be unambiguous (the bracket
+            # ends are then one mode, which the Newton refinement follows)
+            cross = ok & (np.sign(re[i]) != np.sign(re[i + 1]))
+            if cross.any():
+                move = np.abs(lam[i + 1][cross] - lam[i][cross])
+                others = np.sort(np.abs(lam[i + 1][cross][:, None] - lam[i + 1][None, :]), axis=1)[:, 1]
+                if np.any(move > 0.3 * others):
+                    bad.add(i)
+                    continue
+            # two sign changes hidden inside the interval: the vertex of the parabola through three
+            # samples lies inside it, on the other side of the axis than both ends
+            for i0 in (i - 1, i):
+                if i0 < 0 or i0 + 2 >= len(Vs):
+                    continue
+                x = np.array(Vs[i0:i0 + 3])
+                y = re[i0:i0 + 3][:, ok & ~cross]
+                d1 = (y[1] - y[0]) / (x[1] - x[0])
+                d2 = (y[2] - y[1]) / (x[2] - x[1])
+                c2 = (d2 - d1) / (x[2] - x[0])
+                with np.errstate(divide="ignore", invalid="ignore"):
+                    xs = 0.5 * (x[0] + x[1]) - d1 / (2 * c2)
+                    ys = y[0] + d1 * (xs - x[0]) + c2 * (xs - x[0]) * (xs - x[1])
+                j = 1 if i0 == i - 1 else 0  # index of Vs[i] within the three samples
+                inside = (xs > Vs[i]) & (xs < Vs[i + 1]) & np.isfinite(ys)
+                if np.any(inside & (np.sign(ys) != np.sign(y[j]))):
+                    bad.add(i)
+        if not bad:
+            break
+        Vs = sorted(Vs + [0.5 * (Vs[i] + Vs[i + 1]) for i in bad])
+        lam = _track_list(Vs, [at(V)[0] for V in Vs])
+    norms = np.array([at(V)[1] for V in Vs])
+    return np.array(Vs), lam, norms
+
+
+def _track_list(Vs, raws) -> np.ndarray:
+    out = np.empty((len(Vs), raws[0].size), dtype=complex)
+    for i, lam in enumerate(raws):
+        if i == 0:
+            out[i] = lam[np.lexsort((-lam.imag, -lam.real))]
+            continue
+        if i >= 2:
+            h0, h1 = Vs[i - 1] - Vs[i - 2], Vs[i] - Vs[i - 1]
+            pred = out[i - 1] + (out[i - 1] - out[i - 2]) * (h1 / h0)
+        else:
+            pred = out[i - 1]
+        out[i] = _track(out[i - 1], pred, lam)
     return out
 
 
 def linear_analysis(
     system,
-    v_min: float = 0.0,
-    v_max: float = 100.0,
+    v_min: float | None = 0.0,
+    v_max: float | None = 100.0,
     dv: float = 0.05,
     tol: float = 1e-8,
     *,
     zero_tol: float = ZERO_TOL,
+    neutral_tol: float = NEUTRAL_TOL,
+    method: str = "auto",
 ) -> LinearAnalysis:
-    """Flutter and divergence speeds of ``system`` in ``[v_min, v_max]`` (m/s).
+    """Flutter and divergence speeds of ``system`` in ``[v_min, v_max]`` (the model's speed unit, m/s in SI).
 
     Scans Q(V) at steps ``dv`` (m/s; the last step may be shorter), tracks the eigenvalues by
     continuity, and refines every sign change of a tracked eigenvalue's real part with Brent's
     method to ``tol`` m/s.  A complex pair (``Im != 0`` at both ends of the bracket) gives a
     flutter crossing (only the ``+i omega`` member is reported), a real eigenvalue a divergence
-    crossing.  Structural zeros (``|psi| < zero_tol * max(1, ||Q||_2)``) are skipped.
+    crossing.  Structural zeros (``|psi| < zero_tol * max(1, ||Q||_2)``) are skipped, neutral
+    samples (``|Re psi| < neutral_tol * max(1, ||Q||_2)``) never make a crossing (module docstring).
+
+    ``v_min`` / ``v_max`` None take the model's ``speed_range`` (0 and 100 without one).
+    ``method``: ``"dense"`` (the fixed ``dv`` grid), ``"adaptive"`` (large models: ``dv`` is not
+    used) or ``"auto"`` (adaptive when ``system.n_state > LARGE_STATE``).
 
     The default ``v_max = 100`` m/s suits the aerofoil models; pass a larger one for faster
     systems (tiltrotor whirl flutter lies near 300 m/s).
 
     Raises :class:`ParameterError` for non-finite inputs, ``v_min >= v_max`` or ``dv <= 0``.
     """
+    sr = getattr(system, "speed_range", None) or (0.0, 100.0)
+    v_min = sr[0] if v_min is None else v_min
+    v_max = sr[1] if v_max is None else v_max
     v_min, v_max = check_finite("v_min", v_min), check_finite("v_max", v_max)
     dv, tol = check_finite("dv", dv), check_finite("tol", tol)
     if not v_min < v_max:
@@ -374,22 +653,40 @@ def linear_analysis(
         raise ParameterError(f"parameter 'dv' must be > 0, got {dv:g}")
     if not tol > 0:
         raise ParameterError(f"parameter 'tol' must be > 0, got {tol:g}")
-    n = int(math.ceil((v_max - v_min) / dv - 1e-9)) + 1
-    Vs = v_min + dv * np.arange(n)
-    Vs[-1] = v_max
-    if n >= 2 and Vs[-1] <= Vs[-2]:
-        Vs = Vs[:-1]
+    if method not in ("auto", "dense", "adaptive"):
+        raise ParameterError(f"parameter 'method' must be auto, dense or adaptive, got {method!r}")
+    terms = getattr(system, "Q_terms", None)
+    if terms is not None and any(k < 0 for k, _ in terms) and v_min <= 0:
+        raise ParameterError(f"model {system.name!r} has negative powers of the speed in Q(V): "
+                             f"v_min must be > 0 (got {v_min:g}); its speed range is {sr}")
+    adaptive = method == "adaptive" or (method == "auto" and system.n_state > LARGE_STATE)
+    if adaptive:
+        Vs, lam, norms = _adaptive_scan(system, v_min, v_max, zero_tol)
+        zero = np.abs(lam) < zero_tol * np.maximum(1.0, norms)[:, None]
+        refine = _refine_newton
+    else:
+        n = int(math.ceil((v_max - v_min) / dv - 1e-9)) + 1
+        if n > 1_000_000:
+            raise ParameterError(f"dv = {dv:g} gives {n} scan speeds; use a larger dv (at most 1e6 speeds)")
+        Vs = v_min + dv * np.arange(n)
         Vs[-1] = v_max
-    Qs = _Q_stack(system, Vs)
-    lam = _tracked_eigenvalues(system, Vs, Qs)
-    zero = _zero_mask(system, Vs, lam, zero_tol, Qs)
+        if n >= 2 and Vs[-1] <= Vs[-2]:
+            Vs = Vs[:-1]
+            Vs[-1] = v_max
+        Qs = _Q_stack(system, Vs)
+        lam = _tracked_eigenvalues(system, Vs, Qs)
+        norms = np.linalg.norm(Qs, 2, axis=(1, 2))
+        zero = np.abs(lam) < zero_tol * np.maximum(1.0, norms)[:, None]
+        del Qs
+        refine = _refine
+    neutral = _neutral_mask(Vs, lam, zero, norms, neutral_tol)
     locus = RootLocus(Vs, lam, zero)
 
     flutter: list[Crossing] = []
     divergence: list[Crossing] = []
     for j in range(lam.shape[1]):
         col = lam[:, j]
-        for a, b in _sign_changes(col.real, zero[:, j]):
+        for a, b in _sign_changes(col.real, zero[:, j], neutral=neutral[:, j]):
             la, lb = col[a], col[b]
             complex_a, complex_b = la.imag != 0.0, lb.imag != 0.0
             direction = 1 if lb.real > la.real else -1
@@ -398,16 +695,25 @@ def linear_analysis(
                     continue  # the conjugate member: reported through the +i omega one
                 if (la.imag > 0) != (lb.imag > 0):
                     continue  # pathological: the column switched members; the other column reports it
-                flutter.append(_refine(system, "flutter", Vs[a], Vs[b], la, lb, tol, direction))
+                flutter.append(refine(system, "flutter", Vs[a], Vs[b], la, lb, tol, direction))
             elif not complex_a and not complex_b:
-                divergence.append(_refine(system, "divergence", Vs[a], Vs[b], la, lb, tol, direction))
+                divergence.append(refine(system, "divergence", Vs[a], Vs[b], la, lb, tol, direction))
             else:
                 # a pair becoming real within the bracket: classify by the end nearer Re = 0
                 kind = "flutter" if (complex_a if abs(la.real) < abs(lb.real) else complex_b) else "divergence"
                 if kind == "flutter" and (la.imag < 0 or lb.imag < 0):
                     continue
-                flutter_or_div = _refine(system, kind, Vs[a], Vs[b], la, lb, tol, direction)
+                flutter_or_div = refine(system, kind, Vs[a], Vs[b], la, lb, tol, direction)
                 (flutter if kind == "flutter" else divergence).append(flutter_or_div)
     flutter.sort(key=lambda c: c.V)
     divergence.sort(key=lambda c: c.V)
-    return LinearAnalysis(flutter=flutter, divergence=divergence, locus=locus)
+    ok0 = ~zero[0] & ~neutral[0]
+    unstable0 = int(np.sum((lam[0].real > 0) & ok0))
+    unit = "m/s"
+    try:
+        unit = system.unit_table.speed_symbol
+    except Exception:  # noqa: BLE001 - systems without a units table (user classes)
+        pass
+    return LinearAnalysis(flutter=flutter, divergence=divergence, locus=locus,
+                          neutral=_neutral_modes(Vs, lam, zero, neutral), unstable_at_start=unstable0,
+                          speed_unit=unit)

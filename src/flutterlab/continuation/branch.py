@@ -37,7 +37,7 @@ def signal_measures(X: np.ndarray, n_dof: int, n_samples: int = 256) -> dict[str
     sampled extreme and its neighbours (relative error ~ (2 pi H / n)^4 / 100 for smooth signals,
     below 1e-7 for H = 8 at the default 256 samples).
     """
-    disp = X[:, n_dof:]
+    disp = X[:, n_dof:2 * n_dof]  # aerodynamic states (after the displacements) are not DoFs
     H = (X.shape[0] - 1) // 2
     a1 = np.hypot(disp[1], disp[2]) if H >= 1 else np.zeros(n_dof)
     x = _synthesis(H, n_samples) @ disp  # (ns, N)
@@ -192,7 +192,8 @@ class Branch:
 
     def multipliers(self) -> np.ndarray:
         """``(P, 2N)`` complex Floquet multipliers (NaN where not computed)."""
-        n = 2 * len(self.dofs)
+        sizes = [len(p.floquet.multipliers) for p in self.points if p.floquet is not None]
+        n = sizes[0] if sizes else 2 * len(self.dofs)  # the state size (aerodynamic states included)
         out = np.full((len(self.points), n), np.nan + 0j)
         for i, p in enumerate(self.points):
             if p.floquet is not None:

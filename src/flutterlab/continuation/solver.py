@@ -332,9 +332,11 @@ class Continuation:
         if self._hopf is not None:
             return self._hopf
         o = self.options
-        v_min = 0.0 if o.v_min is None else o.v_min
-        v_max = 100.0 if o.v_max is None else o.v_max
-        la = linear_analysis(self.system, v_min, v_max, dv=max(0.25, (v_max - v_min) / 400))
+        sr = getattr(self.system, "speed_range", None) or (0.0, 100.0)  # the model's own range, if it names one
+        v_min = sr[0] if o.v_min is None else o.v_min
+        v_max = sr[1] if o.v_max is None else o.v_max
+        dv = max(0.25, (v_max - v_min) / 400) if sr == (0.0, 100.0) else (v_max - v_min) / 400
+        la = linear_analysis(self.system, v_min, v_max, dv=dv)
         onsets = [c for c in la.flutter if c.direction > 0]
         if not onsets:
             raise NoHopfError(f"no flutter (Hopf) point of {self.system.name!r} in [{v_min:g}, {v_max:g}] m/s")

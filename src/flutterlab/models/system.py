@@ -110,6 +110,19 @@ class System:
     parameters
         Named scalar parameters of the model (physical ones for presets and all
         nonlinear coefficients), overridable with :meth:`with_parameters`.
+    aero_states
+        Names of the aerodynamic (lag) states appended to the state after the
+        structural displacements: ``X = [x'; x; w]``, ``n_state = 2N + len(aero_states)``.
+    Q_terms, q_n_terms
+        ``Q(V) = sum_k V**k Q_k`` over integer powers k (negative ones included) as a
+        tuple of ``(k, Q_k)`` pairs (likewise ``q_n``); set by :meth:`from_terms`.
+        ``Q_coeffs`` is also set when every power is >= 0.
+    speed_range
+        ``(v_min, v_max)``: the model's own speed range (model files), the default of
+        the linear analysis and the continuation; None for the 0-100 default.
+    units
+        ``{dof or aero state: unit}`` plus the reserved keys of
+        :mod:`flutterlab.models.units` (``system``, ``speed``, ``time``, ...).
     """
 
     name: str
@@ -122,6 +135,10 @@ class System:
     physical: dict = field(default_factory=dict)
     rebuild: Callable[..., "System"] | None = field(default=None, repr=False, compare=False)
     units: dict = field(default_factory=dict)
+    aero_states: tuple[str, ...] = ()
+    Q_terms: tuple | None = field(default=None, repr=False)
+    q_n_terms: tuple | None = field(default=None, repr=False)
+    speed_range: tuple | None = None
 
     # ------------------------------------------------------------------ build
     @classmethod
@@ -224,6 +241,52 @@ class System:
             qn = np.zeros((2 * n, 0))
         return cls(name, dofs, Qc, qn, nl, None, description, {}, None, dict(units or {}))
 
+    @classmethod
+    def from_terms(
+        cls,
+        name: str,
+        dofs: Sequence[str],
+        Q_terms: dict,
+        q_n_terms: dict,
+        nonlinearities: Sequence[Nonlinearity] = (),
+        *,
+        aero_states: Sequence[str] = (),
+        description: str = "",
+        units: dict | None = None,
+        physical: dict | None = None,
+        rebuild=None,
+        speed_range=None,
+    ) -> "System":
+        """System from ``Q(V) = sum_k V**k Q_terms[k]`` over integer powers k (negative allowed)
+        and ``q_n(V) = sum_k V**k q_n_terms[k]``; state ``X = [x'; x; w]`` with the named
+        aerodynamic states ``w`` after the displacements.
+
+        With only non-negative powers the polynomial fast path (``Q_coeffs``) is used too;
+        a constant ``q_n`` becomes ``q_n_const``.  Units of V are the model's speed unit.
+        """
+        dofs = tuple(str(d) for d in dofs)
+        aero = tuple(str(a) for a in aero_states)
+        n = len(dofs)
+        if n == 0:
+            raise ShapeError("a system needs at least one DoF")
+        names = dofs + aero
+        if len(set(names)) != len(names):
+            raise ParameterError(f"DoF and aerodynamic-state names must be unique, got {names}")
+        ns = 2 * n + len(aero)
+        nl = tuple(nonlinearities)
+        m = len(_nonlinear_dofs(dofs, nl))
+        Qt = _check_terms("Q", Q_terms, (ns, ns))
+        qt = _check_terms("q_n", q_n_terms, (ns, m)) if m else {0: np.zeros((ns, 0))}
+        if not qt:
+            qt = {0: np.zeros((ns, m))}
+        Qc = None
+        if min(Qt) >= 0:
+            Qc = tuple(Qt.get(k, np.zeros((ns, ns))) for k in range(max(Qt) + 1))
+        qconst = qt[0] if set(qt) == {0} else None
+        return cls(name, dofs, Qc, qconst, nl, None, description, dict(physical or {}), rebuild, dict(units or {}),
+                   aero, tuple(sorted(Qt.items())), tuple(sorted(qt.items())),
+                   None if speed_range is None else (float(speed_range[0]), float(speed_range[1])))
+
     # ------------------------------------------------------------- properties
     @property
     def n_dof(self) -> int:
@@ -231,7 +294,24 @@ class System:
 
     @property
     def n_state(self) -> int:
-        return 2 * len(self.dofs)
+        """State size ``2N + n_aero`` (``X = [x'; x; w]``)."""
+        return 2 * len(self.dofs) + len(self.aero_states)
+
+    @property
+    def n_aero(self) -> int:
+        return len(self.aero_states)
+
+    @property
+    def state_labels(self) -> tuple[str, ...]:
+        """Names of the state components: ``<dof>_dot``..., ``<dof>``..., aero states."""
+        return tuple(f"{d}_dot" for d in self.dofs) + tuple(self.dofs) + tuple(self.aero_states)
+
+    @property
+    def unit_table(self):
+        """The model's :class:`~flutterlab.models.units.Units` (SI unless the model file says otherwise)."""
+        from .units import Units
+
+        return Units.from_mapping(self.units)
 
     @property
     def nonlinear_dofs(self) -> tuple[str, ...]:
@@ -276,12 +356,16 @@ class System:
         """First-order system matrix Q(V), shape (2N, 2N), V in m/s (thesis Eq 3.4)."""
         if self.Q_coeffs is not None:
             return _polyval(self.Q_coeffs, V)
+        if self.Q_terms is not None:
+            return _laurent(self.Q_terms, V, "Q")
         return self._Q_general(V)[0]
 
     def dQ_dV(self, V: float) -> np.ndarray:
         """Derivative dQ/dV, shape (2N, 2N), in 1/m."""
         if self.Q_coeffs is not None:
             return _polyval(_polyder(self.Q_coeffs), V)
+        if self.Q_terms is not None:
+            return _laurent(self.Q_terms, V, "Q", derivative=True)
         h = 1e-6 * max(1.0, abs(V))
         return (self._Q_general(V + h)[0] - self._Q_general(V - h)[0]) / (2 * h)
 
@@ -289,11 +373,15 @@ class System:
         """Nonlinear input matrix q_n(V), shape (2N, m) (thesis Eq 3.4)."""
         if self.q_n_const is not None:
             return self.q_n_const
+        if self.q_n_terms is not None:
+            return _laurent(self.q_n_terms, V, "q_n")
         return self._Q_general(V)[1]
 
     def dq_n_dV(self, V: float = 0.0) -> np.ndarray:
         if self.q_n_const is not None:
             return np.zeros_like(self.q_n_const)
+        if self.q_n_terms is not None:
+            return _laurent(self.q_n_terms, V, "q_n", derivative=True)
         h = 1e-6 * max(1.0, abs(V))
         return (self._Q_general(V + h)[1] - self._Q_general(V - h)[1]) / (2 * h)
 
@@ -409,6 +497,44 @@ class System:
         for nl in self.nonlinearities:
             lines.append("  " + nl.describe())
         return "\n".join(lines)
+
+
+def _check_terms(name: str, terms: dict, shape: tuple) -> dict:
+    """Validate ``{power: matrix}`` (integer powers, finite matrices of ``shape``); zero terms dropped."""
+    out = {}
+    for k, mat in dict(terms).items():
+        if isinstance(k, bool) or int(k) != k:
+            raise ParameterError(f"{name}: powers of V must be integers, got {k!r}")
+        a = np.asarray(mat, dtype=float)
+        if a.ndim == 1 and len(shape) == 2 and shape[1] == 1:
+            a = a[:, None]
+        if a.shape != shape:
+            raise ShapeError(f"{name} term V^{int(k)} must have shape {shape}, got {a.shape}")
+        if not np.all(np.isfinite(a)):
+            raise ParameterError(f"{name} term V^{int(k)} contains non-finite entries")
+        if int(k) in out:
+            a = a + out[int(k)]
+        out[int(k)] = a
+    return {k: v for k, v in out.items() if np.any(v) or k == 0}
+
+
+def _laurent(terms, V: float, name: str, derivative: bool = False) -> np.ndarray:
+    """``sum_k V**k T_k`` (or its V-derivative) over ``terms`` = ((k, T_k), ...)."""
+    V = float(V)
+    if V == 0.0 and any(k < 0 for k, _ in terms):
+        raise ParameterError(f"{name}(V) has negative powers of the speed: V = 0 is outside the model's range")
+    out = None
+    for k, T in terms:
+        if derivative:
+            if k == 0:
+                continue
+            c = k * V ** (k - 1)
+        else:
+            c = V ** k
+        out = c * T if out is None else out + c * T
+    if out is None:
+        out = np.zeros_like(terms[0][1])
+    return out
 
 
 def _nonlinear_dofs(dofs: Sequence[str], nonlinearities: Sequence[Nonlinearity]) -> tuple[str, ...]:
