@@ -251,11 +251,13 @@ class LinearAnalysis:
 
     def to_dict(self) -> dict:
         """JSON-able summary ``{"flutter": [{"V", "omega", "direction"}], "divergence": [{"V", "direction"}]}``."""
-        return {
+        d = {
             "flutter": [c.to_dict() for c in self.flutter],
             "divergence": [c.to_dict() for c in self.divergence],
-            "neutral": [nm.to_dict() for nm in self.neutral],
         }
+        if self.neutral:  # only when there is something to say (the two-key record is a contract)
+            d["neutral"] = [nm.to_dict() for nm in self.neutral]
+        return d
 
 
 # --------------------------------------------------------------------------- helpers

@@ -437,7 +437,8 @@ def _build(doc: dict, source: str, base_dir: Path | None = None, overrides: dict
             raise ModelFileError(f"{source}: [tabulated] must be a table")
         if aero:
             raise ModelFileError(f"{source}: [tabulated] names its own aerodynamic states; remove 'aero_states'")
-        so, aero = build_tabulated(t, dofs, source, base_dir, params)
+        so, aero, info = build_tabulated(t, dofs, source, base_dir, params)
+        kw["metadata"] = {"tabulated": info}
         return _second_order_terms(name, dofs, aero, so, nls, nl_dofs, speed_range, "tabulated", source, kw)
     t = doc["second_order"]
     if not isinstance(t, dict):

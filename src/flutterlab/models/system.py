@@ -139,6 +139,7 @@ class System:
     Q_terms: tuple | None = field(default=None, repr=False)
     q_n_terms: tuple | None = field(default=None, repr=False)
     speed_range: tuple | None = None
+    metadata: dict = field(default_factory=dict, repr=False, compare=False)
 
     # ------------------------------------------------------------------ build
     @classmethod
@@ -256,6 +257,7 @@ class System:
         physical: dict | None = None,
         rebuild=None,
         speed_range=None,
+        metadata: dict | None = None,
     ) -> "System":
         """System from ``Q(V) = sum_k V**k Q_terms[k]`` over integer powers k (negative allowed)
         and ``q_n(V) = sum_k V**k q_n_terms[k]``; state ``X = [x'; x; w]`` with the named
@@ -285,7 +287,8 @@ class System:
         qconst = qt[0] if set(qt) == {0} else None
         return cls(name, dofs, Qc, qconst, nl, None, description, dict(physical or {}), rebuild, dict(units or {}),
                    aero, tuple(sorted(Qt.items())), tuple(sorted(qt.items())),
-                   None if speed_range is None else (float(speed_range[0]), float(speed_range[1])))
+                   None if speed_range is None else (float(speed_range[0]), float(speed_range[1])),
+                   dict(metadata or {}))
 
     # ------------------------------------------------------------- properties
     @property

@@ -109,8 +109,53 @@ names = ["beta_alpha"]
 '''
 
 
+GOLAND_TOML = """# A Goland-type cantilever wing as a 50-mode modal model (flutterlab.models.examples.goland):
+# structural M = I, D = 0, K = diag(omega^2) and Theodorsen strip-theory GAFs Q(ik) tabulated at
+# 8 reduced frequencies k = omega b / V (b = 0.9144 m), in goland-modal.npz.  Converted to state space
+# by Karpel's minimum-state RFA with 6 lag roots; a cubic stiffness on the torsion-dominated mode q2.
+# p-k on the same tables: flutter at 136.95 m/s, 70.03 rad/s (Goland: 137 m/s, 70.7 rad/s).
+format_version = 2
+name = "goland-modal"
+description = "Goland-type wing, 50 modes, Theodorsen strip-theory GAFs at 8 reduced frequencies (minimum-state RFA)"
+dofs = [{dofs}]
+speed_range = [1.0, 250.0]
+
+[parameters]
+density = 1.225
+
+[tabulated]
+structure = "goland-modal.npz"
+gaf = "goland-modal.npz"
+reference_length = 0.9144
+method = "{method}"
+lags = {lags}
+
+[[nonlinearity]]
+dof = "q2"
+kind = "polynomial"
+powers = [3]
+coefficients = [2.0e5]
+names = ["k3_q2"]
+"""
+
+#: the shipped example's lag roots (reduced) for each method
+GOLAND_LAGS = {"minimum_state": [0.05, 0.1, 0.2, 0.35, 0.5, 0.8], "roger": [0.1, 0.3, 0.6, 1.0]}
+
+
+def goland_text(method: str = "minimum_state", n_modes: int = 50) -> str:
+    dofs = ", ".join(f'"q{i + 1}"' for i in range(n_modes))
+    return GOLAND_TOML.format(dofs=dofs, method=method, lags=GOLAND_LAGS[method])
+
+
 def main():
+    import numpy as np
+
+    from .goland import goland_modal
+
     (HERE / "lpw-airfoil.toml").write_text(lpw_text())
+    M, D, K, k, Q, _ = goland_modal(50)
+    np.savez_compressed(HERE / "goland-modal.npz", M=M, D=D, K=K, k=k, Q=Q)
+    (HERE / "goland-modal.toml").write_text(goland_text())
 
 
 if __name__ == "__main__":
