@@ -49,7 +49,7 @@ independent cross-check of the state-space flutter speed on the same tables.
     density = 1.225               rho in kg/m^3 (or parameters.density; --set density=...)
     method = "minimum_state"      or "roger"
     lags = [0.1, 0.3, 0.6, 1.0]   reduced lag roots gamma (> 0)
-    iterations = 200              minimum-state alternating iterations
+    iterations = 500              minimum-state alternating iterations (at most)
 """
 
 from __future__ import annotations
@@ -203,11 +203,15 @@ def roger_fit(gaf: TabulatedGAF, lags) -> RFA:
     return RFA("roger", coef[:3], lags, coef[3:], None, None, err, abs_err)
 
 
-def minimum_state_fit(gaf: TabulatedGAF, lags, iterations: int = 200, seed: int = 0, tol: float = 1e-10) -> RFA:
+def minimum_state_fit(gaf: TabulatedGAF, lags, iterations: int = 500, seed: int = 0, tol: float = 1e-9,
+                      weights=None) -> RFA:
     """Karpel's minimum-state approximation (module docstring) by alternating least squares.
 
     Each half step solves for ``Em`` given ``Dm`` (then ``Dm`` given ``Em``) with the per-entry
-    polynomial part projected out exactly; the iteration stops when the total squared error stalls
+    polynomial part projected out exactly.  ``weights`` (N x N) weight each entry's error (Karpel's
+    weighted formulation; ``"relative"`` divides each entry by its own size, None is uniform);
+    :func:`build_tabulated` uses ``1 / sqrt(K_ii K_jj)``, the aerodynamic force relative to the
+    modal stiffness, so that the entries that move the low modes are fitted best; the iteration stops when the total squared error stalls
     (relative change < ``tol``) or after ``iterations``.  Starts from the dominant directions of a
     Roger fit with the same lags; ``seed`` only breaks ties in a degenerate start.
     """
@@ -231,20 +235,39 @@ def minimum_state_fit(gaf: TabulatedGAF, lags, iterations: int = 200, seed: int 
     Dm = np.stack([np.linalg.svd(Al)[0][:, 0] * np.linalg.svd(Al)[1][0] for Al in rog.lag_matrices], axis=1)
     Dm = Dm + 1e-8 * np.abs(Dm).max() * rng.standard_normal(Dm.shape)
     Gr = np.concatenate([G.real, G.imag], axis=0)  # (2nk, nl)
+    PG = Pi @ Gr
+    GtG = PG.T @ PG  # (nl, nl)
+    T = np.einsum("al,aic->lic", PG, Qp)  # (nl, n, n)
+    if weights is None:  # uniform: the absolute error, dominated by the large (low-mode) entries
+        w2 = np.ones((n, n))
+    elif isinstance(weights, str) and weights == "relative":  # each entry relative to its own size
+        absmax = np.max(np.abs(gaf.Q), axis=0)
+        w2 = 1.0 / np.maximum(absmax, 1e-3 * absmax.max()) ** 2
+    else:
+        w = np.asarray(weights, dtype=float)
+        if w.shape != (n, n) or not np.all(np.isfinite(w)) or np.any(w < 0):
+            raise ParameterError(f"weights must be 'relative', None or a non-negative ({n}, {n}) array")
+        w2 = w ** 2
+    ridge = 1e-13 * np.trace(GtG)
+    eye = np.eye(nl)
+
+    def objective(Dm, Em):
+        r = Qp - np.einsum("al,il,lc->aic", PG, Dm, Em)
+        return float(np.sum(w2[None] * r * r))
+
     last = np.inf
     for _ in range(it):
-        # Em given Dm: rows (a, i) of Pi [G_l Dm_il] times Em[l, c] = Qp[a, i, c]
-        H = np.einsum("ab,bl,il->ail", Pi, Gr, Dm).reshape(2 * nk * n, nl)
-        Em, *_ = np.linalg.lstsq(H, Qp.reshape(2 * nk * n, n), rcond=None)
-        # Dm given Em: rows (a, c) of Pi [G_l Em_lc] times Dm[i, l] = Qp[a, i, c]
-        H2 = np.einsum("ab,bl,lc->acl", Pi, Gr, Em).reshape(2 * nk * n, nl)
-        rhs = Qp.transpose(0, 2, 1).reshape(2 * nk * n, n)
-        DmT, res, *_ = np.linalg.lstsq(H2, rhs, rcond=None)
-        Dm = DmT.T
-        # balance the scales of Dm and Em
+        # Em given Dm, column by column (normal equations: GtG o Dm^T diag(w_c^2) Dm)
+        A = np.einsum("lm,ic,il,im->clm", GtG, w2, Dm, Dm) + ridge * eye
+        B = np.einsum("ic,il,lic->cl", w2, Dm, T)
+        Em = np.linalg.solve(A, B[..., None])[..., 0].T  # (nl, n)
+        # Dm given Em, row by row
+        A = np.einsum("lm,ic,lc,mc->ilm", GtG, w2, Em, Em) + ridge * eye
+        B = np.einsum("ic,lc,lic->il", w2, Em, T)
+        Dm = np.linalg.solve(A, B[..., None])[..., 0]  # (n, nl)
         s = np.sqrt(np.linalg.norm(Em, axis=1) / np.maximum(np.linalg.norm(Dm, axis=0), 1e-300))
         Dm, Em = Dm * s[None, :], Em / s[:, None]
-        tot = float(np.sum((np.einsum("ab,bl,il,lc->aic", Pi, Gr, Dm, Em) - Qp) ** 2))
+        tot = objective(Dm, Em)
         if abs(last - tot) <= tol * max(tot, 1e-300):
             break
         last = tot
@@ -489,11 +512,16 @@ def build_tabulated(t: dict, dofs, source: str, base_dir, params: dict):
     lags = _numeric(t["lags"], "tabulated.lags", source, max_depth=1)
     if lags.ndim != 1 or lags.size > 32:
         raise ModelFileError(f"{source}: key 'tabulated.lags' must be a list of at most 32 numbers")
-    iters = t.get("iterations", 200)
+    iters = t.get("iterations", 500)
     if isinstance(iters, bool) or not isinstance(iters, int) or not 1 <= iters <= 10000:
         raise ModelFileError(f"{source}: key 'tabulated.iterations' must be an integer in [1, 10000]")
     try:
-        rfa = roger_fit(gaf, lags) if method == "roger" else minimum_state_fit(gaf, lags, iterations=iters)
+        if method == "roger":
+            rfa = roger_fit(gaf, lags)
+        else:
+            kd = np.abs(np.diag(mats["K"]))
+            kd = np.maximum(kd, 1e-12 * max(kd.max(), 1e-300))
+            rfa = minimum_state_fit(gaf, lags, iterations=iters, weights=1.0 / np.sqrt(np.outer(kd, kd)))
     except ParameterError as exc:
         raise ModelFileError(f"{source}: [tabulated]: {exc}") from None
     so, names = rfa_terms(rfa, gaf.reference_length, rho, dofs)
