@@ -85,26 +85,41 @@ def cmd_flutter(args):
     from .linear import linear_analysis
 
     sysm = _model(args.model, _parse_sets(args.set))
-    v_min = 0.0 if args.v_min is None else args.v_min
-    v_max = 100.0 if args.v_max is None else args.v_max
+    u = sysm.unit_table
+    sr = sysm.speed_range or (0.0, 100.0)
+    v_min = sr[0] if args.v_min is None else args.v_min
+    v_max = sr[1] if args.v_max is None else args.v_max
     la = linear_analysis(sysm, v_min, v_max)
     if args.json:
-        print(json.dumps({
-            "flutter": [{"V": c.V, "omega": c.omega, "frequency_Hz": c.omega / (2 * np.pi), "direction": c.direction}
-                        for c in la.flutter],
+        rec = {
+            "flutter": [{"V": c.V, "omega": c.omega, "direction": c.direction} for c in la.flutter],
             "divergence": [{"V": c.V, "direction": c.direction} for c in la.divergence],
-        }, indent=2))
+            "neutral": [nm.to_dict() for nm in la.neutral],
+            "message": la.message,
+            "units": u.to_dict(),
+        }
+        if u.has_hz:  # a nondimensional model has no frequency in Hz
+            for d, c in zip(rec["flutter"], la.flutter):
+                d["frequency_Hz"] = c.omega / (2 * np.pi)
+        print(json.dumps(rec, indent=2))
         return 0
-    print(f"model {sysm.name}: speed range [{v_min:g}, {v_max:g}] m/s")
+    sp, om = u.speed_symbol, u.angular_frequency
+    label = "V" if not u.nondimensional else u.speed_symbol
+    print(f"model {sysm.name}: speed range [{v_min:g}, {v_max:g}] {sp}"
+          + (f" (nondimensional: {u.speed}; time {u.time})" if u.nondimensional else ""))
     if not la.flutter:
         print("  no flutter speed in range")
     for c in la.flutter:
         kind = "onset" if c.direction > 0 else "restabilisation"
-        print(f"  flutter ({kind}): V = {c.V:.6f} m/s, omega = {c.omega:.5f} rad/s ({c.omega / (2 * np.pi):.5f} Hz)")
+        hz = f" ({c.omega / (2 * np.pi):.5f} Hz)" if u.has_hz else ""
+        print(f"  flutter ({kind}): {label} = {c.V:.6f}{'' if u.nondimensional else ' ' + sp}, "
+              f"omega = {c.omega:.5f} {om}{hz}")
     if not la.divergence:
         print("  no divergence speed in range")
     for c in la.divergence:
-        print(f"  divergence: V = {c.V:.6f} m/s")
+        print(f"  divergence: {label} = {c.V:.6f}{'' if u.nondimensional else ' ' + sp}")
+    if la.message:
+        print(f"  note: {la.message}")
     return 0
 
 
@@ -125,12 +140,15 @@ def cmd_continue(args):
     branch.save(out)
     print(f"{branch.status}: {branch.message}")
     print(f"{len(branch)} points in {branch.wall_time_s:.3f} s -> {out / 'branch.csv'}, {out / 'summary.json'}")
+    u = sysm.unit_table
+    sp, om = ("" if u.nondimensional else " " + u.speed), u.angular_frequency
+    vl = u.speed_symbol if u.nondimensional else "V"
     for h in branch.hopf:
-        print(f"  Hopf: V = {h['V']:.6f} m/s, omega = {h['omega']:.5f} rad/s")
+        print(f"  Hopf: {vl} = {h['V']:.6f}{sp}, omega = {h['omega']:.5f} {om}")
     for f in branch.folds:
-        print(f"  fold: V = {f['V']:.7f} m/s, omega = {f['omega']:.5f} rad/s")
+        print(f"  fold: {vl} = {f['V']:.7f}{sp}, omega = {f['omega']:.5f} {om}")
     for s in branch.stability_changes:
-        print(f"  stability change ({s['kind']}): V = {s['V']:.7f} m/s")
+        print(f"  stability change ({s['kind']}): {vl} = {s['V']:.7f}{sp}")
     return 0 if branch.status != "failed" else 1
 
 
@@ -167,9 +185,11 @@ def cmd_simulate(args):
     th = simulate(sysm, args.speed, X0, args.t_end)
     if args.out:
         th.to_csv(args.out)
-        print(f"wrote {len(th.t)} samples to {args.out}")
+        print(f"wrote {len(th.t)} samples ({', '.join(th.columns())}) to {args.out}")
+    u = sysm.unit_table
     for d in sysm.dofs:
-        print(f"  {d}: half peak-to-peak over the last 15 % = {th.amplitude(d):.6g}")
+        unit = f" {u.dof(d)}" if u.dof(d) else ""
+        print(f"  {d}: half peak-to-peak over the last 15 % = {th.amplitude(d):.6g}{unit}")
     return 0
 
 

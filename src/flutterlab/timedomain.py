@@ -70,6 +70,7 @@ class _Field:
         self.system = system
         self.V = float(V)
         self.n = int(system.n_state)
+        self.aero_states = tuple(getattr(system, "aero_states", ()))
         self.Q = np.ascontiguousarray(system.Q(self.V), dtype=float)
         self.idx = np.asarray(system.nl_state_index, dtype=int)
         self.m = len(self.idx)
@@ -202,7 +203,8 @@ def _check_state(system, X, name: str = "X0") -> np.ndarray:
     n = system.n_state
     if arr.shape != (n,):
         raise ShapeError(
-            f"{name} must have shape ({n},) = [velocities; displacements] of DoFs {tuple(system.dofs)}, got {arr.shape}"
+            f"{name} must have shape ({n},) = [velocities; displacements; aerodynamic states] of DoFs "
+            f"{tuple(system.dofs)} and aerodynamic states {tuple(getattr(system, 'aero_states', ()))}, got {arr.shape}"
         )
     if not np.all(np.isfinite(arr)):
         raise ParameterError(f"{name} contains non-finite entries: {arr}")
@@ -301,15 +303,19 @@ class TimeHistory:
     dofs: tuple
     status: str = "ok"
     message: str = ""
+    aero_states: tuple = ()
+    speed_unit: str = "m/s"
 
     def __post_init__(self):
         self.t = np.asarray(self.t, dtype=float)
         self.X = np.asarray(self.X, dtype=float)
         self.dofs = tuple(self.dofs)
-        if self.X.ndim != 2 or self.X.shape != (self.t.size, 2 * len(self.dofs)):
+        self.aero_states = tuple(self.aero_states)
+        ns = 2 * len(self.dofs) + len(self.aero_states)
+        if self.X.ndim != 2 or self.X.shape != (self.t.size, ns):
             raise ShapeError(
-                f"X must have shape ({self.t.size}, {2 * len(self.dofs)}) for {self.t.size} times and DoFs {self.dofs}, "
-                f"got {self.X.shape}"
+                f"X must have shape ({self.t.size}, {ns}) for {self.t.size} times, DoFs {self.dofs} and "
+                f"aerodynamic states {self.aero_states}, got {self.X.shape}"
             )
 
     @property
@@ -349,12 +355,20 @@ class TimeHistory:
         return {d: self.amplitude(d, tail) for d in self.dofs}
 
     def columns(self) -> list[str]:
-        """Column names: ``t``, velocities ``<dof>_dot``, displacements ``<dof>``."""
-        return ["t"] + [f"{d}_dot" for d in self.dofs] + list(self.dofs)
+        """Column names: ``t``, velocities ``<dof>_dot``, displacements ``<dof>``, aerodynamic states by name."""
+        return ["t"] + [f"{d}_dot" for d in self.dofs] + list(self.dofs) + list(self.aero_states)
+
+    def aero_state(self, name) -> np.ndarray:
+        """``(n,)`` history of the aerodynamic state ``name``."""
+        if name not in self.aero_states:
+            raise ParameterError(f"unknown aerodynamic state {name!r}; the model has {list(self.aero_states)}")
+        return self.X[:, 2 * self.n_dof + self.aero_states.index(name)]
 
     def to_dict(self) -> dict:
         """JSON-able ``{"V", "dofs", "status", "t", "<dof>_dot"..., "<dof>"...}`` (lists of floats)."""
         out = {"V": float(self.V), "dofs": list(self.dofs), "status": self.status, "t": self.t.tolist()}
+        if self.aero_states:
+            out["aero_states"] = list(self.aero_states)
         for j, name in enumerate(self.columns()[1:]):
             out[name] = self.X[:, j].tolist()
         return out
@@ -363,7 +377,7 @@ class TimeHistory:
         """Write the record as CSV (a ``# V = ... m/s`` comment line, then the :meth:`columns` header)."""
         path = Path(path)
         with path.open("w", newline="") as fh:
-            fh.write(f"# flutterlab time history: V = {self.V!r} m/s, status {self.status}\n")
+            fh.write(f"# flutterlab time history: V = {self.V!r} {self.speed_unit}, status {self.status}\n")
             w = csv.writer(fh)
             w.writerow(self.columns())
             for ti, row in zip(self.t, self.X):
@@ -377,13 +391,16 @@ class TimeHistory:
         V = float("nan")
         with path.open() as fh:
             first = fh.readline()
+            unit = "m/s"
             if first.startswith("#") and "V =" in first:
-                V = float(first.split("V =")[1].split("m/s")[0])
+                rest = first.split("V =")[1].split(",")[0].split()
+                V = float(rest[0])
+                unit = " ".join(rest[1:]) or unit
             header = fh.readline().strip().split(",")
             data = np.loadtxt(fh, delimiter=",", ndmin=2)
-        n = (len(header) - 1) // 2
-        dofs = tuple(header[1 + n:])
-        return cls(data[:, 0], data[:, 1:], V, dofs)
+        n = sum(1 for h in header[1:] if h.endswith("_dot"))
+        dofs = tuple(header[1 + n:1 + 2 * n])
+        return cls(data[:, 0], data[:, 1:], V, dofs, aero_states=tuple(header[1 + 2 * n:]), speed_unit=unit)
 
 
 # --------------------------------------------------------------------------- simulate
@@ -466,7 +483,15 @@ def simulate(
     if sol.status < 0 or not np.all(np.isfinite(sol.y)):
         raise ConvergenceError(f"time integration failed at V = {V:g} m/s ({method}): {sol.message}")
     status = "diverged" if sol.status == 1 else "ok"
-    return TimeHistory(sol.t, sol.y.T, V, tuple(system.dofs), status=status, message=str(sol.message))
+    return TimeHistory(sol.t, sol.y.T, V, tuple(system.dofs), status=status, message=str(sol.message),
+                       aero_states=tuple(getattr(system, "aero_states", ())), speed_unit=_speed_unit(system))
+
+
+def _speed_unit(system) -> str:
+    try:
+        return system.unit_table.speed_symbol
+    except Exception:  # noqa: BLE001 - user systems without a units table
+        return "m/s"
 
 
 # --------------------------------------------------------------------------- monodromy and Floquet
@@ -671,7 +696,7 @@ def _sample_cycle(fld: _Field, X0, period, n_samples, rtol, atol, dofs) -> TimeH
     sol = solve_ivp(fld.f, (0.0, period), X0, method="DOP853", t_eval=t_eval, rtol=rtol, atol=atol)
     if sol.status != 0:
         raise ConvergenceError(f"sampling the orbit failed at V = {fld.V:g} m/s: {sol.message}")
-    return TimeHistory(sol.t, sol.y.T, fld.V, dofs)
+    return TimeHistory(sol.t, sol.y.T, fld.V, dofs, aero_states=fld.aero_states)
 
 
 def find_periodic_orbit(

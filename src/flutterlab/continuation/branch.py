@@ -150,6 +150,7 @@ class Branch:
     message: str = ""
     wall_time_s: float = 0.0
     timings: dict = field(default_factory=dict)
+    units: dict = field(default_factory=dict)  # the model's units table (flutterlab.models.units.Units.to_dict)
 
     # ---------------------------------------------------------------- arrays
     def __len__(self) -> int:
@@ -252,6 +253,7 @@ class Branch:
             "parameters": self.parameters,
             "wall_time_s": self.wall_time_s,
             "timings": self.timings,
+            "units": self.units or {"system": "SI", "speed": "m/s", "time": "s", "angular_frequency": "rad/s"},
         }
 
     def save(self, directory) -> Path:
@@ -291,7 +293,8 @@ class Branch:
                  stability=summ.get("stability", "none"), parameters=summ.get("parameters", {}),
                  hopf=summ.get("hopf", []), folds=summ.get("folds", []),
                  stability_changes=summ.get("stability_changes", []), status=summ["status"],
-                 message=summ["message"], wall_time_s=summ.get("wall_time_s", 0.0), timings=summ.get("timings", {}))
+                 message=summ["message"], wall_time_s=summ.get("wall_time_s", 0.0), timings=summ.get("timings", {}),
+                 units=summ.get("units", {}))
         n_dof = len(dofs)
         method = summ.get("stability", "none")
         for i in range(len(data["V"])):

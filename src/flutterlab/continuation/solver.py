@@ -160,6 +160,7 @@ class Continuation:
         self.branch = Branch(
             model=system.name, dofs=tuple(system.dofs), nonlinear_dofs=tuple(system.nonlinear_dofs),
             harmonics=p.harmonics, n_time=p.n_time, stability=stability, parameters=dict(system.parameters),
+            units=_units_of(system),
         )
         self._t_cont = 0.0
         self._t_stab = 0.0
@@ -593,3 +594,11 @@ def continue_lco(system, harmonics: int = 5, stability: str = "hill", **options)
     points found so far with ``status = "failed"``.
     """
     return Continuation(system, harmonics, stability, **options).run()
+
+
+def _units_of(system) -> dict:
+    """The model's units table as a record (SI for systems without one)."""
+    try:
+        return system.unit_table.to_dict()
+    except Exception:  # noqa: BLE001 - user systems without a units table
+        return {}

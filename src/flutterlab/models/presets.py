@@ -38,7 +38,8 @@ def list_presets() -> list[str]:
 
 
 def get_model(model: "str | Path | System", **overrides: float) -> System:
-    """A :class:`System` from a preset name, a TOML model-file path or a System.
+    """A :class:`System` from a preset name, ``example:NAME`` (a shipped model file), a TOML
+    model-file path or a System.
 
     ``overrides`` replace named parameters (``Ka2=..., Ka3=...``); an unknown name
     raises :class:`ParameterError`.
@@ -47,6 +48,11 @@ def get_model(model: "str | Path | System", **overrides: float) -> System:
         return model.with_parameters(**overrides)
     _register_optional()
     key = str(model)
+    if key.startswith("example:"):
+        from .examples import example_path
+        from .modelfile import load_model
+
+        return load_model(example_path(key[len("example:"):])).with_parameters(**overrides)
     if key in _PRESETS:
         base = _PRESETS[key]()
         return base.with_parameters(**overrides)

@@ -152,7 +152,15 @@ def main():
 
     from .goland import goland_modal
 
+    from ..modelfile import dumps_model
+    from ..presets import get_model
+
     (HERE / "lpw-airfoil.toml").write_text(lpw_text())
+    rig = dumps_model(get_model("rig-cfg1-lee"))
+    (HERE / "bristol-rig.toml").write_text(
+        "# The Bristol flutter rig, configuration 1 with Lee's identified Ka2, Ka3 (preset rig-cfg1-lee;\n"
+        "# aerofoil.md section 3): heave h (m), pitch alpha (rad), Wagner lag state w (s).  Flutter 17.957 m/s.\n"
+        + rig.replace("\n[first_order]", '\n[units]\nh = "m"\nalpha = "rad"\nw = "s"\n\n[first_order]', 1))
     M, D, K, k, Q, _ = goland_modal(50)
     np.savez_compressed(HERE / "goland-modal.npz", M=M, D=D, K=K, k=k, Q=Q)
     (HERE / "goland-modal.toml").write_text(goland_text())
