@@ -151,6 +151,10 @@ class Continuation:
         unknown = set(options) - set(ContinuationOptions.__dataclass_fields__)
         if unknown:
             raise ParameterError(f"unknown continuation option(s): {', '.join(sorted(unknown))}")
+        sr = getattr(system, "speed_range", None)
+        if sr is not None:  # a model file's own speed range bounds the branch unless the caller says otherwise
+            options.setdefault("v_min", sr[0])
+            options.setdefault("v_max", sr[1])
         self.options = ContinuationOptions(**options)
         self.options.validate()
         self.progress = progress

@@ -44,7 +44,8 @@ independent cross-check of the state-space flutter speed on the same tables.
     structure = "s.npz"  optional NPZ with arrays M, D, K
     gaf = "gaf.npz"      NPZ with k (n_k,) and Q (n_k, N, N) complex (or Q_real and Q_imag)
     gaf_csv = [...]      or one CSV per frequency: N rows of 2N numbers [Re Q | Im Q] ...
-    reduced_frequencies = [...]   ... at these k (with gaf_csv)
+    Q_real, Q_imag       or the tables inline, (n_k, N, N) nested lists (a self-contained file) ...
+    reduced_frequencies = [...]   ... at these k (with gaf_csv or inline tables)
     reference_length = 0.9144     b in m (the k = omega b / V of the tables)
     density = 1.225               rho in kg/m^3 (or parameters.density; --set density=...)
     method = "minimum_state"      or "roger"
@@ -428,6 +429,9 @@ def read_gaf(path=None, *, csv_files=None, reduced_frequencies=None, reference_l
             if a.ndim != 2 or a.shape[1] != 2 * a.shape[0]:
                 raise ModelFileError(f"{source}: key 'gaf_csv[{j}]': need N rows of 2N numbers, got shape {a.shape}")
             n = a.shape[0]
+            if mats and n != mats[0].shape[0]:
+                raise ModelFileError(f"{source}: key 'gaf_csv[{j}]': {n} x {n} matrix, the first one is "
+                                     f"{mats[0].shape[0]} x {mats[0].shape[0]}")
             mats.append(a[:, :n] + 1j * a[:, n:])
         try:
             Q = np.array(mats)
@@ -444,7 +448,7 @@ def read_gaf(path=None, *, csv_files=None, reduced_frequencies=None, reference_l
 
 
 _TAB_KEYS = {"M", "D", "K", "structure", "gaf", "gaf_csv", "reduced_frequencies", "reference_length", "density",
-             "method", "lags", "iterations"}
+             "method", "lags", "iterations", "Q_real", "Q_imag"}
 
 
 def load_tables(t: dict, dofs, source: str, base_dir, params: dict):
@@ -479,9 +483,23 @@ def load_tables(t: dict, dofs, source: str, base_dir, params: dict):
         raise ModelFileError(f"{source}: key 'tabulated.density' (or parameters.density) is missing")
     if not rho > 0 or not b > 0:
         raise ModelFileError(f"{source}: tabulated.density and tabulated.reference_length must be > 0")
-    if ("gaf" in t) == ("gaf_csv" in t):
-        raise ModelFileError(f"{source}: give exactly one of 'tabulated.gaf' (NPZ) or 'tabulated.gaf_csv'")
-    if "gaf" in t:
+    given = [k for k in ("gaf", "gaf_csv", "Q_real") if k in t]
+    if len(given) != 1:
+        raise ModelFileError(f"{source}: give exactly one of 'tabulated.gaf' (NPZ), 'tabulated.gaf_csv' or the "
+                             "inline tables 'tabulated.Q_real' + 'tabulated.Q_imag'")
+    if "Q_real" in t:  # inline tables (a self-contained file, e.g. for an upload)
+        if "Q_imag" not in t or "reduced_frequencies" not in t:
+            raise ModelFileError(f"{source}: inline tables need 'tabulated.Q_real', 'tabulated.Q_imag' and "
+                                 "'tabulated.reduced_frequencies'")
+        kf = _numeric(t["reduced_frequencies"], "tabulated.reduced_frequencies", source, max_depth=1)
+        shape = (kf.size, n, n)
+        Qr = _matrix(t, "tabulated.Q_real", shape, source)
+        Qi = _matrix(t, "tabulated.Q_imag", shape, source)
+        try:
+            gaf = TabulatedGAF(kf, Qr + 1j * Qi, b)
+        except ParameterError as exc:
+            raise ModelFileError(f"{source}: [tabulated]: {exc}") from None
+    elif "gaf" in t:
         gaf = read_gaf(_resolve(base_dir, t["gaf"], "tabulated.gaf", source), reference_length=b,
                        key="tabulated.gaf", source=source)
     else:
