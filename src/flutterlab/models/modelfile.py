@@ -101,47 +101,96 @@ def load_model(path: str | Path) -> System:
     return loads_model(text, source=str(path), base_dir=path.parent)
 
 
+_TOKENS = re.compile(r'"""|\'\'\'|["\'#\[\]{}\n]')
+
+
 def _nesting_depth(text: str) -> int:
-    """Deepest ``[``/``{`` nesting of TOML values, outside strings and comments (a linear scan)."""
+    """Deepest ``[``/``{`` nesting of TOML values, outside strings and comments.
+
+    A scan over the structural characters only (found by one regular expression, so numbers cost
+    nothing): linear in the text, bounded before the TOML parser (whose recursion the depth drives)
+    sees the text.
+    """
     depth = best = 0
-    i, n = 0, len(text)
-    at_line_start = True
-    while i < n:
-        c = text[i]
-        if c in "\"'":
-            q3 = text[i:i + 3]
-            if q3 in ('"""', "'''"):
-                j = text.find(q3, i + 3)
-                i = n if j < 0 else j + 3
-                continue
+    n = len(text)
+    pos = 0
+    line_start = True  # only whitespace since the last newline
+    last_nl = -1
+    while True:
+        m = _TOKENS.search(text, pos)
+        if m is None:
+            return best
+        tok, i = m.group(), m.start()
+        if tok == "\n":
+            last_nl, pos = i, i + 1
+            continue
+        line_start = text[last_nl + 1:i].strip() == ""
+        if tok in ('"""', "\'\'\'"):
+            j = text.find(tok, i + 3)
+            pos = n if j < 0 else j + 3
+        elif tok in "\"'":
             j = i + 1
-            while j < n and text[j] != c and text[j] != "\n":
-                j += 2 if (c == '"' and text[j] == "\\") else 1
-            i = j + 1
-            at_line_start = False
-            continue
-        if c == "#":
+            while j < n and text[j] != tok and text[j] != "\n":
+                j += 2 if (tok == '"' and text[j] == "\\") else 1
+            pos = j + 1
+        elif tok == "#":
             j = text.find("\n", i)
-            i = n if j < 0 else j
-            continue
-        if c == "\n":
-            at_line_start = True
-        elif c in "[{":
-            if at_line_start and depth == 0 and c == "[":  # a table header [x] / [[x]]: skip the line's brackets
+            pos = n if j < 0 else j
+        elif tok in "[{":
+            if line_start and depth == 0 and tok == "[":  # a table header [x] / [[x]] (no '=' on its line)
                 j = text.find("\n", i)
-                line = text[i: n if j < 0 else j]
-                if "=" not in line:
-                    i = n if j < 0 else j
+                if "=" not in text[i: n if j < 0 else j]:
+                    pos = n if j < 0 else j
                     continue
             depth += 1
             best = max(best, depth)
-            at_line_start = False
-        elif c in "]}":
+            pos = i + 1
+        else:  # ] or }
             depth = max(0, depth - 1)
-        elif not c.isspace():
-            at_line_start = False
-        i += 1
-    return best
+            pos = i + 1
+
+
+#: numeric arrays of at least this many characters are read by the JSON parser (C), not by tomllib
+_FAST_ARRAY_CHARS = 2000
+_NUMERIC_ARRAY = re.compile(r"=[ \t]*(\[[0-9eE+\-.,\s\[\]]*\])[ \t]*(?=\n|$)")
+
+
+def _extract_arrays(text: str):
+    """Replace large purely numeric arrays by placeholder strings; returns (text, {placeholder: array}).
+
+    Only arrays made of digits, signs, dots, exponents, commas, brackets and whitespace qualify (no
+    booleans, strings or comments can hide in them); anything JSON cannot read stays for tomllib.
+    """
+    import json
+
+    arrays = {}
+    out, last = [], 0
+    for m in _NUMERIC_ARRAY.finditer(text):
+        body = m.group(1)
+        if len(body) < _FAST_ARRAY_CHARS:
+            continue
+        try:
+            val = np.asarray(json.loads(body), dtype=float)
+        except (ValueError, TypeError):
+            continue  # ragged, trailing commas, '+1': left to tomllib and the checks
+        key = f"__flutterlab_array_{len(arrays)}__"
+        arrays[key] = val
+        out += [text[last:m.start(1)], f'"{key}"']
+        last = m.end(1)
+    if not arrays:
+        return text, arrays
+    out.append(text[last:])
+    return "".join(out), arrays
+
+
+def _restore_arrays(obj, arrays):
+    if isinstance(obj, dict):
+        return {k: _restore_arrays(v, arrays) for k, v in obj.items()}
+    if isinstance(obj, list):
+        return [_restore_arrays(v, arrays) for v in obj]
+    if isinstance(obj, str) and obj in arrays:
+        return arrays[obj]
+    return obj
 
 
 def loads_model(text: str, source: str = "<string>", base_dir: str | Path | None = None) -> System:
@@ -154,12 +203,15 @@ def loads_model(text: str, source: str = "<string>", base_dir: str | Path | None
     depth = _nesting_depth(text)
     if depth > MAX_DEPTH:
         raise ModelFileError(f"{source}: lists nested {depth} deep; a model file needs at most {MAX_DEPTH}")
+    text, arrays = _extract_arrays(text)
     try:
         doc = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ModelFileError(f"{source}: not valid TOML: {exc}") from exc
     except RecursionError:
         raise ModelFileError(f"{source}: lists nested too deep") from None
+    if arrays:
+        doc = _restore_arrays(doc, arrays)
     try:
         return _build(doc, source, None if base_dir is None else Path(base_dir))
     except ModelFileError:
@@ -171,6 +223,13 @@ def loads_model(text: str, source: str = "<string>", base_dir: str | Path | None
 # ----------------------------------------------------------------------------- values
 def _numeric(val, key: str, source: str, max_depth: int = 4):
     """Nested list of finite numbers (no booleans, strings or ragged rows) -> float ndarray."""
+    if isinstance(val, np.ndarray):  # a large array read by the fast path (numbers only by construction)
+        if val.ndim > max_depth:
+            raise ModelFileError(f"{source}: key {key!r} is nested deeper than {max_depth} levels")
+        if not np.all(np.isfinite(val)):
+            raise ModelFileError(f"{source}: key {key!r} contains non-finite values")
+        return val
+
     def walk(v, d):
         if isinstance(v, bool):
             raise ModelFileError(f"{source}: key {key!r} contains a boolean where a number is expected")
@@ -208,6 +267,8 @@ def _coeff_list(table, key, n, source):
     if key not in table:
         return None
     val = table[key]
+    if isinstance(val, np.ndarray):
+        val = list(val) if val.ndim == 3 else [val]
     if not isinstance(val, list) or not val:
         raise ModelFileError(f"{source}: key {key!r} must be a non-empty list of {n}x{n} matrices")
     # a single matrix given without the outer list
@@ -261,8 +322,10 @@ def _terms(table, key, shape, source, density, allow_vector=False, powers_list=F
             a = _matrix(mat, f"{key}.{fn}", shape, source, allow_vector=allow_vector)
             out[k] = out.get(k, 0.0) + fac * a
         return out
-    if powers_list and isinstance(val, list) and val and isinstance(val[0], list) and val[0] and \
-            isinstance(val[0][0], list):
+    if powers_list and isinstance(val, np.ndarray) and val.ndim == 3:
+        return {k: _matrix(m, f"{key}[{k}]", shape, source) for k, m in enumerate(val)}
+    if powers_list and isinstance(val, list) and val and isinstance(val[0], (list, np.ndarray)) and len(val[0]) and \
+            isinstance(val[0][0], (list, np.ndarray)):
         return {k: m for k, m in enumerate(_coeff_list(table, key, shape[0], source))}
     if powers_list and isinstance(val, list) and not val:
         return {}
@@ -303,6 +366,9 @@ def _number(v, key, source):
 def _nonlinearities(doc, dofs, source):
     nls = []
     raw = doc.get("nonlinearity", [])
+    if isinstance(raw, list):  # long coefficient lists may have come through the fast array path
+        raw = [{k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in e.items()} if isinstance(e, dict)
+               else e for e in raw]
     if isinstance(raw, dict):
         raw = [raw]
     if not isinstance(raw, list):

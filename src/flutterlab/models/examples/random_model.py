@@ -65,8 +65,8 @@ def second_order_text(sysm: System) -> str:
     so = sysm.second_order
     lines = ["format_version = 2", f'name = "{sysm.name}"', "dofs = [" + ", ".join(f'"{d}"' for d in sysm.dofs) + "]",
              "speed_range = [0.0, 100.0]", "", "[second_order]", f"M = {_m(so.M)}", f"D = {_m(so.D)}",
-             f"K = {_m(so.K)}", f"B = [{_m(so.B[0])},\n {_m(so.B[1])}]",
-             f"C = [{_m(so.C[0])},\n {_m(so.C[1])},\n {_m(so.C[2])}]"]
+             f"K = {_m(so.K)}", "", "[second_order.B]", f'"V" = {_m(so.B[1])}', "", "[second_order.C]",
+             f'"V^2" = {_m(so.C[2])}']
     for nl in sysm.nonlinearities:
         lines += ["", "[[nonlinearity]]", f'dof = "{nl.dof}"', 'kind = "polynomial"', f"powers = {list(nl.powers)}",
                   f"coefficients = {[float(c) for c in nl.coefficients]}",
