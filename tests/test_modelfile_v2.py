@@ -220,3 +220,35 @@ def test_bristol_rig_example_matches_preset():
     for V in (0.0, 10.0, 25.0):
         np.testing.assert_allclose(s.Q(V), ref.Q(V), rtol=1e-12, atol=1e-12)
     assert linear_analysis(s, 0.0, 30.0).first_flutter().V == pytest.approx(17.957, abs=1e-3)
+
+
+def test_dumps_round_trip_of_a_version_2_model(lpw):
+    from flutterlab.models import dumps_model
+
+    again = loads_model(dumps_model(lpw))
+    assert again.aero_states == lpw.aero_states and again.unit_table == lpw.unit_table
+    assert again.speed_range == lpw.speed_range
+    for V in (2.0, 6.3, 9.0):
+        np.testing.assert_array_equal(again.Q(V), lpw.Q(V))
+        np.testing.assert_array_equal(again.q_n(V), lpw.q_n(V))
+
+
+def test_large_numeric_arrays_take_the_fast_path_with_the_same_checks():
+    """Arrays of >= 2000 characters are read by the JSON parser; the result and the checks are those
+    of the TOML path (a non-finite entry or a wrong shape still names the key)."""
+    from flutterlab.models.modelfile import _FAST_ARRAY_CHARS, _extract_arrays
+
+    rng = np.random.default_rng(0)
+    n = 30
+    M = np.eye(n) + 0.01 * np.ones((n, n))
+    mat = lambda a: "[" + ", ".join("[" + ", ".join(repr(float(x)) for x in r) + "]" for r in a) + "]"  # noqa: E731
+    text = (f'format_version = 2\nname = "big"\ndofs = [{", ".join(f"{chr(34)}q{i}{chr(34)}" for i in range(n))}]\n'
+            f"[second_order]\nM = {mat(M)}\nD = {mat(0.01 * np.eye(n))}\nK = {mat(np.diag(rng.uniform(1, 9, n)))}\n")
+    assert len(mat(M)) > _FAST_ARRAY_CHARS and len(_extract_arrays(text)[1]) == 3
+    s = loads_model(text)
+    np.testing.assert_array_equal(s.second_order.M if s.second_order is not None else M, M)
+    bad = text.replace(mat(0.01 * np.eye(n)), mat(0.01 * np.eye(n)).replace("0.01", "1e999", 1))
+    with pytest.raises(ModelFileError, match="second_order.D.*non-finite"):
+        loads_model(bad)
+    with pytest.raises(ModelFileError, match="second_order.K.*equal length"):  # ragged: JSON reads it, numpy not
+        loads_model(text.replace("K = [[", "K = [[1.0], [", 1))

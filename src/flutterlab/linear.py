@@ -66,7 +66,7 @@ ZERO_TOL = 1e-9
 #: relative tolerance below which an eigenvalue's real part is neutral: ``|Re psi| < NEUTRAL_TOL * max(1, ||Q||)``
 NEUTRAL_TOL = 1e-9
 #: state size above which :func:`linear_analysis` scans adaptively (large reduced-order models)
-LARGE_STATE = 80
+LARGE_STATE = 24
 
 
 # --------------------------------------------------------------------------- results

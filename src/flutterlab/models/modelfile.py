@@ -614,27 +614,57 @@ def _fmt(a) -> str:
     return "[" + ", ".join(_fmt(x) for x in a) + "]"
 
 
+def _tstr(x) -> str:
+    import json
+
+    return json.dumps(str(x))  # a JSON string is a valid TOML basic string
+
+
+def _speed_key(k: int) -> str:
+    return "1" if k == 0 else ("V" if k == 1 else f"V^{k}")
+
+
 def dumps_model(system: System) -> str:
     """TOML text of ``system`` in first-order form (loadable with :func:`loads_model`).
 
-    Only polynomial and freeplay nonlinearities can be written; Q must be polynomial in V.
+    Systems with aerodynamic states, negative powers of V, a units table or a speed range are
+    written in format version 2 (``Q`` and ``q_n`` as speed tables); others in version 1.  Only
+    polynomial and freeplay nonlinearities can be written; Q must be a sum of powers of V.
     """
+    v2 = bool(system.aero_states or system.speed_range or system.units) and system.Q_terms is not None
+    if system.Q_coeffs is None and not (system.Q_terms is not None):
+        raise ModelFileError("only systems with Q a sum of powers of V can be written as model files")
     if system.Q_coeffs is None:
-        raise ModelFileError("only systems with Q polynomial in V can be written as model files")
-    lines = [f"name = {system.name!r}".replace("'", '"'), "dofs = [" + ", ".join(f'"{d}"' for d in system.dofs) + "]"]
+        v2 = True
+    lines = ["format_version = 2"] if v2 else []
+    lines += [f"name = {_tstr(system.name)}", "dofs = [" + ", ".join(_tstr(d) for d in system.dofs) + "]"]
     if system.description:
-        lines.append("description = " + '"' + system.description.replace('"', "'") + '"')
-    lines += ["", "[first_order]", "Q = [" + ",\n     ".join(_fmt(q) for q in system.Q_coeffs) + "]"]
-    qn = system.q_n()
-    lines.append("q_n = " + (_fmt(qn[:, 0]) if qn.shape[1] == 1 else _fmt(qn)))
+        lines.append("description = " + _tstr(system.description))
+    if v2 and system.aero_states:
+        lines.append("aero_states = [" + ", ".join(_tstr(d) for d in system.aero_states) + "]")
+    if v2 and system.speed_range:
+        lines.append(f"speed_range = [{system.speed_range[0]!r}, {system.speed_range[1]!r}]")
+    if v2 and system.units:
+        lines += ["", "[units]"] + [f"{_tstr(k)} = {_tstr(v)}" for k, v in system.units.items()]
+    if not v2:
+        lines += ["", "[first_order]", "Q = [" + ",\n     ".join(_fmt(q) for q in system.Q_coeffs) + "]"]
+        qn = system.q_n()
+        lines.append("q_n = " + (_fmt(qn[:, 0]) if qn.shape[1] == 1 else _fmt(qn)))
+    else:
+        lines += ["", "[first_order.Q]"] + [f'"{_speed_key(k)}" = {_fmt(q)}' for k, q in system.Q_terms]
+        if system.n_nonlinear:
+            terms = system.q_n_terms if system.q_n_terms is not None else ((0, system.q_n()),)
+            lines += ["", "[first_order.q_n]"] + [f'"{_speed_key(k)}" = {_fmt(q)}' for k, q in terms]
+        else:
+            lines += ["", "[first_order]", f"q_n = {_fmt(np.zeros((system.n_state, 1)))}"]
     for nl in system.nonlinearities:
         lines += ["", "[[nonlinearity]]"]
         if isinstance(nl, Polynomial):
-            lines += [f'dof = "{nl.dof}"', 'kind = "polynomial"', f"powers = {list(nl.powers)}",
-                      f"coefficients = {_fmt(nl.coefficients)}", "names = [" + ", ".join(f'"{x}"' for x in nl.names) + "]"]
+            lines += [f"dof = {_tstr(nl.dof)}", 'kind = "polynomial"', f"powers = {list(nl.powers)}",
+                      f"coefficients = {_fmt(nl.coefficients)}", "names = [" + ", ".join(_tstr(x) for x in nl.names) + "]"]
         elif isinstance(nl, Freeplay):
-            lines += [f'dof = "{nl.dof}"', 'kind = "freeplay"', f"gap = {nl.gap!r}", f"stiffness = {nl.stiffness!r}",
-                      "names = [" + ", ".join(f'"{x}"' for x in nl.names) + "]"]
+            lines += [f"dof = {_tstr(nl.dof)}", 'kind = "freeplay"', f"gap = {nl.gap!r}", f"stiffness = {nl.stiffness!r}",
+                      "names = [" + ", ".join(_tstr(x) for x in nl.names) + "]"]
         else:
             raise ModelFileError(f"cannot write {nl.describe()} to a model file")
     return "\n".join(lines) + "\n"
