@@ -17,7 +17,7 @@ stiffness of Q vanishes for every V, or the lag state of the Wagner model at V =
 eigenvalue with ``|psi| < zero_tol * max(1, ||Q(V)||_2)`` is treated as a structural zero
 (aerofoil.md §3.5).
 
-Neutral modes.  An undamped mode (``|Re psi| < neutral_tol * max(1, ||Q||)``, e.g. every structural
+Neutral modes.  An undamped mode (``|Re psi| <= max(neutral_tol |psi|, 100 eps ||Q||)``, e.g. every structural
 mode at V = 0 when the structural damping is zero) is *neutral*, neither stable nor unstable.  A
 neutral sample never makes a crossing: flutter is reported only where the real part really changes
 sign between two non-neutral samples.  Neutral stretches are reported in
@@ -63,7 +63,7 @@ __all__ = [
 
 #: relative tolerance below which an eigenvalue is a structural zero: ``|psi| < ZERO_TOL * max(1, ||Q||_2)``
 ZERO_TOL = 1e-9
-#: relative tolerance below which an eigenvalue's real part is neutral: ``|Re psi| < NEUTRAL_TOL * max(1, ||Q||)``
+#: relative tolerance below which an eigenvalue's real part is neutral: ``|Re psi| <= NEUTRAL_TOL * |psi|``
 NEUTRAL_TOL = 1e-9
 #: state size above which :func:`linear_analysis` scans adaptively (large reduced-order models)
 LARGE_STATE = 24
@@ -212,7 +212,7 @@ class LinearAnalysis:
         """No eigenvalue with ``Re > 0`` anywhere in the scan, but some undamped (neutral) mode."""
         lam = self.locus.eigenvalues
         ok = ~self.locus.zero_mask
-        thr = NEUTRAL_TOL * max(1.0, float(np.max(np.abs(lam)))) if lam.size else 0.0
+        thr = np.maximum(NEUTRAL_TOL * np.abs(lam), 1e-12)
         return bool(self.neutral) and not np.any((lam.real > thr) & ok)
 
     @property
@@ -226,7 +226,17 @@ class LinearAnalysis:
         if self.neutral:
             if self.neutrally_stable:
                 out.append("the model is neutrally stable: undamped modes and no unstable one in range")
+            groups: dict = {}
             for nm in self.neutral:
+                groups.setdefault((nm.V_start, nm.V_end, nm.after), []).append(nm)
+            many = [g for g in groups.values() if len(g) > 3]
+            for g in many:
+                nm = g[0]
+                span = (f"at V = {nm.V_start:g} {u}" if nm.V_start == nm.V_end
+                        else f"for V in [{nm.V_start:g}, {nm.V_end:g}] {u}")
+                out.append(f"{len(g)} neutral (undamped) modes (omega {min(x.omega for x in g):.6g} to "
+                           f"{max(x.omega for x in g):.6g}) {span}, then {nm.after}")
+            for nm in (x for g in groups.values() if len(g) <= 3 for x in g):
                 span = (f"at V = {nm.V_start:g} {u}" if nm.V_start == nm.V_end
                         else f"for V in [{nm.V_start:g}, {nm.V_end:g}] {u}")
                 tail = {"damped": "then damped", "unstable": "then unstable (no sign change: not a flutter onset)",
@@ -429,7 +439,10 @@ def _sign_changes(re: np.ndarray, zero: np.ndarray, max_gap: int = 2, neutral: n
 
 
 def _neutral_mask(Vs, lam, zero, norms, neutral_tol):
-    return (np.abs(lam.real) < neutral_tol * np.maximum(1.0, norms)[:, None]) & ~zero
+    """Undamped samples: ``|Re psi| <= max(neutral_tol |psi|, 100 eps ||Q||)`` (relative to the mode's own
+    size, with the eigensolver's backward error as a floor), structural zeros excluded."""
+    floor = 100 * np.finfo(float).eps * np.maximum(1.0, norms)[:, None]
+    return (np.abs(lam.real) <= np.maximum(neutral_tol * np.abs(lam), floor)) & ~zero
 
 
 def _neutral_modes(Vs, lam, zero, neutral) -> list:
