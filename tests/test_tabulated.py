@@ -131,3 +131,12 @@ def test_goland_lco_branch_from_the_cli(tmp_path, capsys):
 def test_example_models_list():
     s = get_model("example:goland-modal")
     assert s.nonlinear_dofs == ("q2",) and s.speed_range == (1.0, 250.0)
+
+
+def test_flutter_cli_reports_fit_error_and_pk(capsys):
+    assert main(["flutter", "example:goland-modal", "--v-min", "120", "--v-max", "150", "--pk", "--pk-speeds", "4",
+                 "--pk-modes", "2", "--json"]) == 0
+    rec = json.loads(capsys.readouterr().out)
+    assert rec["rfa"]["method"] == "minimum_state" and np.array(rec["rfa"]["entry_error"]).shape == (50, 50)
+    assert rec["pk"][0]["V"] == pytest.approx(rec["flutter"][0]["V"], rel=5e-3)
+    assert main(["flutter", "example:lpw-airfoil", "--pk"]) == 2  # no tables: a clear error

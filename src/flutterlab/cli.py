@@ -90,6 +90,16 @@ def cmd_flutter(args):
     v_min = sr[0] if args.v_min is None else args.v_min
     v_max = sr[1] if args.v_max is None else args.v_max
     la = linear_analysis(sysm, v_min, v_max)
+    tab = sysm.metadata.get("tabulated") if getattr(sysm, "metadata", None) else None
+    pk = None
+    if args.pk:
+        if tab is None:
+            raise FlutterlabError("--pk needs a model with tabulated aerodynamics ([tabulated] table)")
+        from .models.tabulated import pk_flutter
+
+        st = tab["structure"]
+        pk = pk_flutter(st["M"], st["D"], st["K"], tab["gaf"], tab["density"], max(v_min, 1e-3 * v_max), v_max,
+                        n_speeds=args.pk_speeds, n_modes=min(args.pk_modes, sysm.n_dof))
     if args.json:
         rec = {
             "flutter": [{"V": c.V, "omega": c.omega, "direction": c.direction} for c in la.flutter],
@@ -98,6 +108,11 @@ def cmd_flutter(args):
             "message": la.message,
             "units": u.to_dict(),
         }
+        if tab is not None:
+            rec["rfa"] = tab["rfa"].summary()
+            rec["rfa"]["entry_error"] = tab["rfa"].error.tolist()
+        if pk is not None:
+            rec["pk"] = pk.flutter
         if u.has_hz:  # a nondimensional model has no frequency in Hz
             for d, c in zip(rec["flutter"], la.flutter):
                 d["frequency_Hz"] = c.omega / (2 * np.pi)
@@ -118,6 +133,17 @@ def cmd_flutter(args):
         print("  no divergence speed in range")
     for c in la.divergence:
         print(f"  divergence: {label} = {c.V:.6f}{'' if u.nondimensional else ' ' + sp}")
+    if tab is not None:
+        r = tab["rfa"].summary()
+        i, j = r["worst_entry"]
+        print(f"  aerodynamics: {r['method']} RFA of tables at {tab['gaf'].k.size} reduced frequencies, "
+              f"{r['n_aero_states']} aerodynamic states; fit error per entry: median {100 * r['median_rel_error']:.2g} %, "
+              f"largest {100 * r['max_rel_error']:.2g} % (Q[{sysm.dofs[i]}, {sysm.dofs[j]}]); --json lists every entry")
+    if pk is not None:
+        if not pk.flutter:
+            print(f"  p-k on the tables ({len(pk.V)} speeds, {pk.damping.shape[1]} lowest modes): no flutter in range")
+        for f in pk.flutter:
+            print(f"  p-k on the tables: V = {f['V']:.6f} {sp}, omega = {f['omega']:.5f} {om}, k = {f['k']:.5f}")
     if la.message:
         print(f"  note: {la.message}")
     return 0
@@ -231,6 +257,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--v-max", type=float)
     s.add_argument("--set", action="append", metavar="NAME=VALUE")
     s.add_argument("--json", action="store_true")
+    s.add_argument("--pk", action="store_true", help="tabulated models: p-k flutter on the tables as a cross-check")
+    s.add_argument("--pk-speeds", type=int, default=25, help="p-k scan speeds (default 25)")
+    s.add_argument("--pk-modes", type=int, default=6, help="lowest structural modes tracked by p-k (default 6)")
     s.set_defaults(func=cmd_flutter)
 
     s = sub.add_parser("continue", help="continue the LCO branch from the Hopf point")

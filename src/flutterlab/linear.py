@@ -255,7 +255,8 @@ class LinearAnalysis:
         if not ons:
             v = self.locus.V
             raise NoHopfError(
-                f"no flutter onset (complex pair crossing into Re > 0) between {v[0]:g} and {v[-1]:g} m/s"
+                f"no flutter onset (complex pair crossing into Re > 0) between {v[0]:g} and {v[-1]:g} {self.speed_unit}"
+                + (f" ({self.message})" if self.message else "")
             )
         return min(ons, key=lambda c: c.V)
 
