@@ -140,3 +140,47 @@ def test_flutter_cli_reports_fit_error_and_pk(capsys):
     assert rec["rfa"]["method"] == "minimum_state" and np.array(rec["rfa"]["entry_error"]).shape == (50, 50)
     assert rec["pk"][0]["V"] == pytest.approx(rec["flutter"][0]["V"], rel=5e-3)
     assert main(["flutter", "example:lpw-airfoil", "--pk"]) == 2  # no tables: a clear error
+
+
+def test_tabulated_model_lco_matches_time_integration():
+    """A 4-mode Goland-type model, Roger RFA (4 lags, 16 aerodynamic states), cubic stiffness on q2:
+    the HBM LCO (H = 9) at 2 % above flutter against the periodic orbit of the state-space ODE
+    found by shooting (DOP853): amplitudes of q1, q2 to 1e-4."""
+    from flutterlab.continuation import Continuation
+    from flutterlab.models.examples.goland import goland_modal
+    from flutterlab.timedomain import find_periodic_orbit
+
+    M, D, K, k, Q, _ = goland_modal(4, n_el=12)
+    f = lambda a: json.dumps(np.asarray(a).tolist())  # noqa: E731
+    text = f"""format_version = 2
+name = "goland-4"
+dofs = ["q1", "q2", "q3", "q4"]
+speed_range = [100.0, 200.0]
+[parameters]
+density = 1.225
+[tabulated]
+M = {f(M)}
+D = {f(D)}
+K = {f(K)}
+reduced_frequencies = {f(k)}
+Q_real = {f(Q.real)}
+Q_imag = {f(Q.imag)}
+reference_length = 0.9144
+method = "roger"
+lags = [0.1, 0.3, 0.6, 1.0]
+[[nonlinearity]]
+dof = "q2"
+kind = "polynomial"
+powers = [3]
+coefficients = [2.0e5]
+"""
+    s = loads_model(text)
+    assert s.n_state == 8 + 16
+    cont = Continuation(s, 9, "none", max_points=60)
+    cont.run()
+    Vf = cont.branch.hopf[0]["V"]
+    pt = cont.points_at_speed(1.02 * Vf)[0]
+    X0 = pt.states[0] + pt.states[1::2].sum(axis=0)
+    orbit = find_periodic_orbit(s, 1.02 * Vf, X0, 2 * np.pi / pt.omega)
+    for j, dof in enumerate(s.dofs[:2]):
+        assert pt.measures["amp"][j] == pytest.approx(orbit.amplitude(dof), rel=1e-4)
