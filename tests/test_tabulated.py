@@ -184,3 +184,17 @@ coefficients = [2.0e5]
     orbit = find_periodic_orbit(s, 1.02 * Vf, X0, 2 * np.pi / pt.omega)
     for j, dof in enumerate(s.dofs[:2]):
         assert pt.measures["amp"][j] == pytest.approx(orbit.amplitude(dof), rel=1e-4)
+
+
+def test_goland_lco_branch_with_two_nonlinear_dofs_from_the_cli(tmp_path, capsys):
+    import shutil
+
+    src = example_path("goland-modal")
+    shutil.copy(src.with_suffix(".npz"), tmp_path / "goland-modal.npz")
+    text = src.read_text() + '\n[[nonlinearity]]\ndof = "q1"\nkind = "polynomial"\npowers = [3]\ncoefficients = [5.0e4]\n'
+    (tmp_path / "g2.toml").write_text(text)
+    out = tmp_path / "b"
+    assert main(["continue", str(tmp_path / "g2.toml"), "-H", "3", "--stability", "none", "--max-points", "8",
+                 "--out", str(out)]) == 0
+    summ = json.loads((out / "summary.json").read_text())
+    assert summ["nonlinear_dofs"] == ["q2", "q1"] and summ["n_points"] == 8
