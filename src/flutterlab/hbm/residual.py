@@ -40,11 +40,15 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+import scipy.linalg
 
 from ..errors import ParameterError, ShapeError
 from .fourier import FourierBasis, default_time_samples, fourier_basis, to_complex, to_real
 
 __all__ = ["HBMProblem", "Condensation"]
+
+#: bordered size n + m above which the condensation uses LU solves instead of the full inverse
+LARGE_STATE = 40
 
 
 @dataclass(frozen=True)
@@ -154,16 +158,38 @@ class HBMProblem:
         np.subtract(omega * self._ikI, Q, out=B[:, :n, :n])
         if not self._qn_const:
             B[:, :n, n:] = -qn
-        Binv = np.linalg.inv(B)
-        Y = Binv[:, :n, n:]
-        W = Binv[:, n:, n:]
-        Bn = Binv[:, n:, :n]  # (H+1, m, n)
+        if n + self.m > LARGE_STATE:  # large linear parts: one LU per harmonic, m columns and m rows only
+            Y, W, Bn = self._condense_lu(B)
+        else:
+            Binv = np.linalg.inv(B)
+            Y = Binv[:, :n, n:]
+            W = Binv[:, n:, n:]
+            Bn = Binv[:, n:, :n]  # (H+1, m, n)
         dW_domega = self._ik3 * (Bn @ Y)
         rhs = dQ @ Y
         if not self._qn_const:
             rhs = rhs + dqn @ W
         dW_dV = Bn @ rhs
         return Condensation(omega, V, Y, W, dW_domega, dW_dV)
+
+    def _condense_lu(self, B):
+        """``Y, W`` (the last m columns of ``B_k^-1``) and ``B_k^-1[n:, :n]`` (its last m rows) from one
+        LU factorisation of each bordered matrix: 2/3 (n+m)^3 per harmonic instead of the 2 (n+m)^3 of
+        the full inverse (the full inverse is kept for small models, whose results it defines)."""
+        n, m = self.n, self.m
+        K = B.shape[0]
+        e = np.zeros((n + m, m), dtype=complex)
+        e[n:] = np.eye(m)
+        Y = np.empty((K, n, m), dtype=complex)
+        W = np.empty((K, m, m), dtype=complex)
+        Bn = np.empty((K, m, n), dtype=complex)
+        for k in range(K):
+            lu = scipy.linalg.lu_factor(B[k], check_finite=False)
+            col = scipy.linalg.lu_solve(lu, e, check_finite=False)
+            row = scipy.linalg.lu_solve(lu, e, trans=1, check_finite=False)  # B^T z = e: z^T are the last rows
+            Y[k], W[k] = col[:n], col[n:]
+            Bn[k] = row[:n].T
+        return Y, W, Bn
 
     def _real_operator(self, Wc: np.ndarray) -> np.ndarray:
         """Real (M x M) matrix of the complex harmonic blocks ``Wc`` (H+1, m, m).
