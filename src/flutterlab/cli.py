@@ -78,6 +78,9 @@ def cmd_models(args):
         sysm = get_model(name)
         print(f"{name:24s} dofs={','.join(sysm.dofs):14s} nonlinear={','.join(sysm.nonlinear_dofs)}  "
               f"params: {', '.join(f'{k}={v:g}' for k, v in sysm.nonlinear_parameters.items())}")
+    from .models.examples import EXAMPLES
+
+    print("shipped model files: " + ", ".join(f"example:{e}" for e in EXAMPLES))
     return 0
 
 
