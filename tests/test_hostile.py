@@ -22,20 +22,6 @@ ROOT = Path(__file__).resolve().parents[1]
 EXAMPLE = (ROOT / "assets" / "example_model.toml").read_text()
 
 
-def _model_checks_landed() -> bool:
-    """The model-file checks of #16 (mass, duplicate names, booleans) are in this branch."""
-    from flutterlab.models import loads_model
-
-    try:
-        loads_model(EXAMPLE.replace('names = ["Ka2", "Ka3"]', 'names = ["Ka2", "Ka2"]'))
-    except Exception:
-        return True
-    return False
-
-
-needs_16 = pytest.mark.xfail(not _model_checks_landed(), reason="model-file checks land with #16", strict=False)
-
-
 def one_line_error(capsys, code_expected, rc, *needles):
     """The command's stderr is one line (plus progress lines) naming the problem; no traceback."""
     err = capsys.readouterr().err
@@ -308,7 +294,6 @@ def test_linear_model_in_the_library():
     assert not is_linear([Polynomial("alpha", (1, 3), (3.0, 1e-9))])
 
 
-@needs_16
 @pytest.mark.parametrize("case", ["negative-mass", "duplicate-names", "boolean-entry", "string-entry"])
 def test_model_file_content_checks(case, tmp_path, capsys):
     if case == "duplicate-names":

@@ -97,6 +97,9 @@ def cmd_models(args):
         sysm = get_model(name)
         print(f"{name:24s} dofs={','.join(sysm.dofs):14s} nonlinear={','.join(sysm.nonlinear_dofs)}  "
               f"params: {', '.join(f'{k}={v:g}' for k, v in sysm.nonlinear_parameters.items())}")
+    from .models.examples import EXAMPLES
+
+    print("shipped model files: " + ", ".join(f"example:{e}" for e in EXAMPLES))
     return 0
 
 
@@ -104,25 +107,55 @@ def cmd_flutter(args):
     from .linear import linear_analysis
 
     sysm = _model(args.model, _parse_sets(args.set))
-    v_min = 0.0 if args.v_min is None else args.v_min
-    v_max = 100.0 if args.v_max is None else args.v_max
+    u = sysm.unit_table
+    sr = sysm.speed_range or (0.0, 100.0)
+    v_min = sr[0] if args.v_min is None else args.v_min
+    v_max = sr[1] if args.v_max is None else args.v_max
     from . import limits
 
     limits.check_speed_range(v_min, v_max, step=0.05)
+    if args.plot and not args.out:
+        raise ParameterError("--plot needs --out DIR (the figure is written into the output folder)")
     la = linear_analysis(sysm, v_min, v_max)
+    tab = sysm.metadata.get("tabulated") if getattr(sysm, "metadata", None) else None
+    pk = None
+    if args.pk:
+        if tab is None:
+            raise FlutterlabError("--pk needs a model with tabulated aerodynamics ([tabulated] table)")
+        from .models.tabulated import pk_flutter
+
+        st = tab["structure"]
+        pk = pk_flutter(st["M"], st["D"], st["K"], tab["gaf"], tab["density"], max(v_min, 1e-3 * v_max), v_max,
+                        n_speeds=args.pk_speeds, n_modes=min(args.pk_modes, sysm.n_dof))
     if args.out:
         _write_flutter(la, sysm, v_min, v_max, Path(args.out))
-    elif args.plot:
-        raise ParameterError("--plot needs --out DIR (the figure is written into the output folder)")
     if args.json:
         from .boundaries.cli import hopf_records
 
-        print(json.dumps({
+        rec = {
             "flutter": hopf_records(sysm, la.flutter),
             "divergence": [{"V": c.V, "direction": c.direction} for c in la.divergence],
-        }, indent=2))
+            "neutral": [nm.to_dict() for nm in la.neutral],
+            "message": la.message,
+            "units": u.to_dict(),
+        }
+        if tab is not None:
+            rec["rfa"] = tab["rfa"].summary()
+            rec["rfa"]["entry_error"] = tab["rfa"].error.tolist()
+        if pk is not None:
+            rec["pk"] = pk.flutter
+        for d, c in zip(rec["flutter"], la.flutter):  # a nondimensional model has no frequency in Hz
+            d.pop("frequency_Hz", None)
+            if u.has_hz:
+                d["frequency_Hz"] = c.omega / (2 * np.pi)
+        print(json.dumps(rec, indent=2))
+        if args.out:
+            _plot(args.out, args.plot)
         return 0
-    print(f"model {sysm.name}: speed range [{v_min:g}, {v_max:g}] m/s")
+    sp, om = u.speed_symbol, u.angular_frequency
+    label = "V" if not u.nondimensional else u.speed_symbol
+    print(f"model {sysm.name}: speed range [{v_min:g}, {v_max:g}] {sp}"
+          + (f" (nondimensional: {u.speed}; time {u.time})" if u.nondimensional else ""))
     if not la.flutter:
         print("  no flutter speed in range")
     from .boundaries.cli import hopf_records
@@ -130,11 +163,26 @@ def cmd_flutter(args):
     for c, rec in zip(la.flutter, hopf_records(sysm, la.flutter)):
         kind = "onset" if c.direction > 0 else "restabilisation"
         crit = f", l1 = {rec['l1']:.6g} ({rec['criticality']})" if "l1" in rec else ""
-        print(f"  flutter ({kind}): V = {c.V:.6f} m/s, omega = {c.omega:.5f} rad/s ({c.omega / (2 * np.pi):.5f} Hz){crit}")
+        hz = f" ({c.omega / (2 * np.pi):.5f} Hz)" if u.has_hz else ""
+        print(f"  flutter ({kind}): {label} = {c.V:.6f}{'' if u.nondimensional else ' ' + sp}, "
+              f"omega = {c.omega:.5f} {om}{hz}{crit}")
     if not la.divergence:
         print("  no divergence speed in range")
     for c in la.divergence:
-        print(f"  divergence: V = {c.V:.6f} m/s")
+        print(f"  divergence: {label} = {c.V:.6f}{'' if u.nondimensional else ' ' + sp}")
+    if tab is not None:
+        r = tab["rfa"].summary()
+        i, j = r["worst_entry"]
+        print(f"  aerodynamics: {r['method']} RFA of tables at {tab['gaf'].k.size} reduced frequencies, "
+              f"{r['n_aero_states']} aerodynamic states; fit error per entry: median {100 * r['median_rel_error']:.2g} %, "
+              f"largest {100 * r['max_rel_error']:.2g} % (Q[{sysm.dofs[i]}, {sysm.dofs[j]}]); --json lists every entry")
+    if pk is not None:
+        if not pk.flutter:
+            print(f"  p-k on the tables ({len(pk.V)} speeds, {pk.damping.shape[1]} lowest modes): no flutter in range")
+        for f in pk.flutter:
+            print(f"  p-k on the tables: V = {f['V']:.6f} {sp}, omega = {f['omega']:.5f} {om}, k = {f['k']:.5f}")
+    if la.message:
+        print(f"  note: {la.message}")
     if args.out:
         print(f"wrote {Path(args.out) / 'rootlocus.csv'}, {Path(args.out) / 'summary.json'}")
         _plot(args.out, args.plot)
@@ -221,17 +269,20 @@ def cmd_continue(args):
         from .boundaries.cli import annotate_branch_hopf
 
         annotate_branch_hopf(branch, sysm)
-        units = getattr(sysm, "units", None)
+        units = {d: sysm.unit_table.dof(d) for d in sysm.dofs}
         out = save_atomic(lambda folder: branch.save(folder, units=units), args.out,
                           cancelled=branch.status in ("cancelled", "failed"))
     print(f"{branch.status}: {branch.message}")
     print(f"{len(branch)} points in {branch.wall_time_s:.3f} s -> {out / 'branch.csv'}, {out / 'summary.json'}")
+    u = sysm.unit_table
+    sp, om = ("" if u.nondimensional else " " + u.speed), u.angular_frequency
+    vl = u.speed_symbol if u.nondimensional else "V"
     for h in branch.hopf:
-        print(f"  Hopf: V = {h['V']:.6f} m/s, omega = {h['omega']:.5f} rad/s, {h.get('criticality', '')}")
+        print(f"  Hopf: {vl} = {h['V']:.6f}{sp}, omega = {h['omega']:.5f} {om}, {h.get('criticality', '')}")
     for f in branch.folds:
-        print(f"  fold: V = {f['V']:.7f} m/s, omega = {f['omega']:.5f} rad/s")
+        print(f"  fold: {vl} = {f['V']:.7f}{sp}, omega = {f['omega']:.5f} {om}")
     for s in branch.stability_changes:
-        print(f"  stability change ({s['kind']}): V = {s['V']:.7f} m/s")
+        print(f"  stability change ({s['kind']}): {vl} = {s['V']:.7f}{sp}")
     if not interrupted:
         _plot(out, args.plot)
     return 1 if branch.status == "failed" or interrupted else 0
@@ -335,13 +386,15 @@ def cmd_simulate(args):
         t_end = args.dt * np.floor(args.t_end / args.dt + 1e-9)
     th = simulate(sysm, args.speed, X0, t_end, dt_out=args.dt)
     if args.out:
-        units = {d: (getattr(sysm, "units", None) or {}).get(d, "") for d in sysm.dofs}
+        units = {d: sysm.unit_table.dof(d) for d in sysm.dofs}
         th.to_csv(args.out, meta={"model": sysm.name, "units": {"t": "s", **{f"{d}_dot": f"{u}/s" if u else ""
                                                                            for d, u in units.items()}, **units},
                                   "initial_state": [float(x) for x in X0]})
-        print(f"wrote {len(th.t)} samples to {args.out} (and {Path(args.out).with_suffix('.json')})")
+        print(f"wrote {len(th.t)} samples ({', '.join(th.columns())}) to {args.out} "
+              f"(and {Path(args.out).with_suffix('.json')})")
     for d in sysm.dofs:
-        print(f"  {d}: half peak-to-peak over the last 15 % = {th.amplitude(d):.6g}")
+        unit = f" {sysm.unit_table.dof(d)}" if sysm.unit_table.dof(d) else ""
+        print(f"  {d}: half peak-to-peak over the last 15 % = {th.amplitude(d):.6g}{unit}")
     if th.status != "ok":
         print(f"flutterlab simulate: {th.status}: the response left the bound at t = {th.t[-1]:.6g} s "
               f"of {args.t_end:g} s ({th.message}); the amplitudes above are not those of an LCO", file=sys.stderr)
@@ -512,6 +565,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--out", metavar="DIR", help="also write DIR/rootlocus.csv (damping ratio and frequency of every "
                    "mode against V) and DIR/summary.json (default: print only)")
     s.add_argument("--plot", action="store_true", help=_PLOT_HELP + "; needs --out")
+    s.add_argument("--pk", action="store_true", help="tabulated models: p-k flutter on the tables as a cross-check")
+    s.add_argument("--pk-speeds", type=int, default=25, metavar="N", help="p-k scan speeds")
+    s.add_argument("--pk-modes", type=int, default=6, metavar="N", help="lowest structural modes tracked by p-k")
     s.set_defaults(func=cmd_flutter)
 
     s = command("continue", "continue the LCO branch from the Hopf point (harmonic balance, pseudo-arclength)",

@@ -37,7 +37,7 @@ def signal_measures(X: np.ndarray, n_dof: int, n_samples: int = 256) -> dict[str
     sampled extreme and its neighbours (relative error ~ (2 pi H / n)^4 / 100 for smooth signals,
     below 1e-7 for H = 8 at the default 256 samples).
     """
-    disp = X[:, n_dof:]
+    disp = X[:, n_dof:2 * n_dof]  # aerodynamic states (after the displacements) are not DoFs
     H = (X.shape[0] - 1) // 2
     a1 = np.hypot(disp[1], disp[2]) if H >= 1 else np.zeros(n_dof)
     x = _synthesis(H, n_samples) @ disp  # (ns, N)
@@ -150,6 +150,7 @@ class Branch:
     message: str = ""
     wall_time_s: float = 0.0
     timings: dict = field(default_factory=dict)
+    units: dict = field(default_factory=dict)  # the model's units table (flutterlab.models.units.Units.to_dict)
 
     # ---------------------------------------------------------------- arrays
     def __len__(self) -> int:
@@ -192,7 +193,8 @@ class Branch:
 
     def multipliers(self) -> np.ndarray:
         """``(P, 2N)`` complex Floquet multipliers (NaN where not computed)."""
-        n = 2 * len(self.dofs)
+        sizes = [len(p.floquet.multipliers) for p in self.points if p.floquet is not None]
+        n = sizes[0] if sizes else 2 * len(self.dofs)  # the state size (aerodynamic states included)
         out = np.full((len(self.points), n), np.nan + 0j)
         for i, p in enumerate(self.points):
             if p.floquet is not None:
@@ -290,6 +292,7 @@ class Branch:
             "parameters": self.parameters,
             "wall_time_s": self.wall_time_s,
             "timings": self.timings,
+            "units": self.units or {"system": "SI", "speed": "m/s", "time": "s", "angular_frequency": "rad/s"},
         }
 
     def column_units(self, units: dict | None = None) -> dict:
@@ -346,7 +349,8 @@ class Branch:
                  stability=summ.get("stability", "none"), parameters=summ.get("parameters", {}),
                  hopf=summ.get("hopf", []), folds=summ.get("folds", []),
                  stability_changes=summ.get("stability_changes", []), status=summ["status"],
-                 message=summ["message"], wall_time_s=summ.get("wall_time_s", 0.0), timings=summ.get("timings", {}))
+                 message=summ["message"], wall_time_s=summ.get("wall_time_s", 0.0), timings=summ.get("timings", {}),
+                 units=summ.get("units", {}))
         n_dof = len(dofs)
         method = summ.get("stability", "none")
         for i in range(len(data["V"])):

@@ -156,6 +156,10 @@ class Continuation:
         unknown = set(options) - set(ContinuationOptions.__dataclass_fields__)
         if unknown:
             raise ParameterError(f"unknown continuation option(s): {', '.join(sorted(unknown))}")
+        sr = getattr(system, "speed_range", None)
+        if sr is not None:  # a model file's own speed range bounds the branch unless the caller says otherwise
+            options.setdefault("v_min", sr[0])
+            options.setdefault("v_max", sr[1])
         self.options = ContinuationOptions(**options)
         self.options.validate()
         self.progress = progress
@@ -165,6 +169,7 @@ class Continuation:
         self.branch = Branch(
             model=system.name, dofs=tuple(system.dofs), nonlinear_dofs=tuple(system.nonlinear_dofs),
             harmonics=p.harmonics, n_time=p.n_time, stability=stability, parameters=dict(system.parameters),
+            units=_units_of(system),
         )
         self._t_cont = 0.0
         self._t_stab = 0.0
@@ -339,9 +344,11 @@ class Continuation:
         if self._hopf is not None:
             return self._hopf
         o = self.options
-        v_min = 0.0 if o.v_min is None else o.v_min
-        v_max = 100.0 if o.v_max is None else o.v_max
-        la = linear_analysis(self.system, v_min, v_max, dv=max(0.25, (v_max - v_min) / 400))
+        sr = getattr(self.system, "speed_range", None) or (0.0, 100.0)  # the model's own range, if it names one
+        v_min = sr[0] if o.v_min is None else o.v_min
+        v_max = sr[1] if o.v_max is None else o.v_max
+        dv = max(0.25, (v_max - v_min) / 400) if sr == (0.0, 100.0) else (v_max - v_min) / 400
+        la = linear_analysis(self.system, v_min, v_max, dv=dv)
         onsets = [c for c in la.flutter if c.direction > 0]
         if not onsets:
             raise NoHopfError(f"no flutter (Hopf) point of {self.system.name!r} in [{v_min:g}, {v_max:g}] m/s")
@@ -600,3 +607,11 @@ def continue_lco(system, harmonics: int = 5, stability: str = "hill", **options)
     points found so far with ``status = "failed"``.
     """
     return Continuation(system, harmonics, stability, **options).run()
+
+
+def _units_of(system) -> dict:
+    """The model's units table as a record (SI for systems without one)."""
+    try:
+        return system.unit_table.to_dict()
+    except Exception:  # noqa: BLE001 - user systems without a units table
+        return {}
