@@ -21,7 +21,9 @@ features=arclength,hopf_index=1,v_min=150,v_max=350`` (``features=auto`` picks a
 (thesis §6.5) in the observation format that ``identify --data`` reads, and ``FILE.json`` beside it
 with the truth, the noise-free values and the settings (:func:`run_pseudo`).
 
-Exit status 0 on success, 2 on bad input (the message names it), 1 on a failed or cancelled run.
+Exit status 0 on success, 2 on bad input (the message names it), 1 on a failed or cancelled run, 3 when
+``identify`` finished but its surrogate has not converged (status "not converged", results written
+with widened intervals and a warning).
 """
 
 from __future__ import annotations
@@ -166,14 +168,32 @@ def run_identify(args) -> int:
     s = res.summary()
     print(f"{res.method.upper()} {res.status}: {s['iterations']} iteration(s), {res.hbm_runs} HBM runs "
           f"({res.runs_made} computed, {res.runs_reused} from the store), {res.wall_time_s:.1f} s")
+    for sym in s.get("symmetries", []):
+        print(f"  symmetry: {', '.join(f'{k} -> {v}' for k, v in sym['map'].items())} ({sym['check']}): {sym['reason']}")
+    for note in s.get("symmetry_notes", []):
+        print(f"  symmetry note: {note}")
     for name, p in s["parameters"].items():
-        print(f"  {name}: mean {p['mean']:.6g}, std {p['std']:.4g}, COV {100 * p['cov']:.2f} %, "
-              f"95 % [{p['ci95'][0]:.6g}, {p['ci95'][1]:.6g}]")
+        label = p.get("quantity", name)
+        extra = "" if p.get("sign_identifiable", True) else (
+            f"; sign not identifiable, P({name} < 0) = {p['p_negative']:.3f}")
+        print(f"  {label}: mean {p['mean']:.6g}, std {p['std']:.4g}, COV {100 * p['cov']:.2f} %, "
+              f"95 % [{p['ci95'][0]:.6g}, {p['ci95'][1]:.6g}]{extra}")
+    if len(s.get("modes", [])) > 1:
+        for i, md in enumerate(s["modes"], 1):
+            ps = ", ".join(f"{n} {md['mean'][n]:.5g} +- {md['std'][n]:.3g} [{md['ci95'][n][0]:.5g}, {md['ci95'][n][1]:.5g}]"
+                           for n in md["mean"])
+            mir = f" (mirror image of mode {md['mirror_image_of']})" if "mirror_image_of" in md else ""
+            print(f"  mode {i}: mass {md['mass']:.3f}: {ps}{mir}")
+    for w in s.get("warnings", []):
+        print(f"WARNING: {w}", file=sys.stderr)
+        if w.startswith("NOT CONVERGED"):
+            print(f"WARNING: {w}")
     if s["log_evidence"] is not None:
         print(f"  log evidence {s['log_evidence']:.4f}; observations in the polymorphic 95 % band: "
               f"{s['fraction_in_band']:.3f}")
-    print(f"wrote {out / 'posterior.csv'}, {out / 'iterations.csv'}, {out / 'bands.csv'}, {out / 'summary.json'}")
-    return 0 if res.status == "completed" else 1
+    print(f"wrote {out / 'posterior.csv'}, {out / 'posterior.nc'}, {out / 'iterations.csv'}, {out / 'bands.csv'}, "
+          f"{out / 'summary.json'}")
+    return 0 if res.status == "completed" else (3 if res.status == "not converged" else 1)
 
 
 def run_select(args) -> int:

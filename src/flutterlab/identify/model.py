@@ -185,6 +185,19 @@ class LCOLikelihood:
             stab = self.w * np.sum(np.log(self.eps + (1.0 - 2.0 * self.eps) * p_obs), axis=1)
         return speed, stab
 
+    def pointwise(self, theta):
+        """Log-likelihood per observation, ``(n, n_obs)`` (speed and stability terms; they sum to ``__call__``)."""
+        theta = np.atleast_2d(np.asarray(theta, dtype=float))
+        Vhat = self.surrogate.V_model.predict(theta) @ self.W.T
+        r = (self.V_obs[None, :] - Vhat) / self.sigma
+        out = self._const / len(self.V_obs) - 0.5 * r * r
+        if self.w > 0 and self.surrogate.mu_model is not None:
+            mean, std = self.surrogate.mu_model.predict(theta, return_std=True)
+            p = _p_stable(mean @ self.W.T, std @ self.W.T)
+            p_obs = np.where(self.stable[None, :], p, 1.0 - p)
+            out = out + self.w * np.log(self.eps + (1.0 - 2.0 * self.eps) * p_obs)
+        return out
+
     def __call__(self, theta):
         speed, stab = self.parts(theta)
         out = speed + stab

@@ -56,7 +56,9 @@ from ..inference import Posterior, Uniform, mcmc, smc, tmcmc
 from ..sampling import latin_hypercube
 from ..surrogate import MultiOutputKriging, rrms
 from .model import ArclengthLCOSurrogate, LCOLikelihood, LCOSurrogate, arclength_likelihood
+from .modes import BoxUnion, allocate, find_modes, mode_posterior
 from .observations import Observations
+from .symmetry import find_symmetries, fundamental_box, mirror
 from .pbox import (ARCLENGTH_BAND_KEYS, BAND_KEYS, arclength_bands, arclength_fraction_in_band, fraction_in_band,
                    pbox_bands)
 from .runs import RunSpec, arclength_branch_features, branch_features, hbm_branch, is_monotone
@@ -127,6 +129,13 @@ class IdentificationSettings:
     n_arclength      arclength grid points of the arclength features (default 50).
     sigma_amp        arclength features: amplitude width of the likelihood at sigma_p (observed
                      units; None: 5 % of each observed amplitude).  It is scaled with sigma_p^n / sigma_p.
+    mirror           exact sign symmetries (:mod:`flutterlab.identify.symmetry`): sample in the fundamental
+                     domain and mirror the posterior onto the whole prior box (default True); False runs the
+                     raw sampler over the whole box (the symmetries are still reported).
+    min_mode_mass    separated posterior modes with at least this mass each get their own box in the
+                     next IDB / PIDB iteration (runs shared out by mass) and are listed in the summary
+                     (default 0.05; :func:`flutterlab.identify.modes.find_modes`).
+    max_modes        at most this many mode boxes (the heaviest; default 4).
     """
 
     n_increment: int = 20
@@ -162,6 +171,9 @@ class IdentificationSettings:
     v_min: float | None = None
     n_arclength: int = 50
     sigma_amp: float | None = None
+    mirror: bool = True
+    min_mode_mass: float = 0.05
+    max_modes: int = 4
 
 
 @dataclass
@@ -235,6 +247,22 @@ class IterationRecord:
     surrogate: object = field(default=None, repr=False, compare=False)
     observations: object = field(default=None, repr=False, compare=False)
     settings: dict = field(default_factory=dict, repr=False)
+    #: mode boxes of this iteration [(lower, upper), ...] (one entry: the box prior_lower/upper itself)
+    boxes: list = field(default_factory=list)
+    #: separated modes of the posterior (dicts of flutterlab.identify.modes.Mode.to_dict)
+    modes: list = field(default_factory=list)
+    #: the posterior mirrored onto the whole prior box (exact symmetry; None without one)
+    full_posterior: object = field(default=None, repr=False, compare=False)
+    #: surrogate std below the data width sigma_p (False: "not converged")
+    converged: bool = True
+    #: the posterior with the likelihood tempered for the surrogate's correlated error (not converged)
+    widened_posterior: object = field(default=None, repr=False, compare=False)
+
+    @property
+    def reported_posterior(self):
+        """The posterior the result reports: widened when not converged, mirrored when symmetric."""
+        return self.full_posterior if self.full_posterior is not None else (
+            self.widened_posterior if self.widened_posterior is not None else self.posterior)
 
     @property
     def accuracy(self) -> float:
@@ -278,8 +306,8 @@ class IterationRecord:
             if f.name in ("surrogate", "observations"):
                 continue
             v = getattr(self, f.name)
-            if f.name == "posterior":
-                v = v.to_dict()
+            if f.name in ("posterior", "full_posterior", "widened_posterior"):
+                v = None if v is None else v.to_dict()
             out[f.name] = _jsonable(v)
         return out
 
@@ -287,6 +315,10 @@ class IterationRecord:
     def from_dict(cls, d: dict) -> "IterationRecord":
         kw = dict(d)
         kw["posterior"] = Posterior.from_dict(kw["posterior"])
+        for k in ("full_posterior", "widened_posterior"):
+            if kw.get(k) is not None:
+                kw[k] = Posterior.from_dict(kw[k])
+        kw["boxes"] = [(np.asarray(a, dtype=float), np.asarray(b, dtype=float)) for a, b in kw.get("boxes", [])]
         for k in ("prior_lower", "prior_upper", "theta_train", "theta_validation", "mean", "std", "cov",
                   "ci95_low", "ci95_high", "in_band"):
             kw[k] = np.asarray(kw[k], dtype=float)
@@ -323,9 +355,14 @@ def _jsonable(v):
 class IdentificationResult:
     """The records of an identification and what they add up to.
 
-    ``posterior`` is the last record's; ``status`` ``"completed"``, ``"cancelled"`` or ``"running"``.
-    :meth:`summary` gives the ``summary.json`` dict, :meth:`save` writes ``posterior.csv``,
-    ``iterations.csv``, ``bands.csv`` and ``summary.json`` (and ``records.json`` with ``full=True``).
+    ``posterior`` is the last record's reported posterior (mirrored over the whole prior box when a
+    sign symmetry holds, widened when not converged); ``status`` ``"completed"``, ``"not converged"``
+    (the surrogate std is not below sigma_p: intervals widened, :attr:`warnings` says so),
+    ``"cancelled"`` or ``"running"``.  :meth:`summary` gives the ``summary.json`` dict (with
+    ``symmetries``, ``modes``, ``warnings``; a sign-unidentifiable parameter reported as its
+    magnitude with ``sign_identifiable: false``), :meth:`save` writes ``posterior.csv``,
+    ``posterior.nc`` (ArviZ InferenceData), ``iterations.csv``, ``bands.csv`` and ``summary.json``
+    (and ``records.json`` with ``full=True``).
     """
 
     method: str
@@ -343,10 +380,44 @@ class IdentificationResult:
     prior_upper: np.ndarray | None = None
     seed: int | None = None
     settings: dict = field(default_factory=dict)
+    #: flutterlab.identify.symmetry.SymmetryReport.to_dict() of the model and observable
+    symmetry_report: dict = field(default_factory=dict)
 
     @property
     def posterior(self) -> Posterior | None:
+        """The reported posterior over the whole prior box: mirrored when a sign symmetry holds (and
+        ``mirror`` is on), widened for the surrogate's error when not converged."""
+        return self.records[-1].reported_posterior if self.records else None
+
+    @property
+    def sampler_posterior(self) -> Posterior | None:
+        """The last sampler output as it is (fundamental domain when mirrored)."""
         return self.records[-1].posterior if self.records else None
+
+    @property
+    def symmetries(self) -> list:
+        return list(self.symmetry_report.get("symmetries", []))
+
+    @property
+    def unidentifiable_signs(self) -> tuple:
+        return tuple(n for s in self.symmetries for n in s["map"])
+
+    @property
+    def warnings(self) -> list[str]:
+        """Everything a reader of the numbers must know (not converged, sign symmetry, several modes)."""
+        out = []
+        rec = self.last
+        if rec is not None and not rec.converged:
+            out.append(f"NOT CONVERGED: the surrogate std {rec.surrogate_std:.4g} m/s is not below sigma_p "
+                       f"{self.sigma:.4g} m/s; the intervals are widened for the surrogate's error and the result "
+                       "needs a larger budget (more runs, iterations) before it is trusted")
+        for s in self.symmetries:
+            for n in s["map"]:
+                out.append(f"the sign of {n} is not identifiable (exact symmetry {n} -> -{n}); {n} is reported as |{n}|")
+        if rec is not None and len(rec.modes) > 1:
+            out.append(f"the posterior has {len(rec.modes)} separated modes (listed under 'modes'); the mean of all of "
+                       "them may lie between modes")
+        return out
 
     @property
     def last(self) -> IterationRecord | None:
@@ -373,10 +444,29 @@ class IdentificationResult:
         """The ``summary.json`` dict (keys of issue #3 plus details)."""
         rec = self.last
         params = {}
+        post = self.posterior
         if rec is not None:
+            flipped = set(self.unidentifiable_signs)
+            x = post.samples.copy()
             for j, nm in enumerate(self.names):
-                params[nm] = {"mean": float(rec.mean[j]), "std": float(rec.std[j]), "cov": float(rec.cov[j]),
-                              "ci95": [float(rec.ci95_low[j]), float(rec.ci95_high[j])]}
+                if nm in flipped:
+                    x[:, j] = np.abs(x[:, j])
+            pa = Posterior(samples=x, weights=post.weights, names=self.names)
+            m, sd = pa.mean(), pa.std()
+            q = pa.quantile([0.025, 0.25, 0.75, 0.975])
+            for j, nm in enumerate(self.names):
+                ent = {"mean": float(m[j]), "std": float(sd[j]),
+                       "cov": float(sd[j] / abs(m[j])) if m[j] != 0 else float("inf"),
+                       "ci95": [float(q[0, j]), float(q[3, j])], "ci50": [float(q[1, j]), float(q[2, j])],
+                       "sign_identifiable": nm not in flipped}
+                if nm in flipped:
+                    w = post._w()
+                    ent["quantity"] = f"|{nm}|"
+                    ent["p_negative"] = float(w @ (post.samples[:, j] < 0))
+                params[nm] = ent
+        status = self.status
+        if status == "completed" and rec is not None and not rec.converged:
+            status = "not converged"
         out = {
             "method": self.method,
             "parameters": params,
@@ -386,8 +476,13 @@ class IdentificationResult:
             "iterations": len(self.records),
             "fraction_in_band": None if rec is None else rec.fraction_in_band,
             "wall_time_s": self.wall_time_s,
+            "symmetries": self.symmetries,
+            "symmetry_notes": list(self.symmetry_report.get("notes", [])),
+            "modes": [] if rec is None else rec.modes,
+            "converged": None if rec is None else bool(rec.converged),
+            "warnings": self.warnings,
             # details
-            "status": self.status,
+            "status": status,
             "message": self.message,
             "model": self.model,
             "dof": self.dof,
@@ -405,6 +500,9 @@ class IdentificationResult:
             "accuracy": None if rec is None else rec.accuracy,
             "surrogate_std": None if rec is None else rec.surrogate_std,
             "settings": self.settings,
+            "mirrored": bool(rec is not None and rec.full_posterior is not None),
+            "boxes": [] if rec is None else [{"lower": list(map(float, b_[0])), "upper": list(map(float, b_[1]))}
+                                             for b_ in rec.boxes],
         }
         return _jsonable(out)
 
@@ -429,6 +527,10 @@ class IdentificationResult:
         else:
             _write_csv(d / "bands.csv", [], header=list(BAND_KEYS))
         (d / "summary.json").write_text(json.dumps(self.summary(), indent=2))
+        if self.posterior is not None:
+            from ..inference.arviz_io import write_netcdf
+
+            write_netcdf(self, d / "posterior.nc", seed=0 if self.seed is None else int(self.seed))
         if full:
             (d / "records.json").write_text(json.dumps({
                 "records": [r.to_dict() for r in self.records],
@@ -453,7 +555,8 @@ class IdentificationResult:
                    wall_time_s=s.get("wall_time_s", 0.0), model=s.get("model", ""), dof=s.get("dof", ""),
                    prior_lower=np.array([prior[n][0] for n in names]) if prior else None,
                    prior_upper=np.array([prior[n][1] for n in names]) if prior else None,
-                   seed=s.get("seed"), settings=s.get("settings", {}))
+                   seed=s.get("seed"), settings=s.get("settings", {}),
+                   symmetry_report={"symmetries": s.get("symmetries", []), "notes": s.get("symmetry_notes", [])})
 
 
 def _fmt(v):
@@ -650,6 +753,16 @@ class Identification:
             if not float(st.v_min) < self.v_max:
                 raise ParameterError(f"setting 'v_min' ({st.v_min}) must be below v_max ({self.v_max})")
         self.spec = RunSpec(self.model, self.names, self.dof, self.harmonics, form=st.form, options=opts)
+        # exact sign symmetries: sample in the fundamental domain, mirror onto the whole box
+        self.prior_lower_full, self.prior_upper_full = self.lower0.copy(), self.upper0.copy()
+        mid = {n: 0.5 * (l + h) for n, l, h in zip(self.names, self.lower0, self.upper0)}
+        self.symmetry_report = find_symmetries(self.model, self.names, form=st.form, measure=st.measure,
+                                               params=mid, lco_options={"harmonics": self.harmonics,
+                                                                        "dof": self.dof})
+        self.symmetry = self.symmetry_report.symmetries[0] if self.symmetry_report.symmetries else None
+        self._mirror = bool(st.mirror) and self.symmetry is not None
+        if self._mirror:
+            self.lower0, self.upper0, _ = fundamental_box(self.lower0, self.upper0, self.symmetry)
         # arclength metric and cut of every run (fixed, so that all runs line up)
         Vo = observations.V
         self._arc = {"n": int(st.n_arclength), "V_scale": max(float(np.ptp(Vo)), 0.05 * float(np.mean(Vo))),
@@ -694,7 +807,9 @@ class Identification:
             method=self.method, sampler=self.sampler, names=self.names, sigma=self.sigma, records=list(self.records),
             observations=self.obs, status=self._status, message=self._message,
             wall_time_s=self._wall + (time.perf_counter() - self._t0 if self._t0 is not None else 0.0),
-            model=self.model, dof=self.dof, prior_lower=self.lower0, prior_upper=self.upper0, seed=self.seed,
+            model=self.model, dof=self.dof, prior_lower=self.prior_lower_full, prior_upper=self.prior_upper_full,
+            seed=self.seed,
+            symmetry_report=self.symmetry_report.to_dict(),
             settings=_jsonable({**asdict(self.settings), "accuracy": self.accuracy, "max_train": self.max_train,
                                 "features_used": self.features,
                                 "v_max": self.v_max, "harmonics": self.harmonics,
@@ -720,7 +835,7 @@ class Identification:
         try:
             yield from self._iterate()
             if self._status == "running":
-                self._status = "completed"
+                self._status = "completed" if (not self.records or self.records[-1].converged) else "not converged"
         except _Cancelled:
             self._status = "cancelled"
             self._message = f"cancelled after {len(self.records)} complete iteration(s)"
@@ -790,12 +905,13 @@ class Identification:
     def _n_features(self) -> int:
         return int(self.grid.size) if self.features == "amplitude" else int(self._arc["n"])
 
-    def _held(self, lo, hi):
+    def _held(self, boxes):
         X, V = [], []
         for k in self._pool_order:
             x = self._pool[k][0]
             f = self._feat(x)
-            if np.all(x >= lo) and np.all(x <= hi) and all(np.all(np.isfinite(a)) for a in f):
+            inside = any(np.all(x >= lo) and np.all(x <= hi) for lo, hi in boxes)
+            if inside and all(np.all(np.isfinite(a)) for a in f):
                 X.append(x)
                 V.append(f[0])
         d = len(self.names)
@@ -803,7 +919,14 @@ class Identification:
             return np.empty((0, d)), np.empty((0, self._n_features))
         return np.array(X), np.array(V)
 
-    def _train(self, n, lo, hi, Xh, Vh, counts, max_train):
+    def _lhs(self, boxes, masses, n_runs, gen):
+        """Latin-hypercube designs in every box, ``n_runs`` shared out by mass (at least 2 per box)."""
+        if len(boxes) == 1:
+            return latin_hypercube(boxes[0][0], boxes[0][1], n_runs, gen)
+        parts = [latin_hypercube(lo, hi, k, gen) for (lo, hi), k in zip(boxes, allocate(n_runs, masses, 2))]
+        return np.vstack(parts)
+
+    def _train(self, n, boxes, masses, Xh, Vh, counts, max_train):
         """Algorithm 1 in the box [lo, hi]: LHS increments until the validation RRMS settles.
 
         Stops when ``|A_i - A_{i-1}| <= accuracy`` has held ``patience`` times in a row and at least
@@ -814,10 +937,11 @@ class Identification:
         d = len(self.names)
         N0, nv = int(st.n_increment), int(st.n_validation)
         min_new = self.min_train
-        Xv = latin_hypercube(lo, hi, nv, gen)
-        new = latin_hypercube(lo, hi, N0, gen)
+        lo, hi = np.min([b[0] for b in boxes], axis=0), np.max([b[1] for b in boxes], axis=0)
+        Xv = self._lhs(boxes, masses, nv, gen)
+        new = self._lhs(boxes, masses, N0, gen)
         both = self._run_batch(np.vstack([Xv, new]), n, counts)
-        Yv, Yn = both[:nv], both[nv:]
+        Yv, Yn = both[:Xv.shape[0]], both[Xv.shape[0]:]
         Xt = np.vstack([Xh.reshape(-1, d), new])
         Yt = np.vstack([Vh.reshape(-1, Yn.shape[1]), Yn])
         n_new = N0
@@ -848,7 +972,7 @@ class Identification:
             if status != "running":
                 break
             self._check_cancel()
-            new = latin_hypercube(lo, hi, N0, gen)
+            new = self._lhs(boxes, masses, N0, gen)
             Yn = self._run_batch(new, n, counts)
             Xt, Yt = np.vstack([Xt, new]), np.vstack([Yt, Yn])
             n_new += N0
@@ -858,6 +982,7 @@ class Identification:
     def _iterate(self):
         st = self.settings
         lo, hi = self.lower0.copy(), self.upper0.copy()
+        boxes, masses = [(lo.copy(), hi.copy())], [1.0]
         extensions = 0
         n = 0
         runs_so_far = 0
@@ -866,7 +991,9 @@ class Identification:
             t_it = time.perf_counter()
             times = {}
             self._check_cancel()
-            Xh, Vh = self._held(lo, hi)
+            lo = np.min([b[0] for b in boxes], axis=0)
+            hi = np.max([b[1] for b in boxes], axis=0)
+            Xh, Vh = self._held(boxes)
             n_held = Xh.shape[0]
             counts = {"made": 0, "reused": 0, "failed": 0}
             max_train = self.max_train
@@ -874,10 +1001,11 @@ class Identification:
                 remaining = int(st.max_runs) - runs_so_far
                 max_train = min(max_train, n_held + max(remaining - st.n_validation, 2 * st.n_increment))
             max_train = max(max_train, n_held + st.n_increment)
-            self._report(0.0, f"iteration {n}: training in box {np.round(lo, 6).tolist()} - "
-                              f"{np.round(hi, 6).tolist()} ({n_held} runs held)")
+            where = "; ".join(f"{np.round(b[0], 6).tolist()} - {np.round(b[1], 6).tolist()}" for b in boxes)
+            self._report(0.0, f"iteration {n}: training in {'box' if len(boxes) == 1 else f'{len(boxes)} mode boxes'} "
+                              f"{where} ({n_held} runs held)")
             t0 = time.perf_counter()
-            tres = self._train(n, lo, hi, Xh, Vh, counts, int(max_train))
+            tres = self._train(n, boxes, masses, Xh, Vh, counts, int(max_train))
             history = tres.history
             times["training_s"] = time.perf_counter() - t0
             runs_so_far += counts["made"] + counts["reused"]
@@ -928,7 +1056,7 @@ class Identification:
 
             # Bayesian updating
             t0 = time.perf_counter()
-            prior = Uniform(lo, hi, self.names)
+            prior = Uniform(lo, hi, self.names) if len(boxes) == 1 else BoxUnion(boxes, self.names)
             sig_l = sig
             add_std = st.surrogate_variance and not (self.method == "pidb" and not last)
             if add_std:
@@ -943,9 +1071,25 @@ class Identification:
             else:
                 ll = LCOLikelihood(surr, self.obs, sig_l, st.stability_weight, st.stability_floor)
             post = self._sample(ll, prior, n)
-            times["sampling_s"] = time.perf_counter() - t0
             if post.diagnostics.get("status") == "cancelled":
                 raise _Cancelled()
+            # a surrogate whose std is not below the data width has not converged: its error is common to
+            # every observation (a shift of the whole curve), which independent widths shrink by
+            # 1/sqrt(N); tempering the likelihood by beta = 1 / (1 + N sigma_i^2 / sigma_p^2) restores the
+            # posterior variance of a shift parameter, sigma_p^2 / N + sigma_i^2 (reported intervals only)
+            converged = bool(sigma_i < self.sigma)
+            widened = None
+            if last and not converged:
+                beta = 1.0 / (1.0 + len(self.obs) * sigma_i ** 2 / self.sigma ** 2)
+                widened = self._sample(_Tempered(ll, beta), prior, n, stage=4)
+                if widened.diagnostics.get("status") == "cancelled":
+                    raise _Cancelled()
+                widened.diagnostics["tempering_beta"] = beta
+            times["sampling_s"] = time.perf_counter() - t0
+            # separated modes (of the fundamental-domain posterior)
+            t0 = time.perf_counter()
+            modes = find_modes(post, lo, hi, min_mass=float(st.min_mode_mass), rng=self._rng(n, 5))[:int(st.max_modes)]
+            times["modes_s"] = time.perf_counter() - t0
 
             # polymorphic UQ
             t0 = time.perf_counter()
@@ -960,24 +1104,65 @@ class Identification:
                 frac_a, _ = fraction_in_band(bands, self.obs, "aleatory")
             times["bands_s"] = time.perf_counter() - t0
 
-            extend = None
+            # every mode keeps a box: the mode's own box, or its current box extended where it presses
+            extend = [None] * len(modes)
+            mode_box = []
+            for i, md in enumerate(modes):
+                mp = mode_posterior(post, md.members)
+                bi = int(np.argmax([np.sum(np.all((mp.samples >= b[0]) & (mp.samples <= b[1]), axis=1) * mp._w())
+                                    for b in boxes]))
+                mode_box.append(boxes[bi])
             if last and self.method != "sdb" and st.max_extensions > 0:
-                t_lo, t_hi = _touching(post, lo, hi, self.lower0, self.upper0)
-                if t_lo.any() or t_hi.any():
-                    edges = [f"{nm} {'low' if a else 'high'}" for nm, a, b in zip(self.names, t_lo, t_hi) if a or b]
+                pressed = []
+                for i, md in enumerate(modes):
+                    mp = mode_posterior(post, md.members)
+                    t_lo, t_hi = _touching(mp, mode_box[i][0], mode_box[i][1], self.lower0, self.upper0,
+                                           mass=0.02)
+                    if t_lo.any() or t_hi.any():
+                        extend[i] = (t_lo, t_hi)
+                        pressed += [f"{nm} {'low' if a else 'high'}" + (f" (mode {i + 1})" if len(modes) > 1 else "")
+                                    for nm, a, b in zip(self.names, t_lo, t_hi) if a or b]
+                if pressed:
                     if extensions < st.max_extensions:
-                        last, extend = False, (t_lo, t_hi)
+                        last = False
                         extensions += 1
-                        msg += f"; posterior presses against the box ({', '.join(edges)}): box extended"
+                        msg += f"; posterior presses against the box ({', '.join(pressed)}): box extended"
                     else:
-                        msg += f"; posterior presses against the box ({', '.join(edges)}) after {extensions} extension(s)"
-            mean, std = post.mean(), post.std()
-            ci_lo, ci_hi = post.interval(0.95)
+                        msg += (f"; posterior presses against the box ({', '.join(pressed)}) after {extensions} "
+                                "extension(s): the box may truncate the posterior")
+                        extend = [None] * len(modes)
+            if last and not converged:
+                msg += (f"; NOT CONVERGED: surrogate std {sigma_i:.4g} >= sigma_p {self.sigma:.4g}, intervals widened "
+                        f"for the surrogate's error (likelihood tempered by {widened.diagnostics['tempering_beta']:.3g})")
+            rep_post = widened if widened is not None else post
+            mean, std = rep_post.mean(), rep_post.std()
+            ci_lo, ci_hi = rep_post.interval(0.95)
             with np.errstate(divide="ignore", invalid="ignore"):
                 cov = np.where(mean != 0, std / np.abs(mean), np.inf)
-            vol = float(np.sum(np.log(hi - lo)) - np.sum(np.log(self.upper0 - self.lower0)))
+            # evidence relative to the whole initial prior box (fundamental domain and mirror counted)
+            vol = float(prior.log_volume - np.sum(np.log(self.prior_upper_full - self.prior_lower_full)))
+            full = None
+            if self._mirror:
+                full, factor = mirror(rep_post, self.symmetry, self.prior_lower_full, self.prior_upper_full)
+                _, f_post = mirror(post, self.symmetry, self.prior_lower_full, self.prior_upper_full)
+                vol += math.log(f_post)
             lz_box = post.log_evidence
             lz = None if lz_box is None else float(lz_box) + vol
+            shown = full if full is not None else rep_post
+            lo_f = self.prior_lower_full if full is not None else lo
+            hi_f = self.prior_upper_full if full is not None else hi
+            mode_dicts = []
+            for md in find_modes(shown, lo_f, hi_f, min_mass=float(st.min_mode_mass), rng=self._rng(n, 6)):
+                dct = md.to_dict(self.names)
+                mode_dicts.append(dct)
+            if self.symmetry is not None and len(mode_dicts) > 1:  # name the mirror images
+                for i, a_ in enumerate(mode_dicts):
+                    m_a = self.symmetry.apply([a_["mean"][nm] for nm in self.names])
+                    for j, b_ in enumerate(mode_dicts):
+                        m_b = np.array([b_["mean"][nm] for nm in self.names])
+                        sd = np.array([max(a_["std"][nm], b_["std"][nm], 1e-12) for nm in self.names])
+                        if i != j and np.all(np.abs(m_a - m_b) <= 2.0 * sd):
+                            a_["mirror_image_of"] = j + 1
             acc = float(np.mean(post.acceptance_rates)) if len(post.acceptance_rates) else float("nan")
             rec = IterationRecord(
                 index=n, names=self.names, sigma_p=float(sig), sigma_likelihood=float(sig_l), prior_lower=lo.copy(), prior_upper=hi.copy(),
@@ -992,16 +1177,27 @@ class Identification:
                 wall_time_s=time.perf_counter() - t_it, stage_times_s=times, surrogate=surr, observations=self.obs,
                 settings={"v_max": self.v_max, "features": self.features,
                           # arclength likelihood: amplitude width per m/s of V width (sigma_sensitivity)
-                          **({"sigma_amp_per_sigma": (sa0 / self.sigma).tolist()} if arcl else {})})
+                          **({"sigma_amp_per_sigma": (sa0 / self.sigma).tolist()} if arcl else {})},
+                boxes=[(b_[0].copy(), b_[1].copy()) for b_ in boxes], modes=mode_dicts, full_posterior=full,
+                converged=converged, widened_posterior=widened)
             self.records.append(rec)
             self._message = msg
             yield rec
             if last:
                 return
-            lo, hi = _box_from_posterior(post, lo, hi, st.box_rule, st.box_sigmas, self.lower0, self.upper0,
-                                         extend=extend)
+            if len(modes) <= 1:
+                nb = _box_from_posterior(post, lo, hi, st.box_rule, st.box_sigmas, self.lower0, self.upper0,
+                                         extend=extend[0] if extend else None)
+                boxes, masses = [nb], [1.0]
+            else:  # a box per mode (thesis boxes around one mode would drop the others)
+                boxes = [_box_from_posterior(mode_posterior(post, md.members), mb[0], mb[1], st.box_rule,
+                                             st.box_sigmas, self.lower0, self.upper0, extend=ex)
+                         for md, mb, ex in zip(modes, mode_box, extend)]
+                masses = [md.mass for md in modes]
+                self._report(1.0, f"iteration {n}: {len(modes)} separated modes (masses "
+                                  f"{', '.join(f'{m:.2f}' for m in masses)}): one box each")
 
-    def _sample(self, ll, prior, n):
+    def _sample(self, ll, prior, n, stage=1):
         st = self.settings
         fn = SAMPLERS[self.sampler]
         ns = st.n_samples if st.n_samples is not None else (4000 if self.sampler == "mcmc" else 1000)
@@ -1013,5 +1209,15 @@ class Identification:
         def prog(frac, message):
             self._report(frac, f"{label}: {message}")
 
-        return fn(ll, prior, n_samples=int(ns), rng=self._rng(n, 1), progress=prog, cancel=lambda: self._cancel,
+        return fn(ll, prior, n_samples=int(ns), rng=self._rng(n, stage), progress=prog, cancel=lambda: self._cancel,
                   **opts)
+
+
+class _Tempered:
+    """``beta * log L`` (a log-likelihood callable on ``(n, d)``), for the widened posterior."""
+
+    def __init__(self, ll, beta):
+        self.ll, self.beta = ll, float(beta)
+
+    def __call__(self, theta):
+        return self.beta * np.asarray(self.ll(theta), dtype=float)

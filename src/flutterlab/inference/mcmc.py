@@ -30,7 +30,6 @@ from ..errors import ParameterError, ShapeError
 from ._common import (CountedLikelihood, Reporter, as_rng, check_fraction, check_positive_int,
                       normalise_log_weights, prior_population, systematic_resample, weighted_mean_cov)
 from ._mixture import importance_evidence
-from .metrics import effective_sample_size, split_rhat
 from .posterior import Posterior
 from .tmcmc import _check_prior, _proposal_chol
 
@@ -170,14 +169,17 @@ def mcmc(log_likelihood, prior, n_samples: int = 10000, rng=None, *, n_chains: i
         "proposal_cov": (lam ** 2) * (chol @ chol.T),
         "n_nan": loglik.n_nan,
     }
-    if n_kept >= 4:
-        ess = effective_sample_size(chains)
-        diagnostics["ess"] = ess.tolist()
-        diagnostics["rhat"] = split_rhat(chains).tolist() if m > 1 else None
+    if n_kept >= 4:  # ESS and R-hat by ArviZ (rank-normalised bulk ESS, split R-hat)
+        from .arviz_io import ess as _az_ess, rhat as _az_rhat
+
+        diagnostics["ess"] = _az_ess(chains).tolist()
+        diagnostics["rhat"] = _az_rhat(chains).tolist() if m > 1 else None
     samples = chains.reshape(-1, d) if n_kept else np.empty((0, d))
+    diagnostics["chain_layout"] = "chain-major"
     if n_kept and n_kept * m > n_samples:
         # keep exactly n_samples draws: whole chain prefixes, chain-major order is not needed
         samples = np.transpose(chains, (1, 0, 2)).reshape(-1, d)[:n_samples]
+        diagnostics["chain_layout"] = "draw-major" if n_samples % m == 0 else None
     lz = lz_err = None
     weights = None
     if evidence and status == "completed" and samples.shape[0] >= 10:
