@@ -120,21 +120,21 @@ def find_modes(post: Posterior, lower, upper, min_mass: float = 0.05, k: int = 1
 
 
 def allocate(n: int, masses, minimum: int = 1) -> list[int]:
-    """Share ``n`` runs out by ``masses`` (largest remainders), at least ``minimum`` each."""
+    """Share ``n`` runs out in proportion to ``masses`` (largest remainders), then raise any share below
+    ``minimum`` to it, taking the runs from the largest shares (total ``max(n, minimum * len(masses))``)."""
     m = np.asarray(masses, dtype=float)
     m = m / m.sum()
     k = m.size
-    if n < minimum * k:
-        n = minimum * k
-    base = np.full(k, minimum)
-    rest = n - minimum * k
-    share = m * rest
-    fl = np.floor(share).astype(int)
-    base += fl
-    left = rest - int(fl.sum())
-    for j in np.argsort(-(share - fl))[:left]:
-        base[j] += 1
-    return base.tolist()
+    n = max(int(n), minimum * k)
+    share = m * n
+    out = np.floor(share).astype(int)
+    for j in np.argsort(-(share - out))[:n - int(out.sum())]:
+        out[j] += 1
+    while np.any(out < minimum):
+        j = int(np.argmin(out))
+        out[j] += 1
+        out[int(np.argmax(out))] -= 1
+    return out.tolist()
 
 
 class BoxUnion:

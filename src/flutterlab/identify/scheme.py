@@ -648,12 +648,15 @@ class Identification:
         ``FLUTTERLAB_SCHEDULER`` is set); an executor created here is closed at the end.
     progress : callable ``(fraction, message)``, optional
         ``fraction`` is the progress of the current stage (HBM runs of a batch, sampler tempering).
+    run_function : callable, optional
+        The run (default :func:`~flutterlab.identify.runs.hbm_branch`); any picklable function of a
+        run item returning the same branch dict (e.g. a closed-form branch for testing the scheme).
     **settings
         See :class:`IdentificationSettings`.
     """
 
     def __init__(self, model, dof, params, prior, observations, method="pidb", sampler="tmcmc", sigma=0.6,
-                 harmonics=5, seed=1, store=None, executor=None, progress=None, **settings):
+                 harmonics=5, seed=1, store=None, executor=None, progress=None, run_function=None, **settings):
         if method not in METHODS:
             raise ParameterError(f"parameter 'method' must be one of {', '.join(METHODS)}, got {method!r}")
         if sampler not in SAMPLERS:
@@ -774,6 +777,9 @@ class Identification:
             self.store = store
         else:
             self.store = RunStore(store)
+        # the high-fidelity run (item -> branch dict, picklable); another function (a closed-form branch in
+        # the tests) must return the same keys as hbm_branch
+        self._run_fn = hbm_branch if run_function is None else run_function
         self._own_executor = executor is None
         self._executor = executor
         self._cancel = False
@@ -868,7 +874,7 @@ class Identification:
         def prog(done, total):
             self._report(done / max(total, 1), f"{label} {done}/{total}")
 
-        out = self.executor.map_runs(hbm_branch, items, store=self.store, key_fn=self.spec.key, progress=prog,
+        out = self.executor.map_runs(self._run_fn, items, store=self.store, key_fn=self.spec.key, progress=prog,
                                      cancel=lambda: self._cancel, rerun_failed=False)
         counts["made"] += out.made
         counts["reused"] += out.reused

@@ -198,7 +198,7 @@ def check_lco(system, names, params, signs, harmonics: int = 5, dof=None, v_max=
         v_max = 1.3 * onsets[0]
     out = []
     for p in (p1, p2):
-        br = Continuation(system.with_parameters(**p), harmonics, None, v_max=v_max, max_points=n_points).run()
+        br = Continuation(system.with_parameters(**p), harmonics, "none", v_max=v_max, max_points=n_points).run()
         out.append((br.V, br.measure("amp", dof)))
     k = min(len(out[0][0]), len(out[1][0]))
     if k == 0:

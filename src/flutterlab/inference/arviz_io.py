@@ -112,6 +112,7 @@ def to_inference_data(result, n_draws: int = 2000, n_prior: int = 2000, seed: in
                          prior=groups["prior"], observed_data=groups.get("observed_data"), coords=coords,
                          dims={"V": ["observation"], "amplitude": ["observation"], "stable": ["observation"]},
                          attrs=attrs)
+    idata.posterior.attrs.update(attrs)  # also on the group (az.from_netcdf keeps group attributes)
     return idata
 
 
