@@ -219,6 +219,7 @@ def run_select(args) -> int:
     if ex is not None:
         ex.close()
     out = sel.save(args.out)
+    print(sel.describe())
     print("rank  candidate  log evidence   quality %   in band   parameters")
     for e in sel.entries:
         lz = "n/a" if e["log_evidence"] is None else f"{e['log_evidence']:.3f}"
@@ -226,6 +227,8 @@ def run_select(args) -> int:
         print(f"{e['rank_evidence']:4d}  {e['candidate']:9s} {lz:>12s}  {100 * (e['quality'] or float('nan')):9.2f}  "
               f"{e['fraction_in_band'] if e['fraction_in_band'] is not None else float('nan'):7.3f}   {ps}")
     print(f"by evidence: {', '.join(sel.by_evidence)}; by quality: {', '.join(sel.by_quality)}")
+    for note in sel.notes:
+        print(f"NOTE: {note}")
     print(f"wrote {out / 'ranking.csv'}, {out / 'ranking.json'}")
     return 0 if all(e["status"] == "completed" for e in sel.entries) else 1
 

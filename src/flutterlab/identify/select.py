@@ -10,7 +10,13 @@ ka2neg    -|Ka2| a^2 + Ka3 a^3        Ka2 in [-1500, 0], Ka3 in [0, 1e4]
 ka3ka5    -|Ka3| a^3 + Ka5 a^5        Ka3 in [-1e4, 0], Ka5 in [0, 3e5]
 ========  ==========================  ==============================================
 
-(the signs live in the prior: Ka2 a^2 with negative Ka2 is the softening quadratic).  For every
+(the signs live in the prior: Ka2 a^2 with negative Ka2 is the softening quadratic).  For the ``tr9``
+model the candidates are its averaged flap spring ``Kb2 beta^3 + Kb3 beta^5`` (``kb2kb3``) and the
+same without the lower term (``kb3``, Kb2 = 0); they run with the arclength settings of the TR9
+identification (``features=auto, hopf_index=1, v_min=150, v_max=350``).  Candidates that do not fit
+the model (pitch forms on tr9, flap forms on the rig) raise :class:`ParameterError` before any run.
+The result names what it ranks (model, DoF, data, sigma_p, method) and notes when the evidence winner
+has fewer observations in its band than the runner-up.  For every
 candidate an :class:`~flutterlab.identify.Identification` (SDB by default, as in Chapter 4) gives the
 TMCMC evidence ``log P(z | f)`` (relative to the candidate's prior box) and the posterior; the
 *quality* is the mean over observations of ``sqrt(bias^2 + COV^2)`` (Eqs 4.13-4.14), ``bias = |mu -
@@ -33,7 +39,7 @@ from ..execution import get_executor
 from ..inference import metrics
 from .scheme import Identification, _jsonable
 
-__all__ = ["CANDIDATES", "SelectionResult", "select_models", "prediction_quality"]
+__all__ = ["CANDIDATES", "SelectionResult", "select_models", "prediction_quality", "check_candidates"]
 
 CANDIDATES = {
     "ka2ka3": {"label": "Ka2 a^2 + Ka3 a^3", "form": "quadratic-cubic", "params": ("Ka2", "Ka3"),
@@ -42,7 +48,52 @@ CANDIDATES = {
                "prior": {"Ka2": (-1500.0, 0.0), "Ka3": (0.0, 1.0e4)}},
     "ka3ka5": {"label": "-Ka3 a^3 + Ka5 a^5", "form": "cubic-quintic", "params": ("Ka3", "Ka5"),
                "prior": {"Ka3": (-1.0e4, 0.0), "Ka5": (0.0, 3.0e5)}},
+    # TR9 (thesis §6.5): the averaged flap spring Kb2 beta^3 + Kb3 beta^5, with and without its lower term
+    "kb2kb3": {"label": "Kb2 beta^3 + Kb3 beta^5", "form": None, "params": ("Kb2", "Kb3"), "model": "tr9",
+               "prior": {"Kb2": (-100.0, 0.0), "Kb3": (0.0, 1000.0)}},
+    "kb3": {"label": "Kb3 beta^5 (Kb2 = 0)", "form": None, "params": ("Kb2", "Kb3"), "model": "tr9",
+            # Kb2 = 0 as a prior of width 2e-6: the evidence is that of Kb3 alone (uniform density)
+            "prior": {"Kb2": (-1.0e-6, 1.0e-6), "Kb3": (0.0, 1000.0)}},
 }
+
+#: identification settings a candidate needs (the user's --setting values win)
+CANDIDATE_SETTINGS = {"tr9": {"features": "auto", "hopf_index": 1, "v_min": 150.0, "v_max": 350.0}}
+
+#: default candidates per model family
+DEFAULT_CANDIDATES = {"tr9": ("kb2kb3", "kb3")}
+
+
+def _family(model) -> str:
+    from pathlib import Path as _P
+
+    m = str(model)
+    stem = _P(m).stem.lower() if m.lower().endswith(".toml") else m.lower()
+    return "tr9" if stem == "tr9" else "pitch"
+
+
+def check_candidates(model, dof, specs) -> None:
+    """Raise :class:`ParameterError` before any run when a candidate does not fit the model or the DoF
+    (e.g. the rig's pitch forms on the TR9 model, whose nonlinearity is the flap spring)."""
+    from .runs import build_system
+
+    fam = _family(model)
+    for name, spec in specs.items():
+        want = spec.get("model", "pitch") if spec.get("model") == "tr9" else "pitch"
+        if want != fam:
+            known = [c for c, v in CANDIDATES.items() if (v.get("model") == "tr9") == (fam == "tr9")]
+            raise ParameterError(f"candidate {name!r} ({spec.get('label', name)}) is a form for "
+                                 f"{'the tr9 model' if want == 'tr9' else 'a pitch (alpha) nonlinearity'}, not for "
+                                 f"model {model!r}; candidates for it: {', '.join(known)}")
+        try:
+            sysm = build_system(model, spec.get("form"), {})
+        except ParameterError as exc:
+            raise ParameterError(f"candidate {name!r} does not fit model {model!r}: {exc}") from None
+        missing = [p for p in spec["params"] if p not in sysm.parameters and p not in sysm.nonlinear_parameters]
+        if missing:
+            raise ParameterError(f"candidate {name!r}: model {model!r} has no parameter(s) {missing}")
+        if dof not in sysm.dofs and dof != "tip_deflection":
+            raise ParameterError(f"model {model!r} has no DoF {dof!r} (the observations' DoF); DoFs are "
+                                 f"{', '.join(sysm.dofs)}")
 
 
 def prediction_quality(record, observations, n_draws: int = 1000, seed: int = 0) -> dict:
@@ -77,6 +128,19 @@ class SelectionResult:
     entries: list
     results: dict = field(default_factory=dict)
     sigma: float = float("nan")
+    #: what is ranked: model, observed DoF, data source and size, sigma_p, method
+    model: str = ""
+    dof: str = ""
+    data: str = ""
+    n_observations: int = 0
+    method: str = ""
+    notes: list = field(default_factory=list)
+
+    def describe(self) -> str:
+        """One line naming what the ranking ranks."""
+        return (f"ranking of {len(self.entries)} candidate(s) on model {self.model!r}, {self.n_observations} "
+                f"observation(s) of {self.dof} ({self.data or 'data without a source'}), sigma_p {self.sigma:g} m/s, "
+                f"{self.method.upper()}")
 
     @property
     def by_evidence(self) -> list[str]:
@@ -90,7 +154,7 @@ class SelectionResult:
         out = []
         for e in self.entries:
             r = {k: e[k] for k in ("rank_evidence", "rank_quality", "candidate", "label", "log_evidence",
-                                   "log_evidence_error", "quality", "fraction_in_band", "hbm_runs", "runs_made")}
+                                   "log_evidence_error", "quality", "fraction_in_band", "hbm_runs", "runs_made", "note")}
             for j, nm in enumerate(e["params"]):
                 r[f"param{j + 1}"] = nm
                 r[f"param{j + 1}_mean"] = e["mean"][j]
@@ -108,7 +172,9 @@ class SelectionResult:
                 w.writerow({k: ("" if v is None else v) for k, v in r.items()})
 
     def to_dict(self) -> dict:
-        return _jsonable({"sigma": self.sigma, "by_evidence": self.by_evidence, "by_quality": self.by_quality,
+        return _jsonable({"sigma": self.sigma, "model": self.model, "dof": self.dof, "data": self.data,
+                          "n_observations": self.n_observations, "method": self.method, "ranks": self.describe(),
+                          "notes": self.notes, "by_evidence": self.by_evidence, "by_quality": self.by_quality,
                           "candidates": self.entries})
 
     def to_json(self, path) -> None:
@@ -145,8 +211,9 @@ def select_models(model, observations, dof: str = "h", candidates=None, sigma: f
     method, sampler, sigma, harmonics, seed, store, executor, progress, **settings
         As for :class:`~flutterlab.identify.Identification` (one executor serves every candidate).
     """
-    if candidates is None:
-        candidates = list(CANDIDATES)
+    if candidates is None or (not isinstance(candidates, str) and len(candidates) == 0):
+        fam = _family(model)
+        candidates = list(DEFAULT_CANDIDATES.get(fam, ("ka2ka3", "ka2neg", "ka3ka5")))
     if isinstance(candidates, str):
         candidates = [c.strip() for c in candidates.split(",") if c.strip()]
     specs = {}
@@ -157,6 +224,9 @@ def select_models(model, observations, dof: str = "h", candidates=None, sigma: f
             specs[c] = {"name": c, **CANDIDATES[c]}
         else:
             raise ParameterError(f"unknown candidate {c!r}; known: {', '.join(CANDIDATES)}")
+    check_candidates(model, dof, specs)
+    if observations.dof and observations.dof != dof:
+        raise ParameterError(f"the observations are of DoF {observations.dof!r}, the ranking of {dof!r}")
     priors = priors or {}
     own = executor is None
     ex = get_executor() if own else executor
@@ -170,14 +240,16 @@ def select_models(model, observations, dof: str = "h", candidates=None, sigma: f
                 if progress is not None:
                     progress(frac, f"{_name}: {msg}")
 
+            kw = {**CANDIDATE_SETTINGS.get(spec.get("model", ""), {}), **settings}
             ident = Identification(model, dof, spec["params"], prior, observations, method=method, sampler=sampler,
                                    sigma=sigma, harmonics=harmonics, seed=seed, store=store, executor=ex,
-                                   progress=prog, form=spec.get("form"), **settings)
+                                   progress=prog, form=spec.get("form"), **kw)
             res = ident.run()
             results[name] = res
             rec = res.last
             q = prediction_quality(rec, observations, seed=seed) if rec is not None else None
             entries.append({
+                "note": "",
                 "candidate": name, "label": spec.get("label", name), "form": spec.get("form"),
                 "params": list(spec["params"]), "prior": {k: list(v) for k, v in prior.items()},
                 "log_evidence": None if rec is None else rec.log_evidence,
@@ -201,4 +273,18 @@ def select_models(model, observations, dof: str = "h", candidates=None, sigma: f
     for r, k in enumerate(ql):
         entries[k]["rank_quality"] = r + 1
     entries = [entries[k] for k in ev]
-    return SelectionResult(entries=entries, results=results, sigma=float(sigma))
+    notes = []
+    if len(entries) > 1:  # the evidence winner fitting fewer observations in its band is worth a word
+        a_, b_ = entries[0], entries[1]
+        fa, fb = a_["fraction_in_band"], b_["fraction_in_band"]
+        if fa is not None and fb is not None and fa < fb:
+            note = (f"the evidence winner {a_['candidate']} has {fa:.2f} of the observations inside its 95 % band, "
+                    f"the runner-up {b_['candidate']} {fb:.2f}: check the fit before trusting the ranking")
+            a_["note"] = note
+            notes.append(note)
+    for e in entries:
+        if e["status"] != "completed":
+            notes.append(f"{e['candidate']}: status {e['status']}")
+    return SelectionResult(entries=entries, results=results, sigma=float(sigma), model=str(model), dof=str(dof),
+                           data=str(getattr(observations, "source", "") or ""), n_observations=len(observations),
+                           method=str(method), notes=notes)
