@@ -284,7 +284,8 @@ def test_cancel_keeps_finished_runs_and_records(pseudo_obs, tmp_path):
     assert stored > recs[0].runs_new  # part of iteration 2 is stored
     # iterating again resumes: nothing stored is computed again
     resumed = ident.run()
-    assert resumed.status == "completed" and len(resumed.records) == 3
+    # (this tiny budget does not converge: "not converged" since issue #14)
+    assert resumed.status in ("completed", "not converged") and len(resumed.records) == 3
     assert resumed.runs_reused >= stored and resumed.runs_made == resumed.hbm_runs - resumed.runs_reused
     np.testing.assert_array_equal(resumed.records[0].mean, recs[0].mean)
 

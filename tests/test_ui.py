@@ -357,9 +357,14 @@ def small_idb():
 def test_identify_viewer_runs_a_small_idb(small_idb):
     iv = small_idb
     assert iv.result is not None
-    # completed, or an engine failure shown in the page with the finished iterations kept
+    # completed, "not converged" (this tiny budget; said in the status and the findings), or an engine
+    # failure shown in the page with the finished iterations kept
     assert (iv.result.status == "completed" and iv.error == "") or (
+        iv.result.status == "not converged" and iv.status.startswith("not converged")
+        and "Not converged" in iv.findings) or (
         iv.error.startswith("identification failed") and iv.status.startswith("stopped by an error"))
+    # the exact sign symmetry of Ka2 is shown
+    assert "Exact symmetry" in iv.findings and "Ka2" in iv.findings
     itv = iv.iterations
     assert itv.n_records >= 2 and itv.index == itv.n_records - 1
     assert itv.record is iv.result.records[-1]
@@ -378,7 +383,8 @@ def test_iteration_viewer_steps_through_records(small_idb):
     itv.previous()
     assert itv.index == 0
     rec1 = itv.record
-    assert itv.src["box"].data["left"] == [-1000.0] and itv.src["box"].data["top"] == [10000.0]
+    # the first box is the prior's fundamental domain of the Ka2 -> -Ka2 symmetry (Ka2 >= 0)
+    assert itv.src["box"].data["left"] == [0.0] and itv.src["box"].data["top"] == [10000.0]
     assert box2 != dict(itv.src["box"].data)  # the second box comes from the first posterior
     assert len(itv.src["train_new"].data["x"]) == int(np.sum(rec1.is_new))
     n = itv.n_records

@@ -229,6 +229,35 @@ def records_json(records, observations=None) -> str:
     return json.dumps({"records": [r.to_dict() for r in records], "observations": od})
 
 
+def findings_markdown(summary: dict) -> str:
+    """Markdown of what a reader must know about a result: status, symmetries, modes, warnings (escaped)."""
+    e = html.escape
+    lines = []
+    if summary.get("status") == "not converged":
+        lines.append("**Not converged**: the intervals are widened for the surrogate's error; raise the budget.")
+    for sym in summary.get("symmetries", []):
+        mp = ", ".join(f"{e(k)} &rarr; {e(v)}" for k, v in sym["map"].items())
+        lines.append(f"**Exact symmetry** {mp}: {e(sym['reason'])}")
+    for note in summary.get("symmetry_notes", []):
+        lines.append(f"Symmetry: {e(note)}")
+    for n, p in summary.get("parameters", {}).items():
+        if not p.get("sign_identifiable", True):
+            lines.append(f"{e(p.get('quantity', n))} = {p['mean']:.5g} &plusmn; {p['std']:.3g}, 95 % "
+                         f"[{p['ci95'][0]:.5g}, {p['ci95'][1]:.5g}]; sign not identifiable "
+                         f"(P({e(n)} &lt; 0) = {p['p_negative']:.2f})")
+    modes = summary.get("modes", [])
+    if len(modes) > 1:
+        lines.append(f"**{len(modes)} modes**:")
+        for i, m in enumerate(modes, 1):
+            ps = ", ".join(f"{e(n)} {m['mean'][n]:.5g} &plusmn; {m['std'][n]:.3g}" for n in m["mean"])
+            mir = f" (mirror image of mode {m['mirror_image_of']})" if "mirror_image_of" in m else ""
+            lines.append(f"- mode {i}: mass {m['mass']:.2f}: {ps}{mir}")
+    for w_ in summary.get("warnings", []):
+        if not w_.startswith("NOT CONVERGED") and "not identifiable" not in w_ and "separated modes" not in w_:
+            lines.append(e(w_))
+    return "\n\n".join(lines)
+
+
 def records_table(records):
     """A pandas DataFrame of all iterations with the columns of thesis Table 5.2."""
     import pandas as pd
@@ -544,10 +573,13 @@ class IterationViewer(param.Parameterized):
         first = self.records[0]
 
         def box(r):
-            lo, hi = r.prior_lower, r.prior_upper
+            # every mode box of the iteration (one box when the posterior had one mode)
+            bx = list(getattr(r, "boxes", None) or [(r.prior_lower, r.prior_upper)])
             if one_d:
-                return {"left": [float(lo[0])], "right": [float(hi[0])], "bottom": [-0.5], "top": [0.5]}
-            return {"left": [float(lo[jx])], "right": [float(hi[jx])], "bottom": [float(lo[jy])], "top": [float(hi[jy])]}
+                return {"left": [float(b[0][0]) for b in bx], "right": [float(b[1][0]) for b in bx],
+                        "bottom": [-0.5] * len(bx), "top": [0.5] * len(bx)}
+            return {"left": [float(b[0][jx]) for b in bx], "right": [float(b[1][jx]) for b in bx],
+                    "bottom": [float(b[0][jy]) for b in bx], "top": [float(b[1][jy]) for b in bx]}
 
         s["box0"].data = box(first)
         s["box"].data = box(rec)
@@ -560,12 +592,18 @@ class IterationViewer(param.Parameterized):
         s["train_new"].data = xy(rec.theta_train[new])
         s["train_held"].data = xy(rec.theta_train[~new])
         s["validation"].data = xy(rec.theta_validation)
-        post = rec.posterior
+        # the reported posterior: both mirror images of a sign symmetry, widened when not converged
+        post = getattr(rec, "reported_posterior", rec.posterior)
         draws = post.resample(min(self.n_scatter, max(len(post.samples), 1)), np.random.default_rng(0))
         s["post"].data = xy(draws)
-        s["mean"].data = xy(np.asarray(rec.mean)[None, :])
+        modes = getattr(rec, "modes", None) or []
+        if len(modes) > 1:  # a mark at every mode's mean
+            s["mean"].data = xy(np.array([[m["mean"][n] for n in names] for m in modes]))
+        else:
+            s["mean"].data = xy(np.asarray(post.mean())[None, :])
         w = post.weights
-        lo, hi = rec.prior_lower, rec.prior_upper
+        lo, hi = np.min(post.samples, axis=0), np.max(post.samples, axis=0)
+        lo, hi = np.minimum(lo, rec.prior_lower), np.maximum(hi, rec.prior_upper)
         s["hx"].data = _hist(post.samples[:, jx], w, *_support(post.samples[:, jx], w, lo[jx], hi[jx]))
         s["hy"].data = _hist(post.samples[:, jy], w, *_support(post.samples[:, jy], w, lo[jy], hi[jy]))
         xn, yn = names[jx], names[jy]
@@ -763,6 +801,8 @@ class IdentifyViewer(param.Parameterized):
     data_seed = param.Integer(default=1, doc="random stream of the TR9 pseudo data (their arclengths and noise): "
                                              "rng of flutterlab.surrogate.tr9_pseudo_data")
 
+    #: symmetries, modes and warnings of the last result (Markdown, escaped)
+    findings = param.String(default="")
     status = param.String(default="")
     error = param.String(default="")
     running = param.Boolean(default=False)
@@ -1106,9 +1146,10 @@ class IdentifyViewer(param.Parameterized):
         self.progress = 1.0
         s = res.summary()
         params = ", ".join(f"{n} = {v['mean']:.5g} (COV {100 * v['cov']:.1f} %)" for n, v in s["parameters"].items())
-        state = res.status if res.status != "running" else "stopped by an error"
+        state = s["status"] if s["status"] != "running" else "stopped by an error"
         self.status = (f"{state}: {len(res.records)} iteration(s), {s['runs_made']} HBM runs made, "
                        f"{s['runs_reused']} reused, {wall:.1f} s. {params}")
+        self.findings = findings_markdown(s)
 
     def _show_error(self, run_id, msg):
         if run_id != self._run_id:
@@ -1125,7 +1166,7 @@ class IdentifyViewer(param.Parameterized):
         if rec is None:
             return ""
         p = Path(self._tmpdir) / "posterior.csv"
-        rec.posterior.to_csv(p)
+        getattr(rec, "reported_posterior", rec.posterior).to_csv(p)
         return p.read_text()
 
     def records_json(self) -> str:
@@ -1225,6 +1266,14 @@ class IdentifyViewer(param.Parameterized):
         self.param.watch(on_error, "error")
         status = pn.pane.Markdown(self.param.status, sizing_mode="stretch_width", styles={"font-size": "12px"},
                                   css_classes=["ident-status"])
+        findings = pn.pane.Alert(self.findings, alert_type="warning", visible=bool(self.findings),
+                                 sizing_mode="stretch_width", css_classes=["ident-findings"])
+
+        def on_findings(event):
+            findings.object = event.new
+            findings.visible = bool(event.new)
+
+        self.param.watch(on_findings, "findings")
         it_dl = w.FileDownload(callback=lambda: io.StringIO(self.iterations_csv()), filename="iterations.csv",
                                label="Iterations CSV", color="light", width=130)
         post_dl = w.FileDownload(callback=lambda: io.StringIO(self.posterior_csv()), filename="posterior.csv",
@@ -1270,7 +1319,7 @@ class IdentifyViewer(param.Parameterized):
                    w.Select.from_param(self.param.executor, label="HBM runs in", width=110)),
             w.Select.from_param(self.param.features, label="Surrogate features", width=150),
             w.Checkbox.from_param(self.param.use_store, label="reuse stored runs"),
-            pn.Row(run_btn, stop_btn), progress, status, alert,
+            pn.Row(run_btn, stop_btn), progress, status, findings, alert,
             pn.Row(it_dl, post_dl),
             rec_dl,
             pn.pane.Markdown(f"open saved iterations (records.json; up to {MAX_RECORDS_BYTES // 1024 ** 2} MB):",
