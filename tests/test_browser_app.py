@@ -209,6 +209,7 @@ def test_run_small_idb_and_step_iterations(page, server):
     page.get_by_text("Identify", exact=True).click()
     page.get_by_role("button", name="Run identification").wait_for(timeout=30000)
     page.get_by_role("button", name="idb", exact=True).click()
+    page.locator("select").filter(has_text="demo").select_option("demo")  # the default budget takes a minute
     harm = page.locator(".bk-input-group", has_text="Harmonics").locator("input").first
     harm.fill("3")
     harm.press("Enter")
@@ -219,7 +220,7 @@ def test_run_small_idb_and_step_iterations(page, server):
     while text_of(page, ".ident-status p").startswith("running") and time.time() < t_end:
         time.sleep(0.2)
     status = text_of(page, ".ident-status p")
-    assert re.match(r"(completed|stopped by an error): \d iteration", status), status
+    assert re.match(r"(completed|not converged|stopped by an error): \d iteration", status), status
     if status.startswith("stopped"):  # an engine failure is shown in the page, iterations kept
         assert "identification failed" in text_of(page, ".ident-error p")
     assert data(page, "it_conv", "sigma_p")[:2] == [pytest.approx(1.2), pytest.approx(0.6)]  # (L + 1 - n) sigma_p
@@ -234,8 +235,8 @@ def test_run_small_idb_and_step_iterations(page, server):
     for _ in range(n_it - 1):
         page.get_by_role("button", name="< Previous").click()
     wait_text(page, ".it-info p", f"Iteration 1 of {n_it}")
-    wait_data(page, "it_box", "left", "d[0] === -1000")
-    assert [data(page, "it_box", k)[0] for k in ("left", "right", "bottom", "top")] == [-1000.0, 1000.0, -10000.0, 10000.0]
+    wait_data(page, "it_box", "left", "d[0] === 0")  # the fundamental domain Ka2 >= 0 (issue #14)
+    assert [data(page, "it_box", k)[0] for k in ("left", "right", "bottom", "top")] == [0.0, 1000.0, -10000.0, 10000.0]
     time.sleep(0.3)
     shot(page, "identify_idb_first_iteration")
     for _ in range(n_it - 1):

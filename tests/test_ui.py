@@ -426,11 +426,15 @@ def test_selection_viewer_ranks_candidates():
 
     if rig_data_path() is None:
         pytest.skip("rig data not present")
-    iv = IdentifyViewer(threaded=False, use_store=False)
+    iv = IdentifyViewer(threaded=False, use_store=False, budget="demo")
     iv.harmonics = 3
     iv.settings = {"n_samples": 200, "n_band_samples": 100, "n_grid": 15, "max_points": 60}
     sv = SelectionViewer(source=iv, threaded=False)
     assert set(sv.candidates) == {"ka2ka3", "ka2neg", "ka3ka5"}
+    # rig candidates on the tr9 model: an error at once, no run started
+    sv2 = SelectionViewer(source=iv, threaded=False)
+    sv2.candidates = ["ka2ka3"]
+    assert sv2.run(model="tr9") is None and "pitch" in sv2.error and not sv2.running
     sv.candidates = ["ka2ka3", "ka2neg"]
     sv.run()
     assert sv.error == "", sv.error
@@ -444,7 +448,7 @@ def test_selection_viewer_ranks_candidates():
     other = next(c for c in sv.param.candidate.objects if c != best)
     sv.candidate = other
     assert sv.iterations.records == sv.result.results[other].records
-    assert "by evidence" in sv.status
+    assert "by evidence" in sv.status and "sigma_p" in sv.status and "rig-cfg1" in sv.status
 
 
 def test_selection_viewer_needs_observations():

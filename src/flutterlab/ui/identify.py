@@ -52,9 +52,12 @@ MAX_DATA_BYTES = 1024 * 1024  # an observation file has tens of rows; 1 MB is ge
 # one websocket message, capped at 16 MB by flutterlab serve (ui.serve.MAX_MESSAGE_BYTES)
 MAX_RECORDS_BYTES = 8 * 1024 * 1024
 
-# settings of Identification for the "budget" choice: "demo" runs in seconds (teaching, tests),
-# "thesis" uses the engine's defaults (Table 5.1).
+# settings of Identification for the "budget" choice: "default" is the engine's defaults, which converge
+# on the rig data (PIDB: 4 iterations, 240 HBM runs, about a minute on two workers; issue #14), "demo"
+# runs in seconds (teaching, tests) and does NOT converge (the result says "not converged"), "thesis"
+# uses the engine's defaults (Table 5.1).
 BUDGETS = {
+    "default": {},
     "demo": dict(n_increment=6, n_validation=4, max_train=12, n_iterations=2, max_iterations=3, n_samples=300,
                  n_band_samples=200, n_grid=20, max_points=80),
     "standard": dict(n_increment=10, n_validation=10, max_train=60, n_iterations=3, max_iterations=4,
@@ -65,6 +68,9 @@ BUDGETS = {
 # budgets of identifications on the arclength (TR9: one run at H = 5 takes 1-3 s on an idle core, so the
 # demo's at most 2 x 11 runs take about a minute; "thesis" is the engine's defaults, n_arclength = 50)
 ARCLENGTH_BUDGETS = {
+    # (not verified to converge on TR9 dataset 1 within a minute; issue #14 leaves this open)
+    "default": dict(n_increment=8, n_validation=6, max_train=32, n_iterations=3, max_iterations=4, n_samples=500,
+                    n_band_samples=300, n_arclength=30),
     "demo": dict(n_increment=4, n_validation=3, max_train=8, min_train=4, n_iterations=2, max_iterations=2,
                  n_samples=200, n_band_samples=100, n_arclength=20),
     "standard": dict(n_increment=8, n_validation=6, max_train=32, n_iterations=3, max_iterations=4, n_samples=500,
@@ -789,7 +795,9 @@ class IdentifyViewer(param.Parameterized):
     sampler = param.Selector(default="tmcmc", objects=["tmcmc", "mcmc", "smc"])
     harmonics = param.Integer(default=5, bounds=(1, 30))
     seed = param.Integer(default=1)
-    budget = param.Selector(default="demo", objects=list(BUDGETS), doc="run budget (demo: seconds; thesis: Table 5.1)")
+    budget = param.Selector(default="default", objects=list(BUDGETS),
+                            doc="run budget (default: converges on the rig in about a minute; demo: seconds, not "
+                                "converged; thesis: Table 5.1)")
     executor = param.Selector(default="processes", objects=["processes", "thread"],
                               doc="HBM runs in local processes or in the session's worker thread")
     use_store = param.Boolean(default=True, doc="keep HBM runs in a store so that repeated runs reuse them")
@@ -1381,9 +1389,12 @@ class SelectionViewer(param.Parameterized):
         except Exception:  # pragma: no cover - engine without model selection
             self._labels = {}
         self.param.candidates.objects = list(self._labels)
-        self.candidates = list(self._labels)
+        self.candidates = self._default_candidates(source.model if source is not None else "rig-cfg1")
         if source is not None and "sigma" not in params:
             self.sigma = source.sigma
+        if source is not None:  # the candidates and sigma_p follow the Identify tab's model
+            source.param.watch(self._source_model_changed, "model")
+
         from bokeh.models import ColumnDataSource, FactorRange
         from bokeh.plotting import figure
 
@@ -1394,6 +1405,20 @@ class SelectionViewer(param.Parameterized):
         self.fig_q = figure(width=420, height=220, y_range=self.fig_ev.y_range, title="Quality (lower is better)",
                             tools="save,reset", x_axis_label="sqrt(bias^2 + COV^2)", name="selection_quality")
         self.fig_q.hbar(y="candidate", right="quality", left=0, height=0.6, source=self.src, color="#e6550d")
+
+    @staticmethod
+    def _default_candidates(model) -> list:
+        try:
+            from ..identify.select import DEFAULT_CANDIDATES, _family
+
+            fam = _family(model)
+            return list(DEFAULT_CANDIDATES.get(fam, ("ka2ka3", "ka2neg", "ka3ka5")))
+        except Exception:  # pragma: no cover - engine without model selection
+            return []
+
+    def _source_model_changed(self, event):
+        self.candidates = [c for c in self._default_candidates(event.new) if c in self.param.candidates.objects]
+        self.sigma = self.source.sigma
 
     def set_rows(self, rows):
         """Show a ranking: dicts with ``candidate`` and ``log_evidence`` (and ``quality`` ...), best first."""
@@ -1418,8 +1443,10 @@ class SelectionViewer(param.Parameterized):
         self.param.candidate.objects = names
         self.candidate = res.by_evidence[0] if res.by_evidence else None
         self._candidate_changed()
+        what = html.escape(res.describe()) if hasattr(res, "describe") else ""
+        notes = " ".join(f"NOTE: {html.escape(n)}" for n in getattr(res, "notes", []))
         self.status = (f"ranked {len(names)} candidates in {wall:.1f} s: by evidence {', '.join(res.by_evidence)}; "
-                       f"by quality {', '.join(res.by_quality)}")
+                       f"by quality {', '.join(res.by_quality)}. {what}. {notes}".strip())
 
     @param.depends("candidate", watch=True)
     def _candidate_changed(self):
@@ -1449,6 +1476,13 @@ class SelectionViewer(param.Parameterized):
                     sampler=src.sampler if src is not None else "tmcmc",
                     harmonics=int(src.harmonics) if src is not None else 5, seed=int(src.seed) if src is not None else 1,
                     store=str(src.store_path) if (src is not None and src.use_store) else None)
+        try:  # a candidate that does not fit the model is an error now, not a run that never starts
+            from ..identify.select import CANDIDATES, check_candidates
+
+            check_candidates(opts["model"], opts["dof"], {c: CANDIDATES[c] for c in opts["candidates"]})
+        except FlutterlabError as exc:
+            self.error = f"model selection: {exc}"
+            return None
         if not self.threaded or (src is not None and src.executor == "thread"):
             from ..execution import SerialExecutor
 
@@ -1476,7 +1510,9 @@ class SelectionViewer(param.Parameterized):
 
         self.running = True
         self.error = ""
-        self.status = f"running model selection over {', '.join(self.candidates)} ..."
+        self.status = html.escape(f"running model selection over {', '.join(self.candidates)} on model {opts['model']}, "
+                                  f"{len(obs)} observations of {opts['dof']} ({obs.source or 'uploaded data'}), "
+                                  f"sigma_p {self.sigma:g} m/s, {self.method.upper()} ...")
         return self.worker.submit(Job(work, "selection", on_error=failed, on_done=done))
 
     def stop(self):
@@ -1504,7 +1540,8 @@ class SelectionViewer(param.Parameterized):
         stop_btn.on_click(lambda e: self.stop())
         labels = ", ".join(f"{k}: {v}" for k, v in self._labels.items())
         self._layout = pn.Column(
-            pn.pane.Markdown("### Model selection\nCandidate pitch nonlinearities identified on the observations of "
+            pn.pane.Markdown("### Model selection\nCandidate nonlinearities (pitch forms for the rig and aerofoil "
+                             "models, flap-spring forms for tr9) identified on the observations of "
                              "the Identify tab and ranked by TMCMC evidence and by quality (thesis Tables 4.4-4.6). "
                              f"Candidates: {labels}.", sizing_mode="stretch_width"),
             pn.Row(w.CheckBoxGroup.from_param(self.param.candidates, inline=True),
