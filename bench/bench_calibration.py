@@ -68,8 +68,8 @@ def draw_truths(n, seed, log=print):
     return kept, rejected
 
 
-def identify_one(obs, seed, workers, settings):
-    sigma = 0.05 * float(np.mean(obs.V))
+def identify_one(obs, seed, workers, settings, sigma_frac=0.05):
+    sigma = sigma_frac * float(np.mean(obs.V))
     with tempfile.TemporaryDirectory() as tmp:
         ex = LocalExecutor(max_workers=workers)
         t0 = time.perf_counter()
@@ -112,7 +112,7 @@ def _summarise(rows, n_rejected, args, wall_total):
         "machine": {"cpus": os.cpu_count(), "python": platform.python_version(), "platform": platform.platform(),
                     "load_average_at_end": list(os.getloadavg())},
         "workers": args.workers, "prior": PRIOR, "n_truths": n, "n_rejected_not_subcritical": n_rejected,
-        "settings": parse_settings(args.setting), "rank_draws": L_DRAWS,
+        "settings": parse_settings(args.setting), "sigma_frac": args.sigma_frac, "rank_draws": L_DRAWS,
         "coverage": table, "rank_histograms": hist, "rank_uniformity_chi2": chi2, "statuses": statuses,
         "hbm_runs_total": int(sum(r["hbm_runs"] for r in rows)),
         "hbm_runs_per_identification": {"mean": float(np.mean([r["hbm_runs"] for r in rows])) if rows else None,
@@ -166,11 +166,15 @@ def main(argv=None):
     ap.add_argument("--setting", action="append", default=[])
     ap.add_argument("--out", default="bench/results")
     ap.add_argument("--resume", action="store_true")
+    ap.add_argument("--sigma-frac", type=float, default=0.05,
+                    help="sigma_p as a fraction of the mean observed speed (default 0.05, the V noise)")
+    ap.add_argument("--tag", default="", help="suffix of the output files (calibration{tag}.json ...)")
     args = ap.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     settings = parse_settings(args.setting)
-    prog_path = out / "calibration_progress.jsonl"
+    tag = args.tag
+    prog_path = out / f"calibration{tag}_progress.jsonl"
     done = []
     if args.resume and prog_path.exists():
         done = [json.loads(line) for line in prog_path.read_text().splitlines() if line.strip()]
@@ -183,7 +187,7 @@ def main(argv=None):
     for i, t in enumerate(truths):
         if i < len(done):
             continue
-        res, sigma, wall = identify_one(t["obs"], args.seed + i, args.workers, settings)
+        res, sigma, wall = identify_one(t["obs"], args.seed + i, args.workers, settings, args.sigma_frac)
         post = res.posterior
         draws = post.resample(L_DRAWS, np.random.default_rng([args.seed, 2, i]))
         s = res.summary()
@@ -209,15 +213,15 @@ def main(argv=None):
                   f"{row['params'][nm]['ci95'][1]:.0f}] {'in' if row['params'][nm]['in95'] else 'OUT'}" for nm in NAMES),
               flush=True)
         summ = _summarise(rows, n_rej, args, time.perf_counter() - t_all)
-        (out / "calibration.json").write_text(json.dumps(summ, indent=1))
+        (out / f"calibration{tag}.json").write_text(json.dumps(summ, indent=1))
     summ = _summarise(rows, n_rej, args, time.perf_counter() - t_all)
-    (out / "calibration.json").write_text(json.dumps(summ, indent=1))
-    with open(out / "calibration.csv", "w") as fh:
+    (out / f"calibration{tag}.json").write_text(json.dumps(summ, indent=1))
+    with open(out / f"calibration{tag}.csv", "w") as fh:
         keys = list(summ["coverage"][0])
         fh.write(",".join(keys) + "\n")
         for r in summ["coverage"]:
             fh.write(",".join(str(r[k]) for k in keys) + "\n")
-    _figure(summ, out / "calibration.png")
+    _figure(summ, out / f"calibration{tag}.png")
     for r in summ["coverage"]:
         print(f"{r['parameter']} {int(100 * r['nominal'])} %: {r['covered']}/{r['n']} = {r['coverage']:.2f} "
               f"(binomial band {r['binomial_band_lo']:.2f}-{r['binomial_band_hi']:.2f})"

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -181,3 +182,37 @@ def test_unconverged_result_is_reported_and_widened():
     rec = res.last
     raw_lo, raw_hi = rec.posterior.interval(0.95)
     assert np.all(rec.ci95_high - rec.ci95_low >= raw_hi - raw_lo)
+
+
+# ------------------------------------------------------------------ the rig data (done-when of #14)
+RIG = Path(__file__).parent / "data" / "bristol_cbc_lco_data.csv"  # copy; MIT licence, see its SOURCE.md
+
+
+@pytest.mark.parametrize("method", [pytest.param("sdb", marks=pytest.mark.slow), pytest.param("idb", marks=pytest.mark.slow),
+                                    "pidb"])
+def test_rig_sign_of_ka2_is_unidentifiable(method, tmp_path):
+    """Rig CBC data, configuration 1, prior Ka2 = -1000:1000, Ka3 = -10000:10000 (a small budget at H = 3:
+    the property is exact, whatever the surrogate): P(Ka2 < 0) = 0.5 in posterior.csv, |Ka2| reported with
+    sign_identifiable false, and the posterior is the mirror image of itself."""
+    from flutterlab.identify import read_observations
+
+    obs = read_observations(RIG, dof="h", columns={"V": "wind_speed_m_s", "amplitude": "heave_amp_m"},
+                            where={"config": "1", "in_8_11_subset": "1"})
+    ident = Identification("rig-cfg1", "h", ("Ka2", "Ka3"), {"Ka2": (-1000, 1000), "Ka3": (-10000, 10000)}, obs,
+                           method=method, sigma=0.6, harmonics=3, seed=1, executor=get_executor("serial"),
+                           n_increment=8, n_validation=8, max_train=16, min_train=8, n_samples=300,
+                           n_band_samples=100, n_grid=15, max_points=60, n_iterations=2, max_iterations=2)
+    res = ident.run()
+    res.save(tmp_path)
+    p = Posterior.from_csv(tmp_path / "posterior.csv")
+    p_neg = p.weights @ (p.samples[:, 0] < 0)
+    assert abs(p_neg - 0.5) < 1e-9  # (the issue allows 0.05; the mirroring makes it exact)
+    s = json.loads((tmp_path / "summary.json").read_text())
+    k = s["parameters"]["Ka2"]
+    assert k["sign_identifiable"] is False and k["quantity"] == "|Ka2|" and k["mean"] > 0 and k["ci95"][0] >= 0
+    assert s["symmetries"][0]["map"] == {"Ka2": "-Ka2"}
+    # the mirrored samples: Ka3 has the same weighted distribution on both sides
+    neg = p.samples[:, 0] < 0
+    m_neg = p.weights[neg] @ p.samples[neg, 1] / p.weights[neg].sum()
+    m_pos = p.weights[~neg] @ p.samples[~neg, 1] / p.weights[~neg].sum()
+    assert m_neg == pytest.approx(m_pos, rel=1e-9)

@@ -414,9 +414,12 @@ class IdentificationResult:
         for s in self.symmetries:
             for n in s["map"]:
                 out.append(f"the sign of {n} is not identifiable (exact symmetry {n} -> -{n}); {n} is reported as |{n}|")
-        if rec is not None and len(rec.modes) > 1:
-            out.append(f"the posterior has {len(rec.modes)} separated modes (listed under 'modes'); the mean of all of "
-                       "them may lie between modes")
+        # modes beyond the mirror images of an exact symmetry (those are explained by it)
+        distinct = [m for i, m in enumerate(rec.modes if rec is not None else [])
+                    if not ("mirror_image_of" in m and m["mirror_image_of"] - 1 < i)]
+        if len(distinct) > 1:
+            out.append(f"the posterior has {len(distinct)} separated modes besides mirror images (all listed under "
+                       "'modes'); a mean over all of them may lie between modes")
         return out
 
     @property
