@@ -336,7 +336,7 @@ def test_cli_identify_writes_the_four_files(pseudo_obs, tmp_path, capsys):
     assert main(argv) == 0
     s = json.loads((out / "summary.json").read_text())
     assert s["method"] == "sdb" and s["iterations"] == 1 and s["runs_made"] > 0
-    assert {p.name for p in out.iterdir()} == {"posterior.csv", "iterations.csv", "bands.csv", "summary.json"}
+    assert {p.name for p in out.iterdir()} == {"posterior.csv", "posterior.nc", "iterations.csv", "bands.csv", "summary.json"}
     err = capsys.readouterr().err
     assert "iteration 1" in err and "HBM runs" in err
     # bad input: exit status 2 with the line named
