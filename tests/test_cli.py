@@ -122,7 +122,7 @@ def test_pseudo_writes_observations_that_identify_reads_back(tmp_path, capsys):
                      n_band_samples=100).items():
         ident += ["--setting", f"{k}={v}"]
     capsys.readouterr()
-    assert main(ident) == 0
+    assert main(ident) in (0, 3)  # 3: finished but not converged (this tiny budget), issue #14
     s = json.loads((out / "summary.json").read_text())
     assert s["n_observations"] == 6 and s["runs_made"] > 0 and s["dof"] == "h"
     # --workers is checked

@@ -39,7 +39,7 @@ def test_arclength_identification_runs_end_to_end(rig_obs, tmp_path):
         res = ident.run()
     finally:
         ex.close()
-    assert res.status == "completed"
+    assert res.status in ("completed", "not converged")  # a tiny budget may not converge (issue #14)
     rec = res.last
     assert rec.settings["features"] == "arclength"
     assert isinstance(rec.surrogate, ArclengthLCOSurrogate)
@@ -122,7 +122,7 @@ def test_tr9_arclength_smoke(tmp_path):
         res = ident.run()
     finally:
         ex.close()
-    assert res.status == "completed"
+    assert res.status in ("completed", "not converged")  # a tiny budget may not converge (issue #14)
     rec = res.last
     assert rec.settings["features"] == "arclength" and np.all(np.isfinite(rec.mean))
     assert set(rec.bands) == set(ARCLENGTH_BAND_KEYS)
