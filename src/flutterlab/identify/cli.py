@@ -184,10 +184,8 @@ def run_identify(args) -> int:
                            for n in md["mean"])
             mir = f" (mirror image of mode {md['mirror_image_of']})" if "mirror_image_of" in md else ""
             print(f"  mode {i}: mass {md['mass']:.3f}: {ps}{mir}")
-    for w in s.get("warnings", []):
-        print(f"WARNING: {w}", file=sys.stderr)
-        if w.startswith("NOT CONVERGED"):
-            print(f"WARNING: {w}")
+    for w in s.get("warnings", []):  # with the numbers they qualify (stdout)
+        print(f"WARNING: {w}")
     if s["log_evidence"] is not None:
         print(f"  log evidence {s['log_evidence']:.4f}; observations in the polymorphic 95 % band: "
               f"{s['fraction_in_band']:.3f}")
