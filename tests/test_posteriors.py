@@ -216,3 +216,28 @@ def test_rig_sign_of_ka2_is_unidentifiable(method, tmp_path):
     m_neg = p.weights[neg] @ p.samples[neg, 1] / p.weights[neg].sum()
     m_pos = p.weights[~neg] @ p.samples[~neg, 1] / p.weights[~neg].sum()
     assert m_neg == pytest.approx(m_pos, rel=1e-9)
+
+
+def test_records_round_trip_keeps_modes_boxes_and_mirror(two_mode_result):
+    from flutterlab.identify import IterationRecord
+
+    res, _ = two_mode_result
+    rec = res.last
+    back = IterationRecord.from_dict(json.loads(json.dumps(rec.to_dict())))
+    assert back.modes == json.loads(json.dumps(rec.modes)) and back.converged == rec.converged
+    assert len(back.boxes) == len(rec.boxes) and np.allclose(back.boxes[0][0], rec.boxes[0][0])
+    assert back.full_posterior is not None and len(back.full_posterior) == len(rec.full_posterior)
+    np.testing.assert_allclose(back.reported_posterior.mean(), rec.reported_posterior.mean())
+
+
+def test_selection_refuses_candidates_that_do_not_fit_the_model():
+    from flutterlab.errors import ParameterError
+    from flutterlab.identify.select import DEFAULT_CANDIDATES, select_models
+
+    obs = Observations(V=np.array([300.0, 310.0]), amplitude=np.array([0.01, 0.02]), stable=np.array([False, True]),
+                       dof="beta_1C")
+    with pytest.raises(ParameterError, match="pitch"):
+        select_models("tr9", obs, dof="beta_1C", candidates=["ka2ka3"], sigma=10.0)
+    with pytest.raises(ParameterError, match="tr9"):
+        select_models("rig-cfg1", _two_mode_obs(), dof="h", candidates=["kb2kb3"])
+    assert DEFAULT_CANDIDATES["tr9"] == ("kb2kb3", "kb3")
