@@ -110,7 +110,7 @@ def test_symmetry_of_a_user_nonlinearity_is_checked_on_an_lco():
     sysm = base.with_nonlinearities([user])
     rep = find_symmetries(sysm, ("c2", "c3"), lco_options={"harmonics": 3, "dof": "h"})
     assert [s.to_dict()["map"] for s in rep.symmetries] == [{"c2": "-c2"}]
-    assert rep.symmetries[0].check == "numerical" and rep.symmetries[0].max_rel_difference < 1e-5
+    assert rep.symmetries[0].check == "numerical" and rep.symmetries[0].max_rel_difference < 1e-7
 
 
 def test_mirror_counts_an_asymmetric_prior():
@@ -241,3 +241,48 @@ def test_selection_refuses_candidates_that_do_not_fit_the_model():
     with pytest.raises(ParameterError, match="tr9"):
         select_models("rig-cfg1", _two_mode_obs(), dof="h", candidates=["kb2kb3"])
     assert DEFAULT_CANDIDATES["tr9"] == ("kb2kb3", "kb3")
+
+
+TWO_NL_DOFS = """
+name = "two-nonlinear-dofs"
+dofs = ["h", "alpha"]
+[second_order]
+M = [[1.0, 0.1], [0.1, 0.2]]
+D = [[0.05, 0.0], [0.0, 0.01]]
+K = [[100.0, 0.0], [0.0, 60.0]]
+A = [[[0.0, 0.0], [0.0, 0.0]]]
+B = [[[0.0, 0.0], [0.0, 0.0]], [[0.0, -0.1], [0.0, 0.02]]]
+C = [[[0.0, 0.0], [0.0, 0.0]], [[0.0, 0.0], [0.0, 0.0]], [[0.0, -0.3], [0.0, 0.06]]]
+[[nonlinearity]]
+dof = "alpha"
+kind = "polynomial"
+powers = [2, 3]
+coefficients = [50.0, 800.0]
+names = ["Ka2", "Ka3"]
+[[nonlinearity]]
+dof = "h"
+kind = "polynomial"
+powers = [2, 3]
+coefficients = [30.0, 900.0]
+names = ["Kh2", "Kh3"]
+"""
+
+
+def test_symmetry_with_two_nonlinear_dofs_flips_both_even_coefficients(tmp_path):
+    """x -> -x flips the whole state, so the even coefficients of both nonlinear DoFs change sign together;
+    a per-DoF flip is not a symmetry (the DoFs are coupled), and with Kh2 fixed non-zero none holds."""
+    from flutterlab.models import load_model
+
+    p = tmp_path / "two.toml"
+    p.write_text(TWO_NL_DOFS)
+    sysm = load_model(p)
+    rep = find_symmetries(sysm, ("Ka2", "Ka3", "Kh2", "Kh3"))
+    assert [s.to_dict()["map"] for s in rep.symmetries] == [{"Ka2": "-Ka2", "Kh2": "-Kh2"}]
+    assert not find_symmetries(sysm, ("Ka2", "Ka3")).symmetries  # Kh2 = 30 fixed would have to flip
+    # one LCO at theta and at the mapped theta agree; flipping Ka2 alone does not
+    from flutterlab.identify.symmetry import check_lco
+
+    names = ("Ka2", "Ka3", "Kh2", "Kh3")
+    theta = {"Ka2": 50.0, "Ka3": 800.0, "Kh2": 30.0, "Kh3": 900.0}
+    assert check_lco(sysm, names, theta, np.array([-1, 1, -1, 1.0]), harmonics=3, dof="alpha") < 1e-6
+    assert check_lco(sysm, names, theta, np.array([-1, 1, 1, 1.0]), harmonics=3, dof="alpha") > 1e-6

@@ -173,7 +173,7 @@ def find_symmetries(model, names, form=None, measure: str = "amp", params=None, 
         p = dict(params or {n: vals.get(n, 0.0) for n in names})
         d = check_lco(sysm, names, p, signs, **(lco_options or {}))
         sym.max_rel_difference = d
-        if not (d <= 1e-5):
+        if not (d <= 1e-7):  # an exact map agrees to round-off (~1e-13); a wrong one differs by >= 1e-5 here
             rep.notes.append(f"the force check found {sym.to_dict()['map']} but one LCO at theta and at the mapped "
                              f"theta differ by {d:.3g} (relative): rejected")
             return rep
