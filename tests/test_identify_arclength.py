@@ -60,7 +60,8 @@ def test_arclength_identification_runs_end_to_end(rig_obs, tmp_path):
     # reproduces its posterior (same likelihood, another sampler seed), wider widths widen it
     np.testing.assert_allclose(rec.settings["sigma_amp_per_sigma"], 0.05 * rig_obs.amplitude / 0.5)
     sens = sigma_sensitivity(rec, [0.5, 2.0], n_samples=200, seed=1)
-    assert np.all(np.abs(sens.mean[0] - rec.mean) < 0.5 * rec.std)
+    # (the sampler's posterior: rec.mean is the widened one when the tiny budget did not converge)
+    assert np.all(np.abs(sens.mean[0] - rec.posterior.mean()) < 0.5 * rec.posterior.std())
     assert np.all(sens.width_fraction()[1] > sens.width_fraction()[0])
     with pytest.raises(ParameterError, match="amp_per_sigma"):
         sigma_sensitivity(rec, [0.5], amp_per_sigma=-1.0)
