@@ -25,6 +25,20 @@ One *iteration* ``n`` of :class:`Identification`:
    current one and reaches half a width beyond the pressed edges (at most ``max_extensions``
    times), since a box must not truncate the final posterior.
 
+Issue #14 (honest posteriors).  *Symmetries*: the exact parameter maps that leave every observation
+unchanged (:func:`~flutterlab.identify.symmetry.find_symmetries`; the sign of an even-degree
+polynomial coefficient under ``x -> -x``) are found at construction; with ``mirror=True`` (default)
+every iteration works in the fundamental domain (``Ka2 >= 0``) and each record's ``full_posterior``
+is the mirrored posterior over the whole prior box (prior asymmetry counted; the evidence corrected).
+*Modes*: separated modes with >= ``min_mode_mass`` each (:func:`~flutterlab.identify.modes.find_modes`)
+get a box each in the next iteration (LHS runs shared out by mass, prior the union of the boxes,
+:class:`~flutterlab.identify.modes.BoxUnion`), and the box-extension rule is applied per mode.
+*Convergence*: a last iteration whose surrogate std sigma_i is not below sigma_p is ``converged =
+False`` (status ``"not converged"``); its reported posterior (``widened_posterior``) samples the
+likelihood tempered by ``beta = 1 / (1 + N sigma_i^2 / sigma_p^2)``: the surrogate's error is common to
+all N observations (a shift of the predicted curve), and this restores the variance
+``sigma_p^2 / N + sigma_i^2`` of a shift parameter that independent per-point widths would shrink by N.
+
 Each finished iteration is an :class:`IterationRecord`; :meth:`Identification.iterate` yields them
 as they finish (the app steps through them), :meth:`Identification.run` runs to the end, and
 :attr:`Identification.result` is the :class:`IdentificationResult` of what is done so far.
