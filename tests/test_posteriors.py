@@ -286,3 +286,25 @@ def test_symmetry_with_two_nonlinear_dofs_flips_both_even_coefficients(tmp_path)
     theta = {"Ka2": 50.0, "Ka3": 800.0, "Kh2": 30.0, "Kh3": 900.0}
     assert check_lco(sysm, names, theta, np.array([-1, 1, -1, 1.0]), harmonics=3, dof="alpha") < 1e-6
     assert check_lco(sysm, names, theta, np.array([-1, 1, 1, 1.0]), harmonics=3, dof="alpha") > 1e-6
+
+
+@pytest.mark.slow
+def test_app_default_identification_converges_on_the_rig():
+    """The Identify pane's defaults (rig data configuration 1, rig-cfg1-lee, PIDB, H = 5, budget "default")
+    converge (status "completed", not "not converged"), say that the sign of Ka2 is unidentifiable, and
+    their 95 % intervals overlap the thesis' PIDB result on the same data (Table 5.1: Ka2 506.1 +- 20.2,
+    Ka3 2428.2 +- 169.1, i.e. +- 2 std).  Serial executor: about 3 min on an idle core."""
+    from flutterlab.ui.explorer import rig_data_path
+    from flutterlab.ui.identify import IdentifyViewer
+
+    if rig_data_path() is None:
+        pytest.skip("rig data not present")
+    iv = IdentifyViewer(threaded=False, use_store=False)
+    assert (iv.budget, iv.method, iv.model) == ("default", "pidb", "rig-cfg1-lee")
+    iv.run()
+    s = iv.result.summary()
+    assert s["status"] == "completed" and s["converged"] is True
+    assert "Exact symmetry" in iv.findings
+    for name, (m, sd) in {"Ka2": (506.1, 20.2), "Ka3": (2428.2, 169.1)}.items():
+        lo, hi = s["parameters"][name]["ci95"]
+        assert lo <= m + 2 * sd and hi >= m - 2 * sd, (name, lo, hi)
