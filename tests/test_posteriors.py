@@ -132,7 +132,7 @@ def two_mode_result(tmp_path_factory):
     ident = Identification("rig-cfg1", "h", ("Ka2", "Ka3"), {"Ka2": (-1, 1), "Ka3": (-1, 1)}, _two_mode_obs(),
                            method="sdb", sigma=0.05, seed=1, executor=get_executor("serial"),
                            run_function=two_well_branch, stability_weight=0.0, v_max=40.0, n_increment=20,
-                           n_validation=20, max_train=60, min_train=40)
+                           n_validation=10, max_train=40, min_train=20, n_samples=600)
     res = ident.run()
     d = tmp_path_factory.mktemp("id")
     res.save(d)
