@@ -249,7 +249,8 @@ def test_resume_from_store_recomputes_nothing_and_executors_agree(pseudo_obs, tm
                                **TINY).run()
     finally:
         ex.close()
-    assert first.status == "completed" and first.runs_made > 0 and first.runs_reused == 0
+    # (a tiny budget: may end "not converged", issue #14)
+    assert first.status in ("completed", "not converged") and first.runs_made > 0 and first.runs_reused == 0
     n_stored = RunStore(store).count()
     assert n_stored == first.hbm_runs
     again = Identification(*args, method="idb", sigma=0.5, seed=5, store=store, executor=SerialExecutor(),
@@ -333,7 +334,7 @@ def test_cli_identify_writes_the_four_files(pseudo_obs, tmp_path, capsys):
             "--seed", "4", "--scheduler", "serial", "--store", str(tmp_path / "cli.sqlite"), "--out", str(out)]
     for k, v in TINY.items():
         argv += ["--setting", f"{k}={v}"]
-    assert main(argv) == 0
+    assert main(argv) in (0, 3)  # 3: not converged (a tiny budget), issue #14
     s = json.loads((out / "summary.json").read_text())
     assert s["method"] == "sdb" and s["iterations"] == 1 and s["runs_made"] > 0
     assert {p.name for p in out.iterdir()} == {"posterior.csv", "posterior.nc", "iterations.csv", "bands.csv", "summary.json"}

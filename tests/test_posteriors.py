@@ -227,7 +227,7 @@ def test_records_round_trip_keeps_modes_boxes_and_mirror(two_mode_result):
     assert back.modes == json.loads(json.dumps(rec.modes)) and back.converged == rec.converged
     assert len(back.boxes) == len(rec.boxes) and np.allclose(back.boxes[0][0], rec.boxes[0][0])
     assert back.full_posterior is not None and len(back.full_posterior) == len(rec.full_posterior)
-    np.testing.assert_allclose(back.reported_posterior.mean(), rec.reported_posterior.mean())
+    np.testing.assert_allclose(back.reported_posterior.mean(), rec.reported_posterior.mean(), atol=1e-9)
 
 
 def test_selection_refuses_candidates_that_do_not_fit_the_model():

@@ -33,7 +33,8 @@ is the mirrored posterior over the whole prior box (prior asymmetry counted; the
 *Modes*: separated modes with >= ``min_mode_mass`` each (:func:`~flutterlab.identify.modes.find_modes`)
 get a box each in the next iteration (LHS runs shared out by mass, prior the union of the boxes,
 :class:`~flutterlab.identify.modes.BoxUnion`), and the box-extension rule is applied per mode.
-*Convergence*: a last iteration whose surrogate std sigma_i is not below sigma_p is ``converged =
+*Convergence*: a last iteration whose surrogate std sigma_i is not below sigma_p with 95 % confidence
+(``sigma_i sqrt(m / chi2_0.05(m))`` for m comparison runs, ``surrogate_std_upper``) is ``converged =
 False`` (status ``"not converged"``); its reported posterior (``widened_posterior``) samples the
 likelihood tempered by ``beta = 1 / (1 + N sigma_i^2 / sigma_p^2)``: the surrogate's error is common to
 all N observations (a shift of the predicted curve), and this restores the variance
@@ -63,6 +64,7 @@ from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
+from scipy.stats import chi2
 
 from ..errors import ConvergenceError, ParameterError
 from ..execution import RunStore, get_executor
@@ -271,6 +273,8 @@ class IterationRecord:
     converged: bool = True
     #: the posterior with the likelihood tempered for the surrogate's correlated error (not converged)
     widened_posterior: object = field(default=None, repr=False, compare=False)
+    #: 95 % upper bound of the surrogate std from the comparison runs (m/s); converged when below sigma_p
+    surrogate_std_upper: float = float("nan")
 
     @property
     def reported_posterior(self):
@@ -298,7 +302,9 @@ class IterationRecord:
                "n_train": self.n_train, "n_validation": int(self.theta_validation.shape[0]),
                "accuracy": self.accuracy, "rrms": self.rrms, "surrogate_std": self.surrogate_std,
                "surrogate_std_raw": self.surrogate_std_raw, "validation_rmse": self.validation_rmse,
-               "sigma_p": self.sigma_p, "sigma_likelihood": self.sigma_likelihood}
+               "sigma_p": self.sigma_p, "sigma_likelihood": self.sigma_likelihood,
+               "surrogate_std_upper": self.surrogate_std_upper, "converged": int(self.converged),
+               "n_modes": len(self.modes)}
         for j, nm in enumerate(self.names):
             row[f"{nm}_mean"] = float(self.mean[j])
             row[f"{nm}_std"] = float(self.std[j])
@@ -422,9 +428,10 @@ class IdentificationResult:
         out = []
         rec = self.last
         if rec is not None and not rec.converged:
-            out.append(f"NOT CONVERGED: the surrogate std {rec.surrogate_std:.4g} m/s is not below sigma_p "
+            out.append(f"NOT CONVERGED: the surrogate std {rec.surrogate_std:.4g} m/s (95 % upper bound "
+                       f"{rec.surrogate_std_upper:.4g} m/s from the comparison runs) is not below sigma_p "
                        f"{self.sigma:.4g} m/s; the intervals are widened for the surrogate's error and the result "
-                       "needs a larger budget (more runs, iterations) before it is trusted")
+                       "needs a larger budget (more runs, comparison runs, iterations) before it is trusted")
         for s in self.symmetries:
             for n in s["map"]:
                 out.append(f"the sign of {n} is not identifiable (exact symmetry {n} -> -{n}); {n} is reported as |{n}|")
@@ -1100,10 +1107,15 @@ class Identification:
             # every observation (a shift of the whole curve), which independent widths shrink by
             # 1/sqrt(N); tempering the likelihood by beta = 1 / (1 + N sigma_i^2 / sigma_p^2) restores the
             # posterior variance of a shift parameter, sigma_p^2 / N + sigma_i^2 (reported intervals only)
-            converged = bool(sigma_i < self.sigma)
+            # converged: the surrogate std is below sigma_p with 95 % confidence given the m comparison
+            # runs it was calibrated on (chi-square upper bound of a std estimated from m runs; m = 20 by
+            # default gives a factor 1.36, a demo budget's m = 3 a factor 2.92)
+            m_val = int(np.sum(np.all(np.isfinite(tres.Y_val), axis=1)))
+            sigma_up = sigma_i * math.sqrt(m_val / chi2.ppf(0.05, m_val)) if m_val > 0 else math.inf
+            converged = bool(sigma_up < self.sigma)
             widened = None
             if last and not converged:
-                beta = 1.0 / (1.0 + len(self.obs) * sigma_i ** 2 / self.sigma ** 2)
+                beta = 1.0 / (1.0 + len(self.obs) * min(sigma_up, 1e6 * self.sigma) ** 2 / self.sigma ** 2)
                 widened = self._sample(_Tempered(ll, beta), prior, n, stage=4)
                 if widened.diagnostics.get("status") == "cancelled":
                     raise _Cancelled()
@@ -1155,7 +1167,8 @@ class Identification:
                                 "extension(s): the box may truncate the posterior")
                         extend = [None] * len(modes)
             if last and not converged:
-                msg += (f"; NOT CONVERGED: surrogate std {sigma_i:.4g} >= sigma_p {self.sigma:.4g}, intervals widened "
+                msg += (f"; NOT CONVERGED: surrogate std {sigma_i:.4g} (95 % upper bound {sigma_up:.4g} from {m_val} "
+                        f"comparison runs) not below sigma_p {self.sigma:.4g}, intervals widened "
                         f"for the surrogate's error (likelihood tempered by {widened.diagnostics['tempering_beta']:.3g})")
             rep_post = widened if widened is not None else post
             mean, std = rep_post.mean(), rep_post.std()
@@ -1202,7 +1215,7 @@ class Identification:
                           # arclength likelihood: amplitude width per m/s of V width (sigma_sensitivity)
                           **({"sigma_amp_per_sigma": (sa0 / self.sigma).tolist()} if arcl else {})},
                 boxes=[(b_[0].copy(), b_[1].copy()) for b_ in boxes], modes=mode_dicts, full_posterior=full,
-                converged=converged, widened_posterior=widened)
+                converged=converged, widened_posterior=widened, surrogate_std_upper=float(sigma_up))
             self.records.append(rec)
             self._message = msg
             yield rec
