@@ -585,7 +585,10 @@ def test_tr9_identification_from_the_viewer_on_the_arclength(tr9_idb):
     assert iv.data_source == "TR9 pseudo data 1 (beta_1C)" and iv.dof == "beta_1C"
     obs = iv.observations
     assert len(obs) == 6 and obs.dof == "beta_1C" and obs.meta["truth"] == {"Kb2": -31.32, "Kb3": 590.6}
-    assert iv.error == "" and iv.result.status == "completed", (iv.error, iv.status)
+    # the demo budget does not converge on TR9: said in the status and the findings (issue #14)
+    assert iv.error == "" and iv.result.status in ("completed", "not converged"), (iv.error, iv.status)
+    if iv.result.status == "not converged":
+        assert iv.status.startswith("not converged") and "Not converged" in iv.findings
     itv = iv.iterations
     assert itv.n_records == 2 and itv.index == 1  # PIDB stops at the demo's max_iterations
     rec = itv.record
@@ -651,7 +654,7 @@ def test_tr9_setup_offers_the_pseudo_data_and_the_arclength_settings():
     st = iv._settings()
     assert iv.arclength and st["features"] == "auto"
     assert (st["hopf_index"], st["v_min"], st["v_max"]) == (1, 150.0, 350.0)
-    assert all(st[k] == v for k, v in ARCLENGTH_BUDGETS["demo"].items())
+    assert all(st[k] == v for k, v in ARCLENGTH_BUDGETS[iv.budget].items())  # the default budget (issue #14)
     assert 2 * (ARCLENGTH_BUDGETS["demo"]["max_train"] + ARCLENGTH_BUDGETS["demo"]["n_validation"]) <= 22
     iv.features = "amplitude"
     assert not iv.arclength and "n_grid" in iv._settings()

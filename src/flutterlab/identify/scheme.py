@@ -1062,6 +1062,11 @@ class Identification:
                 cal = surr.calibrate(tres.X_val, tres.Y_val) if st.calibrate_std else {
                     "raw_std": float(np.nanmean(tres.mean_std)), "std_scale": 1.0, "rmse": float("nan")}
             sigma_i = float(np.nanmean(tres.mean_std)) * surr.std_scale
+            # the surrogate std with 95 % confidence given the m comparison runs it was calibrated on
+            # (chi-square upper bound of a std estimated from m runs; m = 20 by default gives a factor 1.36,
+            # a demo budget's m = 3 a factor 2.92): PIDB's stopping test and the "converged" flag use it
+            m_val = int(np.sum(np.all(np.isfinite(tres.Y_val), axis=1)))
+            sigma_up = sigma_i * math.sqrt(m_val / chi2.ppf(0.05, m_val)) if m_val > 0 else math.inf
             rr = float(tres.history[-1]["rrms"])
             times["surrogate_s"] = time.perf_counter() - t0
 
@@ -1074,9 +1079,9 @@ class Identification:
                 last = n >= L
                 msg = f"IDB iteration {n} of {L}"
             else:
-                if sigma_i < self.sigma:
-                    sig, last, msg = self.sigma, True, (f"surrogate std {sigma_i:.4g} < sigma_p {self.sigma:.4g}: "
-                                                        "converged")
+                if sigma_up < self.sigma:
+                    sig, last, msg = self.sigma, True, (f"surrogate std {sigma_i:.4g} (95 % bound {sigma_up:.4g}) < "
+                                                        f"sigma_p {self.sigma:.4g}: converged")
                 elif n >= st.max_iterations:
                     sig, last, msg = self.sigma, True, (f"max_iterations {st.max_iterations} reached with surrogate "
                                                         f"std {sigma_i:.4g} >= sigma_p {self.sigma:.4g}")
@@ -1107,11 +1112,6 @@ class Identification:
             # every observation (a shift of the whole curve), which independent widths shrink by
             # 1/sqrt(N); tempering the likelihood by beta = 1 / (1 + N sigma_i^2 / sigma_p^2) restores the
             # posterior variance of a shift parameter, sigma_p^2 / N + sigma_i^2 (reported intervals only)
-            # converged: the surrogate std is below sigma_p with 95 % confidence given the m comparison
-            # runs it was calibrated on (chi-square upper bound of a std estimated from m runs; m = 20 by
-            # default gives a factor 1.36, a demo budget's m = 3 a factor 2.92)
-            m_val = int(np.sum(np.all(np.isfinite(tres.Y_val), axis=1)))
-            sigma_up = sigma_i * math.sqrt(m_val / chi2.ppf(0.05, m_val)) if m_val > 0 else math.inf
             converged = bool(sigma_up < self.sigma)
             widened = None
             if last and not converged:
