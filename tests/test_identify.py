@@ -167,9 +167,9 @@ def test_pidb_on_pseudo_data_brackets_the_truth(pidb_result):
         assert last.ci95_low[j] < TRUTH[name] < last.ci95_high[j], (name, last.ci95_low[j], last.ci95_high[j])
     # the intervals are informative: narrower than half the prior box
     assert np.all(last.ci95_high - last.ci95_low < 0.5 * (np.array([900.0, 8000.0])))
-    # PIDB: sigma_p^n is the surrogate std until it falls below sigma_p, then sigma_p
+    # PIDB: sigma_p^n is the surrogate std (at least sigma_p) until its 95 % bound falls below sigma_p
     for r in recs[:-1]:
-        assert r.sigma_p == pytest.approx(r.surrogate_std) and r.surrogate_std >= 0.5
+        assert r.sigma_p == pytest.approx(max(r.surrogate_std, 0.5)) and r.surrogate_std_upper >= 0.5
     assert last.sigma_p == 0.5
     assert res.hbm_runs <= 300 and res.runs_made == res.hbm_runs
     # boxes shrink, runs are held from one iteration to the next

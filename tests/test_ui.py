@@ -657,7 +657,7 @@ def test_tr9_setup_offers_the_pseudo_data_and_the_arclength_settings():
     assert all(st[k] == v for k, v in ARCLENGTH_BUDGETS[iv.budget].items())  # the default budget (issue #14)
     assert 2 * (ARCLENGTH_BUDGETS["demo"]["max_train"] + ARCLENGTH_BUDGETS["demo"]["n_validation"]) <= 22
     iv.features = "amplitude"
-    assert not iv.arclength and "n_grid" in iv._settings()
+    assert not iv.arclength and "n_arclength" not in iv._settings()  # the amplitude budget
     # back to the rig: its sources, DoFs and sigma_p
     iv.model = "rig-cfg1-lee"
     assert "upload" in iv.param.data_source.objects and not any("TR9" in s for s in iv.param.data_source.objects)

@@ -11,8 +11,9 @@ One *iteration* ``n`` of :class:`Identification`:
    converged surrogate over the validation runs, calibrated against their errors, is
    ``surrogate_std`` (``sigma_i``).
 2. **Width parameter.**  SDB: ``sigma_p``.  IDB: ``(L + 1 - n) sigma_p`` (Eq 5.2), L =
-   ``n_iterations``.  PIDB: ``sigma_i`` (Eq 5.4); when ``sigma_i < sigma_p`` the iteration is the
-   last and uses ``sigma_p`` (also at ``max_iterations``).
+   ``n_iterations``.  PIDB: ``max(sigma_i, sigma_p)`` (Eq 5.4); when the 95 % upper bound of
+   ``sigma_i`` from the comparison runs is below ``sigma_p`` (the thesis: ``sigma_i < sigma_p``; issue
+   #14) the iteration is the last and uses ``sigma_p`` (also at ``max_iterations``).
 3. **Bayesian updating** with the chosen sampler over the box prior (uniform), likelihood
    :class:`~flutterlab.identify.model.LCOLikelihood`.
 4. **Polymorphic UQ**: bands of the probabilistic bifurcation diagram (p-box, Eqs 5.5-5.6) from
@@ -1085,8 +1086,8 @@ class Identification:
                 elif n >= st.max_iterations:
                     sig, last, msg = self.sigma, True, (f"max_iterations {st.max_iterations} reached with surrogate "
                                                         f"std {sigma_i:.4g} >= sigma_p {self.sigma:.4g}")
-                else:
-                    sig, last, msg = sigma_i, False, f"sigma_p^{n} = surrogate std {sigma_i:.4g}"
+                else:  # (never narrower than sigma_p: the std may be below it while its bound is not)
+                    sig, last, msg = max(sigma_i, self.sigma), False, f"sigma_p^{n} = surrogate std {sigma_i:.4g}"
             self._check_cancel()
 
             # Bayesian updating
