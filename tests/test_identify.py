@@ -168,9 +168,9 @@ def test_pidb_on_pseudo_data_brackets_the_truth(pidb_result):
         assert last.ci95_low[j] < TRUTH[name] < last.ci95_high[j], (name, last.ci95_low[j], last.ci95_high[j])
     # the intervals are informative: narrower than half the prior box
     assert np.all(last.ci95_high - last.ci95_low < 0.5 * (np.array([900.0, 8000.0])))
-    # PIDB: sigma_p^n is the surrogate std until it falls below sigma_p, then sigma_p
+    # PIDB: sigma_p^n is the surrogate std (at least sigma_p) until its 95 % bound falls below sigma_p
     for r in recs[:-1]:
-        assert r.sigma_p == pytest.approx(r.surrogate_std) and r.surrogate_std >= 0.5
+        assert r.sigma_p == pytest.approx(max(r.surrogate_std, 0.5)) and r.surrogate_std_upper >= 0.5
     assert last.sigma_p == 0.5
     assert res.hbm_runs <= 300 and res.runs_made == res.hbm_runs
     # boxes shrink, runs are held from one iteration to the next
@@ -250,7 +250,8 @@ def test_resume_from_store_recomputes_nothing_and_executors_agree(pseudo_obs, tm
                                **TINY).run()
     finally:
         ex.close()
-    assert first.status == "completed" and first.runs_made > 0 and first.runs_reused == 0
+    # (a tiny budget: may end "not converged", issue #14)
+    assert first.status in ("completed", "not converged") and first.runs_made > 0 and first.runs_reused == 0
     n_stored = RunStore(store).count()
     assert n_stored == first.hbm_runs
     again = Identification(*args, method="idb", sigma=0.5, seed=5, store=store, executor=SerialExecutor(),
@@ -285,7 +286,8 @@ def test_cancel_keeps_finished_runs_and_records(pseudo_obs, tmp_path):
     assert stored > recs[0].runs_new  # part of iteration 2 is stored
     # iterating again resumes: nothing stored is computed again
     resumed = ident.run()
-    assert resumed.status == "completed" and len(resumed.records) == 3
+    # (this tiny budget does not converge: "not converged" since issue #14)
+    assert resumed.status in ("completed", "not converged") and len(resumed.records) == 3
     assert resumed.runs_reused >= stored and resumed.runs_made == resumed.hbm_runs - resumed.runs_reused
     np.testing.assert_array_equal(resumed.records[0].mean, recs[0].mean)
 
@@ -333,11 +335,11 @@ def test_cli_identify_writes_the_four_files(pseudo_obs, tmp_path, capsys):
             "--seed", "4", "--scheduler", "serial", "--store", str(tmp_path / "cli.sqlite"), "--out", str(out)]
     for k, v in TINY.items():
         argv += ["--setting", f"{k}={v}"]
-    assert main(argv) == 0
+    assert main(argv) in (0, 3)  # 3: not converged (a tiny budget), issue #14
     s = json.loads((out / "summary.json").read_text())
     assert s["method"] == "sdb" and s["iterations"] == 1 and s["runs_made"] > 0
-    assert {p.name for p in out.iterdir()} == {"posterior.csv", "iterations.csv", "bands.csv", "summary.json",
-                                               "observations.csv"}
+    assert {p.name for p in out.iterdir()} == {"posterior.csv", "posterior.nc", "iterations.csv", "bands.csv",
+                                               "summary.json", "observations.csv"}
     err = capsys.readouterr().err
     assert "iteration 1" in err and "HBM runs" in err
     # bad input: exit status 2 with the line named

@@ -357,9 +357,14 @@ def small_idb():
 def test_identify_viewer_runs_a_small_idb(small_idb):
     iv = small_idb
     assert iv.result is not None
-    # completed, or an engine failure shown in the page with the finished iterations kept
+    # completed, "not converged" (this tiny budget; said in the status and the findings), or an engine
+    # failure shown in the page with the finished iterations kept
     assert (iv.result.status == "completed" and iv.error == "") or (
+        iv.result.status == "not converged" and iv.status.startswith("not converged")
+        and "Not converged" in iv.findings) or (
         iv.error.startswith("identification failed") and iv.status.startswith("stopped by an error"))
+    # the exact sign symmetry of Ka2 is shown
+    assert "Exact symmetry" in iv.findings and "Ka2" in iv.findings
     itv = iv.iterations
     assert itv.n_records >= 2 and itv.index == itv.n_records - 1
     assert itv.record is iv.result.records[-1]
@@ -378,7 +383,8 @@ def test_iteration_viewer_steps_through_records(small_idb):
     itv.previous()
     assert itv.index == 0
     rec1 = itv.record
-    assert itv.src["box"].data["left"] == [-1000.0] and itv.src["box"].data["top"] == [10000.0]
+    # the first box is the prior's fundamental domain of the Ka2 -> -Ka2 symmetry (Ka2 >= 0)
+    assert itv.src["box"].data["left"] == [0.0] and itv.src["box"].data["top"] == [10000.0]
     assert box2 != dict(itv.src["box"].data)  # the second box comes from the first posterior
     assert len(itv.src["train_new"].data["x"]) == int(np.sum(rec1.is_new))
     n = itv.n_records
@@ -420,11 +426,15 @@ def test_selection_viewer_ranks_candidates():
 
     if rig_data_path() is None:
         pytest.skip("rig data not present")
-    iv = IdentifyViewer(threaded=False, use_store=False)
+    iv = IdentifyViewer(threaded=False, use_store=False, budget="demo")
     iv.harmonics = 3
     iv.settings = {"n_samples": 200, "n_band_samples": 100, "n_grid": 15, "max_points": 60}
     sv = SelectionViewer(source=iv, threaded=False)
     assert set(sv.candidates) == {"ka2ka3", "ka2neg", "ka3ka5"}
+    # rig candidates on the tr9 model: an error at once, no run started
+    sv2 = SelectionViewer(source=iv, threaded=False)
+    sv2.candidates = ["ka2ka3"]
+    assert sv2.run(model="tr9") is None and "pitch" in sv2.error and not sv2.running
     sv.candidates = ["ka2ka3", "ka2neg"]
     sv.run()
     assert sv.error == "", sv.error
@@ -438,7 +448,7 @@ def test_selection_viewer_ranks_candidates():
     other = next(c for c in sv.param.candidate.objects if c != best)
     sv.candidate = other
     assert sv.iterations.records == sv.result.results[other].records
-    assert "by evidence" in sv.status
+    assert "by evidence" in sv.status and "sigma_p" in sv.status and "rig-cfg1" in sv.status
 
 
 def test_selection_viewer_needs_observations():
@@ -575,7 +585,10 @@ def test_tr9_identification_from_the_viewer_on_the_arclength(tr9_idb):
     assert iv.data_source == "TR9 pseudo data 1 (beta_1C)" and iv.dof == "beta_1C"
     obs = iv.observations
     assert len(obs) == 6 and obs.dof == "beta_1C" and obs.meta["truth"] == {"Kb2": -31.32, "Kb3": 590.6}
-    assert iv.error == "" and iv.result.status == "completed", (iv.error, iv.status)
+    # the demo budget does not converge on TR9: said in the status and the findings (issue #14)
+    assert iv.error == "" and iv.result.status in ("completed", "not converged"), (iv.error, iv.status)
+    if iv.result.status == "not converged":
+        assert iv.status.startswith("not converged") and "Not converged" in iv.findings
     itv = iv.iterations
     assert itv.n_records == 2 and itv.index == 1  # PIDB stops at the demo's max_iterations
     rec = itv.record
@@ -641,10 +654,10 @@ def test_tr9_setup_offers_the_pseudo_data_and_the_arclength_settings():
     st = iv._settings()
     assert iv.arclength and st["features"] == "auto"
     assert (st["hopf_index"], st["v_min"], st["v_max"]) == (1, 150.0, 350.0)
-    assert all(st[k] == v for k, v in ARCLENGTH_BUDGETS["demo"].items())
+    assert all(st[k] == v for k, v in ARCLENGTH_BUDGETS[iv.budget].items())  # the default budget (issue #14)
     assert 2 * (ARCLENGTH_BUDGETS["demo"]["max_train"] + ARCLENGTH_BUDGETS["demo"]["n_validation"]) <= 22
     iv.features = "amplitude"
-    assert not iv.arclength and "n_grid" in iv._settings()
+    assert not iv.arclength and "n_arclength" not in iv._settings()  # the amplitude budget
     # back to the rig: its sources, DoFs and sigma_p
     iv.model = "rig-cfg1-lee"
     assert "upload" in iv.param.data_source.objects and not any("TR9" in s for s in iv.param.data_source.objects)

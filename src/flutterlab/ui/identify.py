@@ -53,9 +53,12 @@ MAX_DATA_BYTES = 1024 * 1024  # an observation file has tens of rows; 1 MB is ge
 # one websocket message, capped at 16 MB by flutterlab serve (ui.serve.MAX_MESSAGE_BYTES)
 MAX_RECORDS_BYTES = 8 * 1024 * 1024
 
-# settings of Identification for the "budget" choice: "demo" runs in seconds (teaching, tests),
-# "thesis" uses the engine's defaults (Table 5.1).
+# settings of Identification for the "budget" choice: "default" is the engine's defaults, which converge
+# on the rig data (PIDB: 4 iterations, 240 HBM runs, about a minute on two workers; issue #14), "demo"
+# runs in seconds (teaching, tests) and does NOT converge (the result says "not converged"), "thesis"
+# uses the engine's defaults (Table 5.1).
 BUDGETS = {
+    "default": {},
     "demo": dict(n_increment=6, n_validation=4, max_train=12, n_iterations=2, max_iterations=3, n_samples=300,
                  n_band_samples=200, n_grid=20, max_points=80),
     "standard": dict(n_increment=10, n_validation=10, max_train=60, n_iterations=3, max_iterations=4,
@@ -66,6 +69,9 @@ BUDGETS = {
 # budgets of identifications on the arclength (TR9: one run at H = 5 takes 1-3 s on an idle core, so the
 # demo's at most 2 x 11 runs take about a minute; "thesis" is the engine's defaults, n_arclength = 50)
 ARCLENGTH_BUDGETS = {
+    # (not verified to converge on TR9 dataset 1 within a minute; issue #14 leaves this open)
+    "default": dict(n_increment=8, n_validation=6, max_train=32, n_iterations=3, max_iterations=4, n_samples=500,
+                    n_band_samples=300, n_arclength=30),
     "demo": dict(n_increment=4, n_validation=3, max_train=8, min_train=4, n_iterations=2, max_iterations=2,
                  n_samples=200, n_band_samples=100, n_arclength=20),
     "standard": dict(n_increment=8, n_validation=6, max_train=32, n_iterations=3, max_iterations=4, n_samples=500,
@@ -228,6 +234,35 @@ def records_json(records, observations=None) -> str:
         except (TypeError, ValueError):
             pass
     return json.dumps({"records": [r.to_dict() for r in records], "observations": od})
+
+
+def findings_markdown(summary: dict) -> str:
+    """Markdown of what a reader must know about a result: status, symmetries, modes, warnings (escaped)."""
+    e = _esc.markdown_text
+    lines = []
+    if summary.get("status") == "not converged":
+        lines.append("**Not converged**: the intervals are widened for the surrogate's error; raise the budget.")
+    for sym in summary.get("symmetries", []):
+        mp = ", ".join(f"{e(k)} &rarr; {e(v)}" for k, v in sym["map"].items())
+        lines.append(f"**Exact symmetry** {mp}: {e(sym['reason'])}")
+    for note in summary.get("symmetry_notes", []):
+        lines.append(f"Symmetry: {e(note)}")
+    for n, p in summary.get("parameters", {}).items():
+        if not p.get("sign_identifiable", True):
+            lines.append(f"{e(p.get('quantity', n))} = {p['mean']:.5g} &plusmn; {p['std']:.3g}, 95 % "
+                         f"[{p['ci95'][0]:.5g}, {p['ci95'][1]:.5g}]; sign not identifiable "
+                         f"(P({e(n)} &lt; 0) = {p['p_negative']:.2f})")
+    modes = summary.get("modes", [])
+    if len(modes) > 1:
+        lines.append(f"**{len(modes)} modes**:")
+        for i, m in enumerate(modes, 1):
+            ps = ", ".join(f"{e(n)} {m['mean'][n]:.5g} &plusmn; {m['std'][n]:.3g}" for n in m["mean"])
+            mir = f" (mirror image of mode {m['mirror_image_of']})" if "mirror_image_of" in m else ""
+            lines.append(f"- mode {i}: mass {m['mass']:.2f}: {ps}{mir}")
+    for w_ in summary.get("warnings", []):
+        if not w_.startswith("NOT CONVERGED") and "not identifiable" not in w_ and "separated modes" not in w_:
+            lines.append(e(w_))
+    return "\n\n".join(lines)
 
 
 def records_table(records):
@@ -545,10 +580,13 @@ class IterationViewer(param.Parameterized):
         first = self.records[0]
 
         def box(r):
-            lo, hi = r.prior_lower, r.prior_upper
+            # every mode box of the iteration (one box when the posterior had one mode)
+            bx = list(getattr(r, "boxes", None) or [(r.prior_lower, r.prior_upper)])
             if one_d:
-                return {"left": [float(lo[0])], "right": [float(hi[0])], "bottom": [-0.5], "top": [0.5]}
-            return {"left": [float(lo[jx])], "right": [float(hi[jx])], "bottom": [float(lo[jy])], "top": [float(hi[jy])]}
+                return {"left": [float(b[0][0]) for b in bx], "right": [float(b[1][0]) for b in bx],
+                        "bottom": [-0.5] * len(bx), "top": [0.5] * len(bx)}
+            return {"left": [float(b[0][jx]) for b in bx], "right": [float(b[1][jx]) for b in bx],
+                    "bottom": [float(b[0][jy]) for b in bx], "top": [float(b[1][jy]) for b in bx]}
 
         s["box0"].data = box(first)
         s["box"].data = box(rec)
@@ -561,12 +599,18 @@ class IterationViewer(param.Parameterized):
         s["train_new"].data = xy(rec.theta_train[new])
         s["train_held"].data = xy(rec.theta_train[~new])
         s["validation"].data = xy(rec.theta_validation)
-        post = rec.posterior
+        # the reported posterior: both mirror images of a sign symmetry, widened when not converged
+        post = getattr(rec, "reported_posterior", rec.posterior)
         draws = post.resample(min(self.n_scatter, max(len(post.samples), 1)), np.random.default_rng(0))
         s["post"].data = xy(draws)
-        s["mean"].data = xy(np.asarray(rec.mean)[None, :])
+        modes = getattr(rec, "modes", None) or []
+        if len(modes) > 1:  # a mark at every mode's mean
+            s["mean"].data = xy(np.array([[m["mean"][n] for n in names] for m in modes]))
+        else:
+            s["mean"].data = xy(np.asarray(post.mean())[None, :])
         w = post.weights
-        lo, hi = rec.prior_lower, rec.prior_upper
+        lo, hi = np.min(post.samples, axis=0), np.max(post.samples, axis=0)
+        lo, hi = np.minimum(lo, rec.prior_lower), np.maximum(hi, rec.prior_upper)
         s["hx"].data = _hist(post.samples[:, jx], w, *_support(post.samples[:, jx], w, lo[jx], hi[jx]))
         s["hy"].data = _hist(post.samples[:, jy], w, *_support(post.samples[:, jy], w, lo[jy], hi[jy]))
         xn, yn = names[jx], names[jy]
@@ -755,7 +799,9 @@ class IdentifyViewer(param.Parameterized):
     sampler = param.Selector(default="tmcmc", objects=["tmcmc", "mcmc", "smc"])
     harmonics = param.Integer(default=5, bounds=(1, 30))
     seed = param.Integer(default=1)
-    budget = param.Selector(default="demo", objects=list(BUDGETS), doc="run budget (demo: seconds; thesis: Table 5.1)")
+    budget = param.Selector(default="default", objects=list(BUDGETS),
+                            doc="run budget (default: converges on the rig in about a minute; demo: seconds, not "
+                                "converged; thesis: Table 5.1)")
     executor = param.Selector(default="processes", objects=["processes", "thread"],
                               doc="HBM runs in local processes or in the session's worker thread")
     use_store = param.Boolean(default=True, doc="keep HBM runs in a store so that repeated runs reuse them")
@@ -767,6 +813,8 @@ class IdentifyViewer(param.Parameterized):
     data_seed = param.Integer(default=1, doc="random stream of the TR9 pseudo data (their arclengths and noise): "
                                              "rng of flutterlab.surrogate.tr9_pseudo_data")
 
+    #: symmetries, modes and warnings of the last result (Markdown, escaped)
+    findings = param.String(default="")
     status = param.String(default="")
     error = param.String(default="")
     running = param.Boolean(default=False)
@@ -1116,9 +1164,10 @@ class IdentifyViewer(param.Parameterized):
         self.progress = 1.0
         s = res.summary()
         params = ", ".join(f"{n} = {v['mean']:.5g} (COV {100 * v['cov']:.1f} %)" for n, v in s["parameters"].items())
-        state = res.status if res.status != "running" else "stopped by an error"
+        state = s["status"] if s["status"] != "running" else "stopped by an error"
         self.status = (f"{state}: {len(res.records)} iteration(s), {s['runs_made']} HBM runs made, "
                        f"{s['runs_reused']} reused, {wall:.1f} s. {params}")
+        self.findings = findings_markdown(s)
 
     def _show_error(self, run_id, msg):
         if run_id != self._run_id:
@@ -1135,7 +1184,7 @@ class IdentifyViewer(param.Parameterized):
         if rec is None:
             return ""
         p = Path(self._tmpdir) / "posterior.csv"
-        rec.posterior.to_csv(p)
+        getattr(rec, "reported_posterior", rec.posterior).to_csv(p)
         return p.read_text()
 
     def records_json(self) -> str:
@@ -1238,6 +1287,14 @@ class IdentifyViewer(param.Parameterized):
         self.param.watch(on_error, "error")
         status = pn.pane.Markdown(_esc.bound_markdown(self.param.status), sizing_mode="stretch_width",
                                   styles={"font-size": "12px"}, css_classes=["ident-status"])
+        findings = pn.pane.Alert(self.findings, alert_type="warning", visible=bool(self.findings),
+                                 sizing_mode="stretch_width", css_classes=["ident-findings"])
+
+        def on_findings(event):
+            findings.object = event.new
+            findings.visible = bool(event.new)
+
+        self.param.watch(on_findings, "findings")
         it_dl = w.FileDownload(callback=lambda: io.StringIO(self.iterations_csv()), filename="iterations.csv",
                                label="Iterations CSV", color="light", width=130)
         post_dl = w.FileDownload(callback=lambda: io.StringIO(self.posterior_csv()), filename="posterior.csv",
@@ -1283,7 +1340,7 @@ class IdentifyViewer(param.Parameterized):
                    w.Select.from_param(self.param.executor, label="HBM runs in", width=110)),
             w.Select.from_param(self.param.features, label="Surrogate features", width=150),
             w.Checkbox.from_param(self.param.use_store, label="reuse stored runs"),
-            pn.Row(run_btn, stop_btn), progress, status, alert,
+            pn.Row(run_btn, stop_btn), progress, status, findings, alert,
             pn.Row(it_dl, post_dl),
             rec_dl,
             pn.pane.Markdown(f"open saved iterations (records.json; up to {MAX_RECORDS_BYTES // 1024 ** 2} MB):",
@@ -1345,9 +1402,12 @@ class SelectionViewer(param.Parameterized):
         except Exception:  # pragma: no cover - engine without model selection
             self._labels = {}
         self.param.candidates.objects = list(self._labels)
-        self.candidates = list(self._labels)
+        self.candidates = self._default_candidates(source.model if source is not None else "rig-cfg1")
         if source is not None and "sigma" not in params:
             self.sigma = source.sigma
+        if source is not None:  # the candidates and sigma_p follow the Identify tab's model
+            source.param.watch(self._source_model_changed, "model")
+
         from bokeh.models import ColumnDataSource, FactorRange
         from bokeh.plotting import figure
 
@@ -1358,6 +1418,20 @@ class SelectionViewer(param.Parameterized):
         self.fig_q = figure(width=420, height=220, y_range=self.fig_ev.y_range, title="Quality (lower is better)",
                             tools="save,reset", x_axis_label="sqrt(bias^2 + COV^2)", name="selection_quality")
         self.fig_q.hbar(y="candidate", right="quality", left=0, height=0.6, source=self.src, color="#e6550d")
+
+    @staticmethod
+    def _default_candidates(model) -> list:
+        try:
+            from ..identify.select import DEFAULT_CANDIDATES, _family
+
+            fam = _family(model)
+            return list(DEFAULT_CANDIDATES.get(fam, ("ka2ka3", "ka2neg", "ka3ka5")))
+        except Exception:  # pragma: no cover - engine without model selection
+            return []
+
+    def _source_model_changed(self, event):
+        self.candidates = [c for c in self._default_candidates(event.new) if c in self.param.candidates.objects]
+        self.sigma = self.source.sigma
 
     def set_rows(self, rows):
         """Show a ranking: dicts with ``candidate`` and ``log_evidence`` (and ``quality`` ...), best first."""
@@ -1382,8 +1456,10 @@ class SelectionViewer(param.Parameterized):
         self.param.candidate.objects = names
         self.candidate = res.by_evidence[0] if res.by_evidence else None
         self._candidate_changed()
+        what = html.escape(res.describe()) if hasattr(res, "describe") else ""
+        notes = " ".join(f"NOTE: {html.escape(n)}" for n in getattr(res, "notes", []))
         self.status = (f"ranked {len(names)} candidates in {wall:.1f} s: by evidence {', '.join(res.by_evidence)}; "
-                       f"by quality {', '.join(res.by_quality)}")
+                       f"by quality {', '.join(res.by_quality)}. {what}. {notes}".strip())
 
     @param.depends("candidate", watch=True)
     def _candidate_changed(self):
@@ -1413,6 +1489,13 @@ class SelectionViewer(param.Parameterized):
                     sampler=src.sampler if src is not None else "tmcmc",
                     harmonics=int(src.harmonics) if src is not None else 5, seed=int(src.seed) if src is not None else 1,
                     store=str(src.store_path) if (src is not None and src.use_store) else None)
+        try:  # a candidate that does not fit the model is an error now, not a run that never starts
+            from ..identify.select import CANDIDATES, check_candidates
+
+            check_candidates(opts["model"], opts["dof"], {c: CANDIDATES[c] for c in opts["candidates"]})
+        except FlutterlabError as exc:
+            self.error = f"model selection: {exc}"
+            return None
         if not self.threaded or (src is not None and src.executor == "thread"):
             from ..execution import SerialExecutor
 
@@ -1440,7 +1523,9 @@ class SelectionViewer(param.Parameterized):
 
         self.running = True
         self.error = ""
-        self.status = f"running model selection over {', '.join(self.candidates)} ..."
+        self.status = html.escape(f"running model selection over {', '.join(self.candidates)} on model {opts['model']}, "
+                                  f"{len(obs)} observations of {opts['dof']} ({obs.source or 'uploaded data'}), "
+                                  f"sigma_p {self.sigma:g} m/s, {self.method.upper()} ...")
         return self.worker.submit(Job(work, "selection", on_error=failed, on_done=done))
 
     def stop(self):
@@ -1468,7 +1553,8 @@ class SelectionViewer(param.Parameterized):
         stop_btn.on_click(lambda e: self.stop())
         labels = ", ".join(f"{k}: {v}" for k, v in self._labels.items())
         self._layout = pn.Column(
-            pn.pane.Markdown("### Model selection\nCandidate pitch nonlinearities identified on the observations of "
+            pn.pane.Markdown("### Model selection\nCandidate nonlinearities (pitch forms for the rig and aerofoil "
+                             "models, flap-spring forms for tr9) identified on the observations of "
                              "the Identify tab and ranked by TMCMC evidence and by quality (thesis Tables 4.4-4.6). "
                              f"Candidates: {labels}.", sizing_mode="stretch_width"),
             pn.Row(w.CheckBoxGroup.from_param(self.param.candidates, inline=True),
