@@ -139,6 +139,68 @@ class Continuation:
     ``Continuation(system, harmonics=5, stability="hill", **options)``; iterate over it, or
     call :meth:`run`.  :attr:`branch` holds everything found so far at any moment;
     :meth:`cancel` stops the run after the current point (status ``"cancelled"``).
+
+    Parameters
+    ----------
+    system : flutterlab.models.System
+        The aeroelastic model (from :func:`flutterlab.get_model` or :func:`flutterlab.load_model`).
+    harmonics : int, default 5
+        Number of harmonics H of the Fourier series of the nonlinear DoFs (thesis Eq. 3.9).
+    stability : {"hill", "koopman", "time", "none"}, default "hill"
+        How the Floquet multipliers of every point are computed: Hill's method (thesis §3.2.4),
+        the Koopman-lift monodromy, time-domain monodromy (the reference), or not at all.
+    n_time : int, optional
+        Time samples of the AFT; default ``(p + 1) H + 1`` for polynomial forces of degree p
+        (exact), ``16 (2H + 1)`` for freeplay.
+    hopf : flutterlab.linear.Crossing, optional
+        The flutter onset to start from; default the first onset with increasing V inside
+        ``[v_min, v_max]`` (0 to 100 m/s when not given) of :func:`flutterlab.linear.linear_analysis`.
+    progress : callable, optional
+        Called as ``progress(n, point)`` after every point, with the number of points so far.
+    hill_tracking : bool, default True
+        With ``stability="hill"``: track the Hill exponents from point to point as roots of the
+        Hill determinant (:class:`flutterlab.stability.hill_tracking.HillTracker`), with the dense
+        eigensolver as fallback; False solves the dense problem at every point.
+    hill_sorting : {"imag", "weight", "hybrid"}, default "imag"
+        Selection of one Hill exponent per class: smallest ``|Im|``, largest eigenvector weight on
+        the central harmonic, or the hybrid of the two.
+
+    Other Parameters
+    ----------------
+    v_min, v_max : float, optional
+        Speed range in m/s; the run stops when the branch leaves it.
+    max_points : int, default 400
+        Point budget, including the start point and refined special points (>= 2).
+    amplitude_max : float, default inf
+        Stop when the first-harmonic amplitude of any nonlinear DoF exceeds this (DoF units).
+    amplitude_scale : float, default 0.1
+        ``a_ref``, the scale of the Fourier coefficients in the arclength norm (DoF units).
+    start_amplitude : float, default 1e-3
+        First-harmonic amplitude of the start point, relative to ``amplitude_scale``.
+    step : float, default 0.01
+        Initial arclength step (scaled units).
+    min_step : float, default 1e-7
+        Smallest arclength step; a corrector failing at this step ends the run (status ``"failed"``).
+    max_step : float, default 0.05
+        Largest arclength step.
+    max_angle_deg : float, default 15.0
+        Largest angle between successive tangents (degrees) before a step is rejected and halved.
+    newton_tol : float, default 1e-10
+        Corrector convergence: the norm of the next scaled Newton step below this.
+    max_newton : int, default 10
+        Newton iterations per corrector before the step is declared failed.
+    target_newton : int, default 3
+        Newton iterations the step-length control aims at: fewer grow the next step (x1.6 or
+        x1.2), two or more above it shrink it (x0.6).
+    rel_tol_special : float, default 1e-8
+        Relative speed tolerance of the fold and stability-change refinement.
+    locate_folds : bool, default True
+        Refine folds (sign changes of the tangent's V component) and record them.
+    locate_stability_changes : bool, default True
+        Refine and record stability changes (sign changes of ``log |mu_max|``).
+
+    The other parameters are the fields of :class:`ContinuationOptions`; any other keyword
+    raises :class:`flutterlab.errors.ParameterError`, as does an out-of-range value.
     """
 
     def __init__(self, system, harmonics: int = 5, stability: str = "hill", n_time: int | None = None,
