@@ -9,7 +9,8 @@ from one clean temporary folder, which holds links to the clone's tracked top-le
   exit with status 0;
 * ``flutterlab serve ...`` and ``panel serve ...``: started on a free loopback port, every page they
   serve must answer HTTP 200 with a Bokeh document, then they are stopped;
-* ``pip install ...`` and ``python -m pytest ...``: not run here (``.ci/run`` runs exactly those).
+* ``pip install ...`` and ``python -m pytest ...``: not run here (``.ci/run`` runs exactly those);
+  ``python -m sphinx ...`` (the docs build) is run by ``tests/test_docs.py``.
 
 Convention for long commands: a trailing comment may carry ``[test: ARGS]``; when run as a test the
 command gets ``ARGS`` appended (e.g. a smaller identification budget).  Every other word of the
@@ -143,6 +144,8 @@ def classify(cmd: dict) -> str:
     if argv[:1] == ["flutterlab"]:
         return "run"
     if argv[:1] in (["pip"], ["pip3"]) or argv[1:3] == ["-m", "pip"] or argv[1:3] == ["-m", "pytest"]:
+        return "skip"
+    if argv[1:3] == ["-m", "sphinx"]:  # the docs build: tests/test_docs.py runs this very line
         return "skip"
     raise AssertionError(f"README line {cmd['line']}: no rule to test {cmd['text']!r}; add one to tests/test_readme.py")
 

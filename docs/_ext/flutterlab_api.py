@@ -31,10 +31,15 @@ def generate(app=None):
     for old in API.glob("*.rst"):
         if old.name not in wanted:
             old.unlink()
+    import importlib
+
     for m in mods:
         title = f"``{m}``"
+        # a package page documents what the package itself defines; what it re-exports from its
+        # modules is documented on their pages (once, so cross-references are unambiguous)
+        is_package = hasattr(importlib.import_module(m), "__path__")
         text = (f"{title}\n{'=' * len(title)}\n\n.. automodule:: {m}\n   :members:\n"
-                + ("   :imported-members:\n" if m == "flutterlab" else "") + "\n")
+                + ("   :ignore-module-all:\n" if is_package else "") + "\n")
         path = API / f"{m}.rst"
         if not path.exists() or path.read_text(encoding="utf-8") != text:
             path.write_text(text, encoding="utf-8")

@@ -73,7 +73,7 @@ class Narrative:
         """
         self.shown.setdefault(str(key), []).append(obj)
         if os.environ.get("FLUTTERLAB_STATIC_OUTPUTS", "").strip() not in ("", "0"):
-            return static_output(obj)
+            return static_output(obj, key)
         return obj
 
     def page(self) -> pn.Column:
@@ -109,8 +109,8 @@ class Narrative:
         return None
 
 
-def static_output(obj):
-    """A static (no JavaScript) stand-in of ``obj`` for a rendered notebook page."""
+def static_output(obj, key: str = ""):
+    """A static (no JavaScript) stand-in of ``obj`` (shown under ``key``) for a rendered notebook page."""
     from IPython.display import Image, Markdown
 
     import holoviews as hv
@@ -136,6 +136,5 @@ def static_output(obj):
             return obj.value
     except ImportError:  # pragma: no cover
         pass
-    name = type(getattr(obj, "object", obj)).__name__
-    return Markdown(f"*Interactive `{name}`: run this notebook in Jupyter, or serve it with `panel serve`, "
-                    "to use it.*")
+    return Markdown(f"*Here the notebook shows live widgets (`{key}`): run it in Jupyter, or serve it with "
+                    "`panel serve`, to use them.*")
