@@ -45,8 +45,9 @@ ROOT = Path(__file__).resolve().parents[1]
 README = ROOT / "README.md"
 
 SHELL_LANGS = {"bash", "sh", "shell", "console"}
-# subcommands whose README lines take more than a few seconds (identification, serving notebooks)
-SLOW = {("flutterlab", "identify"), ("flutterlab", "select"), ("panel", "serve")}
+# subcommands whose README lines take more than a few seconds (identification, pseudo data, servers)
+SLOW = {("flutterlab", "identify"), ("flutterlab", "select"), ("flutterlab", "pseudo"), ("flutterlab", "serve"),
+        ("panel", "serve")}
 TIMEOUT_S = 900
 _HAS_DATASETS = importlib.util.find_spec("flutterlab.datasets") is not None
 
