@@ -48,7 +48,7 @@ myst_heading_anchors = 3
 # API reference
 autodoc_member_order = "bysource"
 autodoc_typehints = "none"
-autodoc_default_options = {"members": True, "undoc-members": False, "show-inheritance": False}
+autodoc_default_options = {"members": True, "undoc-members": True, "show-inheritance": False}
 autodoc_mock_imports = []
 numpydoc_show_class_members = False
 numpydoc_validation_checks = set()

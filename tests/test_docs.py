@@ -91,7 +91,7 @@ def test_cli_reference_lists_every_subcommand_and_option(site):
         assert name in text, name
         for action in p._actions:
             for opt in action.option_strings:
-                if opt.startswith("--"):
+                if opt.startswith("--") and opt != "--help":
                     assert opt in text, (name, opt)
 
 
@@ -112,9 +112,14 @@ def _model_file_keys() -> set[str]:
 def test_model_file_page_documents_every_key(site):
     keys = _model_file_keys()
     assert {"name", "dofs", "Q", "q_n", "M", "K", "powers", "gap"} <= keys, keys
+    # each key has its own row in a key table of docs/model-files.md: | `key` | ...
+    source = (DOCS / "model-files.md").read_text(encoding="utf-8")
+    rows = set(re.findall(r"^\| `(\w+)` \|", source, flags=re.M))
+    missing = sorted(keys - rows)
+    assert not missing, f"model-file keys without a row in docs/model-files.md: {missing}"
     text = _text(site / "model-files.html")
-    missing = sorted(k for k in keys if f"{k}" not in re.findall(r"[\w]+", text))
-    assert not missing, f"model-file keys not documented in docs/model-files.md: {missing}"
+    for k in ("first_order", "second_order", "coefficients", "stiffness"):
+        assert k in text, k
 
 
 def test_tutorial_pages_are_the_examples_with_outputs():

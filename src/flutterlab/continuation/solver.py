@@ -73,6 +73,10 @@ class ContinuationOptions:
         Iterations per corrector before the step is declared failed.
     rel_tol_special
         Relative speed tolerance of fold and stability-change refinement.
+    target_newton
+        Newton iterations the step-length control aims at.
+    locate_folds, locate_stability_changes
+        Refine and record folds / stability changes.
     """
 
     v_min: float | None = None
@@ -93,6 +97,7 @@ class ContinuationOptions:
     locate_stability_changes: bool = True
 
     def validate(self):
+        """Raise :class:`~flutterlab.errors.ParameterError` naming the first out-of-range option."""
         for name in ("amplitude_scale", "start_amplitude", "step", "min_step", "max_step", "newton_tol",
                      "rel_tol_special", "max_angle_deg"):
             v = check_finite(name, getattr(self, name))
@@ -233,9 +238,11 @@ class Continuation:
 
     # ------------------------------------------------------------------ api
     def cancel(self):
+        """Stop after the current point; the branch keeps the points found (status ``"cancelled"``)."""
         self._cancel = True
 
     def run(self) -> Branch:
+        """Run to the end and return :attr:`branch`."""
         for _ in self:
             pass
         return self.branch

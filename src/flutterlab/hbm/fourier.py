@@ -46,12 +46,15 @@ class FourierBasis:
 
     @property
     def size(self) -> int:
+        """Number of real coefficients per signal, ``2H + 1``."""
         return 2 * self.harmonics + 1
 
     def synthesize(self, a: np.ndarray) -> np.ndarray:
+        """Time samples ``(n_time, ...)`` of the signals with coefficients ``a`` ``(2H+1, ...)`` (Eq. 3.7)."""
         return self.E @ a
 
     def analyse(self, x: np.ndarray) -> np.ndarray:
+        """Fourier coefficients ``(2H+1, ...)`` of time samples ``x`` ``(n_time, ...)`` (the AFT projection)."""
         return self.P @ x
 
 

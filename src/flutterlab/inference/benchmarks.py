@@ -42,6 +42,9 @@ __all__ = ["Problem", "problem", "PROBLEMS", "quadrature_moments"]
 
 @dataclass
 class Problem:
+    """A test problem with a known answer: prior, population log-likelihood, exact log evidence,
+    posterior mean and std (used by the sampler tests and ``bench/bench_inference.py``)."""
+
     name: str
     prior: Prior
     log_likelihood: Callable[[np.ndarray], np.ndarray]

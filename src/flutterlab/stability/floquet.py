@@ -37,6 +37,7 @@ class Floquet:
 
     @property
     def nontrivial(self) -> np.ndarray:
+        """The multipliers without the trivial one (complex, dimensionless)."""
         return np.delete(self.multipliers, self.trivial_index)
 
     @property
@@ -53,6 +54,7 @@ class Floquet:
 
     @property
     def stable(self) -> bool:
+        """True when every non-trivial multiplier lies inside the unit circle."""
         return self.mu_max < 1.0
 
     @property
@@ -61,6 +63,7 @@ class Floquet:
         return float(abs(self.multipliers[self.trivial_index] - 1.0))
 
     def to_dict(self) -> dict:
+        """JSON-able dict: method, multipliers (real and imaginary parts), trivial index, mu_max, stable."""
         return {
             "method": self.method,
             "multipliers_re": self.multipliers.real.tolist(),

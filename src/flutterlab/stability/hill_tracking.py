@@ -118,6 +118,7 @@ class HillTracker:
         self._nl_rows = np.asarray(sys_.nl_state_index)
 
     def reset(self):
+        """Forget the tracked exponents: the next point is solved densely and seeds the tracking again."""
         self._lam = None
         self._lam_prev = None
         self._hist = []

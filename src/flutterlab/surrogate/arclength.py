@@ -123,6 +123,7 @@ class ResampledBranch:
 
     @property
     def stable(self) -> np.ndarray:
+        """Stability at each arclength sample (``mu_max < 1``)."""
         return self.mu_max < 1.0
 
     def __len__(self) -> int:
@@ -245,6 +246,7 @@ class Ellipse:
         return self.V + k * self.V_std * np.cos(t), self.amp + k * self.amp_std * np.sin(t)
 
     def contains(self, V: float, amp: float, k: float = 1.0) -> bool:
+        """Whether the point (V in m/s, amplitude) lies inside the ``k``-sigma ellipse."""
         dv = (V - self.V) / max(k * self.V_std, 1e-300)
         da = (amp - self.amp) / max(k * self.amp_std, 1e-300)
         return bool(dv * dv + da * da <= 1.0)
@@ -337,6 +339,7 @@ class ArclengthSurrogate:
 
     # ------------------------------------------------------------------ fit
     def fit(self, theta, branches, system=None) -> "ArclengthSurrogate":
+        """Fit the surrogates to parameter vectors ``theta`` (n, d) and their continued ``branches``; returns self."""
         branches = list(branches)
         theta = np.asarray(theta, dtype=float)
         if theta.ndim == 1:
@@ -613,10 +616,12 @@ class PseudoData:
         return int(self.V.size)
 
     def observation_fields(self) -> dict:
+        """The fields of :class:`flutterlab.identify.observations.Observations` (copies)."""
         return {"V": self.V.copy(), "amplitude": self.amplitude.copy(), "stable": self.stable.copy(),
                 "frequency_hz": self.frequency_hz.copy(), "dof": self.dof, "source": self.source, "meta": dict(self.meta)}
 
     def to_dict(self) -> dict:
+        """JSON-able dict of every field (arrays as lists)."""
         d = {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in self.__dict__.items()}
         return d
 

@@ -604,5 +604,6 @@ class StabilitySurrogate(MultiOutputKriging):
     """
 
     def predict_proba_stable(self, X, threshold: float = 1.0):
+        """``P(mu_max < threshold)`` at inputs ``X`` (n, d), from the predictive mean and std."""
         mean, std = self.predict(X, return_std=True)
         return probability_stable(mean, std, threshold)
