@@ -156,12 +156,25 @@ def identification(ident, tr9id):
                              f"[{_fmt(p['ci95'][0])}, {_fmt(p['ci95'][1])}]", r["hbm_runs"], r["wall_time_s"]))
     _write("identification.md", _table(["data", "method", "parameter", "mean", "std", "95 % interval",
                                         "HBM runs", "wall time (s)"], rows))
+    rows = []
+    for label, d in tr9id:
+        if not d:
+            continue
+        for r in d.get("results", []):
+            for name, p in r.get("parameters", {}).items():
+                th = r.get("thesis", {}).get(name, {})
+                rows.append((f"TR9 dataset {r['dataset']} ({label})", r["method"].upper(), name, r["truth"].get(name),
+                             p["mean"], p["std"], f"[{_fmt(p['ci95'][0])}, {_fmt(p['ci95'][1])}]",
+                             p.get("ci95_contains_truth"), th.get("mean"), r.get("hbm_runs")))
+    _write("identification_tr9.md", _table(["data", "method", "parameter", "truth", "mean", "std", "95 % interval",
+                                            "interval holds the truth", "thesis mean", "HBM runs"], rows))
 
 
 def generate(app=None):
     OUT.mkdir(exist_ok=True)
     cont, tr9, inf = _load("continuation.json"), _load("tr9.json"), _load("inference.json")
-    ident, tr9id = _load("identify.json"), _load("tr9_identify.json")
+    ident = _load("identify.json")
+    tr9id = [("H = 5", _load("tr9_identify.json")), ("H = 8 runs on H = 12 data", _load("tr9_identify_pidb_h8.json"))]
     if tr9:
         tr9_harmonic_convergence(tr9)
         tr9_neimark_sacker(tr9)
