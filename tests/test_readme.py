@@ -268,7 +268,7 @@ def test_readme_command(cmd, workdir):
 
 def _check_serve(cmd, workdir):
     """Start the server on a free loopback port, GET every page it serves (HTTP 200, a Bokeh page), stop it."""
-    argv = [a for a in _argv(cmd)]
+    argv = _argv(cmd)
     port = _free_port()
     # the README's own --port/--address stay in argv; ours come last and win (argparse, bokeh both take the last)
     if cmd["argv"][0] == "panel":
@@ -278,7 +278,8 @@ def _check_serve(cmd, workdir):
             hits = sorted(str(p.relative_to(workdir)) for p in workdir.glob(pattern))
             assert hits, f"README line {cmd['line']}: {pattern!r} matches nothing"
             expanded += hits
-        argv = argv[:3] + expanded + [a for a in argv[3:] if a not in files]
+        argv = [sys.executable, "-m", "panel", "serve", *expanded,
+                *[a for a in cmd["argv"][2:] + cmd["extra"] if a not in files]]
         argv += ["--port", str(port), "--address", "127.0.0.1", "--allow-websocket-origin", f"127.0.0.1:{port}"]
         pages = [Path(p).stem for p in expanded]
     else:
