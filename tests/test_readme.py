@@ -9,6 +9,7 @@ from one clean temporary folder, which holds links to the clone's tracked top-le
   exit with status 0;
 * ``flutterlab serve ...`` and ``panel serve ...``: started on a free loopback port, every page they
   serve must answer HTTP 200 with a Bokeh document, then they are stopped;
+* ``export NAME=...``: evaluated by ``bash`` as written; the variable is set for the commands after it;
 * ``pip install ...`` and ``python -m pytest ...``: not run here (``.ci/run`` runs exactly those);
   ``python -m sphinx ...`` (the docs build) is run by ``tests/test_docs.py``.
 
@@ -113,7 +114,8 @@ def shell_commands(body: str, first_line: int) -> list[dict]:
         for tok in argv + ["&&"]:  # `a && b` is two commands
             if tok == "&&":
                 if part:
-                    cmds.append({"argv": part, "extra": [], "comment": comment, "line": line0, "text": shlex.join(part)})
+                    cmds.append({"argv": part, "extra": [], "comment": comment, "line": line0, "text": shlex.join(part),
+                                 "raw": text})
                 part = []
             else:
                 part.append(tok)
@@ -142,6 +144,8 @@ def classify(cmd: dict) -> str:
     argv = cmd["argv"]
     if argv[:2] in (["flutterlab", "serve"], ["panel", "serve"]):
         return "serve"
+    if argv[:1] == ["export"] and len(argv) >= 2 and "=" in argv[1]:
+        return "export"
     if argv[:1] == ["flutterlab"]:
         return "run"
     if argv[:1] in (["pip"], ["pip3"]) or argv[1:3] == ["-m", "pip"] or argv[1:3] == ["-m", "pytest"]:
@@ -169,17 +173,29 @@ def _id(cmd):
     return f"L{cmd['line']}:{head[:40]}"
 
 
+def _outputs(cmd) -> list[str]:
+    argv = cmd["argv"]
+    return [v for flag, v in zip(argv, argv[1:]) if flag == "--out"]
+
+
 def _params():
-    out = []
+    """One param per command; a command that reads what a slow (or expected-to-fail) line wrote
+    (``--out out/id1`` ... ``flutterlab onset out/id1``) inherits that line's marks."""
+    out, slow_outputs, xfail_outputs = [], set(), set()
     for c in COMMANDS:
         kind = classify(c)
         if kind == "skip":
             continue
+        reads = lambda paths: any(a == p or a.startswith(p.rstrip("/") + "/") for a in c["argv"][1:] for p in paths)  # noqa: E731
+        slow = tuple(c["argv"][:2]) in SLOW or reads(slow_outputs)
+        xfail = (needs_dataset(c) and not _HAS_DATASETS) or reads(xfail_outputs)
         marks = []
-        if tuple(c["argv"][:2]) in SLOW:
+        if slow:
             marks.append(pytest.mark.slow)
-        if needs_dataset(c) and not _HAS_DATASETS:
+            slow_outputs.update(_outputs(c))
+        if xfail:
             marks.append(pytest.mark.xfail(strict=True, reason="needs the shipped datasets (flutterlab.datasets, #10 item 1)"))
+            xfail_outputs.update(_outputs(c))
         out.append(pytest.param(c, marks=marks, id=_id(c)))
     return out
 
@@ -200,9 +216,13 @@ def workdir(tmp_path_factory):
     return d
 
 
+EXPORTED: dict[str, str] = {}  # variables the README's `export NAME=...` lines set, for the commands after them
+
+
 def _env():
     src = str(ROOT / "src")
-    return dict(os.environ, OPENBLAS_NUM_THREADS="1", PYTHONPATH=src + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    return dict(os.environ, OPENBLAS_NUM_THREADS="1", PYTHONPATH=src + os.pathsep + os.environ.get("PYTHONPATH", ""),
+                **EXPORTED)
 
 
 def _argv(cmd):
@@ -258,6 +278,13 @@ def test_readme_command(cmd, workdir):
                               text=True, timeout=TIMEOUT_S)
         assert proc.returncode == 0, f"README line {cmd['line']} (python):\n{proc.stdout[-3000:]}\n{proc.stderr[-3000:]}"
         return
+    if kind == "export":  # evaluated by bash as written (command substitution included); kept for later lines
+        name = cmd["raw"].split(None, 1)[1].split("=", 1)[0]
+        proc = subprocess.run(["bash", "-c", f'{cmd["raw"]}\nprintf %s "${{{name}}}"'], cwd=workdir, env=_env(),
+                              capture_output=True, text=True, timeout=120)
+        assert proc.returncode == 0 and proc.stdout, f"README line {cmd['line']}: {cmd['raw']}\n{proc.stderr[-2000:]}"
+        EXPORTED[name] = proc.stdout
+        return
     if kind == "run":
         proc = subprocess.run(_argv(cmd), cwd=workdir, env=_env(), capture_output=True, text=True, timeout=TIMEOUT_S)
         assert proc.returncode == 0, (f"README line {cmd['line']}: {cmd['text']}\nexit {proc.returncode}\n"
@@ -284,6 +311,8 @@ def _check_serve(cmd, workdir):
         pages = [Path(p).stem for p in expanded]
     else:
         argv += ["--port", str(port), "--address", "127.0.0.1"]
+        if "--allow-websocket-origin" in cmd["argv"]:  # the line names other hosts: add the loopback one
+            argv += ["--allow-websocket-origin", f"127.0.0.1:{port}"]
         pages = ["app"]
     log_path = workdir / f"serve-{cmd['line']}.log"
     with log_path.open("w") as log:
