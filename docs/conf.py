@@ -83,7 +83,8 @@ _LAYOUT_PROBLEMS = ("Unexpected indentation", "Block quote ends without a blank 
                     "Definition list ends without a blank line", "Inline literal start-string without end-string",
                     "Unknown target name", "Undefined substitution referenced",
                     "Inline emphasis start-string without end-string", "Inline strong start-string without end-string",
-                    "Inline interpreted text or phrase reference start-string without end-string")
+                    "Inline interpreted text or phrase reference start-string without end-string",
+                    "Malformed table")
 VERBATIM_DOCSTRINGS: list[str] = []
 
 
