@@ -44,7 +44,6 @@ import math
 
 import numpy as np
 from scipy.linalg.lapack import dgeev as _dgeev, zgesv as _zgesv, zgetrf as _zgetrf, zgetri as _zgetri
-from scipy.optimize import linear_sum_assignment
 
 from .._lagrange import lagrange_extrapolate
 from .floquet import Floquet, from_exponents
@@ -345,6 +344,8 @@ class HillTracker:
         k = np.round(diff.imag / omega)
         wrapped = diff - 1j * omega * k
         cost = np.abs(wrapped)
+        from scipy.optimize import linear_sum_assignment  # lazy: scipy.optimize costs ~0.1 s to import
+
         rows, cols = linear_sum_assignment(cost)
         if np.max(cost[rows, cols]) > self.max_move * omega:
             return None

@@ -1,0 +1,120 @@
+"""What the command line and the engine import (issue #13, target 2; design: the engine never imports
+the app's libraries).
+
+Each check runs in a fresh interpreter (``subprocess``) and reads ``sys.modules`` there, so that the
+test process's own imports (pytest plugins, other tests) cannot hide or fake a dependency.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+SRC = Path(__file__).resolve().parents[1] / "src"
+
+#: libraries of the app and of other commands: ``flutterlab continue`` needs none of them
+HEAVY = ("panel", "bokeh", "holoviews", "param", "sklearn", "dask", "distributed", "matplotlib")
+#: what no engine module may import (design.md: the engine never imports the app's libraries)
+APP_ONLY = ("panel", "bokeh", "holoviews", "param", "matplotlib")
+
+
+def _run(code: str, cwd) -> dict:
+    env = dict(os.environ, PYTHONPATH=str(SRC) + os.pathsep + os.environ.get("PYTHONPATH", ""),
+               OPENBLAS_NUM_THREADS="1")
+    out = subprocess.run([sys.executable, "-c", code], cwd=cwd, env=env, capture_output=True, text=True,
+                         timeout=300)
+    assert out.returncode == 0, out.stderr[-3000:]
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+_CONTINUE = """
+import contextlib, io, json, sys
+from flutterlab.cli import main
+buf = io.StringIO()
+with contextlib.redirect_stdout(buf):
+    rc = main(["continue", "rig-cfg1-lee", "--harmonics", "4", "--v-max", "22", "--out", "out"])
+print(json.dumps({"rc": rc, "stdout": buf.getvalue(), "modules": sorted(sys.modules)}))
+"""
+
+
+def test_continue_imports_no_app_or_ml_library(tmp_path):
+    """A whole ``flutterlab continue`` run on the default rig diagram loads none of HEAVY."""
+    res = _run(_CONTINUE, tmp_path)
+    assert res["rc"] == 0, res["stdout"]
+    assert "fold" in res["stdout"]  # it really continued (the rig branch has a fold near 14.7 m/s)
+    assert (tmp_path / "out" / "branch.csv").exists()
+    tops = {m.split(".")[0] for m in res["modules"]}
+    loaded = sorted(tops & set(HEAVY))
+    assert not loaded, f"`flutterlab continue` imported {loaded}"
+    assert "flutterlab.ui" not in res["modules"] and "flutterlab.identify" not in res["modules"]
+
+
+def test_cli_help_imports_no_app_library(tmp_path):
+    """Building the parser (``--help``) loads none of HEAVY either."""
+    code = """
+import contextlib, io, json, sys
+from flutterlab.cli import main
+buf = io.StringIO()
+with contextlib.redirect_stdout(buf):
+    try:
+        main(["--help"])
+    except SystemExit:
+        pass
+print(json.dumps({"modules": sorted(sys.modules), "stdout": buf.getvalue()}))
+"""
+    res = _run(code, tmp_path)
+    assert "continue" in res["stdout"]
+    tops = {m.split(".")[0] for m in res["modules"]}
+    assert not (tops & set(HEAVY)), sorted(tops & set(HEAVY))
+
+
+def _engine_modules() -> list[str]:
+    root = SRC / "flutterlab"
+    mods = []
+    for path in sorted(root.rglob("*.py")):
+        rel = path.relative_to(SRC).with_suffix("")
+        parts = rel.parts
+        if parts[1] in ("ui", "figures"):  # the app's side (design.md)
+            continue
+        if parts[-1] == "__main__":
+            continue
+        if parts[-1] == "__init__":
+            parts = parts[:-1]
+        mods.append(".".join(parts))
+    return mods
+
+
+def test_engine_module_list_is_complete():
+    """The walk below really covers the engine (guards against an empty or wrong list)."""
+    mods = _engine_modules()
+    for must in ("flutterlab.continuation.solver", "flutterlab.hbm.residual", "flutterlab.stability.hill_tracking",
+                 "flutterlab.linear", "flutterlab.identify.scheme", "flutterlab.cli"):
+        assert must in mods
+    assert not any(m.startswith(("flutterlab.ui", "flutterlab.figures")) for m in mods)
+
+
+@pytest.mark.parametrize("chunk", [0, 1])
+def test_engine_modules_import_no_app_library(tmp_path, chunk):
+    """Importing every engine module (two interpreters, half each) loads no panel/bokeh/holoviews/param
+    (nor matplotlib): the engine runs on a machine without the app's libraries."""
+    mods = _engine_modules()[chunk::2]
+    code = f"""
+import importlib, json, sys
+bad = {{}}
+for name in {mods!r}:
+    before = set(sys.modules)
+    importlib.import_module(name)
+    new = {{m.split(".")[0] for m in set(sys.modules) - before}} & set({APP_ONLY!r})
+    if new:
+        bad[name] = sorted(new)
+print(json.dumps({{"bad": bad, "modules": sorted(sys.modules)}}))
+"""
+    res = _run(code, tmp_path)
+    assert not res["bad"], f"engine modules importing app libraries (first importer named): {res['bad']}"
+    tops = {m.split(".")[0] for m in res["modules"]}
+    assert not (tops & set(APP_ONLY))
