@@ -62,6 +62,8 @@ class Condensation:
     W: np.ndarray
     dW_domega: np.ndarray
     dW_dV: np.ndarray
+    #: one nonlinear DoF: ``[W, dW/domega, dW/dV]`` as one (3, H+1) array (what the residual multiplies)
+    w3: np.ndarray | None = None
 
 
 @dataclass
@@ -125,6 +127,12 @@ class HBMProblem:
         self._cc, self._ss = c_ * R_ + c_, (c_ + 1) * R_ + c_ + 1
         self._cs, self._sc = c_ * R_ + c_ + 1, (c_ + 1) * R_ + c_
         self._ik3 = -1j * self._k[:, None, None]
+        # m = 1: flat positions of the harmonic blocks in the (M, M+2) Jacobian itself, so that the
+        # real operator is written straight into it (one fancy assignment instead of a matrix)
+        W_ = self.size + 2
+        self._jpos = np.concatenate([[0], c_ * W_ + c_, (c_ + 1) * W_ + c_ + 1, c_ * W_ + c_ + 1, (c_ + 1) * W_ + c_])
+        self._ik1 = -1j * self._k
+        self._df_last = None  # (coefficients, df_nl samples) of the last AFT (reused by the Hill tracker)
 
     def matrices(self, V: float):
         """``(Q, dQ/dV, q_n, dq_n/dV)`` at V [m/s]; the last speed's are cached (Newton, Hill and the
@@ -158,6 +166,16 @@ class HBMProblem:
         Y = Binv[:, :n, n:]
         W = Binv[:, n:, n:]
         Bn = Binv[:, n:, :n]  # (H+1, m, n)
+        if self.m == 1:  # the same products on vectors: (H+1, n) rows, one (3, H+1) array for residual()
+            y, bn = Y[:, :, 0], Bn[:, 0, :]
+            w3 = np.empty((3, self.harmonics + 1), dtype=complex)
+            w3[0] = W[:, 0, 0]
+            np.multiply(self._ik1, np.einsum("kn,kn->k", bn, y), out=w3[1])
+            rhs = y @ dQ.T
+            if not self._qn_const:
+                rhs += W[:, 0, :] * dqn[:, 0]
+            np.einsum("kn,kn->k", bn, rhs, out=w3[2])
+            return Condensation(omega, V, Y, W, w3[1][:, None, None], w3[2][:, None, None], w3)
         dW_domega = self._ik3 * (Bn @ Y)
         rhs = dQ @ Y
         if not self._qn_const:
@@ -224,12 +242,25 @@ class HBMProblem:
         if not jacobian:
             return P @ self.system.f_nl(x.T).T, None
         f, df = self.system.f_and_df_nl(x.T)  # (m, nt), (m, m, nt)
+        self._df_last = (a.copy(), df)
         F = P @ f.T
         if self.m == 1:
             J = P @ (df[0, 0][:, None] * E)
         else:
             J = np.einsum("rt,ijt,tc->ricj", P, df, E, optimize=True).reshape(self.size, self.size)
         return F, J
+
+    def df_samples(self, a: np.ndarray) -> np.ndarray:
+        """``df_nl/dx_n`` (m, m, n_time) at the AFT samples of the orbit ``a`` (2H+1, m).
+
+        The samples of the last :meth:`aft` with a Jacobian are reused when ``a`` is the same orbit
+        (bit for bit): the Hill tracker asks for the converged point's, which Newton just evaluated.
+        """
+        a = self.split(a)
+        last = self._df_last
+        if last is not None and last[0].shape == a.shape and np.array_equal(last[0], a):
+            return last[1]
+        return self.system.df_nl((self.basis.E @ a).T)
 
     # ---------------------------------------------------------------- residual
     def split(self, u: np.ndarray) -> np.ndarray:
@@ -246,19 +277,25 @@ class HBMProblem:
         cond = self.condense(omega, V)
         F, dF = self.aft(a, jacobian)
         if self.m == 1 and jacobian:  # the three products W a, dW/domega a, dW/dV a at once
-            W3 = np.stack([cond.W[:, 0, 0], cond.dW_domega[:, 0, 0], cond.dW_dV[:, 0, 0]])  # (3, H+1)
+            W3 = cond.w3  # (3, H+1): W, dW/domega, dW/dV of the single nonlinear DoF
+            a0 = a[:, 0]
             ahat = np.empty(self.harmonics + 1, dtype=complex)
-            ahat[0] = a[0, 0]
-            ahat[1:] = a[1::2, 0] - 1j * a[2::2, 0]
+            ahat[0] = a0[0]
+            ahat.real[1:] = a0[1::2]
+            ahat.imag[1:] = a0[2::2]
+            ahat.imag[1:] *= -1.0
             P3 = W3 * ahat
             out = np.empty((3, self.size))
             out[:, 0] = P3[:, 0].real
             out[:, 1::2] = P3[:, 1:].real
-            out[:, 2::2] = -P3[:, 1:].imag
-            J = np.empty((self.size, self.size + 2))
-            J[:, : self.size] = self._real_operator(cond.W)
-            J[:, : self.size] -= dF
-            J[:, self.size:] = out[1:].T
+            out[:, 2::2] = P3[:, 1:].imag
+            out[:, 2::2] *= -1.0
+            M = self.size
+            J = np.empty((M, M + 2))
+            np.negative(dF, out=J[:, :M])
+            w = W3[0]
+            J.reshape(-1)[self._jpos] += np.concatenate([w[:1].real, w[1:].real, w[1:].real, w[1:].imag, -w[1:].imag])
+            J[:, M:] = out[1:].T
             return out[0] - F[:, 0], J, cond, dF
         R = (self._apply_real(cond.W, a) - F).ravel()
         if not jacobian:

@@ -126,8 +126,7 @@ class HillTracker:
         p = self.problem
         sys = p.system
         H, m = p.harmonics, p.m
-        x = p.basis.E @ p.split(a)  # (nt, m)
-        df = sys.df_nl(x.T)  # (m, m, nt)
+        df = p.df_samples(a)  # (m, m, nt): Newton's last AFT at this very orbit, when it is one
         Q, _, qn, _ = p.matrices(V)
         if m == 1:
             G = self._fourier @ df[0, 0]  # (4H+1,)
@@ -150,7 +149,7 @@ class HillTracker:
     def _mean_jacobian(self, a):
         """``G_0`` (m, m): the mean of ``df_nl/dx_n`` over the orbit ``a`` (AFT samples)."""
         p = self.problem
-        return p.system.df_nl((p.basis.E @ p.split(a)).T).mean(axis=-1)
+        return p.df_samples(a).mean(axis=-1)
 
     def _liouville(self, Q, qn, G0):
         """Liouville's sum of the Floquet exponents (1/s): the mean trace of the periodic Jacobian,
