@@ -115,7 +115,7 @@ class ContinuationOptions:
 def _solve(A: np.ndarray, b: np.ndarray) -> np.ndarray:
     """``A x = b`` by LAPACK dgesv (numpy's solve costs 3x as much on these 21 x 21 systems);
     ConvergenceError when A is singular or not finite."""
-    if not math.isfinite(float(np.sum(A))):
+    if not math.isfinite(A.sum()):
         raise ConvergenceError("singular Newton matrix: non-finite entries")
     _, _, x, info = _dgesv(A, b)
     if info != 0:
@@ -196,13 +196,15 @@ class Continuation:
 
         Zero on omega and V; normalised to unit length.
         """
-        row = np.zeros_like(a_ref)
+        out = np.zeros(a_ref.size + 2)
+        row = out[:-2].reshape(a_ref.shape)
         k = np.arange(1, self.problem.harmonics + 1)[:, None]
-        row[1::2] = k * a_ref[2::2]
-        row[2::2] = -k * a_ref[1::2]
-        nrm = np.linalg.norm(row)
-        row = row / nrm if nrm > 0 else row
-        return np.concatenate([row.ravel(), [0.0, 0.0]])
+        np.multiply(k, a_ref[2::2], out=row[1::2])
+        np.multiply(-k, a_ref[1::2], out=row[2::2])
+        nrm = math.sqrt(out @ out)
+        if nrm > 0:
+            out /= nrm
+        return out
 
     def _newton(self, z0, extra_rows, extra_rhs_fn, max_iter=None):
         """Newton on [R(z); extra(z)] = 0 in scaled variables; extra equations are linear in z.
@@ -225,17 +227,17 @@ class Continuation:
         jfac, rfac = self._jfac, self._rfac
         for it in range(1, max_iter + 1):
             R, J, cond, dF = p.residual(z[:M], z[M], z[M + 1])
-            if not math.isfinite(float(np.sum(R))):
+            if not math.isfinite(R.sum()):
                 raise ConvergenceError("non-finite residual in Newton corrector")
             np.multiply(J, jfac, out=A[:M])
             np.multiply(R, rfac, out=b[:M])
             b[M:] = extra_rhs_fn(z / sc)
             np.negative(b, out=b)
-            if it > 1 and float(np.max(np.abs(b))) < 0.1 * self.options.newton_tol:
+            if it > 1 and float(abs(b).max()) < 0.1 * self.options.newton_tol:
                 # converged on the residual: R, J and dF are those of this very point
                 return z, it - 1, J, dF, cond
             dzeta = _solve(A, b)
-            nrm = float(np.max(np.abs(dzeta)))
+            nrm = float(abs(dzeta).max())
             if it > 1 and nrm < self.options.newton_tol:
                 # the next step is below tol: this point is converged, and R, J, dF are its own
                 return z, it - 1, J, dF, cond
@@ -257,7 +259,7 @@ class Continuation:
         b = np.zeros(M + 2)
         b[-1] = 1.0
         t = _solve(A, b)
-        return t / np.linalg.norm(t)
+        return t / math.sqrt(t @ t)
 
     def _make_point(self, st: _State, kind="regular", trial: bool = False) -> BranchPoint:
         """The branch point of a converged state; ``trial`` for the trial points of a refinement.
@@ -296,7 +298,7 @@ class Continuation:
         pred = lagrange_extrapolate([h.s for h in hist], [h.z for h in hist], prev.s + sigma)
         if pred is None:
             return None
-        dev = np.max(np.abs((pred - z_tan) / self._scale))
+        dev = float(abs((pred - z_tan) / self._scale).max())
         if not math.isfinite(dev) or dev > 0.1 * sigma:
             return None
         return pred
@@ -394,11 +396,11 @@ class Continuation:
             return "v_max reached", f"branch left the speed range at V = {pt.V:.6g} m/s > v_max = {o.v_max:g}"
         if o.v_min is not None and pt.V < o.v_min:
             return "v_min reached", f"branch left the speed range at V = {pt.V:.6g} m/s < v_min = {o.v_min:g}"
-        a1 = np.hypot(pt.coefficients[1], pt.coefficients[2])
-        if np.max(a1) > o.amplitude_max:
-            return "amplitude limit", f"first-harmonic amplitude {np.max(a1):.6g} exceeds amplitude_max = {o.amplitude_max:g}"
-        if len(self.branch.points) > 3 and np.max(a1) < 0.5 * self._eps and not self._dead:
-            return "returned to equilibrium", f"amplitude fell to {np.max(a1):.3g} at V = {pt.V:.6g} m/s"
+        a1 = float(np.hypot(pt.coefficients[1], pt.coefficients[2]).max())
+        if a1 > o.amplitude_max:
+            return "amplitude limit", f"first-harmonic amplitude {a1:.6g} exceeds amplitude_max = {o.amplitude_max:g}"
+        if len(self.branch.points) > 3 and a1 < 0.5 * self._eps and not self._dead:
+            return "returned to equilibrium", f"amplitude fell to {a1:.3g} at V = {pt.V:.6g} m/s"
         if len(self.branch.points) >= o.max_points:
             return "max points", f"point budget of {o.max_points} reached"
         return None

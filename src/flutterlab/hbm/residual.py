@@ -247,7 +247,10 @@ class HBMProblem:
         if self.m == 1:
             J = P @ (df[0, 0][:, None] * E)
         else:
-            J = np.einsum("rt,ijt,tc->ricj", P, df, E, optimize=True).reshape(self.size, self.size)
+            # P diag(df_ij) E for every pair (i, j) as one batched product (einsum's path search
+            # with optimize=True cost more than the product itself on these sizes)
+            m, R = self.m, P.shape[0]
+            J = ((P * df[:, :, None, :]) @ E).transpose(2, 0, 3, 1).reshape(R * m, R * m)
         return F, J
 
     def df_samples(self, a: np.ndarray) -> np.ndarray:

@@ -8,6 +8,7 @@ identified as the multiplier closest to 1 and reported apart (``trivial_index``)
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -39,7 +40,7 @@ class Floquet:
     def nontrivial(self) -> np.ndarray:
         return np.delete(self.multipliers, self.trivial_index)
 
-    @property
+    @cached_property  # asked for twice per point by the continuation (stability change?)
     def mu_max(self) -> float:
         """Largest modulus of the non-trivial multipliers (stable if < 1)."""
         nt = self.nontrivial
