@@ -90,6 +90,46 @@ def test_freeplay_condensation_is_regular_with_zero_pitch_stiffness():
     assert np.all(np.isfinite(cond.W)) and abs(cond.W[0, 0, 0]) < 1e-9  # zero static pitch stiffness
 
 
+def test_single_dof_condensation_matches_the_general_products():
+    """The m = 1 fast path of the condensation (vector products) gives the general batched products:
+    dW/domega = -i k B^-1[n:, :n] Y and dW/dV = B^-1[n:, :n] (Q' Y + q_n' W), to rounding."""
+    for name, omega, V in (("rig-cfg1-lee", 15.3, 16.0), ("aerofoil-r1-freeplay", 20.0, 20.0)):
+        p = HBMProblem(get_model(name), 5)
+        cond = p.condense(omega, V)
+        Q, dQ, qn, dqn = p.matrices(V)
+        n = p.n
+        B = np.zeros((p.harmonics + 1, n + 1, n + 1), dtype=complex)
+        B[:, :n, :n] = 1j * omega * np.arange(p.harmonics + 1)[:, None, None] * np.eye(n) - Q
+        B[:, :n, n:] = -qn
+        B[:, n:, :n] = p._Ev
+        Binv = np.linalg.inv(B)
+        Y, W, Bn = Binv[:, :n, n:], Binv[:, n:, n:], Binv[:, n:, :n]
+        dWo = -1j * np.arange(p.harmonics + 1)[:, None, None] * (Bn @ Y)
+        rhs = dQ @ Y + (0 if dqn is None else dqn @ W)
+        for got, ref in ((cond.W, W), (cond.dW_domega, dWo), (cond.dW_dV, Bn @ rhs)):
+            assert got.shape == ref.shape
+            assert np.allclose(got, ref, rtol=1e-12, atol=1e-12 * np.abs(ref).max())
+        assert np.allclose(cond.w3, np.stack([W[:, 0, 0], dWo[:, 0, 0], (Bn @ rhs)[:, 0, 0]]), rtol=1e-12,
+                           atol=1e-12 * np.abs(cond.w3).max())
+
+
+def test_df_samples_are_those_of_the_orbit_asked_for():
+    """The Hill tracker reuses the AFT's df_nl samples only for the very orbit the AFT evaluated: a
+    different orbit gets its own samples (no Jacobian of another point leaks into stability)."""
+    sys_ = get_model("rig-cfg1-lee")
+    p = HBMProblem(sys_, 6)
+    rng = np.random.default_rng(3)
+    a1, a2 = (0.02 * rng.standard_normal((2 * 6 + 1, 1)) for _ in range(2))
+    p.aft(a1)
+    fresh = lambda a: sys_.df_nl((p.basis.E @ a).T)  # noqa: E731
+    assert np.array_equal(p.df_samples(a1), fresh(a1))
+    assert np.array_equal(p.df_samples(a2), fresh(a2))
+    assert not np.allclose(fresh(a1), fresh(a2))
+    a3 = a1.copy()
+    a3[3, 0] += 1e-12  # one coefficient off by a rounding-sized amount: not the same orbit
+    assert np.array_equal(p.df_samples(a3), fresh(a3))
+
+
 def test_full_state_residual_vanishes_on_a_converged_lco(rig_h8):
     """Cross-check: the condensed solution satisfies the uncondensed Eq 3.9 on all 2N states."""
     pt = rig_h8.points_at_speed(16.0)[-1]
