@@ -566,12 +566,17 @@ class Continuation:
         return best
 
 
+_THREADPOOLS = []  # one threadpoolctl controller per process: its scan of the loaded libraries costs 1.4 ms
+
+
 def _blas_single_thread():
     try:
-        from threadpoolctl import threadpool_limits
+        from threadpoolctl import ThreadpoolController
     except ImportError:  # pragma: no cover - threadpoolctl comes with scikit-learn
         return None
-    return threadpool_limits(limits=1, user_api="blas")
+    if not _THREADPOOLS:
+        _THREADPOOLS.append(ThreadpoolController())
+    return _THREADPOOLS[0].limit(limits=1, user_api="blas")
 
 
 def _real_positive(*points) -> bool:
