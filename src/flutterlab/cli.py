@@ -243,7 +243,7 @@ def cmd_continue(args):
         at = f"V = {fl[0]:.6g} m/s" if fl else f"no flutter speed in [{lo:g}, {hi:g}] m/s"
         raise FlutterlabError(f"model {sysm.name!r}: no nonlinearity: the branch is a vertical line at the flutter "
                               f"speed ({at}); there is no LCO amplitude to continue")
-    from .identify.cli import _stop_on_signals, save_atomic
+    from .outputs import save_atomic, stop_on_signals
 
     prog = Progress(f"continuation of {sysm.name} (H = {args.harmonics})", enabled=args.progress or sys.stderr.isatty())
     if getattr(args, "restart", None) or getattr(args, "label", None):  # restart from a label (#12)
@@ -257,7 +257,7 @@ def cmd_continue(args):
     else:
         cont = Continuation(sysm, args.harmonics, args.stability, n_time=args.n_time, progress=prog, **opts)
     interrupted = False
-    with _stop_on_signals():
+    with stop_on_signals():
         with prog:
             try:
                 branch = cont.run()
@@ -451,7 +451,7 @@ def _check_simulation_length(sysm, V, t_end, limits_=None):
 
 def _check_out_dir(out) -> Path:
     """``--out`` must be a directory that can be created and written; checked before any computation."""
-    from .identify.cli import check_out_dir
+    from .outputs import check_out_dir
 
     return check_out_dir(out)
 

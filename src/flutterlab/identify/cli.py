@@ -32,6 +32,9 @@ import sys
 
 from ..errors import FlutterlabError, ParameterError
 from ..progress import Progress
+from ..outputs import Terminate as _Terminate
+from ..outputs import check_out_dir, save_atomic
+from ..outputs import stop_on_signals as _stop_on_signals
 from .observations import _parse_mapping, read_observations
 
 __all__ = ["run_identify", "run_select", "run_pseudo", "parse_priors", "parse_settings"]
@@ -232,112 +235,6 @@ def _stop_executor(ex, cancelled: bool) -> None:
         ex.terminate()
     else:
         ex.close()
-
-
-def check_out_dir(out):
-    """``--out DIR``: creatable, writable and not a file; checked before any computation.
-
-    Returns the path.  Raises :class:`~flutterlab.errors.ParameterError` naming the problem.
-    """
-    import os
-    from pathlib import Path
-
-    d = Path(out)
-    if d.exists() and not d.is_dir():
-        raise ParameterError(f"--out {d}: is a file, expected a folder")
-    p = d
-    while not p.exists():  # the first existing ancestor must be a writable folder
-        if p.parent == p:
-            break
-        p = p.parent
-    if p.exists() and not p.is_dir():
-        raise ParameterError(f"--out {d}: {p} is a file, so the folder cannot be created under it")
-    if not os.access(p, os.W_OK | os.X_OK):
-        raise ParameterError(f"--out {d}: folder {p} is not writable")
-    if d.exists() and any(not os.access(f, os.W_OK) for f in d.iterdir() if f.is_file()):
-        raise ParameterError(f"--out {d}: holds files that are not writable")
-    return d
-
-
-class _Terminate(KeyboardInterrupt):
-    """SIGTERM, handled like Ctrl-C: stop cleanly, keep what is done."""
-
-
-class _stop_on_signals:
-    """While active, SIGTERM raises :class:`_Terminate` in the main thread (SIGINT: KeyboardInterrupt)."""
-
-    def __enter__(self):
-        import signal
-        import threading
-
-        self._old = None
-        if threading.current_thread() is threading.main_thread():
-            def on_term(signum, frame):
-                raise _Terminate()
-
-            self._old = signal.signal(signal.SIGTERM, on_term)
-        return self
-
-    def __exit__(self, *exc):
-        import signal
-
-        if self._old is not None:
-            signal.signal(signal.SIGTERM, self._old)
-        return False
-
-
-def _completed_result(d) -> bool:
-    """``d/summary.json`` says a finished result (an identification "completed", a branch that ended normally)."""
-    import json
-    from pathlib import Path
-
-    try:
-        status = json.loads((Path(d) / "summary.json").read_text()).get("status")
-    except (OSError, ValueError, AttributeError):
-        return False
-    return status not in (None, "running", "cancelled", "failed")
-
-
-def save_atomic(save, out, cancelled: bool = False):
-    """Write results with ``save(tmpdir)`` into a fresh folder beside ``out``, then move it into place.
-
-    An interrupted write never leaves a half-written ``out``; a cancelled run never replaces a
-    completed result (it goes to ``out.cancelled`` instead).  Returns the folder written.
-    """
-    import os
-    import shutil
-    import tempfile
-    from pathlib import Path
-
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.partial-", dir=out.parent))
-    try:
-        save(tmp)
-        os.chmod(tmp, 0o777 & ~_umask())
-        target = out
-        if cancelled and out.exists() and _completed_result(out):
-            target = out.with_name(out.name + ".cancelled")
-        if target.exists():
-            old = Path(tempfile.mkdtemp(prefix=f".{target.name}.old-", dir=out.parent))
-            os.rmdir(old)
-            os.replace(target, old)
-            os.replace(tmp, target)
-            shutil.rmtree(old, ignore_errors=True)
-        else:
-            os.replace(tmp, target)
-        return target
-    finally:
-        if tmp.exists():
-            shutil.rmtree(tmp, ignore_errors=True)
-
-
-def _umask() -> int:
-    import os
-
-    m = os.umask(0)
-    os.umask(m)
-    return m
 
 
 def run_identify(args) -> int:

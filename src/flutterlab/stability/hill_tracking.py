@@ -44,7 +44,6 @@ import math
 
 import numpy as np
 from scipy.linalg.lapack import dgeev as _dgeev, zgesv as _zgesv, zgetrf as _zgetrf, zgetri as _zgetri
-from scipy.optimize import linear_sum_assignment
 
 from .._lagrange import lagrange_extrapolate
 from .floquet import Floquet, from_exponents
@@ -128,8 +127,7 @@ class HillTracker:
         p = self.problem
         sys = p.system
         H, m = p.harmonics, p.m
-        x = p.basis.E @ p.split(a)  # (nt, m)
-        df = sys.df_nl(x.T)  # (m, m, nt)
+        df = p.df_samples(a)  # (m, m, nt): Newton's last AFT at this very orbit, when it is one
         Q, _, qn, _ = p.matrices(V)
         if m == 1:
             G = self._fourier @ df[0, 0]  # (4H+1,)
@@ -152,7 +150,7 @@ class HillTracker:
     def _mean_jacobian(self, a):
         """``G_0`` (m, m): the mean of ``df_nl/dx_n`` over the orbit ``a`` (AFT samples)."""
         p = self.problem
-        return p.system.df_nl((p.basis.E @ p.split(a)).T).mean(axis=-1)
+        return p.df_samples(a).mean(axis=-1)
 
     def _liouville(self, Q, qn, G0):
         """Liouville's sum of the Floquet exponents (1/s): the mean trace of the periodic Jacobian,
@@ -346,6 +344,8 @@ class HillTracker:
         k = np.round(diff.imag / omega)
         wrapped = diff - 1j * omega * k
         cost = np.abs(wrapped)
+        from scipy.optimize import linear_sum_assignment  # lazy: scipy.optimize costs ~0.1 s to import
+
         rows, cols = linear_sum_assignment(cost)
         if np.max(cost[rows, cols]) > self.max_move * omega:
             return None
