@@ -27,9 +27,10 @@ from .. import FlutterlabError
 from ..continuation import Continuation
 from ..linear import linear_analysis
 from ._worker import Dispatcher, Job, Worker, current_document
-from .picker import DEFAULT_MODEL, ModelPicker
-from .plots import (MEASURE_LABELS, PALETTE, ExplorerFigures, branch_columns, locus_columns, multiplier_columns,
-                    reconstruct, segments, special_columns, standalone_html)
+from .picker import DEFAULT_MODEL, ModelPicker, describe_system
+from .plots import (BRANCH_COLORS, MEASURE_LABELS, PALETTE, ExplorerFigures, branch_columns, branch_label,
+                    branches_columns, locus_columns, multiplier_columns, reconstruct, segments, split_unit,
+                    standalone_html)
 
 __all__ = ["Explorer", "RIG_DATA", "rig_observations"]
 
@@ -84,8 +85,12 @@ class Explorer(param.Parameterized):
     auto_run = param.Boolean(default=True, doc="rerun when an input changes")
     hover_select = param.Boolean(default=True, doc="hovering a branch point selects it")
     show_data = param.Boolean(default=True, doc="overlay the rig's measured LCOs when available")
+    follow = param.Selector(default="every onset", objects=["every onset", "lowest onset"],
+                            doc="continue from every flutter onset in the speed range, or from the lowest only")
     integrate_periods = param.Number(default=10.0, bounds=(0.5, 500), doc="periods integrated on request")
     stream_interval = param.Number(default=0.25, bounds=(0.02, 5.0), doc="seconds between streamed plot updates")
+    selection_info = param.String(default="Selected: none (hover or tap a point of the diagram)",
+                                  doc="which point is selected, in words (read only)")
     recheck_method = param.Selector(default="time", objects=["hill", "koopman", "time"],
                                     doc="method for recomputing the selected point's multipliers")
 
@@ -96,11 +101,17 @@ class Explorer(param.Parameterized):
     n_points = param.Integer(default=0)
     generation = param.Integer(default=0, doc="increments when a run's final diagram is drawn")
     flutter_speed = param.Number(default=None, allow_None=True, doc="first flutter speed in range (m/s)")
+    onsets = param.List(default=[], doc="flutter onsets in the speed range: [(V m/s, f Hz), ...] (read only)")
 
     def __init__(self, model: str = DEFAULT_MODEL, threaded: bool | None = None, run: bool = True, **params):
         self.picker = ModelPicker(model=model)
         system = self.picker.system
         params.setdefault("nonlinear", dict(system.nonlinear_parameters))
+        if model != DEFAULT_MODEL and "v_min" not in params and "v_max" not in params:
+            v_range = _speed_range(system)  # a range holding the model's flutter onset
+            if v_range is not None:
+                params["v_min"], params["v_max"] = v_range
+        dof = params.pop("dof", None)
         super().__init__(**params)
         doc = current_document()
         if threaded is None:
@@ -110,8 +121,11 @@ class Explorer(param.Parameterized):
         self.aux = Worker("flutterlab-aux", threaded=threaded)
         self.figs = ExplorerFigures()
         self.figs.points.selected.on_change("indices", self._on_bokeh_selection)
-        self.branch = None          # the Branch on the plot
-        self.points: list = []      # its points as drawn
+        self.branch = None          # the Branch from the lowest onset (the first of ``branches``)
+        self.branches: list = []    # every Branch of the run, one per flutter onset followed
+        self.points: list = []      # the points of every branch as drawn (``selected`` indexes them)
+        self._point_branch: list = []  # branch index of each point
+        self._branch_points: list = []  # the points of each branch as drawn
         self.branch_system = None   # the System it was computed for
         self.branch_label = ""
         self.kept: list[dict] = []
@@ -124,6 +138,8 @@ class Explorer(param.Parameterized):
         self._suspend = False
         self._linear_cache: dict = {}
         self._set_dofs(system)
+        if dof in self.param.dof.objects:
+            self.dof = dof
         self.picker.param.watch(self._on_model, "system")
         self._draw_observations()
         if run:
@@ -162,8 +178,16 @@ class Explorer(param.Parameterized):
         self._draw_observations()
         self.run()
 
+    @param.depends("nonlinear", watch=True)
+    def _describe_model(self):
+        # the model line shows the values in use, not the preset's
+        try:
+            self.picker.info = describe_system(self.system)
+        except FlutterlabError:
+            pass
+
     # ------------------------------------------------------------------- runs
-    @param.depends("nonlinear", "harmonics", "stability", "v_min", "v_max", "max_points", watch=True)
+    @param.depends("nonlinear", "harmonics", "stability", "v_min", "v_max", "max_points", "follow", watch=True)
     def _inputs_changed(self):
         if self.auto_run and not self._suspend:
             self.run()
@@ -191,7 +215,9 @@ class Explorer(param.Parameterized):
         disp = self.dispatcher
         H, method, n_max = int(self.harmonics), self.stability, int(self.max_points)
         key = (id(self.picker.system), max(v_lo, 0.0), v_hi)
-        holder = {"cont": cont}
+        holder = {"cont": None, "branches": []}
+        follow = self.follow
+        del cont
 
         disp.hold("branch")  # a run shorter than stream_interval goes to the page in one update
 
@@ -202,20 +228,34 @@ class Explorer(param.Parameterized):
                 la = linear_analysis(system, max(v_lo, 0.0), v_hi, dv=0.1)
                 self._linear_cache = {key: la}
             disp.call(lambda: self._show_linear(run_id, la))
-            ons = [c for c in la.flutter if c.direction > 0 and v_lo <= c.V <= v_hi]
-            c = Continuation(system, H, method, hopf=min(ons, key=lambda c: c.V) if ons else None,
-                             v_min=v_lo, v_max=v_hi, max_points=n_max)
-            holder["cont"] = c
-            job.on_cancel = c.cancel
-            if job.cancelled:
-                c.cancel()
-            for _ in c:
-                disp.throttled("branch", lambda: self._show_branch(run_id, c.branch, system, label, False),
-                               self.stream_interval)
+            ons = sorted((c for c in la.flutter if c.direction > 0 and v_lo <= c.V <= v_hi), key=lambda c: c.V)
+            if follow == "lowest onset":
+                ons = ons[:1]
+            done_branches = holder["branches"]
+            # one branch per onset, lowest first (the first one is on the page soonest); each with its own
+            # point budget.  A failure of a later branch keeps the earlier ones.
+            for k, onset in enumerate(ons or [None]):
+                c = Continuation(system, H, method, hopf=onset, v_min=v_lo, v_max=v_hi, max_points=n_max)
+                holder["cont"] = c
+                job.on_cancel = c.cancel
+                if job.cancelled:
+                    c.cancel()
+                try:
+                    for _ in c:
+                        bs = done_branches + [c.branch]
+                        disp.throttled("branch", lambda bs=bs: self._show_branch(run_id, bs, system, label, False),
+                                       self.stream_interval)
+                except FlutterlabError:
+                    if not done_branches:
+                        raise
+                    c.branch.status, c.branch.message = "failed", f"branch {k + 1} failed to start"
+                done_branches.append(c.branch)
+                if c.branch.status == "cancelled" or job.cancelled:
+                    break
 
         def done():
-            c = holder["cont"]
-            disp.flush_now("branch", lambda: self._show_branch(run_id, c.branch, system, label, True))
+            bs = holder["branches"] or ([holder["cont"].branch] if holder.get("cont") is not None else [])
+            disp.flush_now("branch", lambda: self._show_branch(run_id, bs, system, label, True))
 
         def failed(msg):
             disp.call(lambda: self._show_error(run_id, msg))
@@ -242,33 +282,45 @@ class Explorer(param.Parameterized):
             return
         self.linear = la
         self.figs.locus.data = locus_columns(la.locus)
-        ons = la.onsets
-        if ons:
-            c = min(ons, key=lambda c: c.V)
-            self.flutter_speed = float(c.V)
-            self.figs.set_flutter(c.V, c.frequency_hz)
-        else:
-            self.flutter_speed = None
-            self.figs.set_flutter(None)
+        ons = sorted(la.onsets, key=lambda c: c.V)
+        self.onsets = [(float(c.V), float(c.frequency_hz)) for c in ons]
+        self.flutter_speed = self.onsets[0][0] if ons else None
+        self.figs.set_onsets(self.onsets)
 
-    def _show_branch(self, run_id, branch, system, label, final):
+    def _show_branch(self, run_id, branches, system, label, final):
         if run_id != self._run_id:
             return
-        pts = list(branch.points)
+        if not isinstance(branches, (list, tuple)):
+            branches = [branches]
+        branches = [b for b in branches if b is not None]
+        snap = [(b, list(b.points)) for b in branches]
+        pts = [p for _, ps in snap for p in ps]
         if not pts and not final:
             return
         if pts:
-            self.branch, self.points, self.branch_system, self.branch_label = branch, pts, system, label
+            self.branches = [b for b, _ in snap]
+            self._branch_points = [ps for _, ps in snap]
+            self.branch = self.branches[0]
+            self.points = pts
+            self._point_branch = [k for k, (_, ps) in enumerate(snap) for _ in ps]
+            self.branch_system, self.branch_label = system, label
             self._draw_branch()
         self.n_points = len(pts)
+        branch = snap[-1][0] if snap else None
         if final:
             self.running = False
             self.last_run_s = time.perf_counter() - self._t_run
             if pts:
                 st = branch.status if branch.status != "running" else "stopped by an error"
-                self.status = f"{st}: {branch.message} - {len(pts)} points in {branch.wall_time_s:.2f} s ({label})"
-                if branch.status == "failed":
-                    self.error = f"continuation failed: {branch.message} (the points found so far are shown)"
+                wall = sum(b.wall_time_s for b, _ in snap)
+                nb = len(snap)
+                what = (f"{len(pts)} points in {wall:.2f} s" if nb == 1 else
+                        f"{nb} branches, {len(pts)} points in {wall:.2f} s")
+                self.status = f"{st}: {branch.message} - {what} ({label})"
+                failed = [k + 1 for k, (b, _) in enumerate(snap) if b.status == "failed"]
+                if failed:
+                    msgs = "; ".join(f"branch {k}: {snap[k - 1][0].message}" for k in failed)
+                    self.error = f"continuation failed: {msgs} (the points found so far are shown)"
                 # the diagram goes first; the selected point's plots follow in the next update
                 def select():
                     if run_id != self._run_id:
@@ -284,7 +336,7 @@ class Explorer(param.Parameterized):
         else:
             self.status = f"running: {len(pts)} points, V = {pts[-1].V:.4f} m/s ({label})"
         self.figs.run.data = {"generation": [self.generation], "label": [label], "final": [bool(final)],
-                              "n": [len(pts)]}
+                              "n": [len(pts)], "branches": [len(snap)]}
 
     def _show_error(self, run_id, msg):
         if run_id != self._run_id:
@@ -301,12 +353,12 @@ class Explorer(param.Parameterized):
     def _draw_branch(self):
         if not self.points or self.branch is None or self.dof not in self.branch.dofs:
             return  # (a branch of another model stays as drawn until the new model's arrives)
-        cols = branch_columns(self.points, self.branch.dofs, self.dof, self.measure)
-        segs = segments(cols["V"], cols["y"], cols["stability"])
-        spec = special_columns(self.branch, self.branch.dofs, self.dof, self.measure, self.points)
-        self.figs.set_branch(cols, segs, spec)
+        cols = branches_columns(list(zip(self.branches, self._branch_points)), self.dof, self.measure)
+        self.figs.set_branches(cols)
         self.figs.set_axis_labels(self.dof, self.measure, self._unit(self.branch_system))
-        self.figs.bifurcation.title.text = f"Bifurcation diagram: {self.branch_label}"
+        nb = len(self.branches)
+        self.figs.bifurcation.title.text = (f"Bifurcation diagram, {self.branch.model}" +
+                                            (f": {nb} branches" if nb > 1 else ""))
 
     def _draw_kept(self):
         ks = {"xs": [], "ys": [], "color": [], "label": []}
@@ -332,6 +384,12 @@ class Explorer(param.Parameterized):
         else:
             self.figs.observations.data = obs
             self.figs.r_obs.visible = True
+        self.figs.refresh_legends()
+
+    @property
+    def has_observations(self) -> bool:
+        """Whether measured LCOs exist for the chosen model (the overlay is offered only then)."""
+        return rig_observations(self.picker.model, self.dof) is not None
 
     @param.depends("dof", "measure", "show_data", watch=True)
     def _view_changed(self):
@@ -371,15 +429,24 @@ class Explorer(param.Parameterized):
         if pt is None or self.dof not in self.branch.dofs:
             figs.mult.data = {"re": [], "im": [], "mod": [], "which": []}
             figs.th_rec.data = {"t": [], "x": []}
+            self.selection_info = "Selected: none (hover or tap a point of the diagram)"
+            figs.refresh_legends()
             return
         if list(figs.points.selected.indices) != [self.selected]:
             figs.points.selected.indices = [self.selected]
         figs.mult.data = multiplier_columns(pt.floquet)
         figs.th_rec.data = reconstruct(pt, self.branch.dofs, self.dof, n=128)
-        st = "n/a" if pt.stable is None else ("stable" if pt.stable else "unstable")
-        figs.floquet.title.text = f"Floquet multipliers at V = {pt.V:.4f} m/s ({st})"
-        figs.time_history.title.text = (f"LCO at V = {pt.V:.4f} m/s, f = {pt.frequency_hz:.4f} Hz "
-                                        f"(point {self.selected}, {pt.kind})")
+        st = "stability not computed" if pt.stable is None else ("stable" if pt.stable else "unstable")
+        figs.floquet.title.text = f"Floquet, V = {pt.V:.2f} m/s: {st}"
+        k = self._point_branch[self.selected] if self.selected < len(self._point_branch) else 0
+        figs.time_history.title.text = (f"LCO at V = {pt.V:.4f} m/s, f = {pt.frequency_hz:.4f} Hz, {st} "
+                                        f"(branch {k + 1})")
+        kinds = {"regular": "a continuation point", "fold": "a fold (turning point)",
+                 "stability-change": "a change of stability", "hopf-start": "the first point next to the Hopf point"}
+        self.selection_info = (f"Selected: point {self.selected + 1} of {len(self.points)} (branch {k + 1}, "
+                               f"{kinds.get(pt.kind, pt.kind)}); V = {pt.V:.4f} m/s, f = {pt.frequency_hz:.4f} Hz, "
+                               f"mu_max = {pt.mu_max:.4f}, {st}")
+        figs.refresh_legends()
 
     # ---------------------------------------------------- on-request checks
     def integrate_selected(self):
@@ -404,6 +471,7 @@ class Explorer(param.Parameterized):
                     return
                 self.integration = th
                 self.figs.th_int.data = data
+                self.figs.refresh_legends()
                 amp = th.amplitude(dof)
                 self.status = (f"time integration over {periods:g} periods at V = {pt.V:.4f} m/s: half peak-to-peak "
                                f"of {dof} over the last 15 % = {amp:.6g} (HBM: {pt.measures['amp'][j]:.6g})"
@@ -435,6 +503,7 @@ class Explorer(param.Parameterized):
                 if self.selected != sel:
                     return
                 self.figs.mult_other.data = data
+                self.figs.refresh_legends()
                 self.status = (f"{method} multipliers at V = {pt.V:.4f} m/s: mu_max = {fl.mu_max:.6f} "
                                f"(branch: {pt.mu_max:.6f} by {self.branch.stability})")
             disp.call(show)
@@ -446,12 +515,17 @@ class Explorer(param.Parameterized):
 
     # --------------------------------------------------------------- compare
     def keep(self):
-        """Keep the current branch on the axes for comparison."""
+        """Keep the current branches on the axes for comparison (legend: their parameters)."""
         if self.branch is None or not self.points:
             return
-        color = PALETTE[len(self.kept) % len(PALETTE)]
-        self.kept.append({"branch": self.branch, "points": list(self.points), "label": self.branch_label,
-                          "color": color})
+        nl = ", ".join(f"{k}={v:.4g}" for k, v in (self.branch_system.nonlinear_parameters or {}).items())
+        nb = len(self.branches)
+        for k, (b, ps) in enumerate(zip(self.branches, self._branch_points)):
+            color = PALETTE[len(self.kept) % len(PALETTE)]
+            tag = f" b{k + 1}" if nb > 1 else ""
+            self.kept.append({"branch": b, "points": list(ps), "color": color,
+                              "label": f"kept: {nl + ', ' if nl else ''}H={b.harmonics}{tag}",
+                              "full_label": self.branch_label + (f" branch {k + 1}" if nb > 1 else "")})
         self._draw_kept()
         self.status = f"kept {len(self.kept)} branch(es) for comparison"
 
@@ -462,8 +536,10 @@ class Explorer(param.Parameterized):
     # ---------------------------------------------------------------- export
     def branches_csv(self) -> str:
         """CSV of the current and the kept branches (the columns of ``branch.csv`` plus ``branch``)."""
-        entries = ([{"branch": self.branch, "points": self.points, "label": self.branch_label}] if self.points else [])
-        entries += self.kept
+        nb = len(self.branches)
+        entries = [{"branch": b, "points": ps, "label": self.branch_label + (f" branch {k + 1}" if nb > 1 else "")}
+                   for k, (b, ps) in enumerate(zip(self.branches, self._branch_points))] if self.points else []
+        entries += [{**k, "label": k.get("full_label", k["label"])} for k in self.kept]
         out = io.StringIO()
         w = csv.writer(out)
         header = None
@@ -496,9 +572,10 @@ class Explorer(param.Parameterized):
         system = self.picker.system
         out = []
         for k, v in system.nonlinear_parameters.items():
-            unit = system.units.get(k, "") if getattr(system, "units", None) else ""
+            full = system.units.get(k, "") if getattr(system, "units", None) else ""
+            unit, note = split_unit(full)
             span = 2 * abs(v) if v != 0 else 1.0
-            w = pn.widgets.EditableFloatSlider(label=f"{k} ({unit})" if unit else k, value=float(self.nonlinear.get(k, v)),
+            w = pn.widgets.EditableFloatSlider(label=f"{k} [{unit}]" if unit else k, value=float(self.nonlinear.get(k, v)),
                                                start=float(v - span), end=float(v + span), step=float(span / 1000),
                                                format="0[.]00000", sizing_mode="stretch_width",
                                                css_classes=[f"nl-{k}"])
@@ -511,14 +588,32 @@ class Explorer(param.Parameterized):
                 self.nonlinear = d
 
             w.param.watch(on_change, "value")
-            out.append(w)
+            tip = f"{k}: nonlinear stiffness coefficient of the model" + (f", in {full}" if full else "")
+            if note:
+                tip += f" ({note})"
+            out.append(pn.Row(w, pn.widgets.TooltipIcon(value=tip, margin=(22, 0, 0, 0)), sizing_mode="stretch_width"))
         if not out:
             out.append(pn.pane.Markdown("_this model has no nonlinear parameters_"))
         return out
 
-    def controls(self):
-        import panel as pn
+    def _dof_tip(self):
+        system = self.picker.system
+        full = system.units.get(self.dof, "") if getattr(system, "units", None) else ""
+        unit, note = split_unit(full)
+        words = {"amp": "half the peak-to-peak of the reconstructed signal", "a1": "amplitude of the first harmonic",
+                 "max": "largest value over a period", "min": "smallest value over a period"}
+        return (f"{self.dof}: {note or 'degree of freedom'}" + (f", in {unit}" if unit else "") +
+                f". Measure: {words.get(self.measure, self.measure)}.")
 
+    def _onsets_html(self):
+        if not self.onsets:
+            return "<div class='fl-onsets'>no flutter onset in the speed range</div>"
+        rows = "".join(
+            f"<li><span style='color:{BRANCH_COLORS[k % len(BRANCH_COLORS)]};font-weight:bold'>&#9632;</span> "
+            f"branch {k + 1}: {V:.4g} m/s, {f:.4g} Hz</li>" for k, (V, f) in enumerate(self.onsets))
+        return f"<div class='fl-onsets'><b>Flutter onsets in range</b><ul style='margin:2px 0 0 0;padding-left:16px'>{rows}</ul></div>"
+
+    def controls(self):
         self.__panel__()
         return self._controls
 
@@ -528,20 +623,20 @@ class Explorer(param.Parameterized):
         if self._layout is not None:
             return self._layout
         self._nl_box = pn.Column(*self._nl_widgets(), sizing_mode="stretch_width")
-        run_btn = pn.widgets.Button(label="Run", color="primary", width=80)
-        stop_btn = pn.widgets.Button(label="Stop", color="danger", width=80)
-        keep_btn = pn.widgets.Button(label="Keep branch", width=110)
+        run_btn = pn.widgets.Button(label="Run", color="primary", width=70)
+        stop_btn = pn.widgets.Button(label="Stop", color="danger", width=70)
+        keep_btn = pn.widgets.Button(label="Keep branches", width=120)
         clear_btn = pn.widgets.Button(label="Clear kept", width=100)
         run_btn.on_click(lambda e: self.run())
         stop_btn.on_click(lambda e: self.stop())
         keep_btn.on_click(lambda e: self.keep())
         clear_btn.on_click(lambda e: self.clear_kept())
-        integ_btn = pn.widgets.Button(label="Check by time integration", width=200)
+        integ_btn = pn.widgets.Button(label="Check by time integration", width=190)
         integ_btn.on_click(lambda e: self.integrate_selected())
         recheck_btn = pn.widgets.Button(label="Recompute multipliers", width=170)
         recheck_btn.on_click(lambda e: self.recheck_selected())
 
-        progress = pn.indicators.Progress(active=False, value=0, width=290, height=10, bar_color="primary",
+        progress = pn.indicators.Progress(active=False, value=0, width=290, height=8, bar_color="primary",
                                           margin=(0, 10))
 
         def on_running(event):  # no visibility toggling: it would re-lay out the page on every run
@@ -550,7 +645,7 @@ class Explorer(param.Parameterized):
 
         self.param.watch(on_running, "running")
         status = pn.pane.Markdown(self.param.status, sizing_mode="stretch_width",
-                                  styles={"font-size": "12px"}, css_classes=["run-status"])
+                                  styles={"font-size": "12px"}, css_classes=["run-status"], margin=(0, 10))
         alert = pn.pane.Alert(html.escape(self.error), alert_type="danger", visible=bool(self.error), sizing_mode="stretch_width",
                               css_classes=["run-error"])
 
@@ -561,50 +656,69 @@ class Explorer(param.Parameterized):
         self.param.watch(on_error, "error")
 
         csv_dl = pn.widgets.FileDownload(callback=lambda: io.StringIO(self.branches_csv()), filename="branches.csv",
-                                         label="Branches CSV", color="light", width=130)
+                                         label="Branches CSV", color="light", width=105)
         html_dl = pn.widgets.FileDownload(callback=lambda: io.StringIO(self.html()), filename="flutterlab_plots.html",
-                                          label="Plots HTML", color="light", width=120)
-        png_btn = pn.widgets.Button(label="Diagram PNG", color="light", width=120)
+                                          label="Plots HTML", color="light", width=95)
+        png_btn = pn.widgets.Button(label="Diagram PNG", color="light", width=100)
         png_btn.js_on_click(args={"tool": self.figs.save_tool("bifurcation")}, code="tool.do.emit(undefined)")
 
         w = pn.widgets
         inputs = pn.Column(
-            w.IntInput.from_param(self.param.harmonics, label="Harmonics H", width=120),
-            w.RadioButtonGroup.from_param(self.param.stability, label="Stability", color="default"),
-            pn.Row(w.FloatInput.from_param(self.param.v_min, label="V min (m/s)", width=110),
-                   w.FloatInput.from_param(self.param.v_max, label="V max (m/s)", width=110)),
-            w.IntInput.from_param(self.param.max_points, label="Max points", width=120),
+            pn.Row(w.IntInput.from_param(self.param.harmonics, label="Harmonics H", width=95),
+                   w.FloatInput.from_param(self.param.v_min, label="V min [m/s]", width=90),
+                   w.FloatInput.from_param(self.param.v_max, label="V max [m/s]", width=90)),
+            pn.Row(w.RadioButtonGroup.from_param(self.param.stability, label="Stability", color="default",
+                                                 width=200),
+                   w.IntInput.from_param(self.param.max_points, label="Max points", width=85)),
+            w.RadioButtonGroup.from_param(self.param.follow, label="Branches", color="default", width=290,
+                                          css_classes=["follow"]),
             sizing_mode="stretch_width",
         )
+        dof_tip = pn.widgets.TooltipIcon(value=self._dof_tip(), margin=(22, 0, 0, 0))
+        self.param.watch(lambda e: setattr(dof_tip, "value", self._dof_tip()), ["dof", "measure"])
+        show_data = w.Checkbox.from_param(self.param.show_data, label="show measured LCOs (rig)",
+                                          visible=self.has_observations)
+        self.picker.param.watch(lambda e: setattr(show_data, "visible", self.has_observations), "system")
         view = pn.Column(
             pn.Row(w.Select.from_param(self.param.dof, label="DoF", width=110),
-                   w.Select.from_param(self.param.measure, label="Measure", width=140)),
+                   w.Select.from_param(self.param.measure, label="Measure", width=140), dof_tip),
             w.Checkbox.from_param(self.param.hover_select, label="hover selects a point"),
-            w.Checkbox.from_param(self.param.show_data, label="show measured LCOs (rig)"),
+            show_data,
             w.Checkbox.from_param(self.param.auto_run, label="rerun on every change"),
         )
+        onsets = pn.pane.HTML(self._onsets_html(), sizing_mode="stretch_width", css_classes=["onsets"],
+                              styles={"font-size": "12px"}, margin=(0, 10))
+        self.param.watch(lambda e: setattr(onsets, "object", self._onsets_html()), "onsets")
+        H = lambda t: pn.pane.HTML(f"<b>{t}</b>", margin=(6, 10, 0, 10))  # noqa: E731
+        # Run, Stop and the exports first: visible without scrolling at 1280 x 800
         self._controls = pn.Column(
-            pn.pane.Markdown("### Model"), self.picker.widgets(),
-            pn.pane.Markdown("### Nonlinear parameters"), self._nl_box,
-            pn.pane.Markdown("### Continuation"), inputs,
-            pn.Row(run_btn, stop_btn), progress, status, alert,
-            pn.pane.Markdown("### View"), view,
-            pn.Row(keep_btn, clear_btn),
-            pn.pane.Markdown("### Export"), pn.Row(csv_dl, html_dl), png_btn,
-            width=330, sizing_mode=None,
+            pn.Row(run_btn, stop_btn, pn.Spacer(width=6), keep_btn, css_classes=["run-row"]),
+            pn.Row(csv_dl, html_dl, png_btn, css_classes=["export-row"]),
+            progress, status, alert,
+            H("Model"), self.picker.widgets(),
+            H("Nonlinear parameters"), self._nl_box,
+            H("Continuation"), inputs, onsets,
+            H("View"), view, clear_btn,
+            width=330, sizing_mode=None, css_classes=["fl-controls"],
         )
-        sel_slider = w.IntInput.from_param(self.param.selected, label="Selected point", width=120)
+        sel_input = w.IntInput.from_param(self.param.selected, label="Selected point", width=110)
+        sel_info = pn.pane.Markdown(self.param.selection_info, styles={"font-size": "12px"}, sizing_mode="stretch_width",
+                                    css_classes=["sel-info"], margin=(0, 10))
         B = pn.pane.Bokeh
         plots = pn.Column(
-            pn.Row(B(self.figs.bifurcation), pn.Column(B(self.figs.floquet), B(self.figs.mu_max))),
-            pn.Row(sel_slider, w.Select.from_param(self.param.recheck_method, label="method", width=100),
+            pn.Row(B(self.figs.bifurcation, sizing_mode="stretch_width"),
+                   pn.Column(B(self.figs.floquet), B(self.figs.mu_max), width=310), sizing_mode="stretch_width"),
+            pn.Row(sel_input, w.Select.from_param(self.param.recheck_method, label="method", width=90),
                    pn.Column(pn.Spacer(height=18), recheck_btn),
-                   w.FloatInput.from_param(self.param.integrate_periods, label="periods", width=90),
+                   w.FloatInput.from_param(self.param.integrate_periods, label="periods", width=80),
                    pn.Column(pn.Spacer(height=18), integ_btn)),
-            pn.Tabs(("Time history", B(self.figs.time_history)),
-                    ("Root locus", pn.param.ParamFunction(lambda: pn.Row(B(self.figs.locus_damping),
-                                                                          B(self.figs.locus_frequency)), lazy=True)),
-                    dynamic=True),
+            sel_info,
+            pn.Tabs(("Time history", B(self.figs.time_history, sizing_mode="stretch_width")),
+                    ("Root locus", pn.param.ParamFunction(lambda: pn.Row(B(self.figs.locus_damping, sizing_mode="stretch_width"),
+                                                                          B(self.figs.locus_frequency, sizing_mode="stretch_width"),
+                                                                          sizing_mode="stretch_width"), lazy=True)),
+                    dynamic=True, sizing_mode="stretch_width"),
+            sizing_mode="stretch_width",
         )
         self._layout = pn.Row(self._controls, plots, sizing_mode="stretch_width")
         return self._layout

@@ -14,7 +14,7 @@ import param
 from .. import FlutterlabError, get_model, list_presets
 from ..models import loads_model
 
-__all__ = ["ModelPicker", "DEFAULT_MODEL", "MAX_MODEL_BYTES"]
+__all__ = ["ModelPicker", "DEFAULT_MODEL", "MAX_MODEL_BYTES", "describe_system"]
 
 DEFAULT_MODEL = "rig-cfg1-lee"
 MAX_MODEL_BYTES = 256 * 1024  # a model file is a few kB; anything larger is refused unread
@@ -55,7 +55,7 @@ class ModelPicker(param.Parameterized):
             self.error = str(exc)
             return
         self.error = ""
-        self.info = _describe(system)
+        self.info = describe_system(system)
         self.system = system
 
     # ------------------------------------------------------------- uploads
@@ -102,7 +102,7 @@ class ModelPicker(param.Parameterized):
 
         if self._widgets is None:
             select = pn.widgets.Select.from_param(self.param.model, label="Model", sizing_mode="stretch_width")
-            upload = pn.widgets.FileInput(accept=".toml", label="Upload a TOML model file", sizing_mode="stretch_width")
+            upload = pn.widgets.FileInput(accept=".toml", sizing_mode="stretch_width")
 
             def on_upload(event):
                 if event.new is not None:
@@ -118,12 +118,17 @@ class ModelPicker(param.Parameterized):
 
             self.param.watch(on_error, "error")
             info = pn.pane.Markdown(self.param.info, sizing_mode="stretch_width", styles={"font-size": "12px"})
-            self._widgets = pn.Column(select, pn.pane.Markdown("Upload a TOML model file (data only, "
-                                                               f"up to {self.max_bytes // 1024} kB):",
-                                                               styles={"font-size": "12px"}, margin=(0, 10)),
-                                      upload, alert, info, sizing_mode="stretch_width")
+            self._widgets = pn.Column(select, info, pn.pane.Markdown("or upload a TOML model file (data only, "
+                                                                     f"up to {self.max_bytes // 1024} kB):",
+                                                                     styles={"font-size": "12px"}, margin=(0, 10)),
+                                      upload, alert, sizing_mode="stretch_width")
             self._upload = upload
         return self._widgets
+
+
+def describe_system(system) -> str:
+    """One line about a model: name, DoFs, nonlinear DoFs and parameter values (Markdown, escaped)."""
+    return html.escape(_describe(system), quote=False)
 
 
 def _describe(system) -> str:

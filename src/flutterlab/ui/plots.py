@@ -10,12 +10,14 @@ data into a self-contained HTML file with inlined resources (works offline).
 from __future__ import annotations
 
 import math
+import re
 
 import numpy as np
 
 __all__ = [
-    "MEASURE_LABELS", "PALETTE", "branch_columns", "segments", "special_columns", "multiplier_columns",
-    "reconstruct", "locus_columns", "ExplorerFigures", "standalone_html",
+    "MEASURE_LABELS", "PALETTE", "BRANCH_COLORS", "split_unit", "axis_label", "branch_columns", "segments", "special_columns", "multiplier_columns",
+    "reconstruct", "locus_columns", "branches_columns", "branch_label", "sync_legend", "ExplorerFigures",
+    "standalone_html",
 ]
 
 MEASURE_LABELS = {
@@ -26,7 +28,31 @@ MEASURE_LABELS = {
 }
 
 CURRENT_COLOR = "#1f3b73"
-PALETTE = ["#d62728", "#2ca02c", "#ff7f0e", "#9467bd", "#8c564b", "#e377c2", "#17becf", "#bcbd22", "#7f7f7f"]
+#: one colour per branch of the current run (branch k continues from the k-th flutter onset)
+BRANCH_COLORS = ["#1f3b73", "#e6550d", "#2ca02c", "#9467bd", "#8c564b", "#17becf"]
+#: colours of kept branches (lighter lines, distinct from the current branches)
+PALETTE = ["#d62728", "#ff7f0e", "#e377c2", "#bcbd22", "#7f7f7f", "#17becf", "#8c564b", "#9467bd", "#2ca02c"]
+
+_SUPERSCRIPTS = str.maketrans("0123456789-", "\u2070\u00b9\u00b2\u00b3\u2074\u2075\u2076\u2077\u2078\u2079\u207b")
+
+
+def split_unit(unit: str) -> tuple[str, str]:
+    """``"m/m (tip displacement / y_Tw)"`` -> ``("m/m", "tip displacement / y_Tw")``: the unit as
+    it reads on an axis (powers as superscripts, Omega as a letter) and its explanation (for a tooltip)."""
+    unit = (unit or "").strip()
+    note = ""
+    m = re.match(r"^(.*?)\s*\((.*)\)\s*$", unit)
+    if m and m.group(1):
+        unit, note = m.group(1).strip(), m.group(2).strip()
+    unit = re.sub(r"\^(-?\d+)", lambda g: g.group(1).translate(_SUPERSCRIPTS), unit)
+    unit = unit.replace("Omega", "\u03a9").replace(" / ", "/")
+    return ("" if unit == "-" else unit), note
+
+
+def axis_label(name: str, unit: str = "", what: str = "") -> str:
+    """``q1, half peak-to-peak [m/m]``: words first, the unit in brackets."""
+    short, _ = split_unit(unit)
+    return f"{name}{', ' + what if what else ''}" + (f" [{short}]" if short else "")
 
 
 # ---------------------------------------------------------------------------- pure data
@@ -75,16 +101,21 @@ def segments(V, y, stability) -> dict[str, dict]:
     return out
 
 
-def special_columns(branch, dofs, dof: str, measure: str, points=None) -> dict:
-    """Markers with labels: the Hopf point (amplitude 0), folds, stability changes."""
+def special_columns(branch, dofs, dof: str, measure: str, points=None, color: str = CURRENT_COLOR) -> dict:
+    """Markers with labels: the Hopf point (amplitude 0), folds, stability changes.
+
+    Every marker has a label; a stability change at the speed of a fold (within 0.1 %) is the
+    fold's own and is not marked twice.
+    """
     j = list(dofs).index(dof)
     V, y, kind, label = [], [], [], []
     for h in branch.hopf:
         V.append(h["V"])
         y.append(0.0)
         kind.append("hopf")
-        label.append(f"Hopf {h['V']:.4f} m/s")
+        label.append(f"Hopf {h['V']:.4g} m/s")
     pts = branch.points if points is None else points
+    folds = [p.V for p in pts if p.kind == "fold"]
     for p in pts:
         if p.kind == "fold":
             V.append(p.V)
@@ -92,11 +123,57 @@ def special_columns(branch, dofs, dof: str, measure: str, points=None) -> dict:
             kind.append("fold")
             label.append(f"fold {p.V:.4f} m/s")
         elif p.kind == "stability-change":
+            if any(abs(p.V - f) <= 1e-3 * max(abs(f), 1e-9) for f in folds):
+                continue
             V.append(p.V)
             y.append(float(p.measures[measure][j]))
             kind.append("stability change")
-            label.append("")
-    return {"V": V, "y": y, "kind": kind, "label": label}
+            label.append(f"stability change {p.V:.4g} m/s")
+    return {"V": V, "y": y, "kind": kind, "label": label, "color": [color] * len(V)}
+
+
+def branch_label(k: int, branch) -> str:
+    """Legend entry of branch ``k`` (0-based) of a run: the onset it continues from."""
+    h = branch.hopf[0]["V"] if branch.hopf else float("nan")
+    return f"branch {k + 1}: from Hopf {h:.4g} m/s"
+
+
+def branches_columns(branches, dof: str, measure: str) -> dict:
+    """Plot data of the branches of one run (one colour each), as the sources of
+    :class:`ExplorerFigures` take them: ``points`` (all points, columns of :func:`branch_columns`
+    plus ``branch``, ``color``, ``label``), ``stable``/``unstable``/``unknown`` (line segments with
+    ``color``), ``mu`` (mu_max lines), ``special`` (labelled markers)."""
+    pts_cols = {k: [] for k in _empty_points()}
+    segs = {k: {"xs": [], "ys": [], "color": []} for k in ("stable", "unstable", "unknown")}
+    mu = {"xs": [], "ys": [], "color": []}
+    spec = {"V": [], "y": [], "kind": [], "label": [], "color": []}
+    offset = 0
+    for k, (branch, points) in enumerate(branches):
+        if not points or dof not in branch.dofs:
+            offset += len(points)
+            continue
+        color = BRANCH_COLORS[k % len(BRANCH_COLORS)]
+        cols = branch_columns(points, branch.dofs, dof, measure)
+        n = len(points)
+        cols["i"] = np.arange(offset, offset + n)
+        cols["branch"] = [k + 1] * n
+        cols["color"] = [color] * n
+        cols["label"] = [branch_label(k, branch)] * n
+        for c in pts_cols:
+            pts_cols[c].extend(list(cols[c]))
+        sg = segments(cols["V"], cols["y"], cols["stability"])
+        for name in segs:
+            segs[name]["xs"] += sg[name]["xs"]
+            segs[name]["ys"] += sg[name]["ys"]
+            segs[name]["color"] += [color] * len(sg[name]["xs"])
+        mu["xs"].append(cols["V"].tolist())
+        mu["ys"].append(cols["mu"].tolist())
+        mu["color"].append(color)
+        sp = special_columns(branch, branch.dofs, dof, measure, points, color)
+        for c in spec:
+            spec[c] += sp[c]
+        offset += n
+    return {"points": pts_cols, **segs, "mu": mu, "special": spec}
 
 
 def multiplier_columns(floquet) -> dict:
@@ -136,17 +213,56 @@ def locus_columns(locus) -> dict:
 
 
 # ---------------------------------------------------------------------------- figures
+def _legend_outside(fig, where: str = "right", **kw):
+    """Move the figure's legend out of the data frame (clicking an entry hides its lines)."""
+    leg = fig.legend[0]
+    fig.add_layout(leg, where)
+    leg.click_policy = "hide"
+    leg.label_text_font_size = kw.pop("font", "10px")
+    leg.background_fill_alpha = 0.0
+    leg.border_line_alpha = 0.0
+    leg.padding = kw.pop("padding", 2)
+    leg.spacing = kw.pop("spacing", 0)
+    leg.margin = kw.pop("margin", 4)
+    leg.glyph_width = kw.pop("glyph_width", 16)
+    for k, v in kw.items():
+        setattr(leg, k, v)
+    return leg
+
+
+def sync_legend(fig):
+    """Show a legend entry only when one of its renderers has data (no entry without data).
+
+    An entry made by ``legend_field`` has one item per value already; the whole legend is hidden
+    when no entry is left.
+    """
+    for leg in fig.legend:
+        any_shown = False
+        for item in leg.items:
+            has = False
+            for r in item.renderers:
+                src = getattr(r, "data_source", None)
+                data = getattr(src, "data", {}) or {}
+                col = next(iter(data.values()), [])
+                has = has or (len(col) > 0 and r.visible is not False)
+            item.visible = bool(has)
+            any_shown = any_shown or has
+        leg.visible = any_shown
+
+
 class ExplorerFigures:
     """The explorer's Bokeh figures and sources (one set per session).
 
-    Sources: ``points`` (current branch, shared by the bifurcation diagram and the mu_max
-    plot so that a selection in one shows in the other), ``stable``/``unstable``/``unknown``
-    (line segments), ``special`` (Hopf, fold, stability-change markers), ``kept_*`` (kept
-    branches), ``mult`` (multipliers of the selected point), ``th_rec``/``th_int`` (time
-    histories), ``locus`` (root locus).
+    Sources: ``points`` (the points of every branch of the run, shared by the bifurcation
+    diagram and the mu_max plot so that a selection in one shows in the other),
+    ``stable``/``unstable``/``unknown`` (line segments, coloured by branch), ``mu_lines``,
+    ``special`` (Hopf, fold, stability-change markers, each labelled), ``onsets`` (flutter
+    onsets, vertical lines), ``kept_*`` (kept branches), ``mult`` (multipliers of the selected
+    point), ``th_rec``/``th_int`` (time histories), ``locus`` (root locus).  Legends sit outside
+    the data; an entry shows only when it has data.
     """
 
-    def __init__(self, width: int = 620, height: int = 420):
+    def __init__(self, width: int = 620, height: int = 420, responsive: bool = True):
         from bokeh.models import (ColumnDataSource, CustomJS, HoverTool, LabelSet,
                                   SaveTool, Span, TapTool)
         from bokeh.plotting import figure
@@ -155,10 +271,12 @@ class ExplorerFigures:
             return ColumnDataSource(data=data, name=f"src_{name}")
 
         self.points = S(_empty_points(), "points")
-        self.stable = S({"xs": [], "ys": []}, "stable")
-        self.unstable = S({"xs": [], "ys": []}, "unstable")
-        self.unknown = S({"xs": [], "ys": []}, "unknown")
-        self.special = S({"V": [], "y": [], "kind": [], "label": []}, "special")
+        self.stable = S({"xs": [], "ys": [], "color": []}, "stable")
+        self.unstable = S({"xs": [], "ys": [], "color": []}, "unstable")
+        self.unknown = S({"xs": [], "ys": [], "color": []}, "unknown")
+        self.mu_lines = S({"xs": [], "ys": [], "color": []}, "mu_lines")
+        self.special = S({"V": [], "y": [], "kind": [], "label": [], "color": []}, "special")
+        self.onsets = S({"V": [], "label": [], "color": []}, "onsets")
         self.kept_stable = S({"xs": [], "ys": [], "color": [], "label": []}, "kept_stable")
         self.kept_unstable = S({"xs": [], "ys": [], "color": [], "label": []}, "kept_unstable")
         self.mult = S({"re": [], "im": [], "mod": [], "which": []}, "mult")
@@ -169,40 +287,43 @@ class ExplorerFigures:
         self.observations = S({"V": [], "y": [], "stability": []}, "observations")
         # run marker, changed after the branch data of every update (tests and the benchmark wait on it)
         self.run = S({"generation": [0], "label": [""], "final": [False], "n": [0]}, "run")
+        sizing = {"sizing_mode": "stretch_width"} if responsive else {}
+        self._sizing = sizing
 
         tools = "pan,wheel_zoom,box_zoom,reset"
         # ---- bifurcation diagram
-        bif = figure(width=width, height=height, tools=tools, title="Bifurcation diagram",
-                     x_axis_label="V (m/s)", y_axis_label="amplitude", name="bifurcation")
+        bif = figure(width=width, height=height, tools=tools, title="Bifurcation diagram", min_width=380,
+                     x_axis_label="V [m/s]", y_axis_label="amplitude", name="bifurcation", **sizing)
         bif.add_tools(SaveTool(filename="bifurcation"))
-        r_ks = bif.multi_line("xs", "ys", source=self.kept_stable, line_color="color", line_width=1.6,
-                              line_alpha=0.8, legend_field="label")
-        bif.multi_line("xs", "ys", source=self.kept_unstable, line_color="color", line_width=1.6,
-                       line_alpha=0.8, line_dash="dashed")
-        bif.multi_line("xs", "ys", source=self.stable, line_color=CURRENT_COLOR, line_width=2.6, name="stable")
-        bif.multi_line("xs", "ys", source=self.unstable, line_color=CURRENT_COLOR, line_width=2.2,
-                       line_dash="dashed", name="unstable")
-        bif.multi_line("xs", "ys", source=self.unknown, line_color=CURRENT_COLOR, line_width=2.0,
-                       line_dash="dotted", name="unknown")
+        bif.toolbar.autohide = True
+        bif.multi_line("xs", "ys", source=self.kept_stable, line_color="color", line_width=1.6,
+                       line_alpha=0.8, legend_field="label")
+        r_ku = bif.multi_line("xs", "ys", source=self.kept_unstable, line_color="color", line_width=1.6,
+                              line_alpha=0.8, line_dash="dashed")
+        r_st = bif.multi_line("xs", "ys", source=self.stable, line_color="color", line_width=2.6, name="stable",
+                              legend_label="stable LCO")
+        r_un = bif.multi_line("xs", "ys", source=self.unstable, line_color="color", line_width=2.2,
+                              line_dash="dashed", name="unstable", legend_label="unstable LCO")
+        r_uk = bif.multi_line("xs", "ys", source=self.unknown, line_color="color", line_width=2.0,
+                              line_dash="dotted", name="unknown", legend_label="stability not computed")
         r_obs = bif.scatter("V", "y", source=self.observations, marker="square", size=8, fill_color="white",
-                            line_color="black", legend_label="observations")
-        r_pts = bif.scatter("V", "y", source=self.points, size=6, color=CURRENT_COLOR, alpha=0.7,
+                            line_color="black", legend_label="measured LCOs (rig)")
+        r_pts = bif.scatter("V", "y", source=self.points, size=6, color="color", alpha=0.7,
                             selection_color="#ff2200", selection_alpha=1.0, nonselection_alpha=0.5,
-                            hover_color="#ff8800", name="points")
+                            hover_color="#ff8800", name="points", legend_field="label")
         r_pts.selection_glyph.size = 13
-        r_sp = bif.scatter("V", "y", source=self.special, marker="diamond", size=14, color="#e6a100",
+        bif.vspan(x="V", source=self.onsets, line_color="color", line_width=1.2, line_dash="dotdash", line_alpha=0.8)
+        r_sp = bif.scatter("V", "y", source=self.special, marker="diamond", size=14, fill_color="color",
                            line_color="black", name="special")
         bif.add_layout(LabelSet(x="V", y="y", text="label", source=self.special, x_offset=10, y_offset=-4,
                                 text_font_size="11px", text_color="#333333", background_fill_color="white",
                                 background_fill_alpha=0.85, text_baseline="middle"))
-        bif.legend.location = "top_left"
-        bif.legend.label_text_font_size = "10px"
-        bif.legend.background_fill_alpha = 0.6
+        self._bif_legend = _legend_outside(bif, "right")
         r_obs.visible = False
         self.r_obs = r_obs
-        hover = HoverTool(renderers=[r_pts], tooltips=[("point", "@i"), ("V", "@V{0.0000} m/s"), ("amplitude", "@y{0.00000}"),
-                                                       ("f", "@f_hz{0.0000} Hz"), ("mu_max", "@mu{0.0000}"),
-                                                       ("", "@stability @kind")])
+        hover = HoverTool(renderers=[r_pts], tooltips=[("point", "@i (branch @branch)"), ("V", "@V{0.0000} m/s"),
+                                                       ("amplitude", "@y{0.00000}"), ("f", "@f_hz{0.0000} Hz"),
+                                                       ("mu_max", "@mu{0.0000}"), ("", "@stability @kind point")])
         hover_sp = HoverTool(renderers=[r_sp], tooltips=[("", "@kind"), ("V", "@V{0.000000} m/s"), ("amplitude", "@y{0.00000}")])
         self._hover_select = CustomJS(args=dict(src=self.points), code=_HOVER_SELECT_JS)
         hover.callback = self._hover_select
@@ -210,94 +331,83 @@ class ExplorerFigures:
         self.bifurcation = bif
         bif.tags = [self.run]  # keeps the run marker in the page's document
         self.hover = hover
-        del r_ks
+        del r_ku, r_st, r_un, r_uk
 
         # ---- Floquet: multipliers in the complex plane
-        fl = figure(width=340, height=340, tools=tools, title="Floquet multipliers", match_aspect=True,
-                    x_axis_label="Re mu", y_axis_label="Im mu", name="floquet")
+        fl = figure(width=300, height=300, tools=tools, title="Floquet multipliers", match_aspect=True,
+                    x_axis_label="Re \u03bc", y_axis_label="Im \u03bc", name="floquet")
         fl.add_tools(SaveTool(filename="floquet"))
+        fl.toolbar.autohide = True
+        fl.title.text_font_size = "12px"
         th = np.linspace(0, 2 * np.pi, 241)
         fl.line(np.cos(th), np.sin(th), line_color="#888888", line_dash="dashed", legend_label="unit circle")
-        fl.scatter("re", "im", source=self.mult_other, marker="circle", size=12, fill_alpha=0,
-                   line_color="#2ca02c", line_width=2, legend_label="recomputed")
         fl.scatter("re", "im", source=self.mult, marker="x", size=11, line_width=2.5, color="#d62728",
                    legend_label="multipliers")
-        fl.add_tools(HoverTool(tooltips=[("mu", "@re{0.00000} + @im{0.00000}i"), ("|mu|", "@mod{0.000000}"), ("", "@which")]))
-        fl.legend.location = "bottom_left"
-        fl.legend.label_text_font_size = "9px"
-        fl.legend.background_fill_alpha = 0.0
-        fl.legend.border_line_alpha = 0.0
-        fl.legend.padding = 2
-        fl.legend.spacing = 0
+        fl.scatter("re", "im", source=self.mult_other, marker="circle", size=12, fill_alpha=0,
+                   line_color="#2ca02c", line_width=2, legend_label="recomputed")
+        fl.add_tools(HoverTool(tooltips=[("\u03bc", "@re{0.00000} + @im{0.00000}i"), ("|\u03bc|", "@mod{0.000000}"),
+                                         ("", "@which")]))
+        _legend_outside(fl, "below", font="9px", orientation="horizontal", glyph_width=12, spacing=6)
         self.floquet = fl
 
         # ---- mu_max along the branch (shares the points source: linked selection)
-        mu = figure(width=340, height=220, tools=tools, title="Largest non-trivial |multiplier|",
-                    x_axis_label="V (m/s)", y_axis_label="mu_max", x_range=bif.x_range, name="mu_max")
+        mu = figure(width=300, height=210, tools=tools, title="Largest non-trivial |\u03bc|",
+                    x_axis_label="V [m/s]", y_axis_label="\u03bc_max", x_range=bif.x_range, name="mu_max")
         mu.add_tools(SaveTool(filename="mu_max"))
+        mu.toolbar.autohide = True
+        mu.title.text_font_size = "12px"
         mu.add_layout(Span(location=1.0, dimension="width", line_color="#888888", line_dash="dashed"))
-        mu.line("V", "mu", source=self.points, line_color=CURRENT_COLOR, nonselection_line_alpha=1.0,
-                selection_line_color=CURRENT_COLOR)
-        r_mu = mu.scatter("V", "mu", source=self.points, size=5, color=CURRENT_COLOR, selection_color="#ff2200",
+        mu.multi_line("xs", "ys", source=self.mu_lines, line_color="color")
+        r_mu = mu.scatter("V", "mu", source=self.points, size=5, color="color", selection_color="#ff2200",
                           nonselection_alpha=0.5, hover_color="#ff8800")
         r_mu.selection_glyph.size = 11
-        hover_mu = HoverTool(renderers=[r_mu], tooltips=[("point", "@i"), ("V", "@V{0.0000}"), ("mu_max", "@mu{0.00000}")],
+        hover_mu = HoverTool(renderers=[r_mu], tooltips=[("point", "@i (branch @branch)"), ("V", "@V{0.0000} m/s"),
+                                                         ("mu_max", "@mu{0.00000}")],
                              callback=self._hover_select)
         mu.add_tools(hover_mu, TapTool(renderers=[r_mu]))
         self.mu_max = mu
         self.hover_mu = hover_mu
 
         # ---- time history of the selected point
-        tf = figure(width=620, height=260, tools=tools, title="Time history of the selected LCO",
-                    x_axis_label="t (s)", y_axis_label="displacement", name="time_history")
+        tf = figure(width=620, height=260, tools=tools, title="Time history of the selected LCO", min_width=380,
+                    x_axis_label="t [s]", y_axis_label="displacement", name="time_history", **sizing)
         tf.add_tools(SaveTool(filename="time_history"))
+        tf.toolbar.autohide = True
         tf.line("t", "x", source=self.th_rec, line_width=2, color=CURRENT_COLOR, legend_label="reconstructed (HBM)")
         tf.line("t", "x", source=self.th_int, line_width=1.5, color="#d62728", line_dash="dashed",
                 legend_label="time integration")
-        tf.legend.location = "top_right"
-        tf.legend.label_text_font_size = "10px"
-        tf.legend.background_fill_alpha = 0.6
+        _legend_outside(tf, "right")
         self.time_history = tf
 
         # ---- root locus figures are built when first shown (see locus_figures)
         self._tools = tools
         self._locus_figs = None
-        self._flutter = (None, None)
-        self.flutter_spans = []
-        self.flutter_labels = []
-        sp = Span(location=0.0, dimension="height", line_color="#e6a100", line_width=1.5, line_dash="dotdash",
-                  visible=False)
-        bif.add_layout(sp)
-        self.flutter_spans.append(sp)
+        self._onsets = []
+        self.refresh_legends()
 
     def locus_figures(self):
         """The root-locus figures (damping ratio and frequency against V), built on first use."""
         if self._locus_figs is not None:
             return self._locus_figs
-        from bokeh.models import Label, SaveTool, Span
+        from bokeh.models import LabelSet, SaveTool, Span
         from bokeh.plotting import figure
 
         tools = self._tools
-        ld = figure(width=340, height=260, tools=tools, title="Root locus: damping ratio", x_axis_label="V (m/s)",
-                    y_axis_label="zeta", name="locus_damping")
+        ld = figure(width=420, height=280, tools=tools, title="Root locus: damping ratio", x_axis_label="V [m/s]",
+                    y_axis_label="damping ratio \u03b6 [-]", name="locus_damping", **self._sizing)
         ld.add_tools(SaveTool(filename="locus_damping"))
         ld.multi_line("xs", "damping", source=self.locus, line_color="color", line_width=1.8)
         ld.add_layout(Span(location=0.0, dimension="width", line_color="#888888", line_dash="dashed"))
-        lf = figure(width=340, height=260, tools=tools, title="Root locus: frequency", x_axis_label="V (m/s)",
-                    y_axis_label="f (Hz)", x_range=ld.x_range, name="locus_frequency")
+        lf = figure(width=420, height=280, tools=tools, title="Root locus: frequency", x_axis_label="V [m/s]",
+                    y_axis_label="f [Hz]", x_range=ld.x_range, name="locus_frequency", **self._sizing)
         lf.add_tools(SaveTool(filename="locus_frequency"))
         lf.multi_line("xs", "freq", source=self.locus, line_color="color", line_width=1.8)
         for f in (ld, lf):
-            sp = Span(location=0.0, dimension="height", line_color="#e6a100", line_width=1.5, line_dash="dotdash",
-                      visible=False)
-            f.add_layout(sp)
-            self.flutter_spans.append(sp)
-            lb = Label(x=0.0, y=0, x_units="data", y_units="screen", x_offset=4, y_offset=8, text="",
-                       text_font_size="10px", visible=False)
-            f.add_layout(lb)
-            self.flutter_labels.append(lb)
+            f.toolbar.autohide = True
+            f.vspan(x="V", source=self.onsets, line_color="color", line_width=1.5, line_dash="dotdash")
+            f.add_layout(LabelSet(x="V", y=6, y_units="screen", text="label", source=self.onsets, x_offset=4,
+                                  text_font_size="10px", text_color="color", angle=math.pi / 2))
         self._locus_figs = (ld, lf)
-        self.set_flutter(*self._flutter)
         return self._locus_figs
 
     @property
@@ -316,6 +426,11 @@ class ExplorerFigures:
                 "time_history": self.time_history, "locus_damping": self.locus_damping,
                 "locus_frequency": self.locus_frequency}
 
+    def refresh_legends(self):
+        """Legend entries follow the data (see :func:`sync_legend`)."""
+        for f in (self.bifurcation, self.floquet, self.time_history):
+            sync_legend(f)
+
     def save_tool(self, name: str):
         from bokeh.models import SaveTool
 
@@ -327,33 +442,37 @@ class ExplorerFigures:
         self.hover.callback = cb
         self.hover_mu.callback = cb
 
-    def set_branch(self, cols: dict, segs: dict, special: dict):
-        self.points.data = cols
-        self.stable.data = segs["stable"]
-        self.unstable.data = segs["unstable"]
-        self.unknown.data = segs["unknown"]
-        self.special.data = special
+    def set_branches(self, cols: dict):
+        """Draw the branches of a run (the dict of :func:`branches_columns`)."""
+        self.points.data = cols["points"]
+        self.stable.data = cols["stable"]
+        self.unstable.data = cols["unstable"]
+        self.unknown.data = cols["unknown"]
+        self.mu_lines.data = cols["mu"]
+        self.special.data = cols["special"]
+        self.refresh_legends()
 
     def set_kept(self, kept_stable: dict, kept_unstable: dict):
         self.kept_stable.data = kept_stable
         self.kept_unstable.data = kept_unstable
+        self.refresh_legends()
+
+    def set_onsets(self, onsets):
+        """Flutter onsets ``[(V m/s, f Hz), ...]`` as vertical lines, coloured as their branches."""
+        self._onsets = [(float(V), None if f is None else float(f)) for V, f in onsets]
+        self.onsets.data = {
+            "V": [V for V, _ in self._onsets],
+            "label": [f"flutter {V:.4g} m/s" + (f", {f:.3g} Hz" if f else "") for V, f in self._onsets],
+            "color": [BRANCH_COLORS[k % len(BRANCH_COLORS)] for k in range(len(self._onsets))],
+        }
 
     def set_flutter(self, V_f: float | None, f_hz: float | None = None):
-        self._flutter = (V_f, f_hz)
-        for sp in self.flutter_spans:
-            sp.visible = V_f is not None
-            if V_f is not None:
-                sp.location = float(V_f)
-        for lb in self.flutter_labels:
-            lb.visible = V_f is not None
-            if V_f is not None:
-                lb.x = float(V_f)
-                lb.text = f"flutter {V_f:.4f} m/s" + (f", {f_hz:.3f} Hz" if f_hz else "")
+        """One flutter onset (or none): :meth:`set_onsets` with a single entry."""
+        self.set_onsets([] if V_f is None else [(V_f, f_hz)])
 
     def set_axis_labels(self, dof: str, measure: str, unit: str):
-        u = f" ({unit})" if unit else ""
-        self.bifurcation.yaxis.axis_label = f"{dof}: {MEASURE_LABELS.get(measure, measure)}{u}"
-        self.time_history.yaxis.axis_label = f"{dof}{u}"
+        self.bifurcation.yaxis.axis_label = axis_label(dof, unit, MEASURE_LABELS.get(measure, measure))
+        self.time_history.yaxis.axis_label = axis_label(dof, unit)
 
 
 _HOVER_SELECT_JS = """
@@ -366,23 +485,26 @@ if (idx.length > 0) {
 
 
 def _empty_points():
-    return {"i": [], "V": [], "y": [], "omega": [], "f_hz": [], "mu": [], "stability": [], "kind": []}
+    return {"i": [], "V": [], "y": [], "omega": [], "f_hz": [], "mu": [], "stability": [], "kind": [],
+            "branch": [], "color": [], "label": []}
 
 
 def copy_figures(src: ExplorerFigures) -> ExplorerFigures:
     """A fresh set of figures holding the same data (a Bokeh model lives in one document only)."""
-    dst = ExplorerFigures()
-    for name in ("points", "stable", "unstable", "unknown", "special", "kept_stable", "kept_unstable", "mult",
-                 "mult_other", "th_rec", "th_int", "locus", "observations"):
+    dst = ExplorerFigures(responsive=False)
+    for name in ("points", "stable", "unstable", "unknown", "mu_lines", "special", "kept_stable", "kept_unstable",
+                 "mult", "mult_other", "th_rec", "th_int", "locus", "observations"):
         getattr(dst, name).data = {k: list(v) for k, v in getattr(src, name).data.items()}
     dst.points.selected.indices = list(src.points.selected.indices)
     dst.r_obs.visible = src.r_obs.visible
     dst.locus_figures()
-    dst.set_flutter(*src._flutter)
+    dst.set_onsets(src._onsets)
     dst.bifurcation.yaxis.axis_label = src.bifurcation.yaxis.axis_label
     dst.time_history.yaxis.axis_label = src.time_history.yaxis.axis_label
-    dst.bifurcation.title.text = src.bifurcation.title.text
+    for name in ("bifurcation", "floquet", "time_history"):
+        getattr(dst, name).title.text = getattr(src, name).title.text
     dst.set_hover_select(False)
+    dst.refresh_legends()
     return dst
 
 
