@@ -392,7 +392,11 @@ def test_iteration_viewer_steps_through_records(small_idb):
     assert itv.index == n - 1  # stays at the last
     assert itv.param.x_param.objects == ["Ka2", "Ka3"] and (itv.x_param, itv.y_param) == ("Ka2", "Ka3")
     table = small_idb.iterations_csv().splitlines()
-    assert table[0].startswith("iteration,f runs,held,made,accuracy %,f^ std (m/s),sigma_p^n (m/s)")
+    assert table[0].startswith("iteration,training,new,held,validation,computed,from store,accuracy %,f^ std (m/s),"
+                               "sigma_p^n (m/s)")
+    for row in table[1:]:  # the counts add up: training = new + held; new + validation = computed + from store
+        it, train, new, held, val, made, reused = (int(x) for x in row.split(",")[:7])
+        assert train == new + held and new + val == made + reused, row
     assert len(table) == n + 1
     assert small_idb.posterior_csv().startswith("Ka2,Ka3,weight")
 
@@ -603,11 +607,20 @@ def test_tr9_identification_from_the_viewer_on_the_arclength(tr9_idb):
     import panel as pn
 
     layout = pn.panel(itv)
-    slider = [w for w in layout.select(pn.widgets.IntSlider) if "it-slider" in (w.css_classes or [])][0]
-    slider.value = 1
+    player = [w for w in layout.select(pn.widgets.Player) if "it-player" in (w.css_classes or [])][0]
+    player.value = 1  # the player (and its slider) count iterations from 1
     assert itv.index == 0 and itv.src["arc_ellipses"].data["V"] == first["V"]
-    slider.value = 2
+    player.value = 2
     assert itv.index == 1 and itv.src["arc_ellipses"].data["V"] == last["V"]
+    from flutterlab.ui.stepper import step_index
+
+    keys = [o for o in layout.select(lambda o: hasattr(o, "key") and hasattr(o, "hint"))][0]
+    keys.key = "Home:1"
+    assert itv.index == 0 and player.value == 1
+    keys.key = "End:2"
+    assert itv.index == 1 and player.value == 2
+    assert [step_index(1, 3, k) for k in ("ArrowLeft", "ArrowRight", "Home", "End", "x")] == [0, 2, 0, 2, 1]
+    assert step_index(2, 3, "ArrowRight") == 2 and step_index(0, 3, "ArrowLeft") == 0
     print(f"TR9 identification from the viewer: {iv.wall:.1f} s, {iv.status}")
 
 

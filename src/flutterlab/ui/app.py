@@ -8,11 +8,109 @@ no web fonts), so the app works offline.
 
 from __future__ import annotations
 
+import json
 import logging
+import math
 
-__all__ = ["configure", "create_app", "APP_CSS"]
+__all__ = ["configure", "create_app", "APP_CSS", "URL_KEYS", "link_state"]
 
 log = logging.getLogger(__name__)
+
+#: Explorer parameters kept in the page's query string (a link reopens the same view); ``model``
+#: (the picker's), ``nl`` (nonlinear parameter values, JSON) and ``tab`` are added to these.
+URL_KEYS = {"harmonics": "H", "stability": "method", "v_min": "vmin", "v_max": "vmax", "max_points": "points",
+            "follow": "branches", "dof": "dof", "measure": "measure", "nonlinear": "nl"}
+TAB_NAMES = ("explore", "identify", "selection")
+_MAX_ARG = 2000  # longest query value read (a link is typed or pasted: anything longer is not ours)
+
+
+def link_state(args: dict) -> tuple[dict, str | None, list[str]]:
+    """Read a link's query arguments (``{name: [bytes or str]}``, hostile) into Explorer keyword
+    arguments, the model and the tab; returns ``(kwargs, model, problems)``.  A value that is not
+    valid for its parameter is left out and named in ``problems`` (the page says so)."""
+    from .. import get_model, list_presets
+    from .explorer import Explorer
+
+    def one(name):
+        v = args.get(name)
+        if not v:
+            return None
+        v = v[0] if isinstance(v, (list, tuple)) else v
+        if isinstance(v, bytes):
+            v = v.decode("utf-8", "replace")
+        return None if len(v) > _MAX_ARG else str(v)
+
+    problems, kw = [], {}
+    model = one("model")
+    if model is not None and model not in list_presets():
+        problems.append(f"model {model[:40]!r} is not a preset")
+        model = None
+    p = Explorer.param
+    for attr, key in URL_KEYS.items():
+        raw = one(key)
+        if raw is None:
+            continue
+        try:
+            if attr == "nonlinear":
+                val = json.loads(raw)
+                names = get_model(model).nonlinear_parameters if model else {}
+                if not isinstance(val, dict) or set(val) != set(names):
+                    raise ValueError
+                val = {k: float(v) for k, v in val.items()}
+                if not all(math.isfinite(v) for v in val.values()):
+                    raise ValueError
+            elif attr in ("harmonics", "max_points"):
+                val = int(raw)
+                lo, hi = p[attr].bounds
+                if not lo <= val <= hi:
+                    raise ValueError
+            elif attr in ("v_min", "v_max"):
+                val = float(raw)
+                if not math.isfinite(val) or not 0 <= val <= 1e5:
+                    raise ValueError
+            elif attr == "dof":
+                val = raw  # checked against the model's DoFs by the explorer
+            else:
+                val = raw.strip('"')
+                if val not in p[attr].objects:
+                    raise ValueError
+            kw[attr] = val
+        except (ValueError, TypeError, json.JSONDecodeError):
+            problems.append(f"{key} = {raw[:40]!r} is not valid")
+    if ("v_min" in kw) != ("v_max" in kw) or kw.get("v_min", 0) >= kw.get("v_max", 1):
+        for k in ("v_min", "v_max"):
+            if k in kw:
+                problems.append(f"{URL_KEYS[k]} needs a valid vmin < vmax")
+                kw.pop(k)
+    if "dof" in kw and model is not None and kw["dof"] not in get_model(model).dofs:
+        problems.append(f"dof = {kw.pop('dof')[:20]!r} is not a DoF of {model}")
+    tab = one("tab")
+    return kw, model, problems + ([] if tab is None or tab.strip('"') in TAB_NAMES else [f"tab {tab[:20]!r} is unknown"])
+
+
+class _QuietClosedSockets(logging.Filter):
+    """A browser tab closing while the server writes to it is normal: log one info line, no traceback."""
+
+    def filter(self, record):
+        exc = record.exc_info[1] if record.exc_info else None
+        names = {type(exc).__name__} if exc is not None else set()
+        text = record.getMessage()
+        if names & {"WebSocketClosedError", "StreamClosedError"} or "WebSocketClosedError" in text \
+                or "StreamClosedError" in text:
+            record.levelno, record.levelname = logging.INFO, "INFO"
+            record.exc_info, record.exc_text, record.stack_info = None, None, None
+            record.msg, record.args = "flutterlab: a browser connection closed while a message was sent", ()
+            return logging.getLogger(record.name).isEnabledFor(logging.INFO)
+        return True
+
+
+def _quiet_logs():
+    f = _QuietClosedSockets()
+    for name in ("tornado.application", "tornado.general", "asyncio", "bokeh.server.views.ws",
+                 "bokeh.server.protocol_handler", "bokeh.server.session", "bokeh.document.document"):
+        lg = logging.getLogger(name)
+        if not any(isinstance(x, _QuietClosedSockets) for x in lg.filters):
+            lg.addFilter(f)
 
 APP_CSS = """
 body { font-family: system-ui, -apple-system, "Segoe UI", Roboto, Helvetica, Arial, sans-serif; }
@@ -31,7 +129,23 @@ def configure():
     if _configured and pn.state.curdoc is None:
         return
     pn.extension("tabulator", raw_css=[APP_CSS], design="native", notifications=False, inline=False)
+    _quiet_logs()
     _configured = True
+
+
+class _TabName:
+    """The active tab as a word (``tab=identify`` reads better in a link than ``tab=1``)."""
+
+    def __new__(cls, tabs):
+        import param
+
+        class TabName(param.Parameterized):
+            tab = param.Selector(default=TAB_NAMES[tabs.active], objects=list(TAB_NAMES))
+
+        obj = TabName()
+        obj.param.watch(lambda e: setattr(tabs, "active", TAB_NAMES.index(e.new)), "tab")
+        tabs.param.watch(lambda e: setattr(obj, "tab", TAB_NAMES[e.new]), "active")
+        return obj
 
 
 def create_app(model: str | None = None, threaded: bool | None = None):
@@ -44,7 +158,11 @@ def create_app(model: str | None = None, threaded: bool | None = None):
     from .explorer import Explorer
     from .picker import DEFAULT_MODEL
 
-    explorer = Explorer(model=model or DEFAULT_MODEL, threaded=threaded)
+    served = pn.state.curdoc is not None and pn.state.curdoc.session_context is not None
+    kw, link_model, problems = link_state(pn.state.session_args or {}) if served and model is None else ({}, None, [])
+    explorer = Explorer(model=model or link_model or DEFAULT_MODEL, threaded=threaded, **kw)
+    if problems:
+        explorer.error = "this link has values that were ignored: " + "; ".join(problems)
     viewers = [explorer]
 
     shared = {}
@@ -78,6 +196,17 @@ def create_app(model: str | None = None, threaded: bool | None = None):
         "continuation, Floquet stability, Bayesian identification</div>",
         css_classes=["fl-header"], sizing_mode="stretch_width",
     )
+    # "copy link": the page's address holds the configuration (see URL_KEYS)
+    copy_btn = pn.widgets.Button(label="Copy link", width=100, css_classes=["copy-link"], margin=(14, 16, 0, 0),
+                                 description="copy a link that reopens this view (model, parameters, H, method, range, tab)")
+    copy_btn.js_on_click(code="""
+const url = window.location.href;
+const done = () => { cb_obj.label = 'Link copied'; setTimeout(() => { cb_obj.label = 'Copy link'; }, 2000); };
+if (navigator.clipboard && window.isSecureContext) {
+  navigator.clipboard.writeText(url).then(done, () => { window.prompt('Copy this link:', url); });
+} else { window.prompt('Copy this link:', url); }
+""")
+    header = pn.Row(header, copy_btn, sizing_mode="stretch_width", styles={"background": "#1f3b73"})
     # the Identify and Model selection panes are built the first time their tab is opened (once:
     # the placeholder's content is set a single time, so no widget is ever re-rendered under the user)
     lazy = {1: (pn.Column(sizing_mode="stretch_width"), identify_tab),
@@ -92,6 +221,19 @@ def create_app(model: str | None = None, threaded: bool | None = None):
             holder.objects = [build()]
 
     tabs.param.watch(on_tab, "active")
+
+    if served and pn.state.location is not None:
+        loc = pn.state.location
+        tab = (pn.state.session_args or {}).get("tab")
+        if tab:
+            name = (tab[0].decode("utf-8", "replace") if isinstance(tab[0], bytes) else str(tab[0])).strip('"')
+            if name in TAB_NAMES and TAB_NAMES.index(name) != tabs.active:
+                tabs.active = TAB_NAMES.index(name)
+        # the picker first: a new model resets the parameters that follow it
+        loc.sync(explorer.picker, {"model": "model"})
+        loc.sync(explorer, dict(URL_KEYS))
+        tab_state = _TabName(tabs)
+        loc.sync(tab_state, {"tab": "tab"})
 
     def cleanup(session_context):
         busy = []

@@ -235,8 +235,11 @@ def records_table(records):
 
     rows = []
     for r in records:
-        row = {"iteration": int(r.index), "f runs": int(r.runs_new), "held": int(r.runs_held),
-               "made": int(r.runs_made), "accuracy %": round(100 * (1 - r.rrms), 2),
+        n_new = int(np.asarray(r.is_new, dtype=bool).sum())
+        n_val = int(np.asarray(r.theta_validation).reshape(-1, max(len(r.names), 1)).shape[0])
+        row = {"iteration": int(r.index), "training": n_new + int(r.runs_held), "new": n_new, "held": int(r.runs_held),
+               "validation": n_val, "computed": int(r.runs_made), "from store": int(r.runs_reused),
+               "accuracy %": round(100 * (1 - r.rrms), 2),
                "f^ std (m/s)": round(float(r.surrogate_std), 4), "sigma_p^n (m/s)": round(float(r.sigma_p), 4)}
         for j, nm in enumerate(r.names):
             row[f"{nm} mean"] = float(r.mean[j])
@@ -363,7 +366,7 @@ class IterationViewer(param.Parameterized):
 
     # ---------------------------------------------------------------- figures
     def _build_figures(self):
-        from bokeh.models import ColorBar, ColumnDataSource as S, HoverTool, LinearColorMapper, SaveTool, Span
+        from bokeh.models import AdaptiveTicker, ColorBar, ColumnDataSource as S, HoverTool, LinearColorMapper, SaveTool, Span
         from bokeh.plotting import figure
 
         tools = "pan,wheel_zoom,box_zoom,reset"
@@ -400,9 +403,9 @@ class IterationViewer(param.Parameterized):
         bf.quad(left="left", right="right", bottom="bottom", top="top", source=s["box"], fill_alpha=0.08,
                 fill_color="#1f77b4", line_color="#1f77b4", line_width=2, legend_label="prior box")
         bf.scatter("x", "y", source=s["train_held"], size=7, fill_color="white", line_color=_HELD, line_width=1.5,
-                   legend_label="held runs")
-        bf.scatter("x", "y", source=s["train_new"], size=6, color=_NEW, legend_label="new runs")
-        bf.scatter("x", "y", source=s["validation"], marker="x", size=7, color=_VAL, legend_label="comparison runs")
+                   legend_label="held training")
+        bf.scatter("x", "y", source=s["train_new"], size=6, color=_NEW, legend_label="new training")
+        bf.scatter("x", "y", source=s["validation"], marker="x", size=7, color=_VAL, legend_label="validation")
         bf.scatter("x", "y", source=s["truth"], marker="star", size=13, fill_color="#ffd92f", line_color="black")
         bf.legend.label_text_font_size = "9px"
         bf.legend.orientation = "horizontal"
@@ -443,11 +446,15 @@ class IterationViewer(param.Parameterized):
         self.conv_span = Span(location=1, dimension="height", line_color="#999999", line_width=8, line_alpha=0.25)
         cf.add_layout(self.conv_span)
         cf.legend.label_text_font_size = "9px"
-        cf.legend.background_fill_alpha = 0.5
+        cf.legend.orientation = "horizontal"
+        cf.add_layout(cf.legend[0], "below")  # outside the frame
+        for f in (cf,):
+            f.xaxis.ticker = AdaptiveTicker(min_interval=1, num_minor_ticks=0)  # iterations are integers
         af = figure(width=360, height=200, tools=tools, title="Surrogate accuracy (1 - RRMS)", x_axis_label="iteration",
                     x_range=cf.x_range, name="accuracy")
         af.line("iteration", "accuracy", source=s["conv"], line_width=2, color="#2ca02c")
         af.scatter("iteration", "accuracy", source=s["conv"], size=7, color="#2ca02c")
+        af.xaxis.ticker = AdaptiveTicker(min_interval=1, num_minor_ticks=0)
         self.acc_span = Span(location=1, dimension="height", line_color="#999999", line_width=8, line_alpha=0.25)
         af.add_layout(self.acc_span)
         self.fig_conv, self.fig_acc = cf, af
@@ -480,10 +487,10 @@ class IterationViewer(param.Parameterized):
                            line_width=2, legend_field="stability")
         df.add_tools(HoverTool(renderers=[r_obs], tooltips=[("V", "@V m/s"), ("amplitude", "@amplitude"),
                                                             ("", "@stability"), ("in band", "@inside")]))
-        df.legend.location = "top_left"
         df.legend.label_text_font_size = "9px"
-        df.legend.background_fill_alpha = 0.5
+        df.legend.background_fill_alpha = 0.0
         df.legend.click_policy = "hide"
+        df.add_layout(df.legend[0], "right")  # outside the data
         self._colorbar = ColorBar(color_mapper=cmap, title="P(stable)", width=10, title_text_font_size="9px",
                                   major_label_text_font_size="9px", visible=False)
         df.add_layout(self._colorbar, "right")
@@ -574,7 +581,9 @@ class IterationViewer(param.Parameterized):
             f.yaxis.axis_label = "" if one_d else yn
         self.fig_hx.title.text = f"{xn}: {rec.mean[jx]:.5g} +- {rec.std[jx]:.3g} (COV {100 * rec.cov[jx]:.1f} %)"
         self.fig_hy.title.text = f"{yn}: {rec.mean[jy]:.5g} +- {rec.std[jy]:.3g} (COV {100 * rec.cov[jy]:.1f} %)"
-        self.fig_box.title.text = (f"Iteration {rec.index}: prior box, {int(new.sum())} new + {int((~new).sum())} held runs")
+        n_val = int(np.asarray(rec.theta_validation).reshape(-1, len(names)).shape[0])
+        self.fig_box.title.text = (f"Iteration {rec.index}: {len(new)} training ({int(new.sum())} new, "
+                                   f"{int((~new).sum())} held) + {n_val} validation runs")
         self.fig_post.title.text = f"Iteration {rec.index}: posterior (sigma_p^n = {rec.sigma_p:.3g} m/s)"
         s["conv"].data = iteration_columns(self.records, self.index)
         self.conv_span.location = int(rec.index)
@@ -667,8 +676,13 @@ class IterationViewer(param.Parameterized):
             return "_no iterations yet_"
         params = "; ".join(f"{n} = {rec.mean[j]:.5g} +- {rec.std[j]:.3g}" for j, n in enumerate(rec.names))
         lz = "n/a" if rec.log_evidence is None else f"{rec.log_evidence:.3f}"
+        new = np.asarray(rec.is_new, dtype=bool)
+        n_val = int(np.asarray(rec.theta_validation).reshape(-1, max(len(rec.names), 1)).shape[0])
         return (f"**Iteration {rec.index} of {len(self.records)}**{' (last)' if rec.last else ''}: {rec.message}.  "
-                f"Runs: {rec.runs_made} made, {rec.runs_reused} from the store, {rec.runs_held} held; "
+                f"Runs: {len(new)} training ({int(new.sum())} new, {rec.runs_held} held from earlier iterations) "
+                f"and {n_val} validation (they check the surrogate's accuracy); {rec.runs_new} runs drawn in this "
+                f"iteration ({int(new.sum())} training + {n_val} validation): {rec.runs_made} computed, "
+                f"{rec.runs_reused} from the store; "
                 f"accuracy {100 * (1 - rec.rrms):.2f} %, surrogate std {rec.surrogate_std:.4g} m/s, "
                 f"sigma_p^n {rec.sigma_p:.4g} m/s.  {params}.  log evidence {lz}.  Surrogate on the "
                 f"{'normalised arclength' if self.diagram == 'arclength' else 'amplitude grid'}.")
@@ -679,46 +693,16 @@ class IterationViewer(param.Parameterized):
 
         if self._layout is not None:
             return self._layout
-        prev_btn = pn.widgets.Button(label="< Previous", width=100, css_classes=["it-prev"])
-        next_btn = pn.widgets.Button(label="Next >", width=100, css_classes=["it-next"])
-        prev_btn.on_click(lambda e: self.previous())
-        next_btn.on_click(lambda e: self.next())
-        player = pn.widgets.Player(start=0, end=max(len(self.records) - 1, 1), value=self.index, interval=1200,
-                                   loop_policy="once", width=330, show_loop_controls=False,
-                                   visible_buttons=["first", "previous", "pause", "play", "next", "last"])
-        slider = pn.widgets.IntSlider(label="iteration", start=1, end=max(len(self.records), 2),
-                                      value=self.index + 1, width=220, css_classes=["it-slider"])
+        from .stepper import iteration_stepper
 
-        def sync_from_index(event=None):
-            n = len(self.records)
-            player.end = max(n - 1, 1)
-            slider.end = max(n, 2)
-            slider.disabled = n < 2
-            player.disabled = n < 2
-            if player.value != self.index:
-                player.value = self.index
-            if slider.value != self.index + 1:
-                slider.value = self.index + 1
-
-        def from_player(event):
-            if 0 <= event.new < len(self.records) and event.new != self.index:
-                self.index = event.new
-
-        def from_slider(event):
-            if 1 <= event.new <= len(self.records) and event.new - 1 != self.index:
-                self.index = event.new - 1
-
-        player.param.watch(from_player, "value")
-        slider.param.watch(from_slider, "value")
-        self.param.watch(sync_from_index, ["index", "n_records"])
-        sync_from_index()
+        stepper = iteration_stepper(self)
         self._table = pn.widgets.Tabulator(records_table(self.records), disabled=True, show_index=False,
                                            sizing_mode="stretch_width", height=200, css_classes=["it-table"])
         self._info = pn.pane.Markdown(self._info_text(), sizing_mode="stretch_width", css_classes=["it-info"],
                                       styles={"font-size": "12px"})
         B = pn.pane.Bokeh
         self._layout = pn.Column(
-            pn.Row(prev_btn, next_btn, slider, player,
+            pn.Row(stepper,
                    pn.widgets.Select.from_param(self.param.x_param, label="x", width=90),
                    pn.widgets.Select.from_param(self.param.y_param, label="y", width=90)),
             self._info,
