@@ -114,8 +114,9 @@ def _quiet_logs():
 
 APP_CSS = """
 body { font-family: system-ui, -apple-system, "Segoe UI", Roboto, Helvetica, Arial, sans-serif; }
-.fl-header { background: #1f3b73; color: white; padding: 6px 16px; }
-.fl-header h1 { margin: 4px 0; font-size: 22px; }
+.fl-header { background: #1f3b73; color: white; padding: 2px 16px; }
+.fl-header h1 { margin: 2px 12px 0 0; font-size: 20px; display: inline-block; }
+.fl-header span { font-size: 13px; opacity: 0.9; }
 """
 
 _configured = False
@@ -128,24 +129,11 @@ def configure():
 
     if _configured and pn.state.curdoc is None:
         return
+    from . import stepper  # noqa: F401  (its ReactiveHTML model is registered before the first page)
+
     pn.extension("tabulator", raw_css=[APP_CSS], design="native", notifications=False, inline=False)
     _quiet_logs()
     _configured = True
-
-
-class _TabName:
-    """The active tab as a word (``tab=identify`` reads better in a link than ``tab=1``)."""
-
-    def __new__(cls, tabs):
-        import param
-
-        class TabName(param.Parameterized):
-            tab = param.Selector(default=TAB_NAMES[tabs.active], objects=list(TAB_NAMES))
-
-        obj = TabName()
-        obj.param.watch(lambda e: setattr(tabs, "active", TAB_NAMES.index(e.new)), "tab")
-        tabs.param.watch(lambda e: setattr(obj, "tab", TAB_NAMES[e.new]), "active")
-        return obj
 
 
 def create_app(model: str | None = None, threaded: bool | None = None):
@@ -192,12 +180,14 @@ def create_app(model: str | None = None, threaded: bool | None = None):
         return sv
 
     header = pn.pane.HTML(
-        "<h1>flutterlab</h1><div>limit-cycle oscillations of nonlinear aeroelastic systems: harmonic-balance "
-        "continuation, Floquet stability, Bayesian identification</div>",
+        "<div style='color:white;white-space:nowrap;overflow:hidden;text-overflow:ellipsis'>"
+        "<span style='font-size:20px;font-weight:bold;margin-right:14px'>flutterlab</span>"
+        "<span style='font-size:13px;opacity:0.9'>limit-cycle oscillations of nonlinear aeroelastic systems: "
+        "harmonic-balance continuation, Floquet stability, Bayesian identification</span></div>",
         css_classes=["fl-header"], sizing_mode="stretch_width",
     )
     # "copy link": the page's address holds the configuration (see URL_KEYS)
-    copy_btn = pn.widgets.Button(label="Copy link", width=100, css_classes=["copy-link"], margin=(14, 16, 0, 0),
+    copy_btn = pn.widgets.Button(label="Copy link", width=100, css_classes=["copy-link"], margin=(6, 16, 4, 0),
                                  description="copy a link that reopens this view (model, parameters, H, method, range, tab)")
     copy_btn.js_on_click(code="""
 const url = window.location.href;
@@ -229,11 +219,33 @@ if (navigator.clipboard && window.isSecureContext) {
             name = (tab[0].decode("utf-8", "replace") if isinstance(tab[0], bytes) else str(tab[0])).strip('"')
             if name in TAB_NAMES and TAB_NAMES.index(name) != tabs.active:
                 tabs.active = TAB_NAMES.index(name)
-        # the picker first: a new model resets the parameters that follow it
-        loc.sync(explorer.picker, {"model": "model"})
-        loc.sync(explorer, dict(URL_KEYS))
-        tab_state = _TabName(tabs)
-        loc.sync(tab_state, {"tab": "tab"})
+        from urllib.parse import urlencode
+
+        def query() -> dict:
+            q = {}
+            if not explorer.picker.model.startswith("upload:"):  # an uploaded file cannot travel in a link
+                q["model"] = explorer.picker.model
+            for attr, key in URL_KEYS.items():
+                v = getattr(explorer, attr)
+                if attr == "nonlinear":
+                    if "model" in q:
+                        q[key] = json.dumps({k: float(x) for k, x in v.items()})
+                elif isinstance(v, float):
+                    q[key] = f"{v:.10g}"
+                else:
+                    q[key] = str(v)
+            q["tab"] = TAB_NAMES[tabs.active] if 0 <= tabs.active < len(TAB_NAMES) else TAB_NAMES[0]
+            return q
+
+        def push(*_):
+            search = "?" + urlencode(query())
+            if loc.search != search:
+                loc.search = search
+
+        explorer.param.watch(push, list(URL_KEYS))
+        explorer.picker.param.watch(push, "model")
+        tabs.param.watch(push, "active")
+        pn.state.onload(push)
 
     def cleanup(session_context):
         busy = []

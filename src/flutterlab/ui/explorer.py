@@ -656,10 +656,10 @@ class Explorer(param.Parameterized):
         self.param.watch(on_error, "error")
 
         csv_dl = pn.widgets.FileDownload(callback=lambda: io.StringIO(self.branches_csv()), filename="branches.csv",
-                                         label="Branches CSV", color="light", width=105)
+                                         label="Branches CSV", color="light", width=100, margin=(5, 3))
         html_dl = pn.widgets.FileDownload(callback=lambda: io.StringIO(self.html()), filename="flutterlab_plots.html",
-                                          label="Plots HTML", color="light", width=95)
-        png_btn = pn.widgets.Button(label="Diagram PNG", color="light", width=100)
+                                          label="Plots HTML", color="light", width=88, margin=(5, 3))
+        png_btn = pn.widgets.Button(label="Diagram PNG", color="light", width=100, margin=(5, 3))
         png_btn.js_on_click(args={"tool": self.figs.save_tool("bifurcation")}, code="tool.do.emit(undefined)")
 
         w = pn.widgets
@@ -693,7 +693,7 @@ class Explorer(param.Parameterized):
         # Run, Stop and the exports first: visible without scrolling at 1280 x 800
         self._controls = pn.Column(
             pn.Row(run_btn, stop_btn, pn.Spacer(width=6), keep_btn, css_classes=["run-row"]),
-            pn.Row(csv_dl, html_dl, png_btn, css_classes=["export-row"]),
+            pn.Row(pn.Spacer(width=7), csv_dl, html_dl, png_btn, css_classes=["export-row"]),
             progress, status, alert,
             H("Model"), self.picker.widgets(),
             H("Nonlinear parameters"), self._nl_box,
@@ -704,19 +704,27 @@ class Explorer(param.Parameterized):
         sel_input = w.IntInput.from_param(self.param.selected, label="Selected point", width=110)
         sel_info = pn.pane.Markdown(self.param.selection_info, styles={"font-size": "12px"}, sizing_mode="stretch_width",
                                     css_classes=["sel-info"], margin=(0, 10))
-        B = pn.pane.Bokeh
+        from .plots import placeholder
+
+        f = self.figs
+        # a figure goes to the page with its first data (no empty frame, no "could not set initial ranges")
+        P = lambda fig, srcs, text, **kw: placeholder(fig, srcs, text, **kw)  # noqa: E731
         plots = pn.Column(
-            pn.Row(B(self.figs.bifurcation, sizing_mode="stretch_width"),
-                   pn.Column(B(self.figs.floquet), B(self.figs.mu_max), width=310), sizing_mode="stretch_width"),
+            pn.Row(P(f.bifurcation, [f.points], "the branches appear as they are computed", sizing_mode="stretch_width"),
+                   pn.Column(P(f.floquet, [f.mult], "multipliers of the selected point"),
+                             P(f.mu_max, [f.points], "largest multiplier along the branches"), width=310),
+                   sizing_mode="stretch_width"),
             pn.Row(sel_input, w.Select.from_param(self.param.recheck_method, label="method", width=90),
                    pn.Column(pn.Spacer(height=18), recheck_btn),
                    w.FloatInput.from_param(self.param.integrate_periods, label="periods", width=80),
                    pn.Column(pn.Spacer(height=18), integ_btn)),
             sel_info,
-            pn.Tabs(("Time history", B(self.figs.time_history, sizing_mode="stretch_width")),
-                    ("Root locus", pn.param.ParamFunction(lambda: pn.Row(B(self.figs.locus_damping, sizing_mode="stretch_width"),
-                                                                          B(self.figs.locus_frequency, sizing_mode="stretch_width"),
-                                                                          sizing_mode="stretch_width"), lazy=True)),
+            pn.Tabs(("Time history", P(f.time_history, [f.th_rec], "the selected LCO over two periods",
+                                       sizing_mode="stretch_width")),
+                    ("Root locus", pn.param.ParamFunction(lambda: pn.Row(
+                        P(f.locus_damping, [f.locus], "eigenvalues of the linear system", sizing_mode="stretch_width"),
+                        P(f.locus_frequency, [f.locus], "eigenvalues of the linear system", sizing_mode="stretch_width"),
+                        sizing_mode="stretch_width"), lazy=True)),
                     dynamic=True, sizing_mode="stretch_width"),
             sizing_mode="stretch_width",
         )

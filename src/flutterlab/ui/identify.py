@@ -328,6 +328,7 @@ class IterationViewer(param.Parameterized):
         self.fig_box.title.text = "Prior box of iteration 1 (no runs yet)"
         self._preview_names = names
         self._draw_truth(None, names)
+        self._sync_legends()
 
     def append(self, record, follow: bool = True):
         self.set_records(self.records + [record], follow=follow)
@@ -524,8 +525,18 @@ class IterationViewer(param.Parameterized):
                 "convergence": self.fig_conv, "accuracy": self.fig_acc, "pbd": self.fig_pbd,
                 "stability_likelihood": self.fig_stab}
 
+    def _sync_legends(self):
+        from .plots import sync_legend
+
+        for f in self.figures().values():  # an entry shows only with data
+            sync_legend(f)
+
     @param.depends("index", "x_param", "y_param", watch=True)
     def _draw(self):
+        self._draw_figures()
+        self._sync_legends()
+
+    def _draw_figures(self):
         if getattr(self, "_quiet", False):
             return
         s = self.src
@@ -642,6 +653,7 @@ class IterationViewer(param.Parameterized):
         if self.record is None:
             self._draw_observations(None)
             self._draw_truth(None)
+            self._sync_legends()
 
     def _draw_observations(self, rec):
         s = self.src
@@ -668,6 +680,7 @@ class IterationViewer(param.Parameterized):
         if self._layout is None:
             return
         self._table.value = records_table(self.records)
+        self._table.visible = bool(self.records)
         self._info.object = self._info_text()
 
     def _info_text(self) -> str:
@@ -697,18 +710,28 @@ class IterationViewer(param.Parameterized):
 
         stepper = iteration_stepper(self)
         self._table = pn.widgets.Tabulator(records_table(self.records), disabled=True, show_index=False,
-                                           sizing_mode="stretch_width", height=200, css_classes=["it-table"])
+                                           sizing_mode="stretch_width", height=200, css_classes=["it-table"],
+                                           layout="fit_data_table")  # scrolls sideways inside the pane
         self._info = pn.pane.Markdown(self._info_text(), sizing_mode="stretch_width", css_classes=["it-info"],
                                       styles={"font-size": "12px"})
-        B = pn.pane.Bokeh
+        from .plots import placeholder
+
+        for f in self.figures().values():
+            f.toolbar.autohide = True  # toolbars show on hover: they never overflow a pane
+        s = self.src
+        wait = "appears with the first iteration"
+        P = lambda fig, keys, text=wait: placeholder(fig, [s[k] for k in keys], text)  # noqa: E731
+        pbd = ("bands", "obs", "arc_ellipses", "arc_mean_stable", "arc_mean_unstable")
         self._layout = pn.Column(
             pn.Row(stepper,
                    pn.widgets.Select.from_param(self.param.x_param, label="x", width=90),
                    pn.widgets.Select.from_param(self.param.y_param, label="y", width=90)),
             self._info,
-            pn.Row(B(self.fig_box), pn.Column(B(self.fig_post)), pn.Column(B(self.fig_hx), B(self.fig_hy))),
-            pn.Row(B(self.fig_pbd), pn.Column(B(self.fig_conv), B(self.fig_acc))),
-            B(self.fig_stab),
+            pn.FlexBox(P(self.fig_box, ["box"], "the prior box appears when observations and a prior are set"),
+                       P(self.fig_post, ["post"]), pn.Column(P(self.fig_hx, ["hx"]), P(self.fig_hy, ["hy"])),
+                       P(self.fig_pbd, pbd, "the observations and the bands appear here"),
+                       pn.Column(P(self.fig_conv, ["conv"]), P(self.fig_acc, ["conv"])),
+                       P(self.fig_stab, ["stab"]), sizing_mode="stretch_width"),
             pn.pane.Markdown("#### All iterations (thesis Table 5.2)"),
             self._table,
             sizing_mode="stretch_width",
@@ -1345,6 +1368,7 @@ class SelectionViewer(param.Parameterized):
             import pandas as pd
 
             self._table.value = pd.DataFrame(rows)
+            self._table.visible = bool(rows)
 
     def _show_result(self, res, wall):
         self.result = res
@@ -1427,12 +1451,17 @@ class SelectionViewer(param.Parameterized):
         if self._layout is not None:
             return self._layout
         w = pn.widgets
-        self._table = w.Tabulator(pd.DataFrame(self.rows), disabled=True, show_index=False,
-                                  sizing_mode="stretch_width", height=160, css_classes=["sel-table"])
+        self._table = w.Tabulator(pd.DataFrame(self.rows), disabled=True, show_index=False, layout="fit_data_table",
+                                  sizing_mode="stretch_width", height=160, css_classes=["sel-table"],
+                                  visible=bool(self.rows))
         alert = pn.pane.Alert(html.escape(self.error), alert_type="danger", visible=bool(self.error),
                               css_classes=["sel-error"])
         self.param.watch(lambda e: (setattr(alert, "object", html.escape(e.new)), setattr(alert, "visible", bool(e.new))),
                          "error")
+        from .plots import placeholder
+
+        for f in (self.fig_ev, self.fig_q):
+            f.toolbar.autohide = True
         run_btn = w.Button(label="Rank candidates", color="primary", width=150)
         stop_btn = w.Button(label="Stop", color="danger", width=80)
         run_btn.on_click(lambda e: self.run())
@@ -1447,7 +1476,8 @@ class SelectionViewer(param.Parameterized):
                    w.FloatInput.from_param(self.param.sigma, label="sigma_p (m/s)", width=110)),
             pn.Row(run_btn, stop_btn),
             pn.pane.Markdown(self.param.status, css_classes=["sel-status"], sizing_mode="stretch_width"), alert,
-            pn.Row(pn.pane.Bokeh(self.fig_ev), pn.pane.Bokeh(self.fig_q)),
+            pn.Row(*(placeholder(f, [self.src], "the ranking appears when the candidates are ranked")
+                     for f in (self.fig_ev, self.fig_q))),
             self._table,
             pn.Row(pn.pane.Markdown("#### Iterations of"), w.Select.from_param(self.param.candidate, label="", width=140)),
             self.iterations,

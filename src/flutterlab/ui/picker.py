@@ -117,7 +117,8 @@ class ModelPicker(param.Parameterized):
                 alert.visible = bool(event.new)
 
             self.param.watch(on_error, "error")
-            info = pn.pane.Markdown(self.param.info, sizing_mode="stretch_width", styles={"font-size": "12px"})
+            info = pn.pane.Markdown(self.param.info, sizing_mode="stretch_width", styles={"font-size": "12px"},
+                                   css_classes=["model-info"])
             self._widgets = pn.Column(select, info, pn.pane.Markdown("or upload a TOML model file (data only, "
                                                                      f"up to {self.max_bytes // 1024} kB):",
                                                                      styles={"font-size": "12px"}, margin=(0, 10)),

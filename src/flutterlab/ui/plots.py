@@ -129,7 +129,17 @@ def special_columns(branch, dofs, dof: str, measure: str, points=None, color: st
             y.append(float(p.measures[measure][j]))
             kind.append("stability change")
             label.append(f"stability change {p.V:.4g} m/s")
-    return {"V": V, "y": y, "kind": kind, "label": label, "color": [color] * len(V)}
+    marker = ["triangle" if k == "stability change" else "diamond" for k in kind]
+    words = {"hopf": "Hopf point (flutter onset)", "fold": "fold (turning point)", "stability change": "stability change"}
+    return {"V": V, "y": y, "kind": kind, "label": label, "color": [color] * len(V), "marker": marker,
+            "what": [words[k] for k in kind]}
+
+
+def marker_labels(special: dict) -> dict:
+    """The text labels drawn next to the markers: Hopf points and folds (stability changes are
+    told apart by their triangle marker and their hover text, so that labels never pile up)."""
+    keep = [i for i, k in enumerate(special["kind"]) if k != "stability change"]
+    return {c: [special[c][i] for i in keep] for c in ("V", "y", "label")}
 
 
 def branch_label(k: int, branch) -> str:
@@ -146,7 +156,7 @@ def branches_columns(branches, dof: str, measure: str) -> dict:
     pts_cols = {k: [] for k in _empty_points()}
     segs = {k: {"xs": [], "ys": [], "color": []} for k in ("stable", "unstable", "unknown")}
     mu = {"xs": [], "ys": [], "color": []}
-    spec = {"V": [], "y": [], "kind": [], "label": [], "color": []}
+    spec = {"V": [], "y": [], "kind": [], "label": [], "color": [], "marker": [], "what": []}
     offset = 0
     for k, (branch, points) in enumerate(branches):
         if not points or dof not in branch.dofs:
@@ -158,7 +168,7 @@ def branches_columns(branches, dof: str, measure: str) -> dict:
         cols["i"] = np.arange(offset, offset + n)
         cols["branch"] = [k + 1] * n
         cols["color"] = [color] * n
-        cols["label"] = [branch_label(k, branch)] * n
+        cols["branch_label"] = [branch_label(k, branch)] * n
         for c in pts_cols:
             pts_cols[c].extend(list(cols[c]))
         sg = segments(cols["V"], cols["y"], cols["stability"])
@@ -275,7 +285,8 @@ class ExplorerFigures:
         self.unstable = S({"xs": [], "ys": [], "color": []}, "unstable")
         self.unknown = S({"xs": [], "ys": [], "color": []}, "unknown")
         self.mu_lines = S({"xs": [], "ys": [], "color": []}, "mu_lines")
-        self.special = S({"V": [], "y": [], "kind": [], "label": [], "color": []}, "special")
+        self.special = S({"V": [], "y": [], "kind": [], "label": [], "color": [], "marker": [], "what": []}, "special")
+        self.special_labels = S({"V": [], "y": [], "label": []}, "special_labels")
         self.onsets = S({"V": [], "label": [], "color": []}, "onsets")
         self.kept_stable = S({"xs": [], "ys": [], "color": [], "label": []}, "kept_stable")
         self.kept_unstable = S({"xs": [], "ys": [], "color": [], "label": []}, "kept_unstable")
@@ -297,7 +308,7 @@ class ExplorerFigures:
         bif.add_tools(SaveTool(filename="bifurcation"))
         bif.toolbar.autohide = True
         bif.multi_line("xs", "ys", source=self.kept_stable, line_color="color", line_width=1.6,
-                       line_alpha=0.8, legend_field="label")
+                       line_alpha=0.8, legend_field="label")  # (each legend field its own column name)
         r_ku = bif.multi_line("xs", "ys", source=self.kept_unstable, line_color="color", line_width=1.6,
                               line_alpha=0.8, line_dash="dashed")
         r_st = bif.multi_line("xs", "ys", source=self.stable, line_color="color", line_width=2.6, name="stable",
@@ -310,12 +321,12 @@ class ExplorerFigures:
                             line_color="black", legend_label="measured LCOs (rig)")
         r_pts = bif.scatter("V", "y", source=self.points, size=6, color="color", alpha=0.7,
                             selection_color="#ff2200", selection_alpha=1.0, nonselection_alpha=0.5,
-                            hover_color="#ff8800", name="points", legend_field="label")
+                            hover_color="#ff8800", name="points", legend_field="branch_label")
         r_pts.selection_glyph.size = 13
         bif.vspan(x="V", source=self.onsets, line_color="color", line_width=1.2, line_dash="dotdash", line_alpha=0.8)
-        r_sp = bif.scatter("V", "y", source=self.special, marker="diamond", size=14, fill_color="color",
-                           line_color="black", name="special")
-        bif.add_layout(LabelSet(x="V", y="y", text="label", source=self.special, x_offset=10, y_offset=-4,
+        r_sp = bif.scatter("V", "y", source=self.special, marker="marker", size=13, fill_color="color",
+                           line_color="black", name="special", legend_field="what")
+        bif.add_layout(LabelSet(x="V", y="y", text="label", source=self.special_labels, x_offset=10, y_offset=-4,
                                 text_font_size="11px", text_color="#333333", background_fill_color="white",
                                 background_fill_alpha=0.85, text_baseline="middle"))
         self._bif_legend = _legend_outside(bif, "right")
@@ -324,7 +335,7 @@ class ExplorerFigures:
         hover = HoverTool(renderers=[r_pts], tooltips=[("point", "@i (branch @branch)"), ("V", "@V{0.0000} m/s"),
                                                        ("amplitude", "@y{0.00000}"), ("f", "@f_hz{0.0000} Hz"),
                                                        ("mu_max", "@mu{0.0000}"), ("", "@stability @kind point")])
-        hover_sp = HoverTool(renderers=[r_sp], tooltips=[("", "@kind"), ("V", "@V{0.000000} m/s"), ("amplitude", "@y{0.00000}")])
+        hover_sp = HoverTool(renderers=[r_sp], tooltips=[("", "@label"), ("V", "@V{0.000000} m/s"), ("amplitude", "@y{0.00000}")])
         self._hover_select = CustomJS(args=dict(src=self.points), code=_HOVER_SELECT_JS)
         hover.callback = self._hover_select
         bif.add_tools(hover, hover_sp, TapTool(renderers=[r_pts]))
@@ -450,6 +461,7 @@ class ExplorerFigures:
         self.unknown.data = cols["unknown"]
         self.mu_lines.data = cols["mu"]
         self.special.data = cols["special"]
+        self.special_labels.data = marker_labels(cols["special"])
         self.refresh_legends()
 
     def set_kept(self, kept_stable: dict, kept_unstable: dict):
@@ -486,13 +498,13 @@ if (idx.length > 0) {
 
 def _empty_points():
     return {"i": [], "V": [], "y": [], "omega": [], "f_hz": [], "mu": [], "stability": [], "kind": [],
-            "branch": [], "color": [], "label": []}
+            "branch": [], "color": [], "branch_label": []}
 
 
 def copy_figures(src: ExplorerFigures) -> ExplorerFigures:
     """A fresh set of figures holding the same data (a Bokeh model lives in one document only)."""
     dst = ExplorerFigures(responsive=False)
-    for name in ("points", "stable", "unstable", "unknown", "mu_lines", "special", "kept_stable", "kept_unstable",
+    for name in ("points", "stable", "unstable", "unknown", "mu_lines", "special", "special_labels", "kept_stable", "kept_unstable",
                  "mult", "mult_other", "th_rec", "th_int", "locus", "observations"):
         getattr(dst, name).data = {k: list(v) for k, v in getattr(src, name).data.items()}
     dst.points.selected.indices = list(src.points.selected.indices)
@@ -518,3 +530,42 @@ def standalone_html(figs: ExplorerFigures, title: str = "flutterlab") -> str:
     layout = column(row(c.bifurcation, column(c.floquet, c.mu_max)),
                     row(c.time_history, c.locus_damping, c.locus_frequency))
     return file_html(layout, INLINE, title)
+
+
+def has_data(sources) -> bool:
+    """Whether any of the ``ColumnDataSource``s holds a row."""
+    for src in sources:
+        col = next(iter(src.data.values()), [])
+        if len(col):
+            return True
+    return False
+
+
+def placeholder(fig, sources, text: str, **kw):
+    """The figure once one of ``sources`` has data; until then a short note of the same size.
+
+    An empty Bokeh figure shows a blank frame and makes BokehJS warn "could not set initial
+    ranges"; the figure goes to the page only when it has something to show, and stays there.
+    """
+    import panel as pn
+
+    width = kw.pop("width", None) or (fig.width if fig.sizing_mode in (None, "fixed") else None)
+    height = fig.height or 200
+    note = pn.pane.HTML(
+        f"<div style='border:1px dashed #bbb;color:#666;font-size:12px;height:{height - 22}px;display:flex;"
+        f"align-items:center;justify-content:center;text-align:center;padding:0 8px'>"
+        f"<span><b>{fig.title.text if fig.title is not None else ''}</b><br>{text}</span></div>",
+        height=height, sizing_mode="stretch_width" if width is None else None, css_classes=["fl-placeholder"],
+        **({"width": width} if width else {}))
+    holder = pn.Column(sizing_mode=kw.pop("sizing_mode", None) or ("stretch_width" if width is None else None),
+                       **({"width": width} if width else {}))
+    pane = pn.pane.Bokeh(fig, **kw)
+    holder.objects = [pane if has_data(sources) else note]
+
+    def show(attr, old, new):
+        if holder.objects and holder.objects[0] is note and has_data(sources):
+            holder.objects = [pane]
+
+    for src in sources:
+        src.on_change("data", show)
+    return holder

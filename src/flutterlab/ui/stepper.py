@@ -10,24 +10,22 @@ typed into an input field are left alone).
 from __future__ import annotations
 
 import param
+from panel.reactive import ReactiveHTML
 
 __all__ = ["KeyStepper", "iteration_stepper"]
 
 _KEYS = {"ArrowLeft": -1, "ArrowUp": -1, "ArrowRight": 1, "ArrowDown": 1, "PageUp": -1, "PageDown": 1}
 
 
-def _key_class():
-    from panel.reactive import ReactiveHTML
+class KeyStepper(ReactiveHTML):
+    """Listens to the page's keyboard while visible; ``key`` holds the last stepping key and a counter."""
 
-    class _KeyStepper(ReactiveHTML):
-        """Listens to the page's keyboard while visible; ``key`` holds the last stepping key and a counter."""
+    key = param.String(default="")
+    hint = param.String(default="keys: \u2190 \u2192 step, Home / End first / last")
 
-        key = param.String(default="")
-        hint = param.String(default="keys: \u2190 \u2192 step, Home / End first / last")
-
-        _template = '<div id="keys" class="it-keys" style="font-size:11px;color:#555;white-space:nowrap">${hint}</div>'
-        _scripts = {
-            "render": """
+    _template = '<div id="keys" class="it-keys" style="font-size:11px;color:#555;white-space:nowrap">${hint}</div>'
+    _scripts = {
+        "render": """
 state.n = 0;
 state.handler = (e) => {
   if (keys.offsetParent === null) { return; }           // not on the visible tab
@@ -42,21 +40,8 @@ state.handler = (e) => {
 };
 document.addEventListener('keydown', state.handler);
 """,
-            "remove": "document.removeEventListener('keydown', state.handler);",
-        }
-
-    return _KeyStepper
-
-
-_KEY_CLASS = None
-
-
-def KeyStepper(**params):
-    """The keyboard listener (a small ``ReactiveHTML`` component); see :func:`iteration_stepper`."""
-    global _KEY_CLASS
-    if _KEY_CLASS is None:
-        _KEY_CLASS = _key_class()
-    return _KEY_CLASS(**params)
+        "remove": "document.removeEventListener('keydown', state.handler);",
+    }
 
 
 def step_index(index: int, n: int, key: str) -> int:
