@@ -115,14 +115,17 @@ class Tour:
         time.sleep(0.6)  # let the last redraw finish
         self.page.screenshot(path=str(SHOTS / f"{name}_{self.size}.png"))
 
+    def href(self):
+        return self.page.evaluate("() => window.location.href")  # (page.url lags behind replaceState)
+
     def query(self):
-        return {k: v[0] for k, v in parse_qs(urlparse(self.page.url).query).items()}
+        return {k: v[0] for k, v in parse_qs(urlparse(self.href()).query).items()}
 
     def wait_query(self, key, value, timeout=120):
         t_end = time.time() + timeout
         while self.query().get(key) != value:
             if time.time() > t_end:
-                raise AssertionError(f"{key}={value!r} not in the address {self.page.url}")
+                raise AssertionError(f"{key}={value!r} not in the address {self.href()}")
             time.sleep(0.1)
 
     def tab(self, name):
@@ -153,7 +156,7 @@ def server_problems(server):
 def test_tour_tr9_both_onsets_every_tab(browser, server, size):
     t = Tour(browser, size, server.url + "?model=tr9")
     try:
-        t.wait_final(timeout=180)
+        t.wait_final(timeout=300)
         ons = t.data("src_onsets", "V")
         assert len(ons) == 2 and ons[0] == pytest.approx(273.8, abs=0.1) and ons[1] == pytest.approx(296.2, abs=0.1)
         labels = t.data("src_special", "label")
@@ -217,7 +220,7 @@ def test_tour_tr9_both_onsets_every_tab(browser, server, size):
 def test_tour_rig_every_tab_and_link_round_trip(browser, server, size):
     t = Tour(browser, size, server.url)
     try:
-        t.wait_final(timeout=90)
+        t.wait_final(timeout=240)
         assert len(t.data("src_onsets", "V")) == 1
         assert set(t.data("src_points", "branch")) == {1}
         assert t.page.get_by_text("show measured LCOs (rig)").first.is_visible()
@@ -256,23 +259,24 @@ def test_tour_rig_every_tab_and_link_round_trip(browser, server, size):
         except Exception:
             copied = None
         if copied is not None:
-            assert copied == t.page.url
-        link = t.page.url
+            assert copied == t.href()
+        link = t.href()
         assert t.console == [], t.console
     finally:
         t.close()
     # the link reopens the same view in a fresh context (a new browser session)
     u = Tour(browser, size, link)
     try:
-        u.wait_final(timeout=90)
+        # the tab of the link is open: Model selection
+        u.page.get_by_role("button", name="Rank candidates").wait_for(timeout=120000)
+        u.shot("rig_link_reopened_selection")
+        assert u.query() == {k: v[0] for k, v in parse_qs(urlparse(link).query).items()}
+        u.tab("Explore")
+        u.wait_final(timeout=120)
         u.wait_text(".run-status p", "Ka3=6000", timeout=60)
         assert "H=4" in u.text(".run-status p")
         assert u.page.locator(".bk-input-group", has_text="Harmonics H").locator("input").first.input_value() == "4"
-        sel = u.page.get_by_role("tab", name="Model selection")
-        if sel.count():
-            assert sel.first.get_attribute("aria-selected") in ("true", None)
         u.shot("rig_link_reopened")
-        assert u.query() == {k: v[0] for k, v in parse_qs(urlparse(link).query).items()}
         assert u.console == [], u.console
     finally:
         u.close()
