@@ -159,8 +159,11 @@ def create_app(model: str | None = None, threaded: bool | None = None):
         if "identify" not in shared:
             from .identify import IdentifyViewer
 
-            shared["identify"] = IdentifyViewer(threaded=threaded)
-            viewers.append(shared["identify"])
+            iv = shared["identify"] = IdentifyViewer(threaded=threaded)
+            viewers.append(iv)
+            # the Identify pane opens on the model being explored, when it can identify it
+            if explorer.picker.model in iv.param.model.objects and iv.model != explorer.picker.model:
+                iv.model = explorer.picker.model
         return shared["identify"]
 
     def identify_tab():

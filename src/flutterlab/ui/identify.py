@@ -424,8 +424,9 @@ class IterationViewer(param.Parameterized):
         pf.scatter("x", "y", source=s["truth"], marker="star", size=15, fill_color="#ffd92f", line_color="black",
                    legend_label="truth (pseudo data)")
         pf.legend.label_text_font_size = "9px"
-        pf.legend.background_fill_alpha = 0.5
-        pf.legend.location = "top_right"
+        pf.legend.background_fill_alpha = 0.0
+        pf.legend.border_line_alpha = 0.0
+        pf.add_layout(pf.legend[0], "below")  # outside the frame
         pf.legend.visible = False  # shown with a truth
         self.fig_post = pf
         hx = figure(width=360, height=160, tools=tools, title="marginal", x_range=pf.x_range, name="hist_x")
@@ -525,6 +526,17 @@ class IterationViewer(param.Parameterized):
                 "convergence": self.fig_conv, "accuracy": self.fig_acc, "pbd": self.fig_pbd,
                 "stability_likelihood": self.fig_stab}
 
+    def _set_run_counts(self, n_new, n_held, n_val):
+        """The run counts in the prior box's legend: new + held training runs, validation runs."""
+        from bokeh.core.property.vectorization import value
+
+        names = {"held training": n_held, "new training": n_new, "validation": n_val}
+        for item in self.fig_box.legend[0].items:
+            lab = item.label.value if hasattr(item.label, "value") else (item.label or {}).get("value", "")
+            base = str(lab).split(" (")[0]
+            if base in names:
+                item.label = value(f"{base} ({names[base]})")
+
     def _sync_legends(self):
         from .plots import sync_legend
 
@@ -593,8 +605,8 @@ class IterationViewer(param.Parameterized):
         self.fig_hx.title.text = f"{xn}: {rec.mean[jx]:.5g} +- {rec.std[jx]:.3g} (COV {100 * rec.cov[jx]:.1f} %)"
         self.fig_hy.title.text = f"{yn}: {rec.mean[jy]:.5g} +- {rec.std[jy]:.3g} (COV {100 * rec.cov[jy]:.1f} %)"
         n_val = int(np.asarray(rec.theta_validation).reshape(-1, len(names)).shape[0])
-        self.fig_box.title.text = (f"Iteration {rec.index}: {len(new)} training ({int(new.sum())} new, "
-                                   f"{int((~new).sum())} held) + {n_val} validation runs")
+        self.fig_box.title.text = f"Iteration {rec.index}: prior box and runs"
+        self._set_run_counts(int(new.sum()), int((~new).sum()), n_val)
         self.fig_post.title.text = f"Iteration {rec.index}: posterior (sigma_p^n = {rec.sigma_p:.3g} m/s)"
         s["conv"].data = iteration_columns(self.records, self.index)
         self.conv_span.location = int(rec.index)
@@ -1233,11 +1245,12 @@ class IdentifyViewer(param.Parameterized):
         status = pn.pane.Markdown(self.param.status, sizing_mode="stretch_width", styles={"font-size": "12px"},
                                   css_classes=["ident-status"])
         it_dl = w.FileDownload(callback=lambda: io.StringIO(self.iterations_csv()), filename="iterations.csv",
-                               label="Iterations CSV", color="light", width=130)
+                               label="Iterations CSV", color="light", width=105, margin=(5, 3))
         post_dl = w.FileDownload(callback=lambda: io.StringIO(self.posterior_csv()), filename="posterior.csv",
-                                 label="Posterior CSV", color="light", width=130)
+                                 label="Posterior CSV", color="light", width=100, margin=(5, 3))
         rec_dl = w.FileDownload(callback=lambda: io.StringIO(self.records_json()), filename="records.json",
-                                label="Records JSON", color="light", width=130, css_classes=["ident-records-download"])
+                                label="Records JSON", color="light", width=105, margin=(5, 3),
+                                css_classes=["ident-records-download"])
         rec_up = w.FileInput(accept=".json", sizing_mode="stretch_width", css_classes=["ident-records-upload"])
         rec_up.param.watch(lambda e: e.new is not None and self.load_records(e.new, rec_up.filename), "value")
         # (not "seed" in the label: the identification's Seed input is found by that word)
@@ -1253,6 +1266,9 @@ class IdentifyViewer(param.Parameterized):
         self.param.watch(on_source, ["data_source", "model"])
         on_source()
         controls = pn.Column(
+            # Run and the exports first: visible without scrolling at 1280 x 800
+            pn.Row(run_btn, stop_btn), progress, status, alert,
+            pn.Row(it_dl, post_dl, rec_dl),
             pn.pane.Markdown("### Observations"),
             w.Select.from_param(self.param.data_source, label="Data", sizing_mode="stretch_width",
                                 css_classes=["ident-source"]),
@@ -1277,9 +1293,6 @@ class IdentifyViewer(param.Parameterized):
                    w.Select.from_param(self.param.executor, label="HBM runs in", width=110)),
             w.Select.from_param(self.param.features, label="Surrogate features", width=150),
             w.Checkbox.from_param(self.param.use_store, label="reuse stored runs"),
-            pn.Row(run_btn, stop_btn), progress, status, alert,
-            pn.Row(it_dl, post_dl),
-            rec_dl,
             pn.pane.Markdown(f"open saved iterations (records.json; up to {MAX_RECORDS_BYTES // 1024 ** 2} MB):",
                              styles={"font-size": "12px"}),
             rec_up,

@@ -139,7 +139,17 @@ def marker_labels(special: dict) -> dict:
     """The text labels drawn next to the markers: Hopf points and folds (stability changes are
     told apart by their triangle marker and their hover text, so that labels never pile up)."""
     keep = [i for i, k in enumerate(special["kind"]) if k != "stability change"]
-    return {c: [special[c][i] for i in keep] for c in ("V", "y", "label")}
+    out = {c: [special[c][i] for i in keep] for c in ("V", "y", "label")}
+    # Hopf points all sit at amplitude 0: their labels are stacked, one line each, so they never overlap
+    n_hopf, dy = 0, []
+    for i in keep:
+        if special["kind"][i] == "hopf":
+            dy.append(-4 + 15 * n_hopf)
+            n_hopf += 1
+        else:
+            dy.append(-4)
+    out["dy"] = dy
+    return out
 
 
 def branch_label(k: int, branch) -> str:
@@ -286,7 +296,7 @@ class ExplorerFigures:
         self.unknown = S({"xs": [], "ys": [], "color": []}, "unknown")
         self.mu_lines = S({"xs": [], "ys": [], "color": []}, "mu_lines")
         self.special = S({"V": [], "y": [], "kind": [], "label": [], "color": [], "marker": [], "what": []}, "special")
-        self.special_labels = S({"V": [], "y": [], "label": []}, "special_labels")
+        self.special_labels = S({"V": [], "y": [], "label": [], "dy": []}, "special_labels")
         self.onsets = S({"V": [], "label": [], "color": []}, "onsets")
         self.kept_stable = S({"xs": [], "ys": [], "color": [], "label": []}, "kept_stable")
         self.kept_unstable = S({"xs": [], "ys": [], "color": [], "label": []}, "kept_unstable")
@@ -326,7 +336,7 @@ class ExplorerFigures:
         bif.vspan(x="V", source=self.onsets, line_color="color", line_width=1.2, line_dash="dotdash", line_alpha=0.8)
         r_sp = bif.scatter("V", "y", source=self.special, marker="marker", size=13, fill_color="color",
                            line_color="black", name="special", legend_field="what")
-        bif.add_layout(LabelSet(x="V", y="y", text="label", source=self.special_labels, x_offset=10, y_offset=-4,
+        bif.add_layout(LabelSet(x="V", y="y", text="label", source=self.special_labels, x_offset=10, y_offset="dy",
                                 text_font_size="11px", text_color="#333333", background_fill_color="white",
                                 background_fill_alpha=0.85, text_baseline="middle"))
         self._bif_legend = _legend_outside(bif, "right")

@@ -61,8 +61,8 @@ def iteration_stepper(viewer, interval_ms: int = 1200):
 
     n0 = max(viewer.n_records, 1)
     player = pn.widgets.Player(label="iteration", start=1, end=max(n0, 2), value=viewer.index + 1, interval=interval_ms,
-                               loop_policy="once", width=300, show_loop_controls=False, show_value=True,
-                               value_align="start", css_classes=["it-player"],
+                               loop_policy="once", width=300, show_loop_controls=False, show_value=False,
+                               css_classes=["it-player"],
                                visible_buttons=["first", "previous", "pause", "play", "next", "last"])
     keys = KeyStepper()
 
