@@ -231,15 +231,16 @@ def test_run_small_idb_and_step_iterations(page, server):
     assert len(data(page, "it_obs", "V")) == 8
     time.sleep(0.5)
     shot(page, "identify_idb_last_iteration")
+    page.locator(".it-keys").first.click()  # (focus out of any input: the arrow keys step)
     for _ in range(n_it - 1):
-        page.get_by_role("button", name="< Previous").click()
+        page.keyboard.press("ArrowLeft")
     wait_text(page, ".it-info p", f"Iteration 1 of {n_it}")
     wait_data(page, "it_box", "left", "d[0] === -1000")
     assert [data(page, "it_box", k)[0] for k in ("left", "right", "bottom", "top")] == [-1000.0, 1000.0, -10000.0, 10000.0]
     time.sleep(0.3)
     shot(page, "identify_idb_first_iteration")
     for _ in range(n_it - 1):
-        page.get_by_role("button", name="Next >").click()
+        page.keyboard.press("ArrowRight")
     wait_text(page, ".it-info p", f"Iteration {n_it} of {n_it}")
     assert [data(page, "it_box", k)[0] for k in ("left", "right", "bottom", "top")] == box_last
 
@@ -288,13 +289,14 @@ def test_tr9_pseudo_data_and_arclength_iterations(page, server):
     assert len(data(page, "it_stab", "x")) == len(ell_last)
     time.sleep(0.5)
     shot(page, "identify_tr9_arclength_last_iteration")
-    page.get_by_role("button", name="< Previous").click()
+    page.locator(".it-keys").first.click()
+    page.keyboard.press("Home")
     wait_text(page, ".it-info p", "Iteration 1 of 2")
     wait_data(page, "it_arc_ellipses", "V", "JSON.stringify(d) !== JSON.stringify(a)", ell_last)
     assert data(page, "it_box", "left") == [-40.0]
     time.sleep(0.3)
     shot(page, "identify_tr9_arclength_first_iteration")
-    page.get_by_role("button", name="Next >").click()
+    page.keyboard.press("End")
     wait_text(page, ".it-info p", "Iteration 2 of 2")
     wait_data(page, "it_arc_ellipses", "V", "JSON.stringify(d) === JSON.stringify(a)", ell_last)
     assert page.errors == [], page.errors

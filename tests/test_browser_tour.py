@@ -94,8 +94,13 @@ class Tour:
         return self.page.evaluate(JS_DATA, [name, col])
 
     def wait_final(self, timeout=120):
-        wait_for_js(self.page, "() => { const d = (" + JS_DATA + ")(['src_run', 'final']); return d && d[0] === true; }",
-                    timeout=timeout)
+        try:
+            wait_for_js(self.page, "() => { const d = (" + JS_DATA + ")(['src_run', 'final']); return d && d[0] === true; }",
+                        timeout=timeout)
+        except TimeoutError:
+            self.shot("timeout")
+            raise AssertionError(f"no final diagram after {timeout} s; status {self.text('.run-status p')!r}; "
+                                 f"run {self.data('src_run', 'final')}; console {self.console}")
         if self.t_load is None:
             self.t_load = time.perf_counter() - self.t0
 
