@@ -282,6 +282,7 @@ def test_tour_rig_every_tab_and_link_round_trip(browser, server, size):
         u.wait_final(timeout=120)
         u.wait_text(".run-status p", "Ka3=6000", timeout=60)
         assert "H=4" in u.text(".run-status p")
+        u.wait_text(".model-info p", "Ka3 = 6000", timeout=10)
         assert u.page.locator(".bk-input-group", has_text="Harmonics H").locator("input").first.input_value() == "4"
         u.shot("rig_link_reopened")
         assert u.console == [], u.console

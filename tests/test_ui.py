@@ -777,3 +777,24 @@ def test_tr9_pseudo_data_load_in_the_background_and_a_run_waits_for_them(monkeyp
     finally:
         gate.set()
         iv.close()
+
+
+def test_link_state_reads_valid_values_and_names_bad_ones():
+    """A link's query string is hostile input: valid values become Explorer arguments, the rest is named."""
+    from flutterlab.ui.app import link_state
+
+    kw, model, problems = link_state({"model": [b"tr9"], "H": [b"4"], "method": [b"koopman"], "vmin": [b"0"],
+                                      "vmax": [b"350"], "nl": [b'{"Kb2": -30, "Kb3": 600}'], "dof": [b"q1"],
+                                      "branches": [b"lowest onset"], "tab": [b"identify"]})
+    assert model == "tr9" and problems == []
+    assert kw == {"harmonics": 4, "stability": "koopman", "v_min": 0.0, "v_max": 350.0, "follow": "lowest onset",
+                  "dof": "q1", "nonlinear": {"Kb2": -30.0, "Kb3": 600.0}}
+    kw, model, problems = link_state({"model": [b"../../etc/passwd"], "H": [b"99999"], "method": [b"<script>"],
+                                      "vmin": [b"nan"], "vmax": [b"10"], "nl": [b'{"Ka3": 1e400}'],
+                                      "points": [b"x" * 5000], "tab": [b"admin"]})
+    assert model is None and kw == {}
+    text = "; ".join(problems)
+    for word in ("model", "H", "method", "vmin", "nl", "tab"):
+        assert word in text, (word, text)
+    kw, _, problems = link_state({"model": [b"rig-cfg1-lee"], "vmin": [b"30"], "vmax": [b"20"], "dof": [b"beta_1C"]})
+    assert kw == {} and any("vmin < vmax" in p for p in problems) and any("dof" in p for p in problems)

@@ -141,6 +141,7 @@ class Explorer(param.Parameterized):
         if dof in self.param.dof.objects:
             self.dof = dof
         self.picker.param.watch(self._on_model, "system")
+        self._describe_model()  # (values given to the constructor, e.g. from a link)
         self._draw_observations()
         if run:
             if doc is not None:
