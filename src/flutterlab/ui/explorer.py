@@ -28,7 +28,7 @@ from ..continuation import Continuation
 from ..linear import linear_analysis
 from ._worker import Dispatcher, Job, Worker, current_document
 from .picker import DEFAULT_MODEL, ModelPicker, describe_system
-from .plots import (BRANCH_COLORS, MEASURE_LABELS, PALETTE, ExplorerFigures, branch_columns, branch_label,
+from .plots import (BRANCH_COLORS, MEASURE_LABELS, PALETTE, ExplorerFigures, branch_columns,
                     branches_columns, locus_columns, multiplier_columns, reconstruct, segments, split_unit,
                     standalone_html)
 
