@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 from flutterlab import get_model
+from flutterlab.datasets import dataset_path
 from flutterlab.errors import DataFileError, ParameterError
 from flutterlab.execution import LocalExecutor, RunStore, SerialExecutor
 from flutterlab.identify import (
@@ -27,7 +28,7 @@ from flutterlab.identify import (
     sigma_sensitivity,
 )
 
-DATA = Path("/work/shared/data/bristol_cbc_lco_data.csv")
+DATA = dataset_path("bristol-cfg1")  # shipped package data (flutterlab.datasets)
 BRISTOL = {"V": "wind_speed_m_s", "amplitude": "heave_amp_m"}
 TRUTH = {"Ka2": 750.67, "Ka3": 5007.38}  # rig-cfg1-lee
 TINY = dict(n_increment=8, n_validation=8, max_train=16, accuracy=0.01, n_samples=400, n_band_samples=300)
@@ -335,7 +336,8 @@ def test_cli_identify_writes_the_four_files(pseudo_obs, tmp_path, capsys):
     assert main(argv) == 0
     s = json.loads((out / "summary.json").read_text())
     assert s["method"] == "sdb" and s["iterations"] == 1 and s["runs_made"] > 0
-    assert {p.name for p in out.iterdir()} == {"posterior.csv", "iterations.csv", "bands.csv", "summary.json"}
+    assert {p.name for p in out.iterdir()} == {"posterior.csv", "iterations.csv", "bands.csv", "summary.json",
+                                               "observations.csv"}
     err = capsys.readouterr().err
     assert "iteration 1" in err and "HBM runs" in err
     # bad input: exit status 2 with the line named

@@ -37,7 +37,7 @@ def signal_measures(X: np.ndarray, n_dof: int, n_samples: int = 256) -> dict[str
     sampled extreme and its neighbours (relative error ~ (2 pi H / n)^4 / 100 for smooth signals,
     below 1e-7 for H = 8 at the default 256 samples).
     """
-    disp = X[:, n_dof:]
+    disp = X[:, n_dof:2 * n_dof]  # aerodynamic states (after the displacements) are not DoFs
     H = (X.shape[0] - 1) // 2
     a1 = np.hypot(disp[1], disp[2]) if H >= 1 else np.zeros(n_dof)
     x = _synthesis(H, n_samples) @ disp  # (ns, N)
@@ -150,6 +150,7 @@ class Branch:
     message: str = ""
     wall_time_s: float = 0.0
     timings: dict = field(default_factory=dict)
+    units: dict = field(default_factory=dict)  # the model's units table (flutterlab.models.units.Units.to_dict)
 
     # ---------------------------------------------------------------- arrays
     def __len__(self) -> int:
@@ -192,7 +193,8 @@ class Branch:
 
     def multipliers(self) -> np.ndarray:
         """``(P, 2N)`` complex Floquet multipliers (NaN where not computed)."""
-        n = 2 * len(self.dofs)
+        sizes = [len(p.floquet.multipliers) for p in self.points if p.floquet is not None]
+        n = sizes[0] if sizes else 2 * len(self.dofs)  # the state size (aerodynamic states included)
         out = np.full((len(self.points), n), np.nan + 0j)
         for i, p in enumerate(self.points):
             if p.floquet is not None:
@@ -226,6 +228,44 @@ class Branch:
                 w.writerow([_fmt(table[k][i]) for k in keys])
         return path
 
+    # ---------------------------------------------------------------- labels
+    def labels(self) -> list[dict]:
+        """AUTO-style labels of the branch's special points, in continuation order.
+
+        ``HB1`` the Hopf start, ``LP<k>`` folds (limit points of cycles), ``PD<k>`` period
+        doublings, ``TR<k>`` Neimark-Sacker (torus) points, ``BP<k>`` branch points; each a dict
+        ``{"label", "index" (into points), "kind", "V", "omega"}``.  A fold that is also the
+        stability change of a saddle-node keeps its ``LP`` label.
+        """
+        prefix = {"period-doubling": "PD", "Neimark-Sacker": "TR", "branch-point": "BP", "fold": "LP"}
+        sc = {round(float(r["V"]), 10): r.get("kind", "") for r in self.stability_changes}
+        count: dict[str, int] = {}
+        out = []
+        for i, p in enumerate(self.points):
+            if p.kind == "hopf-start":
+                code = "HB"
+            elif p.kind == "fold":
+                code = "LP"
+            elif p.kind == "stability-change":
+                code = prefix.get(sc.get(round(float(p.V), 10), ""), "SC")
+            else:
+                continue
+            count[code] = count.get(code, 0) + 1
+            out.append({"label": f"{code}{count[code]}", "index": i, "kind": p.kind, "V": float(p.V),
+                        "omega": float(p.omega)})
+        return out
+
+    def point_by_label(self, label: str) -> BranchPoint:
+        """The point labelled ``label`` (see :meth:`labels`); ParameterError naming the known labels."""
+        from ..errors import ParameterError
+
+        lab = str(label).strip().upper()
+        for rec in self.labels():
+            if rec["label"] == lab:
+                return self.points[rec["index"]]
+        known = ", ".join(r["label"] for r in self.labels()) or "none"
+        raise ParameterError(f"no point labelled {str(label)[:40]!r} on the branch; labels: {known}")
+
     def special_point(self, p: BranchPoint) -> dict:
         d = {"V": p.V, "omega": p.omega, "s": p.s}
         for j, dof in enumerate(self.dofs):
@@ -244,6 +284,7 @@ class Branch:
             "hopf": self.hopf,
             "folds": self.folds,
             "stability_changes": self.stability_changes,
+            "labels": self.labels(),
             "n_points": len(self.points),
             "harmonics": self.harmonics,
             "n_time": self.n_time,
@@ -251,14 +292,31 @@ class Branch:
             "parameters": self.parameters,
             "wall_time_s": self.wall_time_s,
             "timings": self.timings,
+            "units": self.units or {"system": "SI", "speed": "m/s", "time": "s", "angular_frequency": "rad/s"},
         }
 
-    def save(self, directory) -> Path:
-        """Write ``branch.csv``, ``summary.json`` and ``branch.npz`` (all coefficients and multipliers)."""
+    def column_units(self, units: dict | None = None) -> dict:
+        """Unit of every ``branch.csv`` column; ``units`` maps DoF names to their units (e.g. ``System.units``)."""
+        units = units or {}
+        out = {"s": "1 (scaled arclength)", "V": "m/s", "omega": "rad/s",
+               "stable": "1 stable, 0 unstable, blank not computed", "mu_max": "1 (largest non-trivial |multiplier|)"}
+        for d in self.dofs:
+            for name in ("a1", "amp", "max", "min"):
+                out[f"{name}_{d}"] = units.get(d, "")
+        out["kind"] = "point kind (regular, hopf, fold, ...)"
+        return out
+
+    def save(self, directory, units: dict | None = None) -> Path:
+        """Write ``branch.csv``, ``summary.json`` (with the ``columns`` units of the CSV, ``units`` mapping
+        DoF names to units, and the provenance) and ``branch.npz`` (all coefficients and multipliers)."""
         d = Path(directory)
         d.mkdir(parents=True, exist_ok=True)
         self.to_csv(d / "branch.csv")
-        (d / "summary.json").write_text(json.dumps(_jsonable(self.summary()), indent=2))
+        from ..provenance import stamp
+
+        summ = stamp(self.summary())
+        summ["columns"] = self.column_units(units)
+        (d / "summary.json").write_text(json.dumps(_jsonable(summ), indent=2))
         np.savez_compressed(
             d / "branch.npz",
             s=self.s, V=self.V, omega=self.omega,
@@ -269,6 +327,7 @@ class Branch:
             iterations=np.array([p.newton_iterations for p in self.points]),
             tangent_V=np.array([p.tangent_V for p in self.points]),
             kinds=np.array(self.kinds, dtype=str),
+            labels=_point_labels(self),
         )
         return d
 
@@ -290,7 +349,8 @@ class Branch:
                  stability=summ.get("stability", "none"), parameters=summ.get("parameters", {}),
                  hopf=summ.get("hopf", []), folds=summ.get("folds", []),
                  stability_changes=summ.get("stability_changes", []), status=summ["status"],
-                 message=summ["message"], wall_time_s=summ.get("wall_time_s", 0.0), timings=summ.get("timings", {}))
+                 message=summ["message"], wall_time_s=summ.get("wall_time_s", 0.0), timings=summ.get("timings", {}),
+                 units=summ.get("units", {}))
         n_dof = len(dofs)
         method = summ.get("stability", "none")
         for i in range(len(data["V"])):
@@ -305,6 +365,14 @@ class Branch:
                 floquet=fl, newton_iterations=int(data["iterations"][i]), kind=str(data["kinds"][i]),
                 tangent_V=float(data["tangent_V"][i])))
         return br
+
+
+def _point_labels(branch) -> np.ndarray:
+    """Per-point label strings ('' for unlabelled points) for ``branch.npz``."""
+    out = [""] * len(branch.points)
+    for rec in branch.labels():
+        out[rec["index"]] = rec["label"]
+    return np.array(out, dtype=str)
 
 
 def _fmt(v):

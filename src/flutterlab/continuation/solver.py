@@ -144,6 +144,11 @@ class Continuation:
     def __init__(self, system, harmonics: int = 5, stability: str = "hill", n_time: int | None = None,
                  hopf=None, progress=None, hill_tracking: bool = True, hill_sorting: str = "imag", **options):
         self.system = system
+        from ..models.nonlinearity import is_linear
+
+        if system.nonlinearities and is_linear(system.nonlinearities):  # no LCO to follow: say so instead of tracing spurious folds
+            raise ParameterError(f"model {system.name!r}: no nonlinearity (all nonlinear coefficients are 0): the "
+                                 "branch is a vertical line at the flutter speed (see the linear flutter analysis)")
         self.problem = HBMProblem(system, harmonics, n_time)
         if stability not in ("hill", "koopman", "time", "none"):
             raise ParameterError(f"stability must be hill, koopman, time or none, got {stability!r}")
@@ -151,6 +156,10 @@ class Continuation:
         unknown = set(options) - set(ContinuationOptions.__dataclass_fields__)
         if unknown:
             raise ParameterError(f"unknown continuation option(s): {', '.join(sorted(unknown))}")
+        sr = getattr(system, "speed_range", None)
+        if sr is not None:  # a model file's own speed range bounds the branch unless the caller says otherwise
+            options.setdefault("v_min", sr[0])
+            options.setdefault("v_max", sr[1])
         self.options = ContinuationOptions(**options)
         self.options.validate()
         self.progress = progress
@@ -160,6 +169,7 @@ class Continuation:
         self.branch = Branch(
             model=system.name, dofs=tuple(system.dofs), nonlinear_dofs=tuple(system.nonlinear_dofs),
             harmonics=p.harmonics, n_time=p.n_time, stability=stability, parameters=dict(system.parameters),
+            units=_units_of(system),
         )
         self._t_cont = 0.0
         self._t_stab = 0.0
@@ -189,6 +199,8 @@ class Continuation:
                 limiter.restore_original_limits()
             self.branch.wall_time_s = time.perf_counter() - t0
             self.branch.timings = {"continuation_s": self._t_cont, "stability_s": self._t_stab}
+            if self.progress is not None and self.branch.status not in ("running", ""):
+                self.progress(1.0, f"{len(self.branch.points)} points: {self.branch.status}")
 
     # -------------------------------------------------------------- helpers
     def _phase_row(self, a_ref: np.ndarray) -> np.ndarray:
@@ -332,9 +344,11 @@ class Continuation:
         if self._hopf is not None:
             return self._hopf
         o = self.options
-        v_min = 0.0 if o.v_min is None else o.v_min
-        v_max = 100.0 if o.v_max is None else o.v_max
-        la = linear_analysis(self.system, v_min, v_max, dv=max(0.25, (v_max - v_min) / 400))
+        sr = getattr(self.system, "speed_range", None) or (0.0, 100.0)  # the model's own range, if it names one
+        v_min = sr[0] if o.v_min is None else o.v_min
+        v_max = sr[1] if o.v_max is None else o.v_max
+        dv = max(0.25, (v_max - v_min) / 400) if sr == (0.0, 100.0) else (v_max - v_min) / 400
+        la = linear_analysis(self.system, v_min, v_max, dv=dv)
         onsets = [c for c in la.flutter if c.direction > 0]
         if not onsets:
             raise NoHopfError(f"no flutter (Hopf) point of {self.system.name!r} in [{v_min:g}, {v_max:g}] m/s")
@@ -430,8 +444,9 @@ class Continuation:
         if state is not None:
             self._states.append(state)
         self.branch.points.append(pt)
-        if self.progress is not None:
-            self.progress(len(self.branch.points), pt)
+        if self.progress is not None:  # the engine's convention: progress(fraction, message)
+            n = len(self.branch.points)
+            self.progress(min(n / self.options.max_points, 1.0), f"{n} points, V = {pt.V:.4f} m/s")
         return pt
 
     def _iterate(self):
@@ -585,9 +600,18 @@ def continue_lco(system, harmonics: int = 5, stability: str = "hill", **options)
     """Continue the LCO branch of ``system`` from its first Hopf point; returns the :class:`Branch`.
 
     ``options`` are those of :class:`ContinuationOptions` plus ``n_time``, ``hopf`` (a
-    :class:`flutterlab.linear.Crossing` to start from) and ``progress`` (callable(n, point)).
+    :class:`flutterlab.linear.Crossing` to start from) and ``progress`` (callable ``(fraction, message)``, :mod:`flutterlab.progress`; the
+    fraction is the share of the ``max_points`` budget used, 1 when the branch ends).
     Raises :class:`NoHopfError` if no flutter onset lies in the speed range and
     :class:`ConvergenceError` if no LCO can be found next to it; a failure later returns the
     points found so far with ``status = "failed"``.
     """
     return Continuation(system, harmonics, stability, **options).run()
+
+
+def _units_of(system) -> dict:
+    """The model's units table as a record (SI for systems without one)."""
+    try:
+        return system.unit_table.to_dict()
+    except Exception:  # noqa: BLE001 - user systems without a units table
+        return {}

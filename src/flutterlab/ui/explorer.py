@@ -25,48 +25,34 @@ import param
 
 from .. import FlutterlabError
 from ..continuation import Continuation
+from ..datasets import bristol_cbc, dataset_path
 from ..linear import linear_analysis
+from . import _escape as _esc
 from ._worker import Dispatcher, Job, Worker, current_document
 from .picker import DEFAULT_MODEL, ModelPicker, describe_system
 from .plots import (BRANCH_COLORS, MEASURE_LABELS, PALETTE, ExplorerFigures, branch_columns,
                     branches_columns, locus_columns, multiplier_columns, reconstruct, segments, split_unit,
                     standalone_html)
 
-__all__ = ["Explorer", "RIG_DATA", "rig_observations"]
-
-RIG_DATA = Path("/work/shared/data/bristol_cbc_lco_data.csv")
-_DATA_CANDIDATES = (RIG_DATA, Path(__file__).resolve().parents[3].parent / "shared" / "data" / "bristol_cbc_lco_data.csv")
+__all__ = ["Explorer", "rig_observations"]
 
 
-def rig_data_path() -> Path | None:
-    """The Bristol rig's LCO data file when it is present on this machine."""
-    for p in _DATA_CANDIDATES:
-        if p.exists():
-            return p
-    return None
+def rig_data_path() -> Path:
+    """The Bristol rig's LCO data file shipped with flutterlab (:mod:`flutterlab.datasets`)."""
+    return dataset_path("bristol-cfg1")
 
 
 def rig_observations(model_name: str, dof: str) -> dict | None:
-    """Measured LCO amplitudes of the rig configuration of ``model_name`` (for the overlay)."""
-    path = rig_data_path()
-    if path is None or not model_name.startswith("rig-cfg"):
+    """Measured LCO amplitudes of the rig configuration of ``model_name`` (for the overlay): every
+    stored point of that configuration (:func:`flutterlab.datasets.bristol_cbc` with ``subset=False``)."""
+    if not model_name.startswith("rig-cfg") or model_name[len("rig-cfg"):][:1] not in ("1", "2"):
         return None
-    cfg = model_name[len("rig-cfg")]
-    col = {"h": "heave_amp_m", "alpha": "pitch_amp_rad"}.get(dof)
-    if col is None:
+    try:
+        obs = bristol_cbc(int(model_name[len("rig-cfg")]), dof=dof, subset=False)
+    except FlutterlabError:  # no amplitudes of this DoF in the data
         return None
-    V, y, st = [], [], []
-    with path.open(newline="") as fh:
-        for row in csv.DictReader(fh):
-            if row.get("config") != cfg or not row.get(col):
-                continue
-            try:
-                V.append(float(row["wind_speed_m_s"]))
-                y.append(float(row[col]))
-            except (KeyError, ValueError):
-                continue
-            st.append(row.get("stability", ""))
-    return {"V": V, "y": y, "stability": st} if V else None
+    return {"V": obs.V.tolist(), "y": obs.amplitude.tolist(),
+            "stability": ["stable" if st else "unstable" for st in obs.stable]}
 
 
 class Explorer(param.Parameterized):
@@ -199,6 +185,12 @@ class Explorer(param.Parameterized):
             system = self.system
             if not (math.isfinite(self.v_min) and math.isfinite(self.v_max)) or self.v_min >= self.v_max:
                 raise FlutterlabError(f"need v_min < v_max, got {self.v_min:g} >= {self.v_max:g} m/s")
+            from .. import limits  # the app's strict limits, checked before any work
+
+            A = dict(limits=limits.APP, how=limits.APP_HOW)
+            limits.check_system(system, int(self.harmonics), **A)
+            limits.check_speed_range(float(self.v_min), float(self.v_max), **A)
+            limits.check("continuation_points", int(self.max_points), "max points", **A)
             cont = Continuation(system, int(self.harmonics), self.stability, v_min=float(self.v_min),
                                 v_max=float(self.v_max), max_points=int(self.max_points))
         except FlutterlabError as exc:
@@ -576,10 +568,11 @@ class Explorer(param.Parameterized):
             full = system.units.get(k, "") if getattr(system, "units", None) else ""
             unit, note = split_unit(full)
             span = 2 * abs(v) if v != 0 else 1.0
-            w = pn.widgets.EditableFloatSlider(label=f"{k} [{unit}]" if unit else k, value=float(self.nonlinear.get(k, v)),
+            name = _esc.text(f"{k} [{unit}]" if unit else k)  # a user string: escaped, never a raw CSS class
+            w = pn.widgets.EditableFloatSlider(label=name, value=float(self.nonlinear.get(k, v)),
                                                start=float(v - span), end=float(v + span), step=float(span / 1000),
                                                format="0[.]00000", sizing_mode="stretch_width",
-                                               css_classes=[f"nl-{k}"])
+                                               css_classes=[_esc.css_class("nl", k)])
 
             def on_change(event, k=k):
                 if event.new is None:
@@ -592,7 +585,8 @@ class Explorer(param.Parameterized):
             tip = f"{k}: nonlinear stiffness coefficient of the model" + (f", in {full}" if full else "")
             if note:
                 tip += f" ({note})"
-            out.append(pn.Row(w, pn.widgets.TooltipIcon(value=tip, margin=(22, 0, 0, 0)), sizing_mode="stretch_width"))
+            out.append(pn.Row(w, pn.widgets.TooltipIcon(value=_esc.text(tip), margin=(22, 0, 0, 0)),  # renders HTML
+                              sizing_mode="stretch_width"))
         if not out:
             out.append(pn.pane.Markdown("_this model has no nonlinear parameters_"))
         return out
@@ -603,8 +597,8 @@ class Explorer(param.Parameterized):
         unit, note = split_unit(full)
         words = {"amp": "half the peak-to-peak of the reconstructed signal", "a1": "amplitude of the first harmonic",
                  "max": "largest value over a period", "min": "smallest value over a period"}
-        return (f"{self.dof}: {note or 'degree of freedom'}" + (f", in {unit}" if unit else "") +
-                f". Measure: {words.get(self.measure, self.measure)}.")
+        return _esc.text(f"{self.dof}: {note or 'degree of freedom'}" + (f", in {unit}" if unit else "") +
+                         f". Measure: {words.get(self.measure, self.measure)}.")  # a tooltip renders HTML
 
     def _onsets_html(self):
         if not self.onsets:
@@ -645,7 +639,7 @@ class Explorer(param.Parameterized):
             progress.active = event.new
 
         self.param.watch(on_running, "running")
-        status = pn.pane.Markdown(self.param.status, sizing_mode="stretch_width",
+        status = pn.pane.Markdown(_esc.bound_markdown(self.param.status), sizing_mode="stretch_width",
                                   styles={"font-size": "12px"}, css_classes=["run-status"], margin=(0, 10))
         alert = pn.pane.Alert(html.escape(self.error), alert_type="danger", visible=bool(self.error), sizing_mode="stretch_width",
                               css_classes=["run-error"])
@@ -703,7 +697,7 @@ class Explorer(param.Parameterized):
             width=330, sizing_mode=None, css_classes=["fl-controls"],
         )
         sel_input = w.IntInput.from_param(self.param.selected, label="Selected point", width=110)
-        sel_info = pn.pane.Markdown(self.param.selection_info, styles={"font-size": "12px"}, sizing_mode="stretch_width",
+        sel_info = pn.pane.Markdown(_esc.bound_markdown(self.param.selection_info), styles={"font-size": "12px"}, sizing_mode="stretch_width",
                                     css_classes=["sel-info"], margin=(0, 10))
         from .plots import placeholder
 

@@ -559,12 +559,14 @@ def placeholder(fig, sources, text: str, **kw):
     """
     import panel as pn
 
+    from . import _escape as _esc  # a title can hold a model's DoF names: escaped
+
     width = kw.pop("width", None) or (fig.width if fig.sizing_mode in (None, "fixed") else None)
     height = fig.height or 200
     note = pn.pane.HTML(
         f"<div style='border:1px dashed #bbb;color:#666;font-size:12px;height:{height - 22}px;display:flex;"
         f"align-items:center;justify-content:center;text-align:center;padding:0 8px'>"
-        f"<span><b>{fig.title.text if fig.title is not None else ''}</b><br>{text}</span></div>",
+        f"<span><b>{_esc.text(fig.title.text if fig.title is not None else '')}</b><br>{_esc.text(text)}</span></div>",
         height=height, sizing_mode="stretch_width" if width is None else None, css_classes=["fl-placeholder"],
         **({"width": width} if width else {}))
     holder = pn.Column(sizing_mode=kw.pop("sizing_mode", None) or ("stretch_width" if width is None else None),
