@@ -798,3 +798,44 @@ def test_link_state_reads_valid_values_and_names_bad_ones():
         assert word in text, (word, text)
     kw, _, problems = link_state({"model": [b"rig-cfg1-lee"], "vmin": [b"30"], "vmax": [b"20"], "dof": [b"beta_1C"]})
     assert kw == {} and any("vmin < vmax" in p for p in problems) and any("dof" in p for p in problems)
+
+
+def test_continue_from_a_picked_point_retraces_the_branch():
+    """A branch continued from a picked point of the diagram (RestartedContinuation) is the same LCO family.
+
+    Truth: the branch continued from the Hopf point.  The restart re-converges the picked LCO
+    (V and amplitude to 1e-9 relative: the same Newton problem) and its points lie on the
+    original branch's upper (growing-amplitude) part: V(amplitude) by a cubic spline through the
+    original points agrees to 1e-4 relative (the spline's error at this step is ~1e-6).
+    """
+    from scipy.interpolate import CubicSpline
+
+    ex = Explorer(threaded=False)
+    b = ex.branches[0]
+    j = b.dofs.index(ex.dof)
+    amp = lambda p: float(p.measures["amp"][j])  # noqa: E731
+    fold = [q for q, p in enumerate(b.points) if p.kind == "fold"][0]
+    ex.selected = (fold + len(b.points)) // 2
+    pt = ex.selected_point
+    ex.continue_selected(+1)
+    assert ex.error == "" and len(ex.branches) == 2, ex.error
+    nb = ex.branches[1]
+    assert nb.points[0].kind == "restart" and nb.status == "v_max reached"
+    assert nb.points[0].V == pytest.approx(pt.V, rel=1e-9) and amp(nb.points[0]) == pytest.approx(amp(pt), rel=1e-9)
+    up = b.points[fold:]
+    A, V = np.array([amp(p) for p in up]), np.array([p.V for p in up])
+    assert np.all(np.diff(A) > 0)
+    ra, rv = np.array([amp(p) for p in nb.points]), np.array([p.V for p in nb.points])
+    m = (ra >= A[0]) & (ra <= A[-1])
+    assert m.sum() >= 10
+    assert np.max(np.abs(CubicSpline(A, V)(ra[m]) - rv[m]) / rv[m]) < 1e-4
+    # drawn as a second branch in its own colour, the original kept
+    assert set(ex.figs.points.data["branch"]) == {1, 2}
+    # shrinking amplitude from the same point goes back towards the Hopf point
+    ex.selected = (fold + len(b.points)) // 2
+    ex.continue_selected(-1)
+    assert len(ex.branches) == 3 and ex.error == ""
+    assert amp(ex.branches[2].points[-1]) < amp(pt)
+    # nothing picked: a message, no run
+    ex2 = Explorer(threaded=False, run=False)
+    assert ex2.continue_selected() is None and "pick a point" in ex2.error

@@ -30,11 +30,20 @@ def resize_coefficients(a: np.ndarray, harmonics: int) -> np.ndarray:
 
 
 class RestartedContinuation(Continuation):
-    """A :class:`Continuation` that starts from a labelled point of ``branch`` instead of the Hopf point."""
+    """A :class:`Continuation` that starts from a labelled point of ``branch`` instead of the Hopf point.
 
-    def __init__(self, system, branch, label: str, harmonics: int = 5, stability: str = "hill", direction: int = 1,
-                 **kwargs):
-        self.source_point = branch.point_by_label(label)
+    ``label`` may also be an ``int``: the index of any point of ``branch`` (a point a user picked).
+    """
+
+    def __init__(self, system, branch, label: str | int, harmonics: int = 5, stability: str = "hill",
+                 direction: int = 1, **kwargs):
+        if isinstance(label, (int, np.integer)) and not isinstance(label, bool):
+            if not 0 <= int(label) < len(branch.points):
+                raise ParameterError(f"point index {int(label)} outside the branch's {len(branch.points)} points")
+            self.source_point = branch.points[int(label)]
+            label = f"point {int(label) + 1}"
+        else:
+            self.source_point = branch.point_by_label(label)
         self.source_label = str(label).strip().upper()
         if list(branch.nonlinear_dofs) != list(system.nonlinear_dofs):
             raise ParameterError(f"the saved branch's nonlinear DoFs {tuple(branch.nonlinear_dofs)} differ from the "

@@ -71,6 +71,8 @@ class Explorer(param.Parameterized):
     auto_run = param.Boolean(default=True, doc="rerun when an input changes")
     hover_select = param.Boolean(default=True, doc="hovering a branch point selects it")
     show_data = param.Boolean(default=True, doc="overlay the rig's measured LCOs when available")
+    restart_direction = param.Selector(default="growing amplitude", objects=["growing amplitude", "shrinking amplitude"],
+                                       doc="direction of a branch continued from the selected point")
     follow = param.Selector(default="every onset", objects=["every onset", "lowest onset"],
                             doc="continue from every flutter onset in the speed range, or from the lowest only")
     integrate_periods = param.Number(default=10.0, bounds=(0.5, 500), doc="periods integrated on request")
@@ -257,6 +259,68 @@ class Explorer(param.Parameterized):
         self.worker.submit(job)
         return job
 
+    def continue_selected(self, direction: int | None = None):
+        """Continue a new branch from the selected point of the diagram (as AUTO's restart from a point).
+
+        The picked LCO is converged again for the current model and inputs (parameters, H, method;
+        :class:`flutterlab.continuation.RestartedContinuation`) with its first-harmonic amplitude
+        fixed, then followed in V towards growing (``direction=+1``) or shrinking (``-1``) amplitude
+        (default: :attr:`restart_direction`).  The new branch is drawn beside the others in its own colour.
+        """
+        from ..continuation.restart import RestartedContinuation
+
+        pt = self.selected_point
+        if pt is None:
+            self.error = "pick a point of the diagram first (hover or tap it, or type its number)"
+            return None
+        if direction is None:
+            direction = 1 if self.restart_direction == "growing amplitude" else -1
+        k = self._point_branch[self.selected] if self.selected < len(self._point_branch) else 0
+        src_branch = self.branches[k]
+        index = self.selected - sum(len(ps) for ps in self._branch_points[:k])
+        try:
+            system = self.system
+            from .. import limits
+
+            A = dict(limits=limits.APP, how=limits.APP_HOW)
+            limits.check_system(system, int(self.harmonics), **A)
+            limits.check("continuation_points", int(self.max_points), "max points", **A)
+            cont = RestartedContinuation(system, src_branch, int(index), int(self.harmonics), self.stability,
+                                         direction=int(direction), v_min=float(self.v_min), v_max=float(self.v_max),
+                                         max_points=int(self.max_points))
+        except FlutterlabError as exc:
+            self.error = f"{type(exc).__name__}: {exc}"
+            return None
+        self._run_id += 1
+        run_id = self._run_id
+        kept = list(zip(self.branches, self._branch_points))
+        label = (f"{self._label(system)} from point {self.selected + 1} (V = {pt.V:.4g} m/s, "
+                 f"{'growing' if direction > 0 else 'shrinking'} amplitude)")
+        self.error = ""
+        self.running = True
+        self.status = f"running: {label}"
+        self._t_run = time.perf_counter()
+        disp = self.dispatcher
+        disp.hold("branch")
+
+        def work(job):
+            job.on_cancel = cont.cancel
+            for _ in cont:
+                bs = [b for b, _ in kept] + [cont.branch]
+                disp.throttled("branch", lambda bs=bs: self._show_branch(run_id, bs, system, label, False),
+                               self.stream_interval)
+
+        def done():
+            bs = [b for b, _ in kept] + [cont.branch]
+            disp.flush_now("branch", lambda: self._show_branch(run_id, bs, system, label, True))
+
+        def failed(msg):
+            disp.call(lambda: self._show_error(run_id, msg))
+
+        job = Job(work, "restart", on_error=failed, on_done=done)
+        self.worker.submit(job)
+        return job
+
     def stop(self):
         """Stop the running continuation (its points so far stay on the plot)."""
         self.worker.cancel()
@@ -435,7 +499,8 @@ class Explorer(param.Parameterized):
         figs.time_history.title.text = (f"LCO at V = {pt.V:.4f} m/s, f = {pt.frequency_hz:.4f} Hz, {st} "
                                         f"(branch {k + 1})")
         kinds = {"regular": "a continuation point", "fold": "a fold (turning point)",
-                 "stability-change": "a change of stability", "hopf-start": "the first point next to the Hopf point"}
+                 "stability-change": "a change of stability", "hopf-start": "the first point next to the Hopf point",
+                 "restart": "the point a branch was continued from"}
         self.selection_info = (f"Selected: point {self.selected + 1} of {len(self.points)} (branch {k + 1}, "
                                f"{kinds.get(pt.kind, pt.kind)}); V = {pt.V:.4f} m/s, f = {pt.frequency_hz:.4f} Hz, "
                                f"mu_max = {pt.mu_max:.4f}, {st}")
@@ -630,6 +695,9 @@ class Explorer(param.Parameterized):
         integ_btn.on_click(lambda e: self.integrate_selected())
         recheck_btn = pn.widgets.Button(label="Recompute multipliers", width=170)
         recheck_btn.on_click(lambda e: self.recheck_selected())
+        restart_btn = pn.widgets.Button(label="Continue from this point", width=180, css_classes=["restart-btn"],
+                                        description="a new branch from the selected LCO, with the current inputs")
+        restart_btn.on_click(lambda e: self.continue_selected())
 
         progress = pn.indicators.Progress(active=False, value=0, width=290, height=8, bar_color="primary",
                                           margin=(0, 10))
@@ -713,6 +781,8 @@ class Explorer(param.Parameterized):
                    pn.Column(pn.Spacer(height=18), recheck_btn),
                    w.FloatInput.from_param(self.param.integrate_periods, label="periods", width=80),
                    pn.Column(pn.Spacer(height=18), integ_btn)),
+            pn.Row(w.Select.from_param(self.param.restart_direction, label="new branch towards", width=160),
+                   pn.Column(pn.Spacer(height=18), restart_btn)),
             sel_info,
             pn.Tabs(("Time history", P(f.time_history, [f.th_rec], "the selected LCO over two periods",
                                        sizing_mode="stretch_width")),
