@@ -195,7 +195,7 @@ def test_exports_download(browser, server):
         assert got["bifurcation.png"][:8] == b"\x89PNG\r\n\x1a\n"
         assert got["branches.csv"].decode().startswith("branch,s,V,omega,stable,mu_max")
         html = got["flutterlab_plots.html"].decode()
-        assert "<html" in html.lower() and "src_points" in html
+        assert "<html" in html.lower() and "rig-cfg1-lee" in html  # the CLI figure of the branch
         (ARTIFACTS / "exported_bifurcation.png").write_bytes(got["bifurcation.png"])
         assert blocked == []
     finally:

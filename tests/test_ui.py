@@ -250,6 +250,29 @@ def test_keep_branches_and_export():
     assert ex.figs.kept_stable.data["xs"] == []
 
 
+def test_exports_are_the_cli_figures():
+    """The app's PNG/HTML exports are flutterlab.figures' (the CLI's) figures of the selected branch."""
+    import struct
+
+    from flutterlab.figures import branch_output
+    from flutterlab.figures.web import build_layout
+
+    ex = Explorer(threaded=False)
+    png = ex.png()
+    assert png[:8] == b"\x89PNG\r\n\x1a\n"
+    width, height = struct.unpack(">II", png[16:24])  # IHDR
+    assert width >= 1600 and height > 0
+    html = ex.html()
+    assert "<!doctype html" in html[:200].lower() and ex.branches[0].model in html
+    # the CLI's layout of the same branch: the same figure titles in the page
+    out = branch_output(ex.branches[0], "x")
+    titles = [m.title.text for m in build_layout(out).select({"type": __import__("bokeh").models.Plot})
+              if m.title is not None and m.title.text]
+    assert len(titles) >= 3 and all(t.split(" (")[0] in html for t in titles)  # (">" is escaped in the JSON)
+    ex2 = Explorer(threaded=False, run=False)
+    assert ex2._export_or_note("png") == b"" and "nothing to export" in ex2.error
+
+
 def test_panel_layout_builds():
     pn = pytest.importorskip("panel")
     ex = Explorer(threaded=False)

@@ -31,8 +31,7 @@ from . import _escape as _esc
 from ._worker import Dispatcher, Job, Worker, current_document
 from .picker import DEFAULT_MODEL, ModelPicker, describe_system
 from .plots import (BRANCH_COLORS, MEASURE_LABELS, PALETTE, ExplorerFigures, branch_columns,
-                    branches_columns, locus_columns, multiplier_columns, reconstruct, segments, split_unit,
-                    standalone_html)
+                    branches_columns, locus_columns, multiplier_columns, reconstruct, segments, split_unit)
 
 __all__ = ["Explorer", "rig_observations"]
 
@@ -614,9 +613,39 @@ class Explorer(param.Parameterized):
                 w.writerow([e["label"]] + [_fmt(table[k][i]) for k in keys])
         return out.getvalue()
 
+    def export_branch(self):
+        """The branch the export draws: the selected point's branch (the first when nothing is selected)."""
+        if not self.branches or not self.points:
+            raise FlutterlabError("nothing to export yet: run a continuation first")
+        k = self._point_branch[self.selected] if 0 <= self.selected < len(self._point_branch) else 0
+        return k, self.branches[k]
+
+    def _render(self, kind: str, **kw):
+        """The CLI's figure of the exported branch (:mod:`flutterlab.figures`), as bytes of ``kind`` (png/html)."""
+        import tempfile
+
+        from ..figures import branch_output, render_html, render_png
+
+        k, br = self.export_branch()
+        with tempfile.TemporaryDirectory(prefix="flutterlab-export-") as d:
+            out = branch_output(br, Path(d) / f"branch{k + 1}")
+            path = render_png(out, **kw) if kind == "png" else render_html(out)
+            return path.read_bytes()
+
+    def _export_or_note(self, kind):
+        try:
+            return self.png() if kind == "png" else self.html()
+        except FlutterlabError as exc:
+            self.error = f"export: {exc}"
+            return b"" if kind == "png" else ""
+
+    def png(self, width_px: int = 1800) -> bytes:
+        """PNG (``width_px`` wide, the CLI's ``flutterlab plot`` figure) of the exported branch's diagram."""
+        return self._render("png", width_px=int(width_px))
+
     def html(self) -> str:
-        """The plots with their current data as a standalone HTML page (resources inlined)."""
-        return standalone_html(self.figs, title=f"flutterlab: {self.branch_label}")
+        """The CLI's standalone HTML figure (resources inlined, works offline) of the exported branch."""
+        return self._render("html").decode("utf-8")
 
     # --------------------------------------------------------------- widgets
     def _rebuild_nl_widgets(self):
@@ -720,10 +749,13 @@ class Explorer(param.Parameterized):
 
         csv_dl = pn.widgets.FileDownload(callback=lambda: io.StringIO(self.branches_csv()), filename="branches.csv",
                                          label="Branches CSV", color="light", width=100, margin=(5, 3))
-        html_dl = pn.widgets.FileDownload(callback=lambda: io.StringIO(self.html()), filename="flutterlab_plots.html",
-                                          label="Plots HTML", color="light", width=88, margin=(5, 3))
-        png_btn = pn.widgets.Button(label="Diagram PNG", color="light", width=100, margin=(5, 3))
-        png_btn.js_on_click(args={"tool": self.figs.save_tool("bifurcation")}, code="tool.do.emit(undefined)")
+        # the same figures as `flutterlab plot` (flutterlab.figures), of the selected point's branch
+        html_dl = pn.widgets.FileDownload(callback=lambda: io.StringIO(self._export_or_note("html")),
+                                          filename="flutterlab_plots.html", label="Plots HTML", color="light",
+                                          width=88, margin=(5, 3))
+        png_btn = pn.widgets.FileDownload(callback=lambda: io.BytesIO(self._export_or_note("png")),
+                                          filename="bifurcation.png", label="Diagram PNG", color="light", width=100,
+                                          margin=(5, 3))
 
         w = pn.widgets
         inputs = pn.Column(

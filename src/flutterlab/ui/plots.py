@@ -3,8 +3,8 @@
 The functions at the top turn engine results into plain column dicts; they hold no state
 and are what the non-browser tests check.  :class:`ExplorerFigures` owns the Bokeh figures
 and their ``ColumnDataSource``s; the explorer fills the sources with those dicts.  Every
-figure keeps Bokeh's save tool (PNG, client side).  :func:`standalone_html` renders the same
-data into a self-contained HTML file with inlined resources (works offline).
+figure keeps Bokeh's save tool (PNG, client side); the app's exports use the CLI's figures
+(:mod:`flutterlab.figures`, see :meth:`flutterlab.ui.explorer.Explorer.png`).
 """
 
 from __future__ import annotations
@@ -17,7 +17,6 @@ import numpy as np
 __all__ = [
     "MEASURE_LABELS", "PALETTE", "BRANCH_COLORS", "split_unit", "axis_label", "branch_columns", "segments", "special_columns", "multiplier_columns",
     "reconstruct", "locus_columns", "branches_columns", "branch_label", "sync_legend", "ExplorerFigures",
-    "standalone_html",
 ]
 
 MEASURE_LABELS = {
@@ -509,37 +508,6 @@ if (idx.length > 0) {
 def _empty_points():
     return {"i": [], "V": [], "y": [], "omega": [], "f_hz": [], "mu": [], "stability": [], "kind": [],
             "branch": [], "color": [], "branch_label": []}
-
-
-def copy_figures(src: ExplorerFigures) -> ExplorerFigures:
-    """A fresh set of figures holding the same data (a Bokeh model lives in one document only)."""
-    dst = ExplorerFigures(responsive=False)
-    for name in ("points", "stable", "unstable", "unknown", "mu_lines", "special", "special_labels", "kept_stable", "kept_unstable",
-                 "mult", "mult_other", "th_rec", "th_int", "locus", "observations"):
-        getattr(dst, name).data = {k: list(v) for k, v in getattr(src, name).data.items()}
-    dst.points.selected.indices = list(src.points.selected.indices)
-    dst.r_obs.visible = src.r_obs.visible
-    dst.locus_figures()
-    dst.set_onsets(src._onsets)
-    dst.bifurcation.yaxis.axis_label = src.bifurcation.yaxis.axis_label
-    dst.time_history.yaxis.axis_label = src.time_history.yaxis.axis_label
-    for name in ("bifurcation", "floquet", "time_history"):
-        getattr(dst, name).title.text = getattr(src, name).title.text
-    dst.set_hover_select(False)
-    dst.refresh_legends()
-    return dst
-
-
-def standalone_html(figs: ExplorerFigures, title: str = "flutterlab") -> str:
-    """Self-contained HTML (inlined BokehJS) of all explorer plots with their current data."""
-    from bokeh.embed import file_html
-    from bokeh.layouts import column, row
-    from bokeh.resources import INLINE
-
-    c = copy_figures(figs)
-    layout = column(row(c.bifurcation, column(c.floquet, c.mu_max)),
-                    row(c.time_history, c.locus_damping, c.locus_frequency))
-    return file_html(layout, INLINE, title)
 
 
 def has_data(sources) -> bool:
