@@ -862,3 +862,40 @@ def test_continue_from_a_picked_point_retraces_the_branch():
     # nothing picked: a message, no run
     ex2 = Explorer(threaded=False, run=False)
     assert ex2.continue_selected() is None and "pick a point" in ex2.error
+
+
+def test_nondimensional_model_shows_its_own_units():
+    """example:lpw-airfoil is nondimensional (U* = U / (b omega_alpha), tau = U t / b): no m/s, no Hz.
+
+    Truth: the model's units table (System.unit_table).  Every speed label, hover text, title and
+    onset shows U* and omega in rad per unit of tau; switching to an SI model restores V [m/s] and Hz.
+    """
+    import panel as pn
+
+    ex = Explorer(model="example:lpw-airfoil", threaded=False)
+    ut = ex.picker.system.unit_table
+    assert ut.nondimensional and not ut.has_hz and ex.error == "", ex.error
+    assert (ex.v_min, ex.v_max) == tuple(ex.picker.system.speed_range)  # the file's own range
+    pn.panel(ex)
+    f = ex.figs
+    f.locus_figures()
+    shown = [f.bifurcation.xaxis.axis_label, f.mu_max.xaxis.axis_label, f._locus_figs[0].xaxis.axis_label,
+             f._locus_figs[1].yaxis.axis_label, f.time_history.title.text, f.floquet.title.text, ex.selection_info,
+             ex._onsets_html(), *f.onsets.data["label"], *f.special_labels.data["label"],
+             *f.points.data["branch_label"][:1], *[n + v for n, v in f.hover.tooltips + f.hover_mu.tooltips],
+             *[w.name for w in ex._speed_inputs]]
+    text = " | ".join(shown)
+    assert "m/s" not in text and "Hz" not in text, text
+    assert f.bifurcation.xaxis.axis_label == "U* (nondimensional)"
+    assert "U* = " in ex.selection_info and "rad per unit of tau" in ex.selection_info
+    assert f._locus_figs[1].yaxis.axis_label == f"\u03c9 [{ut.angular_frequency}]"
+    assert "[h/b]" in f.bifurcation.yaxis.axis_label  # the DoF's unit from the table
+    # the root-locus frequency is the angular frequency in the model's time unit (2 pi f)
+    la = ex.linear.locus
+    lam = np.asarray(la.eigenvalues)
+    k0 = [k for k in range(lam.shape[1]) if np.nanmedian(lam[:, k].imag) > 1e-9][0]
+    assert np.allclose(f.locus.data["freq"][0], np.abs(lam[:, k0].imag), rtol=1e-9, atol=1e-12)
+    ex.picker.model = "rig-cfg1-lee"
+    assert f.bifurcation.xaxis.axis_label == "V [m/s]" and f._locus_figs[1].yaxis.axis_label == "f [Hz]"
+    assert [w.name for w in ex._speed_inputs] == ["V min [m/s]", "V max [m/s]"]
+    assert ("f", "@f_hz{0.0000} Hz") in f.hover.tooltips

@@ -30,7 +30,7 @@ from ..linear import linear_analysis
 from . import _escape as _esc
 from ._worker import Dispatcher, Job, Worker, current_document
 from .picker import DEFAULT_MODEL, ModelPicker, describe_system
-from .plots import (BRANCH_COLORS, MEASURE_LABELS, PALETTE, ExplorerFigures, branch_columns,
+from .plots import (BRANCH_COLORS, MEASURE_LABELS, PALETTE, ExplorerFigures, SpeedUnits, branch_columns,
                     branches_columns, locus_columns, multiplier_columns, reconstruct, segments, split_unit)
 
 __all__ = ["Explorer", "rig_observations"]
@@ -107,6 +107,7 @@ class Explorer(param.Parameterized):
         self.worker = Worker("flutterlab-continuation", threaded=threaded)
         self.aux = Worker("flutterlab-aux", threaded=threaded)
         self.figs = ExplorerFigures()
+        self.figs.set_units(SpeedUnits.of(system))  # speed/frequency labels from the model's unit table
         self.figs.points.selected.on_change("indices", self._on_bokeh_selection)
         self.branch = None          # the Branch from the lowest onset (the first of ``branches``)
         self.branches: list = []    # every Branch of the run, one per flutter onset followed
@@ -150,9 +151,16 @@ class Explorer(param.Parameterized):
         """The chosen model with the current nonlinear parameter values."""
         return self.picker.system.with_parameters(**self.nonlinear)
 
+    @property
+    def speed_units(self) -> SpeedUnits:
+        """Speed and frequency labels of the chosen model (its ``unit_table``: SI or nondimensional)."""
+        return SpeedUnits.of(self.picker.system)
+
     def _on_model(self, event):
         system = event.new
         self.error = ""
+        self.figs.set_units(SpeedUnits.of(system))
+        self._relabel_speed_inputs()
         self._suspend = True
         try:
             self._set_dofs(system)
@@ -185,7 +193,7 @@ class Explorer(param.Parameterized):
         try:
             system = self.system
             if not (math.isfinite(self.v_min) and math.isfinite(self.v_max)) or self.v_min >= self.v_max:
-                raise FlutterlabError(f"need v_min < v_max, got {self.v_min:g} >= {self.v_max:g} m/s")
+                raise FlutterlabError(f"need v_min < v_max, got {self.v_min:g} >= {self.speed_units.speed(self.v_max, 'g')}")
             from .. import limits  # the app's strict limits, checked before any work
 
             A = dict(limits=limits.APP, how=limits.APP_HOW)
@@ -293,7 +301,8 @@ class Explorer(param.Parameterized):
         self._run_id += 1
         run_id = self._run_id
         kept = list(zip(self.branches, self._branch_points))
-        label = (f"{self._label(system)} from point {self.selected + 1} (V = {pt.V:.4g} m/s, "
+        su = self.speed_units
+        label = (f"{self._label(system)} from point {self.selected + 1} ({su.eq(pt.V, '.4g')}, "
                  f"{'growing' if direction > 0 else 'shrinking'} amplitude)")
         self.error = ""
         self.running = True
@@ -337,7 +346,7 @@ class Explorer(param.Parameterized):
         if run_id != self._run_id:
             return
         self.linear = la
-        self.figs.locus.data = locus_columns(la.locus)
+        self.figs.locus.data = locus_columns(la.locus, hz=self.speed_units.hz)
         ons = sorted(la.onsets, key=lambda c: c.V)
         self.onsets = [(float(c.V), float(c.frequency_hz)) for c in ons]
         self.flutter_speed = self.onsets[0][0] if ons else None
@@ -390,7 +399,7 @@ class Explorer(param.Parameterized):
                 self.status = f"{branch.status}: {branch.message}"
             self.generation += 1
         else:
-            self.status = f"running: {len(pts)} points, V = {pts[-1].V:.4f} m/s ({label})"
+            self.status = f"running: {len(pts)} points, {self.speed_units.eq(pts[-1].V)} ({label})"
         self.figs.run.data = {"generation": [self.generation], "label": [label], "final": [bool(final)],
                               "n": [len(pts)], "branches": [len(snap)]}
 
@@ -493,15 +502,16 @@ class Explorer(param.Parameterized):
         figs.mult.data = multiplier_columns(pt.floquet)
         figs.th_rec.data = reconstruct(pt, self.branch.dofs, self.dof, n=128)
         st = "stability not computed" if pt.stable is None else ("stable" if pt.stable else "unstable")
-        figs.floquet.title.text = f"Floquet, V = {pt.V:.2f} m/s: {st}"
+        su = self.speed_units
+        figs.floquet.title.text = f"Floquet, {su.eq(pt.V, '.2f')}: {st}"
         k = self._point_branch[self.selected] if self.selected < len(self._point_branch) else 0
-        figs.time_history.title.text = (f"LCO at V = {pt.V:.4f} m/s, f = {pt.frequency_hz:.4f} Hz, {st} "
+        figs.time_history.title.text = (f"LCO at {su.eq(pt.V)}, {su.freq(pt.omega)}, {st} "
                                         f"(branch {k + 1})")
         kinds = {"regular": "a continuation point", "fold": "a fold (turning point)",
                  "stability-change": "a change of stability", "hopf-start": "the first point next to the Hopf point",
                  "restart": "the point a branch was continued from"}
         self.selection_info = (f"Selected: point {self.selected + 1} of {len(self.points)} (branch {k + 1}, "
-                               f"{kinds.get(pt.kind, pt.kind)}); V = {pt.V:.4f} m/s, f = {pt.frequency_hz:.4f} Hz, "
+                               f"{kinds.get(pt.kind, pt.kind)}); {su.eq(pt.V)}, {su.freq(pt.omega)}, "
                                f"mu_max = {pt.mu_max:.4f}, {st}")
         figs.refresh_legends()
 
@@ -530,7 +540,7 @@ class Explorer(param.Parameterized):
                 self.figs.th_int.data = data
                 self.figs.refresh_legends()
                 amp = th.amplitude(dof)
-                self.status = (f"time integration over {periods:g} periods at V = {pt.V:.4f} m/s: half peak-to-peak "
+                self.status = (f"time integration over {periods:g} periods at {self.speed_units.eq(pt.V)}: half peak-to-peak "
                                f"of {dof} over the last 15 % = {amp:.6g} (HBM: {pt.measures['amp'][j]:.6g})"
                                + (" - diverged" if th.diverged else ""))
             disp.call(show)
@@ -538,7 +548,7 @@ class Explorer(param.Parameterized):
         def failed(msg):
             disp.call(lambda: setattr(self, "error", f"time integration failed: {msg}"))
 
-        self.status = f"integrating {periods:g} periods at V = {pt.V:.4f} m/s ..."
+        self.status = f"integrating {periods:g} periods at {self.speed_units.eq(pt.V)} ..."
         return self.aux.submit(Job(work, "integration", on_error=failed))
 
     def recheck_selected(self):
@@ -561,7 +571,7 @@ class Explorer(param.Parameterized):
                     return
                 self.figs.mult_other.data = data
                 self.figs.refresh_legends()
-                self.status = (f"{method} multipliers at V = {pt.V:.4f} m/s: mu_max = {fl.mu_max:.6f} "
+                self.status = (f"{method} multipliers at {self.speed_units.eq(pt.V)}: mu_max = {fl.mu_max:.6f} "
                                f"(branch: {pt.mu_max:.6f} by {self.branch.stability})")
             disp.call(show)
 
@@ -694,12 +704,19 @@ class Explorer(param.Parameterized):
         return _esc.text(f"{self.dof}: {note or 'degree of freedom'}" + (f", in {unit}" if unit else "") +
                          f". Measure: {words.get(self.measure, self.measure)}.")  # a tooltip renders HTML
 
+    def _relabel_speed_inputs(self):
+        su = self.speed_units
+        for w, lo in zip(getattr(self, "_speed_inputs", ()), ("min", "max")):
+            w.name = f"{su.symbol} {lo}" + (f" [{su.unit}]" if su.unit else "")
+
     def _onsets_html(self):
+        su = self.speed_units
         if not self.onsets:
             return "<div class='fl-onsets'>no flutter onset in the speed range</div>"
         rows = "".join(
             f"<li><span style='color:{BRANCH_COLORS[k % len(BRANCH_COLORS)]};font-weight:bold'>&#9632;</span> "
-            f"branch {k + 1}: {V:.4g} m/s, {f:.4g} Hz</li>" for k, (V, f) in enumerate(self.onsets))
+            f"branch {k + 1}: {su.eq(V, '.4g')}, {su.freq(2 * math.pi * f, '.4g')}</li>"
+            for k, (V, f) in enumerate(self.onsets))
         return f"<div class='fl-onsets'><b>Flutter onsets in range</b><ul style='margin:2px 0 0 0;padding-left:16px'>{rows}</ul></div>"
 
     def controls(self):
@@ -758,10 +775,13 @@ class Explorer(param.Parameterized):
                                           margin=(5, 3))
 
         w = pn.widgets
+        vmin_in = w.FloatInput.from_param(self.param.v_min, label="V min [m/s]", width=90)
+        vmax_in = w.FloatInput.from_param(self.param.v_max, label="V max [m/s]", width=90)
+        self._speed_inputs = (vmin_in, vmax_in)
+        self._relabel_speed_inputs()
         inputs = pn.Column(
             pn.Row(w.IntInput.from_param(self.param.harmonics, label="Harmonics H", width=95),
-                   w.FloatInput.from_param(self.param.v_min, label="V min [m/s]", width=90),
-                   w.FloatInput.from_param(self.param.v_max, label="V max [m/s]", width=90)),
+                   vmin_in, vmax_in),
             pn.Row(w.RadioButtonGroup.from_param(self.param.stability, label="Stability", color="default",
                                                  width=200),
                    w.IntInput.from_param(self.param.max_points, label="Max points", width=85)),
@@ -836,7 +856,13 @@ class Explorer(param.Parameterized):
 
 
 def _speed_range(system, v_top: float = 400.0):
-    """A speed range holding the model's first flutter onset: (0, 1.25 V_f), or None if none below v_top."""
+    """A speed range holding the model's first flutter onset: (0, 1.25 V_f), or None if none below v_top.
+
+    A model file's own speed range (``System.speed_range``, in its speed unit) is used as it is.
+    """
+    own = getattr(system, "speed_range", None)
+    if own is not None:
+        return float(own[0]), float(own[1])
     try:
         la = linear_analysis(system, 0.0, v_top, dv=0.5)
     except FlutterlabError:

@@ -41,7 +41,9 @@ class ModelPicker(param.Parameterized):
         model = params.pop("model", DEFAULT_MODEL)
         super().__init__(**params)
         self._uploaded: dict[str, object] = {}
-        presets = list_presets()
+        from ..models.examples import EXAMPLES
+
+        presets = list_presets() + [f"example:{e}" for e in EXAMPLES]  # and the shipped model files
         self.param.model.objects = presets
         if model not in presets:
             raise FlutterlabError(f"unknown preset {model!r}; choose one of {', '.join(presets)}")

@@ -17,6 +17,7 @@ import numpy as np
 __all__ = [
     "MEASURE_LABELS", "PALETTE", "BRANCH_COLORS", "split_unit", "axis_label", "branch_columns", "segments", "special_columns", "multiplier_columns",
     "reconstruct", "locus_columns", "branches_columns", "branch_label", "sync_legend", "ExplorerFigures",
+    "SpeedUnits",
 ]
 
 MEASURE_LABELS = {
@@ -100,6 +101,53 @@ def segments(V, y, stability) -> dict[str, dict]:
     return out
 
 
+
+class SpeedUnits:
+    """Labels of speed and frequency from a model's units table (``System.unit_table``) or a Branch's
+    ``units`` dict: ``V [m/s]`` and Hz in SI, the model's own symbols (``U*``, rad per unit of tau) for a
+    nondimensional model (which has no Hz).
+    """
+
+    def __init__(self, system: str = "SI", speed: str = "m/s", time: str = "s", angular_frequency: str = "rad/s"):
+        self.nondimensional = str(system) == "nondimensional"
+        self.symbol = speed.split("=")[0].strip() if self.nondimensional else "V"
+        self.unit = "" if self.nondimensional else speed
+        self.hz = not self.nondimensional and time == "s"
+        self.omega_unit = angular_frequency
+
+    @classmethod
+    def of(cls, obj=None) -> "SpeedUnits":
+        """From a System (``unit_table``), a Branch (``units`` dict), a units dict or None (SI)."""
+        u = getattr(obj, "unit_table", None)
+        if u is not None:
+            return cls(u.system, u.speed, u.time, u.angular_frequency)
+        d = getattr(obj, "units", obj)
+        if isinstance(d, dict) and "system" in d:
+            return cls(d.get("system", "SI"), d.get("speed", "m/s"), d.get("time", "s"),
+                       d.get("angular_frequency", "rad/s"))
+        return cls()
+
+    def speed(self, V, fmt: str = ".4g") -> str:
+        """``17.96 m/s`` (SI) or ``0.8321`` (nondimensional)."""
+        return f"{V:{fmt}}" + (f" {self.unit}" if self.unit else "")
+
+    def eq(self, V, fmt: str = ".4f") -> str:
+        """``V = 17.9600 m/s`` or ``U* = 0.8321``."""
+        return f"{self.symbol} = {self.speed(V, fmt)}"
+
+    def freq(self, omega, fmt: str = ".4f") -> str:
+        """``f = 3.2100 Hz`` (SI) or ``omega = 0.3100 rad per unit of tau`` (no Hz without SI time)."""
+        if self.hz:
+            return f"f = {omega / (2 * math.pi):{fmt}} Hz"
+        return f"\u03c9 = {omega:{fmt}} {self.omega_unit}"
+
+    def axis(self) -> str:
+        return f"{self.symbol} [{self.unit}]" if self.unit else f"{self.symbol} (nondimensional)"
+
+    def freq_axis(self) -> str:
+        return "f [Hz]" if self.hz else f"\u03c9 [{self.omega_unit}]"
+
+
 def special_columns(branch, dofs, dof: str, measure: str, points=None, color: str = CURRENT_COLOR) -> dict:
     """Markers with labels: the Hopf point (amplitude 0), folds, stability changes.
 
@@ -107,12 +155,13 @@ def special_columns(branch, dofs, dof: str, measure: str, points=None, color: st
     fold's own and is not marked twice.
     """
     j = list(dofs).index(dof)
+    su = SpeedUnits.of(branch)
     V, y, kind, label = [], [], [], []
     for h in branch.hopf:
         V.append(h["V"])
         y.append(0.0)
         kind.append("hopf")
-        label.append(f"Hopf {h['V']:.4g} m/s")
+        label.append(f"Hopf {su.speed(h['V'])}")
     pts = branch.points if points is None else points
     folds = [p.V for p in pts if p.kind == "fold"]
     for p in pts:
@@ -120,14 +169,14 @@ def special_columns(branch, dofs, dof: str, measure: str, points=None, color: st
             V.append(p.V)
             y.append(float(p.measures[measure][j]))
             kind.append("fold")
-            label.append(f"fold {p.V:.4f} m/s")
+            label.append(f"fold {su.speed(p.V, '.4f')}")
         elif p.kind == "stability-change":
             if any(abs(p.V - f) <= 1e-3 * max(abs(f), 1e-9) for f in folds):
                 continue
             V.append(p.V)
             y.append(float(p.measures[measure][j]))
             kind.append("stability change")
-            label.append(f"stability change {p.V:.4g} m/s")
+            label.append(f"stability change {su.speed(p.V)}")
     marker = ["triangle" if k == "stability change" else "diamond" for k in kind]
     words = {"hopf": "Hopf point (flutter onset)", "fold": "fold (turning point)", "stability change": "stability change"}
     return {"V": V, "y": y, "kind": kind, "label": label, "color": [color] * len(V), "marker": marker,
@@ -153,8 +202,11 @@ def marker_labels(special: dict) -> dict:
 
 def branch_label(k: int, branch) -> str:
     """Legend entry of branch ``k`` (0-based) of a run: the onset it continues from."""
+    su = SpeedUnits.of(branch)
+    if not branch.hopf and branch.points and branch.points[0].kind == "restart":
+        return f"branch {k + 1}: from a picked point at {su.eq(branch.points[0].V, '.4g')}"
     h = branch.hopf[0]["V"] if branch.hopf else float("nan")
-    return f"branch {k + 1}: from Hopf {h:.4g} m/s"
+    return f"branch {k + 1}: from Hopf {su.speed(h)}"
 
 
 def branches_columns(branches, dof: str, measure: str) -> dict:
@@ -215,8 +267,9 @@ def reconstruct(point, dofs, dof: str, periods: float = 2.0, n: int = 256) -> di
     return {"t": (theta / point.omega).tolist(), "x": X[:, N + j].tolist()}
 
 
-def locus_columns(locus) -> dict:
-    """Root-locus lines (one per eigenvalue with Im >= 0): damping ratio and frequency in Hz."""
+def locus_columns(locus, hz: bool = True) -> dict:
+    """Root-locus lines (one per eigenvalue with Im >= 0): damping ratio and frequency in Hz
+    (``hz=False``, a nondimensional model: the angular frequency omega in its own time unit)."""
     V = np.asarray(locus.V, dtype=float)
     lam = np.asarray(locus.eigenvalues)
     # oscillatory modes only (one of each conjugate pair); real (lag, divergence) roots are left out
@@ -225,7 +278,7 @@ def locus_columns(locus) -> dict:
     return {
         "xs": [V.tolist() for _ in keep],
         "damping": [np.asarray(locus.damping_ratio)[:, k].tolist() for k in keep],
-        "freq": [np.asarray(locus.frequency_hz)[:, k].tolist() for k in keep],
+        "freq": [(np.asarray(locus.frequency_hz)[:, k] * (1.0 if hz else 2 * math.pi)).tolist() for k in keep],
         "color": colors,
         "mode": [f"mode {i + 1}" for i in range(len(keep))],
     }
@@ -351,6 +404,7 @@ class ExplorerFigures:
         self.bifurcation = bif
         bif.tags = [self.run]  # keeps the run marker in the page's document
         self.hover = hover
+        self.hover_sp = hover_sp
         del r_ku, r_st, r_un, r_uk
 
         # ---- Floquet: multipliers in the complex plane
@@ -428,6 +482,8 @@ class ExplorerFigures:
             f.add_layout(LabelSet(x="V", y=6, y_units="screen", text="label", source=self.onsets, x_offset=4,
                                   text_font_size="10px", text_color="color", angle=math.pi / 2))
         self._locus_figs = (ld, lf)
+        if getattr(self, "units", None) is not None:
+            self.set_units(self.units)
         return self._locus_figs
 
     @property
@@ -478,12 +534,29 @@ class ExplorerFigures:
         self.kept_unstable.data = kept_unstable
         self.refresh_legends()
 
+    def set_units(self, units: SpeedUnits):
+        """Speed and frequency axis labels and hover texts in the model's units (:class:`SpeedUnits`)."""
+        self.units = units
+        for f in (self.bifurcation, self.mu_max) + tuple(self._locus_figs or ()):
+            f.xaxis.axis_label = units.axis()
+        if self._locus_figs is not None:
+            self._locus_figs[1].yaxis.axis_label = units.freq_axis()
+        sym, un = units.symbol, (f" {units.unit}" if units.unit else "")
+        fcol = ("f", "@f_hz{0.0000} Hz") if units.hz else ("\u03c9", "@omega{0.0000} " + units.omega_unit)
+        if not hasattr(self, "_si_tips"):  # the SI tooltips as built, the source of every relabelling
+            self._si_tips = {id(h): list(h.tooltips) for h in (self.hover, self.hover_mu, self.hover_sp)}
+        for hv in (self.hover, self.hover_mu, self.hover_sp):
+            hv.tooltips = [fcol if n == "f" else (sym if n == "V" else n, v.replace(" m/s", un))
+                           for n, v in self._si_tips[id(hv)]]
+
     def set_onsets(self, onsets):
-        """Flutter onsets ``[(V m/s, f Hz), ...]`` as vertical lines, coloured as their branches."""
+        """Flutter onsets ``[(V, f Hz), ...]`` (speed in the model's unit) as vertical lines, coloured as their branches."""
+        su = getattr(self, "units", None) or SpeedUnits()
         self._onsets = [(float(V), None if f is None else float(f)) for V, f in onsets]
         self.onsets.data = {
             "V": [V for V, _ in self._onsets],
-            "label": [f"flutter {V:.4g} m/s" + (f", {f:.3g} Hz" if f else "") for V, f in self._onsets],
+            "label": [f"flutter {su.speed(V)}" + (f", {su.freq(2 * math.pi * f, '.3g')}" if f else "")
+                      for V, f in self._onsets],
             "color": [BRANCH_COLORS[k % len(BRANCH_COLORS)] for k in range(len(self._onsets))],
         }
 
