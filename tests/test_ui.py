@@ -899,3 +899,36 @@ def test_nondimensional_model_shows_its_own_units():
     assert f.bifurcation.xaxis.axis_label == "V [m/s]" and f._locus_figs[1].yaxis.axis_label == "f [Hz]"
     assert [w.name for w in ex._speed_inputs] == ["V min [m/s]", "V max [m/s]"]
     assert ("f", "@f_hz{0.0000} Hz") in f.hover.tooltips
+
+
+def test_upload_of_the_tabulated_goland_example_with_its_npz(tmp_path):
+    """example:goland-modal (50 modes, GAF tables in an NPZ beside the TOML) is accepted as an upload
+    of both files; the uploaded system equals the shipped one (same RFA state-space matrices, exactly:
+    the same tables and fit).  Hostile variants are refused with a message before any table is read:
+    a missing table, a server path or folder in the reference, a non-zip NPZ, a zip bomb."""
+    import io
+    import zipfile
+
+    from flutterlab.models.examples import example_path
+
+    toml_p = example_path("goland-modal")
+    toml, npz = toml_p.read_bytes(), toml_p.with_suffix(".npz").read_bytes()
+    p = ModelPicker()
+    assert not p.load_files({"goland-modal.toml": toml}) and "not uploaded" in p.error
+    assert p.load_upload([toml, npz], ["goland-modal.toml", "goland-modal.npz"]), p.error
+    s, ref = p.system, get_model("example:goland-modal")
+    assert p.model == "upload: goland-modal" and s.n_dof == 50 and p.error == ""
+    assert len(s.Q_coeffs) == len(ref.Q_coeffs)
+    assert all(np.array_equal(a, b) for a, b in zip(s.Q_coeffs, ref.Q_coeffs))
+    for bad in (b'"/etc/passwd.npz"', b'"../goland-modal.npz"', b'"sub/goland-modal.npz"'):
+        assert not p.load_files({"x.toml": toml.replace(b'"goland-modal.npz"', bad), "goland-modal.npz": npz})
+        assert "plain .npz/.csv file name" in p.error
+    assert not p.load_files({"goland-modal.toml": toml, "goland-modal.npz": b"not a zip"})
+    assert "not an NPZ" in p.error
+    bomb = io.BytesIO()
+    with zipfile.ZipFile(bomb, "w", zipfile.ZIP_DEFLATED) as z:
+        z.writestr("Q.npy", b"\0" * (65 * 1024 ** 2))  # 65 MB of zeros, ~65 kB compressed
+    assert not p.load_files({"goland-modal.toml": toml, "goland-modal.npz": bomb.getvalue()})
+    assert "uncompressed" in p.error
+    assert not p.load_files({"a.toml": toml, "b.toml": toml}) and "one TOML" in p.error
+    assert p.model == "upload: goland-modal"  # a refused upload keeps the model
