@@ -118,6 +118,12 @@ def test_open_app_and_change_nonlinear_parameter(page, server):
     assert "Ka3=7000" in status and "v_max reached" in status
     y1 = data(page, "src_points", "y")
     assert y1 != y0
+    # (the status pane and the sources are separate messages: wait for the labels' own update)
+    try:
+        wait_data(page, "src_special", "label", "d.some(l => l.startsWith('fold') && !l.startsWith('fold 14.68'))",
+                  timeout=15)
+    except Exception:  # noqa: BLE001 - the assertion below says what is drawn
+        pass
     labels = data(page, "src_special", "label")
     fold = [lb for lb in labels if lb.startswith("fold")]
     assert fold and not fold[0].startswith("fold 14.68")  # the fold moved
