@@ -890,6 +890,7 @@ def test_nondimensional_model_shows_its_own_units():
     assert "U* = " in ex.selection_info and "rad per unit of tau" in ex.selection_info
     assert f._locus_figs[1].yaxis.axis_label == f"\u03c9 [{ut.angular_frequency}]"
     assert "[h/b]" in f.bifurcation.yaxis.axis_label  # the DoF's unit from the table
+    assert f.time_history.xaxis.axis_label == "tau (nondimensional)"
     # the root-locus frequency is the angular frequency in the model's time unit (2 pi f)
     la = ex.linear.locus
     lam = np.asarray(la.eigenvalues)
@@ -898,6 +899,7 @@ def test_nondimensional_model_shows_its_own_units():
     ex.picker.model = "rig-cfg1-lee"
     assert f.bifurcation.xaxis.axis_label == "V [m/s]" and f._locus_figs[1].yaxis.axis_label == "f [Hz]"
     assert [w.name for w in ex._speed_inputs] == ["V min [m/s]", "V max [m/s]"]
+    assert f.time_history.xaxis.axis_label == "t [s]"
     assert ("f", "@f_hz{0.0000} Hz") in f.hover.tooltips
 
 

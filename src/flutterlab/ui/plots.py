@@ -114,6 +114,7 @@ class SpeedUnits:
         self.unit = "" if self.nondimensional else speed
         self.hz = not self.nondimensional and time == "s"
         self.omega_unit = angular_frequency
+        self.time_axis = f"{time.split('=')[0].strip()} (nondimensional)" if self.nondimensional else f"t [{time}]"
 
     @classmethod
     def of(cls, obj=None) -> "SpeedUnits":
@@ -539,6 +540,7 @@ class ExplorerFigures:
         self.units = units
         for f in (self.bifurcation, self.mu_max) + tuple(self._locus_figs or ()):
             f.xaxis.axis_label = units.axis()
+        self.time_history.xaxis.axis_label = units.time_axis
         if self._locus_figs is not None:
             self._locus_figs[1].yaxis.axis_label = units.freq_axis()
         sym, un = units.symbol, (f" {units.unit}" if units.unit else "")
