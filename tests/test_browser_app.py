@@ -118,6 +118,12 @@ def test_open_app_and_change_nonlinear_parameter(page, server):
     assert "Ka3=7000" in status and "v_max reached" in status
     y1 = data(page, "src_points", "y")
     assert y1 != y0
+    # (the status pane and the sources are separate messages: wait for the labels' own update)
+    try:
+        wait_data(page, "src_special", "label", "d.some(l => l.startsWith('fold') && !l.startsWith('fold 14.68'))",
+                  timeout=15)
+    except Exception:  # noqa: BLE001 - the assertion below says what is drawn
+        pass
     labels = data(page, "src_special", "label")
     fold = [lb for lb in labels if lb.startswith("fold")]
     assert fold and not fold[0].startswith("fold 14.68")  # the fold moved
@@ -195,7 +201,7 @@ def test_exports_download(browser, server):
         assert got["bifurcation.png"][:8] == b"\x89PNG\r\n\x1a\n"
         assert got["branches.csv"].decode().startswith("branch,s,V,omega,stable,mu_max")
         html = got["flutterlab_plots.html"].decode()
-        assert "<html" in html.lower() and "src_points" in html
+        assert "<html" in html.lower() and "rig-cfg1-lee" in html  # the CLI figure of the branch
         (ARTIFACTS / "exported_bifurcation.png").write_bytes(got["bifurcation.png"])
         assert blocked == []
     finally:
@@ -232,15 +238,16 @@ def test_run_small_idb_and_step_iterations(page, server):
     assert len(data(page, "it_obs", "V")) == 8
     time.sleep(0.5)
     shot(page, "identify_idb_last_iteration")
+    page.locator(".it-keys").first.click()  # (focus out of any input: the arrow keys step)
     for _ in range(n_it - 1):
-        page.get_by_role("button", name="< Previous").click()
+        page.keyboard.press("ArrowLeft")
     wait_text(page, ".it-info p", f"Iteration 1 of {n_it}")
     wait_data(page, "it_box", "left", "d[0] === 0")  # the fundamental domain Ka2 >= 0 (issue #14)
     assert [data(page, "it_box", k)[0] for k in ("left", "right", "bottom", "top")] == [0.0, 1000.0, -10000.0, 10000.0]
     time.sleep(0.3)
     shot(page, "identify_idb_first_iteration")
     for _ in range(n_it - 1):
-        page.get_by_role("button", name="Next >").click()
+        page.keyboard.press("ArrowRight")
     wait_text(page, ".it-info p", f"Iteration {n_it} of {n_it}")
     assert [data(page, "it_box", k)[0] for k in ("left", "right", "bottom", "top")] == box_last
 
@@ -289,13 +296,14 @@ def test_tr9_pseudo_data_and_arclength_iterations(page, server):
     assert len(data(page, "it_stab", "x")) == len(ell_last)
     time.sleep(0.5)
     shot(page, "identify_tr9_arclength_last_iteration")
-    page.get_by_role("button", name="< Previous").click()
+    page.locator(".it-keys").first.click()
+    page.keyboard.press("Home")
     wait_text(page, ".it-info p", "Iteration 1 of 2")
     wait_data(page, "it_arc_ellipses", "V", "JSON.stringify(d) !== JSON.stringify(a)", ell_last)
     assert data(page, "it_box", "left") == [-40.0]
     time.sleep(0.3)
     shot(page, "identify_tr9_arclength_first_iteration")
-    page.get_by_role("button", name="Next >").click()
+    page.keyboard.press("End")
     wait_text(page, ".it-info p", "Iteration 2 of 2")
     wait_data(page, "it_arc_ellipses", "V", "JSON.stringify(d) === JSON.stringify(a)", ell_last)
     assert page.errors == [], page.errors

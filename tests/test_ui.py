@@ -250,6 +250,29 @@ def test_keep_branches_and_export():
     assert ex.figs.kept_stable.data["xs"] == []
 
 
+def test_exports_are_the_cli_figures():
+    """The app's PNG/HTML exports are flutterlab.figures' (the CLI's) figures of the selected branch."""
+    import struct
+
+    from flutterlab.figures import branch_output
+    from flutterlab.figures.web import build_layout
+
+    ex = Explorer(threaded=False)
+    png = ex.png()
+    assert png[:8] == b"\x89PNG\r\n\x1a\n"
+    width, height = struct.unpack(">II", png[16:24])  # IHDR
+    assert width >= 1600 and height > 0
+    html = ex.html()
+    assert "<!doctype html" in html[:200].lower() and ex.branches[0].model in html
+    # the CLI's layout of the same branch: the same figure titles in the page
+    out = branch_output(ex.branches[0], "x")
+    titles = [m.title.text for m in build_layout(out).select({"type": __import__("bokeh").models.Plot})
+              if m.title is not None and m.title.text]
+    assert len(titles) >= 3 and all(t.split(" (")[0] in html for t in titles)  # (">" is escaped in the JSON)
+    ex2 = Explorer(threaded=False, run=False)
+    assert ex2._export_or_note("png") == b"" and "nothing to export" in ex2.error
+
+
 def test_panel_layout_builds():
     pn = pytest.importorskip("panel")
     ex = Explorer(threaded=False)
@@ -398,7 +421,11 @@ def test_iteration_viewer_steps_through_records(small_idb):
     assert itv.index == n - 1  # stays at the last
     assert itv.param.x_param.objects == ["Ka2", "Ka3"] and (itv.x_param, itv.y_param) == ("Ka2", "Ka3")
     table = small_idb.iterations_csv().splitlines()
-    assert table[0].startswith("iteration,f runs,held,made,accuracy %,f^ std (m/s),sigma_p^n (m/s)")
+    assert table[0].startswith("iteration,training,new,held,validation,computed,from store,accuracy %,f^ std (m/s),"
+                               "sigma_p^n (m/s)")
+    for row in table[1:]:  # the counts add up: training = new + held; new + validation = computed + from store
+        it, train, new, held, val, made, reused = (int(x) for x in row.split(",")[:7])
+        assert train == new + held and new + val == made + reused, row
     assert len(table) == n + 1
     assert small_idb.posterior_csv().startswith("Ka2,Ka3,weight")
 
@@ -616,11 +643,20 @@ def test_tr9_identification_from_the_viewer_on_the_arclength(tr9_idb):
     import panel as pn
 
     layout = pn.panel(itv)
-    slider = [w for w in layout.select(pn.widgets.IntSlider) if "it-slider" in (w.css_classes or [])][0]
-    slider.value = 1
+    player = [w for w in layout.select(pn.widgets.Player) if "it-player" in (w.css_classes or [])][0]
+    player.value = 1  # the player (and its slider) count iterations from 1
     assert itv.index == 0 and itv.src["arc_ellipses"].data["V"] == first["V"]
-    slider.value = 2
+    player.value = 2
     assert itv.index == 1 and itv.src["arc_ellipses"].data["V"] == last["V"]
+    from flutterlab.ui.stepper import step_index
+
+    keys = [o for o in layout.select(lambda o: hasattr(o, "key") and hasattr(o, "hint"))][0]
+    keys.key = "Home:1"
+    assert itv.index == 0 and player.value == 1
+    keys.key = "End:2"
+    assert itv.index == 1 and player.value == 2
+    assert [step_index(1, 3, k) for k in ("ArrowLeft", "ArrowRight", "Home", "End", "x")] == [0, 2, 0, 2, 1]
+    assert step_index(2, 3, "ArrowRight") == 2 and step_index(0, 3, "ArrowLeft") == 0
     print(f"TR9 identification from the viewer: {iv.wall:.1f} s, {iv.status}")
 
 
@@ -777,3 +813,137 @@ def test_tr9_pseudo_data_load_in_the_background_and_a_run_waits_for_them(monkeyp
     finally:
         gate.set()
         iv.close()
+
+
+def test_link_state_reads_valid_values_and_names_bad_ones():
+    """A link's query string is hostile input: valid values become Explorer arguments, the rest is named."""
+    from flutterlab.ui.app import link_state
+
+    kw, model, problems = link_state({"model": [b"tr9"], "H": [b"4"], "method": [b"koopman"], "vmin": [b"0"],
+                                      "vmax": [b"350"], "nl": [b'{"Kb2": -30, "Kb3": 600}'], "dof": [b"q1"],
+                                      "branches": [b"lowest onset"], "tab": [b"identify"]})
+    assert model == "tr9" and problems == []
+    assert kw == {"harmonics": 4, "stability": "koopman", "v_min": 0.0, "v_max": 350.0, "follow": "lowest onset",
+                  "dof": "q1", "nonlinear": {"Kb2": -30.0, "Kb3": 600.0}}
+    kw, model, problems = link_state({"model": [b"../../etc/passwd"], "H": [b"99999"], "method": [b"<script>"],
+                                      "vmin": [b"nan"], "vmax": [b"10"], "nl": [b'{"Ka3": 1e400}'],
+                                      "points": [b"x" * 5000], "tab": [b"admin"]})
+    assert model is None and kw == {}
+    text = "; ".join(problems)
+    for word in ("model", "H", "method", "vmin", "nl", "tab"):
+        assert word in text, (word, text)
+    kw, _, problems = link_state({"model": [b"rig-cfg1-lee"], "vmin": [b"30"], "vmax": [b"20"], "dof": [b"beta_1C"]})
+    assert kw == {} and any("vmin < vmax" in p for p in problems) and any("dof" in p for p in problems)
+
+
+def test_continue_from_a_picked_point_retraces_the_branch():
+    """A branch continued from a picked point of the diagram (RestartedContinuation) is the same LCO family.
+
+    Truth: the branch continued from the Hopf point.  The restart re-converges the picked LCO
+    (V and amplitude to 1e-9 relative: the same Newton problem) and its points lie on the
+    original branch's upper (growing-amplitude) part: V(amplitude) by a cubic spline through the
+    original points agrees to 1e-4 relative (the spline's error at this step is ~1e-6).
+    """
+    from scipy.interpolate import CubicSpline
+
+    ex = Explorer(threaded=False)
+    b = ex.branches[0]
+    j = b.dofs.index(ex.dof)
+    amp = lambda p: float(p.measures["amp"][j])  # noqa: E731
+    fold = [q for q, p in enumerate(b.points) if p.kind == "fold"][0]
+    ex.selected = (fold + len(b.points)) // 2
+    pt = ex.selected_point
+    ex.continue_selected(+1)
+    assert ex.error == "" and len(ex.branches) == 2, ex.error
+    nb = ex.branches[1]
+    assert nb.points[0].kind == "restart" and nb.status == "v_max reached"
+    assert nb.points[0].V == pytest.approx(pt.V, rel=1e-9) and amp(nb.points[0]) == pytest.approx(amp(pt), rel=1e-9)
+    up = b.points[fold:]
+    A, V = np.array([amp(p) for p in up]), np.array([p.V for p in up])
+    assert np.all(np.diff(A) > 0)
+    ra, rv = np.array([amp(p) for p in nb.points]), np.array([p.V for p in nb.points])
+    m = (ra >= A[0]) & (ra <= A[-1])
+    assert m.sum() >= 10
+    assert np.max(np.abs(CubicSpline(A, V)(ra[m]) - rv[m]) / rv[m]) < 1e-4
+    # drawn as a second branch in its own colour, the original kept
+    assert set(ex.figs.points.data["branch"]) == {1, 2}
+    # shrinking amplitude from the same point goes back towards the Hopf point
+    ex.selected = (fold + len(b.points)) // 2
+    ex.continue_selected(-1)
+    assert len(ex.branches) == 3 and ex.error == ""
+    assert amp(ex.branches[2].points[-1]) < amp(pt)
+    # nothing picked: a message, no run
+    ex2 = Explorer(threaded=False, run=False)
+    assert ex2.continue_selected() is None and "pick a point" in ex2.error
+
+
+def test_nondimensional_model_shows_its_own_units():
+    """example:lpw-airfoil is nondimensional (U* = U / (b omega_alpha), tau = U t / b): no m/s, no Hz.
+
+    Truth: the model's units table (System.unit_table).  Every speed label, hover text, title and
+    onset shows U* and omega in rad per unit of tau; switching to an SI model restores V [m/s] and Hz.
+    """
+    import panel as pn
+
+    ex = Explorer(model="example:lpw-airfoil", threaded=False)
+    ut = ex.picker.system.unit_table
+    assert ut.nondimensional and not ut.has_hz and ex.error == "", ex.error
+    assert (ex.v_min, ex.v_max) == tuple(ex.picker.system.speed_range)  # the file's own range
+    pn.panel(ex)
+    f = ex.figs
+    f.locus_figures()
+    shown = [f.bifurcation.xaxis.axis_label, f.mu_max.xaxis.axis_label, f._locus_figs[0].xaxis.axis_label,
+             f._locus_figs[1].yaxis.axis_label, f.time_history.title.text, f.floquet.title.text, ex.selection_info,
+             ex._onsets_html(), *f.onsets.data["label"], *f.special_labels.data["label"],
+             *f.points.data["branch_label"][:1], *[n + v for n, v in f.hover.tooltips + f.hover_mu.tooltips],
+             *[w.name for w in ex._speed_inputs]]
+    text = " | ".join(shown)
+    assert "m/s" not in text and "Hz" not in text, text
+    assert f.bifurcation.xaxis.axis_label == "U* (nondimensional)"
+    assert "U* = " in ex.selection_info and "rad per unit of tau" in ex.selection_info
+    assert f._locus_figs[1].yaxis.axis_label == f"\u03c9 [{ut.angular_frequency}]"
+    assert "[h/b]" in f.bifurcation.yaxis.axis_label  # the DoF's unit from the table
+    assert f.time_history.xaxis.axis_label == "tau (nondimensional)"
+    # the root-locus frequency is the angular frequency in the model's time unit (2 pi f)
+    la = ex.linear.locus
+    lam = np.asarray(la.eigenvalues)
+    k0 = [k for k in range(lam.shape[1]) if np.nanmedian(lam[:, k].imag) > 1e-9][0]
+    assert np.allclose(f.locus.data["freq"][0], np.abs(lam[:, k0].imag), rtol=1e-9, atol=1e-12)
+    ex.picker.model = "rig-cfg1-lee"
+    assert f.bifurcation.xaxis.axis_label == "V [m/s]" and f._locus_figs[1].yaxis.axis_label == "f [Hz]"
+    assert [w.name for w in ex._speed_inputs] == ["V min [m/s]", "V max [m/s]"]
+    assert f.time_history.xaxis.axis_label == "t [s]"
+    assert ("f", "@f_hz{0.0000} Hz") in f.hover.tooltips
+
+
+def test_upload_of_the_tabulated_goland_example_with_its_npz(tmp_path):
+    """example:goland-modal (50 modes, GAF tables in an NPZ beside the TOML) is accepted as an upload
+    of both files; the uploaded system equals the shipped one (same RFA state-space matrices, exactly:
+    the same tables and fit).  Hostile variants are refused with a message before any table is read:
+    a missing table, a server path or folder in the reference, a non-zip NPZ, a zip bomb."""
+    import io
+    import zipfile
+
+    from flutterlab.models.examples import example_path
+
+    toml_p = example_path("goland-modal")
+    toml, npz = toml_p.read_bytes(), toml_p.with_suffix(".npz").read_bytes()
+    p = ModelPicker()
+    assert not p.load_files({"goland-modal.toml": toml}) and "not uploaded" in p.error
+    assert p.load_upload([toml, npz], ["goland-modal.toml", "goland-modal.npz"]), p.error
+    s, ref = p.system, get_model("example:goland-modal")
+    assert p.model == "upload: goland-modal" and s.n_dof == 50 and p.error == ""
+    assert len(s.Q_coeffs) == len(ref.Q_coeffs)
+    assert all(np.array_equal(a, b) for a, b in zip(s.Q_coeffs, ref.Q_coeffs))
+    for bad in (b'"/etc/passwd.npz"', b'"../goland-modal.npz"', b'"sub/goland-modal.npz"'):
+        assert not p.load_files({"x.toml": toml.replace(b'"goland-modal.npz"', bad), "goland-modal.npz": npz})
+        assert "plain .npz/.csv file name" in p.error
+    assert not p.load_files({"goland-modal.toml": toml, "goland-modal.npz": b"not a zip"})
+    assert "not an NPZ" in p.error
+    bomb = io.BytesIO()
+    with zipfile.ZipFile(bomb, "w", zipfile.ZIP_DEFLATED) as z:
+        z.writestr("Q.npy", b"\0" * (65 * 1024 ** 2))  # 65 MB of zeros, ~65 kB compressed
+    assert not p.load_files({"goland-modal.toml": toml, "goland-modal.npz": bomb.getvalue()})
+    assert "uncompressed" in p.error
+    assert not p.load_files({"a.toml": toml, "b.toml": toml}) and "one TOML" in p.error
+    assert p.model == "upload: goland-modal"  # a refused upload keeps the model

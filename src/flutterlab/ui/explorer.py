@@ -29,9 +29,9 @@ from ..datasets import bristol_cbc, dataset_path
 from ..linear import linear_analysis
 from . import _escape as _esc
 from ._worker import Dispatcher, Job, Worker, current_document
-from .picker import DEFAULT_MODEL, ModelPicker
-from .plots import (MEASURE_LABELS, PALETTE, ExplorerFigures, branch_columns, locus_columns, multiplier_columns,
-                    reconstruct, segments, special_columns, standalone_html)
+from .picker import DEFAULT_MODEL, ModelPicker, describe_system
+from .plots import (BRANCH_COLORS, MEASURE_LABELS, PALETTE, ExplorerFigures, SpeedUnits, branch_columns,
+                    branches_columns, locus_columns, multiplier_columns, reconstruct, segments, split_unit)
 
 __all__ = ["Explorer", "rig_observations"]
 
@@ -70,8 +70,14 @@ class Explorer(param.Parameterized):
     auto_run = param.Boolean(default=True, doc="rerun when an input changes")
     hover_select = param.Boolean(default=True, doc="hovering a branch point selects it")
     show_data = param.Boolean(default=True, doc="overlay the rig's measured LCOs when available")
+    restart_direction = param.Selector(default="growing amplitude", objects=["growing amplitude", "shrinking amplitude"],
+                                       doc="direction of a branch continued from the selected point")
+    follow = param.Selector(default="every onset", objects=["every onset", "lowest onset"],
+                            doc="continue from every flutter onset in the speed range, or from the lowest only")
     integrate_periods = param.Number(default=10.0, bounds=(0.5, 500), doc="periods integrated on request")
     stream_interval = param.Number(default=0.25, bounds=(0.02, 5.0), doc="seconds between streamed plot updates")
+    selection_info = param.String(default="Selected: none (hover or tap a point of the diagram)",
+                                  doc="which point is selected, in words (read only)")
     recheck_method = param.Selector(default="time", objects=["hill", "koopman", "time"],
                                     doc="method for recomputing the selected point's multipliers")
 
@@ -82,11 +88,17 @@ class Explorer(param.Parameterized):
     n_points = param.Integer(default=0)
     generation = param.Integer(default=0, doc="increments when a run's final diagram is drawn")
     flutter_speed = param.Number(default=None, allow_None=True, doc="first flutter speed in range (m/s)")
+    onsets = param.List(default=[], doc="flutter onsets in the speed range: [(V m/s, f Hz), ...] (read only)")
 
     def __init__(self, model: str = DEFAULT_MODEL, threaded: bool | None = None, run: bool = True, **params):
         self.picker = ModelPicker(model=model)
         system = self.picker.system
         params.setdefault("nonlinear", dict(system.nonlinear_parameters))
+        if model != DEFAULT_MODEL and "v_min" not in params and "v_max" not in params:
+            v_range = _speed_range(system)  # a range holding the model's flutter onset
+            if v_range is not None:
+                params["v_min"], params["v_max"] = v_range
+        dof = params.pop("dof", None)
         super().__init__(**params)
         doc = current_document()
         if threaded is None:
@@ -95,9 +107,13 @@ class Explorer(param.Parameterized):
         self.worker = Worker("flutterlab-continuation", threaded=threaded)
         self.aux = Worker("flutterlab-aux", threaded=threaded)
         self.figs = ExplorerFigures()
+        self.figs.set_units(SpeedUnits.of(system))  # speed/frequency labels from the model's unit table
         self.figs.points.selected.on_change("indices", self._on_bokeh_selection)
-        self.branch = None          # the Branch on the plot
-        self.points: list = []      # its points as drawn
+        self.branch = None          # the Branch from the lowest onset (the first of ``branches``)
+        self.branches: list = []    # every Branch of the run, one per flutter onset followed
+        self.points: list = []      # the points of every branch as drawn (``selected`` indexes them)
+        self._point_branch: list = []  # branch index of each point
+        self._branch_points: list = []  # the points of each branch as drawn
         self.branch_system = None   # the System it was computed for
         self.branch_label = ""
         self.kept: list[dict] = []
@@ -110,7 +126,10 @@ class Explorer(param.Parameterized):
         self._suspend = False
         self._linear_cache: dict = {}
         self._set_dofs(system)
+        if dof in self.param.dof.objects:
+            self.dof = dof
         self.picker.param.watch(self._on_model, "system")
+        self._describe_model()  # (values given to the constructor, e.g. from a link)
         self._draw_observations()
         if run:
             if doc is not None:
@@ -132,9 +151,16 @@ class Explorer(param.Parameterized):
         """The chosen model with the current nonlinear parameter values."""
         return self.picker.system.with_parameters(**self.nonlinear)
 
+    @property
+    def speed_units(self) -> SpeedUnits:
+        """Speed and frequency labels of the chosen model (its ``unit_table``: SI or nondimensional)."""
+        return SpeedUnits.of(self.picker.system)
+
     def _on_model(self, event):
         system = event.new
         self.error = ""
+        self.figs.set_units(SpeedUnits.of(system))
+        self._relabel_speed_inputs()
         self._suspend = True
         try:
             self._set_dofs(system)
@@ -148,8 +174,16 @@ class Explorer(param.Parameterized):
         self._draw_observations()
         self.run()
 
+    @param.depends("nonlinear", watch=True)
+    def _describe_model(self):
+        # the model line shows the values in use, not the preset's
+        try:
+            self.picker.info = describe_system(self.system)
+        except FlutterlabError:
+            pass
+
     # ------------------------------------------------------------------- runs
-    @param.depends("nonlinear", "harmonics", "stability", "v_min", "v_max", "max_points", watch=True)
+    @param.depends("nonlinear", "harmonics", "stability", "v_min", "v_max", "max_points", "follow", watch=True)
     def _inputs_changed(self):
         if self.auto_run and not self._suspend:
             self.run()
@@ -159,7 +193,7 @@ class Explorer(param.Parameterized):
         try:
             system = self.system
             if not (math.isfinite(self.v_min) and math.isfinite(self.v_max)) or self.v_min >= self.v_max:
-                raise FlutterlabError(f"need v_min < v_max, got {self.v_min:g} >= {self.v_max:g} m/s")
+                raise FlutterlabError(f"need v_min < v_max, got {self.v_min:g} >= {self.speed_units.speed(self.v_max, 'g')}")
             from .. import limits  # the app's strict limits, checked before any work
 
             A = dict(limits=limits.APP, how=limits.APP_HOW)
@@ -183,7 +217,9 @@ class Explorer(param.Parameterized):
         disp = self.dispatcher
         H, method, n_max = int(self.harmonics), self.stability, int(self.max_points)
         key = (id(self.picker.system), max(v_lo, 0.0), v_hi)
-        holder = {"cont": cont}
+        holder = {"cont": None, "branches": []}
+        follow = self.follow
+        del cont
 
         disp.hold("branch")  # a run shorter than stream_interval goes to the page in one update
 
@@ -194,25 +230,102 @@ class Explorer(param.Parameterized):
                 la = linear_analysis(system, max(v_lo, 0.0), v_hi, dv=0.1)
                 self._linear_cache = {key: la}
             disp.call(lambda: self._show_linear(run_id, la))
-            ons = [c for c in la.flutter if c.direction > 0 and v_lo <= c.V <= v_hi]
-            c = Continuation(system, H, method, hopf=min(ons, key=lambda c: c.V) if ons else None,
-                             v_min=v_lo, v_max=v_hi, max_points=n_max)
-            holder["cont"] = c
-            job.on_cancel = c.cancel
-            if job.cancelled:
-                c.cancel()
-            for _ in c:
-                disp.throttled("branch", lambda: self._show_branch(run_id, c.branch, system, label, False),
-                               self.stream_interval)
+            ons = sorted((c for c in la.flutter if c.direction > 0 and v_lo <= c.V <= v_hi), key=lambda c: c.V)
+            if follow == "lowest onset":
+                ons = ons[:1]
+            done_branches = holder["branches"]
+            # one branch per onset, lowest first (the first one is on the page soonest); each with its own
+            # point budget.  A failure of a later branch keeps the earlier ones.
+            for k, onset in enumerate(ons or [None]):
+                c = Continuation(system, H, method, hopf=onset, v_min=v_lo, v_max=v_hi, max_points=n_max)
+                holder["cont"] = c
+                job.on_cancel = c.cancel
+                if job.cancelled:
+                    c.cancel()
+                try:
+                    for _ in c:
+                        bs = done_branches + [c.branch]
+                        disp.throttled("branch", lambda bs=bs: self._show_branch(run_id, bs, system, label, False),
+                                       self.stream_interval)
+                except FlutterlabError:
+                    if not done_branches:
+                        raise
+                    c.branch.status, c.branch.message = "failed", f"branch {k + 1} failed to start"
+                done_branches.append(c.branch)
+                if c.branch.status == "cancelled" or job.cancelled:
+                    break
 
         def done():
-            c = holder["cont"]
-            disp.flush_now("branch", lambda: self._show_branch(run_id, c.branch, system, label, True))
+            bs = holder["branches"] or ([holder["cont"].branch] if holder.get("cont") is not None else [])
+            disp.flush_now("branch", lambda: self._show_branch(run_id, bs, system, label, True))
 
         def failed(msg):
             disp.call(lambda: self._show_error(run_id, msg))
 
         job = Job(work, "continuation", on_error=failed, on_done=done)
+        self.worker.submit(job)
+        return job
+
+    def continue_selected(self, direction: int | None = None):
+        """Continue a new branch from the selected point of the diagram (as AUTO's restart from a point).
+
+        The picked LCO is converged again for the current model and inputs (parameters, H, method;
+        :class:`flutterlab.continuation.RestartedContinuation`) with its first-harmonic amplitude
+        fixed, then followed in V towards growing (``direction=+1``) or shrinking (``-1``) amplitude
+        (default: :attr:`restart_direction`).  The new branch is drawn beside the others in its own colour.
+        """
+        from ..continuation.restart import RestartedContinuation
+
+        pt = self.selected_point
+        if pt is None:
+            self.error = "pick a point of the diagram first (hover or tap it, or type its number)"
+            return None
+        if direction is None:
+            direction = 1 if self.restart_direction == "growing amplitude" else -1
+        k = self._point_branch[self.selected] if self.selected < len(self._point_branch) else 0
+        src_branch = self.branches[k]
+        index = self.selected - sum(len(ps) for ps in self._branch_points[:k])
+        try:
+            system = self.system
+            from .. import limits
+
+            A = dict(limits=limits.APP, how=limits.APP_HOW)
+            limits.check_system(system, int(self.harmonics), **A)
+            limits.check("continuation_points", int(self.max_points), "max points", **A)
+            cont = RestartedContinuation(system, src_branch, int(index), int(self.harmonics), self.stability,
+                                         direction=int(direction), v_min=float(self.v_min), v_max=float(self.v_max),
+                                         max_points=int(self.max_points))
+        except FlutterlabError as exc:
+            self.error = f"{type(exc).__name__}: {exc}"
+            return None
+        self._run_id += 1
+        run_id = self._run_id
+        kept = list(zip(self.branches, self._branch_points))
+        su = self.speed_units
+        label = (f"{self._label(system)} from point {self.selected + 1} ({su.eq(pt.V, '.4g')}, "
+                 f"{'growing' if direction > 0 else 'shrinking'} amplitude)")
+        self.error = ""
+        self.running = True
+        self.status = f"running: {label}"
+        self._t_run = time.perf_counter()
+        disp = self.dispatcher
+        disp.hold("branch")
+
+        def work(job):
+            job.on_cancel = cont.cancel
+            for _ in cont:
+                bs = [b for b, _ in kept] + [cont.branch]
+                disp.throttled("branch", lambda bs=bs: self._show_branch(run_id, bs, system, label, False),
+                               self.stream_interval)
+
+        def done():
+            bs = [b for b, _ in kept] + [cont.branch]
+            disp.flush_now("branch", lambda: self._show_branch(run_id, bs, system, label, True))
+
+        def failed(msg):
+            disp.call(lambda: self._show_error(run_id, msg))
+
+        job = Job(work, "restart", on_error=failed, on_done=done)
         self.worker.submit(job)
         return job
 
@@ -233,34 +346,46 @@ class Explorer(param.Parameterized):
         if run_id != self._run_id:
             return
         self.linear = la
-        self.figs.locus.data = locus_columns(la.locus)
-        ons = la.onsets
-        if ons:
-            c = min(ons, key=lambda c: c.V)
-            self.flutter_speed = float(c.V)
-            self.figs.set_flutter(c.V, c.frequency_hz)
-        else:
-            self.flutter_speed = None
-            self.figs.set_flutter(None)
+        self.figs.locus.data = locus_columns(la.locus, hz=self.speed_units.hz)
+        ons = sorted(la.onsets, key=lambda c: c.V)
+        self.onsets = [(float(c.V), float(c.frequency_hz)) for c in ons]
+        self.flutter_speed = self.onsets[0][0] if ons else None
+        self.figs.set_onsets(self.onsets)
 
-    def _show_branch(self, run_id, branch, system, label, final):
+    def _show_branch(self, run_id, branches, system, label, final):
         if run_id != self._run_id:
             return
-        pts = list(branch.points)
+        if not isinstance(branches, (list, tuple)):
+            branches = [branches]
+        branches = [b for b in branches if b is not None]
+        snap = [(b, list(b.points)) for b in branches]
+        pts = [p for _, ps in snap for p in ps]
         if not pts and not final:
             return
         if pts:
-            self.branch, self.points, self.branch_system, self.branch_label = branch, pts, system, label
+            self.branches = [b for b, _ in snap]
+            self._branch_points = [ps for _, ps in snap]
+            self.branch = self.branches[0]
+            self.points = pts
+            self._point_branch = [k for k, (_, ps) in enumerate(snap) for _ in ps]
+            self.branch_system, self.branch_label = system, label
             self._draw_branch()
         self.n_points = len(pts)
+        branch = snap[-1][0] if snap else None
         if final:
             self.running = False
             self.last_run_s = time.perf_counter() - self._t_run
             if pts:
                 st = branch.status if branch.status != "running" else "stopped by an error"
-                self.status = f"{st}: {branch.message} - {len(pts)} points in {branch.wall_time_s:.2f} s ({label})"
-                if branch.status == "failed":
-                    self.error = f"continuation failed: {branch.message} (the points found so far are shown)"
+                wall = sum(b.wall_time_s for b, _ in snap)
+                nb = len(snap)
+                what = (f"{len(pts)} points in {wall:.2f} s" if nb == 1 else
+                        f"{nb} branches, {len(pts)} points in {wall:.2f} s")
+                self.status = f"{st}: {branch.message} - {what} ({label})"
+                failed = [k + 1 for k, (b, _) in enumerate(snap) if b.status == "failed"]
+                if failed:
+                    msgs = "; ".join(f"branch {k}: {snap[k - 1][0].message}" for k in failed)
+                    self.error = f"continuation failed: {msgs} (the points found so far are shown)"
                 # the diagram goes first; the selected point's plots follow in the next update
                 def select():
                     if run_id != self._run_id:
@@ -274,9 +399,9 @@ class Explorer(param.Parameterized):
                 self.status = f"{branch.status}: {branch.message}"
             self.generation += 1
         else:
-            self.status = f"running: {len(pts)} points, V = {pts[-1].V:.4f} m/s ({label})"
+            self.status = f"running: {len(pts)} points, {self.speed_units.eq(pts[-1].V)} ({label})"
         self.figs.run.data = {"generation": [self.generation], "label": [label], "final": [bool(final)],
-                              "n": [len(pts)]}
+                              "n": [len(pts)], "branches": [len(snap)]}
 
     def _show_error(self, run_id, msg):
         if run_id != self._run_id:
@@ -293,12 +418,12 @@ class Explorer(param.Parameterized):
     def _draw_branch(self):
         if not self.points or self.branch is None or self.dof not in self.branch.dofs:
             return  # (a branch of another model stays as drawn until the new model's arrives)
-        cols = branch_columns(self.points, self.branch.dofs, self.dof, self.measure)
-        segs = segments(cols["V"], cols["y"], cols["stability"])
-        spec = special_columns(self.branch, self.branch.dofs, self.dof, self.measure, self.points)
-        self.figs.set_branch(cols, segs, spec)
+        cols = branches_columns(list(zip(self.branches, self._branch_points)), self.dof, self.measure)
+        self.figs.set_branches(cols)
         self.figs.set_axis_labels(self.dof, self.measure, self._unit(self.branch_system))
-        self.figs.bifurcation.title.text = f"Bifurcation diagram: {self.branch_label}"
+        nb = len(self.branches)
+        self.figs.bifurcation.title.text = (f"Bifurcation diagram, {self.branch.model}" +
+                                            (f": {nb} branches" if nb > 1 else ""))
 
     def _draw_kept(self):
         ks = {"xs": [], "ys": [], "color": [], "label": []}
@@ -324,6 +449,12 @@ class Explorer(param.Parameterized):
         else:
             self.figs.observations.data = obs
             self.figs.r_obs.visible = True
+        self.figs.refresh_legends()
+
+    @property
+    def has_observations(self) -> bool:
+        """Whether measured LCOs exist for the chosen model (the overlay is offered only then)."""
+        return rig_observations(self.picker.model, self.dof) is not None
 
     @param.depends("dof", "measure", "show_data", watch=True)
     def _view_changed(self):
@@ -363,15 +494,26 @@ class Explorer(param.Parameterized):
         if pt is None or self.dof not in self.branch.dofs:
             figs.mult.data = {"re": [], "im": [], "mod": [], "which": []}
             figs.th_rec.data = {"t": [], "x": []}
+            self.selection_info = "Selected: none (hover or tap a point of the diagram)"
+            figs.refresh_legends()
             return
         if list(figs.points.selected.indices) != [self.selected]:
             figs.points.selected.indices = [self.selected]
         figs.mult.data = multiplier_columns(pt.floquet)
         figs.th_rec.data = reconstruct(pt, self.branch.dofs, self.dof, n=128)
-        st = "n/a" if pt.stable is None else ("stable" if pt.stable else "unstable")
-        figs.floquet.title.text = f"Floquet multipliers at V = {pt.V:.4f} m/s ({st})"
-        figs.time_history.title.text = (f"LCO at V = {pt.V:.4f} m/s, f = {pt.frequency_hz:.4f} Hz "
-                                        f"(point {self.selected}, {pt.kind})")
+        st = "stability not computed" if pt.stable is None else ("stable" if pt.stable else "unstable")
+        su = self.speed_units
+        figs.floquet.title.text = f"Floquet, {su.eq(pt.V, '.2f')}: {st}"
+        k = self._point_branch[self.selected] if self.selected < len(self._point_branch) else 0
+        figs.time_history.title.text = (f"LCO at {su.eq(pt.V)}, {su.freq(pt.omega)}, {st} "
+                                        f"(branch {k + 1})")
+        kinds = {"regular": "a continuation point", "fold": "a fold (turning point)",
+                 "stability-change": "a change of stability", "hopf-start": "the first point next to the Hopf point",
+                 "restart": "the point a branch was continued from"}
+        self.selection_info = (f"Selected: point {self.selected + 1} of {len(self.points)} (branch {k + 1}, "
+                               f"{kinds.get(pt.kind, pt.kind)}); {su.eq(pt.V)}, {su.freq(pt.omega)}, "
+                               f"mu_max = {pt.mu_max:.4f}, {st}")
+        figs.refresh_legends()
 
     # ---------------------------------------------------- on-request checks
     def integrate_selected(self):
@@ -396,8 +538,9 @@ class Explorer(param.Parameterized):
                     return
                 self.integration = th
                 self.figs.th_int.data = data
+                self.figs.refresh_legends()
                 amp = th.amplitude(dof)
-                self.status = (f"time integration over {periods:g} periods at V = {pt.V:.4f} m/s: half peak-to-peak "
+                self.status = (f"time integration over {periods:g} periods at {self.speed_units.eq(pt.V)}: half peak-to-peak "
                                f"of {dof} over the last 15 % = {amp:.6g} (HBM: {pt.measures['amp'][j]:.6g})"
                                + (" - diverged" if th.diverged else ""))
             disp.call(show)
@@ -405,7 +548,7 @@ class Explorer(param.Parameterized):
         def failed(msg):
             disp.call(lambda: setattr(self, "error", f"time integration failed: {msg}"))
 
-        self.status = f"integrating {periods:g} periods at V = {pt.V:.4f} m/s ..."
+        self.status = f"integrating {periods:g} periods at {self.speed_units.eq(pt.V)} ..."
         return self.aux.submit(Job(work, "integration", on_error=failed))
 
     def recheck_selected(self):
@@ -427,7 +570,8 @@ class Explorer(param.Parameterized):
                 if self.selected != sel:
                     return
                 self.figs.mult_other.data = data
-                self.status = (f"{method} multipliers at V = {pt.V:.4f} m/s: mu_max = {fl.mu_max:.6f} "
+                self.figs.refresh_legends()
+                self.status = (f"{method} multipliers at {self.speed_units.eq(pt.V)}: mu_max = {fl.mu_max:.6f} "
                                f"(branch: {pt.mu_max:.6f} by {self.branch.stability})")
             disp.call(show)
 
@@ -438,12 +582,17 @@ class Explorer(param.Parameterized):
 
     # --------------------------------------------------------------- compare
     def keep(self):
-        """Keep the current branch on the axes for comparison."""
+        """Keep the current branches on the axes for comparison (legend: their parameters)."""
         if self.branch is None or not self.points:
             return
-        color = PALETTE[len(self.kept) % len(PALETTE)]
-        self.kept.append({"branch": self.branch, "points": list(self.points), "label": self.branch_label,
-                          "color": color})
+        nl = ", ".join(f"{k}={v:.4g}" for k, v in (self.branch_system.nonlinear_parameters or {}).items())
+        nb = len(self.branches)
+        for k, (b, ps) in enumerate(zip(self.branches, self._branch_points)):
+            color = PALETTE[len(self.kept) % len(PALETTE)]
+            tag = f" b{k + 1}" if nb > 1 else ""
+            self.kept.append({"branch": b, "points": list(ps), "color": color,
+                              "label": f"kept: {nl + ', ' if nl else ''}H={b.harmonics}{tag}",
+                              "full_label": self.branch_label + (f" branch {k + 1}" if nb > 1 else "")})
         self._draw_kept()
         self.status = f"kept {len(self.kept)} branch(es) for comparison"
 
@@ -454,8 +603,10 @@ class Explorer(param.Parameterized):
     # ---------------------------------------------------------------- export
     def branches_csv(self) -> str:
         """CSV of the current and the kept branches (the columns of ``branch.csv`` plus ``branch``)."""
-        entries = ([{"branch": self.branch, "points": self.points, "label": self.branch_label}] if self.points else [])
-        entries += self.kept
+        nb = len(self.branches)
+        entries = [{"branch": b, "points": ps, "label": self.branch_label + (f" branch {k + 1}" if nb > 1 else "")}
+                   for k, (b, ps) in enumerate(zip(self.branches, self._branch_points))] if self.points else []
+        entries += [{**k, "label": k.get("full_label", k["label"])} for k in self.kept]
         out = io.StringIO()
         w = csv.writer(out)
         header = None
@@ -472,9 +623,39 @@ class Explorer(param.Parameterized):
                 w.writerow([e["label"]] + [_fmt(table[k][i]) for k in keys])
         return out.getvalue()
 
+    def export_branch(self):
+        """The branch the export draws: the selected point's branch (the first when nothing is selected)."""
+        if not self.branches or not self.points:
+            raise FlutterlabError("nothing to export yet: run a continuation first")
+        k = self._point_branch[self.selected] if 0 <= self.selected < len(self._point_branch) else 0
+        return k, self.branches[k]
+
+    def _render(self, kind: str, **kw):
+        """The CLI's figure of the exported branch (:mod:`flutterlab.figures`), as bytes of ``kind`` (png/html)."""
+        import tempfile
+
+        from ..figures import branch_output, render_html, render_png
+
+        k, br = self.export_branch()
+        with tempfile.TemporaryDirectory(prefix="flutterlab-export-") as d:
+            out = branch_output(br, Path(d) / f"branch{k + 1}")
+            path = render_png(out, **kw) if kind == "png" else render_html(out)
+            return path.read_bytes()
+
+    def _export_or_note(self, kind):
+        try:
+            return self.png() if kind == "png" else self.html()
+        except FlutterlabError as exc:
+            self.error = f"export: {exc}"
+            return b"" if kind == "png" else ""
+
+    def png(self, width_px: int = 1800) -> bytes:
+        """PNG (``width_px`` wide, the CLI's ``flutterlab plot`` figure) of the exported branch's diagram."""
+        return self._render("png", width_px=int(width_px))
+
     def html(self) -> str:
-        """The plots with their current data as a standalone HTML page (resources inlined)."""
-        return standalone_html(self.figs, title=f"flutterlab: {self.branch_label}")
+        """The CLI's standalone HTML figure (resources inlined, works offline) of the exported branch."""
+        return self._render("html").decode("utf-8")
 
     # --------------------------------------------------------------- widgets
     def _rebuild_nl_widgets(self):
@@ -488,9 +669,10 @@ class Explorer(param.Parameterized):
         system = self.picker.system
         out = []
         for k, v in system.nonlinear_parameters.items():
-            unit = system.units.get(k, "") if getattr(system, "units", None) else ""
+            full = system.units.get(k, "") if getattr(system, "units", None) else ""
+            unit, note = split_unit(full)
             span = 2 * abs(v) if v != 0 else 1.0
-            name = _esc.text(f"{k} ({unit})" if unit else k)  # a user string: escaped, never a raw CSS class
+            name = _esc.text(f"{k} [{unit}]" if unit else k)  # a user string: escaped, never a raw CSS class
             w = pn.widgets.EditableFloatSlider(label=name, value=float(self.nonlinear.get(k, v)),
                                                start=float(v - span), end=float(v + span), step=float(span / 1000),
                                                format="0[.]00000", sizing_mode="stretch_width",
@@ -504,14 +686,40 @@ class Explorer(param.Parameterized):
                 self.nonlinear = d
 
             w.param.watch(on_change, "value")
-            out.append(w)
+            tip = f"{k}: nonlinear stiffness coefficient of the model" + (f", in {full}" if full else "")
+            if note:
+                tip += f" ({note})"
+            out.append(pn.Row(w, pn.widgets.TooltipIcon(value=_esc.text(tip), margin=(22, 0, 0, 0)),  # renders HTML
+                              sizing_mode="stretch_width"))
         if not out:
             out.append(pn.pane.Markdown("_this model has no nonlinear parameters_"))
         return out
 
-    def controls(self):
-        import panel as pn
+    def _dof_tip(self):
+        system = self.picker.system
+        full = system.units.get(self.dof, "") if getattr(system, "units", None) else ""
+        unit, note = split_unit(full)
+        words = {"amp": "half the peak-to-peak of the reconstructed signal", "a1": "amplitude of the first harmonic",
+                 "max": "largest value over a period", "min": "smallest value over a period"}
+        return _esc.text(f"{self.dof}: {note or 'degree of freedom'}" + (f", in {unit}" if unit else "") +
+                         f". Measure: {words.get(self.measure, self.measure)}.")  # a tooltip renders HTML
 
+    def _relabel_speed_inputs(self):
+        su = self.speed_units
+        for w, lo in zip(getattr(self, "_speed_inputs", ()), ("min", "max")):
+            w.name = f"{su.symbol} {lo}" + (f" [{su.unit}]" if su.unit else "")
+
+    def _onsets_html(self):
+        su = self.speed_units
+        if not self.onsets:
+            return "<div class='fl-onsets'>no flutter onset in the speed range</div>"
+        rows = "".join(
+            f"<li><span style='color:{BRANCH_COLORS[k % len(BRANCH_COLORS)]};font-weight:bold'>&#9632;</span> "
+            f"branch {k + 1}: {su.eq(V, '.4g')}, {su.freq(2 * math.pi * f, '.4g')}</li>"
+            for k, (V, f) in enumerate(self.onsets))
+        return f"<div class='fl-onsets'><b>Flutter onsets in range</b><ul style='margin:2px 0 0 0;padding-left:16px'>{rows}</ul></div>"
+
+    def controls(self):
         self.__panel__()
         return self._controls
 
@@ -521,20 +729,23 @@ class Explorer(param.Parameterized):
         if self._layout is not None:
             return self._layout
         self._nl_box = pn.Column(*self._nl_widgets(), sizing_mode="stretch_width")
-        run_btn = pn.widgets.Button(label="Run", color="primary", width=80)
-        stop_btn = pn.widgets.Button(label="Stop", color="danger", width=80)
-        keep_btn = pn.widgets.Button(label="Keep branch", width=110)
+        run_btn = pn.widgets.Button(label="Run", color="primary", width=70)
+        stop_btn = pn.widgets.Button(label="Stop", color="danger", width=70)
+        keep_btn = pn.widgets.Button(label="Keep branches", width=120)
         clear_btn = pn.widgets.Button(label="Clear kept", width=100)
         run_btn.on_click(lambda e: self.run())
         stop_btn.on_click(lambda e: self.stop())
         keep_btn.on_click(lambda e: self.keep())
         clear_btn.on_click(lambda e: self.clear_kept())
-        integ_btn = pn.widgets.Button(label="Check by time integration", width=200)
+        integ_btn = pn.widgets.Button(label="Check by time integration", width=190)
         integ_btn.on_click(lambda e: self.integrate_selected())
         recheck_btn = pn.widgets.Button(label="Recompute multipliers", width=170)
         recheck_btn.on_click(lambda e: self.recheck_selected())
+        restart_btn = pn.widgets.Button(label="Continue from this point", width=180, css_classes=["restart-btn"],
+                                        description="a new branch from the selected LCO, with the current inputs")
+        restart_btn.on_click(lambda e: self.continue_selected())
 
-        progress = pn.indicators.Progress(active=False, value=0, width=290, height=10, bar_color="primary",
+        progress = pn.indicators.Progress(active=False, value=0, width=290, height=8, bar_color="primary",
                                           margin=(0, 10))
 
         def on_running(event):  # no visibility toggling: it would re-lay out the page on every run
@@ -543,7 +754,7 @@ class Explorer(param.Parameterized):
 
         self.param.watch(on_running, "running")
         status = pn.pane.Markdown(_esc.bound_markdown(self.param.status), sizing_mode="stretch_width",
-                                  styles={"font-size": "12px"}, css_classes=["run-status"])
+                                  styles={"font-size": "12px"}, css_classes=["run-status"], margin=(0, 10))
         alert = pn.pane.Alert(html.escape(self.error), alert_type="danger", visible=bool(self.error), sizing_mode="stretch_width",
                               css_classes=["run-error"])
 
@@ -554,50 +765,85 @@ class Explorer(param.Parameterized):
         self.param.watch(on_error, "error")
 
         csv_dl = pn.widgets.FileDownload(callback=lambda: io.StringIO(self.branches_csv()), filename="branches.csv",
-                                         label="Branches CSV", color="light", width=130)
-        html_dl = pn.widgets.FileDownload(callback=lambda: io.StringIO(self.html()), filename="flutterlab_plots.html",
-                                          label="Plots HTML", color="light", width=120)
-        png_btn = pn.widgets.Button(label="Diagram PNG", color="light", width=120)
-        png_btn.js_on_click(args={"tool": self.figs.save_tool("bifurcation")}, code="tool.do.emit(undefined)")
+                                         label="Branches CSV", color="light", width=100, margin=(5, 3))
+        # the same figures as `flutterlab plot` (flutterlab.figures), of the selected point's branch
+        html_dl = pn.widgets.FileDownload(callback=lambda: io.StringIO(self._export_or_note("html")),
+                                          filename="flutterlab_plots.html", label="Plots HTML", color="light",
+                                          width=88, margin=(5, 3))
+        png_btn = pn.widgets.FileDownload(callback=lambda: io.BytesIO(self._export_or_note("png")),
+                                          filename="bifurcation.png", label="Diagram PNG", color="light", width=100,
+                                          margin=(5, 3))
 
         w = pn.widgets
+        vmin_in = w.FloatInput.from_param(self.param.v_min, label="V min [m/s]", width=90)
+        vmax_in = w.FloatInput.from_param(self.param.v_max, label="V max [m/s]", width=90)
+        self._speed_inputs = (vmin_in, vmax_in)
+        self._relabel_speed_inputs()
         inputs = pn.Column(
-            w.IntInput.from_param(self.param.harmonics, label="Harmonics H", width=120),
-            w.RadioButtonGroup.from_param(self.param.stability, label="Stability", color="default"),
-            pn.Row(w.FloatInput.from_param(self.param.v_min, label="V min (m/s)", width=110),
-                   w.FloatInput.from_param(self.param.v_max, label="V max (m/s)", width=110)),
-            w.IntInput.from_param(self.param.max_points, label="Max points", width=120),
+            pn.Row(w.IntInput.from_param(self.param.harmonics, label="Harmonics H", width=95),
+                   vmin_in, vmax_in),
+            pn.Row(w.RadioButtonGroup.from_param(self.param.stability, label="Stability", color="default",
+                                                 width=200),
+                   w.IntInput.from_param(self.param.max_points, label="Max points", width=85)),
+            w.RadioButtonGroup.from_param(self.param.follow, label="Branches", color="default", width=290,
+                                          css_classes=["follow"]),
             sizing_mode="stretch_width",
         )
+        dof_tip = pn.widgets.TooltipIcon(value=self._dof_tip(), margin=(22, 0, 0, 0))
+        self.param.watch(lambda e: setattr(dof_tip, "value", self._dof_tip()), ["dof", "measure"])
+        show_data = w.Checkbox.from_param(self.param.show_data, label="show measured LCOs (rig)",
+                                          visible=self.has_observations)
+        self.picker.param.watch(lambda e: setattr(show_data, "visible", self.has_observations), "system")
         view = pn.Column(
             pn.Row(w.Select.from_param(self.param.dof, label="DoF", width=110),
-                   w.Select.from_param(self.param.measure, label="Measure", width=140)),
+                   w.Select.from_param(self.param.measure, label="Measure", width=140), dof_tip),
             w.Checkbox.from_param(self.param.hover_select, label="hover selects a point"),
-            w.Checkbox.from_param(self.param.show_data, label="show measured LCOs (rig)"),
+            show_data,
             w.Checkbox.from_param(self.param.auto_run, label="rerun on every change"),
         )
+        onsets = pn.pane.HTML(self._onsets_html(), sizing_mode="stretch_width", css_classes=["onsets"],
+                              styles={"font-size": "12px"}, margin=(0, 10))
+        self.param.watch(lambda e: setattr(onsets, "object", self._onsets_html()), "onsets")
+        H = lambda t: pn.pane.HTML(f"<b>{t}</b>", margin=(6, 10, 0, 10))  # noqa: E731
+        # Run, Stop and the exports first: visible without scrolling at 1280 x 800
         self._controls = pn.Column(
-            pn.pane.Markdown("### Model"), self.picker.widgets(),
-            pn.pane.Markdown("### Nonlinear parameters"), self._nl_box,
-            pn.pane.Markdown("### Continuation"), inputs,
-            pn.Row(run_btn, stop_btn), progress, status, alert,
-            pn.pane.Markdown("### View"), view,
-            pn.Row(keep_btn, clear_btn),
-            pn.pane.Markdown("### Export"), pn.Row(csv_dl, html_dl), png_btn,
-            width=330, sizing_mode=None,
+            pn.Row(run_btn, stop_btn, pn.Spacer(width=6), keep_btn, css_classes=["run-row"]),
+            pn.Row(pn.Spacer(width=7), csv_dl, html_dl, png_btn, css_classes=["export-row"]),
+            progress, status, alert,
+            H("Model"), self.picker.widgets(),
+            H("Nonlinear parameters"), self._nl_box,
+            H("Continuation"), inputs, onsets,
+            H("View"), view, clear_btn,
+            width=330, sizing_mode=None, css_classes=["fl-controls"],
         )
-        sel_slider = w.IntInput.from_param(self.param.selected, label="Selected point", width=120)
-        B = pn.pane.Bokeh
+        sel_input = w.IntInput.from_param(self.param.selected, label="Selected point", width=110)
+        sel_info = pn.pane.Markdown(_esc.bound_markdown(self.param.selection_info), styles={"font-size": "12px"}, sizing_mode="stretch_width",
+                                    css_classes=["sel-info"], margin=(0, 10))
+        from .plots import placeholder
+
+        f = self.figs
+        # a figure goes to the page with its first data (no empty frame, no "could not set initial ranges")
+        P = lambda fig, srcs, text, **kw: placeholder(fig, srcs, text, **kw)  # noqa: E731
         plots = pn.Column(
-            pn.Row(B(self.figs.bifurcation), pn.Column(B(self.figs.floquet), B(self.figs.mu_max))),
-            pn.Row(sel_slider, w.Select.from_param(self.param.recheck_method, label="method", width=100),
+            pn.Row(P(f.bifurcation, [f.points], "the branches appear as they are computed", sizing_mode="stretch_width"),
+                   pn.Column(P(f.floquet, [f.mult], "multipliers of the selected point"),
+                             P(f.mu_max, [f.points], "largest multiplier along the branches"), width=310),
+                   sizing_mode="stretch_width"),
+            pn.Row(sel_input, w.Select.from_param(self.param.recheck_method, label="method", width=90),
                    pn.Column(pn.Spacer(height=18), recheck_btn),
-                   w.FloatInput.from_param(self.param.integrate_periods, label="periods", width=90),
+                   w.FloatInput.from_param(self.param.integrate_periods, label="periods", width=80),
                    pn.Column(pn.Spacer(height=18), integ_btn)),
-            pn.Tabs(("Time history", B(self.figs.time_history)),
-                    ("Root locus", pn.param.ParamFunction(lambda: pn.Row(B(self.figs.locus_damping),
-                                                                          B(self.figs.locus_frequency)), lazy=True)),
-                    dynamic=True),
+            pn.Row(w.Select.from_param(self.param.restart_direction, label="new branch towards", width=160),
+                   pn.Column(pn.Spacer(height=18), restart_btn)),
+            sel_info,
+            pn.Tabs(("Time history", P(f.time_history, [f.th_rec], "the selected LCO over two periods",
+                                       sizing_mode="stretch_width")),
+                    ("Root locus", pn.param.ParamFunction(lambda: pn.Row(
+                        P(f.locus_damping, [f.locus], "eigenvalues of the linear system", sizing_mode="stretch_width"),
+                        P(f.locus_frequency, [f.locus], "eigenvalues of the linear system", sizing_mode="stretch_width"),
+                        sizing_mode="stretch_width"), lazy=True)),
+                    dynamic=True, sizing_mode="stretch_width"),
+            sizing_mode="stretch_width",
         )
         self._layout = pn.Row(self._controls, plots, sizing_mode="stretch_width")
         return self._layout
@@ -610,7 +856,13 @@ class Explorer(param.Parameterized):
 
 
 def _speed_range(system, v_top: float = 400.0):
-    """A speed range holding the model's first flutter onset: (0, 1.25 V_f), or None if none below v_top."""
+    """A speed range holding the model's first flutter onset: (0, 1.25 V_f), or None if none below v_top.
+
+    A model file's own speed range (``System.speed_range``, in its speed unit) is used as it is.
+    """
+    own = getattr(system, "speed_range", None)
+    if own is not None:
+        return float(own[0]), float(own[1])
     try:
         la = linear_analysis(system, 0.0, v_top, dv=0.5)
     except FlutterlabError:

@@ -271,8 +271,11 @@ def records_table(records):
 
     rows = []
     for r in records:
-        row = {"iteration": int(r.index), "f runs": int(r.runs_new), "held": int(r.runs_held),
-               "made": int(r.runs_made), "accuracy %": round(100 * (1 - r.rrms), 2),
+        n_new = int(np.asarray(r.is_new, dtype=bool).sum())
+        n_val = int(np.asarray(r.theta_validation).reshape(-1, max(len(r.names), 1)).shape[0])
+        row = {"iteration": int(r.index), "training": n_new + int(r.runs_held), "new": n_new, "held": int(r.runs_held),
+               "validation": n_val, "computed": int(r.runs_made), "from store": int(r.runs_reused),
+               "accuracy %": round(100 * (1 - r.rrms), 2),
                "f^ std (m/s)": round(float(r.surrogate_std), 4), "sigma_p^n (m/s)": round(float(r.sigma_p), 4)}
         for j, nm in enumerate(r.names):
             row[f"{nm} mean"] = float(r.mean[j])
@@ -361,6 +364,7 @@ class IterationViewer(param.Parameterized):
         self.fig_box.title.text = "Prior box of iteration 1 (no runs yet)"
         self._preview_names = names
         self._draw_truth(None, names)
+        self._sync_legends()
 
     def append(self, record, follow: bool = True):
         self.set_records(self.records + [record], follow=follow)
@@ -399,7 +403,7 @@ class IterationViewer(param.Parameterized):
 
     # ---------------------------------------------------------------- figures
     def _build_figures(self):
-        from bokeh.models import ColorBar, ColumnDataSource as S, HoverTool, LinearColorMapper, SaveTool, Span
+        from bokeh.models import AdaptiveTicker, ColorBar, ColumnDataSource as S, HoverTool, LinearColorMapper, SaveTool, Span
         from bokeh.plotting import figure
 
         tools = "pan,wheel_zoom,box_zoom,reset"
@@ -436,9 +440,9 @@ class IterationViewer(param.Parameterized):
         bf.quad(left="left", right="right", bottom="bottom", top="top", source=s["box"], fill_alpha=0.08,
                 fill_color="#1f77b4", line_color="#1f77b4", line_width=2, legend_label="prior box")
         bf.scatter("x", "y", source=s["train_held"], size=7, fill_color="white", line_color=_HELD, line_width=1.5,
-                   legend_label="held runs")
-        bf.scatter("x", "y", source=s["train_new"], size=6, color=_NEW, legend_label="new runs")
-        bf.scatter("x", "y", source=s["validation"], marker="x", size=7, color=_VAL, legend_label="comparison runs")
+                   legend_label="held training")
+        bf.scatter("x", "y", source=s["train_new"], size=6, color=_NEW, legend_label="new training")
+        bf.scatter("x", "y", source=s["validation"], marker="x", size=7, color=_VAL, legend_label="validation")
         bf.scatter("x", "y", source=s["truth"], marker="star", size=13, fill_color="#ffd92f", line_color="black")
         bf.legend.label_text_font_size = "9px"
         bf.legend.orientation = "horizontal"
@@ -456,8 +460,9 @@ class IterationViewer(param.Parameterized):
         pf.scatter("x", "y", source=s["truth"], marker="star", size=15, fill_color="#ffd92f", line_color="black",
                    legend_label="truth (pseudo data)")
         pf.legend.label_text_font_size = "9px"
-        pf.legend.background_fill_alpha = 0.5
-        pf.legend.location = "top_right"
+        pf.legend.background_fill_alpha = 0.0
+        pf.legend.border_line_alpha = 0.0
+        pf.add_layout(pf.legend[0], "below")  # outside the frame
         pf.legend.visible = False  # shown with a truth
         self.fig_post = pf
         hx = figure(width=360, height=160, tools=tools, title="marginal", x_range=pf.x_range, name="hist_x")
@@ -479,11 +484,15 @@ class IterationViewer(param.Parameterized):
         self.conv_span = Span(location=1, dimension="height", line_color="#999999", line_width=8, line_alpha=0.25)
         cf.add_layout(self.conv_span)
         cf.legend.label_text_font_size = "9px"
-        cf.legend.background_fill_alpha = 0.5
+        cf.legend.orientation = "horizontal"
+        cf.add_layout(cf.legend[0], "below")  # outside the frame
+        for f in (cf,):
+            f.xaxis.ticker = AdaptiveTicker(min_interval=1, num_minor_ticks=0)  # iterations are integers
         af = figure(width=360, height=200, tools=tools, title="Surrogate accuracy (1 - RRMS)", x_axis_label="iteration",
                     x_range=cf.x_range, name="accuracy")
         af.line("iteration", "accuracy", source=s["conv"], line_width=2, color="#2ca02c")
         af.scatter("iteration", "accuracy", source=s["conv"], size=7, color="#2ca02c")
+        af.xaxis.ticker = AdaptiveTicker(min_interval=1, num_minor_ticks=0)
         self.acc_span = Span(location=1, dimension="height", line_color="#999999", line_width=8, line_alpha=0.25)
         af.add_layout(self.acc_span)
         self.fig_conv, self.fig_acc = cf, af
@@ -516,10 +525,10 @@ class IterationViewer(param.Parameterized):
                            line_width=2, legend_field="stability")
         df.add_tools(HoverTool(renderers=[r_obs], tooltips=[("V", "@V m/s"), ("amplitude", "@amplitude"),
                                                             ("", "@stability"), ("in band", "@inside")]))
-        df.legend.location = "top_left"
         df.legend.label_text_font_size = "9px"
-        df.legend.background_fill_alpha = 0.5
+        df.legend.background_fill_alpha = 0.0
         df.legend.click_policy = "hide"
+        df.add_layout(df.legend[0], "right")  # outside the data
         self._colorbar = ColorBar(color_mapper=cmap, title="P(stable)", width=10, title_text_font_size="9px",
                                   major_label_text_font_size="9px", visible=False)
         df.add_layout(self._colorbar, "right")
@@ -553,8 +562,29 @@ class IterationViewer(param.Parameterized):
                 "convergence": self.fig_conv, "accuracy": self.fig_acc, "pbd": self.fig_pbd,
                 "stability_likelihood": self.fig_stab}
 
+    def _set_run_counts(self, n_new, n_held, n_val):
+        """The run counts in the prior box's legend: new + held training runs, validation runs."""
+        from bokeh.core.property.vectorization import value
+
+        names = {"held training": n_held, "new training": n_new, "validation": n_val}
+        for item in self.fig_box.legend[0].items:
+            lab = item.label.value if hasattr(item.label, "value") else (item.label or {}).get("value", "")
+            base = str(lab).split(" (")[0]
+            if base in names:
+                item.label = value(f"{base} ({names[base]})")
+
+    def _sync_legends(self):
+        from .plots import sync_legend
+
+        for f in self.figures().values():  # an entry shows only with data
+            sync_legend(f)
+
     @param.depends("index", "x_param", "y_param", watch=True)
     def _draw(self):
+        self._draw_figures()
+        self._sync_legends()
+
+    def _draw_figures(self):
         if getattr(self, "_quiet", False):
             return
         s = self.src
@@ -619,7 +649,9 @@ class IterationViewer(param.Parameterized):
             f.yaxis.axis_label = "" if one_d else yn
         self.fig_hx.title.text = f"{xn}: {rec.mean[jx]:.5g} +- {rec.std[jx]:.3g} (COV {100 * rec.cov[jx]:.1f} %)"
         self.fig_hy.title.text = f"{yn}: {rec.mean[jy]:.5g} +- {rec.std[jy]:.3g} (COV {100 * rec.cov[jy]:.1f} %)"
-        self.fig_box.title.text = (f"Iteration {rec.index}: prior box, {int(new.sum())} new + {int((~new).sum())} held runs")
+        n_val = int(np.asarray(rec.theta_validation).reshape(-1, len(names)).shape[0])
+        self.fig_box.title.text = f"Iteration {rec.index}: prior box and runs"
+        self._set_run_counts(int(new.sum()), int((~new).sum()), n_val)
         self.fig_post.title.text = f"Iteration {rec.index}: posterior (sigma_p^n = {rec.sigma_p:.3g} m/s)"
         s["conv"].data = iteration_columns(self.records, self.index)
         self.conv_span.location = int(rec.index)
@@ -678,6 +710,7 @@ class IterationViewer(param.Parameterized):
         if self.record is None:
             self._draw_observations(None)
             self._draw_truth(None)
+            self._sync_legends()
 
     def _draw_observations(self, rec):
         s = self.src
@@ -705,6 +738,7 @@ class IterationViewer(param.Parameterized):
             return
         table = records_table(self.records)
         self._table.param.update(value=table, titles=_esc.titles(table.columns))  # titles render as HTML
+        self._table.visible = bool(self.records)
         self._info.object = self._info_text()
 
     def _info_text(self) -> str:
@@ -714,8 +748,13 @@ class IterationViewer(param.Parameterized):
         params = "; ".join(f"{_esc.markdown_text(n)} = {rec.mean[j]:.5g} +- {rec.std[j]:.3g}"
                            for j, n in enumerate(rec.names))
         lz = "n/a" if rec.log_evidence is None else f"{rec.log_evidence:.3f}"
+        new = np.asarray(rec.is_new, dtype=bool)
+        n_val = int(np.asarray(rec.theta_validation).reshape(-1, max(len(rec.names), 1)).shape[0])
         return (f"**Iteration {rec.index} of {len(self.records)}**{' (last)' if rec.last else ''}: {rec.message}.  "
-                f"Runs: {rec.runs_made} made, {rec.runs_reused} from the store, {rec.runs_held} held; "
+                f"Runs: {len(new)} training ({int(new.sum())} new, {rec.runs_held} held from earlier iterations) "
+                f"and {n_val} validation (they check the surrogate's accuracy); {rec.runs_new} runs drawn in this "
+                f"iteration ({int(new.sum())} training + {n_val} validation): {rec.runs_made} computed, "
+                f"{rec.runs_reused} from the store; "
                 f"accuracy {100 * (1 - rec.rrms):.2f} %, surrogate std {rec.surrogate_std:.4g} m/s, "
                 f"sigma_p^n {rec.sigma_p:.4g} m/s.  {params}.  log evidence {lz}.  Surrogate on the "
                 f"{'normalised arclength' if self.diagram == 'arclength' else 'amplitude grid'}.")
@@ -726,53 +765,33 @@ class IterationViewer(param.Parameterized):
 
         if self._layout is not None:
             return self._layout
-        prev_btn = pn.widgets.Button(label="< Previous", width=100, css_classes=["it-prev"])
-        next_btn = pn.widgets.Button(label="Next >", width=100, css_classes=["it-next"])
-        prev_btn.on_click(lambda e: self.previous())
-        next_btn.on_click(lambda e: self.next())
-        player = pn.widgets.Player(start=0, end=max(len(self.records) - 1, 1), value=self.index, interval=1200,
-                                   loop_policy="once", width=330, show_loop_controls=False,
-                                   visible_buttons=["first", "previous", "pause", "play", "next", "last"])
-        slider = pn.widgets.IntSlider(label="iteration", start=1, end=max(len(self.records), 2),
-                                      value=self.index + 1, width=220, css_classes=["it-slider"])
+        from .stepper import iteration_stepper
 
-        def sync_from_index(event=None):
-            n = len(self.records)
-            player.end = max(n - 1, 1)
-            slider.end = max(n, 2)
-            slider.disabled = n < 2
-            player.disabled = n < 2
-            if player.value != self.index:
-                player.value = self.index
-            if slider.value != self.index + 1:
-                slider.value = self.index + 1
-
-        def from_player(event):
-            if 0 <= event.new < len(self.records) and event.new != self.index:
-                self.index = event.new
-
-        def from_slider(event):
-            if 1 <= event.new <= len(self.records) and event.new - 1 != self.index:
-                self.index = event.new - 1
-
-        player.param.watch(from_player, "value")
-        slider.param.watch(from_slider, "value")
-        self.param.watch(sync_from_index, ["index", "n_records"])
-        sync_from_index()
+        stepper = iteration_stepper(self)
         table = records_table(self.records)
         self._table = pn.widgets.Tabulator(table, disabled=True, show_index=False, titles=_esc.titles(table.columns),
-                                           sizing_mode="stretch_width", height=200, css_classes=["it-table"])
+                                           sizing_mode="stretch_width", height=200, css_classes=["it-table"],
+                                           layout="fit_data_table")  # scrolls sideways inside the pane
         self._info = pn.pane.Markdown(self._info_text(), sizing_mode="stretch_width", css_classes=["it-info"],
                                       styles={"font-size": "12px"})
-        B = pn.pane.Bokeh
+        from .plots import placeholder
+
+        for f in self.figures().values():
+            f.toolbar.autohide = True  # toolbars show on hover: they never overflow a pane
+        s = self.src
+        wait = "appears with the first iteration"
+        P = lambda fig, keys, text=wait: placeholder(fig, [s[k] for k in keys], text)  # noqa: E731
+        pbd = ("bands", "obs", "arc_ellipses", "arc_mean_stable", "arc_mean_unstable")
         self._layout = pn.Column(
-            pn.Row(prev_btn, next_btn, slider, player,
+            pn.Row(stepper,
                    pn.widgets.Select.from_param(self.param.x_param, label="x", width=90),
                    pn.widgets.Select.from_param(self.param.y_param, label="y", width=90)),
             self._info,
-            pn.Row(B(self.fig_box), pn.Column(B(self.fig_post)), pn.Column(B(self.fig_hx), B(self.fig_hy))),
-            pn.Row(B(self.fig_pbd), pn.Column(B(self.fig_conv), B(self.fig_acc))),
-            B(self.fig_stab),
+            pn.FlexBox(P(self.fig_box, ["box"], "the prior box appears when observations and a prior are set"),
+                       P(self.fig_post, ["post"]), pn.Column(P(self.fig_hx, ["hx"]), P(self.fig_hy, ["hy"])),
+                       P(self.fig_pbd, pbd, "the observations and the bands appear here"),
+                       pn.Column(P(self.fig_conv, ["conv"]), P(self.fig_acc, ["conv"])),
+                       P(self.fig_stab, ["stab"]), sizing_mode="stretch_width"),
             pn.pane.Markdown("#### All iterations (thesis Table 5.2)"),
             self._table,
             sizing_mode="stretch_width",
@@ -1296,11 +1315,12 @@ class IdentifyViewer(param.Parameterized):
 
         self.param.watch(on_findings, "findings")
         it_dl = w.FileDownload(callback=lambda: io.StringIO(self.iterations_csv()), filename="iterations.csv",
-                               label="Iterations CSV", color="light", width=130)
+                               label="Iterations CSV", color="light", width=105, margin=(5, 3))
         post_dl = w.FileDownload(callback=lambda: io.StringIO(self.posterior_csv()), filename="posterior.csv",
-                                 label="Posterior CSV", color="light", width=130)
+                                 label="Posterior CSV", color="light", width=100, margin=(5, 3))
         rec_dl = w.FileDownload(callback=lambda: io.StringIO(self.records_json()), filename="records.json",
-                                label="Records JSON", color="light", width=130, css_classes=["ident-records-download"])
+                                label="Records JSON", color="light", width=105, margin=(5, 3),
+                                css_classes=["ident-records-download"])
         rec_up = w.FileInput(accept=".json", sizing_mode="stretch_width", css_classes=["ident-records-upload"])
         rec_up.param.watch(lambda e: e.new is not None and self.load_records(e.new, rec_up.filename), "value")
         # (not "seed" in the label: the identification's Seed input is found by that word)
@@ -1316,6 +1336,9 @@ class IdentifyViewer(param.Parameterized):
         self.param.watch(on_source, ["data_source", "model"])
         on_source()
         controls = pn.Column(
+            # Run and the exports first: visible without scrolling at 1280 x 800
+            pn.Row(run_btn, stop_btn), progress, status, findings, alert,
+            pn.Row(it_dl, post_dl, rec_dl),
             pn.pane.Markdown("### Observations"),
             w.Select.from_param(self.param.data_source, label="Data", sizing_mode="stretch_width",
                                 css_classes=["ident-source"]),
@@ -1340,9 +1363,6 @@ class IdentifyViewer(param.Parameterized):
                    w.Select.from_param(self.param.executor, label="HBM runs in", width=110)),
             w.Select.from_param(self.param.features, label="Surrogate features", width=150),
             w.Checkbox.from_param(self.param.use_store, label="reuse stored runs"),
-            pn.Row(run_btn, stop_btn), progress, status, findings, alert,
-            pn.Row(it_dl, post_dl),
-            rec_dl,
             pn.pane.Markdown(f"open saved iterations (records.json; up to {MAX_RECORDS_BYTES // 1024 ** 2} MB):",
                              styles={"font-size": "12px"}),
             rec_up,
@@ -1448,6 +1468,7 @@ class SelectionViewer(param.Parameterized):
             import pandas as pd
 
             self._table.value = pd.DataFrame(rows)
+            self._table.visible = bool(rows)
 
     def _show_result(self, res, wall):
         self.result = res
@@ -1541,12 +1562,17 @@ class SelectionViewer(param.Parameterized):
         if self._layout is not None:
             return self._layout
         w = pn.widgets
-        self._table = w.Tabulator(pd.DataFrame(self.rows), disabled=True, show_index=False,
-                                  sizing_mode="stretch_width", height=160, css_classes=["sel-table"])
+        self._table = w.Tabulator(pd.DataFrame(self.rows), disabled=True, show_index=False, layout="fit_data_table",
+                                  sizing_mode="stretch_width", height=160, css_classes=["sel-table"],
+                                  visible=bool(self.rows))
         alert = pn.pane.Alert(html.escape(self.error), alert_type="danger", visible=bool(self.error),
                               css_classes=["sel-error"])
         self.param.watch(lambda e: (setattr(alert, "object", html.escape(e.new)), setattr(alert, "visible", bool(e.new))),
                          "error")
+        from .plots import placeholder
+
+        for f in (self.fig_ev, self.fig_q):
+            f.toolbar.autohide = True
         run_btn = w.Button(label="Rank candidates", color="primary", width=150)
         stop_btn = w.Button(label="Stop", color="danger", width=80)
         run_btn.on_click(lambda e: self.run())
@@ -1563,7 +1589,8 @@ class SelectionViewer(param.Parameterized):
             pn.Row(run_btn, stop_btn),
             pn.pane.Markdown(_esc.bound_markdown(self.param.status), css_classes=["sel-status"],
                              sizing_mode="stretch_width"), alert,
-            pn.Row(pn.pane.Bokeh(self.fig_ev), pn.pane.Bokeh(self.fig_q)),
+            pn.Row(*(placeholder(f, [self.src], "the ranking appears when the candidates are ranked")
+                     for f in (self.fig_ev, self.fig_q))),
             self._table,
             pn.Row(pn.pane.Markdown("#### Iterations of"), w.Select.from_param(self.param.candidate, label="", width=140)),
             self.iterations,
