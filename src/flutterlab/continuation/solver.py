@@ -422,7 +422,8 @@ class Continuation:
         la = linear_analysis(self.system, v_min, v_max, dv=dv)
         onsets = [c for c in la.flutter if c.direction > 0]
         if not onsets:
-            raise NoHopfError(f"no flutter (Hopf) point of {self.system.name!r} in [{v_min:g}, {v_max:g}] m/s")
+            raise NoHopfError(f"no flutter (Hopf) point of {self.system.name!r} in [{v_min:g}, {v_max:g}]"
+                              f"{self._speed_unit}")
         return onsets[0]
 
     def _start(self) -> _State:
@@ -463,7 +464,7 @@ class Continuation:
         try:
             z, it, J, dF, cond = self._newton(z0, rows, extra, max_iter=2 * o.max_newton)
         except ConvergenceError as exc:
-            raise ConvergenceError(f"no LCO found next to the Hopf point at V = {hopf.V:.6g} m/s: {exc}") from None
+            raise ConvergenceError(f"no LCO found next to the Hopf point at {self._v(hopf.V)}: {exc}") from None
         t = self._tangent(J, self._phase_row(z[:M].reshape(-1, m)), rows[0])
         if t[1 * m + j] < 0:
             t = -t
@@ -472,18 +473,27 @@ class Continuation:
         self._dead = dead > 0
         return _State(z, t, 0.0, it, dF, cond)
 
+    def _v(self, V: float, fmt: str = ".6g") -> str:
+        """``V`` in words of the model's units (``V = 17.96 m/s``, or ``U* = 6.285`` for a nondimensional model)."""
+        return self.system.unit_table.speed_text(V, fmt)
+
+    @property
+    def _speed_unit(self) -> str:
+        u = self.system.unit_table
+        return "" if u.nondimensional else f" {u.speed}"
+
     def _stop_reason(self, pt: BranchPoint):
         o = self.options
         p = self.problem
         if o.v_max is not None and pt.V > o.v_max:
-            return "v_max reached", f"branch left the speed range at V = {pt.V:.6g} m/s > v_max = {o.v_max:g}"
+            return "v_max reached", f"branch left the speed range at {self._v(pt.V)} > v_max = {o.v_max:g}"
         if o.v_min is not None and pt.V < o.v_min:
-            return "v_min reached", f"branch left the speed range at V = {pt.V:.6g} m/s < v_min = {o.v_min:g}"
+            return "v_min reached", f"branch left the speed range at {self._v(pt.V)} < v_min = {o.v_min:g}"
         a1 = float(np.hypot(pt.coefficients[1], pt.coefficients[2]).max())
         if a1 > o.amplitude_max:
             return "amplitude limit", f"first-harmonic amplitude {a1:.6g} exceeds amplitude_max = {o.amplitude_max:g}"
         if len(self.branch.points) > 3 and a1 < 0.5 * self._eps and not self._dead:
-            return "returned to equilibrium", f"amplitude fell to {a1:.3g} at V = {pt.V:.6g} m/s"
+            return "returned to equilibrium", f"amplitude fell to {a1:.3g} at {self._v(pt.V)}"
         if len(self.branch.points) >= o.max_points:
             return "max points", f"point budget of {o.max_points} reached"
         return None
@@ -517,7 +527,7 @@ class Continuation:
         self.branch.points.append(pt)
         if self.progress is not None:  # the engine's convention: progress(fraction, message)
             n = len(self.branch.points)
-            self.progress(min(n / self.options.max_points, 1.0), f"{n} points, V = {pt.V:.4f} m/s")
+            self.progress(min(n / self.options.max_points, 1.0), f"{n} points, {self._v(pt.V, '.4f')}")
         return pt
 
     def _iterate(self):

@@ -77,6 +77,12 @@ class Units:
         """``"V [m/s]"`` or ``"U* (nondimensional: U* = ...)"`` for axes and headers."""
         return f"V [{self.speed}]" if not self.nondimensional else f"{self.speed_symbol} (nondimensional)"
 
+    def speed_text(self, V: float, fmt: str = ".6g") -> str:
+        """A speed as words of the model's units: ``"V = 17.96 m/s"`` (SI) or ``"U* = 6.285"``."""
+        if self.nondimensional:
+            return f"{self.speed_symbol} = {V:{fmt}}"
+        return f"V = {V:{fmt}} {self.speed}"
+
     def dof(self, name: str) -> str:
         return str(self.dofs.get(name, ""))
 
