@@ -947,3 +947,30 @@ def test_upload_of_the_tabulated_goland_example_with_its_npz(tmp_path):
     assert "uncompressed" in p.error
     assert not p.load_files({"a.toml": toml, "b.toml": toml}) and "one TOML" in p.error
     assert p.model == "upload: goland-modal"  # a refused upload keeps the model
+
+
+def test_uploaded_goland_model_runs_an_lco_branch_in_the_explorer():
+    """The 50-mode tabulated example, uploaded as TOML + NPZ, gives an LCO branch in the explorer.
+
+    Truth: the CLI/library branch of the shipped model (``Continuation`` on ``example:goland-modal``):
+    the explorer's Hopf speed equals it to 1e-9 relative (the same system and the same solver), and the
+    branch starts at the state-space flutter speed 136.86 m/s, 0.07 % from p-k on the same tables
+    (136.949 m/s, tests/test_tabulated.py)."""
+    from flutterlab.continuation import Continuation
+    from flutterlab.models.examples import example_path
+
+    toml_p = example_path("goland-modal")
+    ex = Explorer(threaded=False)
+    ex.stability = "none"  # dense Hill on 106 states x (2H+1) is minutes per diagram; the app offers "none"
+    ex.harmonics = 3
+    ex.max_points = 25
+    assert ex.picker.load_upload([toml_p.read_bytes(), toml_p.with_suffix(".npz").read_bytes()],
+                                 ["goland-modal.toml", "goland-modal.npz"]), ex.picker.error
+    ex.v_min, ex.v_max = 100.0, 200.0
+    ex.run()
+    assert ex.error == "", ex.error
+    b = ex.branches[0]
+    assert len(b.points) >= 10 and b.dofs[0] == ex.picker.system.dofs[0]
+    ref = Continuation(get_model("example:goland-modal"), 3, "none", v_min=100.0, v_max=200.0, max_points=25).run()
+    assert b.hopf[0]["V"] == pytest.approx(ref.hopf[0]["V"], rel=1e-9)
+    assert b.hopf[0]["V"] == pytest.approx(136.949, rel=5e-3)
