@@ -754,6 +754,9 @@ def _add_identify_args(s, select=False):
     s.add_argument("--workers", type=int, metavar="N", help="local worker processes (default: cores - 1)")
     s.add_argument("--store", metavar="FILE.sqlite", help="run store: finished HBM runs are kept and reused "
                    "(default: none)")
+    s.add_argument("--shipped-runs", action="store_true",
+                   help="copy the HBM runs shipped with the package (the app's default TR9 identification) "
+                        "into --store first, so that they are reused (needs --store; the shipped file is only read)")
     s.add_argument("--out", required=True, metavar="DIR", help="output folder (created)")
     s.add_argument("--connect-timeout", type=float, default=10.0, metavar="S",
                    help="seconds to wait for the Dask scheduler to answer")

@@ -188,6 +188,8 @@ def _store(args):
     from ..execution import RunStore
 
     if not args.store:
+        if getattr(args, "shipped_runs", False):
+            raise ParameterError("--shipped-runs needs --store FILE.sqlite (the runs are copied into it)")
         return None
     p = Path(args.store)
     if p.is_dir():
@@ -199,7 +201,21 @@ def _store(args):
         raise ParameterError(f"--store {p}: not a flutterlab run store (SQLite): {exc}") from None
     except (sqlite3.Error, OSError) as exc:
         raise ParameterError(f"--store {p}: cannot open it: {exc}") from None
+    if getattr(args, "shipped_runs", False):
+        from .shipped_runs import seed_store, shipped_runs_info
+
+        info = shipped_runs_info()
+        n = seed_store(store)
+        print(f"shipped runs: {n} of {info.n_runs} copied into {p}" + (
+            "" if info.usable else f" (computed by engine {info.engine}, not this engine's {_engine()}: not used)"),
+            file=sys.stderr)
     return store
+
+
+def _engine():
+    from ..execution import engine_version
+
+    return engine_version()
 
 
 def _executor(args):

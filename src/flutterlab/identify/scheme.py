@@ -101,11 +101,13 @@ class IdentificationSettings:
     n_increment      N0, HBM runs added per step of Algorithm 1 (default 20).
     n_validation     comparison runs drawn once per iteration (default 20).
     accuracy         A: stop Algorithm 1 when the validation RRMS changes by <= A (fraction; default
-                     0.005 for SDB, 0.02 for IDB / PIDB as in thesis Table 5.1).
+                     0.005; the thesis' Table 5.1 uses 0.02 for IDB / PIDB, which the calibration study
+                     found overconfident on the rig, bench/results/calibration.json).
     max_train        cap on training runs per iteration, held ones included (default 400 SDB, 160 else).
     min_train        new training runs an iteration draws before the accuracy test may stop it
-                     (default 300 for SDB, whose one surrogate must cover the whole prior; 2 n_increment
-                     else, i.e. Algorithm 1's "i >= 2").
+                     (default 300 for SDB, whose one surrogate must cover the whole prior; 60 for IDB /
+                     PIDB, calibrated by bench/bench_calibration.py: bench/results/calibration_budget.json;
+                     both capped at max_train).
     patience         consecutive accuracy tests that must pass (default 1, as in Algorithm 1).
     max_runs         cap on the new HBM runs of the whole identification (None: no cap).
     n_iterations     L of IDB (default 3).
@@ -747,10 +749,13 @@ class Identification:
             v = getattr(st, name)
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < (2 if name == "n_grid" else 1):
                 raise ParameterError(f"setting {name!r} must be a positive integer, got {v!r}")
-        self.accuracy = st.accuracy if st.accuracy is not None else (0.005 if method == "sdb" else 0.02)
+        # IDB / PIDB defaults calibrated on the rig (bench/results/calibration_budget.json: min_train 60,
+        # accuracy 0.005 put the 50 % and 95 % coverages inside the binomial band; the thesis' A = 0.02
+        # with min_train 2 N0 gave Ka2 coverages 0.33 and 0.85, bench/results/calibration.json)
+        self.accuracy = st.accuracy if st.accuracy is not None else 0.005
         self.max_train = st.max_train if st.max_train is not None else (400 if method == "sdb" else 160)
         self.min_train = st.min_train if st.min_train is not None else (
-            min(300, self.max_train) if method == "sdb" else 2 * st.n_increment)
+            min(300, self.max_train) if method == "sdb" else min(60, self.max_train))
         if self.max_train < st.n_increment:
             raise ParameterError(f"setting 'max_train' ({self.max_train}) must be >= n_increment ({st.n_increment})")
 

@@ -69,9 +69,11 @@ BUDGETS = {
 # budgets of identifications on the arclength (TR9: one run at H = 5 takes 1-3 s on an idle core, so the
 # demo's at most 2 x 11 runs take about a minute; "thesis" is the engine's defaults, n_arclength = 50)
 ARCLENGTH_BUDGETS = {
-    # (not verified to converge on TR9 dataset 1 within a minute; issue #14 leaves this open)
-    "default": dict(n_increment=8, n_validation=6, max_train=32, n_iterations=3, max_iterations=4, n_samples=500,
-                    n_band_samples=300, n_arclength=30),
+    # converges on TR9 dataset 1 (PIDB at H = 8 on the H = 12 pseudo data: bench/results/
+    # tr9_identify_pidb_h8.json, ~330 runs, 8 min on two idle workers); the app reuses those runs from the
+    # runs shipped with the package (flutterlab.identify.shipped_runs), so it takes about a minute
+    "default": dict(n_increment=10, n_validation=20, accuracy=0.02, min_train=20, max_train=100, max_iterations=5,
+                    n_samples=2000, n_band_samples=1000),
     "demo": dict(n_increment=4, n_validation=3, max_train=8, min_train=4, n_iterations=2, max_iterations=2,
                  n_samples=200, n_band_samples=100, n_arclength=20),
     "standard": dict(n_increment=8, n_validation=6, max_train=32, n_iterations=3, max_iterations=4, n_samples=500,
@@ -86,6 +88,9 @@ MODEL_SETTINGS = {"tr9": dict(hopf_index=1, v_min=150.0, v_max=350.0)}
 _ARCLENGTH_PRESETS = ("tr9",)
 # default sigma_p (m/s) per model where the rig's 0.6 m/s does not fit (TR9 speeds are ~250 m/s)
 _SIGMA_DEFAULTS = {"tr9": 10.0}
+# default harmonics per model (TR9: H = 8, whose whirl branch at H = 5 is off the H = 12 pseudo data)
+_HARMONICS_DEFAULTS = {"tr9": 8}
+_HARMONICS_DEFAULT = 5
 _RIG_SIGMAS = (0.6, 0.85)
 
 #: data sources of the tr9 model: label -> dataset of flutterlab.surrogate.tr9_pseudo_data
@@ -913,6 +918,8 @@ class IdentifyViewer(param.Parameterized):
         defaults = set(_RIG_SIGMAS) | set(_SIGMA_DEFAULTS.values())
         if self.sigma in defaults:
             self.sigma = _SIGMA_DEFAULTS.get(self.model, 0.6 if self.sigma not in _RIG_SIGMAS else self.sigma)
+        if self.harmonics in {_HARMONICS_DEFAULT, *_HARMONICS_DEFAULTS.values()}:
+            self.harmonics = _HARMONICS_DEFAULTS.get(self.model, _HARMONICS_DEFAULT)
         sources = self._sources()
         self.param.data_source.objects = sources
         if self.data_source not in sources:
@@ -1078,6 +1085,8 @@ class IdentifyViewer(param.Parameterized):
 
                 executor = SerialExecutor()
             store = str(self.store_path) if self.use_store else None
+            if store is not None:
+                _seed_shipped_runs(store)
             disp = self.dispatcher
             self._run_id += 1
             run_id = self._run_id
@@ -1573,6 +1582,26 @@ class SelectionViewer(param.Parameterized):
     def close(self):
         self.dispatcher.close()
         self.worker.close()
+
+
+_SEEDED_STORES: set = set()
+_SEED_LOCK = threading.Lock()
+
+
+def _seed_shipped_runs(store: str) -> int:
+    """Copy the runs shipped with the package (the default TR9 identification's) into the app's run
+    store, once per store and process; the executor then reuses them under their own run keys."""
+    from ..identify.shipped_runs import seed_store
+
+    with _SEED_LOCK:
+        if store in _SEEDED_STORES:
+            return 0
+        try:
+            n = seed_store(store)
+        except FlutterlabError:  # a missing or damaged shipped file: the runs are computed instead
+            n = 0
+        _SEEDED_STORES.add(store)
+        return n
 
 
 def _default_prior(name: str, value: float):
