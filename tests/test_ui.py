@@ -571,7 +571,8 @@ def tr9_idb():
     iv = IdentifyViewer(threaded=False, use_store=False)
     iv.model = "tr9"  # offers the pseudo data and generates data set 1 (seed 1) inline
     assert iv.error == ""
-    iv.param.update(budget="demo", method="pidb")
+    assert iv.harmonics == 8  # the tr9 default (issue #14); the demo here keeps H = 5 for speed
+    iv.param.update(budget="demo", method="pidb", harmonics=5)
     iv.settings = {"max_train": 4, "n_band_samples": 60, "max_extensions": 0}
     t0 = time.perf_counter()
     iv.run()
@@ -647,7 +648,7 @@ def test_tr9_setup_offers_the_pseudo_data_and_the_arclength_settings():
     assert iv.param.data_source.objects == ["TR9 pseudo data 1 (beta_1C)", "TR9 pseudo data 2 (tip deflection)",
                                             "upload"]
     assert "tip_deflection" in iv.param.dof.objects and "beta_1C" in iv.param.dof.objects
-    assert iv.params == ["Kb2", "Kb3"] and iv.sigma == 10.0
+    assert iv.params == ["Kb2", "Kb3"] and iv.sigma == 10.0 and iv.harmonics == 8
     (l2, h2), (l3, h3) = iv.prior["Kb2"], iv.prior["Kb3"]
     for kb2, kb3 in ((-31.32, 590.6), (-20.04, 379.0)):  # both truth sets of thesis Table 6.2
         assert l2 < kb2 < h2 and l3 < kb3 < h3
@@ -661,7 +662,7 @@ def test_tr9_setup_offers_the_pseudo_data_and_the_arclength_settings():
     # back to the rig: its sources, DoFs and sigma_p
     iv.model = "rig-cfg1-lee"
     assert "upload" in iv.param.data_source.objects and not any("TR9" in s for s in iv.param.data_source.objects)
-    assert iv.param.dof.objects == ["h", "alpha", "w"] and iv.sigma == 0.6
+    assert iv.param.dof.objects == ["h", "alpha", "w"] and iv.sigma == 0.6 and iv.harmonics == 5
     assert "hopf_index" not in iv._settings()
 
 
