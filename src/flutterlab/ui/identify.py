@@ -54,7 +54,8 @@ MAX_DATA_BYTES = 1024 * 1024  # an observation file has tens of rows; 1 MB is ge
 MAX_RECORDS_BYTES = 8 * 1024 * 1024
 
 # settings of Identification for the "budget" choice: "default" is the engine's defaults, which converge
-# on the rig data (PIDB: 4 iterations, 240 HBM runs, about a minute on two workers; issue #14), "demo"
+# on the rig data (the calibrated accuracy 0.005, min_train 60: PIDB 4 iterations, 300 HBM runs on the
+# CLI, under a minute serially in the app test; bench/results/identify_symmetry.json; issue #14), "demo"
 # runs in seconds (teaching, tests) and does NOT converge (the result says "not converged"), "thesis"
 # uses the engine's defaults (Table 5.1).
 BUDGETS = {
