@@ -648,7 +648,7 @@ def test_tr9_setup_offers_the_pseudo_data_and_the_arclength_settings():
     assert iv.param.data_source.objects == ["TR9 pseudo data 1 (beta_1C)", "TR9 pseudo data 2 (tip deflection)",
                                             "upload"]
     assert "tip_deflection" in iv.param.dof.objects and "beta_1C" in iv.param.dof.objects
-    assert iv.params == ["Kb2", "Kb3"] and iv.sigma == 10.0 and iv.harmonics == 8
+    assert iv.params == ["Kb2", "Kb3"] and iv.sigma == 12.4 and iv.harmonics == 8
     (l2, h2), (l3, h3) = iv.prior["Kb2"], iv.prior["Kb3"]
     for kb2, kb3 in ((-31.32, 590.6), (-20.04, 379.0)):  # both truth sets of thesis Table 6.2
         assert l2 < kb2 < h2 and l3 < kb3 < h3

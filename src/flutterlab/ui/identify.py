@@ -73,7 +73,7 @@ ARCLENGTH_BUDGETS = {
     # converges on TR9 dataset 1 (PIDB at H = 8 on the H = 12 pseudo data: bench/results/
     # tr9_identify_pidb_h8.json, ~330 runs, 8 min on two idle workers); the app reuses those runs from the
     # runs shipped with the package (flutterlab.identify.shipped_runs), so it takes about a minute
-    "default": dict(n_increment=10, n_validation=20, accuracy=0.02, min_train=20, max_train=100, max_iterations=5,
+    "default": dict(n_increment=10, n_validation=20, accuracy=0.02, min_train=20, max_train=100, max_iterations=8,
                     n_samples=2000, n_band_samples=1000),
     "demo": dict(n_increment=4, n_validation=3, max_train=8, min_train=4, n_iterations=2, max_iterations=2,
                  n_samples=200, n_band_samples=100, n_arclength=20),
@@ -87,8 +87,10 @@ ARCLENGTH_BUDGETS = {
 MODEL_SETTINGS = {"tr9": dict(hopf_index=1, v_min=150.0, v_max=350.0)}
 # presets that features="auto" identifies on the arclength (the engine's rule, IdentificationSettings.features)
 _ARCLENGTH_PRESETS = ("tr9",)
-# default sigma_p (m/s) per model where the rig's 0.6 m/s does not fit (TR9 speeds are ~250 m/s)
-_SIGMA_DEFAULTS = {"tr9": 10.0}
+# default sigma_p (m/s) per model where the rig's 0.6 m/s does not fit (TR9: 5 % of the mean speed of
+# the pseudo data, about 248 m/s, the thesis' rule of §6.7.1, which is also the data's noise; at 10 m/s
+# the default budget's surrogate std stayed at 9-11 m/s over five PIDB iterations: not converged)
+_SIGMA_DEFAULTS = {"tr9": 12.4}
 # default harmonics per model (TR9: H = 8, whose whirl branch at H = 5 is off the H = 12 pseudo data)
 _HARMONICS_DEFAULTS = {"tr9": 8}
 _HARMONICS_DEFAULT = 5
