@@ -70,9 +70,9 @@ BUDGETS = {
 # budgets of identifications on the arclength (TR9: one run at H = 5 takes 1-3 s on an idle core, so the
 # demo's at most 2 x 11 runs take about a minute; "thesis" is the engine's defaults, n_arclength = 50)
 ARCLENGTH_BUDGETS = {
-    # converges on TR9 dataset 1 (PIDB at H = 8 on the H = 12 pseudo data: bench/results/
-    # tr9_identify_pidb_h8.json, ~330 runs, 8 min on two idle workers); the app reuses those runs from the
-    # runs shipped with the package (flutterlab.identify.shipped_runs), so it takes about a minute
+    # converges on TR9 dataset 1 (PIDB at H = 8 on the H = 12 pseudo data, sigma_p 12.4 m/s: 3 iterations,
+    # 120 HBM runs, 109 s on two workers, bench/results/shipped_runs.json); the app reuses those runs from
+    # the runs shipped with the package (flutterlab.identify.shipped_runs): about 30 s, no run computed
     "default": dict(n_increment=10, n_validation=20, accuracy=0.02, min_train=20, max_train=100, max_iterations=8,
                     n_samples=2000, n_band_samples=1000),
     "demo": dict(n_increment=4, n_validation=3, max_train=8, min_train=4, n_iterations=2, max_iterations=2,
