@@ -54,7 +54,8 @@ MAX_DATA_BYTES = 1024 * 1024  # an observation file has tens of rows; 1 MB is ge
 MAX_RECORDS_BYTES = 8 * 1024 * 1024
 
 # settings of Identification for the "budget" choice: "default" is the engine's defaults, which converge
-# on the rig data (PIDB: 4 iterations, 240 HBM runs, about a minute on two workers; issue #14), "demo"
+# on the rig data (the calibrated accuracy 0.005, min_train 60: PIDB 4 iterations, 300 HBM runs on the
+# CLI, under a minute serially in the app test; bench/results/identify_symmetry.json; issue #14), "demo"
 # runs in seconds (teaching, tests) and does NOT converge (the result says "not converged"), "thesis"
 # uses the engine's defaults (Table 5.1).
 BUDGETS = {
@@ -69,9 +70,11 @@ BUDGETS = {
 # budgets of identifications on the arclength (TR9: one run at H = 5 takes 1-3 s on an idle core, so the
 # demo's at most 2 x 11 runs take about a minute; "thesis" is the engine's defaults, n_arclength = 50)
 ARCLENGTH_BUDGETS = {
-    # (not verified to converge on TR9 dataset 1 within a minute; issue #14 leaves this open)
-    "default": dict(n_increment=8, n_validation=6, max_train=32, n_iterations=3, max_iterations=4, n_samples=500,
-                    n_band_samples=300, n_arclength=30),
+    # converges on TR9 dataset 1 (PIDB at H = 8 on the H = 12 pseudo data, sigma_p 12.4 m/s: 3 iterations,
+    # 120 HBM runs, 109 s on two workers, bench/results/shipped_runs.json); the app reuses those runs from
+    # the runs shipped with the package (flutterlab.identify.shipped_runs): about 30 s, no run computed
+    "default": dict(n_increment=10, n_validation=20, accuracy=0.02, min_train=20, max_train=100, max_iterations=8,
+                    n_samples=2000, n_band_samples=1000),
     "demo": dict(n_increment=4, n_validation=3, max_train=8, min_train=4, n_iterations=2, max_iterations=2,
                  n_samples=200, n_band_samples=100, n_arclength=20),
     "standard": dict(n_increment=8, n_validation=6, max_train=32, n_iterations=3, max_iterations=4, n_samples=500,
@@ -84,8 +87,13 @@ ARCLENGTH_BUDGETS = {
 MODEL_SETTINGS = {"tr9": dict(hopf_index=1, v_min=150.0, v_max=350.0)}
 # presets that features="auto" identifies on the arclength (the engine's rule, IdentificationSettings.features)
 _ARCLENGTH_PRESETS = ("tr9",)
-# default sigma_p (m/s) per model where the rig's 0.6 m/s does not fit (TR9 speeds are ~250 m/s)
-_SIGMA_DEFAULTS = {"tr9": 10.0}
+# default sigma_p (m/s) per model where the rig's 0.6 m/s does not fit (TR9: 5 % of the mean speed of
+# the pseudo data, about 248 m/s, the thesis' rule of §6.7.1, which is also the data's noise; at 10 m/s
+# the default budget's surrogate std stayed at 9-11 m/s over five PIDB iterations: not converged)
+_SIGMA_DEFAULTS = {"tr9": 12.4}
+# default harmonics per model (TR9: H = 8, whose whirl branch at H = 5 is off the H = 12 pseudo data)
+_HARMONICS_DEFAULTS = {"tr9": 8}
+_HARMONICS_DEFAULT = 5
 _RIG_SIGMAS = (0.6, 0.85)
 
 #: data sources of the tr9 model: label -> dataset of flutterlab.surrogate.tr9_pseudo_data
@@ -932,6 +940,8 @@ class IdentifyViewer(param.Parameterized):
         defaults = set(_RIG_SIGMAS) | set(_SIGMA_DEFAULTS.values())
         if self.sigma in defaults:
             self.sigma = _SIGMA_DEFAULTS.get(self.model, 0.6 if self.sigma not in _RIG_SIGMAS else self.sigma)
+        if self.harmonics in {_HARMONICS_DEFAULT, *_HARMONICS_DEFAULTS.values()}:
+            self.harmonics = _HARMONICS_DEFAULTS.get(self.model, _HARMONICS_DEFAULT)
         sources = self._sources()
         self.param.data_source.objects = sources
         if self.data_source not in sources:
@@ -1097,6 +1107,8 @@ class IdentifyViewer(param.Parameterized):
 
                 executor = SerialExecutor()
             store = str(self.store_path) if self.use_store else None
+            if store is not None:
+                _seed_shipped_runs(store)
             disp = self.dispatcher
             self._run_id += 1
             run_id = self._run_id
@@ -1600,6 +1612,26 @@ class SelectionViewer(param.Parameterized):
     def close(self):
         self.dispatcher.close()
         self.worker.close()
+
+
+_SEEDED_STORES: set = set()
+_SEED_LOCK = threading.Lock()
+
+
+def _seed_shipped_runs(store: str) -> int:
+    """Copy the runs shipped with the package (the default TR9 identification's) into the app's run
+    store, once per store and process; the executor then reuses them under their own run keys."""
+    from ..identify.shipped_runs import seed_store
+
+    with _SEED_LOCK:
+        if store in _SEEDED_STORES:
+            return 0
+        try:
+            n = seed_store(store)
+        except FlutterlabError:  # a missing or damaged shipped file: the runs are computed instead
+            n = 0
+        _SEEDED_STORES.add(store)
+        return n
 
 
 def _default_prior(name: str, value: float):
