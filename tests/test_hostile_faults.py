@@ -21,6 +21,10 @@ psutil = pytest.importorskip("psutil")
 
 ROOT = Path(__file__).resolve().parents[1]
 BUDGET = dict(n_increment=6, n_validation=4, min_train=6, n_samples=200, n_band_samples=100)
+#: a finished identification at this small budget: "completed" (exit 0) or, when its 4 comparison runs cannot
+#: show the surrogate converged, "not converged" (exit 3, results written and flagged); these tests are about
+#: faults, not convergence, and both are finished results that an interrupted run must not replace
+FINISHED = {0: "completed", 3: "not converged"}
 
 
 def _env():
@@ -106,9 +110,9 @@ def test_interrupted_identify_keeps_the_finished_result_and_resumes(obs, tmp_pat
     out, store = tmp_path / "id", tmp_path / "runs.sqlite"
     # a complete earlier result in --out
     r = _run(*_identify(obs, out, tmp_path / "first.sqlite", "--scheduler", "serial"))
-    assert r.returncode == 0, r.stderr
+    assert r.returncode in FINISHED, r.stderr
     before = {f.name: f.read_bytes() for f in out.iterdir()}
-    assert json.loads(before["summary.json"])["status"] == "completed" and len(before["posterior.csv"]) > 10000
+    assert json.loads(before["summary.json"])["status"] == FINISHED[r.returncode] and len(before["posterior.csv"]) > 10000
     # a long run into the same --out, on one local worker, interrupted once it has stored runs
     argv = _identify(obs, out, store, "--workers", "1", max_train=200, accuracy=1e-6, method="pidb")
     p, proc = _start_until_runs(argv, store)
@@ -140,8 +144,9 @@ def test_interrupted_identify_keeps_the_finished_result_and_resumes(obs, tmp_pat
     assert n_stored >= 2
     out2 = tmp_path / "id2"
     r = _run(*_identify(obs, out2, store, "--scheduler", "serial"))
-    assert r.returncode == 0, r.stderr
+    assert r.returncode in FINISHED, r.stderr
     s = json.loads((out2 / "summary.json").read_text())
+    assert s["status"] == FINISHED[r.returncode]
     assert s["runs_reused"] >= min(n_stored, 2), s
 
 
@@ -183,9 +188,9 @@ def test_sigkilled_worker_is_replaced_and_the_run_completes(obs, tmp_path):
         except psutil.NoSuchProcess:
             pass
     stdout, stderr = p.communicate(timeout=120)
-    assert p.returncode == 0, stderr[-2000:]
+    assert p.returncode in FINISHED, stderr[-2000:]
     s = json.loads((out / "summary.json").read_text())
-    assert s["status"] == "completed" and s["hbm_runs"] >= 12
+    assert s["status"] == FINISHED[p.returncode] and s["hbm_runs"] >= 12
 
 
 def _scheduler():
