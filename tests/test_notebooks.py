@@ -127,6 +127,11 @@ def _check_narrative_served(nb_path: Path, url: str):
             importlib.import_module(mod.name)
         except Exception:  # an optional model whose library is missing is not on these pages
             pass
+    # the app's own ReactiveHTML components make their Bokeh data models on first use (a generated class such as
+    # 'KeyStepper1'); make them here too, so that this client can read a page that holds them
+    from flutterlab.ui.stepper import KeyStepper
+
+    KeyStepper().get_root()
 
     nb = nbformat.read(nb_path, as_version=4)
     markdown = [c.source for c in nb.cells if c.cell_type == "markdown" and c.source.strip()]
