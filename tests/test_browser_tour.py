@@ -32,9 +32,22 @@ SIZES = {"1280x800": (1280, 800), "1920x1080": (1920, 1080)}
 JS_LABELS = """() => {
   const out = {legend: [], empty_labels: [], axes_without_label: []};
   for (const doc of Bokeh.documents) {
+    // a legend counts only when its figure is on the screen: a figure waiting for data is in the page
+    // but hidden (plots.placeholder), and so are the figures of a tab not opened
+    const hidden = new Set();
+    for (const m of doc.all_models) {
+      const n = m.constructor.__name__;
+      if (n === 'Figure' || n.endsWith('Plot')) {
+        const v = Bokeh.index.find_one ? Bokeh.index.find_one(m) : null;
+        const shown = v ? v.el.getClientRects().length > 0 : m.visible !== false;
+        if (!shown) {
+          for (const side of ['center', 'left', 'right', 'above', 'below']) { for (const x of (m[side] || [])) hidden.add(x); }
+        }
+      }
+    }
     for (const m of doc.all_models) {
       const t = m.constructor.__name__;
-      if (t === 'Legend' && m.visible) {
+      if (t === 'Legend' && m.visible && !hidden.has(m)) {
         for (const it of m.items) {
           if (!it.visible) continue;
           const n = it.renderers.reduce((a, r) => a + (r.data_source ? r.data_source.get_length() || 0 : 0), 0);

@@ -133,9 +133,22 @@ class Explorer(param.Parameterized):
         self._draw_observations()
         if run:
             if doc is not None:
-                # start as soon as the session's page has been sent: the branch is computed while the
-                # browser loads the scripts, and is in the document (or streaming) when it connects
-                doc.add_next_tick_callback(self.dispatcher._wrap(self.run))
+                # start when the browser has loaded the page (Panel's onload): changes made to the
+                # document before the browser is connected can be lost on the way (seen: the TR9 page
+                # got the swap of the placeholder for the diagram, but not the diagram's renderers,
+                # "reference pNNNN isn't known", and the diagram never appeared); a client that never
+                # says it has loaded (a plain Bokeh client) still gets its branch after 10 s
+                import panel as pn
+
+                started = []
+
+                def start():
+                    if not started:
+                        started.append(True)
+                        self.run()
+
+                pn.state.onload(self.dispatcher._wrap(start))
+                doc.add_timeout_callback(self.dispatcher._wrap(start), 10000)
             else:
                 self.run()
 
