@@ -55,7 +55,7 @@ OMEGA = 48.0  # rad/s (per-rev unit)
 
 def branch_specs(system):
     """name -> (hopf crossing, continuation options, probe speeds of the convergence study, LCO selector)."""
-    onsets = [c for c in linear_analysis(system, 150.0, 450.0).flutter if c.direction > 0]
+    onsets = linear_analysis(system, 150.0, 450.0).onsets
     return {
         "beta0": (onsets[0], dict(v_min=150.0, v_max=400.0, amplitude_max=0.6), (260.5, 263.5, 300.0), "beta_0"),
         "whirl": (onsets[1], dict(v_min=150.0, v_max=350.0, amplitude_max=1.0), (250.0, 280.0, 300.0, 320.0),

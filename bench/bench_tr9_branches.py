@@ -46,7 +46,7 @@ def main():
         ctx.__enter__()
     load0 = os.getloadavg()[0]
     system = get_model("tr9", Kb2=-20.04, Kb3=379.0)
-    onsets = [c for c in linear_analysis(system, 150.0, 450.0).flutter if c.direction > 0]
+    onsets = linear_analysis(system, 150.0, 450.0).onsets
     specs = {"beta0": (onsets[0], dict(v_min=150.0, v_max=400.0, amplitude_max=0.6)),
              "whirl": (onsets[1], dict(v_min=150.0, v_max=350.0, amplitude_max=1.0))}
     res = {"model": "tr9", "Kb2": -20.04, "Kb3": 379.0, "harmonics": 8, "stability": "hill",

@@ -41,7 +41,7 @@ elif model == "qs":
 else:
     from flutterlab.linear import linear_analysis
     s, H = get_model("tr9", Kb2=-20.04, Kb3=379.0), 8
-    on = [c for c in linear_analysis(s, 150.0, 450.0).flutter if c.direction > 0]
+    on = linear_analysis(s, 150.0, 450.0).onsets
     kw = (dict(hopf=on[0], v_min=150.0, v_max=400.0, amplitude_max=0.6) if model == "tr9-beta0"
           else dict(hopf=on[1], v_min=150.0, v_max=350.0, amplitude_max=1.0))
 Continuation(s, H, "hill", **kw).run()

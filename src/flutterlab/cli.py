@@ -239,7 +239,7 @@ def cmd_continue(args):
         from .linear import linear_analysis
 
         lo, hi = args.v_min or 0.0, args.v_max or 100.0
-        fl = [c.V for c in linear_analysis(sysm, lo, hi).flutter if c.direction > 0]
+        fl = [c.V for c in linear_analysis(sysm, lo, hi).onsets]
         at = f"V = {fl[0]:.6g} m/s" if fl else f"no flutter speed in [{lo:g}, {hi:g}] m/s"
         raise FlutterlabError(f"model {sysm.name!r}: no nonlinearity: the branch is a vertical line at the flutter "
                               f"speed ({at}); there is no LCO amplitude to continue")
