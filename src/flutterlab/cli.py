@@ -21,7 +21,6 @@ input (the message names the problem), 1 on a failed computation.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 from pathlib import Path
@@ -30,6 +29,7 @@ import numpy as np
 
 from .errors import ConvergenceError, FlutterlabError, ParameterError
 from .progress import Progress
+from .serialize import dumps, write_csv
 
 __all__ = ["main", "build_parser"]
 
@@ -148,7 +148,7 @@ def cmd_flutter(args):
             d.pop("frequency_Hz", None)
             if u.has_hz:
                 d["frequency_Hz"] = c.omega / (2 * np.pi)
-        print(json.dumps(rec, indent=2))
+        print(dumps(rec, indent=2))
         if args.out:
             _plot(args.out, args.plot)
         return 0
@@ -191,8 +191,6 @@ def cmd_flutter(args):
 
 def _write_flutter(la, sysm, v_min, v_max, out: Path):
     """``rootlocus.csv`` (V, then per mode: real part 1/s, frequency Hz, damping ratio) and ``summary.json``."""
-    import csv
-
     from .provenance import stamp
 
     loc = la.locus
@@ -205,14 +203,10 @@ def _write_flutter(la, sysm, v_min, v_max, out: Path):
         cols[f"mode{k}_frequency_Hz"], units[f"mode{k}_frequency_Hz"] = loc.frequency_hz[:, j], "Hz"
         cols[f"mode{k}_damping_ratio"], units[f"mode{k}_damping_ratio"] = loc.damping_ratio[:, j], "1"
     out.mkdir(parents=True, exist_ok=True)
-    with (out / "rootlocus.csv").open("w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(list(cols))
-        for i in range(loc.V.size):
-            w.writerow([repr(float(cols[k][i])) for k in cols])
+    write_csv(out / "rootlocus.csv", cols, ([float(cols[k][i]) for k in cols] for i in range(loc.V.size)))
     summary = {"kind": "flutter", "model": sysm.name, "v_min": v_min, "v_max": v_max, "columns": units,
                "n_modes": len(modes), **la.to_dict()}
-    (out / "summary.json").write_text(json.dumps(stamp(summary), indent=2, default=_json_default))
+    (out / "summary.json").write_text(dumps(stamp(summary), indent=2))
 
 
 def cmd_continue(args):
@@ -313,7 +307,7 @@ def cmd_convergence(args):
     if args.out:
         _write_convergence(study, sysm, Path(args.out))
     if args.json:
-        print(json.dumps({"model": sysm.name, "dof": study.dof, "table": table}, indent=2))
+        print(dumps({"model": sysm.name, "dof": study.dof, "table": table}, indent=2))
         return 0
     print("  ".join(f"{k:>16s}" for k in keys))
     for i in range(len(table["H"])):
@@ -326,35 +320,21 @@ def cmd_convergence(args):
 
 def _write_convergence(study, sysm, out: Path):
     """``convergence.csv`` (plain; names with units) and ``summary.json`` (units, folds, provenance)."""
-    import csv
-
     from .provenance import stamp
 
     unit = (getattr(sysm, "units", None) or {}).get(study.dof, "")
     safe = unit if unit.replace("_", "").isalnum() else ""
     cols, units = study.readable_table(safe)
     out.mkdir(parents=True, exist_ok=True)
-    with (out / "convergence.csv").open("w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(list(cols))
-        for i in range(len(cols["H"])):
-            w.writerow([str(int(cols[k][i])) if k == "H" else repr(float(cols[k][i])) if np.isfinite(cols[k][i]) else ""
-                        for k in cols])
+    write_csv(out / "convergence.csv", cols, ([int(cols[k][i]) if k == "H" else float(cols[k][i]) for k in cols]
+                                              for i in range(len(cols["H"]))))
     summary = {"kind": "convergence", "model": sysm.name, "dof": study.dof, "dof_unit": unit,
                "speeds": study.speeds, "columns": units,
                "rows": [{"harmonics": r["harmonics"], "folds": r["folds"], "n_points": r["n_points"],
                          "status": r["status"], "wall_time_s": r["wall_time_s"],
                          "amplitudes": {f"{V:g}": [{"amp": a, "stable": st} for a, st in r["amplitudes"][V]]
                                         for V in study.speeds}} for r in study.rows]}
-    (out / "summary.json").write_text(json.dumps(stamp(summary), indent=2, default=_json_default))
-
-
-def _json_default(o):
-    if isinstance(o, (np.bool_,)):
-        return bool(o)
-    if isinstance(o, np.generic):
-        return o.item()
-    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
+    (out / "summary.json").write_text(dumps(stamp(summary), indent=2))
 
 
 def cmd_simulate(args):

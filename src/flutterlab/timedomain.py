@@ -32,7 +32,7 @@ Amplitude ``amp`` means half peak-to-peak (design notes, Conventions).
 
 from __future__ import annotations
 
-import csv
+import io
 import json
 import math
 from dataclasses import dataclass, field
@@ -378,15 +378,13 @@ class TimeHistory:
         """Write the record as a plain CSV (the :meth:`columns` header, one row per sample: ``t`` in s,
         velocities in DoF units per s, displacements in DoF units) and ``path.json`` beside it: ``V``
         (m/s), ``status``, ``dofs``, ``columns``, the provenance (:mod:`flutterlab.provenance`) and
-        ``meta``.  ``pandas.read_csv`` and ``numpy.loadtxt(..., skiprows=1)`` read the CSV as it is."""
+        ``meta``.  ``pandas.read_csv`` and ``numpy.loadtxt(..., skiprows=1)`` read the CSV as it is (a NaN
+        sample, blank by :func:`flutterlab.serialize.write_csv`, needs ``numpy.genfromtxt``)."""
         from .provenance import stamp
+        from .serialize import dumps, write_csv
 
         path = Path(path)
-        with path.open("w", newline="") as fh:
-            w = csv.writer(fh)
-            w.writerow(self.columns())
-            for ti, row in zip(self.t, self.X):
-                w.writerow([repr(float(ti))] + [repr(float(v)) for v in row])
+        write_csv(path, self.columns(), ([float(ti)] + [float(v) for v in row] for ti, row in zip(self.t, self.X)))
         dt = np.diff(self.t)
         uniform = bool(dt.size and np.allclose(dt, dt[0], rtol=1e-9, atol=0.0))
         side = {"kind": "time_history", "csv": path.name, "V": float(self.V), "speed_unit": self.speed_unit,
@@ -394,20 +392,22 @@ class TimeHistory:
                 "aero_states": list(self.aero_states), "columns": self.columns(),
                 "n_samples": int(self.t.size), "dt": float(dt[0]) if uniform else None}
         side.update(meta or {})
-        path.with_suffix(".json").write_text(json.dumps(stamp(side), indent=2))
+        path.with_suffix(".json").write_text(dumps(stamp(side), indent=2))
         return path
 
     @classmethod
     def from_csv(cls, path) -> "TimeHistory":
         """Read a file written by :meth:`to_csv` (V and status from the JSON sidecar when present;
         files of older versions with a leading ``# ... V = ... m/s`` line are read too)."""
+        from .serialize import float_from_json
+
         path = Path(path)
         V, status, speed_unit = float("nan"), "ok", "m/s"
         side = path.with_suffix(".json")
         if side.exists():
             try:
                 doc = json.loads(side.read_text())
-                V, status = float(doc.get("V", V)), str(doc.get("status", status))
+                V, status = float_from_json(doc.get("V", V)), str(doc.get("status", status))
                 speed_unit = str(doc.get("speed_unit", speed_unit))
             except (ValueError, TypeError):
                 pass
@@ -421,7 +421,11 @@ class TimeHistory:
                     unit = " ".join(rest[1:]) or unit
                 first = fh.readline()
             header = first.strip().split(",")
-            data = np.loadtxt(fh, delimiter=",", ndmin=2)
+            body = fh.read()
+        try:
+            data = np.loadtxt(io.StringIO(body), delimiter=",", ndmin=2)
+        except ValueError:  # a blank field: NaN (flutterlab.serialize.csv_value)
+            data = np.genfromtxt(io.StringIO(body), delimiter=",", ndmin=2)
         n = sum(1 for h in header[1:] if h.endswith("_dot"))
         dofs = tuple(header[1 + n:1 + 2 * n])
         return cls(data[:, 0], data[:, 1:], V, dofs, status=status, aero_states=tuple(header[1 + 2 * n:]),

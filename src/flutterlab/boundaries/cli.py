@@ -131,9 +131,10 @@ def cmd_boundary(args) -> int:
 def _stamp_summary(out: Path) -> None:
     """Add the provenance keys (version, command, time) to ``out/summary.json``."""
     from ..provenance import stamp
+    from ..serialize import dumps
 
     f = out / "summary.json"
-    f.write_text(json.dumps(stamp(json.loads(f.read_text())), indent=2))
+    f.write_text(dumps(stamp(json.loads(f.read_text())), indent=2))
 
 
 def _plot(out: Path, enabled: bool) -> None:

@@ -119,26 +119,19 @@ class BoundaryCurve:
 
     def save(self, directory):
         """Write ``curve.csv``, ``summary.json`` and ``curve.npz`` (coefficients) into ``directory``."""
-        import csv
-        import json
         from pathlib import Path
 
-        from ..continuation.branch import _jsonable
+        from ..serialize import dumps, write_csv
 
         d = Path(directory)
         d.mkdir(parents=True, exist_ok=True)
         table = self.to_table()
         keys = list(table)
         tmp = d / "curve.csv.tmp"
-        with tmp.open("w", newline="") as fh:
-            w = csv.writer(fh)
-            w.writerow(keys)
-            for i in range(len(self.points)):
-                w.writerow([repr(float(table[k][i])) if isinstance(table[k][i], (float, np.floating)) else table[k][i]
-                            for k in keys])
+        write_csv(tmp, keys, ([table[k][i] for k in keys] for i in range(len(self.points))))
         tmp.replace(d / "curve.csv")
         tmp = d / "summary.json.tmp"
-        tmp.write_text(json.dumps(_jsonable(self.summary()), indent=2))
+        tmp.write_text(dumps(self.summary(), indent=2))
         tmp.replace(d / "summary.json")
         if self.kind == "fold" and self.points:
             np.savez_compressed(d / "curve.npz", p=self.p, V=self.V, omega=self.omega,

@@ -8,7 +8,6 @@ pseudo-arclength (dimensionless).
 
 from __future__ import annotations
 
-import csv
 import json
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -18,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from ..hbm.fourier import evaluate
+from ..serialize import dumps, float_from_json, jsonable, write_csv
 
 __all__ = ["BranchPoint", "Branch", "LazyMeasures", "signal_measures"]
 
@@ -218,15 +218,10 @@ class Branch:
         return cols
 
     def to_csv(self, path) -> Path:
-        path = Path(path)
+        """Write :meth:`to_table` as ``branch.csv`` (:func:`flutterlab.serialize.write_csv`: NaN blank)."""
         table = self.to_table()
         keys = list(table)
-        with path.open("w", newline="") as fh:
-            w = csv.writer(fh)
-            w.writerow(keys)
-            for i in range(len(self.points)):
-                w.writerow([_fmt(table[k][i]) for k in keys])
-        return path
+        return write_csv(path, keys, ([table[k][i] for k in keys] for i in range(len(self.points))))
 
     # ---------------------------------------------------------------- labels
     def labels(self) -> list[dict]:
@@ -316,7 +311,7 @@ class Branch:
 
         summ = stamp(self.summary())
         summ["columns"] = self.column_units(units)
-        (d / "summary.json").write_text(json.dumps(_jsonable(summ), indent=2))
+        (d / "summary.json").write_text(dumps(summ, indent=2))
         np.savez_compressed(
             d / "branch.npz",
             s=self.s, V=self.V, omega=self.omega,
@@ -346,10 +341,11 @@ class Branch:
         dofs = tuple(summ.get("dofs", ()))
         br = cls(model=summ["model"], dofs=dofs, nonlinear_dofs=tuple(summ.get("nonlinear_dofs", ())),
                  harmonics=int(summ["harmonics"]), n_time=int(summ.get("n_time", 0)),
-                 stability=summ.get("stability", "none"), parameters=summ.get("parameters", {}),
-                 hopf=summ.get("hopf", []), folds=summ.get("folds", []),
-                 stability_changes=summ.get("stability_changes", []), status=summ["status"],
-                 message=summ["message"], wall_time_s=summ.get("wall_time_s", 0.0), timings=summ.get("timings", {}),
+                 stability=summ.get("stability", "none"), parameters=_floats(summ.get("parameters", {})),
+                 hopf=_numbers(summ.get("hopf", [])), folds=_numbers(summ.get("folds", [])),
+                 stability_changes=_numbers(summ.get("stability_changes", [])), status=summ["status"],
+                 message=summ["message"], wall_time_s=float_from_json(summ.get("wall_time_s", 0.0)),
+                 timings=_floats(summ.get("timings", {})),
                  units=summ.get("units", {}))
         n_dof = len(dofs)
         method = summ.get("stability", "none")
@@ -375,25 +371,24 @@ def _point_labels(branch) -> np.ndarray:
     return np.array(out, dtype=str)
 
 
-def _fmt(v):
-    if isinstance(v, (float, np.floating)):
-        return repr(float(v))
-    return v
+def _numbers(value):
+    """Special-point records read from ``summary.json`` with the infinities
+    :func:`~flutterlab.serialize.jsonable` wrote as ``"inf"`` / ``"-inf"`` made floats again (``null``
+    stays None: a record's None, e.g. the ``l1`` of an undefined criticality, is written as ``null`` too)."""
+    if isinstance(value, dict):
+        return {k: _numbers(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_numbers(v) for v in value]
+    if isinstance(value, str) and value in ("inf", "-inf"):
+        return float_from_json(value)
+    return value
 
 
-def _jsonable(o):
-    if isinstance(o, dict):
-        return {str(k): _jsonable(v) for k, v in o.items()}
-    if isinstance(o, (list, tuple)):
-        return [_jsonable(v) for v in o]
-    if isinstance(o, (np.floating,)):
-        return float(o)
-    if isinstance(o, (np.integer,)):
-        return int(o)
-    if isinstance(o, (np.bool_,)):
-        return bool(o)
-    if isinstance(o, complex):
-        return [o.real, o.imag]
-    if isinstance(o, np.ndarray):
-        return _jsonable(o.tolist())
-    return o
+def _floats(values: dict) -> dict:
+    """A ``{name: number}`` map of ``summary.json`` (parameters, timings) as floats (``null`` -> NaN)."""
+    return {k: float_from_json(v) if v is None or (isinstance(v, str) and v in ("inf", "-inf")) else v
+            for k, v in values.items()}
+
+
+#: the JSON encoder of this module before :mod:`flutterlab.serialize` (kept for callers in other packages)
+_jsonable = jsonable

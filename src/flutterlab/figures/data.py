@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import DataFileError
+from ..serialize import float_from_json
 
 __all__ = ["Output", "load_output", "branch_output", "dof_unit"]
 
@@ -207,7 +208,7 @@ def _identification(d: Path) -> Output:
                   f"{model}: {str(summ.get('method', '')).upper()} identification of {', '.join(names)} "
                   f"({summ.get('status', '')})",
                   {"names": names, "samples": samples, "weights": w, "bands": bands, "iterations": iters,
-                   "observations": obs, "truth": {k: float(v) for k, v in truth.items() if k in names},
+                   "observations": obs, "truth": {k: float_from_json(v) for k, v in truth.items() if k in names},
                    "dof": dof, "unit": dof_unit(model, dof), "param_units": units, "summary": summ})
 
 
@@ -233,10 +234,11 @@ def _time_history(p: Path, doc: dict, stem: Path) -> Output:
     dofs = list(doc.get("dofs") or [])
     units = doc.get("units") or {}
     model = doc.get("model", "")
-    return Output("time_history", p, stem, f"{model}: time history at V = {doc.get('V', float('nan')):g} m/s "
+    V = float_from_json(doc.get("V"))
+    return Output("time_history", p, stem, f"{model}: time history at V = {V:g} m/s "
                   f"({doc.get('status', '')})",
                   {"t": cols["t"], "dofs": dofs, "x": {dof: cols[dof] for dof in dofs if dof in cols},
-                   "units": {dof: units.get(dof) or dof_unit(model, dof) for dof in dofs}, "V": doc.get("V")})
+                   "units": {dof: units.get(dof) or dof_unit(model, dof) for dof in dofs}, "V": V})
 
 
 def _pseudo(p: Path, doc: dict, stem: Path) -> Output:

@@ -24,16 +24,18 @@ register_preset("aerofoil-r1", r1_preset)
 register_preset("aerofoil-r1-freeplay", r1_freeplay_preset)
 
 
-def _register_optional():
-    try:  # the tiltrotor lives in its own module; registered when present
-        from . import tiltrotor  # noqa: F401
-    except ImportError:
-        pass
+def _tr9_preset(**overrides: float) -> System:
+    """The TR9 tiltrotor (:func:`flutterlab.models.tiltrotor.tr9_preset`), imported when first built."""
+    from .tiltrotor import tr9_preset
+
+    return tr9_preset(**overrides)
+
+
+register_preset("tr9", _tr9_preset)
 
 
 def list_presets() -> list[str]:
     """Names of the built-in models."""
-    _register_optional()
     return sorted(_PRESETS)
 
 
@@ -46,7 +48,6 @@ def get_model(model: "str | Path | System", **overrides: float) -> System:
     """
     if isinstance(model, System):
         return model.with_parameters(**overrides)
-    _register_optional()
     key = str(model)
     if key.startswith("example:"):
         from .examples import example_path

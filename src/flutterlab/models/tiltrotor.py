@@ -82,7 +82,6 @@ import numpy as np
 
 from ..errors import ParameterError, check_finite
 from .nonlinearity import Nonlinearity
-from .presets import register_preset
 from .system import SecondOrder, System
 
 __all__ = [
@@ -1079,5 +1078,3 @@ def tr9_preset(**overrides) -> System:
     nl = {k: overrides.pop(k) for k in ("Kb2", "Kb3") if k in overrides}
     return build_tr9("tr9", **nl, **overrides)
 
-
-register_preset("tr9", tr9_preset)
