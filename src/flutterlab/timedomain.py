@@ -41,6 +41,7 @@ from pathlib import Path
 import numpy as np
 from scipy.integrate import solve_ivp
 
+from ._cancel import is_cancelled
 from .errors import ConvergenceError, ParameterError, ShapeError, check_finite
 
 __all__ = [
@@ -868,6 +869,7 @@ def settle_to_lco(
     blowup: float = 1e3,
     refine: bool = True,
     progress=None,
+    cancel=None,
 ) -> PeriodicOrbit:
     """Integrate from ``X0`` until the response settles on a stable LCO, then refine it by shooting.
 
@@ -879,9 +881,10 @@ def settle_to_lco(
     period start :func:`find_periodic_orbit` (Poincaré phase condition).
 
     ``refine=False`` skips the shooting and returns the settled cycle as it is (``converged = False``,
-    NaN multipliers; amplitudes still available).  ``progress(t, amp)``, when given, is called after
-    every chunk with the simulated time (s) and the current amplitude; returning ``False`` cancels
-    (raises :class:`ConvergenceError`).
+    NaN multipliers; amplitudes still available).  ``progress(fraction, message)`` (the
+    :mod:`flutterlab.progress` convention), when given, is called after every chunk with the part of
+    ``max_periods`` integrated and the simulated time (s) and amplitude; ``cancel() -> bool`` (or a
+    ``threading.Event``), asked after every chunk, stops the settling (raises :class:`ConvergenceError`).
 
     Raises
     ------
@@ -937,7 +940,10 @@ def settle_to_lco(
         if tc.size >= 3:
             T_est = float(np.mean(np.diff(tc)))
         t, X = float(hist.t[-1]), hist.X[-1].copy()
-        if progress is not None and progress(t, float(amp)) is False:
+        if progress is not None:
+            progress(min(periods_done / max_periods, 1.0),
+                     f"settling at V = {V:g} m/s: t = {t:.4g} s, amplitude of {dofs[k_dof]} {amp:.4g}")
+        if is_cancelled(cancel):
             raise ConvergenceError(f"settling at V = {V:g} m/s cancelled at t = {t:.4g} s")
         if last_amp is not None and abs(amp - last_amp) <= settle_tol * amp and tc.size >= 3:
             break

@@ -30,14 +30,23 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .._cancel import is_cancelled
 from .._lagrange import lagrange_extrapolate
 from ..continuation.branch import signal_measures
 from ..continuation.solver import Continuation, _solve
+from ..defaults import HARMONICS
 from ..errors import ConvergenceError, ParameterError, check_finite
 from .condensation import fold_gradient_terms, second_derivatives
 from .parameter import ParameterHandle
 
 __all__ = ["CurvePoint", "BoundaryCurve", "FoldCurveContinuation", "fold_curve", "fold_start_from_branch"]
+
+
+def curve_fraction(p: float, p_from: float, p_to: float) -> float:
+    """The part of ``[p_from, p_to]`` a curve has covered at parameter value ``p`` (in [0, 1]): the
+    ``fraction`` of the ``progress(fraction, message)`` callbacks of the boundary continuations."""
+    f = (float(p) - p_from) / (p_to - p_from)
+    return min(max(f, 0.0), 1.0) if math.isfinite(f) else 0.0
 
 
 @dataclass
@@ -196,11 +205,11 @@ class FoldCurveContinuation:
         (the fold curve runs into a Bautin point).
     """
 
-    def __init__(self, system, param: str, p_from: float, p_to: float, harmonics: int = 5, n_time=None,
+    def __init__(self, system, param: str, p_from: float, p_to: float, harmonics: int = HARMONICS, n_time=None,
                  start=None, fold_index: int = 0, step: float = 0.02, max_step: float = 0.1, min_step: float = 1e-8,
                  max_points: int = 500, v_min: float = 0.0, v_max: float = 100.0, newton_tol: float = 1e-10,
                  max_newton: int = 12, max_angle_deg: float = 10.0, bautin_ratio: float = 0.03, branch=None,
-                 progress=None):
+                 progress=None, cancel=None):
         self.p_from, self.p_to = check_finite("from", p_from), check_finite("to", p_to)
         if self.p_from == self.p_to:
             raise ParameterError(f"--from and --to must differ (both {p_from:g})")
@@ -220,13 +229,15 @@ class FoldCurveContinuation:
             start = fold_start_from_branch(system, self.handle.harmonics, param, self.p_from, fold_index,
                                            self.handle.n_time, branch=branch, **bopts)
         self._start_guess = start
-        self.progress = progress
+        self.progress = progress  # progress(fraction, message) after every point (flutterlab.progress)
         self._cancel = False
+        self._cancel_cb = cancel  # cancel() -> bool (or an Event), asked before every step
         self.curve = BoundaryCurve("fold", param, system.name, tuple(system.dofs), self.handle.harmonics,
                                    parameters=dict(system.parameters))
         self._states: list[_FState] = []
 
     def cancel(self):
+        """Stop the running continuation before its next step (from another thread)."""
         self._cancel = True
 
     # ------------------------------------------------------------------ pieces
@@ -420,7 +431,8 @@ class FoldCurveContinuation:
             self._states.append(st)
         self.curve.points.append(pt)
         if self.progress is not None:
-            self.progress(len(self.curve.points), pt)
+            self.progress(curve_fraction(pt.p, self.p_from, self.p_to),
+                          f"fold curve: {len(self.curve.points)} points, {self.param} = {pt.p:.6g}, V = {pt.V:.6g} m/s")
         return pt
 
     def _a1(self, st):
@@ -441,7 +453,7 @@ class FoldCurveContinuation:
         ds = o["step"]
         direction = np.sign(self.p_to - self.p_from)
         while True:
-            if self._cancel:
+            if self._cancel or is_cancelled(self._cancel_cb):
                 cv.status, cv.message = "cancelled", f"cancelled after {len(cv.points)} points"
                 return
             if len(cv.points) >= o["max_points"]:
@@ -556,6 +568,6 @@ def bautin_from_fold_curve(curve: BoundaryCurve, n_fit: int = 4):
     return tuple(out)
 
 
-def fold_curve(system, param: str, p_from: float, p_to: float, harmonics: int = 5, **options) -> BoundaryCurve:
+def fold_curve(system, param: str, p_from: float, p_to: float, harmonics: int = HARMONICS, **options) -> BoundaryCurve:
     """Continue fold ``fold_index`` (option, default 0) of the branch at ``param = p_from`` towards ``p_to``."""
     return FoldCurveContinuation(system, param, p_from, p_to, harmonics, **options).run()

@@ -22,9 +22,10 @@ import time
 import numpy as np
 import scipy.linalg
 
+from .._cancel import is_cancelled
 from ..errors import ConvergenceError, NoHopfError, ParameterError, check_finite
 from ..linear import linear_analysis
-from .fold import BoundaryCurve, CurvePoint
+from .fold import BoundaryCurve, CurvePoint, curve_fraction
 from .lyapunov import DEGENERATE_TOL, criticality_label, lyapunov_coefficient, nonlinear_derivatives
 
 __all__ = ["HopfCurveContinuation", "hopf_curve", "bautin_on_hopf_curve"]
@@ -35,7 +36,7 @@ class HopfCurveContinuation:
 
     def __init__(self, system, param: str, p_from: float, p_to: float, hopf_index: int = 0,
                  v_min: float = 0.0, v_max: float = 100.0, step: float = 0.02, max_step: float = 0.05,
-                 min_step: float = 1e-9, max_points: int = 500, progress=None, start=None):
+                 min_step: float = 1e-9, max_points: int = 500, progress=None, start=None, cancel=None):
         self.p_from, self.p_to = check_finite("from", p_from), check_finite("to", p_to)
         if self.p_from == self.p_to:
             raise ParameterError(f"--from and --to must differ (both {p_from:g})")
@@ -47,7 +48,8 @@ class HopfCurveContinuation:
         self.step, self.max_step, self.min_step = step, max_step, min_step
         self.max_points = int(max_points)
         self.hopf_index = int(hopf_index)
-        self.progress = progress
+        self.progress = progress  # progress(fraction, message) after every point (flutterlab.progress)
+        self._cancel = cancel  # cancel() -> bool (or an Event), asked before every step
         self._start_guess = start
         self._cache = {}
         self.curve = BoundaryCurve("hopf", param, system.name, tuple(system.dofs), None,
@@ -172,6 +174,9 @@ class HopfCurveContinuation:
         direction = np.sign(self.p_to - self.p_from)
         ds, s = self.step, 0.0
         while True:
+            if is_cancelled(self._cancel):
+                cv.status, cv.message = "cancelled", f"cancelled after {len(cv.points)} points"
+                return
             if len(cv.points) >= self.max_points:
                 cv.status, cv.message = "max points", f"point budget of {self.max_points} reached"
                 return
@@ -203,7 +208,8 @@ class HopfCurveContinuation:
                                               "l1": bt.l1, "method": "zero of l1 along the Hopf curve"})
             cv.points.append(ptn)
             if self.progress is not None:
-                self.progress(len(cv.points), ptn)
+                self.progress(curve_fraction(ptn.p, self.p_from, self.p_to),
+                              f"Hopf curve: {len(cv.points)} points, {self.param} = {ptn.p:.6g}, V = {ptn.V:.6g} m/s")
             if end:
                 cv.status, cv.message = "to reached", f"reached {self.param} = {self.p_to:g}"
                 return
