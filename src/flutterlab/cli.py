@@ -27,6 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .defaults import HARMONICS
 from .errors import ConvergenceError, FlutterlabError, ParameterError
 from .progress import Progress
 from .serialize import dumps, write_csv
@@ -664,7 +665,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="relative std of the Gaussian noise on V and amplitude, a fraction (default: 0.05)")
     s.add_argument("--seed", type=int, help="seed of the point positions and the noise (default: 1)")
     s.add_argument("--harmonics", "-H", type=int, metavar="H",
-                   help="harmonics of the continuation (default: 12 for tr9, 5 otherwise)")
+                   help=f"harmonics of the continuation (default: 12 for tr9, {HARMONICS} otherwise)")
     s.add_argument("--dof", help="observed DoF (default: h; tr9: the dataset's quantity)")
     s.add_argument("--set", action="append", metavar="NAME=VALUE",
                    help="model parameter, SI (tr9: Kb2, Kb3) (default: the preset's values)")
@@ -727,7 +728,8 @@ def _add_identify_args(s, select=False):
     s.add_argument("--sampler", choices=["tmcmc", "mcmc", "smc"], default="tmcmc", help="posterior sampler")
     s.add_argument("--sigma", type=float, default=0.6, metavar="M/S", help="width parameter sigma_p of the "
                    "likelihood, m/s")
-    s.add_argument("--harmonics", type=int, default=5, metavar="H", help="harmonic order of the HBM runs")
+    s.add_argument("--harmonics", type=int, default=HARMONICS, metavar="H",
+                   help=f"harmonic order of the HBM runs (default {HARMONICS})")
     s.add_argument("--seed", type=int, default=1, help="seed of every random step")
     s.add_argument("--scheduler", help="'local' (processes), 'serial' (in this process) or a Dask scheduler "
                    "address tcp://host:port (default: local, or $FLUTTERLAB_SCHEDULER)")

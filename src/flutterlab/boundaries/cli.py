@@ -20,6 +20,8 @@ import math
 import sys
 from pathlib import Path
 
+from ..defaults import HARMONICS
+
 __all__ = ["add_boundary_parser", "cmd_boundary", "hopf_records", "annotate_branch_hopf"]
 
 _OK = {"to reached", "bautin", "from reached", "speed range left", "frequency to zero", "max points"}
@@ -34,7 +36,7 @@ def add_boundary_parser(sub, set_type=None):
     s.add_argument("--param", required=True, help="name of the model parameter continued with V (e.g. Ka3, K_alpha)")
     s.add_argument("--from", dest="p_from", type=float, required=True, help="start value of the parameter")
     s.add_argument("--to", dest="p_to", type=float, required=True, help="the curve runs towards this value")
-    s.add_argument("--harmonics", "-H", type=int, default=5, help="harmonics of the fold curve (default 5)")
+    s.add_argument("--harmonics", "-H", type=int, default=HARMONICS, help=f"harmonics of the fold curve (default {HARMONICS})")
     s.add_argument("--set", action="append", metavar="NAME=VALUE", help="other model parameter, NAME=VALUE in SI units; repeatable (default: the preset's values)")
     s.add_argument("--fold-index", type=int, default=0, help="which fold of the start branch (0-based, default 0)")
     s.add_argument("--hopf-index", type=int, default=0, help="which flutter point (hopf kind; 0-based, default 0)")

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..defaults import HARMONICS
 from ..errors import ConvergenceError, ParameterError
 from .solver import Continuation, _State
 
@@ -35,7 +36,7 @@ class RestartedContinuation(Continuation):
     ``label`` may also be an ``int``: the index of any point of ``branch`` (a point a user picked).
     """
 
-    def __init__(self, system, branch, label: str | int, harmonics: int = 5, stability: str = "hill",
+    def __init__(self, system, branch, label: str | int, harmonics: int = HARMONICS, stability: str = "hill",
                  direction: int = 1, **kwargs):
         if isinstance(label, (int, np.integer)) and not isinstance(label, bool):
             if not 0 <= int(label) < len(branch.points):
@@ -109,6 +110,6 @@ class RestartedContinuation(Continuation):
         return _State(z, t, 0.0, it, dF, cond)
 
 
-def restart_continuation(system, branch, label: str, harmonics: int = 5, stability: str = "hill", **kwargs):
+def restart_continuation(system, branch, label: str, harmonics: int = HARMONICS, stability: str = "hill", **kwargs):
     """Continue from point ``label`` of ``branch``; returns the new :class:`Branch`."""
     return RestartedContinuation(system, branch, label, harmonics, stability, **kwargs).run()
