@@ -35,7 +35,8 @@ from .serialize import dumps, write_csv
 __all__ = ["main", "build_parser"]
 
 
-def _parse_sets(items) -> dict[str, float]:
+def parse_sets(items) -> dict[str, float]:
+    """The ``--set NAME=VALUE`` options as ``{NAME: float}`` (FlutterlabError naming a malformed one)."""
     out = {}
     for it in items or []:
         if "=" not in it:
@@ -80,7 +81,7 @@ def _dof(sysm, dof: str | None, option: str = "--dof"):
     return dof
 
 
-def _plot(path, enabled=True):
+def draw_plots(path, enabled=True):
     """The ``--plot`` hook: draw the output at ``path`` (figure.png + figure.html)."""
     if not enabled:
         return
@@ -107,7 +108,7 @@ def cmd_models(args):
 def cmd_flutter(args):
     from .linear import linear_analysis
 
-    sysm = _model(args.model, _parse_sets(args.set))
+    sysm = _model(args.model, parse_sets(args.set))
     u = sysm.unit_table
     sr = sysm.speed_range or (0.0, 100.0)
     v_min = sr[0] if args.v_min is None else args.v_min
@@ -151,7 +152,7 @@ def cmd_flutter(args):
                 d["frequency_Hz"] = c.omega / (2 * np.pi)
         print(dumps(rec, indent=2))
         if args.out:
-            _plot(args.out, args.plot)
+            draw_plots(args.out, args.plot)
         return 0
     sp, om = u.speed_symbol, u.angular_frequency
     label = "V" if not u.nondimensional else u.speed_symbol
@@ -186,7 +187,7 @@ def cmd_flutter(args):
         print(f"  note: {la.message}")
     if args.out:
         print(f"wrote {Path(args.out) / 'rootlocus.csv'}, {Path(args.out) / 'summary.json'}")
-        _plot(args.out, args.plot)
+        draw_plots(args.out, args.plot)
     return 0
 
 
@@ -213,7 +214,7 @@ def _write_flutter(la, sysm, v_min, v_max, out: Path):
 def cmd_continue(args):
     from .continuation import Continuation
 
-    sysm = _model(args.model, _parse_sets(args.set))
+    sysm = _model(args.model, parse_sets(args.set))
     opts = {}
     for k in ("v_min", "v_max", "max_points", "amplitude_max", "max_step", "step"):
         v = getattr(args, k, None)
@@ -279,14 +280,14 @@ def cmd_continue(args):
     for s in branch.stability_changes:
         print(f"  stability change ({s['kind']}): {vl} = {s['V']:.7f}{sp}")
     if not interrupted:
-        _plot(out, args.plot)
+        draw_plots(out, args.plot)
     return 1 if branch.status == "failed" or interrupted else 0
 
 
 def cmd_convergence(args):
     from .continuation import harmonic_convergence
 
-    sysm = _model(args.model, _parse_sets(args.set))
+    sysm = _model(args.model, parse_sets(args.set))
     from . import limits
 
     Hs = _int_list(args.harmonics, "--harmonics")
@@ -315,7 +316,7 @@ def cmd_convergence(args):
         print("  ".join(f"{table[k][i]:16.8g}" for k in keys))
     if args.out:
         print(f"wrote {Path(args.out) / 'convergence.csv'}, {Path(args.out) / 'summary.json'}")
-        _plot(args.out, args.plot)
+        draw_plots(args.out, args.plot)
     return 0
 
 
@@ -343,7 +344,7 @@ def cmd_simulate(args):
 
     from . import limits
 
-    sysm = _model(args.model, _parse_sets(args.set))
+    sysm = _model(args.model, parse_sets(args.set))
     n = sysm.n_state
     if args.x0:
         X0 = np.array(_float_list(args.x0, "--x0"))
@@ -381,7 +382,7 @@ def cmd_simulate(args):
               f"of {args.t_end:g} s ({th.message}); the amplitudes above are not those of an LCO", file=sys.stderr)
         return 1
     if args.out:
-        _plot(args.out, args.plot)
+        draw_plots(args.out, args.plot)
     return 0
 
 
@@ -472,7 +473,7 @@ def cmd_select(args):
 def cmd_pseudo(args):
     from .identify.cli import run_pseudo
 
-    return run_pseudo(args, _parse_sets(args.set))
+    return run_pseudo(args, parse_sets(args.set))
 
 
 # ------------------------------------------------------------------------ parser

@@ -53,9 +53,9 @@ def add_boundary_parser(sub, set_type=None):
 
 
 def _parse_sets(items):
-    from ..cli import _parse_sets as ps
+    from ..cli import parse_sets
 
-    return ps(items)
+    return parse_sets(items)
 
 
 def cmd_boundary(args) -> int:
@@ -140,9 +140,9 @@ def _stamp_summary(out: Path) -> None:
 
 
 def _plot(out: Path, enabled: bool) -> None:
-    from ..cli import _plot as plot
+    from ..cli import draw_plots
 
-    plot(out, enabled)
+    draw_plots(out, enabled)
 
 
 # ----------------------------------------------------------- criticality in flutter / continue

@@ -83,7 +83,7 @@ def _annotate(ax, x, y, text, color):
                 bbox={"boxstyle": "round,pad=0.2", "fc": "white", "ec": color, "lw": 0.5, "alpha": 0.85})
 
 
-def _special_amp(sp, dof):
+def special_amp(sp, dof):
     return sp.get(f"amp_{dof}", sp.get(f"a1_{dof}", 0.0))
 
 
@@ -105,7 +105,7 @@ def _diagram(ax, d, diag):
         specials.append("hopf")
     for f in d["folds"]:
         c, m = _SPECIAL["fold"]
-        y = _special_amp(f, dof)
+        y = special_amp(f, dof)
         ax.plot(f["V"], y, m, color=c, ms=7, zorder=6)
         _annotate(ax, f["V"], y, f"fold {f['V']:.3f} m/s", c)
         specials.append("fold")
@@ -113,7 +113,7 @@ def _diagram(ax, d, diag):
         if s.get("kind") == "fold":
             continue  # drawn as a fold
         c, m = _SPECIAL["change"]
-        y = _special_amp(s, dof)
+        y = special_amp(s, dof)
         ax.plot(s["V"], y, m, color=c, ms=7, zorder=6)
         _annotate(ax, s["V"], y, f"{s.get('kind', 'change')} {s['V']:.3f} m/s", c)
         specials.append("change")
@@ -442,7 +442,7 @@ def _selection(fig, out: Output):
         ax.grid(alpha=0.3, axis="y")
 
 
-def _stat_text(summ, key):
+def stat_text(summ, key):
     st = summ.get(key) or {}
     if not isinstance(st, dict) or "mean" not in st:
         return ""
@@ -459,10 +459,10 @@ def _onset(fig, out: Output):
         ax.fill_between(V, cols["cdf_onset_lower"], cols["cdf_onset_upper"], color="#aec7e8", alpha=0.7,
                         label="LCO onset: p-box of the CDF")
     if V is not None and "cdf_onset" in cols:
-        ax.plot(V, cols["cdf_onset"], color=STABLE, lw=2, label=f"LCO onset speed CDF ({_stat_text(summ, 'onset_speed')})")
+        ax.plot(V, cols["cdf_onset"], color=STABLE, lw=2, label=f"LCO onset speed CDF ({stat_text(summ, 'onset_speed')})")
     if V is not None and "cdf_flutter" in cols:
         ax.plot(V, cols["cdf_flutter"], color=UNSTABLE, lw=2, ls="--",
-                label=f"flutter speed CDF ({_stat_text(summ, 'flutter_speed')})")
+                label=f"flutter speed CDF ({stat_text(summ, 'flutter_speed')})")
     p_sub = summ.get("p_subcritical")
     ax.set_title("onset speeds" + (f"; P(subcritical) = {p_sub:.3f}" if isinstance(p_sub, (int, float)) else ""),
                  fontsize=9)

@@ -12,16 +12,28 @@ import re
 from pathlib import Path
 
 import numpy as np
-from bokeh.embed import file_html
-from bokeh.layouts import column, gridplot, row
-from bokeh.models import ColumnDataSource, DataTable, Div, Label, TableColumn
-from bokeh.plotting import figure
-from bokeh.resources import INLINE
 
 from .data import Output
-from .static import STABLE, UNKNOWN, UNSTABLE, _special_amp, iteration_rows, runs, unit_label
+from .static import STABLE, UNKNOWN, UNSTABLE, iteration_rows, runs, special_amp, stat_text, unit_label
 
 __all__ = ["render_html", "build_layout"]
+
+# Bokeh names of this module, imported by _load_bokeh() when a figure is first built: importing the module
+# loads no Bokeh (the engine imports no app library, tests/test_layers.py)
+file_html = column = gridplot = row = ColumnDataSource = DataTable = Div = Label = TableColumn = figure = None
+INLINE = None
+
+
+def _load_bokeh() -> None:
+    """Import the Bokeh names the builders use into this module (once)."""
+    global file_html, column, gridplot, row, ColumnDataSource, DataTable, Div, Label, TableColumn, figure, INLINE
+    if figure is not None:
+        return
+    from bokeh.embed import file_html
+    from bokeh.layouts import column, gridplot, row
+    from bokeh.models import ColumnDataSource, DataTable, Div, Label, TableColumn
+    from bokeh.plotting import figure
+    from bokeh.resources import INLINE
 
 _W, _H = 620, 420
 
@@ -72,13 +84,13 @@ def _continuation(out: Output):
             p.scatter([h["V"]], [0.0], marker="diamond", size=11, color="#2ca02c", legend_label="Hopf point")
             _label(p, h["V"], 0.0, f"Hopf {h['V']:.3f} m/s", "#2ca02c")
         for f in d["folds"]:
-            y = _special_amp(f, dof)
+            y = special_amp(f, dof)
             p.scatter([f["V"]], [y], marker="square", size=9, color="#9467bd", legend_label="fold")
             _label(p, f["V"], y, f"fold {f['V']:.3f} m/s", "#9467bd")
         for s in d["stability_changes"]:
             if s.get("kind") == "fold":
                 continue
-            y = _special_amp(s, dof)
+            y = special_amp(s, dof)
             p.scatter([s["V"]], [y], marker="triangle", size=10, color="#ff7f0e", legend_label="stability change")
             _label(p, s["V"], y, f"{s.get('kind', 'change')} {s['V']:.3f} m/s", "#ff7f0e")
         _obs(p, diag["observations"])
@@ -261,7 +273,6 @@ def _selection(out: Output):
 
 
 def _onset(out: Output):
-    from .static import _stat_text
 
     d = out.data
     cols, summ = d["columns"], d["summary"]
@@ -272,10 +283,10 @@ def _onset(out: Output):
                 legend_label="LCO onset: p-box of the CDF")
     if V is not None and "cdf_onset" in cols:
         p.line(V, cols["cdf_onset"], color=STABLE, line_width=2,
-               legend_label=f"LCO onset speed CDF ({_stat_text(summ, 'onset_speed')})")
+               legend_label=f"LCO onset speed CDF ({stat_text(summ, 'onset_speed')})")
     if V is not None and "cdf_flutter" in cols:
         p.line(V, cols["cdf_flutter"], color=UNSTABLE, line_width=2, line_dash="dashed",
-               legend_label=f"flutter speed CDF ({_stat_text(summ, 'flutter_speed')})")
+               legend_label=f"flutter speed CDF ({stat_text(summ, 'flutter_speed')})")
     p.legend.location = "bottom_right"
     return p
 
@@ -286,6 +297,7 @@ _BUILD = {"onset": _onset, "flutter": _flutter, "selection": _selection, "contin
 
 def build_layout(out: Output):
     """The Bokeh layout of ``out`` with its title."""
+    _load_bokeh()
     return column(Div(text=f"<h3>{_html.escape(out.title)}</h3>"), _BUILD[out.kind](out))
 
 
@@ -295,6 +307,7 @@ _SERVER_SCRIPT = re.compile(r'<script\s+src="static/extensions/[^"]*"[^>]*>\s*</
 def render_html(out: Output, path=None) -> Path:
     """Write the standalone HTML of ``out`` (default ``out.stem.html``); all JavaScript inline."""
     path = Path(path) if path is not None else out.stem.with_suffix(".html")
+    _load_bokeh()
     text = file_html(build_layout(out), resources=INLINE, title=out.title)
     # In a process that has imported Panel (the app's export), Bokeh's bundle also names Panel's module shim
     # by a server-relative src; a plain Bokeh figure does not need it, and the file must work offline.

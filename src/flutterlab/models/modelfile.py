@@ -221,7 +221,7 @@ def loads_model(text: str, source: str = "<string>", base_dir: str | Path | None
 
 
 # ----------------------------------------------------------------------------- values
-def _numeric(val, key: str, source: str, max_depth: int = 4):
+def read_numeric(val, key: str, source: str, max_depth: int = 4):
     """Nested list of finite numbers (no booleans, strings or ragged rows) -> float ndarray."""
     if isinstance(val, np.ndarray):  # a large array read by the fast path (numbers only by construction)
         if val.ndim > max_depth:
@@ -253,9 +253,11 @@ def _numeric(val, key: str, source: str, max_depth: int = 4):
     return arr
 
 
-def _matrix(doc, key, shape, source, allow_vector=False):
+def read_matrix(doc, key, shape, source, allow_vector=False):
+    """The finite matrix of ``shape`` at ``key`` of a model-file table ``doc`` (or ``doc`` itself); a
+    vector is accepted where ``allow_vector``; :class:`ModelFileError` naming ``source`` and ``key``."""
     val = doc.get(key.split(".")[-1]) if isinstance(doc, dict) else doc
-    arr = _numeric(val, key, source)
+    arr = read_numeric(val, key, source)
     if allow_vector and arr.ndim == 1:
         arr = arr[:, None]
     if shape is not None and arr.shape != shape:
@@ -274,7 +276,7 @@ def _coeff_list(table, key, n, source):
     # a single matrix given without the outer list
     if isinstance(val[0], list) and val and not isinstance(val[0][0], list):
         val = [val]
-    return [_matrix(m, f"{key}[{k}]", (n, n), source) for k, m in enumerate(val)]
+    return [read_matrix(m, f"{key}[{k}]", (n, n), source) for k, m in enumerate(val)]
 
 
 _SPEED_FN = re.compile(r"^(?:(?P<q>q)(?:(?P<op>[*/])V(?:\^(?P<qk>-?\d+))?)?|(?P<one>1)(?:/V(?:\^(?P<ik>\d+))?)?"
@@ -319,17 +321,17 @@ def _terms(table, key, shape, source, density, allow_vector=False, powers_list=F
             raise ModelFileError(f"{where}: key {key!r}: empty speed table")
         for fn, mat in val.items():
             k, fac = speed_function(fn, density, f"{key}.{fn}", source)
-            a = _matrix(mat, f"{key}.{fn}", shape, source, allow_vector=allow_vector)
+            a = read_matrix(mat, f"{key}.{fn}", shape, source, allow_vector=allow_vector)
             out[k] = out.get(k, 0.0) + fac * a
         return out
     if powers_list and isinstance(val, np.ndarray) and val.ndim == 3:
-        return {k: _matrix(m, f"{key}[{k}]", shape, source) for k, m in enumerate(val)}
+        return {k: read_matrix(m, f"{key}[{k}]", shape, source) for k, m in enumerate(val)}
     if powers_list and isinstance(val, list) and val and isinstance(val[0], (list, np.ndarray)) and len(val[0]) and \
             isinstance(val[0][0], (list, np.ndarray)):
         return {k: m for k, m in enumerate(_coeff_list(table, key, shape[0], source))}
     if powers_list and isinstance(val, list) and not val:
         return {}
-    return {0: _matrix(val, key, shape, source, allow_vector=allow_vector)}
+    return {0: read_matrix(val, key, shape, source, allow_vector=allow_vector)}
 
 
 def _check_mass(M, key, source):
@@ -357,7 +359,8 @@ def _str_list(doc, key, source, required=True):
     return tuple(v)
 
 
-def _number(v, key, source):
+def read_number(v, key, source):
+    """``v`` as a finite float (no booleans); :class:`ModelFileError` naming ``source`` and ``key``."""
     if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
         raise ModelFileError(f"{source}: key {key!r} must be a finite number")
     return float(v)
@@ -394,13 +397,13 @@ def _nonlinearities(doc, dofs, source):
                 raise ModelFileError(f"{source}: {where}.powers must be a list of integers >= 1")
             if not isinstance(coeffs, list) or len(coeffs) != len(powers):
                 raise ModelFileError(f"{source}: {where}.coefficients must be a list as long as powers")
-            coeffs = [_number(c, f"{where}.coefficients", source) for c in coeffs]
+            coeffs = [read_number(c, f"{where}.coefficients", source) for c in coeffs]
             if names is not None and len(names) != len(powers):
                 raise ModelFileError(f"{source}: {where}.names must be a list as long as powers")
             nls.append(Polynomial(dof, tuple(powers), tuple(coeffs), tuple(names) if names else None))
         elif kind == "freeplay":
-            gap = _number(entry.get("gap"), f"{where}.gap", source)
-            stiff = _number(entry.get("stiffness"), f"{where}.stiffness", source)
+            gap = read_number(entry.get("gap"), f"{where}.gap", source)
+            stiff = read_number(entry.get("stiffness"), f"{where}.stiffness", source)
             if gap < 0:
                 raise ModelFileError(f"{source}: {where}.gap must be >= 0")
             if names is not None and len(names) != 2:
@@ -448,7 +451,7 @@ def _build(doc: dict, source: str, base_dir: Path | None = None, overrides: dict
     params = doc.get("parameters", {})
     if not isinstance(params, dict):
         raise ModelFileError(f"{source}: key 'parameters' must be a table of numbers")
-    params = {k: _number(v, f"parameters.{k}", source) for k, v in params.items()}
+    params = {k: read_number(v, f"parameters.{k}", source) for k, v in params.items()}
     dup = set(params) & {p for nl in nls for p in nl.parameters}
     if dup:
         raise ModelFileError(f"{source}: parameter name(s) {sorted(dup)} used both in [parameters] and a nonlinearity")
@@ -459,7 +462,7 @@ def _build(doc: dict, source: str, base_dir: Path | None = None, overrides: dict
         raise ModelFileError(f"{source}: key 'parameters.density' must be > 0, got {density:g}")
     speed_range = doc.get("speed_range")
     if speed_range is not None:
-        sr = _numeric(speed_range, "speed_range", source)
+        sr = read_numeric(speed_range, "speed_range", source)
         if sr.shape != (2,) or not sr[0] < sr[1]:
             raise ModelFileError(f"{source}: key 'speed_range' must be [v_min, v_max] with v_min < v_max")
         speed_range = (float(sr[0]), float(sr[1]))
@@ -517,10 +520,10 @@ def _build(doc: dict, source: str, base_dir: Path | None = None, overrides: dict
             raise ModelFileError(f"{source}: key 'second_order.{key}' is missing")
     v1_style = not aero and all(not isinstance(t.get(k), dict) for k in ("D", "K", "A", "B", "C", "E"))
     if v1_style:
-        mats = {key: _matrix(t, f"second_order.{key}", (n, n), source) for key in ("M", "D", "K")}
+        mats = {key: read_matrix(t, f"second_order.{key}", (n, n), source) for key in ("M", "D", "K")}
         _check_mass(mats["M"], "second_order.M", source)
         coeffs = {key: _coeff_list(t, key, n, source) for key in ("A", "B", "C")}
-        E = _matrix(t, "second_order.E", None, source, allow_vector=True) if "E" in t else None
+        E = read_matrix(t, "second_order.E", None, source, allow_vector=True) if "E" in t else None
         try:
             sysm = System.from_second_order(name, dofs, mats["M"], mats["D"], mats["K"], coeffs["A"], coeffs["B"],
                                             coeffs["C"], nls, E=E, check_symmetry=False, **kw)

@@ -453,7 +453,7 @@ _TAB_KEYS = {"M", "D", "K", "structure", "gaf", "gaf_csv", "reduced_frequencies"
 
 def load_tables(t: dict, dofs, source: str, base_dir, params: dict):
     """``(M, D, K, gaf, rho)`` of a ``[tabulated]`` table (keys in the module docstring)."""
-    from .modelfile import _matrix, _number, _numeric
+    from .modelfile import read_matrix, read_number, read_numeric
 
     unknown = set(t) - _TAB_KEYS
     if unknown:
@@ -465,20 +465,20 @@ def load_tables(t: dict, dofs, source: str, base_dir, params: dict):
         for key in ("M", "D", "K"):
             if key not in z:
                 raise ModelFileError(f"{source}: key 'tabulated.structure': the NPZ has no array {key}")
-            mats[key] = _matrix(np.asarray(z[key], dtype=float).tolist(), f"tabulated.structure:{key}", (n, n), source)
+            mats[key] = read_matrix(np.asarray(z[key], dtype=float).tolist(), f"tabulated.structure:{key}", (n, n), source)
     else:
         mats = {}
         for key in ("M", "D", "K"):
             if key not in t:
                 raise ModelFileError(f"{source}: key 'tabulated.{key}' is missing")
-            mats[key] = _matrix(t, f"tabulated.{key}", (n, n), source)
+            mats[key] = read_matrix(t, f"tabulated.{key}", (n, n), source)
     if "reference_length" not in t:
         raise ModelFileError(f"{source}: key 'tabulated.reference_length' is missing (b of k = omega b / V)")
-    b = _number(t["reference_length"], "tabulated.reference_length", source)
+    b = read_number(t["reference_length"], "tabulated.reference_length", source)
     if "density" in params:
         rho = params["density"]
     elif "density" in t:
-        rho = _number(t["density"], "tabulated.density", source)
+        rho = read_number(t["density"], "tabulated.density", source)
     else:
         raise ModelFileError(f"{source}: key 'tabulated.density' (or parameters.density) is missing")
     if not rho > 0 or not b > 0:
@@ -491,10 +491,10 @@ def load_tables(t: dict, dofs, source: str, base_dir, params: dict):
         if "Q_imag" not in t or "reduced_frequencies" not in t:
             raise ModelFileError(f"{source}: inline tables need 'tabulated.Q_real', 'tabulated.Q_imag' and "
                                  "'tabulated.reduced_frequencies'")
-        kf = _numeric(t["reduced_frequencies"], "tabulated.reduced_frequencies", source, max_depth=1)
+        kf = read_numeric(t["reduced_frequencies"], "tabulated.reduced_frequencies", source, max_depth=1)
         shape = (kf.size, n, n)
-        Qr = _matrix(t, "tabulated.Q_real", shape, source)
-        Qi = _matrix(t, "tabulated.Q_imag", shape, source)
+        Qr = read_matrix(t, "tabulated.Q_real", shape, source)
+        Qi = read_matrix(t, "tabulated.Q_imag", shape, source)
         try:
             gaf = TabulatedGAF(kf, Qr + 1j * Qi, b)
         except ParameterError as exc:
@@ -507,7 +507,7 @@ def load_tables(t: dict, dofs, source: str, base_dir, params: dict):
         if not isinstance(files, list) or not files:
             raise ModelFileError(f"{source}: key 'tabulated.gaf_csv' must be a list of CSV file names")
         paths = [_resolve(base_dir, f, f"tabulated.gaf_csv[{j}]", source) for j, f in enumerate(files)]
-        kf = _numeric(t.get("reduced_frequencies"), "tabulated.reduced_frequencies", source, max_depth=1) \
+        kf = read_numeric(t.get("reduced_frequencies"), "tabulated.reduced_frequencies", source, max_depth=1) \
             if "reduced_frequencies" in t else None
         gaf = read_gaf(csv_files=paths, reduced_frequencies=kf, reference_length=b, key="tabulated.gaf_csv",
                        source=source)
@@ -519,7 +519,7 @@ def load_tables(t: dict, dofs, source: str, base_dir, params: dict):
 def build_tabulated(t: dict, dofs, source: str, base_dir, params: dict):
     """Second-order speed terms, aerodynamic-state names and ``{"rfa", "gaf", "structure", "density"}``
     of a ``[tabulated]`` table (the RFA fit and the tables it came from, kept in ``System.metadata``)."""
-    from .modelfile import _numeric
+    from .modelfile import read_numeric
 
     mats, gaf, rho = load_tables(t, dofs, source, base_dir, params)
     method = t.get("method", "minimum_state")
@@ -527,7 +527,7 @@ def build_tabulated(t: dict, dofs, source: str, base_dir, params: dict):
         raise ModelFileError(f"{source}: key 'tabulated.method' must be 'roger' or 'minimum_state', got {method!r}")
     if "lags" not in t:
         raise ModelFileError(f"{source}: key 'tabulated.lags' is missing (reduced lag roots, e.g. [0.1, 0.3, 0.6, 1.0])")
-    lags = _numeric(t["lags"], "tabulated.lags", source, max_depth=1)
+    lags = read_numeric(t["lags"], "tabulated.lags", source, max_depth=1)
     if lags.ndim != 1 or lags.size > 32:
         raise ModelFileError(f"{source}: key 'tabulated.lags' must be a list of at most 32 numbers")
     iters = t.get("iterations", 500)
