@@ -3,7 +3,7 @@ second-order model files from 10 to 500 DoFs, and of an LCO branch at H = 8.
 
 Each case runs in its own process (peak RSS = ru_maxrss of that process, imports included; the
 baseline of an empty run is reported too).  The models are
-:func:`flutterlab.models.examples.random_model.random_second_order` (seed 0, one cubic DoF),
+:func:`random_model.random_second_order` (bench/random_model.py) (seed 0, one cubic DoF),
 written as version-2 model files.
 
     OPENBLAS_NUM_THREADS=1 nice -n 10 python bench/bench_large.py            # all sizes
@@ -85,7 +85,8 @@ def main(argv=None):
                     help="comma-separated DOFS:STABILITY cases of an LCO branch at H = 8")
     ap.add_argument("--branch-points", type=int, default=40)
     args = ap.parse_args(argv)
-    from flutterlab.models.examples.random_model import random_second_order, second_order_text
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from random_model import random_second_order, second_order_text
 
     sizes = [int(x) for x in args.sizes.split(",") if x]
     cases = [(int(c.split(":")[0]), c.split(":")[1]) for c in args.branches.split(",") if c]

@@ -6,14 +6,18 @@ damping ``B(V) = V B1`` (negative semi-definite: it damps) and a non-symmetric c
 stiffness ``C(V) = V^2 C2`` coupling the two lowest modes strongly (bending-torsion-like) and all
 modes weakly, scaled so that the model flutters near ``v_flutter``.  A cubic stiffness acts on
 one or two DoFs.  Units SI (m/s, s); the DoFs are generalised coordinates ``q1 ... qN``.
+
+(Formerly ``flutterlab.models.examples.random_model``: it calls the linear analysis to place the
+flutter speed, so it lives beside the benchmarks that use it, not in the models layer.)
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from ..nonlinearity import Polynomial
-from ..system import System
+from flutterlab.linear import linear_analysis
+from flutterlab.models.nonlinearity import Polynomial
+from flutterlab.models.system import System
 
 __all__ = ["random_second_order", "second_order_text"]
 
@@ -40,8 +44,6 @@ def random_second_order(n_dof: int, n_nonlinear: int = 1, seed: int = 0, v_flutt
     ``n_nonlinear`` (1 or 2) cubic springs of coefficient ``cubic`` (N/m^3 per unit modal mass) act
     on ``q1`` (and ``q2``).  Reproducible: ``seed`` feeds ``numpy.random.default_rng``.
     """
-    from ...linear import linear_analysis
-
     rng = np.random.default_rng(seed)
     M, D, K, B1, C2 = _matrices(int(n_dof), rng)
     dofs = [f"q{i + 1}" for i in range(n_dof)]
