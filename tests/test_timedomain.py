@@ -308,5 +308,9 @@ def test_time_history_amplitude_and_files(tmp_path):
 def test_settle_progress_and_cancel(rig):
     seen = []
     with pytest.raises(ConvergenceError, match="cancelled"):
-        settle_to_lco(rig, 16.0, pitch_start(rig, 0.15), progress=lambda t, amp: seen.append((t, amp)) or False)
-    assert len(seen) == 1 and seen[0][0] > 0 and seen[0][1] > 0.05
+        settle_to_lco(rig, 16.0, pitch_start(rig, 0.15), progress=lambda f, msg: seen.append((f, msg)),
+                      cancel=lambda: bool(seen))
+    # progress(fraction, message) after the first chunk, then cancel() -> True stops
+    assert len(seen) == 1 and 0 < seen[0][0] <= 1 and "t = " in seen[0][1] and "amplitude" in seen[0][1]
+    amp = float(seen[0][1].rsplit(" ", 1)[-1])
+    assert amp > 0.05

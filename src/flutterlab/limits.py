@@ -111,8 +111,10 @@ def _from_env() -> dict[str, float]:
     text = os.environ.get(LIMITS_ENV)
     if text:
         try:
+            from .serialize import float_from_json
+
             doc = json.loads(text)
-            out.update({k: float(v) for k, v in doc.items() if k in LIMITS and float(v) > 0})
+            out.update({k: float_from_json(v) for k, v in doc.items() if k in LIMITS and float_from_json(v) > 0})
         except (ValueError, TypeError, AttributeError):
             pass  # a malformed variable leaves the defaults
     return out
@@ -141,7 +143,9 @@ def set_active(values: dict | None = None, how: str | None = None) -> None:
         if new == CLI:
             os.environ.pop(LIMITS_ENV, None)
         else:  # worker processes started from here inherit the limits
-            os.environ[LIMITS_ENV] = json.dumps(new)
+            from .serialize import dumps
+
+            os.environ[LIMITS_ENV] = dumps(new)  # an unlimited input (inf) as "inf"
 
 
 @contextlib.contextmanager
