@@ -32,7 +32,7 @@ from .errors import ConvergenceError, FlutterlabError, ParameterError
 from .progress import Progress
 from .serialize import dumps, write_csv
 
-__all__ = ["main", "build_parser"]
+__all__ = ["main", "build_parser", "parse_sets", "draw_plots"]
 
 
 def parse_sets(items) -> dict[str, float]:
