@@ -75,7 +75,7 @@ def tr9_h8(tr9):
 
 def whirl_hopf(system, v_max=450.0):
     """The second flutter onset (wing-chord whirl, 296.22 m/s)."""
-    return [c for c in linear_analysis(system, 150.0, v_max).flutter if c.direction > 0][1]
+    return linear_analysis(system, 150.0, v_max).onsets[1]
 
 
 @pytest.fixture(scope="module")
