@@ -21,20 +21,22 @@ input (the message names the problem), 1 on a failed computation.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
+from .defaults import HARMONICS
 from .errors import ConvergenceError, FlutterlabError, ParameterError
 from .progress import Progress
+from .serialize import dumps, write_csv
 
-__all__ = ["main", "build_parser"]
+__all__ = ["main", "build_parser", "parse_sets", "draw_plots"]
 
 
-def _parse_sets(items) -> dict[str, float]:
+def parse_sets(items) -> dict[str, float]:
+    """The ``--set NAME=VALUE`` options as ``{NAME: float}`` (FlutterlabError naming a malformed one)."""
     out = {}
     for it in items or []:
         if "=" not in it:
@@ -79,7 +81,7 @@ def _dof(sysm, dof: str | None, option: str = "--dof"):
     return dof
 
 
-def _plot(path, enabled=True):
+def draw_plots(path, enabled=True):
     """The ``--plot`` hook: draw the output at ``path`` (figure.png + figure.html)."""
     if not enabled:
         return
@@ -106,7 +108,7 @@ def cmd_models(args):
 def cmd_flutter(args):
     from .linear import linear_analysis
 
-    sysm = _model(args.model, _parse_sets(args.set))
+    sysm = _model(args.model, parse_sets(args.set))
     u = sysm.unit_table
     sr = sysm.speed_range or (0.0, 100.0)
     v_min = sr[0] if args.v_min is None else args.v_min
@@ -148,9 +150,9 @@ def cmd_flutter(args):
             d.pop("frequency_Hz", None)
             if u.has_hz:
                 d["frequency_Hz"] = c.omega / (2 * np.pi)
-        print(json.dumps(rec, indent=2))
+        print(dumps(rec, indent=2))
         if args.out:
-            _plot(args.out, args.plot)
+            draw_plots(args.out, args.plot)
         return 0
     sp, om = u.speed_symbol, u.angular_frequency
     label = "V" if not u.nondimensional else u.speed_symbol
@@ -185,14 +187,12 @@ def cmd_flutter(args):
         print(f"  note: {la.message}")
     if args.out:
         print(f"wrote {Path(args.out) / 'rootlocus.csv'}, {Path(args.out) / 'summary.json'}")
-        _plot(args.out, args.plot)
+        draw_plots(args.out, args.plot)
     return 0
 
 
 def _write_flutter(la, sysm, v_min, v_max, out: Path):
     """``rootlocus.csv`` (V, then per mode: real part 1/s, frequency Hz, damping ratio) and ``summary.json``."""
-    import csv
-
     from .provenance import stamp
 
     loc = la.locus
@@ -205,20 +205,16 @@ def _write_flutter(la, sysm, v_min, v_max, out: Path):
         cols[f"mode{k}_frequency_Hz"], units[f"mode{k}_frequency_Hz"] = loc.frequency_hz[:, j], "Hz"
         cols[f"mode{k}_damping_ratio"], units[f"mode{k}_damping_ratio"] = loc.damping_ratio[:, j], "1"
     out.mkdir(parents=True, exist_ok=True)
-    with (out / "rootlocus.csv").open("w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(list(cols))
-        for i in range(loc.V.size):
-            w.writerow([repr(float(cols[k][i])) for k in cols])
+    write_csv(out / "rootlocus.csv", cols, ([float(cols[k][i]) for k in cols] for i in range(loc.V.size)))
     summary = {"kind": "flutter", "model": sysm.name, "v_min": v_min, "v_max": v_max, "columns": units,
                "n_modes": len(modes), **la.to_dict()}
-    (out / "summary.json").write_text(json.dumps(stamp(summary), indent=2, default=_json_default))
+    (out / "summary.json").write_text(dumps(stamp(summary), indent=2))
 
 
 def cmd_continue(args):
     from .continuation import Continuation
 
-    sysm = _model(args.model, _parse_sets(args.set))
+    sysm = _model(args.model, parse_sets(args.set))
     opts = {}
     for k in ("v_min", "v_max", "max_points", "amplitude_max", "max_step", "step"):
         v = getattr(args, k, None)
@@ -239,7 +235,7 @@ def cmd_continue(args):
         from .linear import linear_analysis
 
         lo, hi = args.v_min or 0.0, args.v_max or 100.0
-        fl = [c.V for c in linear_analysis(sysm, lo, hi).flutter if c.direction > 0]
+        fl = [c.V for c in linear_analysis(sysm, lo, hi).onsets]
         at = f"V = {fl[0]:.6g} m/s" if fl else f"no flutter speed in [{lo:g}, {hi:g}] m/s"
         raise FlutterlabError(f"model {sysm.name!r}: no nonlinearity: the branch is a vertical line at the flutter "
                               f"speed ({at}); there is no LCO amplitude to continue")
@@ -284,14 +280,14 @@ def cmd_continue(args):
     for s in branch.stability_changes:
         print(f"  stability change ({s['kind']}): {vl} = {s['V']:.7f}{sp}")
     if not interrupted:
-        _plot(out, args.plot)
+        draw_plots(out, args.plot)
     return 1 if branch.status == "failed" or interrupted else 0
 
 
 def cmd_convergence(args):
     from .continuation import harmonic_convergence
 
-    sysm = _model(args.model, _parse_sets(args.set))
+    sysm = _model(args.model, parse_sets(args.set))
     from . import limits
 
     Hs = _int_list(args.harmonics, "--harmonics")
@@ -313,48 +309,34 @@ def cmd_convergence(args):
     if args.out:
         _write_convergence(study, sysm, Path(args.out))
     if args.json:
-        print(json.dumps({"model": sysm.name, "dof": study.dof, "table": table}, indent=2))
+        print(dumps({"model": sysm.name, "dof": study.dof, "table": table}, indent=2))
         return 0
     print("  ".join(f"{k:>16s}" for k in keys))
     for i in range(len(table["H"])):
         print("  ".join(f"{table[k][i]:16.8g}" for k in keys))
     if args.out:
         print(f"wrote {Path(args.out) / 'convergence.csv'}, {Path(args.out) / 'summary.json'}")
-        _plot(args.out, args.plot)
+        draw_plots(args.out, args.plot)
     return 0
 
 
 def _write_convergence(study, sysm, out: Path):
     """``convergence.csv`` (plain; names with units) and ``summary.json`` (units, folds, provenance)."""
-    import csv
-
     from .provenance import stamp
 
     unit = (getattr(sysm, "units", None) or {}).get(study.dof, "")
     safe = unit if unit.replace("_", "").isalnum() else ""
     cols, units = study.readable_table(safe)
     out.mkdir(parents=True, exist_ok=True)
-    with (out / "convergence.csv").open("w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(list(cols))
-        for i in range(len(cols["H"])):
-            w.writerow([str(int(cols[k][i])) if k == "H" else repr(float(cols[k][i])) if np.isfinite(cols[k][i]) else ""
-                        for k in cols])
+    write_csv(out / "convergence.csv", cols, ([int(cols[k][i]) if k == "H" else float(cols[k][i]) for k in cols]
+                                              for i in range(len(cols["H"]))))
     summary = {"kind": "convergence", "model": sysm.name, "dof": study.dof, "dof_unit": unit,
                "speeds": study.speeds, "columns": units,
                "rows": [{"harmonics": r["harmonics"], "folds": r["folds"], "n_points": r["n_points"],
                          "status": r["status"], "wall_time_s": r["wall_time_s"],
                          "amplitudes": {f"{V:g}": [{"amp": a, "stable": st} for a, st in r["amplitudes"][V]]
                                         for V in study.speeds}} for r in study.rows]}
-    (out / "summary.json").write_text(json.dumps(stamp(summary), indent=2, default=_json_default))
-
-
-def _json_default(o):
-    if isinstance(o, (np.bool_,)):
-        return bool(o)
-    if isinstance(o, np.generic):
-        return o.item()
-    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
+    (out / "summary.json").write_text(dumps(stamp(summary), indent=2))
 
 
 def cmd_simulate(args):
@@ -362,7 +344,7 @@ def cmd_simulate(args):
 
     from . import limits
 
-    sysm = _model(args.model, _parse_sets(args.set))
+    sysm = _model(args.model, parse_sets(args.set))
     n = sysm.n_state
     if args.x0:
         X0 = np.array(_float_list(args.x0, "--x0"))
@@ -400,7 +382,7 @@ def cmd_simulate(args):
               f"of {args.t_end:g} s ({th.message}); the amplitudes above are not those of an LCO", file=sys.stderr)
         return 1
     if args.out:
-        _plot(args.out, args.plot)
+        draw_plots(args.out, args.plot)
     return 0
 
 
@@ -491,7 +473,7 @@ def cmd_select(args):
 def cmd_pseudo(args):
     from .identify.cli import run_pseudo
 
-    return run_pseudo(args, _parse_sets(args.set))
+    return run_pseudo(args, parse_sets(args.set))
 
 
 # ------------------------------------------------------------------------ parser
@@ -684,7 +666,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="relative std of the Gaussian noise on V and amplitude, a fraction (default: 0.05)")
     s.add_argument("--seed", type=int, help="seed of the point positions and the noise (default: 1)")
     s.add_argument("--harmonics", "-H", type=int, metavar="H",
-                   help="harmonics of the continuation (default: 12 for tr9, 5 otherwise)")
+                   help=f"harmonics of the continuation (default: 12 for tr9, {HARMONICS} otherwise)")
     s.add_argument("--dof", help="observed DoF (default: h; tr9: the dataset's quantity)")
     s.add_argument("--set", action="append", metavar="NAME=VALUE",
                    help="model parameter, SI (tr9: Kb2, Kb3) (default: the preset's values)")
@@ -747,7 +729,8 @@ def _add_identify_args(s, select=False):
     s.add_argument("--sampler", choices=["tmcmc", "mcmc", "smc"], default="tmcmc", help="posterior sampler")
     s.add_argument("--sigma", type=float, default=0.6, metavar="M/S", help="width parameter sigma_p of the "
                    "likelihood, m/s")
-    s.add_argument("--harmonics", type=int, default=5, metavar="H", help="harmonic order of the HBM runs")
+    s.add_argument("--harmonics", type=int, default=HARMONICS, metavar="H",
+                   help=f"harmonic order of the HBM runs (default {HARMONICS})")
     s.add_argument("--seed", type=int, default=1, help="seed of every random step")
     s.add_argument("--scheduler", help="'local' (processes), 'serial' (in this process) or a Dask scheduler "
                    "address tcp://host:port (default: local, or $FLUTTERLAB_SCHEDULER)")

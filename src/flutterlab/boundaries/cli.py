@@ -20,6 +20,8 @@ import math
 import sys
 from pathlib import Path
 
+from ..defaults import HARMONICS
+
 __all__ = ["add_boundary_parser", "cmd_boundary", "hopf_records", "annotate_branch_hopf"]
 
 _OK = {"to reached", "bautin", "from reached", "speed range left", "frequency to zero", "max points"}
@@ -34,7 +36,7 @@ def add_boundary_parser(sub, set_type=None):
     s.add_argument("--param", required=True, help="name of the model parameter continued with V (e.g. Ka3, K_alpha)")
     s.add_argument("--from", dest="p_from", type=float, required=True, help="start value of the parameter")
     s.add_argument("--to", dest="p_to", type=float, required=True, help="the curve runs towards this value")
-    s.add_argument("--harmonics", "-H", type=int, default=5, help="harmonics of the fold curve (default 5)")
+    s.add_argument("--harmonics", "-H", type=int, default=HARMONICS, help=f"harmonics of the fold curve (default {HARMONICS})")
     s.add_argument("--set", action="append", metavar="NAME=VALUE", help="other model parameter, NAME=VALUE in SI units; repeatable (default: the preset's values)")
     s.add_argument("--fold-index", type=int, default=0, help="which fold of the start branch (0-based, default 0)")
     s.add_argument("--hopf-index", type=int, default=0, help="which flutter point (hopf kind; 0-based, default 0)")
@@ -51,9 +53,9 @@ def add_boundary_parser(sub, set_type=None):
 
 
 def _parse_sets(items):
-    from ..cli import _parse_sets as ps
+    from ..cli import parse_sets
 
-    return ps(items)
+    return parse_sets(items)
 
 
 def cmd_boundary(args) -> int:
@@ -131,15 +133,16 @@ def cmd_boundary(args) -> int:
 def _stamp_summary(out: Path) -> None:
     """Add the provenance keys (version, command, time) to ``out/summary.json``."""
     from ..provenance import stamp
+    from ..serialize import dumps
 
     f = out / "summary.json"
-    f.write_text(json.dumps(stamp(json.loads(f.read_text())), indent=2))
+    f.write_text(dumps(stamp(json.loads(f.read_text())), indent=2))
 
 
 def _plot(out: Path, enabled: bool) -> None:
-    from ..cli import _plot as plot
+    from ..cli import draw_plots
 
-    plot(out, enabled)
+    draw_plots(out, enabled)
 
 
 # ----------------------------------------------------------- criticality in flutter / continue
