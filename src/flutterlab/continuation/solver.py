@@ -39,9 +39,9 @@ from scipy.linalg.lapack import dgesv as _dgesv
 from ..errors import ConvergenceError, NoHopfError, ParameterError, check_finite
 from ..hbm.residual import HBMProblem
 from ..linear import linear_analysis
-from ..stability import compute_stability
+from ..stability import StabilityMethod, resolve_stability
 from ..stability.floquet import classify_crossing
-from ..stability.hill_tracking import HillTracker
+from ..stability.methods import HILL_SORTINGS
 from .._lagrange import lagrange_extrapolate
 from .branch import Branch, BranchPoint, LazyMeasures
 
@@ -151,9 +151,12 @@ class Continuation:
         The aeroelastic model (from :func:`flutterlab.get_model` or :func:`flutterlab.load_model`).
     harmonics : int, default 5
         Number of harmonics H of the Fourier series of the nonlinear DoFs (thesis Eq. 3.9).
-    stability : {"hill", "koopman", "time", "none"}, default "hill"
+    stability : {"hill", "koopman", "time", "none", "hill-tracked"} or StabilityMethod, default "hill"
         How the Floquet multipliers of every point are computed: Hill's method (thesis §3.2.4),
-        the Koopman-lift monodromy, time-domain monodromy (the reference), or not at all.
+        the Koopman-lift monodromy, time-domain monodromy (the reference), or not at all; any name
+        of :func:`flutterlab.stability.stability_method_names`, or a
+        :class:`flutterlab.stability.StabilityMethod` instance (a user's own method; ``hill_tracking``
+        and ``hill_sorting`` then do not apply).  The branch records the name, or the object's ``name``.
     n_time : int, optional
         Time samples of the AFT; default ``(p + 1) H + 1`` for polynomial forces of degree p
         (exact), ``16 (2H + 1)`` for freeplay.
@@ -208,7 +211,7 @@ class Continuation:
     raises :class:`flutterlab.errors.ParameterError`, as does an out-of-range value.
     """
 
-    def __init__(self, system, harmonics: int = 5, stability: str = "hill", n_time: int | None = None,
+    def __init__(self, system, harmonics: int = 5, stability="hill", n_time: int | None = None,
                  hopf=None, progress=None, hill_tracking: bool = True, hill_sorting: str = "imag", **options):
         self.system = system
         from ..models.nonlinearity import is_linear
@@ -217,9 +220,20 @@ class Continuation:
             raise ParameterError(f"model {system.name!r}: no nonlinearity (all nonlinear coefficients are 0): the "
                                  "branch is a vertical line at the flutter speed (see the linear flutter analysis)")
         self.problem = HBMProblem(system, harmonics, n_time)
-        if stability not in ("hill", "koopman", "time", "none"):
-            raise ParameterError(f"stability must be hill, koopman, time or none, got {stability!r}")
-        self.stability = stability
+        if hill_sorting not in HILL_SORTINGS:
+            raise ParameterError(f"hill_sorting must be imag, weight or hybrid, got {hill_sorting!r}")
+        if isinstance(stability, str) and stability == "hill" and hill_tracking:
+            method = resolve_stability("hill-tracked", hill_sorting)  # "hill" along a branch: tracked
+        elif isinstance(stability, (str, StabilityMethod)) or (isinstance(stability, type)
+                                                              and issubclass(stability, StabilityMethod)):
+            method = resolve_stability(stability, hill_sorting)
+        else:
+            raise ParameterError(f"stability must be hill, koopman, time, none, another registered name or a "
+                                 f"StabilityMethod, got {type(stability).__name__}")
+        #: the method's label on the branch (the string given, or the method object's ``name``)
+        self.stability = stability if isinstance(stability, str) else str(getattr(method, "name", type(method).__name__))
+        #: the :class:`flutterlab.stability.StabilityMethod` and its evaluator for this branch
+        self.stability_method = method
         unknown = set(options) - set(ContinuationOptions.__dataclass_fields__)
         if unknown:
             raise ParameterError(f"unknown continuation option(s): {', '.join(sorted(unknown))}")
@@ -235,15 +249,15 @@ class Continuation:
         p = self.problem
         self.branch = Branch(
             model=system.name, dofs=tuple(system.dofs), nonlinear_dofs=tuple(system.nonlinear_dofs),
-            harmonics=p.harmonics, n_time=p.n_time, stability=stability, parameters=dict(system.parameters),
+            harmonics=p.harmonics, n_time=p.n_time, stability=self.stability, parameters=dict(system.parameters),
             units=_units_of(system),
         )
         self._t_cont = 0.0
         self._t_stab = 0.0
-        if hill_sorting not in ("imag", "weight", "hybrid"):
-            raise ParameterError(f"hill_sorting must be imag, weight or hybrid, got {hill_sorting!r}")
         self.hill_sorting = hill_sorting
-        self._tracker = HillTracker(self.problem, sorting=hill_sorting) if stability == "hill" and hill_tracking else None
+        self._stability_eval = method.along_branch(self.problem)
+        #: the Hill root tracker of a tracked Hill method (None otherwise)
+        self._tracker = getattr(self._stability_eval, "tracker", None)
         self._states: list[_State] = []  # converged states of the regular points (for points_at_speed)
 
     # ------------------------------------------------------------------ api
@@ -354,12 +368,8 @@ class Continuation:
         states = p.full_state(a, st.cond)
         meas = LazyMeasures(states, self.system.n_dof)
         t0 = time.perf_counter()
-        if self._tracker is not None:
-            transient = trial or kind in ("fold", "stability-change")
-            fl = self._tracker(a, st.z[M], st.z[M + 1], dF=st.dF, s=None if transient else st.s, transient=transient)
-        else:
-            fl = compute_stability(self.stability, p, a, st.z[M], st.z[M + 1], dF=st.dF, states=states,
-                                   hill_sorting=self.hill_sorting)
+        transient = trial or kind in ("fold", "stability-change")
+        fl = self._stability_eval(a, st.z[M], st.z[M + 1], dF=st.dF, states=states, s=st.s, transient=transient)
         self._t_stab += time.perf_counter() - t0
         return BranchPoint(s=st.s, V=float(st.z[M + 1]), omega=float(st.z[M]), coefficients=a, states=states,
                            measures=meas, floquet=fl, newton_iterations=st.iters, kind=kind,

@@ -17,6 +17,7 @@ from scipy.special import logsumexp
 from ..errors import ParameterError, ShapeError
 
 __all__ = [
+    "check_prior", "check_importance", "proposal_chol",
     "as_rng",
     "CountedLikelihood",
     "Reporter",
@@ -371,3 +372,44 @@ def combine_islands(log_z_b: np.ndarray) -> tuple[float, float | None]:
     if B < 2:
         return lz, None
     return lz, float(z.std(ddof=1) / (mean * math.sqrt(B)))
+
+
+def check_prior(prior) -> None:
+    """Raise ParameterError unless ``prior`` has ``sample``, ``logpdf`` and ``dim`` (a Prior)."""
+    for attr in ("sample", "logpdf", "dim"):
+        if not hasattr(prior, attr):
+            raise ParameterError(f"parameter 'prior' must be a prior (Uniform, Gaussian, SamplePrior, ...); "
+                                 f"{prior!r} has no {attr!r}")
+
+
+def check_importance(diagnostics: dict, lz, lz_err, lz_temp, err_temp) -> None:
+    """Cross-check the importance estimate against the tempering one and note inefficiency.
+
+    ``evidence_check`` is the z-score ``(lz_is - lz_temp) / sqrt(se_is^2 + se_temp^2)``; beyond 4 a
+    note says the two disagree (e.g. the mixture missed a mode the tempering run saw, or the other
+    way round).  An importance ESS below 10 % of the draws is noted too."""
+    imp = diagnostics["importance"]
+    if imp["ess"] < 0.1 * imp["n_draws"]:
+        diagnostics.setdefault("notes", []).append(
+            f"importance stage inefficient: ESS {imp['ess']:.0f} of {imp['n_draws']} draws; the mixture "
+            "fits the posterior poorly and the evidence error may be underestimated")
+    if lz_temp is not None and err_temp:
+        z = (lz - lz_temp) / math.hypot(lz_err or 0.0, err_temp)
+        diagnostics["evidence_check"] = float(z)
+        if abs(z) > 4:
+            diagnostics.setdefault("notes", []).append(
+                f"importance ({lz:.4f}) and tempering ({lz_temp:.4f}) evidence estimates differ by "
+                f"{abs(z):.1f} combined standard errors")
+
+
+def proposal_chol(cov: np.ndarray, scale: float) -> np.ndarray:
+    """``scale`` times the Cholesky factor of the symmetrised ``cov``, with a growing ridge if needed."""
+    d = cov.shape[0]
+    c = 0.5 * (cov + cov.T)
+    ridge = 1e-10 * max(float(np.max(np.diag(c))), 1e-300)
+    for _ in range(20):
+        try:
+            return scale * np.linalg.cholesky(c + ridge * np.eye(d))
+        except np.linalg.LinAlgError:
+            ridge *= 100.0
+    return scale * np.diag(np.sqrt(np.maximum(np.diag(c), 1e-300)))

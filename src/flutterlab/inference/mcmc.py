@@ -28,10 +28,10 @@ import numpy as np
 
 from ..errors import ParameterError, ShapeError
 from ._common import (CountedLikelihood, Reporter, as_rng, check_fraction, check_positive_int,
-                      normalise_log_weights, prior_population, systematic_resample, weighted_mean_cov)
+                      normalise_log_weights, prior_population, systematic_resample, weighted_mean_cov,
+                      check_prior, proposal_chol)
 from ._mixture import importance_evidence
 from .posterior import Posterior
-from .tmcmc import _check_prior, _proposal_chol
 
 __all__ = ["mcmc"]
 
@@ -65,7 +65,7 @@ def mcmc(log_likelihood, prior, n_samples: int = 10000, rng=None, *, n_chains: i
     progress, cancel
         ``progress(fraction, message)``; ``cancel()`` returning True stops and returns what is kept.
     """
-    _check_prior(prior)
+    check_prior(prior)
     d = int(prior.dim)
     n_samples = check_positive_int("n_samples", n_samples, 1)
     m = check_positive_int("n_chains", n_chains, 1)
@@ -107,7 +107,7 @@ def mcmc(log_likelihood, prior, n_samples: int = 10000, rng=None, *, n_chains: i
         if C0.shape != (d, d):
             raise ShapeError(f"proposal_cov must have shape ({d}, {d}), got {C0.shape}")
     lam = 2.38 / math.sqrt(d)
-    chol = _proposal_chol(C0, 1.0)
+    chol = proposal_chol(C0, 1.0)
     eps = 1e-10 * np.diag(C0).max()
 
     chains = np.empty((m, n_keep, d))
@@ -141,7 +141,7 @@ def mcmc(log_likelihood, prior, n_samples: int = 10000, rng=None, *, n_chains: i
                     _, Ch = weighted_mean_cov(h)
                     if np.all(np.isfinite(Ch)) and np.max(np.diag(Ch)) > 0:
                         # Haario: s_d (C + eps I); the 2.38^2/d factor lives in lam
-                        chol = _proposal_chol(Ch + eps * np.eye(d), 1.0)
+                        chol = proposal_chol(Ch + eps * np.eye(d), 1.0)
         else:
             acc_keep += acc
             k = t - burn_in

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import csv
 import json
-import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Sequence
@@ -12,26 +11,10 @@ from typing import Any, Sequence
 import numpy as np
 
 from ..errors import DataFileError, ParameterError, ShapeError
+from ..serialize import jsonable
 from ._common import as_rng, kish_ess, systematic_resample
 
 __all__ = ["Posterior"]
-
-
-def _jsonable(value):
-    if isinstance(value, np.ndarray):
-        return _jsonable(value.tolist())
-    if isinstance(value, (np.floating, float)):
-        v = float(value)
-        return v if math.isfinite(v) else (None if math.isnan(v) else ("inf" if v > 0 else "-inf"))
-    if isinstance(value, (np.integer,)):
-        return int(value)
-    if isinstance(value, (np.bool_,)):
-        return bool(value)
-    if isinstance(value, dict):
-        return {str(k): _jsonable(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_jsonable(v) for v in value]
-    return value
 
 
 @dataclass
@@ -182,7 +165,7 @@ class Posterior:
 
     def to_dict(self) -> dict[str, Any]:
         """A JSON-serialisable dict (arrays as nested lists, infinities as strings)."""
-        return _jsonable({
+        return jsonable({
             "method": self.method,
             "names": list(self.names),
             "samples": self.samples,

@@ -36,10 +36,11 @@ from scipy.special import logsumexp
 from ..errors import ParameterError
 from ._common import (CountedLikelihood, Reporter, as_rng, check_fraction, check_positive_int, combine_islands,
                       island_logsum, island_normalise, island_resample, kish_ess, next_beta_ess,
-                      normalise_log_weights, prior_population, proposal_scale_or_default, weighted_mean_cov)
+                      normalise_log_weights, prior_population, proposal_scale_or_default, weighted_mean_cov,
+                      check_importance, check_prior, proposal_chol)
 from ._mixture import importance_evidence
 from .posterior import Posterior
-from .tmcmc import _check_importance, _check_prior, _proposal_chol, mh_moves
+from .tmcmc import mh_moves
 
 __all__ = ["smc"]
 
@@ -71,7 +72,7 @@ def smc(log_likelihood, prior, n_samples: int = 1000, rng=None, *, target_ess: f
     progress, cancel
         As for :func:`~flutterlab.inference.tmcmc`.
     """
-    _check_prior(prior)
+    check_prior(prior)
     d = int(prior.dim)
     N = check_positive_int("n_samples", n_samples, 2)
     check_fraction("target_ess", target_ess, 0.0, 1.0, open_hi=True)
@@ -135,7 +136,7 @@ def smc(log_likelihood, prior, n_samples: int = 1000, rng=None, *, target_ess: f
             reset = which[island]
             logW = np.where(reset, 0.0, logW)
         n_resampled.append(int(which.sum()))
-        chol = _proposal_chol(C, 1.0)
+        chol = proposal_chol(C, 1.0)
         live = np.isfinite(logW) & np.isfinite(ll)
         th_l, ll_l, lp_l, scale, accs = mh_moves(
             loglik, prior, theta[live], ll[live], lp[live], beta, chol, scale, rng,
@@ -186,7 +187,7 @@ def smc(log_likelihood, prior, n_samples: int = 1000, rng=None, *, target_ess: f
             lz, lz_err = res["log_z"], res["se"]
             diagnostics["importance"] = {k: res[k] for k in ("n_draws", "ess", "cv2", "n_components",
                                                              "defensive", "widen")}
-            _check_importance(diagnostics, lz, lz_err, lz_t, err_t)
+            check_importance(diagnostics, lz, lz_err, lz_t, err_t)
         if rep.cancelled:
             diagnostics["status"] = "cancelled"
             diagnostics["message"] = "cancelled during the importance-sampling evidence stage"

@@ -59,51 +59,13 @@ from ..errors import ParameterError
 from ._common import (CountedLikelihood, Reporter, as_rng, check_fraction, check_positive_int, combine_islands,
                       island_logsum, island_normalise, island_resample, kish_ess, log_mean_exp,
                       multinomial_resample, next_beta_cov, normalise_log_weights, systematic_resample,
-                      weighted_mean_cov, prior_population, proposal_scale_or_default)
+                      weighted_mean_cov, prior_population, proposal_scale_or_default,
+                      check_importance, check_prior, proposal_chol)
 from ._mixture import importance_evidence
 from .posterior import Posterior
 from .priors import Prior
 
 __all__ = ["tmcmc"]
-
-
-def _check_prior(prior) -> None:
-    for attr in ("sample", "logpdf", "dim"):
-        if not hasattr(prior, attr):
-            raise ParameterError(f"parameter 'prior' must be a prior (Uniform, Gaussian, SamplePrior, ...); "
-                                 f"{prior!r} has no {attr!r}")
-
-
-def _check_importance(diagnostics: dict, lz, lz_err, lz_temp, err_temp) -> None:
-    """Cross-check the importance estimate against the tempering one and note inefficiency.
-
-    ``evidence_check`` is the z-score ``(lz_is - lz_temp) / sqrt(se_is^2 + se_temp^2)``; beyond 4 a
-    note says the two disagree (e.g. the mixture missed a mode the tempering run saw, or the other
-    way round).  An importance ESS below 10 % of the draws is noted too."""
-    imp = diagnostics["importance"]
-    if imp["ess"] < 0.1 * imp["n_draws"]:
-        diagnostics.setdefault("notes", []).append(
-            f"importance stage inefficient: ESS {imp['ess']:.0f} of {imp['n_draws']} draws; the mixture "
-            "fits the posterior poorly and the evidence error may be underestimated")
-    if lz_temp is not None and err_temp:
-        z = (lz - lz_temp) / math.hypot(lz_err or 0.0, err_temp)
-        diagnostics["evidence_check"] = float(z)
-        if abs(z) > 4:
-            diagnostics.setdefault("notes", []).append(
-                f"importance ({lz:.4f}) and tempering ({lz_temp:.4f}) evidence estimates differ by "
-                f"{abs(z):.1f} combined standard errors")
-
-
-def _proposal_chol(cov: np.ndarray, scale: float) -> np.ndarray:
-    d = cov.shape[0]
-    c = 0.5 * (cov + cov.T)
-    ridge = 1e-10 * max(float(np.max(np.diag(c))), 1e-300)
-    for _ in range(20):
-        try:
-            return scale * np.linalg.cholesky(c + ridge * np.eye(d))
-        except np.linalg.LinAlgError:
-            ridge *= 100.0
-    return scale * np.diag(np.sqrt(np.maximum(np.diag(c), 1e-300)))
 
 
 def mh_moves(loglik, prior, theta, ll, lp, beta, chol_cov, scale, rng, *, target_acceptance, n_moves,
@@ -183,7 +145,7 @@ def tmcmc(log_likelihood, prior: Prior, n_samples: int = 500, rng=None, *, targe
     -------
     Posterior
     """
-    _check_prior(prior)
+    check_prior(prior)
     d = int(prior.dim)
     N = check_positive_int("n_samples", n_samples, 2)
     check_fraction("target_acceptance", target_acceptance, 0.0, 1.0, open_hi=True)
@@ -248,7 +210,7 @@ def tmcmc(log_likelihood, prior: Prior, n_samples: int = 500, rng=None, *, targe
         theta, ll, lp = theta[idx], ll[idx], lp[idx]
         beta = beta_new
         betas.append(beta)
-        chol = _proposal_chol(C, 1.0)
+        chol = proposal_chol(C, 1.0)
         theta, ll, lp, scale, accs = mh_moves(
             loglik, prior, theta, ll, lp, beta, chol, scale, rng, target_acceptance=target_acceptance,
             n_moves=n_moves, min_steps=min_steps, max_steps=max_steps, reporter=rep)
@@ -302,7 +264,7 @@ def tmcmc(log_likelihood, prior: Prior, n_samples: int = 500, rng=None, *, targe
             lz, lz_err = res["log_z"], res["se"]
             diagnostics["importance"] = {k: res[k] for k in ("n_draws", "ess", "cv2", "n_components",
                                                              "defensive", "widen")}
-            _check_importance(diagnostics, lz, lz_err, lz_temp, err_temp)
+            check_importance(diagnostics, lz, lz_err, lz_temp, err_temp)
         if rep.cancelled:
             diagnostics["status"] = "cancelled"
             diagnostics["message"] = "cancelled during the importance-sampling evidence stage"

@@ -14,11 +14,16 @@ import numpy as np
 from ..errors import ConvergenceError, ParameterError
 from .floquet import Floquet, classify_crossing, from_exponents, from_multipliers
 from .hill import central_weights, hill_matrix, hill_stability, koopman_monodromy, koopman_stability
+from .methods import (HILL_SORTINGS, DenseHill, Koopman, NoStability, StabilityMethod, TimeDomain, TrackedHill,
+                      get_stability_method, register_stability_method, stability_method_names)
 
 __all__ = ["Floquet", "compute_stability", "point_stability", "hill_matrix", "hill_stability",
            "koopman_monodromy", "koopman_stability", "time_stability", "from_multipliers",
-           "from_exponents", "classify_crossing", "central_weights"]
+           "from_exponents", "classify_crossing", "central_weights",
+           "StabilityMethod", "DenseHill", "TrackedHill", "Koopman", "TimeDomain", "NoStability",
+           "register_stability_method", "get_stability_method", "stability_method_names", "resolve_stability"]
 
+#: the names of the built-in methods a continuation accepts as strings (see :func:`stability_method_names`)
 METHODS = ("hill", "koopman", "time", "none")
 
 
@@ -43,31 +48,27 @@ def time_stability(system, V: float, X0: np.ndarray, period: float, shooting: bo
     return from_multipliers(np.linalg.eigvals(Phi), "time")
 
 
-def compute_stability(method: str, problem, a, omega: float, V: float, dF=None, states=None, hill_sorting: str = "imag"):
+def resolve_stability(method, hill_sorting: str = "imag") -> StabilityMethod:
+    """The :class:`StabilityMethod` of a registered name or an instance; ``hill_sorting`` goes to
+    the Hill methods named by a string (an instance carries its own)."""
+    if isinstance(method, str) and method in ("hill", "hill-tracked"):
+        return get_stability_method(method, sorting=hill_sorting)
+    return get_stability_method(method)
+
+
+def compute_stability(method, problem, a, omega: float, V: float, dF=None, states=None, hill_sorting: str = "imag"):
     """Floquet multipliers of the LCO with coefficients ``a`` (2H+1, m) at omega (rad/s), V (m/s).
 
-    ``method``: ``"hill"``, ``"koopman"``, ``"time"`` or ``"none"`` (returns None).
+    ``method``: a registered name (``"hill"``, ``"koopman"``, ``"time"``, ``"none"`` returns
+    None, ...; :func:`stability_method_names`) or a :class:`StabilityMethod` instance.
     """
-    if method not in METHODS:
-        raise ParameterError(f"stability method must be one of {', '.join(METHODS)}, got {method!r}")
-    if method == "none":
-        return None
-    a = problem.split(a)
-    if method == "time":
-        if states is None:
-            states = problem.full_state(a, problem.condense(omega, V))
-        X0 = states[0] + states[1::2].sum(axis=0)
-        return time_stability(problem.system, V, X0, 2 * np.pi / omega)
-    if dF is None:
-        dF = problem.aft(a)[1]
-    if method == "hill":
-        return hill_stability(problem, dF, omega, V, sorting=hill_sorting)
-    return koopman_stability(problem, dF, omega, V)
+    return resolve_stability(method, hill_sorting).floquet(problem, a, omega, V, dF=dF, states=states)
 
 
-def point_stability(system, point, harmonics: int, method: str = "hill", n_time: int | None = None,
+def point_stability(system, point, harmonics: int, method="hill", n_time: int | None = None,
                     hill_sorting: str = "imag") -> Floquet:
-    """Recompute the stability of a stored :class:`BranchPoint` from its own coefficients."""
+    """Recompute the stability of a stored :class:`BranchPoint` from its own coefficients
+    (``method`` a registered name or a :class:`StabilityMethod`)."""
     from ..hbm.residual import HBMProblem
 
     problem = HBMProblem(system, harmonics, n_time)
