@@ -47,6 +47,7 @@ import math
 import warnings
 
 import numpy as np
+import scipy.sparse
 from scipy import optimize
 from scipy.linalg import cho_solve, cholesky, solve_triangular
 from scipy.special import ndtr
@@ -323,6 +324,13 @@ class MultiOutputKriging(RegressorMixin, BaseEstimator):
         self.random_state = random_state
         self.blas_threads = blas_threads
 
+    def __sklearn_tags__(self):
+        # several output columns; non-finite outputs are handled by nan_policy
+        tags = super().__sklearn_tags__()
+        tags.target_tags.multi_output = True
+        tags.target_tags.single_output = True
+        return tags
+
     # ------------------------------------------------------------------ helpers
     def _check_params(self, d):
         if self.nan_policy not in _NAN_POLICIES:
@@ -348,7 +356,14 @@ class MultiOutputKriging(RegressorMixin, BaseEstimator):
 
     @staticmethod
     def _as_2d(X, name):
-        A = np.asarray(X, dtype=float)
+        if X is None:
+            raise ParameterError(f"{name} is None (this estimator requires y to be passed, but the target y is None)")
+        if scipy.sparse.issparse(X):
+            raise TypeError(f"sparse input is not supported for {name}: pass a dense array (e.g. X.toarray())")
+        A = np.asarray(X)
+        if A.dtype.kind == "c":
+            raise ParameterError(f"Complex data not supported ({name})")
+        A = np.asarray(A, dtype=float)
         if A.ndim == 1:
             A = A[:, None]
         if A.ndim != 2:
@@ -400,14 +415,16 @@ class MultiOutputKriging(RegressorMixin, BaseEstimator):
 
     def _fit(self, X, Y):
         X = self._as_2d(X, "X")
-        Y_in = np.asarray(Y, dtype=float)
+        Y_in = self._as_2d(Y, "Y") if Y is None else np.asarray(Y, dtype=float)
         self._y_1d = Y_in.ndim == 1
         Y = self._as_2d(Y_in, "Y")
         n, d = X.shape
         if Y.shape[0] != n:
             raise ShapeError(f"X and Y must have the same number of rows, got {n} and {Y.shape[0]}")
         if not np.all(np.isfinite(X)):
-            raise ParameterError("training inputs X must be finite")
+            raise ParameterError("training inputs X must be finite (X contains NaN or inf)")
+        if n < 2:
+            raise ParameterError(f"need at least 2 training runs, got n_samples = {n}")
         ls0 = self._check_params(d)
         finite = np.isfinite(Y)
         if self.nan_policy == "raise" and not finite.all():
@@ -531,7 +548,11 @@ class MultiOutputKriging(RegressorMixin, BaseEstimator):
             if self.n_features_in_ == 1 and X.shape[0] == 1:
                 X = X.T
             else:
-                raise ShapeError(f"X must have {self.n_features_in_} columns, got {X.shape[1]}")
+                raise ShapeError(f"X has {X.shape[1]} features, but {type(self).__name__} is expecting "
+                                 f"{self.n_features_in_} features as input (Reshape your data to (m, "
+                                 f"{self.n_features_in_}))")
+        if not np.all(np.isfinite(X)):
+            raise ParameterError("prediction inputs X must be finite (X contains NaN or inf)")
         U = self._to_unit(X)
         Ks = _matern_cross(U, self.U_train_, self.constant_value_, self.length_scale_, self.nu)  # (m, n)
         mean = (Ks @ self.alpha_) * self._sd + self._mu
