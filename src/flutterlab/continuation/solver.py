@@ -231,7 +231,8 @@ class Continuation:
             raise ParameterError(f"stability must be hill, koopman, time, none, another registered name or a "
                                  f"StabilityMethod, got {type(stability).__name__}")
         #: the method's label on the branch (the string given, or the method object's ``name``)
-        self.stability = stability if isinstance(stability, str) else str(getattr(method, "name", type(method).__name__))
+        self.stability = (stability if isinstance(stability, str)
+                          else str(getattr(method, "name", None) or type(method).__name__))
         #: the :class:`flutterlab.stability.StabilityMethod` and its evaluator for this branch
         self.stability_method = method
         unknown = set(options) - set(ContinuationOptions.__dataclass_fields__)

@@ -26,6 +26,7 @@ tracked as roots of the Hill determinant, :class:`TrackedHill`; what
 
 from __future__ import annotations
 
+import inspect
 from typing import Callable
 
 import numpy as np
@@ -131,7 +132,6 @@ class TrackedHill(DenseHill):
     def __init__(self, sorting: str = "imag", **options):
         super().__init__(sorting)
         from .hill_tracking import HillTracker
-        import inspect
 
         allowed = set(inspect.signature(HillTracker).parameters) - {"problem", "sorting"}
         unknown = set(options) - allowed
