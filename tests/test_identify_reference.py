@@ -1,0 +1,64 @@
+"""Results unchanged (issue #11): small seeded identifications against records made before the redesign.
+
+``tests/data/identify_reference.json`` was written by ``bench/make_identify_reference.py`` with the
+code before ``identify/scheme.py`` was split into settings, records, box, schedules and features.
+The same seeds must give the same iteration tables, posteriors, bands and summaries: floats are
+compared to 1e-12 relative (the same arithmetic in the same order gives the same bits on one
+machine; the margin only absorbs a BLAS that sums in another order), everything else exactly.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import math
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+REF = ROOT / "tests" / "data" / "identify_reference.json"
+RTOL = 1e-12
+
+
+def _maker():
+    spec = importlib.util.spec_from_file_location("make_identify_reference", ROOT / "bench" / "make_identify_reference.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def _compare(a, b, where="") -> list[str]:
+    """Differences between two JSON trees (floats to RTOL relative, 1e-300 absolute)."""
+    if isinstance(a, dict) and isinstance(b, dict):
+        out = [f"{where}: keys {sorted(set(a) ^ set(b))}"] if set(a) != set(b) else []
+        for k in set(a) & set(b):
+            out += _compare(a[k], b[k], f"{where}.{k}")
+        return out
+    if isinstance(a, list) and isinstance(b, list):
+        if len(a) != len(b):
+            return [f"{where}: length {len(a)} != {len(b)}"]
+        return [d for i, (x, y) in enumerate(zip(a, b)) for d in _compare(x, y, f"{where}[{i}]")]
+    if isinstance(a, float) or isinstance(b, float):
+        if isinstance(a, (int, float)) and isinstance(b, (int, float)) and not isinstance(a, bool):
+            if a == b or (math.isnan(a) and math.isnan(b)) or abs(a - b) <= RTOL * max(abs(a), abs(b)) + 1e-300:
+                return []
+        return [f"{where}: {a!r} != {b!r}"]
+    return [] if a == b else [f"{where}: {a!r} != {b!r}"]
+
+
+# (seconds each on the shared machine: sdb 3, idb 7, pidb 7, idb_two_modes 3, pidb_mirror 10, arclength 16)
+CASES = ["sdb", pytest.param("idb", marks=pytest.mark.slow), pytest.param("pidb", marks=pytest.mark.slow),
+         "idb_two_modes", pytest.param("pidb_mirror", marks=pytest.mark.slow),
+         pytest.param("arclength", marks=pytest.mark.slow)]
+
+
+@pytest.mark.parametrize("name", CASES)
+def test_same_seeds_give_the_reference_identification(name):
+    from flutterlab.serialize import jsonable
+
+    ref = json.loads(REF.read_text())[name]
+    mod = _maker()
+    got = json.loads(json.dumps(jsonable(mod.record(mod.cases()[name]()))))
+    diffs = _compare(ref, got, name)
+    assert not diffs, "\n".join(diffs[:20])
