@@ -4,7 +4,7 @@
         [--store /tmp/tr9_shipped.sqlite] [--out src/flutterlab/identify/data/shipped_runs.json.gz]
 
 The identification is the one the Identify pane starts with its defaults on the ``tr9`` model: TR9
-pseudo dataset 1 (beta_1C, seed 1, generated at H = 12 by ``flutterlab.surrogate.tr9_pseudo_data``),
+pseudo dataset 1 (beta_1C, seed 1, generated at H = 12 by ``flutterlab.identify.tr9_pseudo_data``),
 PIDB on Kb2, Kb3 over the pane's prior box, sigma_p = 10 m/s, H = 8, the ``default`` budget of
 ``flutterlab.ui.identify.ARCLENGTH_BUDGETS`` and the model settings (second flutter onset, 150-350 m/s).
 Its settings are taken from an ``IdentifyViewer`` so that the run keys are exactly those the app

@@ -165,7 +165,7 @@ def test_pseudo_tr9_dataset_2_tip_deflection(tmp_path):
     import numpy as np
 
     from flutterlab.identify import read_observations
-    from flutterlab.surrogate import tr9_pseudo_data
+    from flutterlab.identify import tr9_pseudo_data
 
     csv, side = _pseudo_files(tmp_path)
     assert main(["pseudo", "tr9", "--dof", "tip_deflection", "--k", "4", "--harmonics", "5", "--seed", "2",

@@ -105,7 +105,7 @@ def test_tr9_arclength_smoke(tmp_path):
     """TR9 dataset-1-like observations on the second onset's branch, H = 5, a handful of runs."""
     from flutterlab.continuation import Continuation
     from flutterlab.linear import linear_analysis
-    from flutterlab.surrogate.arclength import arclength_pseudo_data
+    from flutterlab.identify.pseudo import arclength_pseudo_data
 
     m = get_model("tr9", Kb2=-31.32, Kb3=590.6)
     hopf = [c for c in linear_analysis(m, 150, 450).flutter if c.direction > 0][1]

@@ -16,17 +16,16 @@ from flutterlab import get_model
 from flutterlab.continuation import Continuation
 from flutterlab.errors import ParameterError, ShapeError
 from flutterlab.linear import linear_analysis
+from flutterlab.identify.model import CurveLikelihood
+from flutterlab.identify.pseudo import arclength_pseudo_data, tr9_pseudo_data
 from flutterlab.surrogate.arclength import (
     TIP_DEFLECTION,
     ArclengthSurrogate,
-    CurveLikelihood,
     Ellipse,
-    arclength_pseudo_data,
     branch_quantity,
     clip_branch,
     resample_branch,
     resample_branches,
-    tr9_pseudo_data,
 )
 
 V_RANGE = (150.0, 350.0)

@@ -772,7 +772,7 @@ def test_tr9_pseudo_data_load_in_the_background_and_a_run_waits_for_them(monkeyp
 
     import flutterlab.surrogate as surrogate
     import flutterlab.ui.identify as U
-    from flutterlab.surrogate import PseudoData
+    from flutterlab.identify import PseudoData
 
     saved = json.loads((ROOT / "tests" / "data" / "tr9_pseudo1_records.json").read_text())["observations"]
     gate, calls = threading.Event(), []

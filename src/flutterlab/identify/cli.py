@@ -453,7 +453,7 @@ def run_pseudo(args, sets=None) -> int:
     prog = Progress(f"pseudo data of {args.model}: continuation",
                     enabled=bool(getattr(args, "progress", False)) or sys.stderr.isatty())
     if is_tr9:
-        from ..surrogate.arclength import TR9_DATASETS, tr9_pseudo_data
+        from .pseudo import TR9_DATASETS, tr9_pseudo_data
 
         dataset = args.dataset
         if dataset is None and args.dof is not None:

@@ -16,6 +16,11 @@
 stability term uses the ``mu_model``'s mean and std interpolated there.  ``eps``
 (``stability_floor``) is the probability that a stability label is wrong, so a mislabelled point
 costs at most ``-log(eps)``; ``w`` (``stability_weight``) scales the term (0 switches it off).
+
+:class:`CurveLikelihood` compares observations with a predicted *curve* (arclength features, thesis
+§6.4) through the normalised distance to the nearest curve point of matching stability, so it
+works where V is not a function of the amplitude; :func:`arclength_likelihood` builds it from an
+:class:`ArclengthLCOSurrogate`.  :class:`Tempered` is ``beta log L`` of either likelihood.
 """
 
 from __future__ import annotations
@@ -23,12 +28,15 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.special import ndtr
+from scipy.special import logsumexp, ndtr
 
-from ..errors import ParameterError
+
+from ..errors import ParameterError, ShapeError
 from ..surrogate import MultiOutputKriging, StabilitySurrogate
+from ..surrogate.arclength import ArclengthPrediction, ArclengthSurrogate
 
-__all__ = ["LCOSurrogate", "LCOLikelihood", "interp_matrix", "ArclengthLCOSurrogate", "arclength_likelihood"]
+__all__ = ["LCOSurrogate", "LCOLikelihood", "interp_matrix", "ArclengthLCOSurrogate", "CurveLikelihood",
+           "arclength_likelihood", "Tempered"]
 
 
 def interp_matrix(grid, x) -> np.ndarray:
@@ -213,7 +221,7 @@ class ArclengthLCOSurrogate:
     interface of :class:`LCOSurrogate` that the scheme uses: :attr:`grid` is the arclength grid ``s``,
     :meth:`predict_V` gives V along ``s``.  :meth:`predict` returns the (calibrated)
     :class:`~flutterlab.surrogate.arclength.ArclengthPrediction`, the predictor of
-    :class:`~flutterlab.surrogate.arclength.CurveLikelihood`.
+    :class:`CurveLikelihood`.
     """
 
     features = "arclength"
@@ -237,8 +245,6 @@ class ArclengthLCOSurrogate:
         """Fit on training inputs ``X`` (n, d) and arclength features ``(n, g)`` (rows with a NaN left out).
 
         ``V_model`` may be the V Kriging model Algorithm 1 converged with (same features)."""
-        from ..surrogate.arclength import ArclengthSurrogate
-
         X = np.asarray(X, dtype=float)
         V, amp, mu_max = (np.asarray(a, dtype=float) for a in (V, amp, mu_max))
         ok = np.all(np.isfinite(V), axis=1) & np.all(np.isfinite(amp), axis=1) & np.all(np.isfinite(mu_max), axis=1)
@@ -254,8 +260,6 @@ class ArclengthLCOSurrogate:
 
     def predict(self, theta):
         """Calibrated :class:`~flutterlab.surrogate.arclength.ArclengthPrediction` at ``theta`` (q, d)."""
-        from ..surrogate.arclength import ArclengthPrediction
-
         pr = self.curves.predict(np.atleast_2d(np.asarray(theta, dtype=float)))
         return ArclengthPrediction(pr.s, pr.V, pr.amp, pr.mu_max, pr.V_std * self.std_scale,
                                    pr.amp_std * self.amp_std_scale, pr.mu_std, pr.p_stable)
@@ -298,12 +302,10 @@ class ArclengthLCOSurrogate:
 def arclength_likelihood(surrogate: ArclengthLCOSurrogate, observations, sigma_V: float, sigma_amp,
                          stability_weight: float = 1.0, stability_floor: float = 0.05,
                          include_predictive_std: bool = True, n_fine: int | None = 200):
-    """:class:`~flutterlab.surrogate.arclength.CurveLikelihood` of ``observations`` against the curve of
+    """:class:`CurveLikelihood` of ``observations`` against the curve of
     ``surrogate``: V width ``sigma_V`` (m/s), amplitude width ``sigma_amp`` (scalar or per observation),
     stability labels with error probability ``stability_floor`` (left out when ``stability_weight`` is
     0), the surrogate's own stds added with ``include_predictive_std``."""
-    from ..surrogate.arclength import CurveLikelihood
-
     sigma_V = float(sigma_V)
     if not (math.isfinite(sigma_V) and sigma_V > 0):
         raise ParameterError(f"parameter 'sigma' must be positive and finite, got {sigma_V!r}")
@@ -313,3 +315,162 @@ def arclength_likelihood(surrogate: ArclengthLCOSurrogate, observations, sigma_V
     return CurveLikelihood(surrogate.predict, observations.V, observations.amplitude, stable, sigma_V=sigma_V,
                            sigma_amp=sigma_amp, label_error=float(stability_floor), n_fine=n_fine,
                            include_predictive_std=include_predictive_std)
+
+
+class CurveLikelihood:
+    """Population log-likelihood of observations against a predicted curve (V need not be a function of amp).
+
+    For parameter row theta the predictor gives the curve ``(V(s), amp(s))`` with predictive stds and
+    ``P_stable(s)`` (an :class:`ArclengthPrediction`, refined to ``n_fine`` points of s).  Observation
+    ``i`` with noise stds ``(sigma_V_i, sigma_amp_i)`` and label ``stable_i`` contributes
+
+        l_i = max_s [ -d_i(s)^2 / 2 - log(2 pi S_V S_A) + log q_i(s) ],
+        d_i(s)^2 = (V_i - V(s))^2 / S_V^2 + (amp_i - amp(s))^2 / S_A^2,
+        S^2 = sigma^2 + (surrogate std at s)^2   (the second term only with include_predictive_std),
+        q_i(s) = eps + (1 - 2 eps) P_stable(s)  for a stable label  (1 - P_stable(s) for unstable),
+
+    evaluated at the curve points and at the perpendicular foot on every segment between them
+    (``method="nearest"``: the normalised distance to the nearest point of matching stability), or
+    ``l_i = log sum_s w(s) exp(...)`` with the arclength weights of the points (``method="mixture"``).
+    ``eps`` (``label_error``) is the probability that a stability label is wrong; ``stable=None``
+    ignores stability.  ``log L = sum_i l_i``; NaN predictions give ``-inf``.
+
+    ``predictor(theta (q, d))`` returns an :class:`ArclengthPrediction` (e.g.
+    :meth:`ArclengthSurrogate.predict`) or a dict with keys ``s, V, amp`` and optionally
+    ``V_std, amp_std, p_stable`` (arrays (q, g)).
+    """
+
+    def __init__(self, predictor, V, amp, stable=None, sigma_V=None, sigma_amp=None, *, rel_sigma: float = 0.05,
+                 method: str = "nearest", label_error: float = 0.01, n_fine: int | None = 200,
+                 include_predictive_std: bool = True):
+        if not callable(predictor):
+            raise ParameterError(f"parameter 'predictor' must be callable, got {predictor!r}")
+        self.predictor = predictor
+        self.V = np.asarray(V, dtype=float).ravel()
+        self.amp = np.asarray(amp, dtype=float).ravel()
+        if self.V.size != self.amp.size or self.V.size == 0:
+            raise ShapeError(f"V and amp must be non-empty and of equal length, got {self.V.size}, {self.amp.size}")
+        if not (np.all(np.isfinite(self.V)) and np.all(np.isfinite(self.amp))):
+            raise ParameterError("observations V and amp must be finite")
+        self.stable = None if stable is None else np.asarray(stable, dtype=bool).ravel()
+        if self.stable is not None and self.stable.size != self.V.size:
+            raise ShapeError(f"stable must have {self.V.size} entries, got {self.stable.size}")
+        if not (0 < rel_sigma) and (sigma_V is None or sigma_amp is None):
+            raise ParameterError("give sigma_V and sigma_amp, or rel_sigma > 0")
+        self.sigma_V = self._sig(sigma_V, rel_sigma * np.abs(self.V), "sigma_V")
+        self.sigma_amp = self._sig(sigma_amp, rel_sigma * np.abs(self.amp), "sigma_amp")
+        if method not in ("nearest", "mixture"):
+            raise ParameterError(f"parameter 'method' must be 'nearest' or 'mixture', got {method!r}")
+        self.method = method
+        if not (0 <= label_error < 0.5):
+            raise ParameterError(f"parameter 'label_error' must be in [0, 0.5), got {label_error!r}")
+        self.label_error = float(label_error)
+        self.n_fine = n_fine
+        self.include_predictive_std = bool(include_predictive_std)
+
+    def _sig(self, given, default, name):
+        s = default if given is None else np.broadcast_to(np.asarray(given, dtype=float), self.V.shape).copy()
+        if not np.all(np.isfinite(s) & (s > 0)):
+            raise ParameterError(f"parameter {name!r} must be positive and finite")
+        return np.asarray(s, dtype=float)
+
+    # ------------------------------------------------------------------ curves
+    def _curves(self, theta):
+        pr = self.predictor(theta)
+        if isinstance(pr, dict):
+            g = np.asarray(pr["s"], dtype=float)
+            q = np.atleast_2d(pr["V"]).shape[0]
+            zeros = np.zeros((q, g.size))
+            pr = ArclengthPrediction(g, np.atleast_2d(pr["V"]), np.atleast_2d(pr["amp"]),
+                                     np.atleast_2d(pr.get("mu_max", np.ones((q, g.size)))),
+                                     np.atleast_2d(pr.get("V_std", zeros)), np.atleast_2d(pr.get("amp_std", zeros)),
+                                     np.atleast_2d(pr.get("mu_std", zeros)),
+                                     np.atleast_2d(pr.get("p_stable", np.full((q, g.size), 0.5))))
+        if self.n_fine and pr.s.size < self.n_fine:
+            pr = pr.refine(self.n_fine)
+        return pr
+
+    def terms(self, theta) -> np.ndarray:
+        """Per-observation log-likelihood terms ``(q, n_obs)``."""
+        theta = np.atleast_2d(np.asarray(theta, dtype=float))
+        pr = self._curves(theta)
+        out = np.empty((theta.shape[0], self.V.size))
+        for r in range(theta.shape[0]):
+            out[r] = self._row_terms(pr.s, pr.V[r], pr.amp[r], pr.V_std[r], pr.amp_std[r], pr.p_stable[r])
+        return out
+
+    def _candidates(self, s, V, A, sV, sA, P):
+        """Log terms of every observation at every candidate curve point ``(n_obs, 2g - 1)``.
+
+        Candidates: the g curve points, then the perpendicular foot (in each observation's noise
+        units) on each of the g - 1 segments.  Returns ``(logn, cand)`` with ``cand`` the candidates'
+        ``s, V, A, P`` and normalised distance ``d``.
+        """
+        if not self.include_predictive_std:
+            sV, sA = np.zeros_like(V), np.zeros_like(A)
+        P = np.where(np.isfinite(P), P, 0.5)
+        ov, oa = self.V[:, None], self.amp[:, None]
+        gv, ga = self.sigma_V[:, None], self.sigma_amp[:, None]
+        x, y = V[None, :] / gv, A[None, :] / ga  # the curve in each observation's noise units (n_obs, g)
+        dx, dy = np.diff(x, axis=1), np.diff(y, axis=1)
+        L2 = dx * dx + dy * dy
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = np.where(L2 > 0, ((ov / gv - x[:, :-1]) * dx + (oa / ga - y[:, :-1]) * dy) / L2, 0.0)
+        t = np.clip(t, 0.0, 1.0)
+        shape = x.shape
+
+        def both(arr):  # values at the points and at the feet
+            return np.concatenate([np.broadcast_to(arr, shape), arr[None, :-1] + t * np.diff(arr)[None, :]], axis=1)
+
+        cand = {"s": both(s), "V": both(V), "A": both(A), "sV": both(sV), "sA": both(sA), "P": both(P)}
+        SV2 = gv ** 2 + cand["sV"] ** 2
+        SA2 = ga ** 2 + cand["sA"] ** 2
+        d2 = (ov - cand["V"]) ** 2 / SV2 + (oa - cand["A"]) ** 2 / SA2
+        cand["d"] = np.sqrt(d2)
+        logn = -0.5 * d2 - np.log(2 * np.pi) - 0.5 * np.log(SV2 * SA2)
+        if self.stable is not None:
+            eps = self.label_error
+            q = np.where(self.stable[:, None], cand["P"], 1.0 - cand["P"])
+            with np.errstate(divide="ignore"):
+                logn = logn + np.log(eps + (1.0 - 2.0 * eps) * q)
+        return logn, cand
+
+    def _row_terms(self, s, V, A, sV, sA, P):
+        if not (np.all(np.isfinite(V)) and np.all(np.isfinite(A))):
+            return np.full(self.V.size, -np.inf)
+        logn, _ = self._candidates(s, V, A, sV, sA, P)
+        if self.method == "nearest":
+            return np.max(logn, axis=1)
+        # mixture over the curve points only (feet excluded), trapezoid weights in s
+        g = s.size
+        w = np.zeros(g)
+        ds = np.diff(s)
+        w[:-1] += 0.5 * ds
+        w[1:] += 0.5 * ds
+        w /= w.sum()
+        return logsumexp(logn[:, :g] + np.log(np.maximum(w, 1e-300))[None, :], axis=1)
+
+    def __call__(self, theta) -> np.ndarray:
+        """``(q, d) -> (q,)`` log-likelihood (the samplers' population interface)."""
+        tot = np.sum(self.terms(theta), axis=1)
+        return np.where(np.isfinite(tot), tot, -np.inf)
+
+    def nearest(self, theta) -> dict:
+        """For one parameter vector: the best-matching curve point of each observation (the arg max of
+        its term): arclength ``s``, predicted ``V``, ``amp``, ``p_stable``, normalised ``distance``."""
+        pr = self._curves(np.atleast_2d(np.asarray(theta, dtype=float))[:1])
+        logn, cand = self._candidates(pr.s, pr.V[0], pr.amp[0], pr.V_std[0], pr.amp_std[0], pr.p_stable[0])
+        j = np.argmax(logn, axis=1)
+        i = np.arange(self.V.size)
+        return {"s": cand["s"][i, j], "V": cand["V"][i, j], "amp": cand["A"][i, j], "p_stable": cand["P"][i, j],
+                "distance": cand["d"][i, j]}
+
+
+class Tempered:
+    """``beta * log L`` (a log-likelihood callable on ``(n, d)``), for the widened posterior."""
+
+    def __init__(self, ll, beta):
+        self.ll, self.beta = ll, float(beta)
+
+    def __call__(self, theta):
+        return self.beta * np.asarray(self.ll(theta), dtype=float)

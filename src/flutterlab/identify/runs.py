@@ -134,7 +134,7 @@ def _tip_factor(sysm) -> float:
 def _onset(sysm, v_min, v_max, index: int):
     """Flutter onset number ``index`` (0: the first) of ``sysm`` in ``[v_min, max(v_max, 450)]`` m/s.
 
-    The range is that of :func:`~flutterlab.surrogate.arclength.tr9_pseudo_data` (``v_min`` None: 0),
+    The range is that of :func:`~flutterlab.identify.pseudo.tr9_pseudo_data` (``v_min`` None: 0),
     so that index 1 of the TR9 model is its second onset, the wing-chord whirl at 296.2 m/s."""
     from ..errors import NoHopfError
     from ..linear import linear_analysis

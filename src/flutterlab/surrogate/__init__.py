@@ -11,28 +11,23 @@
 
 from .arclength import (
     TIP_DEFLECTION,
-    TR9_DATASETS,
     ArclengthPrediction,
     ArclengthSurrogate,
-    CurveLikelihood,
     Ellipse,
-    PseudoData,
     ResampledBranch,
-    arclength_pseudo_data,
+    branch_arrays,
     branch_quantity,
     clip_branch,
     resample_branch,
     resample_branches,
-    tr9_pseudo_data,
 )
 from .features import amplitude_grid_features, arclength_features, monotone_prefix
 from .kriging import MultiOutputKriging, StabilitySurrogate, probability_stable, rrms
 from .training import TrainingResult, TrainingState, iter_training, train_surrogate
 
 __all__ = [
-    "TIP_DEFLECTION", "TR9_DATASETS", "ArclengthPrediction", "ArclengthSurrogate", "CurveLikelihood",
-    "Ellipse", "PseudoData", "ResampledBranch", "arclength_pseudo_data", "branch_quantity", "clip_branch",
-    "resample_branch", "resample_branches", "tr9_pseudo_data",
+    "TIP_DEFLECTION", "ArclengthPrediction", "ArclengthSurrogate", "Ellipse", "ResampledBranch",
+    "branch_arrays", "branch_quantity", "clip_branch", "resample_branch", "resample_branches",
     "MultiOutputKriging",
     "StabilitySurrogate",
     "TrainingResult",
