@@ -65,7 +65,7 @@ def parse_settings(items) -> dict:
     """``["n_increment=10", "accuracy=0.01", "amplitude_range=0.002:0.05"]`` -> typed settings dict."""
     from dataclasses import fields
 
-    from .scheme import IdentificationSettings
+    from .settings import IdentificationSettings
 
     known = {f.name for f in fields(IdentificationSettings)}
     out = {}

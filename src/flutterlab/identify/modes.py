@@ -26,7 +26,7 @@ from scipy.spatial import cKDTree
 from ..errors import ParameterError
 from ..inference import Posterior
 
-__all__ = ["Mode", "find_modes", "BoxUnion", "allocate", "mode_posterior"]
+__all__ = ["Mode", "find_modes", "BoxUnion", "allocate", "mode_posterior", "name_mirror_images"]
 
 
 @dataclass
@@ -205,3 +205,18 @@ class BoxUnion:
 
     def cov(self):
         return np.atleast_2d(np.cov(self.sample(4000, np.random.default_rng(0)).T))
+
+
+def name_mirror_images(mode_dicts: list, symmetry, names) -> list:
+    """Mark each mode dict whose mean maps onto another's under ``symmetry`` (within 2 std) with
+    ``mirror_image_of`` (1-based index of that mode); returns ``mode_dicts``."""
+    if symmetry is None or len(mode_dicts) < 2:
+        return mode_dicts
+    for i, a_ in enumerate(mode_dicts):
+        m_a = symmetry.apply([a_["mean"][nm] for nm in names])
+        for j, b_ in enumerate(mode_dicts):
+            m_b = np.array([b_["mean"][nm] for nm in names])
+            sd = np.array([max(a_["std"][nm], b_["std"][nm], 1e-12) for nm in names])
+            if i != j and np.all(np.abs(m_a - m_b) <= 2.0 * sd):
+                a_["mirror_image_of"] = j + 1
+    return mode_dicts

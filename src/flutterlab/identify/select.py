@@ -37,7 +37,8 @@ import numpy as np
 from ..errors import ParameterError
 from ..execution import get_executor
 from ..inference import metrics
-from .scheme import Identification, _jsonable
+from ..serialize import jsonable
+from .scheme import Identification
 
 __all__ = ["CANDIDATES", "SelectionResult", "select_models", "prediction_quality", "check_candidates"]
 
@@ -172,7 +173,7 @@ class SelectionResult:
                 w.writerow({k: ("" if v is None else v) for k, v in r.items()})
 
     def to_dict(self) -> dict:
-        return _jsonable({"sigma": self.sigma, "model": self.model, "dof": self.dof, "data": self.data,
+        return jsonable({"sigma": self.sigma, "model": self.model, "dof": self.dof, "data": self.data,
                           "n_observations": self.n_observations, "method": self.method, "ranks": self.describe(),
                           "notes": self.notes, "by_evidence": self.by_evidence, "by_quality": self.by_quality,
                           "candidates": self.entries})

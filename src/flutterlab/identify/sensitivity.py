@@ -82,7 +82,7 @@ def sigma_sensitivity(source, sigmas, observations=None, prior=None, sampler: st
         ``amp_per_sigma * s`` (the identification's own rule).  Default: from the record
         (``settings["sigma_amp_per_sigma"]``).
     """
-    from .scheme import SAMPLERS
+    from ..inference.registry import get_sampler
 
     arcl = isinstance(source, ArclengthLCOSurrogate) or isinstance(getattr(source, "surrogate", None),
                                                                      ArclengthLCOSurrogate)
@@ -110,8 +110,7 @@ def sigma_sensitivity(source, sigmas, observations=None, prior=None, sampler: st
             lo, hi = prior.lower, prior.upper
         else:
             lo, hi = np.asarray(prior[0], dtype=float), np.asarray(prior[1], dtype=float)
-    if sampler not in SAMPLERS:
-        raise ParameterError(f"parameter 'sampler' must be one of {', '.join(SAMPLERS)}, got {sampler!r}")
+    sample = get_sampler(sampler).fn  # a registered name, a Sampler or a callable
     sig = np.atleast_1d(np.asarray(sigmas, dtype=float))
     if sig.size == 0 or not np.all(np.isfinite(sig) & (sig > 0)):
         raise ParameterError(f"parameter 'sigmas' must be positive numbers, got {sigmas!r}")
@@ -127,8 +126,7 @@ def sigma_sensitivity(source, sigmas, observations=None, prior=None, sampler: st
             ll = arclength_likelihood(surr, obs, float(s), ratio * float(s), stability_weight, stability_floor)
         else:
             ll = LCOLikelihood(surr, obs, float(s), stability_weight, stability_floor)
-        post = SAMPLERS[sampler](ll, pr, n_samples=int(n_samples), rng=np.random.default_rng([int(seed), i]),
-                                 **sampler_options)
+        post = sample(ll, pr, n_samples=int(n_samples), rng=np.random.default_rng([int(seed), i]), **sampler_options)
         mean[i], std[i] = post.mean(), post.std()
         low[i], up[i] = post.interval(level)
     return SigmaSensitivity(nm, sig, mean, std, low, up, float(level), np.asarray(lo, float), np.asarray(hi, float))

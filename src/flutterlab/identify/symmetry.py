@@ -39,7 +39,7 @@ import numpy as np
 
 from ..errors import ParameterError
 
-__all__ = ["Symmetry", "SymmetryReport", "find_symmetries", "check_lco", "mirror", "fundamental_box",
+__all__ = ["Symmetry", "SymmetryReport", "find_symmetries", "check_lco", "mirror", "mirrored_report", "fundamental_box",
            "SIGN_SYMMETRIC_MEASURES"]
 
 #: amplitude measures unchanged by x -> -x
@@ -253,3 +253,16 @@ def mirror(posterior, sym: Symmetry, lower, upper):
                      log_evidence_error=posterior.log_evidence_error, n_evaluations=posterior.n_evaluations,
                      acceptance_rates=list(posterior.acceptance_rates), diagnostics=diag,
                      method=posterior.method, names=posterior.names), factor
+
+
+def mirrored_report(post, reported, symmetry, log_volume_box: float, lower, upper, on: bool = True):
+    """``(full, log_volume)``: the reported posterior mirrored onto the whole box ``[lower, upper]``
+    (None without a symmetry or with ``on`` False) and the log-evidence correction of a box prior of log
+    volume ``log_volume_box`` to the whole box (``log(vol box / vol initial)``, plus the mirror factor of
+    the sampler's own posterior ``post``)."""
+    vol = float(log_volume_box - np.sum(np.log(np.asarray(upper, float) - np.asarray(lower, float))))
+    if not on or symmetry is None:
+        return None, vol
+    full, _ = mirror(reported, symmetry, lower, upper)
+    _, f_post = mirror(post, symmetry, lower, upper)
+    return full, vol + math.log(f_post)
