@@ -149,7 +149,6 @@ class Identification:
         name0 = st.feature_name(self.model)  # None: "auto" decides on the first batch of runs
         self._feature0 = self.feature = None if name0 is None else self._modes[name0]
         self.pool = RunPool(self.grid, self.v_max, arc)
-        # store and executor
         self.store = store if (store is None or isinstance(store, RunStore)) else RunStore(store)
         # the high-fidelity run (item -> branch dict, picklable); another function (a closed-form branch in
         # the tests) must return the same keys as hbm_branch
@@ -301,9 +300,8 @@ class Identification:
             surr, cal = feat.fit(tres, self._feat, lo, hi, self.v_max, int(self._rng(n, 3).integers(2**31 - 1)),
                                  st.nu, st.calibrate_std)
             sigma_i = float(np.nanmean(tres.mean_std)) * surr.std_scale
-            # the surrogate std with 95 % confidence given the m comparison runs it was calibrated on
-            # (chi-square upper bound of a std estimated from m runs; m = 20 by default gives a factor 1.36,
-            # a demo budget's m = 3 a factor 2.92): PIDB's stopping test and the "converged" flag use it
+            # the surrogate std with 95 % confidence from the m comparison runs it was calibrated on (PIDB's
+            # stopping test and the "converged" flag use it)
             m_val = int(np.sum(np.all(np.isfinite(tres.Y_val), axis=1)))
             sigma_up = std_upper_bound(sigma_i, m_val)
             times["surrogate_s"] = time.perf_counter() - t0
@@ -319,10 +317,8 @@ class Identification:
             sig_l = math.hypot(sig, sigma_i) if add_std else sig
             ll = feat.likelihood(surr, self.obs, sig, sig_l, self.sigma, st, add_std)
             post = self._sample(ll, prior, n)
-            # a surrogate whose std is not below the data width has not converged: its error is common to
-            # every observation (a shift of the whole curve), which independent widths shrink by
-            # 1/sqrt(N); tempering the likelihood by beta = 1 / (1 + N sigma_i^2 / sigma_p^2) restores the
-            # posterior variance of a shift parameter, sigma_p^2 / N + sigma_i^2 (reported intervals only)
+            # not converged (surrogate std not below sigma_p): the reported posterior tempers the likelihood
+            # by beta = 1 / (1 + N sigma_i^2 / sigma_p^2) for the error common to all N points (records.py)
             converged = bool(sigma_up < self.sigma)
             widened = None
             if last and not converged:
