@@ -7,9 +7,12 @@ refactored code against (same seeds, same numbers).  The cases use demo-size bud
 - ``sdb``, ``idb``, ``pidb``: rig-cfg1-lee pseudo data (k = 8, 2 % noise, seed 1), HBM runs at H = 5;
 - ``idb_two_modes``: the closed-form two-well "branch" of tests/test_posteriors.py (mode boxes);
 - ``pidb_mirror``: the shipped dataset bristol-cfg1 on rig-cfg1 with a sign-symmetric prior (mirroring);
-- ``arclength``: arclength features on the rig pseudo data (CurveLikelihood, arclength bands).
+- ``arclength``: arclength features on the rig pseudo data (CurveLikelihood, arclength bands);
+- ``tr9_auto``: TR9 pseudo data on the second onset's folded branch (H = 5), ``features="auto"``,
+  ``hopf_index=1``, ``v_min`` (about 100 s).
 
-Usage: ``PYTHONPATH=src python bench/make_identify_reference.py [output.json]``.
+Usage: ``PYTHONPATH=src python bench/make_identify_reference.py [output.json [case ...]]``; with case
+names only those are recomputed and merged into the existing file.
 """
 
 from __future__ import annotations
@@ -81,8 +84,28 @@ def cases():
         return Identification("rig-cfg1-lee", "h", ("Ka2", "Ka3"), PRIOR, rig_obs(), method="sdb", sigma=0.5, seed=2,
                               executor=ser(), features="arclength", **ARC)
 
+    def tr9_auto():
+        from flutterlab.continuation import Continuation
+        from flutterlab.linear import linear_analysis
+
+        try:
+            from flutterlab.identify.pseudo import arclength_pseudo_data
+        except ImportError:  # (the code before issue #11)
+            from flutterlab.surrogate.arclength import arclength_pseudo_data
+
+        m = get_model("tr9", Kb2=-31.32, Kb3=590.6)
+        hopf = [c for c in linear_analysis(m, 150, 450).flutter if c.direction > 0][1]
+        br = Continuation(m, 5, "hill", hopf=hopf, v_min=150.0, v_max=350.0, amplitude_max=1.0, max_step=0.1,
+                          max_points=150, locate_folds=False, locate_stability_changes=False).run()
+        pd = arclength_pseudo_data(br, k=6, noise=0.05, rng=1, quantity="beta_1C", system=m)
+        return Identification("tr9", "beta_1C", ("Kb2", "Kb3"), {"Kb2": (-40.0, -20.0), "Kb3": (400.0, 800.0)},
+                              Observations(**pd.observation_fields()), method="sdb", sigma=5.0, seed=1, harmonics=5,
+                              executor=ser(), features="auto", hopf_index=1, v_min=150.0, v_max=350.0, n_increment=4,
+                              n_validation=3, max_train=8, min_train=4, n_samples=200, n_band_samples=50,
+                              n_arclength=20)
+
     return {"sdb": rig("sdb"), "idb": rig("idb"), "pidb": rig("pidb"), "idb_two_modes": two_modes,
-            "pidb_mirror": mirror, "arclength": arclength}
+            "pidb_mirror": mirror, "arclength": arclength, "tr9_auto": tr9_auto}
 
 
 def _post(p):
@@ -115,12 +138,15 @@ def record(ident) -> dict:
     return {"records": recs, "summary": summ}
 
 
-def main(out=None):
+def main(out=None, *only):
+    import json
     import time
 
     out = Path(out) if out else Path(__file__).resolve().parents[1] / "tests" / "data" / "identify_reference.json"
-    doc = {}
+    doc = json.loads(out.read_text()) if only and out.exists() else {}
     for name, make in cases().items():
+        if only and name not in only:
+            continue
         t0 = time.perf_counter()
         doc[name] = record(make())
         print(f"{name}: {len(doc[name]['records'])} iteration(s), {time.perf_counter() - t0:.1f} s", flush=True)

@@ -47,10 +47,11 @@ def _compare(a, b, where="") -> list[str]:
     return [] if a == b else [f"{where}: {a!r} != {b!r}"]
 
 
-# (seconds each on the shared machine: sdb 3, idb 7, pidb 7, idb_two_modes 3, pidb_mirror 10, arclength 16)
+# (seconds each on the shared machine: sdb 3, idb 7, pidb 7, idb_two_modes 3, pidb_mirror 10, arclength 16,
+# tr9_auto 95; tr9_auto was recorded with the code of commit c9f0571, before the split, like the others)
 CASES = ["sdb", pytest.param("idb", marks=pytest.mark.slow), pytest.param("pidb", marks=pytest.mark.slow),
          "idb_two_modes", pytest.param("pidb_mirror", marks=pytest.mark.slow),
-         pytest.param("arclength", marks=pytest.mark.slow)]
+         pytest.param("arclength", marks=pytest.mark.slow), pytest.param("tr9_auto", marks=pytest.mark.slow)]
 
 
 @pytest.mark.parametrize("name", CASES)
