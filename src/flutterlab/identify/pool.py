@@ -57,7 +57,10 @@ class RunPool:
         return mode.missing() if e is None else mode.select(e)
 
     def held(self, boxes, mode, d: int):
-        """Pooled runs inside any of ``boxes`` with finite features: ``(X (n, d), V (n, g))``."""
+        """Pooled runs inside any of ``boxes`` with finite features: ``(X (n, d), V (n, g))`` (none while
+        the feature ``mode`` is None, i.e. "auto" before the first batch)."""
+        if mode is None:
+            return np.empty((0, d)), np.empty((0, 0))
         X, V = [], []
         for k in self._order:
             x = self._pool[k][0]

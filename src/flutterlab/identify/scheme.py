@@ -276,10 +276,7 @@ class Identification:
             t_it, times = time.perf_counter(), {}
             self._check_cancel()
             lo, hi = np.min([b[0] for b in boxes], axis=0), np.max([b[1] for b in boxes], axis=0)
-            if self.feature is not None:
-                Xh, Vh = self.pool.held(boxes, self.feature, len(self.names))
-            else:  # ("auto" before the first batch: nothing is pooled yet)
-                Xh, Vh = np.empty((0, len(self.names))), np.empty((0, 0))
+            Xh, Vh = self.pool.held(boxes, self.feature, len(self.names))
             n_held = Xh.shape[0]
             counts = {"made": 0, "reused": 0, "failed": 0}
             max_train = st.iteration_max_train(self.max_train, n_held, runs_so_far)
