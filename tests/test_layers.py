@@ -29,12 +29,6 @@ APP_LIBRARIES = ("panel", "bokeh", "holoviews", "param")
 #: imports that go to a higher layer today, as (importing module, imported module): where they are and
 #: what the move is.  Remove an entry when its import is moved.
 KNOWN_UPWARD = {
-    # surrogate/arclength.py:697-699, TR9 pseudo data in the surrogate layer (issue #11 item 1: to identify/pseudo.py)
-    ("flutterlab.surrogate.arclength", "flutterlab.continuation"),
-    ("flutterlab.surrogate.arclength", "flutterlab.linear"),
-    ("flutterlab.surrogate.arclength", "flutterlab.models"),
-    # inference/arviz_io.py:121, the pointwise log-likelihood needs identify.model.LCOLikelihood
-    ("flutterlab.inference.arviz_io", "flutterlab.identify.model"),
     # datasets/__init__.py:160, the dataset reader uses identify.observations (read_observations, _parse_mapping)
     ("flutterlab.datasets", "flutterlab.identify.observations"),
 }

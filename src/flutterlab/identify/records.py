@@ -406,7 +406,7 @@ class IdentificationResult:
 
         (d / "summary.json").write_text(dumps(stamp(self.summary()), indent=2))
         if self.posterior is not None:
-            from ..inference.arviz_io import write_netcdf
+            from .netcdf import write_netcdf
 
             write_netcdf(self, d / "posterior.nc", seed=0 if self.seed is None else int(self.seed))
         if full:
