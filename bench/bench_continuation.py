@@ -80,7 +80,7 @@ def counts_per_point(model, max_step):
     from flutterlab.stability.hill_tracking import HillTracker
 
     n = {"residual": 0, "solve": 0, "logderiv": 0, "tracker_lu": 0}
-    orig = (HBMProblem.residual, solver_mod._solve, HillTracker._logderiv, HillTracker._inverse_diagonals)
+    orig = (HBMProblem.residual, solver_mod.solve_dense, HillTracker._logderiv, HillTracker._inverse_diagonals)
 
     def residual(self, *a, **k):
         n["residual"] += 1
@@ -98,12 +98,12 @@ def counts_per_point(model, max_step):
         n["tracker_lu"] += A.shape[0]
         return orig[3](A, m)
 
-    HBMProblem.residual, solver_mod._solve, HillTracker._logderiv = residual, solve, logderiv
+    HBMProblem.residual, solver_mod.solve_dense, HillTracker._logderiv = residual, solve, logderiv
     HillTracker._inverse_diagonals = staticmethod(invdiag)
     try:
         _, br, cont, _, _ = run("hill", max_step, 1, model)
     finally:
-        HBMProblem.residual, solver_mod._solve, HillTracker._logderiv = orig[:3]
+        HBMProblem.residual, solver_mod.solve_dense, HillTracker._logderiv = orig[:3]
         HillTracker._inverse_diagonals = staticmethod(orig[3])
     return {k: v / len(br) for k, v in n.items()} | {"points": len(br), "dense_hill_points": cont._tracker.n_dense}
 

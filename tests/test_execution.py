@@ -187,7 +187,7 @@ def test_no_recompute_on_repeat(tmp_path):
     key_fn = lambda it: run_key("square", "v1", {"x": it["x"]})  # noqa: E731
     seen = []
     with LocalExecutor(max_workers=2) as ex:
-        first = ex.map_runs(square_run, items, store=store, key_fn=key_fn, progress=lambda d, n: seen.append((d, n)))
+        first = ex.map_runs(square_run, items, store=store, key_fn=key_fn, progress=lambda f, m: seen.append((round(f * len(items)), int(m.split('/')[1]))))
         assert first.counts == (5, 0, 0) and store.count() == 5
         assert sorted(_calls(log)) == [0.0, 1.0, 2.0, 3.0, 4.0]
         assert seen[-1] == (5, 5)
@@ -261,7 +261,8 @@ def test_cancel_returns_partial_results(tmp_path):
     stop = threading.Event()
     done = []
 
-    def progress(d, n):
+    def progress(fraction, message):  # the package's one signature: message "done/total"
+        d = int(message.split("/")[0])
         done.append(d)
         if d >= 2:
             stop.set()

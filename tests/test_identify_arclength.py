@@ -108,7 +108,7 @@ def test_tr9_arclength_smoke(tmp_path):
     from flutterlab.identify.pseudo import arclength_pseudo_data
 
     m = get_model("tr9", Kb2=-31.32, Kb3=590.6)
-    hopf = [c for c in linear_analysis(m, 150, 450).flutter if c.direction > 0][1]
+    hopf = linear_analysis(m, 150, 450).onsets[1]
     br = Continuation(m, 5, "hill", hopf=hopf, v_min=150.0, v_max=350.0, amplitude_max=1.0, max_step=0.1,
                       max_points=150, locate_folds=False, locate_stability_changes=False).run()
     pd = arclength_pseudo_data(br, k=6, noise=0.05, rng=1, quantity="beta_1C", system=m)

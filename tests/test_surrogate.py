@@ -280,7 +280,7 @@ def test_training_loop_converges_on_smooth_function():
 
     states = []
     res = train_surrogate(
-        run_batch, [0, 0], [1, 1], 10, n_validation=30, accuracy=1e-3, rng=0, progress=states.append
+        run_batch, [0, 0], [1, 1], 10, n_validation=30, accuracy=1e-3, rng=0, progress=lambda f, m: states.append((f, m))
     )
     assert res.converged and res.status == "converged"
     assert calls[0] == 40  # validation + first increment in one batch
@@ -288,6 +288,7 @@ def test_training_loop_converges_on_smooth_function():
     n_train = [h[0] for h in res.history]
     assert n_train == list(range(10, 10 * len(n_train) + 1, 10))
     assert len(states) == len(res.history) >= 2
+    assert all(0 <= f <= 1 and isinstance(m, str) for f, m in states) and states[-1][0] == 1.0
     assert abs(res.history[-1][1] - res.history[-2][1]) <= 1e-3
     assert res.history[-1][1] < 0.02
     assert res.mean_std.shape == (5,) and np.all(res.mean_std > 0)

@@ -63,7 +63,7 @@ def s_predictor(theta):
 
 # --------------------------------------------------------------------------- TR9 branches
 def _whirl(system):
-    return [c for c in linear_analysis(system, 150.0, 450.0).flutter if c.direction > 0][1]
+    return linear_analysis(system, 150.0, 450.0).onsets[1]
 
 
 @pytest.fixture(scope="module")

@@ -33,7 +33,7 @@ import numpy as np
 from .._cancel import is_cancelled
 from .._lagrange import lagrange_extrapolate
 from ..continuation.branch import signal_measures
-from ..continuation.solver import Continuation, _solve
+from ..continuation.solver import Continuation, solve_dense
 from ..defaults import HARMONICS
 from ..errors import ConvergenceError, ParameterError, check_finite
 from .condensation import fold_gradient_terms, second_derivatives
@@ -288,8 +288,8 @@ class FoldCurveContinuation:
         Bd[M + 1, : M + 1] = c
         rhs = np.zeros(M + 2)
         rhs[-1] = 1.0
-        vg = _solve(Bd, rhs.copy())
-        wg = _solve(np.ascontiguousarray(Bd.T), rhs.copy())
+        vg = solve_dense(Bd, rhs.copy())
+        wg = solve_dense(np.ascontiguousarray(Bd.T), rhs.copy())
         v, g = vg[: M + 1], vg[M + 1]
         w = wg[: M + 1]
         terms = fold_gradient_terms(prob, a, omega, V, v, derivs, None if dmat is not None else dFp_jac)
@@ -321,7 +321,7 @@ class FoldCurveContinuation:
             rhs = np.concatenate([F, [last_row @ (u / self._sc) - last_rhs]])
             if not np.all(np.isfinite(rhs)):
                 raise ConvergenceError("non-finite residual on the fold curve")
-            dz = _solve(A.copy(), -rhs)
+            dz = solve_dense(A.copy(), -rhs)
             nrm = float(np.max(np.abs(dz)))
             if it > 1 and nrm < tol:
                 # the next step is below tol: this point is converged, and Jf, v, w are its own
@@ -341,7 +341,7 @@ class FoldCurveContinuation:
         A = np.vstack([Jf, t_prev[None, :]])
         rhs = np.zeros(M3)
         rhs[-1] = 1.0
-        t = _solve(A, rhs)
+        t = solve_dense(A, rhs)
         return t / np.linalg.norm(t)
 
     def _make_point(self, st: _FState, kind="regular") -> CurvePoint:

@@ -388,7 +388,3 @@ def _floats(values: dict) -> dict:
     """A ``{name: number}`` map of ``summary.json`` (parameters, timings) as floats (``null`` -> NaN)."""
     return {k: float_from_json(v) if v is None or (isinstance(v, str) and v in ("inf", "-inf")) else v
             for k, v in values.items()}
-
-
-#: the JSON encoder of this module before :mod:`flutterlab.serialize` (kept for callers in other packages)
-_jsonable = jsonable

@@ -14,7 +14,7 @@ import numpy as np
 
 from ..defaults import HARMONICS
 from ..errors import ConvergenceError, ParameterError
-from .solver import Continuation, _State
+from .solver import Continuation, ContinuationState
 
 __all__ = ["RestartedContinuation", "restart_continuation", "resize_coefficients"]
 
@@ -60,7 +60,7 @@ class RestartedContinuation(Continuation):
             pt.kind = "restart"
         return super()._emit(pt, state)
 
-    def _start(self) -> _State:
+    def _start(self) -> ContinuationState:
         if self.source_label.startswith("HB"):
             return super()._start()
         p, o = self.problem, self.options
@@ -107,7 +107,7 @@ class RestartedContinuation(Continuation):
         self.branch.hopf = []
         self._eps = 0.02 * amp  # stop ("returned to equilibrium") below 1 % of the restart amplitude
         self._dead = False
-        return _State(z, t, 0.0, it, dF, cond)
+        return ContinuationState(z, t, 0.0, it, dF, cond)
 
 
 def restart_continuation(system, branch, label: str, harmonics: int = HARMONICS, stability: str = "hill", **kwargs):

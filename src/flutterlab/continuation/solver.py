@@ -44,6 +44,7 @@ from ..stability.floquet import classify_crossing
 from ..stability.methods import HILL_SORTINGS
 from .._lagrange import lagrange_extrapolate
 from .branch import Branch, BranchPoint, LazyMeasures
+from ..defaults import HARMONICS
 
 __all__ = ["ContinuationOptions", "Continuation", "continue_lco"]
 
@@ -117,7 +118,7 @@ class ContinuationOptions:
             raise ParameterError(f"need v_min < v_max, got {self.v_min:g} >= {self.v_max:g}")
 
 
-def _solve(A: np.ndarray, b: np.ndarray) -> np.ndarray:
+def solve_dense(A: np.ndarray, b: np.ndarray) -> np.ndarray:
     """``A x = b`` by LAPACK dgesv (numpy's solve costs 3x as much on these 21 x 21 systems);
     ConvergenceError when A is singular or not finite."""
     if not math.isfinite(A.sum()):
@@ -129,7 +130,7 @@ def _solve(A: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 @dataclass
-class _State:
+class ContinuationState:
     z: np.ndarray  # unknowns [a, omega, V]
     t: np.ndarray  # unit tangent in scaled variables
     s: float
@@ -211,7 +212,7 @@ class Continuation:
     raises :class:`flutterlab.errors.ParameterError`, as does an out-of-range value.
     """
 
-    def __init__(self, system, harmonics: int = 5, stability="hill", n_time: int | None = None,
+    def __init__(self, system, harmonics: int = HARMONICS, stability="hill", n_time: int | None = None,
                  hopf=None, progress=None, hill_tracking: bool = True, hill_sorting: str = "imag", **options):
         self.system = system
         from ..models.nonlinearity import is_linear
@@ -259,7 +260,7 @@ class Continuation:
         self._stability_eval = method.along_branch(self.problem)
         #: the Hill root tracker of a tracked Hill method (None otherwise)
         self._tracker = getattr(self._stability_eval, "tracker", None)
-        self._states: list[_State] = []  # converged states of the regular points (for points_at_speed)
+        self._states: list[ContinuationState] = []  # converged states of the regular points (for points_at_speed)
 
     # ------------------------------------------------------------------ api
     def cancel(self):
@@ -332,7 +333,7 @@ class Continuation:
             if it > 1 and float(abs(b).max()) < 0.1 * self.options.newton_tol:
                 # converged on the residual: R, J and dF are those of this very point
                 return z, it - 1, J, dF, cond
-            dzeta = _solve(A, b)
+            dzeta = solve_dense(A, b)
             nrm = float(abs(dzeta).max())
             if it > 1 and nrm < self.options.newton_tol:
                 # the next step is below tol: this point is converged, and R, J, dF are its own
@@ -354,10 +355,10 @@ class Continuation:
         A[M + 1] = t_prev
         b = np.zeros(M + 2)
         b[-1] = 1.0
-        t = _solve(A, b)
+        t = solve_dense(A, b)
         return t / math.sqrt(t @ t)
 
-    def _make_point(self, st: _State, kind="regular", trial: bool = False) -> BranchPoint:
+    def _make_point(self, st: ContinuationState, kind="regular", trial: bool = False) -> BranchPoint:
         """The branch point of a converged state; ``trial`` for the trial points of a refinement.
 
         Refined special points and trial points are not the next point of the branch: the Hill
@@ -376,7 +377,7 @@ class Continuation:
                            measures=meas, floquet=fl, newton_iterations=st.iters, kind=kind,
                            tangent_V=float(st.t[M + 1]))
 
-    def _extrapolate(self, prev: _State, sigma: float, z_tan: np.ndarray):
+    def _extrapolate(self, prev: ContinuationState, sigma: float, z_tan: np.ndarray):
         """Cubic predictor: the Lagrange polynomial in arclength through the last four points.
 
         Its error is O(sigma^4) against O(sigma^2) for the tangent, so that one Newton step
@@ -395,7 +396,7 @@ class Continuation:
             return None
         return pred
 
-    def _correct(self, prev: _State, sigma: float, t_dir=None) -> _State:
+    def _correct(self, prev: ContinuationState, sigma: float, t_dir=None) -> ContinuationState:
         """Predict ``sigma`` along ``prev.t`` and correct onto the branch (arclength from prev)."""
         p, sc = self.problem, self._scale
         M = p.size
@@ -414,12 +415,12 @@ class Continuation:
             try:
                 z, it, J, dF, cond = self._newton(z_pred, rows, extra)
                 t = self._tangent(J, rows[0], t_dir)
-                return _State(z, t, prev.s + sigma, it, dF, cond)
+                return ContinuationState(z, t, prev.s + sigma, it, dF, cond)
             except ConvergenceError:
                 pass  # the tangent predictor below
         z, it, J, dF, cond = self._newton(z_tan, rows, extra)
         t = self._tangent(J, rows[0], t_dir)
-        return _State(z, t, prev.s + sigma, it, dF, cond)
+        return ContinuationState(z, t, prev.s + sigma, it, dF, cond)
 
     # ------------------------------------------------------------- the run
     def _hopf_point(self):
@@ -431,13 +432,13 @@ class Continuation:
         v_max = sr[1] if o.v_max is None else o.v_max
         dv = max(0.25, (v_max - v_min) / 400) if sr == (0.0, 100.0) else (v_max - v_min) / 400
         la = linear_analysis(self.system, v_min, v_max, dv=dv)
-        onsets = [c for c in la.flutter if c.direction > 0]
+        onsets = la.onsets
         if not onsets:
             raise NoHopfError(f"no flutter (Hopf) point of {self.system.name!r} in [{v_min:g}, {v_max:g}]"
                               f"{self._speed_unit}")
         return onsets[0]
 
-    def _start(self) -> _State:
+    def _start(self) -> ContinuationState:
         p, o = self.problem, self.options
         M, m, H = p.size, p.m, p.harmonics
         hopf = self._hopf_point()
@@ -482,7 +483,7 @@ class Continuation:
         self.branch.hopf = [{"V": float(hopf.V), "omega": float(hopf.omega)}]
         self._eps = eps
         self._dead = dead > 0
-        return _State(z, t, 0.0, it, dF, cond)
+        return ContinuationState(z, t, 0.0, it, dF, cond)
 
     def _v(self, V: float, fmt: str = ".6g") -> str:
         """``V`` in words of the model's units (``V = 17.96 m/s``, or ``U* = 6.285`` for a nondimensional model)."""
@@ -628,8 +629,8 @@ class Continuation:
             yield self._emit(new_pt, new)
             st, ds = new, ds_next
 
-    def _refine(self, st: _State, ds: float, g, g0: float, g1: float, need_point=False, tol=None, g_tol=None):
-        """Illinois root of g along the step from ``st`` (sigma in (0, ds)); a converged _State or None."""
+    def _refine(self, st: ContinuationState, ds: float, g, g0: float, g1: float, need_point=False, tol=None, g_tol=None):
+        """Illinois root of g along the step from ``st`` (sigma in (0, ds)); a converged ContinuationState or None."""
         tol = self.options.rel_tol_special if tol is None else tol
         M = self.problem.size
         lo, hi, glo, ghi = 0.0, ds, g0, g1
@@ -693,7 +694,7 @@ def _real_positive(*points) -> bool:
     return True
 
 
-def continue_lco(system, harmonics: int = 5, stability: str = "hill", **options) -> Branch:
+def continue_lco(system, harmonics: int = HARMONICS, stability: str = "hill", **options) -> Branch:
     """Continue the LCO branch of ``system`` from its first Hopf point; returns the :class:`Branch`.
 
     ``options`` are those of :class:`ContinuationOptions` plus ``n_time``, ``hopf`` (a

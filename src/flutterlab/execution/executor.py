@@ -14,7 +14,8 @@ Every executor has one method that matters, :meth:`Executor.map_runs`::
 * A run whose worker process died (killed, segfault, ``os._exit``) is
   resubmitted, up to ``retries`` times, before it is recorded as failed.
   Exceptions raised by ``fn`` itself are not retried (they are deterministic).
-* ``progress(done, total)`` is called as runs finish; ``cancel`` (a callable or
+* ``progress(fraction, message)`` is called as runs finish (fraction of the runs done;
+  message ``done/total``); ``cancel`` (a callable or
   a ``threading.Event``) stops submitting, cancels what has not started and
   returns what is done, with ``out.cancelled`` true.
 
@@ -195,7 +196,7 @@ class Executor:
         items: Iterable,
         store: RunStore | None = None,
         key_fn: Callable[[Any], str] | None = None,
-        progress: Callable[[int, int], None] | None = None,
+        progress: Callable[[float, str], None] | None = None,
         cancel=None,
         retries: int = 2,
         rerun_failed: bool = True,
@@ -212,7 +213,7 @@ class Executor:
             Store key of an item (default :func:`default_key` of the item and
             ``fn``'s qualified name); with no store it
             is still used, if given, to run duplicate items once.
-        progress : callable ``(done, total)``, optional
+        progress : callable ``(fraction, message)``, optional
         cancel : callable or Event, optional
         retries : int
             Resubmissions of a run whose worker died.
@@ -233,7 +234,7 @@ class Executor:
 
         def report():
             if progress is not None:
-                progress(done, n)
+                progress(done / max(n, 1), f"{done}/{n}")
 
         # Look up the store and group duplicates: one representative per key.
         todo: list[int] = []

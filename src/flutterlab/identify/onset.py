@@ -37,6 +37,7 @@ import numpy as np
 from scipy.special import ndtr
 
 from ..errors import ConvergenceError, DataFileError, FlutterlabError, NoHopfError, ParameterError
+from ..defaults import HARMONICS
 
 __all__ = ["OnsetDistribution", "onset_distribution", "onset_from_identification", "lco_onset_speed"]
 
@@ -50,7 +51,7 @@ def _stats(x: np.ndarray) -> dict:
             "ci95": [float(np.quantile(x, 0.025)), float(np.quantile(x, 0.975))]}
 
 
-def lco_onset_speed(system, harmonics: int = 5, v_min: float = 0.0, v_max: float = 100.0, hopf_index: int = 0,
+def lco_onset_speed(system, harmonics: int = HARMONICS, v_min: float = 0.0, v_max: float = 100.0, hopf_index: int = 0,
                     max_points: int = 400, max_step: float = 0.05, amplitude_max: float = math.inf):
     """``(V_on, V_F, status)``: the lowest LCO speed on the branch from the Hopf point, and V_F (m/s).
 
@@ -61,7 +62,7 @@ def lco_onset_speed(system, harmonics: int = 5, v_min: float = 0.0, v_max: float
     from ..linear import linear_analysis
 
     la = linear_analysis(system, v_min, v_max)
-    onsets = [c for c in la.flutter if c.direction > 0]
+    onsets = la.onsets
     if len(onsets) <= hopf_index:
         raise NoHopfError(f"no flutter onset #{hopf_index} of {system.name!r} in [{v_min:g}, {v_max:g}] m/s")
     hopf = onsets[hopf_index]
@@ -98,7 +99,7 @@ class OnsetDistribution:
     message: str = ""
     wall_time_s: float = 0.0
     model: str = ""
-    harmonics: int = 5
+    harmonics: int = HARMONICS
     failed_runs: int = 0
 
     @property
@@ -133,24 +134,15 @@ class OnsetDistribution:
 
     def save(self, directory) -> Path:
         """Write ``onset.csv`` (V, CDFs) and ``summary.json`` (and ``draws.csv``: per-draw values)."""
-        import csv
+        from ..serialize import dumps, write_csv
 
         d = Path(directory)
         d.mkdir(parents=True, exist_ok=True)
         tab = self.to_table()
-        with (d / "onset.csv").open("w", newline="") as fh:
-            w = csv.writer(fh)
-            w.writerow(list(tab))
-            for i in range(self.V.size):
-                w.writerow([repr(float(tab[k][i])) for k in tab])
-        with (d / "draws.csv").open("w", newline="") as fh:
-            w = csv.writer(fh)
-            w.writerow(["flutter_speed", "l1", "onset_mean", "onset_std"])
-            for row in zip(self.flutter_speed, self.l1, self.onset_mean, self.onset_std):
-                w.writerow([repr(float(v)) for v in row])
-        from ..continuation.branch import _jsonable
-
-        (d / "summary.json").write_text(json.dumps(_jsonable(self.summary()), indent=2))
+        write_csv(d / "onset.csv", list(tab), zip(*(tab[k] for k in tab)))
+        write_csv(d / "draws.csv", ["flutter_speed", "l1", "onset_mean", "onset_std"],
+                  zip(self.flutter_speed, self.l1, self.onset_mean, self.onset_std))
+        (d / "summary.json").write_text(dumps(self.summary(), indent=2))
         return d
 
 
@@ -170,7 +162,7 @@ def _maximin(U: np.ndarray, k: int, chosen: list, rng) -> list:
     return chosen
 
 
-def onset_distribution(system, names, samples, weights=None, harmonics: int = 5, n_draws: int = 2000,
+def onset_distribution(system, names, samples, weights=None, harmonics: int = HARMONICS, n_draws: int = 2000,
                        n_design: int = 12, n_validation: int = 6, max_design: int = 40, accuracy: float = 2e-3,
                        v_min: float = 0.0, v_max: float = 100.0, hopf_index: int = 0, rng=None, n_grid: int = 400,
                        progress=None, max_step: float = 0.05) -> OnsetDistribution:
@@ -178,7 +170,8 @@ def onset_distribution(system, names, samples, weights=None, harmonics: int = 5,
 
     ``weights`` (n,) importance weights or None; ``n_draws`` equally weighted draws are resampled
     with ``rng`` (a seed or numpy Generator).  See the module docstring for the design, the surrogate
-    and its validation.  ``progress(done, total, message)`` is called after each HBM run.
+    and its validation.  ``progress(fraction, message)`` is called after each HBM run
+    (fraction of the most runs it may take).
     """
     from ..inference._common import as_rng
     from ..linear import linear_analysis
@@ -210,7 +203,7 @@ def onset_distribution(system, names, samples, weights=None, harmonics: int = 5,
     l1 = np.full(len(draws), np.nan)
     if nonlinear_only:
         la = linear_analysis(system, v_min, v_max)
-        onsets = [c for c in la.flutter if c.direction > 0]
+        onsets = la.onsets
         if len(onsets) <= hopf_index:
             raise NoHopfError(f"no flutter onset #{hopf_index} of {system.name!r} in [{v_min:g}, {v_max:g}] m/s")
         Vf[:], Wf[:] = onsets[hopf_index].V, onsets[hopf_index].omega
@@ -219,7 +212,7 @@ def onset_distribution(system, names, samples, weights=None, harmonics: int = 5,
         for i, th in enumerate(draws):
             try:
                 la = linear_analysis(system.with_parameters(**dict(zip(names, th))), v_min, v_max, dv=0.25)
-                onsets = [c for c in la.flutter if c.direction > 0]
+                onsets = la.onsets
                 if len(onsets) > hopf_index:
                     Vf[i], Wf[i] = onsets[hopf_index].V, onsets[hopf_index].omega
             except FlutterlabError:
@@ -254,7 +247,7 @@ def onset_distribution(system, names, samples, weights=None, harmonics: int = 5,
                 failed += 1
                 y[j] = float("nan")
             if progress is not None:
-                progress(len(y), total, f"onset speed by harmonic balance: {len(y)} of at most {total} runs")
+                progress(len(y) / max(total, 1), f"onset speed by harmonic balance: {len(y)} of at most {total} runs")
 
     validation = []
     design = _maximin(U, min(n_design, total), [], rng)

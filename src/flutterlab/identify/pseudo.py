@@ -25,6 +25,7 @@ from ..sampling import as_generator
 from ..surrogate import arclength_features, monotone_prefix
 from ..surrogate.arclength import TIP_DEFLECTION, branch_arrays, resample_branch
 from .observations import Observations
+from ..defaults import HARMONICS
 
 __all__ = ["pseudo_data", "PseudoData", "arclength_pseudo_data", "tr9_pseudo_data", "TR9_DATASETS"]
 
@@ -32,7 +33,7 @@ __all__ = ["pseudo_data", "PseudoData", "arclength_pseudo_data", "tr9_pseudo_dat
 TR9_DATASETS = {1: ("beta_1C", -31.32, 590.6), 2: (TIP_DEFLECTION, -20.04, 379.0)}
 
 
-def pseudo_data(system, k: int = 8, noise: float = 0.05, rng=None, dof: str = "h", harmonics: int = 5,
+def pseudo_data(system, k: int = 8, noise: float = 0.05, rng=None, dof: str = "h", harmonics: int = HARMONICS,
                 unstable_range=(0.3, 0.9), stable_range=(1.1, 1.9), measure: str = "amp", v_max=None,
                 **continuation_options) -> Observations:
     """``k`` noisy LCO observations of ``dof`` on the branch of ``system`` (see the module docstring).
@@ -70,7 +71,7 @@ def pseudo_data(system, k: int = 8, noise: float = 0.05, rng=None, dof: str = "h
     gen = as_generator(rng)
     if v_max is None:
         la = linear_analysis(sysm, 0.0, 100.0)
-        onsets = [c.V for c in la.flutter if c.direction > 0]
+        onsets = [c.V for c in la.onsets]
         if not onsets:
             raise ParameterError(f"model {sysm.name!r} has no flutter onset below 100 m/s")
         v_max = 1.5 * onsets[0]
@@ -223,7 +224,7 @@ def tr9_pseudo_data(dataset: int = 1, rng=None, *, k: int = 6, noise: float = 0.
     kb2 = kb2 if Kb2 is None else float(Kb2)
     kb3 = kb3 if Kb3 is None else float(Kb3)
     system = get_model("tr9", Kb2=kb2, Kb3=kb3)
-    onsets = [c for c in linear_analysis(system, v_min, max(v_max, 450.0)).flutter if c.direction > 0]
+    onsets = linear_analysis(system, v_min, max(v_max, 450.0)).onsets
     if not 0 <= hopf < len(onsets):
         raise ParameterError(f"flutter onset {hopf} does not exist ({len(onsets)} onsets in range)")
     opts = dict(v_min=v_min, v_max=v_max, amplitude_max=1.0)

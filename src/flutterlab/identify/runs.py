@@ -35,6 +35,7 @@ import numpy as np
 
 from ..errors import ParameterError
 from ..execution import run_key
+from ..defaults import HARMONICS
 
 __all__ = ["RunSpec", "hbm_branch", "build_system", "branch_features", "arclength_branch_features", "is_monotone",
            "FORMS", "RUN_FORMAT"]
@@ -141,7 +142,7 @@ def _onset(sysm, v_min, v_max, index: int):
 
     lo = 0.0 if v_min is None else float(v_min)
     hi = max(450.0, float(v_max) if v_max is not None else 0.0)
-    onsets = [c for c in linear_analysis(sysm, lo, hi).flutter if c.direction > 0]
+    onsets = linear_analysis(sysm, lo, hi).onsets
     if not 0 <= index < len(onsets):
         raise NoHopfError(f"flutter onset {index} of {sysm.name!r} does not exist ({len(onsets)} onsets in "
                           f"[{lo:g}, {hi:g}] m/s)")
@@ -268,7 +269,7 @@ class RunSpec:
     model: str
     names: tuple
     dof: str
-    harmonics: int = 5
+    harmonics: int = HARMONICS
     form: str | None = None
     stability: str = "hill"
     options: dict = field(default_factory=dict)

@@ -55,6 +55,7 @@ from .runs import RunSpec, hbm_branch, is_monotone
 from .schedules import METHODS, get_schedule
 from .settings import IdentificationSettings, default_v_max, prior_box
 from .symmetry import find_symmetries, fundamental_box, mirrored_report
+from ..defaults import HARMONICS
 
 __all__ = ["Identification", "IdentificationSettings", "IterationRecord", "IdentificationResult", "METHODS",
            "SAMPLERS"]
@@ -105,7 +106,7 @@ class Identification:
     """
 
     def __init__(self, model, dof, params, prior, observations, method="pidb", sampler="tmcmc", sigma=0.6,
-                 harmonics=5, seed=1, store=None, executor=None, progress=None, run_function=None, **settings):
+                 harmonics=HARMONICS, seed=1, store=None, executor=None, progress=None, run_function=None, **settings):
         self.schedule = get_schedule(method)
         self._sampler = get_sampler(sampler)
         self.settings = st = IdentificationSettings.from_kwargs(**settings)
@@ -245,8 +246,8 @@ class Identification:
         items = [self.spec.item(x) for x in X]
         label = f"iteration {n}: HBM runs"
 
-        def prog(done, total):
-            self._report(done / max(total, 1), f"{label} {done}/{total}")
+        def prog(frac, message):
+            self._report(frac, f"{label} {message}")
 
         out = self.executor.map_runs(self._run_fn, items, store=self.store, key_fn=self.spec.key, progress=prog,
                                      cancel=lambda: self._cancel, rerun_failed=False)

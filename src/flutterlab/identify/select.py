@@ -39,6 +39,7 @@ from ..execution import get_executor
 from ..inference import metrics
 from ..serialize import jsonable
 from .scheme import Identification
+from ..defaults import HARMONICS
 
 __all__ = ["CANDIDATES", "SelectionResult", "select_models", "prediction_quality", "check_candidates"]
 
@@ -200,7 +201,7 @@ def _num(v, default=-math.inf):
 
 
 def select_models(model, observations, dof: str = "h", candidates=None, sigma: float = 0.6, method: str = "sdb",
-                  sampler: str = "tmcmc", harmonics: int = 5, seed: int = 1, store=None, executor=None,
+                  sampler: str = "tmcmc", harmonics: int = HARMONICS, seed: int = 1, store=None, executor=None,
                   progress=None, priors=None, **settings) -> SelectionResult:
     """Identify every candidate nonlinearity and rank them by evidence and quality (module docstring).
 

@@ -38,6 +38,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import ParameterError
+from ..defaults import HARMONICS
 
 __all__ = ["Symmetry", "SymmetryReport", "find_symmetries", "check_lco", "mirror", "mirrored_report", "fundamental_box",
            "SIGN_SYMMETRIC_MEASURES"]
@@ -181,7 +182,7 @@ def find_symmetries(model, names, form=None, measure: str = "amp", params=None, 
     return rep
 
 
-def check_lco(system, names, params, signs, harmonics: int = 5, dof=None, v_max=None, n_points: int = 40) -> float:
+def check_lco(system, names, params, signs, harmonics: int = HARMONICS, dof=None, v_max=None, n_points: int = 40) -> float:
     """Largest relative difference of speed and amplitude of one LCO branch at ``params`` and at the mapped
     parameters ``signs * params`` (the same continuation settings; compared at equal arclength index)."""
     from ..continuation import Continuation
@@ -192,7 +193,7 @@ def check_lco(system, names, params, signs, harmonics: int = 5, dof=None, v_max=
     dof = dof or system.nonlinear_dofs[0]
     if v_max is None:
         la = linear_analysis(system.with_parameters(**p1), 0.0, 500.0)
-        onsets = [c.V for c in la.flutter if c.direction > 0]
+        onsets = [c.V for c in la.onsets]
         if not onsets:
             raise ParameterError("no flutter onset below 500 m/s for the symmetry check")
         v_max = 1.3 * onsets[0]

@@ -262,7 +262,11 @@ def train_surrogate(
         Validation runs to use (``Y_val`` computed if omitted).
     rng : Generator or int or None
     progress : callable, optional
-        Called with each :class:`TrainingState`.
+        ``progress(fraction, message)`` after each iteration (the package's one progress signature):
+        ``fraction`` is the training runs so far over ``max_train`` (without a cap i/(i+1) at
+        iteration i; 1 when the loop stops), the
+        message names the iteration, runs and validation RRMS.  Use :func:`iter_training` for the
+        :class:`TrainingState` of each iteration.
     cancel : callable or threading.Event, optional
         Checked after each iteration; when true the loop stops.
 
@@ -292,4 +296,7 @@ def train_surrogate(
         except StopIteration as stop:
             return stop.value
         if progress is not None:
-            progress(state)
+            frac = 1.0 if state.done else (min(1.0, state.n_train / max(int(max_train), 1)) if max_train
+                                           else state.iteration / (state.iteration + 1))
+            progress(frac, f"training iteration {state.iteration}: {state.n_train} runs, validation RRMS "
+                           f"{state.rrms:.4g} ({state.status})")
