@@ -82,13 +82,10 @@ def _dof(sysm, dof: str | None, option: str = "--dof"):
 
 
 def draw_plots(path, enabled=True):
-    """The ``--plot`` hook: draw the output at ``path`` (figure.png + figure.html)."""
-    if not enabled:
-        return
-    from .figures import plot_output
+    """The ``--plot`` hook (:func:`flutterlab.figures.draw_plots`)."""
+    from .figures import draw_plots as _draw
 
-    for f in plot_output(path):
-        print(f"wrote {f}")
+    _draw(path, enabled)
 
 
 # ---------------------------------------------------------------------- commands

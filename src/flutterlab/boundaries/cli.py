@@ -140,7 +140,7 @@ def _stamp_summary(out: Path) -> None:
 
 
 def _plot(out: Path, enabled: bool) -> None:
-    from ..cli import draw_plots
+    from ..figures import draw_plots
 
     draw_plots(out, enabled)
 

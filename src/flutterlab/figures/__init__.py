@@ -25,7 +25,7 @@ from pathlib import Path
 
 from .data import Output, branch_output, load_output
 
-__all__ = ["plot_output", "load_output", "branch_output", "Output", "render_png", "render_html"]
+__all__ = ["plot_output", "draw_plots", "load_output", "branch_output", "Output", "render_png", "render_html"]
 
 
 def render_png(out: Output, path=None, width_px: int = 1800):
@@ -60,3 +60,14 @@ def plot_output(path, width_px: int = 1800, html: bool = True) -> list[Path]:
 
         files.append(render_html(out))
     return files
+
+
+def draw_plots(path, enabled: bool = True) -> list[Path]:
+    """The CLI's ``--plot`` hook: :func:`plot_output` of ``path`` when ``enabled``, naming each file written."""
+    if not enabled:
+        return []
+    files = plot_output(path)
+    for f in files:
+        print(f"wrote {f}")
+    return files
+

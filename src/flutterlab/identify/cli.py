@@ -99,12 +99,10 @@ def parse_priors(items) -> dict:
 
 
 def _plot(path, enabled):
-    """The ``--plot`` hook: figure.png and figure.html of the output (:mod:`flutterlab.figures`)."""
-    if enabled:
-        from ..figures import plot_output
+    """The ``--plot`` hook (:func:`flutterlab.figures.draw_plots`)."""
+    from ..figures import draw_plots
 
-        for f in plot_output(path):
-            print(f"wrote {f}")
+    draw_plots(path, enabled)
 
 
 def _output_units(summ: dict, dof: str) -> dict:
