@@ -786,8 +786,8 @@ def test_tr9_pseudo_data_load_in_the_background_and_a_run_waits_for_them(monkeyp
                           {"truth": {"Kb2": -31.32, "Kb3": 590.6}, "dataset": dataset})
 
     monkeypatch.setattr(surrogate, "tr9_pseudo_data", fake)
-    monkeypatch.setattr(U, "_PSEUDO_CACHE", {})
-    monkeypatch.setattr(U, "_PSEUDO_LOCKS", {})
+    monkeypatch.setattr(U.tr9data, "_PSEUDO_CACHE", {})
+    monkeypatch.setattr(U.tr9data, "_PSEUDO_LOCKS", {})
     iv = U.IdentifyViewer(threaded=True, use_store=False)
     try:
         iv.param.update(executor="thread", data_seed=7)

@@ -35,16 +35,10 @@ __all__ = ["main", "build_parser"]
 
 
 def _parse_sets(items) -> dict[str, float]:
-    out = {}
-    for it in items or []:
-        if "=" not in it:
-            raise FlutterlabError(f"--set expects NAME=VALUE, got {it!r}")
-        k, v = it.split("=", 1)
-        try:
-            out[k.strip()] = float(v)
-        except ValueError:
-            raise FlutterlabError(f"--set {k}: value {v!r} is not a number") from None
-    return out
+    """``--set NAME=VALUE`` items -> SI floats (:func:`flutterlab.namevalue.parse_numbers`)."""
+    from .namevalue import parse_numbers
+
+    return parse_numbers(items, "--set")
 
 
 def _model(name, sets=None):

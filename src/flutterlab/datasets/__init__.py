@@ -35,7 +35,7 @@ from pathlib import Path
 from ..errors import ParameterError
 
 __all__ = ["Dataset", "DATASETS", "list_datasets", "get_dataset", "is_dataset", "dataset_path", "load", "points",
-           "bristol_cbc", "licence", "source"]
+           "bristol_cbc", "licence", "source", "columns", "file_dataset"]
 
 _FILE = "bristol_cbc_lco_data.csv"
 _AMPLITUDE_COLUMNS = {"h": "heave_amp_m", "alpha": "pitch_amp_rad"}
@@ -112,6 +112,28 @@ def get_dataset(name: str) -> Dataset:
     return DATASETS[key]
 
 
+def columns(dof: str, name: str = "bristol-cfg1") -> dict:
+    """``{"V": ..., "amplitude": ...}``: the columns of dataset ``name``'s file that hold the speed and
+    the amplitude of ``dof`` (the Bristol file: ``wind_speed_m_s``; ``heave_amp_m`` for ``h``,
+    ``pitch_amp_rad`` for ``alpha``, in every configuration's rows).  The stability and frequency
+    columns keep their canonical names' defaults.  An unknown ``dof`` raises ParameterError."""
+    ds = get_dataset(name)
+    if dof not in _AMPLITUDE_COLUMNS:
+        raise ParameterError(f"the file of dataset {ds.name!r} holds amplitudes of {', '.join(_AMPLITUDE_COLUMNS)}, "
+                             f"not of {dof!r}")
+    return {"V": next(iter(ds.columns.values()))["V"], "amplitude": _AMPLITUDE_COLUMNS[dof]}
+
+
+def file_dataset(header) -> str | None:
+    """The name of the shipped dataset whose file has the columns of ``header`` (a CSV header line or
+    a list of column names), None for a file of another layout (e.g. the documented observation format)."""
+    for ds in DATASETS.values():
+        speed = next(iter(ds.columns.values()))["V"]
+        if (speed in header) if isinstance(header, str) else (speed in [str(c).strip() for c in header]):
+            return ds.name
+    return None
+
+
 def _data_file(filename: str) -> Path:
     p = resources.files(__name__).joinpath("data", filename)
     path = Path(str(p))
@@ -157,13 +179,14 @@ def load(name: str, dof: str = "h", columns=None, where=None):
     Returns :class:`flutterlab.identify.Observations` with V in m/s and the amplitude in the DoF's
     SI unit; ``source`` names the dataset and ``meta["dataset"]`` holds its name.
     """
-    from ..identify.observations import _parse_mapping, read_observations
+    from ..identify.observations import read_observations
+    from ..namevalue import parse_pairs
 
     ds = get_dataset(name)
     cmap = ds.column_map(dof)
-    cmap.update(_parse_mapping(columns, "--columns"))
+    cmap.update(parse_pairs(columns, "--columns"))
     filt = dict(ds.where)
-    filt.update(_parse_mapping(where, "--where"))
+    filt.update(parse_pairs(where, "--where"))
     obs = read_observations(dataset_path(ds.name), dof=dof, columns=cmap, where=filt)
     extra = {k: v for k, v in filt.items() if ds.where.get(k) != v}
     obs.source = f"dataset {ds.name}" + (" [" + ", ".join(f"{k}={v}" for k, v in extra.items()) + "]" if extra else "")

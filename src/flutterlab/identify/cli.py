@@ -35,7 +35,8 @@ from ..progress import Progress
 from ..outputs import Terminate as _Terminate
 from ..outputs import check_out_dir, save_atomic
 from ..outputs import stop_on_signals as _stop_on_signals
-from .observations import _parse_mapping, read_observations
+from ..namevalue import parse_pairs
+from .observations import read_observations
 
 __all__ = ["run_identify", "run_select", "run_pseudo", "parse_priors", "parse_settings"]
 
@@ -69,7 +70,7 @@ def parse_settings(items) -> dict:
 
     known = {f.name for f in fields(IdentificationSettings)}
     out = {}
-    for k, v in _parse_mapping(list(items or []), "--setting").items():
+    for k, v in parse_pairs(list(items or []), "--setting").items():
         if k not in known:
             raise ParameterError(f"--setting: unknown setting {k!r}; known: {', '.join(sorted(known))}")
         out[k] = _value(v)

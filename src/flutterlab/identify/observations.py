@@ -35,6 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import DataFileError, ParameterError, ShapeError
+from ..namevalue import parse_pairs
 
 __all__ = ["Observations", "read_observations", "CANONICAL_COLUMNS"]
 
@@ -151,25 +152,6 @@ class Observations:
                 f"unstable={self.n_unstable}, source={self.source!r})")
 
 
-def _parse_mapping(items, what: str) -> dict:
-    """``{"A": "b"}`` or ``["A=b", ...]`` (command-line form) -> dict."""
-    if items is None:
-        return {}
-    if isinstance(items, dict):
-        return {str(k).strip(): str(v).strip() for k, v in items.items()}
-    out = {}
-    for it in items:
-        for part in str(it).split(","):
-            part = part.strip()
-            if not part:
-                continue
-            if "=" not in part:
-                raise ParameterError(f"{what} expects NAME=VALUE, got {part!r}")
-            k, v = part.split("=", 1)
-            out[k.strip()] = v.strip()
-    return out
-
-
 def read_observations(path, dof: str = "h", columns=None, where=None) -> Observations:
     """Read LCO observations from a CSV file (see the module docstring for the format).
 
@@ -191,8 +173,8 @@ def read_observations(path, dof: str = "h", columns=None, where=None) -> Observa
     path = Path(path)
     if not path.exists():
         raise DataFileError(f"{path}: no such observation file")
-    cmap = _parse_mapping(columns, "--columns")
-    filt = _parse_mapping(where, "--where")
+    cmap = parse_pairs(columns, "--columns")
+    filt = parse_pairs(where, "--where")
     unknown = [k for k in cmap if k not in CANONICAL_COLUMNS]
     if unknown:
         raise ParameterError(f"unknown observation column(s) {unknown}; the canonical names are "
