@@ -35,7 +35,7 @@ from pathlib import Path
 from ..errors import ParameterError
 
 __all__ = ["Dataset", "DATASETS", "list_datasets", "get_dataset", "is_dataset", "dataset_path", "load", "points",
-           "bristol_cbc", "licence", "source", "columns", "file_dataset"]
+           "bristol_cbc", "licence", "source", "columns", "file_dataset", "for_model"]
 
 _FILE = "bristol_cbc_lco_data.csv"
 _AMPLITUDE_COLUMNS = {"h": "heave_amp_m", "alpha": "pitch_amp_rad"}
@@ -49,7 +49,7 @@ class Dataset:
     ``frequency_Hz``; see :mod:`flutterlab.identify.observations`) to the file's columns for the
     amplitude of ``dof``; ``where`` selects the rows.  ``model`` is the preset it was measured on,
     ``sigma`` the width parameter sigma_p (m/s) the thesis uses with it, ``units`` the unit of each
-    DoF's amplitude.
+    DoF's amplitude, ``subset`` whether it holds the thesis' subset of the stored rows (else all of them).
     """
 
     name: str
@@ -60,6 +60,7 @@ class Dataset:
     model: str
     sigma: float
     units: dict = field(default_factory=dict)
+    subset: bool = True
 
     @property
     def dofs(self) -> tuple:
@@ -87,7 +88,7 @@ def _bristol(config: int, subset: bool) -> Dataset:
         description=f"Bristol flutter rig CBC LCOs, configuration {config}, {what} ({n} points; "
                     f"amplitudes of {', '.join(dofs)})",
         columns=cols, where=where, model=f"rig-cfg{config}", sigma=0.6 if config == 1 else 0.85,
-        units={d: {"h": "m", "alpha": "rad"}[d] for d in dofs})
+        units={d: {"h": "m", "alpha": "rad"}[d] for d in dofs}, subset=subset)
 
 
 DATASETS: dict[str, Dataset] = {d.name: d for d in (_bristol(1, True), _bristol(2, True),
@@ -132,6 +133,13 @@ def file_dataset(header) -> str | None:
         if (speed in header) if isinstance(header, str) else (speed in [str(c).strip() for c in header]):
             return ds.name
     return None
+
+
+def for_model(model: str, subset: bool | None = None) -> list[str]:
+    """Names of the shipped datasets measured on ``model`` (a preset whose name starts with the
+    dataset's ``model``, e.g. ``rig-cfg1-lee-2dof`` for ``bristol-cfg1``); ``subset`` True / False
+    keeps the thesis' subsets / the all-rows datasets only.  Empty for a model without measurements."""
+    return [d.name for d in DATASETS.values() if str(model).startswith(d.model) and (subset is None or d.subset == subset)]
 
 
 def _data_file(filename: str) -> Path:

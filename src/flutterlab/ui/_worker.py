@@ -57,7 +57,9 @@ class Dispatcher:
         self.closed = False
 
     # -------------------------------------------------------------- basics
-    def _wrap(self, fn):
+    def wrap(self, fn):
+        """``fn`` as a callback of the session's document: run with the document current, skipped after
+        :meth:`close`, an exception logged instead of ending the session's loop."""
         doc = self.doc
 
         def run():
@@ -84,7 +86,7 @@ class Dispatcher:
                     log.exception("flutterlab ui: page update failed")
             return
         try:
-            self.doc.add_next_tick_callback(self._wrap(fn))
+            self.doc.add_next_tick_callback(self.wrap(fn))
         except Exception:  # document already gone (session closed)
             self.closed = True
 
@@ -111,7 +113,7 @@ class Dispatcher:
             self.call(flush)
         else:
             try:
-                self.doc.add_timeout_callback(self._wrap(flush), int(wait * 1000) + 1)
+                self.doc.add_timeout_callback(self.wrap(flush), int(wait * 1000) + 1)
             except Exception:
                 self.closed = True
 

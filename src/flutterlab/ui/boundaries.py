@@ -22,6 +22,7 @@ import param
 
 from .. import FlutterlabError
 from ..boundaries import FoldCurveContinuation, hopf_curve
+from ..defaults import HARMONICS, HARMONICS_BOUNDS
 from ._worker import Dispatcher, Job, Worker, current_document
 
 __all__ = ["BoundariesViewer", "curve_columns"]
@@ -52,7 +53,7 @@ class BoundariesViewer(param.Parameterized):
     parameter = param.Selector(default=None, objects=[], doc="model parameter p continued with V")
     p_from = param.Number(default=0.0, doc="start value of p")
     p_to = param.Number(default=1.0, doc="end value of p")
-    harmonics = param.Integer(default=5, bounds=(1, 40), doc="harmonics of the fold curve")
+    harmonics = param.Integer(default=HARMONICS, bounds=HARMONICS_BOUNDS, doc="harmonics of the fold curve")
     fold_index = param.Integer(default=0, bounds=(0, 20), doc="fold of the start branch (0-based)")
     max_points = param.Integer(default=300, bounds=(2, MAX_POINTS), doc="point budget of each curve")
     v_max = param.Number(default=60.0, doc="highest speed (m/s)")

@@ -13,42 +13,43 @@ Without a server session (tests, notebooks run headless) the work runs inline, s
 
 from __future__ import annotations
 
-import csv
 import html
 import io
 import math
 import time
 from pathlib import Path
 
-import numpy as np
 import param
 
-from .. import FlutterlabError
+from .. import FlutterlabError, datasets
 from ..continuation import Continuation
-from ..datasets import bristol_cbc, dataset_path
+from ..defaults import HARMONICS, HARMONICS_BOUNDS
 from ..linear import linear_analysis
 from . import _escape as _esc
 from ._worker import Dispatcher, Job, Worker, current_document
-from .picker import DEFAULT_MODEL, ModelPicker, describe_system
-from .plots import (BRANCH_COLORS, MEASURE_LABELS, PALETTE, ExplorerFigures, SpeedUnits, branch_columns,
-                    branches_columns, locus_columns, multiplier_columns, reconstruct, segments, split_unit)
+from .controls import dof_tooltip, nonlinear_sliders, onsets_html
+from .export import branches_csv, render_branch
+from .picker import DEFAULT_MODEL, ModelPicker, default_speed_range, describe_system
+from .plots import (MEASURE_LABELS, PALETTE, ExplorerFigures, SpeedUnits,
+                    branches_columns, kept_columns, locus_columns, multiplier_columns, reconstruct)
 
 __all__ = ["Explorer", "rig_observations"]
 
 
 def rig_data_path() -> Path:
     """The Bristol rig's LCO data file shipped with flutterlab (:mod:`flutterlab.datasets`)."""
-    return dataset_path("bristol-cfg1")
+    return datasets.dataset_path("bristol-cfg1")
 
 
 def rig_observations(model_name: str, dof: str) -> dict | None:
-    """Measured LCO amplitudes of the rig configuration of ``model_name`` (for the overlay): every
-    stored point of that configuration (:func:`flutterlab.datasets.bristol_cbc` with ``subset=False``)."""
-    if not model_name.startswith("rig-cfg") or model_name[len("rig-cfg"):][:1] not in ("1", "2"):
-        return None
+    """Measured LCO amplitudes of ``model_name`` for the overlay: every stored point of its dataset
+    (:func:`flutterlab.datasets.for_model`, all rows); None without measurements of ``dof``."""
+    names = datasets.for_model(model_name, subset=False)
     try:
-        obs = bristol_cbc(int(model_name[len("rig-cfg")]), dof=dof, subset=False)
+        obs = datasets.load(names[0], dof=dof) if names else None
     except FlutterlabError:  # no amplitudes of this DoF in the data
+        return None
+    if obs is None:
         return None
     return {"V": obs.V.tolist(), "y": obs.amplitude.tolist(),
             "stability": ["stable" if st else "unstable" for st in obs.stable]}
@@ -57,7 +58,7 @@ def rig_observations(model_name: str, dof: str) -> dict | None:
 class Explorer(param.Parameterized):
     """Continuation explorer for one session (see the module docstring)."""
 
-    harmonics = param.Integer(default=5, bounds=(1, 40), doc="harmonic order H")
+    harmonics = param.Integer(default=HARMONICS, bounds=HARMONICS_BOUNDS, doc="harmonic order H")
     stability = param.Selector(default="hill", objects=["hill", "koopman", "time", "none"],
                                doc="Floquet stability method")
     v_min = param.Number(default=0.0, doc="lowest speed of the branch (m/s)")
@@ -95,7 +96,7 @@ class Explorer(param.Parameterized):
         system = self.picker.system
         params.setdefault("nonlinear", dict(system.nonlinear_parameters))
         if model != DEFAULT_MODEL and "v_min" not in params and "v_max" not in params:
-            v_range = _speed_range(system)  # a range holding the model's flutter onset
+            v_range = default_speed_range(system)  # a range holding the model's flutter onset
             if v_range is not None:
                 params["v_min"], params["v_max"] = v_range
         dof = params.pop("dof", None)
@@ -147,8 +148,8 @@ class Explorer(param.Parameterized):
                         started.append(True)
                         self.run()
 
-                pn.state.onload(self.dispatcher._wrap(start))
-                doc.add_timeout_callback(self.dispatcher._wrap(start), 10000)
+                pn.state.onload(self.dispatcher.wrap(start))
+                doc.add_timeout_callback(self.dispatcher.wrap(start), 10000)
             else:
                 self.run()
 
@@ -178,7 +179,7 @@ class Explorer(param.Parameterized):
         try:
             self._set_dofs(system)
             self.nonlinear = dict(system.nonlinear_parameters)
-            v_range = _speed_range(system)
+            v_range = default_speed_range(system)
             if v_range is not None:
                 self.v_min, self.v_max = v_range
         finally:
@@ -243,7 +244,7 @@ class Explorer(param.Parameterized):
                 la = linear_analysis(system, max(v_lo, 0.0), v_hi, dv=0.1)
                 self._linear_cache = {key: la}
             disp.call(lambda: self._show_linear(run_id, la))
-            ons = sorted((c for c in la.flutter if c.direction > 0 and v_lo <= c.V <= v_hi), key=lambda c: c.V)
+            ons = sorted((c for c in la.onsets if v_lo <= c.V <= v_hi), key=lambda c: c.V)
             if follow == "lowest onset":
                 ons = ons[:1]
             done_branches = holder["branches"]
@@ -439,20 +440,7 @@ class Explorer(param.Parameterized):
                                             (f": {nb} branches" if nb > 1 else ""))
 
     def _draw_kept(self):
-        ks = {"xs": [], "ys": [], "color": [], "label": []}
-        ku = {"xs": [], "ys": [], "color": [], "label": []}
-        for k in self.kept:
-            if self.dof not in k["branch"].dofs:
-                continue
-            cols = branch_columns(k["points"], k["branch"].dofs, self.dof, self.measure)
-            segs = segments(cols["V"], cols["y"], cols["stability"])
-            for name, tgt in (("stable", ks), ("unknown", ks), ("unstable", ku)):
-                for xs, ys in zip(segs[name]["xs"], segs[name]["ys"]):
-                    tgt["xs"].append(xs)
-                    tgt["ys"].append(ys)
-                    tgt["color"].append(k["color"])
-                    tgt["label"].append(k["label"])
-        self.figs.set_kept(ks, ku)
+        self.figs.set_kept(*kept_columns(self.kept, self.dof, self.measure))
 
     def _draw_observations(self):
         obs = rig_observations(self.picker.model, self.dof) if self.show_data else None
@@ -620,21 +608,7 @@ class Explorer(param.Parameterized):
         entries = [{"branch": b, "points": ps, "label": self.branch_label + (f" branch {k + 1}" if nb > 1 else "")}
                    for k, (b, ps) in enumerate(zip(self.branches, self._branch_points))] if self.points else []
         entries += [{**k, "label": k.get("full_label", k["label"])} for k in self.kept]
-        out = io.StringIO()
-        w = csv.writer(out)
-        header = None
-        for e in entries:
-            b = e["branch"]
-            sub = type(b)(model=b.model, dofs=b.dofs, nonlinear_dofs=b.nonlinear_dofs, harmonics=b.harmonics,
-                          n_time=b.n_time, stability=b.stability, parameters=b.parameters, points=list(e["points"]))
-            table = sub.to_table()
-            keys = list(table)
-            if header is None:
-                header = ["branch"] + keys
-                w.writerow(header)
-            for i in range(len(sub.points)):
-                w.writerow([e["label"]] + [_fmt(table[k][i]) for k in keys])
-        return out.getvalue()
+        return branches_csv(entries)
 
     def export_branch(self):
         """The branch the export draws: the selected point's branch (the first when nothing is selected)."""
@@ -645,15 +619,8 @@ class Explorer(param.Parameterized):
 
     def _render(self, kind: str, **kw):
         """The CLI's figure of the exported branch (:mod:`flutterlab.figures`), as bytes of ``kind`` (png/html)."""
-        import tempfile
-
-        from ..figures import branch_output, render_html, render_png
-
         k, br = self.export_branch()
-        with tempfile.TemporaryDirectory(prefix="flutterlab-export-") as d:
-            out = branch_output(br, Path(d) / f"branch{k + 1}")
-            path = render_png(out, **kw) if kind == "png" else render_html(out)
-            return path.read_bytes()
+        return render_branch(br, k, kind, **kw)
 
     def _export_or_note(self, kind):
         try:
@@ -677,45 +644,13 @@ class Explorer(param.Parameterized):
         self._nl_box.objects = self._nl_widgets()
 
     def _nl_widgets(self):
-        import panel as pn
+        return nonlinear_sliders(self.picker.system, self.nonlinear, self._set_nonlinear)
 
-        system = self.picker.system
-        out = []
-        for k, v in system.nonlinear_parameters.items():
-            full = system.units.get(k, "") if getattr(system, "units", None) else ""
-            unit, note = split_unit(full)
-            span = 2 * abs(v) if v != 0 else 1.0
-            name = _esc.text(f"{k} [{unit}]" if unit else k)  # a user string: escaped, never a raw CSS class
-            w = pn.widgets.EditableFloatSlider(label=name, value=float(self.nonlinear.get(k, v)),
-                                               start=float(v - span), end=float(v + span), step=float(span / 1000),
-                                               format="0[.]00000", sizing_mode="stretch_width",
-                                               css_classes=[_esc.css_class("nl", k)])
-
-            def on_change(event, k=k):
-                if event.new is None:
-                    return
-                d = dict(self.nonlinear)
-                d[k] = float(event.new)
-                self.nonlinear = d
-
-            w.param.watch(on_change, "value")
-            tip = f"{k}: nonlinear stiffness coefficient of the model" + (f", in {full}" if full else "")
-            if note:
-                tip += f" ({note})"
-            out.append(pn.Row(w, pn.widgets.TooltipIcon(value=_esc.text(tip), margin=(22, 0, 0, 0)),  # renders HTML
-                              sizing_mode="stretch_width"))
-        if not out:
-            out.append(pn.pane.Markdown("_this model has no nonlinear parameters_"))
-        return out
+    def _set_nonlinear(self, name: str, value: float):
+        self.nonlinear = {**self.nonlinear, name: value}
 
     def _dof_tip(self):
-        system = self.picker.system
-        full = system.units.get(self.dof, "") if getattr(system, "units", None) else ""
-        unit, note = split_unit(full)
-        words = {"amp": "half the peak-to-peak of the reconstructed signal", "a1": "amplitude of the first harmonic",
-                 "max": "largest value over a period", "min": "smallest value over a period"}
-        return _esc.text(f"{self.dof}: {note or 'degree of freedom'}" + (f", in {unit}" if unit else "") +
-                         f". Measure: {words.get(self.measure, self.measure)}.")  # a tooltip renders HTML
+        return dof_tooltip(self.picker.system, self.dof, self.measure)
 
     def _relabel_speed_inputs(self):
         su = self.speed_units
@@ -723,14 +658,7 @@ class Explorer(param.Parameterized):
             w.name = f"{su.symbol} {lo}" + (f" [{su.unit}]" if su.unit else "")
 
     def _onsets_html(self):
-        su = self.speed_units
-        if not self.onsets:
-            return "<div class='fl-onsets'>no flutter onset in the speed range</div>"
-        rows = "".join(
-            f"<li><span style='color:{BRANCH_COLORS[k % len(BRANCH_COLORS)]};font-weight:bold'>&#9632;</span> "
-            f"branch {k + 1}: {su.eq(V, '.4g')}, {su.freq(2 * math.pi * f, '.4g')}</li>"
-            for k, (V, f) in enumerate(self.onsets))
-        return f"<div class='fl-onsets'><b>Flutter onsets in range</b><ul style='margin:2px 0 0 0;padding-left:16px'>{rows}</ul></div>"
+        return onsets_html(self.onsets, self.speed_units)
 
     def controls(self):
         self.__panel__()
@@ -866,30 +794,3 @@ class Explorer(param.Parameterized):
         self.dispatcher.close()
         self.worker.close()
         self.aux.close()
-
-
-def _speed_range(system, v_top: float = 400.0):
-    """A speed range holding the model's first flutter onset: (0, 1.25 V_f), or None if none below v_top.
-
-    A model file's own speed range (``System.speed_range``, in its speed unit) is used as it is.
-    """
-    own = getattr(system, "speed_range", None)
-    if own is not None:
-        return float(own[0]), float(own[1])
-    try:
-        la = linear_analysis(system, 0.0, v_top, dv=0.5)
-    except FlutterlabError:
-        return None
-    ons = [c.V for c in la.flutter if c.direction > 0]
-    if not ons:
-        return None
-    vf = min(ons)
-    top = 1.25 * vf
-    mag = 10 ** math.floor(math.log10(top))
-    return 0.0, float(math.ceil(top / (mag / 2)) * (mag / 2))
-
-
-def _fmt(v):
-    if isinstance(v, (float, np.floating)):
-        return repr(float(v))
-    return v

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import html
 import io
+import math
 import re
 import shutil
 import tempfile
@@ -30,7 +31,7 @@ from . import _escape as _esc
 from .. import FlutterlabError, get_model, list_presets
 from ..models import loads_model
 
-__all__ = ["ModelPicker", "DEFAULT_MODEL", "MAX_MODEL_BYTES", "describe_system"]
+__all__ = ["default_speed_range", "ModelPicker", "DEFAULT_MODEL", "MAX_MODEL_BYTES", "describe_system"]
 
 DEFAULT_MODEL = "rig-cfg1-lee"
 MAX_MODEL_BYTES = 256 * 1024  # a model file is a few kB; anything larger is refused unread
@@ -266,3 +267,27 @@ def _describe(system) -> str:
     nl = ", ".join(f"{k} = {v:g}" for k, v in system.nonlinear_parameters.items())
     return (f"**{system.name}**: DoFs {', '.join(system.dofs)}; nonlinear on "
             f"{', '.join(system.nonlinear_dofs) or 'none'}" + (f" ({nl})" if nl else ""))
+
+
+def default_speed_range(system, v_top: float = 400.0):
+    """A speed range holding the model's first flutter onset: (0, 1.25 V_f) rounded up to half a
+    decade step, or None if there is no onset below ``v_top``.
+
+    A model file's own speed range (``System.speed_range``, in its speed unit) is used as it is.
+    """
+    own = getattr(system, "speed_range", None)
+    if own is not None:
+        return float(own[0]), float(own[1])
+    from ..linear import linear_analysis
+
+    try:
+        la = linear_analysis(system, 0.0, v_top, dv=0.5)
+    except FlutterlabError:
+        return None
+    ons = [c.V for c in la.onsets]
+    if not ons:
+        return None
+    vf = min(ons)
+    top = 1.25 * vf
+    mag = 10 ** math.floor(math.log10(top))
+    return 0.0, float(math.ceil(top / (mag / 2)) * (mag / 2))

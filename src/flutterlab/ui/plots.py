@@ -16,7 +16,7 @@ import numpy as np
 
 __all__ = [
     "MEASURE_LABELS", "PALETTE", "BRANCH_COLORS", "split_unit", "axis_label", "branch_columns", "segments", "special_columns", "multiplier_columns",
-    "reconstruct", "locus_columns", "branches_columns", "branch_label", "sync_legend", "ExplorerFigures",
+    "reconstruct", "locus_columns", "branches_columns", "kept_columns", "branch_label", "sync_legend", "ExplorerFigures",
     "SpeedUnits",
 ]
 
@@ -208,6 +208,26 @@ def branch_label(k: int, branch) -> str:
         return f"branch {k + 1}: from a picked point at {su.eq(branch.points[0].V, '.4g')}"
     h = branch.hopf[0]["V"] if branch.hopf else float("nan")
     return f"branch {k + 1}: from Hopf {su.speed(h)}"
+
+
+def kept_columns(kept, dof: str, measure: str) -> tuple:
+    """``(stable, unstable)`` multi-line columns (``xs, ys, color, label``) of the kept branches (dicts
+    with ``branch``, ``points``, ``color``, ``label``) for ``dof`` and ``measure``; points of unknown
+    stability go with the stable lines; branches without ``dof`` are left out."""
+    ks = {"xs": [], "ys": [], "color": [], "label": []}
+    ku = {"xs": [], "ys": [], "color": [], "label": []}
+    for k in kept:
+        if dof not in k["branch"].dofs:
+            continue
+        cols = branch_columns(k["points"], k["branch"].dofs, dof, measure)
+        segs = segments(cols["V"], cols["y"], cols["stability"])
+        for name, tgt in (("stable", ks), ("unknown", ks), ("unstable", ku)):
+            for xs, ys in zip(segs[name]["xs"], segs[name]["ys"]):
+                tgt["xs"].append(xs)
+                tgt["ys"].append(ys)
+                tgt["color"].append(k["color"])
+                tgt["label"].append(k["label"])
+    return ks, ku
 
 
 def branches_columns(branches, dof: str, measure: str) -> dict:

@@ -9,6 +9,7 @@ import numpy as np
 import param
 
 from ... import FlutterlabError
+from ...defaults import HARMONICS
 from ...identify.presets import identification_defaults
 from .. import _escape as _esc
 from .._worker import Dispatcher, Job, Worker, current_document
@@ -139,7 +140,7 @@ class SelectionViewer(param.Parameterized):
                     dof=obs.dof or (src.dof if src is not None else "h"), candidates=list(self.candidates),
                     sigma=float(self.sigma), method=self.method,
                     sampler=src.sampler if src is not None else "tmcmc",
-                    harmonics=int(src.harmonics) if src is not None else 5, seed=int(src.seed) if src is not None else 1,
+                    harmonics=int(src.harmonics) if src is not None else HARMONICS, seed=int(src.seed) if src is not None else 1,
                     store=str(src.store_path) if (src is not None and src.use_store) else None)
         try:  # a candidate that does not fit the model is an error now, not a run that never starts
             from ...identify.select import CANDIDATES, check_candidates
