@@ -61,6 +61,7 @@ ARCLENGTH_BUDGETS = {
                      n_band_samples=300, n_arclength=30),
     "thesis": {},
 }
+
 # the model knowledge (per-model settings, sigma_p, harmonics, data sources, priors) is the engine's:
 # flutterlab.identify.presets; the shipped files' columns are flutterlab.datasets'
 #: settings every identification of a model needs (user ``settings`` override them; IdentificationDefaults.settings)
@@ -105,6 +106,7 @@ def _too_large(label: str, size: int, limit: int, what: str) -> str:
     if limit < 1024 ** 2:
         return f"{label}: file is {size / 1024:.0f} kB, larger than the limit of {limit // 1024} kB for {what}"
     return f"{label}: file is {size / 1024 ** 2:.1f} MB, larger than the limit of {limit // 1024 ** 2} MB for {what}"
+
 
 class IdentifyViewer(param.Parameterized):
     """Set up and run an identification; its records stream into :attr:`iterations`."""
