@@ -36,8 +36,9 @@ def _support(x, w, lo, hi):
     pad = 0.1 * (b - a) if b > a else 0.05 * (hi - lo)
     return float(max(lo, a - pad)), float(min(hi, b + pad))
 
+
 class IterationViewer(param.Parameterized):
-    """Step through the iterations of an identification (see the module docstring)."""
+    """Step through the iterations of an identification (see :mod:`flutterlab.ui.identify`)."""
 
     index = param.Integer(default=0, bounds=(0, None), doc="iteration shown (0-based into records)")
     observations = param.Parameter(default=None, doc="Observations drawn on the diagram")

@@ -20,7 +20,8 @@ __all__ = ["SelectionViewer"]
 
 
 class _Stopped(Exception):
-    pass
+    """Raised by the progress callback when the user stops the model selection."""
+
 
 class SelectionViewer(param.Parameterized):
     """Rank candidate nonlinearities by evidence and quality (thesis Tables 4.4-4.6).
