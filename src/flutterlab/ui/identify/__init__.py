@@ -21,6 +21,13 @@
   sessions) and identifies Kb2, Kb3 on the whirl branch from the second flutter onset with
   arclength surrogates.  Saved records (``records.json``) can be downloaded and opened again.
 * :class:`SelectionViewer` ranks candidate nonlinearities by evidence and quality.
+
+Modules: ``iterations`` (:class:`IterationViewer`), ``setup`` (:class:`IdentifyViewer`, the run
+budgets and upload limits), ``selection`` (:class:`SelectionViewer`), ``records`` (plot columns,
+tables, ``records.json`` and findings of records: no widgets), ``tr9data`` (the pseudo data shared
+by the sessions).  What a model needs (sigma_p, H, onset and speed range, data sources, prior box)
+comes from the engine, :func:`flutterlab.identify.presets.identification_defaults`; the shipped
+files' columns from :mod:`flutterlab.datasets`.
 """
 
 from .iterations import IterationViewer
