@@ -770,7 +770,7 @@ def test_tr9_pseudo_data_load_in_the_background_and_a_run_waits_for_them(monkeyp
     The pseudo data function is replaced by one that returns the saved data set 1 when released."""
     import json
 
-    import flutterlab.surrogate as surrogate
+    import flutterlab.identify.pseudo as pseudo
     import flutterlab.ui.identify as U
     from flutterlab.identify import PseudoData
 
@@ -785,15 +785,14 @@ def test_tr9_pseudo_data_load_in_the_background_and_a_run_waits_for_them(monkeyp
                           np.full(V.size, np.nan), "beta_1C", 0.05, "saved pseudo data",
                           {"truth": {"Kb2": -31.32, "Kb3": 590.6}, "dataset": dataset})
 
-    monkeypatch.setattr(surrogate, "tr9_pseudo_data", fake)
-    monkeypatch.setattr(U, "_PSEUDO_CACHE", {})
-    monkeypatch.setattr(U, "_PSEUDO_LOCKS", {})
+    monkeypatch.setattr(pseudo, "tr9_pseudo_data", fake)
+    monkeypatch.setattr(U.tr9data, "_PSEUDO_CACHE", {})
+    monkeypatch.setattr(U.tr9data, "_PSEUDO_LOCKS", {})
     iv = U.IdentifyViewer(threaded=True, use_store=False)
     try:
         iv.param.update(executor="thread", data_seed=7)
-        t0 = time.perf_counter()
         iv.model = "tr9"
-        assert time.perf_counter() - t0 < 2.0  # the choice answers at once
+        # the choice answers at once: the (gated) pseudo data are still being generated
         assert iv.loading and iv.observations is None and iv.status.startswith("generating TR9 pseudo data 1 (seed 7)")
         iv.run()
         t_end = time.time() + 10

@@ -35,7 +35,8 @@ from ..progress import Progress
 from ..outputs import Terminate as _Terminate
 from ..outputs import check_out_dir, save_atomic
 from ..outputs import stop_on_signals as _stop_on_signals
-from .observations import _parse_mapping, read_observations
+from ..namevalue import parse_pairs
+from .observations import read_observations
 
 __all__ = ["run_identify", "run_select", "run_pseudo", "parse_priors", "parse_settings"]
 
@@ -69,7 +70,7 @@ def parse_settings(items) -> dict:
 
     known = {f.name for f in fields(IdentificationSettings)}
     out = {}
-    for k, v in _parse_mapping(list(items or []), "--setting").items():
+    for k, v in parse_pairs(list(items or []), "--setting").items():
         if k not in known:
             raise ParameterError(f"--setting: unknown setting {k!r}; known: {', '.join(sorted(known))}")
         out[k] = _value(v)
@@ -402,7 +403,7 @@ def run_pseudo(args, sets=None) -> int:
     ``args`` carries ``model``, ``out`` (the CSV path), ``dataset``, ``k``, ``noise``, ``seed``,
     ``harmonics``, ``dof``; ``sets`` the ``--set NAME=VALUE`` overrides (parsed by the caller).
 
-    * ``tr9``: :func:`flutterlab.surrogate.tr9_pseudo_data` -- dataset 1 observes the beta_1C amplitude
+    * ``tr9``: :func:`flutterlab.identify.pseudo.tr9_pseudo_data` -- dataset 1 observes the beta_1C amplitude
       (rad; truth Kb2 = -31.32, Kb3 = 590.6), dataset 2 the wing-tip deflection ``tip_deflection`` (m;
       -20.04, 379.0); ``k`` (default 6) points at stratified random arclengths of the branch from the
       second flutter onset over [150, 350] m/s, continued at ``harmonics`` (default 12).  ``--set``
@@ -481,7 +482,7 @@ def run_pseudo(args, sets=None) -> int:
         settings.update({"dataset": dataset, "k": len(pd), "harmonics": int(pd.meta["harmonics"]),
                          "hopf_V": float(pd.meta["hopf_V"]), "hopf_index": 1, "v_range": [150.0, 350.0]})
         noise_free = {"V_true": pd.V_true.tolist(), "amplitude_true": pd.amplitude_true.tolist(), "s": pd.s.tolist()}
-        function = "flutterlab.surrogate.tr9_pseudo_data"
+        function = "flutterlab.identify.pseudo.tr9_pseudo_data"
     else:
         from ..models import get_model
         from .pseudo import pseudo_data
