@@ -28,10 +28,7 @@ APP_LIBRARIES = ("panel", "bokeh", "holoviews", "param")
 
 #: imports that go to a higher layer today, as (importing module, imported module): where they are and
 #: what the move is.  Remove an entry when its import is moved.
-KNOWN_UPWARD = {
-    # datasets/__init__.py:160, the dataset reader uses identify.observations (read_observations, _parse_mapping)
-    ("flutterlab.datasets", "flutterlab.identify.observations"),
-}
+KNOWN_UPWARD: set[tuple[str, str]] = set()  # none left (issue #11)
 
 
 # --------------------------------------------------------------------------- the engine's modules
