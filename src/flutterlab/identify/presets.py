@@ -97,14 +97,15 @@ _MODELS = {
 }
 
 
-def _stem(model: str) -> str:
+def model_stem(model: str) -> str:
+    """The preset name of ``model``: the name itself, or a model file's stem (lower case)."""
     m = str(model).strip()
     return Path(m).stem.lower() if m.lower().endswith(".toml") else m.lower()
 
 
 def identification_defaults(model: str) -> IdentificationDefaults:
     """The :class:`IdentificationDefaults` of ``model`` (a preset name; a model file by its stem)."""
-    d = _MODELS.get(_stem(model))
+    d = _MODELS.get(model_stem(model))
     return replace(d, model=str(model)) if d is not None else IdentificationDefaults(model=str(model))
 
 
@@ -112,6 +113,19 @@ def uses_arclength(model: str, features: str = "auto") -> bool:
     """Whether an identification of ``model`` with ``features`` runs on the arclength from the start
     ("auto" decides for the models that have arclength defaults at once, for the others on the first runs)."""
     return features == "arclength" or (features == "auto" and identification_defaults(model).arclength)
+
+
+def arclength_models() -> tuple:
+    """The models that ``features="auto"`` identifies on the arclength at once."""
+    return tuple(m for m, d in _MODELS.items() if d.arclength)
+
+
+def candidate_settings(model: str) -> dict:
+    """The identification settings a model-selection candidate of ``model`` needs (the user's
+    settings win): the model's :meth:`IdentificationDefaults.settings`, with ``features="auto"``
+    for the arclength models."""
+    d = identification_defaults(model)
+    return {**({"features": "auto"} if d.arclength else {}), **d.settings()}
 
 
 def default_values(name: str) -> set:

@@ -38,8 +38,9 @@ from ..errors import ParameterError
 from ..execution import get_executor
 from ..inference import metrics
 from ..serialize import jsonable
-from .scheme import Identification
 from ..defaults import HARMONICS
+from .presets import candidate_settings, identification_defaults, model_stem
+from .scheme import Identification
 
 __all__ = ["CANDIDATES", "SelectionResult", "select_models", "prediction_quality", "check_candidates"]
 
@@ -58,19 +59,13 @@ CANDIDATES = {
             "prior": {"Kb2": (-1.0e-6, 1.0e-6), "Kb3": (0.0, 1000.0)}},
 }
 
-#: identification settings a candidate needs (the user's --setting values win)
-CANDIDATE_SETTINGS = {"tr9": {"features": "auto", "hopf_index": 1, "v_min": 150.0, "v_max": 350.0}}
-
-#: default candidates per model family
-DEFAULT_CANDIDATES = {"tr9": ("kb2kb3", "kb3")}
+#: default candidates per model family (from the engine's per-model defaults, flutterlab.identify.presets)
+DEFAULT_CANDIDATES = {"tr9": identification_defaults("tr9").candidates}
 
 
-def _family(model) -> str:
-    from pathlib import Path as _P
-
-    m = str(model)
-    stem = _P(m).stem.lower() if m.lower().endswith(".toml") else m.lower()
-    return "tr9" if stem == "tr9" else "pitch"
+def model_family(model) -> str:
+    """``"tr9"`` for the TR9 model (a flap-spring nonlinearity), ``"pitch"`` for the others."""
+    return "tr9" if model_stem(model) == "tr9" else "pitch"
 
 
 def check_candidates(model, dof, specs) -> None:
@@ -78,7 +73,7 @@ def check_candidates(model, dof, specs) -> None:
     (e.g. the rig's pitch forms on the TR9 model, whose nonlinearity is the flap spring)."""
     from .runs import build_system
 
-    fam = _family(model)
+    fam = model_family(model)
     for name, spec in specs.items():
         want = spec.get("model", "pitch") if spec.get("model") == "tr9" else "pitch"
         if want != fam:
@@ -216,8 +211,8 @@ def select_models(model, observations, dof: str = "h", candidates=None, sigma: f
         As for :class:`~flutterlab.identify.Identification` (one executor serves every candidate).
     """
     if candidates is None or (not isinstance(candidates, str) and len(candidates) == 0):
-        fam = _family(model)
-        candidates = list(DEFAULT_CANDIDATES.get(fam, ("ka2ka3", "ka2neg", "ka3ka5")))
+        fam = model_family(model)
+        candidates = list(identification_defaults(model).candidates)
     if isinstance(candidates, str):
         candidates = [c.strip() for c in candidates.split(",") if c.strip()]
     specs = {}
@@ -244,7 +239,7 @@ def select_models(model, observations, dof: str = "h", candidates=None, sigma: f
                 if progress is not None:
                     progress(frac, f"{_name}: {msg}")
 
-            kw = {**CANDIDATE_SETTINGS.get(spec.get("model", ""), {}), **settings}
+            kw = {**(candidate_settings(spec["model"]) if spec.get("model") else {}), **settings}
             ident = Identification(model, dof, spec["params"], prior, observations, method=method, sampler=sampler,
                                    sigma=sigma, harmonics=harmonics, seed=seed, store=store, executor=ex,
                                    progress=prog, form=spec.get("form"), **kw)

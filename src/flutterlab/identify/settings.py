@@ -11,17 +11,17 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, fields
-from pathlib import Path
 
 import numpy as np
 
 from ..errors import ParameterError
+from .presets import arclength_models, identification_defaults
 
 __all__ = ["IdentificationSettings", "FEATURES", "ARCLENGTH_MODELS", "default_v_max", "prior_box"]
 
 FEATURES = ("amplitude", "arclength", "auto")
-#: models whose branches are identified on the arclength with ``features="auto"``
-ARCLENGTH_MODELS = ("tr9",)
+#: models whose branches are identified on the arclength with ``features="auto"`` (flutterlab.identify.presets)
+ARCLENGTH_MODELS = arclength_models()
 
 
 @dataclass
@@ -197,8 +197,7 @@ class IdentificationSettings:
         :data:`ARCLENGTH_MODELS` and None (decided on the first batch of runs) otherwise."""
         if self.features != "auto":
             return self.features
-        stem = Path(model).stem.lower() if model.lower().endswith(".toml") else model.lower()
-        return "arclength" if stem in ARCLENGTH_MODELS else None
+        return "arclength" if identification_defaults(model).arclength else None
 
 
 def _is_int(v) -> bool:
