@@ -82,6 +82,13 @@ def browser():
         b.close()
 
 
+def _hidden_figure_warning(text: str) -> bool:
+    """BokehJS's "could not set initial ranges": a figure waiting for its data is in the page but hidden
+    (plots.placeholder) and has nothing to span yet; the warning says nothing about what is shown (a
+    figure on screen without data would still be caught by check_labels and the screenshots)."""
+    return "could not set initial ranges" in text
+
+
 class Tour:
     """One browser context (a session) with its console messages collected."""
 
@@ -96,8 +103,12 @@ class Tour:
         self.page = self.ctx.new_page()
         self.blocked = block_external(self.page)
         self.console = []
-        self.page.on("console", lambda m: m.type in ("warning", "error") and self.console.append(f"{m.type}: {m.text}"))
-        self.page.on("pageerror", lambda e: self.console.append(f"pageerror: {e}"))
+        self.step = "load"  # the last screenshot taken: page errors name it
+        self.page.on("requestfailed", lambda r: self.console.append(
+            f"requestfailed: {r.url[:120]} ({r.failure}) after step {self.step!r}"))
+        self.page.on("console", lambda m: m.type in ("warning", "error") and not _hidden_figure_warning(m.text)
+                     and self.console.append(f"{m.type}: {m.text}"))
+        self.page.on("pageerror", lambda e: self.console.append(f"pageerror: {e} (after step {self.step!r})"))
         t0 = time.perf_counter()
         self.page.goto(url)
         self.t_load = None
@@ -132,6 +143,7 @@ class Tour:
         SHOTS.mkdir(parents=True, exist_ok=True)
         time.sleep(0.6)  # let the last redraw finish
         self.page.screenshot(path=str(SHOTS / f"{name}_{self.size}.png"))
+        self.step = name
 
     def href(self):
         return self.page.evaluate("() => window.location.href")  # (page.url lags behind replaceState)
@@ -225,8 +237,8 @@ def test_tour_tr9_both_onsets_every_tab(browser, server, size):
         t.wait_query("tab", "selection")
         t.check_labels()
         t.shot("tr9_model_selection")
+        assert t.blocked == [], t.blocked
         assert t.console == [], t.console
-        assert t.blocked == []
         print(f"{size}: tr9 explorer, both branches final {t.t_load:.1f} s after goto")
     finally:
         t.close()
@@ -281,6 +293,7 @@ def test_tour_rig_every_tab_and_link_round_trip(browser, server, size):
         if copied is not None:
             assert copied == t.href()
         link = t.href()
+        assert t.blocked == [], t.blocked
         assert t.console == [], t.console
     finally:
         t.close()
