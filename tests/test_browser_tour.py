@@ -195,7 +195,7 @@ def test_tour_tr9_both_onsets_every_tab(browser, server, size):
         assert branches == {1, 2}
         assert len(set(t.data("src_points", "color"))) == 2  # one colour per branch
         assert "273.8 m/s" in t.text(".onsets div") and "296.2 m/s" in t.text(".onsets div")
-        assert "2 branches" in t.text(".run-status p")
+        t.wait_text(".run-status p", "2 branches", timeout=60)  # (the status is a message of its own)
         # no rig overlay offered for a model that is not the rig
         assert t.page.get_by_text("show measured LCOs (rig)").count() == 0 or \
             not t.page.get_by_text("show measured LCOs (rig)").first.is_visible()
