@@ -32,8 +32,7 @@ SIZES = {"1280x800": (1280, 800), "1920x1080": (1920, 1080)}
 JS_LABELS = """() => {
   const out = {legend: [], empty_labels: [], axes_without_label: []};
   for (const doc of Bokeh.documents) {
-    // a legend counts only when its figure is on the screen: a figure waiting for data is in the page
-    // but hidden (plots.placeholder), and so are the figures of a tab not opened
+    // a legend counts only when its figure is on the screen (not hidden, not in a tab that is not open)
     const hidden = new Set();
     for (const m of doc.all_models) {
       const n = m.constructor.__name__;
@@ -82,13 +81,6 @@ def browser():
         b.close()
 
 
-def _hidden_figure_warning(text: str) -> bool:
-    """BokehJS's "could not set initial ranges": a figure waiting for its data is in the page but hidden
-    (plots.placeholder) and has nothing to span yet; the warning says nothing about what is shown (a
-    figure on screen without data would still be caught by check_labels and the screenshots)."""
-    return "could not set initial ranges" in text
-
-
 class Tour:
     """One browser context (a session) with its console messages collected."""
 
@@ -106,8 +98,7 @@ class Tour:
         self.step = "load"  # the last screenshot taken: page errors name it
         self.page.on("requestfailed", lambda r: self.console.append(
             f"requestfailed: {r.url[:120]} ({r.failure}) after step {self.step!r}"))
-        self.page.on("console", lambda m: m.type in ("warning", "error") and not _hidden_figure_warning(m.text)
-                     and self.console.append(f"{m.type}: {m.text}"))
+        self.page.on("console", lambda m: m.type in ("warning", "error") and self.console.append(f"{m.type}: {m.text}"))
         self.page.on("pageerror", lambda e: self.console.append(f"pageerror: {e} (after step {self.step!r})"))
         t0 = time.perf_counter()
         self.page.goto(url)

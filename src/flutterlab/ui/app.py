@@ -230,11 +230,7 @@ if (navigator.clipboard && window.isSecureContext) {
         if tab:
             name = (tab[0].decode("utf-8", "replace") if isinstance(tab[0], bytes) else str(tab[0])).strip('"')
             if name in TAB_NAMES and TAB_NAMES.index(name) != tabs.active:
-                # opened once the browser has loaded the page: the tab's viewer is built then and its
-                # first updates reach a connected page (changes made before the connection could lose
-                # new models: "reference pNNNN isn't known", a pane that never filled in)
-                index = TAB_NAMES.index(name)
-                pn.state.onload(lambda: setattr(tabs, "active", index))
+                tabs.active = TAB_NAMES.index(name)
         from urllib.parse import urlencode
 
         def query() -> dict:

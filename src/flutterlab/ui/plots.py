@@ -617,8 +617,8 @@ def has_data(sources) -> bool:
 def placeholder(fig, sources, text: str, **kw):
     """The figure once one of ``sources`` has data; until then a short note of the same size.
 
-    An empty Bokeh figure shows a blank frame; the figure is hidden (in the page, so that no model
-    is sent later) until it has something to show, and then stays shown.
+    An empty Bokeh figure shows a blank frame and makes BokehJS warn "could not set initial
+    ranges"; the figure goes to the page only when it has something to show, and stays there.
     """
     import panel as pn
 
@@ -634,26 +634,12 @@ def placeholder(fig, sources, text: str, **kw):
         **({"width": width} if width else {}))
     holder = pn.Column(sizing_mode=kw.pop("sizing_mode", None) or ("stretch_width" if width is None else None),
                        **({"width": width} if width else {}))
-    # The figure is in the page from the start and stays hidden until it has data.  Swapping it in
-    # later sends its models in the middle of a session; under load the page then sometimes got the
-    # swap but not the figure's renderers ("reference pNNNN isn't known": the figure never appeared).
-    # While hidden, one invisible point at (1, 1) gives its data ranges something to span (an empty
-    # figure makes BokehJS warn "could not set initial ranges"; (1, 1) also suits log axes); it is
-    # emptied when the data come.
-    from bokeh.models import ColumnDataSource
-
-    shown = has_data(sources)
-    anchor = ColumnDataSource({"x": [] if shown else [1.0], "y": [] if shown else [1.0]})
-    fig.scatter("x", "y", source=anchor, visible=False, size=0)
-    fig.visible = shown
-    note.visible = not shown
-    holder.objects = [pn.pane.Bokeh(fig, **kw), note]
+    pane = pn.pane.Bokeh(fig, **kw)
+    holder.objects = [pane if has_data(sources) else note]
 
     def show(attr, old, new):
-        if not fig.visible and has_data(sources):
-            anchor.data = {"x": [], "y": []}
-            fig.visible = True
-            note.visible = False
+        if holder.objects and holder.objects[0] is note and has_data(sources):
+            holder.objects = [pane]
 
     for src in sources:
         src.on_change("data", show)
