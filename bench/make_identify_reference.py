@@ -41,7 +41,8 @@ TIMING = ("wall_time_s",)
 
 
 def two_well_branch(item):
-    """Closed-form stand-in for an HBM run (as tests/test_posteriors.py)."""
+    """Closed-form stand-in for an HBM run (the keys of flutterlab.identify.runs.hbm_branch); the two
+    wells of tests/test_posteriors.py, which uses this definition."""
     t = np.array([item["params"]["Ka2"], item["params"]["Ka3"]])
     g = min(np.sum((t - C1) ** 2) / R1 ** 2, np.sum((t - C2) ** 2) / R2 ** 2)
     A = np.linspace(0.001, 0.06, 40)

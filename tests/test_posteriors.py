@@ -24,20 +24,22 @@ from flutterlab.identify.modes import BoxUnion, allocate, find_modes
 from flutterlab.identify.symmetry import find_symmetries, fundamental_box, mirror
 from flutterlab.inference import Posterior
 
-C1, R1 = np.array([0.5, 0.45]), 0.35
-C2, R2 = np.array([-0.5, -0.45]), 0.25
+def _closed_form():
+    # one definition of the two wells and their closed-form "branch", shared with the script that
+    # recorded tests/data/identify_reference.json from them (bench/make_identify_reference.py)
+    import importlib.util
+
+    path = Path(__file__).resolve().parents[1] / "bench" / "make_identify_reference.py"
+    spec = importlib.util.spec_from_file_location("make_identify_reference", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+_CF = _closed_form()
+C1, R1, C2, R2 = _CF.C1, _CF.R1, _CF.C2, _CF.R2
 MASS1 = R1 ** 2 / (R1 ** 2 + R2 ** 2)
-
-
-def two_well_branch(item):
-    """Closed-form stand-in for an HBM run (the keys of flutterlab.identify.runs.hbm_branch)."""
-    t = np.array([item["params"]["Ka2"], item["params"]["Ka3"]])
-    g = min(np.sum((t - C1) ** 2) / R1 ** 2, np.sum((t - C2) ** 2) / R2 ** 2)
-    A = np.linspace(0.001, 0.06, 40)
-    V = 15.0 + g + 40.0 * A
-    return {"V": V, "amp": A, "mu_max": np.full(A.size, 0.5), "stable": np.ones(A.size, bool),
-            "omega": np.full(A.size, 20.0), "status": "amplitude reached", "message": "closed form",
-            "n_points": A.size, "hopf_V": 15.0, "wall_time_s": 0.0}
+two_well_branch = _CF.two_well_branch  # closed-form stand-in for an HBM run (the keys of identify.runs.hbm_branch)
 
 
 def _two_mode_obs():
