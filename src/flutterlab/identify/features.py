@@ -58,9 +58,14 @@ class FeatureMode:
     def bands(self, surrogate, draws, pbox_width):
         raise NotImplementedError
 
+    #: ``fraction(bands, observations, kind) -> (fraction, inside per observation)`` of the mode's bands
+    fraction_in_band = None
+
     def in_band(self, bands, observations):
         """``(fraction in the polymorphic band, inside per observation, fraction in the aleatory band)``."""
-        raise NotImplementedError
+        frac, inside = self.fraction_in_band(bands, observations, "polymorphic")
+        frac_a, _ = self.fraction_in_band(bands, observations, "aleatory")
+        return frac, inside, frac_a
 
     def record_settings(self, sigma_p) -> dict:
         """Extra entries of a record's ``settings``."""
@@ -89,13 +94,10 @@ class AmplitudeGrid(FeatureMode):
     def likelihood(self, surrogate, observations, sigma_n, sigma_l, sigma_p, settings, add_std):
         return LCOLikelihood(surrogate, observations, sigma_l, settings.stability_weight, settings.stability_floor)
 
+    fraction_in_band = staticmethod(fraction_in_band)
+
     def bands(self, surrogate, draws, pbox_width):
         return pbox_bands(surrogate, draws, pbox_width=pbox_width)
-
-    def in_band(self, bands, observations):
-        frac, inside = fraction_in_band(bands, observations, "polymorphic")
-        frac_a, _ = fraction_in_band(bands, observations, "aleatory")
-        return frac, inside, frac_a
 
 
 class Arclength(FeatureMode):
@@ -133,13 +135,10 @@ class Arclength(FeatureMode):
                                     settings.stability_weight, settings.stability_floor,
                                     include_predictive_std=add_std)
 
+    fraction_in_band = staticmethod(arclength_fraction_in_band)
+
     def bands(self, surrogate, draws, pbox_width):
         return arclength_bands(surrogate, draws, pbox_width=pbox_width)
-
-    def in_band(self, bands, observations):
-        frac, inside = arclength_fraction_in_band(bands, observations, "polymorphic")
-        frac_a, _ = arclength_fraction_in_band(bands, observations, "aleatory")
-        return frac, inside, frac_a
 
     def record_settings(self, sigma_p):
         # arclength likelihood: amplitude width per m/s of V width (sigma_sensitivity)
