@@ -238,7 +238,7 @@ def test_a_name_and_its_instance_give_identical_branches(rig, name):
 def test_a_registered_user_method_runs_by_name(rig, monkeypatch):
     from flutterlab.stability import methods, register_stability_method
 
-    monkeypatch.setattr(methods, "_REGISTRY", dict(methods._REGISTRY))  # leave the registry as it was
+    monkeypatch.setattr(methods, "_REGISTRY", methods._REGISTRY.copy())  # leave the registry as it was
     register_stability_method("user-hill", UserHill)
     assert "user-hill" in stability_method_names()
     br = Continuation(rig, 6, "user-hill", v_max=18.0, max_step=0.1, max_points=8).run()

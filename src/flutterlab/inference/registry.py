@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 from typing import Callable
 
 from ..errors import ParameterError
+from ..registry import Registry
 
 __all__ = ["Sampler", "SamplerSpec", "register_sampler", "get_sampler", "sampler_names"]
 
@@ -50,40 +51,38 @@ class SamplerSpec:
     default_options: dict = field(default_factory=dict)
 
 
-_REGISTRY: dict[str, SamplerSpec] = {}
+def _builtins():
+    from .mcmc import mcmc
+    from .smc import smc
+    from .tmcmc import tmcmc
+
+    # the identification's defaults (identify/scheme.py): MCMC keeps 4000 draws and estimates the evidence
+    register_sampler("tmcmc", tmcmc, 1000)
+    register_sampler("mcmc", mcmc, 4000, {"evidence": True})
+    register_sampler("smc", smc, 1000)
+
+
+_REGISTRY = Registry("sampler", "parameter 'sampler'", load=_builtins)
 
 
 def register_sampler(name: str, fn: Callable, default_samples: int = 1000, default_options: dict | None = None,
                      replace: bool = False) -> SamplerSpec:
     """Register ``fn`` under ``name`` (lower case); ``replace`` allows overwriting a name."""
-    if not isinstance(name, str) or not name.strip():
-        raise ParameterError(f"a sampler name must be a non-empty string, got {name!r}")
-    key = name.strip().lower()
     if not callable(fn):
-        raise ParameterError(f"sampler {key!r} is not callable ({type(fn).__name__})")
-    _builtins()
-    if key in _REGISTRY and not replace:
-        raise ParameterError(f"a sampler named {key!r} is already registered (pass replace=True)")
-    spec = SamplerSpec(key, fn, int(default_samples), dict(default_options or {}))
-    _REGISTRY[key] = spec
-    return spec
+        raise ParameterError(f"sampler {str(name).strip().lower()!r} is not callable ({type(fn).__name__})")
+    key = _REGISTRY.key(name) if isinstance(name, str) else name
+    return _REGISTRY.add(name, SamplerSpec(key, fn, int(default_samples), dict(default_options or {})), replace)
 
 
 def sampler_names() -> tuple[str, ...]:
     """The registered names, in registration order."""
-    _builtins()
-    return tuple(_REGISTRY)
+    return _REGISTRY.names()
 
 
 def get_sampler(sampler) -> SamplerSpec:
     """Resolve a registered name, a :class:`Sampler` instance or a plain callable."""
-    _builtins()
     if isinstance(sampler, str):
-        key = sampler.strip().lower()
-        if key not in _REGISTRY:
-            raise ParameterError(f"parameter 'sampler' must be one of {', '.join(_REGISTRY)} or a Sampler, "
-                                 f"got {sampler[:40]!r}")
-        return _REGISTRY[key]
+        return _REGISTRY.get(sampler, "a Sampler")
     if isinstance(sampler, SamplerSpec):
         return sampler
     if isinstance(sampler, type):
@@ -94,19 +93,3 @@ def get_sampler(sampler) -> SamplerSpec:
                            dict(getattr(sampler, "default_options", {}) or {}))
     raise ParameterError(f"parameter 'sampler' must be a name or a callable sampler, got {type(sampler).__name__}")
 
-
-_BUILTINS_LOADED = []
-
-
-def _builtins():
-    if _BUILTINS_LOADED:
-        return
-    _BUILTINS_LOADED.append(True)
-    from .mcmc import mcmc
-    from .smc import smc
-    from .tmcmc import tmcmc
-
-    # the identification's defaults (identify/scheme.py): MCMC keeps 4000 draws and estimates the evidence
-    register_sampler("tmcmc", tmcmc, 1000)
-    register_sampler("mcmc", mcmc, 4000, {"evidence": True})
-    register_sampler("smc", smc, 1000)

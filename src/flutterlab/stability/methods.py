@@ -32,6 +32,7 @@ from typing import Callable
 import numpy as np
 
 from ..errors import ParameterError
+from ..registry import Registry
 from .floquet import Floquet
 
 __all__ = ["StabilityMethod", "DenseHill", "TrackedHill", "Koopman", "TimeDomain", "NoStability",
@@ -194,28 +195,23 @@ class NoStability(StabilityMethod):
 
 
 # ---------------------------------------------------------------- registry
-_REGISTRY: dict[str, Callable[..., StabilityMethod]] = {}
+_REGISTRY = Registry("stability method", "stability", fold_case=False)
 
 
 def register_stability_method(name: str, factory: Callable[..., StabilityMethod], replace: bool = False):
     """Register ``factory`` (a :class:`StabilityMethod` subclass or a callable returning one) under ``name``.
 
-    The name is stored in lower case; ``replace`` allows overwriting a registered name.
+    The name is stored and looked up exactly as given; ``replace`` allows overwriting a registered name.
     """
-    if not isinstance(name, str) or not name.strip():
-        raise ParameterError(f"a stability method name must be a non-empty string, got {name!r}")
-    key = name.strip().lower()
     if not callable(factory):
-        raise ParameterError(f"stability method {key!r}: the factory is not callable ({type(factory).__name__})")
-    if key in _REGISTRY and not replace:
-        raise ParameterError(f"a stability method named {key!r} is already registered (pass replace=True)")
-    _REGISTRY[key] = factory
-    return factory
+        raise ParameterError(f"stability method {str(name).strip()!r}: the factory is not callable "
+                             f"({type(factory).__name__})")
+    return _REGISTRY.add(name, factory, replace)
 
 
 def stability_method_names() -> tuple[str, ...]:
     """The registered names, in registration order."""
-    return tuple(_REGISTRY)
+    return _REGISTRY.names()
 
 
 def get_stability_method(method, **options) -> StabilityMethod:
@@ -223,17 +219,14 @@ def get_stability_method(method, **options) -> StabilityMethod:
     (returned as it is; no options allowed) or a :class:`StabilityMethod` subclass (instantiated
     with ``options``)."""
     if isinstance(method, str):
-        if method not in _REGISTRY:
-            raise ParameterError(f"stability must be one of {', '.join(_REGISTRY)} or a StabilityMethod, "
-                                 f"got {method[:40]!r}")
-        return _REGISTRY[method](**options)
+        return _REGISTRY.get(method, "a StabilityMethod")(**options)
     if isinstance(method, type) and issubclass(method, StabilityMethod):
         return method(**options)
     if isinstance(method, StabilityMethod):
         if options:
             raise ParameterError(f"options {sorted(options)} given with the stability method instance {method!r}")
         return method
-    raise ParameterError(f"stability must be a name ({', '.join(_REGISTRY)}) or a StabilityMethod, "
+    raise ParameterError(f"stability must be a name ({', '.join(_REGISTRY.names())}) or a StabilityMethod, "
                          f"got {type(method).__name__}")
 
 

@@ -15,11 +15,12 @@ Every registered surrogate passes the contract tests in ``tests/contracts/test_s
 from __future__ import annotations
 
 from ..errors import ParameterError
+from ..registry import Registry
 from .kriging import MultiOutputKriging, StabilitySurrogate
 
 __all__ = ["register_surrogate", "get_surrogate", "surrogate_names", "is_surrogate"]
 
-_REGISTRY: dict[str, type] = {}
+_REGISTRY = Registry("surrogate", "parameter 'surrogate'")
 
 
 def is_surrogate(obj) -> bool:
@@ -29,32 +30,22 @@ def is_surrogate(obj) -> bool:
 
 def register_surrogate(name: str, cls: type, replace: bool = False) -> type:
     """Register the estimator class ``cls`` under ``name`` (lower case); ``replace`` allows overwriting."""
-    if not isinstance(name, str) or not name.strip():
-        raise ParameterError(f"a surrogate name must be a non-empty string, got {name!r}")
-    key = name.strip().lower()
     if not (isinstance(cls, type) and is_surrogate(cls)):
-        raise ParameterError(f"surrogate {key!r} must be an estimator class with fit, predict, get_params and "
-                             f"set_params, got {cls!r}")
-    if key in _REGISTRY and not replace:
-        raise ParameterError(f"a surrogate named {key!r} is already registered (pass replace=True)")
-    _REGISTRY[key] = cls
-    return cls
+        raise ParameterError(f"surrogate {str(name).strip().lower()!r} must be an estimator class with fit, "
+                             f"predict, get_params and set_params, got {cls!r}")
+    return _REGISTRY.add(name, cls, replace)
 
 
 def surrogate_names() -> tuple[str, ...]:
     """The registered names, in registration order."""
-    return tuple(_REGISTRY)
+    return _REGISTRY.names()
 
 
 def get_surrogate(surrogate, **params):
     """An (unfitted) estimator from a registered name or a class (constructed with ``params``), or an
     estimator instance (returned as it is; with ``params``, a clone with them set)."""
     if isinstance(surrogate, str):
-        key = surrogate.strip().lower()
-        if key not in _REGISTRY:
-            raise ParameterError(f"parameter 'surrogate' must be one of {', '.join(_REGISTRY)} or an estimator, "
-                                 f"got {surrogate[:40]!r}")
-        return _REGISTRY[key](**params)
+        return _REGISTRY.get(surrogate, "an estimator")(**params)
     if isinstance(surrogate, type):
         if not is_surrogate(surrogate):
             raise ParameterError(f"parameter 'surrogate': {surrogate.__name__} is not an estimator class")
