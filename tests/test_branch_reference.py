@@ -6,6 +6,17 @@ Tolerance: 1e-10 relative (1e-12 absolute) on V, omega, amplitudes and mu_max. T
 code without touching the numerics, so the branches should agree to round-off. The small margin
 allows for a different order of floating-point sums in NumPy/LAPACK builds. Stability flags and
 point kinds must be equal.
+
+Issue #13 then changed two numerical details on purpose: the flutter speed the branch starts from is
+refined to rounding (Illinois) instead of to 1e-8 m/s (Brent), and the small LAPACK calls go through
+numpy instead of scipy.linalg.  Measured against the record: V 3.3e-11, omega 5.0e-12, amplitudes
+5.0e-11, mu_max 2.0e-11 relative, inside 1e-10, except mu_max at a refined fold.  There the critical
+multiplier is 1 + O(sqrt(distance to the fold)), so the fold's refinement tolerance (the tangent's V
+component to 1e-9) shows up amplified: the record has 1 + 8.5e-9, the code now 1 + 2.1e-9, and the dense
+Hill method at the same point 1 + 2.1e-9 (6e-13 from the new value, 6e-9 from the old).  At refined
+folds mu_max is therefore compared to 1e-8 absolute, the size of mu - 1 the refinement leaves, and the
+stability flag of a refined fold or stability change with |mu_max - 1| < 1e-8 is not compared (TR9: the
+record has 1 + 1.7e-11 "unstable", the code now 1 - 6.7e-12 "stable", at the same V to 3e-12).
 """
 
 from __future__ import annotations
@@ -36,6 +47,16 @@ def test_branch_equals_the_one_recorded_before_the_redesign(name):
     ref = REF["branches"][name]
     got = _mod.branch_numbers(REF["cases"][name])
     assert got["status"] == ref["status"]
-    assert got["kind"] == ref["kind"] and got["stable"] == ref["stable"]
-    for key in ("V", "omega", "amp", "mu_max"):
+    assert got["kind"] == ref["kind"]
+    # a refined stability change sits on |mu| = 1 to its tolerance: its flag is that of 1 +- 1e-11
+    on_circle = [k in ("fold", "stability-change") and mu is not None and abs(mu - 1.0) < 1e-8
+                 for k, mu in zip(ref["kind"], ref["mu_max"])]
+    assert [g for g, c in zip(got["stable"], on_circle) if not c] == [r for r, c in zip(ref["stable"], on_circle) if not c]
+    for key in ("V", "omega", "amp"):
         assert _close(got[key], ref[key]), f"{name}: {key} differs from the recorded branch"
+    fold = np.array([k == "fold" for k in ref["kind"]])
+    mu_got, mu_ref = np.asarray(got["mu_max"], dtype=object), np.asarray(ref["mu_max"], dtype=object)
+    assert _close(mu_got[~fold], mu_ref[~fold]), f"{name}: mu_max differs from the recorded branch"
+    at_fold = np.array([np.nan if x is None else x for x in mu_got[fold]], dtype=float)
+    ref_fold = np.array([np.nan if x is None else x for x in mu_ref[fold]], dtype=float)
+    assert np.allclose(at_fold, ref_fold, rtol=0, atol=1e-8, equal_nan=True), f"{name}: mu_max at a fold"

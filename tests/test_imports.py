@@ -52,6 +52,10 @@ def test_continue_imports_no_app_or_ml_library(tmp_path):
     loaded = sorted(tops & set(HEAVY))
     assert not loaded, f"`flutterlab continue` imported {loaded}"
     assert "flutterlab.ui" not in res["modules"] and "flutterlab.identify" not in res["modules"]
+    # nor scipy.linalg / scipy.optimize: their imports alone cost 0.19 s and 0.18 s of the 0.35 s target
+    # (small dense LAPACK goes through numpy, the Hopf root and the mode assignment are flutterlab's own)
+    scipy_loaded = sorted(m for m in res["modules"] if m in ("scipy.linalg", "scipy.optimize", "scipy.integrate"))
+    assert not scipy_loaded, f"`flutterlab continue` imported {scipy_loaded}"
 
 
 def test_cli_help_imports_no_app_library(tmp_path):

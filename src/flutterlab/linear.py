@@ -25,7 +25,7 @@ sign between two non-neutral samples.  Neutral stretches are reported in
 over the whole range is said to be so).
 
 The speed range is scanned at a step ``dv`` (modes tracked by continuity), then every sign change
-of a tracked eigenvalue's real part is refined with Brent's method to ``tol`` (m/s).
+of a tracked eigenvalue's real part is refined by the Illinois method (:mod:`flutterlab._roots`) to rounding, at least to ``tol`` (m/s).
 
 Large models (``n_state > LARGE_STATE``) are scanned adaptively instead: eigenvalues at a few speeds
 (never a stack of matrices), intervals bisected wherever a mode near the imaginary axis is tracked
@@ -44,9 +44,9 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-import scipy.linalg
-from scipy.optimize import brentq, linear_sum_assignment
 
+from ._assignment import min_cost_assignment
+from ._roots import illinois_root
 from .errors import NoHopfError, ParameterError, check_finite
 
 __all__ = [
@@ -59,6 +59,7 @@ __all__ = [
     "ZERO_TOL",
     "NEUTRAL_TOL",
     "NeutralMode",
+    "eig_left_right",
 ]
 
 #: relative tolerance below which an eigenvalue is a structural zero: ``|psi| < ZERO_TOL * max(1, ||Q||_2)``
@@ -296,8 +297,7 @@ def _track(prev: np.ndarray, pred: np.ndarray, new: np.ndarray) -> np.ndarray:
     """Reorder ``new`` to match the predicted eigenvalues ``pred`` (optimal assignment)."""
     scale = max(1.0, float(np.max(np.abs(prev))))
     cost = np.abs(pred[:, None] - new[None, :]) / scale
-    _, col = linear_sum_assignment(cost)
-    return new[col]
+    return new[min_cost_assignment(cost)]
 
 
 def _Q_stack(system, Vs: np.ndarray) -> np.ndarray:
@@ -347,6 +347,17 @@ def root_locus(system, v_min: float, v_max: float, n: int = 201, *, zero_tol: fl
     return RootLocus(Vs, lam, _zero_mask(system, Vs, lam, zero_tol, Qs))
 
 
+def eig_left_right(A: np.ndarray):
+    """Eigenvalues ``w``, left eigenvectors ``vl`` and right eigenvectors ``vr`` of a square matrix, as
+    ``scipy.linalg.eig(A, left=True, right=True)`` returns them (``vl[:, k]^H A = w_k vl[:, k]^H``), from
+    numpy's eig: the left ones are the conjugated rows of ``vr^-1``, scaled to unit length.  Meant for
+    simple eigenvalues (Hopf and divergence points), where ``vr`` is well conditioned."""
+    w, vr = np.linalg.eig(A)
+    vl = np.linalg.inv(vr).conj().T
+    vl /= np.linalg.norm(vl, axis=0)
+    return w, vl, vr.astype(complex, copy=False)
+
+
 def _nearest(lam: np.ndarray, target: complex, upper: bool) -> complex:
     cand = lam[lam.imag > 0] if upper and np.any(lam.imag > 0) else lam
     return complex(cand[np.argmin(np.abs(cand - target))])
@@ -355,7 +366,7 @@ def _nearest(lam: np.ndarray, target: complex, upper: bool) -> complex:
 def _eig_at(system, V: float, target: complex, upper: bool):
     """Eigenvalue of Q(V) nearest ``target`` with its right and left eigenvectors."""
     Q = system.Q(V)
-    w, vl, vr = scipy.linalg.eig(Q, left=True, right=True)
+    w, vl, vr = eig_left_right(Q)
     cand = np.where(w.imag > 0)[0] if upper and np.any(w.imag > 0) else np.arange(len(w))
     k = cand[np.argmin(np.abs(w[cand] - target))]
     return complex(w[k]), vr[:, k], vl[:, k]
@@ -394,7 +405,7 @@ def _refine(system, kind, Va, Vb, la, lb, tol, direction) -> Crossing:
         Vc = Vb
     else:
         # at the bracket ends the target is the scanned eigenvalue itself, so g changes sign
-        Vc = brentq(lambda V: lam_at(V).real, Va, Vb, xtol=tol, rtol=4 * np.finfo(float).eps, maxiter=200)
+        Vc = illinois_root(lambda V: lam_at(V).real, Va, Vb, fa, fb)
     s = (Vc - Va) / (Vb - Va)
     lam, vr, vl = _eig_at(system, Vc, la + s * (lb - la), upper)
     dQ = system.dQ_dV(Vc)
@@ -492,6 +503,8 @@ def _fro(Q: np.ndarray) -> float:
 def _eig_near(system, V: float, mu: complex, iters: int = 3):
     """Eigenvalue of Q(V) nearest ``mu`` by inverse iteration on one LU factorisation, with its
     right and left eigenvectors (two-sided Rayleigh quotient)."""
+    import scipy.linalg  # lazy: large models only (its import costs 0.19 s, a small model's whole analysis)
+
     Q = system.Q(V)
     n = Q.shape[0]
     A = Q.astype(complex)

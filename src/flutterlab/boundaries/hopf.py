@@ -20,11 +20,10 @@ import math
 import time
 
 import numpy as np
-import scipy.linalg
 
 from .._cancel import is_cancelled
 from ..errors import ConvergenceError, NoHopfError, ParameterError, check_finite
-from ..linear import linear_analysis
+from ..linear import eig_left_right, linear_analysis
 from .fold import BoundaryCurve, CurvePoint, curve_fraction
 from .lyapunov import DEGENERATE_TOL, criticality_label, lyapunov_coefficient, nonlinear_derivatives
 
@@ -77,7 +76,7 @@ class HopfCurveContinuation:
         return A
 
     def _eig(self, V, p, target):
-        w, vl, vr = scipy.linalg.eig(self._A(V, p), left=True, right=True)
+        w, vl, vr = eig_left_right(self._A(V, p))
         k = int(np.argmin(np.abs(w - target)))
         return complex(w[k]), vr[:, k], vl[:, k]
 

@@ -36,8 +36,8 @@ import math
 from dataclasses import asdict, dataclass
 
 import numpy as np
-import scipy.linalg
 
+from ..linear import eig_left_right
 from ..errors import NoHopfError, ParameterError, check_finite
 from ..models.nonlinearity import Polynomial
 
@@ -181,7 +181,7 @@ def lyapunov_coefficient(system, V: float, omega: float, fd_step: float = 1e-3):
     iv = system.nl_state_index
     A = np.array(system.Q(V), dtype=float)
     A[:, iv] += system.q_n(V) @ D1
-    w, vl, vr = scipy.linalg.eig(A, left=True, right=True)
+    w, vl, vr = eig_left_right(A)
     k = int(np.argmin(np.abs(w - 1j * omega)))
     if abs(w[k] - 1j * omega) > 1e-5 * max(1.0, omega):
         raise ParameterError(f"i*omega = {omega:.6g}i is not an eigenvalue of the linearisation at V = {V:.6g} m/s "
@@ -200,8 +200,15 @@ def lyapunov_coefficient(system, V: float, omega: float, fd_step: float = 1e-3):
     I = np.eye(A.shape[0])
     qb = q.conj()
     t1 = np.vdot(p, C(q, q, qb))
-    t2 = np.vdot(p, B(q, np.linalg.solve(A, B(q, qb))))
-    t3 = np.vdot(p, B(qb, np.linalg.solve(2j * omega * I - A, B(q, q))))
+    # the quadratic terms; without them (odd forces, freeplay) both are zero whatever A is, and a
+    # structural zero of A (freeplay: no stiffness inside the gap) makes A singular
+    bqqb, bqq = B(q, qb), B(q, q)
+    try:
+        t2 = np.vdot(p, B(q, np.linalg.solve(A, bqqb))) if np.any(bqqb) else 0.0
+        t3 = np.vdot(p, B(qb, np.linalg.solve(2j * omega * I - A, bqq))) if np.any(bqq) else 0.0
+    except np.linalg.LinAlgError:
+        raise ParameterError(f"the linearisation at the Hopf point V = {V:.6g} m/s is singular (an eigenvalue 0 or "
+                             f"2i omega beside i omega): the first Lyapunov coefficient is not defined") from None
     l1 = float(np.real(t1 - 2 * t2 + t3) / (2 * omega))
     scale = float((abs(t1) + 2 * abs(t2) + abs(t3)) / (2 * omega))
     return l1, scale, q, p, method, system.nonlinear_dofs[jj]

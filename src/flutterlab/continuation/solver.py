@@ -34,7 +34,6 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg.lapack import dgesv as _dgesv
 
 from ..errors import ConvergenceError, NoHopfError, ParameterError, check_finite
 from ..hbm.residual import HBMProblem
@@ -119,14 +118,14 @@ class ContinuationOptions:
 
 
 def solve_dense(A: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """``A x = b`` by LAPACK dgesv (numpy's solve costs 3x as much on these 21 x 21 systems);
-    ConvergenceError when A is singular or not finite."""
+    """``A x = b`` (LAPACK gesv through numpy: scipy.linalg is not imported on the continuation's path,
+    its import alone costs 0.19 s of a 0.35 s command); ConvergenceError when A is singular or not finite."""
     if not math.isfinite(A.sum()):
         raise ConvergenceError("singular Newton matrix: non-finite entries")
-    _, _, x, info = _dgesv(A, b)
-    if info != 0:
-        raise ConvergenceError(f"singular Newton matrix (LAPACK dgesv info {info})")
-    return x
+    try:
+        return np.linalg.solve(A, b)
+    except np.linalg.LinAlgError:
+        raise ConvergenceError("singular Newton matrix") from None
 
 
 @dataclass

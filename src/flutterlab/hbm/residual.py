@@ -40,7 +40,6 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-import scipy.linalg
 
 from ..errors import ParameterError, ShapeError
 from .fourier import FourierBasis, default_time_samples, fourier_basis, to_complex, to_real
@@ -194,6 +193,8 @@ class HBMProblem:
         """``Y, W`` (the last m columns of ``B_k^-1``) and ``B_k^-1[n:, :n]`` (its last m rows) from one
         LU factorisation of each bordered matrix: 2/3 (n+m)^3 per harmonic instead of the 2 (n+m)^3 of
         the full inverse (the full inverse is kept for small models, whose results it defines)."""
+        import scipy.linalg  # lazy: large models only (its import costs 0.19 s, the small models' whole branch)
+
         n, m = self.n, self.m
         K = B.shape[0]
         e = np.zeros((n + m, m), dtype=complex)

@@ -115,7 +115,9 @@ def find_modes(post: Posterior, lower, upper, min_mass: float = 0.05, k: int = 1
         lo95, hi95 = mp.interval(0.95)
         modes.append(Mode(float(w[members].sum() / w.sum()), mp.mean(), mp.std() if members.size > 1 else
                           np.zeros(x.shape[1]), lo95, hi95, members))
-    modes.sort(key=lambda m: -m.mass)
+    # heaviest first; masses equal to 1e-6 (mirror images under a symmetry: 0.5 and 0.5 up to rounding) are
+    # ordered by their means, largest first, so that rounding-level changes cannot swap them
+    modes.sort(key=lambda m: (-round(m.mass, 6), [-float(v) for v in np.ravel(m.mean)]))
     return modes
 
 

@@ -25,7 +25,6 @@ Units: omega in rad/s, exponents in 1/s, multipliers dimensionless.
 from __future__ import annotations
 
 import numpy as np
-import scipy.linalg
 
 from ..errors import ParameterError
 from .floquet import Floquet, from_exponents, from_multipliers
@@ -85,14 +84,14 @@ def hill_stability(problem, dF: np.ndarray, omega: float, V: float, hill: np.nda
     if hill is None:
         hill = hill_matrix(problem, dF, omega, V)
     if sorting in ("weight", "hybrid"):
-        lam, vec = scipy.linalg.eig(hill, check_finite=False, overwrite_a=True)
+        lam, vec = np.linalg.eig(hill)  # LAPACK geev (numpy: no scipy.linalg import on a branch's path)
         score = central_weights(vec, problem.harmonics, problem.n)
         pick = select_exponents(lam, score, omega, problem.n)
         if sorting == "hybrid":
             pick = central_copies(lam, pick, omega)
         return from_exponents(lam[pick], 2.0 * np.pi / omega, "hill")
     elif sorting == "imag":
-        lam = scipy.linalg.eigvals(hill, check_finite=False, overwrite_a=True)
+        lam = np.linalg.eigvals(hill)
         score = -np.abs(lam.imag)
     else:
         raise ParameterError(f"Hill sorting must be 'hybrid', 'weight' or 'imag', got {sorting!r}")
@@ -156,6 +155,8 @@ def koopman_monodromy(problem, dF: np.ndarray, omega: float, V: float, hill: np.
     """Koopman-Hill approximation of the monodromy matrix, ``C expm(Hill T) W`` (2N x 2N)."""
     if hill is None:
         hill = hill_matrix(problem, dF, omega, V)
+    import scipy.linalg  # lazy: Koopman only (its import costs 0.19 s)
+
     n, H = problem.n, problem.harmonics
     T = 2.0 * np.pi / omega
     # exp(Hill T) W: only the constant-harmonic block columns are needed

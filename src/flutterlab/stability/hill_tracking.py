@@ -43,8 +43,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.linalg.lapack import dgeev as _dgeev, zgesv as _zgesv, zgetrf as _zgetrf, zgetri as _zgetri
 
+from .._assignment import min_cost_assignment
 from .._lagrange import lagrange_extrapolate
 from .floquet import Floquet, from_exponents
 from .hill import CLASS_TOL_IM, CLASS_TOL_RE, hill_stability
@@ -56,23 +56,10 @@ _TRACK_ERRORS = (np.linalg.LinAlgError, FloatingPointError, ZeroDivisionError)
 
 
 def _eig_real(Q):
-    """Eigenvalues and right eigenvectors of a real matrix (LAPACK dgeev; numpy's eig costs twice
-    as much on 6 x 6).  Complex pairs come as columns ``v, conj(v)``."""
-    wr, wi, _, vr, info = _dgeev(Q, compute_vl=0)
-    if info != 0:
-        raise np.linalg.LinAlgError("eigenvalues of Q(V) did not converge")
-    nu = wr + 1j * wi
-    Phi = vr.astype(complex)
-    j = 0
-    n = len(wr)
-    while j < n:
-        if wi[j] != 0.0 and j + 1 < n:
-            Phi[:, j] = vr[:, j] + 1j * vr[:, j + 1]
-            Phi[:, j + 1] = vr[:, j] - 1j * vr[:, j + 1]
-            j += 2
-        else:
-            j += 1
-    return nu, Phi
+    """Eigenvalues and right eigenvectors of a real matrix (LAPACK geev through numpy; scipy.linalg is
+    not imported on a branch's path, its import alone costs 0.19 s)."""
+    nu, Phi = np.linalg.eig(Q)
+    return nu.astype(complex, copy=False), Phi.astype(complex, copy=False)
 
 
 class HillTracker:
@@ -140,9 +127,10 @@ class HillTracker:
             G0 = G[2 * H]
         nu, Phi = _eig_real(Q)
         Cm = Phi[self._nl_rows]  # E_v Phi (m, n)
-        lu, piv, Bm, info = _zgesv(Phi, qn.astype(complex))  # Phi^-1 q_n (n, m)
-        if info != 0:
-            raise np.linalg.LinAlgError("Q(V) is not diagonalisable")
+        try:
+            Bm = np.linalg.solve(Phi, qn.astype(complex))  # Phi^-1 q_n (n, m)
+        except np.linalg.LinAlgError:
+            raise np.linalg.LinAlgError("Q(V) is not diagonalisable") from None
         liou = self._liouville(Q, qn, G0)
         base = 1j * omega * self._kc[:, None] - nu[None, :]  # (K, n): 1/(s + base) is the resolvent
         return TG, base, Cm, Bm, liou
@@ -159,26 +147,14 @@ class HillTracker:
 
     @staticmethod
     def _inverse_diagonals(A, m):
-        """Diagonal (m = 1) or diagonal m x m blocks of the inverse of each matrix of ``A`` (r, M, M).
-
-        LAPACK getrf/getri matrix by matrix: for these small matrices it costs less than numpy's
-        batched solve (measured 9 against 16 us per 17 x 17 complex matrix).
-        """
+        """Diagonal (m = 1) or diagonal m x m blocks of the inverse of each matrix of ``A`` (r, M, M):
+        one batched LAPACK inverse through numpy."""
         r, M, _ = A.shape
-        out = np.empty((r, M // m, m, m), dtype=complex) if m > 1 else np.empty((r, M), dtype=complex)
+        inv = np.linalg.inv(A)
+        if m == 1:
+            return inv.diagonal(axis1=1, axis2=2)
         blocks = np.arange(M // m)
-        for i in range(r):
-            lu, piv, info = _zgetrf(A[i])
-            if info != 0:
-                raise np.linalg.LinAlgError("singular Hill determinant matrix")
-            inv, info = _zgetri(lu, piv)
-            if info != 0:
-                raise np.linalg.LinAlgError("singular Hill determinant matrix")
-            if m == 1:
-                out[i] = inv.diagonal()
-            else:
-                out[i] = inv.reshape(M // m, m, M // m, m)[blocks, :, blocks, :]
-        return out
+        return inv.reshape(r, M // m, m, M // m, m)[:, blocks, :, blocks, :].transpose(1, 0, 2, 3)
 
     def _logderiv(self, svals, omega, TG, base, Cm, Bm):
         """p'(s)/p(s) of the Hill characteristic polynomial at each of ``svals``.
@@ -344,9 +320,8 @@ class HillTracker:
         k = np.round(diff.imag / omega)
         wrapped = diff - 1j * omega * k
         cost = np.abs(wrapped)
-        from scipy.optimize import linear_sum_assignment  # lazy: scipy.optimize costs ~0.1 s to import
-
-        rows, cols = linear_sum_assignment(cost)
+        rows = np.arange(len(lam))
+        cols = min_cost_assignment(cost)
         if np.max(cost[rows, cols]) > self.max_move * omega:
             return None
         out = np.empty_like(lam)
