@@ -5,6 +5,13 @@ code before ``identify/scheme.py`` was split into settings, records, box, schedu
 The same seeds must give the same iteration tables, posteriors, bands and summaries: floats are
 compared to 1e-12 relative (the same arithmetic in the same order gives the same bits on one
 machine; the margin only absorbs a BLAS that sums in another order), everything else exactly.
+
+Re-recorded once, for issue #13, which changed two numerical details on purpose (the flutter speed is
+refined to rounding by an Illinois root instead of to 1e-8 m/s by Brent's method; the small LAPACK calls
+go through numpy), and the order of mirrored modes of equal mass (largest mean first, so that rounding
+cannot swap them).  The largest relative changes against the earlier record were: sdb 5.5e-9, idb 5.1e-9,
+pidb 8.5e-9, idb_two_modes none, arclength 4.6e-9, tr9_auto 7.0e-8, all in the stability probabilities
+of the bands (fractions of surrogate samples); pidb_mirror's two modes of mass 0.5 changed places.
 """
 
 from __future__ import annotations

@@ -81,8 +81,8 @@ class Crossing:
         ``"flutter"`` (a complex pair crosses Re = 0) or ``"divergence"`` (a real eigenvalue
         crosses zero).
     V
-        Speed of the crossing in m/s, refined by Brent's method on the real part of the
-        crossing eigenvalue (to the ``tol`` of :func:`linear_analysis`, 1e-8 m/s by default).
+        Speed of the crossing in m/s, refined by the Illinois method on the real part of the
+        crossing eigenvalue to rounding (at least the ``tol`` of :func:`linear_analysis`, 1e-8 m/s by default).
     omega
         Imaginary part of the crossing eigenvalue in rad/s (> 0 for flutter; 0 for divergence).
     eigenvalue
@@ -656,8 +656,8 @@ def linear_analysis(
     """Flutter and divergence speeds of ``system`` in ``[v_min, v_max]`` (the model's speed unit, m/s in SI).
 
     Scans Q(V) at steps ``dv`` (m/s; the last step may be shorter), tracks the eigenvalues by
-    continuity, and refines every sign change of a tracked eigenvalue's real part with Brent's
-    method to ``tol`` m/s.  A complex pair (``Im != 0`` at both ends of the bracket) gives a
+    continuity, and refines every sign change of a tracked eigenvalue's real part with the Illinois
+    method to rounding (at least ``tol`` m/s; ``tol`` bounds the large models' Newton refinement).  A complex pair (``Im != 0`` at both ends of the bracket) gives a
     flutter crossing (only the ``+i omega`` member is reported), a real eigenvalue a divergence
     crossing.  Structural zeros (``|psi| < zero_tol * max(1, ||Q||_2)``) are skipped, neutral
     samples (``|Re psi| < neutral_tol * max(1, ||Q||_2)``) never make a crossing (module docstring).
