@@ -48,6 +48,9 @@ __all__ = ["HBMProblem", "Condensation"]
 
 #: bordered size n + m above which the condensation uses LU solves instead of the full inverse
 LARGE_STATE = 40
+#: state size n from which Q(V) is reduced to Hessenberg form once per speed, so that every harmonic costs
+#: O(n^2) instead of an O(n^3) LU (measured at H = 8: 34 against 61 ms at n = 400, 6.9 against 9.3 ms at n = 200, even at n = 80)
+HESSENBERG_STATE = 120
 
 
 @dataclass(frozen=True)
@@ -136,6 +139,7 @@ class HBMProblem:
         self._jpos = np.concatenate([[0], c_ * W_ + c_, (c_ + 1) * W_ + c_ + 1, c_ * W_ + c_ + 1, (c_ + 1) * W_ + c_])
         self._ik1 = -1j * self._k
         self._df_last = None  # (coefficients, df_nl samples) of the last AFT (reused by the Hill tracker)
+        self._band = None  # Hessenberg entry positions of the large-model condensation
 
     def matrices(self, V: float):
         """``(Q, dQ/dV, q_n, dq_n/dV)`` at V [m/s]; the last speed's are cached (Newton, Hill and the
@@ -161,11 +165,15 @@ class HBMProblem:
         """Bordered condensation of every harmonic at (omega [rad/s], V [m/s])."""
         n = self.n
         Q, dQ, qn, dqn = self.matrices(V)
-        B = self._B
-        np.subtract(omega * self._ikI, Q, out=B[:, :n, :n])
-        if not self._qn_const:
-            B[:, :n, n:] = -qn
-        if n + self.m > LARGE_STATE:  # large linear parts: one LU per harmonic, m columns and m rows only
+        hess = self._condense_hessenberg(omega, Q, qn) if n >= HESSENBERG_STATE else None
+        if hess is None:  # the bordered matrices (large models only as the fallback of a singular shift)
+            B = self._B
+            np.subtract(omega * self._ikI, Q, out=B[:, :n, :n])
+            if not self._qn_const:
+                B[:, :n, n:] = -qn
+        if hess is not None:  # large linear parts: one Hessenberg reduction per speed, O(n^2) per harmonic
+            Y, W, Bn = hess
+        elif n + self.m > LARGE_STATE:  # one LU per harmonic, m columns and m rows only
             Y, W, Bn = self._condense_lu(B)
         else:
             Binv = np.linalg.inv(B)
@@ -208,6 +216,56 @@ class HBMProblem:
             row = scipy.linalg.lu_solve(lu, e, trans=1, check_finite=False)  # B^T z = e: z^T are the last rows
             Y[k], W[k] = col[:n], col[n:]
             Bn[k] = row[:n].T
+        return Y, W, Bn
+
+    def _condense_hessenberg(self, omega: float, Q: np.ndarray, qn: np.ndarray):
+        """``Y, W, B_k^-1[n:, :n]`` of every harmonic from one Hessenberg reduction ``Q = U Hs U^T``.
+
+        With ``A_k = i k omega I - Q`` the bordered inverse is (Schur complement on ``A_k``)
+        ``W_k = R_k^-1``, ``Y_k = A_k^-1 q_n W_k`` and ``B_k^-1[n:, :n] = -W_k E_v A_k^-1``, the receptance
+        being ``R_k = E_v A_k^-1 q_n``.  ``A_k^-1 = U (i k omega I - Hs)^-1 U^T`` and the shifted
+        Hessenberg matrix is banded (one subdiagonal), so its LU with partial pivoting (LAPACK gbtrf) and
+        the two solves (``A_k^-1 q_n`` and ``E_v A_k^-1`` by the transposed solve) cost O(n^2).  Returns
+        None (the caller then uses the bordered LU) when a shifted matrix is singular or so nearly
+        singular that the Schur form would lose digits the bordered one keeps (a structural zero at k = 0).
+        """
+        import scipy.linalg  # lazy: large models only
+        from scipy.linalg.lapack import zgbtrf, zgbtrs
+
+        n, m, K = self.n, self.m, self.harmonics + 1
+        Hs, U = scipy.linalg.hessenberg(Q, calc_q=True)
+        if self._band is None:  # positions of the Hessenberg entries (i <= j + 1), once per problem
+            self._band = np.nonzero(np.triu(np.ones((n, n), dtype=bool), -1))
+        i, j = self._band
+        ab0 = np.zeros((n + 2, n), dtype=complex)  # LAPACK band storage, kl = 1, ku = n - 1
+        ab0[n + i - j, j] = -Hs[i, j]
+        Uq = (U.T @ qn).astype(complex)  # (n, m)
+        EU = U[self.system.nl_state_index]  # E_v U (m, n)
+        EUt = EU.T.astype(complex)
+        scale = float(np.abs(Hs).sum(axis=1).max()) or 1.0
+        Y = np.empty((K, n, m), dtype=complex)
+        W = np.empty((K, m, m), dtype=complex)
+        Bn = np.empty((K, m, n), dtype=complex)
+        for k in range(K):
+            ab = ab0.copy()
+            ab[n] += 1j * k * omega
+            lu, piv, info = zgbtrf(ab, 1, n - 1)
+            if info != 0:
+                return None
+            z, info1 = zgbtrs(lu, 1, n - 1, Uq, piv)  # (i k omega I - Hs)^-1 U^T q_n
+            x, info2 = zgbtrs(lu, 1, n - 1, EUt, piv, trans=1)  # (i k omega I - Hs)^-T (E_v U)^T
+            if info1 or info2 or not np.isfinite(z).all():
+                return None
+            if float(np.abs(z).max()) * scale > 1e10 * float(np.abs(Uq).max() or 1.0):
+                return None  # nearly singular shift: the bordered form stays regular, this one does not
+            R = EU @ z  # receptance (m, m)
+            try:
+                Wk = np.linalg.inv(R)
+            except np.linalg.LinAlgError:
+                return None
+            W[k] = Wk
+            Y[k] = (U @ z) @ Wk
+            Bn[k] = -Wk @ (x.T @ U.T)
         return Y, W, Bn
 
     def _real_operator(self, Wc: np.ndarray) -> np.ndarray:

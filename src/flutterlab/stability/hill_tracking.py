@@ -54,6 +54,23 @@ __all__ = ["HillTracker"]
 #: what a failed tracking step raises (it then falls back to the dense method)
 _TRACK_ERRORS = (np.linalg.LinAlgError, FloatingPointError, ZeroDivisionError)
 
+#: largest Hill matrix (2N(2H+1)) the dense fallback may eigen-solve: 1700 took 1.8 s here (a 50-DoF model
+#: at H = 8); 6800 (200 DoFs) would take minutes and 1.5 GB.  Above it a point the tracker cannot follow
+#: gets no multipliers ("not computed"), and the branch says at how many points.
+DENSE_HILL_MAX = 2000
+
+#: multipliers of at most this modulus may be left approximate on large models (_deep)
+DEEP_MU = 0.5
+#: Hill matrix size (2N(2H+1)) above which deep exponents may be left approximate instead of calling the dense
+#: fallback (0.35 s at 1000 rows): measured on a 30-DoF random model (1020 rows), 25 points: mu_max equal to
+#: the dense method's to 1.1e-12, multipliers above DEEP_MU to 3.8e-10, the deep ones to 0.045, every
+#: verdict the same; 0.18 s against 12.4 s for the dense method at every point
+APPROXIMATE_ABOVE = 1000
+
+#: more tracked exponents than this: the O(n^2) bookkeeping of a step runs on arrays instead of in Python
+#: (bit-identical results are kept for the small models, whose tests record them)
+VECTOR_N = 24
+
 
 def _eig_real(Q):
     """Eigenvalues and right eigenvectors of a real matrix (LAPACK geev through numpy; scipy.linalg is
@@ -66,8 +83,21 @@ class HillTracker:
     """Floquet exponents by Hill's method, tracked from point to point (see module docstring)."""
 
     def __init__(self, problem, verify_every: int = 200, tol: float = 1e-10, max_iter: int = 10,
-                 max_move: float = 0.2, sorting: str = "imag", liouville_tol: float = 1e-4):
+                 max_move: float = 0.2, sorting: str = "imag", liouville_tol: float = 1e-4,
+                 dense_max: int = DENSE_HILL_MAX, approximate_above: int = APPROXIMATE_ABOVE):
         self.sorting = sorting
+        #: Hill matrix size above which deep exponents may stay approximate (see _deep)
+        self.approximate_above = int(approximate_above)
+        #: the dense fallback runs only when the Hill matrix has at most this many rows
+        self.dense_max = int(dense_max)
+        #: points left without multipliers because the dense fallback was too large
+        self.n_skipped = 0
+        #: points whose deep exponents (|mu| <= DEEP_MU) were left approximate (large models only)
+        self.n_approximate = 0
+        self._approximate_next = 0
+        self._liou_err = 0.0  # error bound of the previous point's Liouville sum from approximate exponents
+        self._liou_err_next = 0.0
+        self._setup_last = None
         self.problem = problem
         self.verify_every = int(verify_every)
         self.tol = tol
@@ -111,6 +141,18 @@ class HillTracker:
 
     # ------------------------------------------------------------------ pieces
     def _setup(self, a, omega, V):
+        """The pieces of p'/p at the orbit ``a`` (omega, V); the last one is kept, since the asymmetric
+        retry of a failed step asks for the same point (its eigen-decomposition of Q(V) is the cost of a
+        large model's step: 0.09 s at 400 states)."""
+        key = (float(omega), float(V))
+        last = self._setup_last
+        if last is not None and last[0] == key and np.array_equal(last[1], a):
+            return last[2]
+        out = self._setup_new(a, omega, V)
+        self._setup_last = (key, np.array(a, copy=True), out)
+        return out
+
+    def _setup_new(self, a, omega, V):
         p = self.problem
         sys = p.system
         H, m = p.harmonics, p.m
@@ -205,18 +247,23 @@ class HillTracker:
         if transient:
             lam = self._try_track(a, omega, V, predict=False) if self._lam is not None else None
             if lam is None:
+                if not self.dense_allowed:
+                    self.n_skipped += 1
+                    return None
                 if dF is None:
                     dF = self.problem.aft(self.problem.split(a))[1]
                 self.n_dense += 1
                 return hill_stability(self.problem, dF, omega, V, sorting=self.sorting)
             self.n_tracked += 1
+            if self._approximate_next:
+                self.n_approximate += 1
             return from_exponents(lam, 2 * np.pi / omega, "hill")
         self._s = s
         if self._lam is None and self.exact_trivial:
             fl = self._seed_linear(a, omega, V)
             if fl is not None:
                 return fl
-        if self._lam is None or self._since_dense >= self.verify_every:
+        if self._lam is None or (self._since_dense >= self.verify_every and self.dense_allowed):
             return self._dense(a, omega, V, dF)
         # conjugate pairs that split into two real exponents need the asymmetric iteration
         lam = self._try_track(a, omega, V, symmetric=True)
@@ -228,7 +275,10 @@ class HillTracker:
             self._hist = [(h[0], h[1] - self._shift) for h in self._hist]
             self._lam = self._lam - self._shift
         self._lam_prev, self._lam = self._lam, lam
+        if self._approximate_next:
+            self.n_approximate += 1
         self._liou_offset = self._liou_next
+        self._liou_err = self._liou_err_next
         self._flags = self._flags_next
         self._hist.append((self._s, lam))
         self._hist = self._hist[-4:]
@@ -236,8 +286,18 @@ class HillTracker:
         self.n_tracked += 1
         return from_exponents(lam, 2 * np.pi / omega, "hill")
 
+    @property
+    def dense_allowed(self) -> bool:
+        """Whether the dense Hill matrix (2N(2H+1) rows) is small enough for the fallback (``dense_max``)."""
+        return self.problem.n * (2 * self.problem.harmonics + 1) <= self.dense_max
+
     def _dense(self, a, omega, V, dF):
+        """The dense Hill method at this point, re-seeding the tracker; None (no multipliers, the tracker
+        keeps its last roots) when the Hill matrix is larger than ``dense_max``."""
         p = self.problem
+        if not self.dense_allowed:
+            self.n_skipped += 1
+            return None
         if dF is None:
             dF = p.aft(p.split(a))[1]
         fl = hill_stability(p, dF, omega, V, sorting=self.sorting)
@@ -257,6 +317,7 @@ class HillTracker:
         if self.exact_trivial:  # snap it to its exact value (the copy the sorting reported)
             lam[self._itriv] = 1j * omega * np.round(lam[self._itriv].imag / omega)
         self._liou_offset = float(np.sum(lam.real)) - liou
+        self._liou_err = 0.0
         self._lam = lam
         self._flags = None
         self._since_dense = 0
@@ -292,6 +353,7 @@ class HillTracker:
                 seeds[i] = seeds[i].real
         self._lam, self._itriv, self._lam_prev, self._hist = seeds, itriv, None, []
         self._liou_offset, self._flags = 0.0, None  # Liouville: sum(seeds) = mean trace exactly
+        self._liou_err = 0.0
         lam = self._try_track(a, omega, V, predict=False)
         moved = seeds if self._shift is None else seeds - self._shift
         if lam is None or np.max(np.abs(lam - moved)) > 1e-2 * omega:
@@ -299,6 +361,7 @@ class HillTracker:
             return None
         self._lam = lam
         self._liou_offset = self._liou_next
+        self._liou_err = self._liou_err_next
         self._flags = self._flags_next
         self._hist = [(self._s, lam)]
         self._since_dense = 0
@@ -364,7 +427,22 @@ class HillTracker:
             else:
                 lower.append(i)
         mirror = []
-        for i in upper:
+        if len(upper) > VECTOR_N:  # nearest free lower root of each upper one's mirror, on arrays
+            low = np.array(lower)
+            free = np.ones(low.size, dtype=bool)
+            lz = np.array([lam[q] for q in lower])
+            for i in upper:
+                if not free.any():
+                    break
+                dist = np.where(free, np.abs(lz - lam[i].conjugate()), np.inf)
+                k = int(np.argmin(dist))
+                if dist[k] < close:
+                    j = int(low[k])
+                    lam[j] = lam[i].conjugate()
+                    mirror.append((i, j))
+                    free[k] = False
+            lower = [int(q) for q, f in zip(low, free) if f]
+        for i in upper if len(upper) <= VECTOR_N else ():
             if not lower:
                 break
             c = lam[i].conjugate()
@@ -376,6 +454,35 @@ class HillTracker:
         followers = {j for _, j in mirror}
         evaluate = [i for i in active if i not in followers]
         return evaluate, real, mirror
+
+    @staticmethod
+    def _deep(lam, done, last, omega) -> bool:
+        """Whether every exponent not yet converged is certainly deep inside the unit circle: its multiplier
+        bounded by ``exp((Re lambda + 10 |last step|) T) <= DEEP_MU`` (ten times the Newton-type step as
+        the error bound of a slowly converging root).  Seen on large models: a conjugate pair of strongly
+        damped exponents at Im = +-omega / 2 (multipliers near the negative real axis, |mu| ~ 0.12) sits
+        next to its own copies and converges only linearly.  Such a root cannot change the verdict or a
+        mu_max above DEEP_MU; its multiplier is reported as it stands, and the point is counted."""
+        T = 2 * math.pi / omega
+        for i, d in enumerate(done):
+            if not d and not ((lam[i].real + 10.0 * last[i]) * T <= math.log(DEEP_MU)):
+                return False
+        return True
+
+    @staticmethod
+    def _converged_arrays(idx, lam, last, done, half, tol_abs):
+        """The convergence test of :meth:`_track` for many roots at once (marks ``done`` in place)."""
+        Z = np.array(lam)
+        L = np.array(last)
+        ii = np.array(idx)
+        D = np.abs(Z[ii][:, None] - Z[None, :])
+        D[np.arange(len(ii)), ii] = np.inf
+        d = np.minimum(half, D.min(axis=1))
+        cross = (L[None, :] / (D * D)).sum(axis=1)
+        a_st = L[ii]
+        ok = (a_st < tol_abs) | (a_st * a_st * (1.0 / d + cross) < 0.1 * tol_abs)
+        for i in ii[ok].tolist():
+            done[i] = True
 
     def _track(self, a, omega, V, symmetric: bool = True, predict: bool = True):
         TG, base, Cm, Bm, liou = self._setup(a, omega, V)
@@ -414,6 +521,8 @@ class HillTracker:
             for q, i in enumerate(active):
                 lam[i] += 1e-4 * scale * complex(np.exp(1j * (0.7 + 2.1 * q)))
         done = [i == fixed for i in range(n)]
+        # large models: exponents deep inside the unit circle may stay approximate (see _deep)
+        loose = self.problem.n * (2 * self.problem.harmonics + 1) > self.approximate_above
         last = [0.0] * n  # size of each root's last step
         copies = self._copies * omega
         tol_abs = self.tol * scale
@@ -452,20 +561,23 @@ class HillTracker:
                 # orbit's Newton tolerance, and near the Hopf point and at folds the critical root
                 # is close enough to it for that to matter (measured on TR9: trivial exponent
                 # 9e-9 1/s, critical 3e-5 1/s)
-                for i in idx:
-                    a_st = last[i]
-                    if a_st < tol_abs:
-                        done[i] = True
-                        continue
-                    li = lam[i]
-                    d_i, cross = half, 0.0
-                    for j in range(n):
-                        if j != i:
-                            dz = abs(li - lam[j])
-                            d_i = min(d_i, dz)
-                            cross += last[j] / (dz * dz)
-                    if a_st * a_st * (1.0 / d_i + cross) < 0.1 * tol_abs:
-                        done[i] = True
+                if n > VECTOR_N:  # the same test on arrays (large models: n^2 Python steps otherwise)
+                    self._converged_arrays(idx, lam, last, done, half, tol_abs)
+                else:
+                    for i in idx:
+                        a_st = last[i]
+                        if a_st < tol_abs:
+                            done[i] = True
+                            continue
+                        li = lam[i]
+                        d_i, cross = half, 0.0
+                        for j in range(n):
+                            if j != i:
+                                dz = abs(li - lam[j])
+                                d_i = min(d_i, dz)
+                                cross += last[j] / (dz * dz)
+                        if a_st * a_st * (1.0 / d_i + cross) < 0.1 * tol_abs:
+                            done[i] = True
                 for i, st in steps.items():
                     lam[i] = lam[i] - st
                 for i, j in mirror:
@@ -473,8 +585,14 @@ class HillTracker:
                     done[j] = done[i]
                 if all(done):
                     break
+                if loose and self.iterations >= 3 and self._deep(lam, done, last, omega):
+                    break  # what is left cannot change the verdict (see _deep): accept it as approximate
             else:
-                return None
+                if not (loose and self._deep(lam, done, last, omega)):
+                    return None
+        loose_idx = {i for i, d in enumerate(done) if not d}  # the deep exponents left approximate
+        approximate = len(loose_idx)
+        loose_err = sum(10.0 * last[i] for i in loose_idx)  # their error bound (see _deep), 1/s
         # sanity (plain Python: these lists are short): finite, none jumped to a shifted copy,
         # Liouville's sum kept, roots distinct, one exponent per class modulo i omega (a conjugate
         # pair whose members sit at +-i omega / 2 and meet is one multiplier counted twice)
@@ -487,18 +605,22 @@ class HillTracker:
                 return None
             s_re += z.real
             abs_re += abs(z.real)
-        if abs(s_re - (liou + self._liou_offset)) > self.liouville_tol * (abs_re + scale):
+        if abs(s_re - (liou + self._liou_offset)) > self.liouville_tol * (abs_re + scale) + loose_err + self._liou_err:
             return None
         self._liou_next = s_re - liou
+        self._liou_err_next = loose_err
         # at a refined fold (a transient point) the critical exponent meets the trivial one
         flags = self._class_pairs(lam, omega, skip=fixed if not predict else None)
         if flags is None:
             return None
+        if loose_idx:  # an approximate deep exponent may sit within the class tolerance of another's copy
+            flags = frozenset(q for q in flags if q[0] not in loose_idx and q[1] not in loose_idx)
         if self._flags is None or self._shift is not None:
             self._flags = self._class_pairs(start_l, omega, distinct=False)
         if flags - self._flags:
             return None
         self._flags_next = flags
+        self._approximate_next = approximate
         return np.array(lam)
 
     @staticmethod
@@ -514,6 +636,8 @@ class HillTracker:
         n = len(lam)
         tiny = 1e-7 * max(omega, 1.0) / omega
         conj_tol = 1e-9 * max(omega, 1.0)
+        if n > VECTOR_N:
+            return HillTracker._class_pairs_arrays(lam, omega, distinct, skip, tiny, conj_tol)
         out = set()
         for i in range(n):
             li = lam[i]
@@ -527,3 +651,21 @@ class HillTracker:
                             and abs(li - lam[j].conjugate()) >= conj_tol):
                         out.add((i, j))
         return frozenset(out)
+
+    @staticmethod
+    def _class_pairs_arrays(lam, omega, distinct, skip, tiny, conj_tol):
+        """:meth:`_class_pairs` on arrays (large models)."""
+        Z = np.asarray(lam, dtype=complex)
+        n = Z.size
+        iu, ju = np.triu_indices(n, 1)
+        d = (Z[iu] - Z[ju]) / omega
+        if distinct:
+            close = np.abs(d) < tiny
+            if skip is not None:
+                close &= (iu != skip) & (ju != skip)
+            if close.any():
+                return None
+        k = np.round(d.imag)
+        same = ((np.abs(d.imag) > 0.5) & (np.abs(d.real) < CLASS_TOL_RE) & (np.abs(d.imag - k) < CLASS_TOL_IM)
+                & (np.abs(Z[iu] - np.conj(Z[ju])) >= conj_tol))
+        return frozenset(zip(iu[same].tolist(), ju[same].tolist()))

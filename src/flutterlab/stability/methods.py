@@ -125,7 +125,9 @@ class TrackedHill(DenseHill):
     At a single point (:meth:`floquet`) it is the dense method; along a branch the exponents are
     re-converged as roots of the Hill determinant, with the dense method as fallback.  ``options``
     go to :class:`~.hill_tracking.HillTracker` (``verify_every``, ``tol``, ``max_iter``,
-    ``max_move``, ``liouville_tol``).
+    ``max_move``, ``liouville_tol``, ``dense_max``: the largest Hill matrix the dense fallback may solve,
+    ``approximate_above``: the Hill matrix size above which exponents deep inside the unit circle may be
+    left approximate).
     """
 
     name = "hill-tracked"
