@@ -11,15 +11,55 @@ from __future__ import annotations
 
 import math
 
-__all__ = ["illinois_root"]
+__all__ = ["IllinoisBracket", "illinois_root"]
+
+
+def _sign(x: float) -> int:
+    return 1 if x > 0 else (-1 if x < 0 else 0)
+
+
+class IllinoisBracket:
+    """A bracket ``[lo, hi]`` (lo < hi) of a sign change of ``g`` and the Illinois rule for narrowing it.
+
+    :meth:`trial` is the regula-falsi point (the midpoint when that falls outside or the end values are
+    equal); :meth:`update` replaces the end on the trial value's side, and halves the other end's value
+    when the same end has moved twice in a row, which makes the method converge superlinearly.  Used by
+    the scalar root below and by the refinements of folds, stability changes and Hopf points, whose
+    trial points are whole converged branch states.
+    """
+
+    def __init__(self, lo: float, hi: float, glo: float, ghi: float):
+        self.lo, self.hi, self.glo, self.ghi = lo, hi, glo, ghi
+        self.side = 0
+
+    def trial(self) -> float:
+        lo, hi, glo, ghi = self.lo, self.hi, self.glo, self.ghi
+        x = (lo * ghi - hi * glo) / (ghi - glo) if ghi != glo else 0.5 * (lo + hi)
+        return x if lo < x < hi else 0.5 * (lo + hi)
+
+    @property
+    def width(self) -> float:
+        return self.hi - self.lo
+
+    def update(self, x: float, gx: float) -> None:
+        if _sign(gx) == _sign(self.glo):
+            self.lo, self.glo = x, gx
+            if self.side == -1:
+                self.ghi *= 0.5
+            self.side = -1
+        else:
+            self.hi, self.ghi = x, gx
+            if self.side == +1:
+                self.glo *= 0.5
+            self.side = +1
 
 
 def illinois_root(f, a: float, b: float, fa: float | None = None, fb: float | None = None,
                   max_iter: int = 200) -> float:
-    """Root of ``f`` in ``[a, b]`` where ``f(a)`` and ``f(b)`` have opposite signs.
+    """Root of ``f`` between ``a`` and ``b`` where ``f(a)`` and ``f(b)`` have opposite signs.
 
     Stops when ``f`` is exactly zero, when the bracket is no wider than 4 ulp of its ends, or when
-    the iterate stops moving (change below 2 ulp); ``max_iter`` evaluations at most, then the iterate
+    the iterate stops moving (change below 2 ulp); ``max_iter`` evaluations at most, then the end
     of the smaller ``|f|``.  Raises ValueError if the ends do not bracket a sign change.
     """
     a, b = float(a), float(b)
@@ -31,25 +71,14 @@ def illinois_root(f, a: float, b: float, fa: float | None = None, fb: float | No
         return b
     if (fa > 0) == (fb > 0):
         raise ValueError(f"f({a:g}) = {fa:g} and f({b:g}) = {fb:g} do not bracket a root")
-    side = 0
+    br = IllinoisBracket(a, b, fa, fb) if a < b else IllinoisBracket(b, a, fb, fa)
     x_prev = math.nan
     for _ in range(max_iter):
-        x = (a * fb - b * fa) / (fb - fa)
-        if not (min(a, b) < x < max(a, b)):
-            x = 0.5 * (a + b)
+        x = br.trial()
         fx = f(x)
-        ulp = math.ulp(max(abs(a), abs(b)))
-        if fx == 0.0 or abs(b - a) <= 4 * ulp or abs(x - x_prev) <= 2 * ulp:
+        ulp = math.ulp(max(abs(br.lo), abs(br.hi)))
+        if fx == 0.0 or br.width <= 4 * ulp or abs(x - x_prev) <= 2 * ulp:
             return x
         x_prev = x
-        if (fx > 0) == (fa > 0):
-            a, fa = x, fx
-            if side == -1:
-                fb *= 0.5
-            side = -1
-        else:
-            b, fb = x, fx
-            if side == +1:
-                fa *= 0.5
-            side = +1
-    return a if abs(fa) < abs(fb) else b
+        br.update(x, fx)
+    return br.lo if abs(br.glo) < abs(br.ghi) else br.hi

@@ -32,6 +32,7 @@ import numpy as np
 
 from .._cancel import is_cancelled
 from .._lagrange import lagrange_extrapolate
+from .._roots import IllinoisBracket
 from ..continuation.branch import signal_measures
 from ..continuation.solver import Continuation, solve_dense
 from ..defaults import HARMONICS
@@ -520,31 +521,19 @@ class FoldCurveContinuation:
         return d
 
     def _refine(self, st, ds, g, g0, g1, tol=1e-10):
-        lo, hi, glo, ghi = 0.0, ds, g0, g1
+        br = IllinoisBracket(0.0, ds, g0, g1)
         best = None
-        side = 0
         for _ in range(60):
-            sigma = (lo * ghi - hi * glo) / (ghi - glo) if ghi != glo else 0.5 * (lo + hi)
-            if not (lo < sigma < hi):
-                sigma = 0.5 * (lo + hi)
+            sigma = br.trial()
             try:
                 cand = self._correct(st, sigma)
             except ConvergenceError:
                 break
             gv = g(cand)
             best = cand
-            if abs(gv) < tol or hi - lo < 1e-14:
+            if abs(gv) < tol or br.width < 1e-14:
                 break
-            if np.sign(gv) == np.sign(glo):
-                lo, glo = sigma, gv
-                if side == -1:
-                    ghi *= 0.5
-                side = -1
-            else:
-                hi, ghi = sigma, gv
-                if side == 1:
-                    glo *= 0.5
-                side = 1
+            br.update(sigma, gv)
         return best
 
 

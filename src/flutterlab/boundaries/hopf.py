@@ -22,6 +22,7 @@ import time
 import numpy as np
 
 from .._cancel import is_cancelled
+from .._roots import IllinoisBracket
 from ..errors import ConvergenceError, NoHopfError, ParameterError, check_finite
 from ..linear import eig_left_right, linear_analysis
 from .fold import BoundaryCurve, CurvePoint, curve_fraction
@@ -232,29 +233,18 @@ class HopfCurveContinuation:
             l1, *_ = lyapunov_coefficient(self._sys(zz[1]), zz[0], ll.imag)
             return zz, ll, l1
 
-        lo, hi, glo, ghi = 0.0, (1.0 if ds is None else ds), l1a, l1b
-        side, best = 0, None
+        br = IllinoisBracket(0.0, (1.0 if ds is None else ds), l1a, l1b)
+        best = None
         for _ in range(80):
-            sig = (lo * ghi - hi * glo) / (ghi - glo)
-            if not lo < sig < hi:
-                sig = 0.5 * (lo + hi)
+            sig = br.trial()
             try:
                 zz, ll, g = at(sig)
             except (ConvergenceError, ParameterError):
                 return None
             best = (zz, ll, g)
-            if g == 0 or abs(hi - lo) < 1e-13 * max(1.0, hi):
+            if g == 0 or abs(br.width) < 1e-13 * max(1.0, br.hi):
                 break
-            if np.sign(g) == np.sign(glo):
-                lo, glo = sig, g
-                if side == -1:
-                    ghi *= 0.5
-                side = -1
-            else:
-                hi, ghi = sig, g
-                if side == 1:
-                    glo *= 0.5
-                side = 1
+            br.update(sig, g)
             if abs(g) < 1e-12 * max(abs(l1a), abs(l1b)):
                 break
         zz, ll, g = best

@@ -42,6 +42,7 @@ from ..stability import StabilityMethod, resolve_stability
 from ..stability.floquet import classify_crossing
 from ..stability.methods import HILL_SORTINGS
 from .._lagrange import lagrange_extrapolate
+from .._roots import IllinoisBracket
 from .branch import Branch, BranchPoint, LazyMeasures
 from ..defaults import HARMONICS
 
@@ -648,15 +649,12 @@ class Continuation:
         """Illinois root of g along the step from ``st`` (sigma in (0, ds)); a converged ContinuationState or None."""
         tol = self.options.rel_tol_special if tol is None else tol
         M = self.problem.size
-        lo, hi, glo, ghi = 0.0, ds, g0, g1
-        side = 0
+        br = IllinoisBracket(0.0, ds, g0, g1)
         best = None
         V_last = None
         t0, stab0 = time.perf_counter(), self._t_stab
         for _ in range(60):
-            sigma = (lo * ghi - hi * glo) / (ghi - glo) if ghi != glo else 0.5 * (lo + hi)
-            if not (lo < sigma < hi):
-                sigma = 0.5 * (lo + hi)
+            sigma = br.trial()
             try:
                 cand = self._correct(st, sigma)
             except ConvergenceError:
@@ -669,19 +667,10 @@ class Continuation:
                 converged = abs(gv) < g_tol
             else:
                 converged = V_last is not None and abs(V - V_last) < tol * abs(V)
-            if gv == 0 or converged or hi - lo < 1e-14:
+            if gv == 0 or converged or br.width < 1e-14:
                 break
             V_last = V
-            if np.sign(gv) == np.sign(glo):
-                lo, glo = sigma, gv
-                if side == -1:
-                    ghi *= 0.5
-                side = -1
-            else:
-                hi, ghi = sigma, gv
-                if side == +1:
-                    glo *= 0.5
-                side = +1
+            br.update(sigma, gv)
         # trial points' stability is already counted in _t_stab
         self._t_cont += time.perf_counter() - t0 - (self._t_stab - stab0)
         return best
