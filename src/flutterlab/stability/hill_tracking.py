@@ -615,6 +615,11 @@ class HillTracker:
             return None
         if loose_idx:  # an approximate deep exponent may sit within the class tolerance of another's copy
             flags = frozenset(q for q in flags if q[0] not in loose_idx and q[1] not in loose_idx)
+        if loose:  # large models: two deep pairs can be near copies of each other by chance (seen at 200 DoFs:
+            # two pairs at Re = -11.178 and -11.180 1/s, Im = +-omega/2, |mu| = 0.003); only a pair with a member
+            # outside DEEP_MU could change the verdict
+            deep = math.log(DEEP_MU) / (2 * math.pi / omega)
+            flags = frozenset(q for q in flags if max(lam[q[0]].real, lam[q[1]].real) > deep)
         if self._flags is None or self._shift is not None:
             self._flags = self._class_pairs(start_l, omega, distinct=False)
         if flags - self._flags:
