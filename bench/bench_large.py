@@ -7,7 +7,7 @@ baseline of an empty run is reported too).  The models are
 written as version-2 model files.
 
     OPENBLAS_NUM_THREADS=1 nice -n 10 python bench/bench_large.py            # all sizes
-    OPENBLAS_NUM_THREADS=1 python bench/bench_large.py --sizes 10,200 --branches 10:hill,200:none
+    OPENBLAS_NUM_THREADS=1 python bench/bench_large.py --sizes 10,200 --branches 10:hill,200:hill
 
 Writes bench/results/large.json, large.md (table) and large.png (log-log plot).
 """
@@ -81,7 +81,7 @@ def _run(path, what, H=8, npts=40, stab="hill"):
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sizes", default="10,20,50,100,200,300,500")
-    ap.add_argument("--branches", default="10:hill,50:hill,10:none,50:none,200:none",
+    ap.add_argument("--branches", default="10:hill,50:hill,100:hill,200:hill,10:none,50:none,100:none,200:none",
                     help="comma-separated DOFS:STABILITY cases of an LCO branch at H = 8")
     ap.add_argument("--branch-points", type=int, default=40)
     args = ap.parse_args(argv)

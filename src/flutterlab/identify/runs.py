@@ -132,6 +132,9 @@ def _tip_factor(sysm) -> float:
     raise ParameterError(f"{TIP_DEFLECTION!r} needs the wing semispan 'y_Tw' of model {sysm.name!r}")
 
 
+_ONSETS: dict = {}  # (linear model, range) -> its flutter onsets (see _onset)
+
+
 def _onset(sysm, v_min, v_max, index: int):
     """Flutter onset number ``index`` (0: the first) of ``sysm`` in ``[v_min, max(v_max, 450)]`` m/s.
 
@@ -142,7 +145,17 @@ def _onset(sysm, v_min, v_max, index: int):
 
     lo = 0.0 if v_min is None else float(v_min)
     hi = max(450.0, float(v_max) if v_max is not None else 0.0)
-    onsets = linear_analysis(sysm, lo, hi).onsets
+    # the linear analysis sees Q(V) only, which the nonlinear coefficients an identification varies do not
+    # change: one analysis per linear model and range serves every run of a process (on TR9 it was 1.1 s of
+    # a 1.7 s run, 6000 scan speeds); the key holds the physical parameters and Q at both ends of the range
+    key = (sysm.name, tuple(sorted((k, float(v)) for k, v in dict(getattr(sysm, "physical", {}) or {}).items())),
+           lo, hi, sysm.Q(max(lo, 1e-9)).tobytes(), sysm.Q(hi).tobytes())
+    onsets = _ONSETS.get(key)
+    if onsets is None:
+        onsets = linear_analysis(sysm, lo, hi).onsets
+        if len(_ONSETS) >= 64:
+            _ONSETS.pop(next(iter(_ONSETS)))
+        _ONSETS[key] = onsets
     if not 0 <= index < len(onsets):
         raise NoHopfError(f"flutter onset {index} of {sysm.name!r} does not exist ({len(onsets)} onsets in "
                           f"[{lo:g}, {hi:g}] m/s)")
