@@ -323,7 +323,7 @@ def run_method(dataset: int, method: str, pseudo: dict, a, work: Path) -> dict:
            "prior": {k: list(v) for k, v in prior.items()}, "sigma_V_m_s": sigma_v, f"sigma_amp_{unit}": sigma_a,
            "settings": settings, "thesis": THESIS[dataset][method]}
     summ_path = out / "summary.json"
-    if rc != 0 or not summ_path.exists():
+    if rc not in (0, 3) or not summ_path.exists():  # 3: a finished result that says "not converged"
         row["status"] = "failed"
         row["message"] = f"exit status {rc}; see {work / 'logs'}"
         return row

@@ -122,3 +122,32 @@ print(json.dumps({{"bad": bad, "modules": sorted(sys.modules)}}))
     assert not res["bad"], f"engine modules importing app libraries (first importer named): {res['bad']}"
     tops = {m.split(".")[0] for m in res["modules"]}
     assert not (tops & set(APP_ONLY))
+
+
+def test_package_import_loads_no_numpy_and_cli_keeps_a_users_blas_setting(tmp_path):
+    """``import flutterlab`` loads no numpy (its model names come on first use), so that the command line
+    can set OPENBLAS_NUM_THREADS=1 before numpy starts its threads; a user's own value is kept."""
+    code = """
+import json, os, sys
+import flutterlab
+first = "numpy" in sys.modules
+from flutterlab import get_model  # the lazy name works
+import flutterlab.cli
+print(json.dumps({"numpy_at_import": first, "blas": os.environ.get("OPENBLAS_NUM_THREADS"),
+                  "model": get_model("rig-cfg1-lee").name}))
+"""
+    env = {k: v for k, v in os.environ.items() if k != "OPENBLAS_NUM_THREADS"}
+    env["PYTHONPATH"] = str(SRC) + os.pathsep + os.environ.get("PYTHONPATH", "")
+    for preset, expected in ((None, "1"), ("2", "2")):
+        e = dict(env) if preset is None else dict(env, OPENBLAS_NUM_THREADS=preset)
+        out = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, env=e, capture_output=True, text=True,
+                             timeout=300)
+        assert out.returncode == 0, out.stderr[-2000:]
+        res = json.loads(out.stdout.strip().splitlines()[-1])
+        assert res["numpy_at_import"] is False
+        assert res["blas"] == expected
+        assert res["model"] == "rig-cfg1-lee"
+    import flutterlab
+
+    with pytest.raises(AttributeError, match="no attribute"):
+        flutterlab.not_a_name  # noqa: B018

@@ -19,9 +19,20 @@ from .errors import (
     ParameterError,
     ShapeError,
 )
-from .models import System, get_model, list_presets, load_model
 
 __version__ = "0.1.0"
+
+#: the names of :mod:`flutterlab.models` offered here, imported on first use (PEP 562): importing the package
+#: itself loads no numpy, so that the command line can choose the BLAS threads before numpy starts them
+_FROM_MODELS = ("System", "get_model", "list_presets", "load_model")
+
+
+def __getattr__(name):
+    if name in _FROM_MODELS:
+        from . import models
+
+        return getattr(models, name)
+    raise AttributeError(f"module 'flutterlab' has no attribute {name!r}")
 
 __all__ = [
     "ConvergenceError",

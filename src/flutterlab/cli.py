@@ -21,11 +21,17 @@ input (the message names the problem), 1 on a failed computation.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from pathlib import Path
 
-import numpy as np
+# every command works on small dense matrices or in worker processes: BLAS threads only cost there (starting
+# them adds 0.03-0.06 s to a 0.3 s `continue`, and they oversubscribe a busy machine).  A user's own setting is
+# kept; this runs before numpy is first imported (importing the flutterlab package does not import it).
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
 
 from .defaults import HARMONICS
 from .errors import ConvergenceError, FlutterlabError, ParameterError
