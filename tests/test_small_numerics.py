@@ -55,12 +55,18 @@ def test_min_cost_assignment_is_optimal():
 
 
 def test_min_cost_assignment_large_and_bad_input():
-    """Above the small size it hands over to scipy's solver; same optimum as the small method."""
+    """Larger matrices (n = 40 and 200, many nearest-column clashes) against scipy's solver, an independent
+    implementation: the same optimal total."""
     rng = np.random.default_rng(1)
-    c = rng.random((40, 40))
-    col = min_cost_assignment(c)
+    z = rng.standard_normal(200) + 1j * rng.standard_normal(200)
+    w = z[rng.permutation(200)] + 0.3 * (rng.standard_normal(200) + 1j * rng.standard_normal(200))
+    big = np.abs(z[:, None] - w[None, :])
     from scipy.optimize import linear_sum_assignment
 
+    r, s = linear_sum_assignment(big)
+    assert big[np.arange(200), min_cost_assignment(big)].sum() == pytest.approx(big[r, s].sum(), rel=1e-12)
+    c = rng.random((40, 40))
+    col = min_cost_assignment(c)
     r, s = linear_sum_assignment(c)
     assert c[np.arange(40), col].sum() == pytest.approx(c[r, s].sum(), rel=1e-12)
     with pytest.raises(ValueError, match="square"):
