@@ -134,3 +134,33 @@ def test_tip_deflection_is_an_observable_of_models_with_wing_bending():
         RunSpec("rig-cfg1-lee", ("Ka2",), "tip_deflection")
     spec = RunSpec("tr9", ("Kb2", "Kb3"), "tip_deflection")  # TR9 dataset 2 observes y_Tw * q1
     assert spec.item([-20.04, 379.0])["dof"] == "tip_deflection"
+
+
+@pytest.mark.parametrize("method", ["nearest", "mixture"])
+@pytest.mark.parametrize("labelled", [False, True])
+@pytest.mark.parametrize("predictive_std", [True, False])
+def test_curve_likelihood_in_batches_equals_row_by_row(method, labelled, predictive_std):
+    """The batched curve likelihood (issue #13: 77 s of a 90 s TR9 PIDB run was this likelihood, one row at a
+    time) gives the row-by-row numbers bit for bit, non-finite curves (-inf) included, across batch edges."""
+    from flutterlab.identify.model import CurveLikelihood
+
+    rng = np.random.default_rng(0)
+    s = np.linspace(0.0, 1.0, 37)
+
+    def predictor(theta):
+        V = 100 + 50 * s[None, :] * theta[:, :1] + 5 * np.sin(6 * s[None, :] + theta[:, 1:2])
+        A = 0.1 * np.sqrt(s)[None, :] * (1 + theta[:, :1])
+        V[::7, 3] = np.nan
+        P = 1 / (1 + np.exp(-10 * (s[None, :] - theta[:, 1:2])))
+        return {"s": s, "V": V, "amp": A, "V_std": 0.5 + 0 * V, "amp_std": 0.01 + 0 * A, "p_stable": P}
+
+    stable = np.array([1, 0, 1, 1, 0, 0], bool) if labelled else None
+    L = CurveLikelihood(predictor, rng.uniform(100, 160, 6), rng.uniform(0, 0.15, 6), stable, sigma_V=3.0,
+                        sigma_amp=0.01, method=method, n_fine=None, include_predictive_std=predictive_std)
+    theta = rng.random((CurveLikelihood.BATCH * 2 + 17, 2))
+    batched = L.terms(theta)
+    pr = L._curves(theta)
+    rows = np.array([L._row_terms(pr.s, pr.V[r], pr.amp[r], pr.V_std[r], pr.amp_std[r], pr.p_stable[r])
+                     for r in range(theta.shape[0])])
+    assert np.array_equal(batched, rows)
+    assert np.isneginf(batched[::7]).all() and np.isfinite(batched[1::7]).all()

@@ -390,13 +390,73 @@ class CurveLikelihood:
             pr = pr.refine(self.n_fine)
         return pr
 
+    #: parameter rows evaluated together by :meth:`terms` (arrays of rows x observations x (2g - 1) candidates:
+    #: 128 x 6 x 399 doubles, 2.5 MB each)
+    BATCH = 128
+
     def terms(self, theta) -> np.ndarray:
-        """Per-observation log-likelihood terms ``(q, n_obs)``."""
+        """Per-observation log-likelihood terms ``(q, n_obs)``.
+
+        The rows are evaluated in batches of :attr:`BATCH` with the arithmetic of :meth:`_candidates`
+        element by element (the same operations in the same order, so the same numbers bit for bit as one
+        row at a time, which :meth:`_row_terms` still does and the tests compare): on TR9 identifications
+        this likelihood was 77 s of a 90 s PIDB run, 2000 rows at a time, one row per Python step."""
         theta = np.atleast_2d(np.asarray(theta, dtype=float))
         pr = self._curves(theta)
-        out = np.empty((theta.shape[0], self.V.size))
-        for r in range(theta.shape[0]):
-            out[r] = self._row_terms(pr.s, pr.V[r], pr.amp[r], pr.V_std[r], pr.amp_std[r], pr.p_stable[r])
+        q = theta.shape[0]
+        out = np.empty((q, self.V.size))
+        for lo in range(0, q, self.BATCH):
+            hi = min(q, lo + self.BATCH)
+            out[lo:hi] = self._batch_terms(pr.s, pr.V[lo:hi], pr.amp[lo:hi], pr.V_std[lo:hi], pr.amp_std[lo:hi],
+                                           pr.p_stable[lo:hi])
+        return out
+
+    def _batch_terms(self, s, V, A, sV, sA, P):
+        """:meth:`_row_terms` for a batch of rows: V, A, sV, sA, P (r, g) -> (r, n_obs)."""
+        r = V.shape[0]
+        out = np.full((r, self.V.size), -np.inf)
+        ok = np.all(np.isfinite(V), axis=1) & np.all(np.isfinite(A), axis=1)
+        if not ok.any():
+            return out
+        V, A, sV, sA, P = V[ok], A[ok], sV[ok], sA[ok], P[ok]
+        if not self.include_predictive_std:
+            sV, sA = np.zeros_like(V), np.zeros_like(A)
+        P = np.where(np.isfinite(P), P, 0.5)
+        ov, oa = self.V[:, None], self.amp[:, None]
+        gv, ga = self.sigma_V[:, None], self.sigma_amp[:, None]
+        x, y = V[:, None, :] / gv, A[:, None, :] / ga  # (r, n_obs, g)
+        dx, dy = np.diff(x, axis=2), np.diff(y, axis=2)
+        L2 = dx * dx + dy * dy
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = np.where(L2 > 0, ((ov / gv - x[:, :, :-1]) * dx + (oa / ga - y[:, :, :-1]) * dy) / L2, 0.0)
+        t = np.clip(t, 0.0, 1.0)
+        shape = x.shape
+
+        def both(arr):  # (r, g) or (g,) -> values at the points and at the feet (r, n_obs, 2g - 1)
+            arr = np.broadcast_to(arr, (shape[0], shape[2]))[:, None, :]
+            return np.concatenate([np.broadcast_to(arr, shape), arr[:, :, :-1] + t * np.diff(arr, axis=2)], axis=2)
+
+        cV, cA = both(V), both(A)
+        SV2 = gv ** 2 + both(sV) ** 2
+        SA2 = ga ** 2 + both(sA) ** 2
+        d2 = (ov - cV) ** 2 / SV2 + (oa - cA) ** 2 / SA2
+        logn = -0.5 * d2 - np.log(2 * np.pi) - 0.5 * np.log(SV2 * SA2)
+        if self.stable is not None:
+            eps = self.label_error
+            cP = both(P)
+            qq = np.where(self.stable[:, None], cP, 1.0 - cP)
+            with np.errstate(divide="ignore"):
+                logn = logn + np.log(eps + (1.0 - 2.0 * eps) * qq)
+        if self.method == "nearest":
+            out[ok] = np.max(logn, axis=2)
+            return out
+        g = s.size
+        w = np.zeros(g)
+        ds = np.diff(s)
+        w[:-1] += 0.5 * ds
+        w[1:] += 0.5 * ds
+        w /= w.sum()
+        out[ok] = logsumexp(logn[:, :, :g] + np.log(np.maximum(w, 1e-300))[None, None, :], axis=2)
         return out
 
     def _candidates(self, s, V, A, sV, sA, P):
