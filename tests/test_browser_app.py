@@ -267,6 +267,11 @@ def test_tr9_pseudo_data_and_arclength_iterations(page, server):
     page.get_by_role("button", name="Run identification").wait_for(timeout=30000)
     page.locator(".ident-model select").select_option("tr9")
     wait_text(page, ".ident-status p", "generating TR9 pseudo data 1", timeout=30)
+    # the status and the data-source widget are separate document updates: under load the browser may show
+    # the first before the second (seen once in a full-suite run), so wait for the widget's value too
+    t_end = time.time() + 30
+    while page.locator(".ident-source select").input_value() != "TR9 pseudo data 1 (beta_1C)" and time.time() < t_end:
+        time.sleep(0.1)
     assert page.locator(".ident-source select").input_value() == "TR9 pseudo data 1 (beta_1C)"
     wait_text(page, ".ident-status p", "6 observations of beta_1C", timeout=120)  # H = 12 continuation
     status = text_of(page, ".ident-status p")

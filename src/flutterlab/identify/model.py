@@ -317,6 +317,16 @@ def arclength_likelihood(surrogate: ArclengthLCOSurrogate, observations, sigma_V
                            include_predictive_std=include_predictive_std)
 
 
+def _log_trapezoid_weights(s: np.ndarray) -> np.ndarray:
+    """Log of the normalised trapezoid weights of the curve points at arclengths ``s`` (the mixture method)."""
+    w = np.zeros(s.size)
+    ds = np.diff(s)
+    w[:-1] += 0.5 * ds
+    w[1:] += 0.5 * ds
+    w /= w.sum()
+    return np.log(np.maximum(w, 1e-300))
+
+
 class CurveLikelihood:
     """Population log-likelihood of observations against a predicted curve (V need not be a function of amp).
 
@@ -450,13 +460,7 @@ class CurveLikelihood:
         if self.method == "nearest":
             out[ok] = np.max(logn, axis=2)
             return out
-        g = s.size
-        w = np.zeros(g)
-        ds = np.diff(s)
-        w[:-1] += 0.5 * ds
-        w[1:] += 0.5 * ds
-        w /= w.sum()
-        out[ok] = logsumexp(logn[:, :, :g] + np.log(np.maximum(w, 1e-300))[None, None, :], axis=2)
+        out[ok] = logsumexp(logn[:, :, :s.size] + _log_trapezoid_weights(s)[None, None, :], axis=2)
         return out
 
     def _candidates(self, s, V, A, sV, sA, P):
@@ -502,13 +506,7 @@ class CurveLikelihood:
         if self.method == "nearest":
             return np.max(logn, axis=1)
         # mixture over the curve points only (feet excluded), trapezoid weights in s
-        g = s.size
-        w = np.zeros(g)
-        ds = np.diff(s)
-        w[:-1] += 0.5 * ds
-        w[1:] += 0.5 * ds
-        w /= w.sum()
-        return logsumexp(logn[:, :g] + np.log(np.maximum(w, 1e-300))[None, :], axis=1)
+        return logsumexp(logn[:, :s.size] + _log_trapezoid_weights(s)[None, :], axis=1)
 
     def __call__(self, theta) -> np.ndarray:
         """``(q, d) -> (q,)`` log-likelihood (the samplers' population interface)."""
