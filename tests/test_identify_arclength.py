@@ -141,7 +141,9 @@ def test_tip_deflection_is_an_observable_of_models_with_wing_bending():
 @pytest.mark.parametrize("predictive_std", [True, False])
 def test_curve_likelihood_in_batches_equals_row_by_row(method, labelled, predictive_std):
     """The batched curve likelihood (issue #13: 77 s of a 90 s TR9 PIDB run was this likelihood, one row at a
-    time) gives the row-by-row numbers bit for bit, non-finite curves (-inf) included, across batch edges."""
+    time) gives the numbers of one row at a time bit for bit, non-finite curves (-inf) included, across batch
+    edges.  (That the arithmetic itself is unchanged is checked by tests/test_identify_reference.py, whose
+    arclength and tr9_auto records were made with the row-by-row code.)"""
     from flutterlab.identify.model import CurveLikelihood
 
     rng = np.random.default_rng(0)
@@ -150,7 +152,7 @@ def test_curve_likelihood_in_batches_equals_row_by_row(method, labelled, predict
     def predictor(theta):
         V = 100 + 50 * s[None, :] * theta[:, :1] + 5 * np.sin(6 * s[None, :] + theta[:, 1:2])
         A = 0.1 * np.sqrt(s)[None, :] * (1 + theta[:, :1])
-        V[::7, 3] = np.nan
+        V[theta[:, 0] < 0.15, 3] = np.nan  # a curve the surrogate cannot give
         P = 1 / (1 + np.exp(-10 * (s[None, :] - theta[:, 1:2])))
         return {"s": s, "V": V, "amp": A, "V_std": 0.5 + 0 * V, "amp_std": 0.01 + 0 * A, "p_stable": P}
 
@@ -159,8 +161,8 @@ def test_curve_likelihood_in_batches_equals_row_by_row(method, labelled, predict
                         sigma_amp=0.01, method=method, n_fine=None, include_predictive_std=predictive_std)
     theta = rng.random((CurveLikelihood.BATCH * 2 + 17, 2))
     batched = L.terms(theta)
-    pr = L._curves(theta)
-    rows = np.array([L._row_terms(pr.s, pr.V[r], pr.amp[r], pr.V_std[r], pr.amp_std[r], pr.p_stable[r])
-                     for r in range(theta.shape[0])])
+    rows = np.array([L.terms(theta[r:r + 1])[0] for r in range(theta.shape[0])])
     assert np.array_equal(batched, rows)
-    assert np.isneginf(batched[::7]).all() and np.isfinite(batched[1::7]).all()
+    bad = theta[:, 0] < 0.15
+    assert bad.any() and (~bad).any()
+    assert np.isneginf(batched[bad]).all() and np.isfinite(batched[~bad]).all()

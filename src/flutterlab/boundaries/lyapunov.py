@@ -37,8 +37,8 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from ..linear import eig_left_right
 from ..errors import NoHopfError, ParameterError, check_finite
+from ..linear import eig_left_right
 from ..models.nonlinearity import Polynomial
 
 __all__ = ["HopfCriticality", "lyapunov_coefficient", "hopf_criticality", "criticality_label",

@@ -282,22 +282,9 @@ class Continuation:
         finally:
             if limiter is not None:
                 limiter.restore_original_limits()
-            skipped = int(getattr(self._tracker, "n_skipped", 0) or 0)
-            if skipped and "stability not computed" not in self.branch.message:
-                size = self.problem.n * (2 * self.problem.harmonics + 1)
-                note = (f"stability not computed at {skipped} point(s): the Hill root tracker lost the exponents "
-                        f"there and the dense Hill matrix ({size} rows) is above the fallback's limit of "
-                        f"{self._tracker.dense_max}; those points have no multipliers (blank 'stable')")
-                self.branch.message = f"{self.branch.message}; {note}" if self.branch.message else note
-            approx = int(getattr(self._tracker, "n_approximate", 0) or 0)
-            if approx and "left approximate" not in self.branch.message:
-                from ..stability.hill_tracking import DEEP_MU
-
-                note = (f"at {approx} point(s) some Floquet exponents deep inside the unit circle (|mu| <= "
-                        f"{DEEP_MU:g}, bounded with a tenfold margin on their last step) were left approximate "
-                        f"by the Hill root tracker; mu_max above {DEEP_MU:g} and every stability verdict are "
-                        f"unaffected")
-                self.branch.message = f"{self.branch.message}; {note}" if self.branch.message else note
+            for note in getattr(self._tracker, "notes", lambda: [])():
+                if note not in self.branch.message:
+                    self.branch.message = f"{self.branch.message}; {note}" if self.branch.message else note
             self.branch.wall_time_s = time.perf_counter() - t0
             self.branch.timings = {"continuation_s": self._t_cont, "stability_s": self._t_stab}
             if self.progress is not None and self.branch.status not in ("running", ""):

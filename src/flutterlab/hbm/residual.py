@@ -165,21 +165,22 @@ class HBMProblem:
         """Bordered condensation of every harmonic at (omega [rad/s], V [m/s])."""
         n = self.n
         Q, dQ, qn, dqn = self.matrices(V)
+        # large linear parts: one Hessenberg reduction per speed, O(n^2) per harmonic (None at a singular shift)
         hess = self._condense_hessenberg(omega, Q, qn) if n >= HESSENBERG_STATE else None
-        if hess is None:  # the bordered matrices (large models only as the fallback of a singular shift)
+        if hess is not None:
+            Y, W, Bn = hess
+        else:  # the bordered matrices
             B = self._B
             np.subtract(omega * self._ikI, Q, out=B[:, :n, :n])
             if not self._qn_const:
                 B[:, :n, n:] = -qn
-        if hess is not None:  # large linear parts: one Hessenberg reduction per speed, O(n^2) per harmonic
-            Y, W, Bn = hess
-        elif n + self.m > LARGE_STATE:  # one LU per harmonic, m columns and m rows only
-            Y, W, Bn = self._condense_lu(B)
-        else:
-            Binv = np.linalg.inv(B)
-            Y = Binv[:, :n, n:]
-            W = Binv[:, n:, n:]
-            Bn = Binv[:, n:, :n]  # (H+1, m, n)
+            if n + self.m > LARGE_STATE:  # one LU per harmonic, m columns and m rows only
+                Y, W, Bn = self._condense_lu(B)
+            else:
+                Binv = np.linalg.inv(B)
+                Y = Binv[:, :n, n:]
+                W = Binv[:, n:, n:]
+                Bn = Binv[:, n:, :n]  # (H+1, m, n)
         if self.m == 1:  # the same products on vectors: (H+1, n) rows, one (3, H+1) array for residual()
             y, bn = Y[:, :, 0], Bn[:, 0, :]
             w3 = np.empty((3, self.harmonics + 1), dtype=complex)

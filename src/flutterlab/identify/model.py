@@ -407,10 +407,9 @@ class CurveLikelihood:
     def terms(self, theta) -> np.ndarray:
         """Per-observation log-likelihood terms ``(q, n_obs)``.
 
-        The rows are evaluated in batches of :attr:`BATCH` with the arithmetic of :meth:`_candidates`
-        element by element (the same operations in the same order, so the same numbers bit for bit as one
-        row at a time, which :meth:`_row_terms` still does and the tests compare): on TR9 identifications
-        this likelihood was 77 s of a 90 s PIDB run, 2000 rows at a time, one row per Python step."""
+        The rows are evaluated in batches of :attr:`BATCH`, element by element with the same operations
+        in the same order as one row at a time, so the numbers do not depend on the batch (on TR9
+        identifications this likelihood, one row per Python step, was 77 s of a 90 s PIDB run)."""
         theta = np.atleast_2d(np.asarray(theta, dtype=float))
         pr = self._curves(theta)
         q = theta.shape[0]
@@ -422,19 +421,32 @@ class CurveLikelihood:
         return out
 
     def _batch_terms(self, s, V, A, sV, sA, P):
-        """:meth:`_row_terms` for a batch of rows: V, A, sV, sA, P (r, g) -> (r, n_obs)."""
-        r = V.shape[0]
-        out = np.full((r, self.V.size), -np.inf)
+        """Terms of a batch of curves: V, A, sV, sA, P (r, g) -> (r, n_obs); ``-inf`` for a non-finite curve."""
+        out = np.full((V.shape[0], self.V.size), -np.inf)
         ok = np.all(np.isfinite(V), axis=1) & np.all(np.isfinite(A), axis=1)
         if not ok.any():
             return out
-        V, A, sV, sA, P = V[ok], A[ok], sV[ok], sA[ok], P[ok]
+        logn = self._candidates(s, V[ok], A[ok], sV[ok], sA[ok], P[ok])
+        if self.method == "nearest":
+            out[ok] = np.max(logn, axis=2)
+        else:  # mixture over the curve points only (feet excluded), trapezoid weights in s
+            out[ok] = logsumexp(logn[:, :, :s.size] + _log_trapezoid_weights(s)[None, None, :], axis=2)
+        return out
+
+    def _candidates(self, s, V, A, sV, sA, P, details: bool = False):
+        """Log terms of every observation at every candidate point of each curve ``(r, n_obs, 2g - 1)``.
+
+        ``V, A, sV, sA, P`` are (r, g), one curve a row.  Candidates: the g curve points, then the
+        perpendicular foot (in each observation's noise units) on each of the g - 1 segments.  With
+        ``details`` returns ``(logn, cand)``, ``cand`` the candidates' ``s, V, A, P`` and normalised
+        distance ``d``.
+        """
         if not self.include_predictive_std:
             sV, sA = np.zeros_like(V), np.zeros_like(A)
         P = np.where(np.isfinite(P), P, 0.5)
         ov, oa = self.V[:, None], self.amp[:, None]
         gv, ga = self.sigma_V[:, None], self.sigma_amp[:, None]
-        x, y = V[:, None, :] / gv, A[:, None, :] / ga  # (r, n_obs, g)
+        x, y = V[:, None, :] / gv, A[:, None, :] / ga  # each curve in each observation's noise units (r, n_obs, g)
         dx, dy = np.diff(x, axis=2), np.diff(y, axis=2)
         L2 = dx * dx + dy * dy
         with np.errstate(divide="ignore", invalid="ignore"):
@@ -446,67 +458,19 @@ class CurveLikelihood:
             arr = np.broadcast_to(arr, (shape[0], shape[2]))[:, None, :]
             return np.concatenate([np.broadcast_to(arr, shape), arr[:, :, :-1] + t * np.diff(arr, axis=2)], axis=2)
 
-        cV, cA = both(V), both(A)
+        cV, cA, cP = both(V), both(A), both(P)
         SV2 = gv ** 2 + both(sV) ** 2
         SA2 = ga ** 2 + both(sA) ** 2
         d2 = (ov - cV) ** 2 / SV2 + (oa - cA) ** 2 / SA2
         logn = -0.5 * d2 - np.log(2 * np.pi) - 0.5 * np.log(SV2 * SA2)
         if self.stable is not None:
             eps = self.label_error
-            cP = both(P)
             qq = np.where(self.stable[:, None], cP, 1.0 - cP)
             with np.errstate(divide="ignore"):
                 logn = logn + np.log(eps + (1.0 - 2.0 * eps) * qq)
-        if self.method == "nearest":
-            out[ok] = np.max(logn, axis=2)
-            return out
-        out[ok] = logsumexp(logn[:, :, :s.size] + _log_trapezoid_weights(s)[None, None, :], axis=2)
-        return out
-
-    def _candidates(self, s, V, A, sV, sA, P):
-        """Log terms of every observation at every candidate curve point ``(n_obs, 2g - 1)``.
-
-        Candidates: the g curve points, then the perpendicular foot (in each observation's noise
-        units) on each of the g - 1 segments.  Returns ``(logn, cand)`` with ``cand`` the candidates'
-        ``s, V, A, P`` and normalised distance ``d``.
-        """
-        if not self.include_predictive_std:
-            sV, sA = np.zeros_like(V), np.zeros_like(A)
-        P = np.where(np.isfinite(P), P, 0.5)
-        ov, oa = self.V[:, None], self.amp[:, None]
-        gv, ga = self.sigma_V[:, None], self.sigma_amp[:, None]
-        x, y = V[None, :] / gv, A[None, :] / ga  # the curve in each observation's noise units (n_obs, g)
-        dx, dy = np.diff(x, axis=1), np.diff(y, axis=1)
-        L2 = dx * dx + dy * dy
-        with np.errstate(divide="ignore", invalid="ignore"):
-            t = np.where(L2 > 0, ((ov / gv - x[:, :-1]) * dx + (oa / ga - y[:, :-1]) * dy) / L2, 0.0)
-        t = np.clip(t, 0.0, 1.0)
-        shape = x.shape
-
-        def both(arr):  # values at the points and at the feet
-            return np.concatenate([np.broadcast_to(arr, shape), arr[None, :-1] + t * np.diff(arr)[None, :]], axis=1)
-
-        cand = {"s": both(s), "V": both(V), "A": both(A), "sV": both(sV), "sA": both(sA), "P": both(P)}
-        SV2 = gv ** 2 + cand["sV"] ** 2
-        SA2 = ga ** 2 + cand["sA"] ** 2
-        d2 = (ov - cand["V"]) ** 2 / SV2 + (oa - cand["A"]) ** 2 / SA2
-        cand["d"] = np.sqrt(d2)
-        logn = -0.5 * d2 - np.log(2 * np.pi) - 0.5 * np.log(SV2 * SA2)
-        if self.stable is not None:
-            eps = self.label_error
-            q = np.where(self.stable[:, None], cand["P"], 1.0 - cand["P"])
-            with np.errstate(divide="ignore"):
-                logn = logn + np.log(eps + (1.0 - 2.0 * eps) * q)
-        return logn, cand
-
-    def _row_terms(self, s, V, A, sV, sA, P):
-        if not (np.all(np.isfinite(V)) and np.all(np.isfinite(A))):
-            return np.full(self.V.size, -np.inf)
-        logn, _ = self._candidates(s, V, A, sV, sA, P)
-        if self.method == "nearest":
-            return np.max(logn, axis=1)
-        # mixture over the curve points only (feet excluded), trapezoid weights in s
-        return logsumexp(logn[:, :s.size] + _log_trapezoid_weights(s)[None, :], axis=1)
+        if not details:
+            return logn
+        return logn, {"s": both(s), "V": cV, "A": cA, "P": cP, "d": np.sqrt(d2)}
 
     def __call__(self, theta) -> np.ndarray:
         """``(q, d) -> (q,)`` log-likelihood (the samplers' population interface)."""
@@ -517,11 +481,12 @@ class CurveLikelihood:
         """For one parameter vector: the best-matching curve point of each observation (the arg max of
         its term): arclength ``s``, predicted ``V``, ``amp``, ``p_stable``, normalised ``distance``."""
         pr = self._curves(np.atleast_2d(np.asarray(theta, dtype=float))[:1])
-        logn, cand = self._candidates(pr.s, pr.V[0], pr.amp[0], pr.V_std[0], pr.amp_std[0], pr.p_stable[0])
-        j = np.argmax(logn, axis=1)
+        logn, cand = self._candidates(pr.s, pr.V[:1], pr.amp[:1], pr.V_std[:1], pr.amp_std[:1], pr.p_stable[:1],
+                                      details=True)
+        j = np.argmax(logn[0], axis=1)
         i = np.arange(self.V.size)
-        return {"s": cand["s"][i, j], "V": cand["V"][i, j], "amp": cand["A"][i, j], "p_stable": cand["P"][i, j],
-                "distance": cand["d"][i, j]}
+        return {"s": cand["s"][0, i, j], "V": cand["V"][0, i, j], "amp": cand["A"][0, i, j],
+                "p_stable": cand["P"][0, i, j], "distance": cand["d"][0, i, j]}
 
 
 class Tempered:

@@ -287,9 +287,28 @@ class HillTracker:
         return from_exponents(lam, 2 * np.pi / omega, "hill")
 
     @property
+    def hill_rows(self) -> int:
+        """Rows of the dense Hill matrix, 2N(2H+1)."""
+        return self.problem.n * (2 * self.problem.harmonics + 1)
+
+    @property
     def dense_allowed(self) -> bool:
-        """Whether the dense Hill matrix (2N(2H+1) rows) is small enough for the fallback (``dense_max``)."""
-        return self.problem.n * (2 * self.problem.harmonics + 1) <= self.dense_max
+        """Whether the dense Hill matrix is small enough for the fallback (``dense_max``)."""
+        return self.hill_rows <= self.dense_max
+
+    def notes(self) -> list[str]:
+        """What the branch should say about points without multipliers or with approximate deep exponents."""
+        out = []
+        if self.n_skipped:
+            out.append(f"stability not computed at {self.n_skipped} point(s): the Hill root tracker lost the "
+                       f"exponents there and the dense Hill matrix ({self.hill_rows} rows) is above the "
+                       f"fallback's limit of {self.dense_max}; those points have no multipliers (blank 'stable')")
+        if self.n_approximate:
+            out.append(f"at {self.n_approximate} point(s) some Floquet exponents deep inside the unit circle "
+                       f"(|mu| <= {DEEP_MU:g}, bounded with a tenfold margin on their last step) were left "
+                       f"approximate by the Hill root tracker; mu_max above {DEEP_MU:g} and every stability "
+                       f"verdict are unaffected")
+        return out
 
     def _dense(self, a, omega, V, dF):
         """The dense Hill method at this point, re-seeding the tracker; None (no multipliers, the tracker
@@ -441,16 +460,16 @@ class HillTracker:
                     lam[j] = lam[i].conjugate()
                     mirror.append((i, j))
                     free[k] = False
-            lower = [int(q) for q, f in zip(low, free) if f]
-        for i in upper if len(upper) <= VECTOR_N else ():
-            if not lower:
-                break
-            c = lam[i].conjugate()
-            j = min(lower, key=lambda q: abs(lam[q] - c))
-            if abs(lam[j] - c) < close:
-                lam[j] = c
-                mirror.append((i, j))
-                lower.remove(j)
+        else:
+            for i in upper:
+                if not lower:
+                    break
+                c = lam[i].conjugate()
+                j = min(lower, key=lambda q: abs(lam[q] - c))
+                if abs(lam[j] - c) < close:
+                    lam[j] = c
+                    mirror.append((i, j))
+                    lower.remove(j)
         followers = {j for _, j in mirror}
         evaluate = [i for i in active if i not in followers]
         return evaluate, real, mirror
@@ -522,7 +541,7 @@ class HillTracker:
                 lam[i] += 1e-4 * scale * complex(np.exp(1j * (0.7 + 2.1 * q)))
         done = [i == fixed for i in range(n)]
         # large models: exponents deep inside the unit circle may stay approximate (see _deep)
-        loose = self.problem.n * (2 * self.problem.harmonics + 1) > self.approximate_above
+        loose = self.hill_rows > self.approximate_above
         last = [0.0] * n  # size of each root's last step
         copies = self._copies * omega
         tol_abs = self.tol * scale
