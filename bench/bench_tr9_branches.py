@@ -68,6 +68,7 @@ def main():
                "folds_V": [f["V"] for f in br.folds],
                "stability_changes": [{"V": c["V"], "kind": c["kind"]} for c in br.stability_changes],
                "tracker_dense": cont._tracker.n_dense, "tracker_tracked": cont._tracker.n_tracked,
+               "tracker_failures": dict(cont._tracker.failures),
                "meets_target_wall": min(walls) <= 0.3, "meets_target_cpu": min(cpus) <= 0.3}
         res["branches"][name] = rec
         print(f"{name:5s} {len(br)} points  wall best {rec['wall_best_s']:.3f} s median {rec['wall_median_s']:.3f} s"

@@ -166,3 +166,41 @@ def test_curve_likelihood_in_batches_equals_row_by_row(method, labelled, predict
     bad = theta[:, 0] < 0.15
     assert bad.any() and (~bad).any()
     assert np.isneginf(batched[bad]).all() and np.isfinite(batched[~bad]).all()
+
+
+@pytest.mark.parametrize("labelled", [False, True])
+@pytest.mark.parametrize("predictive_std", [True, False])
+@pytest.mark.parametrize("shared_sigma", [True, False])
+def test_pruned_nearest_likelihood_equals_every_candidate(labelled, predictive_std, shared_sigma):
+    """The nearest-candidate term with the segment bound (issue #13: only the feet that can beat the best curve
+    point are computed) is the maximum over every candidate of ``_candidates`` bit for bit: curves that loop
+    and fold back, observations near and far from them, narrow and wide noise, surrogate stds up to ten times
+    the noise, label error 0 (impossible labels give -inf) and 0.05, curves with repeated points."""
+    from flutterlab.identify.model import CurveLikelihood
+
+    rng = np.random.default_rng(7)
+    g = 60
+    s = np.linspace(0.0, 1.0, g)
+    n_obs = 7
+    for trial in range(6):
+        r = 50
+        k = rng.uniform(1, 12, (r, 1))
+        V = 200 + 60 * np.sin(k * s[None, :]) + 20 * s[None, :] * rng.normal(size=(r, 1))
+        A = 0.3 * s[None, :] + 0.05 * np.cos(3 * k * s[None, :])
+        V[:, 10] = V[:, 11]  # a zero-length segment
+        A[:, 10] = A[:, 11]
+        sV = np.abs(rng.normal(0, 10 * (trial % 3), (r, g)))
+        sA = np.abs(rng.normal(0, 0.02 * (trial % 2), (r, g)))
+        P = 1 / (1 + np.exp(-rng.normal(0, 20, (r, 1)) * (s[None, :] - rng.random((r, 1)))))
+        if trial == 5:
+            P[:, :5] = 1.0  # with label error 0 an unstable label cannot sit there
+        obs_V = rng.uniform(120, 290, n_obs)
+        obs_A = rng.uniform(-0.05, 0.4, n_obs)
+        stable = rng.random(n_obs) < 0.5 if labelled else None
+        sig_V = 3.0 if shared_sigma else rng.uniform(1.0, 20.0, n_obs)
+        sig_A = 0.01 if shared_sigma else rng.uniform(0.002, 0.05, n_obs)
+        L = CurveLikelihood(lambda th: None, obs_V, obs_A, stable, sigma_V=sig_V, sigma_amp=sig_A,
+                            label_error=0.0 if trial == 5 else 0.05, n_fine=None, include_predictive_std=predictive_std)
+        full = np.max(L._candidates(s, V, A, sV, sA, P), axis=2)
+        pruned = L._nearest_terms(V, A, sV, sA, P)
+        assert np.array_equal(full, pruned), np.max(np.abs(full - pruned))

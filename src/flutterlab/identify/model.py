@@ -426,12 +426,110 @@ class CurveLikelihood:
         ok = np.all(np.isfinite(V), axis=1) & np.all(np.isfinite(A), axis=1)
         if not ok.any():
             return out
-        logn = self._candidates(s, V[ok], A[ok], sV[ok], sA[ok], P[ok])
         if self.method == "nearest":
-            out[ok] = np.max(logn, axis=2)
-        else:  # mixture over the curve points only (feet excluded), trapezoid weights in s
-            out[ok] = logsumexp(logn[:, :, :s.size] + _log_trapezoid_weights(s)[None, None, :], axis=2)
+            out[ok] = self._nearest_terms(V[ok], A[ok], sV[ok], sA[ok], P[ok])
+            return out
+        logn = self._candidates(s, V[ok], A[ok], sV[ok], sA[ok], P[ok])
+        # mixture over the curve points only (feet excluded), trapezoid weights in s
+        out[ok] = logsumexp(logn[:, :, :s.size] + _log_trapezoid_weights(s)[None, None, :], axis=2)
         return out
+
+    #: relative margin of the pruning bound of :meth:`_nearest_terms` (covers the rounding of the bound)
+    PRUNE_MARGIN = 1e-8
+
+    def _nearest_terms(self, V, A, sV, sA, P):
+        """``max`` over the candidates of :meth:`_candidates` for each curve and observation ``(r, n_obs)``, the
+        same number bit for bit, without evaluating every perpendicular foot.
+
+        The g curve points are evaluated with the arithmetic of :meth:`_candidates` (the two logarithms once
+        per curve point when all observations share their noise widths).  A foot on the segment (a, b) can only
+        beat the best point M0 if its upper bound
+
+            -rho D^2 / 2 - log(2 pi) - log(sigma_V sigma_A) + max(log q_a, log q_b)  >=  M0,
+            D = max(0, min(d_a, d_b) - L_ab / 2),   rho = min(sigma_V^2 / S_V,max^2, sigma_A^2 / S_A,max^2),
+
+        does (``d`` the distances of the observation to the end points and ``L_ab`` the segment length, all in
+        the observation's noise units: the foot lies within L_ab / 2 of an end point; the surrogate stds and
+        the label probability interpolate between the end points, so ``S^2 <= sigma^2 + max(std_a, std_b)^2``,
+        ``S^2 >= sigma^2`` and ``q <= max(q_a, q_b)``).  Only those feet are computed, exactly as in
+        :meth:`_candidates`.  On the TR9 identifications a handful of the g - 1 segments survive per
+        observation.  Curves with a non-finite surrogate std go through :meth:`_candidates` unchanged."""
+        sV, sA, P = (np.broadcast_to(a, V.shape) for a in (sV, sA, P))
+        if not self.include_predictive_std:
+            sV, sA = np.zeros_like(V), np.zeros_like(A)
+        if not (np.all(np.isfinite(sV)) and np.all(np.isfinite(sA))):
+            s = np.arange(V.shape[1], dtype=float)  # the arclengths do not enter the terms
+            return np.max(self._candidates(s, V, A, sV, sA, P), axis=2)
+        P = np.where(np.isfinite(P), P, 0.5)
+        ov, oa = self.V[:, None], self.amp[:, None]
+        gv, ga = self.sigma_V[:, None], self.sigma_amp[:, None]
+        shared = bool(np.all(self.sigma_V == self.sigma_V[0]) and np.all(self.sigma_amp == self.sigma_amp[0]))
+        gvp, gap = (gv[:1], ga[:1]) if shared else (gv, ga)  # (1 or n_obs, 1)
+        # ---- the curve points, as in _candidates
+        SV2 = gvp ** 2 + (sV ** 2)[:, None, :]  # (r, 1 or n_obs, g)
+        SA2 = gap ** 2 + (sA ** 2)[:, None, :]
+        eV2, eA2 = (ov - V[:, None, :]) ** 2, (oa - A[:, None, :]) ** 2  # (r, n_obs, g)
+        d2 = eV2 / SV2 + eA2 / SA2
+        logn = -0.5 * d2 - np.log(2 * np.pi) - 0.5 * np.log(SV2 * SA2)
+        eps = self.label_error
+        lq = None
+        if self.stable is not None:
+            with np.errstate(divide="ignore"):
+                lq_st = np.log(eps + (1.0 - 2.0 * eps) * P)[:, None, :]
+                lq_un = np.log(eps + (1.0 - 2.0 * eps) * (1.0 - P))[:, None, :]
+            lq = np.where(self.stable[None, :, None], lq_st, lq_un)  # (r, n_obs, g)
+            logn = logn + lq
+        best = np.max(logn, axis=2)  # (r, n_obs)
+        if V.shape[1] < 2:
+            return best
+        # ---- bound of the feet (its own rounding is covered by PRUNE_MARGIN)
+        gv2p, ga2p = gvp ** 2, gap ** 2
+        dist = np.sqrt(eV2 / gv ** 2 + eA2 / ga ** 2)  # distance to each curve point in noise units
+        dV, dA = np.diff(V, axis=1)[:, None, :], np.diff(A, axis=1)[:, None, :]
+        half = 0.5 * np.sqrt(dV * dV / gv2p + dA * dA / ga2p)  # half the segment lengths (r, 1 or n_obs, g - 1)
+        D = np.maximum(0.0, np.minimum(dist[:, :, :-1], dist[:, :, 1:]) - half)
+        if self.include_predictive_std:
+            sv2, sa2 = sV ** 2, sA ** 2
+            SVmax = gv2p + np.maximum(sv2[:, :-1], sv2[:, 1:])[:, None, :]
+            SAmax = ga2p + np.maximum(sa2[:, :-1], sa2[:, 1:])[:, None, :]
+            nrho = -0.5 * np.minimum(gv2p / SVmax, ga2p / SAmax)
+        else:
+            nrho = -0.5
+        bound = D * D * nrho + (-np.log(2 * np.pi) - np.log(gv * ga))
+        if lq is not None:
+            bound = bound + np.maximum(lq[:, :, :-1], lq[:, :, 1:])
+        with np.errstate(invalid="ignore"):  # -inf - inf where every point is impossible: keep them all
+            cut = best - self.PRUNE_MARGIN * (1.0 + np.abs(best))
+        keep = ~(bound < cut[:, :, None])
+        ri, oi, ja = np.nonzero(keep)
+        if ri.size == 0:
+            return best
+        # ---- the surviving feet, with the arithmetic of _candidates
+        jb = ja + 1
+        ovk, oak, gvk, gak = self.V[oi], self.amp[oi], self.sigma_V[oi], self.sigma_amp[oi]
+        xa, ya = V[ri, ja] / gvk, A[ri, ja] / gak  # the noise-unit coordinates of _candidates
+        dxk, dyk = V[ri, jb] / gvk - xa, A[ri, jb] / gak - ya
+        L2k = dxk * dxk + dyk * dyk
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = np.where(L2k > 0, ((ovk / gvk - xa) * dxk + (oak / gak - ya) * dyk) / L2k, 0.0)
+        t = np.clip(t, 0.0, 1.0)
+
+        def foot(arr):
+            a = arr[ri, ja]
+            return a + t * (arr[ri, jb] - a)
+
+        cV, cA = foot(V), foot(A)
+        fSV2 = gvk ** 2 + foot(sV) ** 2
+        fSA2 = gak ** 2 + foot(sA) ** 2
+        fd2 = (ovk - cV) ** 2 / fSV2 + (oak - cA) ** 2 / fSA2
+        fl = -0.5 * fd2 - np.log(2 * np.pi) - 0.5 * np.log(fSV2 * fSA2)
+        if self.stable is not None:
+            cP = foot(P)
+            qq = np.where(self.stable[oi], cP, 1.0 - cP)
+            with np.errstate(divide="ignore"):
+                fl = fl + np.log(eps + (1.0 - 2.0 * eps) * qq)
+        np.maximum.at(best, (ri, oi), fl)
+        return best
 
     def _candidates(self, s, V, A, sV, sA, P, details: bool = False):
         """Log terms of every observation at every candidate point of each curve ``(r, n_obs, 2g - 1)``.

@@ -116,6 +116,10 @@ class HillTracker:
         self._shift = None
         self.n_dense = 0
         self.n_tracked = 0
+        #: rejected tracking steps by reason, load-independent counts for benchmarks: "unconverged" (max_iter
+        #: reached), "moved" (non-finite or moved by more than max_move omega), "liouville" (the sum of the
+        #: exponents left its drift), "merged" (two exponents met), "class" (a new pair in one class mod i omega)
+        self.failures = {}
         self.iterations = 0
         H, m = problem.harmonics, problem.m
         deg = problem.system.polynomial_degree
@@ -608,7 +612,7 @@ class HillTracker:
                     break  # what is left cannot change the verdict (see _deep): accept it as approximate
             else:
                 if not (loose and self._deep(lam, done, last, omega)):
-                    return None
+                    return self._fail("unconverged")
         loose_idx = {i for i, d in enumerate(done) if not d}  # the deep exponents left approximate
         approximate = len(loose_idx)
         loose_err = sum(10.0 * last[i] for i in loose_idx)  # their error bound (see _deep), 1/s
@@ -621,17 +625,17 @@ class HillTracker:
         s_re = abs_re = 0.0
         for z, z0 in zip(lam, start_l):
             if not (math.isfinite(z.real) and math.isfinite(z.imag)) or abs(z - z0) > lim:
-                return None
+                return self._fail("moved")
             s_re += z.real
             abs_re += abs(z.real)
         if abs(s_re - (liou + self._liou_offset)) > self.liouville_tol * (abs_re + scale) + loose_err + self._liou_err:
-            return None
+            return self._fail("liouville")
         self._liou_next = s_re - liou
         self._liou_err_next = loose_err
         # at a refined fold (a transient point) the critical exponent meets the trivial one
         flags = self._class_pairs(lam, omega, skip=fixed if not predict else None)
         if flags is None:
-            return None
+            return self._fail("merged")
         if loose_idx:  # an approximate deep exponent may sit within the class tolerance of another's copy
             flags = frozenset(q for q in flags if q[0] not in loose_idx and q[1] not in loose_idx)
         if loose:  # large models: two deep pairs can be near copies of each other by chance (seen at 200 DoFs:
@@ -642,10 +646,15 @@ class HillTracker:
         if self._flags is None or self._shift is not None:
             self._flags = self._class_pairs(start_l, omega, distinct=False)
         if flags - self._flags:
-            return None
+            return self._fail("class")
         self._flags_next = flags
         self._approximate_next = approximate
         return np.array(lam)
+
+    def _fail(self, reason: str):
+        """Count a rejected tracking step by its reason (:attr:`failures`) and return None."""
+        self.failures[reason] = self.failures.get(reason, 0) + 1
+        return None
 
     @staticmethod
     def _class_pairs(lam, omega, distinct: bool = True, skip=None):
