@@ -204,3 +204,22 @@ def test_pruned_nearest_likelihood_equals_every_candidate(labelled, predictive_s
         full = np.max(L._candidates(s, V, A, sV, sA, P), axis=2)
         pruned = L._nearest_terms(V, A, sV, sA, P)
         assert np.array_equal(full, pruned), np.max(np.abs(full - pruned))
+
+
+def test_row_interpolation_is_numpys_interp_bit_for_bit():
+    """``interp_rows`` (the refinement of predicted curves to n_fine points, issue #13) gives ``np.interp`` row by
+    row exactly: grids uniform and random, points outside the grid, one-point grids, NaN and infinite values."""
+    from flutterlab.surrogate.arclength import interp_rows
+
+    rng = np.random.default_rng(0)
+    for trial in range(200):
+        n = int(rng.integers(1, 60))
+        xp = np.sort(rng.random(n)) if trial % 3 else np.linspace(0, 1, n)
+        x = np.linspace(-0.1, 1.1, int(rng.integers(1, 300))) if trial % 2 else np.linspace(0, 1, 200)
+        fp = rng.normal(size=(7, n)) * 10 ** rng.uniform(-5, 5)
+        if trial % 5 == 0:
+            fp[1, rng.integers(n)] = np.nan
+        if trial % 7 == 0:
+            fp[2, :] = np.inf
+        ref = np.array([np.interp(x, xp, r) for r in fp])
+        assert np.array_equal(ref, interp_rows(x, xp, fp), equal_nan=True), trial

@@ -240,6 +240,34 @@ class Ellipse:
         return bool(dv * dv + da * da <= 1.0)
 
 
+def interp_rows(x: np.ndarray, xp: np.ndarray, fp: np.ndarray) -> np.ndarray:
+    """``np.interp(x, xp, row)`` for every row of ``fp`` (q, len(xp)) at once, the same numbers bit for bit.
+
+    ``xp`` increasing.  numpy's rule element by element: below ``xp[0]`` the first value, above ``xp[-1]``
+    (and at it) the last, else ``slope * (x - xp[j]) + fp[j]`` on the interval ``xp[j] <= x < xp[j+1]``,
+    with the other end point's form where that is NaN, and ``fp[j]`` where both are NaN and the two values
+    are equal (infinite values).  One row at a time this was 720 000 calls of np.interp in a TR9 PIDB run."""
+    x = np.asarray(x, dtype=float)
+    xp = np.asarray(xp, dtype=float)
+    fp = np.atleast_2d(np.asarray(fp, dtype=float))
+    n = xp.size
+    if n == 1:
+        return np.repeat(fp[:, :1], x.size, axis=1)
+    j = np.clip(np.searchsorted(xp, x, side="right") - 1, 0, n - 2)  # xp[j] <= x < xp[j+1]
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+        slope = (fp[:, j + 1] - fp[:, j]) / (xp[j + 1] - xp[j])
+        out = slope * (x - xp[j]) + fp[:, j]
+        bad = np.isnan(out)
+        if bad.any():
+            other = slope * (x - xp[j + 1]) + fp[:, j + 1]
+            out = np.where(bad, other, out)
+            same = np.isnan(out) & (fp[:, j] == fp[:, j + 1])
+            out = np.where(same, fp[:, j], out)
+    out = np.where(x >= xp[-1], fp[:, -1:], out)
+    out = np.where(x < xp[0], fp[:, :1], out)
+    return out
+
+
 @dataclass
 class ArclengthPrediction:
     """Predicted curves for ``q`` parameter vectors on the arclength grid ``s`` (g,).
@@ -270,11 +298,11 @@ class ArclengthPrediction:
 
         def cub(y):
             if self.s.size < 4 or not np.all(np.isfinite(y)):
-                return np.array([np.interp(t, self.s, r) for r in y])
+                return interp_rows(t, self.s, y)
             return CubicSpline(self.s, y, axis=1, bc_type="not-a-knot")(t)
 
         def lin(y):
-            return np.array([np.interp(t, self.s, r) for r in y])
+            return interp_rows(t, self.s, y)
 
         return ArclengthPrediction(t, cub(self.V), cub(self.amp), np.exp(cub(np.log(np.maximum(self.mu_max, 1e-300)))),
                                    lin(self.V_std), lin(self.amp_std), lin(self.mu_std),
