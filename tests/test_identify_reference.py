@@ -12,6 +12,11 @@ go through numpy), and the order of mirrored modes of equal mass (largest mean f
 cannot swap them).  The largest relative changes against the earlier record were: sdb 5.5e-9, idb 5.1e-9,
 pidb 8.5e-9, idb_two_modes none, arclength 4.6e-9, tr9_auto 7.0e-8, all in the stability probabilities
 of the bands (fractions of surrogate samples); pidb_mirror's two modes of mass 0.5 changed places.
+
+tr9_auto re-recorded a second time (issue #13): the Hill tracker suspends its Liouville test on a branch
+where the dense method has twice confirmed exponents the test rejected, so more TR9 points at H = 5 keep
+their tracked exponents (equal to the dense ones to ~1e-11) instead of the dense ones.  Largest relative
+change 8.4e-12 (337 floats, all in the stability probabilities of the bands); nothing else changed.
 """
 
 from __future__ import annotations

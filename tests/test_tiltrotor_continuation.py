@@ -295,3 +295,48 @@ def test_whirl_branch_at_h20(tr9, whirl_h8):
     for V in (250.0, 300.0, 320.0):
         np.testing.assert_allclose(_whirl_lco(cont, V).measures["amp"], _whirl_lco(whirl_h8, V).measures["amp"],
                                    rtol=1e-2)
+
+
+def test_liouville_test_suspended_where_the_dense_method_confirms_it_was_wrong(monkeypatch):
+    """TR9 at H = 5 (an identification run, issue #13): the truncation error of the exponent sum jumps between
+    neighbouring points, and the dense Hill method gives the very exponents the Liouville test rejected.  After
+    two such confirmed false alarms the tracker suspends the test on this branch (with a dense check every
+    LIOUVILLE_VERIFY points).  Checked against the dense Hill method at every point: the same verdict
+    everywhere and mu_max to 1e-8 relative (the two agree to ~1e-10; the tracker's own tolerance is 1e-10 omega),
+    with fewer dense solves than with the test always armed."""
+    from flutterlab.identify.runs import build_system
+    from flutterlab.linear import linear_analysis
+    from flutterlab.stability import hill_tracking
+
+    sysm = build_system("tr9", None, {"Kb2": -27.71, "Kb3": 461.9})
+    hopf = linear_analysis(sysm, 150.0, 350.0).onsets[1]
+    opts = dict(hopf=hopf, v_min=150.0, v_max=350.0, locate_folds=False, locate_stability_changes=False)
+    cont = Continuation(sysm, 5, "hill", **opts)
+    br = cont.run()
+    tr = cont._tracker
+    dense = Continuation(sysm, 5, "hill", hill_tracking=False, **opts).run()
+    assert len(br) == len(dense) > 80 and np.array_equal(br.V, dense.V)
+    assert tr.n_liouville_false >= hill_tracking.LIOUVILLE_FALSE_ALARMS
+    assert np.array_equal(br.stable, dense.stable)
+    np.testing.assert_allclose(br.mu_max, dense.mu_max, rtol=1e-8)
+    monkeypatch.setattr(hill_tracking, "LIOUVILLE_FALSE_ALARMS", 10 ** 9)  # the test always armed
+    armed = Continuation(sysm, 5, "hill", **opts)
+    armed.run()
+    assert not armed._tracker.liouville_suspended
+    assert tr.n_dense < armed._tracker.n_dense
+
+
+def test_a_disagreement_at_the_periodic_check_rearms_the_liouville_test(monkeypatch):
+    """While the Liouville test is suspended every LIOUVILLE_VERIFY-th point is also solved densely; if the dense
+    exponents differ from the tracked ones the test is armed again (here the comparison is made to fail)."""
+    from flutterlab.stability import hill_tracking
+
+    sysm = get_model("tr9", Kb2=-20.04, Kb3=379.0)
+    hopf = linear_analysis(sysm, 150.0, 450.0).onsets[1]
+    cont = Continuation(sysm, 5, "hill", hopf=hopf, v_min=150.0, v_max=350.0, max_points=40)
+    tr = cont._tracker
+    tr.liouville_suspended = True
+    tr._liou_false = hill_tracking.LIOUVILLE_FALSE_ALARMS
+    monkeypatch.setattr(hill_tracking.HillTracker, "_same_exponents", staticmethod(lambda a, b, omega, rel=1e-6: False))
+    cont.run()
+    assert tr.n_liouville_rearmed >= 1 and not tr.liouville_suspended

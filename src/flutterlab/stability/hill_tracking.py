@@ -35,7 +35,11 @@ tracker falls back to the dense method, and re-seeds from it, at the first point
 more than ``max_move * omega`` (a jump to a shifted copy) or the exponents stop satisfying
 Liouville's formula (the sum of the exponents equals the mean trace of the periodic Jacobian;
 the truncation error of that sum drifts slowly along the branch, so a change from the previous
-point of more than ``liouville_tol`` relative means a root was lost).
+point of more than ``liouville_tol`` relative means a root was lost).  That premise fails on some branches at
+low H (TR9 at H = 5: the sum's truncation error jumps by up to 1.5 1/s between neighbouring points, carried by
+exponents deep inside the unit circle): when the dense fallback twice in a row finds the very exponents that only
+the Liouville test had rejected, the test is suspended on that branch, and every ``LIOUVILLE_VERIFY``-th point
+is solved densely as well and compared with the tracked exponents; a disagreement arms the test again.
 """
 
 from __future__ import annotations
@@ -66,6 +70,15 @@ DEEP_MU = 0.5
 #: the dense method's to 1.1e-12, multipliers above DEEP_MU to 3.8e-10, the deep ones to 0.045, every
 #: verdict the same; 0.18 s against 12.4 s for the dense method at every point
 APPROXIMATE_ABOVE = 1000
+
+#: dense fallbacks in a row that confirm exponents the Liouville test had rejected (a false alarm each) before the
+#: test is suspended on a branch; while it is suspended every LIOUVILLE_VERIFY-th point is solved densely as well
+#: and compared with the tracked exponents (a disagreement re-arms the test).  Measured on TR9 at H = 5 (8 random
+#: identification runs, 753 points): the truncation error of the exponent sum jumps by up to 1.5 1/s between
+#: neighbouring points there, with the dense method giving the very exponents the test had rejected; 156 of the
+#: 203 dense fallbacks were such false alarms
+LIOUVILLE_FALSE_ALARMS = 2
+LIOUVILLE_VERIFY = 10
 
 #: more tracked exponents than this: the O(n^2) bookkeeping of a step runs on arrays instead of in Python
 #: (bit-identical results are kept for the small models, whose tests record them)
@@ -111,6 +124,13 @@ class HillTracker:
         self._since_dense = 0
         self._itriv = None
         self._liou_offset = 0.0
+        self._liou_rejected = None  # exponents of this point that only the Liouville test rejected
+        self._liou_false = 0  # dense fallbacks in a row that confirmed such exponents
+        #: whether the Liouville test is suspended on this branch (see LIOUVILLE_FALSE_ALARMS)
+        self.liouville_suspended = False
+        #: Liouville rejections that the dense method confirmed (false alarms), and re-armings of the test
+        self.n_liouville_false = 0
+        self.n_liouville_rearmed = 0
         self._flags = None
         self._flags_next = None
         self._shift = None
@@ -269,12 +289,20 @@ class HillTracker:
                 return fl
         if self._lam is None or (self._since_dense >= self.verify_every and self.dense_allowed):
             return self._dense(a, omega, V, dF)
+        self._liou_rejected = None
         # conjugate pairs that split into two real exponents need the asymmetric iteration
         lam = self._try_track(a, omega, V, symmetric=True)
         if lam is None:
             lam = self._try_track(a, omega, V, symmetric=False)
         if lam is None:
             return self._dense(a, omega, V, dF)
+        if self.liouville_suspended and self._since_dense + 1 >= LIOUVILLE_VERIFY and self.dense_allowed:
+            tracked = lam  # the periodic check while the Liouville test is suspended: the dense method decides
+            fl = self._dense(a, omega, V, dF)
+            if not self._same_exponents(tracked, np.asarray(fl.exponents, dtype=complex), omega):
+                self.liouville_suspended, self._liou_false = False, 0
+                self.n_liouville_rearmed += 1
+            return fl
         if self._shift is not None:  # the history in the shifted copies, so that it stays smooth
             self._hist = [(h[0], h[1] - self._shift) for h in self._hist]
             self._lam = self._lam - self._shift
@@ -325,6 +353,15 @@ class HillTracker:
             dF = p.aft(p.split(a))[1]
         fl = hill_stability(p, dF, omega, V, sorting=self.sorting)
         lam = np.asarray(fl.exponents, dtype=complex).copy()
+        rejected, self._liou_rejected = self._liou_rejected, None
+        if rejected is not None:  # did the Liouville test reject the right exponents?
+            if self._same_exponents(rejected, lam, omega):
+                self.n_liouville_false += 1
+                self._liou_false += 1
+                if self._liou_false >= LIOUVILLE_FALSE_ALARMS:
+                    self.liouville_suspended = True
+            else:
+                self._liou_false = 0
         T = 2 * np.pi / omega
         Q, _, qn, _ = p.matrices(V)
         liou = self._liouville(Q, qn, self._mean_jacobian(a))
@@ -628,7 +665,10 @@ class HillTracker:
                 return self._fail("moved")
             s_re += z.real
             abs_re += abs(z.real)
-        if abs(s_re - (liou + self._liou_offset)) > self.liouville_tol * (abs_re + scale) + loose_err + self._liou_err:
+        if (not self.liouville_suspended
+                and abs(s_re - (liou + self._liou_offset)) > self.liouville_tol * (abs_re + scale) + loose_err + self._liou_err):
+            if predict:  # kept for the dense fallback to judge (a false alarm when it finds the same exponents)
+                self._liou_rejected = np.array(lam)
             return self._fail("liouville")
         self._liou_next = s_re - liou
         self._liou_err_next = loose_err
@@ -650,6 +690,17 @@ class HillTracker:
         self._flags_next = flags
         self._approximate_next = approximate
         return np.array(lam)
+
+    @staticmethod
+    def _same_exponents(a, b, omega, rel: float = 1e-6) -> bool:
+        """Whether the exponents ``a`` and ``b`` (1/s) are the same set modulo ``i omega``, to ``rel * max(omega, 1)``."""
+        a, b = np.asarray(a, dtype=complex), np.asarray(b, dtype=complex)
+        if a.shape != b.shape:
+            return False
+        d = a[:, None] - b[None, :]
+        d = np.abs(d - 1j * omega * np.round(d.imag / omega))
+        tol = rel * max(omega, 1.0)
+        return bool(np.all(d.min(axis=1) < tol) and np.all(d.min(axis=0) < tol))
 
     def _fail(self, reason: str):
         """Count a rejected tracking step by its reason (:attr:`failures`) and return None."""
