@@ -400,9 +400,10 @@ class CurveLikelihood:
             pr = pr.refine(self.n_fine)
         return pr
 
-    #: parameter rows evaluated together by :meth:`terms` (arrays of rows x observations x (2g - 1) candidates:
-    #: 128 x 6 x 399 doubles, 2.5 MB each)
-    BATCH = 128
+    #: parameter rows evaluated together by :meth:`terms`: arrays of rows x observations x g curve points, 32 x 6 x 200
+    #: doubles = 300 kB each, which stay in the core's cache (2000 TR9 rows, bench: 112 ms at 32 rows a batch,
+    #: 101 ms at 48, 271 ms at 64, 278 ms at 128; the numbers do not depend on the batch)
+    BATCH = 32
 
     def terms(self, theta) -> np.ndarray:
         """Per-observation log-likelihood terms ``(q, n_obs)``.
