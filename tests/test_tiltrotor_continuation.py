@@ -340,3 +340,30 @@ def test_a_disagreement_at_the_periodic_check_rearms_the_liouville_test(monkeypa
     monkeypatch.setattr(hill_tracking.HillTracker, "_same_exponents", staticmethod(lambda a, b, omega, rel=1e-6: False))
     cont.run()
     assert tr.n_liouville_rearmed >= 1 and not tr.liouville_suspended
+
+
+def test_where_tracked_and_dense_hill_differ_the_time_domain_sides_with_the_tracker():
+    """TR9 at H = 5, (Kb2, Kb3) = (-26.53, 868.0): with the Liouville test suspended the tracked multipliers
+    differ from the dense method's at one point (V = 255.35 m/s) by 4e-3 in mu_max.  There the dense selection
+    (smallest |Im| per class) reports a pair near -1 that is not conjugate (a badly converged copy of one
+    member), the tracker the conjugate pair.  Time-domain monodromy of the shooting-converged orbit is the
+    judge: it agrees with the tracker to 1e-3 (the H = 5 truncation: 1.5e-4 measured), not with the dense
+    method."""
+    from flutterlab.identify.runs import build_system
+
+    sysm = build_system("tr9", None, {"Kb2": -26.53, "Kb3": 868.0})
+    hopf = linear_analysis(sysm, 150.0, 350.0).onsets[1]
+    opts = dict(hopf=hopf, v_min=150.0, v_max=350.0, locate_folds=False, locate_stability_changes=False)
+    br = Continuation(sysm, 5, "hill", **opts).run()
+    dense = Continuation(sysm, 5, "hill", hill_tracking=False, **opts).run()
+    assert np.array_equal(br.V, dense.V) and np.array_equal(br.stable, dense.stable)
+    d = np.abs(np.asarray(br.mu_max) - np.asarray(dense.mu_max))
+    i = int(np.argmax(d))
+    if d[i] < 1e-6:
+        pytest.skip("tracked and dense Hill agree everywhere on this platform")
+    p = br.points[i]
+    ref = time_stability(sysm, p.V, p.initial_state(), 2 * np.pi / p.omega)
+    assert ref.trivial_error < 1e-6
+    assert abs(br.mu_max[i] - ref.mu_max) < 1e-3 < abs(dense.mu_max[i] - ref.mu_max)
+    mu = np.asarray(br.points[i].floquet.multipliers)
+    assert np.allclose(np.sort_complex(mu), np.sort_complex(mu.conj()), atol=1e-9)  # closed under conjugation
