@@ -223,3 +223,31 @@ def test_row_interpolation_is_numpys_interp_bit_for_bit():
             fp[2, :] = np.inf
         ref = np.array([np.interp(x, xp, r) for r in fp])
         assert np.array_equal(ref, interp_rows(x, xp, fp), equal_nan=True), trial
+
+
+def test_refinement_by_products_equals_the_spline_and_interp():
+    """The refinement of predicted curves (issue #13) as two fixed linear maps: the not-a-knot cubic spline and
+    np.interp row by row, to rounding (1e-13 of the curves' scale), on uniform and non-uniform grids; non-finite
+    curves still go through np.interp's rule."""
+    from scipy.interpolate import CubicSpline
+
+    from flutterlab.surrogate.arclength import ArclengthPrediction
+
+    rng = np.random.default_rng(1)
+    t = np.linspace(0.0, 1.0, 200)
+    for s in (np.linspace(0.0, 1.0, 50), np.r_[0.0, np.sort(rng.random(30)), 1.0]):
+        q, g = 40, s.size
+        V = 200 + 50 * np.sin(3 * s[None, :] * rng.uniform(0.5, 2, (q, 1)))
+        A = 0.3 * s[None, :] ** 2 + 0.01 * rng.random((q, g))
+        mu = np.exp(rng.normal(0, 0.1, (q, g)))
+        sd = np.abs(rng.normal(0, 1, (q, g)))
+        P = rng.random((q, g))
+        pr = ArclengthPrediction(s, V, A, mu, sd, 0.01 * sd, 0.1 * sd, P).refine(200)
+        cs = CubicSpline(s, V, axis=1, bc_type="not-a-knot")(t)
+        np.testing.assert_allclose(pr.V, cs, rtol=0, atol=1e-13 * np.abs(V).max())
+        np.testing.assert_allclose(pr.amp, CubicSpline(s, A, axis=1, bc_type="not-a-knot")(t), rtol=0, atol=1e-13)
+        np.testing.assert_allclose(pr.V_std, [np.interp(t, s, r) for r in sd], rtol=0, atol=1e-13)
+        np.testing.assert_allclose(pr.p_stable, np.clip([np.interp(t, s, r) for r in P], 0, 1), rtol=0, atol=1e-13)
+        V[3, 5] = np.nan  # a curve the surrogate cannot give: linear interpolation, NaN kept where numpy puts it
+        bad = ArclengthPrediction(s, V, A, mu, sd, 0.01 * sd, 0.1 * sd, P).refine(200)
+        assert np.array_equal(bad.V, np.array([np.interp(t, s, r) for r in V]), equal_nan=True)
