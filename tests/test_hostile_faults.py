@@ -325,3 +325,30 @@ def test_sigterm_of_continue_keeps_the_earlier_branch(tmp_path):
     assert (out / "branch.csv").read_bytes() == before
     s = json.loads((out.with_name("b.cancelled") / "summary.json").read_text())
     assert s["status"] == "cancelled"
+
+
+@pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")  # the dropped exception, on purpose
+def test_an_interrupt_lost_in_a_finaliser_still_cancels():
+    """A signal handler that runs inside a finaliser raises there, and Python drops that exception ("Exception
+    ignored in ..."): the cause of a Ctrl-C that an identification once ignored.  ``stop_on_signals`` remembers
+    the signal and calls its callbacks (the identification's cancel) before raising, so the work still stops."""
+    import os
+    import threading
+
+    from flutterlab.outputs import stop_on_signals
+
+    class SignalsDuringDel:
+        def __del__(self):
+            os.kill(os.getpid(), signal.SIGINT)
+            for _ in range(1000):  # bytecode for the interpreter to run the handler in, inside __del__
+                pass
+
+    cancelled = threading.Event()
+    with stop_on_signals() as sig:
+        sig.callbacks.append(cancelled.set)
+        obj = SignalsDuringDel()
+        del obj  # the KeyboardInterrupt raised inside __del__ is swallowed by Python
+        for _ in range(1000):
+            pass
+    assert sig.received == "Ctrl-C" and cancelled.is_set()
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # the handler is put back

@@ -48,25 +48,40 @@ class Terminate(KeyboardInterrupt):
 
 
 class stop_on_signals:
-    """While active, SIGTERM raises :class:`Terminate` in the main thread (SIGINT: KeyboardInterrupt)."""
+    """While active, SIGTERM raises :class:`Terminate` in the main thread and SIGINT KeyboardInterrupt.
+
+    The signal is also remembered (``received``: "Ctrl-C" or "SIGTERM") and every callable in ``callbacks``
+    is called first (e.g. ``Identification.cancel``): an exception raised by a signal handler is lost when
+    the handler happens to run inside a finaliser or a callback that Python calls from C ("Exception ignored
+    in ..."), and the work must stop all the same (seen: a Ctrl-C in a TR9 identification once in a dozen
+    runs of tests/test_hostile_faults.py)."""
 
     def __enter__(self):
         import signal
         import threading
 
         self._old = None
+        self.received = None
+        self.callbacks = []
         if threading.current_thread() is threading.main_thread():
-            def on_term(signum, frame):
-                raise Terminate()
+            def on_signal(signum, frame):
+                self.received = "SIGTERM" if signum == signal.SIGTERM else "Ctrl-C"
+                for cb in list(self.callbacks):
+                    try:
+                        cb()
+                    except Exception:  # noqa: BLE001 - the interrupt itself must still be raised
+                        pass
+                raise Terminate() if signum == signal.SIGTERM else KeyboardInterrupt()
 
-            self._old = signal.signal(signal.SIGTERM, on_term)
+            self._old = (signal.signal(signal.SIGTERM, on_signal), signal.signal(signal.SIGINT, on_signal))
         return self
 
     def __exit__(self, *exc):
         import signal
 
         if self._old is not None:
-            signal.signal(signal.SIGTERM, self._old)
+            signal.signal(signal.SIGTERM, self._old[0])
+            signal.signal(signal.SIGINT, self._old[1])
         return False
 
 

@@ -266,12 +266,13 @@ def run_identify(args) -> int:
     check_out_dir(args.out)
     store = _store(args)
     interrupted = None
-    with _stop_on_signals():
+    with _stop_on_signals() as signals:
         ex = _executor(args)
         try:
             ident = Identification(args.model, args.dof, params, prior, obs, method=args.method,
                                    sampler=args.sampler, sigma=args.sigma, harmonics=args.harmonics, seed=args.seed,
                                    store=store, executor=ex, progress=prog, **settings)
+            signals.callbacks.append(ident.cancel)  # stops at the next check even if the interrupt is lost
             try:
                 for rec in ident.iterate():
                     ps = ", ".join(f"{n} = {m:.6g} +- {s:.3g}" for n, m, s in zip(rec.names, rec.mean, rec.std))
@@ -281,6 +282,8 @@ def run_identify(args) -> int:
             except KeyboardInterrupt as exc:
                 interrupted = "SIGTERM" if isinstance(exc, _Terminate) else "Ctrl-C"
                 ident.cancel()
+            if interrupted is None and signals.received is not None and ident.cancelled:
+                interrupted = signals.received  # the exception was lost; the cancel flag stopped the scheme
         finally:  # an executor given to Identification is not closed by it
             prog.close()
             _stop_executor(ex, cancelled=interrupted is not None)
