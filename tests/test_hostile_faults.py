@@ -39,6 +39,13 @@ def _cli(*argv, **kw):
     return [sys.executable, "-m", "flutterlab.cli", *map(str, argv)]
 
 
+def _default_sigint():
+    """In the child before exec: SIGINT back to its default.  A shell without job control starts background
+    commands with SIGINT ignored, the ignore is inherited through exec, and Python keeps an inherited ignore:
+    a suite started as `pytest &` from a script would otherwise send its Ctrl-C to commands that ignore it."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _run(*argv, timeout=120):
     return subprocess.run(_cli(*argv), env=_env(), capture_output=True, text=True, timeout=timeout)
 
@@ -84,7 +91,8 @@ def _start_until_runs(argv, store, n_runs=2, timeout=90.0):
     """Start ``argv`` and return (Popen, psutil process) once ``store`` holds ``n_runs`` runs."""
     import sqlite3
 
-    p = subprocess.Popen(_cli(*argv), env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    p = subprocess.Popen(_cli(*argv), env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                         preexec_fn=_default_sigint)
     t_end = time.monotonic() + timeout
     while time.monotonic() < t_end:
         if p.poll() is not None:
@@ -344,11 +352,20 @@ def test_an_interrupt_lost_in_a_finaliser_still_cancels():
                 pass
 
     cancelled = threading.Event()
-    with stop_on_signals() as sig:
-        sig.callbacks.append(cancelled.set)
-        obj = SignalsDuringDel()
-        del obj  # the KeyboardInterrupt raised inside __del__ is swallowed by Python
-        for _ in range(1000):
-            pass
-    assert sig.received == "Ctrl-C" and cancelled.is_set()
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # the handler is put back
+    before = signal.signal(signal.SIGINT, signal.default_int_handler)  # as in a command started from a terminal
+    try:
+        with stop_on_signals() as sig:
+            sig.callbacks.append(cancelled.set)
+            obj = SignalsDuringDel()
+            del obj  # the KeyboardInterrupt raised inside __del__ is swallowed by Python
+            for _ in range(1000):
+                pass
+        assert sig.received == "Ctrl-C" and cancelled.is_set()
+        assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # the handler is put back
+        # an inherited ignore (a background job of a script) is respected: Ctrl-C at the terminal is not for it
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        with stop_on_signals() as sig:
+            assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN
+        assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN
+    finally:
+        signal.signal(signal.SIGINT, before)

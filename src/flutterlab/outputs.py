@@ -73,7 +73,12 @@ class stop_on_signals:
                         pass
                 raise Terminate() if signum == signal.SIGTERM else KeyboardInterrupt()
 
-            self._old = (signal.signal(signal.SIGTERM, on_signal), signal.signal(signal.SIGINT, on_signal))
+            old_term = signal.signal(signal.SIGTERM, on_signal)
+            # an inherited ignore of SIGINT is kept (a background job of a shell script: Ctrl-C is not for it)
+            old_int = signal.getsignal(signal.SIGINT)
+            if old_int is not signal.SIG_IGN:
+                signal.signal(signal.SIGINT, on_signal)
+            self._old = (old_term, old_int)
         return self
 
     def __exit__(self, *exc):
@@ -81,7 +86,8 @@ class stop_on_signals:
 
         if self._old is not None:
             signal.signal(signal.SIGTERM, self._old[0])
-            signal.signal(signal.SIGINT, self._old[1])
+            if self._old[1] is not signal.SIG_IGN and self._old[1] is not None:
+                signal.signal(signal.SIGINT, self._old[1])
         return False
 
 
