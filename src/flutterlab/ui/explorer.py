@@ -138,7 +138,9 @@ class Explorer(param.Parameterized):
                 # document before the browser is connected can be lost on the way (seen: the TR9 page
                 # got the swap of the placeholder for the diagram, but not the diagram's renderers,
                 # "reference pNNNN isn't known", and the diagram never appeared); a client that never
-                # says it has loaded (a plain Bokeh client) still gets its branch after 10 s
+                # says it has loaded (a plain Bokeh client) still gets its branch after 60 s (10 s was too
+                # short on a loaded machine: the fallback fired while Chromium was still loading the page,
+                # with the same lost references, once in a full test run at 66 % of a core)
                 import panel as pn
 
                 started = []
@@ -149,7 +151,7 @@ class Explorer(param.Parameterized):
                         self.run()
 
                 pn.state.onload(self.dispatcher.wrap(start))
-                doc.add_timeout_callback(self.dispatcher.wrap(start), 10000)
+                doc.add_timeout_callback(self.dispatcher.wrap(start), 60000)
             else:
                 self.run()
 
