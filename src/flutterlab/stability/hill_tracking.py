@@ -75,8 +75,8 @@ APPROXIMATE_ABOVE = 1000
 #: test is suspended on a branch; while it is suspended every LIOUVILLE_VERIFY-th point is solved densely as well
 #: and compared with the tracked exponents (a disagreement re-arms the test).  Measured on TR9 at H = 5 (8 random
 #: identification runs, 753 points): the truncation error of the exponent sum jumps by up to 1.5 1/s between
-#: neighbouring points there, with the dense method giving the very exponents the test had rejected; 156 of the
-#: 203 dense fallbacks were such false alarms
+#: neighbouring points there, with the dense method giving the very exponents the test had rejected; with the test
+#: off the 203 dense fallbacks fell to 39 and every multiplier stayed that of the dense method (to 1.2e-10)
 LIOUVILLE_FALSE_ALARMS = 2
 LIOUVILLE_VERIFY = 10
 
