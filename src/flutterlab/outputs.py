@@ -53,8 +53,8 @@ class stop_on_signals:
     The signal is also remembered (``received``: "Ctrl-C" or "SIGTERM") and every callable in ``callbacks``
     is called first (e.g. ``Identification.cancel``): an exception raised by a signal handler is lost when
     the handler happens to run inside a finaliser or a callback that Python calls from C ("Exception ignored
-    in ..."), and the work must stop all the same (seen: a Ctrl-C in a TR9 identification once in a dozen
-    runs of tests/test_hostile_faults.py)."""
+    in ..."), and the work must stop all the same.  An ignored SIGINT inherited from the parent (a background
+    job of a shell script, which is not meant to get the terminal's Ctrl-C) stays ignored."""
 
     def __enter__(self):
         import signal
@@ -74,9 +74,10 @@ class stop_on_signals:
                 raise Terminate() if signum == signal.SIGTERM else KeyboardInterrupt()
 
             old_term = signal.signal(signal.SIGTERM, on_signal)
-            # an inherited ignore of SIGINT is kept (a background job of a shell script: Ctrl-C is not for it)
             old_int = signal.getsignal(signal.SIGINT)
-            if old_int is not signal.SIG_IGN:
+            if old_int is signal.SIG_IGN:  # inherited ignore: kept, nothing to restore
+                old_int = None
+            else:
                 signal.signal(signal.SIGINT, on_signal)
             self._old = (old_term, old_int)
         return self
@@ -86,7 +87,7 @@ class stop_on_signals:
 
         if self._old is not None:
             signal.signal(signal.SIGTERM, self._old[0])
-            if self._old[1] is not signal.SIG_IGN and self._old[1] is not None:
+            if self._old[1] is not None:
                 signal.signal(signal.SIGINT, self._old[1])
         return False
 

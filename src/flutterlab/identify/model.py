@@ -190,7 +190,7 @@ class LCOLikelihood:
             mean, std = self.surrogate.mu_model.predict(theta, return_std=True)
             p = _p_stable(mean @ self.W.T, std @ self.W.T)
             p_obs = np.where(self.stable[None, :], p, 1.0 - p)
-            stab = self.w * np.sum(np.log(self.eps + (1.0 - 2.0 * self.eps) * p_obs), axis=1)
+            stab = self.w * np.sum(_log_label(self.eps, p_obs), axis=1)
         return speed, stab
 
     def pointwise(self, theta):
@@ -203,7 +203,7 @@ class LCOLikelihood:
             mean, std = self.surrogate.mu_model.predict(theta, return_std=True)
             p = _p_stable(mean @ self.W.T, std @ self.W.T)
             p_obs = np.where(self.stable[None, :], p, 1.0 - p)
-            out = out + self.w * np.log(self.eps + (1.0 - 2.0 * self.eps) * p_obs)
+            out = out + self.w * _log_label(self.eps, p_obs)
         return out
 
     def __call__(self, theta):
@@ -315,6 +315,13 @@ def arclength_likelihood(surrogate: ArclengthLCOSurrogate, observations, sigma_V
     return CurveLikelihood(surrogate.predict, observations.V, observations.amplitude, stable, sigma_V=sigma_V,
                            sigma_amp=sigma_amp, label_error=float(stability_floor), n_fine=n_fine,
                            include_predictive_std=include_predictive_std)
+
+
+def _log_label(eps: float, q):
+    """``log(eps + (1 - 2 eps) q)``: the stability-label term of an observation whose label has model probability
+    ``q``, ``eps`` the probability that a label is wrong (-inf where ``eps = 0`` and ``q = 0``)."""
+    with np.errstate(divide="ignore"):
+        return np.log(eps + (1.0 - 2.0 * eps) * q)
 
 
 def _log_trapezoid_weights(s: np.ndarray) -> np.ndarray:
@@ -438,6 +445,12 @@ class CurveLikelihood:
     #: relative margin of the pruning bound of :meth:`_nearest_terms` (covers the rounding of the bound)
     PRUNE_MARGIN = 1e-8
 
+    @staticmethod
+    def _log_normal(d2, SV2, SA2):
+        """``-d^2/2 - log(2 pi S_V S_A)`` with ``S^2`` the widths squared: the one expression behind every
+        candidate's term (the curve points, the feet, the pruned feet: bit-identical results rely on it)."""
+        return -0.5 * d2 - np.log(2 * np.pi) - 0.5 * np.log(SV2 * SA2)
+
     def _nearest_terms(self, V, A, sV, sA, P):
         """``max`` over the candidates of :meth:`_candidates` for each curve and observation ``(r, n_obs)``, the
         same number bit for bit, without evaluating every perpendicular foot.
@@ -470,15 +483,11 @@ class CurveLikelihood:
         SV2 = gvp ** 2 + (sV ** 2)[:, None, :]  # (r, 1 or n_obs, g)
         SA2 = gap ** 2 + (sA ** 2)[:, None, :]
         eV2, eA2 = (ov - V[:, None, :]) ** 2, (oa - A[:, None, :]) ** 2  # (r, n_obs, g)
-        d2 = eV2 / SV2 + eA2 / SA2
-        logn = -0.5 * d2 - np.log(2 * np.pi) - 0.5 * np.log(SV2 * SA2)
-        eps = self.label_error
+        logn = self._log_normal(eV2 / SV2 + eA2 / SA2, SV2, SA2)
         lq = None
-        if self.stable is not None:
-            with np.errstate(divide="ignore"):
-                lq_st = np.log(eps + (1.0 - 2.0 * eps) * P)[:, None, :]
-                lq_un = np.log(eps + (1.0 - 2.0 * eps) * (1.0 - P))[:, None, :]
-            lq = np.where(self.stable[None, :, None], lq_st, lq_un)  # (r, n_obs, g)
+        if self.stable is not None:  # the label term once per curve point for each label value
+            lq = np.where(self.stable[None, :, None], _log_label(self.label_error, P)[:, None, :],
+                          _log_label(self.label_error, 1.0 - P)[:, None, :])  # (r, n_obs, g)
             logn = logn + lq
         best = np.max(logn, axis=2)  # (r, n_obs)
         if V.shape[1] < 2:
@@ -522,13 +531,10 @@ class CurveLikelihood:
         cV, cA = foot(V), foot(A)
         fSV2 = gvk ** 2 + foot(sV) ** 2
         fSA2 = gak ** 2 + foot(sA) ** 2
-        fd2 = (ovk - cV) ** 2 / fSV2 + (oak - cA) ** 2 / fSA2
-        fl = -0.5 * fd2 - np.log(2 * np.pi) - 0.5 * np.log(fSV2 * fSA2)
+        fl = self._log_normal((ovk - cV) ** 2 / fSV2 + (oak - cA) ** 2 / fSA2, fSV2, fSA2)
         if self.stable is not None:
             cP = foot(P)
-            qq = np.where(self.stable[oi], cP, 1.0 - cP)
-            with np.errstate(divide="ignore"):
-                fl = fl + np.log(eps + (1.0 - 2.0 * eps) * qq)
+            fl = fl + _log_label(self.label_error, np.where(self.stable[oi], cP, 1.0 - cP))
         np.maximum.at(best, (ri, oi), fl)
         return best
 
@@ -561,12 +567,9 @@ class CurveLikelihood:
         SV2 = gv ** 2 + both(sV) ** 2
         SA2 = ga ** 2 + both(sA) ** 2
         d2 = (ov - cV) ** 2 / SV2 + (oa - cA) ** 2 / SA2
-        logn = -0.5 * d2 - np.log(2 * np.pi) - 0.5 * np.log(SV2 * SA2)
+        logn = self._log_normal(d2, SV2, SA2)
         if self.stable is not None:
-            eps = self.label_error
-            qq = np.where(self.stable[:, None], cP, 1.0 - cP)
-            with np.errstate(divide="ignore"):
-                logn = logn + np.log(eps + (1.0 - 2.0 * eps) * qq)
+            logn = logn + _log_label(self.label_error, np.where(self.stable[:, None], cP, 1.0 - cP))
         if not details:
             return logn
         return logn, {"s": both(s), "V": cV, "A": cA, "P": cP, "d": np.sqrt(d2)}

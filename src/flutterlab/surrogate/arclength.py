@@ -276,14 +276,15 @@ def _refinement_maps(s: np.ndarray, n_fine: int) -> tuple[np.ndarray, np.ndarray
     spaced points of [0, 1], as ``(g, n_fine)`` matrices: both are linear in the data, so the refinement of q
     curves is one product ``(q, g) @ (g, n_fine)`` (a TR9 PIDB run refined 290 000 curves; the spline
     and np.interp row by row cost 38 ms per 2000 curves, the products 3 ms; they agree to rounding, tested).
-    Kept for the last few grids."""
+    The spline map is None below 4 grid points (the refinement interpolates linearly there).  Kept for the
+    last few grids."""
     key = (s.tobytes(), n_fine)
     maps = _REFINEMENT_MAPS.get(key)
     if maps is None:
         t = np.linspace(0.0, 1.0, n_fine)
         eye = np.eye(s.size)
-        W_cub = CubicSpline(s, eye, axis=1, bc_type="not-a-knot")(t) if s.size >= 4 else interp_rows(t, s, eye)
-        maps = (np.ascontiguousarray(W_cub), np.ascontiguousarray(interp_rows(t, s, eye)))
+        W_cub = np.ascontiguousarray(CubicSpline(s, eye, axis=1, bc_type="not-a-knot")(t)) if s.size >= 4 else None
+        maps = (W_cub, np.ascontiguousarray(interp_rows(t, s, eye)))
         if len(_REFINEMENT_MAPS) >= 8:
             _REFINEMENT_MAPS.pop(next(iter(_REFINEMENT_MAPS)))
         _REFINEMENT_MAPS[key] = maps
@@ -320,7 +321,7 @@ class ArclengthPrediction:
         W_cub, W_lin = _refinement_maps(self.s, int(n_fine))
 
         def cub(y):
-            if self.s.size < 4 or not np.all(np.isfinite(y)):
+            if W_cub is None or not np.all(np.isfinite(y)):
                 return interp_rows(t, self.s, y)
             return y @ W_cub
 
