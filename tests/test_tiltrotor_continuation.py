@@ -297,6 +297,7 @@ def test_whirl_branch_at_h20(tr9, whirl_h8):
                                    rtol=1e-2)
 
 
+@pytest.mark.slow  # about 6 s: three TR9 branches at H = 5
 def test_liouville_test_suspended_where_the_dense_method_confirms_it_was_wrong(monkeypatch):
     """TR9 at H = 5 (an identification run, issue #13): the truncation error of the exponent sum jumps between
     neighbouring points, and the dense Hill method gives the very exponents the Liouville test rejected.  After
