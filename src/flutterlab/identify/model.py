@@ -459,15 +459,15 @@ class CurveLikelihood:
         per curve point when all observations share their noise widths).  A foot on the segment (a, b) can only
         beat the best point M0 if its upper bound
 
-            -rho D^2 / 2 - log(2 pi) - log(sigma_V sigma_A) + max(log q_a, log q_b)  >=  M0,
+            -rho D^2 / 2 - log(2 pi) - log(S_V,min S_A,min) + max(log q_a, log q_b)  >=  M0,
             D = max(0, min(d_a, d_b) - L_ab / 2),   rho = min(sigma_V^2 / S_V,max^2, sigma_A^2 / S_A,max^2),
 
         does (``d`` the distances of the observation to the end points and ``L_ab`` the segment length, all in
         the observation's noise units: the foot lies within L_ab / 2 of an end point; the surrogate stds and
         the label probability interpolate between the end points, so ``S^2 <= sigma^2 + max(std_a, std_b)^2``,
-        ``S^2 >= sigma^2`` and ``q <= max(q_a, q_b)``).  Only those feet are computed, exactly as in
-        :meth:`_candidates`.  On the TR9 identifications a handful of the g - 1 segments survive per
-        observation.  Curves with a non-finite surrogate std go through :meth:`_candidates` unchanged."""
+        ``S^2 >= S_min^2 = sigma^2 + min(std_a, std_b)^2`` and ``q <= max(q_a, q_b)``).  Only those feet are
+        computed, exactly as in :meth:`_candidates`.  On the TR9 IDB of dataset 1, 5.7 % of the segments survive
+        (18.5 % when the width term was bounded by sigma alone).  Curves with a non-finite surrogate std go through :meth:`_candidates` unchanged."""
         sV, sA, P = (np.broadcast_to(a, V.shape) for a in (sV, sA, P))
         if not self.include_predictive_std:
             sV, sA = np.zeros_like(V), np.zeros_like(A)
@@ -503,9 +503,13 @@ class CurveLikelihood:
             SVmax = gv2p + np.maximum(sv2[:, :-1], sv2[:, 1:])[:, None, :]
             SAmax = ga2p + np.maximum(sa2[:, :-1], sa2[:, 1:])[:, None, :]
             nrho = -0.5 * np.minimum(gv2p / SVmax, ga2p / SAmax)
+            SVmin = gv2p + np.minimum(sv2[:, :-1], sv2[:, 1:])[:, None, :]
+            SAmin = ga2p + np.minimum(sa2[:, :-1], sa2[:, 1:])[:, None, :]
+            width = -0.5 * np.log(SVmin * SAmin)
         else:
             nrho = -0.5
-        bound = D * D * nrho + (-np.log(2 * np.pi) - np.log(gv * ga))
+            width = -np.log(gv * ga)
+        bound = D * D * nrho + (-np.log(2 * np.pi) + width)
         if lq is not None:
             bound = bound + np.maximum(lq[:, :, :-1], lq[:, :, 1:])
         with np.errstate(invalid="ignore"):  # -inf - inf where every point is impossible: keep them all

@@ -1,6 +1,6 @@
 """ArviZ ``InferenceData`` of an identification (``posterior.nc``; issue #14).
 
-:func:`to_inference_data` builds the groups
+:func:`inference_groups` builds the groups (:func:`to_inference_data` wraps them in an ``arviz.InferenceData``)
 
 * ``posterior``: the parameters with dims ``(chain, draw)``: the chains of an MCMC run (and their
   mirror images as further chains when a sign symmetry was mirrored with a symmetric prior); for
@@ -14,17 +14,19 @@
 * attributes: method, sampler, model, dof, sigma, status, flutterlab version, symmetries (JSON).
 
 :func:`ess` and :func:`rhat` take ESS and R-hat from ArviZ (rank-normalised bulk ESS and R-hat,
-Vehtari et al. 2021).  arviz is imported by this module and by :mod:`flutterlab.inference.arviz_io` only.
+Vehtari et al. 2021).  The file is written with xarray and h5netcdf (arviz's own dependencies) in
+ArviZ's layout, so that writing it does not import arviz; :func:`to_inference_data` imports arviz.
 """
 
 from __future__ import annotations
 
 import json
+from datetime import datetime, timezone
 
 import numpy as np
 
 
-__all__ = ["to_inference_data", "write_netcdf"]
+__all__ = ["inference_groups", "to_inference_data", "write_netcdf"]
 
 
 def _posterior_chains(post, n_draws, rng):
@@ -51,9 +53,14 @@ def _posterior_chains(post, n_draws, rng):
     return post.resample(int(n_draws), rng)[None, :, :]
 
 
-def to_inference_data(result, n_draws: int = 2000, n_prior: int = 2000, seed: int = 0):
-    """``arviz.InferenceData`` of an :class:`~flutterlab.identify.IdentificationResult` (see module docstring)."""
-    import arviz as az
+def inference_groups(result, n_draws: int = 2000, n_prior: int = 2000, seed: int = 0):
+    """The groups of ``posterior.nc`` as ``xarray.Dataset`` objects in ArviZ's layout, and the file's attributes.
+
+    Returns ``(groups, attrs)``: ``groups`` maps ``posterior``, ``log_likelihood`` (when the likelihood
+    has a pointwise form), ``prior`` and ``observed_data`` to datasets with ArviZ's dims and coordinates
+    (``chain``, ``draw``; ``observation`` for the observations); see the module docstring.  Built with
+    xarray only, so writing the file does not import arviz (2.5 s of an identification's process)."""
+    import xarray as xr
 
     from .. import __version__
 
@@ -64,32 +71,47 @@ def to_inference_data(result, n_draws: int = 2000, n_prior: int = 2000, seed: in
     gen = np.random.default_rng(seed)
     names = list(result.names)
     ch = _posterior_chains(post, n_draws, gen)
-    posterior = {nm: ch[:, :, j] for j, nm in enumerate(names)}
-    obs = result.observations
-    groups = {"posterior": posterior}
-    coords = {}
-    if obs is not None:
-        n_obs = len(obs)
-        coords["observation"] = np.arange(n_obs)
-        groups["observed_data"] = {"V": np.asarray(obs.V, dtype=float), "amplitude": np.asarray(obs.amplitude, dtype=float),
-                                   "stable": np.asarray(obs.stable, dtype=int)}
-        ll = _pointwise(rec, obs, ch.reshape(-1, ch.shape[2]), result.settings)
-        if ll is not None and ll.shape[1] == n_obs:
-            groups["log_likelihood"] = {"V": ll.reshape(ch.shape[0], ch.shape[1], n_obs)}
-    lo, hi = np.asarray(result.prior_lower, dtype=float), np.asarray(result.prior_upper, dtype=float)
-    pr = lo + (hi - lo) * gen.random((int(n_prior), len(names)))
-    groups["prior"] = {nm: pr[None, :, j] for j, nm in enumerate(names)}
     attrs = {"method": result.method, "sampler": result.sampler, "model": result.model, "dof": result.dof,
              "sigma_p": float(result.sigma), "status": result.summary()["status"], "flutterlab_version": __version__,
              "symmetries": json.dumps(result.symmetries), "inference_library": "flutterlab",
              "posterior_draws": "mcmc chains" if ch.shape[0] > 1 or post.method == "mcmc" else
              "equal-weight resampled draws (one chain)"}
-    idata = az.from_dict(posterior=groups["posterior"], log_likelihood=groups.get("log_likelihood"),
-                         prior=groups["prior"], observed_data=groups.get("observed_data"), coords=coords,
-                         dims={"V": ["observation"], "amplitude": ["observation"], "stable": ["observation"]},
-                         attrs=attrs)
-    idata.posterior.attrs.update(attrs)  # also on the group (az.from_netcdf keeps group attributes)
-    return idata
+    created = {"created_at": datetime.now(timezone.utc).isoformat()}
+
+    def sampled(arrays, n_chain, n_draw, extra=None, group_attrs=None):
+        coords = {"chain": np.arange(n_chain), "draw": np.arange(n_draw)}
+        coords.update(extra or {})
+        data = {nm: ((("chain", "draw") + tuple(extra or ())), a) for nm, a in arrays.items()}
+        return xr.Dataset(data, coords=coords, attrs={**created, **(group_attrs or {})})
+
+    groups = {"posterior": sampled({nm: ch[:, :, j] for j, nm in enumerate(names)}, ch.shape[0], ch.shape[1],
+                                   group_attrs=attrs)}
+    obs = result.observations
+    observed = None
+    if obs is not None:
+        n_obs = len(obs)
+        ll = _pointwise(rec, obs, ch.reshape(-1, ch.shape[2]), result.settings)
+        if ll is not None and ll.shape[1] == n_obs:
+            groups["log_likelihood"] = sampled({"V": ll.reshape(ch.shape[0], ch.shape[1], n_obs)}, ch.shape[0],
+                                               ch.shape[1], extra={"observation": np.arange(n_obs)})
+        observed = xr.Dataset({"V": ("observation", np.asarray(obs.V, dtype=float)),
+                               "amplitude": ("observation", np.asarray(obs.amplitude, dtype=float)),
+                               "stable": ("observation", np.asarray(obs.stable, dtype=int))},
+                              coords={"observation": np.arange(n_obs)}, attrs={**created, **attrs})
+    lo, hi = np.asarray(result.prior_lower, dtype=float), np.asarray(result.prior_upper, dtype=float)
+    pr = lo + (hi - lo) * gen.random((int(n_prior), len(names)))
+    groups["prior"] = sampled({nm: pr[None, :, j] for j, nm in enumerate(names)}, 1, pr.shape[0])
+    if observed is not None:
+        groups["observed_data"] = observed
+    return groups, attrs
+
+
+def to_inference_data(result, n_draws: int = 2000, n_prior: int = 2000, seed: int = 0):
+    """``arviz.InferenceData`` of an :class:`~flutterlab.identify.IdentificationResult` (see module docstring)."""
+    import arviz as az
+
+    groups, attrs = inference_groups(result, n_draws=n_draws, n_prior=n_prior, seed=seed)
+    return az.InferenceData(attrs=attrs, **groups)
 
 
 def _pointwise(rec, obs, theta, settings):
@@ -110,5 +132,13 @@ def _pointwise(rec, obs, theta, settings):
 
 
 def write_netcdf(result, path, **kw) -> None:
-    """Write :func:`to_inference_data` of ``result`` to ``path`` (netCDF4)."""
-    to_inference_data(result, **kw).to_netcdf(str(path))
+    """Write the groups of :func:`inference_groups` to ``path`` (netCDF4/HDF5 by h5netcdf, zlib-compressed),
+    the file ``arviz.from_netcdf`` reads; keyword arguments go to :func:`inference_groups`."""
+    import xarray as xr
+
+    groups, attrs = inference_groups(result, **kw)
+    path = str(path)
+    xr.Dataset(attrs=attrs).to_netcdf(path, mode="w", engine="h5netcdf")
+    for name, data in groups.items():
+        enc = {v: {"zlib": True} for v in data.variables if data[v].dtype.kind in "biuf"}
+        data.to_netcdf(path, mode="a", group=name, engine="h5netcdf", encoding=enc)
