@@ -175,14 +175,14 @@ def test_pruned_nearest_likelihood_equals_every_candidate(labelled, predictive_s
     """The nearest-candidate term with the segment bound (issue #13: only the feet that can beat the best curve
     point are computed) is the maximum over every candidate of ``_candidates`` bit for bit: curves that loop
     and fold back, observations near and far from them, narrow and wide noise, surrogate stds up to ten times
-    the noise, label error 0 (impossible labels give -inf) and 0.05, curves with repeated points."""
+    the noise, label error 0 (impossible labels give -inf) and 0.05, curves with repeated points; the block bound
+    (whole blocks of 8 points and their segments skipped, the last block padded) and the segment bound alone."""
     from flutterlab.identify.model import CurveLikelihood
 
     rng = np.random.default_rng(7)
-    g = 60
-    s = np.linspace(0.0, 1.0, g)
     n_obs = 7
-    for trial in range(6):
+    for trial, g in enumerate((60, 60, 203, 200, 13, 60, 61, 200)):  # blocks of 8 points, padded; 13: no blocks
+        s = np.linspace(0.0, 1.0, g)
         r = 50
         k = rng.uniform(1, 12, (r, 1))
         V = 200 + 60 * np.sin(k * s[None, :]) + 20 * s[None, :] * rng.normal(size=(r, 1))
@@ -192,7 +192,7 @@ def test_pruned_nearest_likelihood_equals_every_candidate(labelled, predictive_s
         sV = np.abs(rng.normal(0, 10 * (trial % 3), (r, g)))
         sA = np.abs(rng.normal(0, 0.02 * (trial % 2), (r, g)))
         P = 1 / (1 + np.exp(-rng.normal(0, 20, (r, 1)) * (s[None, :] - rng.random((r, 1)))))
-        if trial == 5:
+        if trial in (5, 7):
             P[:, :5] = 1.0  # with label error 0 an unstable label cannot sit there
         obs_V = rng.uniform(120, 290, n_obs)
         obs_A = rng.uniform(-0.05, 0.4, n_obs)
@@ -200,10 +200,11 @@ def test_pruned_nearest_likelihood_equals_every_candidate(labelled, predictive_s
         sig_V = 3.0 if shared_sigma else rng.uniform(1.0, 20.0, n_obs)
         sig_A = 0.01 if shared_sigma else rng.uniform(0.002, 0.05, n_obs)
         L = CurveLikelihood(lambda th: None, obs_V, obs_A, stable, sigma_V=sig_V, sigma_amp=sig_A,
-                            label_error=0.0 if trial == 5 else 0.05, n_fine=None, include_predictive_std=predictive_std)
+                            label_error=0.0 if trial in (5, 7) else 0.05, n_fine=None, include_predictive_std=predictive_std)
         full = np.max(L._candidates(s, V, A, sV, sA, P), axis=2)
         pruned = L._nearest_terms(V, A, sV, sA, P)
-        assert np.array_equal(full, pruned), np.max(np.abs(full - pruned))
+        assert np.array_equal(full, pruned), (trial, np.max(np.abs(full - pruned)))
+        assert np.array_equal(full, L._nearest_terms_all(V, A, sV, sA, P)), trial
 
 
 def test_row_interpolation_is_numpys_interp_bit_for_bit():

@@ -451,9 +451,110 @@ class CurveLikelihood:
         candidate's term (the curve points, the feet, the pruned feet: bit-identical results rely on it)."""
         return -0.5 * d2 - np.log(2 * np.pi) - 0.5 * np.log(SV2 * SA2)
 
+    #: curve points per block of :meth:`_nearest_terms` (a block is skipped when a bound on every candidate of its
+    #: points and segments cannot reach a candidate already evaluated); curves of fewer than 2 blocks are not split
+    BLOCK = 8
+
     def _nearest_terms(self, V, A, sV, sA, P):
         """``max`` over the candidates of :meth:`_candidates` for each curve and observation ``(r, n_obs)``, the
-        same number bit for bit, without evaluating every perpendicular foot.
+        same number bit for bit, evaluating only the blocks of :attr:`BLOCK` curve points (and their segments)
+        that can hold the maximum.
+
+        A block's points and segments lie in the box ``[V_lo, V_hi] x [A_lo, A_hi]`` of its points and the next
+        block's first; its surrogate stds and label probabilities lie between their block extremes.  So every
+        candidate term of the block is at most
+
+            -rho D^2 / 2 - log(2 pi) - log(S_V,min S_A,min) + log q_max,   rho = min(sigma_V^2 / S_V,max^2, sigma_A^2 / S_A,max^2),
+
+        ``D`` the distance of the observation to the box in its noise units.  The exact terms of each block's
+        first point give a lower bound ``M0`` of the maximum; blocks whose bound is below ``M0`` are skipped
+        and the rest evaluated as in :meth:`_nearest_terms_all` (points and perpendicular feet, the same
+        arithmetic element by element).  Curves with a non-finite surrogate std, or shorter than two blocks,
+        go to :meth:`_nearest_terms_all`."""
+        B = self.BLOCK
+        r, g = V.shape
+        sV, sA, P = (np.broadcast_to(a, V.shape) for a in (sV, sA, P))
+        if not self.include_predictive_std:
+            sV, sA = np.zeros_like(V), np.zeros_like(A)
+        if g < 2 * B or not (np.all(np.isfinite(sV)) and np.all(np.isfinite(sA))):
+            return self._nearest_terms_all(V, A, sV, sA, P)
+        P = np.where(np.isfinite(P), P, 0.5)
+        nb = -(-g // B)
+        pad = np.minimum(np.arange(nb * B + 1), g - 1)
+        pts = pad[:nb * B].reshape(nb, B)  # the points of each block (the last block padded with the last point)
+        box = np.concatenate([pts, pad[B::B][:, None]], axis=1)  # and the next block's first point (nb, B + 1)
+        real_pt = np.arange(nb * B).reshape(nb, B) < g  # padded points are not candidates
+        real_seg = np.arange(nb * B).reshape(nb, B) < g - 1  # segment j joins points j and j + 1
+        ov, oa = self.V[:, None], self.amp[:, None]
+        gv, ga = self.sigma_V[:, None], self.sigma_amp[:, None]
+        gv2, ga2 = gv ** 2, ga ** 2
+        # ---- the bound of each block (r, n_obs, nb); its rounding is covered by PRUNE_MARGIN
+        Vb, Ab = V[:, box], A[:, box]  # (r, nb, B + 1)
+        dV = np.maximum(0.0, np.maximum(Vb.min(axis=2)[:, None, :] - ov, ov - Vb.max(axis=2)[:, None, :])) / gv
+        dA = np.maximum(0.0, np.maximum(Ab.min(axis=2)[:, None, :] - oa, oa - Ab.max(axis=2)[:, None, :])) / ga
+        sv2b, sa2b = (sV ** 2)[:, box], (sA ** 2)[:, box]
+        rho = np.minimum(gv2 / (gv2 + sv2b.max(axis=2)[:, None, :]), ga2 / (ga2 + sa2b.max(axis=2)[:, None, :]))
+        width = -0.5 * np.log((gv2 + sv2b.min(axis=2)[:, None, :]) * (ga2 + sa2b.min(axis=2)[:, None, :]))
+        bound = -0.5 * rho * (dV * dV + dA * dA) - np.log(2 * np.pi) + width
+        if self.stable is not None:
+            Pb = P[:, box]
+            q_max = np.where(self.stable[None, :, None], Pb.max(axis=2)[:, None, :], 1.0 - Pb.min(axis=2)[:, None, :])
+            bound = bound + _log_label(self.label_error, q_max)
+        # ---- a lower bound of the maximum: the exact terms of each block's first point
+        first = self._point_terms(np.arange(r)[:, None, None], np.arange(self.V.size)[None, :, None],
+                                  pts[None, None, :, 0], V, A, sV, sA, P)  # (r, n_obs, nb)
+        best = np.max(first, axis=2)
+        with np.errstate(invalid="ignore"):  # -inf - inf where every point is impossible: keep them all
+            cut = best - self.PRUNE_MARGIN * (1.0 + np.abs(best))
+        ri, oi, bi = np.nonzero(~(bound < cut[:, :, None]))
+        if ri.size == 0:
+            return best
+        # ---- every point and foot of the surviving blocks, with the arithmetic of _candidates
+        rk, ok_, jk = ri[:, None], oi[:, None], pts[bi]  # (k, 1), (k, 1), (k, B)
+        tp = np.where(real_pt[bi], self._point_terms(rk, ok_, jk, V, A, sV, sA, P), -np.inf)
+        tf = np.where(real_seg[bi], self._foot_terms(rk, ok_, jk, np.minimum(jk + 1, g - 1), V, A, sV, sA, P), -np.inf)
+        np.maximum.at(best, (ri, oi), np.maximum(tp.max(axis=1), tf.max(axis=1)))
+        return best
+
+    def _point_terms(self, ri, oi, j, V, A, sV, sA, P):
+        """The terms of curve points ``j`` of rows ``ri`` for observations ``oi`` (broadcast index arrays), with
+        the arithmetic of :meth:`_candidates` and :meth:`_nearest_terms_all`."""
+        gv, ga = self.sigma_V[oi], self.sigma_amp[oi]
+        SV2 = gv ** 2 + sV[ri, j] ** 2
+        SA2 = ga ** 2 + sA[ri, j] ** 2
+        logn = self._log_normal((self.V[oi] - V[ri, j]) ** 2 / SV2 + (self.amp[oi] - A[ri, j]) ** 2 / SA2, SV2, SA2)
+        if self.stable is not None:
+            q = P[ri, j]
+            logn = logn + _log_label(self.label_error, np.where(self.stable[oi], q, 1.0 - q))
+        return logn
+
+    def _foot_terms(self, ri, oi, ja, jb, V, A, sV, sA, P):
+        """The terms of the perpendicular feet on the segments ``(ja, jb)`` of rows ``ri`` for observations ``oi``
+        (broadcast index arrays), with the arithmetic of :meth:`_candidates`."""
+        ovk, oak, gvk, gak = self.V[oi], self.amp[oi], self.sigma_V[oi], self.sigma_amp[oi]
+        xa, ya = V[ri, ja] / gvk, A[ri, ja] / gak  # the noise-unit coordinates of _candidates
+        dxk, dyk = V[ri, jb] / gvk - xa, A[ri, jb] / gak - ya
+        L2k = dxk * dxk + dyk * dyk
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = np.where(L2k > 0, ((ovk / gvk - xa) * dxk + (oak / gak - ya) * dyk) / L2k, 0.0)
+        t = np.clip(t, 0.0, 1.0)
+
+        def foot(arr):
+            a = arr[ri, ja]
+            return a + t * (arr[ri, jb] - a)
+
+        cV, cA = foot(V), foot(A)
+        fSV2 = gvk ** 2 + foot(sV) ** 2
+        fSA2 = gak ** 2 + foot(sA) ** 2
+        fl = self._log_normal((ovk - cV) ** 2 / fSV2 + (oak - cA) ** 2 / fSA2, fSV2, fSA2)
+        if self.stable is not None:
+            cP = foot(P)
+            fl = fl + _log_label(self.label_error, np.where(self.stable[oi], cP, 1.0 - cP))
+        return fl
+
+    def _nearest_terms_all(self, V, A, sV, sA, P):
+        """``max`` over the candidates of :meth:`_candidates` for each curve and observation ``(r, n_obs)``, the
+        same number bit for bit, with every curve point but without evaluating every perpendicular foot.
 
         The g curve points are evaluated with the arithmetic of :meth:`_candidates` (the two logarithms once
         per curve point when all observations share their noise widths).  A foot on the segment (a, b) can only
@@ -519,26 +620,7 @@ class CurveLikelihood:
         if ri.size == 0:
             return best
         # ---- the surviving feet, with the arithmetic of _candidates
-        jb = ja + 1
-        ovk, oak, gvk, gak = self.V[oi], self.amp[oi], self.sigma_V[oi], self.sigma_amp[oi]
-        xa, ya = V[ri, ja] / gvk, A[ri, ja] / gak  # the noise-unit coordinates of _candidates
-        dxk, dyk = V[ri, jb] / gvk - xa, A[ri, jb] / gak - ya
-        L2k = dxk * dxk + dyk * dyk
-        with np.errstate(divide="ignore", invalid="ignore"):
-            t = np.where(L2k > 0, ((ovk / gvk - xa) * dxk + (oak / gak - ya) * dyk) / L2k, 0.0)
-        t = np.clip(t, 0.0, 1.0)
-
-        def foot(arr):
-            a = arr[ri, ja]
-            return a + t * (arr[ri, jb] - a)
-
-        cV, cA = foot(V), foot(A)
-        fSV2 = gvk ** 2 + foot(sV) ** 2
-        fSA2 = gak ** 2 + foot(sA) ** 2
-        fl = self._log_normal((ovk - cV) ** 2 / fSV2 + (oak - cA) ** 2 / fSA2, fSV2, fSA2)
-        if self.stable is not None:
-            cP = foot(P)
-            fl = fl + _log_label(self.label_error, np.where(self.stable[oi], cP, 1.0 - cP))
+        fl = self._foot_terms(ri, oi, ja, ja + 1, V, A, sV, sA, P)
         np.maximum.at(best, (ri, oi), fl)
         return best
 
