@@ -467,9 +467,9 @@ class CurveLikelihood:
             -rho D^2 / 2 - log(2 pi) - log(S_V,min S_A,min) + log q_max,   rho = min(sigma_V^2 / S_V,max^2, sigma_A^2 / S_A,max^2),
 
         ``D`` the distance of the observation to the box in its noise units.  The exact terms of each block's
-        first point give a lower bound ``M0`` of the maximum; blocks whose bound is below ``M0`` are skipped
-        and the rest evaluated as in :meth:`_nearest_terms_all` (points and perpendicular feet, the same
-        arithmetic element by element).  Curves with a non-finite surrogate std, or shorter than two blocks,
+        first point give a lower bound ``M0`` of the maximum; blocks whose bound is below ``M0`` are skipped,
+        the points of the rest are evaluated, and the perpendicular feet of the blocks whose bound still reaches
+        the best of those points (the arithmetic of :meth:`_candidates` element by element).  Curves with a non-finite surrogate std, or shorter than two blocks,
         go to :meth:`_nearest_terms_all`."""
         B = self.BLOCK
         r, g = V.shape
@@ -509,11 +509,20 @@ class CurveLikelihood:
         ri, oi, bi = np.nonzero(~(bound < cut[:, :, None]))
         if ri.size == 0:
             return best
-        # ---- every point and foot of the surviving blocks, with the arithmetic of _candidates
-        rk, ok_, jk = ri[:, None], oi[:, None], pts[bi]  # (k, 1), (k, 1), (k, B)
-        tp = np.where(real_pt[bi], self._point_terms(rk, ok_, jk, V, A, sV, sA, P), -np.inf)
-        tf = np.where(real_seg[bi], self._foot_terms(rk, ok_, jk, np.minimum(jk + 1, g - 1), V, A, sV, sA, P), -np.inf)
-        np.maximum.at(best, (ri, oi), np.maximum(tp.max(axis=1), tf.max(axis=1)))
+        # ---- every point of the surviving blocks, with the arithmetic of _candidates
+        jk = pts[bi]  # (k, B)
+        tp = np.where(real_pt[bi], self._point_terms(ri[:, None], oi[:, None], jk, V, A, sV, sA, P), -np.inf)
+        np.maximum.at(best, (ri, oi), tp.max(axis=1))
+        # ---- then the feet of the blocks whose bound still reaches the best point
+        with np.errstate(invalid="ignore"):
+            cut = best - self.PRUNE_MARGIN * (1.0 + np.abs(best))
+        still = ~(bound[ri, oi, bi] < cut[ri, oi])
+        if not still.any():
+            return best
+        ri, oi, bi, jk = ri[still], oi[still], bi[still], jk[still]
+        tf = np.where(real_seg[bi], self._foot_terms(ri[:, None], oi[:, None], jk, np.minimum(jk + 1, g - 1), V, A, sV,
+                                                     sA, P), -np.inf)
+        np.maximum.at(best, (ri, oi), tf.max(axis=1))
         return best
 
     def _point_terms(self, ri, oi, j, V, A, sV, sA, P):
