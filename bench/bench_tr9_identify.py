@@ -3,7 +3,7 @@
 
     OPENBLAS_NUM_THREADS=1 python bench/bench_tr9_identify.py [--budget small|full] [--datasets 1,2]
         [--methods sdb,idb,pidb] [--workers 1] [--seed 1] [--pseudo-seed 1] [--prior thesis|narrow]
-        [--sigma-rule mean5|thesis] [--work DIR] [--out bench/results/tr9_identify.json]
+        [--sigma-rule mean5|thesis] [--work DIR] [--out bench/results/tr9_identify.json] [--concurrent]
 
 For each dataset D (1: beta_1C amplitude in rad, truth Kb2 = -31.32 N/rad^2, Kb3 = 590.6 N/rad^3;
 2: wing-tip vertical deflection ``tip_deflection`` in m, truth -20.04, 379.0; thesis Table 6.2):
@@ -53,6 +53,11 @@ All runs go to one SQLite run store (``WORK/runs.sqlite``), so re-running the sc
 method or budget with the same designs) reuses every finished run.  The pseudo data are generated
 at H = 12 (``tr9_pseudo_data``'s default, the multipliers near the Neimark-Sacker point being off
 at low H) and identified at H = 5, so the identification sees some discretisation error.
+
+``--concurrent`` runs the two datasets' chains at the same time (within a chain the methods keep their
+order, so that IDB and PIDB find SDB's first design in the store); each identification still has
+``--workers`` worker processes.  An identification alone leaves one core idle while its main process
+samples, fits surrogates and estimates the evidence; two chains fill those gaps with the other's runs.
 
 Writes ``bench/results/tr9_identify.json`` (``--out``) and prints the table.
 """
@@ -179,8 +184,9 @@ def _env():
     return env
 
 
-def _cli(args, log: Path) -> tuple[int, float]:
-    """Run ``flutterlab ARGS`` (``python -m flutterlab.cli``); stderr and stdout go to ``log`` and are echoed."""
+def _cli(args, log: Path, tag: str = "") -> tuple[int, float]:
+    """Run ``flutterlab ARGS`` (``python -m flutterlab.cli``); stderr and stdout go to ``log`` and are echoed
+    (each line after ``tag``, which tells concurrent chains apart)."""
     cmd = [sys.executable, "-m", "flutterlab.cli", *map(str, args)]
     t0 = time.perf_counter()
     log.parent.mkdir(parents=True, exist_ok=True)
@@ -191,7 +197,7 @@ def _cli(args, log: Path) -> tuple[int, float]:
             for line in proc.stdout:
                 fh.write(line)
                 fh.flush()
-                print("    " + line.rstrip(), flush=True)
+                print("    " + tag + line.rstrip(), flush=True)
             rc = proc.wait()
         except KeyboardInterrupt:  # let the identification cancel, save and close its worker pool
             proc.send_signal(signal.SIGINT)
@@ -294,7 +300,8 @@ def _provenance() -> dict:
 def make_pseudo(dataset: int, seed: int, work: Path, harmonics: int = 12) -> dict:
     csv_path = work / f"pseudo_ds{dataset}_seed{seed}_H{harmonics}.csv"
     rc, wall = _cli(["pseudo", "tr9", "--dataset", dataset, "--seed", seed, "--harmonics", harmonics,
-                     "--out", csv_path], work / "logs" / f"pseudo_ds{dataset}_seed{seed}_H{harmonics}.log")
+                     "--out", csv_path], work / "logs" / f"pseudo_ds{dataset}_seed{seed}_H{harmonics}.log",
+                    tag=f"[ds{dataset}] ")
     if rc != 0:
         raise SystemExit(f"flutterlab pseudo failed (exit {rc}); see {work / 'logs'}")
     side = json.loads(csv_path.with_suffix(".json").read_text())
@@ -317,7 +324,7 @@ def run_method(dataset: int, method: str, pseudo: dict, a, work: Path) -> dict:
         args += ["--prior", f"{n}={lo:g}:{hi:g}"]
     args += ["--method", method, "--sigma", f"{sigma_v:.6g}", "--harmonics", a.harmonics, "--seed", a.seed,
              "--workers", a.workers, "--store", work / "runs.sqlite", "--out", out, *_settings_args(settings)]
-    rc, wall = _cli(args, work / "logs" / f"{a.budget}_ds{dataset}_{method}.log")
+    rc, wall = _cli(args, work / "logs" / f"{a.budget}_ds{dataset}_{method}.log", tag=f"[ds{dataset} {method}] ")
     row = {"dataset": dataset, "method": method, "quantity": quantity, "unit": unit, "exit_status": rc,
            "command": "flutterlab " + " ".join(map(str, args)), "wall_time_s": wall, "truth": truth,
            "prior": {k: list(v) for k, v in prior.items()}, "sigma_V_m_s": sigma_v, f"sigma_amp_{unit}": sigma_a,
@@ -399,6 +406,10 @@ def main(argv=None):
     ap.add_argument("--sigma-rule", choices=["mean5", "thesis"], default="mean5")
     ap.add_argument("--work", default=str(DEFAULT_WORK), help="pseudo data, logs, run store and identification output")
     ap.add_argument("--out", default=str(HERE / "results" / "tr9_identify.json"))
+    ap.add_argument("--concurrent", action="store_true",
+                    help="run the datasets' chains (pseudo data, then the methods in order) at the same time, each "
+                         "identification with --workers workers: one chain's serial steps (sampling, evidence, "
+                         "surrogate fits) then overlap the other's runs instead of leaving a core idle")
     a = ap.parse_args(argv)
     try:
         datasets = [int(d) for d in a.datasets.split(",") if d.strip()]
@@ -417,13 +428,27 @@ def main(argv=None):
     keys0 = _store_keys(store)
     t0 = time.perf_counter()
     rows, pseudo_docs = [], {}
-    for d in datasets:
+
+    def chain(d):
         print(f"dataset {d} ({DATASETS[d][0]}): pseudo data", flush=True)
         pseudo = make_pseudo(d, a.pseudo_seed, work, a.pseudo_harmonics)
-        pseudo_docs[d] = pseudo
+        out = []
         for m in methods:
             print(f"dataset {d}, {m.upper()} ({a.budget} budget):", flush=True)
-            rows.append(run_method(d, m, pseudo, a, work))
+            out.append(run_method(d, m, pseudo, a, work))
+        return pseudo, out
+
+    if a.concurrent and len(datasets) > 1:
+        from concurrent.futures import ThreadPoolExecutor
+
+        with ThreadPoolExecutor(len(datasets)) as ex:  # threads that wait on subprocesses
+            futures = {d: ex.submit(chain, d) for d in datasets}
+            done = {d: futures[d].result() for d in datasets}
+    else:
+        done = {d: chain(d) for d in datasets}
+    for d in datasets:
+        pseudo_docs[d], out = done[d]
+        rows.extend(out)
     total = time.perf_counter() - t0
     new_keys = sorted(_store_keys(store) - keys0)
     run_times = _store_times(store, new_keys)
@@ -461,7 +486,8 @@ def main(argv=None):
           f"(~{estimate['wall_time_h_thesis_like_1_worker']:.1f} h on one worker)")
 
     cmd = ("OPENBLAS_NUM_THREADS=1 python bench/bench_tr9_identify.py " + " ".join(
-        f"--{k.replace('_', '-')} {v}" for k, v in vars(a).items() if k not in ("out", "work")))
+        f"--{k.replace('_', '-')}" + ("" if isinstance(v, bool) else f" {v}") for k, v in vars(a).items()
+        if k not in ("out", "work") and v is not False))
     doc = {
         "benchmark": "bench/bench_tr9_identify.py",
         "source": _provenance(),
@@ -474,6 +500,7 @@ def main(argv=None):
         "seed": a.seed,
         "pseudo_seed": a.pseudo_seed,
         "workers": a.workers,
+        "concurrent": bool(a.concurrent and len(datasets) > 1),
         "prior_rule": a.prior,
         "priors": {str(d): {k: list(v) for k, v in PRIORS[a.prior][d].items()} for d in datasets},
         "prior_check": "5 x 5 grids of single runs (H = 5, hopf_index 1, v in [150, 350] m/s) over both thesis boxes, "
