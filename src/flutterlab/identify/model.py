@@ -404,7 +404,7 @@ class CurveLikelihood:
                                      np.atleast_2d(pr.get("mu_std", zeros)),
                                      np.atleast_2d(pr.get("p_stable", np.full((q, g.size), 0.5))))
         if self.n_fine and pr.s.size < self.n_fine:
-            pr = pr.refine(self.n_fine)
+            pr = pr.refine(self.n_fine, mu=False)  # the terms read V, amplitude, their stds and P(stable)
         return pr
 
     #: parameter rows evaluated together by :meth:`terms`: arrays of rows x observations x g curve points, 32 x 6 x 200

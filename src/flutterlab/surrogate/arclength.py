@@ -315,8 +315,11 @@ class ArclengthPrediction:
                         float(self.amp_std[i, j]), float(self.mu_max[i, j]), float(self.p_stable[i, j]))
                 for j in range(self.s.size)]
 
-    def refine(self, n_fine: int) -> "ArclengthPrediction":
-        """The same curves on ``n_fine`` equally spaced s: cubic spline of the means, linear stds/probabilities."""
+    def refine(self, n_fine: int, mu: bool = True) -> "ArclengthPrediction":
+        """The same curves on ``n_fine`` equally spaced s: cubic spline of the means, linear stds/probabilities.
+
+        ``mu=False`` leaves ``mu_max`` and ``mu_std`` out (None): a likelihood that reads V, amplitude, their
+        stds and P(stable) only saves a quarter of the work."""
         t = np.linspace(0.0, 1.0, int(n_fine))
         W_cub, W_lin = _refinement_maps(self.s, int(n_fine))
 
@@ -328,9 +331,9 @@ class ArclengthPrediction:
         def lin(y):
             return y @ W_lin if np.all(np.isfinite(y)) else interp_rows(t, self.s, y)
 
-        return ArclengthPrediction(t, cub(self.V), cub(self.amp), np.exp(cub(np.log(np.maximum(self.mu_max, 1e-300)))),
-                                   lin(self.V_std), lin(self.amp_std), lin(self.mu_std),
-                                   np.clip(lin(self.p_stable), 0.0, 1.0))
+        mu_max = np.exp(cub(np.log(np.maximum(self.mu_max, 1e-300)))) if mu else None
+        return ArclengthPrediction(t, cub(self.V), cub(self.amp), mu_max, lin(self.V_std), lin(self.amp_std),
+                                   lin(self.mu_std) if mu else None, np.clip(lin(self.p_stable), 0.0, 1.0))
 
 
 class ArclengthSurrogate:
