@@ -335,13 +335,25 @@ def test_cli_identify_writes_the_four_files(pseudo_obs, tmp_path, capsys):
             "--seed", "4", "--scheduler", "serial", "--store", str(tmp_path / "cli.sqlite"), "--out", str(out)]
     for k, v in TINY.items():
         argv += ["--setting", f"{k}={v}"]
-    assert main(argv) in (0, 3)  # 3: not converged (a tiny budget), issue #14
+    rc = main(argv)
+    assert rc in (0, 3)  # 3: not converged (a tiny budget), issue #14
     s = json.loads((out / "summary.json").read_text())
     assert s["method"] == "sdb" and s["iterations"] == 1 and s["runs_made"] > 0
     assert {p.name for p in out.iterdir()} == {"posterior.csv", "posterior.nc", "iterations.csv", "bands.csv",
                                                "summary.json", "observations.csv"}
     err = capsys.readouterr().err
     assert "iteration 1" in err and "HBM runs" in err
+    # a rerun that finishes "not converged" (a data width of 0.02 m/s, below any surrogate's std here) replaces an
+    # earlier finished result: it went to out.cancelled as if it had been interrupted; the runs come from the store
+    narrow = [("0.02" if a == "0.5" else a) for a in argv]
+    assert main(narrow) == 3
+    first = json.loads((out / "summary.json").read_text())
+    assert first["status"] == "not converged" and first["runs_made"] == 0
+    assert main(narrow) == 3
+    again = json.loads((out / "summary.json").read_text())
+    assert again["status"] == "not converged" and again["created"] >= first["created"]
+    assert not (tmp_path / "out.cancelled").exists()
+    capsys.readouterr()
     # bad input: exit status 2 with the line named
     bad = tmp_path / "bad.csv"
     bad.write_text("V,amplitude,stability\n15,x,stable\n")

@@ -508,3 +508,22 @@ def test_never_evaluates_outside_box_and_results_serialise(which):
     d = json.loads(json.dumps(r.to_dict()))
     assert d["method"] == which and d["n_evaluations"] == r.n_evaluations
     assert Posterior.from_dict(d).samples.shape == r.samples.shape
+
+
+def test_row_sums_of_the_mixture_fits_are_numpys_bit_for_bit():
+    """``row_sum`` (issue #13: the Gaussian-mixture EM of the importance-sampling evidence summed its short rows
+    with ``np.sum(axis=1)``, ten times slower than column additions) equals ``np.sum(a, axis=1)`` exactly for 1 to
+    20 columns, values spanning 30 orders of magnitude with both signs, -inf and NaN included, so that the
+    evidence of every identification is unchanged."""
+    from flutterlab.inference._mixture import row_sum
+
+    rng = np.random.default_rng(3)
+    for K in range(1, 21):
+        for trial in range(20):
+            a = rng.normal(size=(300, K)) * 10.0 ** rng.uniform(-15, 15, (300, K))
+            if trial % 4 == 0:
+                a[rng.integers(300, size=5), rng.integers(K, size=5)] = -np.inf
+            if trial % 7 == 0:
+                a[rng.integers(300), rng.integers(K)] = np.nan
+            assert np.array_equal(row_sum(a), np.sum(a, axis=1), equal_nan=True), (K, trial)
+    assert row_sum(np.zeros((4, 0))).shape == (4,)

@@ -298,7 +298,9 @@ def run_identify(args) -> int:
             res.save(folder)
             _record_data(folder, obs, args)
 
-        out = save_atomic(save, args.out, cancelled=res.status != "completed")
+        # a finished result, converged or not, replaces an earlier one; a cancelled (or failed) run never replaces
+        # a finished result and goes to OUT.cancelled (a "not converged" rerun went there too, as if interrupted)
+        out = save_atomic(save, args.out, cancelled=res.status in ("cancelled", "running", "failed"))
     if interrupted is not None:
         sys.stderr.write(f"flutterlab identify: {res.message}; partial results in {out}\n")
     s = res.summary()
