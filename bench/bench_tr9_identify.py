@@ -54,9 +54,9 @@ method or budget with the same designs) reuses every finished run.  The pseudo d
 at H = 12 (``tr9_pseudo_data``'s default, the multipliers near the Neimark-Sacker point being off
 at low H) and identified at H = 5, so the identification sees some discretisation error.
 
-``--concurrent`` runs the two datasets' chains at the same time (within a chain the methods keep their
-order, so that IDB and PIDB find SDB's first design in the store); each identification still has
-``--workers`` worker processes.  An identification alone leaves one core idle while its main process
+``--concurrent`` runs as many identifications at a time as there are datasets: first each dataset's first
+method (with its pseudo data), then its other methods, which find that method's first design in the
+store (longest expected first: PIDB, IDB); each identification still has ``--workers`` worker processes.  An identification alone leaves one core idle while its main process
 samples, fits surrogates and estimates the evidence; two chains fill those gaps with the other's runs.
 
 Writes ``bench/results/tr9_identify.json`` (``--out``) and prints the table.
@@ -407,9 +407,10 @@ def main(argv=None):
     ap.add_argument("--work", default=str(DEFAULT_WORK), help="pseudo data, logs, run store and identification output")
     ap.add_argument("--out", default=str(HERE / "results" / "tr9_identify.json"))
     ap.add_argument("--concurrent", action="store_true",
-                    help="run the datasets' chains (pseudo data, then the methods in order) at the same time, each "
-                         "identification with --workers workers: one chain's serial steps (sampling, evidence, "
-                         "surrogate fits) then overlap the other's runs instead of leaving a core idle")
+                    help="run as many identifications at a time as there are datasets (a dataset's later methods "
+                         "after its first), each with --workers workers: one identification's serial steps "
+                         "(sampling, evidence, surrogate fits) then overlap another's runs instead of leaving a "
+                         "core idle")
     a = ap.parse_args(argv)
     try:
         datasets = [int(d) for d in a.datasets.split(",") if d.strip()]
@@ -429,26 +430,41 @@ def main(argv=None):
     t0 = time.perf_counter()
     rows, pseudo_docs = [], {}
 
-    def chain(d):
+    def first_job(d):  # the pseudo data, then the first method (its first design serves the others)
         print(f"dataset {d} ({DATASETS[d][0]}): pseudo data", flush=True)
-        pseudo = make_pseudo(d, a.pseudo_seed, work, a.pseudo_harmonics)
-        out = []
-        for m in methods:
-            print(f"dataset {d}, {m.upper()} ({a.budget} budget):", flush=True)
-            out.append(run_method(d, m, pseudo, a, work))
-        return pseudo, out
+        pseudo_docs[d] = make_pseudo(d, a.pseudo_seed, work, a.pseudo_harmonics)
+        return method_job(d, methods[0])
 
+    def method_job(d, m):
+        print(f"dataset {d}, {m.upper()} ({a.budget} budget):", flush=True)
+        return run_method(d, m, pseudo_docs[d], a, work)
+
+    results = {}
     if a.concurrent and len(datasets) > 1:
-        from concurrent.futures import ThreadPoolExecutor
+        from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
 
+        # as many identifications at a time as datasets; a dataset's later methods start once its first one
+        # has finished (they reuse its first design from the store), the longest expected first (PIDB, IDB)
+        order = {"pidb": 0, "idb": 1, "sdb": 2}
+        waiting = sorted(((d, m) for d in datasets for m in methods[1:]), key=lambda j: (order[j[1]], j[0]))
         with ThreadPoolExecutor(len(datasets)) as ex:  # threads that wait on subprocesses
-            futures = {d: ex.submit(chain, d) for d in datasets}
-            done = {d: futures[d].result() for d in datasets}
+            running = {ex.submit(first_job, d): (d, methods[0]) for d in datasets}
+            finished = set()
+            while running:
+                done_now, _ = wait(running, return_when=FIRST_COMPLETED)
+                for f in done_now:
+                    job = running.pop(f)
+                    results[job] = f.result()
+                    finished.add(job[0])
+                for job in [j for j in waiting if j[0] in finished][:len(datasets) - len(running)]:
+                    waiting.remove(job)
+                    running[ex.submit(method_job, *job)] = job
     else:
-        done = {d: chain(d) for d in datasets}
-    for d in datasets:
-        pseudo_docs[d], out = done[d]
-        rows.extend(out)
+        for d in datasets:
+            results[(d, methods[0])] = first_job(d)
+            for m in methods[1:]:
+                results[(d, m)] = method_job(d, m)
+    rows.extend(results[(d, m)] for d in datasets for m in methods)
     total = time.perf_counter() - t0
     new_keys = sorted(_store_keys(store) - keys0)
     run_times = _store_times(store, new_keys)
