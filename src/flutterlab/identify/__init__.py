@@ -11,14 +11,37 @@
 - :func:`sigma_sensitivity`: posterior intervals against the width parameter (thesis §5.5).
 """
 
-from .model import ArclengthLCOSurrogate, CurveLikelihood, LCOLikelihood, LCOSurrogate
-from .observations import Observations, read_observations
-from .pbox import fraction_in_band, pbox_bands
-from .pseudo import TR9_DATASETS, PseudoData, arclength_pseudo_data, pseudo_data, tr9_pseudo_data
-from .runs import RunSpec, branch_features, hbm_branch
-from .scheme import Identification, IdentificationResult, IdentificationSettings, IterationRecord
-from .select import CANDIDATES, SelectionResult, select_models
-from .sensitivity import SigmaSensitivity, sigma_sensitivity
+import importlib
+
+#: where each public name lives: the package imports a submodule on first use (PEP 562), so that a run's worker
+#: process, which needs :mod:`.runs` only, does not import the surrogates, scikit-learn and scipy.stats (1.4 s
+#: of every worker's start on TR9 identifications, issue #13)
+_SOURCES = {
+    "ArclengthLCOSurrogate": "model", "CurveLikelihood": "model", "LCOLikelihood": "model", "LCOSurrogate": "model",
+    "Observations": "observations", "read_observations": "observations",
+    "fraction_in_band": "pbox", "pbox_bands": "pbox",
+    "TR9_DATASETS": "pseudo", "PseudoData": "pseudo", "arclength_pseudo_data": "pseudo", "pseudo_data": "pseudo",
+    "tr9_pseudo_data": "pseudo",
+    "RunSpec": "runs", "branch_features": "runs", "hbm_branch": "runs",
+    "Identification": "scheme", "IdentificationResult": "scheme", "IdentificationSettings": "scheme",
+    "IterationRecord": "scheme",
+    "CANDIDATES": "select", "SelectionResult": "select", "select_models": "select",
+    "SigmaSensitivity": "sensitivity", "sigma_sensitivity": "sensitivity",
+}
+
+
+def __getattr__(name):
+    src = _SOURCES.get(name)
+    if src is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(f".{src}", __name__), name)
+    globals()[name] = value  # later look-ups skip this function
+    return value
+
+
+def __dir__():
+    return sorted(set(globals()) | set(_SOURCES))
+
 
 __all__ = [
     "ArclengthLCOSurrogate",
