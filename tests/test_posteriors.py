@@ -152,6 +152,17 @@ def test_posterior_nc_opens_with_arviz(two_mode_result):
     assert idata.posterior.attrs["method"] == "sdb" and idata.posterior.attrs["model"] == "rig-cfg1"
     tab = az.summary(idata)
     assert set(tab.index) == {"Ka2", "Ka3"} and np.all(tab["ess_bulk"] > 100)
+    # the file is written without arviz (issue #13); the InferenceData built in memory holds the same groups,
+    # values and attributes (but the creation time)
+    from flutterlab.identify.netcdf import to_inference_data
+
+    mem = to_inference_data(res, seed=0 if res.seed is None else int(res.seed))
+    assert mem.groups() == idata.groups()
+    for g in mem.groups():
+        a, b = getattr(mem, g), getattr(idata, g)
+        assert a.equals(b), g
+        assert {k: v for k, v in a.attrs.items() if k != "created_at"} == \
+            {k: v for k, v in b.attrs.items() if k != "created_at"}, g
 
 
 def test_symmetry_mirrored_in_outputs(two_mode_result):
