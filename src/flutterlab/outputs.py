@@ -15,7 +15,7 @@ from __future__ import annotations
 
 from .errors import ParameterError
 
-__all__ = ["check_out_dir", "save_atomic", "stop_on_signals", "Terminate"]
+__all__ = ["UNFINISHED", "check_out_dir", "save_atomic", "stop_on_signals", "Terminate"]
 
 
 def check_out_dir(out):
@@ -92,8 +92,13 @@ class stop_on_signals:
         return False
 
 
+#: statuses of a result that did not finish: it never replaces a finished one (see :func:`save_atomic`)
+UNFINISHED = ("running", "cancelled", "failed")
+
+
 def _completed_result(d) -> bool:
-    """``d/summary.json`` says a finished result (an identification "completed", a branch that ended normally)."""
+    """``d/summary.json`` says a finished result (an identification "completed" or "not converged", a branch that
+    ended normally): any status but none and :data:`UNFINISHED`."""
     import json
     from pathlib import Path
 
@@ -101,7 +106,7 @@ def _completed_result(d) -> bool:
         status = json.loads((Path(d) / "summary.json").read_text()).get("status")
     except (OSError, ValueError, AttributeError):
         return False
-    return status not in (None, "running", "cancelled", "failed")
+    return status is not None and status not in UNFINISHED
 
 
 def save_atomic(save, out, cancelled: bool = False):

@@ -43,30 +43,4 @@ def __dir__():
     return sorted(set(globals()) | set(_SOURCES))
 
 
-__all__ = [
-    "ArclengthLCOSurrogate",
-    "CANDIDATES",
-    "CurveLikelihood",
-    "Identification",
-    "IdentificationResult",
-    "IdentificationSettings",
-    "IterationRecord",
-    "LCOLikelihood",
-    "LCOSurrogate",
-    "Observations",
-    "PseudoData",
-    "RunSpec",
-    "TR9_DATASETS",
-    "arclength_pseudo_data",
-    "SelectionResult",
-    "SigmaSensitivity",
-    "branch_features",
-    "fraction_in_band",
-    "hbm_branch",
-    "pbox_bands",
-    "pseudo_data",
-    "read_observations",
-    "select_models",
-    "sigma_sensitivity",
-    "tr9_pseudo_data",
-]
+__all__ = sorted(_SOURCES)

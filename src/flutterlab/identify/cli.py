@@ -33,7 +33,7 @@ import sys
 from ..errors import FlutterlabError, ParameterError
 from ..progress import Progress
 from ..outputs import Terminate as _Terminate
-from ..outputs import check_out_dir, save_atomic
+from ..outputs import UNFINISHED, check_out_dir, save_atomic
 from ..outputs import stop_on_signals as _stop_on_signals
 from ..namevalue import parse_pairs
 from .observations import read_observations
@@ -298,9 +298,9 @@ def run_identify(args) -> int:
             res.save(folder)
             _record_data(folder, obs, args)
 
-        # a finished result, converged or not, replaces an earlier one; a cancelled (or failed) run never replaces
-        # a finished result and goes to OUT.cancelled (a "not converged" rerun went there too, as if interrupted)
-        out = save_atomic(save, args.out, cancelled=res.status in ("cancelled", "running", "failed"))
+        # a finished result, converged or not, replaces an earlier one; an unfinished one never replaces a finished
+        # result and goes to OUT.cancelled (a "not converged" rerun went there too, as if interrupted)
+        out = save_atomic(save, args.out, cancelled=res.status in UNFINISHED)
     if interrupted is not None:
         sys.stderr.write(f"flutterlab identify: {res.message}; partial results in {out}\n")
     s = res.summary()

@@ -445,6 +445,19 @@ class CurveLikelihood:
     #: relative margin of the pruning bound of :meth:`_nearest_terms` (covers the rounding of the bound)
     PRUNE_MARGIN = 1e-8
 
+    @classmethod
+    def _cut(cls, best):
+        """The value a candidate's upper bound must reach to be evaluated: ``best`` less :attr:`PRUNE_MARGIN` of
+        itself (``-inf`` where every candidate so far is impossible, so that all are kept)."""
+        with np.errstate(invalid="ignore"):  # -inf - inf
+            return best - cls.PRUNE_MARGIN * (1.0 + np.abs(best))
+
+    def _widths(self, V, sV, sA):
+        """The surrogate stds the terms use, as arrays of the curves' shape: zero without the predictive std."""
+        if not self.include_predictive_std:
+            return np.zeros_like(V), np.zeros_like(V)
+        return np.broadcast_to(sV, V.shape), np.broadcast_to(sA, V.shape)
+
     @staticmethod
     def _log_normal(d2, SV2, SA2):
         """``-d^2/2 - log(2 pi S_V S_A)`` with ``S^2`` the widths squared: the one expression behind every
@@ -473,9 +486,8 @@ class CurveLikelihood:
         go to :meth:`_nearest_terms_all`."""
         B = self.BLOCK
         r, g = V.shape
-        sV, sA, P = (np.broadcast_to(a, V.shape) for a in (sV, sA, P))
-        if not self.include_predictive_std:
-            sV, sA = np.zeros_like(V), np.zeros_like(A)
+        sV, sA = self._widths(V, sV, sA)
+        P = np.broadcast_to(P, V.shape)
         if g < 2 * B or not (np.all(np.isfinite(sV)) and np.all(np.isfinite(sA))):
             return self._nearest_terms_all(V, A, sV, sA, P)
         P = np.where(np.isfinite(P), P, 0.5)
@@ -504,8 +516,7 @@ class CurveLikelihood:
         first = self._point_terms(np.arange(r)[:, None, None], np.arange(self.V.size)[None, :, None],
                                   pts[None, None, :, 0], V, A, sV, sA, P)  # (r, n_obs, nb)
         best = np.max(first, axis=2)
-        with np.errstate(invalid="ignore"):  # -inf - inf where every point is impossible: keep them all
-            cut = best - self.PRUNE_MARGIN * (1.0 + np.abs(best))
+        cut = self._cut(best)
         ri, oi, bi = np.nonzero(~(bound < cut[:, :, None]))
         if ri.size == 0:
             return best
@@ -514,8 +525,7 @@ class CurveLikelihood:
         tp = np.where(real_pt[bi], self._point_terms(ri[:, None], oi[:, None], jk, V, A, sV, sA, P), -np.inf)
         np.maximum.at(best, (ri, oi), tp.max(axis=1))
         # ---- then the feet of the blocks whose bound still reaches the best point
-        with np.errstate(invalid="ignore"):
-            cut = best - self.PRUNE_MARGIN * (1.0 + np.abs(best))
+        cut = self._cut(best)
         still = ~(bound[ri, oi, bi] < cut[ri, oi])
         if not still.any():
             return best
@@ -578,9 +588,8 @@ class CurveLikelihood:
         ``S^2 >= S_min^2 = sigma^2 + min(std_a, std_b)^2`` and ``q <= max(q_a, q_b)``).  Only those feet are
         computed, exactly as in :meth:`_candidates`.  On the TR9 IDB of dataset 1, 5.7 % of the segments survive
         (18.5 % when the width term was bounded by sigma alone).  Curves with a non-finite surrogate std go through :meth:`_candidates` unchanged."""
-        sV, sA, P = (np.broadcast_to(a, V.shape) for a in (sV, sA, P))
-        if not self.include_predictive_std:
-            sV, sA = np.zeros_like(V), np.zeros_like(A)
+        sV, sA = self._widths(V, sV, sA)
+        P = np.broadcast_to(P, V.shape)
         if not (np.all(np.isfinite(sV)) and np.all(np.isfinite(sA))):
             s = np.arange(V.shape[1], dtype=float)  # the arclengths do not enter the terms
             return np.max(self._candidates(s, V, A, sV, sA, P), axis=2)
@@ -622,8 +631,7 @@ class CurveLikelihood:
         bound = D * D * nrho + (-np.log(2 * np.pi) + width)
         if lq is not None:
             bound = bound + np.maximum(lq[:, :, :-1], lq[:, :, 1:])
-        with np.errstate(invalid="ignore"):  # -inf - inf where every point is impossible: keep them all
-            cut = best - self.PRUNE_MARGIN * (1.0 + np.abs(best))
+        cut = self._cut(best)
         keep = ~(bound < cut[:, :, None])
         ri, oi, ja = np.nonzero(keep)
         if ri.size == 0:
@@ -641,8 +649,7 @@ class CurveLikelihood:
         ``details`` returns ``(logn, cand)``, ``cand`` the candidates' ``s, V, A, P`` and normalised
         distance ``d``.
         """
-        if not self.include_predictive_std:
-            sV, sA = np.zeros_like(V), np.zeros_like(A)
+        sV, sA = self._widths(V, sV, sA)
         P = np.where(np.isfinite(P), P, 0.5)
         ov, oa = self.V[:, None], self.amp[:, None]
         gv, ga = self.sigma_V[:, None], self.sigma_amp[:, None]
