@@ -151,3 +151,31 @@ print(json.dumps({"numpy_at_import": first, "blas": os.environ.get("OPENBLAS_NUM
 
     with pytest.raises(AttributeError, match="no attribute"):
         flutterlab.not_a_name  # noqa: B018
+
+
+_WORKER_RUN = """
+import json, sys
+from flutterlab.identify.runs import hbm_branch
+res = hbm_branch({"model": "rig-cfg1-lee", "form": None, "params": {}, "dof": "h", "harmonics": 3,
+                  "stability": "none", "options": {"v_max": 22.0, "max_points": 8}})
+print(json.dumps({"n": res["n_points"], "modules": sorted(sys.modules)}))
+"""
+
+
+def test_a_runs_worker_does_not_import_the_surrogates(tmp_path):
+    """A training run in a fresh worker process (what the executor's workers do: import ``identify.runs``, call
+    ``hbm_branch``) loads neither the surrogates nor scikit-learn and scipy.stats: ``flutterlab.identify``
+    imports its names on first use (issue #13; a TR9 worker's start fell from 1.66 s to 0.18 s)."""
+    res = _run(_WORKER_RUN, tmp_path)
+    assert res["n"] >= 2  # it really continued
+    mods = set(res["modules"])
+    loaded = sorted(m for m in ("sklearn", "scipy.stats", "flutterlab.surrogate", "flutterlab.identify.model",
+                                "flutterlab.identify.scheme", "flutterlab.inference") if m in mods)
+    assert not loaded, f"a run's worker imported {loaded}"
+    # the package's names still resolve, each importing its submodule on first use
+    code = ("import json, flutterlab.identify as I; "
+            "print(json.dumps({n: getattr(I, n).__module__ if hasattr(getattr(I, n), '__module__') else None "
+            "for n in I.__all__}))")
+    names = _run(code, tmp_path)
+    assert names["Identification"] == "flutterlab.identify.scheme" and names["hbm_branch"] == "flutterlab.identify.runs"
+    assert len(names) == 25 and all(names[n] is None or names[n].startswith("flutterlab.identify.") for n in names)
