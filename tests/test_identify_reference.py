@@ -17,6 +17,12 @@ tr9_auto re-recorded a second time (issue #13): the Hill tracker suspends its Li
 where the dense method has twice confirmed exponents the test rejected, so more TR9 points at H = 5 keep
 their tracked exponents (equal to the dense ones to ~1e-11) instead of the dense ones.  Largest relative
 change 8.4e-12 (337 floats, all in the stability probabilities of the bands); nothing else changed.
+
+tr9_auto re-recorded a third time (issue #13): TR9's Q(V) and dQ/dV come from one product of 18 moments of
+U = sqrt(r^2 + lambda^2) with a fixed basis (models/tiltrotor.py, _Evaluator._Q_dQ) instead of two n x n products
+per matrix: equal to rounding (tests/test_tiltrotor_model.py, 1e-12), and the identification amplifies that.
+320 of 440 floats changed: posterior, evidence and surrogate figures by at most 1.2e-10 relative, the ellipse
+bands by 3.5e-9, the bands' stability probabilities (normal tails down to 1e-39) by up to 2.3e-6.
 """
 
 from __future__ import annotations

@@ -143,6 +143,24 @@ def test_system_matrices_are_the_component_form_in_si(params):
         np.testing.assert_allclose(M, M.T, rtol=0, atol=1e-12 * np.abs(M).max())  # SI rows: M symmetric
 
 
+@pytest.mark.parametrize("params", VARIANTS)
+def test_fast_Q_and_dQ_equal_the_second_order_matrices(params):
+    """Q(V) and dQ/dV, which the evaluator maps from 18 moments of U = sqrt(r^2 + lambda^2), equal the
+    first-order form built from its D(V), K(V) and their analytic derivatives (radial integrals of the
+    section loads, aero_integrals / aero_integrals_dlam) to 1e-12: one product each, same numbers."""
+    sys_ = get_model("tr9", **params)
+    ev = sys_.evaluator
+    n = ev.n
+    for V in (0.0, 37.0, 150.0, 296.2, 450.0, 800.0):
+        D, K = ev.DK(V)
+        dD, dK = ev.dDK(V)
+        Q = np.block([[-ev.Minv @ D, -ev.Minv @ K], [np.eye(n), np.zeros((n, n))]])
+        dQ = np.block([[-ev.Minv @ dD, -ev.Minv @ dK], [np.zeros((n, n)), np.zeros((n, n))]])
+        assert _rel(sys_.Q(V), Q) < 1e-12
+        assert _rel(sys_.dQ_dV(V), dQ) < 1e-12
+        assert _rel(sys_.Q(V), Q) < 1e-12  # the cached speed gives the same
+
+
 def test_structural_part_has_no_air():
     sys_ = get_model("tr9")
     _, D0, K0 = tr.si_matrices(0.0, rho=0.0)

@@ -943,6 +943,95 @@ class _Evaluator:
         self._Dk = self.Dk.reshape(len(keys), n * n)
         self._Ak = self.Ak.reshape(len(keys), n * n)
         self._Bk = self.Bk.reshape(len(keys), n * n)
+        # Q(V) and dQ/dV as one product each with a fixed basis (first-order form, thesis Eq 2.2):
+        # Q = Q0 + sum_k J_k (Qd_k + Qa_k) + lam sum_k J_k Qb_k + V Q1 + V^2 Q2, the M^-1 already applied
+        # (the per-speed cost is one (2 nk + 2) x (2n)^2 product instead of two n x n solves per matrix)
+        nk = len(keys)
+        Mi = self.Minv
+
+        def first_order(D, K, eye):
+            Q = np.zeros((2 * n, 2 * n))
+            Q[:n, :n] = -Mi @ D
+            Q[:n, n:] = -Mi @ K
+            if eye:
+                Q[n:, :n] = np.eye(n)
+            return Q.reshape(-1)
+
+        zero_n = np.zeros((n, n))
+        basis = [first_order(self.Dk[k], self.Ak[k], False) for k in range(nk)]
+        basis += [first_order(zero_n, self.Bk[k], False) for k in range(nk)]
+        basis += [first_order(self.D1, zero_n, False), first_order(zero_n, self.K2, False)]
+        self._Qbasis = np.array(basis)  # (2 nk + 2, (2n)^2)
+        self._QdQ0 = np.stack([first_order(self.D0, self.K0, True), np.zeros(4 * n * n)])
+        self._nk = nk
+        self._OR = float(d["OmegaR"])
+        r, w, _ = _gauss(float(p["r0"]), float(p["B"]), N_GAUSS)
+        self._r2 = r * r
+        self._rpow = (w[:, None] * r[:, None] ** np.arange(6)).copy()  # (n_gauss, 6): w r^j
+        self._U = np.empty((3, r.size))  # U, 1/U, 1/U^3 at the Gauss points
+        self._coef = np.zeros((2, 2 * nk + 2))
+        self._coef[1, 2 * nk] = 1.0
+        self._W = self._moment_map(nk)
+        self._last = None  # (V, Q, dQ) of the last speed asked for
+
+    #: the section loads (J) and their lambda derivatives (dJ) as sums of terms
+    #: ``coef lambda^p r^(j + k) g(r)`` with g = U (0), 1/U (1) or 1/U^3 (2), integrated against r^k
+    #: (k = 0, 1, 2): rows of :func:`_loads` and :func:`_loads_dlam`, term by term (coef, p, g, j)
+    _J_TERMS = (((0.5, 0, 0, 1),), ((-0.5, 0, 1, 2),), ((0.5, 1, 1, 1),),
+                ((0.5, 1, 0, 0),), ((-0.5, 1, 1, 1),), ((0.5, 2, 1, 0),))
+    _DJ_TERMS = (((0.5, 1, 1, 1),), ((0.5, 1, 2, 2),), ((0.5, 0, 2, 3),),
+                 ((0.5, 0, 0, 0), (0.5, 2, 1, 0)), ((-0.5, 0, 2, 3),), ((1.0, 1, 1, 0), (-0.5, 3, 2, 0)))
+
+    def _moment_map(self, nk):
+        """``W`` (5, 4 nk, 18): ``u = sum_p lambda^p W[p] @ moments`` gives the coefficients of the Q basis,
+        ``u = [J, lambda J, dJ/dlam / OmegaR, (lambda dJ/dlam + J) / OmegaR]`` (the used keys only), from
+        the 18 moments ``int w r^j g(r)`` (g = U, 1/U, 1/U^3; j = 0..5)."""
+        W = np.zeros((5, 4 * nk, 18))
+        OR = self._OR
+        for q, key in enumerate(self._kidx):
+            i, k = divmod(int(key), 3)
+            for coef, pw, g, j in self._J_TERMS[i]:
+                col = g * 6 + j + k
+                W[pw, q, col] += coef  # J
+                W[pw + 1, nk + q, col] += coef  # lambda J
+                W[pw, 3 * nk + q, col] += coef / OR  # J / OR in the dQ coefficient of the B basis
+            for coef, pw, g, j in self._DJ_TERMS[i]:
+                col = g * 6 + j + k
+                W[pw, 2 * nk + q, col] += coef / OR
+                W[pw + 1, 3 * nk + q, col] += coef / OR
+        return W.reshape(5 * 4 * nk, 18)
+
+    def _Q_dQ(self, V: float):
+        """``(Q(V), dQ/dV(V))`` of the first-order form (1/s and 1/(m/s) per state), computed together
+        and kept for the last speed (Newton asks for both at each iterate): the radial integrals are
+        18 moments of U = sqrt(r^2 + lambda^2) (one product with the quadrature), mapped linearly onto
+        the coefficients of a fixed basis of Q (one more product), instead of two n x n solves per
+        matrix; equal to :func:`si_matrices` to rounding (tests/test_tiltrotor.py)."""
+        last = self._last
+        if last is not None and last[0] == V:
+            return last[1], last[2]
+        lam = V / self._OR
+        U = self._U
+        np.add(self._r2, lam * lam, out=U[0])
+        np.sqrt(U[0], out=U[0])
+        np.divide(1.0, U[0], out=U[1])
+        np.multiply(U[1], U[1], out=U[2])
+        np.multiply(U[2], U[1], out=U[2])
+        mom = (U @ self._rpow).reshape(18)
+        nk = self._nk
+        lp = np.array([1.0, lam, lam * lam, lam ** 3, lam ** 4])
+        u = lp @ (self._W @ mom).reshape(5, 4 * nk)
+        c = self._coef
+        c[:, : 2 * nk] = u.reshape(2, 2 * nk)
+        c[0, 2 * nk] = V
+        c[0, 2 * nk + 1] = V * V
+        c[1, 2 * nk + 1] = 2.0 * V
+        out = c @ self._Qbasis
+        out += self._QdQ0
+        m2 = 2 * self.n
+        Q, dQ = out[0].reshape(m2, m2), out[1].reshape(m2, m2)
+        self._last = (V, Q, dQ)
+        return Q, dQ
 
     def _J(self, lam, dlam=False):
         p = self.p
@@ -972,25 +1061,12 @@ class _Evaluator:
         return dD, dK
 
     def Q(self, V: float) -> np.ndarray:
-        return self._Q_cached(float(V)).copy()
-
-    @lru_cache(maxsize=8)
-    def _Q_cached(self, V: float) -> np.ndarray:
-        D, K = self.DK(V)
-        n = self.n
-        Q = np.zeros((2 * n, 2 * n))
-        Q[:n, :n] = -self.Minv @ D
-        Q[:n, n:] = -self.Minv @ K
-        Q[n:, :n] = np.eye(n)
-        return Q
+        """First-order ``Q(V)`` (1/s; V in m/s): ``[[-M^-1 D(V), -M^-1 K(V)], [I, 0]]``."""
+        return self._Q_dQ(float(V))[0].copy()
 
     def dQ(self, V: float) -> np.ndarray:
-        dD, dK = self.dDK(V)
-        n = self.n
-        out = np.zeros((2 * n, 2 * n))
-        out[:n, :n] = -self.Minv @ dD
-        out[:n, n:] = -self.Minv @ dK
-        return out
+        """``dQ/dV`` (s/m per 1/s), analytic in the radial integrals (:func:`aero_integrals_dlam`)."""
+        return self._Q_dQ(float(V))[1].copy()
 
 
 @dataclass(frozen=True)
