@@ -184,9 +184,9 @@ def _env():
     return env
 
 
-def _cli(args, log: Path, tag: str = "") -> tuple[int, float]:
+def _cli(args, log: Path, tag: str = "", on_line=None) -> tuple[int, float]:
     """Run ``flutterlab ARGS`` (``python -m flutterlab.cli``); stderr and stdout go to ``log`` and are echoed
-    (each line after ``tag``, which tells concurrent chains apart)."""
+    (each line after ``tag``, which tells concurrent chains apart) and passed to ``on_line`` if given."""
     cmd = [sys.executable, "-m", "flutterlab.cli", *map(str, args)]
     t0 = time.perf_counter()
     log.parent.mkdir(parents=True, exist_ok=True)
@@ -198,6 +198,8 @@ def _cli(args, log: Path, tag: str = "") -> tuple[int, float]:
                 fh.write(line)
                 fh.flush()
                 print("    " + tag + line.rstrip(), flush=True)
+                if on_line is not None:
+                    on_line(line)
             rc = proc.wait()
         except KeyboardInterrupt:  # let the identification cancel, save and close its worker pool
             proc.send_signal(signal.SIGINT)
@@ -308,7 +310,7 @@ def make_pseudo(dataset: int, seed: int, work: Path, harmonics: int = 12) -> dic
     return {**side, "csv": str(csv_path), "wall_time_s": wall}
 
 
-def run_method(dataset: int, method: str, pseudo: dict, a, work: Path) -> dict:
+def run_method(dataset: int, method: str, pseudo: dict, a, work: Path, on_line=None) -> dict:
     quantity, unit, truth = DATASETS[dataset]
     prior = PRIORS[a.prior][dataset]
     V = np.array(pseudo["observations"]["V"])
@@ -324,7 +326,8 @@ def run_method(dataset: int, method: str, pseudo: dict, a, work: Path) -> dict:
         args += ["--prior", f"{n}={lo:g}:{hi:g}"]
     args += ["--method", method, "--sigma", f"{sigma_v:.6g}", "--harmonics", a.harmonics, "--seed", a.seed,
              "--workers", a.workers, "--store", work / "runs.sqlite", "--out", out, *_settings_args(settings)]
-    rc, wall = _cli(args, work / "logs" / f"{a.budget}_ds{dataset}_{method}.log", tag=f"[ds{dataset} {method}] ")
+    rc, wall = _cli(args, work / "logs" / f"{a.budget}_ds{dataset}_{method}.log", tag=f"[ds{dataset} {method}] ",
+                    on_line=on_line)
     row = {"dataset": dataset, "method": method, "quantity": quantity, "unit": unit, "exit_status": rc,
            "command": "flutterlab " + " ".join(map(str, args)), "wall_time_s": wall, "truth": truth,
            "prior": {k: list(v) for k, v in prior.items()}, "sigma_V_m_s": sigma_v, f"sigma_amp_{unit}": sigma_a,
@@ -430,35 +433,59 @@ def main(argv=None):
     t0 = time.perf_counter()
     rows, pseudo_docs = [], {}
 
+    import threading
+
+    #: per dataset: set once its first method's first iteration has all its HBM runs in the store (it has
+    #: started sampling), which is when the dataset's other methods may start (their first iterations are
+    #: subsets of that design: starting them earlier would compute the same runs twice)
+    design_ready = {d: threading.Event() for d in datasets}
+
     def first_job(d):  # the pseudo data, then the first method (its first design serves the others)
         print(f"dataset {d} ({DATASETS[d][0]}): pseudo data", flush=True)
         pseudo_docs[d] = make_pseudo(d, a.pseudo_seed, work, a.pseudo_harmonics)
-        return method_job(d, methods[0])
 
-    def method_job(d, m):
+        def on_line(line):
+            if "iteration 1: TMCMC" in line or "iteration 1: MCMC" in line or "iteration 1: SMC" in line:
+                design_ready[d].set()
+
+        try:
+            return method_job(d, methods[0], on_line)
+        finally:
+            design_ready[d].set()
+
+    def method_job(d, m, on_line=None):
         print(f"dataset {d}, {m.upper()} ({a.budget} budget):", flush=True)
-        return run_method(d, m, pseudo_docs[d], a, work)
+        return run_method(d, m, pseudo_docs[d], a, work, on_line=on_line)
 
     results = {}
     if a.concurrent and len(datasets) > 1:
         from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
 
         # as many identifications at a time as datasets; a dataset's later methods start once its first one
-        # has finished (they reuse its first design from the store), the longest expected first (PIDB, IDB)
+        # is sampling (they reuse its first design from the store; the first one then holds no slot), the
+        # longest expected first (PIDB, IDB)
         order = {"pidb": 0, "idb": 1, "sdb": 2}
         waiting = sorted(((d, m) for d in datasets for m in methods[1:]), key=lambda j: (order[j[1]], j[0]))
-        with ThreadPoolExecutor(len(datasets)) as ex:  # threads that wait on subprocesses
+        slots = len(datasets)
+        with ThreadPoolExecutor(slots + len(waiting)) as ex:  # threads that wait on subprocesses
             running = {ex.submit(first_job, d): (d, methods[0]) for d in datasets}
-            finished = set()
+            busy = set(running)  # the jobs that hold a slot (a first method gives its slot up once it samples)
             while running:
-                done_now, _ = wait(running, return_when=FIRST_COMPLETED)
+                done_now, _ = wait(running, return_when=FIRST_COMPLETED, timeout=0.5)
                 for f in done_now:
                     job = running.pop(f)
+                    busy.discard(f)
                     results[job] = f.result()
-                    finished.add(job[0])
-                for job in [j for j in waiting if j[0] in finished][:len(datasets) - len(running)]:
+                for f in list(busy):  # its remaining steps are serial: they overlap the next job's runs
+                    d, m = running[f]
+                    if m == methods[0] and design_ready[d].is_set():
+                        busy.discard(f)
+                ready = [j for j in waiting if design_ready[j[0]].is_set()]
+                for job in ready[: max(0, slots - len(busy))]:
                     waiting.remove(job)
-                    running[ex.submit(method_job, *job)] = job
+                    f = ex.submit(method_job, *job)
+                    running[f] = job
+                    busy.add(f)
     else:
         for d in datasets:
             results[(d, methods[0])] = first_job(d)

@@ -161,6 +161,20 @@ def test_fast_Q_and_dQ_equal_the_second_order_matrices(params):
         assert _rel(sys_.Q(V), Q) < 1e-12  # the cached speed gives the same
 
 
+@pytest.mark.parametrize("params", VARIANTS)
+def test_Q_many_equals_Q_at_each_speed(params):
+    """The linear analysis' batched Q(V) (thousands of scan speeds at once) equals Q(V) speed by speed to 1e-12;
+    a non-finite speed is refused."""
+    sys_ = get_model("tr9", **params)
+    Vs = np.linspace(0.0, 800.0, 97)
+    Qm = sys_.Q_many(Vs)
+    assert Qm.shape == (97, 18, 18)
+    for V, Q in zip(Vs, Qm):
+        assert _rel(Q, sys_.Q(V)) < 1e-12
+    with pytest.raises(ParameterError, match="finite"):
+        sys_.Q_many([100.0, float("nan")])
+
+
 def test_structural_part_has_no_air():
     sys_ = get_model("tr9")
     _, D0, K0 = tr.si_matrices(0.0, rho=0.0)

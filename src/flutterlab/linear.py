@@ -301,7 +301,10 @@ def _track(prev: np.ndarray, pred: np.ndarray, new: np.ndarray) -> np.ndarray:
 
 
 def _Q_stack(system, Vs: np.ndarray) -> np.ndarray:
-    """Q(V) at every speed of ``Vs``, shape (n, 2N, 2N)."""
+    """Q(V) at every speed of ``Vs``, shape (n, 2N, 2N) (a model's own ``Q_many`` where it has one)."""
+    many = getattr(system, "Q_many", None)
+    if many is not None:
+        return many(Vs)
     return np.array([system.Q(float(V)) for V in Vs])
 
 

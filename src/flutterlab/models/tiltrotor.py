@@ -1060,6 +1060,32 @@ class _Evaluator:
         dK = ((dJ @ self._Ak) + lam * (dJ @ self._Bk) + J @ self._Bk).reshape(n, n) / OR + 2 * V * self.K2
         return dD, dK
 
+    def Q_many(self, Vs) -> np.ndarray:
+        """``Q(V)`` at every speed of ``Vs`` (m/s), shape (len(Vs), 2n, 2n): :meth:`_Q_dQ` on arrays (the
+        linear analysis scans thousands of speeds)."""
+        Vs = np.asarray(Vs, dtype=float).reshape(-1)
+        lam = Vs / self._OR
+        U = np.sqrt(self._r2[None, :] + (lam * lam)[:, None])  # (nV, n_gauss)
+        iU = 1.0 / U
+        nV = len(Vs)
+        mom = np.empty((nV, 3, 6))
+        mom[:, 0] = U @ self._rpow  # one matrix product per kind of moment
+        mom[:, 1] = iU @ self._rpow
+        mom[:, 2] = (iU * iU * iU) @ self._rpow
+        nk = self._nk
+        X = (mom.reshape(nV, 18) @ self._W.T).reshape(nV, 5, 4 * nk)
+        u = X[:, 0].copy()
+        lp = np.ones(nV)
+        for p in range(1, 5):
+            lp = lp * lam
+            u += lp[:, None] * X[:, p]
+        c = np.empty((len(Vs), 2 * nk + 2))
+        c[:, : 2 * nk] = u[:, : 2 * nk]
+        c[:, 2 * nk] = Vs
+        c[:, 2 * nk + 1] = Vs * Vs
+        m2 = 2 * self.n
+        return (c @ self._Qbasis + self._QdQ0[0]).reshape(len(Vs), m2, m2)
+
     def Q(self, V: float) -> np.ndarray:
         """First-order ``Q(V)`` (1/s; V in m/s): ``[[-M^-1 D(V), -M^-1 K(V)], [I, 0]]``."""
         return self._Q_dQ(float(V))[0].copy()
@@ -1100,6 +1126,12 @@ class TR9System(System):
 
     def dQ_dV(self, V: float) -> np.ndarray:
         return self.evaluator.dQ(check_finite("V", V))
+
+    def Q_many(self, Vs) -> np.ndarray:
+        Vs = np.asarray(Vs, dtype=float)
+        if not np.all(np.isfinite(Vs)):
+            raise ParameterError("parameter 'V' must be finite")
+        return self.evaluator.Q_many(Vs)
 
 
 def build_tr9(name: str = "tr9", Kb2: float = NONLINEAR_SETS["set1"][0], Kb3: float = NONLINEAR_SETS["set1"][1],
