@@ -17,6 +17,17 @@ Hill method at the same point 1 + 2.1e-9 (6e-13 from the new value, 6e-9 from th
 folds mu_max is therefore compared to 1e-8 absolute, the size of mu - 1 the refinement leaves, and the
 stability flag of a refined fold or stability change with |mu_max - 1| < 1e-8 is not compared (TR9: the
 record has 1 + 1.7e-11 "unstable", the code now 1 - 6.7e-12 "stable", at the same V to 3e-12).
+
+A refined stability change is the same kind of point: its refinement puts a multiplier on the unit circle
+to a tolerance, so its mu_max is 1 + O(that tolerance) and any change of rounding moves it by that much.
+When TR9's Q(V) came to be computed from one product with a fixed basis (equal to rounding), the TR9 branch
+kept V to 1.3e-11, omega to 1.9e-12, amplitudes to 4.5e-11 and every other mu_max to 2.8e-11, while the
+refined stability change at point 107 went from 1 - 2.1e-11 to 1 + 1.2e-10.  Stability changes are therefore
+compared like folds, with the flag rule above.  And at the fold (point 55) two multipliers meet at 1: a double
+root, which a perturbation of the size of rounding moves by its square root, ~1e-8.  Measured at that point:
+the record 1 - 9.8e-10; the code of the record's time, tracked 1 - 8.2e-10 and dense Hill 1 + 2.7e-9; with the new
+Q(V), tracked 1 + 2.0e-8 and dense 1 + 1.0e-8.  So mu_max at folds and stability changes is compared to 5e-8
+absolute (a few times sqrt(2.2e-16)).
 """
 
 from __future__ import annotations
@@ -54,9 +65,9 @@ def test_branch_equals_the_one_recorded_before_the_redesign(name):
     assert [g for g, c in zip(got["stable"], on_circle) if not c] == [r for r, c in zip(ref["stable"], on_circle) if not c]
     for key in ("V", "omega", "amp"):
         assert _close(got[key], ref[key]), f"{name}: {key} differs from the recorded branch"
-    fold = np.array([k == "fold" for k in ref["kind"]])
+    fold = np.array([k in ("fold", "stability-change") for k in ref["kind"]])  # refined to |mu| = 1: see above
     mu_got, mu_ref = np.asarray(got["mu_max"], dtype=object), np.asarray(ref["mu_max"], dtype=object)
     assert _close(mu_got[~fold], mu_ref[~fold]), f"{name}: mu_max differs from the recorded branch"
     at_fold = np.array([np.nan if x is None else x for x in mu_got[fold]], dtype=float)
     ref_fold = np.array([np.nan if x is None else x for x in mu_ref[fold]], dtype=float)
-    assert np.allclose(at_fold, ref_fold, rtol=0, atol=1e-8, equal_nan=True), f"{name}: mu_max at a fold"
+    assert np.allclose(at_fold, ref_fold, rtol=0, atol=5e-8, equal_nan=True), f"{name}: mu_max at a fold or stability change"
