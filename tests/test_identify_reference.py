@@ -23,6 +23,13 @@ U = sqrt(r^2 + lambda^2) with a fixed basis (models/tiltrotor.py, _Evaluator._Q_
 per matrix: equal to rounding (tests/test_tiltrotor_model.py, 1e-12), and the identification amplifies that.
 320 of 440 floats changed: posterior, evidence and surrogate figures by at most 1.2e-10 relative, the ellipse
 bands by 3.5e-9, the bands' stability probabilities (normal tails down to 1e-39) by up to 2.3e-6.
+
+Then sdb, idb, pidb, pidb_mirror and tr9_auto re-recorded (issue #13): the Hill tracker gives a symmetric track up
+when a root stops converging (STALL_AFTER) and goes to the dense method at once after a Liouville rejection, so a
+few points get the dense exponents instead of tracked ones (equal to ~1e-10).  Largest relative changes outside
+the bands' stability probabilities: sdb 1.6e-12, idb 1.6e-11, pidb 1.6e-11, pidb_mirror 8.7e-10 (leaving out its
+full-posterior mean and sample sums, which are 1e-13 and 1e-8 by the mirror symmetry: rounding noise), tr9_auto
+none; in the stability probabilities at most 9.9e-11.
 """
 
 from __future__ import annotations

@@ -327,6 +327,43 @@ def test_liouville_test_suspended_where_the_dense_method_confirms_it_was_wrong(m
     assert tr.n_dense < armed._tracker.n_dense
 
 
+@pytest.mark.slow  # about 8 s: three TR9 branches at H = 5, one with the dense method at every point
+def test_stalled_symmetric_tracks_give_up_early_with_the_dense_verdicts(monkeypatch):
+    """TR9 at H = 5 (an identification run, issue #13): some symmetric tracks wander (a root deep inside the unit
+    circle takes steps of ~1 1/s for ever) until max_iter.  The tracker gives them up once a root's step stops
+    shrinking (STALL_AFTER, STALL_RATIO) and retries asymmetrically or solves densely.  Checked against the dense
+    Hill method at every point: the same verdict everywhere and mu_max to 1e-8 relative; and fewer evaluations of
+    p'/p than with the rule off."""
+    from flutterlab.identify.runs import build_system
+    from flutterlab.stability import hill_tracking
+
+    calls = {"n": 0}
+    logderiv = hill_tracking.HillTracker._logderiv
+
+    def counted(self, *a):
+        calls["n"] += 1
+        return logderiv(self, *a)
+
+    monkeypatch.setattr(hill_tracking.HillTracker, "_logderiv", counted)
+    sysm = build_system("tr9", None, {"Kb2": -21.54, "Kb3": 317.0})
+    hopf = linear_analysis(sysm, 150.0, 350.0).onsets[1]
+    opts = dict(hopf=hopf, v_min=150.0, v_max=350.0, locate_folds=False, locate_stability_changes=False)
+    cont = Continuation(sysm, 5, "hill", **opts)
+    br = cont.run()
+    n_with = calls["n"]
+    assert cont._tracker.failures.get("stalled", 0) >= 5
+    dense = Continuation(sysm, 5, "hill", hill_tracking=False, **opts).run()
+    assert len(br) == len(dense) > 80 and np.array_equal(br.V, dense.V)
+    assert np.array_equal(br.stable, dense.stable)
+    np.testing.assert_allclose(br.mu_max, dense.mu_max, rtol=1e-8)
+    monkeypatch.setattr(hill_tracking, "STALL_AFTER", 10 ** 9)  # the rule off
+    calls["n"] = 0
+    off = Continuation(sysm, 5, "hill", **opts)
+    off.run()
+    assert "stalled" not in off._tracker.failures and off._tracker.failures.get("unconverged", 0) >= 5
+    assert n_with < calls["n"]
+
+
 def test_a_disagreement_at_the_periodic_check_rearms_the_liouville_test(monkeypatch):
     """While the Liouville test is suspended every LIOUVILLE_VERIFY-th point is also solved densely; if the dense
     exponents differ from the tracked ones the test is armed again (here the comparison is made to fail)."""

@@ -80,6 +80,15 @@ APPROXIMATE_ABOVE = 1000
 LIOUVILLE_FALSE_ALARMS = 2
 LIOUVILLE_VERIFY = 10
 
+#: the symmetric iteration gives up (reason "stalled", then the asymmetric one is tried) from its STALL_AFTER-th
+#: iteration on when a root not yet converged took a step larger than STALL_RATIO times its step two iterations
+#: before: converging roots shrink their steps quadratically (linearly, by 1/4 per two steps, at a double root).
+#: Measured on TR9 at H = 5 (16 identification runs, 1193 points): the 125 symmetric tracks that ran into max_iter
+#: had wandered with steps of ~1 1/s from their third iteration on (roots deep inside the unit circle); the rule stops
+#: all of them at the fifth, and 11 of the 1030 that converged (between their 6th and 10th iteration)
+STALL_AFTER = 5
+STALL_RATIO = 0.5
+
 #: more tracked exponents than this: the O(n^2) bookkeeping of a step runs on arrays instead of in Python
 #: (bit-identical results are kept for the small models, whose tests record them)
 VECTOR_N = 24
@@ -138,8 +147,10 @@ class HillTracker:
         self.n_tracked = 0
         #: rejected tracking steps by reason, load-independent counts for benchmarks: "unconverged" (max_iter
         #: reached), "moved" (non-finite or moved by more than max_move omega), "liouville" (the sum of the
-        #: exponents left its drift), "merged" (two exponents met), "class" (a new pair in one class mod i omega)
+        #: exponents left its drift), "merged" (two exponents met), "class" (a new pair in one class mod i omega),
+        #: "stalled" (a root of the symmetric iteration stopped converging, see STALL_AFTER)
         self.failures = {}
+        self._last_failure = None  # the reason of the last rejected step
         self.iterations = 0
         H, m = problem.harmonics, problem.m
         deg = problem.system.polynomial_degree
@@ -291,8 +302,11 @@ class HillTracker:
             return self._dense(a, omega, V, dF)
         self._liou_rejected = None
         # conjugate pairs that split into two real exponents need the asymmetric iteration
+        self._last_failure = None
         lam = self._try_track(a, omega, V, symmetric=True)
-        if lam is None:
+        # a symmetric track that converged to exponents the Liouville test rejects: the asymmetric one converges
+        # to the same (TR9 at H = 5, 16 runs: 35 of 37 times), so the dense method decides at once
+        if lam is None and not (self._last_failure == "liouville" and self.dense_allowed):
             lam = self._try_track(a, omega, V, symmetric=False)
         if lam is None:
             return self._dense(a, omega, V, dF)
@@ -584,6 +598,8 @@ class HillTracker:
         # large models: exponents deep inside the unit circle may stay approximate (see _deep)
         loose = self.hill_rows > self.approximate_above
         last = [0.0] * n  # size of each root's last step
+        last1 = last2 = last  # the step sizes one and two iterations before
+        stall = symmetric and not loose
         copies = self._copies * omega
         tol_abs = self.tol * scale
         half = 0.5 * omega
@@ -611,6 +627,7 @@ class HillTracker:
                 for i, j in mirror:
                     if i in steps:
                         steps[j] = steps[i].conjugate()
+                last2, last1, last = last1, last, last[:]
                 for i, st in steps.items():
                     last[i] = abs(st)
                 # converged: a step below tol, or one whose remaining error is estimated below it.
@@ -638,6 +655,9 @@ class HillTracker:
                                 cross += last[j] / (dz * dz)
                         if a_st * a_st * (1.0 / d_i + cross) < 0.1 * tol_abs:
                             done[i] = True
+                if stall and self.iterations >= STALL_AFTER and any(
+                        not done[i] and last[i] > STALL_RATIO * last2[i] for i in idx):
+                    return self._fail("stalled")
                 for i, st in steps.items():
                     lam[i] = lam[i] - st
                 for i, j in mirror:
@@ -705,6 +725,7 @@ class HillTracker:
     def _fail(self, reason: str):
         """Count a rejected tracking step by its reason (:attr:`failures`) and return None."""
         self.failures[reason] = self.failures.get(reason, 0) + 1
+        self._last_failure = reason
         return None
 
     @staticmethod
