@@ -310,6 +310,20 @@ def make_pseudo(dataset: int, seed: int, work: Path, harmonics: int = 12) -> dic
     return {**side, "csv": str(csv_path), "wall_time_s": wall}
 
 
+_T0 = time.perf_counter()  # the benchmark's start (main resets it): rows record when each identification ran
+
+
+def _cpu_seconds() -> float:
+    """CPU seconds the whole machine has spent (user + system, every core; /proc/stat): the work of the
+    identifications and of their worker processes, whichever process it ran in (NaN where unavailable)."""
+    try:
+        with open("/proc/stat") as fh:
+            f = fh.readline().split()
+        return (int(f[1]) + int(f[2]) + int(f[3])) / os.sysconf("SC_CLK_TCK")
+    except (OSError, ValueError, IndexError):
+        return float("nan")
+
+
 def run_method(dataset: int, method: str, pseudo: dict, a, work: Path, on_line=None) -> dict:
     quantity, unit, truth = DATASETS[dataset]
     prior = PRIORS[a.prior][dataset]
@@ -326,10 +340,12 @@ def run_method(dataset: int, method: str, pseudo: dict, a, work: Path, on_line=N
         args += ["--prior", f"{n}={lo:g}:{hi:g}"]
     args += ["--method", method, "--sigma", f"{sigma_v:.6g}", "--harmonics", a.harmonics, "--seed", a.seed,
              "--workers", a.workers, "--store", work / "runs.sqlite", "--out", out, *_settings_args(settings)]
+    started = time.perf_counter() - _T0
     rc, wall = _cli(args, work / "logs" / f"{a.budget}_ds{dataset}_{method}.log", tag=f"[ds{dataset} {method}] ",
                     on_line=on_line)
     row = {"dataset": dataset, "method": method, "quantity": quantity, "unit": unit, "exit_status": rc,
-           "command": "flutterlab " + " ".join(map(str, args)), "wall_time_s": wall, "truth": truth,
+           "command": "flutterlab " + " ".join(map(str, args)), "wall_time_s": wall, "started_s": started,
+           "ended_s": started + wall, "truth": truth,
            "prior": {k: list(v) for k, v in prior.items()}, "sigma_V_m_s": sigma_v, f"sigma_amp_{unit}": sigma_a,
            "settings": settings, "thesis": THESIS[dataset][method]}
     summ_path = out / "summary.json"
@@ -414,6 +430,9 @@ def main(argv=None):
                          "after its first), each with --workers workers: one identification's serial steps "
                          "(sampling, evidence, surrogate fits) then overlap another's runs instead of leaving a "
                          "core idle")
+    ap.add_argument("--slots", type=int, default=0,
+                    help="with --concurrent: identifications at a time, a first method that samples not counted "
+                         "(default: the number of datasets)")
     a = ap.parse_args(argv)
     try:
         datasets = [int(d) for d in a.datasets.split(",") if d.strip()]
@@ -430,7 +449,9 @@ def main(argv=None):
     work.mkdir(parents=True, exist_ok=True)
     store = work / "runs.sqlite"
     keys0 = _store_keys(store)
-    t0 = time.perf_counter()
+    global _T0
+    t0 = _T0 = time.perf_counter()
+    cpu0 = _cpu_seconds()
     rows, pseudo_docs = [], {}
 
     import threading
@@ -458,6 +479,7 @@ def main(argv=None):
         return run_method(d, m, pseudo_docs[d], a, work, on_line=on_line)
 
     results = {}
+    slots = 1
     if a.concurrent and len(datasets) > 1:
         from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
 
@@ -466,7 +488,7 @@ def main(argv=None):
         # longest expected first (PIDB, IDB)
         order = {"pidb": 0, "idb": 1, "sdb": 2}
         waiting = sorted(((d, m) for d in datasets for m in methods[1:]), key=lambda j: (order[j[1]], j[0]))
-        slots = len(datasets)
+        slots = a.slots or len(datasets)
         with ThreadPoolExecutor(slots + len(waiting)) as ex:  # threads that wait on subprocesses
             running = {ex.submit(first_job, d): (d, methods[0]) for d in datasets}
             busy = set(running)  # the jobs that hold a slot (a first method gives its slot up once it samples)
@@ -493,6 +515,7 @@ def main(argv=None):
                 results[(d, m)] = method_job(d, m)
     rows.extend(results[(d, m)] for d in datasets for m in methods)
     total = time.perf_counter() - t0
+    cpu_total = _cpu_seconds() - cpu0
     new_keys = sorted(_store_keys(store) - keys0)
     run_times = _store_times(store, new_keys)
     print_table(rows)
@@ -522,7 +545,7 @@ def main(argv=None):
         "wall_time_h_thesis_like_1_worker": expect * mean_run / 3600,
     }
     print(f"\nHBM runs computed in this invocation: {run_times.get('n', 0)} (failed {run_times.get('failed', 0)}), "
-          f"mean {mean_run:.2f} s per run; total wall time {total:.0f} s")
+          f"mean {mean_run:.2f} s per run; total wall time {total:.0f} s, machine CPU time {cpu_total:.0f} s")
     print(f"full budget: at least {estimate['lower_bound_runs_total']} runs "
           f"(~{estimate['wall_time_h_lower_bound_1_worker']:.1f} h on one worker), at most {estimate['upper_bound_runs_total']} runs "
           f"(~{estimate['wall_time_h_upper_bound_1_worker']:.1f} h on one worker), thesis-like ~{expect} runs "
@@ -557,6 +580,8 @@ def main(argv=None):
         "machine": {"cpus": os.cpu_count(), "python": platform.python_version(), "platform": platform.platform(),
                     "load_average_at_end": list(os.getloadavg())},
         "wall_time_s": total,
+        "machine_cpu_time_s": cpu_total,
+        "slots": slots,
         "hbm_run_times": run_times,
         "full_budget_estimate": estimate,
         "pseudo_data": {str(d): {k: v for k, v in p.items() if k not in ("read_back",)} for d, p in pseudo_docs.items()},
