@@ -54,10 +54,14 @@ method or budget with the same designs) reuses every finished run.  The pseudo d
 at H = 12 (``tr9_pseudo_data``'s default, the multipliers near the Neimark-Sacker point being off
 at low H) and identified at H = 5, so the identification sees some discretisation error.
 
-``--concurrent`` runs as many identifications at a time as there are datasets: first each dataset's first
-method (with its pseudo data), then its other methods, which find that method's first design in the
-store (longest expected first: PIDB, IDB); each identification still has ``--workers`` worker processes.  An identification alone leaves one core idle while its main process
-samples, fits surrogates and estimates the evidence; two chains fill those gaps with the other's runs.
+``--concurrent`` runs as many identifications at a time as there are datasets (``--slots``): first each dataset's
+first method (with its pseudo data); once that method samples (its first iteration's HBM runs are then all in the
+store) it gives its slot up and the dataset's other methods may start, which find that first design in the store
+(longest expected first: PIDB, IDB); each identification still has ``--workers`` worker processes.  An
+identification alone leaves one core idle while its main process samples, fits surrogates and estimates the
+evidence; concurrent ones fill those gaps with the others' runs.  Each row records when its identification started
+and ended, and the result the CPU seconds the whole machine spent (``machine_cpu_time_s``, from /proc/stat: the
+worker processes included), which tells a slower machine from a worse schedule.
 
 Writes ``bench/results/tr9_identify.json`` (``--out``) and prints the table.
 """
