@@ -71,6 +71,7 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import math
 import os
 import platform
 import signal
@@ -328,6 +329,20 @@ def _cpu_seconds() -> float:
         return float("nan")
 
 
+def _speed_probe(repeat: int = 5) -> float:
+    """Best of ``repeat`` timings (s) of a fixed workload on one core: 20 eigenvalue problems of a seeded 198 x 198
+    real matrix (the size of a TR9 H = 5 dense Hill solve).  Recorded at the start and the end of a pass, so that
+    passes on a machine whose speed drifts can be compared."""
+    A = np.random.default_rng(0).standard_normal((198, 198))
+    best = math.inf
+    for _ in range(repeat):
+        t = time.perf_counter()
+        for _ in range(20):
+            np.linalg.eigvals(A)
+        best = min(best, time.perf_counter() - t)
+    return best
+
+
 def run_method(dataset: int, method: str, pseudo: dict, a, work: Path, on_line=None) -> dict:
     quantity, unit, truth = DATASETS[dataset]
     prior = PRIORS[a.prior][dataset]
@@ -456,6 +471,7 @@ def main(argv=None):
     global _T0
     t0 = _T0 = time.perf_counter()
     cpu0 = _cpu_seconds()
+    probe0 = _speed_probe()
     rows, pseudo_docs = [], {}
 
     import threading
@@ -520,6 +536,7 @@ def main(argv=None):
     rows.extend(results[(d, m)] for d in datasets for m in methods)
     total = time.perf_counter() - t0
     cpu_total = _cpu_seconds() - cpu0
+    probe1 = _speed_probe()
     new_keys = sorted(_store_keys(store) - keys0)
     run_times = _store_times(store, new_keys)
     print_table(rows)
@@ -549,7 +566,7 @@ def main(argv=None):
         "wall_time_h_thesis_like_1_worker": expect * mean_run / 3600,
     }
     print(f"\nHBM runs computed in this invocation: {run_times.get('n', 0)} (failed {run_times.get('failed', 0)}), "
-          f"mean {mean_run:.2f} s per run; total wall time {total:.0f} s, machine CPU time {cpu_total:.0f} s")
+          f"mean {mean_run:.2f} s per run; total wall time {total:.0f} s, machine CPU time {cpu_total:.0f} s; speed probe {probe0:.3f} s at the start, {probe1:.3f} s at the end")
     print(f"full budget: at least {estimate['lower_bound_runs_total']} runs "
           f"(~{estimate['wall_time_h_lower_bound_1_worker']:.1f} h on one worker), at most {estimate['upper_bound_runs_total']} runs "
           f"(~{estimate['wall_time_h_upper_bound_1_worker']:.1f} h on one worker), thesis-like ~{expect} runs "
@@ -585,6 +602,8 @@ def main(argv=None):
                     "load_average_at_end": list(os.getloadavg())},
         "wall_time_s": total,
         "machine_cpu_time_s": cpu_total,
+        "speed_probe_s": {"start": probe0, "end": probe1,
+                          "what": "best of 5 timings of 20 eigvals of a seeded 198 x 198 matrix on one core"},
         "slots": slots,
         "hbm_run_times": run_times,
         "full_budget_estimate": estimate,
