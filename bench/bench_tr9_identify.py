@@ -566,7 +566,8 @@ def main(argv=None):
         "wall_time_h_thesis_like_1_worker": expect * mean_run / 3600,
     }
     print(f"\nHBM runs computed in this invocation: {run_times.get('n', 0)} (failed {run_times.get('failed', 0)}), "
-          f"mean {mean_run:.2f} s per run; total wall time {total:.0f} s, machine CPU time {cpu_total:.0f} s; speed probe {probe0:.3f} s at the start, {probe1:.3f} s at the end")
+          f"mean {mean_run:.2f} s per run; total wall time {total:.0f} s, machine CPU time {cpu_total:.0f} s; "
+          f"speed probe {probe0:.3f} s at the start, {probe1:.3f} s at the end")
     print(f"full budget: at least {estimate['lower_bound_runs_total']} runs "
           f"(~{estimate['wall_time_h_lower_bound_1_worker']:.1f} h on one worker), at most {estimate['upper_bound_runs_total']} runs "
           f"(~{estimate['wall_time_h_upper_bound_1_worker']:.1f} h on one worker), thesis-like ~{expect} runs "
