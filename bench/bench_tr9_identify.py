@@ -55,13 +55,16 @@ at H = 12 (``tr9_pseudo_data``'s default, the multipliers near the Neimark-Sacke
 at low H) and identified at H = 5, so the identification sees some discretisation error.
 
 ``--concurrent`` runs as many identifications at a time as there are datasets (``--slots``): first each dataset's
-first method (with its pseudo data); once that method samples (its first iteration's HBM runs are then all in the
-store) it gives its slot up and the dataset's other methods may start, which find that first design in the store
+first method (with its pseudo data), then its other methods, which find that method's first design in the store
 (longest expected first: PIDB, IDB); each identification still has ``--workers`` worker processes.  An
 identification alone leaves one core idle while its main process samples, fits surrogates and estimates the
-evidence; concurrent ones fill those gaps with the others' runs.  Each row records when its identification started
-and ended, and the result the CPU seconds the whole machine spent (``machine_cpu_time_s``, from /proc/stat: the
-worker processes included), which tells a slower machine from a worse schedule.
+evidence; concurrent ones fill those gaps with the others' runs.  ``--release sampling`` lets the other methods
+start as soon as the first one samples (its first iteration's runs are then all in the store; the first method
+then holds no slot): more identifications overlap, but measured on 2 cores the machine then spent more CPU
+(426 s with 3 slots against 402 s with the default ``finish`` and 2 slots, 630 runs each), so it is not the default.
+Each row records when its identification started and ended, and the result the CPU seconds the whole machine spent
+(``machine_cpu_time_s``, from /proc/stat: the worker processes included) and a speed probe at the start and end
+(``speed_probe_s``), which tell a slower machine from a worse schedule.
 
 Writes ``bench/results/tr9_identify.json`` (``--out``) and prints the table.
 """
@@ -449,6 +452,9 @@ def main(argv=None):
                          "after its first), each with --workers workers: one identification's serial steps "
                          "(sampling, evidence, surrogate fits) then overlap another's runs instead of leaving a "
                          "core idle")
+    ap.add_argument("--release", choices=["sampling", "finish"], default="finish",
+                    help="with --concurrent: a dataset's other methods start when its first method has finished "
+                         "(default) or once it samples")
     ap.add_argument("--slots", type=int, default=0,
                     help="with --concurrent: identifications at a time, a first method that samples not counted "
                          "(default: the number of datasets)")
@@ -486,6 +492,8 @@ def main(argv=None):
         pseudo_docs[d] = make_pseudo(d, a.pseudo_seed, work, a.pseudo_harmonics)
 
         def on_line(line):
+            if a.release == "finish":
+                return
             if "iteration 1: TMCMC" in line or "iteration 1: MCMC" in line or "iteration 1: SMC" in line:
                 design_ready[d].set()
 
@@ -606,6 +614,7 @@ def main(argv=None):
         "speed_probe_s": {"start": probe0, "end": probe1,
                           "what": "best of 5 timings of 20 eigvals of a seeded 198 x 198 matrix on one core"},
         "slots": slots,
+        "release": a.release,
         "hbm_run_times": run_times,
         "full_budget_estimate": estimate,
         "pseudo_data": {str(d): {k: v for k, v in p.items() if k not in ("read_back",)} for d, p in pseudo_docs.items()},
