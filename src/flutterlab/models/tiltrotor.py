@@ -1002,11 +1002,11 @@ class _Evaluator:
         return W.reshape(5 * 4 * nk, 18)
 
     def _Q_dQ(self, V: float):
-        """``(Q(V), dQ/dV(V))`` of the first-order form (1/s and 1/(m/s) per state), computed together
+        """``(Q(V), dQ/dV(V))`` of the first-order form (1/s and 1/m; V in m/s), computed together
         and kept for the last speed (Newton asks for both at each iterate): the radial integrals are
         18 moments of U = sqrt(r^2 + lambda^2) (one product with the quadrature), mapped linearly onto
         the coefficients of a fixed basis of Q (one more product), instead of two n x n solves per
-        matrix; equal to :func:`si_matrices` to rounding (tests/test_tiltrotor.py)."""
+        matrix; equal to :func:`si_matrices` to rounding (tests/test_tiltrotor_model.py)."""
         last = self._last
         if last is not None and last[0] == V:
             return last[1], last[2]
@@ -1091,7 +1091,7 @@ class _Evaluator:
         return self._Q_dQ(float(V))[0].copy()
 
     def dQ(self, V: float) -> np.ndarray:
-        """``dQ/dV`` (s/m per 1/s), analytic in the radial integrals (:func:`aero_integrals_dlam`)."""
+        """``dQ/dV`` (1/m; V in m/s), analytic in the radial integrals (:func:`aero_integrals_dlam`)."""
         return self._Q_dQ(float(V))[1].copy()
 
 

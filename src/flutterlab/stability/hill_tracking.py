@@ -598,8 +598,8 @@ class HillTracker:
         # large models: exponents deep inside the unit circle may stay approximate (see _deep)
         loose = self.hill_rows > self.approximate_above
         last = [0.0] * n  # size of each root's last step
-        last1 = last2 = last  # the step sizes one and two iterations before
         stall = symmetric and not loose
+        last1 = last2 = [0.0] * n  # with stall: the step sizes one and two iterations before
         copies = self._copies * omega
         tol_abs = self.tol * scale
         half = 0.5 * omega
@@ -627,7 +627,8 @@ class HillTracker:
                 for i, j in mirror:
                     if i in steps:
                         steps[j] = steps[i].conjugate()
-                last2, last1, last = last1, last, last[:]
+                if stall:
+                    last2, last1 = last1, last[:]
                 for i, st in steps.items():
                     last[i] = abs(st)
                 # converged: a step below tol, or one whose remaining error is estimated below it.
