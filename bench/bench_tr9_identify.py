@@ -80,6 +80,7 @@ import platform
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -332,7 +333,7 @@ def _cpu_seconds() -> float:
         return float("nan")
 
 
-def _speed_probe(repeat: int = 5) -> float:
+def speed_probe(repeat: int = 5) -> float:
     """Best of ``repeat`` timings (s) of a fixed workload on one core: 20 eigenvalue problems of a seeded 198 x 198
     real matrix (the size of a TR9 H = 5 dense Hill solve).  Recorded at the start and the end of a pass, so that
     passes on a machine whose speed drifts can be compared."""
@@ -477,14 +478,12 @@ def main(argv=None):
     global _T0
     t0 = _T0 = time.perf_counter()
     cpu0 = _cpu_seconds()
-    probe0 = _speed_probe()
+    probe0 = speed_probe()
     rows, pseudo_docs = [], {}
 
-    import threading
-
-    #: per dataset: set once its first method's first iteration has all its HBM runs in the store (it has
-    #: started sampling), which is when the dataset's other methods may start (their first iterations are
-    #: subsets of that design: starting them earlier would compute the same runs twice)
+    #: per dataset: set when its first method has finished (or, with ``--release sampling``, has started to sample:
+    #: its first iteration's HBM runs are then all in the store), which is when the dataset's other methods may
+    #: start (their first iterations are subsets of that design: starting them earlier would compute runs twice)
     design_ready = {d: threading.Event() for d in datasets}
 
     def first_job(d):  # the pseudo data, then the first method (its first design serves the others)
@@ -492,13 +491,11 @@ def main(argv=None):
         pseudo_docs[d] = make_pseudo(d, a.pseudo_seed, work, a.pseudo_harmonics)
 
         def on_line(line):
-            if a.release == "finish":
-                return
             if "iteration 1: TMCMC" in line or "iteration 1: MCMC" in line or "iteration 1: SMC" in line:
                 design_ready[d].set()
 
         try:
-            return method_job(d, methods[0], on_line)
+            return method_job(d, methods[0], on_line if a.release == "sampling" else None)
         finally:
             design_ready[d].set()
 
@@ -511,15 +508,15 @@ def main(argv=None):
     if a.concurrent and len(datasets) > 1:
         from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
 
-        # as many identifications at a time as datasets; a dataset's later methods start once its first one
-        # is sampling (they reuse its first design from the store; the first one then holds no slot), the
-        # longest expected first (PIDB, IDB)
+        # as many identifications at a time as datasets (--slots); a dataset's later methods start once its first
+        # one is released (see design_ready; they reuse its first design from the store), the longest expected
+        # first (PIDB, IDB); a first method released while still sampling holds no slot
         order = {"pidb": 0, "idb": 1, "sdb": 2}
         waiting = sorted(((d, m) for d in datasets for m in methods[1:]), key=lambda j: (order[j[1]], j[0]))
         slots = a.slots or len(datasets)
         with ThreadPoolExecutor(slots + len(waiting)) as ex:  # threads that wait on subprocesses
             running = {ex.submit(first_job, d): (d, methods[0]) for d in datasets}
-            busy = set(running)  # the jobs that hold a slot (a first method gives its slot up once it samples)
+            busy = set(running)  # the jobs that hold a slot (a first method released early gives its slot up)
             while running:
                 done_now, _ = wait(running, return_when=FIRST_COMPLETED, timeout=0.5)
                 for f in done_now:
@@ -544,7 +541,7 @@ def main(argv=None):
     rows.extend(results[(d, m)] for d in datasets for m in methods)
     total = time.perf_counter() - t0
     cpu_total = _cpu_seconds() - cpu0
-    probe1 = _speed_probe()
+    probe1 = speed_probe()
     new_keys = sorted(_store_keys(store) - keys0)
     run_times = _store_times(store, new_keys)
     print_table(rows)

@@ -27,23 +27,12 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
+from bench_tr9_identify import speed_probe  # noqa: E402  (bench/ is the script's folder: on sys.path)
 
 HERE = Path(__file__).resolve().parent
 #: narrow prior boxes and amplitude stops (1.02 x 1.15 x the largest pseudo amplitude, seed 1, H = 5) by dataset
 BOXES = {1: ((-50.0, -15.0), (300.0, 900.0), "beta_1C", 0.2853),
          2: ((-40.0, 0.0), (100.0, 700.0), "tip_deflection", 0.5417)}
-
-
-def _speed_probe(repeat: int = 5) -> float:
-    """Best of ``repeat`` timings (s) of 20 eigvals of a seeded 198 x 198 matrix (as in bench_tr9_identify)."""
-    A = np.random.default_rng(0).standard_normal((198, 198))
-    best = float("inf")
-    for _ in range(repeat):
-        t = time.perf_counter()
-        for _ in range(20):
-            np.linalg.eigvals(A)
-        best = min(best, time.perf_counter() - t)
-    return best
 
 
 def main(argv=None) -> int:
@@ -73,7 +62,7 @@ def main(argv=None) -> int:
         made.append(self)
 
     continuation.Continuation.__init__ = recording
-    probe0, load0 = _speed_probe(), os.getloadavg()[0]
+    probe0, load0 = speed_probe(), os.getloadavg()[0]
     hbm_branch(spec.item(thetas[0]))  # warm-up: the onset analysis of this process
     cpus, counts = [], None
     for _ in range(a.repeat):
@@ -104,7 +93,7 @@ def main(argv=None) -> int:
     res = {"dataset": a.dataset, "runs": a.runs, "seed": a.seed, "repeat": a.repeat, "options": spec.options,
            "cpu_best_s": min(cpus), "cpu_median_s": float(np.median(cpus)), **counts,
            "cpu_per_point_ms": 1e3 * min(cpus) / counts["points"],
-           "speed_probe_s": {"start": probe0, "end": _speed_probe()},
+           "speed_probe_s": {"start": probe0, "end": speed_probe()},
            "load_average_1min": [load0, os.getloadavg()[0]],
            "machine": platform.processor() or platform.machine(), "python": platform.python_version()}
     print(f"{a.runs} runs (dataset {a.dataset}): {counts['points']} points, CPU best {res['cpu_best_s']:.2f} s, "
