@@ -15,16 +15,18 @@ up into the server.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import queue
 import threading
 import time
 import traceback
+import weakref
 from typing import Callable
 
 log = logging.getLogger(__name__)
 
-__all__ = ["Dispatcher", "Job", "Worker", "current_document"]
+__all__ = ["Dispatcher", "Job", "Worker", "after_updates", "current_document", "run_after_updates"]
 
 
 def current_document():
@@ -38,6 +40,32 @@ def current_document():
     if doc is None or getattr(doc, "session_context", None) is None:
         return None
     return doc
+
+
+# document -> checks to run after each of its page updates (see :func:`after_updates`)
+_AFTER_UPDATES: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
+
+
+def after_updates(check: Callable[[], bool], doc=None) -> None:
+    """Run ``check()`` at the end of every page update of the session's document (``doc``, default
+    the current one) until it returns True.
+
+    For what a Bokeh ``on_change`` callback would do after a change the app makes itself (a
+    placeholder swapping in its figure once its source has data): page updates run inside a hold of
+    the document, where Bokeh invokes no Python callbacks.  Without a server document (tests,
+    notebooks) nothing is registered.
+    """
+    doc = doc if doc is not None else current_document()
+    if doc is None:
+        return
+    _AFTER_UPDATES.setdefault(doc, []).append(check)
+
+
+def run_after_updates(doc) -> None:
+    """Run the checks registered for ``doc``; those that return True are dropped."""
+    checks = _AFTER_UPDATES.get(doc) if doc is not None else None
+    if checks:
+        _AFTER_UPDATES[doc] = [c for c in checks if not c()]
 
 
 class Dispatcher:
@@ -66,10 +94,21 @@ class Dispatcher:
             if self.closed:
                 return
             try:
+                from panel.io import hold
                 from panel.io.state import set_curdoc
 
-                with set_curdoc(doc):
+                # every change of the update goes to the browser through Panel's channel, in order: a
+                # Bokeh model changed directly (a figure's title, a source's data) would otherwise go out
+                # through Bokeh's own channel and could overtake a message Panel had queued while the
+                # socket was busy, e.g. the one that brings a new figure's renderers: the browser then
+                # drops the later change ("reference pNNNN isn't known") and a diagram never appears
+                # (seen on a loaded machine).  Inside a hold Bokeh runs no Python ``on_change``
+                # callbacks of the changes made: the checks registered with :func:`after_updates` run
+                # at the end instead.
+                served = getattr(doc, "session_context", None) is not None
+                with set_curdoc(doc), (hold(doc) if served else contextlib.nullcontext()):
                     fn()
+                    run_after_updates(doc)
             except Exception:  # never let an update kill the session loop
                 log.exception("flutterlab ui: page update failed")
 

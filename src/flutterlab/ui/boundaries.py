@@ -215,7 +215,9 @@ class BoundariesViewer(param.Parameterized):
         fig.legend.location = "top_left"
         fig.legend.label_text_font_size = "9px"
         for key, s in src.items():
-            s.selected.on_change("indices", lambda attr, old, new, key=key: self._on_tap(key, new))
+            # a click (Bokeh calls back outside Panel) is handled as a page update (see Dispatcher.wrap)
+            s.selected.on_change("indices", lambda attr, old, new, key=key: self.dispatcher.wrap(
+                lambda: self._on_tap(key, new))())
         self._fig, self._sources, self._spec, self._marker = fig, src, spec, marker
         self._fold_glyph = pts
 

@@ -109,7 +109,10 @@ class Explorer(param.Parameterized):
         self.aux = Worker("flutterlab-aux", threaded=threaded)
         self.figs = ExplorerFigures()
         self.figs.set_units(SpeedUnits.of(system))  # speed/frequency labels from the model's unit table
-        self.figs.points.selected.on_change("indices", self._on_bokeh_selection)
+        # a click in the diagram (Bokeh calls back outside Panel): handled as a page update, so that what
+        # it changes reaches the browser through the one channel (see Dispatcher.wrap)
+        self.figs.points.selected.on_change(
+            "indices", lambda attr, old, new: self.dispatcher.wrap(lambda: self._on_bokeh_selection(attr, old, new))())
         self.branch = None          # the Branch from the lowest onset (the first of ``branches``)
         self.branches: list = []    # every Branch of the run, one per flutter onset followed
         self.points: list = []      # the points of every branch as drawn (``selected`` indexes them)

@@ -623,6 +623,7 @@ def placeholder(fig, sources, text: str, **kw):
     import panel as pn
 
     from . import _escape as _esc  # a title can hold a model's DoF names: escaped
+    from ._worker import after_updates
 
     width = kw.pop("width", None) or (fig.width if fig.sizing_mode in (None, "fixed") else None)
     height = fig.height or 200
@@ -637,10 +638,16 @@ def placeholder(fig, sources, text: str, **kw):
     pane = pn.pane.Bokeh(fig, **kw)
     holder.objects = [pane if has_data(sources) else note]
 
-    def show(attr, old, new):
+    def show() -> bool:
+        """Swap the note for the figure once there are data; True once the figure is shown."""
         if holder.objects and holder.objects[0] is note and has_data(sources):
             holder.objects = [pane]
+        return not (holder.objects and holder.objects[0] is note)
 
+    # a change made in a page update (the app's own, inside a hold of the document) is seen by the
+    # check that runs after every update; a change made elsewhere (no server, a notebook) by Bokeh's
+    # own callback
+    after_updates(show)
     for src in sources:
-        src.on_change("data", show)
+        src.on_change("data", lambda attr, old, new: show())
     return holder
