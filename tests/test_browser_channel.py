@@ -6,9 +6,10 @@ figure's title, a source's data) through its own channel.  When both carry one u
 can overtake the first: the browser is then told about renderers it has not yet been sent,
 drops the change ("reference pNNNN isn't known") and the diagram never appears.  That happened on
 a loaded machine (CI, and 3 of 4 local runs of the rig tour with both cores busy), so a timing
-test would be flaky; this test checks the cause instead, on any machine: after the page has
-loaded, no patch of the document is made by Bokeh's own channel, for a run started by the page,
-a run started by typing a parameter, and a point clicked in the diagram (a Bokeh callback).
+test would be flaky; this test checks the cause instead, on any machine: once Panel's channel
+is in use (the session has loaded), no patch of the document is made by Bokeh's own channel, for a run started by the page,
+a run started by typing a parameter, a point clicked in the diagram (a Bokeh callback), the
+diagram redrawn for another DoF and the Identify tab built on its first opening.
 
 The server runs in this process so that the messages can be seen where they are made
 (``bokeh.protocol.messages.patch_doc.patch_doc.create``, wrapped for the test).
@@ -107,12 +108,23 @@ def test_every_page_update_goes_through_one_channel(patches, url):
             page.mouse.click(x, y)
             wait_for_js(page, "() => { const a = " + repr(mult).replace("None", "null") + "; const d = (" + JS_DATA +
                         ")(['src_mult', 're']); return d && JSON.stringify(d) !== JSON.stringify(a); }", timeout=30)
+            # 4. the diagram redrawn for another DoF (a Select; Panel's callback changes Bokeh models)
+            y0 = page.evaluate(JS_DATA, ["src_points", "y"])
+            page.locator("select").filter(has_text="alpha").first.select_option("alpha")
+            wait_for_js(page, "() => { const a = " + repr(y0) + "; const d = (" + JS_DATA +
+                        ")(['src_points', 'y']); return d && JSON.stringify(d) !== JSON.stringify(a); }", timeout=30)
+            # 5. the Identify tab, built and drawn when it is first opened
+            page.locator(".bk-tab", has_text="Identify").first.click()
+            page.get_by_role("button", name="Run identification").wait_for(timeout=60000)
             time.sleep(0.5)
             assert errors == [], errors
             assert blocked == [], blocked
         finally:
             browser.close()
-    after = patches[n_loaded:]
-    assert len(after) > 10, after  # the updates above were seen
-    other = [(c, names) for c, names, _ in after if c != PANEL_CHANNEL]
-    assert other == [], f"patches made outside Panel's channel after the page loaded: {other}"
+    # until the session counts as loaded Panel, too, sends through Bokeh's channel (one channel);
+    # from Panel's first patch on, every patch must take Panel's
+    session = patches[n_loaded:]
+    first = next((k for k, (c, _, _) in enumerate(session) if c == PANEL_CHANNEL), None)
+    assert first is not None and len(session) - first > 10, session  # the updates above were seen
+    other = [(c, names) for c, names, _ in session[first:] if c != PANEL_CHANNEL]
+    assert other == [], f"patches made outside Panel's channel after its first one: {other}"

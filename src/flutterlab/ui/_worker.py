@@ -16,6 +16,7 @@ up into the server.
 from __future__ import annotations
 
 import contextlib
+import functools
 import logging
 import queue
 import threading
@@ -26,7 +27,7 @@ from typing import Callable
 
 log = logging.getLogger(__name__)
 
-__all__ = ["Dispatcher", "Job", "Worker", "after_updates", "current_document", "run_after_updates"]
+__all__ = ["Dispatcher", "Job", "Worker", "after_updates", "current_document", "page_update", "run_after_updates"]
 
 
 def current_document():
@@ -66,6 +67,31 @@ def run_after_updates(doc) -> None:
     checks = _AFTER_UPDATES.get(doc) if doc is not None else None
     if checks:
         _AFTER_UPDATES[doc] = [c for c in checks if not c()]
+
+
+def page_update(fn):
+    """Decorator: ``fn`` (a callback of a widget or parameter change) runs as one page update.
+
+    Panel runs the callbacks of a change made in the browser without holding the document, so
+    what ``fn`` changes in Bokeh models directly would go to the browser through Bokeh's channel,
+    beside Panel's (see :meth:`Dispatcher.wrap`).  Inside a served session the call is held, and
+    the :func:`after_updates` checks run at its end; elsewhere, or inside an update already held,
+    ``fn`` is simply called.
+    """
+
+    @functools.wraps(fn)
+    def run(*args, **kwargs):
+        doc = current_document()
+        if doc is None or doc.callbacks.hold_value is not None:
+            return fn(*args, **kwargs)
+        from panel.io import hold
+
+        with hold(doc):
+            out = fn(*args, **kwargs)
+            run_after_updates(doc)
+        return out
+
+    return run
 
 
 class Dispatcher:

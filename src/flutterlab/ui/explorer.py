@@ -26,7 +26,7 @@ from ..continuation import Continuation
 from ..defaults import HARMONICS, HARMONICS_BOUNDS
 from ..linear import linear_analysis
 from . import _escape as _esc
-from ._worker import Dispatcher, Job, Worker, current_document
+from ._worker import Dispatcher, Job, Worker, current_document, page_update
 from .controls import dof_tooltip, nonlinear_sliders, onsets_html
 from .export import branches_csv, render_branch
 from .picker import DEFAULT_MODEL, ModelPicker, default_speed_range, describe_system
@@ -463,6 +463,7 @@ class Explorer(param.Parameterized):
         return rig_observations(self.picker.model, self.dof) is not None
 
     @param.depends("dof", "measure", "show_data", watch=True)
+    @page_update
     def _view_changed(self):
         self._draw_branch()
         self._draw_kept()
@@ -472,6 +473,7 @@ class Explorer(param.Parameterized):
         self.integration = None
 
     @param.depends("hover_select", watch=True)
+    @page_update
     def _hover_changed(self):
         self.figs.set_hover_select(self.hover_select)
 
@@ -489,6 +491,7 @@ class Explorer(param.Parameterized):
         return None
 
     @param.depends("selected", watch=True)
+    @page_update
     def _selection_changed(self):
         self._draw_selected()
 
