@@ -11,14 +11,17 @@ is in use (the session has loaded), no patch of the document is made by Bokeh's 
 a run started by typing a parameter, a point clicked in the diagram (a Bokeh callback), the
 diagram redrawn for another DoF and the Identify tab built on its first opening.
 
-The server runs in this process so that the messages can be seen where they are made
-(``bokeh.protocol.messages.patch_doc.patch_doc.create``, wrapped for the test).
+The server (``record_patches_server.py``, in a subprocess) writes down every message where it is
+made (``bokeh.protocol.messages.patch_doc.patch_doc.create``, wrapped) and which channel asked.
 """
 
-import importlib
+import json
+import os
+import subprocess
 import sys
-import threading
 import time
+import urllib.request
+from pathlib import Path
 
 import pytest
 
@@ -32,49 +35,44 @@ if chromium_path() is None:
     pytest.skip("chromium is not installed (apt-get install chromium)", allow_module_level=True)
 
 PANEL_CHANNEL = "panel.io.document"  # the module whose functions make Panel's patches
+HERE = Path(__file__).resolve().parent
 
 
 @pytest.fixture(scope="module")
-def patches():
-    """Every PATCH-DOC message made in this process: (module of the caller, event names, time)."""
-    mod = importlib.import_module("bokeh.protocol.messages.patch_doc")
-    cls = mod.patch_doc
-    original = cls.__dict__["create"]
-    seen: list = []
-    lock = threading.Lock()
-
-    def create(klass, events, use_buffers=True, **metadata):
-        f = sys._getframe(1)  # the first caller outside bokeh.protocol (which makes every message)
-        while f is not None and f.f_globals.get("__name__", "").startswith("bokeh.protocol"):
-            f = f.f_back
-        caller = f.f_globals.get("__name__", "?") if f is not None else "?"
-        names = [f"{type(e).__name__}:{getattr(e, 'attr', '')}:{type(getattr(e, 'model', None)).__name__}" for e in events]
-        with lock:
-            seen.append((caller, names, time.perf_counter()))
-        return original.__func__(klass, events, use_buffers=use_buffers, **metadata)
-
-    cls.create = classmethod(create)
-    try:
-        yield seen
-    finally:
-        cls.create = original
-
-
-@pytest.fixture(scope="module")
-def url(patches):
-    import panel as pn
-
-    from flutterlab.ui.app import configure, create_app
-
-    configure()
+def served(tmp_path_factory):
+    """The app served by ``record_patches_server.py`` (a subprocess): its URL and its patch log."""
+    log = tmp_path_factory.mktemp("channel") / "patches.jsonl"
     port = free_port()
-    server = pn.serve({"app": create_app}, port=port, address="127.0.0.1", show=False, threaded=True,
-                      websocket_origin=[f"127.0.0.1:{port}"], title="flutterlab")
-    t_end = time.time() + 60
-    while getattr(server, "server", None) is None and time.time() < t_end:
-        time.sleep(0.1)
-    yield f"http://127.0.0.1:{port}/app"
-    server.stop()
+    env = dict(os.environ, OPENBLAS_NUM_THREADS="1",
+               FLUTTERLAB_APP_STORE=str(log.parent / "runs.sqlite"),  # a cold run store
+               PYTHONPATH=os.pathsep.join([str(HERE.parent / "src")] + ([os.environ["PYTHONPATH"]]
+                                                                       if os.environ.get("PYTHONPATH") else [])))
+    out = open(log.parent / "server.log", "w")
+    proc = subprocess.Popen([sys.executable, str(HERE / "record_patches_server.py"), str(port), str(log)],
+                            env=env, stdout=out, stderr=subprocess.STDOUT)
+    url = f"http://127.0.0.1:{port}/app"
+    t_end = time.time() + 90
+    while True:
+        try:
+            with urllib.request.urlopen(url, timeout=10) as r:
+                if r.status == 200:
+                    break
+        except Exception:
+            if proc.poll() is not None or time.time() > t_end:
+                proc.kill()
+                raise RuntimeError("the recording server did not start: " + (log.parent / "server.log").read_text()[-3000:])
+            time.sleep(0.3)
+    yield url, log
+    proc.terminate()
+    try:
+        proc.wait(10)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+    out.close()
+
+
+def patches(log) -> list:
+    return [json.loads(line) for line in log.read_text().splitlines() if line.strip()]
 
 
 def _final(page, generation_above=-1, timeout=120):
@@ -83,7 +81,8 @@ def _final(page, generation_above=-1, timeout=120):
     return wait_for_js(page, js, timeout=timeout)
 
 
-def test_every_page_update_goes_through_one_channel(patches, url):
+def test_every_page_update_goes_through_one_channel(served):
+    url, log = served
     with sync_api.sync_playwright() as p:
         browser = launch_chromium(p)
         try:
@@ -93,7 +92,7 @@ def test_every_page_update_goes_through_one_channel(patches, url):
             page.on("pageerror", lambda e: errors.append(str(e)))
             page.goto(url)
             wait_for_js(page, "() => window.Bokeh && Bokeh.documents.length > 0", timeout=60)
-            n_loaded = len(patches)
+            n_loaded = len(patches(log))
             # 1. the first run, started by the page
             g1 = _final(page)
             assert len(page.evaluate(JS_DATA, ["src_points", "V"])) > 5
@@ -123,8 +122,9 @@ def test_every_page_update_goes_through_one_channel(patches, url):
             browser.close()
     # until the session counts as loaded Panel, too, sends through Bokeh's channel (one channel);
     # from Panel's first patch on, every patch must take Panel's
-    session = patches[n_loaded:]
-    first = next((k for k, (c, _, _) in enumerate(session) if c == PANEL_CHANNEL), None)
+    time.sleep(1)  # the last messages are written
+    session = [(p["caller"], p["events"]) for p in patches(log)[n_loaded:]]
+    first = next((k for k, (c, _) in enumerate(session) if c == PANEL_CHANNEL), None)
     assert first is not None and len(session) - first > 10, session  # the updates above were seen
-    other = [(c, names) for c, names, _ in session[first:] if c != PANEL_CHANNEL]
+    other = [(c, names) for c, names in session[first:] if c != PANEL_CHANNEL]
     assert other == [], f"patches made outside Panel's channel after its first one: {other}"
