@@ -143,7 +143,6 @@ def create_app(model: str | None = None, threaded: bool | None = None):
     """
     import panel as pn
 
-    from ._worker import page_update
     from .explorer import Explorer
     from .picker import DEFAULT_MODEL
 
@@ -217,7 +216,6 @@ if (navigator.clipboard && window.isSecureContext) {
     tabs = pn.Tabs(("Explore", explorer), ("Identify", lazy[1][0]), ("Model selection", lazy[2][0]),
                    ("Boundaries", lazy[3][0]), dynamic=True, sizing_mode="stretch_width")
 
-    @page_update  # a tab's pane is built, and drawn, as one update of the page
     def on_tab(event):
         entry = lazy.pop(event.new, None)
         if entry is not None:

@@ -6,7 +6,6 @@ import numpy as np
 import param
 
 from .. import _escape as _esc
-from .._worker import page_update
 from .records import arclength_columns, iteration_columns, records_table
 
 __all__ = ["IterationViewer"]
@@ -62,7 +61,6 @@ class IterationViewer(param.Parameterized):
             self.set_records(records)
 
     # ---------------------------------------------------------------- records
-    @page_update
     def set_records(self, records, observations=None, follow: bool = True):
         """Replace the records (e.g. the ones of a finished identification)."""
         self.records = list(records)
@@ -79,7 +77,6 @@ class IterationViewer(param.Parameterized):
         else:
             self.index = max(new_index, 0)
 
-    @page_update
     def preview(self, names, prior: dict):
         """Before any iteration: draw the prior box that the first iteration will train in."""
         if self.records or len(names) < 1:
@@ -312,7 +309,6 @@ class IterationViewer(param.Parameterized):
             sync_legend(f)
 
     @param.depends("index", "x_param", "y_param", watch=True)
-    @page_update
     def _draw(self):
         self._draw_figures()
         self._sync_legends()
@@ -439,7 +435,6 @@ class IterationViewer(param.Parameterized):
         self.fig_post.legend.visible = bool(self.src["truth"].data["x"])
 
     @param.depends("observations", watch=True)
-    @page_update
     def _observations_changed(self):
         if self.record is None:
             self._draw_observations(None)

@@ -12,7 +12,7 @@ from ... import FlutterlabError
 from ...defaults import HARMONICS
 from ...identify.presets import identification_defaults
 from .. import _escape as _esc
-from .._worker import Dispatcher, Job, Worker, current_document, page_update
+from .._worker import Dispatcher, Job, Worker, current_document
 from .iterations import IterationViewer
 from .setup import BUDGETS
 
@@ -116,7 +116,6 @@ class SelectionViewer(param.Parameterized):
                        f"by quality {', '.join(res.by_quality)}. {what}. {notes}".strip())
 
     @param.depends("candidate", watch=True)
-    @page_update
     def _candidate_changed(self):
         if self.result is None or self.candidate not in getattr(self.result, "results", {}):
             return

@@ -20,7 +20,7 @@ from ...defaults import HARMONICS, HARMONICS_BOUNDS
 from ...identify.presets import DEFAULT_SIGMA, default_values, identification_defaults, uses_arclength
 from ...namevalue import parse_pairs
 from .. import _escape as _esc
-from .._worker import Dispatcher, Job, Worker, current_document, page_update
+from .._worker import Dispatcher, Job, Worker, current_document
 from .iterations import IterationViewer
 from .records import findings_markdown, records_json, records_table
 from .tr9data import tr9_cached, tr9_observations
@@ -215,13 +215,11 @@ class IdentifyViewer(param.Parameterized):
             self.dof = choices[0]
 
     @param.depends("params", "prior", watch=True)
-    @page_update
     def _preview(self):
         self.iterations.preview(self.params, self.prior)
 
     # ----------------------------------------------------------------- setup
     @param.depends("model", watch=True)
-    @page_update
     def _model_changed(self):
         try:
             system = get_model(self.model)
@@ -252,7 +250,6 @@ class IdentifyViewer(param.Parameterized):
         self._set_dofs(system)
 
     @param.depends("data_source", "data_seed", watch=True)
-    @page_update
     def _source_changed(self):
         name = self._dataset()
         self._set_dofs()
@@ -268,7 +265,6 @@ class IdentifyViewer(param.Parameterized):
         self.load_observations()
 
     @param.depends("dof", "columns", "where", watch=True)
-    @page_update
     def _mapping_changed(self):
         if self._pseudo_dataset() is not None:
             return
@@ -281,7 +277,6 @@ class IdentifyViewer(param.Parameterized):
             return datasets.dataset_path(name)
         return self._uploaded_path
 
-    @page_update
     def load_observations(self) -> bool:
         """Read the observations of the current source, mapping and filters (error shown on failure)."""
         from ...identify import read_observations
@@ -353,7 +348,6 @@ class IdentifyViewer(param.Parameterized):
         if self._pseudo_dataset() == key[0] and int(self.data_seed) == key[1]:
             self._set_observations(obs)
 
-    @page_update
     def load_bytes(self, data: bytes | None, filename: str | None = None) -> bool:
         """Take an uploaded observation file (size-limited; parsed as CSV text, nothing executed)."""
         label = Path(filename or "observations.csv").name
@@ -531,7 +525,6 @@ class IdentifyViewer(param.Parameterized):
         """The shown iterations as ``records.json`` (the format of ``IdentificationResult.save(full=True)``)."""
         return records_json(self.iterations.records, self.iterations.observations)
 
-    @page_update
     def load_records(self, data: bytes | str, filename: str | None = None) -> bool:
         """Open saved iterations: a ``records.json`` (written by ``IdentificationResult.save(dir, full=True)``
         or downloaded here).  Parsed as JSON (nothing executed), size-limited; a running identification is
