@@ -16,7 +16,7 @@ pytest.importorskip("panel")
 from flutterlab import get_model  # noqa: E402
 from flutterlab.models import dumps_model  # noqa: E402
 from flutterlab.ui import Explorer, ModelPicker  # noqa: E402
-from flutterlab.ui._worker import Dispatcher, Job, Worker  # noqa: E402
+from flutterlab.ui._worker import Dispatcher, Job, Worker, after_updates, page_update, run_after_updates  # noqa: E402
 from flutterlab.ui.plots import segments  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -344,6 +344,32 @@ def test_dispatcher_batches_updates_and_keeps_the_last():
     d.flush_now("branch", lambda: got.append("final"))
     doc.run()
     assert got == [49, "final"]
+
+
+def test_after_update_checks_run_until_they_are_done():
+    # a placeholder's check: run at the end of each page update of its document until it reports done
+    doc = _FakeDoc()
+    calls = []
+    after_updates(lambda: calls.append("a") or calls.count("a") >= 2, doc=doc)  # done at its second run
+    after_updates(lambda: calls.append("b") or True, doc=doc)
+    d = Dispatcher(doc)
+    d.call(lambda: calls.append("update"))
+    doc.run()
+    assert calls == ["update", "a", "b"]
+    run_after_updates(doc)  # "b" is done; "a" runs once more, then is done too
+    run_after_updates(doc)
+    assert calls == ["update", "a", "b", "a"]
+    after_updates(lambda: calls.append("no document"))  # no server session: nothing is registered
+    assert calls[-1] == "a"
+
+
+def test_page_update_without_a_server_just_calls():
+    @page_update
+    def draw(x, y=1):
+        """draws"""
+        return x + y
+
+    assert draw(2, y=3) == 5 and draw.__name__ == "draw" and draw.__doc__ == "draws"
 
 
 def test_worker_survives_failing_jobs():
