@@ -101,10 +101,15 @@ class Dispatcher:
     there is no server document).  ``throttled(key, fn, interval)`` coalesces calls with the
     same key: at most one pending call per key, and at most one per ``interval`` seconds;
     the pending call always runs the latest ``fn`` (so the last state is never lost).
+
+    ``hold=False``: updates do not hold the document (their Bokeh changes take Bokeh's channel;
+    see :meth:`wrap`).  The Identify pane uses it: held, drawing the TR9 arclength iterations
+    made BokehJS fail while painting a legend ("Offset is outside the bounds of the DataView").
     """
 
-    def __init__(self, doc=None):
+    def __init__(self, doc=None, hold: bool = True):
         self.doc = doc
+        self.holds_document = bool(hold)  # whether each update holds the document (see wrap)
         self._lock = threading.RLock()
         self._pending: dict[str, Callable] = {}
         self._last: dict[str, float] = {}
@@ -131,8 +136,8 @@ class Dispatcher:
                 # (seen on a loaded machine).  Inside a hold Bokeh runs no Python ``on_change``
                 # callbacks of the changes made: the checks registered with :func:`after_updates` run
                 # at the end instead.
-                served = getattr(doc, "session_context", None) is not None
-                with set_curdoc(doc), (hold(doc) if served else contextlib.nullcontext()):
+                held = self.holds_document and getattr(doc, "session_context", None) is not None
+                with set_curdoc(doc), (hold(doc) if held else contextlib.nullcontext()):
                     fn()
                     run_after_updates(doc)
             except Exception:  # never let an update kill the session loop

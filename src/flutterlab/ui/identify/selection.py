@@ -47,7 +47,9 @@ class SelectionViewer(param.Parameterized):
             threaded = doc is not None
         self.threaded = threaded
         self.source = source
-        self.dispatcher = Dispatcher(doc)
+        # not held (see Dispatcher): held, the TR9 arclength iterations made BokehJS fail painting a
+        # legend ("Offset is outside the bounds of the DataView"); the placeholders' Bokeh callbacks do
+        self.dispatcher = Dispatcher(doc, hold=False)
         self.worker = Worker("flutterlab-selection", threaded=threaded)
         self.rows: list[dict] = []
         self.result = None

@@ -153,7 +153,9 @@ class IdentifyViewer(param.Parameterized):
         if threaded is None:
             threaded = doc is not None
         self.threaded = threaded
-        self.dispatcher = Dispatcher(doc)
+        # not held (see Dispatcher): held, the TR9 arclength iterations made BokehJS fail painting a
+        # legend ("Offset is outside the bounds of the DataView"); the placeholders' Bokeh callbacks do
+        self.dispatcher = Dispatcher(doc, hold=False)
         self.worker = Worker("flutterlab-identify", threaded=threaded)
         # pseudo data have their own lane: generating them neither waits for nor cancels an identification
         self.data_worker = Worker("flutterlab-identify-data", threaded=threaded)
