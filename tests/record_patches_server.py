@@ -3,7 +3,9 @@
 Run by ``test_browser_channel.py`` in a subprocess (a served Panel app changes global Panel and
 Bokeh state that later tests in the same process must not see):
 
-    python tests/record_patches_server.py PORT LOG
+    python tests/record_patches_server.py --port PORT --address 127.0.0.1 --log LOG
+
+(``flutterlab.ui.testing.AppServer(how="script", script=...)`` starts it that way.)
 
 Each line of LOG is JSON: ``{"caller": module, "events": [...]}``, where ``caller`` is the first
 module outside ``bokeh.protocol`` that asked for the message, i.e. which channel made it.
@@ -37,11 +39,17 @@ def record_patches(path):
 
 
 def main():
-    port, path = int(sys.argv[1]), sys.argv[2]
-    record_patches(path)
+    import argparse
+
+    ap = argparse.ArgumentParser(description="serve the app and log every PATCH-DOC message it makes")
+    ap.add_argument("--port", type=int, required=True)
+    ap.add_argument("--address", default="127.0.0.1")
+    ap.add_argument("--log", required=True, help="JSON-lines file the messages are appended to")
+    a = ap.parse_args()
+    record_patches(a.log)
     from flutterlab.ui.serve import serve
 
-    return serve(port=port, address="127.0.0.1", warm=False)
+    return serve(port=a.port, address=a.address, warm=False)
 
 
 if __name__ == "__main__":

@@ -16,11 +16,7 @@ made (``bokeh.protocol.messages.patch_doc.patch_doc.create``, wrapped) and which
 """
 
 import json
-import os
-import subprocess
-import sys
 import time
-import urllib.request
 from pathlib import Path
 
 import pytest
@@ -28,7 +24,7 @@ import pytest
 pytestmark = pytest.mark.browser
 
 sync_api = pytest.importorskip("playwright.sync_api")
-from flutterlab.ui.testing import (JS_DATA, JS_POINT_XY, block_external, chromium_path, free_port,  # noqa: E402
+from flutterlab.ui.testing import (JS_DATA, JS_POINT_XY, AppServer, block_external, chromium_path,  # noqa: E402
                                    launch_chromium, wait_for_js)
 
 if chromium_path() is None:
@@ -42,33 +38,10 @@ HERE = Path(__file__).resolve().parent
 def served(tmp_path_factory):
     """The app served by ``record_patches_server.py`` (a subprocess): its URL and its patch log."""
     log = tmp_path_factory.mktemp("channel") / "patches.jsonl"
-    port = free_port()
-    env = dict(os.environ, OPENBLAS_NUM_THREADS="1",
-               FLUTTERLAB_APP_STORE=str(log.parent / "runs.sqlite"),  # a cold run store
-               PYTHONPATH=os.pathsep.join([str(HERE.parent / "src")] + ([os.environ["PYTHONPATH"]]
-                                                                       if os.environ.get("PYTHONPATH") else [])))
-    out = open(log.parent / "server.log", "w")
-    proc = subprocess.Popen([sys.executable, str(HERE / "record_patches_server.py"), str(port), str(log)],
-                            env=env, stdout=out, stderr=subprocess.STDOUT)
-    url = f"http://127.0.0.1:{port}/app"
-    t_end = time.time() + 90
-    while True:
-        try:
-            with urllib.request.urlopen(url, timeout=10) as r:
-                if r.status == 200:
-                    break
-        except Exception:
-            if proc.poll() is not None or time.time() > t_end:
-                proc.kill()
-                raise RuntimeError("the recording server did not start: " + (log.parent / "server.log").read_text()[-3000:])
-            time.sleep(0.3)
-    yield url, log
-    proc.terminate()
-    try:
-        proc.wait(10)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-    out.close()
+    srv = AppServer(how="script", script=HERE / "record_patches_server.py", args=["--log", str(log)], timeout=90)
+    srv.start()
+    yield srv.url, log
+    srv.stop()
 
 
 def patches(log) -> list:
@@ -105,12 +78,12 @@ def test_every_page_update_goes_through_one_channel(served):
             mult = page.evaluate(JS_DATA, ["src_mult", "re"])
             x, y = page.evaluate(JS_POINT_XY, ["mu_max", "src_points", 8, "V", "mu"])
             page.mouse.click(x, y)
-            wait_for_js(page, "() => { const a = " + repr(mult).replace("None", "null") + "; const d = (" + JS_DATA +
+            wait_for_js(page, "() => { const a = " + json.dumps(mult) + "; const d = (" + JS_DATA +
                         ")(['src_mult', 're']); return d && JSON.stringify(d) !== JSON.stringify(a); }", timeout=30)
             # 4. the diagram redrawn for another DoF (a Select; Panel's callback changes Bokeh models)
             y0 = page.evaluate(JS_DATA, ["src_points", "y"])
             page.locator("select").filter(has_text="alpha").first.select_option("alpha")
-            wait_for_js(page, "() => { const a = " + repr(y0) + "; const d = (" + JS_DATA +
+            wait_for_js(page, "() => { const a = " + json.dumps(y0) + "; const d = (" + JS_DATA +
                         ")(['src_points', 'y']); return d && JSON.stringify(d) !== JSON.stringify(a); }", timeout=30)
             # 5. the Identify tab, built and drawn when it is first opened
             page.locator(".bk-tab", has_text="Identify").first.click()

@@ -77,12 +77,17 @@ class AppServer:
     """The app served in a subprocess: ``with AppServer() as srv: page.goto(srv.url)``.
 
     ``how="cli"`` runs ``python -m flutterlab.cli serve`` (plus ``args``); ``how="panel"`` runs
-    ``panel serve app/app.py`` from the repository root (``root``).
+    ``panel serve app/app.py`` from the repository root (``root``); ``how="script"`` runs
+    ``python SCRIPT --port P --address 127.0.0.1`` (plus ``args``), a script that serves the app
+    like the serve command (e.g. with a probe of the test's own).
     """
 
     def __init__(self, how: str = "cli", port: int | None = None, root: str | Path | None = None,
-                 timeout: float = 60.0, env: dict | None = None, args=()):
+                 timeout: float = 60.0, env: dict | None = None, args=(), script: str | Path | None = None):
+        if (how == "script") != (script is not None):
+            raise ValueError("a script is given with how='script', and only then")
         self.how = how
+        self.script = script
         self.args = [str(a) for a in args]  # more options of the serve command
         self.port = port or free_port()
         self.root = Path(root) if root else Path(__file__).resolve().parents[3]
@@ -107,6 +112,8 @@ class AppServer:
         if self.how == "cli":
             cmd = [sys.executable, "-m", "flutterlab.cli", "serve", "--port", str(self.port), "--address", "127.0.0.1",
                    *self.args]
+        elif self.how == "script":
+            cmd = [sys.executable, str(self.script), "--port", str(self.port), "--address", "127.0.0.1", *self.args]
         else:
             cmd = [sys.executable, "-m", "panel", "serve", str(self.root / "app" / "app.py"), "--port", str(self.port),
                    "--address", "127.0.0.1", "--allow-websocket-origin", f"127.0.0.1:{self.port}", "--warm"]
