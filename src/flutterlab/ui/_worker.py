@@ -74,24 +74,35 @@ def page_update(fn):
 
     Panel runs the callbacks of a change made in the browser without holding the document, so
     what ``fn`` changes in Bokeh models directly would go to the browser through Bokeh's channel,
-    beside Panel's (see :meth:`Dispatcher.wrap`).  Inside a served session the call is held, and
-    the :func:`after_updates` checks run at its end; elsewhere, or inside an update already held,
-    ``fn`` is simply called.
+    beside Panel's (see :meth:`Dispatcher.wrap`).  Inside a served session the call is held (or
+    joins the update already held) and the :func:`after_updates` checks run at its end; without a
+    server session ``fn`` is simply called.
     """
 
     @functools.wraps(fn)
     def run(*args, **kwargs):
         doc = current_document()
-        if doc is None or doc.callbacks.hold_value is not None:
+        if doc is None:
             return fn(*args, **kwargs)
-        from panel.io import hold
-
-        with hold(doc):
-            out = fn(*args, **kwargs)
-            run_after_updates(doc)
-        return out
+        with _one_update(doc):
+            return fn(*args, **kwargs)
 
     return run
+
+
+@contextlib.contextmanager
+def _one_update(doc, hold: bool = True):
+    """The body as one page update of ``doc``: inside a hold of the document (when ``hold``, the
+    document is served and not held already), then the :func:`after_updates` checks."""
+    if hold and getattr(doc, "session_context", None) is not None and doc.callbacks.hold_value is None:
+        from panel.io import hold as hold_document
+
+        with hold_document(doc):
+            yield
+            run_after_updates(doc)
+    else:
+        yield
+        run_after_updates(doc)
 
 
 class Dispatcher:
@@ -125,7 +136,6 @@ class Dispatcher:
             if self.closed:
                 return
             try:
-                from panel.io import hold
                 from panel.io.state import set_curdoc
 
                 # every change of the update goes to the browser through Panel's channel, in order: a
@@ -136,10 +146,8 @@ class Dispatcher:
                 # (seen on a loaded machine).  Inside a hold Bokeh runs no Python ``on_change``
                 # callbacks of the changes made: the checks registered with :func:`after_updates` run
                 # at the end instead.
-                held = self.holds_document and getattr(doc, "session_context", None) is not None
-                with set_curdoc(doc), (hold(doc) if held else contextlib.nullcontext()):
+                with set_curdoc(doc), _one_update(doc, hold=self.holds_document):
                     fn()
-                    run_after_updates(doc)
             except Exception:  # never let an update kill the session loop
                 log.exception("flutterlab ui: page update failed")
 
