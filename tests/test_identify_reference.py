@@ -30,6 +30,14 @@ few points get the dense exponents instead of tracked ones (equal to ~1e-10).  L
 the bands' stability probabilities: sdb 1.6e-12, idb 1.6e-11, pidb 1.6e-11, pidb_mirror 8.7e-10 (leaving out its
 full-posterior mean and sample sums, which are 1e-13 and 1e-8 by the mirror symmetry: rounding noise), tr9_auto
 none; in the stability probabilities at most 9.9e-11.
+
+All re-recorded once more (issue #13): the Hill tracker splits a conjugate pair that meets on the real axis into two
+real roots and merges two real roots that cross into a pair, accepts a track whose only unconverged exponents are
+deep (|mu| <= 0.3), and on Hill matrices of at most 256 rows goes from a failed symmetric track straight to the
+dense method; so a few points get other (equal to ~1e-10) exponents.  Largest relative changes outside the bands'
+stability probabilities: sdb 1.8e-12, idb 1.6e-11, pidb 1.4e-11, idb_two_modes none, pidb_mirror 6.9e-10 (again
+leaving out the mirror-symmetric full-posterior mean and sample sums), arclength 2.2e-13, tr9_auto 3.8e-13; in the
+stability probabilities at most 1.7e-10.
 """
 
 from __future__ import annotations

@@ -364,6 +364,61 @@ def test_stalled_symmetric_tracks_give_up_early_with_the_dense_verdicts(monkeypa
     assert n_with < calls["n"]
 
 
+@pytest.mark.slow  # about 5 s: three TR9 branches at H = 5, one with the dense method at every point
+def test_pairs_that_meet_on_the_real_axis_are_followed_with_the_dense_verdicts(monkeypatch):
+    """TR9 at H = 5 (an identification run, issue #13): along the whirl branch complex pairs of exponents meet on
+    the real axis and split into two real ones, and real ones meet and leave it as a pair; the symmetric iteration
+    follows both (_split_pairs, _merge_reals), and a track whose only unconverged exponents are certainly deep
+    (|mu| <= RESCUE_MU) is accepted with those left approximate.  Checked against the dense Hill method at every
+    point: the same verdict everywhere and mu_max to 1e-8 relative; every tracked exponent with |mu| > RESCUE_MU
+    is an eigenvalue of the point's Hill matrix (its multiplier to 1e-6), and equal to the exponent the dense
+    selection reports unless it lies within 0.05 omega of the strip's edge |Im| = omega / 2, where two classes
+    compete for the smallest |Im| (measured here: one point, V = 263.9 m/s, a pair at -4.65 +- 12.235i against the
+    dense -4.05 +- 11.995i, omega / 2 = 12.246; time-domain monodromy agrees with neither at H = 5); and fewer
+    dense solves and stalled tracks than with the repairs off."""
+    from flutterlab.identify.runs import build_system
+    from flutterlab.stability import hill_matrix, hill_tracking
+
+    sysm = build_system("tr9", None, {"Kb2": -27.71, "Kb3": 461.9})
+    hopf = linear_analysis(sysm, 150.0, 350.0).onsets[1]
+    opts = dict(hopf=hopf, v_min=150.0, v_max=350.0, locate_folds=False, locate_stability_changes=False)
+    cont = Continuation(sysm, 5, "hill", **opts)
+    br = cont.run()
+    tr = cont._tracker
+    assert tr.n_split >= 5 and tr.n_merged >= 5 and tr.n_rescued >= 1 and tr.n_approximate >= 1
+    assert "left approximate" in br.message and f"|mu| <= {hill_tracking.RESCUE_MU:g}" in br.message
+    dense = Continuation(sysm, 5, "hill", hill_tracking=False, **opts).run()
+    assert len(br) == len(dense) > 80 and np.array_equal(br.V, dense.V)
+    assert np.array_equal(br.stable, dense.stable)
+    np.testing.assert_allclose(br.mu_max, dense.mu_max, rtol=1e-8)
+    problem = cont.problem
+    for p, q in zip(br.points, dense.points):
+        T = 2 * np.pi / p.omega
+        lam = np.asarray(p.floquet.exponents)
+        lam = lam[np.abs(np.exp(lam * T)) > hill_tracking.RESCUE_MU]
+        spectrum = np.exp(np.linalg.eigvals(hill_matrix(problem, problem.aft(problem.split(p.coefficients))[1],
+                                                        p.omega, p.V)) * T)
+        ref = np.exp(np.asarray(q.floquet.exponents) * T)
+        for z in lam:
+            mu = np.exp(z * T)
+            assert np.min(np.abs(spectrum - mu)) < 1e-6 * max(1.0, abs(mu))
+            if np.min(np.abs(ref - mu)) > 1e-6 * max(1.0, abs(mu)):
+                assert abs(abs(z.imag) - p.omega / 2) < 0.05 * p.omega
+    monkeypatch.setattr(hill_tracking, "RESCUE_MU", 0.0)  # the repairs off
+    orig = hill_tracking.HillTracker.__init__
+
+    def plain(self, *a, **kw):
+        orig(self, *a, split_pairs=False, merge_reals=False, **kw)
+
+    monkeypatch.setattr(hill_tracking.HillTracker, "__init__", plain)
+    off = Continuation(sysm, 5, "hill", **opts)
+    off.run()
+    assert off._tracker.n_split == off._tracker.n_merged == off._tracker.n_rescued == 0
+    # (measured: 14 dense solves and 10 stalled tracks against 22 and 17; p'/p evaluations 453 against 432, a dense
+    # solve costing as much as ~30 of them)
+    assert tr.n_dense < off._tracker.n_dense and tr.failures["stalled"] < off._tracker.failures["stalled"]
+
+
 def test_a_disagreement_at_the_periodic_check_rearms_the_liouville_test(monkeypatch):
     """While the Liouville test is suspended every LIOUVILLE_VERIFY-th point is also solved densely; if the dense
     exponents differ from the tracked ones the test is armed again (here the comparison is made to fail)."""

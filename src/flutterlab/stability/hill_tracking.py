@@ -40,6 +40,15 @@ low H (TR9 at H = 5: the sum's truncation error jumps by up to 1.5 1/s between n
 exponents deep inside the unit circle): when the dense fallback twice in a row finds the very exponents that only
 the Liouville test had rejected, the test is suspended on that branch, and every ``LIOUVILLE_VERIFY``-th point
 is solved densely as well and compared with the tracked exponents; a disagreement arms the test again.
+
+The symmetric iteration keeps real roots real and pairs conjugate, so by itself it cannot follow a pair that meets
+on the real axis and splits into two real exponents, nor two real ones that meet and leave it as a pair.  It
+repairs both on the way (:meth:`HillTracker._split_pairs`, :meth:`HillTracker._merge_reals`): a leader that steps
+across the axis from close to it becomes two real roots, two real roots that step past each other become a pair.
+A track that would fail (stalled or unconverged) is accepted when every exponent not yet converged is certainly
+deep inside the unit circle (``RESCUE_MU``), and the branch's message says at how many points exponents were
+left approximate.  On small Hill matrices (``ASYM_SKIP_ROWS``) a failed symmetric track goes to the dense method
+at once instead of the asymmetric retry.
 """
 
 from __future__ import annotations
@@ -65,6 +74,21 @@ DENSE_HILL_MAX = 2000
 
 #: multipliers of at most this modulus may be left approximate on large models (_deep)
 DEEP_MU = 0.5
+#: models of any size: a track that would fail (stalled, or unconverged at max_iter) is accepted when every exponent
+#: not yet converged is certainly deep, |mu| <= RESCUE_MU with the tenfold margin of _deep.  Below exp(-1) = 0.37,
+#: so that also the identification features (log mu_max clipped to [-1, 1]) cannot change.  Measured on TR9 at
+#: H = 5 (16 identification runs per dataset): the wandering roots of most stalled tracks sit at Re ~ -30 1/s
+#: (|mu| ~ 1e-3)
+RESCUE_MU = 0.3
+#: the asymmetric retry of a failed symmetric track may take ASYM_ITER times max_iter iterations (it starts off the
+#: branch of roots it had)
+ASYM_ITER = 3
+#: Hill matrices of at most this many rows go from a failed symmetric track straight to the dense method, without
+#: the asymmetric retry.  Measured on TR9 (16 identification runs per dataset, H = 5, 198 rows): a retry cost 9 ms on
+#: average and succeeded half the time, the dense eigenvalues 13 ms; skipping it cut the tracker's work by 5-10 %
+#: with the same multipliers (to 5e-9).  At H = 8 (306 rows, dense 40 ms) the retry pays (whirl branch 1.55 s with it,
+#: 1.60 s without)
+ASYM_SKIP_ROWS = 256
 #: Hill matrix size (2N(2H+1)) above which deep exponents may be left approximate instead of calling the dense
 #: fallback (0.35 s at 1000 rows): measured on a 30-DoF random model (1020 rows), 25 points: mu_max equal to
 #: the dense method's to 1.1e-12, multipliers above DEEP_MU to 3.8e-10, the deep ones to 0.045, every
@@ -106,15 +130,21 @@ class HillTracker:
 
     def __init__(self, problem, verify_every: int = 200, tol: float = 1e-10, max_iter: int = 10,
                  max_move: float = 0.2, sorting: str = "imag", liouville_tol: float = 1e-4,
-                 dense_max: int = DENSE_HILL_MAX, approximate_above: int = APPROXIMATE_ABOVE):
+                 dense_max: int = DENSE_HILL_MAX, approximate_above: int = APPROXIMATE_ABOVE,
+                 split_pairs: bool = True, merge_reals: bool = True):
         self.sorting = sorting
+        #: whether the symmetric iteration splits a conjugate pair that meets on the real axis (see _split_pairs)
+        self.split_pairs = bool(split_pairs)
+        #: whether it also merges two real roots that cross into a conjugate pair (see _merge_reals)
+        self.merge_reals = bool(merge_reals)
         #: Hill matrix size above which deep exponents may stay approximate (see _deep)
         self.approximate_above = int(approximate_above)
         #: the dense fallback runs only when the Hill matrix has at most this many rows
         self.dense_max = int(dense_max)
         #: points left without multipliers because the dense fallback was too large
         self.n_skipped = 0
-        #: points whose deep exponents (|mu| <= DEEP_MU) were left approximate (large models only)
+        #: points whose deep exponents were left approximate (|mu| <= DEEP_MU on large models, RESCUE_MU where a track
+        #: would otherwise have failed)
         self.n_approximate = 0
         self._approximate_next = 0
         self._liou_err = 0.0  # error bound of the previous point's Liouville sum from approximate exponents
@@ -152,6 +182,10 @@ class HillTracker:
         self.failures = {}
         self._last_failure = None  # the reason of the last rejected step
         self.iterations = 0
+        #: load-independent counts of the symmetric iteration's repairs: conjugate pairs split into two real roots
+        #: (_split_pairs), real roots merged into a pair (_merge_reals), and tracks accepted with only deep exponents
+        #: unconverged (RESCUE_MU)
+        self.n_split = self.n_merged = self.n_rescued = 0
         H, m = problem.harmonics, problem.m
         deg = problem.system.polynomial_degree
         #: the trivial exponent is exact (see module docstring): deflate it instead of tracking it
@@ -306,7 +340,9 @@ class HillTracker:
         lam = self._try_track(a, omega, V, symmetric=True)
         # a symmetric track that converged to exponents the Liouville test rejects: the asymmetric one converges
         # to the same (TR9 at H = 5, 16 runs: 35 of 37 times), so the dense method decides at once
-        if lam is None and not (self._last_failure == "liouville" and self.dense_allowed):
+        # a small Hill matrix: its dense eigenvalues cost less than the asymmetric retry (see ASYM_SKIP_ROWS)
+        if lam is None and not ((self._last_failure == "liouville" or self.hill_rows <= ASYM_SKIP_ROWS)
+                                and self.dense_allowed):
             lam = self._try_track(a, omega, V, symmetric=False)
         if lam is None:
             return self._dense(a, omega, V, dF)
@@ -350,9 +386,10 @@ class HillTracker:
                        f"exponents there and the dense Hill matrix ({self.hill_rows} rows) is above the "
                        f"fallback's limit of {self.dense_max}; those points have no multipliers (blank 'stable')")
         if self.n_approximate:
+            mu = DEEP_MU if self.hill_rows > self.approximate_above else RESCUE_MU
             out.append(f"at {self.n_approximate} point(s) some Floquet exponents deep inside the unit circle "
-                       f"(|mu| <= {DEEP_MU:g}, bounded with a tenfold margin on their last step) were left "
-                       f"approximate by the Hill root tracker; mu_max above {DEEP_MU:g} and every stability "
+                       f"(|mu| <= {mu:g}, bounded with a tenfold margin on their last step) were left "
+                       f"approximate by the Hill root tracker; mu_max above {mu:g} and every stability "
                        f"verdict are unaffected")
         return out
 
@@ -530,16 +567,87 @@ class HillTracker:
         return evaluate, real, mirror
 
     @staticmethod
-    def _deep(lam, done, last, omega) -> bool:
+    def _split_pairs(lam, before, mirror, real, evaluate, done, last, last1, last2, near):
+        """Turn each conjugate pair whose leader has just stepped across the real axis into two real roots.
+
+        Where a complex pair of exponents meets on the real axis and splits into two real ones (seen on TR9 at
+        H = 5, exponents near -9 1/s, multipliers near 0.1), the symmetric iteration cannot follow: the pair's
+        members are each other's mirror images, so they can only wander about the double root (the "stalled"
+        tracks, 18 % of the points of 16 identification runs).  A leader whose step takes it across the axis
+        (``Im <= 0``) from within ``near`` of it (0.1 omega), moving more across than along it, marks that place
+        (a wild step from further away does not: it would put real roots where there are none): the pair is
+        replaced by the two real roots ``Re z +- |Im z_before|``
+        (the distance to the axis before the step as their half separation), each then iterated on the real
+        axis like any real root, and their step history restarted (the stall rule does not fire on them for
+        two iterations).  If no two real roots are there the pair does not converge and the track fails as
+        before (the asymmetric iteration, then the dense method, decide).  Modifies its arguments in place;
+        returns the (copied) step histories ``last1, last2``."""
+        split = [(i, j) for i, j in mirror if i in before and lam[i].imag <= 0.0
+                 and 0.0 < before[i].imag <= near and abs(lam[i].real - before[i].real) <= before[i].imag - lam[i].imag]
+        if not split:
+            return last1, last2
+        last1, last2 = list(last1), list(last2)
+        for i, j in split:
+            x, h = lam[i].real, abs(before[i].imag)
+            lam[i], lam[j] = complex(x + h, 0.0), complex(x - h, 0.0)
+            mirror.remove((i, j))
+            real.update((i, j))
+            if j not in evaluate:
+                evaluate.append(j)
+            done[i] = done[j] = False
+            last[i] = last[j] = h
+            last1[i] = last1[j] = last2[i] = last2[j] = math.inf
+        return last1, last2
+
+    @staticmethod
+    def _merge_reals(lam, before, mirror, real, evaluate, done, last, last1, last2, near):
+        """Turn two real roots whose steps have just carried them past each other into a conjugate pair.
+
+        The reverse of :meth:`_split_pairs`: where two real exponents meet and leave the real axis as a complex
+        pair, their real iterates cannot follow and cross each other instead (from within ``2 near`` of each
+        other: 0.2 omega).  The two are replaced by the pair
+        ``c +- i h`` (``c`` the midpoint and ``h`` half the distance of the two before the step), the first as
+        the leader, the second its mirror.  Modifies its arguments in place; returns ``last1, last2``."""
+        reals = [i for i in evaluate if i in real]
+        merged = set()
+        pairs = []
+        for a in range(len(reals)):
+            i = reals[a]
+            for b in range(a + 1, len(reals)):
+                j = reals[b]
+                if i in merged or j in merged or (i not in before and j not in before):
+                    continue
+                bi, bj = before.get(i, lam[i]), before.get(j, lam[j])
+                if (bi.real - bj.real) * (lam[i].real - lam[j].real) < 0.0 and abs(bi.real - bj.real) <= 2.0 * near:
+                    pairs.append((i, j, bi, bj))
+                    merged.update((i, j))
+        if not pairs:
+            return last1, last2
+        last1, last2 = list(last1), list(last2)
+        for i, j, bi, bj in pairs:
+            c, h = 0.5 * (bi.real + bj.real), 0.5 * abs(bi.real - bj.real)
+            lam[i], lam[j] = complex(c, h), complex(c, -h)
+            real.difference_update((i, j))
+            mirror.append((i, j))
+            evaluate.remove(j)
+            done[i] = done[j] = False
+            last[i] = last[j] = h
+            last1[i] = last1[j] = last2[i] = last2[j] = math.inf
+        return last1, last2
+
+    @staticmethod
+    def _deep(lam, done, last, omega, deep_mu: float = DEEP_MU) -> bool:
         """Whether every exponent not yet converged is certainly deep inside the unit circle: its multiplier
         bounded by ``exp((Re lambda + 10 |last step|) T) <= DEEP_MU`` (ten times the Newton-type step as
         the error bound of a slowly converging root).  Seen on large models: a conjugate pair of strongly
         damped exponents at Im = +-omega / 2 (multipliers near the negative real axis, |mu| ~ 0.12) sits
         next to its own copies and converges only linearly.  Such a root cannot change the verdict or a
         mu_max above DEEP_MU; its multiplier is reported as it stands, and the point is counted."""
+        if not deep_mu > 0.0:
+            return False
         T = 2 * math.pi / omega
         for i, d in enumerate(done):
-            if not d and not ((lam[i].real + 10.0 * last[i]) * T <= math.log(DEEP_MU)):
+            if not d and not ((lam[i].real + 10.0 * last[i]) * T <= math.log(deep_mu)):
                 return False
         return True
 
@@ -600,13 +708,15 @@ class HillTracker:
         last = [0.0] * n  # size of each root's last step
         stall = symmetric and not loose
         last1 = last2 = [0.0] * n  # with stall: the step sizes one and two iterations before
+        # a conjugate pair whose leader steps across the real axis turns into two real roots (see _split_pairs)
+        split_pairs = symmetric and self.split_pairs
         copies = self._copies * omega
         tol_abs = self.tol * scale
         half = 0.5 * omega
         self.iterations = 0
         with np.errstate(divide="raise", invalid="raise", over="raise"):
             # the asymmetric retry starts off the branch of roots it had: more iterations
-            for _ in range(self.max_iter if symmetric else 3 * self.max_iter):
+            for _ in range(self.max_iter if symmetric else ASYM_ITER * self.max_iter):
                 self.iterations += 1
                 idx = [i for i in evaluate if not done[i]]
                 gs = self._logderiv(np.array([lam[i] for i in idx]), omega, TG, base, Cm, Bm)
@@ -656,21 +766,38 @@ class HillTracker:
                                 cross += last[j] / (dz * dz)
                         if a_st * a_st * (1.0 / d_i + cross) < 0.1 * tol_abs:
                             done[i] = True
+                rescued = False
                 if stall and self.iterations >= STALL_AFTER and any(
                         not done[i] and last[i] > STALL_RATIO * last2[i] for i in idx):
-                    return self._fail("stalled")
+                    if not self._deep(lam, done, last, omega, RESCUE_MU):
+                        return self._fail("stalled")
+                    rescued = True  # only exponents that cannot matter stalled: accept them as approximate
+                    self.n_rescued += 1
+                before = {i: lam[i] for i in steps} if split_pairs else None
                 for i, st in steps.items():
                     lam[i] = lam[i] - st
                 for i, j in mirror:
                     lam[j] = lam[i].conjugate()
                     done[j] = done[i]
-                if all(done):
+                if split_pairs:
+                    n_pairs = len(mirror)
+                    last1, last2 = self._split_pairs(lam, before, mirror, real, evaluate, done, last, last1, last2,
+                                                     0.1 * omega)
+                    self.n_split += n_pairs - len(mirror)
+                    if self.merge_reals:
+                        n_pairs = len(mirror)
+                        last1, last2 = self._merge_reals(lam, before, mirror, real, evaluate, done, last, last1, last2,
+                                                         0.1 * omega)
+                        self.n_merged += len(mirror) - n_pairs
+                if all(done) or rescued:
                     break
                 if loose and self.iterations >= 3 and self._deep(lam, done, last, omega):
                     break  # what is left cannot change the verdict (see _deep): accept it as approximate
             else:
-                if not (loose and self._deep(lam, done, last, omega)):
+                if not self._deep(lam, done, last, omega, DEEP_MU if loose else RESCUE_MU):
                     return self._fail("unconverged")
+                if not loose:
+                    self.n_rescued += 1
         loose_idx = {i for i, d in enumerate(done) if not d}  # the deep exponents left approximate
         approximate = len(loose_idx)
         loose_err = sum(10.0 * last[i] for i in loose_idx)  # their error bound (see _deep), 1/s
