@@ -35,7 +35,7 @@ All re-recorded once more (issue #13): the Hill tracker splits a conjugate pair 
 real roots and merges two real roots that cross into a pair, accepts a track whose only unconverged exponents are
 deep (|mu| <= 0.3), and on Hill matrices of at most 256 rows goes from a failed symmetric track straight to the
 dense method; so a few points get other (equal to ~1e-10) exponents.  Largest relative changes outside the bands'
-stability probabilities: sdb 1.8e-12, idb 1.6e-11, pidb 1.4e-11, idb_two_modes none, pidb_mirror 6.9e-10 (again
+stability probabilities: sdb 1.8e-12, idb 1.6e-11, pidb 1.4e-11, idb_two_modes none, pidb_mirror 9.2e-11 (again
 leaving out the mirror-symmetric full-posterior mean and sample sums), arclength 2.2e-13, tr9_auto 3.8e-13; in the
 stability probabilities at most 1.7e-10.
 """

@@ -779,6 +779,8 @@ class HillTracker:
                 for i, j in mirror:
                     lam[j] = lam[i].conjugate()
                     done[j] = done[i]
+                if rescued:  # the steps applied (the converged roots' last corrections), no repairs: done
+                    break
                 if split_pairs:
                     n_pairs = len(mirror)
                     last1, last2 = self._split_pairs(lam, before, mirror, real, evaluate, done, last, last1, last2,
@@ -789,7 +791,7 @@ class HillTracker:
                         last1, last2 = self._merge_reals(lam, before, mirror, real, evaluate, done, last, last1, last2,
                                                          0.1 * omega)
                         self.n_merged += len(mirror) - n_pairs
-                if all(done) or rescued:
+                if all(done):
                     break
                 if loose and self.iterations >= 3 and self._deep(lam, done, last, omega):
                     break  # what is left cannot change the verdict (see _deep): accept it as approximate
