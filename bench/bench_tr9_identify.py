@@ -62,6 +62,8 @@ evidence; concurrent ones fill those gaps with the others' runs.  ``--release sa
 start as soon as the first one samples (its first iteration's runs are then all in the store; the first method
 then holds no slot): more identifications overlap, but measured on 2 cores the machine then spent more CPU
 (426 s with 3 slots against 402 s with the default ``finish`` and 2 slots, 630 runs each), so it is not the default.
+Nor is ``--slots 3`` with ``finish`` (2026-12-24, one pass each: 197 s wall and 384 s CPU against 177 s and 338 s with
+2 slots).  Best and median of repeated passes: bench/bench_tr9_identify_repeat.py.
 Each row records when its identification started and ended, and the result the CPU seconds the whole machine spent
 (``machine_cpu_time_s``, from /proc/stat: the worker processes included) and a speed probe at the start and end
 (``speed_probe_s``), which tell a slower machine from a worse schedule.
