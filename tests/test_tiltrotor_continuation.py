@@ -297,6 +297,16 @@ def test_whirl_branch_at_h20(tr9, whirl_h8):
                                    rtol=1e-2)
 
 
+def _identification_run(kb2, kb3):
+    """TR9 with gimbal stiffness (Kb2 N/rad^2, Kb3 N/rad^3) and the options of an identification run: the whirl
+    branch from the second flutter onset over 150-350 m/s, no fold or stability-change location."""
+    from flutterlab.identify.runs import build_system
+
+    sysm = build_system("tr9", None, {"Kb2": kb2, "Kb3": kb3})
+    hopf = linear_analysis(sysm, 150.0, 350.0).onsets[1]
+    return sysm, dict(hopf=hopf, v_min=150.0, v_max=350.0, locate_folds=False, locate_stability_changes=False)
+
+
 @pytest.mark.slow  # about 6 s: three TR9 branches at H = 5
 def test_liouville_test_suspended_where_the_dense_method_confirms_it_was_wrong(monkeypatch):
     """TR9 at H = 5 (an identification run, issue #13): the truncation error of the exponent sum jumps between
@@ -305,13 +315,9 @@ def test_liouville_test_suspended_where_the_dense_method_confirms_it_was_wrong(m
     LIOUVILLE_VERIFY points).  Checked against the dense Hill method at every point: the same verdict
     everywhere and mu_max to 1e-8 relative (the two agree to ~1e-10; the tracker's own tolerance is 1e-10 omega),
     with fewer dense solves than with the test always armed."""
-    from flutterlab.identify.runs import build_system
-    from flutterlab.linear import linear_analysis
     from flutterlab.stability import hill_tracking
 
-    sysm = build_system("tr9", None, {"Kb2": -27.71, "Kb3": 461.9})
-    hopf = linear_analysis(sysm, 150.0, 350.0).onsets[1]
-    opts = dict(hopf=hopf, v_min=150.0, v_max=350.0, locate_folds=False, locate_stability_changes=False)
+    sysm, opts = _identification_run(-27.71, 461.9)
     cont = Continuation(sysm, 5, "hill", **opts)
     br = cont.run()
     tr = cont._tracker
@@ -376,12 +382,9 @@ def test_pairs_that_meet_on_the_real_axis_are_followed_with_the_dense_verdicts(m
     compete for the smallest |Im| (measured here: one point, V = 263.9 m/s, a pair at -4.65 +- 12.235i against the
     dense -4.05 +- 11.995i, omega / 2 = 12.246; time-domain monodromy agrees with neither at H = 5); and fewer
     dense solves and stalled tracks than with the repairs off."""
-    from flutterlab.identify.runs import build_system
     from flutterlab.stability import hill_matrix, hill_tracking
 
-    sysm = build_system("tr9", None, {"Kb2": -27.71, "Kb3": 461.9})
-    hopf = linear_analysis(sysm, 150.0, 350.0).onsets[1]
-    opts = dict(hopf=hopf, v_min=150.0, v_max=350.0, locate_folds=False, locate_stability_changes=False)
+    sysm, opts = _identification_run(-27.71, 461.9)
     cont = Continuation(sysm, 5, "hill", **opts)
     br = cont.run()
     tr = cont._tracker

@@ -594,9 +594,7 @@ class HillTracker:
             real.update((i, j))
             if j not in evaluate:
                 evaluate.append(j)
-            done[i] = done[j] = False
-            last[i] = last[j] = h
-            last1[i] = last1[j] = last2[i] = last2[j] = math.inf
+            HillTracker._restart((i, j), h, done, last, last1, last2)
         return last1, last2
 
     @staticmethod
@@ -630,10 +628,17 @@ class HillTracker:
             real.difference_update((i, j))
             mirror.append((i, j))
             evaluate.remove(j)
-            done[i] = done[j] = False
-            last[i] = last[j] = h
-            last1[i] = last1[j] = last2[i] = last2[j] = math.inf
+            HillTracker._restart((i, j), h, done, last, last1, last2)
         return last1, last2
+
+    @staticmethod
+    def _restart(roots, h, done, last, last1, last2):
+        """A repaired root's iteration starts afresh: not converged, its last step ``h`` (its uncertainty), and no
+        step history for the stall rule (which then cannot fire on it for two iterations)."""
+        for i in roots:
+            done[i] = False
+            last[i] = h
+            last1[i] = last2[i] = math.inf
 
     @staticmethod
     def _deep(lam, done, last, omega, deep_mu: float = DEEP_MU) -> bool:
