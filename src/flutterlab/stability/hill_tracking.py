@@ -183,8 +183,8 @@ class HillTracker:
         self._last_failure = None  # the reason of the last rejected step
         self.iterations = 0
         #: load-independent counts of the symmetric iteration's repairs: conjugate pairs split into two real roots
-        #: (_split_pairs), real roots merged into a pair (_merge_reals), and tracks accepted with only deep exponents
-        #: unconverged (RESCUE_MU)
+        #: (_split_pairs), real roots merged into a pair (_merge_reals), and tracks whose iteration ended with only
+        #: deep exponents unconverged (RESCUE_MU; the track's later checks may still reject it)
         self.n_split = self.n_merged = self.n_rescued = 0
         H, m = problem.harmonics, problem.m
         deg = problem.system.polynomial_degree
@@ -581,12 +581,9 @@ class HillTracker:
         axis like any real root, and their step history restarted (the stall rule does not fire on them for
         two iterations).  If no two real roots are there the pair does not converge and the track fails as
         before (the asymmetric iteration, then the dense method, decide).  Modifies its arguments in place;
-        returns the (copied) step histories ``last1, last2``."""
+        returns the number of pairs split."""
         split = [(i, j) for i, j in mirror if i in before and lam[i].imag <= 0.0
                  and 0.0 < before[i].imag <= near and abs(lam[i].real - before[i].real) <= before[i].imag - lam[i].imag]
-        if not split:
-            return last1, last2
-        last1, last2 = list(last1), list(last2)
         for i, j in split:
             x, h = lam[i].real, abs(before[i].imag)
             lam[i], lam[j] = complex(x + h, 0.0), complex(x - h, 0.0)
@@ -595,7 +592,7 @@ class HillTracker:
             if j not in evaluate:
                 evaluate.append(j)
             HillTracker._restart((i, j), h, done, last, last1, last2)
-        return last1, last2
+        return len(split)
 
     @staticmethod
     def _merge_reals(lam, before, mirror, real, evaluate, done, last, last1, last2, near):
@@ -605,7 +602,7 @@ class HillTracker:
         pair, their real iterates cannot follow and cross each other instead (from within ``2 near`` of each
         other: 0.2 omega).  The two are replaced by the pair
         ``c +- i h`` (``c`` the midpoint and ``h`` half the distance of the two before the step), the first as
-        the leader, the second its mirror.  Modifies its arguments in place; returns ``last1, last2``."""
+        the leader, the second its mirror.  Modifies its arguments in place; returns the number of pairs made."""
         reals = [i for i in evaluate if i in real]
         merged = set()
         pairs = []
@@ -619,9 +616,6 @@ class HillTracker:
                 if (bi.real - bj.real) * (lam[i].real - lam[j].real) < 0.0 and abs(bi.real - bj.real) <= 2.0 * near:
                     pairs.append((i, j, bi, bj))
                     merged.update((i, j))
-        if not pairs:
-            return last1, last2
-        last1, last2 = list(last1), list(last2)
         for i, j, bi, bj in pairs:
             c, h = 0.5 * (bi.real + bj.real), 0.5 * abs(bi.real - bj.real)
             lam[i], lam[j] = complex(c, h), complex(c, -h)
@@ -629,12 +623,13 @@ class HillTracker:
             mirror.append((i, j))
             evaluate.remove(j)
             HillTracker._restart((i, j), h, done, last, last1, last2)
-        return last1, last2
+        return len(pairs)
 
     @staticmethod
     def _restart(roots, h, done, last, last1, last2):
         """A repaired root's iteration starts afresh: not converged, its last step ``h`` (its uncertainty), and no
-        step history for the stall rule (which then cannot fire on it for two iterations)."""
+        step history for the stall rule (which then cannot fire on it for two iterations).  ``last1, last2`` are
+        the current iteration's history lists, changed in place (the stall rule rotates them at the next one)."""
         for i in roots:
             done[i] = False
             last[i] = h
@@ -787,15 +782,11 @@ class HillTracker:
                 if rescued:  # the steps applied (the converged roots' last corrections), no repairs: done
                     break
                 if split_pairs:
-                    n_pairs = len(mirror)
-                    last1, last2 = self._split_pairs(lam, before, mirror, real, evaluate, done, last, last1, last2,
-                                                     0.1 * omega)
-                    self.n_split += n_pairs - len(mirror)
+                    self.n_split += self._split_pairs(lam, before, mirror, real, evaluate, done, last, last1, last2,
+                                                      0.1 * omega)
                     if self.merge_reals:
-                        n_pairs = len(mirror)
-                        last1, last2 = self._merge_reals(lam, before, mirror, real, evaluate, done, last, last1, last2,
-                                                         0.1 * omega)
-                        self.n_merged += len(mirror) - n_pairs
+                        self.n_merged += self._merge_reals(lam, before, mirror, real, evaluate, done, last, last1,
+                                                           last2, 0.1 * omega)
                 if all(done):
                     break
                 if loose and self.iterations >= 3 and self._deep(lam, done, last, omega):
