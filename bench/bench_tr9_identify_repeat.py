@@ -55,11 +55,15 @@ def summarise(records: list[dict]) -> dict:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--repeat", type=int, default=10)
-    ap.add_argument("--work", default="/tmp/flutterlab-bench-tr9-identify-repeat")
-    ap.add_argument("--out", default=str(HERE / "results" / "tr9_identify_repeat.json"))
-    ap.add_argument("--best-out", default=str(HERE / "results" / "tr9_identify_concurrent.json"))
+    ap = argparse.ArgumentParser(description="best, median and worst wall time (s) of repeated TR9 medium "
+                                 "identifications (issue #13 target 3b: 180 s)")
+    ap.add_argument("--repeat", type=int, default=10, help="passes, one after another (default 10)")
+    ap.add_argument("--work", default="/tmp/flutterlab-bench-tr9-identify-repeat",
+                    help="folder of the passes' work directories passK (default %(default)s)")
+    ap.add_argument("--out", default=str(HERE / "results" / "tr9_identify_repeat.json"),
+                    help="summary JSON (default bench/results/tr9_identify_repeat.json)")
+    ap.add_argument("--best-out", default=str(HERE / "results" / "tr9_identify_concurrent.json"),
+                    help="the fastest pass's own record (default bench/results/tr9_identify_concurrent.json)")
     a = ap.parse_args(argv)
     env = {**os.environ, "OPENBLAS_NUM_THREADS": "1"}
     work, records, outs = Path(a.work), [], []
