@@ -42,6 +42,11 @@ class Nonlinearity:
     def jacobian(self, x: np.ndarray) -> np.ndarray:  # pragma: no cover - abstract
         raise NotImplementedError
 
+    def force_and_jacobian(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(force(x), jacobian(x))`` in one call (the AFT needs both at the same samples); a subclass whose two
+        share terms may override it, with results equal to the two calls bit for bit."""
+        return self.force(x), self.jacobian(x)
+
     def with_parameters(self, **values: float) -> "Nonlinearity":  # pragma: no cover
         raise NotImplementedError
 

@@ -412,6 +412,8 @@ class System:
 
     def f_and_df_nl(self, xn: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``(f_nl(xn), df_nl(xn))`` in one call (the AFT needs both at the same samples)."""
+        if self._single_nonlinearity:
+            return self.nonlinearities[0].force_and_jacobian(np.asarray(xn, dtype=float))
         return self.f_nl(xn), self.df_nl(xn)
 
     @functools.cached_property

@@ -844,27 +844,26 @@ class AveragedFlapSpring(Nonlinearity):
     def _scale(self, ndim: int) -> np.ndarray:
         return np.asarray(self.row_scale, dtype=float).reshape((3,) + (1,) * ndim)
 
-    def force(self, x):
+    def _terms(self, x, what: str):
+        """The samples ``x`` (3, ...) as ``(beta_1C, beta_1S, beta_0, s2, beta_0^2, P)``, the terms that the force and
+        its Jacobian share (class docstring)."""
         x = np.asarray(x, dtype=float)
         if x.shape[:1] != (3,):
-            raise ParameterError(f"AveragedFlapSpring.force needs x of shape (3, ...), got {x.shape}")
+            raise ParameterError(f"AveragedFlapSpring.{what} needs x of shape (3, ...), got {x.shape}")
         c, s, b = x[0], x[1], x[2]
         k2, k3 = self.Kb2, self.Kb3
         s2 = c * c + s * s
         b2 = b * b
         P = k2 * (3.0 * b2 + 0.75 * s2) + k3 * (5.0 * b2 * b2 + 7.5 * b2 * s2 + 0.625 * s2 * s2)
-        f0 = k2 * (b2 * b + 1.5 * b * s2) + k3 * (b2 * b2 * b + 5.0 * b2 * b * s2 + 1.875 * b * s2 * s2)
-        return self._scale(x.ndim - 1) * np.stack([c * P, s * P, f0])
+        return c, s, b, s2, b2, P
 
-    def jacobian(self, x):
-        x = np.asarray(x, dtype=float)
-        if x.shape[:1] != (3,):
-            raise ParameterError(f"AveragedFlapSpring.jacobian needs x of shape (3, ...), got {x.shape}")
-        c, s, b = x[0], x[1], x[2]
+    def _force(self, c, s, b, s2, b2, P):
         k2, k3 = self.Kb2, self.Kb3
-        s2 = c * c + s * s
-        b2 = b * b
-        P = k2 * (3.0 * b2 + 0.75 * s2) + k3 * (5.0 * b2 * b2 + 7.5 * b2 * s2 + 0.625 * s2 * s2)
+        f0 = k2 * (b2 * b + 1.5 * b * s2) + k3 * (b2 * b2 * b + 5.0 * b2 * b * s2 + 1.875 * b * s2 * s2)
+        return self._scale(c.ndim) * np.stack([c * P, s * P, f0])
+
+    def _jacobian(self, c, s, b, s2, b2, P):
+        k2, k3 = self.Kb2, self.Kb3
         dP_ds2 = 0.75 * k2 + k3 * (7.5 * b2 + 1.25 * s2)  # dP/dc = 2c dP_ds2
         dP_db = k2 * 6.0 * b + k3 * (20.0 * b2 * b + 15.0 * b * s2)
         df0_ds2 = 1.5 * k2 * b + k3 * (5.0 * b2 * b + 3.75 * b * s2)
@@ -879,7 +878,18 @@ class AveragedFlapSpring(Nonlinearity):
         J[2, 0] = 2.0 * c * df0_ds2
         J[2, 1] = 2.0 * s * df0_ds2
         J[2, 2] = df0_db
-        return self._scale(x.ndim - 1)[:, None] * J
+        return self._scale(c.ndim)[:, None] * J
+
+    def force(self, x):
+        return self._force(*self._terms(x, "force"))
+
+    def jacobian(self, x):
+        return self._jacobian(*self._terms(x, "jacobian"))
+
+    def force_and_jacobian(self, x):
+        """``(force(x), jacobian(x))``, their shared terms computed once (the same bits as the two calls)."""
+        t = self._terms(x, "force_and_jacobian")
+        return self._force(*t), self._jacobian(*t)
 
     def with_parameters(self, **values):
         vals = {self.names[0]: self.Kb2, self.names[1]: self.Kb3}
