@@ -195,6 +195,75 @@ def test_save_atomic_never_leaves_a_half_written_folder(tmp_path):
     assert got.name == "res.cancelled" and (out / "summary.json").read_text() == good
 
 
+def test_out_folder_with_other_files_is_refused_not_deleted(tmp_path, capsys, monkeypatch, obs_csv):
+    """A result replaces its --out folder whole: a folder of the user's own files is refused before any work
+    (it used to be deleted), the current folder too; an earlier result is replaced."""
+    monkeypatch.chdir(tmp_path)
+    mine = tmp_path / "mine"
+    (mine / "sub").mkdir(parents=True)
+    (mine / "notes.txt").write_text("important")
+    for argv in (["continue", "rig-cfg1-lee", "-H", "3", "--max-points", "5", "--out", str(mine)],
+                 identify_argv(obs_csv, mine)):
+        one_line_error(capsys, 2, main(argv), "is a folder with other files (notes.txt, sub)", "new or empty folder")
+    assert (mine / "notes.txt").read_text() == "important" and (mine / "sub").is_dir()
+    one_line_error(capsys, 2, main(["continue", "rig-cfg1-lee", "-H", "3", "--out", "."]), "is the current folder")
+    one_line_error(capsys, 2, main(["continue", "rig-cfg1-lee", "-H", "3", "--out", ""]), "empty folder name")
+    if Path("/proc/self").is_dir():  # os.access says writable as root; creating a folder there fails
+        one_line_error(capsys, 2, main(["continue", "rig-cfg1-lee", "-H", "3", "--out", "/proc/flutterlab-x"]),
+                       "cannot create a folder in /proc")
+    res = tmp_path / "res"
+    for _ in range(2):  # a result is replaced by the next one
+        assert main(["continue", "rig-cfg1-lee", "-H", "3", "--max-points", "5", "--out", str(res)]) == 0
+    capsys.readouterr()
+    assert sorted(p.name for p in res.iterdir()) == ["branch.csv", "branch.npz", "summary.json"]
+
+
+def test_save_atomic_never_replaces_a_folder_that_is_not_a_result(tmp_path):
+    """Files that appear in --out during the run (after check_out_dir) are kept: the result goes beside them."""
+    from flutterlab.outputs import save_atomic
+
+    out = tmp_path / "res"
+    out.mkdir()
+    (out / "notes.txt").write_text("important")
+    got = save_atomic(lambda d: (d / "summary.json").write_text('{"status": "completed"}'), out)
+    assert got.name == "res.1" and (out / "notes.txt").read_text() == "important"
+
+
+@pytest.mark.parametrize("setting,needles", [
+    ("n_samples=100000000", ["setting n_samples = 100000000", "posterior_samples"]),
+    ("n_band_samples=1e9", ["setting n_band_samples", "posterior_samples"]),
+    ("max_runs=1e7", ["setting max_runs", "training_runs"]),
+    ("max_points=1e9", ["setting max_points", "continuation_points"]),
+    ("n_samples=abc", ["--setting n_samples: expected an integer, got 'abc'"]),
+    ("n_samples=2.5", ["--setting n_samples: expected an integer"]),
+    ("accuracy=nan", ["setting 'accuracy' must be a finite number > 0"]),
+    ("stability_floor=2", ["setting 'stability_floor' must be a finite number >= 0 and <= 1"]),
+    ("mirror=maybe", ["--setting mirror: expected true or false"]),
+    ("amplitude_range=0.05:0.01", ["setting 'amplitude_range' must be LOW:HIGH"]),
+    ("sampler_options=x", ["--setting sampler_options: is a mapping"]),
+    ("n_increment=none", ["--setting n_increment: needs a value"]),
+])
+def test_identification_settings_are_typed_and_bounded_before_any_work(setting, needles, tmp_path, capsys, obs_csv):
+    """--setting values: their type, range and cost (a population of 1e8 filled the machine's 24 GB) are checked
+    before any run."""
+    rc = main(identify_argv(obs_csv, tmp_path / "id") + ["--setting", setting])
+    one_line_error(capsys, 2, rc, *needles)
+    assert not (tmp_path / "id").exists()
+
+
+def test_identification_settings_in_the_library():
+    from flutterlab.errors import ParameterError
+    from flutterlab.identify.settings import IdentificationSettings
+
+    IdentificationSettings.from_kwargs(n_samples=1000, nu=float("inf"), accuracy=0.01, mirror=False)
+    with pytest.raises(ParameterError, match="n_samples"):
+        IdentificationSettings.from_kwargs(n_samples=1e12)  # a float is no integer
+    with pytest.raises(limits.LimitError, match="posterior_samples"):
+        IdentificationSettings.from_kwargs(n_samples=10 ** 8)
+    with limits.override(posterior_samples=1e9):
+        IdentificationSettings.from_kwargs(n_samples=10 ** 8)
+
+
 # ------------------------------------------------------- tracebacks -> messages
 @pytest.mark.parametrize("probe", ["data-dir", "store-dir", "store-not-sqlite", "bogus-scheduler"])
 def test_identify_path_and_scheduler_probes(probe, tmp_path, capsys, obs_csv):

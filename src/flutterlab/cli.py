@@ -427,11 +427,12 @@ def _check_simulation_length(sysm, V, t_end, limits_=None):
                  f"(64 per period of the fastest mode, {w / (2 * np.pi):.3g} Hz)", limits=limits_)
 
 
-def _check_out_dir(out) -> Path:
-    """``--out`` must be a directory that can be created and written; checked before any computation."""
+def _check_out_dir(out, replaces: bool = True) -> Path:
+    """``--out`` must be a directory that can be created and written (and, when the result replaces it, empty or a
+    flutterlab result); checked before any computation."""
     from .outputs import check_out_dir
 
-    return check_out_dir(out)
+    return check_out_dir(out, replaces=replaces)
 
 
 def _check_out_file(out) -> Path:
@@ -441,7 +442,7 @@ def _check_out_file(out) -> Path:
     p = Path(out)
     if p.is_dir():
         raise FlutterlabError(f"--out {p}: is a folder, expected a file name")
-    _check_out_dir(p.parent if str(p.parent) else ".")
+    _check_out_dir(p.parent if str(p.parent) else ".", replaces=False)
     if p.exists() and not os.access(p, os.W_OK):
         raise FlutterlabError(f"--out {p}: file is not writable")
     return p

@@ -43,6 +43,12 @@ observations         10000      2000       rows of an observation file (the Bris
 simulation_samples   5e6        1e6        output samples of a time integration (x 2N states x 8 bytes;
                                            --t-end 1e9 asked 3 TiB)
 grid_points          2000       500        amplitude / arclength grid of an identification surrogate
+posterior_samples    1e6        1e5        sampler population and posterior draws of an identification
+                                           (n_samples, n_band_samples): memory grows linearly, 1e8 filled
+                                           24 GB; the defaults are 1000-4000
+training_runs        1e5        5000       HBM runs an identification may ask for (n_increment, n_validation,
+                                           max_train, min_train, max_runs, max_iterations x n_increment):
+                                           0.1-3 s each; the thesis' budgets are a few hundred
 ===================  =========  =========  ================================================================
 """
 
@@ -88,6 +94,9 @@ LIMITS: dict[str, Limit] = {lim.name: lim for lim in (
     Limit("observations", 10000, 2000, "rows", "rows of an observation file"),
     Limit("simulation_samples", 5e6, 1e6, "samples", "output samples of a time integration"),
     Limit("grid_points", 2000, 500, "points", "surrogate grid of an identification"),
+    Limit("posterior_samples", 1e6, 1e5, "samples", "sampler population and posterior draws of an identification: "
+          "memory grows linearly (1e8 filled 24 GB)"),
+    Limit("training_runs", 1e5, 5000, "runs", "HBM continuation runs of an identification, 0.1-3 s each"),
 )}
 
 #: how to raise a limit, in the app's messages (a session cannot raise its own limits)

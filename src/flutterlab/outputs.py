@@ -1,6 +1,7 @@
 """Output folders and files of the commands: checked before any work, written atomically, kept on a signal.
 
-* :func:`check_out_dir`: ``--out DIR`` must be creatable, writable and not a file (before any computation);
+* :func:`check_out_dir`: ``--out DIR`` must be creatable, writable and not a file, and a folder that a result
+  replaces must be empty or a flutterlab result (before any computation);
 * :func:`save_atomic`: results are written into a fresh folder beside ``DIR`` and moved into place only
   when complete, so an interrupted run never leaves a half-written folder, and a cancelled run never
   replaces a completed result (it goes to ``DIR.cancelled``);
@@ -15,20 +16,57 @@ from __future__ import annotations
 
 from .errors import ParameterError
 
-__all__ = ["UNFINISHED", "check_out_dir", "save_atomic", "stop_on_signals", "Terminate"]
+__all__ = ["UNFINISHED", "RESULT_MARKERS", "check_out_dir", "replaceable", "save_atomic", "stop_on_signals",
+           "Terminate"]
 
 
-def check_out_dir(out):
-    """``--out DIR``: creatable, writable and not a file; checked before any computation.
+#: files that mark a folder as a flutterlab result, which a new result may replace whole (see :func:`replaceable`)
+RESULT_MARKERS = ("summary.json", "ranking.json")
 
-    Returns the path.  Raises :class:`~flutterlab.errors.ParameterError` naming the problem.
-    """
-    import os
+
+def replaceable(d) -> bool:
+    """Whether a result may replace the folder ``d`` whole: it does not exist, is empty, or is a flutterlab result
+    (it holds one of :data:`RESULT_MARKERS`).  A folder with other files is never deleted by a result."""
     from pathlib import Path
 
+    d = Path(d)
+    if not d.exists():
+        return True
+    if not d.is_dir():
+        return False
+    try:
+        names = {f.name for f in d.iterdir()}
+    except OSError:
+        return False
+    return not names or any(m in names and (d / m).is_file() for m in RESULT_MARKERS)
+
+
+def check_out_dir(out, replaces: bool = True):
+    """``--out DIR``: creatable, writable and not a file; checked before any computation.
+
+    ``replaces``: the result replaces the folder whole (``continue``, ``identify``, ``select``), so an existing
+    folder must be empty or a flutterlab result (:func:`replaceable`); a folder with other files is refused
+    instead of deleted.  Returns the path.  Raises :class:`~flutterlab.errors.ParameterError` naming the problem.
+    """
+    import os
+    import tempfile
+    from pathlib import Path
+
+    if not str(out).strip():
+        raise ParameterError("--out: empty folder name")
     d = Path(out)
     if d.exists() and not d.is_dir():
         raise ParameterError(f"--out {d}: is a file, expected a folder")
+    if replaces and d.exists():
+        here = Path.cwd().resolve()
+        if d.resolve() == here or d.resolve() in here.parents:
+            raise ParameterError(f"--out {d}: is the current folder or holds it; a result replaces its folder whole, "
+                                 f"so give a new folder name")
+        if not replaceable(d):
+            names = sorted(f.name for f in d.iterdir())
+            shown = ", ".join(names[:5]) + (", ..." if len(names) > 5 else "")
+            raise ParameterError(f"--out {d}: is a folder with other files ({shown}) and no flutterlab result in "
+                                 f"it; a result replaces its folder whole, so give a new or empty folder")
     p = d
     while not p.exists():  # the first existing ancestor must be a writable folder
         if p.parent == p:
@@ -38,6 +76,10 @@ def check_out_dir(out):
         raise ParameterError(f"--out {d}: {p} is a file, so the folder cannot be created under it")
     if not os.access(p, os.W_OK | os.X_OK):
         raise ParameterError(f"--out {d}: folder {p} is not writable")
+    try:  # a real test (os.access says yes as root, e.g. under /proc)
+        os.rmdir(tempfile.mkdtemp(prefix=".flutterlab-check-", dir=p))
+    except OSError as exc:
+        raise ParameterError(f"--out {d}: cannot create a folder in {p} ({exc.strerror or exc})") from None
     if d.exists() and any(not os.access(f, os.W_OK) for f in d.iterdir() if f.is_file()):
         raise ParameterError(f"--out {d}: holds files that are not writable")
     return d
@@ -113,7 +155,9 @@ def save_atomic(save, out, cancelled: bool = False):
     """Write results with ``save(tmpdir)`` into a fresh folder beside ``out``, then move it into place.
 
     An interrupted write never leaves a half-written ``out``; a cancelled run never replaces a
-    completed result (it goes to ``out.cancelled`` instead).  Returns the folder written.
+    completed result (it goes to ``out.cancelled`` instead); a folder that is not a flutterlab result
+    (:func:`replaceable`) is never replaced (the result goes to ``out.1``, ``out.2``, ... instead).  Returns the
+    folder written.
     """
     import os
     import shutil
@@ -129,6 +173,11 @@ def save_atomic(save, out, cancelled: bool = False):
         target = out
         if cancelled and out.exists() and _completed_result(out):
             target = out.with_name(out.name + ".cancelled")
+        k = 1
+        base = target
+        while not replaceable(target):  # other files appeared since check_out_dir: never delete them
+            target = base.with_name(f"{base.name}.{k}")
+            k += 1
         if target.exists():
             old = Path(tempfile.mkdtemp(prefix=f".{target.name}.old-", dir=out.parent))
             os.rmdir(old)

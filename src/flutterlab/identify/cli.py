@@ -68,13 +68,48 @@ def parse_settings(items) -> dict:
 
     from .settings import IdentificationSettings
 
-    known = {f.name for f in fields(IdentificationSettings)}
+    types = {f.name: str(f.type) for f in fields(IdentificationSettings)}
     out = {}
     for k, v in parse_pairs(list(items or []), "--setting").items():
-        if k not in known:
-            raise ParameterError(f"--setting: unknown setting {k!r}; known: {', '.join(sorted(known))}")
-        out[k] = _value(v)
+        if k not in types:
+            raise ParameterError(f"--setting: unknown setting {k!r}; known: {', '.join(sorted(types))}")
+        out[k] = _typed_value(k, v, types[k])
     return out
+
+
+def _typed_value(name: str, text: str, kind: str):
+    """The value of ``--setting name=text`` as the setting's type (``kind``, the field's annotation): integers
+    (also written ``1e4``), reals, true/false, LOW:HIGH ranges, names; ``none`` where the setting may be None.
+    The ranges are checked by :meth:`IdentificationSettings.validate`."""
+    v = _value(text)
+    if v is None:
+        if "None" in kind:
+            return None
+        raise ParameterError(f"--setting {name}: needs a value, got {text!r}")
+    base = kind.split("|")[0].strip()
+    if base == "int":
+        if isinstance(v, float) and v.is_integer() and abs(v) < 2 ** 53:
+            return int(v)
+        if isinstance(v, int) and not isinstance(v, bool):
+            return v
+        raise ParameterError(f"--setting {name}: expected an integer, got {text!r}")
+    if base == "float":
+        if isinstance(v, (int, float)) and not isinstance(v, bool):
+            return float(v)
+        raise ParameterError(f"--setting {name}: expected a number, got {text!r}")
+    if base == "bool":
+        if isinstance(v, bool):
+            return v
+        if v in (0, 1):
+            return bool(v)
+        raise ParameterError(f"--setting {name}: expected true or false, got {text!r}")
+    if base == "tuple":
+        if isinstance(v, tuple) and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v):
+            return tuple(float(x) for x in v)
+        raise ParameterError(f"--setting {name}: expected LOW:HIGH, got {text!r}")
+    if base == "dict":
+        raise ParameterError(f"--setting {name}: is a mapping of sampler keywords, set through the Python API")
+    return text.strip()
 
 
 def parse_priors(items) -> dict:
@@ -174,12 +209,9 @@ def _check_inputs(args, settings) -> None:
     if args.harmonics is not None and args.harmonics < 1:
         raise ParameterError(f"--harmonics must be >= 1, got {args.harmonics}")
     limits.check_system(get_model(args.model), args.harmonics)
-    for name in ("n_grid", "n_arclength"):
-        if name in settings:
-            limits.check("grid_points", settings[name], f"--setting {name}")
-    for name in ("v_min", "v_max"):
-        if settings.get(name) is not None:
-            limits.check("speed", settings[name], f"--setting {name}")
+    from .settings import IdentificationSettings
+
+    IdentificationSettings.from_kwargs(**settings)  # types, ranges and cost limits of every --setting
 
 
 def _store(args):
@@ -449,7 +481,7 @@ def run_pseudo(args, sets=None) -> int:
         limits.check("harmonics", H, "--harmonics")
     if out.is_dir():
         raise ParameterError(f"--out {out}: is a folder, expected a file name FILE.csv")
-    check_out_dir(out.parent)
+    check_out_dir(out.parent, replaces=False)
     noise = 0.05 if noise is None else float(noise)
     seed = 1 if seed is None else int(seed)
     is_tr9 = str(args.model).strip().lower() == "tr9"

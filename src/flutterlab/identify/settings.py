@@ -135,23 +135,55 @@ class IdentificationSettings:
         return st
 
     def validate(self) -> None:
-        """Raise :class:`~flutterlab.errors.ParameterError` for a setting out of its range."""
+        """Raise :class:`~flutterlab.errors.ParameterError` for a setting of the wrong type or out of its range, and
+        :class:`~flutterlab.limits.LimitError` for one whose cost exceeds a limit (:mod:`flutterlab.limits`:
+        ``posterior_samples``, ``training_runs``, ``continuation_points``, ``grid_points``), before any work."""
+        from .. import limits
+
+        for name, low in _INT_SETTINGS.items():
+            _check_int(name, getattr(self, name), low)
+        for name, low in _OPTIONAL_INT_SETTINGS.items():
+            if getattr(self, name) is not None:
+                _check_int(name, getattr(self, name), low)
+        for name, (low, high, closed) in _FLOAT_SETTINGS.items():
+            _check_float(name, getattr(self, name), low, high, closed)
+        for name, (low, high, closed) in _OPTIONAL_FLOAT_SETTINGS.items():
+            if getattr(self, name) is not None:
+                _check_float(name, getattr(self, name), low, high, closed)
+        for name in ("calibrate_std", "surrogate_variance", "mirror"):
+            if not isinstance(getattr(self, name), (bool, np.bool_)):
+                raise ParameterError(f"setting {name!r} must be true or false, got {getattr(self, name)!r}")
+        if self.amplitude_range is not None:
+            ar = self.amplitude_range
+            if (not isinstance(ar, (tuple, list)) or len(ar) != 2
+                    or not all(isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool)
+                               and math.isfinite(float(v)) for v in ar)
+                    or not 0 <= float(ar[0]) < float(ar[1])):
+                raise ParameterError(f"setting 'amplitude_range' must be LOW:HIGH with 0 <= LOW < HIGH (finite), "
+                                     f"got {ar!r}")
+        if not isinstance(self.sampler_options, dict):
+            raise ParameterError(f"setting 'sampler_options' must be a mapping, got {self.sampler_options!r}")
+        if self.form is not None and not isinstance(self.form, str):
+            raise ParameterError(f"setting 'form' must be a name, got {self.form!r}")
+        for name in ("n_samples", "n_band_samples"):
+            if getattr(self, name) is not None:
+                limits.check("posterior_samples", getattr(self, name), f"setting {name}")
+        for name in ("n_increment", "n_validation", "max_train", "min_train", "max_runs"):
+            if getattr(self, name) is not None:
+                limits.check("training_runs", getattr(self, name), f"setting {name}")
+        limits.check("training_runs", self.max_iterations * self.n_increment, "setting max_iterations x n_increment")
+        limits.check("continuation_points", self.max_points, "setting max_points")
+        for name in ("n_grid", "n_arclength"):
+            limits.check("grid_points", getattr(self, name), f"setting {name}")
+        for name in ("v_min", "v_max"):
+            if getattr(self, name) is not None:
+                limits.check("speed", getattr(self, name), f"setting {name}")
         if self.measure not in ("amp", "a1"):
             raise ParameterError(f"setting 'measure' must be 'amp' or 'a1', got {self.measure!r}")
         if self.features not in FEATURES:
             raise ParameterError(f"setting 'features' must be one of {', '.join(FEATURES)}, got {self.features!r}")
-        if not _is_int(self.hopf_index) or self.hopf_index < 0:
-            raise ParameterError(f"setting 'hopf_index' must be an integer >= 0, got {self.hopf_index!r}")
-        if not _is_int(self.n_arclength) or self.n_arclength < 4:
-            raise ParameterError(f"setting 'n_arclength' must be an integer >= 4, got {self.n_arclength!r}")
-        if self.sigma_amp is not None and not (math.isfinite(float(self.sigma_amp)) and float(self.sigma_amp) > 0):
-            raise ParameterError(f"setting 'sigma_amp' must be positive, got {self.sigma_amp!r}")
         if self.box_rule not in ("3sigma", "support"):
             raise ParameterError(f"setting 'box_rule' must be '3sigma' or 'support', got {self.box_rule!r}")
-        for name in ("n_increment", "n_validation", "n_grid", "n_iterations", "max_iterations", "n_band_samples"):
-            v = getattr(self, name)
-            if not _is_int(v) or v < (2 if name == "n_grid" else 1):
-                raise ParameterError(f"setting {name!r} must be a positive integer, got {v!r}")
 
     def budget(self, schedule) -> tuple[float, int, int]:
         """``(accuracy, max_train, min_train)`` with the defaults of the width ``schedule``
@@ -202,6 +234,36 @@ class IdentificationSettings:
 
 def _is_int(v) -> bool:
     return not isinstance(v, bool) and isinstance(v, (int, np.integer))
+
+
+#: integer settings and their smallest value (IdentificationSettings.validate)
+_INT_SETTINGS = {"n_increment": 1, "n_validation": 1, "patience": 1, "n_iterations": 1, "max_iterations": 1,
+                 "n_grid": 2, "max_points": 2, "n_band_samples": 1, "max_extensions": 0, "hopf_index": 0,
+                 "n_arclength": 4, "max_modes": 1}
+#: integer settings that may be None (the scheme's default)
+_OPTIONAL_INT_SETTINGS = {"max_train": 1, "min_train": 0, "max_runs": 1, "n_samples": 2}
+#: real settings: (low, high, whether low itself is allowed); every value must be finite
+_FLOAT_SETTINGS = {"max_step": (0.0, math.inf, False), "stability_weight": (0.0, math.inf, True),
+                   "stability_floor": (0.0, 1.0, True), "box_sigmas": (0.0, math.inf, False),
+                   "pbox_width": (0.0, math.inf, True), "nu": (0.0, math.inf, False),
+                   "min_mode_mass": (0.0, 1.0, True)}
+_OPTIONAL_FLOAT_SETTINGS = {"accuracy": (0.0, math.inf, False), "v_max": (0.0, math.inf, False),
+                            "v_min": (0.0, math.inf, True), "sigma_amp": (0.0, math.inf, False)}
+
+
+def _check_int(name, v, low) -> None:
+    if not _is_int(v) or v < low:
+        raise ParameterError(f"setting {name!r} must be an integer >= {low}, got {v!r}")
+
+
+def _check_float(name, v, low, high, closed) -> None:
+    ok = isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool)
+    x = float(v) if ok else math.nan
+    if name == "nu" and x == math.inf:  # the Matern limit: a squared-exponential kernel
+        return
+    if not (ok and math.isfinite(x) and (x >= low if closed else x > low) and x <= high):
+        rng = f"{'>=' if closed else '>'} {low:g}" + (f" and <= {high:g}" if math.isfinite(high) else "")
+        raise ParameterError(f"setting {name!r} must be a finite number {rng}, got {v!r}")
 
 
 def prior_box(params, prior) -> tuple[tuple, np.ndarray, np.ndarray]:
