@@ -351,6 +351,19 @@ def test_linear_model_is_reported_as_such(tmp_path, capsys):
     assert not (tmp_path / "o").exists()
 
 
+def test_freeplay_without_gap_is_reported_as_linear(tmp_path, capsys):
+    """delta = 0 makes the freeplay force the linear spring Knl x: it printed ~400 folds at V = -5.9 m/s, exit 0."""
+    rc = main(["continue", "aerofoil-r1-freeplay", "-H", "5", "--set", "delta=0", "--out", str(tmp_path / "o")])
+    one_line_error(capsys, 2, rc, "freeplay gap delta = 0", "linear spring Knl x", "no LCO to continue")
+    assert not (tmp_path / "o").exists()
+    from flutterlab import get_model
+    from flutterlab.continuation import Continuation
+    from flutterlab.errors import ParameterError
+
+    with pytest.raises(ParameterError, match="freeplay without gap"):
+        Continuation(get_model("aerofoil-r1-freeplay", delta=0.0), 5)
+
+
 def test_linear_model_in_the_library():
     from flutterlab import get_model
     from flutterlab.continuation import Continuation

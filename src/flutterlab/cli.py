@@ -233,6 +233,14 @@ def cmd_continue(args):
         lo, hi = args.v_min or 0.0, args.v_max or 100.0
         fl = [c.V for c in linear_analysis(sysm, lo, hi).onsets]
         at = f"V = {fl[0]:.6g} m/s" if fl else f"no flutter speed in [{lo:g}, {hi:g}] m/s"
+        from .models.nonlinearity import Freeplay
+
+        gapless = [nl for nl in sysm.nonlinearities if isinstance(nl, Freeplay) and nl.gap == 0.0 and nl.stiffness != 0.0]
+        if gapless:
+            nl = gapless[0]
+            raise FlutterlabError(f"model {sysm.name!r}: freeplay gap {nl.names[0]} = 0: the force is the linear spring "
+                                  f"{nl.names[1]} x, so the model is linear and has no LCO to continue; give a gap > 0 "
+                                  f"(or put the spring into K and use the linear flutter analysis)")
         raise FlutterlabError(f"model {sysm.name!r}: no nonlinearity: the branch is a vertical line at the flutter "
                               f"speed ({at}); there is no LCO amplitude to continue")
     from .outputs import save_atomic, stop_on_signals

@@ -218,8 +218,9 @@ class Continuation:
         from ..models.nonlinearity import is_linear
 
         if system.nonlinearities and is_linear(system.nonlinearities):  # no LCO to follow: say so instead of tracing spurious folds
-            raise ParameterError(f"model {system.name!r}: no nonlinearity (all nonlinear coefficients are 0): the "
-                                 "branch is a vertical line at the flutter speed (see the linear flutter analysis)")
+            raise ParameterError(f"model {system.name!r}: no nonlinearity (the nonlinear forces are linear: all "
+                                 "nonlinear coefficients 0, or a freeplay without gap): the branch is a vertical line at "
+                                 "the flutter speed (see the linear flutter analysis)")
         self.problem = HBMProblem(system, harmonics, n_time)
         if hill_sorting not in HILL_SORTINGS:
             raise ParameterError(f"hill_sorting must be imag, weight or hybrid, got {hill_sorting!r}")

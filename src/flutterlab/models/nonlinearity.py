@@ -270,7 +270,8 @@ class UserNonlinearity(Nonlinearity):
 def is_linear(nonlinearities) -> bool:
     """True when the nonlinear forces are identically linear in the displacements (or absent).
 
-    Polynomials: every coefficient of a power >= 2 is zero; freeplay: zero stiffness; any other
+    Polynomials: every coefficient of a power >= 2 is zero; freeplay: zero stiffness or no gap (then the force is
+    the linear spring ``stiffness * x``); any other
     nonlinearity: ``f(x) = J(0) x`` at amplitudes 1e-3 .. 1 of each sign (relative 1e-12).
     Such a model has no LCO: the "branch" from the Hopf point is a vertical line at the
     flutter speed (any amplitude), so continuing it only produces spurious folds.
@@ -280,7 +281,7 @@ def is_linear(nonlinearities) -> bool:
             if any(c != 0.0 for p, c in zip(nl.powers, nl.coefficients) if p >= 2):
                 return False
         elif isinstance(nl, Freeplay):
-            if nl.stiffness != 0.0:
+            if nl.stiffness != 0.0 and nl.gap != 0.0:  # no gap: the linear spring stiffness * x
                 return False
         else:
             k = len(nl.dofs)
