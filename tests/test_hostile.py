@@ -104,6 +104,10 @@ def test_check_system_limits_dofs_and_hbm_size():
     (["convergence", "rig-cfg1-lee", "--harmonics", "1,2,300"], ["harmonics H = 300"]),
     (["simulate", "rig-cfg1-lee", "--speed", "16", "--t-end", "1e9"], ["simulation_samples", "--t-end 1e+09 s"]),
     (["simulate", "rig-cfg1-lee", "--speed", "1e12"], ["--speed = 1e+12 m/s"]),
+    (["simulate", "rig-cfg1-lee", "--speed", "16", "--dt", "1e-9"], ["--dt 1e-09 s: output samples", "simulation_samples"]),
+    # a huge initial state makes the cubic spring's frequency (and so the default output step) absurd: 12.9 PiB asked
+    (["simulate", "rig-cfg1-lee", "--speed", "16", "--initial", "1e10"], ["Jacobian at X0", "simulation_samples"]),
+    (["plot", "o", "--width", "100000000"], ["--width must be 400-8000 px"]),
     (["pseudo", "rig-cfg1-lee", "--out", "p.csv", "--k", "1000000"], ["observations"]),
 ])
 def test_size_limits_before_any_work(argv, needles, capsys, tmp_path, monkeypatch):

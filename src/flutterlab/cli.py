@@ -369,6 +369,8 @@ def cmd_simulate(args):
     if args.dt is not None:  # a uniform step: end on the last multiple of dt
         if not (np.isfinite(args.dt) and 0 < args.dt < args.t_end):
             raise ParameterError(f"--dt must be a time step in (0, --t-end) s, got {args.dt!r}")
+        limits.check("simulation_samples", args.t_end / args.dt, f"--dt {args.dt:g} s: output samples "
+                     f"(--t-end {args.t_end:g} s / --dt)")
         t_end = args.dt * np.floor(args.t_end / args.dt + 1e-9)
     th = simulate(sysm, args.speed, X0, t_end, dt_out=args.dt)
     if args.out:
@@ -405,11 +407,16 @@ def cmd_datasets(args):
     return 0
 
 
+#: widest figure ``plot --width`` draws (px; a 16:10 PNG of 8000 px is ~50 Mpixel, ~200 MB to draw)
+MAX_FIGURE_WIDTH = 8000
+
+
 def cmd_plot(args):
     from .figures import plot_output
 
-    if args.width < 400:
-        raise ParameterError(f"--width must be at least 400 px, got {args.width}")
+    if not 400 <= args.width <= MAX_FIGURE_WIDTH:
+        raise ParameterError(f"--width must be {400}-{MAX_FIGURE_WIDTH} px, got {args.width} (the image's memory "
+                             f"grows with the square of the width: 12000 px took 430 MB)")
     t0 = time.perf_counter()
     files = plot_output(args.path, width_px=args.width, html=not args.no_html)
     for f in files:

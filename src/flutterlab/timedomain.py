@@ -488,12 +488,20 @@ def simulate(
     blowup = _check_positive("blowup", blowup)
     method = _check_method(method)
     fld = _Field(system, V)
+    what = "dt_out"
     if dt_out is None:
         w = _oscillation_frequency(fld, X0)
         if w > 0:
             dt_out = 2 * math.pi / w / max(8, int(samples_per_period))
+            what = (f"the default output step ({samples_per_period} samples per period of the fastest oscillation "
+                    f"of Q(V) and of the Jacobian at X0, {w / (2 * math.pi):.3g} Hz)")
     if dt_out is not None:
         dt_out = _check_positive("dt_out", dt_out)
+        from . import limits
+
+        # the output array is allocated before the integration: its size is bounded first
+        limits.check("simulation_samples", (t_end - t_start) / dt_out,
+                     f"output samples over {t_end - t_start:g} s at {what} = {dt_out:.3g} s")
         n_out = int(math.floor((t_end - t_start) / dt_out + 1e-9)) + 1
         t_eval = t_start + dt_out * np.arange(n_out)
         if t_eval[-1] < t_end - 1e-12 * max(1.0, abs(t_end)):
