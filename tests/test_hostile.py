@@ -295,6 +295,14 @@ def test_identify_path_and_scheduler_probes(probe, tmp_path, capsys, obs_csv):
     (["convergence", "rig-cfg1-lee", "--harmonics", "a,b"], ["--harmonics expects comma-separated integers"]),
     (["convergence", "rig-cfg1-lee", "--harmonics", "3", "--dof", "zeta"], ["--dof 'zeta'"]),
     (["convergence", "rig-cfg1-lee", "--harmonics", "3", "--speeds", "x"], ["--speeds"]),
+    (["convergence", "rig-cfg1-lee", "--harmonics", "5,5"], ["--harmonics: [5] given more than once"]),
+    # each order is a whole continuation: 3000 of them ran for ever
+    (["convergence", "rig-cfg1-lee", "--harmonics", ",".join(map(str, range(1, 40)))], ["at most 12 harmonic orders"]),
+    (["convergence", "rig-cfg1-lee", "--harmonics", "3", "--v-max", "18.5", "--speeds", "50"],
+     ["--speeds 50 m/s: outside the branch's speed range"]),
+    (["onset", "nowhere", "--harmonics", "0", "--out", "o"], ["--harmonics must be >= 1"]),
+    (["onset", "nowhere", "--harmonics", "500", "--out", "o"], ["--harmonics = 500", "harmonics = 100"]),
+    (["onset", "nowhere", "--seed", "-1", "--out", "o"], ["--seed must be >= 0"]),
 ])
 def test_malformed_options_are_messages(argv, needles, capsys):
     one_line_error(capsys, 2, main(argv), *needles)

@@ -84,3 +84,21 @@ def test_cli_onset_from_identification_folder(tmp_path, capsys):
     assert {"onset_speed", "flutter_speed", "p_subcritical"} <= set(s)
     assert s["p_subcritical"] == 1.0
     assert main(["onset", str(tmp_path / "missing"), "--out", str(out)]) == 2
+
+
+def test_posterior_on_few_points_is_computed_exactly_at_each(rig):
+    """Weights on 3 of 49 draws (a degenerate importance-sampling posterior): the resampled draws hold 3 distinct
+    values, so harmonic balance runs at each of them (a Kriging fit on the repeated design points hung); the onset
+    of each draw is that of a direct continuation, and a note says the posterior rests on few points."""
+    rng = np.random.default_rng(5)
+    samples = np.column_stack([rng.normal(750.67, 20.0, 49), rng.normal(5007.38, 250.0, 49)])
+    w = np.full(49, 1e-12)
+    w[[3, 17, 30]] = [5.0, 2.0, 1.0]
+    od = onset_distribution(rig, ("Ka2", "Ka3"), samples, w, harmonics=H, n_draws=300, max_design=24, v_max=40.0,
+                            rng=2)
+    assert od.status == "completed" and "every one of the 3 distinct posterior draws" in od.message
+    assert any("only 3 distinct parameter values" in n for n in od.notes)
+    for j in (3, 17, 30):
+        von, _, _ = lco_onset_speed(rig.with_parameters(Ka2=samples[j, 0], Ka3=samples[j, 1]), H, 0.0, 40.0)
+        assert np.any(np.abs(od.onset_mean - von) < 1e-9 * von)  # the same continuation, to rounding
+    assert np.all(od.onset_std == 0.0)

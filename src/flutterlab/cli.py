@@ -288,6 +288,10 @@ def cmd_continue(args):
     return 1 if branch.status == "failed" or interrupted else 0
 
 
+#: most harmonic orders ``convergence --harmonics`` compares (each is one whole continuation)
+MAX_CONVERGENCE_ORDERS = 12
+
+
 def cmd_convergence(args):
     from .continuation import harmonic_convergence
 
@@ -297,12 +301,22 @@ def cmd_convergence(args):
     Hs = _int_list(args.harmonics, "--harmonics")
     if min(Hs) < 1:
         raise FlutterlabError(f"--harmonics must be >= 1, got {min(Hs)}")
+    if len(set(Hs)) != len(Hs):
+        raise ParameterError(f"--harmonics: {sorted(h for h in set(Hs) if Hs.count(h) > 1)} given more than once")
+    if len(Hs) > MAX_CONVERGENCE_ORDERS:  # one whole continuation each
+        raise ParameterError(f"--harmonics: at most {MAX_CONVERGENCE_ORDERS} harmonic orders (one continuation "
+                             f"each), got {len(Hs)}")
     for H in Hs:
         limits.check_system(sysm, H)
     speeds = _float_list(args.speeds, "--speeds") if args.speeds else []
     for v in speeds:
         limits.check("speed", v, "--speeds")
     limits.check_speed_range(args.v_min, args.v_max)
+    lo, hi = (args.v_min if args.v_min is not None else 0.0), args.v_max
+    bad = [v for v in speeds if not (v > lo and (hi is None or v <= hi))]
+    if bad:
+        raise ParameterError(f"--speeds {', '.join(f'{v:g}' for v in bad)} m/s: outside the branch's speed range "
+                             f"({lo:g}, {'the model range' if hi is None else f'{hi:g}'}] m/s")
     _dof(sysm, args.dof)
     opts = {k: getattr(args, k) for k in ("v_min", "v_max") if getattr(args, k) is not None}
     if args.plot and not args.out:

@@ -207,6 +207,14 @@ def cmd_onset(args) -> int:
             raise ParameterError(f"--{name.replace('_', '-')} must be in [2, 100000], got {v}")
     if not (math.isfinite(args.accuracy) and args.accuracy > 0):
         raise ParameterError(f"--accuracy must be > 0, got {args.accuracy!r}")
+    if args.harmonics is not None:
+        from .. import limits
+
+        if args.harmonics < 1:
+            raise ParameterError(f"--harmonics must be >= 1, got {args.harmonics}")
+        limits.check("harmonics", args.harmonics, "--harmonics")
+    if args.seed < 0:
+        raise ParameterError(f"--seed must be >= 0, got {args.seed}")
     od = onset_from_identification(args.identification, model=args.model, harmonics=args.harmonics,
                                    n_draws=args.n_draws, n_design=args.n_design, max_design=args.max_design,
                                    accuracy=args.accuracy, rng=args.seed)

@@ -250,13 +250,31 @@ def onset_distribution(system, names, samples, weights=None, harmonics: int = HA
                 progress(len(y) / max(total, 1), f"onset speed by harmonic balance: {len(y)} of at most {total} runs")
 
     validation = []
-    design = _maximin(U, min(n_design, total), [], rng)
-    compute(design)
     gp = None
     mean = np.full(len(draws), np.nan)
     std = np.full(len(draws), np.nan)
     status, message = "completed", ""
-    while True:
+    # a posterior whose weight sits on few points resamples into few distinct draws: harmonic balance at each of
+    # them is exact and cheaper than a surrogate (a Kriging fit on repeated design points hung)
+    uniq, first, inverse = np.unique(draws, axis=0, return_index=True, return_inverse=True)
+    ess = post.ess()  # Kish's, of the importance weights
+    if len(uniq) <= total:
+        compute(first.tolist())
+        yu = np.array([y[j] for j in first])
+        mean, std = yu[np.ravel(inverse)], np.zeros(len(draws))
+        if not np.isfinite(yu).any():
+            status, message = "failed", f"none of the {len(uniq)} onset runs converged"
+        else:
+            message = f"harmonic balance at every one of the {len(uniq)} distinct posterior draws (no surrogate)"
+        if len(uniq) < 20:
+            notes.append(f"the {len(draws)} posterior draws hold only {len(uniq)} distinct parameter values"
+                         + f" (effective sample size {ess:.3g})"
+                         + ": the posterior rests on few points, so the onset distribution shows its spread poorly")
+        design = first.tolist()
+    else:
+        design = _maximin(U, min(n_design, total), [], rng)
+        compute(design)
+    while len(uniq) > total:
         Xd = draws[design][:, spread] if spread.any() else np.zeros((len(design), 1))
         yd = np.array([y[j] for j in design])
         ok = np.isfinite(yd)
@@ -347,7 +365,9 @@ def onset_from_identification(directory, model=None, harmonics: int | None = Non
         raise DataFileError(f"{str(d / 'posterior.csv')!r} holds no samples (the identification did not finish)")
     st = summ.get("settings", {}) or {}
     system = get_model(model or summ.get("model", ""))
-    H = int(harmonics or st.get("harmonics", 5))
+    H = int(harmonics if harmonics is not None else st.get("harmonics", 5))
+    if H < 1:
+        raise ParameterError(f"harmonics must be >= 1, got {H}")
     opts = {"v_max": float(st.get("v_max") or 100.0), "hopf_index": int(st.get("hopf_index") or 0)}
     if st.get("v_min") is not None:
         opts["v_min"] = float(st["v_min"])
