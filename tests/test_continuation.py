@@ -189,3 +189,27 @@ def test_branch_round_trip(tmp_path, rig_h8):
     assert np.allclose(again.multipliers(), br.multipliers())
     assert np.array_equal(again.stable, br.stable)
     assert np.allclose(again.measure("amp", "alpha"), br.measure("amp", "alpha"))
+
+
+def test_orbit_at_speed_is_the_higher_order_branch_point(rig, rig_h8):
+    """The stability-change check re-converges an orbit at H' from the padded H coefficients at its own speed
+    (continuation/resolution.py): it is the point of a whole H' = 10 continuation at that speed, to Newton's
+    tolerance (frequency 1e-9, coefficients 1e-7 relative), and its dense Hill verdicts are those of that branch."""
+    from flutterlab.continuation.resolution import check_stability_change, orbit_at_speed
+    from flutterlab.hbm.residual import HBMProblem
+
+    cont10 = Continuation(rig, 10, "hill", v_max=22.0)
+    cont10.run()
+    p10 = HBMProblem(rig, 10)
+    for V in (15.0, 17.0):
+        for p in rig_h8.points_at_speed(V):
+            a0 = np.zeros((21, 1))
+            a0[:17] = p.coefficients
+            a, w, _ = orbit_at_speed(p10, a0, p.omega, p.V)
+            q = min(cont10.points_at_speed(V), key=lambda q: abs(q.coefficients[1:3] - a[1:3]).max())
+            assert w == pytest.approx(q.omega, rel=1e-9)
+            assert np.abs(a - q.coefficients).max() < 1e-7 * np.abs(a).max()
+    # two neighbouring points on either side of nothing: the check repeats both verdicts
+    pts = [p for p in rig_h8.branch.points if p.kind == "regular" and 15.0 < p.V < 16.0]
+    chk = check_stability_change(rig, 8, pts[0], pts[1])
+    assert chk.harmonics == 10 and chk.confirmed is True and chk.stable == (pts[0].stable, pts[1].stable)

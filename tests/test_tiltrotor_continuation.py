@@ -236,6 +236,30 @@ def test_whirl_branch_from_the_second_hopf_point(tr9, whirl_h8):
     assert 0.17 < b1c.min() and b1c.max() < 0.27
 
 
+def test_stability_changes_that_a_higher_order_does_not_repeat_are_said_so(tr9, tr9_h8, whirl_h8):
+    """At H = 8 Hill's method puts a real multiplier of 0.98-0.99 just above 1 between ~305 and ~310 m/s on the whirl
+    branch (two branch points).  The time-domain multipliers of the exact orbit (shooting) there are below 1, and
+    so are Hill's at H' = 10 on the re-converged orbits: both changes are marked not confirmed, and the branch's
+    message says that the stability there is not resolved at H = 8.  The beta_0 branch's Neimark-Sacker points are
+    confirmed (its multipliers are converged at H = 8: the same changes for H = 3 to 16)."""
+    br = whirl_h8.branch
+    bps = [c for c in br.stability_changes if c["kind"] == "branch-point"]
+    assert len(bps) == 2 and 300.0 < bps[0]["V"] < bps[1]["V"] < 315.0
+    for c in bps:
+        assert c["check"]["confirmed"] is False and c["check"]["harmonics"] == 10
+        assert c["check"]["stable"] == [True, True]
+        assert f"the branch-point at V = {c['V']:.6g} m/s is not confirmed at H = 10" in br.message
+    assert "not resolved at H = 8" in br.message
+    inside = [p for p in br.points if p.kind == "regular" and bps[0]["V"] < p.V < bps[1]["V"]]
+    p = inside[0]
+    assert not p.stable  # Hill at H = 8
+    ref = time_stability(tr9, p.V, p.initial_state(), 2 * np.pi / p.omega)  # shooting: the exact orbit's
+    assert ref.stable and ref.mu_max < 0.999, ref.mu_max
+    ns = [c for c in tr9_h8.branch.stability_changes if c["kind"] == "Neimark-Sacker"]
+    assert len(ns) == 2 and all(c["check"]["confirmed"] is True for c in ns)
+    assert "not confirmed" not in tr9_h8.branch.message
+
+
 @pytest.mark.parametrize("V", (250.0, 300.0))
 def test_whirl_stable_lcos_match_time_integration(tr9, whirl_h8, V):
     p = _whirl_lco(whirl_h8, V)

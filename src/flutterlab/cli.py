@@ -282,7 +282,11 @@ def cmd_continue(args):
     for f in branch.folds:
         print(f"  fold: {vl} = {f['V']:.7f}{sp}, omega = {f['omega']:.5f} {om}")
     for s in branch.stability_changes:
-        print(f"  stability change ({s['kind']}): {vl} = {s['V']:.7f}{sp}")
+        chk = s.get("check") or {}
+        said = {True: f" (the same verdicts at H = {chk.get('harmonics')})",
+                False: f" - NOT CONFIRMED at H = {chk.get('harmonics')}: not resolved at this H (see the message above)",
+                None: f" (not checked at H = {chk.get('harmonics')}: {chk.get('reason')})"}
+        print(f"  stability change ({s['kind']}): {vl} = {s['V']:.7f}{sp}{said[chk['confirmed']] if chk else ''}")
     if not interrupted:
         draw_plots(out, args.plot)
     return 1 if branch.status == "failed" or interrupted else 0

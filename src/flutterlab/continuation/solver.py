@@ -78,6 +78,12 @@ class ContinuationOptions:
         Newton iterations the step-length control aims at.
     locate_folds, locate_stability_changes
         Refine and record folds / stability changes.
+    check_stability_changes
+        Check every located stability change (not the folds) at a higher harmonic order: the two bracketing
+        points are re-converged and their multipliers computed by the dense Hill method there
+        (:mod:`flutterlab.continuation.resolution`); the change's record gets ``check`` and the branch's message
+        names the changes whose verdicts the higher order does not repeat.  Not for the time-domain method
+        (its multipliers are those of the exact orbit).
     """
 
     v_min: float | None = None
@@ -96,6 +102,7 @@ class ContinuationOptions:
     rel_tol_special: float = 1e-8
     locate_folds: bool = True
     locate_stability_changes: bool = True
+    check_stability_changes: bool = True
 
     def validate(self):
         """Raise :class:`~flutterlab.errors.ParameterError` naming the first out-of-range option."""
@@ -257,6 +264,7 @@ class Continuation:
         )
         self._t_cont = 0.0
         self._t_stab = 0.0
+        self._change_notes: list[str] = []  # stability changes a higher order does not confirm (_check_change)
         self.hill_sorting = hill_sorting
         self._stability_eval = method.along_branch(self.problem)
         #: the Hill root tracker of a tracked Hill method (None otherwise)
@@ -283,7 +291,7 @@ class Continuation:
         finally:
             if limiter is not None:
                 limiter.restore_original_limits()
-            for note in getattr(self._tracker, "notes", lambda: [])():
+            for note in list(getattr(self._tracker, "notes", lambda: [])()) + self._change_notes:
                 if note not in self.branch.message:
                     self.branch.message = f"{self.branch.message}; {note}" if self.branch.message else note
             self.branch.wall_time_s = time.perf_counter() - t0
@@ -626,12 +634,35 @@ class Continuation:
                         kind = "branch-point"
                     rec.update({"kind": kind, "multiplier": [crit.real, crit.imag],
                                 "from_stable": bool(prev_pt.stable), "to_stable": bool(new_pt.stable)})
+                    if o.check_stability_changes and self.stability not in ("time", "none"):
+                        self._check_change(rec, prev_pt, new_pt)
                     br.stability_changes.append(rec)
                     specials.append(spt)
             for spt in sorted(specials, key=lambda q: q.s):
                 yield self._emit(spt)
             yield self._emit(new_pt, new)
             st, ds = new, ds_next
+
+    def _check_change(self, rec: dict, before: BranchPoint, after: BranchPoint) -> None:
+        """The check of a stability change at a higher order (option ``check_stability_changes``): ``rec["check"]``,
+        and a note for the branch's message when the change is not confirmed or could not be checked."""
+        from .resolution import check_stability_change
+
+        t0 = time.perf_counter()
+        chk = check_stability_change(self.system, self.problem.harmonics, before, after, sorting=self.hill_sorting)
+        self._t_stab += time.perf_counter() - t0
+        rec["check"] = chk.to_dict()
+        H, H2, u = self.problem.harmonics, chk.harmonics, self._speed_unit
+        where = f"the {rec['kind']} at V = {rec['V']:.6g}{u}"
+        if chk.confirmed is False:
+            words = ["stable" if s_ else "unstable" for s_ in chk.stable]
+            self._change_notes.append(
+                f"{where} is not confirmed at H = {H2}: there the LCOs at {chk.V[0]:.6g} and {chk.V[1]:.6g}{u} are "
+                f"{words[0]} and {words[1]} (mu_max {chk.mu_max[0]:.4g}, {chk.mu_max[1]:.4g}), so the stability near "
+                f"it is not resolved at H = {H}: raise the harmonics (flutterlab convergence) or use the time-domain "
+                f"stability")
+        elif chk.confirmed is None:
+            self._change_notes.append(f"{where} could not be checked at H = {H2}: {chk.reason}")
 
     def _refine(self, st: ContinuationState, ds: float, g, g0: float, g1: float, need_point=False, tol=None, g_tol=None):
         """Illinois root of g along the step from ``st`` (sigma in (0, ds)); a converged ContinuationState or None."""
