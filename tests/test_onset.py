@@ -40,6 +40,11 @@ def test_p_subcritical_is_exact_across_the_bautin_point(rig):
     np.testing.assert_array_equal(od.l1 > 0, draws[:, 0] < bt["Ka3"])
     assert od.p_subcritical == pytest.approx(float(np.mean(draws[:, 0] < bt["Ka3"])), abs=1e-12)
     assert 0.3 < od.p_subcritical < 0.7
+    # the Hopf point is on its branch: no onset above the flutter speed (a surrogate across the Bautin point
+    # overshot it for 23 % of the draws of a rig identification), and the CDF is 1 from V_F on
+    assert np.all(od.onset_mean <= od.flutter_speed) and np.all(od.onset_draws <= od.flutter_speed)
+    assert np.all(od.cdf_onset[od.V >= od.flutter_speed.max()] == 1.0)
+    assert np.all(od.cdf_onset_lower <= od.cdf_onset_upper)
 
 
 def test_onset_surrogate_against_direct_continuation(rig):

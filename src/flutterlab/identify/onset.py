@@ -323,17 +323,29 @@ def onset_distribution(system, names, samples, weights=None, harmonics: int = HA
                      "the band (cdf_onset_lower/upper) shows how far the CDF can be trusted")
     if failed:
         notes.append(f"{failed} onset run(s) failed or ended early; they are left out of the surrogate")
+    # the Hopf point is on its branch, so V_on <= V_F exactly: a surrogate mean above V_F is impossible, and each
+    # draw's onset is min(surrogate, V_F) (a distribution censored at V_F)
+    capped = np.isfinite(Vf) & np.isfinite(mean) & (mean > Vf)
+    if capped.any():
+        notes.append(f"the onset surrogate predicted an onset above the flutter speed for {int(capped.sum())} of "
+                     f"{len(draws)} draws ({100 * capped.mean():.1f} %), which cannot be (the Hopf point is on its "
+                     f"branch): those onsets are set to the flutter speed"
+                     + ("; so many point to a poor surrogate: raise --max-design" if capped.mean() > 0.05 else ""))
+    cap = np.where(np.isfinite(Vf), Vf, np.inf)
+    mean = np.minimum(mean, cap)
     eps = rng.standard_normal(len(draws))
-    onset_draws = mean + np.nan_to_num(std) * eps
+    onset_draws = np.minimum(mean + np.nan_to_num(std) * eps, cap)
     lo_v = np.nanmin(np.concatenate([mean - 3 * np.nan_to_num(std), Vf]))
     hi_v = np.nanmax(np.concatenate([mean + 3 * np.nan_to_num(std), Vf]))
     pad = 0.05 * max(hi_v - lo_v, 1e-3 * max(abs(hi_v), 1.0))
     grid = np.linspace(lo_v - pad, hi_v + pad, int(n_grid))
     okm = np.isfinite(mean)
     s_safe = np.maximum(np.nan_to_num(std[okm]), 1e-12 * max(abs(hi_v), 1.0))
-    cdf = ndtr((grid[:, None] - mean[okm][None, :]) / s_safe[None, :]).mean(axis=1) if okm.any() else np.full(grid.size, np.nan)
-    lower = ((mean[okm] + 2 * np.nan_to_num(std[okm]))[None, :] < grid[:, None]).mean(axis=1)
-    upper = ((mean[okm] - 2 * np.nan_to_num(std[okm]))[None, :] < grid[:, None]).mean(axis=1)
+    above = grid[:, None] >= cap[okm][None, :]  # at and above V_F every draw has its onset
+    cdf = (np.where(above, 1.0, ndtr((grid[:, None] - mean[okm][None, :]) / s_safe[None, :])).mean(axis=1)
+           if okm.any() else np.full(grid.size, np.nan))
+    lower = (np.minimum(mean[okm] + 2 * np.nan_to_num(std[okm]), cap[okm])[None, :] < grid[:, None]).mean(axis=1)
+    upper = (np.minimum(mean[okm] - 2 * np.nan_to_num(std[okm]), cap[okm])[None, :] < grid[:, None]).mean(axis=1)
     okf = np.isfinite(Vf)
     cdf_f = (Vf[okf][None, :] <= grid[:, None]).mean(axis=1)
     return OnsetDistribution(names=names, V=grid, cdf_onset=cdf, cdf_onset_lower=lower, cdf_onset_upper=upper,
