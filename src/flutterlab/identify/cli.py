@@ -411,7 +411,16 @@ def run_select(args) -> int:
         _plot(out, True)
         for name in sel.results:
             _plot(out / name, True)
-    return 0 if all(e["status"] == "completed" for e in sel.entries) else 1
+    statuses = [e["status"] for e in sel.entries]
+    if all(st == "completed" for st in statuses):
+        return 0
+    bad = [f"{e['candidate']} ({e['status']})" for e in sel.entries if e["status"] != "completed"]
+    if all(st in ("completed", "not converged") for st in statuses):  # as identify: results written, exit 3
+        print(f"flutterlab select: warning: the surrogates of {', '.join(bad)} have not converged: their evidence and "
+              f"intervals are those of an unconverged surrogate (widened); the ranking is written", file=sys.stderr)
+        return 3
+    print(f"flutterlab select: failed: {', '.join(bad)}; the ranking of the others is written", file=sys.stderr)
+    return 1
 
 
 def _dof_unit(model, dof) -> str:
