@@ -296,6 +296,9 @@ def test_identify_path_and_scheduler_probes(probe, tmp_path, capsys, obs_csv):
     (["convergence", "rig-cfg1-lee", "--harmonics", "3", "--dof", "zeta"], ["--dof 'zeta'"]),
     (["convergence", "rig-cfg1-lee", "--harmonics", "3", "--speeds", "x"], ["--speeds"]),
     (["convergence", "rig-cfg1-lee", "--harmonics", "5,5"], ["--harmonics: [5] given more than once"]),
+    # a negative speed printed an onset and "no onset in range" at once, and a divergence at -0 m/s twice
+    (["flutter", "rig-cfg1-lee", "--v-min", "-10"], ["v_min = -10 m/s: a free-stream speed is >= 0"]),
+    (["simulate", "rig-cfg1-lee", "--speed", "-16"], ["--speed -16 m/s: a free-stream speed is >= 0"]),
     # each order is a whole continuation: 3000 of them ran for ever
     (["convergence", "rig-cfg1-lee", "--harmonics", ",".join(map(str, range(1, 40)))], ["at most 12 harmonic orders"]),
     (["convergence", "rig-cfg1-lee", "--harmonics", "3", "--v-max", "18.5", "--speeds", "50"],

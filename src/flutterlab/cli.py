@@ -380,6 +380,8 @@ def cmd_simulate(args):
     if args.plot and not args.out:
         raise ParameterError("--plot needs --out FILE.csv (the figure is written beside it)")
     limits.check("speed", args.speed, "--speed")
+    if not args.speed >= 0:
+        raise ParameterError(f"--speed {args.speed:g} m/s: a free-stream speed is >= 0")
     _check_simulation_length(sysm, args.speed, args.t_end)
     if args.out:
         _check_out_file(args.out)

@@ -227,11 +227,19 @@ def check_system(system, harmonics: int | None = None, n_time: int | None = None
 
 
 def check_speed_range(v_min, v_max, step=None, limits: dict | None = None, how: str | None = None) -> None:
-    """Speeds and the number of scan steps of ``[v_min, v_max]`` (``step`` m/s; default 0.1 m/s or range/1000)."""
+    """Speeds and the number of scan steps of ``[v_min, v_max]`` (``step`` m/s; default 0.1 m/s or range/1000).
+
+    Free-stream speeds are >= 0: a negative one raises :class:`~flutterlab.errors.ParameterError`."""
     kw = {"limits": limits, "how": how}
     for nm, v in (("v_min", v_min), ("v_max", v_max)):
         if v is not None:
             check("speed", v, nm, **kw)
+            try:
+                negative = float(v) < 0
+            except (TypeError, ValueError):
+                negative = False
+            if negative:
+                raise ParameterError(f"{nm} = {v:g} m/s: a free-stream speed is >= 0")
     if v_min is not None and v_max is not None and step:
         check("speed_steps", abs(float(v_max) - float(v_min)) / float(step), "speed steps (v_max - v_min) / step",
               **kw)

@@ -463,8 +463,8 @@ def _build(doc: dict, source: str, base_dir: Path | None = None, overrides: dict
     speed_range = doc.get("speed_range")
     if speed_range is not None:
         sr = read_numeric(speed_range, "speed_range", source)
-        if sr.shape != (2,) or not sr[0] < sr[1]:
-            raise ModelFileError(f"{source}: key 'speed_range' must be [v_min, v_max] with v_min < v_max")
+        if sr.shape != (2,) or not 0 <= sr[0] < sr[1]:
+            raise ModelFileError(f"{source}: key 'speed_range' must be [v_min, v_max] with 0 <= v_min < v_max")
         speed_range = (float(sr[0]), float(sr[1]))
     kinds = [k for k in ("first_order", "second_order", "tabulated") if k in doc]
     if len(kinds) != 1:
