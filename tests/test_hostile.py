@@ -222,6 +222,37 @@ def test_out_folder_with_other_files_is_refused_not_deleted(tmp_path, capsys, mo
     assert sorted(p.name for p in res.iterdir()) == ["branch.csv", "branch.npz", "summary.json"]
 
 
+def test_restart_from_another_model_is_refused_and_other_parameters_are_said(tmp_path, capsys):
+    src = tmp_path / "b"
+    assert main(["continue", "rig-cfg1-lee", "-H", "3", "--set", "Ka3=5000", "--v-max", "19", "--out", str(src)]) == 0
+    capsys.readouterr()
+    rc = main(["continue", "rig-cfg2", "-H", "3", "--restart", str(src), "--label", "LP1", "--out", str(tmp_path / "o")])
+    one_line_error(capsys, 2, rc, "the saved branch is of model 'rig-cfg1-lee', not 'rig-cfg2'")
+    rc = main(["continue", "rig-cfg1-lee", "-H", "3", "--restart", str(src), "--label", "LP1", "--max-points", "5",
+               "--out", str(tmp_path / "o")])
+    assert rc == 0
+    assert "restarted from LP1 of a branch at Ka3 = 5000 (here Ka3 = 5007.38)" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("damage", ["truncated", "garbage", "pickle"])
+def test_damaged_branch_files_are_messages(damage, tmp_path, capsys):
+    """A damaged branch.npz is bad input (exit 2) named as such, not a failed computation (BadZipFile, exit 1)."""
+    src = tmp_path / "b"
+    assert main(["continue", "rig-cfg1-lee", "-H", "3", "--max-points", "5", "--out", str(src)]) == 0
+    capsys.readouterr()
+    f = src / "branch.npz"
+    if damage == "truncated":
+        f.write_bytes(f.read_bytes()[:200])
+    elif damage == "garbage":
+        f.write_bytes(os.urandom(2000))
+    else:
+        np = pytest.importorskip("numpy")
+        np.savez(f, V=np.array([object()], dtype=object))
+    for argv in (["plot", str(src)], ["continue", "rig-cfg1-lee", "-H", "3", "--restart", str(src), "--label", "HB1",
+                                      "--out", str(tmp_path / "o")]):
+        one_line_error(capsys, 2, main(argv), "branch.npz is damaged or not a flutterlab branch file")
+
+
 def test_save_atomic_never_replaces_a_folder_that_is_not_a_result(tmp_path):
     """Files that appear in --out during the run (after check_out_dir) are kept: the result goes beside them."""
     from flutterlab.outputs import save_atomic
@@ -299,6 +330,7 @@ def test_identify_path_and_scheduler_probes(probe, tmp_path, capsys, obs_csv):
     # a negative speed printed an onset and "no onset in range" at once, and a divergence at -0 m/s twice
     (["flutter", "rig-cfg1-lee", "--v-min", "-10"], ["v_min = -10 m/s: a free-stream speed is >= 0"]),
     (["simulate", "rig-cfg1-lee", "--speed", "-16"], ["--speed -16 m/s: a free-stream speed is >= 0"]),
+    (["serve", "--port", "70000"], ["--port must be a TCP port in 0-65535"]),
     # each order is a whole continuation: 3000 of them ran for ever
     (["convergence", "rig-cfg1-lee", "--harmonics", ",".join(map(str, range(1, 40)))], ["at most 12 harmonic orders"]),
     (["convergence", "rig-cfg1-lee", "--harmonics", "3", "--v-max", "18.5", "--speeds", "50"],

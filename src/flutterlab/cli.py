@@ -252,7 +252,11 @@ def cmd_continue(args):
 
         if not (args.restart and args.label):
             raise FlutterlabError("--restart DIR and --label LABEL go together")
-        cont = RestartedContinuation(sysm, Branch.load(args.restart), args.label, args.harmonics, args.stability,
+        src = Branch.load(args.restart)
+        if src.model != sysm.name:  # the same DoFs would let another model's point through silently
+            raise FlutterlabError(f"--restart {args.restart}: the saved branch is of model {src.model!r}, not "
+                                  f"{sysm.name!r}")
+        cont = RestartedContinuation(sysm, src, args.label, args.harmonics, args.stability,
                                      direction=args.direction, n_time=args.n_time, progress=prog, **opts)
     else:
         cont = Continuation(sysm, args.harmonics, args.stability, n_time=args.n_time, progress=prog, **opts)
@@ -486,6 +490,8 @@ def _check_out_file(out) -> Path:
 def cmd_serve(args):
     from .ui.serve import serve
 
+    if not 0 <= args.port <= 65535:
+        raise ParameterError(f"--port must be a TCP port in 0-65535 (0: any free one), got {args.port}")
     return serve(port=args.port, address=args.address, show=args.show,
                  allow_websocket_origin=args.allow_websocket_origin or None)
 
@@ -839,9 +845,22 @@ def main(argv=None) -> int:
     _add_common_options(parser)
     args = parser.parse_args(argv)
     debug = getattr(args, "debug", False)
+    import warnings
+
     try:
         limits.set_active(limits.parse_limit_options(getattr(args, "limit", []), getattr(args, "allow_large", False)))
-        return int(args.func(args) or 0)
+        with warnings.catch_warnings():
+            if not debug:  # numpy's overflow warnings name source lines, not inputs: the messages below do that
+                warnings.simplefilter("ignore", RuntimeWarning)
+            return int(args.func(args) or 0)
+    except BrokenPipeError:  # the reader went away (flutterlab ... | head): nothing more to say to it
+        try:
+            import os
+
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        except OSError:
+            pass
+        return 1
     except KeyboardInterrupt:
         if debug:
             raise

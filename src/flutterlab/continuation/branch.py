@@ -332,19 +332,32 @@ class Branch:
         from ..errors import DataFileError
         from ..stability.floquet import Floquet
 
+        import zipfile
+
         d = Path(directory)
         try:
             summ = json.loads((d / "summary.json").read_text())
-            data = np.load(d / "branch.npz")
-        except (OSError, ValueError) as exc:
-            raise DataFileError(f"cannot read a branch from {str(d)!r}: {exc}") from exc
+            data = dict(np.load(d / "branch.npz", allow_pickle=False))
+            for key in ("V", "s", "omega", "states", "multipliers", "trivial", "coefficients", "iterations", "kinds",
+                        "tangent_V"):
+                if key not in data:
+                    raise KeyError(key)
+        except ValueError as exc:  # numpy's advice on pickled objects is not for a user: the file is not ours
+            raise DataFileError(f"cannot read a branch from {str(d)!r}: branch.npz is damaged or not a flutterlab "
+                                f"branch file ({str(exc).split(';')[0].split('.')[0]})") from None
+        except (OSError, KeyError, EOFError, zipfile.BadZipFile) as exc:
+            what = f"no array {exc}" if isinstance(exc, KeyError) else str(exc)
+            raise DataFileError(f"cannot read a branch from {str(d)!r}: branch.npz is damaged or not a flutterlab "
+                                f"branch file ({type(exc).__name__}: {what})") from None
+        if not isinstance(summ, dict) or not {"model", "status", "harmonics"} <= set(summ):
+            raise DataFileError(f"cannot read a branch from {str(d)!r}: summary.json is not that of a branch")
         dofs = tuple(summ.get("dofs", ()))
         br = cls(model=summ["model"], dofs=dofs, nonlinear_dofs=tuple(summ.get("nonlinear_dofs", ())),
                  harmonics=int(summ["harmonics"]), n_time=int(summ.get("n_time", 0)),
                  stability=summ.get("stability", "none"), parameters=_floats(summ.get("parameters", {})),
                  hopf=_numbers(summ.get("hopf", [])), folds=_numbers(summ.get("folds", [])),
                  stability_changes=_numbers(summ.get("stability_changes", [])), status=summ["status"],
-                 message=summ["message"], wall_time_s=float_from_json(summ.get("wall_time_s", 0.0)),
+                 message=str(summ.get("message", "")), wall_time_s=float_from_json(summ.get("wall_time_s", 0.0)),
                  timings=_floats(summ.get("timings", {})),
                  units=summ.get("units", {}))
         n_dof = len(dofs)

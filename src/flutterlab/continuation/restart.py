@@ -10,6 +10,8 @@ branch in V from there with the usual predictor-corrector, in the direction of g
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from ..defaults import HARMONICS
@@ -54,6 +56,15 @@ class RestartedContinuation(Continuation):
         self.direction = direction
         super().__init__(system, harmonics, stability, **kwargs)
         self.branch.message = f"restarted from {self.source_label}"
+        # a point of a branch at other parameter values is a start guess, re-converged here: say so
+        mine = dict(system.parameters)
+        other = {k: v for k, v in dict(branch.parameters).items()
+                 if k in mine and not math.isclose(float(v), float(mine[k]), rel_tol=1e-12, abs_tol=0.0)}
+        if other:
+            self._notes.append(f"restarted from {self.source_label} of a branch at "
+                               + ", ".join(f"{k} = {v:g}" for k, v in other.items())
+                               + " (here " + ", ".join(f"{k} = {mine[k]:g}" for k in other)
+                               + "): the point was re-converged at this model's parameters")
 
     def _emit(self, pt, state=None):
         if not self.branch.points and pt.kind == "hopf-start" and not self.source_label.startswith("HB"):

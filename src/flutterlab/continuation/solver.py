@@ -264,7 +264,7 @@ class Continuation:
         )
         self._t_cont = 0.0
         self._t_stab = 0.0
-        self._change_notes: list[str] = []  # stability changes a higher order does not confirm (_check_change)
+        self._notes: list[str] = []  # for the branch message at the end (unconfirmed stability changes, a restart)
         self.hill_sorting = hill_sorting
         self._stability_eval = method.along_branch(self.problem)
         #: the Hill root tracker of a tracked Hill method (None otherwise)
@@ -291,7 +291,7 @@ class Continuation:
         finally:
             if limiter is not None:
                 limiter.restore_original_limits()
-            for note in list(getattr(self._tracker, "notes", lambda: [])()) + self._change_notes:
+            for note in list(getattr(self._tracker, "notes", lambda: [])()) + self._notes:
                 if note not in self.branch.message:
                     self.branch.message = f"{self.branch.message}; {note}" if self.branch.message else note
             self.branch.wall_time_s = time.perf_counter() - t0
@@ -656,13 +656,13 @@ class Continuation:
         where = f"the {rec['kind']} at V = {rec['V']:.6g}{u}"
         if chk.confirmed is False:
             words = ["stable" if s_ else "unstable" for s_ in chk.stable]
-            self._change_notes.append(
+            self._notes.append(
                 f"{where} is not confirmed at H = {H2}: there the LCOs at {chk.V[0]:.6g} and {chk.V[1]:.6g}{u} are "
                 f"{words[0]} and {words[1]} (mu_max {chk.mu_max[0]:.4g}, {chk.mu_max[1]:.4g}), so the stability near "
                 f"it is not resolved at H = {H}: raise the harmonics (flutterlab convergence) or use the time-domain "
                 f"stability")
         elif chk.confirmed is None:
-            self._change_notes.append(f"{where} could not be checked at H = {H2}: {chk.reason}")
+            self._notes.append(f"{where} could not be checked at H = {H2}: {chk.reason}")
 
     def _refine(self, st: ContinuationState, ds: float, g, g0: float, g1: float, need_point=False, tol=None, g_tol=None):
         """Illinois root of g along the step from ``st`` (sigma in (0, ds)); a converged ContinuationState or None."""
