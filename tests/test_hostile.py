@@ -331,6 +331,14 @@ def test_identify_path_and_scheduler_probes(probe, tmp_path, capsys, obs_csv):
     (["flutter", "rig-cfg1-lee", "--v-min", "-10"], ["v_min = -10 m/s: a free-stream speed is >= 0"]),
     (["simulate", "rig-cfg1-lee", "--speed", "-16"], ["--speed -16 m/s: a free-stream speed is >= 0"]),
     (["serve", "--port", "70000"], ["--port must be a TCP port in 0-65535"]),
+    # inputs that were silently ignored
+    (["simulate", "rig-cfg1-lee", "--speed", "16", "--x0", "0,0,0,0,0.1,0", "--initial", "0.3"],
+     ["--initial and --dof do not apply"]),
+    (["simulate", "rig-cfg1-lee", "--speed", "16", "--out", ""], ["--out: empty file name"]),
+    (["datasets", "--source", ""], ["--source: empty dataset name"]),
+    (["continue", "rig-cfg1-lee", "-H", "3", "--step", "10", "--out", "o"], ["--step 10 is above --max-step 0.05"]),
+    (["onset", "nowhere", "--n-design", "50", "--max-design", "10", "--out", "o"], ["--n-design (50) must be <="]),
+    (["pseudo", "rig-cfg1-lee", "--seed", "-1", "--out", "p.csv"], ["--seed must be >= 0"]),
     # each order is a whole continuation: 3000 of them ran for ever
     (["convergence", "rig-cfg1-lee", "--harmonics", ",".join(map(str, range(1, 40)))], ["at most 12 harmonic orders"]),
     (["convergence", "rig-cfg1-lee", "--harmonics", "3", "--v-max", "18.5", "--speeds", "50"],

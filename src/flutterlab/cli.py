@@ -216,6 +216,9 @@ def cmd_continue(args):
         v = getattr(args, k, None)
         if v is not None:
             opts[k] = v
+    if args.step is not None and args.step > (args.max_step if args.max_step is not None else 0.05):
+        raise ParameterError(f"--step {args.step:g} is above --max-step "
+                             f"{args.max_step if args.max_step is not None else 0.05:g} (the largest arclength step)")
     from . import limits
 
     if args.harmonics < 1:
@@ -372,6 +375,10 @@ def cmd_simulate(args):
 
     sysm = _model(args.model, parse_sets(args.set))
     n = sysm.n_state
+    if args.out is not None and not str(args.out).strip():
+        raise ParameterError("--out: empty file name")
+    if args.x0 and (args.initial is not None or args.dof is not None):
+        raise ParameterError("--x0 gives the whole initial state: --initial and --dof do not apply with it")
     if args.x0:
         X0 = np.array(_float_list(args.x0, "--x0"))
         if X0.shape != (n,):
@@ -380,11 +387,13 @@ def cmd_simulate(args):
     else:
         X0 = np.zeros(n)
         dof = _dof(sysm, args.dof) or (sysm.nonlinear_dofs[0] if sysm.nonlinear_dofs else sysm.dofs[-1])
-        X0[sysm.n_dof + sysm.dofs.index(dof)] = args.initial
+        X0[sysm.n_dof + sysm.dofs.index(dof)] = 0.1 if args.initial is None else args.initial
     if args.plot and not args.out:
         raise ParameterError("--plot needs --out FILE.csv (the figure is written beside it)")
     limits.check("speed", args.speed, "--speed")
-    if not args.speed >= 0:
+    if not np.isfinite(args.speed):
+        raise ParameterError(f"--speed must be finite, got {args.speed!r}")
+    if args.speed < 0:
         raise ParameterError(f"--speed {args.speed:g} m/s: a free-stream speed is >= 0")
     _check_simulation_length(sysm, args.speed, args.t_end)
     if args.out:
@@ -419,6 +428,8 @@ def cmd_simulate(args):
 def cmd_datasets(args):
     from . import datasets
 
+    if args.source is not None and not args.source.strip():
+        raise ParameterError("--source: empty dataset name; flutterlab datasets lists them")
     if args.source:
         ds = datasets.get_dataset(args.source)
         print(datasets.source(ds.name))
@@ -652,8 +663,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--t-end", type=float, default=60.0, metavar="S", help="end time, s")
     s.add_argument("--dt", type=float, metavar="S", help="uniform output time step, s (the last sample is the last "
                    "multiple of DT not after --t-end) (default: 1/64 of the fastest oscillation period)")
-    s.add_argument("--initial", type=float, default=0.1, metavar="X0",
-                   help="initial displacement of --dof, in its unit (m or rad)")
+    s.add_argument("--initial", type=float, default=None, metavar="X0",
+                   help="initial displacement of --dof, in its unit (m or rad) (default 0.1)")
     s.add_argument("--dof", help="DoF displaced at t = 0 (default: the first nonlinear DoF)")
     s.add_argument("--x0", metavar="X,X,...", help="full initial state, comma separated [velocities..., "
                    "displacements...], SI (default: zero but --initial on --dof)")

@@ -207,6 +207,8 @@ def cmd_onset(args) -> int:
             raise ParameterError(f"--{name.replace('_', '-')} must be in [2, 100000], got {v}")
     if not (math.isfinite(args.accuracy) and args.accuracy > 0):
         raise ParameterError(f"--accuracy must be > 0, got {args.accuracy!r}")
+    if args.n_design > args.max_design:
+        raise ParameterError(f"--n-design ({args.n_design}) must be <= --max-design ({args.max_design})")
     if args.harmonics is not None:
         from .. import limits
 

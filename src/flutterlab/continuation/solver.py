@@ -113,6 +113,7 @@ class ContinuationOptions:
                 raise ParameterError(f"option {name!r} must be > 0, got {v:g}")
         if self.min_step > self.max_step:
             raise ParameterError(f"min_step ({self.min_step:g}) must be <= max_step ({self.max_step:g})")
+        self.step = min(max(self.step, self.min_step), self.max_step)  # the first step lies within the bounds
         if int(self.max_points) < 2:
             raise ParameterError(f"max_points must be >= 2, got {self.max_points}")
         if not (self.amplitude_max > 0):

@@ -208,6 +208,8 @@ def _check_inputs(args, settings) -> None:
 
     if args.harmonics is not None and args.harmonics < 1:
         raise ParameterError(f"--harmonics must be >= 1, got {args.harmonics}")
+    if getattr(args, "seed", None) is not None and args.seed < 0:
+        raise ParameterError(f"--seed must be >= 0, got {args.seed}")
     limits.check_system(get_model(args.model), args.harmonics)
     from .settings import IdentificationSettings
 
@@ -370,6 +372,8 @@ def run_select(args) -> int:
 
     obs = _observations(args)
     names = [c.strip() for c in (args.candidates or "").split(",") if c.strip()]
+    if args.candidates is not None and not names:
+        raise ParameterError("--candidates: no candidate named (leave the option out for the default set)")
     unknown = [c for c in names if c not in CANDIDATES]
     if unknown:
         raise ParameterError(f"unknown candidate(s) {unknown}; known: {', '.join(CANDIDATES)}")
@@ -478,6 +482,8 @@ def run_pseudo(args, sets=None) -> int:
     k, noise, seed, H = args.k, args.noise, args.seed, args.harmonics
     if k is not None and k < 1:
         raise ParameterError(f"--k must be a positive integer, got {k}")
+    if seed is not None and seed < 0:
+        raise ParameterError(f"--seed must be >= 0, got {seed}")
     if noise is not None and not (math.isfinite(noise) and noise >= 0):
         raise ParameterError(f"--noise must be a finite fraction >= 0 (0.05 = 5 %), got {noise!r}")
     if H is not None and H < 1:
