@@ -87,6 +87,8 @@ def cmd_boundary(args) -> int:
     start = None
     if args.branch is not None:
         br = Branch.load(args.branch)
+        if br.model != sysm.name:
+            raise ParameterError(f"--branch {args.branch}: the saved branch is of model {br.model!r}, not {sysm.name!r}")
         pt = br.point_by_label(args.label)
         if abs(float(br.parameters.get(args.param, args.p_from)) - args.p_from) > 1e-12 * max(1.0, abs(args.p_from)):
             raise ParameterError(f"the saved branch has {args.param} = {br.parameters.get(args.param)!r}, not --from "
@@ -120,9 +122,12 @@ def cmd_boundary(args) -> int:
         curve = cont.run()
         curve.harmonics = None
     out = Path(args.out)
+    if curve.status not in _OK and len(curve) == 0:  # nothing to keep: say why, write no empty curve
+        print(f"flutterlab boundary: failed: {curve.message}", file=sys.stderr)
+        return 1
     curve.save(out)
     _stamp_summary(out)
-    print(f"{curve.status}: {curve.message}")
+    print(f"{curve.status}: {curve.message}", file=sys.stdout if curve.status in _OK else sys.stderr)
     print(f"{len(curve)} points in {curve.wall_time_s:.3f} s -> {out / 'curve.csv'}, {out / 'summary.json'}")
     for sp in curve.special_points:
         print(f"  {sp['kind']}: {args.param} = {sp[args.param]:.10g}, V = {sp['V']:.10g} m/s")

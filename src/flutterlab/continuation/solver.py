@@ -611,6 +611,9 @@ class Continuation:
                     fpt = self._make_point(fold, "fold")
                     br.folds.append(br.special_point(fpt))
                     specials.append(fpt)
+                else:
+                    self._notes.append(f"a fold between {self._v(prev_pt.V)} and {self._v(new_pt.V)} could not be "
+                                       f"refined (its corrector failed): it is not among the folds")
             changed = (o.locate_stability_changes and self.stability != "none" and prev_pt.floquet is not None
                        and new_pt.floquet is not None and prev_pt.stable != new_pt.stable)
             if changed and specials and specials[0].kind == "fold" and _real_positive(prev_pt, new_pt):
@@ -639,6 +642,10 @@ class Continuation:
                         self._check_change(rec, prev_pt, new_pt)
                     br.stability_changes.append(rec)
                     specials.append(spt)
+                else:
+                    self._notes.append(f"a change of stability between {self._v(prev_pt.V)} and {self._v(new_pt.V)} "
+                                       f"could not be refined (its corrector failed): it is not among the stability "
+                                       f"changes")
             for spt in sorted(specials, key=lambda q: q.s):
                 yield self._emit(spt)
             yield self._emit(new_pt, new)

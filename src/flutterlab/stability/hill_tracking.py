@@ -384,7 +384,8 @@ class HillTracker:
         if self.n_skipped:
             out.append(f"stability not computed at {self.n_skipped} point(s): the Hill root tracker lost the "
                        f"exponents there and the dense Hill matrix ({self.hill_rows} rows) is above the "
-                       f"fallback's limit of {self.dense_max}; those points have no multipliers (blank 'stable')")
+                       f"fallback's limit of {self.dense_max}; those points have no multipliers (blank 'stable'), and "
+                       f"changes of stability next to them are not located")
         if self.n_approximate:
             mu = DEEP_MU if self.hill_rows > self.approximate_above else RESCUE_MU
             out.append(f"at {self.n_approximate} point(s) some Floquet exponents deep inside the unit circle "
