@@ -541,3 +541,15 @@ def test_app_observation_upload_limits(tmp_path):
         assert "speed" in pane.error and "1e+12" in pane.error
     finally:
         pane.close()
+
+
+def test_identify_params_are_the_models_and_take_its_default_prior(tmp_path, capsys, obs_csv):
+    """--params Foo named no parameter ("no prior range for parameter(s) ['Foo']"); without --prior the help promises
+    the model's default box (thesis Table 5.1 for the rig), which the app already used."""
+    from flutterlab.identify.cli import _with_default_priors
+
+    argv = identify_argv(obs_csv, tmp_path / "id")
+    argv[argv.index("Ka2,Ka3")] = "Foo"
+    one_line_error(capsys, 2, main(argv), "--params Foo: not a parameter of model 'rig-cfg1-lee'", "Ka2, Ka3")
+    assert _with_default_priors("rig-cfg1", ["Ka2", "Ka3"], {"Ka2": (1.0, 2.0)}) == {"Ka2": (1.0, 2.0),
+                                                                                   "Ka3": (-10000.0, 10000.0)}

@@ -286,6 +286,27 @@ def _stop_executor(ex, cancelled: bool) -> None:
         ex.close()
 
 
+def _with_default_priors(model: str, params, prior: dict, imposed_form=None) -> dict:
+    """``prior`` completed with the model's default box (:func:`flutterlab.identify.presets.default_prior`) for each
+    of ``params`` without ``--prior``; a name that is not a parameter of the model is refused (unless a nonlinear
+    ``form`` imposed by ``--setting form=...`` brings its own names)."""
+    from ..models import get_model
+    from .presets import identification_defaults
+
+    system = get_model(model)
+    known = {**dict(system.parameters), **dict(getattr(system, "nonlinear_parameters", {}) or {})}
+    out = dict(prior)
+    for name in params:
+        if name in out:
+            continue
+        if name in known:
+            out[name] = tuple(identification_defaults(model).prior(name, float(known[name])))
+        elif imposed_form is None:
+            raise ParameterError(f"--params {name}: not a parameter of model {system.name!r}; its nonlinear "
+                                 f"parameters: {', '.join(sorted(getattr(system, 'nonlinear_parameters', {}) or known))}")
+    return out
+
+
 def run_identify(args) -> int:
     from .scheme import Identification
 
@@ -294,8 +315,9 @@ def run_identify(args) -> int:
     if not params:
         raise ParameterError("--params must name the parameters to identify, e.g. --params Ka2,Ka3")
     prior = parse_priors(args.prior)
-    prog = Progress(f"{args.method.upper()} {args.model}")
     settings = parse_settings(getattr(args, "setting", []))
+    prior = _with_default_priors(args.model, params, prior, imposed_form=settings.get("form"))
+    prog = Progress(f"{args.method.upper()} {args.model}")
     _check_inputs(args, settings)
     check_out_dir(args.out)
     store = _store(args)
