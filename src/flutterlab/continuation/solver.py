@@ -84,6 +84,11 @@ class ContinuationOptions:
         (:mod:`flutterlab.continuation.resolution`); the change's record gets ``check`` and the branch's message
         names the changes whose verdicts the higher order does not repeat.  Not for the time-domain method
         (its multipliers are those of the exact orbit).
+    check_truncation
+        Say in the branch's message when the two highest harmonics of the nonlinear DoFs reach
+        ``TRUNCATION_NOTE`` of the first anywhere on the branch (and always at H = 1, the describing-function
+        approximation): the truncation may then move folds and amplitudes (rig to 22 m/s: H = 3 reaches 13 %, its
+        fold 0.02 m/s off; H = 5 1 %, fold converged to 1e-4 m/s).
     """
 
     v_min: float | None = None
@@ -103,6 +108,7 @@ class ContinuationOptions:
     locate_folds: bool = True
     locate_stability_changes: bool = True
     check_stability_changes: bool = True
+    check_truncation: bool = True
 
     def validate(self):
         """Raise :class:`~flutterlab.errors.ParameterError` naming the first out-of-range option."""
@@ -124,6 +130,12 @@ class ContinuationOptions:
                 check_finite(name, v)
         if self.v_min is not None and self.v_max is not None and self.v_min >= self.v_max:
             raise ParameterError(f"need v_min < v_max, got {self.v_min:g} >= {self.v_max:g}")
+
+
+#: the two highest harmonics of a branch's nonlinear DoFs above this fraction of the first: the branch's message says
+#: the truncation may matter (option ``check_truncation``).  Measured on the rig to 22 m/s: H = 3 reaches 13 % (its fold
+#: 0.13 % off), H = 4 5.3 %, H = 5 1 % (fold converged to 1e-5 relative), H = 8 below 1e-4
+TRUNCATION_NOTE = 0.02
 
 
 def solve_dense(A: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -292,6 +304,8 @@ class Continuation:
         finally:
             if limiter is not None:
                 limiter.restore_original_limits()
+            if self.options.check_truncation:
+                self._truncation_note()
             for note in list(getattr(self._tracker, "notes", lambda: [])()) + self._notes:
                 if note not in self.branch.message:
                     self.branch.message = f"{self.branch.message}; {note}" if self.branch.message else note
@@ -650,6 +664,26 @@ class Continuation:
                 yield self._emit(spt)
             yield self._emit(new_pt, new)
             st, ds = new, ds_next
+
+    def _truncation_note(self) -> None:
+        """A note when the branch's highest harmonics are not small (option ``check_truncation``)."""
+        H = self.problem.harmonics
+        worst, at = 0.0, None
+        for pt in self.branch.points:
+            a = np.asarray(pt.coefficients)
+            a1 = math.sqrt(float((a[1:3] ** 2).sum()))
+            if a1 <= 0 or pt.kind == "hopf-start":
+                continue
+            top = math.sqrt(float((a[max(1, 2 * H - 3):] ** 2).sum()))  # harmonics H-1 and H
+            if top / a1 > worst:
+                worst, at = top / a1, pt.V
+        if H == 1:
+            self._notes.append("H = 1 is the single-harmonic (describing-function) approximation: check folds and "
+                               "amplitudes at higher H (flutterlab convergence)")
+        elif worst > TRUNCATION_NOTE:
+            self._notes.append(f"the two highest harmonics reach {100 * worst:.2g} % of the first (at "
+                               f"{self._v(at)}): the truncation at H = {H} may move folds and amplitudes; check at "
+                               f"higher H (flutterlab convergence)")
 
     def _check_change(self, rec: dict, before: BranchPoint, after: BranchPoint) -> None:
         """The check of a stability change at a higher order (option ``check_stability_changes``): ``rec["check"]``,

@@ -89,6 +89,7 @@ def hbm_branch(item: dict) -> dict:
         j = sysm.dofs.index(dof)
     opts.setdefault("locate_folds", False)
     opts.setdefault("locate_stability_changes", False)
+    opts.setdefault("check_truncation", False)  # the identification's harmonics are its own setting
     hopf_index = int(opts.pop("hopf_index", 0))
     hopf = None
     if hopf_index:
