@@ -9,7 +9,10 @@ the branches).  One core (BLAS threads pinned to 1).  Per branch: wall time best
 ``--repeat`` runs, process CPU time best and median (``time.process_time``: less sensitive to a shared
 machine's load), points, folds and stability changes (they must not move), the Hill tracker's dense
 fallbacks (each one a full Hill eigenproblem of size 2N(2H+1) = 306: the dominant cost when there are
-many) and tracked points, and the load average.  Target: <= 0.3 s per branch.
+many) and tracked points, and the load average.  Target: <= 0.3 s per branch.  Each branch is timed as the
+product runs it (its stability changes checked at H' = 10, continuation/resolution.py: two re-converged orbits and
+dense Hill eigenproblems of 378 rows per change) and without that check (``*_unchecked_s``, comparable with the
+records before it).
 Writes bench/results/tr9_branches.json.
 """
 
@@ -62,7 +65,18 @@ def main():
             if best is None or walls[-1] < best[0]:
                 best = (walls[-1], br, cont)
         _, br, cont = best
+        # the same branch without the check of its stability changes at a higher order (option
+        # check_stability_changes, continuation/resolution.py): the figure comparable with earlier records
+        walls0, cpus0 = [], []
+        for _ in range(args.repeat):
+            c0, t0 = time.process_time(), time.perf_counter()
+            Continuation(system, 8, "hill", hopf=hopf, check_stability_changes=False, **opts).run()
+            walls0.append(time.perf_counter() - t0)
+            cpus0.append(time.process_time() - c0)
         rec = {"options": opts, "points": len(br), "status": br.status,
+               "wall_best_unchecked_s": min(walls0), "wall_median_unchecked_s": float(np.median(walls0)),
+               "cpu_best_unchecked_s": min(cpus0),
+               "checks": [c.get("check") for c in br.stability_changes if c.get("check")],
                "wall_best_s": min(walls), "wall_median_s": float(np.median(walls)),
                "cpu_best_s": min(cpus), "cpu_median_s": float(np.median(cpus)),
                "folds_V": [f["V"] for f in br.folds],
@@ -72,7 +86,8 @@ def main():
                "meets_target_wall": min(walls) <= 0.3, "meets_target_cpu": min(cpus) <= 0.3}
         res["branches"][name] = rec
         print(f"{name:5s} {len(br)} points  wall best {rec['wall_best_s']:.3f} s median {rec['wall_median_s']:.3f} s"
-              f"  cpu best {rec['cpu_best_s']:.3f} s median {rec['cpu_median_s']:.3f} s  dense {rec['tracker_dense']}"
+              f"  cpu best {rec['cpu_best_s']:.3f} s median {rec['cpu_median_s']:.3f} s"
+              f"  (without the change checks: wall best {rec['wall_best_unchecked_s']:.3f} s)  dense {rec['tracker_dense']}"
               f"  folds {[round(v, 5) for v in rec['folds_V']]}"
               f"  changes {[(round(c['V'], 4), c['kind']) for c in rec['stability_changes']]}", flush=True)
     res["load_average_1min_start"] = load0
