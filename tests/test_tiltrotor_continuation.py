@@ -260,6 +260,21 @@ def test_stability_changes_that_a_higher_order_does_not_repeat_are_said_so(tr9, 
     assert "not confirmed" not in tr9_h8.branch.message
 
 
+def test_koopman_stability_change_that_hill_does_not_repeat_is_said_so(tr9):
+    """The Koopman-lift method puts the whirl branch's Neimark-Sacker point at 339.9 m/s at H = 8 (shooting: ~346.7,
+    the LCO at 340 m/s stable with mu_max 0.89): the check by Hill's method at H' = 10 finds both neighbours
+    stable, so the change is reported as not confirmed."""
+    br = Continuation(tr9, 8, "koopman", hopf=whirl_hopf(tr9), **WHIRL_OPTS).run()
+    ns = [c for c in br.stability_changes if c["kind"] == "Neimark-Sacker"]
+    assert len(ns) == 1 and 335.0 < ns[0]["V"] < 343.0
+    assert ns[0]["check"]["confirmed"] is False and ns[0]["check"]["stable"] == [True, True]
+    assert "is not confirmed at H = 10" in br.message
+    p = min((p for p in br.points if p.kind == "regular" and p.V > ns[0]["V"]), key=lambda p: p.V)
+    assert not p.stable  # Koopman's verdict
+    ref = time_stability(tr9, p.V, p.initial_state(), 2 * np.pi / p.omega)
+    assert ref.stable and ref.mu_max < 0.95, ref.mu_max  # the exact orbit's
+
+
 @pytest.mark.parametrize("V", (250.0, 300.0))
 def test_whirl_stable_lcos_match_time_integration(tr9, whirl_h8, V):
     p = _whirl_lco(whirl_h8, V)

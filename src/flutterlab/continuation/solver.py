@@ -699,8 +699,9 @@ class Continuation:
         if chk.confirmed is False:
             words = ["stable" if s_ else "unstable" for s_ in chk.stable]
             self._notes.append(
-                f"{where} is not confirmed at H = {H2}: there the LCOs at {chk.V[0]:.6g} and {chk.V[1]:.6g}{u} are "
-                f"{words[0]} and {words[1]} (mu_max {chk.mu_max[0]:.4g}, {chk.mu_max[1]:.4g}), so the stability near "
+                f"{where} is not confirmed at H = {H2}: there Hill's method finds the LCOs at {chk.V[0]:.6g} and "
+                f"{chk.V[1]:.6g}{u} {words[0]} and {words[1]} (mu_max {chk.mu_max[0]:.4g}, {chk.mu_max[1]:.4g}), so "
+                f"the stability near "
                 f"it is not resolved at H = {H}: raise the harmonics (flutterlab convergence) or use the time-domain "
                 f"stability")
         elif chk.confirmed is None:
