@@ -339,6 +339,8 @@ def test_identify_path_and_scheduler_probes(probe, tmp_path, capsys, obs_csv):
     (["continue", "rig-cfg1-lee", "-H", "3", "--step", "10", "--out", "o"], ["--step 10 is above --max-step 0.05"]),
     (["onset", "nowhere", "--n-design", "50", "--max-design", "10", "--out", "o"], ["--n-design (50) must be <="]),
     (["pseudo", "rig-cfg1-lee", "--seed", "-1", "--out", "p.csv"], ["--seed must be >= 0"]),
+    (["pseudo", "rig-cfg1-lee", "--k", "1", "--out", "p.csv"], ["--k must be an integer >= 2"]),  # was after the work
+    (["pseudo", "rig-cfg1-lee", "--noise", "10", "--out", "p.csv"], ["--noise must be a fraction in [0, 0.5)"]),
     # each order is a whole continuation: 3000 of them ran for ever
     (["convergence", "rig-cfg1-lee", "--harmonics", ",".join(map(str, range(1, 40)))], ["at most 12 harmonic orders"]),
     (["convergence", "rig-cfg1-lee", "--harmonics", "3", "--v-max", "18.5", "--speeds", "50"],

@@ -502,12 +502,13 @@ def run_pseudo(args, sets=None) -> int:
     out, side = _pseudo_sidecar_path(args.out)
     sets = dict(sets or {})
     k, noise, seed, H = args.k, args.noise, args.seed, args.harmonics
-    if k is not None and k < 1:
-        raise ParameterError(f"--k must be a positive integer, got {k}")
+    if k is not None and k < 2:
+        raise ParameterError(f"--k must be an integer >= 2 (observations), got {k}")
     if seed is not None and seed < 0:
         raise ParameterError(f"--seed must be >= 0, got {seed}")
-    if noise is not None and not (math.isfinite(noise) and noise >= 0):
-        raise ParameterError(f"--noise must be a finite fraction >= 0 (0.05 = 5 %), got {noise!r}")
+    if noise is not None and not (math.isfinite(noise) and 0 <= noise < 0.5):
+        raise ParameterError(f"--noise must be a fraction in [0, 0.5) (0.05 = 5 %), got {noise!r}: at 50 % and more, "
+                             f"noisy speeds and amplitudes turn negative")
     if H is not None and H < 1:
         raise ParameterError(f"--harmonics must be >= 1, got {H}")
     from .. import limits

@@ -64,8 +64,9 @@ def pseudo_data(system, k: int = 8, noise: float = 0.05, rng=None, dof: str = "h
     sysm = get_model(system) if isinstance(system, str) else system
     if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or k < 2:
         raise ParameterError(f"parameter 'k' must be an integer >= 2, got {k!r}")
-    if not (math.isfinite(noise) and noise >= 0):
-        raise ParameterError(f"parameter 'noise' must be >= 0, got {noise!r}")
+    if not (math.isfinite(noise) and 0 <= noise < 0.5):
+        raise ParameterError(f"parameter 'noise' (relative std of the noise) must be in [0, 0.5), got {noise!r}: at "
+                             f"50 % and more, noisy speeds and amplitudes turn negative")
     if dof not in sysm.dofs:
         raise ParameterError(f"model {sysm.name!r} has no DoF {dof!r}; DoFs are {', '.join(sysm.dofs)}")
     gen = as_generator(rng)
