@@ -140,7 +140,7 @@ def test_pseudo_writes_observations_that_identify_reads_back(tmp_path, capsys):
     (["tr9", "--dataset", "2", "--dof", "beta_1C"], "dataset 2 observes 'tip_deflection'"),
     (["rig-cfg1-lee", "--noise", "-0.1"], "--noise"),
     (["rig-cfg1-lee", "--k", "0"], "--k"),
-    (["rig-cfg1-lee", "--k", "1"], "'k'"),
+    (["rig-cfg1-lee", "--k", "1"], "--k must be an integer >= 2"),
     (["rig-cfg1-lee", "--harmonics", "0"], "--harmonics"),
     (["rig-cfg1-lee", "--dof", "zz"], "no DoF 'zz'"),
     (["rig-cfg1-lee", "--set", "Kz=1"], "unknown parameter"),
