@@ -216,10 +216,11 @@ def test_out_folder_with_other_files_is_refused_not_deleted(tmp_path, capsys, mo
         one_line_error(capsys, 2, main(["continue", "rig-cfg1-lee", "-H", "3", "--out", "/proc/flutterlab-x"]),
                        "cannot create a folder in /proc")
     res = tmp_path / "res"
-    for _ in range(2):  # a result is replaced by the next one
+    for _ in range(2):  # a result is replaced by the next one; what the user put into it stays
         assert main(["continue", "rig-cfg1-lee", "-H", "3", "--max-points", "5", "--out", str(res)]) == 0
+        (res / "notes.txt").write_text("mine")
     capsys.readouterr()
-    assert sorted(p.name for p in res.iterdir()) == ["branch.csv", "branch.npz", "summary.json"]
+    assert sorted(p.name for p in res.iterdir()) == ["branch.csv", "branch.npz", "notes.txt", "summary.json"]
 
 
 def test_restart_from_another_model_is_refused_and_other_parameters_are_said(tmp_path, capsys):
@@ -251,6 +252,46 @@ def test_damaged_branch_files_are_messages(damage, tmp_path, capsys):
     for argv in (["plot", str(src)], ["continue", "rig-cfg1-lee", "-H", "3", "--restart", str(src), "--label", "HB1",
                                       "--out", str(tmp_path / "o")]):
         one_line_error(capsys, 2, main(argv), "branch.npz is damaged or not a flutterlab branch file")
+
+
+def test_save_atomic_keeps_every_finished_result_and_the_users_entries(tmp_path):
+    """A cancelled run never replaces a finished result of any command (a ranking.json alone, a flutter summary
+    without status, out.1); replacing an earlier result carries over what flutterlab did not write."""
+    from flutterlab.outputs import save_atomic
+
+    def cancelled(d):
+        (d / "summary.json").write_text('{"status": "cancelled"}')
+
+    sel = tmp_path / "sel"
+    sel.mkdir()
+    (sel / "ranking.json").write_text("{}")
+    assert save_atomic(cancelled, sel, cancelled=True).name == "sel.cancelled" and (sel / "ranking.json").exists()
+    fl = tmp_path / "fl"
+    fl.mkdir()
+    (fl / "summary.json").write_text('{"model": "rig"}')  # flutter: no status
+    assert save_atomic(cancelled, fl, cancelled=True).name == "fl.cancelled"
+    u = tmp_path / "u"
+    u.mkdir()
+    (u / "notes.txt").write_text("mine")
+    done = save_atomic(lambda d: (d / "summary.json").write_text('{"status": "completed"}'), u)
+    assert done.name == "u.1"
+    assert save_atomic(cancelled, u, cancelled=True).name == "u.2"  # u.1 (finished) kept
+    assert '"completed"' in (tmp_path / "u.1" / "summary.json").read_text()
+    res = tmp_path / "res"
+    res.mkdir()
+    (res / "summary.json").write_text('{"status": "completed"}')
+    (res / "figure.png").write_text("old figure")
+    (res / "notes.txt").write_text("mine")
+    (res / "onset").mkdir()
+    (res / "runs.sqlite").write_text("store")
+    save_atomic(lambda d: (d / "summary.json").write_text('{"status": "completed", "new": 1}'), res)
+    assert sorted(p.name for p in res.iterdir()) == ["notes.txt", "onset", "runs.sqlite", "summary.json"]
+    assert '"new"' in (res / "summary.json").read_text()  # flutterlab's own files replaced, stale figure gone
+    hidden = tmp_path / "h"
+    hidden.mkdir()
+    (hidden / ".gitkeep").write_text("")
+    assert save_atomic(lambda d: (d / "summary.json").write_text("{}"), hidden) == hidden
+    assert (hidden / ".gitkeep").exists()
 
 
 def test_save_atomic_never_replaces_a_folder_that_is_not_a_result(tmp_path):

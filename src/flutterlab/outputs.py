@@ -16,17 +16,31 @@ from __future__ import annotations
 
 from .errors import ParameterError
 
-__all__ = ["UNFINISHED", "RESULT_MARKERS", "check_out_dir", "replaceable", "save_atomic", "stop_on_signals",
+__all__ = ["UNFINISHED", "RESULT_MARKERS", "RESULT_FILES", "check_out_dir", "replaceable", "save_atomic", "stop_on_signals",
            "Terminate"]
 
 
-#: files that mark a folder as a flutterlab result, which a new result may replace whole (see :func:`replaceable`)
+#: files that mark a folder as a flutterlab result, which a new result may replace (see :func:`replaceable`)
 RESULT_MARKERS = ("summary.json", "ranking.json")
+
+#: the names flutterlab results write.  When a result replaces an earlier one, every other entry of the old folder
+#: (a user's notes, an onset result or a run store kept inside it, a hidden file) is carried over into the new one:
+#: only flutterlab's own files are replaced (see :func:`save_atomic`)
+RESULT_FILES = frozenset({
+    "summary.json", "branch.csv", "branch.npz", "posterior.csv", "posterior.nc", "iterations.csv", "bands.csv",
+    "observations.csv", "records.json", "ranking.json", "ranking.csv", "curve.csv", "curve.npz", "convergence.csv",
+    "rootlocus.csv", "onset.csv", "draws.csv", "figure.png", "figure.html"})
+
+
+def _visible(d) -> list:
+    """The entries of folder ``d`` that are not hidden (``.DS_Store``, ``.gitkeep`` and the like do not count)."""
+    return [f for f in d.iterdir() if not f.name.startswith(".")]
 
 
 def replaceable(d) -> bool:
-    """Whether a result may replace the folder ``d`` whole: it does not exist, is empty, or is a flutterlab result
-    (it holds one of :data:`RESULT_MARKERS`).  A folder with other files is never deleted by a result."""
+    """Whether a result may be written to the folder ``d``: it does not exist, holds nothing but hidden files, or is a
+    flutterlab result (it holds one of :data:`RESULT_MARKERS`).  A folder of other files is refused: a result never
+    deletes them (and in a result folder, the entries that are not flutterlab's own are carried over)."""
     from pathlib import Path
 
     d = Path(d)
@@ -35,10 +49,28 @@ def replaceable(d) -> bool:
     if not d.is_dir():
         return False
     try:
-        names = {f.name for f in d.iterdir()}
+        entries = _visible(d)
     except OSError:
         return False
-    return not names or any(m in names and (d / m).is_file() for m in RESULT_MARKERS)
+    return not entries or any((d / m).is_file() for m in RESULT_MARKERS)
+
+
+def _finished(d) -> bool:
+    """Whether ``d`` holds a finished result that a cancelled or failed run must not replace: anything but nothing and
+    an unfinished flutterlab result (``summary.json`` with a status of :data:`UNFINISHED`)."""
+    import json
+    from pathlib import Path
+
+    d = Path(d)
+    if not d.exists():
+        return False
+    try:
+        if not _visible(d):
+            return False
+        status = json.loads((d / "summary.json").read_text()).get("status")
+    except (OSError, ValueError, AttributeError):
+        return True  # ranking.json alone, a flutter or convergence result, or anything unreadable: keep it
+    return status not in UNFINISHED
 
 
 def check_out_dir(out, replaces: bool = True):
@@ -63,7 +95,7 @@ def check_out_dir(out, replaces: bool = True):
             raise ParameterError(f"--out {d}: is the current folder or holds it; a result replaces its folder whole, "
                                  f"so give a new folder name")
         if not replaceable(d):
-            names = sorted(f.name for f in d.iterdir())
+            names = sorted(f.name for f in _visible(d))
             shown = ", ".join(names[:5]) + (", ..." if len(names) > 5 else "")
             raise ParameterError(f"--out {d}: is a folder with other files ({shown}) and no flutterlab result in "
                                  f"it; a result replaces its folder whole, so give a new or empty folder")
@@ -138,26 +170,14 @@ class stop_on_signals:
 UNFINISHED = ("running", "cancelled", "failed")
 
 
-def _completed_result(d) -> bool:
-    """``d/summary.json`` says a finished result (an identification "completed" or "not converged", a branch that
-    ended normally): any status but none and :data:`UNFINISHED`."""
-    import json
-    from pathlib import Path
-
-    try:
-        status = json.loads((Path(d) / "summary.json").read_text()).get("status")
-    except (OSError, ValueError, AttributeError):
-        return False
-    return status is not None and status not in UNFINISHED
-
-
 def save_atomic(save, out, cancelled: bool = False):
     """Write results with ``save(tmpdir)`` into a fresh folder beside ``out``, then move it into place.
 
-    An interrupted write never leaves a half-written ``out``; a cancelled run never replaces a
-    completed result (it goes to ``out.cancelled`` instead); a folder that is not a flutterlab result
-    (:func:`replaceable`) is never replaced (the result goes to ``out.1``, ``out.2``, ... instead).  Returns the
-    folder written.
+    An interrupted write never leaves a half-written ``out``.  A cancelled (or failed) run never replaces a finished
+    result, of any command (:func:`_finished`): it goes to ``out.cancelled``, or ``out.cancelled.1``, ...  A folder that
+    is not a flutterlab result (:func:`replaceable`) is never replaced: the result goes to ``out.1``, ``out.2``, ...
+    When an earlier result is replaced, the entries of its folder that flutterlab did not write (not in
+    :data:`RESULT_FILES`, and not written anew) are carried over.  Returns the folder written.
     """
     import os
     import shutil
@@ -170,22 +190,35 @@ def save_atomic(save, out, cancelled: bool = False):
     try:
         save(tmp)
         os.chmod(tmp, 0o777 & ~_umask())
-        target = out
-        if cancelled and out.exists() and _completed_result(out):
-            target = out.with_name(out.name + ".cancelled")
-        k = 1
-        base = target
-        while not replaceable(target):  # other files appeared since check_out_dir: never delete them
+
+        def may_write(t):
+            return replaceable(t) and not (cancelled and _finished(t))
+
+        base = out
+        if not may_write(out) and cancelled and replaceable(out):
+            base = out.with_name(out.name + ".cancelled")
+        target, k = base, 1
+        while not may_write(target):  # never a finished result, never a folder of other files
             target = base.with_name(f"{base.name}.{k}")
             k += 1
-        if target.exists():
-            old = Path(tempfile.mkdtemp(prefix=f".{target.name}.old-", dir=out.parent))
-            os.rmdir(old)
-            os.replace(target, old)
+        if not target.exists():
             os.replace(tmp, target)
-            shutil.rmtree(old, ignore_errors=True)
-        else:
+            return target
+        old = Path(tempfile.mkdtemp(prefix=f".{target.name}.old-", dir=out.parent))
+        os.rmdir(old)
+        os.replace(target, old)
+        try:
             os.replace(tmp, target)
+        except OSError:
+            os.replace(old, target)  # the earlier result back where it was; the new one kept beside it
+            kept = target.with_name(f"{target.name}.new")
+            if not kept.exists():
+                os.replace(tmp, kept)
+            raise
+        for entry in old.iterdir():  # the user's own entries stay with the result
+            if entry.name not in RESULT_FILES and not (target / entry.name).exists():
+                os.replace(entry, target / entry.name)
+        shutil.rmtree(old, ignore_errors=True)
         return target
     finally:
         if tmp.exists():
