@@ -218,7 +218,8 @@ def test_orbit_at_speed_is_the_higher_order_branch_point(rig, rig_h8):
 def test_truncation_is_said_where_the_highest_harmonics_are_not_small(rig):
     """H = 1 (describing function: fold 13.598 m/s against 14.685, 7 % off) and H = 3 (13 % in harmonics 2-3) say
     that the truncation may matter; H = 8 (harmonics 7-8 below 1e-4 of the first) does not."""
-    msg = {H: Continuation(rig, H, "none", v_max=22.0).run().message for H in (1, 3, 8)}
+    msg = {H: Continuation(rig, H, "none", v_max=22.0).run().message for H in (1, 2, 3, 8)}
     assert "single-harmonic (describing-function) approximation" in msg[1]
+    assert "the second harmonic reaches 12.5 % of the first" in msg[2]  # not the first harmonic itself (100 %)
     assert "the truncation at H = 3 may move folds and amplitudes" in msg[3]
     assert "truncation" not in msg[8] and "describing" not in msg[8]

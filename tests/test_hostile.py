@@ -13,6 +13,7 @@ import os
 import sqlite3
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from flutterlab import limits
@@ -308,7 +309,7 @@ def test_save_atomic_never_replaces_a_folder_that_is_not_a_result(tmp_path):
 @pytest.mark.parametrize("setting,needles", [
     ("n_samples=100000000", ["setting n_samples = 100000000", "posterior_samples"]),
     ("n_band_samples=1e9", ["setting n_band_samples", "posterior_samples"]),
-    ("max_runs=1e7", ["setting max_runs", "training_runs"]),
+    ("max_train=1e7", ["setting max_train", "training_runs"]),
     ("max_points=1e9", ["setting max_points", "continuation_points"]),
     ("n_samples=abc", ["--setting n_samples: expected an integer, got 'abc'"]),
     ("n_samples=2.5", ["--setting n_samples: expected an integer"]),
@@ -332,6 +333,9 @@ def test_identification_settings_in_the_library():
     from flutterlab.identify.settings import IdentificationSettings
 
     IdentificationSettings.from_kwargs(n_samples=1000, nu=float("inf"), accuracy=0.01, mirror=False)
+    st = IdentificationSettings.from_kwargs(max_points=150.0, calibrate_std=1, amplitude_range=np.array([0.01, 0.05]),
+                                            max_runs=10 ** 7)  # library spellings that worked before; a cap
+    assert st.max_points == 150 and st.calibrate_std is True and st.amplitude_range == (0.01, 0.05)
     with pytest.raises(ParameterError, match="n_samples"):
         IdentificationSettings.from_kwargs(n_samples=1e12)  # a float is no integer
     with pytest.raises(limits.LimitError, match="posterior_samples"):

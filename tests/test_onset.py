@@ -42,9 +42,17 @@ def test_p_subcritical_is_exact_across_the_bautin_point(rig):
     assert 0.3 < od.p_subcritical < 0.7
     # the Hopf point is on its branch: no onset above the flutter speed (a surrogate across the Bautin point
     # overshot it for 23 % of the draws of a rig identification), and the CDF is 1 from V_F on
-    assert np.all(od.onset_mean <= od.flutter_speed) and np.all(od.onset_draws <= od.flutter_speed)
-    assert np.all(od.cdf_onset[od.V >= od.flutter_speed.max()] == 1.0)
-    assert np.all(od.cdf_onset_lower <= od.cdf_onset_upper)
+    # each draw's onset is N(onset_mean, onset_std) censored at its flutter speed:
+    # P(onset < v) = Phi((v - m) / s) below V_F and 1 from V_F on
+    from scipy.stats import norm
+
+    assert np.all(od.onset_draws <= od.flutter_speed)
+    vf = float(od.flutter_speed.max())
+    for v in (vf - 0.3, vf - 0.01, vf + 1e-9):
+        expect = np.mean(np.where(v >= od.flutter_speed, 1.0, norm.cdf(v, od.onset_mean, np.maximum(od.onset_std, 1e-300))))
+        assert od.probability_below(v) == pytest.approx(expect, abs=1e-12)
+    assert od.probability_below(vf + 1e-9) == 1.0
+    assert np.all(od.cdf_onset[od.V >= vf] == 1.0)
 
 
 def test_onset_surrogate_against_direct_continuation(rig):

@@ -674,14 +674,15 @@ class Continuation:
             a1 = math.sqrt(float((a[1:3] ** 2).sum()))
             if a1 <= 0 or pt.kind == "hopf-start":
                 continue
-            top = math.sqrt(float((a[max(1, 2 * H - 3):] ** 2).sum()))  # harmonics H-1 and H
+            top = math.sqrt(float((a[max(3, 2 * H - 3):] ** 2).sum()))  # harmonics H-1 and H, never the first
             if top / a1 > worst:
                 worst, at = top / a1, pt.V
         if H == 1:
             self._notes.append("H = 1 is the single-harmonic (describing-function) approximation: check folds and "
                                "amplitudes at higher H (flutterlab convergence)")
         elif worst > TRUNCATION_NOTE:
-            self._notes.append(f"the two highest harmonics reach {100 * worst:.2g} % of the first (at "
+            self._notes.append(f"the {'two highest harmonics reach' if H > 2 else 'second harmonic reaches'} "
+                               f"{100 * worst:.3g} % of the first (at "
                                f"{self._v(at)}): the truncation at H = {H} may move folds and amplitudes; check at "
                                f"higher H (flutterlab convergence)")
 
@@ -700,8 +701,8 @@ class Continuation:
             words = ["stable" if s_ else "unstable" for s_ in chk.stable]
             self._notes.append(
                 f"{where} is not confirmed at H = {H2}: there Hill's method finds the LCOs at {chk.V[0]:.6g} and "
-                f"{chk.V[1]:.6g}{u} {words[0]} and {words[1]} (mu_max {chk.mu_max[0]:.4g}, {chk.mu_max[1]:.4g}), so "
-                f"the stability near "
+                f"{chk.V[1]:.6g}{u} {words[0]} and {words[1]} (mu_max {chk.mu_max[0]:.4g}, {chk.mu_max[1]:.4g}): "
+                f"the change moves with H beyond these points or is an artefact of the truncation, so the stability near "
                 f"it is not resolved at H = {H}: raise the harmonics (flutterlab convergence) or use the time-domain "
                 f"stability")
         elif chk.confirmed is None:

@@ -288,22 +288,27 @@ def _stop_executor(ex, cancelled: bool) -> None:
 
 def _with_default_priors(model: str, params, prior: dict, imposed_form=None) -> dict:
     """``prior`` completed with the model's default box (:func:`flutterlab.identify.presets.default_prior`) for each
-    of ``params`` without ``--prior``; a name that is not a parameter of the model is refused (unless a nonlinear
-    ``form`` imposed by ``--setting form=...`` brings its own names)."""
+    nonlinear parameter of ``params`` without ``--prior``; a physical parameter needs its ``--prior``, and a name that
+    is not a parameter of the model is refused (unless a nonlinear ``form`` imposed by ``--setting form=...`` brings
+    its own names)."""
     from ..models import get_model
     from .presets import identification_defaults
 
     system = get_model(model)
-    known = {**dict(system.parameters), **dict(getattr(system, "nonlinear_parameters", {}) or {})}
+    nonlinear = dict(getattr(system, "nonlinear_parameters", {}) or {})
+    physical = dict(system.parameters)
     out = dict(prior)
     for name in params:
         if name in out:
             continue
-        if name in known:
-            out[name] = tuple(identification_defaults(model).prior(name, float(known[name])))
+        if name in nonlinear:  # the app's default box too (a box around zero: thesis Table 5.1)
+            out[name] = tuple(identification_defaults(model).prior(name, float(nonlinear[name])))
+        elif name in physical:  # a radius or a density has no box around zero: the user gives it
+            raise ParameterError(f"--params {name}: a physical parameter of model {system.name!r} has no default "
+                                 f"prior; give --prior {name}=LOW:HIGH")
         elif imposed_form is None:
             raise ParameterError(f"--params {name}: not a parameter of model {system.name!r}; its nonlinear "
-                                 f"parameters: {', '.join(sorted(getattr(system, 'nonlinear_parameters', {}) or known))}")
+                                 f"parameters: {', '.join(sorted(nonlinear))}")
     return out
 
 

@@ -88,6 +88,8 @@ class OnsetDistribution:
     cdf_flutter: np.ndarray
     flutter_speed: np.ndarray
     l1: np.ndarray
+    #: per draw, the onset surrogate's mean and std (m/s); the onset itself is this normal censored at the draw's
+    #: flutter speed (``onset_draws``, ``cdf_onset``, :meth:`probability_below`)
     onset_mean: np.ndarray
     onset_std: np.ndarray
     onset_draws: np.ndarray
@@ -108,10 +110,14 @@ class OnsetDistribution:
         return float(np.mean(self.l1[ok] > 0)) if ok.any() else float("nan")
 
     def probability_below(self, V: float) -> float:
-        """P(an LCO exists below speed V), with the surrogate's std folded in."""
+        """P(an LCO exists below speed V), with the surrogate's std folded in: each draw's onset is the surrogate's
+        normal N(onset_mean, onset_std) censored at its flutter speed (the Hopf point is on its branch)."""
         m, s = self.onset_mean, np.maximum(self.onset_std, 1e-300)
         ok = np.isfinite(m)
-        return float(np.mean(ndtr((V - m[ok]) / s[ok]))) if ok.any() else float("nan")
+        if not ok.any():
+            return float("nan")
+        cap = np.where(np.isfinite(self.flutter_speed), self.flutter_speed, np.inf)[ok]
+        return float(np.mean(np.where(V >= cap, 1.0, ndtr((V - m[ok]) / s[ok]))))
 
     def summary(self) -> dict:
         last = self.validation[-1] if self.validation else {}
@@ -332,7 +338,6 @@ def onset_distribution(system, names, samples, weights=None, harmonics: int = HA
                      f"branch): those onsets are set to the flutter speed"
                      + ("; so many point to a poor surrogate: raise --max-design" if capped.mean() > 0.05 else ""))
     cap = np.where(np.isfinite(Vf), Vf, np.inf)
-    mean = np.minimum(mean, cap)
     eps = rng.standard_normal(len(draws))
     onset_draws = np.minimum(mean + np.nan_to_num(std) * eps, cap)
     lo_v = np.nanmin(np.concatenate([mean - 3 * np.nan_to_num(std), Vf]))

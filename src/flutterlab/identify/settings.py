@@ -131,8 +131,26 @@ class IdentificationSettings:
         if unknown:
             raise ParameterError(f"unknown identification setting(s): {', '.join(sorted(unknown))}")
         st = cls(**settings)
+        st._normalise()
         st.validate()
         return st
+
+    def _normalise(self) -> None:
+        """Library spellings of the same values: integral reals for integer settings (``max_points=150.0``), 0/1 for
+        true/false, an array or list for ``amplitude_range``."""
+        for name in (*_INT_SETTINGS, *_OPTIONAL_INT_SETTINGS):
+            v = getattr(self, name)
+            if isinstance(v, (float, np.floating)) and math.isfinite(v) and float(v).is_integer() and abs(v) < 2 ** 53:
+                setattr(self, name, int(v))
+        for name in ("calibrate_std", "surrogate_variance", "mirror"):
+            v = getattr(self, name)
+            if _is_int(v) and v in (0, 1):
+                setattr(self, name, bool(v))
+        if self.amplitude_range is not None and not isinstance(self.amplitude_range, (str, bytes)):
+            try:
+                self.amplitude_range = tuple(np.asarray(self.amplitude_range, dtype=float).ravel().tolist())
+            except (TypeError, ValueError):
+                pass  # validate() names it
 
     def validate(self) -> None:
         """Raise :class:`~flutterlab.errors.ParameterError` for a setting of the wrong type or out of its range, and
@@ -158,8 +176,8 @@ class IdentificationSettings:
             if (not isinstance(ar, (tuple, list)) or len(ar) != 2
                     or not all(isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool)
                                and math.isfinite(float(v)) for v in ar)
-                    or not 0 <= float(ar[0]) < float(ar[1])):
-                raise ParameterError(f"setting 'amplitude_range' must be LOW:HIGH with 0 <= LOW < HIGH (finite), "
+                    or not 0 < float(ar[0]) < float(ar[1])):
+                raise ParameterError(f"setting 'amplitude_range' must be LOW:HIGH with 0 < LOW < HIGH (finite), "
                                      f"got {ar!r}")
         if not isinstance(self.sampler_options, dict):
             raise ParameterError(f"setting 'sampler_options' must be a mapping, got {self.sampler_options!r}")
@@ -168,7 +186,7 @@ class IdentificationSettings:
         for name in ("n_samples", "n_band_samples"):
             if getattr(self, name) is not None:
                 limits.check("posterior_samples", getattr(self, name), f"setting {name}")
-        for name in ("n_increment", "n_validation", "max_train", "min_train", "max_runs"):
+        for name in ("n_increment", "n_validation", "max_train", "min_train"):  # max_runs is a cap: any value
             if getattr(self, name) is not None:
                 limits.check("training_runs", getattr(self, name), f"setting {name}")
         limits.check("training_runs", self.max_iterations * self.n_increment, "setting max_iterations x n_increment")
