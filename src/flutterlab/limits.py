@@ -43,7 +43,8 @@ observations         10000      2000       rows of an observation file (the Bris
 simulation_samples   5e6        1e6        output samples of a time integration (x 2N states x 8 bytes;
                                            --t-end 1e9 asked 3 TiB)
 grid_points          2000       500        amplitude / arclength grid of an identification surrogate
-posterior_samples    1e6        1e5        sampler population and posterior draws of an identification
+posterior_samples    1e6        1e5        sampler population and posterior draws of an identification (the app's
+                                           budgets are fixed presets, far below both)
                                            (n_samples, n_band_samples): memory grows linearly, 1e8 filled
                                            24 GB; the defaults are 1000-4000
 training_runs        1e5        5000       HBM runs an identification may ask for (n_increment, n_validation,
