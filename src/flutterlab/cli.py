@@ -216,9 +216,11 @@ def cmd_continue(args):
         v = getattr(args, k, None)
         if v is not None:
             opts[k] = v
-    if args.step is not None and args.step > (args.max_step if args.max_step is not None else 0.05):
-        raise ParameterError(f"--step {args.step:g} is above --max-step "
-                             f"{args.max_step if args.max_step is not None else 0.05:g} (the largest arclength step)")
+    from .continuation.solver import ContinuationOptions
+
+    max_step = args.max_step if args.max_step is not None else ContinuationOptions.max_step
+    if args.step is not None and args.step > max_step:
+        raise ParameterError(f"--step {args.step:g} is above --max-step {max_step:g} (the largest arclength step)")
     from . import limits
 
     if args.harmonics < 1:
@@ -450,7 +452,7 @@ def cmd_plot(args):
     from .figures import plot_output
 
     if not 400 <= args.width <= MAX_FIGURE_WIDTH:
-        raise ParameterError(f"--width must be {400}-{MAX_FIGURE_WIDTH} px, got {args.width} (the image's memory "
+        raise ParameterError(f"--width must be 400-{MAX_FIGURE_WIDTH} px, got {args.width} (the image's memory "
                              f"grows with the square of the width: 12000 px took 430 MB)")
     t0 = time.perf_counter()
     files = plot_output(args.path, width_px=args.width, html=not args.no_html)

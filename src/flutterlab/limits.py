@@ -43,13 +43,14 @@ observations         10000      2000       rows of an observation file (the Bris
 simulation_samples   5e6        1e6        output samples of a time integration (x 2N states x 8 bytes;
                                            --t-end 1e9 asked 3 TiB)
 grid_points          2000       500        amplitude / arclength grid of an identification surrogate
-posterior_samples    1e6        1e5        sampler population and posterior draws of an identification (the app's
-                                           budgets are fixed presets, far below both)
+posterior_samples    1e6        1e5        sampler population and posterior draws of an identification
                                            (n_samples, n_band_samples): memory grows linearly, 1e8 filled
-                                           24 GB; the defaults are 1000-4000
+                                           24 GB; the defaults are 1000-4000 (the app's budgets are fixed
+                                           presets, far below both)
 training_runs        1e5        5000       HBM runs an identification may ask for (n_increment, n_validation,
-                                           max_train, min_train, max_runs, max_iterations x n_increment):
-                                           0.1-3 s each; the thesis' budgets are a few hundred
+                                           max_train, min_train, max_iterations x n_increment; max_runs is a
+                                           cap and any value of it is fine): 0.1-3 s each; the thesis' budgets
+                                           are a few hundred
 ===================  =========  =========  ================================================================
 """
 

@@ -329,10 +329,10 @@ class Branch:
     @classmethod
     def load(cls, directory) -> "Branch":
         """Read a branch written by :meth:`save` (summary.json + branch.npz)."""
+        import zipfile
+
         from ..errors import DataFileError
         from ..stability.floquet import Floquet
-
-        import zipfile
 
         d = Path(directory)
         try:

@@ -26,6 +26,7 @@ from ..errors import ConvergenceError, FlutterlabError
 from ..hbm.residual import HBMProblem
 from ..stability.hill import hill_stability
 from ..stability.hill_tracking import DENSE_HILL_MAX
+from .solver import phase_condition_row
 
 __all__ = ["ChangeCheck", "check_harmonics", "check_stability_change", "orbit_at_speed"]
 
@@ -57,17 +58,6 @@ class ChangeCheck:
                 "stable": list(self.stable), "mu_max": list(self.mu_max), "reason": self.reason}
 
 
-def _phase_row(a_ref: np.ndarray, harmonics: int) -> np.ndarray:
-    """Integral phase condition (thesis Eq 3.29) against ``a_ref`` (2H+1, m), as a row over the coefficients."""
-    row = np.zeros_like(a_ref)
-    k = np.arange(1, harmonics + 1)[:, None]
-    row[1::2] = k * a_ref[2::2]
-    row[2::2] = -k * a_ref[1::2]
-    row = row.ravel()
-    n = math.sqrt(float(row @ row))
-    return row / n if n > 0 else row
-
-
 def orbit_at_speed(problem: HBMProblem, a0: np.ndarray, omega: float, V: float, tol: float = 1e-10,
                    max_iter: int = 25):
     """The LCO at the fixed speed ``V`` (m/s) near the coefficients ``a0`` (2H+1, m; e.g. those of a lower order,
@@ -76,7 +66,7 @@ def orbit_at_speed(problem: HBMProblem, a0: np.ndarray, omega: float, V: float, 
     :class:`~flutterlab.errors.ConvergenceError`."""
     H, M = problem.harmonics, problem.size
     a0 = np.asarray(a0, dtype=float).reshape(2 * H + 1, problem.m)
-    phase = _phase_row(a0, H)
+    phase = phase_condition_row(a0, H)
     z = np.concatenate([a0.ravel(), [float(omega)]])
     scale = max(float(np.abs(a0).max()), 1e-12)
     A = np.empty((M + 1, M + 1))

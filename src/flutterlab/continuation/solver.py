@@ -138,6 +138,20 @@ class ContinuationOptions:
 TRUNCATION_NOTE = 0.02
 
 
+def phase_condition_row(a_ref: np.ndarray, harmonics: int, n_extra: int = 0) -> np.ndarray:
+    """Row of the integral phase condition (thesis Eq 3.29) against reference coefficients ``a_ref`` (2H+1, m),
+    over the coefficients followed by ``n_extra`` zeros (omega, V: unknowns it does not involve); unit length."""
+    out = np.zeros(a_ref.size + n_extra)
+    row = out[: a_ref.size].reshape(a_ref.shape)
+    k = np.arange(1, harmonics + 1)[:, None]
+    np.multiply(k, a_ref[2::2], out=row[1::2])
+    np.multiply(-k, a_ref[1::2], out=row[2::2])
+    nrm = math.sqrt(out @ out)
+    if nrm > 0:
+        out /= nrm
+    return out
+
+
 def solve_dense(A: np.ndarray, b: np.ndarray) -> np.ndarray:
     """``A x = b`` (LAPACK gesv through numpy: scipy.linalg is not imported on the continuation's path,
     its import alone costs 0.19 s of a 0.35 s command); ConvergenceError when A is singular or not finite."""
@@ -316,19 +330,9 @@ class Continuation:
 
     # -------------------------------------------------------------- helpers
     def _phase_row(self, a_ref: np.ndarray) -> np.ndarray:
-        """Row (M+2,) of the integral phase condition against reference coefficients (2H+1, m).
-
-        Zero on omega and V; normalised to unit length.
-        """
-        out = np.zeros(a_ref.size + 2)
-        row = out[:-2].reshape(a_ref.shape)
-        k = np.arange(1, self.problem.harmonics + 1)[:, None]
-        np.multiply(k, a_ref[2::2], out=row[1::2])
-        np.multiply(-k, a_ref[1::2], out=row[2::2])
-        nrm = math.sqrt(out @ out)
-        if nrm > 0:
-            out /= nrm
-        return out
+        """Row (M+2,) of the integral phase condition against reference coefficients (2H+1, m): zero on omega and V
+        (:func:`phase_condition_row`)."""
+        return phase_condition_row(a_ref, self.problem.harmonics, 2)
 
     def _newton(self, z0, extra_rows, extra_rhs_fn, max_iter=None):
         """Newton on [R(z); extra(z)] = 0 in scaled variables; extra equations are linear in z.

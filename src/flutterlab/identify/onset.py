@@ -263,7 +263,6 @@ def onset_distribution(system, names, samples, weights=None, harmonics: int = HA
     # a posterior whose weight sits on few points resamples into few distinct draws: harmonic balance at each of
     # them is exact and cheaper than a surrogate (a Kriging fit on repeated design points hung)
     uniq, first, inverse = np.unique(draws, axis=0, return_index=True, return_inverse=True)
-    ess = post.ess()  # Kish's, of the importance weights
     if len(uniq) <= total:
         compute(first.tolist())
         yu = np.array([y[j] for j in first])
@@ -273,9 +272,9 @@ def onset_distribution(system, names, samples, weights=None, harmonics: int = HA
         else:
             message = f"harmonic balance at every one of the {len(uniq)} distinct posterior draws (no surrogate)"
         if len(uniq) < 20:
-            notes.append(f"the {len(draws)} posterior draws hold only {len(uniq)} distinct parameter values"
-                         + f" (effective sample size {ess:.3g})"
-                         + ": the posterior rests on few points, so the onset distribution shows its spread poorly")
+            notes.append(f"the {len(draws)} posterior draws hold only {len(uniq)} distinct parameter values "
+                         f"(effective sample size {post.ess():.3g}, Kish's of the importance weights): the posterior "
+                         f"rests on few points, so the onset distribution shows its spread poorly")
         design = first.tolist()
     else:
         design = _maximin(U, min(n_design, total), [], rng)
