@@ -115,7 +115,7 @@ def check_stability_change(system, harmonics: int, before, after, sorting: str =
             fl = hill_stability(problem, dF, w, p.V, sorting=sorting)
         except (ConvergenceError, np.linalg.LinAlgError, FloatingPointError) as exc:
             return ChangeCheck(H2, None, Vs, (None, None), (math.nan, math.nan),
-                               f"the orbit at V = {p.V:.6g} m/s did not converge at H = {H2} ({exc})")
+                               f"the orbit at V = {p.V:.6g} m/s: {exc}")  # the error names H' and V
         stable.append(bool(fl.stable))
         mu.append(float(fl.mu_max))
     same = all(s == bool(p.stable) for s, p in zip(stable, pts))
