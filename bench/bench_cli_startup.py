@@ -11,11 +11,18 @@ interpreter and for the imports alone (numpy, scipy.linalg, scipy.optimize, flut
 the share of each import is visible; the modules of the app and of other commands (panel, bokeh,
 holoviews, param, scikit-learn, dask, matplotlib) that the run loaded (tests/test_imports.py checks
 that there are none); the load average.  Target: <= 0.35 s wall.  Writes bench/results/cli_startup.json.
+
+The source tree's bytecode is compiled first (``python -m compileall src``), as ``pip install`` does
+for an installed package and the first import does for an editable one.  A shell with
+``PYTHONDONTWRITEBYTECODE=1`` set (this sandbox sets it) never writes ``__pycache__``, so without
+that step every run compiled flutterlab's modules from source again: 45-65 ms of the whole process,
+measured with ``python -X importtime``.
 """
 
 from __future__ import annotations
 
 import argparse
+import compileall
 import json
 import os
 import platform
@@ -58,9 +65,12 @@ def main():
     args = ap.parse_args()
     py = sys.executable
     load0 = os.getloadavg()[0]
+    # the bytecode an installed flutterlab has (compileall writes it whatever PYTHONDONTWRITEBYTECODE says)
+    compiled = compileall.compile_dir(str(ROOT / "src" / "flutterlab"), quiet=1)
     with tempfile.TemporaryDirectory() as tmp:
         cont = [py, "-m", "flutterlab.cli", "continue", "rig-cfg1-lee", "-H", "8", "--v-max", "22", "--out", "out"]
-        res = {"command": " ".join(["python"] + cont[1:]), "repeat": args.repeat}
+        res = {"command": " ".join(["python"] + cont[1:]), "repeat": args.repeat,
+               "bytecode": "compiled beforehand (compileall)" if compiled else "compileall failed: runs compile from source"}
         res["continue"] = timed(cont, args.repeat, tmp)
         for name, code in [("bare_interpreter", "pass"), ("import_numpy", "import numpy"),
                            ("import_scipy_linalg", "import scipy.linalg"),

@@ -56,6 +56,10 @@ def test_continue_imports_no_app_or_ml_library(tmp_path):
     # (small dense LAPACK goes through numpy, the Hopf root and the mode assignment are flutterlab's own)
     scipy_loaded = sorted(m for m in res["modules"] if m in ("scipy.linalg", "scipy.optimize", "scipy.integrate"))
     assert not scipy_loaded, f"`flutterlab continue` imported {scipy_loaded}"
+    # the criticality of the Hopf point needs only boundaries.lyapunov, not the curve continuations
+    curves = sorted(m for m in res["modules"] if m in ("flutterlab.boundaries.fold", "flutterlab.boundaries.hopf"))
+    assert not curves, f"`flutterlab continue` imported {curves}"
+    assert "flutterlab.boundaries.lyapunov" in res["modules"]  # it did annotate the Hopf point
 
 
 def test_cli_help_imports_no_app_library(tmp_path):
