@@ -157,6 +157,11 @@ def test_errors(rig):
         Continuation(rig, 5, v_min=20.0, v_max=10.0)
     with pytest.raises(ParameterError, match="finite"):
         Continuation(rig, 5, step=float("nan"))
+    for bad in (-1, 0.5, True):
+        with pytest.raises(ParameterError, match="hopf_index"):
+            Continuation(rig, 5, hopf_index=bad)
+    with pytest.raises(NoHopfError, match="onset number 2 .* it has 1 there"):
+        continue_lco(rig, 5, v_max=30.0, hopf_index=1)  # the rig flutters once below 30 m/s (17.96)
     with pytest.raises(ConvergenceError, match="Hopf"):
         # Newton allowed 2 iterations at the start cannot converge: a clear error, not a hang
         continue_lco(rig, 5, v_max=22.0, max_newton=1, newton_tol=1e-14)

@@ -55,7 +55,11 @@ class ContinuationOptions:
 
     v_min, v_max
         Speed range in m/s; the run stops when the branch leaves it.  The Hopf point is the
-        first flutter onset inside it.
+        first flutter onset inside it (``hopf_index``).
+    hopf_index
+        Which flutter onset in ``[v_min, v_max]`` the branch starts from, in order of speed: 0 the first
+        (the default), 1 the second (the TR9 whirl mode above its beta_0 mode), ...  Unused when the
+        caller gives the Hopf point itself (``hopf=``).
     max_points
         Point budget (including the start point and refined special points).
     amplitude_max
@@ -93,6 +97,7 @@ class ContinuationOptions:
 
     v_min: float | None = None
     v_max: float | None = None
+    hopf_index: int = 0
     max_points: int = 400
     amplitude_max: float = math.inf
     amplitude_scale: float = 0.1
@@ -120,6 +125,9 @@ class ContinuationOptions:
         if self.min_step > self.max_step:
             raise ParameterError(f"min_step ({self.min_step:g}) must be <= max_step ({self.max_step:g})")
         self.step = min(max(self.step, self.min_step), self.max_step)  # the first step lies within the bounds
+        if isinstance(self.hopf_index, bool) or int(self.hopf_index) != self.hopf_index or self.hopf_index < 0:
+            raise ParameterError(f"hopf_index must be an integer >= 0 (0: the first flutter onset), got {self.hopf_index!r}")
+        self.hopf_index = int(self.hopf_index)
         if int(self.max_points) < 2:
             raise ParameterError(f"max_points must be >= 2, got {self.max_points}")
         if not (self.amplitude_max > 0):
@@ -467,7 +475,12 @@ class Continuation:
         if not onsets:
             raise NoHopfError(f"no flutter (Hopf) point of {self.system.name!r} in [{v_min:g}, {v_max:g}]"
                               f"{self._speed_unit}")
-        return onsets[0]
+        k = o.hopf_index
+        if k >= len(onsets):
+            found = ", ".join(self._v(c.V) for c in onsets)
+            raise NoHopfError(f"no flutter onset number {k + 1} of {self.system.name!r} in [{v_min:g}, {v_max:g}]"
+                              f"{self._speed_unit}: it has {len(onsets)} there ({found})")
+        return onsets[k]
 
     def _start(self) -> ContinuationState:
         p, o = self.problem, self.options
