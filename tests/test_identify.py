@@ -118,6 +118,30 @@ def test_pseudo_data_lies_on_the_branch_and_is_seeded():
     assert not np.array_equal(a.V, c.V)
 
 
+def test_pseudo_data_labels_come_only_from_points_with_multipliers(monkeypatch):
+    """A point whose stability was not computed is no label (``Branch.stable`` reads it as False).
+
+    Every other point of the branch loses its multipliers; the labels must still be those of the clean run:
+    unstable below the fold amplitude, stable above it (the rig's subcritical branch, 3 + 3 points).
+    """
+    from flutterlab.continuation import Continuation
+
+    rig = get_model("rig-cfg1-lee")
+    clean = pseudo_data(rig, k=6, noise=0.0, rng=3, dof="h", harmonics=5)
+    run = Continuation.run
+
+    def holey(self):
+        br = run(self)
+        for pt in br.points[1::2]:
+            pt.floquet = None
+        return br
+
+    monkeypatch.setattr(Continuation, "run", holey)
+    got = pseudo_data(rig, k=6, noise=0.0, rng=3, dof="h", harmonics=5)
+    np.testing.assert_array_equal(got.stable, clean.stable)
+    assert got.n_unstable == 3 and got.n_stable == 3
+
+
 def test_branch_features_censor_and_first_passage():
     grid = np.linspace(0.001, 0.05, 6)
     res = {"V": np.array([18.0, 17.0, 16.0, 17.0]), "amp": np.array([0.0, 0.01, 0.02, 0.03]),

@@ -177,8 +177,13 @@ class Branch:
 
     @property
     def stable(self) -> np.ndarray:
-        """Boolean array (False where stability was not computed)."""
+        """Boolean array (False where stability was not computed: see :attr:`stable_known`)."""
         return np.array([bool(p.stable) for p in self.points], dtype=bool)
+
+    @property
+    def stable_known(self) -> np.ndarray:
+        """Boolean array: True where the point's stability was computed (its multipliers exist)."""
+        return np.array([p.stable is not None for p in self.points], dtype=bool)
 
     @property
     def kinds(self) -> list:

@@ -81,7 +81,13 @@ def pseudo_data(system, k: int = 8, noise: float = 0.05, rng=None, dof: str = "h
     br = cont.run()
     amp = br.measure(measure, dof)
     kk = monotone_prefix(amp)
-    V, amp, stable, om = br.V[:kk], amp[:kk], br.stable[:kk], br.omega[:kk]
+    # only points whose stability was computed: a point without multipliers is no label (Branch.stable says False)
+    keep = np.flatnonzero(br.stable_known[:kk])
+    if keep.size < 2:
+        raise ParameterError(f"the stability of the branch of {sysm.name!r} was computed at {keep.size} of its first "
+                             f"{kk} points: pseudo data need stability labels")
+    V, amp, stable, om = br.V[keep], amp[keep], br.stable[keep], br.omega[keep]
+    kk = keep.size
     change = np.flatnonzero(stable[1:] != stable[:-1])
     if change.size == 0:
         raise ParameterError(f"the branch of {sysm.name!r} has no stability change up to V = {v_max:g} m/s; "
