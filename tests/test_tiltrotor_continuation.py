@@ -260,6 +260,27 @@ def test_stability_changes_that_a_higher_order_does_not_repeat_are_said_so(tr9, 
     assert "not confirmed" not in tr9_h8.branch.message
 
 
+def test_a_check_with_close_neighbours_is_widened_to_where_the_change_lies_at_the_higher_order(tr9):
+    """With ``max_step = 0.002`` the beta_0 Neimark-Sacker point at H = 3 (258.022 m/s) has neighbours 0.0034 m/s
+    apart, closer than the change moves from H = 3 to H' = 5: at H' both are unstable.  The check is widened once the
+    branch is complete and confirms the change with a bracket that contains the Neimark-Sacker point of an independent
+    H = 5 continuation (at the default step), within 1 % of the speed (``WIDEN_REL``); the message says so."""
+    from flutterlab.continuation.resolution import WIDEN_REL
+
+    br = Continuation(tr9, 3, "hill", max_step=0.002, max_points=1030, **OPTS).run()
+    ns = [c for c in br.stability_changes if c["kind"] == "Neimark-Sacker"]
+    assert len(ns) == 1 and abs(ns[0]["V"] - 258.022) < 0.01
+    chk = ns[0]["check"]
+    assert chk["harmonics"] == 5 and chk["confirmed"] is True and chk["widened"] is True
+    assert chk["stable"] == [False, True]  # to stable, as at H = 3
+    ref = Continuation(tr9, 5, "hill", **OPTS).run()
+    v5 = [c["V"] for c in ref.stability_changes if c["kind"] == "Neimark-Sacker"][0]
+    assert chk["V"][0] < v5 < chk["V"][1], (chk["V"], v5)
+    assert all(abs(v - ns[0]["V"]) <= WIDEN_REL * ns[0]["V"] for v in chk["V"])
+    assert "moves a little with H: at H = 5 it lies between" in br.message
+    assert "not confirmed" not in br.message
+
+
 def test_koopman_stability_change_that_hill_does_not_repeat_is_said_so(tr9):
     """The Koopman-lift method puts the whirl branch's Neimark-Sacker point at 339.9 m/s at H = 8 (shooting: ~346.7,
     the LCO at 340 m/s stable with mu_max 0.89): the check by Hill's method at H' = 10 finds both neighbours

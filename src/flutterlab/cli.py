@@ -298,7 +298,8 @@ def cmd_continue(args):
         print(f"  fold: {vl} = {f['V']:.7f}{sp}, omega = {f['omega']:.5f} {om}")
     for s in branch.stability_changes:
         chk = s.get("check") or {}
-        said = {True: f" (the same verdicts at H = {chk.get('harmonics')})",
+        at = f" at {chk['V'][0]:.6g} and {chk['V'][1]:.6g}{sp}" if chk.get("widened") else ""
+        said = {True: f" (the same verdicts at H = {chk.get('harmonics')}{at})",
                 False: f" - NOT CONFIRMED at H = {chk.get('harmonics')}: not resolved at this H (see the message above)",
                 None: f" (not checked at H = {chk.get('harmonics')}: {chk.get('reason')})"}
         print(f"  stability change ({s['kind']}): {vl} = {s['V']:.7f}{sp}{said[chk['confirmed']] if chk else ''}")

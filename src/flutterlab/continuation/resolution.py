@@ -11,8 +11,18 @@ computed by the dense Hill method at H'.  The change is *confirmed* when the ver
 sides, *not confirmed* otherwise (the stability between the two points is then not resolved at H), and *unknown*
 when a check could not be made (no convergence at H', or a Hill matrix above the dense limit).
 
+A real change also moves a little with H.  When the branch points lie closer together than that shift (a small
+``max_step``), the verdicts at H' of the two neighbours differ from those at H although the change is resolved: the
+TR9 beta_0 Neimark-Sacker point at H = 3 with ``max_step = 0.002`` has neighbours 0.0034 m/s apart, and at H' = 5
+the change lies 0.01 m/s further on.  An unconfirmed check is therefore widened (:func:`widen_check`) once the
+branch is complete: the side whose verdict differs moves outward to the 2nd, 4th and 8th branch point with its
+verdict at H, never past a neighbouring stability change and never further than ``WIDEN_REL`` of the change's
+speed from it.  The change is confirmed when a bracket within that window has the verdicts of H on both sides:
+it moves by less than the window with H.
+
 The check costs two small Newton solves and two dense Hill eigenproblems of 2N(2H'+1) rows per stability change
-(TR9 at H = 8: 0.1-0.2 s each); folds are not checked (their multiplier +1 is structural).
+(TR9 at H = 8: 0.1-0.2 s each), and up to three more per side for a widened one; folds are not checked (their
+multiplier +1 is structural).
 """
 
 from __future__ import annotations
@@ -28,7 +38,14 @@ from ..stability.hill import hill_stability
 from ..stability.hill_tracking import DENSE_HILL_MAX
 from .solver import phase_condition_row
 
-__all__ = ["ChangeCheck", "check_harmonics", "check_stability_change", "orbit_at_speed"]
+__all__ = ["ChangeCheck", "WIDEN_REL", "check_harmonics", "check_stability_change", "orbit_at_speed", "widen_check"]
+
+#: how far (relative to its speed) a widened check may move a bracketing point away from the change: a change that
+#: moves by less than 1 % of its speed between H and H' is resolved at H for the stability verdicts a user reads
+#: (the flutter rig's fold moves by 0.13 % from H = 3 to 5, the TR9 Neimark-Sacker points by < 0.01 %)
+WIDEN_REL = 0.01
+#: the branch points (counted outward from the first neighbour) a widened check tries in turn
+WIDEN_STEPS = (2, 4, 8)
 
 
 def check_harmonics(harmonics: int) -> int:
@@ -52,10 +69,13 @@ class ChangeCheck:
     stable: tuple
     mu_max: tuple
     reason: str = ""
+    #: the bracket was widened beyond the two neighbouring branch points (:func:`widen_check`)
+    widened: bool = False
 
     def to_dict(self) -> dict:
         return {"harmonics": self.harmonics, "confirmed": self.confirmed, "V": list(self.V),
-                "stable": list(self.stable), "mu_max": list(self.mu_max), "reason": self.reason}
+                "stable": list(self.stable), "mu_max": list(self.mu_max), "reason": self.reason,
+                "widened": self.widened}
 
 
 def orbit_at_speed(problem: HBMProblem, a0: np.ndarray, omega: float, V: float, tol: float = 1e-10,
@@ -91,32 +111,96 @@ def orbit_at_speed(problem: HBMProblem, a0: np.ndarray, omega: float, V: float, 
     raise ConvergenceError(f"Newton did not converge at H = {H}, V = {V:g} m/s")
 
 
+def _problem_at(system, H2: int):
+    """The harmonic-balance problem at H', or the reason why the check cannot be made there."""
+    try:
+        problem = HBMProblem(system, H2)
+    except FlutterlabError as exc:
+        return None, f"no problem at H = {H2}: {exc}"
+    if problem.n * (2 * H2 + 1) > DENSE_HILL_MAX:
+        return None, f"the Hill matrix at H = {H2} is above the dense limit of {DENSE_HILL_MAX} rows"
+    return problem, ""
+
+
+def _verdict(problem: HBMProblem, point, sorting: str):
+    """``(stable, mu_max, "")`` of the branch point's orbit re-converged at the problem's order, or
+    ``(None, nan, reason)``."""
+    H2 = problem.harmonics
+    a0 = np.zeros((2 * H2 + 1, problem.m))
+    c = np.asarray(point.coefficients, dtype=float)
+    a0[: c.shape[0]] = c
+    try:
+        a, w, dF = orbit_at_speed(problem, a0, point.omega, point.V)
+        fl = hill_stability(problem, dF, w, point.V, sorting=sorting)
+    except (ConvergenceError, np.linalg.LinAlgError, FloatingPointError) as exc:
+        return None, math.nan, f"the orbit at V = {point.V:.6g} m/s: {exc}"  # the error names H' and V
+    return bool(fl.stable), float(fl.mu_max), ""
+
+
+def _assemble(H2: int, pts, verdicts, widened: bool = False) -> ChangeCheck:
+    Vs = tuple(float(p.V) for p in pts)
+    reasons = [r for _, _, r in verdicts if r]
+    if reasons:
+        return ChangeCheck(H2, None, Vs, (None, None), (math.nan, math.nan), reasons[0], widened)
+    same = all(v[0] == bool(p.stable) for v, p in zip(verdicts, pts))
+    return ChangeCheck(H2, bool(same), Vs, tuple(v[0] for v in verdicts), tuple(v[1] for v in verdicts), "", widened)
+
+
 def check_stability_change(system, harmonics: int, before, after, sorting: str = "imag") -> ChangeCheck:
     """:class:`ChangeCheck` of a stability change between the branch points ``before`` and ``after``
     (:class:`~flutterlab.continuation.BranchPoint`, with their verdicts at ``harmonics``), at
     :func:`check_harmonics` harmonics (see the module docstring)."""
     H2 = check_harmonics(harmonics)
     pts = (before, after)
-    Vs = tuple(float(p.V) for p in pts)
-    try:
-        problem = HBMProblem(system, H2)
-    except FlutterlabError as exc:
-        return ChangeCheck(H2, None, Vs, (None, None), (math.nan, math.nan), f"no problem at H = {H2}: {exc}")
-    if problem.n * (2 * H2 + 1) > DENSE_HILL_MAX:
-        return ChangeCheck(H2, None, Vs, (None, None), (math.nan, math.nan),
-                           f"the Hill matrix at H = {H2} is above the dense limit of {DENSE_HILL_MAX} rows")
-    stable, mu = [], []
-    for p in pts:
-        a0 = np.zeros((2 * H2 + 1, problem.m))
-        c = np.asarray(p.coefficients, dtype=float)
-        a0[: c.shape[0]] = c
-        try:
-            a, w, dF = orbit_at_speed(problem, a0, p.omega, p.V)
-            fl = hill_stability(problem, dF, w, p.V, sorting=sorting)
-        except (ConvergenceError, np.linalg.LinAlgError, FloatingPointError) as exc:
-            return ChangeCheck(H2, None, Vs, (None, None), (math.nan, math.nan),
-                               f"the orbit at V = {p.V:.6g} m/s: {exc}")  # the error names H' and V
-        stable.append(bool(fl.stable))
-        mu.append(float(fl.mu_max))
-    same = all(s == bool(p.stable) for s, p in zip(stable, pts))
-    return ChangeCheck(H2, bool(same), Vs, tuple(stable), tuple(mu))
+    problem, why = _problem_at(system, H2)
+    if problem is None:
+        return ChangeCheck(H2, None, tuple(float(p.V) for p in pts), (None, None), (math.nan, math.nan), why)
+    first = _verdict(problem, before, sorting)
+    if first[2]:  # no need for the second orbit
+        return _assemble(H2, pts, [first, first])
+    return _assemble(H2, pts, [first, _verdict(problem, after, sorting)])
+
+
+def widen_check(system, harmonics: int, chk: ChangeCheck, before, after, outward_before, outward_after,
+                V_change: float, sorting: str = "imag") -> ChangeCheck:
+    """The check ``chk`` of a change between ``before`` and ``after``, widened (see the module docstring).
+
+    ``outward_before`` / ``outward_after``: the branch points beyond ``before`` / ``after``, nearest first, that may
+    bracket the change (the caller keeps them short of the neighbouring changes and gives only points with the
+    verdict at H of their side).  Points further than ``WIDEN_REL * |V_change|`` (m/s) from the change are not used.
+    Returns ``chk`` itself when nothing could be widened, else the check of the widest bracket tried.
+    """
+    if chk.confirmed is True:
+        return chk
+    H2 = chk.harmonics
+    problem, why = _problem_at(system, H2)
+    if problem is None:
+        return chk
+    window = WIDEN_REL * abs(float(V_change))
+    sides = []
+    for pt, outward, k in ((before, outward_before, 0), (after, outward_after, 1)):
+        cands = [q for q in outward if abs(float(q.V) - float(V_change)) <= window]
+        ok = chk.confirmed is False and chk.stable[k] == bool(pt.stable)
+        sides.append({"pt": pt, "cands": cands, "ok": ok,
+                      "verdict": (chk.stable[k], chk.mu_max[k], "") if chk.confirmed is not None else None})
+    if chk.confirmed is None:  # redo the narrow check's failed side(s) as part of the widening
+        for sd in sides:
+            sd["verdict"] = _verdict(problem, sd["pt"], sorting)
+            sd["ok"] = not sd["verdict"][2] and sd["verdict"][0] == bool(sd["pt"].stable)
+    widened = False
+    for n in WIDEN_STEPS:
+        moved = False
+        for sd in sides:
+            if sd["ok"] or not sd["cands"]:
+                continue
+            q = sd["cands"][min(n, len(sd["cands"])) - 1]
+            if q is sd["pt"]:
+                continue
+            sd["pt"], sd["verdict"] = q, _verdict(problem, q, sorting)
+            sd["ok"] = not sd["verdict"][2] and sd["verdict"][0] == bool(q.stable)
+            moved = widened = True
+        if all(sd["ok"] for sd in sides) or not moved:
+            break
+    if not widened:
+        return chk
+    return _assemble(H2, (sides[0]["pt"], sides[1]["pt"]), [sides[0]["verdict"], sides[1]["verdict"]], widened=True)

@@ -300,6 +300,7 @@ class Continuation:
         self._t_cont = 0.0
         self._t_stab = 0.0
         self._notes: list[str] = []  # for the branch message at the end (unconfirmed stability changes, a restart)
+        self._checks: list = []  # (record, ChangeCheck, before, after) of the checked stability changes (_finish_checks)
         self.hill_sorting = hill_sorting
         self._stability_eval = method.along_branch(self.problem)
         #: the Hill root tracker of a tracked Hill method (None otherwise)
@@ -321,9 +322,12 @@ class Continuation:
         t0 = time.perf_counter()
         # the matrices are small: BLAS threads only cost (and oversubscribe a busy machine)
         limiter = _blas_single_thread()
+        complete = False
         try:
             yield from self._iterate()
+            complete = self.branch.status != "cancelled"
         finally:
+            self._finish_checks(widen=complete)
             if limiter is not None:
                 limiter.restore_original_limits()
             if self.options.check_truncation:
@@ -704,24 +708,58 @@ class Continuation:
                                f"higher H (flutterlab convergence)")
 
     def _check_change(self, rec: dict, before: BranchPoint, after: BranchPoint) -> None:
-        """The check of a stability change at a higher order (option ``check_stability_changes``): ``rec["check"]``,
-        and a note for the branch's message when the change is not confirmed or could not be checked."""
+        """The check of a stability change at a higher order (option ``check_stability_changes``): ``rec["check"]``.
+        One that is not confirmed is widened when the branch is complete (:meth:`_finish_checks`)."""
         from .resolution import check_stability_change
 
         t0 = time.perf_counter()
         chk = check_stability_change(self.system, self.problem.harmonics, before, after, sorting=self.hill_sorting)
         self._t_stab += time.perf_counter() - t0
         rec["check"] = chk.to_dict()
+        self._checks.append((rec, chk, before, after))
+
+    def _finish_checks(self, widen: bool) -> None:
+        """Widen the checks that were not confirmed (``widen``: the branch ran to its end, so the points beyond each
+        change exist; :func:`~flutterlab.continuation.resolution.widen_check`), then the notes of those still not
+        confirmed or not checked."""
+        from .resolution import widen_check
+
+        br = self.branch
+        bounds = sorted(float(c["s"]) for c in br.stability_changes)
+        usable = [q for q in br.points if q.kind not in ("fold", "stability-change") and q.floquet is not None]
+        for rec, chk, before, after in self._checks:
+            if widen and chk.confirmed is not True:
+                s_c = float(rec["s"])
+                lo = max((b for b in bounds if b < s_c), default=-math.inf)
+                hi = min((b for b in bounds if b > s_c), default=math.inf)
+                out_before = [q for q in reversed(usable) if lo < q.s < before.s and q.stable == before.stable]
+                out_after = [q for q in usable if after.s < q.s < hi and q.stable == after.stable]
+                t0 = time.perf_counter()
+                chk = widen_check(self.system, self.problem.harmonics, chk, before, after, out_before, out_after,
+                                  rec["V"], sorting=self.hill_sorting)
+                self._t_stab += time.perf_counter() - t0
+                rec["check"] = chk.to_dict()
+            self._change_note(rec, chk)
+        self._checks = []
+
+    def _change_note(self, rec: dict, chk) -> None:
+        """A note for the branch's message when the change is not confirmed or could not be checked."""
         H, H2, u = self.problem.harmonics, chk.harmonics, self._speed_unit
         where = f"the {rec['kind']} at V = {rec['V']:.6g}{u}"
         if chk.confirmed is False:
+            from .resolution import WIDEN_REL
+
+            widest = f" (the widest bracket tried: up to {100 * WIDEN_REL:g} % of its speed)" if chk.widened else ""
             words = ["stable" if s_ else "unstable" for s_ in chk.stable]
             self._notes.append(
                 f"{where} is not confirmed at H = {H2}: there Hill's method finds the LCOs at {chk.V[0]:.6g} and "
                 f"{chk.V[1]:.6g}{u} {words[0]} and {words[1]} (mu_max {chk.mu_max[0]:.4g}, {chk.mu_max[1]:.4g}): "
-                f"the change moves with H beyond these points or is an artefact of the truncation, so the stability near "
-                f"it is not resolved at H = {H}: raise the harmonics (flutterlab convergence) or use the time-domain "
-                f"stability")
+                f"the change moves with H beyond these points{widest} or is an artefact of the truncation, so the "
+                f"stability near it is not resolved at H = {H}: raise the harmonics (flutterlab convergence) or use the "
+                f"time-domain stability")
+        elif chk.confirmed and chk.widened:
+            self._notes.append(f"{where} moves a little with H: at H = {H2} it lies between {chk.V[0]:.6g} and "
+                               f"{chk.V[1]:.6g}{u} (the same verdicts there as at H = {H})")
         elif chk.confirmed is None:
             self._notes.append(f"{where} could not be checked at H = {H2}: {chk.reason}")
 
