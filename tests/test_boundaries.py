@@ -268,3 +268,19 @@ def test_fold_curve_tr9_three_nonlinear_dofs():
     br = continue_lco(s.with_parameters(Kb3=450.0), H, stability="none", v_min=150.0, v_max=400.0, amplitude_max=0.6)
     fV = np.array([f["V"] for f in br.folds])
     assert np.min(np.abs(fV - end.V)) / end.V < 1e-7
+
+
+@pytest.mark.parametrize("p_to", [1.0, 0.0])
+def test_hopf_curve_towards_the_end_of_the_parameter_domain(p_to):
+    """A Hopf curve in the pitch stiffness of aerofoil-r1 towards K_alpha = 1 or 0: a full arclength step there
+    moves K_alpha by about 1.9 (its scale is 37.3), past 0 where the model does not exist.  Such a step is a failed
+    trial (halved, or landed on the end value), not bad input: the curve reaches the end, keeps its points, and its
+    last point is the flutter point of the model at that stiffness by the eigenvalues of Q(V) (to 1e-7 m/s: both are
+    Newton-converged roots of Re(lambda) = 0)."""
+    r1 = get_model("aerofoil-r1")
+    cv = hopf_curve(r1, "K_alpha", 37.34, p_to)
+    assert cv.status == "to reached", cv.message
+    end = cv.points[-1]
+    assert end.kind == "end" and end.p == p_to and len(cv.points) > 10
+    ref = linear_analysis(r1.with_parameters(K_alpha=p_to), 1.0, 30.0).flutter
+    assert min(abs(f.V - end.V) for f in ref) < 1e-7, (end.V, [f.V for f in ref])

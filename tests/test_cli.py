@@ -29,7 +29,7 @@ def test_continue_writes_branch_and_summary(tmp_path, capsys):
 
 
 def test_continue_from_the_second_onset(tmp_path, capsys):
-    """``--hopf 2`` starts at the second flutter onset in the range: the TR9 whirl mode above beta_0.
+    """``--hopf-index 1`` starts at the second flutter onset in the range: the TR9 whirl mode above beta_0.
 
     The onsets are the zero crossings of the eigenvalues' real parts of Q(V) (``flutter --json``, checked
     against an eigen-sweep in test_linear.py); the start point lies at 1e-3 of the amplitude scale from its
@@ -38,7 +38,7 @@ def test_continue_from_the_second_onset(tmp_path, capsys):
     assert main(["flutter", "tr9", "--v-min", "150", "--v-max", "350", "--json"]) == 0
     onsets = json.loads(capsys.readouterr().out)["flutter"]
     assert len(onsets) == 2 and onsets[1]["V"] - onsets[0]["V"] > 10.0
-    rc = main(["continue", "tr9", "-H", "2", "--hopf", "2", "--v-min", "150", "--v-max", "350",
+    rc = main(["continue", "tr9", "-H", "2", "--hopf-index", "1", "--v-min", "150", "--v-max", "350",
                "--max-points", "4", "--stability", "none", "--out", str(tmp_path / "b")])
     assert rc == 0
     summ = json.loads((tmp_path / "b" / "summary.json").read_text())
@@ -47,9 +47,9 @@ def test_continue_from_the_second_onset(tmp_path, capsys):
     assert float(first[1]) == pytest.approx(onsets[1]["V"], rel=1e-3)
     assert float(first[2]) == pytest.approx(onsets[1]["omega"], rel=1e-3)
     capsys.readouterr()
-    # a third onset does not exist there: exit 2 naming the two it has; 0 is not an onset number
-    for k, msg in (("3", "it has 2 there"), ("0", "--hopf must be >= 1")):
-        assert main(["continue", "tr9", "-H", "2", "--hopf", k, "--v-min", "150", "--v-max", "350",
+    # a third onset does not exist there: exit 2 naming the two it has; -1 is not an onset index
+    for k, msg in (("2", "it has 2 there"), ("-1", "--hopf-index must be >= 0")):
+        assert main(["continue", "tr9", "-H", "2", "--hopf-index", k, "--v-min", "150", "--v-max", "350",
                      "--out", str(tmp_path / f"x{k}")]) == 2
         assert msg in capsys.readouterr().err
         assert not (tmp_path / f"x{k}").exists()

@@ -218,12 +218,12 @@ def cmd_continue(args):
             opts[k] = v
     from .continuation.solver import ContinuationOptions
 
-    if args.hopf is not None:
-        if args.hopf < 1:
-            raise FlutterlabError(f"--hopf must be >= 1 (1: the first flutter onset), got {args.hopf}")
+    if args.hopf_index is not None:
+        if args.hopf_index < 0:
+            raise FlutterlabError(f"--hopf-index must be >= 0 (0: the first flutter onset), got {args.hopf_index}")
         if getattr(args, "restart", None):
-            raise FlutterlabError("--hopf and --restart exclude each other: a restart starts from its --label")
-        opts["hopf_index"] = args.hopf - 1
+            raise FlutterlabError("--hopf-index and --restart exclude each other: a restart starts from its --label")
+        opts["hopf_index"] = args.hopf_index
     max_step = args.max_step if args.max_step is not None else ContinuationOptions.max_step
     if args.step is not None and args.step > max_step:
         raise ParameterError(f"--step {args.step:g} is above --max-step {max_step:g} (the largest arclength step)")
@@ -613,7 +613,7 @@ def build_parser() -> argparse.ArgumentParser:
     s = command("continue", "continue the LCO branch from the Hopf point (harmonic balance, pseudo-arclength)",
                 ("flutterlab continue rig-cfg1-lee -H 8 --stability hill --v-max 22 --set Ka3=5000 --out out/b1 --plot",
                  "flutterlab plot out/b1   # the figure again, from the folder"),
-                description="Continue the LCO branch of MODEL from its first Hopf point (or the K-th: --hopf K) with H "
+                description="Continue the LCO branch of MODEL from its first Hopf point (or another: --hopf-index) with H "
                             "harmonics; writes "
                             "DIR/branch.csv (plain CSV; units in summary.json), DIR/summary.json and DIR/branch.npz.")
     s.add_argument("model", help=_MODEL_HELP)
@@ -623,9 +623,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--v-min", type=float, metavar="M/S", help="lowest speed of the branch, m/s (default: none)")
     s.add_argument("--v-max", type=float, metavar="M/S", help="highest speed of the branch, m/s (default: none; "
                    "the run then stops on the point budget or the amplitude limit)")
-    s.add_argument("--hopf", type=int, metavar="K", help="start from the K-th flutter onset in [--v-min, --v-max], "
-                   "in order of speed, e.g. --hopf 2 for the TR9 whirl mode (default: 1, the first; see flutterlab "
-                   "flutter MODEL for the onsets)")
+    s.add_argument("--hopf-index", type=int, metavar="N", help="start from flutter onset N in [--v-min, --v-max], "
+                   "0-based in order of speed as in flutterlab boundary, e.g. --hopf-index 1 for the TR9 whirl mode "
+                   "(default: 0, the first; flutterlab flutter MODEL lists the onsets)")
     s.add_argument("--max-points", type=int, metavar="N", help="point budget of the branch (default: 400)")
     s.add_argument("--amplitude-max", type=float, metavar="A", help="stop when a first-harmonic amplitude "
                    "exceeds A, in the DoF's unit (m or rad) (default: no limit)")

@@ -463,8 +463,17 @@ class FoldCurveContinuation:
             try:
                 new = self._correct(st, ds)
                 ok = float(new.t @ st.t) >= o["cos_max"] or ds <= o["min_step"] * 1.0000001
-            except ConvergenceError:
+            except (ConvergenceError, ParameterError):  # no convergence, or a trial value outside the parameter's domain
                 new, ok = None, False
+                if (st.u[M + 2] + ds * st.t[M + 2] * self._sc[M + 2] - self.p_to) * direction >= 0:
+                    try:  # the step ends beyond p_to, where the model may not exist (a stiffness below 0): land on p_to
+                        end = self._correct(st, ds, fix_p=self.p_to)
+                    except (ConvergenceError, ParameterError):
+                        end = None
+                    if end is not None:
+                        yield self._emit(self._make_point(end, "end"), end)
+                        cv.status, cv.message = "to reached", f"reached {self.param} = {self.p_to:g}"
+                        return
             if not ok:
                 ds *= 0.5
                 if ds < o["min_step"]:
@@ -482,7 +491,7 @@ class FoldCurveContinuation:
                     end = self._correct(st, ds, fix_p=self.p_to)
                     yield self._emit(self._make_point(end, "end"), end)
                     cv.status, cv.message = "to reached", f"reached {self.param} = {self.p_to:g}"
-                except ConvergenceError as exc:
+                except (ConvergenceError, ParameterError) as exc:
                     cv.status, cv.message = "failed", f"could not land on {self.param} = {self.p_to:g}: {exc}"
                 return
             # a turning point of the curve in p: two folds of one branch merge (a cusp)
@@ -527,7 +536,7 @@ class FoldCurveContinuation:
             sigma = br.trial()
             try:
                 cand = self._correct(st, sigma)
-            except ConvergenceError:
+            except (ConvergenceError, ParameterError):
                 break
             gv = g(cand)
             best = cand

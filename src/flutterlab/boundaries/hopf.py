@@ -87,7 +87,13 @@ class HopfCurveContinuation:
         hV = 1e-6 * max(1.0, abs(V))
         hp = 1e-6 * max(1.0, abs(p))
         dAV = (self._A(V + hV, p) - self._A(V - hV, p)) / (2 * hV)
-        dAp = (self._A(V, p + hp) - self._A(V, p - hp)) / (2 * hp)
+        try:
+            dAp = (self._A(V, p + hp) - self._A(V, p - hp)) / (2 * hp)
+        except ParameterError:  # p within hp of the end of its domain (a stiffness at 0): one-sided
+            try:
+                dAp = (self._A(V, p + hp) - self._A(V, p)) / hp
+            except ParameterError:
+                dAp = (self._A(V, p) - self._A(V, p - hp)) / hp
         dV = np.vdot(vl, dAV @ vr) / den
         dp = np.vdot(vl, dAp @ vr) / den
         return lam, np.array([dV.real, dp.real])
@@ -183,8 +189,14 @@ class HopfCurveContinuation:
             try:
                 zn, lamn, tn = self._correct(z, t, ds, complex(0.0, lam.imag))
                 ok = tn @ t > math.cos(math.radians(20)) and abs(lamn.imag - lam.imag) < 0.2 * max(lam.imag, 1e-9)
-            except ConvergenceError:
+            except (ConvergenceError, ParameterError):  # no convergence, or a trial value outside the parameter's domain
                 ok = False
+                if (z[1] + ds * t[1] * self._sc[1] - self.p_to) * direction >= 0:
+                    try:  # the step ends beyond p_to, where the model may not exist (a stiffness below 0): land on p_to
+                        zn, lamn, tn = self._correct(z, t, ds, complex(0.0, lam.imag), fix_p=self.p_to)
+                        ok = abs(lamn.imag - lam.imag) < 0.2 * max(lam.imag, 1e-9)
+                    except (ConvergenceError, ParameterError):
+                        pass
             if not ok:
                 ds *= 0.5
                 if ds < self.min_step:
@@ -193,7 +205,11 @@ class HopfCurveContinuation:
                     return
                 continue
             if (zn[1] - self.p_to) * direction >= 0:
-                zn, lamn, tn = self._correct(z, t, ds, complex(0.0, lam.imag), fix_p=self.p_to)
+                try:
+                    zn, lamn, tn = self._correct(z, t, ds, complex(0.0, lam.imag), fix_p=self.p_to)
+                except (ConvergenceError, ParameterError) as exc:
+                    cv.status, cv.message = "failed", f"could not land on {self.param} = {self.p_to:g}: {exc}"
+                    return
                 end = True
             else:
                 end = False

@@ -52,6 +52,19 @@ class ParameterHandle:
     def fd_step(self, p: float) -> float:
         return 1e-5 * max(1.0, abs(p)) if self.kind == "physical" else 1e-3 * max(1.0, abs(p))
 
+    def fd_systems(self, p: float):
+        """``(system at p + h, system at p - h, 2h)`` for a central difference in the parameter; one-sided
+        (``p + h, p, h`` or ``p, p - h, h``) where one side leaves the parameter's domain (a stiffness at 0)."""
+        h = self.fd_step(p)
+        try:
+            sm = self.system_at(p - h)
+        except ParameterError:
+            return self.system_at(p + h), self.system_at(p), h
+        try:
+            return self.system_at(p + h), sm, 2 * h
+        except ParameterError:
+            return self.system_at(p), sm, h
+
     def system_at(self, p: float):
         p = check_finite(self.name, p)
         return self.base if p == self.p0 else self.base.with_parameters(**{self.name: p})
@@ -88,8 +101,7 @@ class ParameterHandle:
             J4 = np.zeros((a.shape[0], m, a.shape[0], m))
             J4[:, i, :, i] = prob.basis.P @ ((k * x ** (k - 1))[:, None] * prob.basis.E)
             return F.ravel(), J4.reshape(M, M)
-        h = self.fd_step(p)
-        sp, sm = self.system_at(p + h), self.system_at(p - h)
+        sp, sm, span = self.fd_systems(p)
         keep = prob.system
         try:
             prob.system = sp
@@ -98,7 +110,7 @@ class ParameterHandle:
             Fm, Jm = prob.aft(a)
         finally:
             prob.system = keep
-        return ((Fp - Fm) / (2 * h)).ravel(), (Jp - Jm) / (2 * h)
+        return ((Fp - Fm) / span).ravel(), (Jp - Jm) / span
 
     def matrix_derivatives(self, p: float, V: float):
         """``(dQ/dp, dq_n/dp)`` at (p, V) for a physical parameter (None for a nonlinear one)."""
@@ -107,9 +119,8 @@ class ParameterHandle:
         if self._dmat is not None and self._dmat[0] == V:
             return self._dmat[1]
         self.at(p)
-        h = self.fd_step(p)
-        sp, sm = self.system_at(p + h), self.system_at(p - h)
-        dQ = (sp.Q(V) - sm.Q(V)) / (2 * h)
-        dqn = (sp.q_n(V) - sm.q_n(V)) / (2 * h)
+        sp, sm, span = self.fd_systems(p)
+        dQ = (sp.Q(V) - sm.Q(V)) / span
+        dqn = (sp.q_n(V) - sm.q_n(V)) / span
         self._dmat = (V, (dQ, dqn))
         return dQ, dqn
