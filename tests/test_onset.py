@@ -115,3 +115,41 @@ def test_posterior_on_few_points_is_computed_exactly_at_each(rig):
         von, _, _ = lco_onset_speed(rig.with_parameters(Ka2=samples[j, 0], Ka3=samples[j, 1]), H, 0.0, 40.0)
         assert np.any(np.abs(od.onset_mean - von) < 1e-9 * von)  # the same continuation, to rounding
     assert np.all(od.onset_std == 0.0)
+
+
+def test_a_failed_onset_run_is_left_out_and_widens_the_band(rig, monkeypatch):
+    """A branch that fails before its lowest speed only bounds the onset from above (its min(V) so far): that value
+    must not enter the distribution as an onset (it biases P(LCO below V) low).  The draws of the failed run are left
+    out of cdf_onset and counted in the band anywhere from below the range (upper CDF) to the speed the branch
+    reached (lower CDF), and a note says so.  Three distinct draws with zero surrogate std, so the CDFs are exact
+    counts: Ka2 = 700 and 750 give their direct-continuation onsets, Ka2 = 800 'fails' at V_F - 0.01."""
+    import flutterlab.identify.onset as onset_mod
+
+    real = onset_mod.lco_onset_speed
+
+    def failing(system, *a, **k):
+        von, vf, status = real(system, *a, **k)
+        if system.parameters["Ka2"] > 799:
+            return vf - 0.01, vf, "failed"
+        return von, vf, status
+
+    monkeypatch.setattr(onset_mod, "lco_onset_speed", failing)
+    samples = np.array([[750.0, 5000.0], [800.0, 5000.0], [700.0, 5000.0]])
+    od = onset_mod.onset_distribution(rig, ("Ka2", "Ka3"), samples, harmonics=H, n_draws=30, v_max=40.0, rng=1)
+    vf = float(od.flutter_speed[0])
+    bad = ~np.isfinite(od.onset_mean)
+    n_bad, N = int(bad.sum()), od.onset_mean.size
+    assert 0 < n_bad < N and od.failed_runs == 1
+    assert not np.any(np.abs(od.onset_mean[~bad] - (vf - 0.01)) < 1e-6)  # the bound is not used as an onset
+    assert any("have no onset speed" in n for n in od.notes)
+    good = od.onset_mean[~bad]
+    assert good.max() < vf - 0.5  # the rig's onsets at Ka2 = 700, 750 lie well below its flutter speed
+
+    def at(curve, V):
+        return float(curve[np.searchsorted(od.V, V)])
+
+    V_mid = 0.5 * (good.max() + vf - 0.01)  # above every good onset, below the failed branch's last speed
+    assert at(od.cdf_onset, V_mid) == pytest.approx(1.0)  # over the draws with an onset
+    assert at(od.cdf_onset_lower, V_mid) == pytest.approx(1 - n_bad / N)
+    assert at(od.cdf_onset_lower, vf - 0.005) == pytest.approx(1.0)
+    assert at(od.cdf_onset_upper, od.V[0] + 1e-9) == pytest.approx(n_bad / N)

@@ -111,7 +111,9 @@ class OnsetDistribution:
 
     def probability_below(self, V: float) -> float:
         """P(an LCO exists below speed V), with the surrogate's std folded in: each draw's onset is the surrogate's
-        normal N(onset_mean, onset_std) censored at its flutter speed (the Hopf point is on its branch)."""
+        normal N(onset_mean, onset_std) censored at its flutter speed (the Hopf point is on its branch).  Over the
+        draws that have an onset: draws whose runs failed (``onset_mean`` NaN; a note says how many) are in the band
+        ``cdf_onset_lower/upper`` only."""
         m, s = self.onset_mean, np.maximum(self.onset_std, 1e-300)
         ok = np.isfinite(m)
         if not ok.any():
@@ -235,6 +237,8 @@ def onset_distribution(system, names, samples, weights=None, harmonics: int = HA
     spread = sd_d > 0
     design: list = []
     y: dict[int, float] = {}
+    #: the lowest speed a failed branch reached before it failed (m/s): its onset lies at or below it
+    reached: dict[int, float] = {}
     failed = 0
     total = min(max_design, len(draws))
 
@@ -246,8 +250,10 @@ def onset_distribution(system, names, samples, weights=None, harmonics: int = HA
             try:
                 von, _, status = lco_onset_speed(system.with_parameters(**dict(zip(names, draws[j]))), harmonics,
                                                  v_min, v_max, hopf_index, max_step=max_step)
-                if status == "failed":
+                if status == "failed":  # min(V) so far only bounds the onset from above: no value for the surrogate
                     failed += 1
+                    reached[j] = von
+                    von = float("nan")
                 y[j] = von
             except (ConvergenceError, NoHopfError, ParameterError):
                 failed += 1
@@ -327,7 +333,8 @@ def onset_distribution(system, names, samples, weights=None, harmonics: int = HA
         notes.append("the onset surrogate did not reach the requested accuracy within the design budget: "
                      "the band (cdf_onset_lower/upper) shows how far the CDF can be trusted")
     if failed:
-        notes.append(f"{failed} onset run(s) failed or ended early; they are left out of the surrogate")
+        notes.append(f"{failed} onset run(s) failed (no convergence, no Hopf point, or a branch that broke off before its "
+                     f"lowest speed); they are left out of the surrogate")
     # the Hopf point is on its branch, so V_on <= V_F exactly: a surrogate mean above V_F is impossible, and each
     # draw's onset is min(surrogate, V_F) (a distribution censored at V_F)
     capped = np.isfinite(Vf) & np.isfinite(mean) & (mean > Vf)
@@ -348,8 +355,20 @@ def onset_distribution(system, names, samples, weights=None, harmonics: int = HA
     above = grid[:, None] >= cap[okm][None, :]  # at and above V_F every draw has its onset
     cdf = (np.where(above, 1.0, ndtr((grid[:, None] - mean[okm][None, :]) / s_safe[None, :])).mean(axis=1)
            if okm.any() else np.full(grid.size, np.nan))
-    lower = (np.minimum(mean[okm] + 2 * np.nan_to_num(std[okm]), cap[okm])[None, :] < grid[:, None]).mean(axis=1)
-    upper = (np.minimum(mean[okm] - 2 * np.nan_to_num(std[okm]), cap[okm])[None, :] < grid[:, None]).mean(axis=1)
+    # the band over every draw: one without an onset (its run failed, no surrogate) may have it anywhere from below
+    # the range (upper CDF) to the lowest speed its branch reached or its flutter speed (lower CDF)
+    hi_bound = np.where(okm, np.minimum(np.nan_to_num(mean, nan=np.inf) + 2 * np.nan_to_num(std), cap), cap)
+    same = np.ravel(inverse)  # draws with equal parameters share the index of their distinct value
+    for j, vr in reached.items():
+        hi_bound[same == same[j]] = np.minimum(hi_bound[same == same[j]], vr)
+    lo_bound = np.where(okm, np.minimum(np.nan_to_num(mean, nan=-np.inf) - 2 * np.nan_to_num(std), cap), -np.inf)
+    lower = (hi_bound[None, :] < grid[:, None]).mean(axis=1)
+    upper = (lo_bound[None, :] < grid[:, None]).mean(axis=1)
+    if not okm.all():
+        notes.append(f"{int((~okm).sum())} of {len(draws)} draws ({100 * (~okm).mean():.1f} %) have no onset speed "
+                     f"(their harmonic-balance runs failed): cdf_onset and the onset statistics are over the other "
+                     f"draws, and the band cdf_onset_lower/upper counts these anywhere from below the range to the "
+                     f"lowest speed their branch reached (or their flutter speed), so read the band, not cdf_onset")
     okf = np.isfinite(Vf)
     cdf_f = (Vf[okf][None, :] <= grid[:, None]).mean(axis=1)
     return OnsetDistribution(names=names, V=grid, cdf_onset=cdf, cdf_onset_lower=lower, cdf_onset_upper=upper,
