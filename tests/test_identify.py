@@ -341,6 +341,8 @@ def test_select_models_ranks_candidates(pseudo_obs, tmp_path):
     assert lz == sorted(lz, reverse=True) and all(math.isfinite(v) for v in lz)
     # the data come from the quadratic-cubic model: it must win on evidence
     assert sel.by_evidence[0] == "ka2ka3"
+    assert sel.entries[0]["log_bayes_factor_to_next"] > 1.0  # a clear winner: no note that the data cannot order them
+    assert not any("cannot tell" in n for n in sel.notes)
     assert all(e["quality"] > 0 for e in sel.entries)
     out = sel.save(tmp_path / "sel")
     assert (out / "ranking.csv").read_text().splitlines()[0].startswith("rank_evidence,rank_quality,candidate")
@@ -405,3 +407,69 @@ def test_dask_executor_gives_the_same_identification(pseudo_obs, tmp_path):
     np.testing.assert_allclose(a.mean, b.mean, rtol=1e-12, err_msg=f"local {a.mean}, dask {b.mean}")
     np.testing.assert_allclose(a.ci95_high, b.ci95_high, rtol=1e-12)
     assert a.log_evidence == pytest.approx(b.log_evidence, rel=1e-12)
+
+
+def test_a_box_that_truncates_the_posterior_is_not_reported_as_converged(tmp_path, capsys):
+    """PIDB on the README's test budget with ``max_extensions=0`` (rig-cfg1 pseudo data, seed 5): its first iteration
+    narrows the box to Ka2 [899, 1183], Ka3 [7083, 1e4], which excludes the truth (751.6, 5006.7); the second
+    validates its surrogate inside that box and the posterior sits pressed into the box's low corner.  That must not
+    read 'completed' (it did, exit 0, with 95 % intervals 4 posterior sd from an exact grid posterior's mean): the
+    pressed edges are checked with max_extensions = 0 too, the status is 'not converged' (exit 3) and a warning names
+    them.  Whatever the scheme does, a 'completed' result must hold the truth in its 95 % intervals here."""
+    from flutterlab.cli import main
+
+    data = tmp_path / "ps5.csv"
+    assert main(["pseudo", "rig-cfg1", "--seed", "5", "--out", str(data)]) == 0
+    out = tmp_path / "small5"
+    rc = main(["identify", "rig-cfg1", "--data", str(data), "--dof", "h", "--params", "Ka2,Ka3", "--prior", "Ka2=0:1500",
+               "--prior", "Ka3=0:10000", "--method", "pidb", "--sigma", "0.8061", "--seed", "5", "--scheduler", "serial",
+               "--out", str(out), "--setting", "n_increment=4,n_validation=3,max_train=8,min_train=4,n_iterations=2,"
+               "max_iterations=2,max_extensions=0,n_samples=200,n_band_samples=100"])
+    summ = json.loads((out / "summary.json").read_text())
+    truth = json.loads(data.with_suffix(".json").read_text())["truth"]
+    held = all(p["ci95"][0] <= abs(truth[n]) <= p["ci95"][1] for n, p in summ["parameters"].items())
+    assert summ["status"] != "completed" or held
+    assert rc == 3 and summ["status"] == "not converged"
+    assert any(w.startswith("BOX TRUNCATES THE POSTERIOR") and "Ka2 low" in w for w in summ["warnings"])
+    assert "BOX TRUNCATES" in capsys.readouterr().out
+
+
+def test_select_says_when_the_evidence_cannot_order_two_candidates(pseudo_obs, tmp_path):
+    """ka2ka3 and ka2neg are mirror images under the exact symmetry Ka2 -> -Ka2 (x -> -x maps every LCO onto the
+    negated one): their evidences are equal up to sampling error, so the ranking between them is the order of
+    --candidates.  The result must say that the data do not order them (log Bayes factor below 1 or within twice its
+    error); a clear winner does not get that note (test_select_models_ranks_candidates)."""
+    box = {"Ka2": (500.0, 1000.0), "Ka3": (3000.0, 7000.0)}
+    sel = select_models("rig-cfg1-lee", pseudo_obs, dof="h", candidates=["ka2neg", "ka2ka3"], sigma=0.5, seed=3,
+                        executor=SerialExecutor(), store=tmp_path / "s.sqlite",
+                        priors={"ka2ka3": box, "ka2neg": {"Ka2": (-1000.0, -500.0), "Ka3": (3000.0, 7000.0)}}, **TINY)
+    a, b = sel.entries
+    lbf = a["log_evidence"] - b["log_evidence"]
+    assert a["log_bayes_factor_to_next"] == pytest.approx(lbf)
+    assert abs(lbf) < 1.0, lbf  # mirror images: the same evidence to sampling error
+    assert any("cannot tell" in n for n in sel.notes) and "cannot tell" in a["note"]
+    rows = sel.rows()
+    assert "log_bayes_factor_to_next" in rows[0]
+
+
+def test_a_parameter_the_data_barely_inform_is_said_so(tmp_path):
+    """The two smallest-amplitude observations of the rig-cfg1 pseudo data (seed 1) cannot pin Ka3: its posterior is
+    the prior U(0, 1e4) to within a few per cent (sd 2809 against 2887, measured), while |Ka2| is informed (sd 0.39
+    of its prior's).  A completed result must say that Ka3's interval is the prior's, and nothing of the kind about
+    Ka2."""
+    from flutterlab.cli import main
+
+    data = tmp_path / "ps1.csv"
+    assert main(["pseudo", "rig-cfg1", "--seed", "1", "--out", str(data)]) == 0
+    two = tmp_path / "two.csv"
+    two.write_text("\n".join(data.read_text().splitlines()[:3]) + "\n")
+    out = tmp_path / "two"
+    rc = main(["identify", "rig-cfg1", "--data", str(two), "--dof", "h", "--params", "Ka2,Ka3", "--prior", "Ka2=0:1500",
+               "--prior", "Ka3=0:10000", "--method", "pidb", "--sigma", "0.8122", "--seed", "1", "--scheduler", "serial",
+               "--out", str(out)])
+    summ = json.loads((out / "summary.json").read_text())
+    assert rc in (0, 3)
+    sd = summ["parameters"]["Ka3"]["std"]
+    assert sd > 0.7 * 1e4 / math.sqrt(12)  # the premise: Ka3's posterior is nearly the prior's
+    said = [w for w in summ["warnings"] if w.startswith("the data barely inform")]
+    assert len(said) == 1 and "Ka3" in said[0] and "Ka2" not in said[0]

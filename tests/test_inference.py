@@ -283,7 +283,33 @@ def test_mcmc_posterior(name):
         assert 0.15 < np.mean(r.acceptance_rates) < 0.4
         assert r.ess() > 500
         assert max(r.diagnostics["rhat"]) < 1.05
+        assert r.diagnostics["warnings"] == []  # mixed chains: nothing to warn about
         assert r.log_evidence is None and r.log_evidence_error is None
+
+
+def test_mcmc_warns_when_its_chains_split_between_modes():
+    """Two modes of mass 0.3 and 0.7 at (-4, -4) and (4, 4), sd 0.5, uniform prior on [-10, 10]^2.  Random-walk
+    chains started in both stay where they started: the pooled sample's mode masses are then the chains' split,
+    not the posterior's.  Split R-hat sees chains that disagree; the result must say so (it printed log Z and
+    mode masses with no word).  The true masses are exact; the seeds 1-3 put chains in both modes."""
+    lo, hi = np.array([-10.0, -10.0]), np.array([10.0, 10.0])
+
+    def loglik(x):
+        x = np.atleast_2d(x)
+        a = np.log(0.3) + norm.logpdf(x, -4.0, 0.5).sum(axis=1)
+        b = np.log(0.7) + norm.logpdf(x, 4.0, 0.5).sum(axis=1)
+        return np.logaddexp(a, b)
+
+    prior = Uniform(lo, hi, ("x", "y"))
+    split = 0
+    for seed in (1, 2, 3):
+        r = mcmc(loglik, prior, rng=seed, evidence=True)
+        minor = float(r._w()[r.samples.sum(axis=1) < 0].sum())
+        if 0.0 < minor < 1.0:  # chains in both modes: the split is the chains', R-hat must show it
+            split += 1
+            assert max(r.diagnostics["rhat"]) > 1.1
+            assert any("chains have not mixed" in w for w in r.diagnostics["warnings"]), (seed, r.diagnostics["rhat"])
+    assert split >= 2  # these seeds start chains in both modes (measured: all three)
 
 
 def test_mcmc_evidence_option_and_initial():

@@ -99,16 +99,17 @@ def next_boxes(post: Posterior, modes, mode_box, extend, lo, hi, rule: str, k: f
 
 
 def extension(post: Posterior, modes, mode_box, lo0, hi0, names, extensions: int, max_extensions: int):
-    """The box-extension rule of a last iteration: ``(extend, extended, message)``.
+    """The box-extension rule of a last iteration: ``(extend, extended, message, truncating)``.
 
     When the posterior (a mode) presses against an edge of its box inside the initial prior and fewer
     than ``max_extensions`` extensions were made, ``extended`` is True (the iteration is not the last)
-    and ``extend`` the pressed edges per mode (for :func:`next_boxes`); after ``max_extensions`` the
-    message warns that the box may truncate the posterior."""
+    and ``extend`` the pressed edges per mode (for :func:`next_boxes`); after ``max_extensions`` (also
+    with ``max_extensions = 0``) ``truncating`` lists the pressed edges and the message warns that the
+    box truncates the posterior."""
     extend, pressed = pressed_edges(post, modes, mode_box, lo0, hi0, names)
     if not pressed:
-        return extend, False, ""
+        return extend, False, "", []
     if extensions < max_extensions:
-        return extend, True, f"; posterior presses against the box ({', '.join(pressed)}): box extended"
+        return extend, True, f"; posterior presses against the box ({', '.join(pressed)}): box extended", []
     return [None] * len(modes), False, (f"; posterior presses against the box ({', '.join(pressed)}) after "
-                                        f"{extensions} extension(s): the box may truncate the posterior")
+                                        f"{extensions} extension(s): the box may truncate the posterior"), pressed

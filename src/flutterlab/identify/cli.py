@@ -447,8 +447,9 @@ def run_select(args) -> int:
         return 0
     bad = [f"{e['candidate']} ({e['status']})" for e in sel.entries if e["status"] != "completed"]
     if all(st in ("completed", "not converged") for st in statuses):  # as identify: results written, exit 3
-        print(f"flutterlab select: warning: the surrogates of {', '.join(bad)} have not converged: their evidence and "
-              f"intervals are those of an unconverged surrogate (widened); the ranking is written", file=sys.stderr)
+        print(f"flutterlab select: warning: the identifications of {', '.join(bad)} have not converged (an unconverged "
+              f"surrogate, or a box that truncates the posterior: their summary.json warnings say which): their evidence "
+              f"and intervals are not to be trusted yet; the ranking is written", file=sys.stderr)
         return 3
     print(f"flutterlab select: failed: {', '.join(bad)}; the ranking of the others is written", file=sys.stderr)
     return 1

@@ -29,6 +29,7 @@ posterior has no mass outside the box, which is how the box is chosen).
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 
@@ -141,6 +142,14 @@ class IterationRecord:
     widened_posterior: object = field(default=None, repr=False, compare=False)
     #: 95 % upper bound of the surrogate std from the comparison runs (m/s); converged when below sigma_p
     surrogate_std_upper: float = float("nan")
+    #: edges of the last box (inside the initial prior) that the posterior presses against after the last allowed
+    #: extension (``"Ka2 low"``): the box truncates the posterior, whose intervals then cannot be trusted
+    box_truncated: list = field(default_factory=list)
+
+    @property
+    def trusted(self) -> bool:
+        """Converged and not truncated by its box: the status ``"completed"`` (else ``"not converged"``)."""
+        return bool(self.converged) and not self.box_truncated
 
     @property
     def reported_posterior(self):
@@ -223,6 +232,11 @@ class IterationRecord:
         return cls(**{k: v for k, v in kw.items() if k in known})
 
 
+#: posterior sd above this fraction of the prior's (uniform box): the data barely inform the parameter (a posterior
+#: uniform over 70 % of the prior's width has this ratio; the rig's identified Ka2, Ka3 are at 0.1-0.2)
+PRIOR_DOMINATED = 0.7
+
+
 @dataclass
 class IdentificationResult:
     """The records of an identification and what they add up to.
@@ -284,6 +298,19 @@ class IdentificationResult:
                        f"{rec.surrogate_std_upper:.4g} m/s from the comparison runs) is not below sigma_p "
                        f"{self.sigma:.4g} m/s; the intervals are widened for the surrogate's error and the result "
                        "needs a larger budget (more runs, comparison runs, iterations) before it is trusted")
+        if rec is not None:  # what the sampler itself could tell (chains not mixed, an unreliable evidence)
+            seen = set()
+            for post in (rec.posterior, rec.widened_posterior):
+                for w in (getattr(post, "diagnostics", None) or {}).get("warnings", []):
+                    if w not in seen:
+                        seen.add(w)
+                        out.append(f"sampler: {w}")
+        out += self._prior_dominated()
+        if rec is not None and rec.box_truncated:
+            out.append(f"BOX TRUNCATES THE POSTERIOR: it presses against the edge(s) {', '.join(rec.box_truncated)} of the "
+                       f"last box, inside the prior, and no box extension was left (setting max_extensions); the "
+                       f"posterior beyond them is cut off, so the means and intervals may miss the parameters: rerun "
+                       f"with max_extensions > 0 or a larger budget before the result is trusted")
         for s in self.symmetries:
             for n in s["map"]:
                 out.append(f"the sign of {n} is not identifiable (exact symmetry {n} -> -{n}); {n} is reported as |{n}|")
@@ -293,6 +320,35 @@ class IdentificationResult:
         if len(distinct) > 1:
             out.append(f"the posterior has {len(distinct)} separated modes besides mirror images (all listed under "
                        "'modes'); a mean over all of them may lie between modes")
+        return out
+
+    def _prior_dominated(self) -> list[str]:
+        """A warning per parameter whose posterior sd is above ``PRIOR_DOMINATED`` of its prior's (uniform on the
+        initial box; the magnitude's when the sign is not identifiable): its interval is the prior's, not the data's."""
+        post = self.posterior
+        if post is None or self.prior_lower is None or self.prior_upper is None or post.samples.shape[0] < 2:
+            return []
+        flipped = set(self.unidentifiable_signs)
+        x = post.samples.copy()
+        for j, nm in enumerate(self.names):
+            if nm in flipped:
+                x[:, j] = np.abs(x[:, j])
+        pa = Posterior(samples=x, weights=post.weights, names=self.names)
+        sd, q = pa.std(), pa.quantile([0.025, 0.975])
+        out = []
+        for j, nm in enumerate(self.names):
+            lo, hi = float(self.prior_lower[j]), float(self.prior_upper[j])
+            if nm in flipped:
+                lo, hi = (0.0, max(-lo, hi)) if lo < 0 < hi else (min(abs(lo), abs(hi)), max(abs(lo), abs(hi)))
+            sd_prior = (hi - lo) / math.sqrt(12.0)
+            if not (sd_prior > 0 and math.isfinite(sd_prior)):
+                continue
+            ratio = float(sd[j]) / sd_prior
+            if ratio > PRIOR_DOMINATED:
+                label = f"|{nm}|" if nm in flipped else nm
+                out.append(f"the data barely inform {label}: its posterior sd is {100 * ratio:.0f} % of its prior's "
+                           f"(uniform on [{lo:.5g}, {hi:.5g}]), so its 95 % interval [{q[0, j]:.5g}, {q[1, j]:.5g}] is "
+                           f"mostly the prior's, not a measurement of {label}")
         return out
 
     @property
@@ -341,7 +397,7 @@ class IdentificationResult:
                     ent["p_negative"] = float(w @ (post.samples[:, j] < 0))
                 params[nm] = ent
         status = self.status
-        if status == "completed" and rec is not None and not rec.converged:
+        if status == "completed" and rec is not None and not rec.trusted:
             status = "not converged"
         out = {
             "method": self.method,

@@ -213,7 +213,7 @@ class Identification:
         try:
             yield from self._iterate()
             if self._status == "running":
-                self._status = "completed" if (not self.records or self.records[-1].converged) else "not converged"
+                self._status = "completed" if (not self.records or self.records[-1].trusted) else "not converged"
         except _Cancelled:
             self._status = "cancelled"
             self._message = f"cancelled after {len(self.records)} complete iteration(s)"
@@ -337,9 +337,10 @@ class Identification:
 
             # every mode keeps a box: the mode's own box, or its current box extended where it presses
             mode_box, extend = mode_boxes(post, modes, boxes), [None] * len(modes)
-            if last and sch.extends_box and st.max_extensions > 0:
-                extend, extended, note = extension(post, modes, mode_box, self.lower0, self.upper0, self.names,
-                                                   extensions, st.max_extensions)
+            truncating = []
+            if last and sch.extends_box:  # with max_extensions = 0 too: a pressed edge is then only reported
+                extend, extended, note, truncating = extension(post, modes, mode_box, self.lower0, self.upper0,
+                                                               self.names, extensions, st.max_extensions)
                 last, extensions, msg = last and not extended, extensions + int(extended), msg + note
             if last and not converged:
                 msg += (f"; NOT CONVERGED: surrogate std {sigma_i:.4g} (95 % upper bound {sigma_up:.4g} from {m_val} "
@@ -368,7 +369,8 @@ class Identification:
                 wall_time_s=time.perf_counter() - t_it, stage_times_s=times, surrogate=surr, observations=self.obs,
                 settings={"v_max": self.v_max, "features": feat.name, **feat.record_settings(self.sigma)},
                 boxes=[(b_[0].copy(), b_[1].copy()) for b_ in boxes], modes=mode_dicts, full_posterior=full,
-                converged=converged, widened_posterior=widened, surrogate_std_upper=float(sigma_up))
+                converged=converged, widened_posterior=widened, surrogate_std_upper=float(sigma_up),
+                box_truncated=list(truncating))
             self.records.append(rec)
             self._message = msg
             yield rec

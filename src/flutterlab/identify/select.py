@@ -16,7 +16,8 @@ same without the lower term (``kb3``, Kb2 = 0); they run with the arclength sett
 identification (``features=auto, hopf_index=1, v_min=150, v_max=350``).  Candidates that do not fit
 the model (pitch forms on tr9, flap forms on the rig) raise :class:`ParameterError` before any run.
 The result names what it ranks (model, DoF, data, sigma_p, method) and notes when the evidence winner
-has fewer observations in its band than the runner-up.  For every
+has fewer observations in its band than the runner-up, and when two neighbours in the ranking differ by a log Bayes
+factor below ``BARE_MENTION`` or within twice its error (the data do not order them).  For every
 candidate an :class:`~flutterlab.identify.Identification` (SDB by default, as in Chapter 4) gives the
 TMCMC evidence ``log P(z | f)`` (relative to the candidate's prior box) and the posterior; the
 *quality* is the mean over observations of ``sqrt(bias^2 + COV^2)`` (Eqs 4.13-4.14), ``bias = |mu -
@@ -38,6 +39,10 @@ from ..errors import ParameterError
 from ..execution import get_executor
 from ..inference import metrics
 from ..serialize import jsonable
+
+#: a log Bayes factor below this orders two candidates no better than chance ("not worth more than a bare mention":
+#: 2 ln B < 2, Kass & Raftery 1995, J. Am. Stat. Assoc. 90, 773)
+BARE_MENTION = 1.0
 from ..defaults import HARMONICS
 from .presets import candidate_settings, identification_defaults, model_stem
 from .scheme import Identification
@@ -150,8 +155,9 @@ class SelectionResult:
     def rows(self) -> list[dict]:
         out = []
         for e in self.entries:
-            r = {k: e[k] for k in ("rank_evidence", "rank_quality", "candidate", "label", "log_evidence",
-                                   "log_evidence_error", "quality", "fraction_in_band", "hbm_runs", "runs_made", "note")}
+            r = {k: e.get(k) for k in ("rank_evidence", "rank_quality", "candidate", "label", "log_evidence",
+                                       "log_evidence_error", "log_bayes_factor_to_next", "quality", "fraction_in_band",
+                                       "hbm_runs", "runs_made", "note")}
             for j, nm in enumerate(e["params"]):
                 r[f"param{j + 1}"] = nm
                 r[f"param{j + 1}_mean"] = e["mean"][j]
@@ -273,13 +279,33 @@ def select_models(model, observations, dof: str = "h", candidates=None, sigma: f
         entries[k]["rank_quality"] = r + 1
     entries = [entries[k] for k in ev]
     notes = []
+    # a log Bayes factor below 1 ("not worth more than a bare mention", Kass & Raftery 1995) or within twice its
+    # sampling error does not order two candidates: the order is then that of --candidates, and the result says so
+    for a_, b_ in zip(entries, entries[1:]):
+        la, lb = _num(a_["log_evidence"]), _num(b_["log_evidence"])
+        if not (math.isfinite(la) and math.isfinite(lb)):
+            a_["log_bayes_factor_to_next"] = None
+            continue
+        lbf = la - lb
+        err = math.hypot(_num(a_["log_evidence_error"], 0.0), _num(b_["log_evidence_error"], 0.0))
+        if not math.isfinite(err):
+            err = 0.0
+        a_["log_bayes_factor_to_next"] = lbf
+        if lbf < BARE_MENTION or lbf < 2.0 * err:
+            note = (f"the evidence cannot tell {a_['candidate']} from {b_['candidate']}: log Bayes factor {lbf:.3g} "
+                    f"+- {err:.2g} (below {BARE_MENTION:g}, 'not worth more than a bare mention'); their order is "
+                    f"not decided by the data")
+            a_["note"] = f"{a_['note']}; {note}" if a_["note"] else note
+            notes.append(note)
+    if entries:
+        entries[-1]["log_bayes_factor_to_next"] = None
     if len(entries) > 1:  # the evidence winner fitting fewer observations in its band is worth a word
         a_, b_ = entries[0], entries[1]
         fa, fb = a_["fraction_in_band"], b_["fraction_in_band"]
         if fa is not None and fb is not None and fa < fb:
             note = (f"the evidence winner {a_['candidate']} has {fa:.2f} of the observations inside its 95 % band, "
                     f"the runner-up {b_['candidate']} {fb:.2f}: check the fit before trusting the ranking")
-            a_["note"] = note
+            a_["note"] = f"{a_['note']}; {note}" if a_["note"] else note
             notes.append(note)
     for e in entries:
         if e["status"] != "completed":

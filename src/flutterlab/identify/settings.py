@@ -62,7 +62,10 @@ class IdentificationSettings:
                      iteration).  Default True; False: the thesis' likelihood (Eq 4.3 with sigma_p^n).
     max_extensions   when the last iteration's posterior presses against an edge of its box (inside the
                      initial prior), run one more iteration in a box reaching half a width beyond that
-                     edge, at most this many times (IDB and PIDB; default 2; 0 switches it off).
+                     edge, at most this many times (IDB and PIDB; default 4: the Bristol cfg 1 data need 3, their
+                     first iteration's unconverged surrogate putting the box 20 % above the posterior in Ka2; 0
+                     switches extending off).  A posterior that still presses against an edge after the last
+                     extension makes the result "not converged", with a warning (the box truncates it).
     calibrate_std    scale the Kriging std so that it matches the errors on the comparison runs
                      (default True; see LCOSurrogate.calibrate).  It sets surrogate_std (PIDB's
                      sigma_p^n) and the p-box width.  False: the raw Kriging std, as in the thesis.
@@ -113,7 +116,7 @@ class IdentificationSettings:
     form: str | None = None
     nu: float = 2.5
     calibrate_std: bool = True
-    max_extensions: int = 2
+    max_extensions: int = 4
     surrogate_variance: bool = True
     features: str = "amplitude"
     hopf_index: int = 0

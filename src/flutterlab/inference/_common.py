@@ -390,16 +390,18 @@ def check_importance(diagnostics: dict, lz, lz_err, lz_temp, err_temp) -> None:
     way round).  An importance ESS below 10 % of the draws is noted too."""
     imp = diagnostics["importance"]
     if imp["ess"] < 0.1 * imp["n_draws"]:
-        diagnostics.setdefault("notes", []).append(
-            f"importance stage inefficient: ESS {imp['ess']:.0f} of {imp['n_draws']} draws; the mixture "
-            "fits the posterior poorly and the evidence error may be underestimated")
+        note = (f"importance stage inefficient: ESS {imp['ess']:.0f} of {imp['n_draws']} draws; the mixture "
+                "fits the posterior poorly and the evidence error may be underestimated")
+        diagnostics.setdefault("notes", []).append(note)
+        diagnostics.setdefault("warnings", []).append(note)
     if lz_temp is not None and err_temp:
         z = (lz - lz_temp) / math.hypot(lz_err or 0.0, err_temp)
         diagnostics["evidence_check"] = float(z)
         if abs(z) > 4:
-            diagnostics.setdefault("notes", []).append(
-                f"importance ({lz:.4f}) and tempering ({lz_temp:.4f}) evidence estimates differ by "
-                f"{abs(z):.1f} combined standard errors")
+            note = (f"importance ({lz:.4f}) and tempering ({lz_temp:.4f}) evidence estimates differ by "
+                    f"{abs(z):.1f} combined standard errors")
+            diagnostics.setdefault("notes", []).append(note)
+            diagnostics.setdefault("warnings", []).append(f"{note}: the evidence is not reliable")
 
 
 def proposal_chol(cov: np.ndarray, scale: float) -> np.ndarray:

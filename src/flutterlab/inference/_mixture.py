@@ -5,7 +5,12 @@ sample of the posterior; a Gaussian mixture ``g`` (components chosen by BIC) is 
 widened slightly; fresh draws from the *defensive* proposal ``q = a prior + (1 - a) g``
 (Hesterberg 1995) give the unbiased estimate ``Z = mean(L p / q)`` with a CLT standard error.
 Because ``q >= a p``, every weight is at most ``L / a``: the weights have finite variance whatever
-the fit, so the error estimate is valid (if the fit is poor it is merely large).
+the fit, so the estimate is consistent.  Its standard error is not to be trusted when the fit misses a
+mode, though: the defensive part puts only a fraction ``a`` of the draws on the prior, and a narrow mode
+the samples never visited is then hit by almost none of them, so the error looks small while the
+estimate lacks that mode's mass (an MCMC run whose chains all sit in one mode of two: log Z off by
+log 0.7 with a standard error of 0.004).  TMCMC and SMC, which reach the posterior from the prior,
+are the samplers for the evidence of a multimodal posterior.
 """
 
 from __future__ import annotations

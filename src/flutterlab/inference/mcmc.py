@@ -36,6 +36,34 @@ from .posterior import Posterior
 __all__ = ["mcmc"]
 
 
+#: split R-hat above this: the chains disagree (Gelman & Rubin's classic 1.1; Vehtari et al. 2021 ask for 1.01 before a
+#: result is final, so values between are reported in ``diagnostics`` but not warned about)
+RHAT_WARN = 1.1
+#: bulk effective sample size below this (per parameter): the intervals rest on too few independent draws
+ESS_WARN = 50
+
+
+def mixing_warnings(diagnostics: dict, names) -> None:
+    """Add ``diagnostics["warnings"]`` when the chains have not mixed (R-hat, ESS; see RHAT_WARN, ESS_WARN).
+
+    Chains that each stay in one of several modes give a high R-hat; chains that all sit in one mode give none:
+    MCMC cannot see a mode it never visited, so the warnings name TMCMC or SMC for multimodal posteriors."""
+    out = diagnostics.setdefault("warnings", [])
+    rh = diagnostics.get("rhat")
+    if rh is not None:
+        bad = [(n, r) for n, r in zip(names, rh) if not (r <= RHAT_WARN)]
+        if bad:
+            out.append(f"MCMC chains have not mixed: split R-hat {', '.join(f'{n} {r:.3g}' for n, r in bad)} > "
+                       f"{RHAT_WARN:g} (the chains disagree, e.g. each stays in another mode): the posterior, its mode "
+                       f"masses and the evidence are not reliable; use the TMCMC or SMC sampler, or a longer burn-in")
+    es = diagnostics.get("ess")
+    if es is not None:
+        low = [(n, e) for n, e in zip(names, es) if not (e >= ESS_WARN)]
+        if low:
+            out.append(f"MCMC effective sample size {', '.join(f'{n} {e:.0f}' for n, e in low)} < {ESS_WARN} "
+                       f"independent draws: the intervals are rough; raise n_samples or thin less")
+
+
 def mcmc(log_likelihood, prior, n_samples: int = 10000, rng=None, *, n_chains: int = 8, burn_in: int = 1000,
          thin: int = 1, initial=None, n_init: int | None = None, proposal_cov=None, adapt: bool = True,
          adapt_interval: int = 20, target_acceptance: float = 0.25, evidence: bool = False,
@@ -174,6 +202,7 @@ def mcmc(log_likelihood, prior, n_samples: int = 10000, rng=None, *, n_chains: i
 
         diagnostics["ess"] = _az_ess(chains).tolist()
         diagnostics["rhat"] = _az_rhat(chains).tolist() if m > 1 else None
+        mixing_warnings(diagnostics, tuple(getattr(prior, "names", ()) or ()) or tuple(f"x{j}" for j in range(d)))
     samples = chains.reshape(-1, d) if n_kept else np.empty((0, d))
     diagnostics["chain_layout"] = "chain-major"
     if n_kept and n_kept * m > n_samples:

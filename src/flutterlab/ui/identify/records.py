@@ -113,7 +113,10 @@ def findings_markdown(summary: dict) -> str:
     e = _esc.markdown_text
     lines = []
     if summary.get("status") == "not converged":
-        lines.append("**Not converged**: the intervals are widened for the surrogate's error; raise the budget.")
+        if summary.get("converged") is False:
+            lines.append("**Not converged**: the intervals are widened for the surrogate's error; raise the budget.")
+        else:
+            lines.append("**Not converged**: see the warnings below; raise the budget.")
     for sym in summary.get("symmetries", []):
         mp = ", ".join(f"{e(k)} &rarr; {e(v)}" for k, v in sym["map"].items())
         lines.append(f"**Exact symmetry** {mp}: {e(sym['reason'])}")
