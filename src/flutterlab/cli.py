@@ -91,10 +91,14 @@ def draw_plots(path, enabled=True):
 def cmd_models(args):
     from .models import get_model, list_presets
 
+    rows = []
     for name in list_presets():
         sysm = get_model(name)
-        print(f"{name:24s} dofs={','.join(sysm.dofs):14s} nonlinear={','.join(sysm.nonlinear_dofs)}  "
-              f"params: {', '.join(f'{k}={v:g}' for k, v in sysm.nonlinear_parameters.items())}")
+        rows.append((name, "dofs=" + ",".join(sysm.dofs), "nonlinear=" + ",".join(sysm.nonlinear_dofs),
+                     "params: " + ", ".join(f"{k}={v:g}" for k, v in sysm.nonlinear_parameters.items())))
+    widths = [max(len(r[j]) for r in rows) for j in range(3)]  # columns as wide as their longest entry (tr9's DoFs)
+    for r in rows:
+        print("  ".join(c.ljust(w) for c, w in zip(r[:3], widths)) + "  " + r[3])
     from .models.examples import EXAMPLES
 
     print("shipped model files: " + ", ".join(f"example:{e}" for e in EXAMPLES))
@@ -135,7 +139,7 @@ def cmd_flutter(args):
             "divergence": [{"V": c.V, "direction": c.direction} for c in la.divergence],
             "neutral": [nm.to_dict() for nm in la.neutral],
             "message": la.message,
-            "units": u.to_dict(),
+            "units": u.to_dict(sysm.dofs),
         }
         if tab is not None:
             rec["rfa"] = tab["rfa"].summary()
@@ -352,6 +356,9 @@ def cmd_convergence(args):
     print("  ".join(f"{k:>16s}" for k in keys))
     for i in range(len(table["H"])):
         print("  ".join(f"{table[k][i]:16.8g}" for k in keys))
+    unit = (getattr(sysm, "units", None) or {}).get(study.dof, "") or sysm.unit_table.dof(study.dof)
+    print(f"units: fold_V, fold_dV (against the highest H) in {sysm.unit_table.speed}, wall_time_s in s, "
+          f"amp_{study.dof}@V#k (half peak-to-peak of LCO k at speed V) in {unit}")
     if args.out:
         print(f"wrote {Path(args.out) / 'convergence.csv'}, {Path(args.out) / 'summary.json'}")
         draw_plots(args.out, args.plot)

@@ -30,7 +30,7 @@ _OK = {"to reached", "bautin", "from reached", "speed range left", "frequency to
 def add_boundary_parser(sub, set_type=None):
     """Register the ``boundary`` subcommand on an argparse subparsers object."""
     s = sub.add_parser("boundary", help="two-parameter fold or Hopf curve in (NAME, V)",
-                       description=__doc__.split("\n\n", 1)[1] if __doc__ else None)
+                       description=__doc__.split("\n\n", 1)[1].replace("``", "") if __doc__ else None)
     s.add_argument("model", help="preset name or TOML model file")
     s.add_argument("--kind", choices=["fold", "hopf"], required=True, help="fold (LCO limit points) or hopf (flutter boundary)")
     s.add_argument("--param", required=True, help="name of the model parameter continued with V (e.g. Ka3, K_alpha)")

@@ -832,6 +832,6 @@ def continue_lco(system, harmonics: int = HARMONICS, stability: str = "hill", **
 def _units_of(system) -> dict:
     """The model's units table as a record (SI for systems without one)."""
     try:
-        return system.unit_table.to_dict()
+        return system.unit_table.to_dict(system.dofs)
     except Exception:  # noqa: BLE001 - user systems without a units table
         return {}

@@ -86,14 +86,22 @@ class Units:
     def dof(self, name: str) -> str:
         return str(self.dofs.get(name, ""))
 
-    def to_dict(self) -> dict:
-        """JSON-able table (the ``units`` record of summary.json and ``flutter --json``)."""
+    def to_dict(self, dofs=None) -> dict:
+        """JSON-able table (the ``units`` record of summary.json and ``flutter --json``).
+
+        With ``dofs`` (the model's DoF names) ``"dofs"`` holds only theirs and ``"parameters"`` the units of the
+        other names (the model's parameters); without, ``"dofs"`` holds every name's."""
         d = {"system": self.system, "speed": self.speed, "time": self.time,
              "angular_frequency": self.angular_frequency, "frequency": "Hz" if self.has_hz else None}
         if self.nondimensional:
             d["reference_speed"] = self.reference_speed
             d["reference_time"] = self.reference_time
-        d["dofs"] = dict(self.dofs)
+        if dofs is None:
+            d["dofs"] = dict(self.dofs)
+        else:
+            names = set(dofs)
+            d["dofs"] = {k: v for k, v in self.dofs.items() if k in names}
+            d["parameters"] = {k: v for k, v in self.dofs.items() if k not in names}
         return d
 
     @classmethod
