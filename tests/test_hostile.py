@@ -21,6 +21,7 @@ from flutterlab.cli import main
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLE = (ROOT / "assets" / "example_model.toml").read_text()
+DATA = ROOT / "tests" / "data"
 
 
 def one_line_error(capsys, code_expected, rc, *needles):
@@ -600,3 +601,143 @@ def test_identify_params_are_the_models_and_take_its_default_prior(tmp_path, cap
     one_line_error(capsys, 2, main(argv), "--params Foo: not a parameter of model 'rig-cfg1-lee'", "Ka2, Ka3")
     assert _with_default_priors("rig-cfg1", ["Ka2", "Ka3"], {"Ka2": (1.0, 2.0)}) == {"Ka2": (1.0, 2.0),
                                                                                    "Ka3": (-10000.0, 10000.0)}
+
+
+# ------------------------------------------------------------------ app: the review of 2026-12-24
+def test_app_boundaries_refuse_over_the_limits_before_work_and_stop():
+    """The Boundaries pane checked no limit: V max = 49000 m/s scanned 1e6 speeds (41 s, 0.9 GB on the server), and
+    H = 40 on a 50-mode model ran a fold curve the Explore pane refuses.  It now checks the app's limits first and
+    has a Stop."""
+    from flutterlab.ui.boundaries import BoundariesViewer
+    from flutterlab.ui.explorer import Explorer
+
+    ex = Explorer(threaded=False, run=False, auto_run=False)
+    bv = BoundariesViewer(ex, threaded=False)
+    try:
+        bv.v_max = 49000.0
+        assert bv.run() is None and "speed" in bv.error and "2000" in bv.error
+        bv.v_max = 60.0
+        bv.param.harmonics.bounds = (1, 1000)  # a page could send any number
+        bv.harmonics = 80
+        assert bv.run() is None and "harmonics = 60" in bv.error
+        bv.harmonics = 3
+        bv.stop()  # nothing running: harmless
+        assert bv.run() is True and bv.error == "", bv.error  # inline: the curves are computed now
+        assert bv.hopf is not None and len(bv.hopf) > 1
+    finally:
+        bv.close()
+        ex.close()
+
+
+def test_app_model_with_thousands_of_nonlinear_parameters_is_refused_before_the_sliders():
+    """2500 one-term nonlinearities in a 254 kB file (under the size limit) took the server's event loop for a minute
+    building sliders; the count is now a limit checked at load."""
+    from flutterlab.ui.picker import ModelPicker
+
+    blocks = "".join(f'\n[[nonlinearity]]\ndof = "alpha"\nkind = "polynomial"\npowers = [3]\ncoefficients = [1.0]\n'
+                     f'names = ["K{i}"]\n' for i in range(60))
+    base = EXAMPLE.split("[[nonlinearity]]")[0]
+    mp = ModelPicker()
+    assert not mp.load_bytes((base + blocks).encode(), "many.toml")
+    assert "nonlinear_parameters = 50" in mp.error and "the app's limits are fixed" in mp.error
+
+
+def test_app_alerts_and_model_info_show_names_as_text():
+    """A file name ``[click me](https://evil.example/phish)![t](https://evil.example/track.png).toml`` rendered a real
+    link and an image the browser fetched from evil.example; bare URLs were auto-linked; a parameter name ``<b>K&2</b>``
+    was escaped twice in the model info line.  Every alert and the info line now show such text once escaped and
+    without links (Panel's own Markdown renderer is the check)."""
+    import panel as pn
+
+    from flutterlab.ui import _escape as esc
+    from flutterlab.ui.picker import ModelPicker
+
+    def rendered(md):
+        pane = pn.pane.Markdown(md)
+        return pane._transform_object(pane.object)["object"]
+
+    name = "[click me](https://evil.example/phish)![t](https://evil.example/track.png) me@evil.com www.evil.org.toml"
+    out = rendered(esc.markdown_text(name))
+    assert "href" not in out and "src=" not in out and "&lt;a " not in out and "&lt;img" not in out
+    mp = ModelPicker()
+    mp.load_bytes(b"not = [toml", name)
+    assert mp.error and "href" not in rendered(esc.markdown_text(mp.error))
+    text = EXAMPLE.replace('names = ["Ka2", "Ka3"]', 'names = ["<b>K&2</b>", "Ka3"]')
+    assert mp.load_bytes(text.encode(), "ok.toml"), mp.error
+    info = rendered(mp.info)
+    assert "&amp;lt;b&amp;gt;K&amp;amp;2&amp;lt;/b&amp;gt;" in info  # shown as <b>K&2</b>: one level of escaping
+    assert "&amp;amp;lt;" not in info and "&lt;b&gt;K" not in info
+
+
+def test_app_records_with_inconsistent_shapes_keep_the_open_results(tmp_path):
+    """A records.json whose names disagree with its arrays replaced the open iterations with a broken view and no
+    message (IndexError inside); it is now refused before anything shown changes."""
+    from flutterlab.ui.identify import IdentifyViewer
+
+    good = (DATA / "tr9_pseudo1_records.json").read_bytes()
+    doc = json.loads(good)
+    for r in doc["records"]:
+        r["names"] = ["a"]
+    pane = IdentifyViewer(threaded=False, store_path=tmp_path / "s.sqlite")
+    try:
+        assert pane.load_records(good, "good.json"), pane.error
+        before = len(pane.iterations.records)
+        assert pane.load_records(json.dumps(doc).encode(), "bad.json") is False
+        assert "bad.json" in pane.error and "parameter" in pane.error
+        assert len(pane.iterations.records) == before and pane.iterations.records[0].names != ("a",)
+    finally:
+        pane.close()
+
+
+def test_app_observation_upload_with_a_hostile_name_and_a_dataset_mapping_error(tmp_path):
+    """A 300-character (or NUL-holding) file name made the upload fail silently (OSError in the server log); a
+    wrong column mapping on a shipped dataset showed the server's install path."""
+    from flutterlab.ui.identify import IdentifyViewer
+
+    csv = b"V,amplitude,stability\n15.7,0.0059,unstable\n16.2,0.0112,stable\n"
+    pane = IdentifyViewer(threaded=False, store_path=tmp_path / "s.sqlite")
+    try:
+        for name in ("A" * 300 + ".csv", "a\x00b.csv"):
+            assert pane.load_bytes(csv, name), pane.error
+            assert pane.observations is not None and len(pane.observations) == 2
+        pane.data_source = next(s for s in pane.param.data_source.objects if s not in ("upload",) and "rig" in str(s))
+        pane.columns = "V=nonexistent"
+        assert pane.load_observations() is False
+        assert "nonexistent" in pane.error and "/" + "src/flutterlab" not in pane.error and "site-packages" not in pane.error
+        assert "dataset" in pane.error
+    finally:
+        pane.close()
+
+
+def test_model_file_with_a_byte_order_mark_loads():
+    """Some Windows editors start a UTF-8 file with a byte-order mark: it was 'not valid TOML ... line 1, column 1'."""
+    from flutterlab.models.modelfile import loads_model
+
+    assert loads_model("\ufeff" + EXAMPLE).name == loads_model(EXAMPLE).name
+
+
+def test_time_integration_can_be_cancelled():
+    """The app's 'check by time integration' ran to its end after Stop (500 periods on tr9: 46 s)."""
+    import threading
+
+    from flutterlab import get_model
+    from flutterlab.errors import ConvergenceError
+    from flutterlab.timedomain import simulate
+
+    rig = get_model("rig-cfg1-lee")
+    X0 = np.zeros(rig.n_state)
+    X0[rig.n_dof + rig.dofs.index("alpha")] = 0.05
+    stop = threading.Event()
+    stop.set()
+    with pytest.raises(ConvergenceError, match="cancelled before it started"):
+        simulate(rig, 16.0, X0, 1e4, cancel=stop)
+    calls = {"n": 0}
+
+    def after_some_steps():  # Stop pressed while the integrator runs
+        calls["n"] += 1
+        return calls["n"] > 200
+
+    with pytest.raises(ConvergenceError, match="cancelled at t = "):
+        simulate(rig, 16.0, X0, 1e4, dt_out=0.05, cancel=after_some_steps)
+    th = simulate(rig, 16.0, X0, 1.0, cancel=threading.Event())  # not set: runs to its end
+    assert th.t[-1] == pytest.approx(1.0)

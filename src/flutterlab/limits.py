@@ -28,6 +28,11 @@ polynomial_degree    25         15         the thesis uses powers <= 5; an exact
                                            so the cost grows linearly in p (10^9 asked for 22 GiB)
 dofs                 400        200        reduced structural models have 2-200 DoFs; the linear analysis is
                                            O(N^3) per speed step and the HBM Jacobian O((2H+1)^2 N^2) memory
+nonlinear_parameters 2000       50         coefficients of the nonlinear forces (the models here have 2); every
+                                           AFT evaluates each term, and the app builds a slider for each (2500
+                                           one-term nonlinearities in a 254 kB file froze the server for 60 s)
+parameters           20000      1000       named model parameters (tr9 has 51), listed, selectable in the
+                                           Boundaries pane and rebuilt from by every parameter change
 harmonics            100        60         LCOs of the thesis converge by H = 12-20; H = 40 is a convergence
                                            study; beyond 100 the harmonics are below round-off
 time_samples         8192       4096       AFT samples per period (default (p+1)H+1); 8192 x (2H+1) bases
@@ -87,6 +92,9 @@ class Limit:
 LIMITS: dict[str, Limit] = {lim.name: lim for lim in (
     Limit("polynomial_degree", 25, 15, "", "the AFT cost grows linearly with the power; the thesis uses <= 5"),
     Limit("dofs", 400, 200, "DoFs", "linear analysis O(N^3) per speed, HBM memory O((2H+1)^2 N^2)"),
+    Limit("nonlinear_parameters", 2000, 50, "parameters", "every AFT evaluates each term; the app builds a slider "
+          "per parameter (2500 froze the server for a minute)"),
+    Limit("parameters", 20000, 1000, "parameters", "named model parameters: listed, selectable and rebuilt from"),
     Limit("harmonics", 100, 60, "", "LCOs converge by H = 12-20"),
     Limit("time_samples", 8192, 4096, "samples", "AFT samples per period"),
     Limit("hbm_unknowns", 12000, 4000, "unknowns", "(2H+1) N; the dense Newton matrix is its square"),
@@ -214,6 +222,10 @@ def check_system(system, harmonics: int | None = None, n_time: int | None = None
     """Check a :class:`~flutterlab.models.System` (and an HBM order) against the limits before any work."""
     kw = {"limits": limits, "how": how}
     check("dofs", system.n_dof, f"model {system.name!r}: number of DoFs", **kw)
+    check("nonlinear_parameters", len(getattr(system, "nonlinear_parameters", {}) or {}),
+          f"model {system.name!r}: number of nonlinear parameters", **kw)
+    check("parameters", len(getattr(system, "parameters", {}) or {}), f"model {system.name!r}: number of parameters",
+          **kw)
     for nl in getattr(system, "nonlinearities", ()):
         deg = getattr(nl, "degree", None)
         if deg is not None:

@@ -434,6 +434,14 @@ class TimeHistory:
 
 
 # --------------------------------------------------------------------------- simulate
+class _Stopped(Exception):
+    """Raised inside the right-hand side when the caller cancels a :func:`simulate` run."""
+
+    def __init__(self, t):
+        super().__init__(t)
+        self.t = float(t)
+
+
 def simulate(
     system,
     V: float,
@@ -447,6 +455,7 @@ def simulate(
     t_start: float = 0.0,
     blowup: float = 1e6,
     samples_per_period: int = 64,
+    cancel=None,
 ) -> TimeHistory:
     """Integrate ``X' = Q(V) X + q_n f_nl(x_n)`` (thesis Eq 3.3) from ``X0`` over ``[t_start, t_end]`` s.
 
@@ -468,6 +477,9 @@ def simulate(
         ``solve_ivp`` method and tolerances (implicit methods get the analytic Jacobian).
     blowup
         The run stops (``status = "diverged"``) once ``max |X|`` exceeds this bound.
+    cancel
+        ``cancel() -> bool`` (or an Event), asked at every step of the integrator: when it is set the run stops
+        and raises :class:`ConvergenceError` (the app's Stop).
 
     Raises
     ------
@@ -514,10 +526,21 @@ def simulate(
         return blowup - np.max(np.abs(X))
 
     blow.terminal = True
+    if is_cancelled(cancel):
+        raise ConvergenceError(f"time integration at V = {V:g} m/s cancelled before it started")
+    rhs = fld.f
+    if cancel is not None:  # asked at every evaluation of the right-hand side (an event cannot: it is a step function)
+        def rhs(t, X):
+            if is_cancelled(cancel):
+                raise _Stopped(t)
+            return fld.f(t, X)
     kw = {"jac": fld.jac_t} if method in ("Radau", "BDF", "LSODA") else {}
-    with np.errstate(over="ignore", invalid="ignore"):
-        sol = solve_ivp(fld.f, (t_start, t_end), X0, method=method, t_eval=t_eval, rtol=rtol, atol=atol,
-                        events=blow, **kw)
+    try:
+        with np.errstate(over="ignore", invalid="ignore"):
+            sol = solve_ivp(rhs, (t_start, t_end), X0, method=method, t_eval=t_eval, rtol=rtol, atol=atol,
+                            events=blow, **kw)
+    except _Stopped as stop:
+        raise ConvergenceError(f"time integration at V = {V:g} m/s cancelled at t = {stop.t:.4g} s") from None
     if sol.status < 0 or not np.all(np.isfinite(sol.y)):
         raise ConvergenceError(f"time integration failed at V = {V:g} m/s ({method}): {sol.message}")
     status = "diverged" if sol.status == 1 else "ok"

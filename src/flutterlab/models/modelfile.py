@@ -200,6 +200,8 @@ def loads_model(text: str, source: str = "<string>", base_dir: str | Path | None
     """
     if len(text) > MAX_BYTES:
         raise ModelFileError(f"{source}: model text has {len(text)} characters, more than the limit of {MAX_BYTES}")
+    if text.startswith("\ufeff"):  # a UTF-8 byte-order mark (some Windows editors write one): not part of the TOML
+        text = text[1:]
     depth = _nesting_depth(text)
     if depth > MAX_DEPTH:
         raise ModelFileError(f"{source}: lists nested {depth} deep; a model file needs at most {MAX_DEPTH}")

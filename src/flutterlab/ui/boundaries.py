@@ -14,15 +14,15 @@ Without a server session the work runs inline (tests, notebooks).
 
 from __future__ import annotations
 
-import html
 import math
 
 import numpy as np
 import param
 
 from .. import FlutterlabError
-from ..boundaries import FoldCurveContinuation, hopf_curve
+from ..boundaries import FoldCurveContinuation, HopfCurveContinuation
 from ..defaults import HARMONICS, HARMONICS_BOUNDS
+from . import _escape as _esc
 from ._worker import Dispatcher, Job, Worker, current_document
 
 __all__ = ["BoundariesViewer", "curve_columns"]
@@ -32,6 +32,8 @@ HOPF_SUB = "#ff7f0e"
 HOPF_SUPER = "#1f77b4"
 SPECIAL_COLOR = "#2ca02c"
 MAX_POINTS = 2000
+#: speed step (m/s) of the linear scan that finds the Hopf point: the speed_steps limit counts v_max / this
+HOPF_SCAN_STEP = 0.05
 
 
 def curve_columns(curve) -> dict:
@@ -44,7 +46,7 @@ def curve_columns(curve) -> dict:
 def _special_columns(specials, param_name) -> dict:
     sp = [s for s in specials if param_name in s and "V" in s]
     return {"p": [float(s[param_name]) for s in sp], "V": [float(s["V"]) for s in sp],
-            "label": [f"{html.escape(str(s['kind']))} ({float(s[param_name]):.5g}, {float(s['V']):.4f} m/s)" for s in sp]}
+            "label": [f"{s['kind']} ({float(s[param_name]):.5g}, {float(s['V']):.4f} m/s)" for s in sp]}  # Bokeh: plain text
 
 
 class BoundariesViewer(param.Parameterized):
@@ -129,19 +131,27 @@ class BoundariesViewer(param.Parameterized):
             if name not in system.parameters:
                 raise FlutterlabError(f"unknown parameter {name!r}")
             start_sys = system.with_parameters(**{name: self.p_from})
+            from .. import limits  # the app's strict limits, checked before any work (as the Explore pane's)
+
+            A = dict(limits=limits.APP, how=limits.APP_HOW)
+            limits.check_system(start_sys, int(self.harmonics) if self.compute_fold else None, **A)
+            limits.check_speed_range(0.0, float(self.v_max), step=HOPF_SCAN_STEP, **A)
+            if not self.v_max > 0:
+                raise FlutterlabError(f"V max must be > 0 m/s, got {self.v_max:g}")
         except FlutterlabError as exc:
             self.error = f"{type(exc).__name__}: {exc}"
             return None
         self.error = ""
         self.running = True
-        self.status = f"computing the boundaries in {html.escape(name)} ..."
+        self.status = f"computing the boundaries in {name} ..."
         p_from, p_to, H, K, n_max, v_max = (float(self.p_from), float(self.p_to), int(self.harmonics),
                                             int(self.fold_index), int(self.max_points), float(self.v_max))
         want_fold = bool(self.compute_fold)
         holder = {}
 
         def work(job):
-            hc = hopf_curve(start_sys, name, p_from, p_to, v_max=v_max, max_points=n_max)
+            hc = HopfCurveContinuation(start_sys, name, p_from, p_to, v_max=v_max, max_points=n_max,
+                                       cancel=lambda: job.cancelled).run()
             fc = None
             fold_msg = ""
             if want_fold and not job.cancelled:
@@ -164,6 +174,13 @@ class BoundariesViewer(param.Parameterized):
     def wait(self, timeout: float = 120.0) -> bool:
         return self.worker.wait(timeout)
 
+    def stop(self):
+        """Stop the curves (or the onset distribution) being computed; what was drawn before stays."""
+        self.worker.cancel()
+        if self.running:
+            self.running = False
+            self.status = "stopped (the plot shows the last result)"
+
     def _fail(self, msg):
         self.running = False
         self.error = str(msg)
@@ -177,7 +194,7 @@ class BoundariesViewer(param.Parameterized):
             parts.append(f"fold curve: {len(fc)} points, {fc.status} ({fc.message})")
         elif fold_msg:
             parts.append(fold_msg)
-        self.status = html.escape("; ".join(parts))
+        self.status = "; ".join(parts)
         self._draw()
         self.generation += 1
 
@@ -253,7 +270,7 @@ class BoundariesViewer(param.Parameterized):
         (``"fold"`` or ``"hopf"``)."""
         cv = self.fold if curve == "fold" else self.hopf
         if cv is None or not 0 <= int(index) < len(cv.points):
-            self.error = f"no point {int(index)} on the {html.escape(str(curve))} curve"
+            self.error = f"no point {int(index)} on the {curve} curve"
             return
         q = cv.points[int(index)]
         self.show_value(q.p, q.V)
@@ -350,7 +367,7 @@ class BoundariesViewer(param.Parameterized):
                f"P(subcritical) = {s['p_subcritical']:.3g}; {od.message}") if on["mean"] is not None else od.message
         if od.notes:
             txt += " | " + " | ".join(od.notes)
-        self.onset_status = html.escape(txt)
+        self.onset_status = txt
         self.generation += 1
 
     # -------------------------------------------------------------- page
@@ -363,14 +380,16 @@ class BoundariesViewer(param.Parameterized):
         w = pn.widgets
         run_btn = w.Button(label="Compute boundaries", color="primary", width=170)
         run_btn.on_click(lambda e: self.run())
+        stop_btn = w.Button(label="Stop", color="danger", width=70)
+        stop_btn.on_click(lambda e: self.stop())
         alert = pn.pane.Alert("", alert_type="danger", visible=False, sizing_mode="stretch_width")
 
         def on_error(event):
-            alert.object = html.escape(event.new)
+            alert.object = _esc.markdown_text(event.new)
             alert.visible = bool(event.new)
 
         self.param.watch(on_error, "error")
-        status = pn.pane.Markdown(self.param.status, styles={"font-size": "12px"})
+        status = pn.pane.Markdown(_esc.bound_markdown(self.param.status), styles={"font-size": "12px"})
         controls = pn.Column(
             pn.pane.Markdown("### Boundaries in (p, V)"),
             w.Select.from_param(self.param.parameter, label="parameter p", width=160),
@@ -381,14 +400,14 @@ class BoundariesViewer(param.Parameterized):
             pn.Row(w.IntInput.from_param(self.param.max_points, label="Max points", width=110),
                    w.FloatInput.from_param(self.param.v_max, label="V max (m/s)", width=110)),
             w.Checkbox.from_param(self.param.compute_fold, label="fold curve too"),
-            run_btn, status, alert,
+            pn.Row(run_btn, stop_btn), status, alert,
             pn.pane.Markdown("Click a point of a curve to see the branch there in the Explore tab."),
             width=330,
         )
         self._ensure_onset_figure()
         onset_btn = w.Button(label="Onset distribution (last identification)", width=300)
         onset_btn.on_click(lambda e: self.run_onset())
-        onset_status = pn.pane.Markdown(self.param.onset_status, styles={"font-size": "12px"})
+        onset_status = pn.pane.Markdown(_esc.bound_markdown(self.param.onset_status), styles={"font-size": "12px"})
         controls.extend([pn.pane.Markdown("### Probabilistic onset"), onset_btn, onset_status])
         self._layout = pn.Row(controls, pn.Column(pn.pane.Bokeh(self._fig), pn.pane.Bokeh(self._onset_fig)),
                               sizing_mode="stretch_width")

@@ -13,7 +13,6 @@ Without a server session (tests, notebooks run headless) the work runs inline, s
 
 from __future__ import annotations
 
-import html
 import io
 import math
 import time
@@ -349,8 +348,10 @@ class Explorer(param.Parameterized):
         return job
 
     def stop(self):
-        """Stop the running continuation (its points so far stay on the plot)."""
+        """Stop the running continuation (its points so far stay on the plot) and a time integration or stability
+        recomputation of the selected point."""
         self.worker.cancel()
+        self.aux.cancel()
 
     def wait(self, timeout: float = 120.0) -> bool:
         """Block until background work is done (tests, scripts)."""
@@ -538,7 +539,8 @@ class Explorer(param.Parameterized):
         disp = self.dispatcher
 
         def work(job):
-            th = simulate(system, pt.V, pt.initial_state(), periods * pt.period, dt_out=pt.period / 100)
+            th = simulate(system, pt.V, pt.initial_state(), periods * pt.period, dt_out=pt.period / 100,
+                          cancel=lambda: job.cancelled)
             j = list(dofs).index(dof)
             data = {"t": th.t.tolist(), "x": th.X[:, len(dofs) + j].tolist()}
 
@@ -555,7 +557,10 @@ class Explorer(param.Parameterized):
             disp.call(show)
 
         def failed(msg):
-            disp.call(lambda: setattr(self, "error", f"time integration failed: {msg}"))
+            if "cancelled" in str(msg):  # Stop: not an error
+                disp.call(lambda: setattr(self, "status", "time integration stopped"))
+            else:
+                disp.call(lambda: setattr(self, "error", f"time integration failed: {msg}"))
 
         self.status = f"integrating {periods:g} periods at {self.speed_units.eq(pt.V)} ..."
         return self.aux.submit(Job(work, "integration", on_error=failed))
@@ -704,11 +709,11 @@ class Explorer(param.Parameterized):
         self.param.watch(on_running, "running")
         status = pn.pane.Markdown(_esc.bound_markdown(self.param.status), sizing_mode="stretch_width",
                                   styles={"font-size": "12px"}, css_classes=["run-status"], margin=(0, 10))
-        alert = pn.pane.Alert(html.escape(self.error), alert_type="danger", visible=bool(self.error), sizing_mode="stretch_width",
+        alert = pn.pane.Alert(_esc.markdown_text(self.error), alert_type="danger", visible=bool(self.error), sizing_mode="stretch_width",
                               css_classes=["run-error"])
 
         def on_error(event):
-            alert.object = html.escape(event.new)
+            alert.object = _esc.markdown_text(event.new)
             alert.visible = bool(event.new)
 
         self.param.watch(on_error, "error")

@@ -14,7 +14,6 @@ the server); table files are bounded in size, an NPZ also in member count and un
 
 from __future__ import annotations
 
-import html
 import io
 import math
 import re
@@ -197,15 +196,15 @@ class ModelPicker(param.Parameterized):
                     self.load_upload(event.new, upload.filename)
 
             upload.param.watch(on_upload, "value")
-            alert = pn.pane.Alert(html.escape(self.error), alert_type="danger", visible=bool(self.error),
+            alert = pn.pane.Alert(_esc.markdown_text(self.error), alert_type="danger", visible=bool(self.error),
                                   sizing_mode="stretch_width", css_classes=["model-error"])
 
             def on_error(event):
-                alert.object = html.escape(event.new)
+                alert.object = _esc.markdown_text(event.new)
                 alert.visible = bool(event.new)
 
             self.param.watch(on_error, "error")
-            info = pn.pane.Markdown(_esc.bound_markdown(self.param.info), sizing_mode="stretch_width",
+            info = pn.pane.Markdown(self.param.info, sizing_mode="stretch_width",  # escaped by describe_system
                                     styles={"font-size": "12px"}, css_classes=["model-info"])
             self._widgets = pn.Column(select, info, pn.pane.Markdown("or upload a TOML model file (data only, "
                                                                      f"up to {self.max_bytes // 1024} kB; select "
@@ -259,14 +258,12 @@ def _table_references(text: str, label: str) -> list[str]:
 
 
 def describe_system(system) -> str:
-    """One line about a model: name, DoFs, nonlinear DoFs and parameter values (Markdown, escaped)."""
-    return html.escape(_describe(system), quote=False)
-
-
-def _describe(system) -> str:
-    nl = ", ".join(f"{k} = {v:g}" for k, v in system.nonlinear_parameters.items())
-    return (f"**{system.name}**: DoFs {', '.join(system.dofs)}; nonlinear on "
-            f"{', '.join(system.nonlinear_dofs) or 'none'}" + (f" ({nl})" if nl else ""))
+    """One line about a model: name, DoFs, nonlinear DoFs and parameter values, as Markdown whose user strings
+    (names) are escaped once (:func:`flutterlab.ui._escape.markdown_text`): the pane shows it as it is."""
+    e = _esc.markdown_text
+    nl = ", ".join(f"{e(k)} = {v:g}" for k, v in system.nonlinear_parameters.items())
+    return (f"**{e(system.name)}**: DoFs {e(', '.join(system.dofs))}; nonlinear on "
+            f"{e(', '.join(system.nonlinear_dofs) or 'none')}" + (f" ({nl})" if nl else ""))
 
 
 def default_speed_range(system, v_top: float = 400.0):

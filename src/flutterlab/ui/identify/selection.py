@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import html
 import time
 
 import numpy as np
@@ -112,8 +111,8 @@ class SelectionViewer(param.Parameterized):
         self.param.candidate.objects = names
         self.candidate = res.by_evidence[0] if res.by_evidence else None
         self._candidate_changed()
-        what = html.escape(res.describe()) if hasattr(res, "describe") else ""
-        notes = " ".join(f"NOTE: {html.escape(n)}" for n in getattr(res, "notes", []))
+        what = res.describe() if hasattr(res, "describe") else ""  # the status pane escapes (bound_markdown)
+        notes = " ".join(f"NOTE: {n}" for n in getattr(res, "notes", []))
         self.status = (f"ranked {len(names)} candidates in {wall:.1f} s: by evidence {', '.join(res.by_evidence)}; "
                        f"by quality {', '.join(res.by_quality)}. {what}. {notes}".strip())
 
@@ -179,7 +178,7 @@ class SelectionViewer(param.Parameterized):
 
         self.running = True
         self.error = ""
-        self.status = html.escape(f"running model selection over {', '.join(self.candidates)} on model {opts['model']}, "
+        self.status = (f"running model selection over {', '.join(self.candidates)} on model {opts['model']}, "
                                   f"{len(obs)} observations of {opts['dof']} ({obs.source or 'uploaded data'}), "
                                   f"sigma_p {self.sigma:g} m/s, {self.method.upper()} ...")
         return self.worker.submit(Job(work, "selection", on_error=failed, on_done=done))
@@ -200,9 +199,9 @@ class SelectionViewer(param.Parameterized):
         self._table = w.Tabulator(pd.DataFrame(self.rows), disabled=True, show_index=False, layout="fit_data_table",
                                   sizing_mode="stretch_width", height=160, css_classes=["sel-table"],
                                   visible=bool(self.rows))
-        alert = pn.pane.Alert(html.escape(self.error), alert_type="danger", visible=bool(self.error),
+        alert = pn.pane.Alert(_esc.markdown_text(self.error), alert_type="danger", visible=bool(self.error),
                               css_classes=["sel-error"])
-        self.param.watch(lambda e: (setattr(alert, "object", html.escape(e.new)), setattr(alert, "visible", bool(e.new))),
+        self.param.watch(lambda e: (setattr(alert, "object", _esc.markdown_text(e.new)), setattr(alert, "visible", bool(e.new))),
                          "error")
         from ..plots import placeholder
 

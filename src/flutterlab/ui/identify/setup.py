@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import html
 import io
 import json
 import math
@@ -108,6 +107,30 @@ def _too_large(label: str, size: int, limit: int, what: str) -> str:
     return f"{label}: file is {size / 1024 ** 2:.1f} MB, larger than the limit of {limit // 1024 ** 2} MB for {what}"
 
 
+def _record_mismatch(records) -> str:
+    """What is inconsistent in opened records (names against the shapes of their arrays), or ""."""
+    for i, r in enumerate(records, 1):
+        d = len(r.names)
+        if d == 0:
+            return f"iteration {i} names no parameters"
+        shapes = {"mean": np.shape(r.mean), "std": np.shape(r.std), "prior_lower": np.shape(r.prior_lower),
+                  "prior_upper": np.shape(r.prior_upper), "ci95_low": np.shape(r.ci95_low),
+                  "ci95_high": np.shape(r.ci95_high)}
+        for k, sh in shapes.items():
+            if sh != (d,):
+                return f"iteration {i}: {k} has shape {sh}, its names {d} parameter(s)"
+        for k in ("theta_train", "theta_validation"):
+            sh = np.shape(getattr(r, k))
+            if len(sh) != 2 or sh[1] != d:
+                return f"iteration {i}: {k} has shape {sh}, not (n, {d})"
+        post = r.posterior
+        if post is None or np.ndim(post.samples) != 2 or post.samples.shape[1] != d:
+            return f"iteration {i}: the posterior's samples do not have {d} column(s)"
+        if len({len(r.names) for r in records}) != 1 or any(tuple(q.names) != tuple(records[0].names) for q in records):
+            return "the iterations name different parameters"
+    return ""
+
+
 class IdentifyViewer(param.Parameterized):
     """Set up and run an identification; its records stream into :attr:`iterations`."""
 
@@ -163,6 +186,8 @@ class IdentifyViewer(param.Parameterized):
         self.identification = None
         self.result = None
         self._uploaded_path: Path | None = None
+        self._upload_label = ""  # the uploaded observation file's name as the user gave it (shown in messages)
+        self._n_uploads = 0
         self._tmpdir = tempfile.mkdtemp(prefix="flutterlab-ui-")
         # one store shared by the server's sessions (runs are reused); FLUTTERLAB_APP_STORE overrides it
         # (default: the user's cache folder, owner-only; never a predictable path in the shared /tmp)
@@ -301,7 +326,11 @@ class IdentifyViewer(param.Parameterized):
             limits.check("speed", float(np.max(np.abs(obs.V))), "largest observed speed V", limits=limits.APP,
                          how=limits.APP_HOW)
         except (ValueError, OSError, RecursionError, MemoryError) as exc:  # FlutterlabError is a ValueError
-            self.error = f"{type(exc).__name__}: {exc}".replace(str(self._tmpdir) + os.sep, "")
+            # name the file as the user knows it: the dataset or the uploaded file's name, never a server path
+            ds = self._dataset()
+            shown = f"dataset {ds!r}" if ds is not None else (self._upload_label or "the uploaded file")
+            self.error = (f"{type(exc).__name__}: {exc}".replace(str(path), shown)
+                          .replace(str(self._tmpdir) + os.sep, ""))
             return False
         self._set_observations(obs)
         return True
@@ -358,9 +387,15 @@ class IdentifyViewer(param.Parameterized):
         if len(data) > MAX_DATA_BYTES:
             self.error = _too_large(label, len(data), MAX_DATA_BYTES, "an observation file")
             return False
-        path = Path(self._tmpdir) / (label if label.endswith(".csv") else label + ".csv")
-        path.write_bytes(data)
+        self._n_uploads += 1  # the server names the file: a user's name may be too long, or hold NUL or a path
+        path = Path(self._tmpdir) / f"upload-{self._n_uploads}.csv"
+        try:
+            path.write_bytes(data)
+        except OSError as exc:
+            self.error = f"{label}: could not be stored for reading ({type(exc).__name__})"
+            return False
         self._uploaded_path = path
+        self._upload_label = label if len(label) <= 120 else label[:117] + "..."
         with param.parameterized.discard_events(self):
             self.data_source = "upload"
         self._set_dofs()
@@ -556,13 +591,23 @@ class IdentifyViewer(param.Parameterized):
         if not records:
             self.error = f"{label}: holds no iterations"
             return False
+        bad = _record_mismatch(records)
+        if bad:  # checked before anything shown is replaced: the open results stay
+            self.error = f"{label}: not saved iterations of an identification ({bad})"
+            return False
         self._run_id += 1  # updates of a running identification are dropped from now on
         self.worker.cancel()
         self.running = False
         self.identification = None
         self.result = None
         self.error = ""
-        self.iterations.set_records(records, observations=obs, follow=True)
+        old = (list(self.iterations.records), self.iterations.observations)
+        try:
+            self.iterations.set_records(records, observations=obs, follow=True)
+        except Exception as exc:  # noqa: BLE001 - a file the checks let through: the earlier records come back
+            self.iterations.set_records(old[0], observations=old[1])
+            self.error = f"{label}: its iterations cannot be shown ({type(exc).__name__}); the earlier ones are kept"
+            return False
         last = records[-1]
         params = ", ".join(f"{n} = {last.mean[j]:.5g} (COV {100 * last.cov[j]:.1f} %)" for j, n in enumerate(last.names))
         kind = "arclength" if "s" in (last.bands or {}) else "amplitude"
@@ -578,7 +623,12 @@ class IdentifyViewer(param.Parameterized):
             return self._layout
         w = pn.widgets
         upload = w.FileInput(accept=".csv,.txt", sizing_mode="stretch_width")
-        upload.param.watch(lambda e: e.new is not None and self.load_bytes(e.new, upload.filename), "value")
+        def on_upload(event):
+            if event.new is not None:
+                self.load_bytes(event.new, upload.filename)
+                upload.clear()  # the same file uploaded again (after fixing it, or another mapping) is read again
+
+        upload.param.watch(on_upload, "value")
         prior_box = pn.Column(sizing_mode="stretch_width")
 
         def build_prior(*_):
@@ -613,11 +663,11 @@ class IdentifyViewer(param.Parameterized):
             progress.value = int(100 * self.progress)
 
         self.param.watch(on_prog, ["progress", "running"])
-        alert = pn.pane.Alert(html.escape(self.error), alert_type="danger", visible=bool(self.error), sizing_mode="stretch_width",
+        alert = pn.pane.Alert(_esc.markdown_text(self.error), alert_type="danger", visible=bool(self.error), sizing_mode="stretch_width",
                               css_classes=["ident-error"])
 
         def on_error(event):
-            alert.object = html.escape(event.new)
+            alert.object = _esc.markdown_text(event.new)
             alert.visible = bool(event.new)
 
         self.param.watch(on_error, "error")
