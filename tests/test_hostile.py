@@ -741,3 +741,32 @@ def test_time_integration_can_be_cancelled():
         simulate(rig, 16.0, X0, 1e4, dt_out=0.05, cancel=after_some_steps)
     th = simulate(rig, 16.0, X0, 1.0, cancel=threading.Event())  # not set: runs to its end
     assert th.t[-1] == pytest.approx(1.0)
+
+
+def test_app_number_inputs_say_why_a_typed_value_is_refused():
+    """Harmonics H = 999, Max points = 99999999 or a NaN typed into a field bound to a parameter with bounds were
+    kept in the field and never applied, with no word.  The app's number inputs now answer with a message and go
+    back to the value in use; a valid value goes through."""
+    import param
+
+    from flutterlab.ui.controls import checked_input
+
+    class Owner(param.Parameterized):
+        harmonics = param.Integer(default=5, bounds=(1, 60))
+        v_max = param.Number(default=22.0)
+        error = param.String(default="")
+
+    o = Owner()
+    said = []
+    h = checked_input(o, "harmonics", "Harmonics H", 95, said.append, integer=True)
+    v = checked_input(o, "v_max", "V max", 90, said.append)
+    h.value = 999
+    assert o.harmonics == 5 and h.value == 5 and "Harmonics H = 999" in said[-1] and "1 to 60" in said[-1]
+    v.value = float("nan")
+    assert o.v_max == 22.0 and v.value == 22.0 and "V max = nan" in said[-1]
+    n = len(said)
+    h.value = 8
+    v.value = 30.0
+    assert (o.harmonics, o.v_max) == (8, 30.0) and len(said) == n
+    o.harmonics = 12  # the parameter set by the app shows in the field
+    assert h.value == 12

@@ -38,6 +38,12 @@ dense method; so a few points get other (equal to ~1e-10) exponents.  Largest re
 stability probabilities: sdb 1.8e-12, idb 1.6e-11, pidb 1.4e-11, idb_two_modes none, pidb_mirror 9.2e-11 (again
 leaving out the mirror-symmetric full-posterior mean and sample sums), arclength 2.2e-13, tr9_auto 3.8e-13; in the
 stability probabilities at most 1.7e-10.
+
+All re-recorded for their summaries only (2026-12-24): the default ``max_extensions`` is 4 (was 2) and the summaries
+carry new warnings (a parameter whose posterior sd is above 70 % of its prior's, the sampler's own warnings such as
+importance and tempering evidence that disagree).  No number changed: the comparison with the earlier record differs in
+``summary.settings.max_extensions`` and ``summary.warnings`` only (none of these small runs extends its box more than
+twice).
 """
 
 from __future__ import annotations

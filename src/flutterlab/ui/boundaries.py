@@ -24,6 +24,7 @@ from ..boundaries import FoldCurveContinuation, HopfCurveContinuation
 from ..defaults import HARMONICS, HARMONICS_BOUNDS
 from . import _escape as _esc
 from ._worker import Dispatcher, Job, Worker, current_document
+from .controls import checked_input
 
 __all__ = ["BoundariesViewer", "curve_columns"]
 
@@ -389,16 +390,17 @@ class BoundariesViewer(param.Parameterized):
             alert.visible = bool(event.new)
 
         self.param.watch(on_error, "error")
+        report = lambda msg: setattr(self, "error", msg)  # noqa: E731 - a refused typed number is said, not ignored
         status = pn.pane.Markdown(_esc.bound_markdown(self.param.status), styles={"font-size": "12px"})
         controls = pn.Column(
             pn.pane.Markdown("### Boundaries in (p, V)"),
             w.Select.from_param(self.param.parameter, label="parameter p", width=160),
-            pn.Row(w.FloatInput.from_param(self.param.p_from, label="p from", width=110),
-                   w.FloatInput.from_param(self.param.p_to, label="p to", width=110)),
-            pn.Row(w.IntInput.from_param(self.param.harmonics, label="Harmonics H", width=110),
-                   w.IntInput.from_param(self.param.fold_index, label="fold index", width=90)),
-            pn.Row(w.IntInput.from_param(self.param.max_points, label="Max points", width=110),
-                   w.FloatInput.from_param(self.param.v_max, label="V max (m/s)", width=110)),
+            pn.Row(checked_input(self, "p_from", "p from", 110, report),
+                   checked_input(self, "p_to", "p to", 110, report)),
+            pn.Row(checked_input(self, "harmonics", "Harmonics H", 110, report, integer=True),
+                   checked_input(self, "fold_index", "fold index", 90, report, integer=True)),
+            pn.Row(checked_input(self, "max_points", "Max points", 110, report, integer=True),
+                   checked_input(self, "v_max", "V max (m/s)", 110, report)),
             w.Checkbox.from_param(self.param.compute_fold, label="fold curve too"),
             pn.Row(run_btn, stop_btn), status, alert,
             pn.pane.Markdown("Click a point of a curve to see the branch there in the Explore tab."),

@@ -26,7 +26,7 @@ from ..defaults import HARMONICS, HARMONICS_BOUNDS
 from ..linear import linear_analysis
 from . import _escape as _esc
 from ._worker import Dispatcher, Job, Worker, current_document, page_update
-from .controls import dof_tooltip, nonlinear_sliders, onsets_html
+from .controls import checked_input, dof_tooltip, nonlinear_sliders, onsets_html
 from .export import branches_csv, render_branch
 from .picker import DEFAULT_MODEL, ModelPicker, default_speed_range, describe_system
 from .plots import (MEASURE_LABELS, PALETTE, ExplorerFigures, SpeedUnits,
@@ -657,7 +657,8 @@ class Explorer(param.Parameterized):
         self._nl_box.objects = self._nl_widgets()
 
     def _nl_widgets(self):
-        return nonlinear_sliders(self.picker.system, self.nonlinear, self._set_nonlinear)
+        return nonlinear_sliders(self.picker.system, self.nonlinear, self._set_nonlinear,
+                                 on_error=lambda msg: setattr(self, "error", msg))
 
     def _set_nonlinear(self, name: str, value: float):
         self.nonlinear = {**self.nonlinear, name: value}
@@ -729,16 +730,17 @@ class Explorer(param.Parameterized):
                                           margin=(5, 3))
 
         w = pn.widgets
-        vmin_in = w.FloatInput.from_param(self.param.v_min, label="V min [m/s]", width=90)
-        vmax_in = w.FloatInput.from_param(self.param.v_max, label="V max [m/s]", width=90)
+        report = lambda msg: setattr(self, "error", msg)  # noqa: E731 - a refused typed number is said, not ignored
+        vmin_in = checked_input(self, "v_min", "V min [m/s]", 90, report)
+        vmax_in = checked_input(self, "v_max", "V max [m/s]", 90, report)
         self._speed_inputs = (vmin_in, vmax_in)
         self._relabel_speed_inputs()
         inputs = pn.Column(
-            pn.Row(w.IntInput.from_param(self.param.harmonics, label="Harmonics H", width=95),
+            pn.Row(checked_input(self, "harmonics", "Harmonics H", 95, report, integer=True),
                    vmin_in, vmax_in),
             pn.Row(w.RadioButtonGroup.from_param(self.param.stability, label="Stability", color="default",
                                                  width=200),
-                   w.IntInput.from_param(self.param.max_points, label="Max points", width=85)),
+                   checked_input(self, "max_points", "Max points", 85, report, integer=True)),
             w.RadioButtonGroup.from_param(self.param.follow, label="Branches", color="default", width=290,
                                           css_classes=["follow"]),
             sizing_mode="stretch_width",
@@ -785,7 +787,7 @@ class Explorer(param.Parameterized):
                    sizing_mode="stretch_width"),
             pn.Row(sel_input, w.Select.from_param(self.param.recheck_method, label="method", width=90),
                    pn.Column(pn.Spacer(height=18), recheck_btn),
-                   w.FloatInput.from_param(self.param.integrate_periods, label="periods", width=80),
+                   checked_input(self, "integrate_periods", "periods", 80, report),
                    pn.Column(pn.Spacer(height=18), integ_btn)),
             pn.Row(w.Select.from_param(self.param.restart_direction, label="new branch towards", width=160),
                    pn.Column(pn.Spacer(height=18), restart_btn)),
