@@ -26,7 +26,7 @@ def checked_input(owner, name: str, label: str, width: int, on_error, integer: b
     par = owner.param[name]
     lo, hi = par.bounds if getattr(par, "bounds", None) else (None, None)
     cls = pn.widgets.IntInput if integer else pn.widgets.FloatInput
-    w = cls(name=label, value=getattr(owner, name), width=width)
+    w = cls(label=label, value=getattr(owner, name), width=width)
     busy = {"on": False}
 
     def from_widget(event):

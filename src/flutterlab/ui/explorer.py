@@ -669,7 +669,7 @@ class Explorer(param.Parameterized):
     def _relabel_speed_inputs(self):
         su = self.speed_units
         for w, lo in zip(getattr(self, "_speed_inputs", ()), ("min", "max")):
-            w.name = f"{su.symbol} {lo}" + (f" [{su.unit}]" if su.unit else "")
+            w.label = f"{su.symbol} {lo}" + (f" [{su.unit}]" if su.unit else "")
 
     def _onsets_html(self):
         return onsets_html(self.onsets, self.speed_units)
