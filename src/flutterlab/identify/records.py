@@ -322,6 +322,20 @@ class IdentificationResult:
                        "'modes'); a mean over all of them may lie between modes")
         return out
 
+    @property
+    def reported_quantities(self) -> Posterior | None:
+        """:attr:`posterior` over the quantities the result reports: ``|x|`` for a parameter whose sign is not
+        identifiable (exact symmetry), the parameter itself otherwise."""
+        post = self.posterior
+        if post is None:
+            return None
+        flipped = set(self.unidentifiable_signs)
+        x = post.samples.copy()
+        for j, nm in enumerate(self.names):
+            if nm in flipped:
+                x[:, j] = np.abs(x[:, j])
+        return Posterior(samples=x, weights=post.weights, names=self.names)
+
     def _prior_dominated(self) -> list[str]:
         """A warning per parameter whose posterior sd is above ``PRIOR_DOMINATED`` of its prior's (uniform on the
         initial box; the magnitude's when the sign is not identifiable): its interval is the prior's, not the data's."""
@@ -329,11 +343,7 @@ class IdentificationResult:
         if post is None or self.prior_lower is None or self.prior_upper is None or post.samples.shape[0] < 2:
             return []
         flipped = set(self.unidentifiable_signs)
-        x = post.samples.copy()
-        for j, nm in enumerate(self.names):
-            if nm in flipped:
-                x[:, j] = np.abs(x[:, j])
-        pa = Posterior(samples=x, weights=post.weights, names=self.names)
+        pa = self.reported_quantities
         sd, q = pa.std(), pa.quantile([0.025, 0.975])
         out = []
         for j, nm in enumerate(self.names):
@@ -379,11 +389,7 @@ class IdentificationResult:
         post = self.posterior
         if rec is not None:
             flipped = set(self.unidentifiable_signs)
-            x = post.samples.copy()
-            for j, nm in enumerate(self.names):
-                if nm in flipped:
-                    x[:, j] = np.abs(x[:, j])
-            pa = Posterior(samples=x, weights=post.weights, names=self.names)
+            pa = self.reported_quantities
             m, sd = pa.mean(), pa.std()
             q = pa.quantile([0.025, 0.25, 0.75, 0.975])
             for j, nm in enumerate(self.names):
