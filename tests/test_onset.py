@@ -153,3 +153,16 @@ def test_a_failed_onset_run_is_left_out_and_widens_the_band(rig, monkeypatch):
     assert at(od.cdf_onset_lower, V_mid) == pytest.approx(1 - n_bad / N)
     assert at(od.cdf_onset_lower, vf - 0.005) == pytest.approx(1.0)
     assert at(od.cdf_onset_upper, od.V[0] + 1e-9) == pytest.approx(n_bad / N)
+
+
+def test_onset_distribution_can_be_cancelled(rig):
+    """The app's Boundaries Stop ended the curves but not the onset distribution (up to 40 HBM runs)."""
+    import threading
+
+    from flutterlab.errors import ConvergenceError
+
+    stop = threading.Event()
+    stop.set()
+    samples = np.column_stack([np.linspace(700.0, 800.0, 5), np.full(5, 5000.0)])
+    with pytest.raises(ConvergenceError, match="cancelled"):
+        onset_distribution(rig, ("Ka2", "Ka3"), samples, harmonics=H, n_draws=20, v_max=40.0, rng=1, cancel=stop)

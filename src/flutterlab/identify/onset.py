@@ -170,16 +170,25 @@ def _maximin(U: np.ndarray, k: int, chosen: list, rng) -> list:
     return chosen
 
 
+def _stop_if(cancel) -> None:
+    from .._cancel import is_cancelled
+
+    if is_cancelled(cancel):
+        raise ConvergenceError("onset distribution cancelled")
+
+
 def onset_distribution(system, names, samples, weights=None, harmonics: int = HARMONICS, n_draws: int = 2000,
                        n_design: int = 12, n_validation: int = 6, max_design: int = 40, accuracy: float = 2e-3,
                        v_min: float = 0.0, v_max: float = 100.0, hopf_index: int = 0, rng=None, n_grid: int = 400,
-                       progress=None, max_step: float = 0.05) -> OnsetDistribution:
+                       progress=None, max_step: float = 0.05, cancel=None) -> OnsetDistribution:
     """:class:`OnsetDistribution` of ``system`` over posterior ``samples`` (n, d) of parameters ``names``.
 
     ``weights`` (n,) importance weights or None; ``n_draws`` equally weighted draws are resampled
     with ``rng`` (a seed or numpy Generator).  See the module docstring for the design, the surrogate
     and its validation.  ``progress(fraction, message)`` is called after each HBM run
-    (fraction of the most runs it may take).
+    (fraction of the most runs it may take); ``cancel() -> bool`` (or an Event) is asked before each
+    draw's linear analysis and each HBM run, and raises :class:`~flutterlab.errors.ConvergenceError`
+    ("cancelled") when set.
     """
     from ..inference._common import as_rng
     from ..linear import linear_analysis
@@ -218,6 +227,7 @@ def onset_distribution(system, names, samples, weights=None, harmonics: int = HA
         notes.append("the posterior holds nonlinear coefficients only: the flutter speed is the same for every draw")
     else:
         for i, th in enumerate(draws):
+            _stop_if(cancel)
             try:
                 la = linear_analysis(system.with_parameters(**dict(zip(names, th))), v_min, v_max, dv=0.25)
                 onsets = la.onsets
@@ -247,6 +257,7 @@ def onset_distribution(system, names, samples, weights=None, harmonics: int = HA
         for j in idx:
             if j in y:
                 continue
+            _stop_if(cancel)
             try:
                 von, _, status = lco_onset_speed(system.with_parameters(**dict(zip(names, draws[j]))), harmonics,
                                                  v_min, v_max, hopf_index, max_step=max_step)

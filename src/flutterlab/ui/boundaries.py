@@ -329,11 +329,15 @@ class BoundariesViewer(param.Parameterized):
 
         def work(job):
             od = onset_distribution(system, names, samples, weights, harmonics=H, n_draws=n_draws,
-                                    max_design=max_design, v_max=v_max, rng=seed)
+                                    max_design=max_design, v_max=v_max, rng=seed, cancel=lambda: job.cancelled)
             self.dispatcher.call(lambda: self._show_onset(od))
 
         def failed(msg):
-            self.dispatcher.call(lambda: self._fail(msg))
+            if "cancelled" in str(msg):  # Stop: not an error
+                self.dispatcher.call(lambda: (setattr(self, "running", False),
+                                              setattr(self, "onset_status", "onset distribution stopped")))
+            else:
+                self.dispatcher.call(lambda: self._fail(msg))
 
         self.worker.submit(Job(work, name="onset", on_error=failed))
         return True
