@@ -157,7 +157,7 @@ def test_errors(rig):
         Continuation(rig, 5, v_min=20.0, v_max=10.0)
     with pytest.raises(ParameterError, match="finite"):
         Continuation(rig, 5, step=float("nan"))
-    for bad in (-1, 0.5, True):
+    for bad in (-1, 0.5, True, float("nan"), float("inf"), "1"):
         with pytest.raises(ParameterError, match="hopf_index"):
             Continuation(rig, 5, hopf_index=bad)
     with pytest.raises(NoHopfError, match="onset number 2 .* it has 1 there"):
@@ -228,3 +228,19 @@ def test_truncation_is_said_where_the_highest_harmonics_are_not_small(rig):
     assert "the second harmonic reaches 12.5 % of the first" in msg[2]  # not the first harmonic itself (100 %)
     assert "the truncation at H = 3 may move folds and amplitudes" in msg[3]
     assert "truncation" not in msg[8] and "describing" not in msg[8]
+
+
+def test_a_widened_check_keeps_a_definite_verdict_when_the_orbit_fails_further_out(monkeypatch):
+    """Widening a 'not confirmed' check tries points further out; where Newton fails at H' there, the side keeps
+    its last verdict: the check stays 'not confirmed' (it became 'could not be checked', and the warning was lost)."""
+    import math
+    from types import SimpleNamespace as NS
+
+    import flutterlab.continuation.resolution as res
+
+    monkeypatch.setattr(res, "_problem_at", lambda system, H2: (object(), ""))
+    monkeypatch.setattr(res, "_verdict", lambda problem, q, sorting: (None, math.nan, f"the orbit at V = {q.V:g}: failed"))
+    chk = res.ChangeCheck(5, False, (10.0, 10.01), (False, False), (1.01, 1.02))
+    before, after = NS(V=10.0, stable=False), NS(V=10.01, stable=True)
+    got = res.widen_check(None, 3, chk, before, after, [], [NS(V=10.02, stable=True), NS(V=10.024, stable=True)], 10.005)
+    assert got.confirmed is False and got.stable == (False, False)

@@ -659,6 +659,10 @@ def test_app_alerts_and_model_info_show_names_as_text():
     name = "[click me](https://evil.example/phish)![t](https://evil.example/track.png) me@evil.com www.evil.org.toml"
     out = rendered(esc.markdown_text(name))
     assert "href" not in out and "src=" not in out and "&lt;a " not in out and "&lt;img" not in out
+    # protocol-relative links, IPs, localhost and other scripts' domains (the review of the first fix)
+    for shape in ("http://1.2.3.4/x", "http://localhost:8080/admin", "//localhost/x", "evil.рф", "a.b.c/d"):
+        assert "href" not in rendered(esc.markdown_text(shape)), shape
+    assert "1.5 m/s" in rendered(esc.markdown_text("1.5 m/s"))  # numbers keep their dots
     mp = ModelPicker()
     mp.load_bytes(b"not = [toml", name)
     assert mp.error and "href" not in rendered(esc.markdown_text(mp.error))

@@ -104,3 +104,29 @@ def test_click_on_a_physical_parameter_curve(panes):
     fV = np.array([f["V"] for f in ex.branch.folds])
     assert fV.size and np.min(np.abs(fV - q.V)) / q.V < 1e-6
     assert (bv.parameter, bv.p_from, bv.p_to) == ("K_alpha", 54.1162, 50.0)
+
+
+def test_stop_keeps_the_curves_drawn_before():
+    """Stop while the curves are recomputed: the cut-off Hopf curve replaced the finished one and the fold curve was
+    dropped (status 'Hopf curve: 3 points, cancelled').  The curves drawn before stay, and the status says stopped."""
+    import time
+
+    from flutterlab.ui.boundaries import BoundariesViewer
+    from flutterlab.ui.explorer import Explorer
+
+    ex = Explorer(threaded=False, run=False, auto_run=False)
+    bv = BoundariesViewer(ex, threaded=True)
+    try:
+        assert bv.run() and bv.wait(300)
+        first_hopf, first_fold = bv.hopf, bv.fold
+        assert first_hopf is not None and len(first_hopf) > 3
+        bv.run()
+        time.sleep(0.05)
+        bv.stop()
+        assert bv.wait(300)
+        time.sleep(0.3)
+        assert bv.hopf is first_hopf and bv.fold is first_fold
+        assert "stopped" in bv.status and not bv.running
+    finally:
+        bv.close()
+        ex.close()

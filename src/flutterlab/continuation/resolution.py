@@ -194,11 +194,16 @@ def widen_check(system, harmonics: int, chk: ChangeCheck, before, after, outward
             if sd["ok"] or not sd["cands"]:
                 continue
             q = sd["cands"][min(n, len(sd["cands"])) - 1]
-            if q is sd["pt"]:
+            if q is sd["pt"] or q is sd.get("tried"):
                 continue
-            sd["pt"], sd["verdict"] = q, _verdict(problem, q, sorting)
-            sd["ok"] = not sd["verdict"][2] and sd["verdict"][0] == bool(q.stable)
-            moved = widened = True
+            v = _verdict(problem, q, sorting)
+            sd["tried"] = q
+            moved = True
+            if v[2] and sd["verdict"] is not None and not sd["verdict"][2]:
+                continue  # no orbit at H' there: the side keeps its last verdict (a definite one is not lost)
+            sd["pt"], sd["verdict"] = q, v
+            sd["ok"] = not v[2] and v[0] == bool(q.stable)
+            widened = True
         if all(sd["ok"] for sd in sides) or not moved:
             break
     if not widened:

@@ -125,8 +125,10 @@ class ContinuationOptions:
         if self.min_step > self.max_step:
             raise ParameterError(f"min_step ({self.min_step:g}) must be <= max_step ({self.max_step:g})")
         self.step = min(max(self.step, self.min_step), self.max_step)  # the first step lies within the bounds
-        if isinstance(self.hopf_index, bool) or int(self.hopf_index) != self.hopf_index or self.hopf_index < 0:
-            raise ParameterError(f"hopf_index must be an integer >= 0 (0: the first flutter onset), got {self.hopf_index!r}")
+        k = self.hopf_index
+        if (isinstance(k, bool) or not isinstance(k, (int, float, np.integer, np.floating)) or not math.isfinite(k)
+                or int(k) != k or k < 0):
+            raise ParameterError(f"hopf_index must be an integer >= 0 (0: the first flutter onset), got {k!r}")
         self.hopf_index = int(self.hopf_index)
         if int(self.max_points) < 2:
             raise ParameterError(f"max_points must be >= 2, got {self.max_points}")

@@ -310,7 +310,8 @@ class IdentificationResult:
             out.append(f"BOX TRUNCATES THE POSTERIOR: it presses against the edge(s) {', '.join(rec.box_truncated)} of the "
                        f"last box, inside the prior, and no box extension was left (setting max_extensions); the "
                        f"posterior beyond them is cut off, so the means and intervals may miss the parameters: rerun "
-                       f"with max_extensions > 0 or a larger budget before the result is trusted")
+                       f"with a larger max_extensions (it was {self.settings.get('max_extensions', 'n/a')}), a larger "
+                       f"budget or a wider prior before the result is trusted")
         for s in self.symmetries:
             for n in s["map"]:
                 out.append(f"the sign of {n} is not identifiable (exact symmetry {n} -> -{n}); {n} is reported as |{n}|")

@@ -292,9 +292,10 @@ def select_models(model, observations, dof: str = "h", candidates=None, sigma: f
             err = 0.0
         a_["log_bayes_factor_to_next"] = lbf
         if lbf < BARE_MENTION or lbf < 2.0 * err:
+            why = (f"below {BARE_MENTION:g}, 'not worth more than a bare mention'" if lbf < BARE_MENTION else
+                   "within twice its sampling error")
             note = (f"the evidence cannot tell {a_['candidate']} from {b_['candidate']}: log Bayes factor {lbf:.3g} "
-                    f"+- {err:.2g} (below {BARE_MENTION:g}, 'not worth more than a bare mention'); their order is "
-                    f"not decided by the data")
+                    f"+- {err:.2g} ({why}); their order is not decided by the data")
             a_["note"] = f"{a_['note']}; {note}" if a_["note"] else note
             notes.append(note)
     if entries:

@@ -18,8 +18,9 @@ __all__ = ["text", "markdown_text", "css_class", "titles", "bound_markdown"]
 
 _MD_LINK = str.maketrans({"[": "&#91;", "]": "&#93;", "`": "&#96;"})
 _CSS_OK = re.compile(r"[^A-Za-z0-9_-]")
-#: a dot before a letter (a domain name to the renderer's linkify; numbers such as 1.5 keep theirs)
-_AUTOLINK_DOT = re.compile(r"\.(?=[A-Za-z])")
+#: a dot before a letter of any script (a domain name to the renderer's linkify, evil.com or evil.рф; numbers such as
+#: 1.5 keep theirs)
+_AUTOLINK_DOT = re.compile(r"\.(?=[^\W\d_])")
 #: an empty inline element: it splits the text the renderer scans for links and adds no character (the page's text,
 #: search and copy stay the same; a zero-width space would not)
 _BREAK = "<span></span>"
@@ -33,12 +34,14 @@ def text(s) -> str:
 def markdown_text(s) -> str:
     """Text for a Markdown pane: HTML-escaped, without link/code syntax (``[]`` and backticks) and without the
     shapes the renderer turns into links by itself (``https://...``, ``www.``, ``evil.com/x``, ``me@evil.com``:
-    an empty ``<span>`` goes before their ``//``, dots and ``@``, so the text reads the same and links nowhere).
+    an empty ``<span>`` splits their ``//``, and goes before their dots and ``@``, so the text reads the same
+    and links nowhere).
 
     Markdown emphasis written by the app itself (``**bold**``, ``_italic_``) still renders.
     """
     t = text(s).translate(_MD_LINK)
-    t = _AUTOLINK_DOT.sub(_BREAK + ".", t).replace("://", ":" + _BREAK + "//").replace("@", _BREAK + "@")
+    # "//" too: linkify takes "//host/x" (protocol-relative, an IP or localhost) as a link on its own
+    t = _AUTOLINK_DOT.sub(_BREAK + ".", t).replace("//", "/" + _BREAK + "/").replace("@", _BREAK + "@")
     return t
 
 

@@ -88,6 +88,7 @@ class BoundariesViewer(param.Parameterized):
         self._sources = None
         self._marker = None
         self._model_name = None
+        self._job_kind = None  # "boundaries" or "onset": what a Stop stops
         self._set_model(explorer.system)
         self.param.watch(self._on_range, ["parameter", "p_from", "p_to"])
         explorer.picker.param.watch(lambda e: self._set_model(self.explorer.system), "system")
@@ -164,11 +165,14 @@ class BoundariesViewer(param.Parameterized):
                     fc = cont.run()
                 except FlutterlabError as exc:
                     fold_msg = f"no fold curve: {exc}"
+            if job.cancelled:  # Stop: the curves drawn before stay (a cut-off curve does not replace them)
+                return
             self.dispatcher.call(lambda: self._show(hc, fc, fold_msg))
 
         def failed(msg):
             self.dispatcher.call(lambda: self._fail(msg))
 
+        self._job_kind = "boundaries"
         self.worker.submit(Job(work, name="boundaries", on_error=failed))
         return True
 
@@ -180,7 +184,10 @@ class BoundariesViewer(param.Parameterized):
         self.worker.cancel()
         if self.running:
             self.running = False
-            self.status = "stopped (the plot shows the last result)"
+            if self._job_kind == "onset":
+                self.onset_status = "onset distribution stopped (the plot shows the last result)"
+            else:
+                self.status = "stopped (the plot shows the last result)"
 
     def _fail(self, msg):
         self.running = False
@@ -339,6 +346,7 @@ class BoundariesViewer(param.Parameterized):
             else:
                 self.dispatcher.call(lambda: self._fail(msg))
 
+        self._job_kind = "onset"
         self.worker.submit(Job(work, name="onset", on_error=failed))
         return True
 

@@ -537,6 +537,7 @@ class Explorer(param.Parameterized):
         periods = float(self.integrate_periods)
         dof, dofs, sel = self.dof, self.branch.dofs, self.selected
         disp = self.dispatcher
+        self._integration_id = token = getattr(self, "_integration_id", 0) + 1  # the newest one speaks
 
         def work(job):
             th = simulate(system, pt.V, pt.initial_state(), periods * pt.period, dt_out=pt.period / 100,
@@ -557,6 +558,8 @@ class Explorer(param.Parameterized):
             disp.call(show)
 
         def failed(msg):
+            if token != self._integration_id:
+                return  # a newer integration replaced this one: its messages are the page's
             if "cancelled" in str(msg):  # Stop: not an error
                 disp.call(lambda: setattr(self, "status", "time integration stopped"))
             else:

@@ -595,19 +595,20 @@ class IdentifyViewer(param.Parameterized):
         if bad:  # checked before anything shown is replaced: the open results stay
             self.error = f"{label}: not saved iterations of an identification ({bad})"
             return False
-        self._run_id += 1  # updates of a running identification are dropped from now on
-        self.worker.cancel()
+        old = (list(self.iterations.records), self.iterations.observations)
+        self._run_id += 1  # updates of a running identification are held off while the file is shown
+        try:
+            self.iterations.set_records(records, observations=obs, follow=True)
+        except Exception as exc:  # noqa: BLE001 - a file the checks let through: everything shown before comes back
+            self.iterations.set_records(old[0], observations=old[1])
+            self._run_id -= 1  # a running identification goes on updating the page
+            self.error = f"{label}: its iterations cannot be shown ({type(exc).__name__}); the earlier ones are kept"
+            return False
+        self.worker.cancel()  # the file is shown: a running identification stops, its result is no longer the page's
         self.running = False
         self.identification = None
         self.result = None
         self.error = ""
-        old = (list(self.iterations.records), self.iterations.observations)
-        try:
-            self.iterations.set_records(records, observations=obs, follow=True)
-        except Exception as exc:  # noqa: BLE001 - a file the checks let through: the earlier records come back
-            self.iterations.set_records(old[0], observations=old[1])
-            self.error = f"{label}: its iterations cannot be shown ({type(exc).__name__}); the earlier ones are kept"
-            return False
         last = records[-1]
         params = ", ".join(f"{n} = {last.mean[j]:.5g} (COV {100 * last.cov[j]:.1f} %)" for j, n in enumerate(last.names))
         kind = "arclength" if "s" in (last.bands or {}) else "amplitude"
