@@ -939,7 +939,6 @@ def settle_to_lco(
         k_dof = (int(fld.idx[0]) - system.n_dof) if fld.m else int(np.argmax(np.abs(X0[system.n_dof:])))
     else:
         k_dof = _dof_index(dofs, dof)
-    col = system.n_dof + k_dof
     w = _oscillation_frequency(fld, X0)
     if not w > 0:
         raise ConvergenceError(f"no oscillatory mode at V = {V:g} m/s: cannot settle on an LCO")

@@ -26,7 +26,7 @@ from .._roots import IllinoisBracket
 from ..errors import ConvergenceError, NoHopfError, ParameterError, check_finite
 from ..linear import eig_left_right, linear_analysis
 from .fold import BoundaryCurve, CurvePoint, curve_fraction
-from .lyapunov import DEGENERATE_TOL, criticality_label, lyapunov_coefficient, nonlinear_derivatives
+from .lyapunov import criticality_label, lyapunov_coefficient, nonlinear_derivatives
 
 __all__ = ["HopfCurveContinuation", "hopf_curve", "bautin_on_hopf_curve"]
 

@@ -37,7 +37,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from ..errors import NoHopfError, ParameterError, check_finite
+from ..errors import ParameterError, check_finite
 from ..linear import eig_left_right
 from ..models.nonlinearity import Polynomial
 

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from ..hbm.fourier import evaluate
-from ..serialize import dumps, float_from_json, jsonable, write_csv
+from ..serialize import dumps, float_from_json, write_csv
 
 __all__ = ["BranchPoint", "Branch", "LazyMeasures", "signal_measures"]
 

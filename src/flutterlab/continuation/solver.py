@@ -546,7 +546,6 @@ class Continuation:
 
     def _stop_reason(self, pt: BranchPoint):
         o = self.options
-        p = self.problem
         if o.v_max is not None and pt.V > o.v_max:
             return "v_max reached", f"branch left the speed range at {self._v(pt.V)} > v_max = {o.v_max:g}"
         if o.v_min is not None and pt.V < o.v_min:

@@ -217,7 +217,6 @@ def select_models(model, observations, dof: str = "h", candidates=None, sigma: f
         As for :class:`~flutterlab.identify.Identification` (one executor serves every candidate).
     """
     if candidates is None or (not isinstance(candidates, str) and len(candidates) == 0):
-        fam = model_family(model)
         candidates = list(identification_defaults(model).candidates)
     if isinstance(candidates, str):
         candidates = [c.strip() for c in candidates.split(",") if c.strip()]

@@ -31,7 +31,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.special import logsumexp
 
 from ..errors import ParameterError
 from ._common import (CountedLikelihood, Reporter, as_rng, check_fraction, check_positive_int, combine_islands,

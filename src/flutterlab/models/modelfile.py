@@ -574,7 +574,6 @@ def _second_order_terms(name, dofs, aero, so, nls, nl_dofs, speed_range, table, 
     """
     n, na = len(dofs), len(aero)
     m = len(nl_dofs)
-    ns = 2 * n + na
     M = so["M"]
     if set(M) != {0}:
         raise ModelFileError(f"{source}: key '{table}.M' must not depend on the speed")

@@ -223,7 +223,6 @@ class HillTracker:
 
     def _setup_new(self, a, omega, V):
         p = self.problem
-        sys = p.system
         H, m = p.harmonics, p.m
         df = p.df_samples(a)  # (m, m, nt): Newton's last AFT at this very orbit, when it is one
         Q, _, qn, _ = p.matrices(V)

@@ -217,7 +217,7 @@ class BoundariesViewer(param.Parameterized):
     def _ensure_figure(self):
         if self._fig is not None:
             return
-        from bokeh.models import ColumnDataSource, LabelSet, Span, TapTool, HoverTool
+        from bokeh.models import ColumnDataSource, LabelSet, Span, HoverTool
         from bokeh.plotting import figure
 
         fig = figure(height=420, width=640, tools="pan,wheel_zoom,box_zoom,reset,save,tap",
