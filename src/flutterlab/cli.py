@@ -886,8 +886,6 @@ def main(argv=None) -> int:
             return int(args.func(args) or 0)
     except BrokenPipeError:  # the reader went away (flutterlab ... | head): nothing more to say to it
         try:
-            import os
-
             os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         except OSError:
             pass

@@ -201,6 +201,12 @@ def _num(v, default=-math.inf):
     return default if v is None or not math.isfinite(float(v)) else float(v)
 
 
+def _add_note(entry: dict, note: str, notes: list) -> None:
+    """``note`` on a ranking entry (after any it has) and in the result's notes."""
+    entry["note"] = f"{entry['note']}; {note}" if entry["note"] else note
+    notes.append(note)
+
+
 def select_models(model, observations, dof: str = "h", candidates=None, sigma: float = 0.6, method: str = "sdb",
                   sampler: str = "tmcmc", harmonics: int = HARMONICS, seed: int = 1, store=None, executor=None,
                   progress=None, priors=None, **settings) -> SelectionResult:
@@ -287,16 +293,13 @@ def select_models(model, observations, dof: str = "h", candidates=None, sigma: f
             continue
         lbf = la - lb
         err = math.hypot(_num(a_["log_evidence_error"], 0.0), _num(b_["log_evidence_error"], 0.0))
-        if not math.isfinite(err):
-            err = 0.0
         a_["log_bayes_factor_to_next"] = lbf
         if lbf < BARE_MENTION or lbf < 2.0 * err:
             why = (f"below {BARE_MENTION:g}, 'not worth more than a bare mention'" if lbf < BARE_MENTION else
                    "within twice its sampling error")
             note = (f"the evidence cannot tell {a_['candidate']} from {b_['candidate']}: log Bayes factor {lbf:.3g} "
                     f"+- {err:.2g} ({why}); their order is not decided by the data")
-            a_["note"] = f"{a_['note']}; {note}" if a_["note"] else note
-            notes.append(note)
+            _add_note(a_, note, notes)
     if entries:
         entries[-1]["log_bayes_factor_to_next"] = None
     if len(entries) > 1:  # the evidence winner fitting fewer observations in its band is worth a word
@@ -305,8 +308,7 @@ def select_models(model, observations, dof: str = "h", candidates=None, sigma: f
         if fa is not None and fb is not None and fa < fb:
             note = (f"the evidence winner {a_['candidate']} has {fa:.2f} of the observations inside its 95 % band, "
                     f"the runner-up {b_['candidate']} {fb:.2f}: check the fit before trusting the ranking")
-            a_["note"] = f"{a_['note']}; {note}" if a_["note"] else note
-            notes.append(note)
+            _add_note(a_, note, notes)
     for e in entries:
         if e["status"] != "completed":
             notes.append(f"{e['candidate']}: status {e['status']}")

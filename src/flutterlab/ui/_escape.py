@@ -14,7 +14,7 @@ import hashlib
 import html
 import re
 
-__all__ = ["text", "markdown_text", "css_class", "titles", "bound_markdown"]
+__all__ = ["text", "markdown_text", "css_class", "titles", "bound_markdown", "error_alert"]
 
 _MD_LINK = str.maketrans({"[": "&#91;", "]": "&#93;", "`": "&#96;"})
 _CSS_OK = re.compile(r"[^A-Za-z0-9_-]")
@@ -64,3 +64,19 @@ def bound_markdown(parameter):
     import panel as pn
 
     return pn.bind(markdown_text, parameter)
+
+
+def error_alert(owner, name: str = "error", **pane_options):
+    """A danger ``pn.pane.Alert`` that shows parameter ``name`` of ``owner`` (an error message, often quoting a user's
+    file or typed text) through :func:`markdown_text`, visible while the message is not empty."""
+    import panel as pn
+
+    alert = pn.pane.Alert(markdown_text(getattr(owner, name)), alert_type="danger", visible=bool(getattr(owner, name)),
+                          **pane_options)
+
+    def show(event):
+        alert.object = markdown_text(event.new)
+        alert.visible = bool(event.new)
+
+    owner.param.watch(show, name)
+    return alert

@@ -335,16 +335,17 @@ class BoundariesViewer(param.Parameterized):
         self.onset_status = "computing the onset distribution ..."
 
         def work(job):
-            od = onset_distribution(system, names, samples, weights, harmonics=H, n_draws=n_draws,
-                                    max_design=max_design, v_max=v_max, rng=seed, cancel=lambda: job.cancelled)
+            try:
+                od = onset_distribution(system, names, samples, weights, harmonics=H, n_draws=n_draws,
+                                        max_design=max_design, v_max=v_max, rng=seed, cancel=lambda: job.cancelled)
+            except FlutterlabError:
+                if job.cancelled:  # Stop (which says so itself): not an error, the last plot stays
+                    return
+                raise
             self.dispatcher.call(lambda: self._show_onset(od))
 
         def failed(msg):
-            if "cancelled" in str(msg):  # Stop: not an error
-                self.dispatcher.call(lambda: (setattr(self, "running", False),
-                                              setattr(self, "onset_status", "onset distribution stopped")))
-            else:
-                self.dispatcher.call(lambda: self._fail(msg))
+            self.dispatcher.call(lambda: self._fail(msg))
 
         self._job_kind = "onset"
         self.worker.submit(Job(work, name="onset", on_error=failed))
@@ -395,13 +396,7 @@ class BoundariesViewer(param.Parameterized):
         run_btn.on_click(lambda e: self.run())
         stop_btn = w.Button(label="Stop", color="danger", width=70)
         stop_btn.on_click(lambda e: self.stop())
-        alert = pn.pane.Alert("", alert_type="danger", visible=False, sizing_mode="stretch_width")
-
-        def on_error(event):
-            alert.object = _esc.markdown_text(event.new)
-            alert.visible = bool(event.new)
-
-        self.param.watch(on_error, "error")
+        alert = _esc.error_alert(self, sizing_mode="stretch_width")
         report = lambda msg: setattr(self, "error", msg)  # noqa: E731 - a refused typed number is said, not ignored
         status = pn.pane.Markdown(_esc.bound_markdown(self.param.status), styles={"font-size": "12px"})
         controls = pn.Column(

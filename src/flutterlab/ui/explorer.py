@@ -106,6 +106,7 @@ class Explorer(param.Parameterized):
         self.dispatcher = Dispatcher(doc)
         self.worker = Worker("flutterlab-continuation", threaded=threaded)
         self.aux = Worker("flutterlab-aux", threaded=threaded)
+        self._integration_id = 0  # the latest time integration of the selected point (integrate_selected)
         self.figs = ExplorerFigures()
         self.figs.set_units(SpeedUnits.of(system))  # speed/frequency labels from the model's unit table
         # a click in the diagram (Bokeh calls back outside Panel): handled as a page update, so that what
@@ -537,11 +538,19 @@ class Explorer(param.Parameterized):
         periods = float(self.integrate_periods)
         dof, dofs, sel = self.dof, self.branch.dofs, self.selected
         disp = self.dispatcher
-        self._integration_id = token = getattr(self, "_integration_id", 0) + 1  # the newest one speaks
+        self._integration_id += 1  # the newest integration speaks
+        token = self._integration_id
 
         def work(job):
-            th = simulate(system, pt.V, pt.initial_state(), periods * pt.period, dt_out=pt.period / 100,
-                          cancel=lambda: job.cancelled)
+            try:
+                th = simulate(system, pt.V, pt.initial_state(), periods * pt.period, dt_out=pt.period / 100,
+                              cancel=lambda: job.cancelled)
+            except FlutterlabError:
+                if job.cancelled:  # Stop, or a newer integration: not an error
+                    if token == self._integration_id:
+                        disp.call(lambda: setattr(self, "status", "time integration stopped"))
+                    return
+                raise
             j = list(dofs).index(dof)
             data = {"t": th.t.tolist(), "x": th.X[:, len(dofs) + j].tolist()}
 
@@ -558,11 +567,7 @@ class Explorer(param.Parameterized):
             disp.call(show)
 
         def failed(msg):
-            if token != self._integration_id:
-                return  # a newer integration replaced this one: its messages are the page's
-            if "cancelled" in str(msg):  # Stop: not an error
-                disp.call(lambda: setattr(self, "status", "time integration stopped"))
-            else:
+            if token == self._integration_id:  # a newer integration's messages are the page's
                 disp.call(lambda: setattr(self, "error", f"time integration failed: {msg}"))
 
         self.status = f"integrating {periods:g} periods at {self.speed_units.eq(pt.V)} ..."
@@ -713,14 +718,7 @@ class Explorer(param.Parameterized):
         self.param.watch(on_running, "running")
         status = pn.pane.Markdown(_esc.bound_markdown(self.param.status), sizing_mode="stretch_width",
                                   styles={"font-size": "12px"}, css_classes=["run-status"], margin=(0, 10))
-        alert = pn.pane.Alert(_esc.markdown_text(self.error), alert_type="danger", visible=bool(self.error), sizing_mode="stretch_width",
-                              css_classes=["run-error"])
-
-        def on_error(event):
-            alert.object = _esc.markdown_text(event.new)
-            alert.visible = bool(event.new)
-
-        self.param.watch(on_error, "error")
+        alert = _esc.error_alert(self, sizing_mode="stretch_width", css_classes=["run-error"])
 
         csv_dl = pn.widgets.FileDownload(callback=lambda: io.StringIO(self.branches_csv()), filename="branches.csv",
                                          label="Branches CSV", color="light", width=100, margin=(5, 3))

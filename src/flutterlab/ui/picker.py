@@ -196,14 +196,7 @@ class ModelPicker(param.Parameterized):
                     self.load_upload(event.new, upload.filename)
 
             upload.param.watch(on_upload, "value")
-            alert = pn.pane.Alert(_esc.markdown_text(self.error), alert_type="danger", visible=bool(self.error),
-                                  sizing_mode="stretch_width", css_classes=["model-error"])
-
-            def on_error(event):
-                alert.object = _esc.markdown_text(event.new)
-                alert.visible = bool(event.new)
-
-            self.param.watch(on_error, "error")
+            alert = _esc.error_alert(self, sizing_mode="stretch_width", css_classes=["model-error"])
             info = pn.pane.Markdown(self.param.info, sizing_mode="stretch_width",  # escaped by describe_system
                                     styles={"font-size": "12px"}, css_classes=["model-info"])
             self._widgets = pn.Column(select, info, pn.pane.Markdown("or upload a TOML model file (data only, "

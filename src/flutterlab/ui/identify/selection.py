@@ -199,10 +199,7 @@ class SelectionViewer(param.Parameterized):
         self._table = w.Tabulator(pd.DataFrame(self.rows), disabled=True, show_index=False, layout="fit_data_table",
                                   sizing_mode="stretch_width", height=160, css_classes=["sel-table"],
                                   visible=bool(self.rows))
-        alert = pn.pane.Alert(_esc.markdown_text(self.error), alert_type="danger", visible=bool(self.error),
-                              css_classes=["sel-error"])
-        self.param.watch(lambda e: (setattr(alert, "object", _esc.markdown_text(e.new)), setattr(alert, "visible", bool(e.new))),
-                         "error")
+        alert = _esc.error_alert(self, css_classes=["sel-error"])
         from ..plots import placeholder
 
         for f in (self.fig_ev, self.fig_q):

@@ -109,6 +109,8 @@ def _too_large(label: str, size: int, limit: int, what: str) -> str:
 
 def _record_mismatch(records) -> str:
     """What is inconsistent in opened records (names against the shapes of their arrays), or ""."""
+    if any(tuple(q.names) != tuple(records[0].names) for q in records):
+        return "the iterations name different parameters"
     for i, r in enumerate(records, 1):
         d = len(r.names)
         if d == 0:
@@ -126,8 +128,6 @@ def _record_mismatch(records) -> str:
         post = r.posterior
         if post is None or np.ndim(post.samples) != 2 or post.samples.shape[1] != d:
             return f"iteration {i}: the posterior's samples do not have {d} column(s)"
-        if len({len(r.names) for r in records}) != 1 or any(tuple(q.names) != tuple(records[0].names) for q in records):
-            return "the iterations name different parameters"
     return ""
 
 
@@ -664,14 +664,7 @@ class IdentifyViewer(param.Parameterized):
             progress.value = int(100 * self.progress)
 
         self.param.watch(on_prog, ["progress", "running"])
-        alert = pn.pane.Alert(_esc.markdown_text(self.error), alert_type="danger", visible=bool(self.error), sizing_mode="stretch_width",
-                              css_classes=["ident-error"])
-
-        def on_error(event):
-            alert.object = _esc.markdown_text(event.new)
-            alert.visible = bool(event.new)
-
-        self.param.watch(on_error, "error")
+        alert = _esc.error_alert(self, sizing_mode="stretch_width", css_classes=["ident-error"])
         status = pn.pane.Markdown(_esc.bound_markdown(self.param.status), sizing_mode="stretch_width",
                                   styles={"font-size": "12px"}, css_classes=["ident-status"])
         findings = pn.pane.Alert(self.findings, alert_type="warning", visible=bool(self.findings),
