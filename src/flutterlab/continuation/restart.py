@@ -102,13 +102,10 @@ class RestartedContinuation(Continuation):
         rows = np.zeros((2, M + 2))
         rows[0, 1 * m + j] = 1.0
         rows[1, 2 * m + j] = 1.0
-        amp_s = amp / o.amplitude_scale
-
-        def extra(zeta):
-            return np.array([zeta[1 * m + j] - amp_s, zeta[2 * m + j]])
-
+        amp_s = amp / o.amplitude_scale  # c_1 of DoF j at the point's amplitude, s_1 at 0
         try:
-            z, it, J, dF, cond = self._newton(z0, rows, extra, max_iter=2 * o.max_newton)
+            z, it, J, dF, cond = self._newton(z0, rows, np.zeros(M + 2), np.array([amp_s, 0.0]),
+                                              max_iter=2 * o.max_newton)
         except ConvergenceError as exc:
             raise ConvergenceError(f"the labelled point {self.source_label} (V = {V:.6g} m/s) does not converge "
                                    f"for this model at H = {H}: {exc}") from None

@@ -36,7 +36,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import ConvergenceError, NoHopfError, ParameterError, check_finite
-from ..hbm.residual import HBMProblem
+from ..hbm.compiled import corrector_for
+from ..hbm.residual import Condensation, HBMProblem
 from ..linear import linear_analysis
 from ..stability import StabilityMethod, resolve_stability
 from ..stability.floquet import classify_crossing
@@ -266,6 +267,7 @@ class Continuation:
                                  "nonlinear coefficients 0, or a freeplay without gap): the branch is a vertical line at "
                                  "the flutter speed (see the linear flutter analysis)")
         self.problem = HBMProblem(system, harmonics, n_time)
+        self._corrector = corrector_for(self.problem)  # the compiled Newton corrector, or None (Python loop)
         if hill_sorting not in HILL_SORTINGS:
             raise ParameterError(f"hill_sorting must be imag, weight or hybrid, got {hill_sorting!r}")
         if isinstance(stability, str) and stability == "hill" and hill_tracking:
@@ -348,19 +350,24 @@ class Continuation:
         (:func:`phase_condition_row`)."""
         return phase_condition_row(a_ref, self.problem.harmonics, 2)
 
-    def _newton(self, z0, extra_rows, extra_rhs_fn, max_iter=None):
-        """Newton on [R(z); extra(z)] = 0 in scaled variables; extra equations are linear in z.
+    def _newton(self, z0, extra_rows, zeta_prev, offset, max_iter=None):
+        """Newton on [R(z); extra(z)] = 0 in scaled variables; the extra equations are linear in z:
+        ``extra_rows @ (z / scale - zeta_prev) - offset = 0`` (``extra_rows`` (2, M+2) in scaled variables).
 
-        ``extra_rows`` (2, M+2) in scaled variables, ``extra_rhs_fn(zeta)`` their values.
         Converged when the scaled residual is below ``0.1 newton_tol`` or the next Newton step
         (solved with this point's own Jacobian) is below ``newton_tol``; that step is not taken,
         so the returned point is the one whose Jacobian is returned (never one iterate old).
         Returns (z, iterations, R-Jacobian, dF, cond) at the converged point, or raises
-        ConvergenceError.
+        ConvergenceError.  Runs compiled (:mod:`flutterlab.hbm.compiled`) where it can.
         """
         p, sc = self.problem, self._scale
         M = p.size
         max_iter = max_iter or self.options.max_newton
+        if self._corrector is not None:
+            z, it, J, dF, (Y, W, dWo, dWV), df = self._corrector.newton(
+                z0, extra_rows, zeta_prev, offset, sc, self._jfac, self._rfac, self.options.newton_tol, max_iter)
+            p.remember_aft(z[:M], df)
+            return z, it, J, dF, Condensation(float(z[M]), float(z[M + 1]), Y, W, dWo, dWV)
         z = z0.copy()
         prev_norm = math.inf
         A = np.empty((M + 2, M + 2))
@@ -373,7 +380,7 @@ class Continuation:
                 raise ConvergenceError("non-finite residual in Newton corrector")
             np.multiply(J, jfac, out=A[:M])
             np.multiply(R, rfac, out=b[:M])
-            b[M:] = extra_rhs_fn(z / sc)
+            b[M:] = extra_rows @ (z / sc - zeta_prev) - offset
             np.negative(b, out=b)
             if it > 1 and float(abs(b).max()) < 0.1 * self.options.newton_tol:
                 # converged on the residual: R, J and dF are those of this very point
@@ -393,6 +400,8 @@ class Continuation:
         raise ConvergenceError(f"Newton did not converge in {max_iter} iterations (last step {prev_norm:.3g})")
 
     def _tangent(self, J, phase_row, t_prev):
+        if self._corrector is not None:
+            return self._corrector.tangent(J, self._jfac, phase_row, t_prev)
         M = J.shape[0]
         A = np.empty((M + 2, M + 2))
         np.multiply(J, self._jfac, out=A[:M])
@@ -452,18 +461,15 @@ class Continuation:
         z_pred = self._extrapolate(prev, sigma, z_tan) if along_branch else None
         phase = self._phase_row(prev.z[:M].reshape(-1, p.m))
         rows = np.vstack([phase, t_dir])
-
-        def extra(zeta):
-            return np.array([rows[0] @ (zeta - zeta_prev), t_dir @ (zeta - zeta_prev) - sigma])
-
+        offset = np.array([0.0, sigma])  # the phase condition against prev, and the arclength sigma from it
         if z_pred is not None:
             try:
-                z, it, J, dF, cond = self._newton(z_pred, rows, extra)
+                z, it, J, dF, cond = self._newton(z_pred, rows, zeta_prev, offset)
                 t = self._tangent(J, rows[0], t_dir)
                 return ContinuationState(z, t, prev.s + sigma, it, dF, cond)
             except ConvergenceError:
                 pass  # the tangent predictor below
-        z, it, J, dF, cond = self._newton(z_tan, rows, extra)
+        z, it, J, dF, cond = self._newton(z_tan, rows, zeta_prev, offset)
         t = self._tangent(J, rows[0], t_dir)
         return ContinuationState(z, t, prev.s + sigma, it, dF, cond)
 
@@ -518,13 +524,10 @@ class Continuation:
         rows = np.zeros((2, M + 2))
         rows[0, 1 * m + j] = 1.0  # c_1 of DoF j fixed at eps
         rows[1, 2 * m + j] = 1.0  # s_1 of DoF j = 0 (phase)
-        eps_s = eps / o.amplitude_scale
-
-        def extra(zeta):
-            return np.array([zeta[1 * m + j] - eps_s, zeta[2 * m + j]])
-
+        eps_s = eps / o.amplitude_scale  # c_1 of DoF j at eps, s_1 at 0
         try:
-            z, it, J, dF, cond = self._newton(z0, rows, extra, max_iter=2 * o.max_newton)
+            z, it, J, dF, cond = self._newton(z0, rows, np.zeros(M + 2), np.array([eps_s, 0.0]),
+                                              max_iter=2 * o.max_newton)
         except ConvergenceError as exc:
             raise ConvergenceError(f"no LCO found next to the Hopf point at {self._v(hopf.V)}: {exc}") from None
         t = self._tangent(J, self._phase_row(z[:M].reshape(-1, m)), rows[0])

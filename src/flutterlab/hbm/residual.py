@@ -339,6 +339,11 @@ class HBMProblem:
             J = ((P * df[:, :, None, :]) @ E).transpose(2, 0, 3, 1).reshape(R * m, R * m)
         return F, J
 
+    def remember_aft(self, a: np.ndarray, df: np.ndarray) -> None:
+        """Keep ``df_nl/dx_n`` samples (m, m, n_time) of the orbit ``a`` for :meth:`df_samples` (the compiled
+        corrector evaluates the AFT itself and hands its last samples over)."""
+        self._df_last = (self.split(a).copy(), df)
+
     def df_samples(self, a: np.ndarray) -> np.ndarray:
         """``df_nl/dx_n`` (m, m, n_time) at the AFT samples of the orbit ``a`` (2H+1, m).
 

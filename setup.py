@@ -1,0 +1,20 @@
+"""Build of flutterlab's optional compiled kernels (everything else is in pyproject.toml).
+
+The extension is optional: when it cannot be built (no C compiler), the install goes on and the engine runs its
+pure-Python path, which gives the same results to rounding (flutterlab.hbm.compiled says which one runs).
+"""
+
+from setuptools import Extension, setup
+
+try:
+    from Cython.Build import cythonize
+except ImportError:  # pragma: no cover - Cython is a build requirement (pyproject.toml)
+    ext_modules = []
+else:
+    ext_modules = cythonize(
+        [Extension("flutterlab.hbm._corrector", ["src/flutterlab/hbm/_corrector.pyx"],
+                   extra_compile_args=["-O2"], optional=True)],
+        language_level=3,
+    )
+
+setup(ext_modules=ext_modules)

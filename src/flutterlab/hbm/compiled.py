@@ -1,0 +1,36 @@
+"""Which Newton corrector runs: the compiled one (:mod:`flutterlab.hbm._corrector`, built by ``pip install``) or the
+pure-Python loop of :meth:`flutterlab.continuation.solver.Continuation._newton`.  Both give the same points to
+rounding (tests/test_compiled.py).
+
+The compiled corrector handles the small models, whose condensation the Python path does by the full bordered
+inverse (``n + m <= LARGE_STATE`` and ``n < HESSENBERG_STATE``: the rig, the aerofoils, the tiltrotor); larger
+models keep the LU and Hessenberg condensations of :mod:`flutterlab.hbm.residual`.  Setting the environment
+variable ``FLUTTERLAB_PURE_PYTHON=1`` before the import turns the compiled path off (for comparisons).
+"""
+
+from __future__ import annotations
+
+import os
+
+from .residual import HESSENBERG_STATE, LARGE_STATE
+
+try:  # built by `pip install` from _corrector.pyx (setup.py); optional
+    from ._corrector import Corrector as _Corrector
+except ImportError:  # pragma: no cover - an install without a C compiler
+    _Corrector = None
+
+__all__ = ["AVAILABLE", "corrector_for"]
+
+#: the compiled corrector is importable and not turned off
+AVAILABLE = _Corrector is not None and os.environ.get("FLUTTERLAB_PURE_PYTHON", "") not in ("1", "true", "yes")
+
+
+def corrector_for(problem):
+    """The compiled corrector of an :class:`~flutterlab.hbm.residual.HBMProblem`, or None (Python path) when it is
+    not built, turned off, or the model is too large for it."""
+    if not AVAILABLE:
+        return None
+    n, m = problem.n, problem.m
+    if n + m > LARGE_STATE or n >= HESSENBERG_STATE:
+        return None
+    return _Corrector(problem)

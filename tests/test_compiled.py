@@ -1,0 +1,94 @@
+"""The compiled Newton corrector (flutterlab.hbm._corrector, issue #13) against the pure-Python path.
+
+Independent truth here is the Python implementation of the same equations (HBMProblem.residual, which the
+branch references and the time-domain checks of tests/test_continuation.py validate): the compiled residual, its
+Jacobian and its condensation must equal it to rounding, and a whole branch computed with the compiled corrector must
+be the branch of the Python loop.
+
+Tolerances: the residual and Jacobian to 1e-12 relative to their largest entry (the two sum in different orders;
+measured 2e-16 on the rig, 2e-15 on TR9); a branch's V, omega and amplitudes to 1e-9 relative and mu_max to 1e-8
+(Newton stops at newton_tol = 1e-10 in scaled variables, so two correctors that differ by rounding may stop one
+iterate apart; measured: V and amplitudes to 4e-15 on the rig at H = 8 and TR9 at H = 5 and 8, mu_max to 1.7e-10 at the
+rig's fold, where a rounding moves the double multiplier 1 by its square root, 3e-12 elsewhere), point kinds and
+stability flags equal.
+"""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+import pytest
+
+from flutterlab import get_model
+from flutterlab.continuation import Continuation
+from flutterlab.errors import ConvergenceError
+from flutterlab.hbm import compiled
+from flutterlab.hbm.residual import HBMProblem
+
+pytestmark = pytest.mark.skipif(not compiled.AVAILABLE and os.environ.get("FLUTTERLAB_PURE_PYTHON"),
+                                reason="compiled path turned off by FLUTTERLAB_PURE_PYTHON")
+
+
+def test_the_compiled_corrector_is_built_by_the_install():
+    # `pip install -e .` (the README's set-up) compiles it; an install without it would silently be 3x slower
+    assert compiled.AVAILABLE, "flutterlab.hbm._corrector is not built: run pip install -e . with a C compiler"
+
+
+@pytest.mark.parametrize("name, H", [("rig-cfg1-lee", 8), ("tr9", 8), ("aerofoil-r1", 5)])
+def test_compiled_residual_equals_the_python_one(name, H):
+    rng = np.random.default_rng(3)
+    p = HBMProblem(get_model(name), H)
+    c = compiled.corrector_for(p)
+    for omega, V in ((20.0, 15.0), (7.3, 180.0)):
+        a = rng.normal(size=p.size) * 0.02
+        R, J, cond, dF = p.residual(a, omega, V)
+        R2, J2, (Y, W, dWo, dWV), dF2 = c.residual(np.r_[a, omega, V])
+        assert np.abs(R2 - R).max() <= 1e-12 * np.abs(R).max()
+        assert np.abs(J2 - J).max() <= 1e-12 * np.abs(J).max()
+        assert np.abs(dF2 - dF).max() <= 1e-12 * max(np.abs(dF).max(), 1.0)
+        for got, ref in ((Y, cond.Y), (W, cond.W), (dWo, cond.dW_domega), (dWV, cond.dW_dV)):
+            assert np.abs(got - ref).max() <= 1e-12 * np.abs(ref).max()
+
+
+def _branch(name, H, compiled_on, **kw):
+    cont = Continuation(get_model(name), H, "hill", **kw)
+    if not compiled_on:
+        cont._corrector = None
+    else:
+        assert cont._corrector is not None
+    return cont.run()
+
+
+@pytest.mark.parametrize("name, H, kw", [
+    ("rig-cfg1-lee", 8, dict(v_max=22.0, max_step=0.013)),
+    ("tr9", 5, dict(v_min=150.0, v_max=400.0, amplitude_max=0.6, check_stability_changes=False)),
+])
+def test_a_branch_with_the_compiled_corrector_is_the_python_one(name, H, kw):
+    a, b = _branch(name, H, True, **kw), _branch(name, H, False, **kw)
+    assert a.status == b.status and len(a.points) == len(b.points)
+    assert [p.kind for p in a.points] == [p.kind for p in b.points]
+    assert [p.stable for p in a.points] == [p.stable for p in b.points]
+    for attr in ("V", "omega"):
+        x, y = np.array([getattr(p, attr) for p in a.points]), np.array([getattr(p, attr) for p in b.points])
+        assert np.allclose(x, y, rtol=1e-9, atol=0)
+    amp = lambda br: np.array([np.abs(p.coefficients).max() for p in br.points])  # noqa: E731
+    assert np.allclose(amp(a), amp(b), rtol=1e-9, atol=1e-12)
+    mu = lambda br: np.array([p.mu_max for p in br.points], dtype=float)  # noqa: E731
+    assert np.allclose(mu(a), mu(b), rtol=0, atol=1e-8)
+    assert [f["V"] for f in a.folds] == pytest.approx([f["V"] for f in b.folds], rel=1e-9)
+
+
+def test_compiled_newton_fails_as_the_python_one():
+    """A corrector that cannot converge in one iteration raises the same error on both paths (and a failed branch
+    keeps its points either way)."""
+    msgs = []
+    for on in (True, False):
+        cont = Continuation(get_model("rig-cfg1-lee"), 5, "none", v_max=22.0, max_newton=1, newton_tol=1e-14)
+        if not on:
+            cont._corrector = None
+        with pytest.raises(ConvergenceError) as exc:
+            cont.run()
+        msgs.append(str(exc.value))
+    assert msgs[0] == msgs[1]
+    assert "does not converge" in msgs[0] or "no LCO found" in msgs[0]
