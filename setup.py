@@ -13,6 +13,8 @@ except ImportError:  # pragma: no cover - Cython is a build requirement (pyproje
 else:
     ext_modules = cythonize(
         [Extension("flutterlab.hbm._corrector", ["src/flutterlab/hbm/_corrector.pyx"],
+                   extra_compile_args=["-O2"], optional=True),
+         Extension("flutterlab.stability._hill_track", ["src/flutterlab/stability/_hill_track.pyx"],
                    extra_compile_args=["-O2"], optional=True)],
         language_level=3,
     )

@@ -25,6 +25,7 @@ from flutterlab.continuation import Continuation
 from flutterlab.errors import ConvergenceError
 from flutterlab.hbm import compiled
 from flutterlab.hbm.residual import HBMProblem
+from flutterlab.stability import hill_tracking
 
 pytestmark = pytest.mark.skipif(not compiled.AVAILABLE and os.environ.get("FLUTTERLAB_PURE_PYTHON"),
                                 reason="compiled path turned off by FLUTTERLAB_PURE_PYTHON")
@@ -51,13 +52,30 @@ def test_compiled_residual_equals_the_python_one(name, H):
             assert np.abs(got - ref).max() <= 1e-12 * np.abs(ref).max()
 
 
+def _run(name, H, compiled_on, stability="hill", corrector_on=None, **kw):
+    """A branch with both compiled kernels (the corrector and the Hill root iteration) or with neither;
+    ``corrector_on`` sets the corrector apart from the root iteration."""
+    corrector_on = compiled_on if corrector_on is None else corrector_on
+    saved = hill_tracking._compiled_enabled
+    try:
+        if not compiled_on:
+            hill_tracking._compiled_enabled = lambda: False
+        cont = Continuation(get_model(name), H, stability, **kw)
+        if not corrector_on:
+            cont._corrector = None
+        else:
+            assert cont._corrector is not None
+        br = cont.run()
+    finally:
+        hill_tracking._compiled_enabled = saved
+    tr = getattr(cont, "_tracker", None)
+    if tr is not None:
+        assert tr._compiled == (compiled_on and tr.problem.m * (2 * H + 1) <= 40)
+    return br, tr
+
+
 def _branch(name, H, compiled_on, **kw):
-    cont = Continuation(get_model(name), H, "hill", **kw)
-    if not compiled_on:
-        cont._corrector = None
-    else:
-        assert cont._corrector is not None
-    return cont.run()
+    return _run(name, H, compiled_on, **kw)[0]
 
 
 @pytest.mark.parametrize("name, H, kw", [
@@ -77,6 +95,42 @@ def test_a_branch_with_the_compiled_corrector_is_the_python_one(name, H, kw):
     mu = lambda br: np.array([p.mu_max for p in br.points], dtype=float)  # noqa: E731
     assert np.allclose(mu(a), mu(b), rtol=0, atol=1e-8)
     assert [f["V"] for f in a.folds] == pytest.approx([f["V"] for f in b.folds], rel=1e-9)
+
+
+def test_the_compiled_root_iteration_repairs_and_fails_as_the_python_one():
+    """TR9 at H = 5 (m (2H+1) = 33: compiled): its tracks split conjugate pairs into real roots, merge real ones,
+    stall and rescue deep exponents (the tracker's docstring); the compiled iteration must take the same decisions at
+    the same points: the same counts of each, the same failures by reason, the same dense fallbacks.  Both runs use
+    the compiled corrector: the orbits are then the same bit for bit, whereas the Python corrector's differ by rounding
+    (1e-13 m/s), which at a fold's trial points (a critical exponent 1e-8 1/s from the trivial one) can decide whether
+    a track stalls (seen once in 102 tracks; the dense fallback then gives the same multipliers)."""
+    kw = dict(v_min=150.0, v_max=400.0, amplitude_max=0.6, check_stability_changes=False)
+    (a, ta), (b, tb) = _run("tr9", 5, True, **kw), _run("tr9", 5, False, corrector_on=True, **kw)
+    assert ta._compiled and not tb._compiled
+    counts = lambda t: (t.n_split, t.n_merged, t.n_rescued, t.n_dense, t.n_tracked, t.n_approximate)  # noqa: E731
+    assert counts(ta) == counts(tb)
+    assert ta.failures == tb.failures
+    assert ta.n_split + ta.n_merged + ta.n_rescued + sum(ta.failures.values()) > 0  # the test exercises the repairs
+    mu = lambda br: np.array([p.mu_max for p in br.points], dtype=float)  # noqa: E731
+    assert np.allclose(mu(a), mu(b), rtol=0, atol=1e-8)
+
+
+def test_compiled_logderiv_equals_the_python_one():
+    """p'/p of the Hill characteristic polynomial at random points, m = 1 (rig) and m = 3 (TR9 at H = 3)."""
+    from flutterlab.stability._hill_track import logderivs
+
+    rng = np.random.default_rng(7)
+    for name, H in (("rig-cfg1-lee", 8), ("tr9", 3)):
+        cont = Continuation(get_model(name), H, "none")
+        p = cont.problem
+        a = rng.normal(size=(2 * H + 1, p.m)) * 0.05
+        tr = hill_tracking.HillTracker(p)
+        p.residual(a, 12.0, 20.0 if name != "tr9" else 200.0)  # the AFT samples of this orbit
+        TG, base, Cm, Bm, _ = tr._setup(a, 12.0, 20.0 if name != "tr9" else 200.0)
+        s = rng.normal(size=5) + 1j * rng.normal(size=5)
+        ref = tr._logderiv(s, 12.0, TG, base, Cm, Bm)
+        got = logderivs(s, TG, base, Cm, Bm)
+        assert np.abs(got - ref).max() <= 1e-10 * np.abs(ref).max()
 
 
 def test_compiled_newton_fails_as_the_python_one():

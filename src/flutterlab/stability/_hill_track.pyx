@@ -1,0 +1,479 @@
+# cython: language_level=3, boundscheck=False, wraparound=False, cdivision=True, initializedcheck=False
+"""Compiled iteration of the Hill root tracker (issue #13: the point loop's Python overhead).
+
+:func:`iterate` is the loop of :meth:`flutterlab.stability.hill_tracking.HillTracker._track`: the Aberth-Ehrlich
+steps of the tracked Floquet exponents with the log-derivative ``p'/p`` of the Hill characteristic polynomial (the
+determinant lemma of that module's docstring: ``sum 1/(s + i k omega - nu_i) - tr((A^-1 - I) D_R^-1 D_R')``,
+``A = I - T_G D_R(s)``), the separation from the other roots and their copies ``+-i omega``, the convergence test,
+the stall rule, the pair repairs (``_split_pairs``, ``_merge_reals``) and the rescue of deep exponents, in the
+same order and with the same tests as the Python loop, which stays the reference (tests/test_compiled.py).  The
+``m (2H+1)``-square matrices ``A`` are inverted by an LU with partial pivoting (``|Re| + |Im|`` pivots, as LAPACK's
+``zgetrf``); a singular matrix, a division by zero or a non-finite value ends the track as a numerical failure, as
+numpy's floating-point errors do in the Python loop.  For small Hill problems only (``m (2H+1) <= MAX_BLOCK``).
+"""
+
+import math
+
+import numpy as np
+
+from libc.math cimport M_PI, fabs, hypot, isfinite, log
+from libc.stdlib cimport free, malloc
+
+#: largest m (2H+1) handled here (the rig at H = 8: 17; TR9 at H = 8 is 51 and keeps numpy's batched LAPACK inverse)
+MAX_BLOCK = 40
+
+cdef enum:
+    STATUS_OK = 0
+    STATUS_STALLED = 1
+    STATUS_UNCONVERGED = 2
+    STATUS_ERROR = 3
+
+_STATUS = {STATUS_OK: "ok", STATUS_STALLED: "stalled", STATUS_UNCONVERGED: "unconverged", STATUS_ERROR: "error"}
+
+
+cdef inline double cabs1(double complex x) noexcept nogil:
+    return fabs(x.real) + fabs(x.imag)
+
+
+cdef inline double cabs(double complex x) noexcept nogil:
+    return hypot(x.real, x.imag)
+
+
+cdef inline bint cfinite(double complex x) noexcept nogil:
+    return isfinite(x.real) and isfinite(x.imag)
+
+
+cdef int inverse_complex(double complex* A, int n, double complex* inv, int* piv, double complex* col) noexcept nogil:
+    """``inv = A^-1`` (row-major n x n; ``A`` is overwritten by its LU).  Returns 0, or 1 when A is singular."""
+    cdef int i, j, k, p, c
+    cdef double best, v
+    cdef double complex t, l
+    for k in range(n):
+        p = k
+        best = cabs1(A[k * n + k])
+        for i in range(k + 1, n):
+            v = cabs1(A[i * n + k])
+            if v > best:
+                best, p = v, i
+        piv[k] = p
+        if best == 0.0:
+            return 1
+        if p != k:
+            for j in range(n):
+                t = A[k * n + j]
+                A[k * n + j] = A[p * n + j]
+                A[p * n + j] = t
+        for i in range(k + 1, n):
+            l = A[i * n + k] / A[k * n + k]
+            A[i * n + k] = l
+            if l != 0:
+                for j in range(k + 1, n):
+                    A[i * n + j] -= l * A[k * n + j]
+    for c in range(n):  # column c of the inverse: A x = e_c
+        for i in range(n):
+            col[i] = 0
+        col[c] = 1.0
+        for i in range(n):
+            if piv[i] != i:
+                t = col[i]
+                col[i] = col[piv[i]]
+                col[piv[i]] = t
+        for i in range(n):
+            t = col[i]
+            for j in range(i):
+                t -= A[i * n + j] * col[j]
+            col[i] = t
+        for i in range(n - 1, -1, -1):
+            t = col[i]
+            for j in range(i + 1, n):
+                t -= A[i * n + j] * col[j]
+            col[i] = t / A[i * n + i]
+        for i in range(n):
+            inv[i * n + c] = col[i]
+    return 0
+
+
+cdef class _Work:
+    """Work arrays of one log-derivative evaluation."""
+    cdef double complex* inv     # (K, nq) 1 / (s + base)
+    cdef double complex* R       # (K, m, m)
+    cdef double complex* dR      # (K, m, m)
+    cdef double complex* A       # (M, M)
+    cdef double complex* Ainv    # (M, M)
+    cdef double complex* col     # (M,)
+    cdef int* piv                # (M,)
+
+    def __cinit__(self, int K, int nq, int m):
+        cdef int M = K * m
+        self.inv = <double complex*> malloc(K * nq * sizeof(double complex))
+        self.R = <double complex*> malloc(K * m * m * sizeof(double complex))
+        self.dR = <double complex*> malloc(K * m * m * sizeof(double complex))
+        self.A = <double complex*> malloc(M * M * sizeof(double complex))
+        self.Ainv = <double complex*> malloc(M * M * sizeof(double complex))
+        self.col = <double complex*> malloc(M * sizeof(double complex))
+        self.piv = <int*> malloc(M * sizeof(int))
+        if not (self.inv and self.R and self.dR and self.A and self.Ainv and self.col and self.piv):
+            raise MemoryError()
+
+    def __dealloc__(self):
+        free(self.inv); free(self.R); free(self.dR); free(self.A); free(self.Ainv); free(self.col); free(self.piv)
+
+
+cdef int logderiv(double complex s, const double complex[:, ::1] TG, const double complex[:, ::1] base,
+                  const double complex[:, ::1] Cm, const double complex[:, ::1] Bm, _Work w,
+                  double complex* out) noexcept:
+    """``p'(s)/p(s)`` (HillTracker._logderiv for one s).  Returns 0, or 1 on a numerical failure."""
+    cdef int K = base.shape[0], nq = base.shape[1], m = Cm.shape[0]
+    cdef int M = K * m
+    cdef int k, i, a, b, c, j, q
+    cdef double complex tot = 0, x, acc, dacc
+    cdef double complex RdR[3][3]
+    cdef double complex ri[3][3]
+    for k in range(K):
+        for i in range(nq):
+            x = s + base[k, i]
+            if x == 0:
+                return 1
+            x = 1.0 / x
+            w.inv[k * nq + i] = x
+            tot += x
+    # receptances R_k = E_v (s_k I - Q)^-1 q_n and their derivatives, from the modal residues
+    for k in range(K):
+        for a in range(m):
+            for b in range(m):
+                acc = 0
+                dacc = 0
+                for i in range(nq):
+                    x = Cm[a, i] * w.inv[k * nq + i] * Bm[i, b]
+                    acc += x
+                    dacc -= x * w.inv[k * nq + i]
+                w.R[(k * m + a) * m + b] = acc
+                w.dR[(k * m + a) * m + b] = dacc
+    # A = I - T_G D_R: block (k, j) = delta_kj I - G_{k-j} R_j
+    for i in range(M):
+        for j in range(K):
+            for c in range(m):
+                acc = 0
+                for b in range(m):
+                    acc += TG[i, j * m + b] * w.R[(j * m + b) * m + c]
+                w.A[i * M + j * m + c] = -acc
+        w.A[i * M + i] += 1.0
+    if inverse_complex(w.A, M, w.Ainv, w.piv, w.col):
+        return 1
+    # minus sum_k tr((A^-1_kk - I) R_k^-1 R_k')
+    for k in range(K):
+        # R_k^-1 (m <= 3 here is not assumed: a small Gauss-Jordan on m x m)
+        if m == 1:
+            x = w.R[k]
+            if x == 0:
+                return 1
+            tot -= (w.Ainv[k * M + k] - 1.0) * (w.dR[k] / x)
+            continue
+        if m > 3:
+            return 1
+        if _small_inverse(&w.R[k * m * m], m, ri):
+            return 1
+        for a in range(m):
+            for b in range(m):
+                acc = 0
+                for q in range(m):
+                    acc += ri[a][q] * w.dR[(k * m + q) * m + b]
+                RdR[a][b] = acc
+        for a in range(m):
+            for b in range(m):
+                x = w.Ainv[(k * m + a) * M + k * m + b]
+                if a == b:
+                    x -= 1.0
+                tot -= x * RdR[b][a]
+    if not cfinite(tot):
+        return 1
+    out[0] = tot
+    return 0
+
+
+cdef int _small_inverse(const double complex* R, int m, double complex out[3][3]) noexcept nogil:
+    """Inverse of an m x m (m <= 3) complex matrix by Gauss-Jordan with partial pivoting; 1 if singular."""
+    cdef double complex a[3][6]
+    cdef double complex t, f
+    cdef int i, j, k, p
+    cdef double best
+    for i in range(m):
+        for j in range(m):
+            a[i][j] = R[i * m + j]
+            a[i][m + j] = 1.0 if i == j else 0.0
+    for k in range(m):
+        p = k
+        best = cabs1(a[k][k])
+        for i in range(k + 1, m):
+            if cabs1(a[i][k]) > best:
+                best, p = cabs1(a[i][k]), i
+        if best == 0.0:
+            return 1
+        if p != k:
+            for j in range(2 * m):
+                t = a[k][j]
+                a[k][j] = a[p][j]
+                a[p][j] = t
+        f = 1.0 / a[k][k]
+        for j in range(2 * m):
+            a[k][j] *= f
+        for i in range(m):
+            if i != k:
+                f = a[i][k]
+                if f != 0:
+                    for j in range(2 * m):
+                        a[i][j] -= f * a[k][j]
+    for i in range(m):
+        for j in range(m):
+            out[i][j] = a[i][m + j]
+    return 0
+
+
+def logderivs(svals, TG, base, Cm, Bm):
+    """p'/p at each of ``svals`` (for the tests: HillTracker._logderiv's arguments); raises FloatingPointError
+    where the Python version raises a numerical error."""
+    cdef const double complex[:, ::1] tg = np.ascontiguousarray(TG, dtype=complex)
+    cdef const double complex[:, ::1] bs = np.ascontiguousarray(base, dtype=complex)
+    cdef const double complex[:, ::1] cm = np.ascontiguousarray(Cm, dtype=complex)
+    cdef const double complex[:, ::1] bm = np.ascontiguousarray(Bm, dtype=complex)
+    w = _Work(bs.shape[0], bs.shape[1], cm.shape[0])
+    out = np.empty(len(svals), dtype=complex)
+    cdef double complex g
+    for q, s in enumerate(svals):
+        if logderiv(complex(s), tg, bs, cm, bm, w, &g):
+            raise FloatingPointError("numerical failure in p'/p")
+        out[q] = g
+    return out
+
+
+cdef bint deep(list lam, const unsigned char* done, const double* last, int n, double omega, double deep_mu):
+    """HillTracker._deep."""
+    if not deep_mu > 0.0:
+        return False
+    cdef double T = 2 * M_PI / omega
+    cdef int i
+    for i in range(n):
+        if not done[i] and not ((lam[i].real + 10.0 * last[i]) * T <= log(deep_mu)):
+            return False
+    return True
+
+
+def iterate(list lam, int fixed, list evaluate, set real, list mirror, TG, base, Cm, Bm, double omega,
+            double tol_abs, int max_iter, bint stall, bint loose, bint split_pairs, bint merge_reals,
+            int stall_after, double stall_ratio, double rescue_mu, double deep_mu):
+    """The iteration of HillTracker._track from ``done = ...`` to the end of its loop.
+
+    ``lam`` (list of complex), ``evaluate``, ``real`` and ``mirror`` are changed in place as there.  Returns
+    ``(status, done, last, iterations, n_split, n_merged, n_rescued)``; status "ok", "stalled", "unconverged"
+    (the two reasons of HillTracker._fail) or "error" (a numerical failure: the Python loop raises then).
+    """
+    cdef const double complex[:, ::1] tg = np.ascontiguousarray(TG, dtype=complex)
+    cdef const double complex[:, ::1] bs = np.ascontiguousarray(base, dtype=complex)
+    cdef const double complex[:, ::1] cm = np.ascontiguousarray(Cm, dtype=complex)
+    cdef const double complex[:, ::1] bm = np.ascontiguousarray(Bm, dtype=complex)
+    cdef int n = len(lam)
+    w = _Work(bs.shape[0], bs.shape[1], cm.shape[0])
+    cdef unsigned char* done = <unsigned char*> malloc(n)
+    cdef double* last = <double*> malloc(n * sizeof(double))
+    cdef double* last1 = <double*> malloc(n * sizeof(double))
+    cdef double* last2 = <double*> malloc(n * sizeof(double))
+    cdef double complex* Z = <double complex*> malloc(n * sizeof(double complex))
+    cdef double complex* steps = <double complex*> malloc(n * sizeof(double complex))
+    cdef unsigned char* has_step = <unsigned char*> malloc(n)
+    cdef double complex* before = <double complex*> malloc(n * sizeof(double complex))
+    if not (done and last and last1 and last2 and Z and steps and has_step and before):
+        free(done); free(last); free(last1); free(last2); free(Z); free(steps); free(has_step); free(before)
+        raise MemoryError()
+    cdef int i, j, c, q, it, iterations = 0, n_split = 0, n_merged = 0, n_rescued = 0, status = STATUS_OK
+    cdef double half = 0.5 * omega, a_st, d_i, cross, dz, near = 0.1 * omega
+    cdef double complex g, sep, diff, st, li, cp
+    cdef bint rescued, all_done, broke = False
+    cdef list idx
+    cdef int total = max_iter
+    try:
+        for i in range(n):
+            done[i] = (i == fixed)
+            last[i] = last1[i] = last2[i] = 0.0
+        for it in range(total):
+            iterations += 1
+            idx = [i_ for i_ in evaluate if not done[i_]]
+            for i in range(n):
+                Z[i] = lam[i]
+                has_step[i] = 0
+            for i in idx:
+                li = Z[i]
+                if logderiv(li, tg, bs, cm, bm, w, &g):
+                    status = STATUS_ERROR
+                    broke = True
+                    break
+                sep = 0
+                for c in range(3):
+                    cp = 1j * omega * (c - 1)
+                    for j in range(n):
+                        if c == 1 and j == i:
+                            continue
+                        diff = li - (Z[j] + cp)
+                        if diff == 0:
+                            status = STATUS_ERROR
+                            break
+                        sep += 1.0 / diff
+                    if status == STATUS_ERROR:
+                        break
+                if status == STATUS_ERROR or g - sep == 0:
+                    status = STATUS_ERROR
+                    broke = True
+                    break
+                st = 1.0 / (g - sep)
+                if not cfinite(st):
+                    status = STATUS_ERROR
+                    broke = True
+                    break
+                steps[i] = complex(st.real, 0.0) if i in real else st
+                has_step[i] = 1
+            if broke:
+                break
+            for i, j in mirror:
+                if has_step[i]:
+                    steps[j] = steps[i].conjugate()
+                    has_step[j] = 1
+            if stall:
+                for i in range(n):
+                    last2[i] = last1[i]
+                    last1[i] = last[i]
+            for i in range(n):
+                if has_step[i]:
+                    last[i] = cabs(steps[i])
+            # convergence (see HillTracker._track)
+            for i in idx:
+                a_st = last[i]
+                if a_st < tol_abs:
+                    done[i] = 1
+                    continue
+                li = Z[i]
+                d_i, cross = half, 0.0
+                for j in range(n):
+                    if j != i:
+                        dz = cabs(li - Z[j])
+                        if dz == 0.0:
+                            status = STATUS_ERROR
+                            broke = True
+                            break
+                        d_i = min(d_i, dz)
+                        cross += last[j] / (dz * dz)
+                if broke:
+                    break
+                if a_st * a_st * (1.0 / d_i + cross) < 0.1 * tol_abs:
+                    done[i] = 1
+            if broke:
+                break
+            rescued = False
+            if stall and iterations >= stall_after:
+                for i in idx:
+                    if not done[i] and last[i] > stall_ratio * last2[i]:
+                        if not deep(lam, done, last, n, omega, rescue_mu):
+                            status = STATUS_STALLED
+                            broke = True
+                        else:
+                            rescued = True
+                            n_rescued += 1
+                        break
+                if broke:
+                    break
+            if split_pairs:
+                for i in range(n):
+                    if has_step[i]:
+                        before[i] = Z[i]
+            for i in range(n):
+                if has_step[i]:
+                    Z[i] = Z[i] - steps[i]
+            for i, j in mirror:
+                Z[j] = Z[i].conjugate()
+                done[j] = done[i]
+            for i in range(n):
+                lam[i] = Z[i]
+            if rescued:
+                break
+            if split_pairs:
+                n_split += _split_pairs(lam, before, has_step, mirror, real, evaluate, done, last, last1, last2, near)
+                if merge_reals:
+                    n_merged += _merge_reals(lam, before, has_step, mirror, real, evaluate, done, last, last1, last2,
+                                             near)
+            all_done = True
+            for i in range(n):
+                if not done[i]:
+                    all_done = False
+                    break
+            if all_done:
+                break
+            if loose and iterations >= 3 and deep(lam, done, last, n, omega, deep_mu):
+                break
+        else:
+            if not deep(lam, done, last, n, omega, deep_mu if loose else rescue_mu):
+                status = STATUS_UNCONVERGED
+            elif not loose:
+                n_rescued += 1
+        done_out = [bool(done[i]) for i in range(n)]
+        last_out = [last[i] for i in range(n)]
+    finally:
+        free(done); free(last); free(last1); free(last2); free(Z); free(steps); free(has_step); free(before)
+    return _STATUS[status], done_out, last_out, iterations, n_split, n_merged, n_rescued
+
+
+cdef void _restart(int i, double h, unsigned char* done, double* last, double* last1, double* last2) noexcept:
+    done[i] = 0
+    last[i] = h
+    last1[i] = last2[i] = math.inf
+
+
+cdef int _split_pairs(list lam, const double complex* before, const unsigned char* has_step, list mirror, set real,
+                      list evaluate, unsigned char* done, double* last, double* last1, double* last2, double near):
+    """HillTracker._split_pairs (``before[i]`` is valid where ``has_step[i]``)."""
+    cdef list split = []
+    cdef double complex li, bi
+    cdef double x, h
+    for i, j in mirror:
+        if has_step[i]:
+            li, bi = lam[i], before[i]
+            if li.imag <= 0.0 and 0.0 < bi.imag <= near and fabs(li.real - bi.real) <= bi.imag - li.imag:
+                split.append((i, j))
+    for i, j in split:
+        x, h = lam[i].real, fabs(before[<int> i].imag)
+        lam[i], lam[j] = complex(x + h, 0.0), complex(x - h, 0.0)
+        mirror.remove((i, j))
+        real.update((i, j))
+        if j not in evaluate:
+            evaluate.append(j)
+        _restart(i, h, done, last, last1, last2)
+        _restart(j, h, done, last, last1, last2)
+    return len(split)
+
+
+cdef int _merge_reals(list lam, const double complex* before, const unsigned char* has_step, list mirror, set real,
+                      list evaluate, unsigned char* done, double* last, double* last1, double* last2, double near):
+    """HillTracker._merge_reals."""
+    cdef list reals = [i for i in evaluate if i in real]
+    cdef set merged = set()
+    cdef list pairs = []
+    cdef int a, b, i, j
+    cdef double complex bi, bj
+    cdef double c, h
+    for a in range(len(reals)):
+        i = reals[a]
+        for b in range(a + 1, len(reals)):
+            j = reals[b]
+            if i in merged or j in merged or (not has_step[i] and not has_step[j]):
+                continue
+            bi = before[i] if has_step[i] else lam[i]
+            bj = before[j] if has_step[j] else lam[j]
+            if (bi.real - bj.real) * (lam[i].real - lam[j].real) < 0.0 and fabs(bi.real - bj.real) <= 2.0 * near:
+                pairs.append((i, j, bi, bj))
+                merged.update((i, j))
+    for i, j, bi, bj in pairs:
+        c, h = 0.5 * (bi.real + bj.real), 0.5 * fabs(bi.real - bj.real)
+        lam[i], lam[j] = complex(c, h), complex(c, -h)
+        real.difference_update((i, j))
+        mirror.append((i, j))
+        evaluate.remove(j)
+        _restart(i, h, done, last, last1, last2)
+        _restart(j, h, done, last, last1, last2)
+    return len(pairs)
