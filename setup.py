@@ -6,6 +6,10 @@ pure-Python path, which gives the same results to rounding (flutterlab.hbm.compi
 
 from setuptools import Extension, setup
 
+#: -fcx-fortran-rules: complex products and quotients inline (C99's Annex G NaN/inf recovery calls __muldc3 for
+#: every product otherwise; the kernels treat any non-finite value as a numerical failure anyway)
+COMPILE_ARGS = ["-O2", "-fcx-fortran-rules"]
+
 try:
     from Cython.Build import cythonize
 except ImportError:  # pragma: no cover - Cython is a build requirement (pyproject.toml)
@@ -13,9 +17,9 @@ except ImportError:  # pragma: no cover - Cython is a build requirement (pyproje
 else:
     ext_modules = cythonize(
         [Extension("flutterlab.hbm._corrector", ["src/flutterlab/hbm/_corrector.pyx"],
-                   extra_compile_args=["-O2"], optional=True),
+                   extra_compile_args=COMPILE_ARGS, optional=True),
          Extension("flutterlab.stability._hill_track", ["src/flutterlab/stability/_hill_track.pyx"],
-                   extra_compile_args=["-O2"], optional=True)],
+                   extra_compile_args=COMPILE_ARGS, optional=True)],
         language_level=3,
     )
 

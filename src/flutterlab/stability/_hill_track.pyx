@@ -43,9 +43,13 @@ cdef inline bint cfinite(double complex x) noexcept nogil:
     return isfinite(x.real) and isfinite(x.imag)
 
 
-cdef int inverse_complex(double complex* A, int n, double complex* inv, int* piv, double complex* col) noexcept nogil:
-    """``inv = A^-1`` (row-major n x n; ``A`` is overwritten by its LU).  Returns 0, or 1 when A is singular."""
-    cdef int i, j, k, p, c
+cdef int inverse_diagonal_blocks(double complex* A, int n, int m, double complex* D, double complex* Linv,
+                                 int* piv, int* perm) noexcept nogil:
+    """The diagonal m x m blocks of ``A^-1`` (row-major n x n, n a multiple of m): ``D[(k m + a) m + b] =
+    (A^-1)[k m + a, k m + b]``.  ``A`` is overwritten by its LU (partial pivoting, ``|Re| + |Im|`` pivots as LAPACK's
+    ``zgetrf``), then by ``U^-1`` in its upper triangle; ``Linv`` receives ``L^-1``.  With ``PA = LU``,
+    ``A^-1 = U^-1 L^-1 P``: 2/3 n^3 operations against the full inverse's 4/3.  Returns 0, or 1 when A is singular."""
+    cdef int i, j, k, p, q, r, a, b, c0
     cdef double best, v
     cdef double complex t, l
     for k in range(n):
@@ -63,33 +67,53 @@ cdef int inverse_complex(double complex* A, int n, double complex* inv, int* piv
                 t = A[k * n + j]
                 A[k * n + j] = A[p * n + j]
                 A[p * n + j] = t
+        t = 1.0 / A[k * n + k]
         for i in range(k + 1, n):
-            l = A[i * n + k] / A[k * n + k]
+            l = A[i * n + k] * t
             A[i * n + k] = l
             if l != 0:
                 for j in range(k + 1, n):
                     A[i * n + j] -= l * A[k * n + j]
-    for c in range(n):  # column c of the inverse: A x = e_c
-        for i in range(n):
-            col[i] = 0
-        col[c] = 1.0
-        for i in range(n):
-            if piv[i] != i:
-                t = col[i]
-                col[i] = col[piv[i]]
-                col[piv[i]] = t
-        for i in range(n):
-            t = col[i]
-            for j in range(i):
-                t -= A[i * n + j] * col[j]
-            col[i] = t
-        for i in range(n - 1, -1, -1):
-            t = col[i]
-            for j in range(i + 1, n):
-                t -= A[i * n + j] * col[j]
-            col[i] = t / A[i * n + i]
-        for i in range(n):
-            inv[i * n + c] = col[i]
+    # perm[r] = the row of A that is row r of PA
+    for r in range(n):
+        perm[r] = r
+    for k in range(n):
+        if piv[k] != k:
+            q = perm[k]
+            perm[k] = perm[piv[k]]
+            perm[piv[k]] = q
+    # L^-1 (unit lower), column by column
+    for j in range(n):
+        for i in range(j):
+            Linv[i * n + j] = 0
+        Linv[j * n + j] = 1.0
+        for i in range(j + 1, n):
+            t = -A[i * n + j]
+            for q in range(j + 1, i):
+                t -= A[i * n + q] * Linv[q * n + j]
+            Linv[i * n + j] = t
+    # U^-1 in place (upper), column by column (as LAPACK's trtri): U^-1[i, j] = -sum_{q=i}^{j-1} U^-1[i, q] U[q, j] / U[j, j]
+    # (the columns left of j already hold U^-1, column j still U; row i overwrites U[i, j], which rows below no
+    # longer need)
+    for j in range(n):
+        l = 1.0 / A[j * n + j]
+        A[j * n + j] = l
+        for i in range(j):
+            t = 0
+            for q in range(i, j):
+                t += A[i * n + q] * A[q * n + j]
+            A[i * n + j] = -t * l
+    # (A^-1)[i, c] = sum_q U^-1[i, q] L^-1[q, r], with perm[r] = c; only q >= max(i, r) contribute
+    for r in range(n):
+        c0 = perm[r]
+        k = c0 // m
+        b = c0 - k * m
+        for a in range(m):
+            i = k * m + a
+            t = 0
+            for q in range(i if i > r else r, n):
+                t += A[i * n + q] * Linv[q * n + r]
+            D[(k * m + a) * m + b] = t
     return 0
 
 
@@ -99,9 +123,10 @@ cdef class _Work:
     cdef double complex* R       # (K, m, m)
     cdef double complex* dR      # (K, m, m)
     cdef double complex* A       # (M, M)
-    cdef double complex* Ainv    # (M, M)
-    cdef double complex* col     # (M,)
+    cdef double complex* Linv    # (M, M)
+    cdef double complex* D       # (K, m, m) diagonal blocks of A^-1
     cdef int* piv                # (M,)
+    cdef int* perm               # (M,)
 
     def __cinit__(self, int K, int nq, int m):
         cdef int M = K * m
@@ -109,14 +134,16 @@ cdef class _Work:
         self.R = <double complex*> malloc(K * m * m * sizeof(double complex))
         self.dR = <double complex*> malloc(K * m * m * sizeof(double complex))
         self.A = <double complex*> malloc(M * M * sizeof(double complex))
-        self.Ainv = <double complex*> malloc(M * M * sizeof(double complex))
-        self.col = <double complex*> malloc(M * sizeof(double complex))
+        self.Linv = <double complex*> malloc(M * M * sizeof(double complex))
+        self.D = <double complex*> malloc(K * m * m * sizeof(double complex))
         self.piv = <int*> malloc(M * sizeof(int))
-        if not (self.inv and self.R and self.dR and self.A and self.Ainv and self.col and self.piv):
+        self.perm = <int*> malloc(M * sizeof(int))
+        if not (self.inv and self.R and self.dR and self.A and self.Linv and self.D and self.piv and self.perm):
             raise MemoryError()
 
     def __dealloc__(self):
-        free(self.inv); free(self.R); free(self.dR); free(self.A); free(self.Ainv); free(self.col); free(self.piv)
+        free(self.inv); free(self.R); free(self.dR); free(self.A); free(self.Linv); free(self.D); free(self.piv)
+        free(self.perm)
 
 
 cdef int logderiv(double complex s, const double complex[:, ::1] TG, const double complex[:, ::1] base,
@@ -158,7 +185,7 @@ cdef int logderiv(double complex s, const double complex[:, ::1] TG, const doubl
                     acc += TG[i, j * m + b] * w.R[(j * m + b) * m + c]
                 w.A[i * M + j * m + c] = -acc
         w.A[i * M + i] += 1.0
-    if inverse_complex(w.A, M, w.Ainv, w.piv, w.col):
+    if inverse_diagonal_blocks(w.A, M, m, w.D, w.Linv, w.piv, w.perm):
         return 1
     # minus sum_k tr((A^-1_kk - I) R_k^-1 R_k')
     for k in range(K):
@@ -167,7 +194,7 @@ cdef int logderiv(double complex s, const double complex[:, ::1] TG, const doubl
             x = w.R[k]
             if x == 0:
                 return 1
-            tot -= (w.Ainv[k * M + k] - 1.0) * (w.dR[k] / x)
+            tot -= (w.D[k] - 1.0) * (w.dR[k] / x)
             continue
         if m > 3:
             return 1
@@ -181,7 +208,7 @@ cdef int logderiv(double complex s, const double complex[:, ::1] TG, const doubl
                 RdR[a][b] = acc
         for a in range(m):
             for b in range(m):
-                x = w.Ainv[(k * m + a) * M + k * m + b]
+                x = w.D[(k * m + a) * m + b]
                 if a == b:
                     x -= 1.0
                 tot -= x * RdR[b][a]
