@@ -366,7 +366,7 @@ class Continuation:
         if self._corrector is not None:
             z, it, J, dF, (Y, W, dWo, dWV), df = self._corrector.newton(
                 z0, extra_rows, zeta_prev, offset, sc, self._jfac, self._rfac, self.options.newton_tol, max_iter)
-            p.remember_aft(z[:M], df)
+            self._keep_aft(z, df)
             return z, it, J, dF, Condensation(float(z[M]), float(z[M + 1]), Y, W, dWo, dWV)
         z = z0.copy()
         prev_norm = math.inf
@@ -398,6 +398,15 @@ class Continuation:
                 R, J, cond, dF = p.residual(z[:M], z[M], z[M + 1])
                 return z, it, J, dF, cond
         raise ConvergenceError(f"Newton did not converge in {max_iter} iterations (last step {prev_norm:.3g})")
+
+    def _keep_aft(self, z, df):
+        """Hand the compiled corrector's last AFT samples and Q(V) to the problem's caches (the Hill tracker asks for
+        them at the converged point)."""
+        p = self.problem
+        p.remember_aft(z[: p.size], df)
+        mats = self._corrector.last_matrices()
+        if mats is not None and mats[0] == z[p.size + 1]:
+            p._mat_V = (float(mats[0]), mats[1])
 
     def _tangent(self, J, phase_row, t_prev):
         if self._corrector is not None:
@@ -456,6 +465,17 @@ class Continuation:
         M = p.size
         along_branch = t_dir is None
         t_dir = prev.t if t_dir is None else t_dir
+        if self._corrector is not None and along_branch:  # the same step, compiled (predictor included)
+            hist = self._states[-4:]
+            use = len(hist) == 4 and hist[-1] is prev
+            nodes = np.array([h.s for h in hist]) if use else None
+            values = np.array([h.z for h in hist]) if use else None
+            z, it, J, dF, (Y, W, dWo, dWV), df, t = self._corrector.correct(
+                prev.z, t_dir, sigma, nodes, values, sc, self._jfac, self._rfac, self.options.newton_tol,
+                self.options.max_newton)
+            self._keep_aft(z, df)
+            return ContinuationState(z, t, prev.s + sigma, it, dF, Condensation(float(z[M]), float(z[M + 1]), Y, W,
+                                                                                 dWo, dWV))
         zeta_prev = prev.z / sc
         z_tan = (zeta_prev + sigma * t_dir) * sc
         z_pred = self._extrapolate(prev, sigma, z_tan) if along_branch else None

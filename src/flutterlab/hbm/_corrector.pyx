@@ -171,6 +171,15 @@ cdef class Corrector:
     cdef double[::1] Rv
     cdef object df_last
     cdef object last_arrays
+    # polynomial forces evaluated here (every nonlinearity a Polynomial on one DoF): dense coefficients (m, deg+1)
+    cdef bint poly
+    cdef double[:, ::1] pc
+    # Q(V) = sum_j V^j Qc[j] evaluated here when the model gives its coefficients and q_n is constant
+    cdef bint qpoly
+    cdef const double[:, :, ::1] Qc
+    cdef const double[:, :, ::1] dQc
+    cdef const double[:, ::1] qn_const
+    cdef object mats  # (V, (Q, dQ, q_n, None)) of the last speed
 
     def __init__(self, problem):
         self.problem = problem
@@ -182,6 +191,53 @@ cdef class Corrector:
         self.P = np.ascontiguousarray(problem.basis.P, dtype=float)
         self.nt = self.E.shape[0]
         self.nl_rows = np.ascontiguousarray(problem.system.nl_state_index, dtype=np.int64)
+        sys_ = problem.system
+        from ..models.nonlinearity import Polynomial
+
+        nls = list(sys_.nonlinearities)
+        self.poly = bool(nls) and all(type(nl) is Polynomial for nl in nls)
+        if self.poly:
+            deg = max(nl.degree for nl in nls)
+            pc = np.zeros((self.m, deg + 1))
+            nd = list(sys_.nonlinear_dofs)
+            for nl in nls:
+                c = nl._dense_coefficients
+                pc[nd.index(nl.dof), : len(c)] += c
+            self.pc = pc
+        Qc = getattr(problem, "_Qc", None)
+        self.qpoly = Qc is not None and problem._qn_const
+        if self.qpoly:
+            self.Qc = np.ascontiguousarray(Qc, dtype=float)
+            self.dQc = np.ascontiguousarray(problem._dQc, dtype=float)
+            self.qn_const = np.ascontiguousarray(sys_.q_n_const, dtype=float)
+        self.mats = None
+
+    cdef matrices(self, double V):
+        """``(Q, dQ/dV, q_n, dq_n/dV)`` at V (HBMProblem.matrices; here from the coefficients of Q(V) when it can)."""
+        if not self.qpoly:
+            return self.problem.matrices(V)
+        if self.mats is not None and self.mats[0] == V:
+            return self.mats[1]
+        cdef int n = self.n, d = self.Qc.shape[0], dd = self.dQc.shape[0], i, j, q
+        cdef double pw
+        Q_ = np.zeros((n, n))
+        dQ_ = np.zeros((n, n))
+        cdef double[:, ::1] Q = Q_, dQ = dQ_
+        pw = 1.0
+        for q in range(d):
+            for i in range(n):
+                for j in range(n):
+                    Q[i, j] += self.Qc[q, i, j] * pw
+                    if q < dd:
+                        dQ[i, j] += self.dQc[q, i, j] * pw
+            pw *= V
+        out = (Q_, dQ_, self.qn_const.base, None)
+        self.mats = (V, out)
+        return out
+
+    def last_matrices(self):
+        """The ``(V, matrices)`` of the last speed evaluated (HBMProblem's cache takes them)."""
+        return self.mats
 
     cdef _residual(self, const double[::1] z):
         """Residual ``self.Rv`` (M,) and Jacobian ``self.J`` (M, M+2) at ``z``; also Y, W, dW/domega, dW/dV and the
@@ -191,7 +247,7 @@ cdef class Corrector:
         cdef double omega = z[M], V = z[M + 1]
         cdef int i, j, k, c, r, t, q, info
         cdef double complex acc, ahat, prod
-        Qa, dQa, qna, dqna = self.problem.matrices(V)
+        Qa, dQa, qna, dqna = self.matrices(V)
         cdef const double[:, ::1] Q = np.ascontiguousarray(Qa, dtype=float)
         cdef const double[:, ::1] dQ = np.ascontiguousarray(dQa, dtype=float)
         cdef const double[:, ::1] qn = np.ascontiguousarray(qna, dtype=float)
@@ -276,7 +332,29 @@ cdef class Corrector:
                 for r in range(R):
                     sx += self.E[t, r] * z[r * m + j]
                 x[j, t] = sx
-        f_, df_ = self.fdf(x_)
+        cdef int deg, p
+        cdef double fv, dv, xv
+        cdef double[:, ::1] fw
+        cdef double[:, :, ::1] dfw
+        if self.poly:  # Horner on each DoF's dense coefficients (Polynomial.force and .jacobian)
+            deg = self.pc.shape[1] - 1
+            f_ = np.empty((m, nt))
+            df_ = np.zeros((m, m, nt))
+            fw = f_
+            dfw = df_
+            for j in range(m):
+                for t in range(nt):
+                    xv = x[j, t]
+                    fv = self.pc[j, deg]
+                    dv = deg * self.pc[j, deg] if deg >= 1 else 0.0
+                    for p in range(deg - 1, -1, -1):
+                        fv = fv * xv + self.pc[j, p]
+                        if p >= 1:
+                            dv = dv * xv + p * self.pc[j, p]
+                    fw[j, t] = fv
+                    dfw[j, j, t] = dv
+        else:
+            f_, df_ = self.fdf(x_)
         cdef const double[:, ::1] f = np.ascontiguousarray(f_, dtype=float)
         cdef const double[:, :, ::1] df = np.ascontiguousarray(df_, dtype=float)
         self.df_last = df_
@@ -443,6 +521,83 @@ cdef class Corrector:
         finally:
             free(piv)
         raise ConvergenceError(f"Newton did not converge in {max_iter} iterations (last step {prev_norm:.3g})")
+
+    def correct(self, prev_z, t_dir, double sigma, nodes, values, sc, jfac, rfac, double tol, int max_iter):
+        """The corrector step of :meth:`Continuation._correct` along the branch: the predictor (the Lagrange
+        polynomial in arclength through ``nodes`` (4,) and ``values`` (4, M+2), when given and within a tenth of the
+        step of the tangent, else the tangent), the phase condition against ``prev_z`` and the arclength ``sigma``
+        from it, Newton (from the tangent predictor if it fails from the polynomial one) and the new unit tangent.
+
+        Returns ``(z, iterations, J, dF, (Y, W, dW/domega, dW/dV), df_samples, t)``; raises ConvergenceError."""
+        cdef int M = self.M, N2 = self.M + 2, H = self.H, m = self.m, i, j, k, q, nn
+        cdef const double[::1] zp = np.ascontiguousarray(prev_z, dtype=float)
+        cdef const double[::1] td = np.ascontiguousarray(t_dir, dtype=float)
+        cdef const double[::1] scv = np.ascontiguousarray(sc, dtype=float)
+        zeta_prev_ = np.empty(N2)
+        z_tan_ = np.empty(N2)
+        cdef double[::1] zeta_prev = zeta_prev_, z_tan = z_tan_
+        for i in range(N2):
+            zeta_prev[i] = zp[i] / scv[i]
+            z_tan[i] = (zeta_prev[i] + sigma * td[i]) * scv[i]
+        z_pred_ = None
+        cdef const double[::1] nd
+        cdef const double[:, ::1] vals
+        cdef double x, wgt, dev, v
+        cdef double[::1] zpred
+        if nodes is not None:  # lagrange_extrapolate(nodes, values, s_prev + sigma), then the deviation test
+            nd = np.ascontiguousarray(nodes, dtype=float)
+            vals = np.ascontiguousarray(values, dtype=float)
+            nn = nd.shape[0]
+            x = nd[nn - 1] + sigma
+            ok = nn >= 2 and x > nd[nn - 1]
+            for j in range(nn - 1):
+                if not nd[j + 1] > nd[j]:
+                    ok = False
+            if ok:
+                z_pred_ = np.zeros(N2)
+                zpred = z_pred_
+                for j in range(nn):
+                    wgt = 1.0
+                    for k in range(nn):
+                        if k != j:
+                            wgt *= (x - nd[k]) / (nd[j] - nd[k])
+                    for i in range(N2):
+                        zpred[i] = zpred[i] + wgt * vals[j, i]
+                dev = 0.0
+                for i in range(N2):
+                    v = fabs((zpred[i] - z_tan[i]) / scv[i])
+                    if not isfinite(v):
+                        dev = math.inf
+                        break
+                    if v > dev:
+                        dev = v
+                if dev > 0.1 * sigma:
+                    z_pred_ = None
+        # the phase condition row against prev (phase_condition_row: unit length) and the tangent row
+        rows_ = np.zeros((2, N2))
+        cdef double[:, ::1] rows = rows_
+        cdef double nrm = 0.0
+        for k in range(1, H + 1):
+            for q in range(m):
+                rows[0, (2 * k - 1) * m + q] = k * zp[(2 * k) * m + q]
+                rows[0, (2 * k) * m + q] = -k * zp[(2 * k - 1) * m + q]
+        for i in range(M):
+            nrm += rows[0, i] * rows[0, i]
+        nrm = math.sqrt(nrm)
+        if nrm > 0:
+            for i in range(M):
+                rows[0, i] /= nrm
+        for i in range(N2):
+            rows[1, i] = td[i]
+        offset = np.array([0.0, sigma])
+        if z_pred_ is not None:
+            try:
+                out = self.newton(z_pred_, rows_, zeta_prev_, offset, sc, jfac, rfac, tol, max_iter)
+                return out + (self.tangent(out[2], jfac, rows_[0], t_dir),)
+            except ConvergenceError:
+                pass
+        out = self.newton(z_tan_, rows_, zeta_prev_, offset, sc, jfac, rfac, tol, max_iter)
+        return out + (self.tangent(out[2], jfac, rows_[0], t_dir),)
 
     cdef _result(self, z_, int it):
         Rv_, J_, Y_, W_, dWo_, dWV_, dF_ = self.last_arrays
