@@ -116,7 +116,8 @@ def test_the_compiled_root_iteration_repairs_and_fails_as_the_python_one():
 
 
 def test_compiled_logderiv_equals_the_python_one():
-    """p'/p of the Hill characteristic polynomial at random points, m = 1 (rig) and m = 3 (TR9 at H = 3)."""
+    """The pieces of p'/p (the Toeplitz matrix of the Fourier coefficients of df/dx, the modal residues, Liouville's
+    sum) and p'/p of the Hill characteristic polynomial at random points, m = 1 (rig) and m = 3 (TR9 at H = 3)."""
     from flutterlab.stability._hill_track import logderivs
 
     rng = np.random.default_rng(7)
@@ -126,7 +127,13 @@ def test_compiled_logderiv_equals_the_python_one():
         a = rng.normal(size=(2 * H + 1, p.m)) * 0.05
         tr = hill_tracking.HillTracker(p)
         p.residual(a, 12.0, 20.0 if name != "tr9" else 200.0)  # the AFT samples of this orbit
-        TG, base, Cm, Bm, _ = tr._setup(a, 12.0, 20.0 if name != "tr9" else 200.0)
+        TG, base, Cm, Bm, liou = tr._setup(a, 12.0, 20.0 if name != "tr9" else 200.0)
+        tr._compiled = False
+        ref_pieces = tr._setup_new(a, 12.0, 20.0 if name != "tr9" else 200.0)
+        for got, want in zip((TG, base, Cm, Bm), ref_pieces[:4]):  # the compiled setup against numpy's
+            assert np.abs(got - want).max() <= 1e-12 * np.abs(want).max()
+        assert TG.shape == ref_pieces[0].shape
+        assert liou == pytest.approx(ref_pieces[4], rel=1e-12, abs=1e-12)
         s = rng.normal(size=5) + 1j * rng.normal(size=5)
         ref = tr._logderiv(s, 12.0, TG, base, Cm, Bm)
         got = logderivs(s, TG, base, Cm, Bm)

@@ -256,6 +256,119 @@ cdef int _small_inverse(const double complex* R, int m, double complex out[3][3]
     return 0
 
 
+def setup(df_, Q_, qn_, nu_, Phi_, nl_rows_, fourier_, double omega, int H):
+    """The pieces of p'/p at one orbit (HillTracker._setup_new after the eigen-decomposition ``nu, Phi`` of Q(V)):
+    ``(TG, base, Cm, Bm, liou)``.
+
+    ``G_l = sum_t fourier[l, t] df(t)`` (the Fourier coefficients of ``df_nl/dx_n`` on the orbit, l = -2H..2H),
+    ``TG`` the block-Toeplitz matrix ``[G_{k-j}]`` (m(2H+1) square), ``Cm = E_v Phi``, ``Bm = Phi^-1 q_n`` (an LU of
+    Phi; np.linalg.LinAlgError "Q(V) is not diagonalisable" when it is singular), ``base = i k omega - nu`` and
+    Liouville's sum ``tr Q + sum Re(G_0) * q_n[nl_rows].T``."""
+    cdef const double[:, :, ::1] df = np.ascontiguousarray(df_, dtype=float)
+    cdef const double[:, ::1] Q = np.ascontiguousarray(Q_, dtype=float)
+    cdef const double[:, ::1] qn = np.ascontiguousarray(qn_, dtype=float)
+    cdef const double complex[::1] nu = np.ascontiguousarray(nu_, dtype=complex)
+    cdef const double complex[:, ::1] Phi = np.ascontiguousarray(Phi_, dtype=complex)
+    cdef const long[::1] rows = np.ascontiguousarray(nl_rows_, dtype=np.int64)
+    cdef const double complex[:, ::1] F = fourier_
+    cdef int m = df.shape[0], nt = df.shape[2], n = Q.shape[0], K = 2 * H + 1, L = 4 * H + 1
+    cdef int M = m * K, a, b, l, t, k, j, i, q, p
+    cdef double complex acc
+    G_ = np.empty((L, m, m), dtype=complex)
+    cdef double complex[:, :, ::1] G = G_
+    for l in range(L):
+        for a in range(m):
+            for b in range(m):
+                acc = 0
+                for t in range(nt):
+                    acc += F[l, t] * df[a, b, t]
+                G[l, a, b] = acc
+    TG_ = np.empty((M, M), dtype=complex)
+    cdef double complex[:, ::1] TG = TG_
+    for k in range(K):
+        for j in range(K):
+            for a in range(m):
+                for b in range(m):
+                    TG[k * m + a, j * m + b] = G[k - j + 2 * H, a, b]
+    Cm_ = np.empty((m, n), dtype=complex)
+    cdef double complex[:, ::1] Cm = Cm_
+    for a in range(m):
+        for i in range(n):
+            Cm[a, i] = Phi[rows[a], i]
+    # Bm = Phi^-1 q_n: LU of Phi (partial pivoting), m solves
+    cdef double complex* LU = <double complex*> malloc(n * n * sizeof(double complex))
+    cdef double complex* x = <double complex*> malloc(n * sizeof(double complex))
+    cdef int* piv = <int*> malloc(n * sizeof(int))
+    Bm_ = np.empty((n, m), dtype=complex)
+    cdef double complex[:, ::1] Bm = Bm_
+    cdef double best, v
+    cdef double complex tmp, lk
+    cdef bint singular = False
+    try:
+        for i in range(n):
+            for j in range(n):
+                LU[i * n + j] = Phi[i, j]
+        for k in range(n):
+            p = k
+            best = cabs1(LU[k * n + k])
+            for i in range(k + 1, n):
+                v = cabs1(LU[i * n + k])
+                if v > best:
+                    best, p = v, i
+            piv[k] = p
+            if best == 0.0:
+                singular = True
+                break
+            if p != k:
+                for j in range(n):
+                    tmp = LU[k * n + j]
+                    LU[k * n + j] = LU[p * n + j]
+                    LU[p * n + j] = tmp
+            tmp = 1.0 / LU[k * n + k]
+            for i in range(k + 1, n):
+                lk = LU[i * n + k] * tmp
+                LU[i * n + k] = lk
+                for j in range(k + 1, n):
+                    LU[i * n + j] -= lk * LU[k * n + j]
+        if not singular:
+            for b in range(m):
+                for i in range(n):
+                    x[i] = qn[i, b]
+                for i in range(n):
+                    if piv[i] != i:
+                        tmp = x[i]
+                        x[i] = x[piv[i]]
+                        x[piv[i]] = tmp
+                for i in range(n):
+                    tmp = x[i]
+                    for j in range(i):
+                        tmp -= LU[i * n + j] * x[j]
+                    x[i] = tmp
+                for i in range(n - 1, -1, -1):
+                    tmp = x[i]
+                    for j in range(i + 1, n):
+                        tmp -= LU[i * n + j] * x[j]
+                    x[i] = tmp / LU[i * n + i]
+                for i in range(n):
+                    Bm[i, b] = x[i]
+    finally:
+        free(LU); free(x); free(piv)
+    if singular:
+        raise np.linalg.LinAlgError("Q(V) is not diagonalisable")
+    cdef double liou = 0.0
+    for i in range(n):
+        liou += Q[i, i]
+    for a in range(m):
+        for b in range(m):
+            liou += G[2 * H, a, b].real * qn[rows[b], a]
+    base_ = np.empty((K, n), dtype=complex)
+    cdef double complex[:, ::1] base = base_
+    for k in range(K):
+        for i in range(n):
+            base[k, i] = 1j * omega * (k - H) - nu[i]
+    return TG_, base_, Cm_, Bm_, liou
+
+
 def logderivs(svals, TG, base, Cm, Bm):
     """p'/p at each of ``svals`` (for the tests: HillTracker._logderiv's arguments); raises FloatingPointError
     where the Python version raises a numerical error."""

@@ -65,8 +65,9 @@ from .hill import CLASS_TOL_IM, CLASS_TOL_RE, hill_stability
 try:  # built by `pip install` (setup.py); optional, see flutterlab.hbm.compiled
     from ._hill_track import MAX_BLOCK as _COMPILED_MAX_BLOCK
     from ._hill_track import iterate as _compiled_iterate
+    from ._hill_track import setup as _compiled_setup
 except ImportError:  # pragma: no cover - an install without a C compiler
-    _compiled_iterate, _COMPILED_MAX_BLOCK = None, 0
+    _compiled_iterate, _compiled_setup, _COMPILED_MAX_BLOCK = None, None, 0
 
 __all__ = ["HillTracker"]
 
@@ -241,6 +242,9 @@ class HillTracker:
         H, m = p.harmonics, p.m
         df = p.df_samples(a)  # (m, m, nt): Newton's last AFT at this very orbit, when it is one
         Q, _, qn, _ = p.matrices(V)
+        if self._compiled:  # the same pieces, compiled (flutterlab.stability._hill_track.setup)
+            nu, Phi = _eig_real(Q)
+            return _compiled_setup(df, Q, qn, nu, Phi, self._nl_rows, self._fourier, float(omega), H)
         if m == 1:
             G = self._fourier @ df[0, 0]  # (4H+1,)
             TG = G[self._toep_idx]
