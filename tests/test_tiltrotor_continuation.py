@@ -403,31 +403,22 @@ def test_stalled_symmetric_tracks_give_up_early_with_the_dense_verdicts(monkeypa
     from flutterlab.identify.runs import build_system
     from flutterlab.stability import hill_tracking
 
-    calls = {"n": 0}
-    logderiv = hill_tracking.HillTracker._logderiv
-
-    def counted(self, *a):
-        calls["n"] += 1
-        return logderiv(self, *a)
-
-    monkeypatch.setattr(hill_tracking.HillTracker, "_logderiv", counted)
     sysm = build_system("tr9", None, {"Kb2": -21.54, "Kb3": 317.0})
     hopf = linear_analysis(sysm, 150.0, 350.0).onsets[1]
     opts = dict(hopf=hopf, v_min=150.0, v_max=350.0, locate_folds=False, locate_stability_changes=False)
     cont = Continuation(sysm, 5, "hill", **opts)
     br = cont.run()
-    n_with = calls["n"]
+    n_with = cont._tracker.n_logderiv  # evaluations of p'/p (compiled or not)
     assert cont._tracker.failures.get("stalled", 0) >= 5
     dense = Continuation(sysm, 5, "hill", hill_tracking=False, **opts).run()
     assert len(br) == len(dense) > 80 and np.array_equal(br.V, dense.V)
     assert np.array_equal(br.stable, dense.stable)
     np.testing.assert_allclose(br.mu_max, dense.mu_max, rtol=1e-8)
     monkeypatch.setattr(hill_tracking, "STALL_AFTER", 10 ** 9)  # the rule off
-    calls["n"] = 0
     off = Continuation(sysm, 5, "hill", **opts)
     off.run()
     assert "stalled" not in off._tracker.failures and off._tracker.failures.get("unconverged", 0) >= 5
-    assert n_with < calls["n"]
+    assert n_with < off._tracker.n_logderiv
 
 
 @pytest.mark.slow  # about 5 s: three TR9 branches at H = 5, one with the dense method at every point

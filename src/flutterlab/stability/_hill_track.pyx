@@ -16,7 +16,11 @@ import math
 
 import numpy as np
 
-from libc.math cimport M_PI, fabs, hypot, isfinite, log
+from libc.math cimport M_PI, fabs, hypot, isfinite, log, rint
+
+
+cdef extern from "complex.h" nogil:
+    double complex cexp(double complex)
 from libc.stdlib cimport free, malloc
 
 #: largest m (2H+1) handled here (the rig at H = 8: 17; TR9 at H = 8 is 51 and keeps numpy's batched LAPACK inverse)
@@ -404,7 +408,8 @@ def iterate(list lam, int fixed, list evaluate, set real, list mirror, TG, base,
     """The iteration of HillTracker._track from ``done = ...`` to the end of its loop.
 
     ``lam`` (list of complex), ``evaluate``, ``real`` and ``mirror`` are changed in place as there.  Returns
-    ``(status, done, last, iterations, n_split, n_merged, n_rescued)``; status "ok", "stalled", "unconverged"
+    ``(status, done, last, iterations, n_split, n_merged, n_rescued, n_eval)`` (n_eval: evaluations of p'/p, one per
+    root); status "ok", "stalled", "unconverged"
     (the two reasons of HillTracker._fail) or "error" (a numerical failure: the Python loop raises then).
     """
     cdef const double complex[:, ::1] tg = np.ascontiguousarray(TG, dtype=complex)
@@ -424,7 +429,7 @@ def iterate(list lam, int fixed, list evaluate, set real, list mirror, TG, base,
     if not (done and last and last1 and last2 and Z and steps and has_step and before):
         free(done); free(last); free(last1); free(last2); free(Z); free(steps); free(has_step); free(before)
         raise MemoryError()
-    cdef int i, j, c, q, it, iterations = 0, n_split = 0, n_merged = 0, n_rescued = 0, status = STATUS_OK
+    cdef int i, j, c, q, it, iterations = 0, n_split = 0, n_merged = 0, n_rescued = 0, status = STATUS_OK, n_eval = 0
     cdef double half = 0.5 * omega, a_st, d_i, cross, dz, near = 0.1 * omega
     cdef double complex g, sep, diff, st, li, cp
     cdef bint rescued, all_done, broke = False
@@ -442,6 +447,7 @@ def iterate(list lam, int fixed, list evaluate, set real, list mirror, TG, base,
                 has_step[i] = 0
             for i in idx:
                 li = Z[i]
+                n_eval += 1
                 if logderiv(li, tg, bs, cm, bm, w, &g):
                     status = STATUS_ERROR
                     broke = True
@@ -556,7 +562,7 @@ def iterate(list lam, int fixed, list evaluate, set real, list mirror, TG, base,
         last_out = [last[i] for i in range(n)]
     finally:
         free(done); free(last); free(last1); free(last2); free(Z); free(steps); free(has_step); free(before)
-    return _STATUS[status], done_out, last_out, iterations, n_split, n_merged, n_rescued
+    return _STATUS[status], done_out, last_out, iterations, n_split, n_merged, n_rescued, n_eval
 
 
 cdef void _restart(int i, double h, unsigned char* done, double* last, double* last1, double* last2) noexcept:
@@ -617,3 +623,246 @@ cdef int _merge_reals(list lam, const double complex* before, const unsigned cha
         _restart(i, h, done, last, last1, last2)
         _restart(j, h, done, last, last1, last2)
     return len(pairs)
+
+
+# ---------------------------------------------------------------------------------------------- the whole track
+#: the module that owns the tracker's constants (flutterlab.stability.hill_tracking, set at its import: configure);
+#: they are read at every track, so that a changed constant takes effect on both paths
+cdef object _M = None
+
+
+def configure(module):
+    """Read the tracker's constants (STALL_AFTER, STALL_RATIO, RESCUE_MU, DEEP_MU, ASYM_ITER, CLASS_TOL_RE,
+    CLASS_TOL_IM) from ``module`` at every track."""
+    global _M
+    _M = module
+
+
+def predict(tr):
+    """HillTracker._predict: the Lagrange extrapolation in arclength of the tracked exponents (complex array), or
+    None."""
+    hist = tr._hist
+    s = tr._s
+    if s is None or len(hist) < 2 or any(h[0] is None for h in hist):
+        if tr._lam_prev is not None and s is None:
+            return 2 * tr._lam - tr._lam_prev
+        return None
+    cdef int nn = len(hist), j, k, i, n
+    cdef double x = s, w, sj
+    nodes = [float(h[0]) for h in hist]
+    for j in range(nn - 1):
+        if not nodes[j + 1] > nodes[j]:
+            return None
+    if not x > nodes[nn - 1]:
+        return None
+    n = len(hist[0][1])
+    out_ = np.zeros(n, dtype=complex)
+    cdef double complex[::1] out = out_
+    cdef const double complex[::1] v
+    for j in range(nn):
+        sj = nodes[j]
+        w = 1.0
+        for k in range(nn):
+            if k != j:
+                w *= (x - <double> nodes[k]) / (sj - <double> nodes[k])
+        v = np.ascontiguousarray(hist[j][1], dtype=complex)
+        for i in range(n):
+            out[i] = out[i] + w * v[i]
+    return out_
+
+
+cdef tuple conjugate_structure(list lam, list active, double scale):
+    """HillTracker._conjugate_structure (its loop form, any number of roots: the array form gives the same pairs)."""
+    cdef double small = 1e-8 * scale, close = 1e-6 * scale, im, dist, bestd
+    cdef set real = set()
+    cdef list upper = [], lower = [], mirror = []
+    cdef int i, j, q, bestq
+    cdef double complex c
+    for i in active:
+        im = (<double complex> lam[i]).imag
+        if fabs(im) < small:
+            real.add(i)
+            lam[i] = complex((<double complex> lam[i]).real, 0.0)
+        elif im > 0:
+            upper.append(i)
+        else:
+            lower.append(i)
+    for i in upper:
+        if not lower:
+            break
+        c = (<double complex> lam[i]).conjugate()
+        bestq, bestd = -1, math.inf
+        for q in range(len(lower)):  # min(lower, key=...): the first nearest
+            dist = cabs(<double complex> lam[lower[q]] - c)
+            if dist < bestd:
+                bestd, bestq = dist, q
+        j = lower[bestq]
+        if bestd < close:
+            lam[j] = c
+            mirror.append((i, j))
+            del lower[bestq]
+    followers = {j_ for _, j_ in mirror}
+    evaluate = [i_ for i_ in active if i_ not in followers]
+    return evaluate, real, mirror
+
+
+cdef object class_pairs(list lam, double omega, bint distinct, object skip):
+    """HillTracker._class_pairs (loop form): frozenset of pairs in one class mod i omega, or None if two coincide."""
+    cdef int n = len(lam), i, j, sk = -1 if skip is None else <int> skip
+    cdef double tiny = 1e-7 * max(omega, 1.0) / omega, conj_tol = 1e-9 * max(omega, 1.0), k
+    cdef double tre = _M.CLASS_TOL_RE, tim = _M.CLASS_TOL_IM
+    cdef double complex li, lj, d
+    out = set()
+    for i in range(n):
+        li = lam[i]
+        for j in range(i + 1, n):
+            lj = lam[j]
+            d = (li - lj) / omega
+            if distinct and cabs(d) < tiny and sk != i and sk != j:
+                return None
+            if fabs(d.imag) > 0.5:
+                k = rint(d.imag)
+                if fabs(d.real) < tre and fabs(d.imag - k) < tim and cabs(li - lj.conjugate()) >= conj_tol:
+                    out.add((i, j))
+    return frozenset(out)
+
+
+def track(tr, a, double omega, double V, bint symmetric=True, bint predict_=True):
+    """HillTracker._track, compiled: the tracked exponents at this orbit (complex array), or None after
+    ``tr._fail(reason)``; raises FloatingPointError on a numerical failure (as the Python one's numpy errors)."""
+    TG, base, Cm, Bm, liou_ = tr._setup(a, omega, V)
+    cdef double liou = liou_
+    start = tr._lam
+    pred = predict(tr) if predict_ else None
+    cdef int n = len(start), i, q
+    cdef const double complex[::1] st0 = np.ascontiguousarray(start, dtype=complex)
+    cdef const double complex[::1] pr
+    cdef list lam
+    if pred is not None:  # root by root: an extrapolation that moves a root far is not trusted
+        pr = np.ascontiguousarray(pred, dtype=complex)
+        lam = [complex(pr[i] if cabs(pr[i] - st0[i]) < 0.1 * omega else st0[i]) for i in range(n)]
+    else:
+        lam = [complex(st0[i]) for i in range(n)]
+    fixed = tr._itriv if tr.exact_trivial else None
+    cdef int fx = -1 if fixed is None else <int> fixed
+    cdef list active = [i_ for i_ in range(n) if i_ != fx]
+    if fx >= 0:
+        lam[fx] = complex(st0[fx])
+    # keep every exponent in the central strip |Im| <= omega / 2 (see HillTracker._track)
+    shift_ = np.zeros(n, dtype=complex)
+    cdef double complex[::1] shift = shift_
+    cdef bint shifted = False
+    cdef double kk
+    for i in active:
+        kk = rint((<double complex> lam[i]).imag / omega)  # Python's round: half to even
+        if kk != 0:
+            shift[i] = 1j * kk * omega
+            lam[i] = <double complex> lam[i] - shift[i]
+            shifted = True
+    if shifted:
+        start = start - shift_
+    cdef double scale = max(omega, 1.0)
+    if symmetric:
+        evaluate, real, mirror = conjugate_structure(lam, active, scale)
+    else:
+        evaluate, real, mirror = list(active), set(), []
+        for q, i in enumerate(active):
+            lam[i] = <double complex> lam[i] + 1e-4 * scale * complex(np.exp(1j * (0.7 + 2.1 * q)))
+    cdef bint loose = tr.hill_rows > tr.approximate_above
+    cdef bint stall = symmetric and not loose
+    cdef bint split_pairs = symmetric and tr.split_pairs
+    cdef double tol_abs = tr.tol * scale
+    status, done, last, iterations, n_split, n_merged, n_rescued, n_eval = iterate(
+        lam, fx, evaluate, real, mirror, TG, base, Cm, Bm, omega, tol_abs,
+        tr.max_iter if symmetric else _M.ASYM_ITER * tr.max_iter, stall, loose, split_pairs, tr.merge_reals,
+        _M.STALL_AFTER, _M.STALL_RATIO, _M.RESCUE_MU, _M.DEEP_MU)
+    tr.iterations = iterations
+    tr.n_logderiv += n_eval
+    tr.n_split += n_split
+    tr.n_merged += n_merged
+    tr.n_rescued += n_rescued
+    if status == "error":
+        raise FloatingPointError("numerical failure in the Hill root iteration")
+    if status != "ok":
+        return tr._fail(status)
+    loose_idx = {i_ for i_, d_ in enumerate(done) if not d_}  # the deep exponents left approximate
+    cdef int approximate = len(loose_idx)
+    cdef double loose_err = 0.0
+    for i in loose_idx:
+        loose_err += 10.0 * <double> last[i]
+    tr._shift = shift_ if shifted else None
+    start_l = start.tolist()
+    cdef double lim = tr.max_move * omega, s_re = 0.0, abs_re = 0.0
+    cdef double complex z, z0
+    for i in range(n):
+        z, z0 = lam[i], start_l[i]
+        if not cfinite(z) or cabs(z - z0) > lim:
+            return tr._fail("moved")
+        s_re += z.real
+        abs_re += fabs(z.real)
+    if (not tr.liouville_suspended
+            and fabs(s_re - (liou + tr._liou_offset)) > tr.liouville_tol * (abs_re + scale) + loose_err + tr._liou_err):
+        if predict_:
+            tr._liou_rejected = np.array(lam)
+        return tr._fail("liouville")
+    tr._liou_next = s_re - liou
+    tr._liou_err_next = loose_err
+    flags = class_pairs(lam, omega, True, fixed if not predict_ else None)
+    if flags is None:
+        return tr._fail("merged")
+    if loose_idx:
+        flags = frozenset(p_ for p_ in flags if p_[0] not in loose_idx and p_[1] not in loose_idx)
+    cdef double deepv
+    if loose:
+        deepv = log(_M.DEEP_MU) / (2 * M_PI / omega)
+        flags = frozenset(p_ for p_ in flags if max(lam[p_[0]].real, lam[p_[1]].real) > deepv)
+    if tr._flags is None or tr._shift is not None:
+        tr._flags = class_pairs(start_l, omega, False, None)
+    if flags - tr._flags:
+        return tr._fail("class")
+    tr._flags_next = flags
+    tr._approximate_next = approximate
+    return np.array(lam)
+
+
+def from_exponents(lam_, double period):
+    """flutterlab.stability.floquet.from_exponents(lam, period, "hill"), with mu_max computed on the way:
+    ``(multipliers, trivial_index, exponents, mu_max)``, multipliers sorted by decreasing modulus (stable)."""
+    cdef const double complex[::1] lam = np.ascontiguousarray(lam_, dtype=complex)
+    cdef int n = lam.shape[0], i, j, key
+    mu_ = np.empty(n, dtype=complex)
+    ex_ = np.empty(n, dtype=complex)
+    cdef double complex[::1] mu = mu_, ex = ex_
+    cdef double complex* raw = <double complex*> malloc(n * sizeof(double complex))
+    cdef double* mod = <double*> malloc(n * sizeof(double))
+    cdef int* order = <int*> malloc(n * sizeof(int))
+    cdef double complex x
+    cdef double best, dm, mu_max = 0.0
+    cdef int trivial = 0
+    try:
+        for i in range(n):
+            x = lam[i] * period
+            raw[i] = cexp(x)
+            mod[i] = cabs(raw[i])
+            order[i] = i
+        for i in range(1, n):  # insertion sort by decreasing modulus, stable
+            key = order[i]
+            j = i - 1
+            while j >= 0 and mod[order[j]] < mod[key]:
+                order[j + 1] = order[j]
+                j -= 1
+            order[j + 1] = key
+        for i in range(n):
+            mu[i] = raw[order[i]]
+            ex[i] = lam[order[i]]
+        best = math.inf
+        for i in range(n):
+            dm = cabs(mu[i] - 1.0)
+            if dm < best:
+                best, trivial = dm, i
+        for i in range(n):
+            if i != trivial and mod[order[i]] > mu_max:
+                mu_max = mod[order[i]]
+    finally:
+        free(raw); free(mod); free(order)
+    return mu_, trivial, ex_, mu_max

@@ -54,6 +54,7 @@ at once instead of the asymmetric retry.
 from __future__ import annotations
 
 import math
+import sys
 
 import numpy as np
 
@@ -64,10 +65,13 @@ from .hill import CLASS_TOL_IM, CLASS_TOL_RE, hill_stability
 
 try:  # built by `pip install` (setup.py); optional, see flutterlab.hbm.compiled
     from ._hill_track import MAX_BLOCK as _COMPILED_MAX_BLOCK
-    from ._hill_track import iterate as _compiled_iterate
+    from ._hill_track import configure as _compiled_configure
+    from ._hill_track import from_exponents as _compiled_from_exponents
     from ._hill_track import setup as _compiled_setup
+    from ._hill_track import track as _compiled_track
 except ImportError:  # pragma: no cover - an install without a C compiler
-    _compiled_iterate, _compiled_setup, _COMPILED_MAX_BLOCK = None, None, 0
+    _compiled_track = _compiled_setup = _compiled_from_exponents = _compiled_configure = None
+    _COMPILED_MAX_BLOCK = 0
 
 __all__ = ["HillTracker"]
 
@@ -195,6 +199,8 @@ class HillTracker:
         self.failures = {}
         self._last_failure = None  # the reason of the last rejected step
         self.iterations = 0
+        #: evaluations of p'/p (one per root and iteration; a load-independent count for benchmarks)
+        self.n_logderiv = 0
         #: load-independent counts of the symmetric iteration's repairs: conjugate pairs split into two real roots
         #: (_split_pairs), real roots merged into a pair (_merge_reals), and tracks whose iteration ended with only
         #: deep exponents unconverged (RESCUE_MU; the track's later checks may still reject it)
@@ -215,7 +221,7 @@ class HillTracker:
         sys_ = problem.system
         self._nl_rows = np.asarray(sys_.nl_state_index)
         #: the root iteration runs compiled (flutterlab.stability._hill_track) on small Hill problems
-        self._compiled = (_compiled_iterate is not None and _compiled_enabled()
+        self._compiled = (_compiled_track is not None and _compiled_enabled()
                           and m * (2 * H + 1) <= _COMPILED_MAX_BLOCK)
 
     def reset(self):
@@ -344,7 +350,7 @@ class HillTracker:
             self.n_tracked += 1
             if self._approximate_next:
                 self.n_approximate += 1
-            return from_exponents(lam, 2 * np.pi / omega, "hill")
+            return self._floquet(lam, omega)
         self._s = s
         if self._lam is None and self.exact_trivial:
             fl = self._seed_linear(a, omega, V)
@@ -384,7 +390,17 @@ class HillTracker:
         self._hist = self._hist[-4:]
         self._since_dense += 1
         self.n_tracked += 1
-        return from_exponents(lam, 2 * np.pi / omega, "hill")
+        return self._floquet(lam, omega)
+
+    def _floquet(self, lam, omega):
+        """The Floquet record of tracked exponents (from_exponents; compiled, with its mu_max, on small problems)."""
+        T = 2 * np.pi / omega
+        if not self._compiled:
+            return from_exponents(lam, T, "hill")
+        mu, trivial, ex, mu_max = _compiled_from_exponents(lam, T)
+        fl = Floquet(mu, trivial, "hill", ex)
+        fl.__dict__["mu_max"] = mu_max  # the cached property, computed on the way
+        return fl
 
     @property
     def hill_rows(self) -> int:
@@ -496,7 +512,7 @@ class HillTracker:
         self._hist = [(self._s, lam)]
         self._since_dense = 0
         self.n_tracked += 1
-        return from_exponents(lam, 2 * np.pi / omega, "hill")
+        return self._floquet(lam, omega)
 
     def _continue_history(self, lam, omega):
         """The dense exponents ordered and shifted (by multiples of i omega) to continue the tracked
@@ -686,6 +702,8 @@ class HillTracker:
             done[i] = True
 
     def _track(self, a, omega, V, symmetric: bool = True, predict: bool = True):
+        if self._compiled:  # the same track, compiled (flutterlab.stability._hill_track.track)
+            return _compiled_track(self, a, omega, V, symmetric, predict)
         TG, base, Cm, Bm, liou = self._setup(a, omega, V)
         start = self._lam
         pred = self._predict() if predict else None
@@ -726,108 +744,96 @@ class HillTracker:
         stall = symmetric and not loose
         split_pairs = symmetric and self.split_pairs
         tol_abs = self.tol * scale
-        if self._compiled:  # the same iteration, compiled (flutterlab.stability._hill_track)
-            status, done, last, self.iterations, n_split, n_merged, n_rescued = _compiled_iterate(
-                lam, -1 if fixed is None else fixed, evaluate, real, mirror, TG, base, Cm, Bm, omega, tol_abs,
-                self.max_iter if symmetric else ASYM_ITER * self.max_iter, stall, loose, split_pairs,
-                self.merge_reals, STALL_AFTER, STALL_RATIO, RESCUE_MU, DEEP_MU)
-            self.n_split += n_split
-            self.n_merged += n_merged
-            self.n_rescued += n_rescued
-            if status == "error":
-                raise FloatingPointError("numerical failure in the Hill root iteration")
-            if status != "ok":
-                return self._fail(status)
-        else:
-            done = [i == fixed for i in range(n)]
-            last = [0.0] * n  # size of each root's last step
-            last1 = last2 = [0.0] * n  # with stall: the step sizes one and two iterations before
-            # a conjugate pair whose leader steps across the real axis turns into two real roots (see _split_pairs)
-            copies = self._copies * omega
-            half = 0.5 * omega
-            self.iterations = 0
-            with np.errstate(divide="raise", invalid="raise", over="raise"):
-                # the asymmetric retry starts off the branch of roots it had: more iterations
-                for _ in range(self.max_iter if symmetric else ASYM_ITER * self.max_iter):
-                    self.iterations += 1
-                    idx = [i for i in evaluate if not done[i]]
-                    gs = self._logderiv(np.array([lam[i] for i in idx]), omega, TG, base, Cm, Bm)
-                    # separation from the other tracked roots and from the copies +-i omega of all of
-                    # them: copies are roots of p too, and without them an iterate can slide onto the
-                    # copy of another class.  The fixed points stay the exact roots of p (a step is
-                    # zero only where p'/p is infinite), the copies only shape the convergence.
-                    Z = np.array(lam)
-                    Zc = Z[None, :] + copies[:, None]  # (3, n)
-                    Si = Z[idx]
-                    diff = Si[:, None, None] - Zc[None, :, :]  # (r, 3, n)
-                    diff[np.arange(len(idx)), 1, idx] = np.inf  # not the root itself
-                    sep = (1.0 / diff).sum(axis=(1, 2))
-                    st_arr = 1.0 / (gs - sep)
-                    steps = {}
-                    for i, st in zip(idx, st_arr.tolist()):
-                        steps[i] = complex(st.real, 0.0) if i in real else st
-                    for i, j in mirror:
-                        if i in steps:
-                            steps[j] = steps[i].conjugate()
-                    if stall:
-                        last2, last1 = last1, last[:]
-                    for i, st in steps.items():
-                        last[i] = abs(st)
-                    # converged: a step below tol, or one whose remaining error is estimated below it.
-                    # Only the tracked roots are iterated together (the others are exact in p'/p), so
-                    # the convergence is Newton's, quadratic: e_i' ~ e_i^2 / d_i + e_i^2 sum_j e_j / d_ij^2,
-                    # d_i the distance to the nearest other root (copies of a root sit i omega away:
-                    # capped at omega / 2).  The fixed trivial root counts: it is exact only to the
-                    # orbit's Newton tolerance, and near the Hopf point and at folds the critical root
-                    # is close enough to it for that to matter (measured on TR9: trivial exponent
-                    # 9e-9 1/s, critical 3e-5 1/s)
-                    if n > VECTOR_N:  # the same test on arrays (large models: n^2 Python steps otherwise)
-                        self._converged_arrays(idx, lam, last, done, half, tol_abs)
-                    else:
-                        for i in idx:
-                            a_st = last[i]
-                            if a_st < tol_abs:
-                                done[i] = True
-                                continue
-                            li = lam[i]
-                            d_i, cross = half, 0.0
-                            for j in range(n):
-                                if j != i:
-                                    dz = abs(li - lam[j])
-                                    d_i = min(d_i, dz)
-                                    cross += last[j] / (dz * dz)
-                            if a_st * a_st * (1.0 / d_i + cross) < 0.1 * tol_abs:
-                                done[i] = True
-                    rescued = False
-                    if stall and self.iterations >= STALL_AFTER and any(
-                            not done[i] and last[i] > STALL_RATIO * last2[i] for i in idx):
-                        if not self._deep(lam, done, last, omega, RESCUE_MU):
-                            return self._fail("stalled")
-                        rescued = True  # only exponents that cannot matter stalled: accept them as approximate
-                        self.n_rescued += 1
-                    before = {i: lam[i] for i in steps} if split_pairs else None
-                    for i, st in steps.items():
-                        lam[i] = lam[i] - st
-                    for i, j in mirror:
-                        lam[j] = lam[i].conjugate()
-                        done[j] = done[i]
-                    if rescued:  # the steps applied (the converged roots' last corrections), no repairs: done
-                        break
-                    if split_pairs:
-                        self.n_split += self._split_pairs(lam, before, mirror, real, evaluate, done, last, last1, last2,
-                                                          0.1 * omega)
-                        if self.merge_reals:
-                            self.n_merged += self._merge_reals(lam, before, mirror, real, evaluate, done, last, last1,
-                                                               last2, 0.1 * omega)
-                    if all(done):
-                        break
-                    if loose and self.iterations >= 3 and self._deep(lam, done, last, omega):
-                        break  # what is left cannot change the verdict (see _deep): accept it as approximate
+        done = [i == fixed for i in range(n)]
+        last = [0.0] * n  # size of each root's last step
+        last1 = last2 = [0.0] * n  # with stall: the step sizes one and two iterations before
+        # a conjugate pair whose leader steps across the real axis turns into two real roots (see _split_pairs)
+        copies = self._copies * omega
+        half = 0.5 * omega
+        self.iterations = 0
+        with np.errstate(divide="raise", invalid="raise", over="raise"):
+            # the asymmetric retry starts off the branch of roots it had: more iterations
+            for _ in range(self.max_iter if symmetric else ASYM_ITER * self.max_iter):
+                self.iterations += 1
+                idx = [i for i in evaluate if not done[i]]
+                self.n_logderiv += len(idx)
+                gs = self._logderiv(np.array([lam[i] for i in idx]), omega, TG, base, Cm, Bm)
+                # separation from the other tracked roots and from the copies +-i omega of all of
+                # them: copies are roots of p too, and without them an iterate can slide onto the
+                # copy of another class.  The fixed points stay the exact roots of p (a step is
+                # zero only where p'/p is infinite), the copies only shape the convergence.
+                Z = np.array(lam)
+                Zc = Z[None, :] + copies[:, None]  # (3, n)
+                Si = Z[idx]
+                diff = Si[:, None, None] - Zc[None, :, :]  # (r, 3, n)
+                diff[np.arange(len(idx)), 1, idx] = np.inf  # not the root itself
+                sep = (1.0 / diff).sum(axis=(1, 2))
+                st_arr = 1.0 / (gs - sep)
+                steps = {}
+                for i, st in zip(idx, st_arr.tolist()):
+                    steps[i] = complex(st.real, 0.0) if i in real else st
+                for i, j in mirror:
+                    if i in steps:
+                        steps[j] = steps[i].conjugate()
+                if stall:
+                    last2, last1 = last1, last[:]
+                for i, st in steps.items():
+                    last[i] = abs(st)
+                # converged: a step below tol, or one whose remaining error is estimated below it.
+                # Only the tracked roots are iterated together (the others are exact in p'/p), so
+                # the convergence is Newton's, quadratic: e_i' ~ e_i^2 / d_i + e_i^2 sum_j e_j / d_ij^2,
+                # d_i the distance to the nearest other root (copies of a root sit i omega away:
+                # capped at omega / 2).  The fixed trivial root counts: it is exact only to the
+                # orbit's Newton tolerance, and near the Hopf point and at folds the critical root
+                # is close enough to it for that to matter (measured on TR9: trivial exponent
+                # 9e-9 1/s, critical 3e-5 1/s)
+                if n > VECTOR_N:  # the same test on arrays (large models: n^2 Python steps otherwise)
+                    self._converged_arrays(idx, lam, last, done, half, tol_abs)
                 else:
-                    if not self._deep(lam, done, last, omega, DEEP_MU if loose else RESCUE_MU):
-                        return self._fail("unconverged")
-                    if not loose:
-                        self.n_rescued += 1
+                    for i in idx:
+                        a_st = last[i]
+                        if a_st < tol_abs:
+                            done[i] = True
+                            continue
+                        li = lam[i]
+                        d_i, cross = half, 0.0
+                        for j in range(n):
+                            if j != i:
+                                dz = abs(li - lam[j])
+                                d_i = min(d_i, dz)
+                                cross += last[j] / (dz * dz)
+                        if a_st * a_st * (1.0 / d_i + cross) < 0.1 * tol_abs:
+                            done[i] = True
+                rescued = False
+                if stall and self.iterations >= STALL_AFTER and any(
+                        not done[i] and last[i] > STALL_RATIO * last2[i] for i in idx):
+                    if not self._deep(lam, done, last, omega, RESCUE_MU):
+                        return self._fail("stalled")
+                    rescued = True  # only exponents that cannot matter stalled: accept them as approximate
+                    self.n_rescued += 1
+                before = {i: lam[i] for i in steps} if split_pairs else None
+                for i, st in steps.items():
+                    lam[i] = lam[i] - st
+                for i, j in mirror:
+                    lam[j] = lam[i].conjugate()
+                    done[j] = done[i]
+                if rescued:  # the steps applied (the converged roots' last corrections), no repairs: done
+                    break
+                if split_pairs:
+                    self.n_split += self._split_pairs(lam, before, mirror, real, evaluate, done, last, last1, last2,
+                                                      0.1 * omega)
+                    if self.merge_reals:
+                        self.n_merged += self._merge_reals(lam, before, mirror, real, evaluate, done, last, last1,
+                                                           last2, 0.1 * omega)
+                if all(done):
+                    break
+                if loose and self.iterations >= 3 and self._deep(lam, done, last, omega):
+                    break  # what is left cannot change the verdict (see _deep): accept it as approximate
+            else:
+                if not self._deep(lam, done, last, omega, DEEP_MU if loose else RESCUE_MU):
+                    return self._fail("unconverged")
+                if not loose:
+                    self.n_rescued += 1
         loose_idx = {i for i, d in enumerate(done) if not d}  # the deep exponents left approximate
         approximate = len(loose_idx)
         loose_err = sum(10.0 * last[i] for i in loose_idx)  # their error bound (see _deep), 1/s
@@ -932,3 +938,7 @@ class HillTracker:
         same = ((np.abs(d.imag) > 0.5) & (np.abs(d.real) < CLASS_TOL_RE) & (np.abs(d.imag - k) < CLASS_TOL_IM)
                 & (np.abs(Z[iu] - np.conj(Z[ju])) >= conj_tol))
         return frozenset(zip(iu[same].tolist(), ju[same].tolist()))
+
+
+if _compiled_configure is not None:  # the compiled track reads this module's constants (at every track)
+    _compiled_configure(sys.modules[__name__])
