@@ -70,7 +70,7 @@ def _run(name, H, compiled_on, stability="hill", corrector_on=None, **kw):
         hill_tracking._compiled_enabled = saved
     tr = getattr(cont, "_tracker", None)
     if tr is not None:
-        assert tr._compiled == (compiled_on and tr.problem.m * (2 * H + 1) <= 40)
+        assert tr._compiled == (compiled_on and tr.problem.m * (2 * H + 1) <= 40 and tr.problem.n <= 60)
     return br, tr
 
 
@@ -97,7 +97,7 @@ def test_a_branch_with_the_compiled_corrector_is_the_python_one(name, H, kw):
     assert [f["V"] for f in a.folds] == pytest.approx([f["V"] for f in b.folds], rel=1e-9)
 
 
-def test_the_compiled_root_iteration_repairs_and_fails_as_the_python_one():
+def test_the_compiled_root_iteration_repairs_and_fails_as_the_python_one(monkeypatch):
     """TR9 at H = 5 (m (2H+1) = 33: compiled): its tracks split conjugate pairs into real roots, merge real ones,
     stall and rescue deep exponents (the tracker's docstring); the compiled iteration must take the same decisions at
     the same points: the same counts of each, the same failures by reason, the same dense fallbacks.  Both runs use
@@ -105,6 +105,7 @@ def test_the_compiled_root_iteration_repairs_and_fails_as_the_python_one():
     (1e-13 m/s), which at a fold's trial points (a critical exponent 1e-8 1/s from the trivial one) can decide whether
     a track stalls (seen once in 102 tracks; the dense fallback then gives the same multipliers)."""
     kw = dict(v_min=150.0, v_max=400.0, amplitude_max=0.6, check_stability_changes=False)
+    monkeypatch.setattr(hill_tracking, "EIG_CONTINUATION", False)  # LAPACK's eigenpairs on both, for the same reason
     (a, ta), (b, tb) = _run("tr9", 5, True, **kw), _run("tr9", 5, False, corrector_on=True, **kw)
     assert ta._compiled and not tb._compiled
     counts = lambda t: (t.n_split, t.n_merged, t.n_rescued, t.n_dense, t.n_tracked, t.n_approximate)  # noqa: E731
@@ -153,3 +154,21 @@ def test_compiled_newton_fails_as_the_python_one():
         msgs.append(str(exc.value))
     assert msgs[0] == msgs[1]
     assert "does not converge" in msgs[0] or "no LCO found" in msgs[0]
+
+
+def test_continued_eigenpairs_are_lapacks():
+    """eig_continue (the compiled setup's eigenpairs of Q(V), continued by Newton from the last speed's) against
+    numpy's eig: the same eigenvalues to 1e-13 of the spectrum's scale and eigenvectors to rounding (the residual of
+    each pair); None (LAPACK decides) from a far start or for a repeated eigenvalue."""
+    from flutterlab.stability._hill_track import eig_continue
+
+    for name, V0, V1 in (("rig-cfg1-lee", 15.0, 15.02), ("tr9", 250.0, 250.5)):
+        sys_ = get_model(name)
+        nu0, P0 = np.linalg.eig(sys_.Q(V0))
+        Q1 = sys_.Q(V1)
+        nu, Phi = eig_continue(Q1, nu0, P0.astype(complex))
+        ref = np.linalg.eigvals(Q1)
+        scale = np.abs(ref).max()
+        assert np.abs(nu[:, None] - ref[None, :]).min(axis=1).max() <= 1e-13 * scale
+        assert np.abs(Q1 @ Phi - Phi * nu).max() <= 1e-13 * np.abs(Q1).sum(axis=0).max() * np.abs(Phi).max()
+    assert eig_continue(np.diag([1.0, 1.0, 2.0]), np.array([1.0, 1.1, 2.0]), np.eye(3, dtype=complex)) is None

@@ -182,6 +182,7 @@ class ContinuationState:
     iters: int
     dF: np.ndarray
     cond: object
+    states: np.ndarray | None = None  # full-state coefficients (2H+1, 2N), when the compiled corrector gave them
 
 
 class Continuation:
@@ -364,7 +365,7 @@ class Continuation:
         M = p.size
         max_iter = max_iter or self.options.max_newton
         if self._corrector is not None:
-            z, it, J, dF, (Y, W, dWo, dWV), df = self._corrector.newton(
+            z, it, J, dF, (Y, W, dWo, dWV), df, _ = self._corrector.newton(
                 z0, extra_rows, zeta_prev, offset, sc, self._jfac, self._rfac, self.options.newton_tol, max_iter)
             self._keep_aft(z, df)
             return z, it, J, dF, Condensation(float(z[M]), float(z[M + 1]), Y, W, dWo, dWV)
@@ -430,7 +431,7 @@ class Continuation:
         p = self.problem
         M = p.size
         a = st.z[:M].reshape(2 * p.harmonics + 1, p.m).copy()
-        states = p.full_state(a, st.cond)
+        states = st.states if st.states is not None else p.full_state(a, st.cond)
         meas = LazyMeasures(states, self.system.n_dof)
         t0 = time.perf_counter()
         transient = trial or kind in ("fold", "stability-change")
@@ -470,12 +471,12 @@ class Continuation:
             use = len(hist) == 4 and hist[-1] is prev
             nodes = np.array([h.s for h in hist]) if use else None
             values = np.array([h.z for h in hist]) if use else None
-            z, it, J, dF, (Y, W, dWo, dWV), df, t = self._corrector.correct(
+            z, it, J, dF, (Y, W, dWo, dWV), df, states, t = self._corrector.correct(
                 prev.z, t_dir, sigma, nodes, values, sc, self._jfac, self._rfac, self.options.newton_tol,
                 self.options.max_newton)
             self._keep_aft(z, df)
-            return ContinuationState(z, t, prev.s + sigma, it, dF, Condensation(float(z[M]), float(z[M + 1]), Y, W,
-                                                                                 dWo, dWV))
+            cond = Condensation(float(z[M]), float(z[M + 1]), Y, W, dWo, dWV)
+            return ContinuationState(z, t, prev.s + sigma, it, dF, cond, states)
         zeta_prev = prev.z / sc
         z_tan = (zeta_prev + sigma * t_dir) * sc
         z_pred = self._extrapolate(prev, sigma, z_tan) if along_branch else None

@@ -455,7 +455,8 @@ cdef class Corrector:
         """Newton on ``[R(z); rows (z/sc - zeta_prev) - offset] = 0`` in scaled variables, as
         :meth:`Continuation._newton` (the same tests of convergence and divergence, the same messages).
 
-        Returns ``(z, iterations, J, dF, (Y, W, dW/domega, dW/dV), df_samples)`` at the converged point."""
+        Returns ``(z, iterations, J, dF, (Y, W, dW/domega, dW/dV), df_samples, states)`` at the converged point
+        (``states``: the full-state coefficients, see :meth:`_result`)."""
         cdef int M = self.M, N2 = self.M + 2
         cdef int i, j, it, info
         cdef double nrm, prev_norm = math.inf, bmax, s, tot
@@ -528,7 +529,8 @@ cdef class Corrector:
         step of the tangent, else the tangent), the phase condition against ``prev_z`` and the arclength ``sigma``
         from it, Newton (from the tangent predictor if it fails from the polynomial one) and the new unit tangent.
 
-        Returns ``(z, iterations, J, dF, (Y, W, dW/domega, dW/dV), df_samples, t)``; raises ConvergenceError."""
+        Returns ``(z, iterations, J, dF, (Y, W, dW/domega, dW/dV), df_samples, states, t)``; raises
+        ConvergenceError."""
         cdef int M = self.M, N2 = self.M + 2, H = self.H, m = self.m, i, j, k, q, nn
         cdef const double[::1] zp = np.ascontiguousarray(prev_z, dtype=float)
         cdef const double[::1] td = np.ascontiguousarray(t_dir, dtype=float)
@@ -600,8 +602,26 @@ cdef class Corrector:
         return out + (self.tangent(out[2], jfac, rows_[0], t_dir),)
 
     cdef _result(self, z_, int it):
+        """The converged point's record, with its full-state coefficients ``Xhat_k = Y_k ahat_k`` in real form
+        (2H+1, n) (HBMProblem.full_state)."""
         Rv_, J_, Y_, W_, dWo_, dWV_, dF_ = self.last_arrays
-        return z_, it, J_, dF_, (Y_, W_, dWo_, dWV_), self.df_last
+        cdef int n = self.n, m = self.m, H = self.H, k, i, j
+        cdef const double[::1] z = z_
+        cdef double complex acc, ahat
+        X_ = np.empty((2 * H + 1, n))
+        cdef double[:, ::1] X = X_
+        for k in range(H + 1):
+            for i in range(n):
+                acc = 0
+                for j in range(m):
+                    ahat = z[j] if k == 0 else z[(2 * k - 1) * m + j] - 1j * z[(2 * k) * m + j]
+                    acc += self.Y[k, i, j] * ahat
+                if k == 0:
+                    X[0, i] = acc.real
+                else:
+                    X[2 * k - 1, i] = acc.real
+                    X[2 * k, i] = -acc.imag
+        return z_, it, J_, dF_, (Y_, W_, dWo_, dWV_), self.df_last, X_
 
     def tangent(self, J, jfac, phase_row, t_prev):
         """Unit tangent: ``[J jfac; phase_row; t_prev] t = e_last``, normalised (as :meth:`Continuation._tangent`)."""

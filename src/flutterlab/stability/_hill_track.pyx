@@ -866,3 +866,139 @@ def from_exponents(lam_, double period):
     finally:
         free(raw); free(mod); free(order)
     return mu_, trivial, ex_, mu_max
+
+
+def eig_continue(Q_, nu_prev_, Phi_prev_):
+    """The eigenpairs of the real matrix ``Q`` (n x n) continued by Newton from those of a nearby matrix
+    (``nu_prev`` (n,), right eigenvectors ``Phi_prev`` (n, n) in columns): ``(nu, Phi)``, or None when a pair does not
+    reach a residual ``|Q phi - nu phi| <= 1e-13 |Q|_1 |phi|`` in 9 iterations (one more step is then taken: Newton
+    squares the error, so the pair is at rounding) or two eigenvalues come closer
+    than 1e-8 of the spectrum's scale (the caller then asks LAPACK).
+
+    Each pair solves ``(Q - nu I) phi = 0`` with ``w^T phi = 1``, ``w = conj(phi_prev) / |phi_prev|^2``, by Newton on the
+    bordered (n+1)-square system; from the previous speed's pair it converges quadratically.  The Hill tracker needs
+    the eigenvalues and the products ``E_v Phi`` and ``Phi^-1 q_n``, which do not depend on how each eigenvector is
+    scaled."""
+    cdef const double[:, ::1] Q = np.ascontiguousarray(Q_, dtype=float)
+    cdef const double complex[::1] nu_prev = np.ascontiguousarray(nu_prev_, dtype=complex)
+    cdef const double complex[:, ::1] Pp = np.ascontiguousarray(Phi_prev_, dtype=complex)
+    cdef int n = Q.shape[0], nb = n + 1, e, it, i, j, k, p
+    if nu_prev.shape[0] != n or Pp.shape[0] != n or Pp.shape[1] != n:
+        return None
+    nu_ = np.empty(n, dtype=complex)
+    Phi_ = np.empty((n, n), dtype=complex)
+    cdef double complex[::1] nu = nu_
+    cdef double complex[:, ::1] Phi = Phi_
+    cdef double complex* A = <double complex*> malloc(nb * nb * sizeof(double complex))
+    cdef double complex* b = <double complex*> malloc(nb * sizeof(double complex))
+    cdef double complex* phi = <double complex*> malloc(n * sizeof(double complex))
+    cdef double complex* w = <double complex*> malloc(n * sizeof(double complex))
+    cdef int* piv = <int*> malloc(nb * sizeof(int))
+    cdef double qnorm = 0.0, colsum, pn, res, step, best, v, scale = 0.0, dmin
+    cdef double complex lam, acc, t, l
+    cdef bint ok = True, conv
+    try:
+        for j in range(n):
+            colsum = 0.0
+            for i in range(n):
+                colsum += fabs(Q[i, j])
+            if colsum > qnorm:
+                qnorm = colsum
+        for e in range(n):
+            lam = nu_prev[e]
+            pn = 0.0
+            for i in range(n):
+                phi[i] = Pp[i, e]
+                pn += Pp[i, e].real * Pp[i, e].real + Pp[i, e].imag * Pp[i, e].imag
+            if pn == 0.0:
+                ok = False
+                break
+            for i in range(n):
+                w[i] = Pp[i, e].conjugate() / pn
+            conv = False
+            for it in range(10):
+                # residual r = (Q - lam I) phi, w^T phi - 1
+                res = 0.0
+                for i in range(n):
+                    acc = -lam * phi[i]
+                    for j in range(n):
+                        acc += Q[i, j] * phi[j]
+                    b[i] = -acc
+                    res = max(res, cabs(acc))
+                acc = -1.0
+                for i in range(n):
+                    acc += w[i] * phi[i]
+                b[n] = -acc
+                pn = 0.0
+                for i in range(n):
+                    pn = max(pn, cabs(phi[i]))
+                if conv:  # the step after the residual fell below 1e-13: quadratic, so at rounding now
+                    break
+                if res <= 1e-13 * qnorm * pn and cabs(acc) <= 1e-13:
+                    conv = True
+                # bordered Jacobian [[Q - lam I, -phi], [w^T, 0]]
+                for i in range(n):
+                    for j in range(n):
+                        A[i * nb + j] = Q[i, j]
+                    A[i * nb + i] -= lam
+                    A[i * nb + n] = -phi[i]
+                for j in range(n):
+                    A[n * nb + j] = w[j]
+                A[n * nb + n] = 0
+                # LU with partial pivoting and the solve
+                for k in range(nb):
+                    p = k
+                    best = cabs1(A[k * nb + k])
+                    for i in range(k + 1, nb):
+                        v = cabs1(A[i * nb + k])
+                        if v > best:
+                            best, p = v, i
+                    if best == 0.0:
+                        ok = False
+                        break
+                    if p != k:
+                        for j in range(nb):
+                            t = A[k * nb + j]
+                            A[k * nb + j] = A[p * nb + j]
+                            A[p * nb + j] = t
+                        t = b[k]
+                        b[k] = b[p]
+                        b[p] = t
+                    t = 1.0 / A[k * nb + k]
+                    for i in range(k + 1, nb):
+                        l = A[i * nb + k] * t
+                        if l != 0:
+                            for j in range(k + 1, nb):
+                                A[i * nb + j] -= l * A[k * nb + j]
+                            b[i] -= l * b[k]
+                if not ok:
+                    break
+                for i in range(nb - 1, -1, -1):
+                    t = b[i]
+                    for j in range(i + 1, nb):
+                        t -= A[i * nb + j] * b[j]
+                    b[i] = t / A[i * nb + i]
+                for i in range(n):
+                    phi[i] += b[i]
+                lam += b[n]
+                if not cfinite(lam):
+                    ok = False
+                    break
+            if not ok or not conv:
+                ok = False
+                break
+            nu[e] = lam
+            for i in range(n):
+                Phi[i, e] = phi[i]
+            scale = max(scale, cabs(lam))
+        if ok:  # distinct eigenvalues: the n pairs are the whole spectrum
+            dmin = 1e-8 * max(scale, qnorm, 1e-300)
+            for i in range(n):
+                for j in range(i + 1, n):
+                    if cabs(nu[i] - nu[j]) <= dmin:
+                        ok = False
+    finally:
+        free(A); free(b); free(phi); free(w); free(piv)
+    if not ok:
+        return None
+    return nu_, Phi_

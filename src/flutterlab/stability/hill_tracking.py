@@ -66,6 +66,7 @@ from .hill import CLASS_TOL_IM, CLASS_TOL_RE, hill_stability
 try:  # built by `pip install` (setup.py); optional, see flutterlab.hbm.compiled
     from ._hill_track import MAX_BLOCK as _COMPILED_MAX_BLOCK
     from ._hill_track import configure as _compiled_configure
+    from ._hill_track import eig_continue as _compiled_eig_continue
     from ._hill_track import from_exponents as _compiled_from_exponents
     from ._hill_track import setup as _compiled_setup
     from ._hill_track import track as _compiled_track
@@ -130,6 +131,14 @@ LIOUVILLE_VERIFY = 10
 STALL_AFTER = 5
 STALL_RATIO = 0.5
 
+#: the compiled track (flutterlab.stability._hill_track) runs on Hill problems with m (2H+1) <= its MAX_BLOCK and at most
+#: this many states: its small dense LU of the eigenvectors (unblocked C) would cost more than LAPACK's on large models
+COMPILED_MAX_STATE = 60
+
+#: the compiled setup continues the eigenpairs of Q(V) by Newton from the last speed's (flutterlab.stability._hill_track.
+#: eig_continue; LAPACK where that fails): the same eigenvalues to rounding, 5 us instead of numpy eig's 30 us on the rig
+EIG_CONTINUATION = True
+
 #: more tracked exponents than this: the O(n^2) bookkeeping of a step runs on arrays instead of in Python
 #: (bit-identical results are kept for the small models, whose tests record them)
 VECTOR_N = 24
@@ -167,6 +176,7 @@ class HillTracker:
         self._liou_err = 0.0  # error bound of the previous point's Liouville sum from approximate exponents
         self._liou_err_next = 0.0
         self._setup_last = None
+        self._eig_last = None  # (eigenvalues, eigenvectors) of the last Q(V) (the compiled setup continues them)
         self.problem = problem
         self.verify_every = int(verify_every)
         self.tol = tol
@@ -222,7 +232,7 @@ class HillTracker:
         self._nl_rows = np.asarray(sys_.nl_state_index)
         #: the root iteration runs compiled (flutterlab.stability._hill_track) on small Hill problems
         self._compiled = (_compiled_track is not None and _compiled_enabled()
-                          and m * (2 * H + 1) <= _COMPILED_MAX_BLOCK)
+                          and m * (2 * H + 1) <= _COMPILED_MAX_BLOCK and problem.n <= COMPILED_MAX_STATE)
 
     def reset(self):
         """Forget the tracked exponents: the next point is solved densely and seeds the tracking again."""
@@ -249,8 +259,13 @@ class HillTracker:
         df = p.df_samples(a)  # (m, m, nt): Newton's last AFT at this very orbit, when it is one
         Q, _, qn, _ = p.matrices(V)
         if self._compiled:  # the same pieces, compiled (flutterlab.stability._hill_track.setup)
-            nu, Phi = _eig_real(Q)
-            return _compiled_setup(df, Q, qn, nu, Phi, self._nl_rows, self._fourier, float(omega), H)
+            # the eigenpairs of Q(V) continued by Newton from the last speed's (LAPACK when that fails)
+            last = self._eig_last if EIG_CONTINUATION else None
+            eig = None if last is None else _compiled_eig_continue(Q, *last)
+            if eig is None:
+                eig = _eig_real(Q)
+            self._eig_last = eig
+            return _compiled_setup(df, Q, qn, eig[0], eig[1], self._nl_rows, self._fourier, float(omega), H)
         if m == 1:
             G = self._fourier @ df[0, 0]  # (4H+1,)
             TG = G[self._toep_idx]
