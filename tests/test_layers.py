@@ -50,9 +50,28 @@ def engine_modules() -> list[str]:
 
 
 def module_file(name: str) -> Path:
+    """The source of a module: its ``.py``, or the ``.pyx`` of a compiled one (flutterlab.hbm._corrector)."""
     rel = Path(*name.split("."))
     pkg = SRC / rel / "__init__.py"
-    return pkg if pkg.exists() else (SRC / rel).with_suffix(".py")
+    if pkg.exists():
+        return pkg
+    py = (SRC / rel).with_suffix(".py")
+    pyx = (SRC / rel).with_suffix(".pyx")
+    return pyx if not py.exists() and pyx.exists() else py
+
+
+def _compiled_sources() -> set[Path]:
+    """The ``.pyx`` sources whose extension module is built next to them (pkgutil lists only those)."""
+    return {p for p in PKG.rglob("*.pyx") if any(p.parent.glob(p.stem + ".*.so")) or any(p.parent.glob(p.stem + ".*.pyd"))}
+
+
+def _parse(path: Path) -> ast.Module:
+    """The import statements of a source file as a Python AST (a ``.pyx`` file: its top-level Python imports)."""
+    text = path.read_text(encoding="utf-8")
+    if path.suffix == ".pyx":
+        text = "\n".join(line if re.match(r"(from \S+ import [^(]*$|import \S+$)", line) and "cimport" not in line
+                         else "" for line in text.splitlines())
+    return ast.parse(text, filename=str(path))
 
 
 def test_engine_module_walk_is_complete():
@@ -63,7 +82,7 @@ def test_engine_module_walk_is_complete():
         assert must in mods
     assert not any(m == "flutterlab.ui" or m.startswith("flutterlab.ui.") for m in mods)
     files = {module_file(m) for m in mods}
-    on_disk = {p for p in PKG.rglob("*.py") if "ui" not in p.relative_to(PKG).parts[:1]}
+    on_disk = {p for p in PKG.rglob("*.py") if "ui" not in p.relative_to(PKG).parts[:1]} | _compiled_sources()
     assert files == on_disk, sorted(str(p) for p in files ^ on_disk)
 
 
@@ -142,7 +161,7 @@ def import_edges() -> list[tuple[str, str, str]]:
     edges = []
     for mod in engine_modules():
         path = module_file(mod)
-        tree = ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
+        tree = _parse(path)
         for node in ast.walk(tree):
             if isinstance(node, (ast.Import, ast.ImportFrom)):
                 for target in _resolve(mod, path.name == "__init__.py", node):
