@@ -73,14 +73,15 @@ def run(stability, max_step, repeat, model="rig"):
 
 
 def counts_per_point(model, max_step):
-    """Load-independent work per point of one Hill run: residual evaluations, Newton/tangent solves,
-    Hill-tracker p'/p evaluations, LU factorisations in the tracker."""
+    """Load-independent work per point of one Hill run: residual evaluations (condensation + AFT), Newton/tangent
+    solves and evaluations of the Hill tracker's p'/p (one per root and iteration: an LU of the m(2H+1) matrix
+    I - T_G D_R each), on the compiled path (counters of flutterlab.hbm._corrector and HillTracker.n_logderiv) or the
+    Python one (FLUTTERLAB_PURE_PYTHON=1)."""
     from flutterlab.continuation import solver as solver_mod
     from flutterlab.hbm.residual import HBMProblem
-    from flutterlab.stability.hill_tracking import HillTracker
 
-    n = {"residual": 0, "solve": 0, "logderiv": 0, "tracker_lu": 0}
-    orig = (HBMProblem.residual, solver_mod.solve_dense, HillTracker._logderiv, HillTracker._inverse_diagonals)
+    n = {"residual": 0, "solve": 0}
+    orig = (HBMProblem.residual, solver_mod.solve_dense)
 
     def residual(self, *a, **k):
         n["residual"] += 1
@@ -90,22 +91,18 @@ def counts_per_point(model, max_step):
         n["solve"] += 1
         return orig[1](*a)
 
-    def logderiv(self, svals, *a):
-        n["logderiv"] += 1
-        return orig[2](self, svals, *a)
-
-    def invdiag(A, m):
-        n["tracker_lu"] += A.shape[0]
-        return orig[3](A, m)
-
-    HBMProblem.residual, solver_mod.solve_dense, HillTracker._logderiv = residual, solve, logderiv
-    HillTracker._inverse_diagonals = staticmethod(invdiag)
+    HBMProblem.residual, solver_mod.solve_dense = residual, solve
     try:
         _, br, cont, _, _ = run("hill", max_step, 1, model)
     finally:
-        HBMProblem.residual, solver_mod.solve_dense, HillTracker._logderiv = orig[:3]
-        HillTracker._inverse_diagonals = staticmethod(orig[3])
-    return {k: v / len(br) for k, v in n.items()} | {"points": len(br), "dense_hill_points": cont._tracker.n_dense}
+        HBMProblem.residual, solver_mod.solve_dense = orig
+    c = cont._corrector
+    if c is not None:
+        n["residual"] += c.residual_evaluations
+        n["solve"] += c.newton_solves
+    n["logderiv_roots"] = cont._tracker.n_logderiv
+    return ({k: v / len(br) for k, v in n.items()}
+            | {"points": len(br), "dense_hill_points": cont._tracker.n_dense, "compiled": c is not None})
 
 
 def time_stability_per_point(cont, method, repeat=3):

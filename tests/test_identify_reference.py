@@ -39,7 +39,16 @@ stability probabilities: sdb 1.8e-12, idb 1.6e-11, pidb 1.4e-11, idb_two_modes n
 leaving out the mirror-symmetric full-posterior mean and sample sums), arclength 2.2e-13, tr9_auto 3.8e-13; in the
 stability probabilities at most 1.7e-10.
 
-All re-recorded for their summaries only (2026-12-24): the default ``max_extensions`` is 4 (was 2) and the summaries
+All re-recorded (2026-12-24, issue #13) for the compiled kernels (flutterlab.hbm._corrector, flutterlab.stability.
+_hill_track): the same equations in loops over small matrices instead of numpy and LAPACK calls, so every float is the
+same to rounding, which the identification amplifies.  The record is now the compiled path's (tests/test_compiled.py
+checks that the install built it); the pure-Python fallback agrees with it as the last record did.  Largest relative
+changes: sdb 5.6e-14, idb 6.1e-13, pidb 4.7e-13, idb_two_modes none, pidb_mirror 1.1e-9 (leaving out the
+mirror-symmetric full-posterior means and sample sums, rounding noise about 0), arclength 1.8e-10, tr9_auto 7.2e-10
+outside the bands and 3.4e-8 in the ellipse bands; in the bands' stability probabilities (normal tails) at most 4.7e-9,
+and 3.4e-6 on tr9_auto.  Nothing but floats changed.
+
+All re-recorded for their summaries only (2026-12-24, before the above): the default ``max_extensions`` is 4 (was 2) and the summaries
 carry new warnings (a parameter whose posterior sd is above 70 % of its prior's, the sampler's own warnings such as
 importance and tempering evidence that disagree).  No number changed: the comparison with the earlier record differs in
 ``summary.settings.max_extensions`` and ``summary.warnings`` only (none of these small runs extends its box more than

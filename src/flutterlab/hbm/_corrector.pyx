@@ -159,6 +159,8 @@ cdef class Corrector:
     cdef object problem
     cdef object fdf
     cdef public int n, m, H, R, M, nt
+    #: load-independent counts for benchmarks: residual evaluations (condensation + AFT) and Newton/tangent solves
+    cdef public long residual_evaluations, newton_solves
     cdef const double[:, ::1] E
     cdef const double[:, ::1] P
     cdef const long[::1] nl_rows
@@ -245,6 +247,7 @@ cdef class Corrector:
         cdef int n = self.n, m = self.m, H = self.H, R = self.R, M = self.M, nt = self.nt
         cdef int nb = n + m
         cdef double omega = z[M], V = z[M + 1]
+        self.residual_evaluations += 1
         cdef int i, j, k, c, r, t, q, info
         cdef double complex acc, ahat, prod
         Qa, dQa, qna, dqna = self.matrices(V)
@@ -504,6 +507,7 @@ cdef class Corrector:
                 if not isfinite(tot):
                     raise ConvergenceError("singular Newton matrix: non-finite entries")
                 info = solve_real(&A[0, 0], N2, &b[0], piv)
+                self.newton_solves += 1
                 if info != 0:
                     raise ConvergenceError("singular Newton matrix")
                 nrm = 0.0
@@ -650,6 +654,7 @@ cdef class Corrector:
         if piv == NULL:
             raise MemoryError()
         info = solve_real(&A[0, 0], N2, &t[0], piv)
+        self.newton_solves += 1
         free(piv)
         if info != 0:
             raise ConvergenceError("singular Newton matrix")
