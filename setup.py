@@ -6,9 +6,9 @@ pure-Python path, which gives the same results to rounding (flutterlab.hbm.compi
 
 from setuptools import Extension, setup
 
-#: -fcx-fortran-rules: complex products and quotients inline (C99's Annex G NaN/inf recovery calls __muldc3 for
+#: -O3; -fcx-fortran-rules: complex products and quotients inline (C99's Annex G NaN/inf recovery calls __muldc3 for
 #: every product otherwise; the kernels treat any non-finite value as a numerical failure anyway)
-COMPILE_ARGS = ["-O2", "-fcx-fortran-rules"]
+COMPILE_ARGS = ["-O3", "-fcx-fortran-rules"]
 
 try:
     from Cython.Build import cythonize

@@ -150,309 +150,422 @@ cdef int solve_real(double* A, int n, double* b, int* piv) noexcept nogil:
     return 0
 
 
+cdef double* _dalloc(Py_ssize_t k) except NULL:
+    cdef double* p = <double*> malloc(max(k, 1) * sizeof(double))
+    if p == NULL:
+        raise MemoryError()
+    return p
+
+
+cdef double complex* _zalloc(Py_ssize_t k) except NULL:
+    cdef double complex* p = <double complex*> malloc(max(k, 1) * sizeof(double complex))
+    if p == NULL:
+        raise MemoryError()
+    return p
+
+
+cdef void _dcopy(arr, double* dst) except *:
+    """Copy a C-contiguous float64 array into a buffer."""
+    cdef const double[::1] v = arr.reshape(-1)
+    cdef Py_ssize_t i
+    for i in range(v.shape[0]):
+        dst[i] = v[i]
+
+
+cdef void _dcopy_out(const double* src, arr) except *:
+    """Copy a buffer into a new C-contiguous float64 array (of the buffer's size)."""
+    cdef double[::1] v = arr.reshape(-1)
+    cdef Py_ssize_t i
+    for i in range(v.shape[0]):
+        v[i] = src[i]
+
+
+cdef void _zcopy_out(const double complex* src, arr) except *:
+    cdef double complex[::1] v = arr.reshape(-1)
+    cdef Py_ssize_t i
+    for i in range(v.shape[0]):
+        v[i] = src[i]
+
+
 cdef class Corrector:
     """The compiled Newton corrector of one :class:`~flutterlab.hbm.residual.HBMProblem` (small models only).
 
-    ``Corrector(problem)``; :meth:`newton` is called by the continuation in place of its Python loop.  Holds the
-    Fourier basis and work arrays of the problem (no state between calls but the work arrays)."""
+    ``Corrector(problem)``; :meth:`correct` and :meth:`newton` are called by the continuation in place of its Python
+    loop.  Holds the Fourier basis and its work arrays (C buffers sized once; numpy arrays are made only for what a
+    converged point hands back), and no state between calls but the last speed's Q(V)."""
 
     cdef object problem
     cdef object fdf
     cdef public int n, m, H, R, M, nt
     #: load-independent counts for benchmarks: residual evaluations (condensation + AFT) and Newton/tangent solves
     cdef public long residual_evaluations, newton_solves
-    cdef const double[:, ::1] E
-    cdef const double[:, ::1] P
-    cdef const long[::1] nl_rows
-    # per-residual outputs (kept for the caller: the condensation and the AFT Jacobian of the last iterate)
-    cdef double complex[:, :, ::1] Y
-    cdef double complex[:, :, ::1] W
-    cdef double complex[:, :, ::1] dWo
-    cdef double complex[:, :, ::1] dWV
-    cdef double[:, ::1] J
-    cdef double[::1] Rv
-    cdef object df_last
-    cdef object last_arrays
+    cdef double* E        # (nt, R) synthesis
+    cdef double* P        # (R, nt) analysis
+    cdef int* nl_rows     # (m,)
+    # Q(V), dQ/dV, q_n, dq_n/dV of the speed qV
+    cdef double* Q
+    cdef double* dQ
+    cdef double* qn
+    cdef double* dqn
+    cdef bint has_dqn
+    cdef double qV
+    cdef bint q_valid
+    cdef object q_arrays  # the model's own arrays (callback path) of the speed qV
+    # condensation, per harmonic k = 0..H
+    cdef double complex* Y    # (K, n, m)
+    cdef double complex* W    # (K, m, m)
+    cdef double complex* dWo  # (K, m, m)
+    cdef double complex* dWV  # (K, m, m)
+    cdef double complex* B    # (nb, nb) bordered matrix / its LU
+    cdef double complex* col  # (nb,)
+    cdef double complex* Bn   # (m, n)
+    cdef double complex* rhs  # (n, m)
+    cdef int* piv             # (max(nb, M + 2),)
+    # AFT
+    cdef double* x            # (m, nt)
+    cdef double* f            # (m, nt)
+    cdef double* df           # (m, m, nt)
+    cdef double* tmp          # (nt, R)
+    cdef double* dF           # (M, M)
+    cdef double* Rv           # (M,)
+    cdef double* J            # (M, M + 2)
+    # Newton
+    cdef double* A            # (M + 2, M + 2)
+    cdef double* bv           # (M + 2,)
+    cdef object df_cb         # the callback's df samples of the last AFT (callback path)
     # polynomial forces evaluated here (every nonlinearity a Polynomial on one DoF): dense coefficients (m, deg+1)
     cdef bint poly
-    cdef double[:, ::1] pc
+    cdef int deg
+    cdef double* pc
     # Q(V) = sum_j V^j Qc[j] evaluated here when the model gives its coefficients and q_n is constant
     cdef bint qpoly
-    cdef const double[:, :, ::1] Qc
-    cdef const double[:, :, ::1] dQc
-    cdef const double[:, ::1] qn_const
-    cdef object mats  # (V, (Q, dQ, q_n, None)) of the last speed
+    cdef int nQc, ndQc
+    cdef double* Qc           # (nQc, n, n)
+    cdef double* dQc          # (ndQc, n, n)
+    cdef object qn_const
+    cdef object mats  # (V, (Q, dQ, q_n, None)) of the last converged point (qpoly)
+
+    def __cinit__(self):
+        self.E = self.P = self.Q = self.dQ = self.qn = self.dqn = NULL
+        self.nl_rows = self.piv = NULL
+        self.Y = self.W = self.dWo = self.dWV = self.B = self.col = self.Bn = self.rhs = NULL
+        self.x = self.f = self.df = self.tmp = self.dF = self.Rv = self.J = self.A = self.bv = NULL
+        self.pc = self.Qc = self.dQc = NULL
+
+    def __dealloc__(self):
+        free(self.E); free(self.P); free(self.Q); free(self.dQ); free(self.qn); free(self.dqn)
+        free(self.nl_rows); free(self.piv)
+        free(self.Y); free(self.W); free(self.dWo); free(self.dWV); free(self.B); free(self.col); free(self.Bn)
+        free(self.rhs)
+        free(self.x); free(self.f); free(self.df); free(self.tmp); free(self.dF); free(self.Rv); free(self.J)
+        free(self.A); free(self.bv)
+        free(self.pc); free(self.Qc); free(self.dQc)
 
     def __init__(self, problem):
         self.problem = problem
-        self.fdf = problem.system.f_and_df_nl
-        self.n, self.m, self.H = problem.n, problem.m, problem.harmonics
-        self.R = 2 * self.H + 1
-        self.M = self.m * self.R
-        self.E = np.ascontiguousarray(problem.basis.E, dtype=float)
-        self.P = np.ascontiguousarray(problem.basis.P, dtype=float)
-        self.nt = self.E.shape[0]
-        self.nl_rows = np.ascontiguousarray(problem.system.nl_state_index, dtype=np.int64)
         sys_ = problem.system
+        self.fdf = sys_.f_and_df_nl
+        cdef int n = problem.n, m = problem.m, H = problem.harmonics, i, j, q
+        self.n, self.m, self.H = n, m, H
+        self.R = 2 * H + 1
+        self.M = m * self.R
+        E = np.ascontiguousarray(problem.basis.E, dtype=float)
+        P = np.ascontiguousarray(problem.basis.P, dtype=float)
+        self.nt = E.shape[0]
+        cdef int nt = self.nt, R = self.R, M = self.M, K = H + 1, nb = n + m
+        self.E = _dalloc(nt * R)
+        self.P = _dalloc(R * nt)
+        _dcopy(E, self.E)
+        _dcopy(P, self.P)
+        self.nl_rows = <int*> malloc(m * sizeof(int))
+        self.piv = <int*> malloc(max(nb, M + 2) * sizeof(int))
+        if self.nl_rows == NULL or self.piv == NULL:
+            raise MemoryError()
+        for j, r in enumerate(sys_.nl_state_index):
+            self.nl_rows[j] = int(r)
+        self.Q, self.dQ = _dalloc(n * n), _dalloc(n * n)
+        self.qn, self.dqn = _dalloc(n * m), _dalloc(n * m)
+        self.Y, self.W = _zalloc(K * n * m), _zalloc(K * m * m)
+        self.dWo, self.dWV = _zalloc(K * m * m), _zalloc(K * m * m)
+        self.B, self.col, self.Bn, self.rhs = _zalloc(nb * nb), _zalloc(nb), _zalloc(m * n), _zalloc(n * m)
+        self.x, self.f, self.df, self.tmp = _dalloc(m * nt), _dalloc(m * nt), _dalloc(m * m * nt), _dalloc(nt * R)
+        self.dF, self.Rv, self.J = _dalloc(M * M), _dalloc(M), _dalloc(M * (M + 2))
+        self.A, self.bv = _dalloc((M + 2) * (M + 2)), _dalloc(M + 2)
+        self.q_valid = False
         from ..models.nonlinearity import Polynomial
 
         nls = list(sys_.nonlinearities)
         self.poly = bool(nls) and all(type(nl) is Polynomial for nl in nls)
         if self.poly:
             deg = max(nl.degree for nl in nls)
-            pc = np.zeros((self.m, deg + 1))
+            pc = np.zeros((m, deg + 1))
             nd = list(sys_.nonlinear_dofs)
             for nl in nls:
                 c = nl._dense_coefficients
                 pc[nd.index(nl.dof), : len(c)] += c
-            self.pc = pc
+            self.deg = deg
+            self.pc = _dalloc(m * (deg + 1))
+            _dcopy(pc, self.pc)
         Qc = getattr(problem, "_Qc", None)
         self.qpoly = Qc is not None and problem._qn_const
         if self.qpoly:
-            self.Qc = np.ascontiguousarray(Qc, dtype=float)
-            self.dQc = np.ascontiguousarray(problem._dQc, dtype=float)
+            Qc = np.ascontiguousarray(Qc, dtype=float)
+            dQc = np.ascontiguousarray(problem._dQc, dtype=float)
+            self.nQc, self.ndQc = Qc.shape[0], dQc.shape[0]
+            self.Qc, self.dQc = _dalloc(Qc.size), _dalloc(dQc.size)
+            _dcopy(Qc, self.Qc)
+            _dcopy(dQc, self.dQc)
             self.qn_const = np.ascontiguousarray(sys_.q_n_const, dtype=float)
+            _dcopy(self.qn_const, self.qn)
+            self.has_dqn = False
         self.mats = None
 
-    cdef matrices(self, double V):
-        """``(Q, dQ/dV, q_n, dq_n/dV)`` at V (HBMProblem.matrices; here from the coefficients of Q(V) when it can)."""
-        if not self.qpoly:
-            return self.problem.matrices(V)
-        if self.mats is not None and self.mats[0] == V:
-            return self.mats[1]
-        cdef int n = self.n, d = self.Qc.shape[0], dd = self.dQc.shape[0], i, j, q
-        cdef double pw
-        Q_ = np.zeros((n, n))
-        dQ_ = np.zeros((n, n))
-        cdef double[:, ::1] Q = Q_, dQ = dQ_
-        pw = 1.0
-        for q in range(d):
-            for i in range(n):
-                for j in range(n):
-                    Q[i, j] += self.Qc[q, i, j] * pw
-                    if q < dd:
-                        dQ[i, j] += self.dQc[q, i, j] * pw
-            pw *= V
-        out = (Q_, dQ_, self.qn_const.base, None)
-        self.mats = (V, out)
-        return out
+    cdef int _matrices(self, double V) except -1:
+        """Q(V), dQ/dV, q_n, dq_n/dV into the buffers (HBMProblem.matrices; from the coefficients of Q(V) when the
+        model gives them, else from the model's own function)."""
+        if self.q_valid and self.qV == V:
+            return 0
+        cdef int n = self.n, m = self.m, i, q
+        cdef double pw = 1.0
+        if self.qpoly:
+            for i in range(n * n):
+                self.Q[i] = 0.0
+                self.dQ[i] = 0.0
+            for q in range(self.nQc):
+                for i in range(n * n):
+                    self.Q[i] += self.Qc[q * n * n + i] * pw
+                    if q < self.ndQc:
+                        self.dQ[i] += self.dQc[q * n * n + i] * pw
+                pw *= V
+            self.q_arrays = None
+        else:
+            Qa, dQa, qna, dqna = self.problem.matrices(V)
+            _dcopy(np.ascontiguousarray(Qa, dtype=float), self.Q)
+            _dcopy(np.ascontiguousarray(dQa, dtype=float), self.dQ)
+            _dcopy(np.ascontiguousarray(qna, dtype=float), self.qn)
+            self.has_dqn = dqna is not None
+            if self.has_dqn:
+                _dcopy(np.ascontiguousarray(dqna, dtype=float), self.dqn)
+            self.q_arrays = (Qa, dQa, qna, dqna)
+        self.qV = V
+        self.q_valid = True
+        return 0
 
     def last_matrices(self):
-        """The ``(V, matrices)`` of the last speed evaluated (HBMProblem's cache takes them)."""
+        """``(V, (Q, dQ/dV, q_n, None))`` of the last converged point when Q(V) is evaluated here (HBMProblem's cache
+        takes them), else None."""
         return self.mats
 
-    cdef _residual(self, const double[::1] z):
-        """Residual ``self.Rv`` (M,) and Jacobian ``self.J`` (M, M+2) at ``z``; also Y, W, dW/domega, dW/dV and the
-        AFT Jacobian (returned, (M, M)) and the force derivative samples (``self.df_last``)."""
+    cdef int _residual(self, const double* z) except -1:
+        """Residual ``Rv`` (M,) and Jacobian ``J`` (M, M+2) at ``z`` into the buffers; also Y, W, dW/domega, dW/dV,
+        the AFT Jacobian ``dF`` and the force derivative samples ``df``."""
         cdef int n = self.n, m = self.m, H = self.H, R = self.R, M = self.M, nt = self.nt
-        cdef int nb = n + m
+        cdef int nb = n + m, W2 = M + 2
         cdef double omega = z[M], V = z[M + 1]
-        self.residual_evaluations += 1
-        cdef int i, j, k, c, r, t, q, info
+        cdef int i, j, k, c, r, t, q, info, p
         cdef double complex acc, ahat, prod
-        Qa, dQa, qna, dqna = self.matrices(V)
-        cdef const double[:, ::1] Q = np.ascontiguousarray(Qa, dtype=float)
-        cdef const double[:, ::1] dQ = np.ascontiguousarray(dQa, dtype=float)
-        cdef const double[:, ::1] qn = np.ascontiguousarray(qna, dtype=float)
-        cdef const double[:, ::1] dqn
-        cdef bint has_dqn = dqna is not None
-        if has_dqn:
-            dqn = np.ascontiguousarray(dqna, dtype=float)
-        Y_ = np.empty((H + 1, n, m), dtype=complex)
-        W_ = np.empty((H + 1, m, m), dtype=complex)
-        dWo_ = np.empty((H + 1, m, m), dtype=complex)
-        dWV_ = np.empty((H + 1, m, m), dtype=complex)
-        cdef double complex[:, :, ::1] Yv = Y_, Wv = W_, dWov = dWo_, dWVv = dWV_
-        cdef double complex* B = <double complex*> malloc(nb * nb * sizeof(double complex))
-        cdef double complex* col = <double complex*> malloc(nb * sizeof(double complex))
-        cdef double complex* Bn = <double complex*> malloc(m * n * sizeof(double complex))
-        cdef double complex* rhs = <double complex*> malloc(n * m * sizeof(double complex))
-        cdef int* piv = <int*> malloc(nb * sizeof(int))
-        if B == NULL or col == NULL or Bn == NULL or rhs == NULL or piv == NULL:
-            free(B); free(col); free(Bn); free(rhs); free(piv)
-            raise MemoryError()
-        try:
-            # ---- the bordered condensation of every harmonic: B_k = [[i k omega I - Q, -q_n], [E_v, 0]]
-            for k in range(H + 1):
-                for i in range(nb * nb):
-                    B[i] = 0
-                for i in range(n):
-                    for j in range(n):
-                        B[i * nb + j] = -Q[i, j]
-                    B[i * nb + i] += 1j * (k * omega)
-                    for j in range(m):
-                        B[i * nb + n + j] = -qn[i, j]
+        cdef double sx, fv, dv, xv, s, Fv
+        self.residual_evaluations += 1
+        self._matrices(V)
+        cdef double* Q = self.Q
+        cdef double* dQ = self.dQ
+        cdef double* qn = self.qn
+        cdef double* dqn = self.dqn
+        cdef double complex* B = self.B
+        cdef double complex* col = self.col
+        cdef double complex* Bn = self.Bn
+        cdef double complex* rhs = self.rhs
+        cdef double complex* Y = self.Y
+        cdef double complex* Wk = self.W
+        cdef double complex* dWo = self.dWo
+        cdef double complex* dWV = self.dWV
+        # ---- the bordered condensation of every harmonic: B_k = [[i k omega I - Q, -q_n], [E_v, 0]]
+        for k in range(H + 1):
+            for i in range(nb * nb):
+                B[i] = 0
+            for i in range(n):
+                for j in range(n):
+                    B[i * nb + j] = -Q[i * n + j]
+                B[i * nb + i] += 1j * (k * omega)
                 for j in range(m):
-                    B[(n + j) * nb + self.nl_rows[j]] = 1.0
-                info = lu_complex(B, nb, piv)
-                if info != 0:
-                    raise np.linalg.LinAlgError("Singular matrix")
-                for j in range(m):  # the last m columns of B_k^-1: [Y_k; W_k]
-                    for i in range(nb):
-                        col[i] = 0
-                    col[n + j] = 1.0
-                    lu_solve_complex(B, nb, piv, col)
-                    for i in range(n):
-                        Yv[k, i, j] = col[i]
-                    for i in range(m):
-                        Wv[k, i, j] = col[n + i]
-                for j in range(m):  # the last m rows of B_k^-1 (first n columns): B_k^T x = e_(n+j)
-                    for i in range(nb):
-                        col[i] = 0
-                    col[n + j] = 1.0
-                    lu_solve_complex_t(B, nb, piv, col)
-                    for i in range(n):
-                        Bn[j * n + i] = col[i]
-                # dW/domega = -i k Bn Y ; dW/dV = Bn (Q' Y + q_n' W)
+                    B[i * nb + n + j] = -qn[i * m + j]
+            for j in range(m):
+                B[(n + j) * nb + self.nl_rows[j]] = 1.0
+            info = lu_complex(B, nb, self.piv)
+            if info != 0:
+                raise np.linalg.LinAlgError("Singular matrix")
+            for j in range(m):  # the last m columns of B_k^-1: [Y_k; W_k]
+                for i in range(nb):
+                    col[i] = 0
+                col[n + j] = 1.0
+                lu_solve_complex(B, nb, self.piv, col)
                 for i in range(n):
-                    for j in range(m):
-                        acc = 0
-                        for q in range(n):
-                            acc += dQ[i, q] * Yv[k, q, j]
-                        if has_dqn:
-                            for q in range(m):
-                                acc += dqn[i, q] * Wv[k, q, j]
-                        rhs[i * m + j] = acc
+                    Y[(k * n + i) * m + j] = col[i]
                 for i in range(m):
-                    for j in range(m):
-                        acc = 0
-                        prod = 0
-                        for q in range(n):
-                            acc += Bn[i * n + q] * Yv[k, q, j]
-                            prod += Bn[i * n + q] * rhs[q * m + j]
-                        dWov[k, i, j] = (-1j * k) * acc
-                        dWVv[k, i, j] = prod
-        finally:
-            free(B); free(col); free(Bn); free(rhs); free(piv)
+                    Wk[(k * m + i) * m + j] = col[n + i]
+            for j in range(m):  # the last m rows of B_k^-1 (first n columns): B_k^T x = e_(n+j)
+                for i in range(nb):
+                    col[i] = 0
+                col[n + j] = 1.0
+                lu_solve_complex_t(B, nb, self.piv, col)
+                for i in range(n):
+                    Bn[j * n + i] = col[i]
+            # dW/domega = -i k Bn Y ; dW/dV = Bn (Q' Y + q_n' W)
+            for i in range(n):
+                for j in range(m):
+                    acc = 0
+                    for q in range(n):
+                        acc += dQ[i * n + q] * Y[(k * n + q) * m + j]
+                    if self.has_dqn:
+                        for q in range(m):
+                            acc += dqn[i * m + q] * Wk[(k * m + q) * m + j]
+                    rhs[i * m + j] = acc
+            for i in range(m):
+                for j in range(m):
+                    acc = 0
+                    prod = 0
+                    for q in range(n):
+                        acc += Bn[i * n + q] * Y[(k * n + q) * m + j]
+                        prod += Bn[i * n + q] * rhs[q * m + j]
+                    dWo[(k * m + i) * m + j] = (-1j * k) * acc
+                    dWV[(k * m + i) * m + j] = prod
 
-        # ---- the AFT: x_n(t) = E a, f and df/dx at the samples (the model's function), F = P f, dF = P diag(df) E
-        x_ = np.empty((m, nt))
-        cdef double[:, ::1] x = x_
-        cdef double sx
+        # ---- the AFT: x_n(t) = E a, f and df/dx at the samples, F = P f, dF = P diag(df) E
+        cdef double* E = self.E
+        cdef double* P = self.P
+        cdef double* x = self.x
+        cdef double* f = self.f
+        cdef double* df = self.df
         for j in range(m):
             for t in range(nt):
                 sx = 0.0
                 for r in range(R):
-                    sx += self.E[t, r] * z[r * m + j]
-                x[j, t] = sx
-        cdef int deg, p
-        cdef double fv, dv, xv
-        cdef double[:, ::1] fw
-        cdef double[:, :, ::1] dfw
+                    sx += E[t * R + r] * z[r * m + j]
+                x[j * nt + t] = sx
+        cdef int deg = self.deg
         if self.poly:  # Horner on each DoF's dense coefficients (Polynomial.force and .jacobian)
-            deg = self.pc.shape[1] - 1
-            f_ = np.empty((m, nt))
-            df_ = np.zeros((m, m, nt))
-            fw = f_
-            dfw = df_
+            for i in range(m * m * nt):
+                df[i] = 0.0
             for j in range(m):
                 for t in range(nt):
-                    xv = x[j, t]
-                    fv = self.pc[j, deg]
-                    dv = deg * self.pc[j, deg] if deg >= 1 else 0.0
+                    xv = x[j * nt + t]
+                    fv = self.pc[j * (deg + 1) + deg]
+                    dv = deg * self.pc[j * (deg + 1) + deg] if deg >= 1 else 0.0
                     for p in range(deg - 1, -1, -1):
-                        fv = fv * xv + self.pc[j, p]
+                        fv = fv * xv + self.pc[j * (deg + 1) + p]
                         if p >= 1:
-                            dv = dv * xv + p * self.pc[j, p]
-                    fw[j, t] = fv
-                    dfw[j, j, t] = dv
+                            dv = dv * xv + p * self.pc[j * (deg + 1) + p]
+                    f[j * nt + t] = fv
+                    df[(j * m + j) * nt + t] = dv
         else:
+            x_ = np.empty((m, nt))
+            _dcopy_out(x, x_)
             f_, df_ = self.fdf(x_)
-        cdef const double[:, ::1] f = np.ascontiguousarray(f_, dtype=float)
-        cdef const double[:, :, ::1] df = np.ascontiguousarray(df_, dtype=float)
-        self.df_last = df_
-        dF_ = np.zeros((M, M))
-        cdef double[:, ::1] dF = dF_
-        cdef double s
-        tmp_ = np.empty((nt, R))
-        cdef double[:, ::1] tmp = tmp_
+            _dcopy(np.ascontiguousarray(f_, dtype=float), f)
+            _dcopy(np.ascontiguousarray(df_, dtype=float), df)
+            self.df_cb = df_
+        cdef double* tmp = self.tmp
+        cdef double* dF = self.dF
         for i in range(m):
             for j in range(m):
                 for t in range(nt):
-                    s = df[i, j, t]
+                    s = df[(i * m + j) * nt + t]
                     for c in range(R):
-                        tmp[t, c] = s * self.E[t, c]
+                        tmp[t * R + c] = s * E[t * R + c]
                 for r in range(R):
                     for c in range(R):
                         s = 0.0
                         for t in range(nt):
-                            s += self.P[r, t] * tmp[t, c]
-                        dF[r * m + i, c * m + j] = s
+                            s += P[r * nt + t] * tmp[t * R + c]
+                        dF[(r * m + i) * M + c * m + j] = s
 
         # ---- residual R = W ahat - F and Jacobian [W - dF, dW/domega ahat, dW/dV ahat] in real form
-        Rv_ = np.empty(M)
-        J_ = np.empty((M, M + 2))
-        cdef double[::1] Rv = Rv_
-        cdef double[:, ::1] J = J_
-        cdef double Fv
+        cdef double* Rv = self.Rv
+        cdef double* J = self.J
         for i in range(M):
             for c in range(M):
-                J[i, c] = -dF[i, c]
+                J[i * W2 + c] = -dF[i * M + c]
         for k in range(H + 1):
             for i in range(m):
                 acc = 0
                 prod = 0
-                ahat = 0
                 for j in range(m):
                     if k == 0:
                         ahat = z[j]
                     else:
                         ahat = z[(2 * k - 1) * m + j] - 1j * z[(2 * k) * m + j]
-                    acc += Wv[k, i, j] * ahat
-                    prod += dWov[k, i, j] * ahat
-                # residual rows
+                    acc += Wk[(k * m + i) * m + j] * ahat
+                    prod += dWo[(k * m + i) * m + j] * ahat
                 if k == 0:
                     Fv = 0.0
                     for t in range(nt):
-                        Fv += self.P[0, t] * f[i, t]
+                        Fv += P[t] * f[i * nt + t]
                     Rv[i] = acc.real - Fv
-                    J[i, M] = prod.real
+                    J[i * W2 + M] = prod.real
                 else:
                     r = (2 * k - 1) * m + i
                     Fv = 0.0
                     for t in range(nt):
-                        Fv += self.P[2 * k - 1, t] * f[i, t]
+                        Fv += P[(2 * k - 1) * nt + t] * f[i * nt + t]
                     Rv[r] = acc.real - Fv
                     Fv = 0.0
                     for t in range(nt):
-                        Fv += self.P[2 * k, t] * f[i, t]
+                        Fv += P[(2 * k) * nt + t] * f[i * nt + t]
                     Rv[r + m] = -acc.imag - Fv
-                    J[r, M] = prod.real
-                    J[r + m, M] = -prod.imag
+                    J[r * W2 + M] = prod.real
+                    J[(r + m) * W2 + M] = -prod.imag
                 prod = 0
                 for j in range(m):
                     if k == 0:
                         ahat = z[j]
                     else:
                         ahat = z[(2 * k - 1) * m + j] - 1j * z[(2 * k) * m + j]
-                    prod += dWVv[k, i, j] * ahat
+                    prod += dWV[(k * m + i) * m + j] * ahat
                 if k == 0:
-                    J[i, M + 1] = prod.real
+                    J[i * W2 + M + 1] = prod.real
                 else:
                     r = (2 * k - 1) * m + i
-                    J[r, M + 1] = prod.real
-                    J[r + m, M + 1] = -prod.imag
+                    J[r * W2 + M + 1] = prod.real
+                    J[(r + m) * W2 + M + 1] = -prod.imag
                 # the real operator of W_k: [[Wr, Wi], [-Wi, Wr]] on [c_k; s_k]
                 for j in range(m):
+                    acc = Wk[(k * m + i) * m + j]
                     if k == 0:
-                        J[i, j] += Wv[0, i, j].real
+                        J[i * W2 + j] += acc.real
                     else:
                         r = (2 * k - 1) * m
-                        J[r + i, r + j] += Wv[k, i, j].real
-                        J[r + i, r + m + j] += Wv[k, i, j].imag
-                        J[r + m + i, r + j] -= Wv[k, i, j].imag
-                        J[r + m + i, r + m + j] += Wv[k, i, j].real
-        self.Rv = Rv
-        self.J = J
-        self.Y, self.W, self.dWo, self.dWV = Yv, Wv, dWov, dWVv
-        self.last_arrays = (Rv_, J_, Y_, W_, dWo_, dWV_, dF_)
+                        J[(r + i) * W2 + r + j] += acc.real
+                        J[(r + i) * W2 + r + m + j] += acc.imag
+                        J[(r + m + i) * W2 + r + j] -= acc.imag
+                        J[(r + m + i) * W2 + r + m + j] += acc.real
+        return 0
+
+    cdef tuple _arrays(self):
+        """Numpy copies of the last residual's J, dF, Y, W, dW/domega, dW/dV and R."""
+        cdef int n = self.n, m = self.m, K = self.H + 1, M = self.M
+        J_ = np.empty((M, M + 2))
+        dF_ = np.empty((M, M))
+        R_ = np.empty(M)
+        Y_ = np.empty((K, n, m), dtype=complex)
+        W_ = np.empty((K, m, m), dtype=complex)
+        dWo_ = np.empty((K, m, m), dtype=complex)
+        dWV_ = np.empty((K, m, m), dtype=complex)
+        _dcopy_out(self.J, J_)
+        _dcopy_out(self.dF, dF_)
+        _dcopy_out(self.Rv, R_)
+        _zcopy_out(self.Y, Y_)
+        _zcopy_out(self.W, W_)
+        _zcopy_out(self.dWo, dWo_)
+        _zcopy_out(self.dWV, dWV_)
+        return R_, J_, dF_, Y_, W_, dWo_, dWV_
 
     def residual(self, z):
         """``(R, J, (Y, W, dW/domega, dW/dV), dF)`` at ``z = [a.ravel(), omega, V]`` (for the tests)."""
-        cdef double[::1] zz = np.ascontiguousarray(z, dtype=float)
-        self._residual(zz)
-        Rv_, J_, Y_, W_, dWo_, dWV_, dF_ = self.last_arrays
-        return Rv_, J_, (Y_, W_, dWo_, dWV_), dF_
+        zz = np.ascontiguousarray(z, dtype=float)
+        cdef const double[::1] zv = zz
+        self._residual(&zv[0])
+        R_, J_, dF_, Y_, W_, dWo_, dWV_ = self._arrays()
+        return R_, J_, (Y_, W_, dWo_, dWV_), dF_
 
     def newton(self, z0, rows, zeta_prev, offset, sc, jfac, rfac, double tol, int max_iter):
         """Newton on ``[R(z); rows (z/sc - zeta_prev) - offset] = 0`` in scaled variables, as
@@ -464,67 +577,62 @@ cdef class Corrector:
         cdef int i, j, it, info
         cdef double nrm, prev_norm = math.inf, bmax, s, tot
         z_ = np.array(z0, dtype=float)
-        cdef double[::1] z = z_
+        cdef double[::1] zv = z_
+        cdef double* z = &zv[0]
         cdef const double[:, ::1] rw = np.ascontiguousarray(rows, dtype=float)
         cdef const double[::1] zp = np.ascontiguousarray(zeta_prev, dtype=float)
         cdef const double[::1] off = np.ascontiguousarray(offset, dtype=float)
         cdef const double[::1] scv = np.ascontiguousarray(sc, dtype=float)
         cdef const double[:, ::1] jf = np.ascontiguousarray(jfac, dtype=float)
         cdef const double[::1] rf = np.ascontiguousarray(rfac, dtype=float)
-        A_ = np.empty((N2, N2))
-        b_ = np.empty(N2)
-        cdef double[:, ::1] A = A_
-        cdef double[::1] b = b_
-        cdef int* piv = <int*> malloc(N2 * sizeof(int))
-        if piv == NULL:
-            raise MemoryError()
-        try:
-            for it in range(1, max_iter + 1):
+        cdef double* A = self.A
+        cdef double* b = self.bv
+        cdef double* J = self.J
+        cdef double* Rv = self.Rv
+        for it in range(1, max_iter + 1):
+            self._residual(z)
+            tot = 0.0
+            for i in range(M):
+                tot += Rv[i]
+            if not isfinite(tot):
+                raise ConvergenceError("non-finite residual in Newton corrector")
+            tot = 0.0
+            for i in range(M):
+                for j in range(N2):
+                    A[i * N2 + j] = J[i * N2 + j] * jf[i, j]
+                    tot += A[i * N2 + j]
+                b[i] = -(Rv[i] * rf[i])
+            for i in range(2):
+                s = 0.0
+                for j in range(N2):
+                    A[(M + i) * N2 + j] = rw[i, j]
+                    tot += rw[i, j]
+                    s += rw[i, j] * (z[j] / scv[j] - zp[j])
+                b[M + i] = -(s - off[i])
+            bmax = 0.0
+            for i in range(N2):
+                bmax = nanmax(bmax, fabs(b[i]))
+            if it > 1 and bmax < 0.1 * tol:
+                return self._result(z_, it - 1)
+            if not isfinite(tot):
+                raise ConvergenceError("singular Newton matrix: non-finite entries")
+            info = solve_real(A, N2, b, self.piv)
+            self.newton_solves += 1
+            if info != 0:
+                raise ConvergenceError("singular Newton matrix")
+            nrm = 0.0
+            for i in range(N2):
+                nrm = nanmax(nrm, fabs(b[i]))
+            if it > 1 and nrm < tol:
+                return self._result(z_, it - 1)
+            for i in range(N2):
+                z[i] = z[i] + b[i] * scv[i]
+            if not isfinite(nrm) or (it > 2 and nrm > 2 * prev_norm) or z[M] <= 0:
+                raise ConvergenceError(f"Newton diverged (step norm {nrm:.3g} after {it} iterations)")
+            prev_norm = nrm
+            if nrm < tol:
                 self._residual(z)
-                tot = 0.0
-                for i in range(M):
-                    tot += self.Rv[i]
-                if not isfinite(tot):
-                    raise ConvergenceError("non-finite residual in Newton corrector")
-                tot = 0.0
-                for i in range(M):
-                    for j in range(N2):
-                        A[i, j] = self.J[i, j] * jf[i, j]
-                        tot += A[i, j]
-                    b[i] = -(self.Rv[i] * rf[i])
-                for i in range(2):
-                    s = 0.0
-                    for j in range(N2):
-                        A[M + i, j] = rw[i, j]
-                        tot += rw[i, j]
-                        s += rw[i, j] * (z[j] / scv[j] - zp[j])
-                    b[M + i] = -(s - off[i])
-                bmax = 0.0
-                for i in range(N2):
-                    bmax = nanmax(bmax, fabs(b[i]))
-                if it > 1 and bmax < 0.1 * tol:
-                    return self._result(z_, it - 1)
-                if not isfinite(tot):
-                    raise ConvergenceError("singular Newton matrix: non-finite entries")
-                info = solve_real(&A[0, 0], N2, &b[0], piv)
-                self.newton_solves += 1
-                if info != 0:
-                    raise ConvergenceError("singular Newton matrix")
-                nrm = 0.0
-                for i in range(N2):
-                    nrm = nanmax(nrm, fabs(b[i]))
-                if it > 1 and nrm < tol:
-                    return self._result(z_, it - 1)
-                for i in range(N2):
-                    z[i] = z[i] + b[i] * scv[i]
-                if not isfinite(nrm) or (it > 2 and nrm > 2 * prev_norm) or z[M] <= 0:
-                    raise ConvergenceError(f"Newton diverged (step norm {nrm:.3g} after {it} iterations)")
-                prev_norm = nrm
-                if nrm < tol:
-                    self._residual(z)
-                    return self._result(z_, it)
-        finally:
-            free(piv)
+                return self._result(z_, it)
         raise ConvergenceError(f"Newton did not converge in {max_iter} iterations (last step {prev_norm:.3g})")
 
     def correct(self, prev_z, t_dir, double sigma, nodes, values, sc, jfac, rfac, double tol, int max_iter):
@@ -606,9 +714,9 @@ cdef class Corrector:
         return out + (self.tangent(out[2], jfac, rows_[0], t_dir),)
 
     cdef _result(self, z_, int it):
-        """The converged point's record, with its full-state coefficients ``Xhat_k = Y_k ahat_k`` in real form
-        (2H+1, n) (HBMProblem.full_state)."""
-        Rv_, J_, Y_, W_, dWo_, dWV_, dF_ = self.last_arrays
+        """The converged point's record (numpy copies of the buffers), with its full-state coefficients
+        ``Xhat_k = Y_k ahat_k`` in real form (2H+1, n) (HBMProblem.full_state)."""
+        R_, J_, dF_, Y_, W_, dWo_, dWV_ = self._arrays()
         cdef int n = self.n, m = self.m, H = self.H, k, i, j
         cdef const double[::1] z = z_
         cdef double complex acc, ahat
@@ -619,13 +727,26 @@ cdef class Corrector:
                 acc = 0
                 for j in range(m):
                     ahat = z[j] if k == 0 else z[(2 * k - 1) * m + j] - 1j * z[(2 * k) * m + j]
-                    acc += self.Y[k, i, j] * ahat
+                    acc += self.Y[(k * n + i) * m + j] * ahat
                 if k == 0:
                     X[0, i] = acc.real
                 else:
                     X[2 * k - 1, i] = acc.real
                     X[2 * k, i] = -acc.imag
-        return z_, it, J_, dF_, (Y_, W_, dWo_, dWV_), self.df_last, X_
+        if self.poly:
+            df_ = np.empty((m, m, self.nt))
+            _dcopy_out(self.df, df_)
+        else:
+            df_ = self.df_cb
+        if self.qpoly:  # HBMProblem.matrices at this speed, for its cache
+            Qn = np.empty((n, n))
+            dQn = np.empty((n, n))
+            _dcopy_out(self.Q, Qn)
+            _dcopy_out(self.dQ, dQn)
+            self.mats = (self.qV, (Qn, dQn, self.qn_const, None))
+        else:
+            self.mats = None
+        return z_, it, J_, dF_, (Y_, W_, dWo_, dWV_), df_, X_
 
     def tangent(self, J, jfac, phase_row, t_prev):
         """Unit tangent: ``[J jfac; phase_row; t_prev] t = e_last``, normalised (as :meth:`Continuation._tangent`)."""
@@ -634,28 +755,23 @@ cdef class Corrector:
         cdef const double[:, ::1] jf = np.ascontiguousarray(jfac, dtype=float)
         cdef const double[::1] ph = np.ascontiguousarray(phase_row, dtype=float)
         cdef const double[::1] tp = np.ascontiguousarray(t_prev, dtype=float)
-        A_ = np.empty((N2, N2))
+        cdef double* A = self.A
         t_ = np.zeros(N2)
-        cdef double[:, ::1] A = A_
         cdef double[::1] t = t_
         cdef double tot = 0.0, nrm = 0.0
         for i in range(M):
             for j in range(N2):
-                A[i, j] = Jv[i, j] * jf[i, j]
-                tot += A[i, j]
+                A[i * N2 + j] = Jv[i, j] * jf[i, j]
+                tot += A[i * N2 + j]
         for j in range(N2):
-            A[M, j] = ph[j]
-            A[M + 1, j] = tp[j]
+            A[M * N2 + j] = ph[j]
+            A[(M + 1) * N2 + j] = tp[j]
             tot += ph[j] + tp[j]
         if not isfinite(tot):
             raise ConvergenceError("singular Newton matrix: non-finite entries")
         t[N2 - 1] = 1.0
-        cdef int* piv = <int*> malloc(N2 * sizeof(int))
-        if piv == NULL:
-            raise MemoryError()
-        info = solve_real(&A[0, 0], N2, &t[0], piv)
+        info = solve_real(A, N2, &t[0], self.piv)
         self.newton_solves += 1
-        free(piv)
         if info != 0:
             raise ConvergenceError("singular Newton matrix")
         for i in range(N2):
