@@ -19,7 +19,8 @@ result objects).  Each kernel is timed by a wrapper whose own cost (measured on 
 subtracted.  The point of the split: a compiled kernel can only remove time inside the kernels' numpy calls, so when
 the bookkeeping alone is above a target, the target needs the whole point loop compiled; and LAPACK's own time
 (``p'/p LAPACK``, ``dense Hill``) is a floor for the current algorithm that no compiled code lowers.  One core (BLAS
-threads pinned to 1).  Prints a table and writes bench/results/kernel_floor.json.
+threads pinned to 1).  Runs the pure-Python path (FLUTTERLAB_PURE_PYTHON=1): the analysis that led to the compiled
+kernels.  Prints a table and writes bench/results/kernel_floor.json.
 """
 
 from __future__ import annotations
@@ -32,6 +33,9 @@ import time
 from pathlib import Path
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+# the split it measures is the pure-Python path's (the compiled kernels of flutterlab.hbm._corrector and
+# flutterlab.stability._hill_track run the same arithmetic in one call per point: nothing to wrap)
+os.environ["FLUTTERLAB_PURE_PYTHON"] = "1"
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
