@@ -172,3 +172,18 @@ def test_continued_eigenpairs_are_lapacks():
         assert np.abs(nu[:, None] - ref[None, :]).min(axis=1).max() <= 1e-13 * scale
         assert np.abs(Q1 @ Phi - Phi * nu).max() <= 1e-13 * np.abs(Q1).sum(axis=0).max() * np.abs(Phi).max()
     assert eig_continue(np.diag([1.0, 1.0, 2.0]), np.array([1.0, 1.1, 2.0]), np.eye(3, dtype=complex)) is None
+
+
+@pytest.mark.parametrize("compiled_on", [True, False])
+def test_the_refined_fold_is_tracked_not_solved_densely(compiled_on):
+    """At a refined fold the critical exponent meets the fixed trivial one (a double root of the Hill determinant):
+    its iterates wander at the rounding floor and the track stalls.  The fold point's stalled track is accepted when
+    the only unconverged exponents lie within FOLD_NEAR * omega of the trivial one (hill_tracking.FOLD_NEAR), on both
+    paths: the rig diagram at H = 8 then needs no dense Hill matrix at all, and the fold's multiplier is 1 to the
+    accuracy any method has there (the dense method's own value moves by 1e-7 between two evaluations of the same
+    point: a double root's square-root sensitivity to rounding)."""
+    br, tr = _run("rig-cfg1-lee", 8, compiled_on, v_max=22.0, max_step=0.013)
+    assert tr.n_fold_rescued == 1 and tr.n_dense == 0 and tr.n_approximate == 0
+    fold = [p for p in br.points if p.kind == "fold"]
+    assert len(fold) == 1 and abs(fold[0].mu_max - 1.0) < 1e-6
+    assert "approximate" not in br.message

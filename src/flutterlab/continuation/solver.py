@@ -435,6 +435,8 @@ class Continuation:
         meas = LazyMeasures(states, self.system.n_dof)
         t0 = time.perf_counter()
         transient = trial or kind in ("fold", "stability-change")
+        if kind == "fold" and self._tracker is not None and hasattr(self._tracker, "mark_fold"):
+            self._tracker.mark_fold()  # its critical exponent sits at the trivial one (HillTracker FOLD_NEAR)
         fl = self._stability_eval(a, st.z[M], st.z[M + 1], dF=st.dF, states=states, s=st.s, transient=transient)
         self._t_stab += time.perf_counter() - t0
         return BranchPoint(s=st.s, V=float(st.z[M + 1]), omega=float(st.z[M]), coefficients=a, states=states,

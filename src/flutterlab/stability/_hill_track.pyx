@@ -404,12 +404,13 @@ cdef bint deep(list lam, const unsigned char* done, const double* last, int n, d
 
 def iterate(list lam, int fixed, list evaluate, set real, list mirror, TG, base, Cm, Bm, double omega,
             double tol_abs, int max_iter, bint stall, bint loose, bint split_pairs, bint merge_reals,
-            int stall_after, double stall_ratio, double rescue_mu, double deep_mu):
+            int stall_after, double stall_ratio, double rescue_mu, double deep_mu, double fold_near=0.0):
     """The iteration of HillTracker._track from ``done = ...`` to the end of its loop.
 
     ``lam`` (list of complex), ``evaluate``, ``real`` and ``mirror`` are changed in place as there.  Returns
-    ``(status, done, last, iterations, n_split, n_merged, n_rescued, n_eval)`` (n_eval: evaluations of p'/p, one per
-    root); status "ok", "stalled", "unconverged"
+    ``(status, done, last, iterations, n_split, n_merged, n_rescued, n_eval, n_fold)`` (n_eval: evaluations of p'/p,
+    one per root; n_fold: 1 when a stalled track was accepted at a refined fold, ``fold_near`` > 0: see
+    hill_tracking.FOLD_NEAR); status "ok", "stalled", "unconverged"
     (the two reasons of HillTracker._fail) or "error" (a numerical failure: the Python loop raises then).
     """
     cdef const double complex[:, ::1] tg = np.ascontiguousarray(TG, dtype=complex)
@@ -430,6 +431,8 @@ def iterate(list lam, int fixed, list evaluate, set real, list mirror, TG, base,
         free(done); free(last); free(last1); free(last2); free(Z); free(steps); free(has_step); free(before)
         raise MemoryError()
     cdef int i, j, c, q, it, iterations = 0, n_split = 0, n_merged = 0, n_rescued = 0, status = STATUS_OK, n_eval = 0
+    cdef int n_fold = 0
+    cdef bint at_trivial
     cdef double half = 0.5 * omega, a_st, d_i, cross, dz, near = 0.1 * omega
     cdef double complex g, sep, diff, st, li, cp
     cdef bint rescued, all_done, broke = False
@@ -516,12 +519,22 @@ def iterate(list lam, int fixed, list evaluate, set real, list mirror, TG, base,
             if stall and iterations >= stall_after:
                 for i in idx:
                     if not done[i] and last[i] > stall_ratio * last2[i]:
-                        if not deep(lam, done, last, n, omega, rescue_mu):
-                            status = STATUS_STALLED
-                            broke = True
-                        else:
+                        if deep(lam, done, last, n, omega, rescue_mu):
                             rescued = True
                             n_rescued += 1
+                        else:
+                            at_trivial = fold_near > 0 and fixed >= 0
+                            if at_trivial:
+                                for j in range(n):
+                                    if not done[j] and not cabs(<double complex> lam[j] - <double complex> lam[fixed]) <= fold_near:
+                                        at_trivial = False
+                                        break
+                            if at_trivial:  # a refined fold's critical exponent at the double root
+                                rescued = True
+                                n_fold += 1
+                            else:
+                                status = STATUS_STALLED
+                                broke = True
                         break
                 if broke:
                     break
@@ -562,7 +575,7 @@ def iterate(list lam, int fixed, list evaluate, set real, list mirror, TG, base,
         last_out = [last[i] for i in range(n)]
     finally:
         free(done); free(last); free(last1); free(last2); free(Z); free(steps); free(has_step); free(before)
-    return _STATUS[status], done_out, last_out, iterations, n_split, n_merged, n_rescued, n_eval
+    return _STATUS[status], done_out, last_out, iterations, n_split, n_merged, n_rescued, n_eval, n_fold
 
 
 cdef void _restart(int i, double h, unsigned char* done, double* last, double* last1, double* last2) noexcept:
@@ -727,7 +740,7 @@ cdef object class_pairs(list lam, double omega, bint distinct, object skip):
     return frozenset(out)
 
 
-def track(tr, a, double omega, double V, bint symmetric=True, bint predict_=True):
+def track(tr, a, double omega, double V, bint symmetric=True, bint predict_=True, bint at_fold=False):
     """HillTracker._track, compiled: the tracked exponents at this orbit (complex array), or None after
     ``tr._fail(reason)``; raises FloatingPointError on a numerical failure (as the Python one's numpy errors)."""
     TG, base, Cm, Bm, liou_ = tr._setup(a, omega, V)
@@ -772,11 +785,13 @@ def track(tr, a, double omega, double V, bint symmetric=True, bint predict_=True
     cdef bint stall = symmetric and not loose
     cdef bint split_pairs = symmetric and tr.split_pairs
     cdef double tol_abs = tr.tol * scale
-    status, done, last, iterations, n_split, n_merged, n_rescued, n_eval = iterate(
+    cdef double fold_near = _M.FOLD_NEAR * omega if at_fold and fx >= 0 else 0.0
+    status, done, last, iterations, n_split, n_merged, n_rescued, n_eval, n_fold = iterate(
         lam, fx, evaluate, real, mirror, TG, base, Cm, Bm, omega, tol_abs,
         tr.max_iter if symmetric else _M.ASYM_ITER * tr.max_iter, stall, loose, split_pairs, tr.merge_reals,
-        _M.STALL_AFTER, _M.STALL_RATIO, _M.RESCUE_MU, _M.DEEP_MU)
+        _M.STALL_AFTER, _M.STALL_RATIO, _M.RESCUE_MU, _M.DEEP_MU, fold_near)
     tr.iterations = iterations
+    tr.n_fold_rescued += n_fold
     tr.n_logderiv += n_eval
     tr.n_split += n_split
     tr.n_merged += n_merged
@@ -786,7 +801,7 @@ def track(tr, a, double omega, double V, bint symmetric=True, bint predict_=True
     if status != "ok":
         return tr._fail(status)
     loose_idx = {i_ for i_, d_ in enumerate(done) if not d_}  # the deep exponents left approximate
-    cdef int approximate = len(loose_idx)
+    cdef int approximate = 0 if n_fold else len(loose_idx)  # (a fold's critical exponent is not a deep one)
     cdef double loose_err = 0.0
     for i in loose_idx:
         loose_err += 10.0 * <double> last[i]

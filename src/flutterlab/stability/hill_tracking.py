@@ -135,6 +135,12 @@ STALL_RATIO = 0.5
 #: this many states: its small dense LU of the eigenvectors (unblocked C) would cost more than LAPACK's on large models
 COMPILED_MAX_STATE = 60
 
+#: at a refined fold the critical exponent meets the fixed trivial one in a double root of the Hill determinant, whose
+#: iterates wander at the rounding floor (about 1e-8 1/s on the rig at H = 8) and stall: a stalled track of the fold point
+#: is accepted when every exponent not converged lies within FOLD_NEAR * omega of the trivial one (a multiplier 1 to
+#: about 1e-7; the dense method gives 1 + 2e-9 there), instead of solving the dense Hill matrix
+FOLD_NEAR = 1e-6
+
 #: the compiled setup continues the eigenpairs of Q(V) by Newton from the last speed's (flutterlab.stability._hill_track.
 #: eig_continue; LAPACK where that fails): the same eigenvalues to rounding, 5 us instead of numpy eig's 30 us on the rig
 EIG_CONTINUATION = True
@@ -215,6 +221,9 @@ class HillTracker:
         #: (_split_pairs), real roots merged into a pair (_merge_reals), and tracks whose iteration ended with only
         #: deep exponents unconverged (RESCUE_MU; the track's later checks may still reject it)
         self.n_split = self.n_merged = self.n_rescued = 0
+        #: refined folds whose stalled track was accepted (FOLD_NEAR), and the flag that the next point is one
+        self.n_fold_rescued = 0
+        self._fold_next = False
         H, m = problem.harmonics, problem.m
         deg = problem.system.polynomial_degree
         #: the trivial exponent is exact (see module docstring): deflate it instead of tracking it
@@ -336,6 +345,10 @@ class HillTracker:
         RdR = np.linalg.solve(R, dR)  # R_k^-1 R_k'
         return inv.sum(axis=(1, 2)) - np.einsum("rkab,rkba->r", d, RdR)
 
+    def mark_fold(self):
+        """The next (transient) point is a refined fold: its critical exponent sits at the trivial one (FOLD_NEAR)."""
+        self._fold_next = True
+
     def _try_track(self, a, omega, V, **kw):
         """:meth:`_track`, with a numerical failure (singular matrix, 1/0) reported as None."""
         try:
@@ -352,8 +365,9 @@ class HillTracker:
         refinement, refined special points): they are tracked from the current state, which they
         do not change.
         """
+        at_fold, self._fold_next = self._fold_next, False
         if transient:
-            lam = self._try_track(a, omega, V, predict=False) if self._lam is not None else None
+            lam = self._try_track(a, omega, V, predict=False, at_fold=at_fold) if self._lam is not None else None
             if lam is None:
                 if not self.dense_allowed:
                     self.n_skipped += 1
@@ -716,9 +730,9 @@ class HillTracker:
         for i in ii[ok].tolist():
             done[i] = True
 
-    def _track(self, a, omega, V, symmetric: bool = True, predict: bool = True):
+    def _track(self, a, omega, V, symmetric: bool = True, predict: bool = True, at_fold: bool = False):
         if self._compiled:  # the same track, compiled (flutterlab.stability._hill_track.track)
-            return _compiled_track(self, a, omega, V, symmetric, predict)
+            return _compiled_track(self, a, omega, V, symmetric, predict, at_fold)
         TG, base, Cm, Bm, liou = self._setup(a, omega, V)
         start = self._lam
         pred = self._predict() if predict else None
@@ -759,6 +773,8 @@ class HillTracker:
         stall = symmetric and not loose
         split_pairs = symmetric and self.split_pairs
         tol_abs = self.tol * scale
+        fold_near = FOLD_NEAR * omega if at_fold and fixed is not None else 0.0
+        fold_rescued = False
         done = [i == fixed for i in range(n)]
         last = [0.0] * n  # size of each root's last step
         last1 = last2 = [0.0] * n  # with stall: the step sizes one and two iterations before
@@ -822,10 +838,14 @@ class HillTracker:
                 rescued = False
                 if stall and self.iterations >= STALL_AFTER and any(
                         not done[i] and last[i] > STALL_RATIO * last2[i] for i in idx):
-                    if not self._deep(lam, done, last, omega, RESCUE_MU):
+                    if self._deep(lam, done, last, omega, RESCUE_MU):
+                        self.n_rescued += 1  # only exponents that cannot matter stalled: accept them as approximate
+                    elif fold_near > 0 and all(done[i] or abs(lam[i] - lam[fixed]) <= fold_near for i in range(n)):
+                        self.n_fold_rescued += 1  # a refined fold's critical exponent at the double root
+                        fold_rescued = True
+                    else:
                         return self._fail("stalled")
-                    rescued = True  # only exponents that cannot matter stalled: accept them as approximate
-                    self.n_rescued += 1
+                    rescued = True
                 before = {i: lam[i] for i in steps} if split_pairs else None
                 for i, st in steps.items():
                     lam[i] = lam[i] - st
@@ -850,7 +870,7 @@ class HillTracker:
                 if not loose:
                     self.n_rescued += 1
         loose_idx = {i for i, d in enumerate(done) if not d}  # the deep exponents left approximate
-        approximate = len(loose_idx)
+        approximate = 0 if fold_rescued else len(loose_idx)  # (a fold's critical exponent is not a deep one)
         loose_err = sum(10.0 * last[i] for i in loose_idx)  # their error bound (see _deep), 1/s
         # sanity (plain Python: these lists are short): finite, none jumped to a shifted copy,
         # Liouville's sum kept, roots distinct, one exponent per class modulo i omega (a conjugate
