@@ -21,133 +21,13 @@ import math
 
 import numpy as np
 
-from libc.math cimport fabs, isfinite
+from libc.math cimport fabs, hypot, isfinite
 from libc.stdlib cimport free, malloc
 
 from ..errors import ConvergenceError
 
 
-cdef inline double cabs1(double complex x) noexcept nogil:
-    return fabs(x.real) + fabs(x.imag)
-
-
-cdef inline double nanmax(double a, double b) noexcept nogil:
-    """``max(a, b)`` that keeps a NaN (as numpy's ``max`` does)."""
-    if a != a or b != b:
-        return a + b
-    return a if a >= b else b
-
-
-cdef int lu_complex(double complex* A, int n, int* piv) noexcept nogil:
-    """LU with partial pivoting of the row-major ``n x n`` matrix ``A`` in place (``PA = LU``, unit L).
-
-    ``piv[k]`` is the row swapped with row k at step k.  Returns 0, or k + 1 at an exactly zero pivot."""
-    cdef int i, j, k, p
-    cdef double best, v
-    cdef double complex t, piv_inv, l
-    for k in range(n):
-        p = k
-        best = cabs1(A[k * n + k])
-        for i in range(k + 1, n):
-            v = cabs1(A[i * n + k])
-            if v > best:
-                best, p = v, i
-        piv[k] = p
-        if best == 0.0:
-            return k + 1
-        if p != k:
-            for j in range(n):
-                t = A[k * n + j]
-                A[k * n + j] = A[p * n + j]
-                A[p * n + j] = t
-        piv_inv = 1.0 / A[k * n + k]
-        for i in range(k + 1, n):
-            l = A[i * n + k] * piv_inv
-            A[i * n + k] = l
-            if l != 0:
-                for j in range(k + 1, n):
-                    A[i * n + j] -= l * A[k * n + j]
-    return 0
-
-
-cdef void lu_solve_complex(const double complex* LU, int n, const int* piv, double complex* x) noexcept nogil:
-    """``A x = b`` in place (``x`` holds b) from :func:`lu_complex`'s factors."""
-    cdef int i, j
-    cdef double complex t
-    for i in range(n):
-        if piv[i] != i:
-            t = x[i]
-            x[i] = x[piv[i]]
-            x[piv[i]] = t
-    for i in range(n):
-        t = x[i]
-        for j in range(i):
-            t -= LU[i * n + j] * x[j]
-        x[i] = t
-    for i in range(n - 1, -1, -1):
-        t = x[i]
-        for j in range(i + 1, n):
-            t -= LU[i * n + j] * x[j]
-        x[i] = t / LU[i * n + i]
-
-
-cdef void lu_solve_complex_t(const double complex* LU, int n, const int* piv, double complex* x) noexcept nogil:
-    """``A^T x = b`` in place from :func:`lu_complex`'s factors (``A^T = U^T L^T P``)."""
-    cdef int i, j
-    cdef double complex t
-    for i in range(n):  # U^T y = b
-        t = x[i]
-        for j in range(i):
-            t -= LU[j * n + i] * x[j]
-        x[i] = t / LU[i * n + i]
-    for i in range(n - 1, -1, -1):  # L^T w = y
-        t = x[i]
-        for j in range(i + 1, n):
-            t -= LU[j * n + i] * x[j]
-        x[i] = t
-    for i in range(n - 1, -1, -1):  # x = P^T w
-        if piv[i] != i:
-            t = x[i]
-            x[i] = x[piv[i]]
-            x[piv[i]] = t
-
-
-cdef int solve_real(double* A, int n, double* b, int* piv) noexcept nogil:
-    """``A x = b`` in place (``b`` becomes x; ``A`` its LU), partial pivoting by ``|x|``.  Returns 0, or k + 1 at an
-    exactly zero pivot (a singular matrix, as LAPACK's ``dgesv`` reports it)."""
-    cdef int i, j, k, p
-    cdef double best, v, t, l
-    for k in range(n):
-        p = k
-        best = fabs(A[k * n + k])
-        for i in range(k + 1, n):
-            v = fabs(A[i * n + k])
-            if v > best:
-                best, p = v, i
-        piv[k] = p
-        if best == 0.0:
-            return k + 1
-        if p != k:
-            for j in range(n):
-                t = A[k * n + j]
-                A[k * n + j] = A[p * n + j]
-                A[p * n + j] = t
-            t = b[k]
-            b[k] = b[p]
-            b[p] = t
-        for i in range(k + 1, n):
-            l = A[i * n + k] / A[k * n + k]
-            A[i * n + k] = l
-            if l != 0:
-                for j in range(k + 1, n):
-                    A[i * n + j] -= l * A[k * n + j]
-            b[i] -= l * b[k]
-    for i in range(n - 1, -1, -1):
-        t = b[i]
-        for j in range(i + 1, n):
-            t -= A[i * n + j] * b[j]
-        b[i] = t / A[i * n + i]
-    return 0
+include "../_dense.pxi"
 
 
 cdef double* _dalloc(Py_ssize_t k) except NULL:
@@ -265,7 +145,7 @@ cdef class Corrector:
         self.problem = problem
         sys_ = problem.system
         self.fdf = sys_.f_and_df_nl
-        cdef int n = problem.n, m = problem.m, H = problem.harmonics, i, j, q
+        cdef int n = problem.n, m = problem.m, H = problem.harmonics, j
         self.n, self.m, self.H = n, m, H
         self.R = 2 * H + 1
         self.M = m * self.R
@@ -325,7 +205,7 @@ cdef class Corrector:
         model gives them, else from the model's own function)."""
         if self.q_valid and self.qV == V:
             return 0
-        cdef int n = self.n, m = self.m, i, q
+        cdef int n = self.n, i, q
         cdef double pw = 1.0
         if self.qpoly:
             for i in range(n * n):
@@ -716,7 +596,7 @@ cdef class Corrector:
     cdef _result(self, z_, int it):
         """The converged point's record (numpy copies of the buffers), with its full-state coefficients
         ``Xhat_k = Y_k ahat_k`` in real form (2H+1, n) (HBMProblem.full_state)."""
-        R_, J_, dF_, Y_, W_, dWo_, dWV_ = self._arrays()
+        _, J_, dF_, Y_, W_, dWo_, dWV_ = self._arrays()
         cdef int n = self.n, m = self.m, H = self.H, k, i, j
         cdef const double[::1] z = z_
         cdef double complex acc, ahat

@@ -35,16 +35,7 @@ cdef enum:
 _STATUS = {STATUS_OK: "ok", STATUS_STALLED: "stalled", STATUS_UNCONVERGED: "unconverged", STATUS_ERROR: "error"}
 
 
-cdef inline double cabs1(double complex x) noexcept nogil:
-    return fabs(x.real) + fabs(x.imag)
-
-
-cdef inline double cabs(double complex x) noexcept nogil:
-    return hypot(x.real, x.imag)
-
-
-cdef inline bint cfinite(double complex x) noexcept nogil:
-    return isfinite(x.real) and isfinite(x.imag)
+include "../_dense.pxi"
 
 
 cdef int inverse_diagonal_blocks(double complex* A, int n, int m, double complex* D, double complex* Linv,
@@ -53,31 +44,10 @@ cdef int inverse_diagonal_blocks(double complex* A, int n, int m, double complex
     (A^-1)[k m + a, k m + b]``.  ``A`` is overwritten by its LU (partial pivoting, ``|Re| + |Im|`` pivots as LAPACK's
     ``zgetrf``), then by ``U^-1`` in its upper triangle; ``Linv`` receives ``L^-1``.  With ``PA = LU``,
     ``A^-1 = U^-1 L^-1 P``: 2/3 n^3 operations against the full inverse's 4/3.  Returns 0, or 1 when A is singular."""
-    cdef int i, j, k, p, q, r, a, b, c0
-    cdef double best, v
+    cdef int i, j, k, q, r, a, b, c0
     cdef double complex t, l
-    for k in range(n):
-        p = k
-        best = cabs1(A[k * n + k])
-        for i in range(k + 1, n):
-            v = cabs1(A[i * n + k])
-            if v > best:
-                best, p = v, i
-        piv[k] = p
-        if best == 0.0:
-            return 1
-        if p != k:
-            for j in range(n):
-                t = A[k * n + j]
-                A[k * n + j] = A[p * n + j]
-                A[p * n + j] = t
-        t = 1.0 / A[k * n + k]
-        for i in range(k + 1, n):
-            l = A[i * n + k] * t
-            A[i * n + k] = l
-            if l != 0:
-                for j in range(k + 1, n):
-                    A[i * n + j] -= l * A[k * n + j]
+    if lu_complex(A, n, piv):
+        return 1
     # perm[r] = the row of A that is row r of PA
     for r in range(n):
         perm[r] = r
@@ -276,7 +246,7 @@ def setup(df_, Q_, qn_, nu_, Phi_, nl_rows_, fourier_, double omega, int H):
     cdef const long[::1] rows = np.ascontiguousarray(nl_rows_, dtype=np.int64)
     cdef const double complex[:, ::1] F = fourier_
     cdef int m = df.shape[0], nt = df.shape[2], n = Q.shape[0], K = 2 * H + 1, L = 4 * H + 1
-    cdef int M = m * K, a, b, l, t, k, j, i, q, p
+    cdef int M = m * K, a, b, l, t, k, j, i
     cdef double complex acc
     G_ = np.empty((L, m, m), dtype=complex)
     cdef double complex[:, :, ::1] G = G_
@@ -305,54 +275,17 @@ def setup(df_, Q_, qn_, nu_, Phi_, nl_rows_, fourier_, double omega, int H):
     cdef int* piv = <int*> malloc(n * sizeof(int))
     Bm_ = np.empty((n, m), dtype=complex)
     cdef double complex[:, ::1] Bm = Bm_
-    cdef double best, v
-    cdef double complex tmp, lk
     cdef bint singular = False
     try:
         for i in range(n):
             for j in range(n):
                 LU[i * n + j] = Phi[i, j]
-        for k in range(n):
-            p = k
-            best = cabs1(LU[k * n + k])
-            for i in range(k + 1, n):
-                v = cabs1(LU[i * n + k])
-                if v > best:
-                    best, p = v, i
-            piv[k] = p
-            if best == 0.0:
-                singular = True
-                break
-            if p != k:
-                for j in range(n):
-                    tmp = LU[k * n + j]
-                    LU[k * n + j] = LU[p * n + j]
-                    LU[p * n + j] = tmp
-            tmp = 1.0 / LU[k * n + k]
-            for i in range(k + 1, n):
-                lk = LU[i * n + k] * tmp
-                LU[i * n + k] = lk
-                for j in range(k + 1, n):
-                    LU[i * n + j] -= lk * LU[k * n + j]
+        singular = lu_complex(LU, n, piv) != 0
         if not singular:
             for b in range(m):
                 for i in range(n):
                     x[i] = qn[i, b]
-                for i in range(n):
-                    if piv[i] != i:
-                        tmp = x[i]
-                        x[i] = x[piv[i]]
-                        x[piv[i]] = tmp
-                for i in range(n):
-                    tmp = x[i]
-                    for j in range(i):
-                        tmp -= LU[i * n + j] * x[j]
-                    x[i] = tmp
-                for i in range(n - 1, -1, -1):
-                    tmp = x[i]
-                    for j in range(i + 1, n):
-                        tmp -= LU[i * n + j] * x[j]
-                    x[i] = tmp / LU[i * n + i]
+                lu_solve_complex(LU, n, piv, x)
                 for i in range(n):
                     Bm[i, b] = x[i]
     finally:
@@ -430,7 +363,7 @@ def iterate(list lam, int fixed, list evaluate, set real, list mirror, TG, base,
     if not (done and last and last1 and last2 and Z and steps and has_step and before):
         free(done); free(last); free(last1); free(last2); free(Z); free(steps); free(has_step); free(before)
         raise MemoryError()
-    cdef int i, j, c, q, it, iterations = 0, n_split = 0, n_merged = 0, n_rescued = 0, status = STATUS_OK, n_eval = 0
+    cdef int i, j, c, it, iterations = 0, n_split = 0, n_merged = 0, n_rescued = 0, status = STATUS_OK, n_eval = 0
     cdef int n_fold = 0
     cdef bint at_trivial
     cdef double half = 0.5 * omega, a_st, d_i, cross, dz, near = 0.1 * omega
@@ -897,7 +830,7 @@ def eig_continue(Q_, nu_prev_, Phi_prev_):
     cdef const double[:, ::1] Q = np.ascontiguousarray(Q_, dtype=float)
     cdef const double complex[::1] nu_prev = np.ascontiguousarray(nu_prev_, dtype=complex)
     cdef const double complex[:, ::1] Pp = np.ascontiguousarray(Phi_prev_, dtype=complex)
-    cdef int n = Q.shape[0], nb = n + 1, e, it, i, j, k, p
+    cdef int n = Q.shape[0], nb = n + 1, e, it, i, j
     if nu_prev.shape[0] != n or Pp.shape[0] != n or Pp.shape[1] != n:
         return None
     nu_ = np.empty(n, dtype=complex)
@@ -909,8 +842,8 @@ def eig_continue(Q_, nu_prev_, Phi_prev_):
     cdef double complex* phi = <double complex*> malloc(n * sizeof(double complex))
     cdef double complex* w = <double complex*> malloc(n * sizeof(double complex))
     cdef int* piv = <int*> malloc(nb * sizeof(int))
-    cdef double qnorm = 0.0, colsum, pn, res, step, best, v, scale = 0.0, dmin
-    cdef double complex lam, acc, t, l
+    cdef double qnorm = 0.0, colsum, pn, res, scale = 0.0, dmin
+    cdef double complex lam, acc
     cdef bint ok = True, conv
     try:
         for j in range(n):
@@ -961,38 +894,10 @@ def eig_continue(Q_, nu_prev_, Phi_prev_):
                     A[n * nb + j] = w[j]
                 A[n * nb + n] = 0
                 # LU with partial pivoting and the solve
-                for k in range(nb):
-                    p = k
-                    best = cabs1(A[k * nb + k])
-                    for i in range(k + 1, nb):
-                        v = cabs1(A[i * nb + k])
-                        if v > best:
-                            best, p = v, i
-                    if best == 0.0:
-                        ok = False
-                        break
-                    if p != k:
-                        for j in range(nb):
-                            t = A[k * nb + j]
-                            A[k * nb + j] = A[p * nb + j]
-                            A[p * nb + j] = t
-                        t = b[k]
-                        b[k] = b[p]
-                        b[p] = t
-                    t = 1.0 / A[k * nb + k]
-                    for i in range(k + 1, nb):
-                        l = A[i * nb + k] * t
-                        if l != 0:
-                            for j in range(k + 1, nb):
-                                A[i * nb + j] -= l * A[k * nb + j]
-                            b[i] -= l * b[k]
-                if not ok:
+                if lu_complex(A, nb, piv):
+                    ok = False
                     break
-                for i in range(nb - 1, -1, -1):
-                    t = b[i]
-                    for j in range(i + 1, nb):
-                        t -= A[i * nb + j] * b[j]
-                    b[i] = t / A[i * nb + i]
+                lu_solve_complex(A, nb, piv, b)
                 for i in range(n):
                     phi[i] += b[i]
                 lam += b[n]
