@@ -46,7 +46,9 @@ checks that the install built it); the pure-Python fallback agrees with it as th
 changes: sdb 5.6e-14, idb 6.1e-13, pidb 4.7e-13, idb_two_modes none, pidb_mirror 1.1e-9 (leaving out the
 mirror-symmetric full-posterior means and sample sums, rounding noise about 0), arclength 1.8e-10, tr9_auto 7.2e-10
 outside the bands and 3.4e-8 in the ellipse bands; in the bands' stability probabilities (normal tails) at most 4.7e-9,
-and 3.4e-6 on tr9_auto.  Nothing but floats changed.
+and 3.4e-6 on tr9_auto.  Nothing but floats changed.  Then tr9_auto once more: TR9's 18 states get LAPACK's eigenpairs
+of Q(V) instead of their Newton continuation (EIG_CONTINUE_MAX_STATE): at most 6.5e-14 relative outside the bands'
+stability probabilities, 1.7e-11 in them.
 
 All re-recorded for their summaries only (2026-12-24, before the above): the default ``max_extensions`` is 4 (was 2) and the summaries
 carry new warnings (a parameter whose posterior sd is above 70 % of its prior's, the sampler's own warnings such as

@@ -142,8 +142,11 @@ COMPILED_MAX_STATE = 60
 FOLD_NEAR = 1e-6
 
 #: the compiled setup continues the eigenpairs of Q(V) by Newton from the last speed's (flutterlab.stability._hill_track.
-#: eig_continue; LAPACK where that fails): the same eigenvalues to rounding, 5 us instead of numpy eig's 30 us on the rig
+#: eig_continue; LAPACK where that fails): the same eigenvalues to rounding.  Its cost grows as n^4 (a bordered LU per
+#: pair and iteration), so only up to EIG_CONTINUE_MAX_STATE states: on the rig (6) 143 000 instructions per point
+#: against numpy eig's 30 us; at TR9's 18 states it would take about 1.5 ms against LAPACK's 0.07 ms
 EIG_CONTINUATION = True
+EIG_CONTINUE_MAX_STATE = 8
 
 #: more tracked exponents than this: the O(n^2) bookkeeping of a step runs on arrays instead of in Python
 #: (bit-identical results are kept for the small models, whose tests record them)
@@ -269,7 +272,7 @@ class HillTracker:
         Q, _, qn, _ = p.matrices(V)
         if self._compiled:  # the same pieces, compiled (flutterlab.stability._hill_track.setup)
             # the eigenpairs of Q(V) continued by Newton from the last speed's (LAPACK when that fails)
-            last = self._eig_last if EIG_CONTINUATION else None
+            last = self._eig_last if EIG_CONTINUATION and p.n <= EIG_CONTINUE_MAX_STATE else None
             eig = None if last is None else _compiled_eig_continue(Q, *last)
             if eig is None:
                 eig = _eig_real(Q)
