@@ -70,7 +70,7 @@ def _run(name, H, compiled_on, stability="hill", corrector_on=None, **kw):
         hill_tracking._compiled_enabled = saved
     tr = getattr(cont, "_tracker", None)
     if tr is not None:
-        assert tr._compiled == (compiled_on and tr.problem.m * (2 * H + 1) <= 40 and tr.problem.n <= 60)
+        assert tr._compiled == (compiled_on and tr.problem.m <= 3 and tr.problem.m * (2 * H + 1) <= 40 and tr.problem.n <= 60)
     return br, tr
 
 

@@ -407,7 +407,7 @@ class Continuation:
         p.remember_aft(z[: p.size], df)
         mats = self._corrector.last_matrices()
         if mats is not None and mats[0] == z[p.size + 1]:
-            p._mat_V = (float(mats[0]), mats[1])
+            p.remember_matrices(*mats)
 
     def _tangent(self, J, phase_row, t_prev):
         if self._corrector is not None:

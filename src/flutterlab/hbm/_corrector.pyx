@@ -67,6 +67,23 @@ cdef void _zcopy_out(const double complex* src, arr) except *:
         v[i] = src[i]
 
 
+cdef inline double complex _ahat(const double* z, int k, int j, int m) noexcept nogil:
+    """The complex amplitude ``ahat_k = c_k - i s_k`` of nonlinear DoF j (``a_0`` at k = 0) in ``z = [a.ravel(), ...]``
+    (harmonic-major real coefficients, :mod:`flutterlab.hbm.fourier`)."""
+    if k == 0:
+        return z[j]
+    return z[(2 * k - 1) * m + j] - 1j * z[(2 * k) * m + j]
+
+
+cdef inline double _project(const double* P, const double* f, int row, int i, int nt) noexcept nogil:
+    """Fourier coefficient ``row`` of the force samples of nonlinear DoF i: ``(P f_i)[row]`` (the AFT's analysis)."""
+    cdef double s = 0.0
+    cdef int t
+    for t in range(nt):
+        s += P[row * nt + t] * f[i * nt + t]
+    return s
+
+
 cdef class Corrector:
     """The compiled Newton corrector of one :class:`~flutterlab.hbm.residual.HBMProblem` (small models only).
 
@@ -244,7 +261,7 @@ cdef class Corrector:
         cdef double omega = z[M], V = z[M + 1]
         cdef int i, j, k, c, r, t, q, info, p
         cdef double complex acc, ahat, prod
-        cdef double sx, fv, dv, xv, s, Fv
+        cdef double sx, fv, dv, xv, s
         self.residual_evaluations += 1
         self._matrices(V)
         cdef double* Q = self.Q
@@ -365,48 +382,29 @@ cdef class Corrector:
         for i in range(M):
             for c in range(M):
                 J[i * W2 + c] = -dF[i * M + c]
+        cdef double complex dwv
         for k in range(H + 1):
             for i in range(m):
-                acc = 0
+                acc = 0  # W_k ahat_k, dW_k/domega ahat_k, dW_k/dV ahat_k
                 prod = 0
+                dwv = 0
                 for j in range(m):
-                    if k == 0:
-                        ahat = z[j]
-                    else:
-                        ahat = z[(2 * k - 1) * m + j] - 1j * z[(2 * k) * m + j]
+                    ahat = _ahat(z, k, j, m)
                     acc += Wk[(k * m + i) * m + j] * ahat
                     prod += dWo[(k * m + i) * m + j] * ahat
+                    dwv += dWV[(k * m + i) * m + j] * ahat
                 if k == 0:
-                    Fv = 0.0
-                    for t in range(nt):
-                        Fv += P[t] * f[i * nt + t]
-                    Rv[i] = acc.real - Fv
+                    Rv[i] = acc.real - _project(P, f, 0, i, nt)
                     J[i * W2 + M] = prod.real
+                    J[i * W2 + M + 1] = dwv.real
                 else:
                     r = (2 * k - 1) * m + i
-                    Fv = 0.0
-                    for t in range(nt):
-                        Fv += P[(2 * k - 1) * nt + t] * f[i * nt + t]
-                    Rv[r] = acc.real - Fv
-                    Fv = 0.0
-                    for t in range(nt):
-                        Fv += P[(2 * k) * nt + t] * f[i * nt + t]
-                    Rv[r + m] = -acc.imag - Fv
+                    Rv[r] = acc.real - _project(P, f, 2 * k - 1, i, nt)
+                    Rv[r + m] = -acc.imag - _project(P, f, 2 * k, i, nt)
                     J[r * W2 + M] = prod.real
                     J[(r + m) * W2 + M] = -prod.imag
-                prod = 0
-                for j in range(m):
-                    if k == 0:
-                        ahat = z[j]
-                    else:
-                        ahat = z[(2 * k - 1) * m + j] - 1j * z[(2 * k) * m + j]
-                    prod += dWV[(k * m + i) * m + j] * ahat
-                if k == 0:
-                    J[i * W2 + M + 1] = prod.real
-                else:
-                    r = (2 * k - 1) * m + i
-                    J[r * W2 + M + 1] = prod.real
-                    J[(r + m) * W2 + M + 1] = -prod.imag
+                    J[r * W2 + M + 1] = dwv.real
+                    J[(r + m) * W2 + M + 1] = -dwv.imag
                 # the real operator of W_k: [[Wr, Wi], [-Wi, Wr]] on [c_k; s_k]
                 for j in range(m):
                     acc = Wk[(k * m + i) * m + j]
@@ -599,15 +597,14 @@ cdef class Corrector:
         _, J_, dF_, Y_, W_, dWo_, dWV_ = self._arrays()
         cdef int n = self.n, m = self.m, H = self.H, k, i, j
         cdef const double[::1] z = z_
-        cdef double complex acc, ahat
+        cdef double complex acc
         X_ = np.empty((2 * H + 1, n))
         cdef double[:, ::1] X = X_
         for k in range(H + 1):
             for i in range(n):
                 acc = 0
                 for j in range(m):
-                    ahat = z[j] if k == 0 else z[(2 * k - 1) * m + j] - 1j * z[(2 * k) * m + j]
-                    acc += self.Y[(k * n + i) * m + j] * ahat
+                    acc += self.Y[(k * n + i) * m + j] * _ahat(&z[0], k, j, m)
                 if k == 0:
                     X[0, i] = acc.real
                 else:

@@ -344,6 +344,11 @@ class HBMProblem:
         corrector evaluates the AFT itself and hands its last samples over)."""
         self._df_last = (self.split(a).copy(), df)
 
+    def remember_matrices(self, V: float, matrices: tuple) -> None:
+        """Keep ``(Q, dQ/dV, q_n, dq_n/dV)`` of speed V [m/s] for :meth:`matrices` (the compiled corrector evaluates
+        Q(V) from its coefficients itself and hands the converged point's over)."""
+        self._mat_V = (float(V), matrices)
+
     def df_samples(self, a: np.ndarray) -> np.ndarray:
         """``df_nl/dx_n`` (m, m, n_time) at the AFT samples of the orbit ``a`` (2H+1, m).
 

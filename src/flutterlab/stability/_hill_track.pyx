@@ -25,6 +25,8 @@ from libc.stdlib cimport free, malloc
 
 #: largest m (2H+1) handled here (the rig at H = 8: 17; TR9 at H = 8 is 51 and keeps numpy's batched LAPACK inverse)
 MAX_BLOCK = 40
+#: most nonlinear DoFs m handled here (the receptances R_k are inverted by a fixed-size Gauss-Jordan, _small_inverse)
+MAX_NONLINEAR = 3
 
 cdef enum:
     STATUS_OK = 0
@@ -163,7 +165,7 @@ cdef int logderiv(double complex s, const double complex[:, ::1] TG, const doubl
         return 1
     # minus sum_k tr((A^-1_kk - I) R_k^-1 R_k')
     for k in range(K):
-        # R_k^-1 (m <= 3 here is not assumed: a small Gauss-Jordan on m x m)
+        # R_k^-1 by a small Gauss-Jordan (m <= MAX_NONLINEAR: the tracker checks it before it runs compiled)
         if m == 1:
             x = w.R[k]
             if x == 0:

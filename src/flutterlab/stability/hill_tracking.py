@@ -65,14 +65,15 @@ from .hill import CLASS_TOL_IM, CLASS_TOL_RE, hill_stability
 
 try:  # built by `pip install` (setup.py); optional, see flutterlab.hbm.compiled
     from ._hill_track import MAX_BLOCK as _COMPILED_MAX_BLOCK
+    from ._hill_track import MAX_NONLINEAR as _COMPILED_MAX_NONLINEAR
     from ._hill_track import configure as _compiled_configure
     from ._hill_track import eig_continue as _compiled_eig_continue
     from ._hill_track import from_exponents as _compiled_from_exponents
     from ._hill_track import setup as _compiled_setup
     from ._hill_track import track as _compiled_track
 except ImportError:  # pragma: no cover - an install without a C compiler
-    _compiled_track = _compiled_setup = _compiled_from_exponents = _compiled_configure = None
-    _COMPILED_MAX_BLOCK = 0
+    _compiled_track = _compiled_setup = _compiled_from_exponents = _compiled_configure = _compiled_eig_continue = None
+    _COMPILED_MAX_BLOCK = _COMPILED_MAX_NONLINEAR = 0
 
 __all__ = ["HillTracker"]
 
@@ -131,8 +132,8 @@ LIOUVILLE_VERIFY = 10
 STALL_AFTER = 5
 STALL_RATIO = 0.5
 
-#: the compiled track (flutterlab.stability._hill_track) runs on Hill problems with m (2H+1) <= its MAX_BLOCK and at most
-#: this many states: its small dense LU of the eigenvectors (unblocked C) would cost more than LAPACK's on large models
+#: the compiled track (flutterlab.stability._hill_track) runs on Hill problems with m (2H+1) <= its MAX_BLOCK, at most its
+#: MAX_NONLINEAR nonlinear DoFs and at most this many states: its small dense LU of the eigenvectors (unblocked C) would cost more than LAPACK's on large models
 COMPILED_MAX_STATE = 60
 
 #: at a refined fold the critical exponent meets the fixed trivial one in a double root of the Hill determinant, whose
@@ -243,7 +244,7 @@ class HillTracker:
         sys_ = problem.system
         self._nl_rows = np.asarray(sys_.nl_state_index)
         #: the root iteration runs compiled (flutterlab.stability._hill_track) on small Hill problems
-        self._compiled = (_compiled_track is not None and _compiled_enabled()
+        self._compiled = (_compiled_track is not None and _compiled_enabled() and m <= _COMPILED_MAX_NONLINEAR
                           and m * (2 * H + 1) <= _COMPILED_MAX_BLOCK and problem.n <= COMPILED_MAX_STATE)
 
     def reset(self):
