@@ -127,6 +127,7 @@ def test_compiled_logderiv_equals_the_python_one():
         p = cont.problem
         a = rng.normal(size=(2 * H + 1, p.m)) * 0.05
         tr = hill_tracking.HillTracker(p)
+        assert tr._compiled  # so that _setup below is the compiled one
         p.residual(a, 12.0, 20.0 if name != "tr9" else 200.0)  # the AFT samples of this orbit
         TG, base, Cm, Bm, liou = tr._setup(a, 12.0, 20.0 if name != "tr9" else 200.0)
         tr._compiled = False
