@@ -70,7 +70,10 @@ def _run(name, H, compiled_on, stability="hill", corrector_on=None, **kw):
         hill_tracking._compiled_enabled = saved
     tr = getattr(cont, "_tracker", None)
     if tr is not None:
-        assert tr._compiled == (compiled_on and tr.problem.m <= 3 and tr.problem.m * (2 * H + 1) <= 40 and tr.problem.n <= 60)
+        # compiled where its blocks are at most 40 rows: m(2H+1), or m(H+1) for the harmonic families of symmetric
+        # orbits (tests/test_symmetry.py)
+        assert tr._compiled == (compiled_on and tr.problem.m <= 3 and tr.problem.m * (H + 1) <= 40 and tr.problem.n <= 60)
+        assert tr._compiled_full == (tr._compiled and tr.problem.m * (2 * H + 1) <= 40)
     return br, tr
 
 

@@ -9,7 +9,8 @@ the stall rule, the pair repairs (``_split_pairs``, ``_merge_reals``) and the re
 same order and with the same tests as the Python loop, which stays the reference (tests/test_compiled.py).  The
 ``m (2H+1)``-square matrices ``A`` are inverted by an LU with partial pivoting (``|Re| + |Im|`` pivots, as LAPACK's
 ``zgetrf``); a singular matrix, a division by zero or a non-finite value ends the track as a numerical failure, as
-numpy's floating-point errors do in the Python loop.  For small Hill problems only (``m (2H+1) <= MAX_BLOCK``).
+numpy's floating-point errors do in the Python loop.  For small Hill problems only (``m (2H+1) <= MAX_BLOCK``, or
+``m (H+1) <= MAX_BLOCK`` at symmetric orbits, whose ``A`` splits into the even and the odd harmonics: ``split``).
 """
 
 import math
@@ -23,7 +24,8 @@ cdef extern from "complex.h" nogil:
     double complex cexp(double complex)
 from libc.stdlib cimport free, malloc
 
-#: largest m (2H+1) handled here (the rig at H = 8: 17; TR9 at H = 8 is 51 and keeps numpy's batched LAPACK inverse)
+#: largest block m (2H+1) handled here (the rig at H = 8: 17); TR9 at H = 8 (51) only at its symmetric orbits, in blocks of
+#: 27 and 24 rows (its other orbits keep numpy's batched LAPACK inverse)
 MAX_BLOCK = 40
 #: most nonlinear DoFs m handled here (the receptances R_k are inverted by a fixed-size Gauss-Jordan, _small_inverse)
 MAX_NONLINEAR = 3
@@ -103,6 +105,8 @@ cdef class _Work:
     cdef double complex* D       # (K, m, m) diagonal blocks of A^-1
     cdef int* piv                # (M,)
     cdef int* perm               # (M,)
+    cdef int* fam                # (K,) harmonic positions of one family (split)
+    cdef double complex* Df      # (K, m, m) diagonal blocks of one family's inverse (split)
 
     def __cinit__(self, int K, int nq, int m):
         cdef int M = K * m
@@ -114,21 +118,26 @@ cdef class _Work:
         self.D = <double complex*> malloc(K * m * m * sizeof(double complex))
         self.piv = <int*> malloc(M * sizeof(int))
         self.perm = <int*> malloc(M * sizeof(int))
-        if not (self.inv and self.R and self.dR and self.A and self.Linv and self.D and self.piv and self.perm):
+        self.fam = <int*> malloc(K * sizeof(int))
+        self.Df = <double complex*> malloc(K * m * m * sizeof(double complex))
+        if not (self.inv and self.R and self.dR and self.A and self.Linv and self.D and self.piv and self.perm
+                and self.fam and self.Df):
             raise MemoryError()
 
     def __dealloc__(self):
         free(self.inv); free(self.R); free(self.dR); free(self.A); free(self.Linv); free(self.D); free(self.piv)
-        free(self.perm)
+        free(self.perm); free(self.fam); free(self.Df)
 
 
 cdef int logderiv(double complex s, const double complex[:, ::1] TG, const double complex[:, ::1] base,
                   const double complex[:, ::1] Cm, const double complex[:, ::1] Bm, _Work w,
-                  double complex* out) noexcept:
-    """``p'(s)/p(s)`` (HillTracker._logderiv for one s).  Returns 0, or 1 on a numerical failure."""
+                  double complex* out, bint split=False) noexcept:
+    """``p'(s)/p(s)`` (HillTracker._logderiv for one s).  Returns 0, or 1 on a numerical failure.  ``split``: the
+    even and the odd harmonics are decoupled (a symmetric orbit, HillTracker._families_of), and ``A`` is inverted
+    family by family (two LUs of about M / 2 rows instead of one of M)."""
     cdef int K = base.shape[0], nq = base.shape[1], m = Cm.shape[0]
     cdef int M = K * m
-    cdef int k, i, a, b, c, j, q
+    cdef int k, i, a, b, c, j, q, par, nf, Mf, p, r
     cdef double complex tot = 0, x, acc, dacc
     cdef double complex RdR[3][3]
     cdef double complex ri[3][3]
@@ -153,16 +162,41 @@ cdef int logderiv(double complex s, const double complex[:, ::1] TG, const doubl
                 w.R[(k * m + a) * m + b] = acc
                 w.dR[(k * m + a) * m + b] = dacc
     # A = I - T_G D_R: block (k, j) = delta_kj I - G_{k-j} R_j
-    for i in range(M):
-        for j in range(K):
-            for c in range(m):
-                acc = 0
-                for b in range(m):
-                    acc += TG[i, j * m + b] * w.R[(j * m + b) * m + c]
-                w.A[i * M + j * m + c] = -acc
-        w.A[i * M + i] += 1.0
-    if inverse_diagonal_blocks(w.A, M, m, w.D, w.Linv, w.piv, w.perm):
-        return 1
+    if split:  # block diagonal in the two families of harmonics k - H even / odd: each on its own
+        for par in range(2):
+            nf = 0
+            for k in range(K):
+                if ((k + (K - 1) // 2) & 1) == par:  # harmonic k - H even (par 0) or odd (par 1)
+                    w.fam[nf] = k
+                    nf += 1
+            Mf = nf * m
+            for p in range(nf):
+                for a in range(m):
+                    i = w.fam[p] * m + a
+                    for q in range(nf):
+                        j = w.fam[q]
+                        for c in range(m):
+                            acc = 0
+                            for b in range(m):
+                                acc += TG[i, j * m + b] * w.R[(j * m + b) * m + c]
+                            w.A[(p * m + a) * Mf + q * m + c] = -acc
+                    w.A[(p * m + a) * Mf + p * m + a] += 1.0
+            if inverse_diagonal_blocks(w.A, Mf, m, w.Df, w.Linv, w.piv, w.perm):
+                return 1
+            for p in range(nf):
+                for r in range(m * m):
+                    w.D[w.fam[p] * m * m + r] = w.Df[p * m * m + r]
+    else:
+        for i in range(M):
+            for j in range(K):
+                for c in range(m):
+                    acc = 0
+                    for b in range(m):
+                        acc += TG[i, j * m + b] * w.R[(j * m + b) * m + c]
+                    w.A[i * M + j * m + c] = -acc
+            w.A[i * M + i] += 1.0
+        if inverse_diagonal_blocks(w.A, M, m, w.D, w.Linv, w.piv, w.perm):
+            return 1
     # minus sum_k tr((A^-1_kk - I) R_k^-1 R_k')
     for k in range(K):
         # R_k^-1 by a small Gauss-Jordan (m <= MAX_NONLINEAR: the tracker checks it before it runs compiled)
@@ -232,9 +266,12 @@ cdef int _small_inverse(const double complex* R, int m, double complex out[3][3]
     return 0
 
 
-def setup(df_, Q_, qn_, nu_, Phi_, nl_rows_, fourier_, double omega, int H):
+def setup(df_, Q_, qn_, nu_, Phi_, nl_rows_, fourier_, double omega, int H, double sym_tol=-1.0):
     """The pieces of p'/p at one orbit (HillTracker._setup_new after the eigen-decomposition ``nu, Phi`` of Q(V)):
-    ``(TG, base, Cm, Bm, liou)``.
+    ``(TG, base, Cm, Bm, liou, split)``.
+
+    ``split``: the odd-l coefficients ``G_l`` are at most ``sym_tol`` of the largest (a symmetric orbit,
+    HillTracker._families_of); they are then set to zero, and the even and odd harmonics decouple.
 
     ``G_l = sum_t fourier[l, t] df(t)`` (the Fourier coefficients of ``df_nl/dx_n`` on the orbit, l = -2H..2H),
     ``TG`` the block-Toeplitz matrix ``[G_{k-j}]`` (m(2H+1) square), ``Cm = E_v Phi``, ``Bm = Phi^-1 q_n`` (an LU of
@@ -259,6 +296,21 @@ def setup(df_, Q_, qn_, nu_, Phi_, nl_rows_, fourier_, double omega, int H):
                 for t in range(nt):
                     acc += F[l, t] * df[a, b, t]
                 G[l, a, b] = acc
+    cdef double big = 0.0, odd = 0.0, g
+    for l in range(L):
+        for a in range(m):
+            for b in range(m):
+                g = cabs(G[l, a, b])
+                if g > big:
+                    big = g
+                if (l & 1) and g > odd:  # l - 2H odd
+                    odd = g
+    cdef bint split = sym_tol >= 0.0 and odd <= sym_tol * big
+    if split:
+        for l in range(1, L, 2):
+            for a in range(m):
+                for b in range(m):
+                    G[l, a, b] = 0
     TG_ = np.empty((M, M), dtype=complex)
     cdef double complex[:, ::1] TG = TG_
     for k in range(K):
@@ -305,12 +357,12 @@ def setup(df_, Q_, qn_, nu_, Phi_, nl_rows_, fourier_, double omega, int H):
     for k in range(K):
         for i in range(n):
             base[k, i] = 1j * omega * (k - H) - nu[i]
-    return TG_, base_, Cm_, Bm_, liou
+    return TG_, base_, Cm_, Bm_, liou, split
 
 
-def logderivs(svals, TG, base, Cm, Bm):
-    """p'/p at each of ``svals`` (for the tests: HillTracker._logderiv's arguments); raises FloatingPointError
-    where the Python version raises a numerical error."""
+def logderivs(svals, TG, base, Cm, Bm, bint split=False):
+    """p'/p at each of ``svals`` (for the tests: HillTracker._logderiv's arguments; ``split`` as HillTracker._families
+    is not None); raises FloatingPointError where the Python version raises a numerical error."""
     cdef const double complex[:, ::1] tg = np.ascontiguousarray(TG, dtype=complex)
     cdef const double complex[:, ::1] bs = np.ascontiguousarray(base, dtype=complex)
     cdef const double complex[:, ::1] cm = np.ascontiguousarray(Cm, dtype=complex)
@@ -319,7 +371,7 @@ def logderivs(svals, TG, base, Cm, Bm):
     out = np.empty(len(svals), dtype=complex)
     cdef double complex g
     for q, s in enumerate(svals):
-        if logderiv(complex(s), tg, bs, cm, bm, w, &g):
+        if logderiv(complex(s), tg, bs, cm, bm, w, &g, split):
             raise FloatingPointError("numerical failure in p'/p")
         out[q] = g
     return out
@@ -339,7 +391,8 @@ cdef bint deep(list lam, const unsigned char* done, const double* last, int n, d
 
 def iterate(list lam, int fixed, list evaluate, set real, list mirror, TG, base, Cm, Bm, double omega,
             double tol_abs, int max_iter, bint stall, bint loose, bint split_pairs, bint merge_reals,
-            int stall_after, double stall_ratio, double rescue_mu, double deep_mu, double fold_near=0.0):
+            int stall_after, double stall_ratio, double rescue_mu, double deep_mu, double fold_near=0.0,
+            bint split=False):
     """The iteration of HillTracker._track from ``done = ...`` to the end of its loop.
 
     ``lam`` (list of complex), ``evaluate``, ``real`` and ``mirror`` are changed in place as there.  Returns
@@ -386,7 +439,7 @@ def iterate(list lam, int fixed, list evaluate, set real, list mirror, TG, base,
             for i in idx:
                 li = Z[i]
                 n_eval += 1
-                if logderiv(li, tg, bs, cm, bm, w, &g):
+                if logderiv(li, tg, bs, cm, bm, w, &g, split):
                     status = STATUS_ERROR
                     broke = True
                     break
@@ -724,7 +777,7 @@ def track(tr, a, double omega, double V, bint symmetric=True, bint predict_=True
     status, done, last, iterations, n_split, n_merged, n_rescued, n_eval, n_fold = iterate(
         lam, fx, evaluate, real, mirror, TG, base, Cm, Bm, omega, tol_abs,
         tr.max_iter if symmetric else _M.ASYM_ITER * tr.max_iter, stall, loose, split_pairs, tr.merge_reals,
-        _M.STALL_AFTER, _M.STALL_RATIO, _M.RESCUE_MU, _M.DEEP_MU, fold_near)
+        _M.STALL_AFTER, _M.STALL_RATIO, _M.RESCUE_MU, _M.DEEP_MU, fold_near, tr._families is not None)
     tr.iterations = iterations
     tr.n_fold_rescued += n_fold
     tr.n_logderiv += n_eval

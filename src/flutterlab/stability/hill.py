@@ -29,7 +29,34 @@ import numpy as np
 from ..errors import ParameterError
 from .floquet import Floquet, from_exponents, from_multipliers
 
-__all__ = ["select_exponents", "hill_matrix", "hill_stability", "koopman_stability", "koopman_monodromy", "central_weights"]
+__all__ = ["select_exponents", "hill_matrix", "hill_stability", "koopman_stability", "koopman_monodromy", "central_weights",
+           "harmonic_families"]
+
+#: the even and odd harmonics decouple when df_nl/dx_n couples them by at most SYMMETRY_TOL of its largest entry (see
+#: harmonic_families); dropping a coupling that small moves an exponent by about that relative amount, far below the
+#: Hill root tracker's 1e-10 (measured on TR9 at H = 8: 1e-16 to 4e-16 along both branches)
+SYMMETRY_TOL = 1e-13
+
+
+def harmonic_families(dF: np.ndarray, harmonics: int, m: int):
+    """The even- and odd-harmonic indices of the real Fourier basis, ``(even, odd)``, when ``dF`` does not couple them.
+
+    An orbit with the half-period symmetry ``x(t + T/2) = -x(t)`` (odd harmonics only) under an odd nonlinearity
+    (``f(-x) = -f(x)``: TR9's gimbal springs, cubic stiffness) has ``df_nl/dx_n`` with even harmonics only, and its
+    Galerkin matrix ``dF`` (``(2H+1) m`` square, harmonic-major; index 0 the mean, ``2h-1, 2h`` the cosine and sine
+    of harmonic h) couples harmonic k with harmonic j only when ``k - j`` is even.  The linear part of the Hill
+    matrix couples only the cosine and sine of one harmonic, so the Hill matrix then splits into an even block and an
+    odd block (the Floquet problem of the half-period map and its shift by ``i omega``): their eigenvalues together
+    are its eigenvalues, for a quarter of the cost.  None when some coupling exceeds ``SYMMETRY_TOL`` of the largest
+    entry of ``dF``.
+    """
+    R = 2 * harmonics + 1
+    h = (np.arange(R) + 1) // 2
+    even, odd = np.flatnonzero(h % 2 == 0), np.flatnonzero(h % 2 == 1)
+    dF4 = np.asarray(dF).reshape(R, m, R, m)
+    big = float(np.max(np.abs(dF4))) if dF4.size else 0.0
+    cross = max(float(np.max(np.abs(dF4[even][:, :, odd]))), float(np.max(np.abs(dF4[odd][:, :, even]))))
+    return (even, odd) if cross <= SYMMETRY_TOL * big else None
 
 
 def hill_matrix(problem, dF: np.ndarray, omega: float, V: float) -> np.ndarray:
@@ -83,20 +110,43 @@ def hill_stability(problem, dF: np.ndarray, omega: float, V: float, hill: np.nda
     """
     if hill is None:
         hill = hill_matrix(problem, dF, omega, V)
+    n = problem.n
+    families = harmonic_families(dF, problem.harmonics, problem.m)
+    # the rows of each harmonic family (all of them when the families are coupled)
+    blocks = [np.arange(hill.shape[0])] if families is None else [
+        (idx[:, None] * n + np.arange(n)[None, :]).ravel() for idx in families]
     if sorting in ("weight", "hybrid"):
-        lam, vec = np.linalg.eig(hill)  # LAPACK geev (numpy: no scipy.linalg import on a branch's path)
+        lam, vec = _eig_blocks(hill, blocks)
         score = central_weights(vec, problem.harmonics, problem.n)
         pick = select_exponents(lam, score, omega, problem.n)
         if sorting == "hybrid":
             pick = central_copies(lam, pick, omega)
         return from_exponents(lam[pick], 2.0 * np.pi / omega, "hill")
     elif sorting == "imag":
-        lam = np.linalg.eigvals(hill)
+        lam = np.concatenate([np.linalg.eigvals(hill[np.ix_(b, b)]) for b in blocks]) if len(blocks) > 1 \
+            else np.linalg.eigvals(hill)
         score = -np.abs(lam.imag)
     else:
         raise ParameterError(f"Hill sorting must be 'hybrid', 'weight' or 'imag', got {sorting!r}")
     pick = select_exponents(lam, score, omega, problem.n)
     return from_exponents(lam[pick], 2.0 * np.pi / omega, "hill")
+
+
+def _eig_blocks(hill: np.ndarray, blocks: list):
+    """Eigenvalues and right eigenvectors of ``hill``, block by block over the decoupled row sets ``blocks`` (LAPACK
+    geev through numpy: no scipy.linalg import on a branch's path); each eigenvector is zero outside its block."""
+    if len(blocks) == 1:
+        return np.linalg.eig(hill)
+    N = hill.shape[0]
+    lam = np.empty(N, dtype=complex)
+    vec = np.zeros((N, N), dtype=complex)
+    col = 0
+    for b in blocks:
+        lb, vb = np.linalg.eig(hill[np.ix_(b, b)])
+        lam[col:col + b.size] = lb
+        vec[b, col:col + b.size] = vb
+        col += b.size
+    return lam, vec
 
 
 #: two exponents are copies of one class (lambda + i k omega, k != 0) when, relative to omega, their

@@ -49,6 +49,10 @@ A track that would fail (stalled or unconverged) is accepted when every exponent
 deep inside the unit circle (``RESCUE_MU``), and the branch's message says at how many points exponents were
 left approximate.  On small Hill matrices (``ASYM_SKIP_ROWS``) a failed symmetric track goes to the dense method
 at once instead of the asymmetric retry.
+
+At a symmetric orbit (odd harmonics only, odd nonlinearity: TR9) the Fourier coefficients ``G_l`` vanish for odd l,
+``I - T_G D_R`` is block diagonal in the even and the odd harmonics, and p'/p is computed block by block
+(:meth:`HillTracker._families_of`; :func:`flutterlab.stability.hill.harmonic_families` for the dense method).
 """
 
 from __future__ import annotations
@@ -61,7 +65,7 @@ import numpy as np
 from .._assignment import min_cost_assignment
 from .._lagrange import lagrange_extrapolate
 from .floquet import Floquet, from_exponents
-from .hill import CLASS_TOL_IM, CLASS_TOL_RE, hill_stability
+from .hill import CLASS_TOL_IM, CLASS_TOL_RE, SYMMETRY_TOL, hill_stability
 
 try:  # built by `pip install` (setup.py); optional, see flutterlab.hbm.compiled
     from ._hill_track import MAX_BLOCK as _COMPILED_MAX_BLOCK
@@ -240,12 +244,22 @@ class HillTracker:
         kk = self._kc[:, None] - self._kc[None, :]  # k - j
         self._toep_idx = kk + 2 * H
         self._eye = np.eye(m * (2 * H + 1))
+        # the rows of I - T_G D_R (harmonic k = -H..H major, m DoFs each) and the harmonic positions of the even and
+        # the odd harmonics, for symmetric orbits (_families_of); _families is that of the last setup (None: coupled)
+        self._family_rows = tuple(
+            ((ks[:, None] * m + np.arange(m)[None, :]).ravel(), ks)
+            for ks in (np.flatnonzero(self._kc % 2 == 0), np.flatnonzero(self._kc % 2 != 0)))
+        self._families = None
         self._copies = 1j * np.array([-1.0, 0.0, 1.0])
         sys_ = problem.system
         self._nl_rows = np.asarray(sys_.nl_state_index)
-        #: the root iteration runs compiled (flutterlab.stability._hill_track) on small Hill problems
+        #: the root iteration runs compiled (flutterlab.stability._hill_track) on small Hill problems: always when
+        #: m(2H+1) <= its MAX_BLOCK, and at the symmetric orbits (_families_of) of models whose larger Hill problems
+        #: split into two blocks of at most m(H+1) <= MAX_BLOCK rows (TR9 at H = 8: 27 and 24 of 51); the others
+        #: take numpy's batched LAPACK (with the compiled setup)
         self._compiled = (_compiled_track is not None and _compiled_enabled() and m <= _COMPILED_MAX_NONLINEAR
-                          and m * (2 * H + 1) <= _COMPILED_MAX_BLOCK and problem.n <= COMPILED_MAX_STATE)
+                          and m * (H + 1) <= _COMPILED_MAX_BLOCK and problem.n <= COMPILED_MAX_STATE)
+        self._compiled_full = self._compiled and m * (2 * H + 1) <= _COMPILED_MAX_BLOCK
 
     def reset(self):
         """Forget the tracked exponents: the next point is solved densely and seeds the tracking again."""
@@ -278,13 +292,18 @@ class HillTracker:
             if eig is None:
                 eig = _eig_real(Q)
             self._eig_last = eig
-            return _compiled_setup(df, Q, qn, eig[0], eig[1], self._nl_rows, self._fourier, float(omega), H)
+            TG, base, Cm, Bm, liou, split = _compiled_setup(df, Q, qn, eig[0], eig[1], self._nl_rows, self._fourier,
+                                                            float(omega), H, SYMMETRY_TOL)
+            self._families = self._family_rows if split else None
+            return TG, base, Cm, Bm, liou
         if m == 1:
             G = self._fourier @ df[0, 0]  # (4H+1,)
+            G = self._families_of(G)
             TG = G[self._toep_idx]
             G0 = G[2 * H].reshape(1, 1)
         else:
             G = np.einsum("lt,ijt->lij", self._fourier, df)  # (4H+1, m, m)
+            G = self._families_of(G)
             TG = G[self._toep_idx]  # (2H+1, 2H+1, m, m): block (k, j) = G_{k-j}
             TG = TG.transpose(0, 2, 1, 3).reshape((2 * H + 1) * m, (2 * H + 1) * m)
             G0 = G[2 * H]
@@ -297,6 +316,21 @@ class HillTracker:
         liou = self._liouville(Q, qn, G0)
         base = 1j * omega * self._kc[:, None] - nu[None, :]  # (K, n): 1/(s + base) is the resolvent
         return TG, base, Cm, Bm, liou
+
+    def _families_of(self, G):
+        """The Fourier coefficients ``G_l`` (l = -2H..2H) with the odd ones set to zero when they are at most
+        ``SYMMETRY_TOL`` of the largest (a symmetric orbit, see :func:`flutterlab.stability.hill.harmonic_families`):
+        ``I - T_G D_R`` then splits into the even and the odd harmonics, and :attr:`_families` holds the rows of each
+        (None when they are coupled).  p'/p is the sum over the two blocks, each a quarter of the work of the whole."""
+        odd = (self._l % 2) != 0
+        big = float(np.max(np.abs(G)))
+        if float(np.max(np.abs(G[odd]))) > SYMMETRY_TOL * big:
+            self._families = None
+            return G
+        self._families = self._family_rows
+        G = G.copy()
+        G[odd] = 0.0
+        return G
 
     def _mean_jacobian(self, a):
         """``G_0`` (m, m): the mean of ``df_nl/dx_n`` over the orbit ``a`` (AFT samples)."""
@@ -319,6 +353,18 @@ class HillTracker:
         blocks = np.arange(M // m)
         return inv.reshape(r, M // m, m, M // m, m)[:, blocks, :, blocks, :].transpose(1, 0, 2, 3)
 
+    def _inverse_diagonals_split(self, A, m):
+        """:meth:`_inverse_diagonals` of ``A`` (r, M, M), family by family when the harmonics decouple
+        (:attr:`_families`: A is then block diagonal in them, and so is its inverse)."""
+        fam = self._families
+        if fam is None:
+            return self._inverse_diagonals(A, m)
+        r, M, _ = A.shape
+        out = np.empty((r, M // m) if m == 1 else (r, M // m, m, m), dtype=complex)
+        for rows, ks in fam:
+            out[:, ks] = self._inverse_diagonals(A[:, rows[:, None], rows[None, :]], m)
+        return out
+
     def _logderiv(self, svals, omega, TG, base, Cm, Bm):
         """p'(s)/p(s) of the Hill characteristic polynomial at each of ``svals``.
 
@@ -335,7 +381,7 @@ class HillTracker:
             R = inv @ res  # (r, K)
             dlogR = -((inv * inv) @ res) / R
             A = self._eye[None] - TG[None] * R[:, None, :]
-            d = self._inverse_diagonals(A, 1)
+            d = self._inverse_diagonals_split(A, 1)
             return inv.sum(axis=(1, 2)) - np.sum((d - 1.0) * dlogR, axis=1)
         K = len(self._kc)
         CB = Cm[None, None] * inv[:, :, None, :]  # (r, K, m, n)
@@ -344,7 +390,7 @@ class HillTracker:
         # T_G D_R: block (k, j) = G_{k-j} R_j, one batched product over j
         TGt = TG.reshape(K, m, K, m).transpose(2, 0, 1, 3).reshape(K, M, m)  # (j, (k, a), b)
         TDR = (TGt[None] @ R).transpose(0, 2, 1, 3).reshape(r_, M, M)  # (r, (k, a), (j, c))
-        d = self._inverse_diagonals(self._eye[None] - TDR, m)  # (r, K, m, m)
+        d = self._inverse_diagonals_split(self._eye[None] - TDR, m)  # (r, K, m, m)
         d = d - np.eye(m)
         RdR = np.linalg.solve(R, dR)  # R_k^-1 R_k'
         return inv.sum(axis=(1, 2)) - np.einsum("rkab,rkba->r", d, RdR)
@@ -735,7 +781,8 @@ class HillTracker:
             done[i] = True
 
     def _track(self, a, omega, V, symmetric: bool = True, predict: bool = True, at_fold: bool = False):
-        if self._compiled:  # the same track, compiled (flutterlab.stability._hill_track.track)
+        # the same track, compiled (flutterlab.stability._hill_track.track), where its blocks are small
+        if self._compiled and (self._compiled_full or (self._setup(a, omega, V) and self._families is not None)):
             return _compiled_track(self, a, omega, V, symmetric, predict, at_fold)
         TG, base, Cm, Bm, liou = self._setup(a, omega, V)
         start = self._lam

@@ -1,0 +1,129 @@
+"""Symmetric orbits: the Hill problem split into its even and odd harmonics (issue #13, target 3a).
+
+An orbit with the half-period symmetry ``x(t + T/2) = -x(t)`` under an odd nonlinearity (TR9's gimbal springs) has
+``df_nl/dx_n`` with even harmonics only, so the Hill matrix and the condensed ``I - T_G D_R`` of the root tracker are
+block diagonal in the even and the odd harmonics (flutterlab.stability.hill.harmonic_families).  Independent truth
+is the same computation on the whole, coupled matrices (the split only drops couplings below SYMMETRY_TOL = 1e-13 of
+the largest, measured 1e-16 to 4e-16 on TR9).
+
+Tolerances: dense exponents to 1e-9 1/s (LAPACK's eigenvalues of the two blocks against those of the whole matrix,
+whose rounding is 1e-16 of its norm, about 1e4 1/s at H = 8; measured 1.5e-12); p'/p to 1e-10 relative (two LUs of 27
+and 24 rows against one of 51; measured 1e-14); a whole branch as in tests/test_compiled.py (V and amplitudes 1e-9
+relative, mu_max 1e-8: Newton's stopping rule may take the two one iterate apart; the same kinds, verdicts,
+failures and dense fallbacks).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from flutterlab import get_model
+from flutterlab.continuation import Continuation
+from flutterlab.hbm import compiled
+from flutterlab.stability import hill, hill_tracking
+from flutterlab.stability.hill import harmonic_families, hill_matrix, hill_stability, select_exponents
+
+
+@pytest.fixture(scope="module")
+def tr9_orbit():
+    """A converged TR9 orbit at H = 8 on its beta_0 branch, some way from the Hopf point (amplitude ~0.1 rad)."""
+    cont = Continuation(get_model("tr9"), 8, "none", v_min=150.0, v_max=400.0, max_points=25,
+                        check_stability_changes=False)
+    br = cont.run()
+    pt = br.points[-1]
+    return cont.problem, pt.coefficients, pt.omega, pt.V
+
+
+def _whole_dense(p, dF, omega, V):
+    """The dense Hill exponents of the whole matrix (the reference: no split)."""
+    lam = np.linalg.eigvals(hill_matrix(p, dF, omega, V))
+    return lam[select_exponents(lam, -np.abs(lam.imag), omega, p.n)]
+
+
+def test_a_symmetric_orbit_decouples_the_harmonics_and_an_asymmetric_one_does_not(tr9_orbit):
+    p, a, omega, V = tr9_orbit
+    dF = p.aft(a)[1]
+    fam = harmonic_families(dF, 8, p.m)
+    assert fam is not None
+    even, odd = fam
+    assert list(even) == [0, 3, 4, 7, 8, 11, 12, 15, 16] and list(odd) == [1, 2, 5, 6, 9, 10, 13, 14]
+    # a coupling of 1e-10 of the largest entry between harmonic 1 and harmonic 2 is kept: no split
+    bad = dF.copy()
+    bad[1 * p.m, 3 * p.m] += 1e-10 * np.abs(dF).max()
+    assert harmonic_families(bad, 8, p.m) is None
+    # the rig's orbits are not symmetric (its nonlinearity has a quadratic term)
+    cont = Continuation(get_model("rig-cfg1-lee"), 5, "none", max_points=12)
+    pt = cont.run().points[-1]
+    assert harmonic_families(cont.problem.aft(pt.coefficients)[1], 5, cont.problem.m) is None
+
+
+@pytest.mark.parametrize("sorting", ["imag", "hybrid"])
+def test_dense_hill_exponents_of_the_two_blocks_are_those_of_the_whole_matrix(tr9_orbit, sorting):
+    p, a, omega, V = tr9_orbit
+    dF = p.aft(a)[1]
+    got = np.asarray(hill_stability(p, dF, omega, V, sorting=sorting).exponents)
+    if sorting == "imag":
+        want = _whole_dense(p, dF, omega, V)
+    else:
+        saved = hill.SYMMETRY_TOL
+        try:
+            hill.SYMMETRY_TOL = -1.0  # no split
+            want = np.asarray(hill_stability(p, dF, omega, V, sorting=sorting).exponents)
+        finally:
+            hill.SYMMETRY_TOL = saved
+    assert np.abs(np.sort_complex(got) - np.sort_complex(want)).max() <= 1e-9
+    T = 2 * np.pi / omega
+    assert np.abs(np.exp(got * T)).max() == pytest.approx(np.abs(np.exp(want * T)).max(), abs=1e-12)
+
+
+def test_split_log_derivative_is_the_whole_one(tr9_orbit):
+    """p'/p of the Hill characteristic polynomial with I - T_G D_R inverted family by family (numpy and compiled)
+    against the whole 51-row inverse, at random points of the complex plane."""
+    p, a, omega, V = tr9_orbit
+    p.residual(a, omega, V)  # the AFT samples of this orbit
+    tr = hill_tracking.HillTracker(p)
+    tr._compiled = False
+    TG, base, Cm, Bm, _ = tr._setup_new(a, omega, V)
+    assert tr._families is not None
+    s = np.random.default_rng(5).normal(size=6) * 5.0 + 1j * np.random.default_rng(6).normal(size=6) * 20.0
+    split = tr._logderiv(s, omega, TG, base, Cm, Bm)
+    tr._families = None
+    whole = tr._logderiv(s, omega, TG, base, Cm, Bm)
+    assert np.abs(split - whole).max() <= 1e-10 * np.abs(whole).max()
+    if compiled.AVAILABLE:
+        from flutterlab.stability._hill_track import logderivs
+
+        got = logderivs(s, TG, base, Cm, Bm, True)
+        assert np.abs(got - whole).max() <= 1e-10 * np.abs(whole).max()
+
+
+def _tr9_branch(monkeypatch, split: bool):
+    if not split:
+        monkeypatch.setattr(hill_tracking, "SYMMETRY_TOL", -1.0)
+        monkeypatch.setattr(hill, "SYMMETRY_TOL", -1.0)
+    cont = Continuation(get_model("tr9"), 8, "hill", v_min=150.0, v_max=400.0, amplitude_max=0.6,
+                        check_stability_changes=False)
+    br = cont.run()
+    monkeypatch.undo()
+    return br, cont._tracker
+
+
+def test_a_symmetric_tr9_branch_tracked_by_harmonic_family_is_the_whole_one(monkeypatch):
+    """TR9's beta_0 branch at H = 8 (m(2H+1) = 51): with the split its root iteration runs compiled on blocks of 27
+    and 24 rows; without it numpy's LAPACK inverts the whole 51 rows.  The same branch, verdicts and decisions."""
+    a, ta = _tr9_branch(monkeypatch, True)
+    b, tb = _tr9_branch(monkeypatch, False)
+    if compiled.AVAILABLE:
+        assert ta._compiled and not ta._compiled_full
+    assert ta._families is not None and tb._families is None
+    assert a.status == b.status and len(a.points) == len(b.points)
+    assert [q.kind for q in a.points] == [q.kind for q in b.points]
+    assert [q.stable for q in a.points] == [q.stable for q in b.points]
+    for attr in ("V", "omega"):
+        x, y = np.array([getattr(q, attr) for q in a.points]), np.array([getattr(q, attr) for q in b.points])
+        assert np.allclose(x, y, rtol=1e-9, atol=0)
+    mu = lambda br: np.array([q.mu_max for q in br.points], dtype=float)  # noqa: E731
+    assert np.allclose(mu(a), mu(b), rtol=0, atol=1e-8)
+    assert [c["V"] for c in a.stability_changes] == pytest.approx([c["V"] for c in b.stability_changes], rel=1e-9)
+    assert (ta.n_dense, ta.failures) == (tb.n_dense, tb.failures)
