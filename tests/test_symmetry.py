@@ -22,7 +22,12 @@ from flutterlab import get_model
 from flutterlab.continuation import Continuation
 from flutterlab.hbm import compiled
 from flutterlab.stability import hill, hill_tracking
-from flutterlab.stability.hill import harmonic_families, hill_matrix, hill_stability, select_exponents
+from flutterlab.stability.hill import (
+    harmonic_families,
+    hill_matrix,
+    hill_stability,
+    select_exponents,
+)
 
 
 @pytest.fixture(scope="module")
@@ -42,7 +47,7 @@ def _whole_dense(p, dF, omega, V):
 
 
 def test_a_symmetric_orbit_decouples_the_harmonics_and_an_asymmetric_one_does_not(tr9_orbit):
-    p, a, omega, V = tr9_orbit
+    p, a, _, _ = tr9_orbit
     dF = p.aft(a)[1]
     fam = harmonic_families(dF, 8, p.m)
     assert fam is not None
