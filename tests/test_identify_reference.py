@@ -48,7 +48,10 @@ mirror-symmetric full-posterior means and sample sums, rounding noise about 0), 
 outside the bands and 3.4e-8 in the ellipse bands; in the bands' stability probabilities (normal tails) at most 4.7e-9,
 and 3.4e-6 on tr9_auto.  Nothing but floats changed.  Then tr9_auto once more: TR9's 18 states get LAPACK's eigenpairs
 of Q(V) instead of their Newton continuation (EIG_CONTINUE_MAX_STATE): at most 6.5e-14 relative outside the bands'
-stability probabilities, 1.7e-11 in them.
+stability probabilities, 1.7e-11 in them.  Then tr9_auto again: TR9's symmetric orbits get their Hill problems split
+into the even and the odd harmonics (flutterlab.stability.hill.harmonic_families; tests/test_symmetry.py): 296 of 440
+floats changed, at most 1.5e-14 relative outside the bands, 7.1e-14 in the ellipse bands, 5.0e-12 in the bands'
+stability probabilities.
 
 All re-recorded for their summaries only (2026-12-24, before the above): the default ``max_extensions`` is 4 (was 2) and the summaries
 carry new warnings (a parameter whose posterior sd is above 70 % of its prior's, the sampler's own warnings such as
