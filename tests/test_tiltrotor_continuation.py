@@ -399,10 +399,13 @@ def test_stalled_symmetric_tracks_give_up_early_with_the_dense_verdicts(monkeypa
     circle takes steps of ~1 1/s for ever) until max_iter.  The tracker gives them up once a root's step stops
     shrinking (STALL_AFTER, STALL_RATIO) and retries asymmetrically or solves densely.  Checked against the dense
     Hill method at every point: the same verdict everywhere and mu_max to 1e-8 relative; and fewer evaluations of
-    p'/p than with the rule off."""
+    p'/p than with the rule off.  With the copies of the tracked roots at +-i omega only in the separation sum
+    (SEPARATION_COPIES = 1, the default and the setting the rule was measured with): with +-2 i omega as well fewer
+    tracks wander on this run, and the rule's saving there is gone (2769 evaluations against 2745 without it)."""
     from flutterlab.identify.runs import build_system
     from flutterlab.stability import hill_tracking
 
+    monkeypatch.setattr(hill_tracking, "SEPARATION_COPIES", 1)
     sysm = build_system("tr9", None, {"Kb2": -21.54, "Kb3": 317.0})
     hopf = linear_analysis(sysm, 150.0, 350.0).onsets[1]
     opts = dict(hopf=hopf, v_min=150.0, v_max=350.0, locate_folds=False, locate_stability_changes=False)
@@ -514,3 +517,32 @@ def test_where_tracked_and_dense_hill_differ_the_time_domain_sides_with_the_trac
     assert abs(br.mu_max[i] - ref.mu_max) < 1e-3 < abs(dense.mu_max[i] - ref.mu_max)
     mu = np.asarray(br.points[i].floquet.multipliers)
     assert np.allclose(np.sort_complex(mu), np.sort_complex(mu.conj()), atol=1e-9)  # closed under conjugation
+
+
+def test_copies_at_two_omega_in_the_separation_cut_the_whirl_branch_dense_fallbacks(monkeypatch):
+    """TR9's whirl branch at H = 8 (omega = 24 rad/s, modes up to 50 rad/s): copies s_j +- 2 i omega of other
+    classes lie next to the central strip, and iterates that are not kept from them wander (stalled, unconverged
+    tracks, then the dense method).  With them in the Aberth separation (SEPARATION_COPIES = 2; not the default, see
+    hill_tracking.SEPARATION_COPIES) the dense fallbacks drop (measured 14 -> 6), and the multipliers stay the dense
+    method's at every point (mu_max to 1e-6: the tracker's tolerance at the fold's double root, measured 2.6e-8; the
+    same verdicts away from mu = 1)."""
+    from flutterlab.stability import hill_tracking
+    from flutterlab.stability.hill import hill_stability
+
+    sysm = get_model("tr9", Kb2=-20.04, Kb3=379.0)
+    hopf = linear_analysis(sysm, 150.0, 450.0).onsets[1]
+    opts = dict(hopf=hopf, v_min=150.0, v_max=350.0, amplitude_max=1.0, check_stability_changes=False)
+    dense = {}
+    for k in (1, 2):
+        monkeypatch.setattr(hill_tracking, "SEPARATION_COPIES", k)
+        cont = Continuation(sysm, 8, "hill", **opts)
+        br = cont.run()
+        dense[k] = cont._tracker.n_dense
+        if k == 2:
+            p = cont.problem
+            for q in br.points:
+                ref = hill_stability(p, p.aft(q.coefficients)[1], q.omega, q.V)
+                assert abs(ref.mu_max - q.mu_max) <= 1e-6
+                if abs(ref.mu_max - 1.0) > 1e-6:
+                    assert (ref.mu_max < 1.0) == (q.mu_max < 1.0)
+    assert dense[2] < dense[1]

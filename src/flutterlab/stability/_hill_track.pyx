@@ -4,7 +4,7 @@
 :func:`iterate` is the loop of :meth:`flutterlab.stability.hill_tracking.HillTracker._track`: the Aberth-Ehrlich
 steps of the tracked Floquet exponents with the log-derivative ``p'/p`` of the Hill characteristic polynomial (the
 determinant lemma of that module's docstring: ``sum 1/(s + i k omega - nu_i) - tr((A^-1 - I) D_R^-1 D_R')``,
-``A = I - T_G D_R(s)``), the separation from the other roots and their copies ``+-i omega``, the convergence test,
+``A = I - T_G D_R(s)``), the separation from the other roots and their copies ``+-i k omega`` (``|k| <= n_copies``), the convergence test,
 the stall rule, the pair repairs (``_split_pairs``, ``_merge_reals``) and the rescue of deep exponents, in the
 same order and with the same tests as the Python loop, which stays the reference (tests/test_compiled.py).  The
 ``m (2H+1)``-square matrices ``A`` are inverted by an LU with partial pivoting (``|Re| + |Im|`` pivots, as LAPACK's
@@ -392,7 +392,7 @@ cdef bint deep(list lam, const unsigned char* done, const double* last, int n, d
 def iterate(list lam, int fixed, list evaluate, set real, list mirror, TG, base, Cm, Bm, double omega,
             double tol_abs, int max_iter, bint stall, bint loose, bint split_pairs, bint merge_reals,
             int stall_after, double stall_ratio, double rescue_mu, double deep_mu, double fold_near=0.0,
-            bint split=False):
+            bint split=False, int n_copies=1):
     """The iteration of HillTracker._track from ``done = ...`` to the end of its loop.
 
     ``lam`` (list of complex), ``evaluate``, ``real`` and ``mirror`` are changed in place as there.  Returns
@@ -444,10 +444,10 @@ def iterate(list lam, int fixed, list evaluate, set real, list mirror, TG, base,
                     broke = True
                     break
                 sep = 0
-                for c in range(3):
-                    cp = 1j * omega * (c - 1)
+                for c in range(2 * n_copies + 1):  # the copies i k omega, |k| <= n_copies (HillTracker.n_copies)
+                    cp = 1j * omega * (c - n_copies)
                     for j in range(n):
-                        if c == 1 and j == i:
+                        if c == n_copies and j == i:
                             continue
                         diff = li - (Z[j] + cp)
                         if diff == 0:
@@ -777,7 +777,7 @@ def track(tr, a, double omega, double V, bint symmetric=True, bint predict_=True
     status, done, last, iterations, n_split, n_merged, n_rescued, n_eval, n_fold = iterate(
         lam, fx, evaluate, real, mirror, TG, base, Cm, Bm, omega, tol_abs,
         tr.max_iter if symmetric else _M.ASYM_ITER * tr.max_iter, stall, loose, split_pairs, tr.merge_reals,
-        _M.STALL_AFTER, _M.STALL_RATIO, _M.RESCUE_MU, _M.DEEP_MU, fold_near, tr._families is not None)
+        _M.STALL_AFTER, _M.STALL_RATIO, _M.RESCUE_MU, _M.DEEP_MU, fold_near, tr._families is not None, tr.n_copies)
     tr.iterations = iterations
     tr.n_fold_rescued += n_fold
     tr.n_logderiv += n_eval

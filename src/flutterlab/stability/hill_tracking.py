@@ -153,6 +153,19 @@ FOLD_NEAR = 1e-6
 EIG_CONTINUATION = True
 EIG_CONTINUE_MAX_STATE = 8
 
+#: the separation sum of the Aberth step includes the copies s_j + i k omega, |k| <= SEPARATION_COPIES (and <= H), of
+#: every tracked root: they are roots of p too (to the truncation error), and an iterate that is not kept from them can
+#: slide onto the copy of another class.  The fixed points stay the exact roots of p whatever the set; it only shapes
+#: the convergence.  Measured with 2 (the copies at +-2 i omega as well; against the dense method at every point of TR9
+#: at H = 5 and 8, the rig at H = 5 and 8, the quasi-steady file and aerofoil R1: the same verdicts, mu_max within
+#: 8.7e-7 as with 1): TR9's whirl branch at H = 8 (omega = 24 rad/s, modes up to 50 rad/s) needs 6 dense fallbacks
+#: instead of 14 and 8 % fewer p'/p evaluations (tests/test_tiltrotor_continuation.py); but at H = 5 (identification
+#: runs) the stall rule then saves nothing on the run it was measured on, and at one point of another run the deep
+#: exponents left approximate are no longer closed under conjugation (|mu| ~ 3e-4, 1e-4 off).  Not adopted until the
+#: stall rule and the rescue are measured again with it (4 was worse: one whirl stability change at H = 5 moved by
+#: 0.2 m/s from the dense method's)
+SEPARATION_COPIES = 1
+
 #: more tracked exponents than this: the O(n^2) bookkeeping of a step runs on arrays instead of in Python
 #: (bit-identical results are kept for the small models, whose tests record them)
 VECTOR_N = 24
@@ -250,7 +263,9 @@ class HillTracker:
             ((ks[:, None] * m + np.arange(m)[None, :]).ravel(), ks)
             for ks in (np.flatnonzero(self._kc % 2 == 0), np.flatnonzero(self._kc % 2 != 0)))
         self._families = None
-        self._copies = 1j * np.array([-1.0, 0.0, 1.0])
+        #: the copies i k omega, |k| <= min(SEPARATION_COPIES, H), of every tracked root in the separation sum
+        self.n_copies = min(SEPARATION_COPIES, H)
+        self._copies = 1j * np.arange(-self.n_copies, self.n_copies + 1, dtype=float)
         sys_ = problem.system
         self._nl_rows = np.asarray(sys_.nl_state_index)
         #: the root iteration runs compiled (flutterlab.stability._hill_track) on small Hill problems: always when
@@ -840,15 +855,15 @@ class HillTracker:
                 idx = [i for i in evaluate if not done[i]]
                 self.n_logderiv += len(idx)
                 gs = self._logderiv(np.array([lam[i] for i in idx]), omega, TG, base, Cm, Bm)
-                # separation from the other tracked roots and from the copies +-i omega of all of
+                # separation from the other tracked roots and from the copies +-i k omega (|k| <= n_copies) of all of
                 # them: copies are roots of p too, and without them an iterate can slide onto the
                 # copy of another class.  The fixed points stay the exact roots of p (a step is
                 # zero only where p'/p is infinite), the copies only shape the convergence.
                 Z = np.array(lam)
-                Zc = Z[None, :] + copies[:, None]  # (3, n)
+                Zc = Z[None, :] + copies[:, None]  # (2 n_copies + 1, n)
                 Si = Z[idx]
                 diff = Si[:, None, None] - Zc[None, :, :]  # (r, 3, n)
-                diff[np.arange(len(idx)), 1, idx] = np.inf  # not the root itself
+                diff[np.arange(len(idx)), len(copies) // 2, idx] = np.inf  # not the root itself
                 sep = (1.0 / diff).sum(axis=(1, 2))
                 st_arr = 1.0 / (gs - sep)
                 steps = {}
