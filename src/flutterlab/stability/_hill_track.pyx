@@ -105,8 +105,8 @@ cdef class _Work:
     cdef double complex* D       # (K, m, m) diagonal blocks of A^-1
     cdef int* piv                # (M,)
     cdef int* perm               # (M,)
-    cdef int* fam                # (K,) harmonic positions of one family (split)
-    cdef double complex* Df      # (K, m, m) diagonal blocks of one family's inverse (split)
+    cdef int* fam                # (K,) harmonic positions of one family (all K, or the even / odd ones: split)
+    cdef double complex* Df      # (K, m, m) diagonal blocks of one family's inverse
 
     def __cinit__(self, int K, int nq, int m):
         cdef int M = K * m
@@ -161,42 +161,31 @@ cdef int logderiv(double complex s, const double complex[:, ::1] TG, const doubl
                     dacc -= x * w.inv[k * nq + i]
                 w.R[(k * m + a) * m + b] = acc
                 w.dR[(k * m + a) * m + b] = dacc
-    # A = I - T_G D_R: block (k, j) = delta_kj I - G_{k-j} R_j
-    if split:  # block diagonal in the two families of harmonics k - H even / odd: each on its own
-        for par in range(2):
-            nf = 0
-            for k in range(K):
-                if ((k + (K - 1) // 2) & 1) == par:  # harmonic k - H even (par 0) or odd (par 1)
-                    w.fam[nf] = k
-                    nf += 1
-            Mf = nf * m
-            for p in range(nf):
-                for a in range(m):
-                    i = w.fam[p] * m + a
-                    for q in range(nf):
-                        j = w.fam[q]
-                        for c in range(m):
-                            acc = 0
-                            for b in range(m):
-                                acc += TG[i, j * m + b] * w.R[(j * m + b) * m + c]
-                            w.A[(p * m + a) * Mf + q * m + c] = -acc
-                    w.A[(p * m + a) * Mf + p * m + a] += 1.0
-            if inverse_diagonal_blocks(w.A, Mf, m, w.Df, w.Linv, w.piv, w.perm):
-                return 1
-            for p in range(nf):
-                for r in range(m * m):
-                    w.D[w.fam[p] * m * m + r] = w.Df[p * m * m + r]
-    else:
-        for i in range(M):
-            for j in range(K):
-                for c in range(m):
-                    acc = 0
-                    for b in range(m):
-                        acc += TG[i, j * m + b] * w.R[(j * m + b) * m + c]
-                    w.A[i * M + j * m + c] = -acc
-            w.A[i * M + i] += 1.0
-        if inverse_diagonal_blocks(w.A, M, m, w.D, w.Linv, w.piv, w.perm):
+    # A = I - T_G D_R: block (k, j) = delta_kj I - G_{k-j} R_j, assembled and inverted family by family: one family of
+    # all K harmonics, or (split) the harmonics k - H even and odd, in which A is block diagonal
+    for par in range(2 if split else 1):
+        nf = 0
+        for k in range(K):
+            if not split or ((k + (K - 1) // 2) & 1) == par:  # harmonic k - H even (par 0) or odd (par 1)
+                w.fam[nf] = k
+                nf += 1
+        Mf = nf * m
+        for p in range(nf):
+            for a in range(m):
+                i = w.fam[p] * m + a
+                for q in range(nf):
+                    j = w.fam[q]
+                    for c in range(m):
+                        acc = 0
+                        for b in range(m):
+                            acc += TG[i, j * m + b] * w.R[(j * m + b) * m + c]
+                        w.A[(p * m + a) * Mf + q * m + c] = -acc
+                w.A[(p * m + a) * Mf + p * m + a] += 1.0
+        if inverse_diagonal_blocks(w.A, Mf, m, w.Df, w.Linv, w.piv, w.perm):
             return 1
+        for p in range(nf):
+            for r in range(m * m):
+                w.D[w.fam[p] * m * m + r] = w.Df[p * m * m + r]
     # minus sum_k tr((A^-1_kk - I) R_k^-1 R_k')
     for k in range(K):
         # R_k^-1 by a small Gauss-Jordan (m <= MAX_NONLINEAR: the tracker checks it before it runs compiled)

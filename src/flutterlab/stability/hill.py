@@ -59,6 +59,12 @@ def harmonic_families(dF: np.ndarray, harmonics: int, m: int):
     return (even, odd) if cross <= SYMMETRY_TOL * big else None
 
 
+def block_rows(blocks: np.ndarray, size: int) -> np.ndarray:
+    """The rows of the blocks ``blocks`` (indices) of a block-major matrix with blocks of ``size`` rows: the rows of a
+    harmonic family in the Hill matrix (size 2N) or in the tracker's ``I - T_G D_R`` (size m)."""
+    return (np.asarray(blocks)[:, None] * size + np.arange(size)[None, :]).ravel()
+
+
 def hill_matrix(problem, dF: np.ndarray, omega: float, V: float) -> np.ndarray:
     """Real Hill matrix ``(2N(2H+1), 2N(2H+1))`` of the LCO whose AFT Jacobian is ``dF``.
 
@@ -110,11 +116,9 @@ def hill_stability(problem, dF: np.ndarray, omega: float, V: float, hill: np.nda
     """
     if hill is None:
         hill = hill_matrix(problem, dF, omega, V)
-    n = problem.n
     families = harmonic_families(dF, problem.harmonics, problem.m)
     # the rows of each harmonic family (all of them when the families are coupled)
-    blocks = [np.arange(hill.shape[0])] if families is None else [
-        (idx[:, None] * n + np.arange(n)[None, :]).ravel() for idx in families]
+    blocks = [np.arange(hill.shape[0])] if families is None else [block_rows(idx, problem.n) for idx in families]
     if sorting in ("weight", "hybrid"):
         lam, vec = _eig_blocks(hill, blocks)
         score = central_weights(vec, problem.harmonics, problem.n)

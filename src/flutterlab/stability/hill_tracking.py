@@ -65,7 +65,7 @@ import numpy as np
 from .._assignment import min_cost_assignment
 from .._lagrange import lagrange_extrapolate
 from .floquet import Floquet, from_exponents
-from .hill import CLASS_TOL_IM, CLASS_TOL_RE, SYMMETRY_TOL, hill_stability
+from .hill import CLASS_TOL_IM, CLASS_TOL_RE, SYMMETRY_TOL, block_rows, hill_stability
 
 try:  # built by `pip install` (setup.py); optional, see flutterlab.hbm.compiled
     from ._hill_track import MAX_BLOCK as _COMPILED_MAX_BLOCK
@@ -259,9 +259,8 @@ class HillTracker:
         self._eye = np.eye(m * (2 * H + 1))
         # the rows of I - T_G D_R (harmonic k = -H..H major, m DoFs each) and the harmonic positions of the even and
         # the odd harmonics, for symmetric orbits (_families_of); _families is that of the last setup (None: coupled)
-        self._family_rows = tuple(
-            ((ks[:, None] * m + np.arange(m)[None, :]).ravel(), ks)
-            for ks in (np.flatnonzero(self._kc % 2 == 0), np.flatnonzero(self._kc % 2 != 0)))
+        self._family_rows = tuple((block_rows(ks, m), ks)
+                                  for ks in (np.flatnonzero(self._kc % 2 == 0), np.flatnonzero(self._kc % 2 != 0)))
         self._families = None
         #: the copies i k omega, |k| <= min(SEPARATION_COPIES, H), of every tracked root in the separation sum
         self.n_copies = min(SEPARATION_COPIES, H)
@@ -796,9 +795,13 @@ class HillTracker:
             done[i] = True
 
     def _track(self, a, omega, V, symmetric: bool = True, predict: bool = True, at_fold: bool = False):
-        # the same track, compiled (flutterlab.stability._hill_track.track), where its blocks are small
-        if self._compiled and (self._compiled_full or (self._setup(a, omega, V) and self._families is not None)):
-            return _compiled_track(self, a, omega, V, symmetric, predict, at_fold)
+        # the same track, compiled (flutterlab.stability._hill_track.track), where its blocks are small: always, or at
+        # the symmetric orbits (the setup says which; it is cached, and the track asks for the same pieces)
+        if self._compiled:
+            if not self._compiled_full:
+                self._setup(a, omega, V)
+            if self._compiled_full or self._families is not None:
+                return _compiled_track(self, a, omega, V, symmetric, predict, at_fold)
         TG, base, Cm, Bm, liou = self._setup(a, omega, V)
         start = self._lam
         pred = self._predict() if predict else None
