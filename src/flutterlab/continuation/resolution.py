@@ -7,7 +7,9 @@ the exact orbit (shooting) are 0.97-0.99 and H >= 12 agrees with them (bench/ben
 stability change is therefore checked the way a convergence study would check it, at its two bracketing branch
 points only: each orbit is re-converged at ``H' = H + max(2, ceil(H / 4))`` harmonics at its own speed (Newton on
 the padded coefficients and the frequency, integral phase condition, thesis Eq 3.29), and its multipliers are
-computed by the dense Hill method at H'.  The change is *confirmed* when the verdicts at H' are those at H on both
+those of Hill's method at H': tracked from the point's exponents at H as roots of the Hill determinant at H'
+(:meth:`flutterlab.stability.hill_tracking.HillTracker.track_from`), or, when that track fails any of its tests
+(Liouville's among them: the sum of the exponents must be that at H), the dense eigenvalues of the Hill matrix.  The change is *confirmed* when the verdicts at H' are those at H on both
 sides, *not confirmed* otherwise (the stability between the two points is then not resolved at H), and *unknown*
 when a check could not be made (no convergence at H', or a Hill matrix above the dense limit).
 
@@ -20,9 +22,12 @@ verdict at H, never past a neighbouring stability change and never further than 
 speed from it.  The change is confirmed when a bracket within that window has the verdicts of H on both sides:
 it moves by less than the window with H.
 
-The check costs two small Newton solves and two dense Hill eigenproblems of 2N(2H'+1) rows per stability change
-(TR9 at H = 8: 0.1-0.2 s each), and up to three more per side for a widened one; folds are not checked (their
-multiplier +1 is structural).
+The check costs two small Newton solves and two tracks (or dense Hill eigenproblems of 2N(2H'+1) rows: TR9 at
+H = 8, 0.05-0.1 s each) per stability change, and up to three more per side for a widened one; folds are not
+checked (their multiplier +1 is structural).  On the TR9 beta_0 branch at H = 8 all four tracks pass, with mu_max
+equal to the dense method's to 1e-14; on the whirl branch the sum of the exponents moves by 0.1-0.2 1/s from
+H = 8 to 10 (the truncation error that the check is there to find), Liouville's test rejects every track, and the
+dense method decides.
 """
 
 from __future__ import annotations
@@ -35,7 +40,7 @@ import numpy as np
 from ..errors import ConvergenceError, FlutterlabError
 from ..hbm.residual import HBMProblem
 from ..stability.hill import hill_stability
-from ..stability.hill_tracking import DENSE_HILL_MAX
+from ..stability.hill_tracking import DENSE_HILL_MAX, HillTracker
 from .solver import phase_condition_row
 
 __all__ = ["ChangeCheck", "WIDEN_REL", "check_harmonics", "check_stability_change", "orbit_at_speed", "widen_check"]
@@ -46,6 +51,10 @@ __all__ = ["ChangeCheck", "WIDEN_REL", "check_harmonics", "check_stability_chang
 WIDEN_REL = 0.01
 #: the branch points (counted outward from the first neighbour) a widened check tries in turn
 WIDEN_STEPS = (2, 4, 8)
+#: whether the verdicts at H' are first tracked from the branch point's exponents at H (:func:`_verdict`; the dense
+#: method when that fails): for TR9 at H = 8 a check then costs two small Newton solves and two tracks instead of two
+#: dense eigenproblems of 378 rows (bench/bench_tr9_branches.py).  False: always the dense method (as before)
+TRACK_CHECKS = True
 
 
 def check_harmonics(harmonics: int) -> int:
@@ -122,16 +131,31 @@ def _problem_at(system, H2: int):
     return problem, ""
 
 
-def _verdict(problem: HBMProblem, point, sorting: str):
+def _tracker(problem: HBMProblem, sorting: str):
+    """The Hill root tracker of the checks at H' (:data:`TRACK_CHECKS`), or None."""
+    return HillTracker(problem, sorting=sorting) if TRACK_CHECKS else None
+
+
+def _verdict(problem: HBMProblem, point, sorting: str, tracker=None):
     """``(stable, mu_max, "")`` of the branch point's orbit re-converged at the problem's order, or
-    ``(None, nan, reason)``."""
+    ``(None, nan, reason)``.
+
+    With a ``tracker`` (a :class:`~flutterlab.stability.hill_tracking.HillTracker` of the problem), the exponents are
+    first tracked from the point's own (:meth:`~flutterlab.stability.hill_tracking.HillTracker.track_from`): roots of
+    the same Hill determinant at H' as the dense method's, without its eigenproblem of 2N(2H'+1) rows.  The dense
+    method decides whenever that track fails one of its tests, or the point has no exponents."""
     H2 = problem.harmonics
     a0 = np.zeros((2 * H2 + 1, problem.m))
     c = np.asarray(point.coefficients, dtype=float)
     a0[: c.shape[0]] = c
     try:
         a, w, dF = orbit_at_speed(problem, a0, point.omega, point.V)
-        fl = hill_stability(problem, dF, w, point.V, sorting=sorting)
+        fl = None
+        seeds = getattr(point.floquet, "exponents", None)
+        if tracker is not None and seeds is not None:
+            fl = tracker.track_from(a, w, point.V, seeds)
+        if fl is None:
+            fl = hill_stability(problem, dF, w, point.V, sorting=sorting)
     except (ConvergenceError, np.linalg.LinAlgError, FloatingPointError) as exc:
         return None, math.nan, f"the orbit at V = {point.V:.6g} m/s: {exc}"  # the error names H' and V
     return bool(fl.stable), float(fl.mu_max), ""
@@ -155,10 +179,11 @@ def check_stability_change(system, harmonics: int, before, after, sorting: str =
     problem, why = _problem_at(system, H2)
     if problem is None:
         return ChangeCheck(H2, None, tuple(float(p.V) for p in pts), (None, None), (math.nan, math.nan), why)
-    first = _verdict(problem, before, sorting)
+    tracker = _tracker(problem, sorting)
+    first = _verdict(problem, before, sorting, tracker)
     if first[2]:  # no need for the second orbit
         return _assemble(H2, pts, [first, first])
-    return _assemble(H2, pts, [first, _verdict(problem, after, sorting)])
+    return _assemble(H2, pts, [first, _verdict(problem, after, sorting, tracker)])
 
 
 def widen_check(system, harmonics: int, chk: ChangeCheck, before, after, outward_before, outward_after,
@@ -177,6 +202,7 @@ def widen_check(system, harmonics: int, chk: ChangeCheck, before, after, outward
     if problem is None:
         return chk
     window = WIDEN_REL * abs(float(V_change))
+    tracker = _tracker(problem, sorting)
     sides = []
     for pt, outward, k in ((before, outward_before, 0), (after, outward_after, 1)):
         cands = [q for q in outward if abs(float(q.V) - float(V_change)) <= window]
@@ -185,7 +211,7 @@ def widen_check(system, harmonics: int, chk: ChangeCheck, before, after, outward
                       "verdict": (chk.stable[k], chk.mu_max[k], "") if chk.confirmed is not None else None})
     if chk.confirmed is None:  # redo the narrow check's failed side(s) as part of the widening
         for sd in sides:
-            sd["verdict"] = _verdict(problem, sd["pt"], sorting)
+            sd["verdict"] = _verdict(problem, sd["pt"], sorting, tracker)
             sd["ok"] = not sd["verdict"][2] and sd["verdict"][0] == bool(sd["pt"].stable)
     widened = False
     for n in WIDEN_STEPS:
@@ -196,7 +222,7 @@ def widen_check(system, harmonics: int, chk: ChangeCheck, before, after, outward
             q = sd["cands"][min(n, len(sd["cands"])) - 1]
             if q is sd["pt"] or q is sd.get("tried"):
                 continue
-            v = _verdict(problem, q, sorting)
+            v = _verdict(problem, q, sorting, tracker)
             sd["tried"] = q
             moved = True
             if v[2] and sd["verdict"] is not None and not sd["verdict"][2]:

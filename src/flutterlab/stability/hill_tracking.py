@@ -485,6 +485,41 @@ class HillTracker:
         self.n_tracked += 1
         return self._floquet(lam, omega)
 
+    def track_from(self, a, omega: float, V: float, exponents) -> Floquet | None:
+        """The multipliers at the orbit ``a`` (omega rad/s, V m/s) by one track from ``exponents`` (1/s), the 2N
+        Floquet exponents of a nearby orbit: the same LCO at a lower harmonic order (the check of a stability change
+        at H', continuation/resolution.py).  None when the track fails any of its tests; the caller then solves
+        densely.  The tracked exponents are roots of this problem's Hill determinant to ``tol``, as at any tracked
+        point of a branch.
+
+        Liouville's test has no previous point here: the sum of the exponents must stay that of ``exponents`` to
+        ``liouville_tol`` (the change of the mean trace and of the sum's truncation error from the seeds' order to
+        this one are far below it when the seeds resolve the orbit; a false alarm costs only the dense solve).
+        The tracker forgets any state it had: it is meant for one-shot use.
+        """
+        seeds = np.asarray(exponents, dtype=complex).ravel().copy()
+        if seeds.shape != (self.problem.n,) or not np.all(np.isfinite(seeds)):
+            return None
+        T = 2 * np.pi / omega
+        itriv = int(np.argmin(np.abs(np.exp(seeds * T) - 1.0)))
+        if self.exact_trivial:  # the trivial exponent exactly 0 modulo i omega (see the module docstring)
+            seeds[itriv] = 1j * omega * np.round(seeds[itriv].imag / omega)
+        self.reset()
+        self._lam, self._itriv, self._s = seeds, itriv, None
+        self._flags = self._shift = None
+        self._liou_err, self._liou_rejected = 0.0, None
+        try:
+            liou = self._setup(a, omega, V)[4]
+        except _TRACK_ERRORS:
+            return None
+        self._liou_offset = float(np.sum(seeds.real)) - liou
+        lam = self._try_track(a, omega, V, predict=False)
+        self.reset()
+        if lam is None:
+            return None
+        self.n_tracked += 1
+        return self._floquet(lam, omega)
+
     def _floquet(self, lam, omega):
         """The Floquet record of tracked exponents (from_exponents; compiled, with its mu_max, on small problems)."""
         T = 2 * np.pi / omega
