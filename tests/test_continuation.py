@@ -239,7 +239,9 @@ def test_a_widened_check_keeps_a_definite_verdict_when_the_orbit_fails_further_o
     import flutterlab.continuation.resolution as res
 
     monkeypatch.setattr(res, "_problem_at", lambda system, H2: (object(), ""))
-    monkeypatch.setattr(res, "_verdict", lambda problem, q, sorting: (None, math.nan, f"the orbit at V = {q.V:g}: failed"))
+    monkeypatch.setattr(res, "_tracker", lambda problem, sorting: None)
+    monkeypatch.setattr(res, "_verdict", lambda problem, q, sorting, tracker=None: (None, math.nan,
+                                                                                   f"the orbit at V = {q.V:g}: failed"))
     chk = res.ChangeCheck(5, False, (10.0, 10.01), (False, False), (1.01, 1.02))
     before, after = NS(V=10.0, stable=False), NS(V=10.01, stable=True)
     got = res.widen_check(None, 3, chk, before, after, [], [NS(V=10.02, stable=True), NS(V=10.024, stable=True)], 10.005)

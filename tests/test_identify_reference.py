@@ -51,7 +51,14 @@ of Q(V) instead of their Newton continuation (EIG_CONTINUE_MAX_STATE): at most 6
 stability probabilities, 1.7e-11 in them.  Then tr9_auto again: TR9's symmetric orbits get their Hill problems split
 into the even and the odd harmonics (flutterlab.stability.hill.harmonic_families; tests/test_symmetry.py): 296 of 440
 floats changed, at most 1.5e-14 relative outside the bands, 7.1e-14 in the ellipse bands, 5.0e-12 in the bands'
-stability probabilities.
+stability probabilities.  Then tr9_auto again: the Hill root tracker iterates each exponent on its own harmonic
+family's factor of the Hill determinant (hill_tracking.FAMILY_ITERATION).  Every training run keeps its points and
+verdicts, and mu_max to 1e-10, except one (Kb2, Kb3) = (-26.886, 643.457) at V = 238.365 m/s: there the dense fallback
+the tracker needed before picked, at the strip's edge |Im| = omega / 2 = 12.317 1/s, the exponents -0.7857 + 12.4975i
+and -0.8156 + 12.2743i, which are not a conjugate pair (mu_max 0.8184); the tracker now converges there and reports the
+pair -0.8156 +- 12.2743i (0.8122), the case tests/test_tiltrotor_continuation.py shows the time domain to side with.
+Through that run's arclength features (mu_max among them) the posterior moved by at most 1.6e-5 relative (its std;
+means 7e-8), the evidence by 2e-6, the bands by up to 4e-5 and their normal-tail stability probabilities (1e-39) by 7 %.
 
 All re-recorded for their summaries only (2026-12-24, before the above): the default ``max_extensions`` is 4 (was 2) and the summaries
 carry new warnings (a parameter whose posterior sd is above 70 % of its prior's, the sampler's own warnings such as

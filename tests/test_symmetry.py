@@ -9,8 +9,13 @@ the largest, measured 1e-16 to 4e-16 on TR9).
 Tolerances: dense exponents to 1e-9 1/s (LAPACK's eigenvalues of the two blocks against those of the whole matrix,
 whose rounding is 1e-16 of its norm, about 1e4 1/s at H = 8; measured 1.5e-12); p'/p to 1e-10 relative (two LUs of 27
 and 24 rows against one of 51; measured 1e-14); a whole branch as in tests/test_compiled.py (V and amplitudes 1e-9
-relative, mu_max 1e-8: Newton's stopping rule may take the two one iterate apart; the same kinds, verdicts,
-failures and dense fallbacks).
+relative, mu_max 1e-8: Newton's stopping rule may take the two one iterate apart; the same kinds and verdicts, and
+with the whole p'/p at every root the same failures and dense fallbacks).
+
+The tracker iterates each exponent on its own family's factor of the Hill determinant (``p = p_0 p_1``,
+hill_tracking.FAMILY_ITERATION).  Independent truth for that: the two factors' log-derivatives sum to the whole one
+(1e-10 relative), each tracked exponent is a root of its own factor and not of the other (|p_f'/p_f| >= 1e6 and at
+least 1e3 times the other's), and the branch is the whole matrix's (verdicts, mu_max to 1e-8).
 """
 
 from __future__ import annotations
@@ -103,10 +108,14 @@ def test_split_log_derivative_is_the_whole_one(tr9_orbit):
         assert np.abs(got - whole).max() <= 1e-10 * np.abs(whole).max()
 
 
-def _tr9_branch(monkeypatch, split: bool):
+def _tr9_branch(monkeypatch, split: bool, family: bool = True, compiled_on: bool = True):
     if not split:
         monkeypatch.setattr(hill_tracking, "SYMMETRY_TOL", -1.0)
         monkeypatch.setattr(hill, "SYMMETRY_TOL", -1.0)
+    monkeypatch.setattr(hill_tracking, "FAMILY_ITERATION", family)
+    if not compiled_on:  # the Python root iteration; the compiled corrector stays (the orbits then are the same bit
+        # for bit, see tests/test_compiled.py)
+        monkeypatch.setattr(hill_tracking, "_compiled_enabled", lambda: False)
     cont = Continuation(get_model("tr9"), 8, "hill", v_min=150.0, v_max=400.0, amplitude_max=0.6,
                         check_stability_changes=False)
     br = cont.run()
@@ -114,14 +123,7 @@ def _tr9_branch(monkeypatch, split: bool):
     return br, cont._tracker
 
 
-def test_a_symmetric_tr9_branch_tracked_by_harmonic_family_is_the_whole_one(monkeypatch):
-    """TR9's beta_0 branch at H = 8 (m(2H+1) = 51): with the split its root iteration runs compiled on blocks of 27
-    and 24 rows; without it numpy's LAPACK inverts the whole 51 rows.  The same branch, verdicts and decisions."""
-    a, ta = _tr9_branch(monkeypatch, True)
-    b, tb = _tr9_branch(monkeypatch, False)
-    if compiled.AVAILABLE:
-        assert ta._compiled and not ta._compiled_full
-    assert ta._families is not None and tb._families is None
+def _same_branch(a, b):
     assert a.status == b.status and len(a.points) == len(b.points)
     assert [q.kind for q in a.points] == [q.kind for q in b.points]
     assert [q.stable for q in a.points] == [q.stable for q in b.points]
@@ -131,4 +133,80 @@ def test_a_symmetric_tr9_branch_tracked_by_harmonic_family_is_the_whole_one(monk
     mu = lambda br: np.array([q.mu_max for q in br.points], dtype=float)  # noqa: E731
     assert np.allclose(mu(a), mu(b), rtol=0, atol=1e-8)
     assert [c["V"] for c in a.stability_changes] == pytest.approx([c["V"] for c in b.stability_changes], rel=1e-9)
-    assert (ta.n_dense, ta.failures) == (tb.n_dense, tb.failures)
+
+
+def test_a_symmetric_tr9_branch_tracked_by_harmonic_family_is_the_whole_one(monkeypatch):
+    """TR9's beta_0 branch at H = 8 (m(2H+1) = 51): with the split its root iteration runs compiled on blocks of 27
+    and 24 rows; without it numpy's LAPACK inverts the whole 51 rows.  The same branch and verdicts.  With the whole
+    p'/p at every root (FAMILY_ITERATION off) also the same decisions: the split changes only the rounding of p'/p.
+    Iterated family by family, each root on its own factor of p, the decisions may differ (measured on this branch:
+    1 dense fallback against 2 for the whole matrix), the branch and verdicts may not."""
+    a, ta = _tr9_branch(monkeypatch, True)
+    b, tb = _tr9_branch(monkeypatch, False)
+    c, tc = _tr9_branch(monkeypatch, True, family=False)
+    if compiled.AVAILABLE:
+        assert ta._compiled and not ta._compiled_full
+    assert ta._families is not None and tb._families is None and tc._families is not None
+    _same_branch(a, b)
+    _same_branch(c, b)
+    assert (tc.n_dense, tc.failures) == (tb.n_dense, tb.failures)
+    assert ta._fam is not None and tb._fam is None  # the families were known and used
+
+
+@pytest.mark.skipif(not compiled.AVAILABLE, reason="the compiled tracker is not built")
+def test_the_compiled_family_iteration_decides_as_the_python_one(monkeypatch):
+    """The family-by-family root iteration, compiled (flutterlab.stability._hill_track) against the Python reference
+    (HillTracker._track) on TR9's beta_0 branch at H = 8: the same decisions at the same points (dense fallbacks,
+    failures by reason, repairs, p'/p evaluations) and the same branch."""
+    a, ta = _tr9_branch(monkeypatch, True)
+    b, tb = _tr9_branch(monkeypatch, True, compiled_on=False)
+    assert ta._compiled and not tb._compiled
+    _same_branch(a, b)
+    counts = lambda t: (t.n_dense, t.n_tracked, t.n_split, t.n_merged, t.n_rescued, t.n_logderiv)  # noqa: E731
+    assert counts(ta) == counts(tb) and ta.failures == tb.failures
+    assert np.array_equal(ta._fam, tb._fam)
+
+
+def test_family_log_derivatives_sum_to_the_whole_one(tr9_orbit):
+    """``p = p_0 p_1`` at a symmetric orbit: p'/p is the sum of the two factors' log-derivatives (numpy and compiled,
+    each factor from its own block of I - T_G D_R and its own harmonics' linear terms), at random points; 1e-10
+    relative as the split p'/p above."""
+    p, a, omega, V = tr9_orbit
+    p.residual(a, omega, V)
+    tr = hill_tracking.HillTracker(p)
+    tr._compiled = False
+    TG, base, Cm, Bm, _ = tr._setup_new(a, omega, V)
+    assert tr._families is not None
+    rng = np.random.default_rng(11)
+    s = rng.normal(size=6) * 5.0 + 1j * rng.normal(size=6) * 20.0
+    whole = tr._logderiv(s, omega, TG, base, Cm, Bm)
+    parts = [tr._logderiv(s, omega, TG, base, Cm, Bm, np.full(len(s), f)) for f in (0, 1)]
+    assert np.abs(parts[0] + parts[1] - whole).max() <= 1e-10 * np.abs(whole).max()
+    assert np.abs(parts[0] - parts[1]).min() > 1e-3 * np.abs(whole).max()  # two different factors
+    if compiled.AVAILABLE:
+        from flutterlab.stability._hill_track import logderivs
+
+        for f in (0, 1):
+            got = logderivs(s, TG, base, Cm, Bm, True, [f] * len(s))
+            assert np.abs(got - parts[f]).max() <= 1e-10 * np.abs(whole).max()
+
+
+def test_each_tracked_exponent_is_a_root_of_its_familys_factor(monkeypatch):
+    """The family labels the tracker carries (from the dense eigenvectors' harmonics, the linear seeds' harmonic and
+    the shifts into the central strip) are right: at the last point of TR9's beta_0 branch at H = 8 each exponent but
+    the trivial one (held exactly, at the orbit's Newton tolerance) is a root of its own family's factor of p, where
+    ``|p_f'/p_f| >= 1e6`` (converged to 1e-10 omega), and not of the other's (``|p_g'/p_g|`` at least 1e3 times
+    smaller)."""
+    br, tr = _tr9_branch(monkeypatch, True)
+    last = br.points[-1]
+    pieces = tr._setup(last.coefficients, last.omega, last.V)
+    assert tr._families is not None and tr._fam is not None
+    lam = np.asarray(tr._lam, dtype=complex)
+    saved, tr._compiled = tr._compiled, False
+    own = tr._logderiv(lam, last.omega, *pieces[:4], tr._fam)
+    other = tr._logderiv(lam, last.omega, *pieces[:4], 1 - tr._fam)
+    tr._compiled = saved
+    keep = np.arange(len(lam)) != tr._itriv
+    assert np.all(np.abs(own[keep]) >= 1e6), np.abs(own)
+    assert np.all(np.abs(other[keep]) * 1e3 <= np.abs(own[keep])), (np.abs(own), np.abs(other))
+    assert set(tr._fam.tolist()) == {0, 1}

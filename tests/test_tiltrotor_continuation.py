@@ -445,6 +445,10 @@ def test_stalled_symmetric_tracks_give_up_early_with_the_dense_verdicts(monkeypa
     from flutterlab.stability import hill_tracking
 
     monkeypatch.setattr(hill_tracking, "SEPARATION_COPIES", 1)
+    # the rule was measured with the whole p'/p at every root; iterated family by family (the default, see
+    # hill_tracking.FAMILY_ITERATION) only 5 tracks stall on this run (8 with the whole p'/p) and 18 points are solved
+    # densely (21), 2749 evaluations of p'/p (2868), each half the work
+    monkeypatch.setattr(hill_tracking, "FAMILY_ITERATION", False)
     sysm = build_system("tr9", None, {"Kb2": -21.54, "Kb3": 317.0})
     hopf = linear_analysis(sysm, 150.0, 350.0).onsets[1]
     opts = dict(hopf=hopf, v_min=150.0, v_max=350.0, locate_folds=False, locate_stability_changes=False)
@@ -477,6 +481,10 @@ def test_pairs_that_meet_on_the_real_axis_are_followed_with_the_dense_verdicts(m
     dense solves and stalled tracks than with the repairs off."""
     from flutterlab.stability import hill_matrix, hill_tracking
 
+    # measured with the whole p'/p at every root; iterated family by family (the default, see
+    # hill_tracking.FAMILY_ITERATION) the run needs fewer repairs (7 splits, 7 merges, no rescue against 12, 15, 6) and
+    # as many dense solves (14)
+    monkeypatch.setattr(hill_tracking, "FAMILY_ITERATION", False)
     sysm, opts = _identification_run(-27.71, 461.9)
     cont = Continuation(sysm, 5, "hill", **opts)
     br = cont.run()
@@ -555,7 +563,9 @@ def test_where_tracked_and_dense_hill_differ_the_time_domain_sides_with_the_trac
     assert ref.trivial_error < 1e-6
     assert abs(br.mu_max[i] - ref.mu_max) < 1e-3 < abs(dense.mu_max[i] - ref.mu_max)
     mu = np.asarray(br.points[i].floquet.multipliers)
-    assert np.allclose(np.sort_complex(mu), np.sort_complex(mu.conj()), atol=1e-9)  # closed under conjugation
+    # closed under conjugation: each multiplier's conjugate is among them (matched by distance: sorting pairs with
+    # equal real parts orders them by the sign of a zero imaginary part)
+    assert np.abs(mu[:, None] - mu.conj()[None, :]).min(axis=1).max() < 1e-9
 
 
 def test_copies_at_two_omega_in_the_separation_cut_the_whirl_branch_dense_fallbacks(monkeypatch):

@@ -106,6 +106,7 @@ cdef class _Work:
     cdef int* piv                # (M,)
     cdef int* perm               # (M,)
     cdef int* fam                # (K,) harmonic positions of one family (all K, or the even / odd ones: split)
+    cdef int* ks                 # (K,) harmonic positions of the terms of p'/p (all K, or one family's)
     cdef double complex* Df      # (K, m, m) diagonal blocks of one family's inverse
 
     def __cinit__(self, int K, int nq, int m):
@@ -119,29 +120,40 @@ cdef class _Work:
         self.piv = <int*> malloc(M * sizeof(int))
         self.perm = <int*> malloc(M * sizeof(int))
         self.fam = <int*> malloc(K * sizeof(int))
+        self.ks = <int*> malloc(K * sizeof(int))
         self.Df = <double complex*> malloc(K * m * m * sizeof(double complex))
         if not (self.inv and self.R and self.dR and self.A and self.Linv and self.D and self.piv and self.perm
-                and self.fam and self.Df):
+                and self.fam and self.ks and self.Df):
             raise MemoryError()
 
     def __dealloc__(self):
         free(self.inv); free(self.R); free(self.dR); free(self.A); free(self.Linv); free(self.D); free(self.piv)
-        free(self.perm); free(self.fam); free(self.Df)
+        free(self.perm); free(self.fam); free(self.ks); free(self.Df)
 
 
 cdef int logderiv(double complex s, const double complex[:, ::1] TG, const double complex[:, ::1] base,
                   const double complex[:, ::1] Cm, const double complex[:, ::1] Bm, _Work w,
-                  double complex* out, bint split=False) noexcept:
+                  double complex* out, bint split=False, int family=-1) noexcept:
     """``p'(s)/p(s)`` (HillTracker._logderiv for one s).  Returns 0, or 1 on a numerical failure.  ``split``: the
     even and the odd harmonics are decoupled (a symmetric orbit, HillTracker._families_of), and ``A`` is inverted
-    family by family (two LUs of about M / 2 rows instead of one of M)."""
+    family by family (two LUs of about M / 2 rows instead of one of M).  ``family`` 0 or 1 (with ``split``):
+    ``p_f'/p_f`` of that family's factor of p alone (hill_tracking.FAMILY_ITERATION), -1: the whole p'/p."""
     cdef int K = base.shape[0], nq = base.shape[1], m = Cm.shape[0]
     cdef int M = K * m
-    cdef int k, i, a, b, c, j, q, par, nf, Mf, p, r
+    cdef int k, i, a, b, c, j, q, par, nf, Mf, p, r, kk, nk
     cdef double complex tot = 0, x, acc, dacc
     cdef double complex RdR[3][3]
     cdef double complex ri[3][3]
+    if family >= 0 and not split:
+        return 1
+    # the harmonic positions k of the terms: all K, or those of the family (harmonic k - H of its parity)
+    nk = 0
     for k in range(K):
+        if family < 0 or ((k + (K - 1) // 2) & 1) == family:
+            w.ks[nk] = k
+            nk += 1
+    for kk in range(nk):
+        k = w.ks[kk]
         for i in range(nq):
             x = s + base[k, i]
             if x == 0:
@@ -150,7 +162,8 @@ cdef int logderiv(double complex s, const double complex[:, ::1] TG, const doubl
             w.inv[k * nq + i] = x
             tot += x
     # receptances R_k = E_v (s_k I - Q)^-1 q_n and their derivatives, from the modal residues
-    for k in range(K):
+    for kk in range(nk):
+        k = w.ks[kk]
         for a in range(m):
             for b in range(m):
                 acc = 0
@@ -164,6 +177,8 @@ cdef int logderiv(double complex s, const double complex[:, ::1] TG, const doubl
     # A = I - T_G D_R: block (k, j) = delta_kj I - G_{k-j} R_j, assembled and inverted family by family: one family of
     # all K harmonics, or (split) the harmonics k - H even and odd, in which A is block diagonal
     for par in range(2 if split else 1):
+        if family >= 0 and par != family:
+            continue
         nf = 0
         for k in range(K):
             if not split or ((k + (K - 1) // 2) & 1) == par:  # harmonic k - H even (par 0) or odd (par 1)
@@ -187,7 +202,8 @@ cdef int logderiv(double complex s, const double complex[:, ::1] TG, const doubl
             for r in range(m * m):
                 w.D[w.fam[p] * m * m + r] = w.Df[p * m * m + r]
     # minus sum_k tr((A^-1_kk - I) R_k^-1 R_k')
-    for k in range(K):
+    for kk in range(nk):
+        k = w.ks[kk]
         # R_k^-1 by a small Gauss-Jordan (m <= MAX_NONLINEAR: the tracker checks it before it runs compiled)
         if m == 1:
             x = w.R[k]
@@ -349,9 +365,10 @@ def setup(df_, Q_, qn_, nu_, Phi_, nl_rows_, fourier_, double omega, int H, doub
     return TG_, base_, Cm_, Bm_, liou, split
 
 
-def logderivs(svals, TG, base, Cm, Bm, bint split=False):
+def logderivs(svals, TG, base, Cm, Bm, bint split=False, fams=None):
     """p'/p at each of ``svals`` (for the tests: HillTracker._logderiv's arguments; ``split`` as HillTracker._families
-    is not None); raises FloatingPointError where the Python version raises a numerical error."""
+    is not None; ``fams`` the family of each value, as there); raises FloatingPointError where the Python version raises
+    a numerical error."""
     cdef const double complex[:, ::1] tg = np.ascontiguousarray(TG, dtype=complex)
     cdef const double complex[:, ::1] bs = np.ascontiguousarray(base, dtype=complex)
     cdef const double complex[:, ::1] cm = np.ascontiguousarray(Cm, dtype=complex)
@@ -360,7 +377,7 @@ def logderivs(svals, TG, base, Cm, Bm, bint split=False):
     out = np.empty(len(svals), dtype=complex)
     cdef double complex g
     for q, s in enumerate(svals):
-        if logderiv(complex(s), tg, bs, cm, bm, w, &g, split):
+        if logderiv(complex(s), tg, bs, cm, bm, w, &g, split, -1 if fams is None else <int> fams[q]):
             raise FloatingPointError("numerical failure in p'/p")
         out[q] = g
     return out
@@ -381,7 +398,7 @@ cdef bint deep(list lam, const unsigned char* done, const double* last, int n, d
 def iterate(list lam, int fixed, list evaluate, set real, list mirror, TG, base, Cm, Bm, double omega,
             double tol_abs, int max_iter, bint stall, bint loose, bint split_pairs, bint merge_reals,
             int stall_after, double stall_ratio, double rescue_mu, double deep_mu, double fold_near=0.0,
-            bint split=False, int n_copies=1):
+            bint split=False, int n_copies=1, fam=None):
     """The iteration of HillTracker._track from ``done = ...`` to the end of its loop.
 
     ``lam`` (list of complex), ``evaluate``, ``real`` and ``mirror`` are changed in place as there.  Returns
@@ -389,6 +406,8 @@ def iterate(list lam, int fixed, list evaluate, set real, list mirror, TG, base,
     one per root; n_fold: 1 when a stalled track was accepted at a refined fold, ``fold_near`` > 0: see
     hill_tracking.FOLD_NEAR); status "ok", "stalled", "unconverged"
     (the two reasons of HillTracker._fail) or "error" (a numerical failure: the Python loop raises then).
+    ``fam`` (with ``split``): the harmonic family of each root, iterated on its own family's factor of p
+    (hill_tracking.FAMILY_ITERATION), or None.
     """
     cdef const double complex[:, ::1] tg = np.ascontiguousarray(TG, dtype=complex)
     cdef const double complex[:, ::1] bs = np.ascontiguousarray(base, dtype=complex)
@@ -404,9 +423,11 @@ def iterate(list lam, int fixed, list evaluate, set real, list mirror, TG, base,
     cdef double complex* steps = <double complex*> malloc(n * sizeof(double complex))
     cdef unsigned char* has_step = <unsigned char*> malloc(n)
     cdef double complex* before = <double complex*> malloc(n * sizeof(double complex))
-    if not (done and last and last1 and last2 and Z and steps and has_step and before):
-        free(done); free(last); free(last1); free(last2); free(Z); free(steps); free(has_step); free(before)
+    cdef int* F = <int*> malloc(n * sizeof(int))
+    if not (done and last and last1 and last2 and Z and steps and has_step and before and F):
+        free(done); free(last); free(last1); free(last2); free(Z); free(steps); free(has_step); free(before); free(F)
         raise MemoryError()
+    cdef bint by_family = split and fam is not None
     cdef int i, j, c, it, iterations = 0, n_split = 0, n_merged = 0, n_rescued = 0, status = STATUS_OK, n_eval = 0
     cdef int n_fold = 0
     cdef bint at_trivial
@@ -419,6 +440,7 @@ def iterate(list lam, int fixed, list evaluate, set real, list mirror, TG, base,
         for i in range(n):
             done[i] = (i == fixed)
             last[i] = last1[i] = last2[i] = 0.0
+            F[i] = <int> fam[i] if by_family else -1
         for it in range(total):
             iterations += 1
             idx = [i_ for i_ in evaluate if not done[i_]]
@@ -428,7 +450,7 @@ def iterate(list lam, int fixed, list evaluate, set real, list mirror, TG, base,
             for i in idx:
                 li = Z[i]
                 n_eval += 1
-                if logderiv(li, tg, bs, cm, bm, w, &g, split):
+                if logderiv(li, tg, bs, cm, bm, w, &g, split, F[i]):
                     status = STATUS_ERROR
                     broke = True
                     break
@@ -438,6 +460,8 @@ def iterate(list lam, int fixed, list evaluate, set real, list mirror, TG, base,
                     for j in range(n):
                         if c == n_copies and j == i:
                             continue
+                        if by_family and ((F[j] + c - n_copies) & 1) != F[i]:
+                            continue  # iterating on p_f: only the roots of p_f separate
                         diff = li - (Z[j] + cp)
                         if diff == 0:
                             status = STATUS_ERROR
@@ -533,7 +557,7 @@ def iterate(list lam, int fixed, list evaluate, set real, list mirror, TG, base,
                 n_split += _split_pairs(lam, before, has_step, mirror, real, evaluate, done, last, last1, last2, near)
                 if merge_reals:
                     n_merged += _merge_reals(lam, before, has_step, mirror, real, evaluate, done, last, last1, last2,
-                                             near)
+                                             near, F if by_family else NULL)
             all_done = True
             for i in range(n):
                 if not done[i]:
@@ -551,7 +575,7 @@ def iterate(list lam, int fixed, list evaluate, set real, list mirror, TG, base,
         done_out = [bool(done[i]) for i in range(n)]
         last_out = [last[i] for i in range(n)]
     finally:
-        free(done); free(last); free(last1); free(last2); free(Z); free(steps); free(has_step); free(before)
+        free(done); free(last); free(last1); free(last2); free(Z); free(steps); free(has_step); free(before); free(F)
     return _STATUS[status], done_out, last_out, iterations, n_split, n_merged, n_rescued, n_eval, n_fold
 
 
@@ -585,8 +609,9 @@ cdef int _split_pairs(list lam, const double complex* before, const unsigned cha
 
 
 cdef int _merge_reals(list lam, const double complex* before, const unsigned char* has_step, list mirror, set real,
-                      list evaluate, unsigned char* done, double* last, double* last1, double* last2, double near):
-    """HillTracker._merge_reals."""
+                      list evaluate, unsigned char* done, double* last, double* last1, double* last2, double near,
+                      const int* fam):
+    """HillTracker._merge_reals (``fam`` NULL, or the roots' families)."""
     cdef list reals = [i for i in evaluate if i in real]
     cdef set merged = set()
     cdef list pairs = []
@@ -598,6 +623,8 @@ cdef int _merge_reals(list lam, const double complex* before, const unsigned cha
         for b in range(a + 1, len(reals)):
             j = reals[b]
             if i in merged or j in merged or (not has_step[i] and not has_step[j]):
+                continue
+            if fam != NULL and fam[i] != fam[j]:
                 continue
             bi = before[i] if has_step[i] else lam[i]
             bj = before[j] if has_step[j] else lam[j]
@@ -738,7 +765,8 @@ def track(tr, a, double omega, double V, bint symmetric=True, bint predict_=True
     cdef list active = [i_ for i_ in range(n) if i_ != fx]
     if fx >= 0:
         lam[fx] = complex(st0[fx])
-    # keep every exponent in the central strip |Im| <= omega / 2 (see HillTracker._track)
+    # the harmonic family of each root (HillTracker._track)
+    fam = None if tr._fam is None else [int(f_) for f_ in tr._fam]
     shift_ = np.zeros(n, dtype=complex)
     cdef double complex[::1] shift = shift_
     cdef bint shifted = False
@@ -749,11 +777,15 @@ def track(tr, a, double omega, double V, bint symmetric=True, bint predict_=True
             shift[i] = 1j * kk * omega
             lam[i] = <double complex> lam[i] - shift[i]
             shifted = True
+            if fam is not None:
+                fam[i] ^= (<int> kk) & 1
     if shifted:
         start = start - shift_
     cdef double scale = max(omega, 1.0)
     if symmetric:
         evaluate, real, mirror = conjugate_structure(lam, active, scale)
+        if fam is not None and any(fam[i_] != fam[j_] for i_, j_ in mirror):
+            fam = None
     else:
         evaluate, real, mirror = list(active), set(), []
         for q, i in enumerate(active):
@@ -766,7 +798,8 @@ def track(tr, a, double omega, double V, bint symmetric=True, bint predict_=True
     status, done, last, iterations, n_split, n_merged, n_rescued, n_eval, n_fold = iterate(
         lam, fx, evaluate, real, mirror, TG, base, Cm, Bm, omega, tol_abs,
         tr.max_iter if symmetric else _M.ASYM_ITER * tr.max_iter, stall, loose, split_pairs, tr.merge_reals,
-        _M.STALL_AFTER, _M.STALL_RATIO, _M.RESCUE_MU, _M.DEEP_MU, fold_near, tr._families is not None, tr.n_copies)
+        _M.STALL_AFTER, _M.STALL_RATIO, _M.RESCUE_MU, _M.DEEP_MU, fold_near, tr._families is not None, tr.n_copies,
+        fam if _M.FAMILY_ITERATION else None)
     tr.iterations = iterations
     tr.n_fold_rescued += n_fold
     tr.n_logderiv += n_eval
@@ -814,6 +847,7 @@ def track(tr, a, double omega, double V, bint symmetric=True, bint predict_=True
         return tr._fail("class")
     tr._flags_next = flags
     tr._approximate_next = approximate
+    tr._fam_next = None if fam is None else np.array(fam, dtype=np.int8)
     return np.array(lam)
 
 

@@ -12,7 +12,7 @@ from functools import cached_property
 
 import numpy as np
 
-__all__ = ["Floquet", "from_multipliers", "from_exponents", "classify_crossing"]
+__all__ = ["Floquet", "from_multipliers", "from_exponents", "classify_crossing", "multiplier_order"]
 
 
 @dataclass(frozen=True)
@@ -75,10 +75,15 @@ class Floquet:
         }
 
 
+def multiplier_order(mu: np.ndarray) -> np.ndarray:
+    """The order in which :func:`from_multipliers` reports the multipliers ``mu``: by decreasing modulus, stable."""
+    return np.argsort(-np.abs(np.asarray(mu, dtype=complex)), kind="stable")
+
+
 def from_multipliers(mu: np.ndarray, method: str, exponents: np.ndarray | None = None) -> Floquet:
     """Sort multipliers by decreasing modulus and mark the one closest to 1 as trivial."""
     mu = np.asarray(mu, dtype=complex)
-    order = np.argsort(-np.abs(mu), kind="stable")
+    order = multiplier_order(mu)
     mu = mu[order]
     if exponents is not None:
         exponents = np.asarray(exponents, dtype=complex)[order]

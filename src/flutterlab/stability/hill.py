@@ -30,7 +30,7 @@ from ..errors import ParameterError
 from .floquet import Floquet, from_exponents, from_multipliers
 
 __all__ = ["select_exponents", "hill_matrix", "hill_stability", "koopman_stability", "koopman_monodromy", "central_weights",
-           "harmonic_families"]
+           "harmonic_families", "hill_exponents"]
 
 #: the even and odd harmonics decouple when df_nl/dx_n couples them by at most SYMMETRY_TOL of its largest entry (see
 #: harmonic_families); dropping a coupling that small moves an exponent by about that relative amount, far below the
@@ -114,6 +114,16 @@ def hill_stability(problem, dF: np.ndarray, omega: float, V: float, hill: np.nda
     poorly converged classes below H = 16 (mu_max 0.91 against 0.89), "imag" stays within 3e-3.
     Hence the default.
     """
+    lam, _ = hill_exponents(problem, dF, omega, V, hill, sorting)
+    return from_exponents(lam, 2.0 * np.pi / omega, "hill")
+
+
+def hill_exponents(problem, dF: np.ndarray, omega: float, V: float, hill: np.ndarray | None = None,
+                   sorting: str = "imag"):
+    """The 2N exponents (1/s) that :func:`hill_stability` reports, in the order of its selection, and the harmonic
+    family of each: 0 when its eigenvector lies on the even harmonics, 1 on the odd ones (a symmetric orbit, see
+    :func:`harmonic_families`), or None when the families are coupled.  The Hill root tracker iterates each exponent
+    on its own family's determinant (:class:`flutterlab.stability.hill_tracking.HillTracker`)."""
     if hill is None:
         hill = hill_matrix(problem, dF, omega, V)
     families = harmonic_families(dF, problem.harmonics, problem.m)
@@ -125,15 +135,16 @@ def hill_stability(problem, dF: np.ndarray, omega: float, V: float, hill: np.nda
         pick = select_exponents(lam, score, omega, problem.n)
         if sorting == "hybrid":
             pick = central_copies(lam, pick, omega)
-        return from_exponents(lam[pick], 2.0 * np.pi / omega, "hill")
     elif sorting == "imag":
         lam = np.concatenate([np.linalg.eigvals(hill[np.ix_(b, b)]) for b in blocks]) if len(blocks) > 1 \
             else np.linalg.eigvals(hill)
-        score = -np.abs(lam.imag)
+        pick = select_exponents(lam, -np.abs(lam.imag), omega, problem.n)
     else:
         raise ParameterError(f"Hill sorting must be 'hybrid', 'weight' or 'imag', got {sorting!r}")
-    pick = select_exponents(lam, score, omega, problem.n)
-    return from_exponents(lam[pick], 2.0 * np.pi / omega, "hill")
+    if families is None:
+        return lam[pick], None
+    family = np.repeat(np.arange(len(blocks)), [b.size for b in blocks])
+    return lam[pick], family[pick]
 
 
 def _eig_blocks(hill: np.ndarray, blocks: list):

@@ -64,8 +64,15 @@ import numpy as np
 
 from .._assignment import min_cost_assignment
 from .._lagrange import lagrange_extrapolate
-from .floquet import Floquet, from_exponents
-from .hill import CLASS_TOL_IM, CLASS_TOL_RE, SYMMETRY_TOL, block_rows, hill_stability
+from .floquet import Floquet, from_exponents, multiplier_order
+from .hill import (
+    CLASS_TOL_IM,
+    CLASS_TOL_RE,
+    SYMMETRY_TOL,
+    block_rows,
+    hill_exponents,
+    hill_stability,
+)
 
 try:  # built by `pip install` (setup.py); optional, see flutterlab.hbm.compiled
     from ._hill_track import MAX_BLOCK as _COMPILED_MAX_BLOCK
@@ -165,6 +172,15 @@ EIG_CONTINUE_MAX_STATE = 8
 #: stall rule and the rescue are measured again with it (4 was worse: one whirl stability change at H = 5 moved by
 #: 0.2 m/s from the dense method's)
 SEPARATION_COPIES = 1
+#: at a symmetric orbit (``_families``) iterate each exponent on the factor of p of its own harmonic family:
+#: ``p = p_0 p_1``, ``p_f(s) = prod_{k in f} det((s + i k omega) I - Q) det(A_f(s))`` with ``A_f`` the even (f = 0) or
+#: odd (1) harmonics' block of ``I - T_G D_R``.  Every exponent is a root of one factor (its Hill eigenvector lies on
+#: one family), so Aberth's iteration on that factor alone, separated only from that factor's roots (the tracked ones
+#: of the family, the other family's at +-i omega), converges to the same exponent for half the work per step: one
+#: block of p'/p instead of two.  The family of an exponent is that of its dense eigenvector (hill_exponents), or,
+#: for the linear seeds at the Hopf point, that of the harmonic k of ``nu + i k omega``; a shift by an odd multiple
+#: of i omega into the central strip moves it to the other family.  False: the whole p'/p at every root (as before)
+FAMILY_ITERATION = True
 
 #: more tracked exponents than this: the O(n^2) bookkeeping of a step runs on arrays instead of in Python
 #: (bit-identical results are kept for the small models, whose tests record them)
@@ -211,6 +227,9 @@ class HillTracker:
         self.max_move = max_move
         self.liouville_tol = liouville_tol
         self._lam = None
+        #: the harmonic family of each tracked exponent (0 even, 1 odd: see FAMILY_ITERATION), or None (unknown)
+        self._fam = None
+        self._fam_next = None
         self._lam_prev = None
         self._hist = []
         self._s = None
@@ -278,6 +297,7 @@ class HillTracker:
     def reset(self):
         """Forget the tracked exponents: the next point is solved densely and seeds the tracking again."""
         self._lam = None
+        self._fam = None
         self._lam_prev = None
         self._hist = []
 
@@ -379,32 +399,51 @@ class HillTracker:
             out[:, ks] = self._inverse_diagonals(A[:, rows[:, None], rows[None, :]], m)
         return out
 
-    def _logderiv(self, svals, omega, TG, base, Cm, Bm):
+    def _logderiv(self, svals, omega, TG, base, Cm, Bm, fams=None):
         """p'(s)/p(s) of the Hill characteristic polynomial at each of ``svals``.
 
         With ``A = I - T_G D_R`` the second term is ``tr(A^-1 T_G D_R') = tr((A^-1 - I) D_R^-1 D_R')``
         (since ``A^-1 T_G D_R = A^-1 - I``): only the diagonal (blocks) of ``A^-1`` are needed.
+
+        ``fams`` (one family per value, at a symmetric orbit, :attr:`_families`): ``p_f'/p_f`` of the factor of
+        ``p = p_0 p_1`` of each value's harmonic family instead, ``p_f(s) = prod_{k in f} det((s + i k omega) I - Q)
+        det(A_f(s))`` with ``A_f`` the family's block of ``A`` (see FAMILY_ITERATION): half the work.
         """
         svals = np.asarray(svals, dtype=complex)
+        if fams is None or self._families is None:
+            return self._logderiv_block(svals, TG, base, Cm, Bm, self._families)
+        fams = np.asarray(fams)
+        out = np.empty(len(svals), dtype=complex)
+        for f, (rows, ks) in enumerate(self._families):
+            sel = np.flatnonzero(fams == f)
+            if sel.size:
+                out[sel] = self._logderiv_block(svals[sel], TG[np.ix_(rows, rows)], base[ks], Cm, Bm, None)
+        return out
+
+    def _logderiv_block(self, svals, TG, base, Cm, Bm, families):
+        """:meth:`_logderiv` of the harmonics of ``base`` (K, n) with their block ``TG`` of ``T_G``; ``families``
+        as :attr:`_families` (the block's inverse taken family by family) or None."""
         inv = 1.0 / (svals[:, None, None] + base)  # (r, K, n): 1 / (s + i k omega - nu_i)
         m = Cm.shape[0]
         M = TG.shape[0]
         r_ = len(svals)
+        eye = self._eye if M == self._eye.shape[0] else np.eye(M)
+        invert = self._inverse_diagonals if families is None else self._inverse_diagonals_split
         if m == 1:
             res = Cm[0] * Bm[:, 0]  # residues of the scalar receptance
             R = inv @ res  # (r, K)
             dlogR = -((inv * inv) @ res) / R
-            A = self._eye[None] - TG[None] * R[:, None, :]
-            d = self._inverse_diagonals_split(A, 1)
+            A = eye[None] - TG[None] * R[:, None, :]
+            d = invert(A, 1)
             return inv.sum(axis=(1, 2)) - np.sum((d - 1.0) * dlogR, axis=1)
-        K = len(self._kc)
+        K = base.shape[0]
         CB = Cm[None, None] * inv[:, :, None, :]  # (r, K, m, n)
         R = CB @ Bm  # (r, K, m, m)
         dR = -(CB * inv[:, :, None, :]) @ Bm
         # T_G D_R: block (k, j) = G_{k-j} R_j, one batched product over j
         TGt = TG.reshape(K, m, K, m).transpose(2, 0, 1, 3).reshape(K, M, m)  # (j, (k, a), b)
         TDR = (TGt[None] @ R).transpose(0, 2, 1, 3).reshape(r_, M, M)  # (r, (k, a), (j, c))
-        d = self._inverse_diagonals_split(self._eye[None] - TDR, m)  # (r, K, m, m)
+        d = invert(eye[None] - TDR, m)  # (r, K, m, m)
         d = d - np.eye(m)
         RdR = np.linalg.solve(R, dR)  # R_k^-1 R_k'
         return inv.sum(axis=(1, 2)) - np.einsum("rkab,rkba->r", d, RdR)
@@ -474,6 +513,7 @@ class HillTracker:
             self._hist = [(h[0], h[1] - self._shift) for h in self._hist]
             self._lam = self._lam - self._shift
         self._lam_prev, self._lam = self._lam, lam
+        self._fam = self._fam_next
         if self._approximate_next:
             self.n_approximate += 1
         self._liou_offset = self._liou_next
@@ -565,7 +605,11 @@ class HillTracker:
             return None
         if dF is None:
             dF = p.aft(p.split(a))[1]
-        fl = hill_stability(p, dF, omega, V, sorting=self.sorting)
+        T = 2 * np.pi / omega
+        lam, fam = hill_exponents(p, dF, omega, V, sorting=self.sorting)
+        fl = from_exponents(lam, T, "hill")
+        if fam is not None:  # in the Floquet record's order
+            fam = fam[multiplier_order(np.exp(lam * T))]
         lam = np.asarray(fl.exponents, dtype=complex).copy()
         rejected, self._liou_rejected = self._liou_rejected, None
         if rejected is not None:  # did the Liouville test reject the right exponents?
@@ -576,10 +620,12 @@ class HillTracker:
                     self.liouville_suspended = True
             else:
                 self._liou_false = 0
-        T = 2 * np.pi / omega
         Q, _, qn, _ = p.matrices(V)
         liou = self._liouville(Q, qn, self._mean_jacobian(a))
         kept = self._continue_history(lam, omega)
+        if kept is not None:
+            kept, order = kept
+            fam = None if fam is None else fam[order]
         if kept is None:
             self._itriv = int(np.argmin(np.abs(np.exp(lam * T) - 1.0)))
             self._lam_prev = None
@@ -593,6 +639,7 @@ class HillTracker:
         self._liou_offset = float(np.sum(lam.real)) - liou
         self._liou_err = 0.0
         self._lam = lam
+        self._fam = fam
         self._flags = None
         self._since_dense = 0
         self.n_dense += 1
@@ -614,7 +661,9 @@ class HillTracker:
         J0 = Q.copy()
         J0[:, self._nl_rows] += qn @ G0
         nu = np.linalg.eigvals(J0)
-        nu = nu - 1j * omega * np.round(nu.imag / omega)
+        k = np.round(nu.imag / omega)
+        nu = nu - 1j * omega * k
+        fam = (k.astype(int) % 2).astype(np.int8)  # the eigenvalue nu + i k omega lies on harmonic k's family
         order = np.argsort(np.abs(nu))
         itriv, icrit = int(order[0]), int(order[1])
         if abs(nu[icrit]) > 1e-2 * omega:  # no double root at 0: not a Hopf start
@@ -626,14 +675,16 @@ class HillTracker:
             if abs(seeds[i].imag) < 1e-8 * max(omega, 1.0):
                 seeds[i] = seeds[i].real
         self._lam, self._itriv, self._lam_prev, self._hist = seeds, itriv, None, []
+        self._fam = fam
         self._liou_offset, self._flags = 0.0, None  # Liouville: sum(seeds) = mean trace exactly
         self._liou_err = 0.0
         lam = self._try_track(a, omega, V, predict=False)
         moved = seeds if self._shift is None else seeds - self._shift
         if lam is None or np.max(np.abs(lam - moved)) > 1e-2 * omega:
-            self._lam = None
+            self._lam = self._fam = None
             return None
         self._lam = lam
+        self._fam = self._fam_next
         self._liou_offset = self._liou_next
         self._liou_err = self._liou_err_next
         self._flags = self._flags_next
@@ -643,8 +694,8 @@ class HillTracker:
         return self._floquet(lam, omega)
 
     def _continue_history(self, lam, omega):
-        """The dense exponents ordered and shifted (by multiples of i omega) to continue the tracked
-        history, so that the predictor survives a fallback; None when they do not match it.
+        """The dense exponents ordered (``(lam[order], order)``) and the history shifted (by multiples of i omega) to
+        continue it with them, so that the predictor survives a fallback; None when they do not match it.
 
         Each exponent is assigned to the predicted one nearest modulo i omega (optimal assignment);
         the history of that root is moved to the dense copy.  The trivial one keeps its place.
@@ -668,7 +719,7 @@ class HillTracker:
         shift_full[rows] = shift
         self._hist = [(h[0], h[1] - shift_full) for h in self._hist]
         self._lam = self._lam - shift_full
-        return out
+        return out, cols
 
     def _predict(self):
         """Lagrange extrapolation in arclength from the last (up to 4) tracked points (cubic: measured
@@ -758,14 +809,16 @@ class HillTracker:
         return len(split)
 
     @staticmethod
-    def _merge_reals(lam, before, mirror, real, evaluate, done, last, last1, last2, near):
+    def _merge_reals(lam, before, mirror, real, evaluate, done, last, last1, last2, near, fam=None):
         """Turn two real roots whose steps have just carried them past each other into a conjugate pair.
 
         The reverse of :meth:`_split_pairs`: where two real exponents meet and leave the real axis as a complex
         pair, their real iterates cannot follow and cross each other instead (from within ``2 near`` of each
         other: 0.2 omega).  The two are replaced by the pair
         ``c +- i h`` (``c`` the midpoint and ``h`` half the distance of the two before the step), the first as
-        the leader, the second its mirror.  Modifies its arguments in place; returns the number of pairs made."""
+        the leader, the second its mirror.  Two real roots of different harmonic families (``fam``, when the
+        iteration runs family by family) are roots of different factors of p: they pass each other.  Modifies its
+        arguments in place; returns the number of pairs made."""
         reals = [i for i in evaluate if i in real]
         merged = set()
         pairs = []
@@ -774,6 +827,8 @@ class HillTracker:
             for b in range(a + 1, len(reals)):
                 j = reals[b]
                 if i in merged or j in merged or (i not in before and j not in before):
+                    continue
+                if fam is not None and fam[i] != fam[j]:
                     continue
                 bi, bj = before.get(i, lam[i]), before.get(j, lam[j])
                 if (bi.real - bj.real) * (lam[i].real - lam[j].real) < 0.0 and abs(bi.real - bj.real) <= 2.0 * near:
@@ -849,6 +904,9 @@ class HillTracker:
         active = [i for i in range(n) if i != fixed]
         if fixed is not None:
             lam[fixed] = complex(start[fixed])
+        # the harmonic family of each root (FAMILY_ITERATION), carried through the shifts below even where this orbit's
+        # families are coupled
+        fam = None if self._fam is None else [int(f) for f in self._fam]
         # keep every exponent in the central strip |Im| <= omega / 2: a root that drifts out of it is
         # moved to the copy of its class nearest the real axis (the best converged one, the copy the
         # dense "imag" rule reports), far from the truncation's spurious roots at large |Im|
@@ -860,11 +918,15 @@ class HillTracker:
                 shift[i] = 1j * k * omega
                 lam[i] -= shift[i]
                 shifted = True
+                if fam is not None:
+                    fam[i] ^= k & 1  # a copy i k omega away lies on the other family when k is odd
         if shifted:
             start = start - shift
         scale = max(omega, 1.0)
         if symmetric:
             evaluate, real, mirror = self._conjugate_structure(lam, active, scale)
+            if fam is not None and any(fam[i] != fam[j] for i, j in mirror):
+                fam = None  # a conjugate pair lies on one family: these labels are wrong, forget them
         else:
             # every root on its own, nudged by 1e-4 omega in distinct directions: the conjugate
             # iteration keeps a symmetric start symmetric, so two real roots that have met could not
@@ -885,6 +947,11 @@ class HillTracker:
         # a conjugate pair whose leader steps across the real axis turns into two real roots (see _split_pairs)
         copies = self._copies * omega
         half = 0.5 * omega
+        by_family = FAMILY_ITERATION and fam is not None and self._families is not None
+        if by_family:
+            F = np.array(fam)
+            # the family of each copy Z_j + i k omega: a root of p_f only where it is the iterated root's f
+            copy_fam = (F[None, :] + np.arange(-self.n_copies, self.n_copies + 1)[:, None]) & 1  # (copies, n)
         self.iterations = 0
         with np.errstate(divide="raise", invalid="raise", over="raise"):
             # the asymmetric retry starts off the branch of roots it had: more iterations
@@ -892,7 +959,8 @@ class HillTracker:
                 self.iterations += 1
                 idx = [i for i in evaluate if not done[i]]
                 self.n_logderiv += len(idx)
-                gs = self._logderiv(np.array([lam[i] for i in idx]), omega, TG, base, Cm, Bm)
+                gs = self._logderiv(np.array([lam[i] for i in idx]), omega, TG, base, Cm, Bm,
+                                    F[idx] if by_family else None)
                 # separation from the other tracked roots and from the copies +-i k omega (|k| <= n_copies) of all of
                 # them: copies are roots of p too, and without them an iterate can slide onto the
                 # copy of another class.  The fixed points stay the exact roots of p (a step is
@@ -902,6 +970,8 @@ class HillTracker:
                 Si = Z[idx]
                 diff = Si[:, None, None] - Zc[None, :, :]  # (r, 3, n)
                 diff[np.arange(len(idx)), len(copies) // 2, idx] = np.inf  # not the root itself
+                if by_family:  # iterating on p_f: only the roots of p_f separate
+                    diff[copy_fam[None, :, :] != F[idx][:, None, None]] = np.inf
                 sep = (1.0 / diff).sum(axis=(1, 2))
                 st_arr = 1.0 / (gs - sep)
                 steps = {}
@@ -963,7 +1033,7 @@ class HillTracker:
                                                       0.1 * omega)
                     if self.merge_reals:
                         self.n_merged += self._merge_reals(lam, before, mirror, real, evaluate, done, last, last1,
-                                                           last2, 0.1 * omega)
+                                                           last2, 0.1 * omega, fam if by_family else None)
                 if all(done):
                     break
                 if loose and self.iterations >= 3 and self._deep(lam, done, last, omega):
@@ -1012,6 +1082,7 @@ class HillTracker:
             return self._fail("class")
         self._flags_next = flags
         self._approximate_next = approximate
+        self._fam_next = None if fam is None else np.array(fam, dtype=np.int8)
         return np.array(lam)
 
     @staticmethod
