@@ -261,28 +261,28 @@ def test_stability_changes_that_a_higher_order_does_not_repeat_are_said_so(tr9, 
 
 
 def test_checks_tracked_at_the_higher_order_give_the_dense_verdicts(tr9, tr9_h8, whirl_h8, monkeypatch):
-    """The verdicts of a check at H' = 10 are first tracked from the branch point's exponents at H = 8
-    (HillTracker.track_from), the dense Hill method deciding when that track fails.  Each check of both branches,
-    redone with the dense method alone (resolution.TRACK_CHECKS = False), has the same confirmation and verdicts, and
-    mu_max to 1e-10 (rounding: both are roots of the same Hill determinant at H', measured 7e-15).  On the beta_0
-    branch all four verdicts are tracked; on the whirl branch the sum of the exponents moves by 0.1-0.2 1/s from
-    H = 8 to 10 (the truncation error that makes those changes unresolved), so Liouville's test rejects the tracks
-    and all six verdicts are the dense method's."""
+    """The verdicts of a check at H' = 10 are tracked (HillTracker.track_from): the first orbit's from its branch
+    point's exponents at H = 8, the second's first from the first orbit's exponents at H' (Liouville's offset kept
+    from there), the dense Hill method deciding when the tracks fail.  Each check of both branches, redone with the
+    dense method alone (resolution.TRACK_CHECKS = False), has the same confirmation and verdicts, and mu_max to 1e-10
+    (rounding: both are roots of the same Hill determinant at H', measured 4e-12).  On the beta_0 branch all four
+    verdicts are tracked; on the whirl branch the sum of the exponents moves by 0.1-0.2 1/s from H = 8 to 10 (the
+    truncation error that makes those changes unresolved), so Liouville's test rejects the tracks from H = 8 and the
+    first orbit of each check is solved densely, the second tracked from it: three of six verdicts tracked."""
     from flutterlab.continuation import resolution
     from flutterlab.stability.hill_tracking import HillTracker
 
     outcomes = []
     track_from = HillTracker.track_from
 
-    def counted(self, *args):
-        fl = track_from(self, *args)
+    def counted(self, *args, **kw):
+        fl = track_from(self, *args, **kw)
         outcomes.append(self._last_failure if fl is None else "tracked")
         return fl
 
     monkeypatch.setattr(HillTracker, "track_from", counted)
-    for cont, n_changes, expect in ((tr9_h8, 2, {"tracked"}), (whirl_h8, 3, {"liouville"})):
+    for cont, n_changes, expect in ((tr9_h8, 2, ["tracked", "tracked"]), (whirl_h8, 3, ["liouville", "tracked"])):
         br = cont.branch
-        outcomes.clear()
         tracked, dense = [], []
         for c in br.stability_changes:
             if not c.get("check"):
@@ -290,10 +290,11 @@ def test_checks_tracked_at_the_higher_order_give_the_dense_verdicts(tr9, tr9_h8,
             before, after = (min(br.points, key=lambda p, v=v: abs(p.V - v)) for v in c["check"]["V"])
             assert abs(before.V - c["check"]["V"][0]) < 1e-9 and abs(after.V - c["check"]["V"][1]) < 1e-9
             for flag, out in ((True, tracked), (False, dense)):
+                outcomes.clear()
                 monkeypatch.setattr(resolution, "TRACK_CHECKS", flag)
                 out.append(resolution.check_stability_change(tr9, 8, before, after))
+                assert outcomes == (expect if flag else []), outcomes
         assert len(tracked) == n_changes
-        assert set(outcomes) == expect and len(outcomes) == 2 * n_changes, outcomes
         for t, d in zip(tracked, dense):
             assert (t.confirmed, t.stable) == (d.confirmed, d.stable)
             assert np.allclose(t.mu_max, d.mu_max, rtol=0, atol=1e-10), (t.mu_max, d.mu_max)

@@ -7,9 +7,11 @@ the exact orbit (shooting) are 0.97-0.99 and H >= 12 agrees with them (bench/ben
 stability change is therefore checked the way a convergence study would check it, at its two bracketing branch
 points only: each orbit is re-converged at ``H' = H + max(2, ceil(H / 4))`` harmonics at its own speed (Newton on
 the padded coefficients and the frequency, integral phase condition, thesis Eq 3.29), and its multipliers are
-those of Hill's method at H': tracked from the point's exponents at H as roots of the Hill determinant at H'
-(:meth:`flutterlab.stability.hill_tracking.HillTracker.track_from`), or, when that track fails any of its tests
-(Liouville's among them: the sum of the exponents must be that at H), the dense eigenvalues of the Hill matrix.  The change is *confirmed* when the verdicts at H' are those at H on both
+those of Hill's method at H': tracked as roots of the Hill determinant at H'
+(:meth:`flutterlab.stability.hill_tracking.HillTracker.track_from`), the first orbit's from its point's exponents
+at H (Liouville's test: the sum of the exponents must be that at H), the second's first from the first orbit's at H'
+(Liouville's offset kept, as from point to point along a branch), or, when the tracks fail any of the tracker's
+tests, the dense eigenvalues of the Hill matrix.  The change is *confirmed* when the verdicts at H' are those at H on both
 sides, *not confirmed* otherwise (the stability between the two points is then not resolved at H), and *unknown*
 when a check could not be made (no convergence at H', or a Hill matrix above the dense limit).
 
@@ -24,10 +26,10 @@ it moves by less than the window with H.
 
 The check costs two small Newton solves and two tracks (or dense Hill eigenproblems of 2N(2H'+1) rows: TR9 at
 H = 8, 0.05-0.1 s each) per stability change, and up to three more per side for a widened one; folds are not
-checked (their multiplier +1 is structural).  On the TR9 beta_0 branch at H = 8 all four tracks pass, with mu_max
-equal to the dense method's to 1e-14; on the whirl branch the sum of the exponents moves by 0.1-0.2 1/s from
-H = 8 to 10 (the truncation error that the check is there to find), Liouville's test rejects every track, and the
-dense method decides.
+checked (their multiplier +1 is structural).  On the TR9 beta_0 branch at H = 8 all four verdicts are tracked, with
+mu_max equal to the dense method's to 4e-12; on the whirl branch the sum of the exponents moves by 0.1-0.2 1/s from
+H = 8 to 10 (the truncation error that the check is there to find), Liouville's test rejects the tracks from H, the
+dense method solves the first orbit of each check, and the second is tracked from it (three of six verdicts).
 """
 
 from __future__ import annotations
@@ -133,17 +135,29 @@ def _problem_at(system, H2: int):
 
 def _tracker(problem: HBMProblem, sorting: str):
     """The Hill root tracker of the checks at H' (:data:`TRACK_CHECKS`), or None."""
-    return HillTracker(problem, sorting=sorting) if TRACK_CHECKS else None
+    if not TRACK_CHECKS:
+        return None
+    tracker = HillTracker(problem, sorting=sorting)
+    tracker.last_seed = None
+    return tracker
 
 
-def _verdict(problem: HBMProblem, point, sorting: str, tracker=None):
+def _seed(tracker):
+    """The exponents and offset at H' of the tracker's last verdict (:func:`_verdict`), or None."""
+    return None if tracker is None else tracker.last_seed
+
+
+def _verdict(problem: HBMProblem, point, sorting: str, tracker=None, seed=None):
     """``(stable, mu_max, "")`` of the branch point's orbit re-converged at the problem's order, or
     ``(None, nan, reason)``.
 
     With a ``tracker`` (a :class:`~flutterlab.stability.hill_tracking.HillTracker` of the problem), the exponents are
-    first tracked from the point's own (:meth:`~flutterlab.stability.hill_tracking.HillTracker.track_from`): roots of
-    the same Hill determinant at H' as the dense method's, without its eigenproblem of 2N(2H'+1) rows.  The dense
-    method decides whenever that track fails one of its tests, or the point has no exponents."""
+    first tracked (:meth:`~flutterlab.stability.hill_tracking.HillTracker.track_from`) from ``seed``, the exponents
+    and Liouville offset at H' of the other side's orbit (the tracker's premise along a branch: the truncation error
+    of the sum drifts slowly), then from the point's own exponents at H: roots of the same Hill determinant at H' as
+    the dense method's, without its eigenproblem of 2N(2H'+1) rows.  The dense method decides whenever both tracks
+    fail one of their tests, or there is nothing to track from.  ``tracker.last_seed`` is then this orbit's
+    ``(exponents, offset)`` at H', the seed of the next verdict."""
     H2 = problem.harmonics
     a0 = np.zeros((2 * H2 + 1, problem.m))
     c = np.asarray(point.coefficients, dtype=float)
@@ -151,11 +165,18 @@ def _verdict(problem: HBMProblem, point, sorting: str, tracker=None):
     try:
         a, w, dF = orbit_at_speed(problem, a0, point.omega, point.V)
         fl = None
-        seeds = getattr(point.floquet, "exponents", None)
-        if tracker is not None and seeds is not None:
-            fl = tracker.track_from(a, w, point.V, seeds)
+        if tracker is not None:
+            if seed is not None:
+                fl = tracker.track_from(a, w, point.V, seed[0], offset=seed[1])
+            own = getattr(point.floquet, "exponents", None)
+            if fl is None and own is not None:
+                fl = tracker.track_from(a, w, point.V, own)
         if fl is None:
             fl = hill_stability(problem, dF, w, point.V, sorting=sorting)
+            if tracker is not None:
+                tracker.last_offset = tracker.liouville_offset(a, w, point.V, fl.exponents)
+        if tracker is not None:
+            tracker.last_seed = (np.asarray(fl.exponents, dtype=complex), tracker.last_offset)
     except (ConvergenceError, np.linalg.LinAlgError, FloatingPointError) as exc:
         return None, math.nan, f"the orbit at V = {point.V:.6g} m/s: {exc}"  # the error names H' and V
     return bool(fl.stable), float(fl.mu_max), ""
@@ -183,7 +204,7 @@ def check_stability_change(system, harmonics: int, before, after, sorting: str =
     first = _verdict(problem, before, sorting, tracker)
     if first[2]:  # no need for the second orbit
         return _assemble(H2, pts, [first, first])
-    return _assemble(H2, pts, [first, _verdict(problem, after, sorting, tracker)])
+    return _assemble(H2, pts, [first, _verdict(problem, after, sorting, tracker, _seed(tracker))])
 
 
 def widen_check(system, harmonics: int, chk: ChangeCheck, before, after, outward_before, outward_after,

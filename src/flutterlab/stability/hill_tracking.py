@@ -525,17 +525,20 @@ class HillTracker:
         self.n_tracked += 1
         return self._floquet(lam, omega)
 
-    def track_from(self, a, omega: float, V: float, exponents) -> Floquet | None:
+    def track_from(self, a, omega: float, V: float, exponents, offset: float | None = None) -> Floquet | None:
         """The multipliers at the orbit ``a`` (omega rad/s, V m/s) by one track from ``exponents`` (1/s), the 2N
-        Floquet exponents of a nearby orbit: the same LCO at a lower harmonic order (the check of a stability change
-        at H', continuation/resolution.py).  None when the track fails any of its tests; the caller then solves
-        densely.  The tracked exponents are roots of this problem's Hill determinant to ``tol``, as at any tracked
-        point of a branch.
+        Floquet exponents of a nearby orbit: the same LCO at a lower harmonic order, or a neighbouring orbit at this
+        order (the checks of a stability change at H', continuation/resolution.py).  None when the track fails any of
+        its tests; the caller then solves densely.  The tracked exponents are roots of this problem's Hill determinant
+        to ``tol``, as at any tracked point of a branch.
 
-        Liouville's test has no previous point here: the sum of the exponents must stay that of ``exponents`` to
-        ``liouville_tol`` (the change of the mean trace and of the sum's truncation error from the seeds' order to
-        this one are far below it when the seeds resolve the orbit; a false alarm costs only the dense solve).
-        The tracker forgets any state it had: it is meant for one-shot use.
+        Liouville's test has no previous point here.  With ``offset`` (1/s: the truncation error of the seeds' sum,
+        ``sum Re(exponents)`` minus the mean trace of their orbit, when that orbit is at this order) the sum must
+        keep it, as from point to point along a branch; without it the sum must stay that of ``exponents``, to
+        ``liouville_tol`` (when the seeds come from a lower order that resolves the orbit, the change of the mean
+        trace and of the truncation error is far below it; a false alarm costs only the dense solve).
+        :attr:`last_offset` is then this orbit's own offset.  The tracker forgets any state it had: it is meant for
+        one-shot use.
         """
         seeds = np.asarray(exponents, dtype=complex).ravel().copy()
         if seeds.shape != (self.problem.n,) or not np.all(np.isfinite(seeds)):
@@ -552,13 +555,19 @@ class HillTracker:
             liou = self._setup(a, omega, V)[4]
         except _TRACK_ERRORS:
             return None
-        self._liou_offset = float(np.sum(seeds.real)) - liou
+        self._liou_offset = float(np.sum(seeds.real)) - liou if offset is None else float(offset)
         lam = self._try_track(a, omega, V, predict=False)
         self.reset()
         if lam is None:
             return None
+        self.last_offset = self._liou_next
         self.n_tracked += 1
         return self._floquet(lam, omega)
+
+    def liouville_offset(self, a, omega: float, V: float, exponents) -> float:
+        """The truncation error of the sum of ``exponents`` (1/s) at the orbit ``a``: ``sum Re(exponents)`` minus
+        Liouville's mean trace (the offset :meth:`track_from` takes)."""
+        return float(np.sum(np.asarray(exponents, dtype=complex).real)) - self._setup(a, omega, V)[4]
 
     def _floquet(self, lam, omega):
         """The Floquet record of tracked exponents (from_exponents; compiled, with its mu_max, on small problems)."""
