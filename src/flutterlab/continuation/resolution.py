@@ -152,12 +152,13 @@ def _verdict(problem: HBMProblem, point, sorting: str, tracker=None, seed=None):
     ``(None, nan, reason)``.
 
     With a ``tracker`` (a :class:`~flutterlab.stability.hill_tracking.HillTracker` of the problem), the exponents are
-    first tracked (:meth:`~flutterlab.stability.hill_tracking.HillTracker.track_from`) from ``seed``, the exponents
-    and Liouville offset at H' of the other side's orbit (the tracker's premise along a branch: the truncation error
-    of the sum drifts slowly), then from the point's own exponents at H: roots of the same Hill determinant at H' as
-    the dense method's, without its eigenproblem of 2N(2H'+1) rows.  The dense method decides whenever both tracks
-    fail one of their tests, or there is nothing to track from.  ``tracker.last_seed`` is then this orbit's
-    ``(exponents, offset)`` at H', the seed of the next verdict."""
+    tracked (:meth:`~flutterlab.stability.hill_tracking.HillTracker.track_from`) from the point's own exponents at H
+    and from ``seed``, the exponents and Liouville offset at H' of the other side's orbit (the tracker's premise along a
+    branch: the truncation error of the sum drifts slowly); ``seed`` first when the other side's own track failed
+    (its third item): roots of the same Hill determinant at H' as the dense method's, without its eigenproblem of
+    2N(2H'+1) rows.  The dense method decides whenever both tracks fail one of their tests, or there is nothing to
+    track from.  ``tracker.last_seed`` is then this orbit's ``(exponents, offset, dense)`` at H', the seed of the next
+    verdict."""
     H2 = problem.harmonics
     a0 = np.zeros((2 * H2 + 1, problem.m))
     c = np.asarray(point.coefficients, dtype=float)
@@ -166,17 +167,20 @@ def _verdict(problem: HBMProblem, point, sorting: str, tracker=None, seed=None):
         a, w, dF = orbit_at_speed(problem, a0, point.omega, point.V)
         fl = None
         if tracker is not None:
-            if seed is not None:
-                fl = tracker.track_from(a, w, point.V, seed[0], offset=seed[1])
             own = getattr(point.floquet, "exponents", None)
-            if fl is None and own is not None:
-                fl = tracker.track_from(a, w, point.V, own)
-        if fl is None:
+            tries = [(own, None), (None if seed is None else seed[0], None if seed is None else seed[1])]
+            if seed is not None and seed[2]:  # the other side's track from H failed: so will this one, likely
+                tries.reverse()
+            for exps, offset in tries:
+                if fl is None and exps is not None:
+                    fl = tracker.track_from(a, w, point.V, exps, offset=offset)
+        dense = fl is None
+        if dense:
             fl = hill_stability(problem, dF, w, point.V, sorting=sorting)
             if tracker is not None:
                 tracker.last_offset = tracker.liouville_offset(a, w, point.V, fl.exponents)
         if tracker is not None:
-            tracker.last_seed = (np.asarray(fl.exponents, dtype=complex), tracker.last_offset)
+            tracker.last_seed = (np.asarray(fl.exponents, dtype=complex), tracker.last_offset, dense)
     except (ConvergenceError, np.linalg.LinAlgError, FloatingPointError) as exc:
         return None, math.nan, f"the orbit at V = {point.V:.6g} m/s: {exc}"  # the error names H' and V
     return bool(fl.stable), float(fl.mu_max), ""
