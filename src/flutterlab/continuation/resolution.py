@@ -135,21 +135,18 @@ def _problem_at(system, H2: int):
 
 def _tracker(problem: HBMProblem, sorting: str):
     """The Hill root tracker of the checks at H' (:data:`TRACK_CHECKS`), or None."""
-    if not TRACK_CHECKS:
-        return None
-    tracker = HillTracker(problem, sorting=sorting)
-    tracker.last_seed = None
-    return tracker
+    return HillTracker(problem, sorting=sorting) if TRACK_CHECKS else None
 
 
-def _seed(tracker):
-    """The exponents and offset at H' of the tracker's last verdict (:func:`_verdict`), or None."""
-    return None if tracker is None else tracker.last_seed
-
-
-def _verdict(problem: HBMProblem, point, sorting: str, tracker=None, seed=None):
+def _verdict(problem: HBMProblem, point, sorting: str, tracker=None):
     """``(stable, mu_max, "")`` of the branch point's orbit re-converged at the problem's order, or
-    ``(None, nan, reason)``.
+    ``(None, nan, reason)`` (:func:`_verdict_and_seed` without a seed)."""
+    return _verdict_and_seed(problem, point, sorting, tracker)[0]
+
+
+def _verdict_and_seed(problem: HBMProblem, point, sorting: str, tracker=None, seed=None):
+    """The verdict of :func:`_verdict` and the orbit's ``(exponents, offset, dense)`` at H' (the seed of the other
+    side's verdict; None without a tracker or an orbit).
 
     With a ``tracker`` (a :class:`~flutterlab.stability.hill_tracking.HillTracker` of the problem), the exponents are
     tracked (:meth:`~flutterlab.stability.hill_tracking.HillTracker.track_from`) from the point's own exponents at H
@@ -157,8 +154,7 @@ def _verdict(problem: HBMProblem, point, sorting: str, tracker=None, seed=None):
     branch: the truncation error of the sum drifts slowly); ``seed`` first when the other side's own track failed
     (its third item): roots of the same Hill determinant at H' as the dense method's, without its eigenproblem of
     2N(2H'+1) rows.  The dense method decides whenever both tracks fail one of their tests, or there is nothing to
-    track from.  ``tracker.last_seed`` is then this orbit's ``(exponents, offset, dense)`` at H', the seed of the next
-    verdict."""
+    track from."""
     H2 = problem.harmonics
     a0 = np.zeros((2 * H2 + 1, problem.m))
     c = np.asarray(point.coefficients, dtype=float)
@@ -167,23 +163,22 @@ def _verdict(problem: HBMProblem, point, sorting: str, tracker=None, seed=None):
         a, w, dF = orbit_at_speed(problem, a0, point.omega, point.V)
         fl = None
         if tracker is not None:
-            own = getattr(point.floquet, "exponents", None)
-            tries = [(own, None), (None if seed is None else seed[0], None if seed is None else seed[1])]
-            if seed is not None and seed[2]:  # the other side's track from H failed: so will this one, likely
-                tries.reverse()
+            tries = [(getattr(point.floquet, "exponents", None), None)]
+            if seed is not None:  # first when the other side's own track failed: so will this one, likely
+                tries.insert(0 if seed[2] else 1, seed[:2])
             for exps, offset in tries:
                 if fl is None and exps is not None:
                     fl = tracker.track_from(a, w, point.V, exps, offset=offset)
         dense = fl is None
         if dense:
             fl = hill_stability(problem, dF, w, point.V, sorting=sorting)
-            if tracker is not None:
-                tracker.last_offset = tracker.liouville_offset(a, w, point.V, fl.exponents)
+        out_seed = None
         if tracker is not None:
-            tracker.last_seed = (np.asarray(fl.exponents, dtype=complex), tracker.last_offset, dense)
+            offset = tracker.liouville_offset(a, w, point.V, fl.exponents) if dense else tracker.last_offset
+            out_seed = (np.asarray(fl.exponents, dtype=complex), offset, dense)
     except (ConvergenceError, np.linalg.LinAlgError, FloatingPointError) as exc:
-        return None, math.nan, f"the orbit at V = {point.V:.6g} m/s: {exc}"  # the error names H' and V
-    return bool(fl.stable), float(fl.mu_max), ""
+        return (None, math.nan, f"the orbit at V = {point.V:.6g} m/s: {exc}"), None  # the error names H' and V
+    return (bool(fl.stable), float(fl.mu_max), ""), out_seed
 
 
 def _assemble(H2: int, pts, verdicts, widened: bool = False) -> ChangeCheck:
@@ -205,10 +200,10 @@ def check_stability_change(system, harmonics: int, before, after, sorting: str =
     if problem is None:
         return ChangeCheck(H2, None, tuple(float(p.V) for p in pts), (None, None), (math.nan, math.nan), why)
     tracker = _tracker(problem, sorting)
-    first = _verdict(problem, before, sorting, tracker)
+    first, seed = _verdict_and_seed(problem, before, sorting, tracker)
     if first[2]:  # no need for the second orbit
         return _assemble(H2, pts, [first, first])
-    return _assemble(H2, pts, [first, _verdict(problem, after, sorting, tracker, _seed(tracker))])
+    return _assemble(H2, pts, [first, _verdict_and_seed(problem, after, sorting, tracker, seed)[0]])
 
 
 def widen_check(system, harmonics: int, chk: ChangeCheck, before, after, outward_before, outward_after,

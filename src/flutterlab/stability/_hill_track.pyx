@@ -131,6 +131,11 @@ cdef class _Work:
         free(self.perm); free(self.fam); free(self.ks); free(self.Df)
 
 
+cdef inline int harmonic_parity(int k, int K) noexcept nogil:
+    """The family of harmonic position k of K = 2H + 1 (harmonic k - H): 0 even, 1 odd."""
+    return (k + (K - 1) // 2) & 1
+
+
 cdef int logderiv(double complex s, const double complex[:, ::1] TG, const double complex[:, ::1] base,
                   const double complex[:, ::1] Cm, const double complex[:, ::1] Bm, _Work w,
                   double complex* out, bint split=False, int family=-1) noexcept:
@@ -149,7 +154,7 @@ cdef int logderiv(double complex s, const double complex[:, ::1] TG, const doubl
     # the harmonic positions k of the terms: all K, or those of the family (harmonic k - H of its parity)
     nk = 0
     for k in range(K):
-        if family < 0 or ((k + (K - 1) // 2) & 1) == family:
+        if family < 0 or harmonic_parity(k, K) == family:
             w.ks[nk] = k
             nk += 1
     for kk in range(nk):
@@ -181,7 +186,7 @@ cdef int logderiv(double complex s, const double complex[:, ::1] TG, const doubl
             continue
         nf = 0
         for k in range(K):
-            if not split or ((k + (K - 1) // 2) & 1) == par:  # harmonic k - H even (par 0) or odd (par 1)
+            if not split or harmonic_parity(k, K) == par:
                 w.fam[nf] = k
                 nf += 1
         Mf = nf * m

@@ -230,6 +230,8 @@ class HillTracker:
         #: the harmonic family of each tracked exponent (0 even, 1 odd: see FAMILY_ITERATION), or None (unknown)
         self._fam = None
         self._fam_next = None
+        #: the Liouville offset (1/s) of the exponents of the last successful :meth:`track_from`
+        self.last_offset = None
         self._lam_prev = None
         self._hist = []
         self._s = None
