@@ -1,4 +1,4 @@
-"""Shared fixtures: continued branches are computed once per session (they are pure values)."""
+"""Shared fixtures: continued branches are computed once per pytest-xdist worker (they are pure values)."""
 
 import os
 

@@ -61,8 +61,12 @@ def test_runs_of_another_engine_version_are_never_served(tmp_path):
     assert seed_store(dst, out) == 0 and dst.count() == 0
 
 
-@pytest.mark.parametrize("content", [b"not gzip", gzip.compress(b"{\"format\": \"other\"}"),
-                                     gzip.compress(b"{\"format\": \"flutterlab-shipped-runs\", \"runs\": [{\"key\": 1}]}")])
+# mtime=0 and ids: the gzip header carries a time stamp, and test ids must be the same in every
+# pytest-xdist worker (each collects the suite itself).
+@pytest.mark.parametrize("content", [b"not gzip", gzip.compress(b"{\"format\": \"other\"}", mtime=0),
+                                     gzip.compress(b"{\"format\": \"flutterlab-shipped-runs\", \"runs\": [{\"key\": 1}]}",
+                                                   mtime=0)],
+                         ids=["not-gzip", "other-format", "bad-run"])
 def test_malformed_shipped_file_is_a_clear_error(tmp_path, content):
     p = tmp_path / "bad.json.gz"
     p.write_bytes(content)
