@@ -59,6 +59,14 @@ and -0.8156 + 12.2743i, which are not a conjugate pair (mu_max 0.8184); the trac
 pair -0.8156 +- 12.2743i (0.8122), the case tests/test_tiltrotor_continuation.py shows the time domain to side with.
 Through that run's arclength features (mu_max among them) the posterior moved by at most 1.6e-5 relative (its std;
 means 7e-8), the evidence by 2e-6, the bands by up to 4e-5 and their normal-tail stability probabilities (1e-39) by 7 %.
+Then tr9_auto again: the dense Hill selection keeps both members of a conjugate pair at the strip's edge
+(flutterlab.stability.hill.CONJUGATE_TOL, _pair_member; tests/test_stability.py, and the time-domain check in
+tests/test_tiltrotor_continuation.py).  Before, it took one member and a less converged copy of the other's class in
+place of its conjugate: 16 times in this identification with the whole-matrix tracker, still at some of the dense
+fallbacks and checks now.  The posterior moved by at most 1.4e-5 relative (its std; means 3e-7), the log evidence by
+1e-6 absolute, the ellipse bands by up to 4.2e-4 (their half-widths), the other bands by 5e-5, the bands' stability
+probabilities above 1e-3 by 5.6e-4 and their normal tails (1e-39 to 1e-22) by up to 5 %.  The other six cases are
+unchanged.
 
 All re-recorded for their summaries only (2026-12-24, before the above): the default ``max_extensions`` is 4 (was 2) and the summaries
 carry new warnings (a parameter whose posterior sd is above 70 % of its prior's, the sampler's own warnings such as

@@ -172,3 +172,47 @@ def test_bad_sorting_name(rig):
 
     with pytest.raises(ParameterError, match="hill_sorting"):
         Continuation(rig, 5, "hill", hill_sorting="alphabetical")
+
+
+def _spectrum(classes, omega, err, K=2):
+    """A Hill-like spectrum: the copies ``c + i k omega + err(c, k)`` (|k| <= K) of each class ``c``, with the
+    conjugate of every eigenvalue in it (the Hill matrix of a real system)."""
+    lam = [c + 1j * k * omega + err(c, k) for c in classes for k in range(-K, K + 1)]
+    lam += [np.conj(z) for z in lam if abs(z.imag) > 0 and not any(abs(np.conj(z) - y) < 1e-12 for y in lam)]
+    return np.array(lam)
+
+
+def test_imag_selection_keeps_both_members_of_a_pair_at_the_strip_edge(monkeypatch):
+    """A conjugate pair a +- i b with 2 b = 0.996 omega (TR9 at H = 5 has them, see
+    tests/test_tiltrotor_continuation.py): the two members pass the loose copy test of each other, and the copies of
+    each class differ from the exact ones by a truncation error growing with |k| (2e-3 omega per harmonic).  The
+    selection must report the pair itself, closed under conjugation, not one member and a copy of the other's
+    class; the old rule (hill.CONJUGATE_TOL off) did the latter, which this check catches."""
+    from flutterlab.stability import hill
+
+    omega, a, b = 10.0, -1.0, 0.498 * 10.0
+    err = lambda c, k: 2e-3 * omega * abs(k) * (1 + 1j)  # noqa: E731
+    lam = _spectrum([0.0, -3.0, a + 1j * b], omega, err)
+    pick = select_exponents(lam, -np.abs(lam.imag), omega, 4)
+    got = np.sort_complex(lam[pick])
+    np.testing.assert_allclose(got, np.sort_complex([-3.0, a - 1j * b, a + 1j * b, 0.0]), atol=1e-12)
+    monkeypatch.setattr(hill, "CONJUGATE_TOL", -1.0)
+    old = lam[select_exponents(lam, -np.abs(lam.imag), omega, 4)]
+    assert np.abs(old[:, None] - old.conj()[None, :]).min(axis=1).max() > 1e-3  # not closed: one member and a copy
+
+
+def test_selection_counts_a_self_conjugate_class_once():
+    """A negative real multiplier: the class a + i omega / 2 is its own conjugate (its copies k and -k-1 are
+    conjugates), up to a truncation error of 1e-4 omega.  Its conjugate is a copy, not a pair's other member: the
+    selection takes the class once and the next classes in the other slots, even when the conjugate is offered
+    right after the first member (weights that rank it second)."""
+    omega, a = 10.0, -0.5
+    delta = {0: -1e-4, -1: 1e-4, 1: -3e-4, -2: 3e-4, 2: -6e-4, -3: 6e-4}
+    X = [a + 1j * (omega / 2 + k * omega + delta[k] * omega) for k in range(-3, 3)]  # X[3] is k = 0, X[2] k = -1
+    assert abs(X[2] - np.conj(X[3])) < 1e-12
+    lam = np.array(X + [0.0, -2.0, -2.0 + 1j * omega, -2.0 - 1j * omega, 1j * omega, -1j * omega])
+    weights = np.zeros(len(lam))
+    weights[[3, 2, 6, 7]] = [4.0, 3.0, 2.0, 1.0]  # X_0, its conjugate, then the classes 0 and -2
+    got = lam[select_exponents(lam, weights, omega, 3)]
+    assert sum(abs(z.real - a) < 1e-9 for z in got) == 1
+    assert any(abs(z + 2.0) < 1e-12 for z in got) and any(abs(z) < 1e-12 for z in got)

@@ -438,8 +438,9 @@ def test_stalled_symmetric_tracks_give_up_early_with_the_dense_verdicts(monkeypa
     """TR9 at H = 5 (an identification run, issue #13): some symmetric tracks wander (a root deep inside the unit
     circle takes steps of ~1 1/s for ever) until max_iter.  The tracker gives them up once a root's step stops
     shrinking (STALL_AFTER, STALL_RATIO) and retries asymmetrically or solves densely.  Checked against the dense
-    Hill method at every point: the same verdict everywhere and mu_max to 1e-8 relative; and fewer evaluations of
-    p'/p than with the rule off.  With the copies of the tracked roots at +-i omega only in the separation sum
+    Hill method at every point: the same verdict everywhere and mu_max to 1e-8 relative, with the rule and without
+    it; and not more evaluations of p'/p than with the rule off (it saved some before the dense selection kept the
+    strip's edge pairs; see below).  With the copies of the tracked roots at +-i omega only in the separation sum
     (SEPARATION_COPIES = 1, the default and the setting the rule was measured with): with +-2 i omega as well fewer
     tracks wander on this run, and the rule's saving there is gone (2769 evaluations against 2745 without it)."""
     from flutterlab.identify.runs import build_system
@@ -463,9 +464,14 @@ def test_stalled_symmetric_tracks_give_up_early_with_the_dense_verdicts(monkeypa
     np.testing.assert_allclose(br.mu_max, dense.mu_max, rtol=1e-8)
     monkeypatch.setattr(hill_tracking, "STALL_AFTER", 10 ** 9)  # the rule off
     off = Continuation(sysm, 5, "hill", **opts)
-    off.run()
+    br_off = off.run()
     assert "stalled" not in off._tracker.failures and off._tracker.failures.get("unconverged", 0) >= 5
-    assert n_with < off._tracker.n_logderiv
+    assert np.array_equal(br_off.stable, dense.stable)
+    np.testing.assert_allclose(br_off.mu_max, dense.mu_max, rtol=1e-8)
+    # the rule's saving is gone since the dense selection keeps conjugate pairs at the strip's edge
+    # (hill.CONJUGATE_TOL): measured 2833 evaluations of p'/p and 16 dense solves with the rule, 2833 and 12
+    # without it (2868 and 21 against 2883 and 16 before); the issue #13 note has four runs
+    assert n_with <= off._tracker.n_logderiv + 50
 
 
 @pytest.mark.slow  # about 5 s: three TR9 branches at H = 5, one with the dense method at every point
@@ -540,14 +546,17 @@ def test_a_disagreement_at_the_periodic_check_rearms_the_liouville_test(monkeypa
     assert tr.n_liouville_rearmed >= 1 and not tr.liouville_suspended
 
 
-def test_where_tracked_and_dense_hill_differ_the_time_domain_sides_with_the_tracker():
-    """TR9 at H = 5, (Kb2, Kb3) = (-26.53, 868.0): with the Liouville test suspended the tracked multipliers
-    differ from the dense method's at one point (V = 255.35 m/s) by 4e-3 in mu_max.  There the dense selection
-    (smallest |Im| per class) reports a pair near -1 that is not conjugate (a badly converged copy of one
-    member), the tracker the conjugate pair.  Time-domain monodromy of the shooting-converged orbit is the
-    judge: it agrees with the tracker to 1e-3 (the H = 5 truncation: 1.5e-4 measured), not with the dense
-    method."""
+def test_dense_hill_keeps_conjugate_pairs_at_the_strip_edge_as_the_time_domain_does(monkeypatch):
+    """TR9 at H = 5, (Kb2, Kb3) = (-26.53, 868.0): at V = 255.35 m/s a pair of exponents near -1 sits at the strip's
+    edge (|Im| about omega / 2).  There the two members are within the loose copy tolerance of each other's class
+    (hill.CLASS_TOL_IM), and the dense selection used to take the first member and then, in place of its conjugate,
+    the next eigenvalue: a badly converged copy of the conjugate's class (mu_max off by 4e-3).  It now keeps the
+    conjugate (hill.CONJUGATE_TOL), so the dense method and the Hill root tracker agree at every point of the branch
+    (mu_max to 1e-6), and time-domain monodromy of the shooting-converged orbit is the judge at the point where they
+    differed: it agrees with both to 1e-3 (the H = 5 truncation: 1.5e-4 measured), and not with the old selection,
+    which is restored here to show that this check can fail."""
     from flutterlab.identify.runs import build_system
+    from flutterlab.stability import hill
 
     sysm = build_system("tr9", None, {"Kb2": -26.53, "Kb3": 868.0})
     hopf = linear_analysis(sysm, 150.0, 350.0).onsets[1]
@@ -555,18 +564,21 @@ def test_where_tracked_and_dense_hill_differ_the_time_domain_sides_with_the_trac
     br = Continuation(sysm, 5, "hill", **opts).run()
     dense = Continuation(sysm, 5, "hill", hill_tracking=False, **opts).run()
     assert np.array_equal(br.V, dense.V) and np.array_equal(br.stable, dense.stable)
-    d = np.abs(np.asarray(br.mu_max) - np.asarray(dense.mu_max))
+    np.testing.assert_allclose(dense.mu_max, br.mu_max, rtol=0, atol=1e-6)
+    for pt in dense.points:  # every dense selection is closed under conjugation
+        mu = np.asarray(pt.floquet.multipliers)
+        assert np.abs(mu[:, None] - mu.conj()[None, :]).min(axis=1).max() < 1e-9
+    monkeypatch.setattr(hill, "CONJUGATE_TOL", -1.0)  # the old selection
+    old = Continuation(sysm, 5, "hill", hill_tracking=False, **opts).run()
+    assert np.array_equal(old.V, dense.V)
+    d = np.abs(np.asarray(old.mu_max) - np.asarray(dense.mu_max))
     i = int(np.argmax(d))
-    if d[i] < 1e-6:
-        pytest.skip("tracked and dense Hill agree everywhere on this platform")
-    p = br.points[i]
+    assert d[i] > 1e-3 and abs(dense.V[i] - 255.35) < 0.05
+    p = dense.points[i]
     ref = time_stability(sysm, p.V, p.initial_state(), 2 * np.pi / p.omega)
     assert ref.trivial_error < 1e-6
-    assert abs(br.mu_max[i] - ref.mu_max) < 1e-3 < abs(dense.mu_max[i] - ref.mu_max)
-    mu = np.asarray(br.points[i].floquet.multipliers)
-    # closed under conjugation: each multiplier's conjugate is among them (matched by distance: sorting pairs with
-    # equal real parts orders them by the sign of a zero imaginary part)
-    assert np.abs(mu[:, None] - mu.conj()[None, :]).min(axis=1).max() < 1e-9
+    assert abs(dense.mu_max[i] - ref.mu_max) < 1e-3 < abs(old.mu_max[i] - ref.mu_max)
+    assert abs(br.mu_max[i] - ref.mu_max) < 1e-3
 
 
 def test_copies_at_two_omega_in_the_separation_cut_the_whirl_branch_dense_fallbacks(monkeypatch):

@@ -170,6 +170,15 @@ def _eig_blocks(hill: np.ndarray, blocks: list):
 #: 2e-4 at H = 5 on the rig); two genuine exponents that close have nearly equal multipliers.
 CLASS_TOL_RE = 1e-3
 CLASS_TOL_IM = 1e-2
+#: an eigenvalue is the conjugate of another (the Hill spectrum of a real system is closed under conjugation) when
+#: they agree to CONJUGATE_TOL relative to omega: LAPACK's eigenvalues of a conjugate pair agree to about 1e-12 of
+#: the matrix norm, a copy of the conjugate's class differs from it by the truncation error (1e-4 and more of omega
+#: at the strip's edge, measured on TR9 at H = 5)
+CONJUGATE_TOL = 1e-7
+#: the copy of a chosen exponent's own class next to its conjugate at the strip's edge (see _pair_member) agrees with
+#: the conjugate to PAIR_COPY_TOL relative to omega in the real and in the imaginary part (the edge's copies are the
+#: least converged: measured up to 6.5e-3 in the real part and 2.1e-3 in the imaginary part on TR9 at H = 5)
+PAIR_COPY_TOL = 1e-2
 
 
 def central_copies(lam: np.ndarray, pick: np.ndarray, omega: float) -> np.ndarray:
@@ -190,6 +199,27 @@ def central_copies(lam: np.ndarray, pick: np.ndarray, omega: float) -> np.ndarra
     return np.array(out, dtype=int)
 
 
+def _pair_member(lam: np.ndarray, i: int, j: int, scale: float) -> bool:
+    """Whether ``lam[i]``, the conjugate of ``lam[j]``, is the other member of a conjugate pair ``a +- i b`` and not a
+    copy of ``lam[j]``'s class, where the two pass the loose copy test (``2 b`` within ``CLASS_TOL_IM omega`` of an odd
+    multiple of omega: a pair at the strip's edge |Im| = omega / 2).
+
+    A class closed under conjugation (a real multiplier below zero, ``b = omega / 2`` up to the truncation error) has
+    its conjugate as the copy ``lam[j] - i k omega``, and no other eigenvalue there.  A pair of two classes has both:
+    the conjugate, and the copy of ``lam[j]``'s own class next to it, apart by the truncation error (TR9 at H = 5:
+    up to 6.5e-3 omega in the real part, 2.1e-3 omega in the imaginary part).  Without this the selection took a
+    pair's first member, counted its conjugate as a copy, and took the edge's next eigenvalue in its place: a less
+    converged copy of the conjugate's class (mu_max off by up to 4e-3 on TR9 at H = 5).  The copies +-i omega of a
+    real exponent (2 b = 2 omega, an even multiple) stay copies."""
+    k = round(2.0 * lam[j].imag / scale)
+    if k % 2 == 0:
+        return False
+    d = (lam - (lam[j] - 1j * k * scale)) / scale
+    near = (np.abs(d.real) < PAIR_COPY_TOL) & (np.abs(d.imag) < PAIR_COPY_TOL)
+    near[i] = False
+    return bool(near.any())
+
+
 def select_exponents(lam: np.ndarray, weights: np.ndarray, omega: float, n: int) -> np.ndarray:
     """Indices of the n Floquet exponents: largest central weight first, one per class mod i omega.
 
@@ -207,6 +237,8 @@ def select_exponents(lam: np.ndarray, weights: np.ndarray, omega: float, n: int)
         for j in chosen:
             d = (li - lam[j]) / scale
             if abs(d.real) < CLASS_TOL_RE and abs(d.imag - round(d.imag)) < CLASS_TOL_IM and round(d.imag) != 0:
+                if abs(li - np.conj(lam[j])) <= CONJUGATE_TOL * scale and _pair_member(lam, i, j, scale):
+                    continue
                 dup = True
                 break
         if not dup:
