@@ -173,7 +173,9 @@ CLASS_TOL_IM = 1e-2
 #: an eigenvalue is the conjugate of another (the Hill spectrum of a real system is closed under conjugation) when
 #: they agree to CONJUGATE_TOL relative to omega: LAPACK's eigenvalues of a conjugate pair agree to about 1e-12 of
 #: the matrix norm, a copy of the conjugate's class differs from it by the truncation error (1e-4 and more of omega
-#: at the strip's edge, measured on TR9 at H = 5)
+#: at the strip's edge, measured on TR9 at H = 5).  The Hill root tracker's class test keeps exact conjugates
+#: apart too (HillTracker._class_pairs, to 1e-9 max(omega, 1): its mirrored iterates are conjugate to rounding, and
+#: a tracked set has no spectrum to tell a self-conjugate class by; see _pair_member)
 CONJUGATE_TOL = 1e-7
 #: the copy of a chosen exponent's own class next to its conjugate at the strip's edge (see _pair_member) agrees with
 #: the conjugate to PAIR_COPY_TOL relative to omega in the real and in the imaginary part (the edge's copies are the
