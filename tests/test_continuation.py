@@ -120,6 +120,33 @@ def test_passes_two_folds_in_opposite_directions():
     assert signs[changes[0]] != signs[changes[1]]
 
 
+def test_an_orbit_is_snapped_onto_the_symmetric_one_only_when_that_solves_the_equations(monkeypatch):
+    """The symmetric snap (solver.SYMMETRIC_SNAP) must never touch an orbit whose even harmonics are real: the rig with
+    a small quadratic pitch stiffness (Ka2 = 0.01 N m/rad^2 beside Ka3 = 5007 N m/rad^3) has even harmonics of 1e-8 to
+    4e-6 of its orbit, inside the snap's window.  Their projection does not solve the equations (its even residual is
+    the dropped content times the stiffness), so it is refused, the snap is switched off for the run, and the branch
+    is bit for bit the one without the snap.  With the cubic alone (Ka2 = 0, an odd force) the orbits are symmetric to
+    rounding and nothing is snapped."""
+    from flutterlab.continuation import solver
+
+    H = 5
+    even = ((np.arange(2 * H + 1) + 1) // 2) % 2 == 0
+    quad = get_model("rig-cfg1-lee", Ka2=0.01)
+    cont = Continuation(quad, H, "hill", v_max=22.0)
+    br = cont.run()
+    content = [np.max(np.abs(np.asarray(q.coefficients)[even])) / np.max(np.abs(q.coefficients)) for q in br.points]
+    assert 1e-13 < min(content) and max(content) < solver.SYMMETRIC_SNAP  # inside the window: the snap was tried
+    assert cont.n_snapped == 0 and cont._snap is False
+    monkeypatch.setattr(solver, "SYMMETRIC_SNAP", 0.0)
+    ref = Continuation(quad, H, "hill", v_max=22.0).run()
+    assert np.array_equal(br.V, ref.V) and np.array_equal(br.coefficients, ref.coefficients)
+    assert np.array_equal(br.mu_max, ref.mu_max)
+    monkeypatch.undo()
+    odd = Continuation(get_model("rig-cfg1-lee", Ka2=0.0), H, "hill", v_max=22.0)
+    odd.run()
+    assert odd.n_snapped == 0 and odd._snap is True
+
+
 def test_deterministic():
     sys_ = get_model("rig-cfg1-lee")
     a = continue_lco(sys_, 5, "none", v_max=20.0)

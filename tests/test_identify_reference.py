@@ -67,6 +67,11 @@ fallbacks and checks now.  The posterior moved by at most 1.4e-5 relative (its s
 1e-6 absolute, the ellipse bands by up to 4.2e-4 (their half-widths), the other bands by 5e-5, the bands' stability
 probabilities above 1e-3 by 5.6e-4 and their normal tails (1e-39 to 1e-22) by up to 5 %.  The other six cases are
 unchanged.
+And tr9_auto once more: orbits whose even harmonics are rounding noise next to a branch point are snapped onto the
+symmetric orbit (flutterlab.continuation.solver.SYMMETRIC_SNAP), and a stalled Hill track iterates on instead of giving
+up (flutterlab.stability.hill_tracking.STALL_GIVES_UP).  The normal-tail stability probabilities (1e-39 to 1e-22)
+moved by up to 3.3e-11 relative, everything else by at most 1e-13 (the log evidence 8e-14).  The other six cases are
+unchanged.
 
 All re-recorded for their summaries only (2026-12-24, before the above): the default ``max_extensions`` is 4 (was 2) and the summaries
 carry new warnings (a parameter whose posterior sd is above 70 % of its prior's, the sampler's own warnings such as

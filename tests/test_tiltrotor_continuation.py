@@ -260,6 +260,54 @@ def test_stability_changes_that_a_higher_order_does_not_repeat_are_said_so(tr9, 
     assert "not confirmed" not in tr9_h8.branch.message
 
 
+@pytest.mark.slow  # about 4 s: the whirl branch again, without the snap
+def test_orbits_next_to_the_branch_points_are_snapped_onto_the_symmetric_ones(tr9, whirl_h8, monkeypatch):
+    """The whirl branch's orbits are symmetric, x(t + T/2) = -x(t) (odd harmonics only: TR9's gimbal springs are odd),
+    but next to its two branch points the corrector's Jacobian is near-singular in the even harmonics and amplifies
+    rounding there (measured without the snap: up to 7e-7 of the orbit at the refined branch point at 310.234 m/s,
+    against 1e-15 elsewhere).  Such an orbit is replaced by its symmetric projection when that projection's residual is
+    no larger (solver.SYMMETRIC_SNAP).  Checked on the branch as the product runs it:
+
+    * every orbit's even harmonics are below the Hill split's test, so the tracker iterates on the two harmonic
+      families everywhere (without the snap: the whole 51-row matrix at 13 setups next to the branch points);
+    * every orbit solves the harmonic-balance equations to Newton's tolerance (the scaled residual below newton_tol),
+      the snapped ones included;
+    * the run without the snap, whose orbits do carry the noise, has the same points, folds, stability changes (to
+      1e-9 relative: the branch points move by 1e-11) and verdicts (but at the changes themselves), and mu_max to
+      1e-8."""
+    from flutterlab.continuation import solver
+    from flutterlab.stability.hill import SYMMETRY_TOL
+
+    def even_content(cont):
+        H = cont.problem.harmonics
+        even = ((np.arange(2 * H + 1) + 1) // 2) % 2 == 0
+        return np.array([np.max(np.abs(np.asarray(q.coefficients)[even])) / np.max(np.abs(q.coefficients))
+                         for q in cont.branch.points])
+
+    br = whirl_h8.branch
+    assert whirl_h8.n_snapped >= 5  # (17 measured)
+    assert np.max(even_content(whirl_h8)) <= SYMMETRY_TOL / 10
+    p = whirl_h8.problem
+    for q in br.points:
+        r = p.residual(np.asarray(q.coefficients), q.omega, q.V, jacobian=False)[0]
+        assert np.max(np.abs(r * whirl_h8._rfac)) < whirl_h8.options.newton_tol, q.V
+    monkeypatch.setattr(solver, "SYMMETRIC_SNAP", 0.0)
+    off = Continuation(tr9, 8, "hill", hopf=whirl_hopf(tr9), check_stability_changes=False, **WHIRL_OPTS)
+    br_off = off.run()
+    assert off.n_snapped == 0 and np.max(even_content(off)) > 1e-8  # the noise this removes
+    assert len(br_off) == len(br)
+    np.testing.assert_allclose(br_off.V, br.V, rtol=1e-9)
+    np.testing.assert_allclose([f["V"] for f in br_off.folds], [f["V"] for f in br.folds], rtol=1e-9)
+    assert [c["kind"] for c in br_off.stability_changes] == [c["kind"] for c in br.stability_changes]
+    np.testing.assert_allclose([c["V"] for c in br_off.stability_changes], [c["V"] for c in br.stability_changes],
+                               rtol=1e-9)
+    # the verdicts away from the changes (at a refined change mu_max is 1 to 1e-10 and its side a coin toss: measured
+    # 1 + 3e-14 with the snap, 1 - 2e-10 without at 310.234 m/s)
+    regular = np.array([q.kind != "stability-change" for q in br.points])
+    assert np.array_equal(br_off.stable[regular], br.stable[regular])
+    np.testing.assert_allclose(br_off.mu_max, br.mu_max, rtol=1e-8)
+
+
 def test_checks_tracked_at_the_higher_order_give_the_dense_verdicts(tr9, tr9_h8, whirl_h8, monkeypatch):
     """The verdicts of a check at H' = 10 are tracked (HillTracker.track_from): the first orbit's from its branch
     point's exponents at H = 8, the second's first from the first orbit's exponents at H' (Liouville's offset kept
@@ -433,45 +481,45 @@ def test_liouville_test_suspended_where_the_dense_method_confirms_it_was_wrong(m
     assert tr.n_dense < armed._tracker.n_dense
 
 
-@pytest.mark.slow  # about 8 s: three TR9 branches at H = 5, one with the dense method at every point
-def test_stalled_symmetric_tracks_give_up_early_with_the_dense_verdicts(monkeypatch):
+@pytest.mark.slow  # about 10 s: four TR9 branches at H = 5, one with the dense method at every point
+def test_stalled_symmetric_tracks_iterate_on_with_the_dense_verdicts(monkeypatch):
     """TR9 at H = 5 (an identification run, issue #13): some symmetric tracks wander (a root deep inside the unit
-    circle takes steps of ~1 1/s for ever) until max_iter.  The tracker gives them up once a root's step stops
-    shrinking (STALL_AFTER, STALL_RATIO) and retries asymmetrically or solves densely.  Checked against the dense
-    Hill method at every point: the same verdict everywhere and mu_max to 1e-8 relative, with the rule and without
-    it; and not more evaluations of p'/p than with the rule off (it saved some before the dense selection kept the
-    strip's edge pairs; see below).  With the copies of the tracked roots at +-i omega only in the separation sum
-    (SEPARATION_COPIES = 1, the default and the setting the rule was measured with): with +-2 i omega as well fewer
-    tracks wander on this run, and the rule's saving there is gone (2769 evaluations against 2745 without it)."""
+    circle takes steps of ~1 1/s for ever).  From STALL_AFTER on, a root whose step stops shrinking (STALL_RATIO) makes
+    the tracker try its two rescues (deep exponents, a refined fold's double root); where neither applies it iterates
+    on to max_iter (the default) or, with STALL_GIVES_UP, gives the track up at once (the asymmetric retry or the
+    dense method next).  Checked against the dense Hill method at every point, all three settings (iterate on, give
+    up, the stall test off): the same verdict everywhere and mu_max to 1e-8 relative.  Giving up costs dense solves
+    since the dense selection keeps conjugate pairs at the strip's edge (hill.CONJUGATE_TOL): measured 14 dense solves
+    and 2840 evaluations of p'/p iterating on, 19 and 2836 giving up (8 tracks given up), 14 and 2845 with the test
+    off.  With the copies of the tracked roots at +-i omega only in the separation sum (SEPARATION_COPIES = 1, the
+    default and the setting the rule was measured with)."""
     from flutterlab.identify.runs import build_system
     from flutterlab.stability import hill_tracking
 
     monkeypatch.setattr(hill_tracking, "SEPARATION_COPIES", 1)
-    # the rule was measured with the whole p'/p at every root; iterated family by family (the default, see
-    # hill_tracking.FAMILY_ITERATION) only 5 tracks stall on this run (8 with the whole p'/p) and 18 points are solved
-    # densely (21), 2749 evaluations of p'/p (2868), each half the work
+    # the rule was measured with the whole p'/p at every root (hill_tracking.FAMILY_ITERATION, the default, iterates
+    # family by family: fewer tracks stall on this run)
     monkeypatch.setattr(hill_tracking, "FAMILY_ITERATION", False)
     sysm = build_system("tr9", None, {"Kb2": -21.54, "Kb3": 317.0})
     hopf = linear_analysis(sysm, 150.0, 350.0).onsets[1]
     opts = dict(hopf=hopf, v_min=150.0, v_max=350.0, locate_folds=False, locate_stability_changes=False)
-    cont = Continuation(sysm, 5, "hill", **opts)
-    br = cont.run()
-    n_with = cont._tracker.n_logderiv  # evaluations of p'/p (compiled or not)
-    assert cont._tracker.failures.get("stalled", 0) >= 5
     dense = Continuation(sysm, 5, "hill", hill_tracking=False, **opts).run()
-    assert len(br) == len(dense) > 80 and np.array_equal(br.V, dense.V)
-    assert np.array_equal(br.stable, dense.stable)
-    np.testing.assert_allclose(br.mu_max, dense.mu_max, rtol=1e-8)
-    monkeypatch.setattr(hill_tracking, "STALL_AFTER", 10 ** 9)  # the rule off
-    off = Continuation(sysm, 5, "hill", **opts)
-    br_off = off.run()
-    assert "stalled" not in off._tracker.failures and off._tracker.failures.get("unconverged", 0) >= 5
-    assert np.array_equal(br_off.stable, dense.stable)
-    np.testing.assert_allclose(br_off.mu_max, dense.mu_max, rtol=1e-8)
-    # the rule's saving is gone since the dense selection keeps conjugate pairs at the strip's edge
-    # (hill.CONJUGATE_TOL): measured 2833 evaluations of p'/p and 16 dense solves with the rule, 2833 and 12
-    # without it (2868 and 21 against 2883 and 16 before); the issue #13 note has four runs
-    assert n_with <= off._tracker.n_logderiv + 50
+    runs = {}
+    for label, gives_up, after in (("on", False, hill_tracking.STALL_AFTER), ("give up", True, hill_tracking.STALL_AFTER),
+                                   ("off", False, 10 ** 9)):
+        monkeypatch.setattr(hill_tracking, "STALL_GIVES_UP", gives_up)
+        monkeypatch.setattr(hill_tracking, "STALL_AFTER", after)
+        cont = Continuation(sysm, 5, "hill", **opts)
+        br = cont.run()
+        assert len(br) == len(dense) > 80 and np.array_equal(br.V, dense.V)
+        assert np.array_equal(br.stable, dense.stable), label
+        np.testing.assert_allclose(br.mu_max, dense.mu_max, rtol=1e-8, err_msg=label)
+        runs[label] = cont._tracker
+    assert runs["give up"].failures.get("stalled", 0) >= 5  # the stalls are there
+    assert "stalled" not in runs["on"].failures and "stalled" not in runs["off"].failures
+    assert runs["on"].failures.get("unconverged", 0) >= 3  # some of them run to max_iter
+    assert runs["on"].n_dense < runs["give up"].n_dense
+    assert runs["on"].n_logderiv <= runs["give up"].n_logderiv + 50
 
 
 @pytest.mark.slow  # about 5 s: three TR9 branches at H = 5, one with the dense method at every point
@@ -485,7 +533,7 @@ def test_pairs_that_meet_on_the_real_axis_are_followed_with_the_dense_verdicts(m
     selection reports unless it lies within 0.05 omega of the strip's edge |Im| = omega / 2, where two classes
     compete for the smallest |Im| (measured here: one point, V = 263.9 m/s, a pair at -4.65 +- 12.235i against the
     dense -4.05 +- 11.995i, omega / 2 = 12.246; time-domain monodromy agrees with neither at H = 5); and fewer
-    dense solves and stalled tracks than with the repairs off."""
+    dense solves and fewer tracks that do not converge than with the repairs off."""
     from flutterlab.stability import hill_matrix, hill_tracking
 
     # measured with the whole p'/p at every root; iterated family by family (the default, see
@@ -525,9 +573,13 @@ def test_pairs_that_meet_on_the_real_axis_are_followed_with_the_dense_verdicts(m
     off = Continuation(sysm, 5, "hill", **opts)
     off.run()
     assert off._tracker.n_split == off._tracker.n_merged == off._tracker.n_rescued == 0
-    # (measured: 14 dense solves and 10 stalled tracks against 22 and 17; p'/p evaluations 453 against 432, a dense
-    # solve costing as much as ~30 of them)
-    assert tr.n_dense < off._tracker.n_dense and tr.failures["stalled"] < off._tracker.failures["stalled"]
+    # (measured, iterating on at a stall, hill_tracking.STALL_GIVES_UP: 13 dense solves and 7 tracks that did not
+    # converge against 18 and 15, 3009 evaluations of p'/p against 2940, a dense solve costing as much as ~100 of them;
+    # giving up: 14 and 10 stalled against 21 and 18)
+    def lost(t):
+        return t.failures.get("stalled", 0) + t.failures.get("unconverged", 0)
+
+    assert tr.n_dense < off._tracker.n_dense and lost(tr) < lost(off._tracker)
 
 
 def test_a_disagreement_at_the_periodic_check_rearms_the_liouville_test(monkeypatch):

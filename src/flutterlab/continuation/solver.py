@@ -41,6 +41,7 @@ from ..hbm.residual import Condensation, HBMProblem
 from ..linear import linear_analysis
 from ..stability import StabilityMethod, resolve_stability
 from ..stability.floquet import classify_crossing
+from ..stability.hill import SYMMETRY_TOL
 from ..stability.methods import HILL_SORTINGS
 from .._lagrange import lagrange_extrapolate
 from .._roots import IllinoisBracket
@@ -147,6 +148,17 @@ class ContinuationOptions:
 #: the truncation may matter (option ``check_truncation``).  Measured on the rig to 22 m/s: H = 3 reaches 13 % (its fold
 #: 0.13 % off), H = 4 5.3 %, H = 5 1 % (fold converged to 1e-5 relative), H = 8 below 1e-4
 TRUNCATION_NOTE = 0.02
+
+#: a converged orbit whose even harmonics (the mean included) are at most SYMMETRIC_SNAP of its largest coefficient,
+#: and more than the Hill split's SYMMETRY_TOL, is replaced by its projection onto the odd harmonics when that
+#: projection's residual is no larger (:meth:`Continuation._snap_symmetric`).  With an odd nonlinearity (TR9's gimbal
+#: springs, cubic stiffness) the orbits from the Hopf point are symmetric, ``x(t + T/2) = -x(t)``, but next to a
+#: symmetry-breaking branch point the corrector's Jacobian is near-singular in the even harmonics and amplifies
+#: rounding there: measured on the TR9 whirl branch at H = 8, even content up to 7e-7 of the orbit at the refined
+#: branch point 310.234 m/s (and 3e-8 at 305.438), from 1e-15 elsewhere.  That noise couples the even and odd Hill
+#: families (the whole 51-row tracker matrix instead of two blocks: 15 tracks there), although the exact orbit does
+#: not.  Below SYMMETRIC_SNAP the content is far from what a non-odd force gives an orbit (a quadratic term: 1e-2)
+SYMMETRIC_SNAP = 1e-5
 
 
 def phase_condition_row(a_ref: np.ndarray, harmonics: int, n_extra: int = 0) -> np.ndarray:
@@ -269,6 +281,11 @@ class Continuation:
                                  "the flutter speed (see the linear flutter analysis)")
         self.problem = HBMProblem(system, harmonics, n_time)
         self._corrector = corrector_for(self.problem)  # the compiled Newton corrector, or None (Python loop)
+        # the even harmonics' rows of the coefficients (2H+1, m), the mean included (SYMMETRIC_SNAP)
+        self._even_rows = ((np.arange(2 * harmonics + 1) + 1) // 2) % 2 == 0
+        self._snap = True
+        #: converged orbits replaced by their symmetric projection (:meth:`_snap_symmetric`)
+        self.n_snapped = 0
         if hill_sorting not in HILL_SORTINGS:
             raise ParameterError(f"hill_sorting must be imag, weight or hybrid, got {hill_sorting!r}")
         if isinstance(stability, str) and stability == "hill" and hill_tracking:
@@ -478,7 +495,7 @@ class Continuation:
                 self.options.max_newton)
             self._keep_aft(z, df)
             cond = Condensation(float(z[M]), float(z[M + 1]), Y, W, dWo, dWV)
-            return ContinuationState(z, t, prev.s + sigma, it, dF, cond, states)
+            return self._snap_symmetric(ContinuationState(z, t, prev.s + sigma, it, dF, cond, states))
         zeta_prev = prev.z / sc
         z_tan = (zeta_prev + sigma * t_dir) * sc
         z_pred = self._extrapolate(prev, sigma, z_tan) if along_branch else None
@@ -489,12 +506,48 @@ class Continuation:
             try:
                 z, it, J, dF, cond = self._newton(z_pred, rows, zeta_prev, offset)
                 t = self._tangent(J, rows[0], t_dir)
-                return ContinuationState(z, t, prev.s + sigma, it, dF, cond)
+                return self._snap_symmetric(ContinuationState(z, t, prev.s + sigma, it, dF, cond))
             except ConvergenceError:
                 pass  # the tangent predictor below
         z, it, J, dF, cond = self._newton(z_tan, rows, zeta_prev, offset)
         t = self._tangent(J, rows[0], t_dir)
-        return ContinuationState(z, t, prev.s + sigma, it, dF, cond)
+        return self._snap_symmetric(ContinuationState(z, t, prev.s + sigma, it, dF, cond))
+
+    def _snap_symmetric(self, st: ContinuationState) -> ContinuationState:
+        """The converged state ``st``, or its symmetric projection (even harmonics and mean set to zero, the tangent's
+        too) when its even harmonics are noise (see SYMMETRIC_SNAP).
+
+        The projection is kept only when its scaled residual is at most the orbit's own (or Newton's residual test,
+        0.1 ``newton_tol``): for an odd nonlinearity the even residual of a symmetric orbit vanishes and the odd one
+        changes at second order in the even content; for any other force the even residual of the projection is
+        about the dropped content times the stiffness, far above both, and snapping is then switched off for the
+        run (no more residuals spent on it).  Counted in ``n_snapped``.
+        """
+        if not self._snap:
+            return st
+        p = self.problem
+        M = p.size
+        a = st.z[:M].reshape(2 * p.harmonics + 1, p.m)
+        big = float(np.max(np.abs(a)))
+        e = float(np.max(np.abs(a[self._even_rows])))
+        if e <= 0.1 * SYMMETRY_TOL * big:  # the Hill split's test is on df_nl/dx_n, about twice the orbit's content
+            return st
+        if e > SYMMETRIC_SNAP * big:
+            return st
+        z2 = st.z.copy()
+        z2[:M].reshape(a.shape)[self._even_rows] = 0.0
+        omega, V = float(st.z[M]), float(st.z[M + 1])
+        r0 = float(np.max(np.abs(p.residual(st.z[:M], omega, V, jacobian=False)[0] * self._rfac)))
+        R2, _, cond, dF = p.residual(z2[:M], omega, V)  # dF of the projection, for its stability
+        r2 = float(np.max(np.abs(R2 * self._rfac)))
+        if not math.isfinite(r2) or r2 > max(r0, 0.1 * self.options.newton_tol):
+            self._snap = False
+            return st
+        t2 = st.t.copy()
+        t2[:M].reshape(a.shape)[self._even_rows] = 0.0
+        t2 /= math.sqrt(float(t2 @ t2))
+        self.n_snapped += 1
+        return ContinuationState(z2, t2, st.s, st.iters, dF, cond)
 
     # ------------------------------------------------------------- the run
     def _hopf_point(self):

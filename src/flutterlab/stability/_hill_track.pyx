@@ -403,7 +403,7 @@ cdef bint deep(list lam, const unsigned char* done, const double* last, int n, d
 def iterate(list lam, int fixed, list evaluate, set real, list mirror, TG, base, Cm, Bm, double omega,
             double tol_abs, int max_iter, bint stall, bint loose, bint split_pairs, bint merge_reals,
             int stall_after, double stall_ratio, double rescue_mu, double deep_mu, double fold_near=0.0,
-            bint split=False, int n_copies=1, fam=None):
+            bint split=False, int n_copies=1, fam=None, bint give_up=True):
     """The iteration of HillTracker._track from ``done = ...`` to the end of its loop.
 
     ``lam`` (list of complex), ``evaluate``, ``real`` and ``mirror`` are changed in place as there.  Returns
@@ -412,7 +412,8 @@ def iterate(list lam, int fixed, list evaluate, set real, list mirror, TG, base,
     hill_tracking.FOLD_NEAR); status "ok", "stalled", "unconverged"
     (the two reasons of HillTracker._fail) or "error" (a numerical failure: the Python loop raises then).
     ``fam`` (with ``split``): the harmonic family of each root, iterated on its own family's factor of p
-    (hill_tracking.FAMILY_ITERATION), or None.
+    (hill_tracking.FAMILY_ITERATION), or None.  ``give_up``: a stall that neither rescue applies to ends the track
+    ("stalled"); otherwise it iterates on (hill_tracking.STALL_GIVES_UP).
     """
     cdef const double complex[:, ::1] tg = np.ascontiguousarray(TG, dtype=complex)
     cdef const double complex[:, ::1] bs = np.ascontiguousarray(base, dtype=complex)
@@ -538,7 +539,7 @@ def iterate(list lam, int fixed, list evaluate, set real, list mirror, TG, base,
                             if at_trivial:  # a refined fold's critical exponent at the double root
                                 rescued = True
                                 n_fold += 1
-                            else:
+                            elif give_up:
                                 status = STATUS_STALLED
                                 broke = True
                         break
@@ -804,7 +805,7 @@ def track(tr, a, double omega, double V, bint symmetric=True, bint predict_=True
         lam, fx, evaluate, real, mirror, TG, base, Cm, Bm, omega, tol_abs,
         tr.max_iter if symmetric else _M.ASYM_ITER * tr.max_iter, stall, loose, split_pairs, tr.merge_reals,
         _M.STALL_AFTER, _M.STALL_RATIO, _M.RESCUE_MU, _M.DEEP_MU, fold_near, tr._families is not None, tr.n_copies,
-        fam if _M.FAMILY_ITERATION else None)
+        fam if _M.FAMILY_ITERATION else None, _M.STALL_GIVES_UP)
     tr.iterations = iterations
     tr.n_fold_rescued += n_fold
     tr.n_logderiv += n_eval

@@ -134,14 +134,24 @@ APPROXIMATE_ABOVE = 1000
 LIOUVILLE_FALSE_ALARMS = 2
 LIOUVILLE_VERIFY = 10
 
-#: the symmetric iteration gives up (reason "stalled", then the asymmetric one is tried) from its STALL_AFTER-th
-#: iteration on when a root not yet converged took a step larger than STALL_RATIO times its step two iterations
-#: before: converging roots shrink their steps quadratically (linearly, by 1/4 per two steps, at a double root).
+#: the symmetric iteration stalls from its STALL_AFTER-th iteration on when a root not yet converged took a step larger
+#: than STALL_RATIO times its step two iterations before: converging roots shrink their steps quadratically (linearly, by
+#: 1/4 per two steps, at a double root).  At a stall the two rescues are tried (see STALL_GIVES_UP for the rest).
 #: Measured on TR9 at H = 5 (16 identification runs, 1193 points): the 125 symmetric tracks that ran into max_iter
 #: had wandered with steps of ~1 1/s from their third iteration on (roots deep inside the unit circle); the rule stops
 #: all of them at the fifth, and 11 of the 1030 that converged (between their 6th and 10th iteration)
 STALL_AFTER = 5
 STALL_RATIO = 0.5
+#: what a stall that neither rescue (RESCUE_MU, FOLD_NEAR) applies to does: False, the default, iterates on to max_iter
+#: (then "unconverged", or the deep rescue); True gives the track up at once ("stalled": the asymmetric retry or the
+#: dense method next).  Giving up paid while the dense selection dropped a member of a conjugate pair at the strip's
+#: edge; since it keeps both (hill.CONJUGATE_TOL) it costs dense solves.  Measured (issue #13, 2026-12-24), iterating on
+#: against giving up: twelve random TR9 runs at H = 5 (Kb2 in -40..-20, Kb3 in 300..900, seed 0) 16.74 G against
+#: 17.18 G instructions (callgrind, -2.5 %), 79 against 86 dense solves; TR9 at H = 8, beta_0 2102 against 2205 p'/p
+#: evaluations and 1 dense solve against 2, whirl 3667 against 3757; the same verdicts, mu_max to 1e-6.  The stall test
+#: still decides when the rescues are tried (from STALL_AFTER on), so the fold rescue of a refined fold's double root
+#: and the deep rescue keep their early exits
+STALL_GIVES_UP = False
 
 #: the compiled track (flutterlab.stability._hill_track) runs on Hill problems with m (2H+1) <= its MAX_BLOCK, at most its
 #: MAX_NONLINEAR nonlinear DoFs and at most this many states: its small dense LU of the eigenvectors (unblocked C) would cost more than LAPACK's on large models
@@ -1025,12 +1035,13 @@ class HillTracker:
                         not done[i] and last[i] > STALL_RATIO * last2[i] for i in idx):
                     if self._deep(lam, done, last, omega, RESCUE_MU):
                         self.n_rescued += 1  # only exponents that cannot matter stalled: accept them as approximate
+                        rescued = True
                     elif fold_near > 0 and all(done[i] or abs(lam[i] - lam[fixed]) <= fold_near for i in range(n)):
                         self.n_fold_rescued += 1  # a refined fold's critical exponent at the double root
-                        fold_rescued = True
-                    else:
+                        fold_rescued = rescued = True
+                    elif STALL_GIVES_UP:
                         return self._fail("stalled")
-                    rescued = True
+                    # otherwise iterate on (STALL_GIVES_UP): the root may still converge, and max_iter bounds it
                 before = {i: lam[i] for i in steps} if split_pairs else None
                 for i, st in steps.items():
                     lam[i] = lam[i] - st
