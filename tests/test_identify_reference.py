@@ -70,8 +70,11 @@ unchanged.
 And tr9_auto once more: orbits whose even harmonics are rounding noise next to a branch point are snapped onto the
 symmetric orbit (flutterlab.continuation.solver.SYMMETRIC_SNAP), and a stalled Hill track iterates on instead of giving
 up (flutterlab.stability.hill_tracking.STALL_GIVES_UP).  The normal-tail stability probabilities (1e-39 to 1e-22)
-moved by up to 3.3e-11 relative, everything else by at most 1e-13 (the log evidence 8e-14).  The other six cases are
-unchanged.
+moved by up to 3.3e-11 relative, everything else by at most 1e-13 (the log evidence 8e-14).  The stall change also
+moves the rig cases at rounding level (their Hill tracks that were given up and solved densely now converge to the same
+roots): sdb, idb, pidb and arclength by at most 3.3e-11 relative (the bands' stability probabilities; posteriors and
+evidence 6e-13); pidb_mirror's full posterior, whose mirrored samples cancel, by 7e-8 absolute in its mean (about 0)
+and 3e-5 in the samples' sum, 8e-10 relative in its intervals.  idb_two_modes is unchanged.
 
 All re-recorded for their summaries only (2026-12-24, before the above): the default ``max_extensions`` is 4 (was 2) and the summaries
 carry new warnings (a parameter whose posterior sd is above 70 % of its prior's, the sampler's own warnings such as

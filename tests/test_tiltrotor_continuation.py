@@ -313,11 +313,14 @@ def test_checks_tracked_at_the_higher_order_give_the_dense_verdicts(tr9, tr9_h8,
     point's exponents at H = 8, the second's first from the first orbit's exponents at H' (Liouville's offset kept
     from there), the dense Hill method deciding when the tracks fail.  Each check of both branches, redone with the
     dense method alone (resolution.TRACK_CHECKS = False), has the same confirmation and verdicts, and mu_max to 1e-10
-    (rounding: both are roots of the same Hill determinant at H', measured 4e-12).  On the beta_0 branch all four
-    verdicts are tracked; on the whirl branch the sum of the exponents moves by 0.1-0.2 1/s from H = 8 to 10 (the
-    truncation error that makes those changes unresolved), so Liouville's test rejects the tracks from H = 8 and the
-    first orbit of each check is solved densely, the second tracked from it: three of six verdicts tracked."""
+    (rounding: both are roots of the same Hill determinant at H', measured 4e-12).  All verdicts are tracked, four on
+    the beta_0 branch and six on the whirl branch.  There the sum of the exponents moves by 0.1-0.2 1/s from H = 8 to
+    10 (the truncation error that makes those changes unresolved): the track from H = 8 keeps the sum to
+    ORDER_LIOUVILLE_TOL (2e-3 of sum |Re| + omega, 0.6 1/s there); with the branch's own liouville_tol (1e-4) alone
+    Liouville's test rejected those three tracks and their orbits were solved densely.  And the check's verdicts with
+    that tolerance are those of the dense method, the same as with the tracks."""
     from flutterlab.continuation import resolution
+    from flutterlab.stability import hill_tracking
     from flutterlab.stability.hill_tracking import HillTracker
 
     outcomes = []
@@ -329,7 +332,7 @@ def test_checks_tracked_at_the_higher_order_give_the_dense_verdicts(tr9, tr9_h8,
         return fl
 
     monkeypatch.setattr(HillTracker, "track_from", counted)
-    for cont, n_changes, expect in ((tr9_h8, 2, ["tracked", "tracked"]), (whirl_h8, 3, ["liouville", "tracked"])):
+    for cont, n_changes, expect in ((tr9_h8, 2, ["tracked", "tracked"]), (whirl_h8, 3, ["tracked", "tracked"])):
         br = cont.branch
         tracked, dense = [], []
         for c in br.stability_changes:
@@ -346,6 +349,16 @@ def test_checks_tracked_at_the_higher_order_give_the_dense_verdicts(tr9, tr9_h8,
         for t, d in zip(tracked, dense):
             assert (t.confirmed, t.stable) == (d.confirmed, d.stable)
             assert np.allclose(t.mu_max, d.mu_max, rtol=0, atol=1e-10), (t.mu_max, d.mu_max)
+    # the whirl's first orbits without the order's allowance: Liouville's test rejects the tracks from H = 8
+    monkeypatch.setattr(hill_tracking, "ORDER_LIOUVILLE_TOL", 0.0)
+    monkeypatch.setattr(resolution, "TRACK_CHECKS", True)
+    br = whirl_h8.branch
+    for c in br.stability_changes:
+        if c.get("check"):
+            before, after = (min(br.points, key=lambda p, v=v: abs(p.V - v)) for v in c["check"]["V"])
+            outcomes.clear()
+            resolution.check_stability_change(tr9, 8, before, after)
+            assert outcomes == ["liouville", "tracked"], outcomes
 
 
 def test_a_check_with_close_neighbours_is_widened_to_where_the_change_lies_at_the_higher_order(tr9):

@@ -27,9 +27,10 @@ it moves by less than the window with H.
 The check costs two small Newton solves and two tracks (or dense Hill eigenproblems of 2N(2H'+1) rows: TR9 at
 H = 8, 0.05-0.1 s each) per stability change, and up to three more per side for a widened one; folds are not
 checked (their multiplier +1 is structural).  On the TR9 beta_0 branch at H = 8 all four verdicts are tracked, with
-mu_max equal to the dense method's to 4e-12; on the whirl branch the sum of the exponents moves by 0.1-0.2 1/s from
-H = 8 to 10 (the truncation error that the check is there to find), Liouville's test rejects the tracks from H, the
-dense method solves the first orbit of each check, and the second is tracked from it (three of six verdicts).
+mu_max equal to the dense method's to 4e-12; on the whirl branch all six, with mu_max equal to the dense method's to
+7e-12: there the sum of the exponents moves by 0.1-0.2 1/s from H = 8 to 10 (the truncation error that the check is
+there to find), which the track from H allows (hill_tracking.ORDER_LIOUVILLE_TOL; with the branch's own
+Liouville tolerance alone the dense method solved the first orbit of each check).
 """
 
 from __future__ import annotations

@@ -134,6 +134,17 @@ APPROXIMATE_ABOVE = 1000
 LIOUVILLE_FALSE_ALARMS = 2
 LIOUVILLE_VERIFY = 10
 
+#: a track from the exponents of another harmonic order (:meth:`HillTracker.track_from` without ``offset``: the first
+#: orbit of a stability change's check at H', continuation/resolution.py) keeps the seeds' sum of exponents to
+#: ``liouville_tol`` plus ORDER_LIOUVILLE_TOL, both relative to ``sum |Re| + max(omega, 1)``.  The truncation error of
+#: the sum is not the same at H and H': on TR9's whirl branch (H = 8 -> 10, 300-350 m/s, where the orbit's top
+#: harmonics reach 8 % of the first and the exponents near the strip's edge are not resolved) it moves from about
+#: 0.01 to -0.1..-0.2 1/s, 3.6e-4 to 6.9e-4 of that scale, and the tracks there, without the test, gave the dense
+#: method's multipliers to 7e-12 at all three of its first orbits.  A lost root changes the sum by the distance
+#: between two classes (1 to 50 1/s there); a jump by less than the tolerance (0.6 1/s there) is left to the class
+#: test (one exponent per class modulo i omega)
+ORDER_LIOUVILLE_TOL = 2e-3
+
 #: the symmetric iteration stalls from its STALL_AFTER-th iteration on when a root not yet converged took a step larger
 #: than STALL_RATIO times its step two iterations before: converging roots shrink their steps quadratically (linearly, by
 #: 1/4 per two steps, at a double root).  At a stall the two rescues are tried (see STALL_GIVES_UP for the rest).
@@ -548,7 +559,9 @@ class HillTracker:
         ``sum Re(exponents)`` minus the mean trace of their orbit, when that orbit is at this order) the sum must
         keep it, as from point to point along a branch; without it the sum must stay that of ``exponents``, to
         ``liouville_tol`` (when the seeds come from a lower order that resolves the orbit, the change of the mean
-        trace and of the truncation error is far below it; a false alarm costs only the dense solve).
+        trace and of the truncation error is far below it; a false alarm costs only the dense solve), widened by
+        ORDER_LIOUVILLE_TOL (the truncation error of the sum does change with the order where some exponents are not
+        resolved).
         :attr:`last_offset` is then this orbit's own offset.  The tracker forgets any state it had: it is meant for
         one-shot use.
         """
@@ -568,6 +581,8 @@ class HillTracker:
         except _TRACK_ERRORS:
             return None
         self._liou_offset = float(np.sum(seeds.real)) - liou if offset is None else float(offset)
+        if offset is None:  # seeds from another order: its truncation error of the sum may differ (ORDER_LIOUVILLE_TOL)
+            self._liou_err = ORDER_LIOUVILLE_TOL * (float(np.sum(np.abs(seeds.real))) + max(omega, 1.0))
         lam = self._try_track(a, omega, V, predict=False)
         self.reset()
         if lam is None:

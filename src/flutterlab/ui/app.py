@@ -136,6 +136,21 @@ def configure():
     _configured = True
 
 
+def _local_stylesheets(doc) -> None:
+    """Point the session's component stylesheets at this server, never the CDN.
+
+    Panel takes a model's stylesheet urls from the document's ``dist_url`` template variable, and falls back to its
+    CDN when it is not set; it sets it only when it renders the page.  With Panel 1.9.6 the models built before that
+    kept their CDN urls (listpanel.css, the theme's default.css and native.css, button.css, ...: seen in the browser
+    tests, which refuse any request that leaves the machine).  The same value Panel sets for a server with local
+    resources.
+    """
+    from panel.io.resources import LOCAL_DIST
+    from panel.io.state import state
+
+    doc._template_variables.setdefault("dist_url", f"{state.rel_path}/{LOCAL_DIST}" if state.rel_path else LOCAL_DIST)
+
+
 def create_app(model: str | None = None, threaded: bool | None = None):
     """One session's page: a ``pn.Column`` with the header and the tabs.
 
@@ -147,6 +162,8 @@ def create_app(model: str | None = None, threaded: bool | None = None):
     from .picker import DEFAULT_MODEL
 
     served = pn.state.curdoc is not None and pn.state.curdoc.session_context is not None
+    if served:
+        _local_stylesheets(pn.state.curdoc)
     kw, link_model, problems = link_state(pn.state.session_args or {}) if served and model is None else ({}, None, [])
     explorer = Explorer(model=model or link_model or DEFAULT_MODEL, threaded=threaded, **kw)
     if problems:
