@@ -128,9 +128,10 @@ def test_an_orbit_is_snapped_onto_the_symmetric_one_only_when_that_solves_the_eq
     is bit for bit the one without the snap.  With the cubic alone (Ka2 = 0, an odd force) the orbits are symmetric to
     rounding and nothing is snapped."""
     from flutterlab.continuation import solver
+    from flutterlab.hbm.fourier import row_harmonics
 
     H = 5
-    even = ((np.arange(2 * H + 1) + 1) // 2) % 2 == 0
+    even = row_harmonics(H) % 2 == 0
     quad = get_model("rig-cfg1-lee", Ka2=0.01)
     cont = Continuation(quad, H, "hill", v_max=22.0)
     br = cont.run()

@@ -276,11 +276,12 @@ def test_orbits_next_to_the_branch_points_are_snapped_onto_the_symmetric_ones(tr
       1e-9 relative: the branch points move by 1e-11) and verdicts (but at the changes themselves), and mu_max to
       1e-8."""
     from flutterlab.continuation import solver
+    from flutterlab.hbm.fourier import row_harmonics
     from flutterlab.stability.hill import SYMMETRY_TOL
 
     def even_content(cont):
         H = cont.problem.harmonics
-        even = ((np.arange(2 * H + 1) + 1) // 2) % 2 == 0
+        even = row_harmonics(H) % 2 == 0
         return np.array([np.max(np.abs(np.asarray(q.coefficients)[even])) / np.max(np.abs(q.coefficients))
                          for q in cont.branch.points])
 

@@ -37,6 +37,7 @@ import numpy as np
 
 from ..errors import ConvergenceError, NoHopfError, ParameterError, check_finite
 from ..hbm.compiled import corrector_for
+from ..hbm.fourier import row_harmonics
 from ..hbm.residual import Condensation, HBMProblem
 from ..linear import linear_analysis
 from ..stability import StabilityMethod, resolve_stability
@@ -282,7 +283,7 @@ class Continuation:
         self.problem = HBMProblem(system, harmonics, n_time)
         self._corrector = corrector_for(self.problem)  # the compiled Newton corrector, or None (Python loop)
         # the even harmonics' rows of the coefficients (2H+1, m), the mean included (SYMMETRIC_SNAP)
-        self._even_rows = ((np.arange(2 * harmonics + 1) + 1) // 2) % 2 == 0
+        self._even_rows = row_harmonics(harmonics) % 2 == 0
         self._snap = True
         #: converged orbits replaced by their symmetric projection (:meth:`_snap_symmetric`)
         self.n_snapped = 0

@@ -84,6 +84,12 @@ def fourier_basis(harmonics: int, n_time: int) -> FourierBasis:
     return FourierBasis(H, n_time, E, P, D, np.array(k))
 
 
+def row_harmonics(harmonics: int) -> np.ndarray:
+    """The harmonic of each row of the real coefficients (2H+1, ...): 0 for the mean, h for the cosine and the sine
+    of harmonic h (rows 2h-1, 2h).  ``row_harmonics(H) % 2 == 0`` marks the even harmonics, the mean included."""
+    return (np.arange(2 * harmonics + 1) + 1) // 2
+
+
 def to_complex(a: np.ndarray) -> np.ndarray:
     """Real coefficients (2H+1, ...) to complex amplitudes X_k (H+1, ...), ``x = Re sum X_k e^{ik omega t}``."""
     a = np.asarray(a)

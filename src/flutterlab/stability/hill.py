@@ -27,6 +27,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import ParameterError
+from ..hbm.fourier import row_harmonics
 from .floquet import Floquet, from_exponents, from_multipliers
 
 __all__ = ["select_exponents", "hill_matrix", "hill_stability", "koopman_stability", "koopman_monodromy", "central_weights",
@@ -51,7 +52,7 @@ def harmonic_families(dF: np.ndarray, harmonics: int, m: int):
     entry of ``dF``.
     """
     R = 2 * harmonics + 1
-    h = (np.arange(R) + 1) // 2
+    h = row_harmonics(harmonics)
     even, odd = np.flatnonzero(h % 2 == 0), np.flatnonzero(h % 2 == 1)
     dF4 = np.asarray(dF).reshape(R, m, R, m)
     big = float(np.max(np.abs(dF4))) if dF4.size else 0.0

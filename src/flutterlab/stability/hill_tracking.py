@@ -149,7 +149,7 @@ ORDER_LIOUVILLE_TOL = 2e-3
 #: than STALL_RATIO times its step two iterations before: converging roots shrink their steps quadratically (linearly, by
 #: 1/4 per two steps, at a double root).  At a stall the two rescues are tried (see STALL_GIVES_UP for the rest).
 #: Measured on TR9 at H = 5 (16 identification runs, 1193 points): the 125 symmetric tracks that ran into max_iter
-#: had wandered with steps of ~1 1/s from their third iteration on (roots deep inside the unit circle); the rule stops
+#: had wandered with steps of ~1 1/s from their third iteration on (roots deep inside the unit circle); the test catches
 #: all of them at the fifth, and 11 of the 1030 that converged (between their 6th and 10th iteration)
 STALL_AFTER = 5
 STALL_RATIO = 0.5

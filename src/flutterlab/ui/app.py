@@ -140,10 +140,11 @@ def _local_stylesheets(doc) -> None:
     """Point the session's component stylesheets at this server, never the CDN.
 
     Panel takes a model's stylesheet urls from the document's ``dist_url`` template variable, and falls back to its
-    CDN when it is not set; it sets it only when it renders the page.  With Panel 1.9.6 the models built before that
-    kept their CDN urls (listpanel.css, the theme's default.css and native.css, button.css, ...: seen in the browser
-    tests, which refuse any request that leaves the machine).  The same value Panel sets for a server with local
-    resources.
+    CDN when it is not set; it sets it only when it renders the page (and then patches the models under the page's
+    roots).  Once, in CI with Panel 1.9.6, a session's page asked the CDN for listpanel.css, the theme's default.css
+    and native.css, button.css, ... (the browser tests refuse any request that leaves the machine); not reproduced
+    since, so which models kept CDN urls is inferred.  Set here, before any model of the session is built, it is the
+    same value Panel sets for a server with local resources.
     """
     from panel.io.resources import LOCAL_DIST
     from panel.io.state import state
