@@ -89,7 +89,14 @@ def test_a_branch_with_the_compiled_corrector_is_the_python_one(name, H, kw):
     a, b = _branch(name, H, True, **kw), _branch(name, H, False, **kw)
     assert a.status == b.status and len(a.points) == len(b.points)
     assert [p.kind for p in a.points] == [p.kind for p in b.points]
-    assert [p.stable for p in a.points] == [p.stable for p in b.points]
+    # a refined stability change sits on the unit circle (mu_max = 1 to the refinement's tolerance): its verdict is
+    # rounding's choice (seen: 1 - 1e-13 against 1 + 1e-14 when the corrector condenses through Q's Hessenberg form),
+    # so there both must be on the circle; everywhere else the verdicts must be the same
+    for p, q in zip(a.points, b.points):
+        if p.kind == "stability-change":
+            assert abs(p.mu_max - 1.0) <= 1e-9 and abs(q.mu_max - 1.0) <= 1e-9
+        else:
+            assert p.stable == q.stable
     for attr in ("V", "omega"):
         x, y = np.array([getattr(p, attr) for p in a.points]), np.array([getattr(p, attr) for p in b.points])
         assert np.allclose(x, y, rtol=1e-9, atol=0)

@@ -21,7 +21,7 @@ import math
 
 import numpy as np
 
-from libc.math cimport fabs, hypot, isfinite
+from libc.math cimport fabs, hypot, isfinite, sqrt
 from libc.stdlib cimport free, malloc
 
 from ..errors import ConvergenceError
@@ -84,6 +84,62 @@ cdef inline double _project(const double* P, const double* f, int row, int i, in
     return s
 
 
+#: models with at least this many states condense through Q's Hessenberg form (Corrector._condense_hessenberg)
+HESSENBERG_MIN = 12
+#: the Hessenberg condensation of a harmonic gives way to the bordered LU when ``|A_k^-1 U^T q_n| |Hs|`` exceeds this
+#: times ``|U^T q_n|`` (its relative error grows as that ratio times the rounding unit: <= 1e-10 here)
+cdef double HESSENBERG_COND = 1e6
+cdef enum:
+    MAXM = 8  # most nonlinear DoFs of the Hessenberg condensation's fixed-size work arrays (more: the bordered LU)
+
+
+cdef void _galerkin_block(const double* g, const double* cs, int nt, int H, double* cq, double* dF, int M, int m,
+                          int i, int j) noexcept nogil:
+    """Block (i, j) of the AFT Jacobian ``dF = P diag(g) E`` (real harmonic-major layout, row ``r * m + i``, column
+    ``c * m + j``) from the discrete Fourier coefficients of the samples ``g`` (nt,) of ``df_i/dx_j``:
+    ``C_q = sum_t g_t cos(q theta_t) / nt`` and ``S_q = sum_t g_t sin(q theta_t) / nt`` for q = 0..2H, ``cs`` the table
+    ``[cos(q theta_t) / nt, sin(q theta_t) / nt]`` (2 (2H+1), nt).  With the product rules of cosines and sines the
+    discrete sums of ``P diag(g) E`` are exactly (``C_-q = C_q``, ``S_-q = -S_q``)
+
+        mean row:   C_0, C_l, S_l                          (columns 1, cos l, sin l)
+        cos k row:  2 C_k, C_(k-l) + C_(k+l), S_(k+l) - S_(k-l)
+        sin k row:  2 S_k, S_(k+l) + S_(k-l), C_(k-l) - C_(k+l)
+
+    (no aliasing assumption: the identities hold for the discrete sums at any nt).  ``cq`` is work space of
+    2 (2H+1)."""
+    cdef int Q2 = 2 * H + 1, q, t, k, l, d, sg
+    cdef double sc_, ss_, cd, sd
+    for q in range(Q2):
+        sc_ = 0.0
+        ss_ = 0.0
+        for t in range(nt):
+            sc_ += cs[q * nt + t] * g[t]
+            ss_ += cs[(Q2 + q) * nt + t] * g[t]
+        cq[q] = sc_
+        cq[Q2 + q] = ss_
+    cdef const double* C = cq
+    cdef const double* S = &cq[Q2]
+    dF[i * M + j] = C[0]
+    for l in range(1, H + 1):
+        dF[i * M + (2 * l - 1) * m + j] = C[l]
+        dF[i * M + (2 * l) * m + j] = S[l]
+    for k in range(1, H + 1):
+        dF[((2 * k - 1) * m + i) * M + j] = 2.0 * C[k]
+        dF[((2 * k) * m + i) * M + j] = 2.0 * S[k]
+        for l in range(1, H + 1):
+            d = k - l
+            sg = 1
+            if d < 0:
+                d = -d
+                sg = -1
+            cd = C[d]
+            sd = sg * S[d]  # S_(k-l)
+            dF[((2 * k - 1) * m + i) * M + (2 * l - 1) * m + j] = cd + C[k + l]
+            dF[((2 * k - 1) * m + i) * M + (2 * l) * m + j] = S[k + l] - sd
+            dF[((2 * k) * m + i) * M + (2 * l - 1) * m + j] = S[k + l] + sd
+            dF[((2 * k) * m + i) * M + (2 * l) * m + j] = cd - C[k + l]
+
+
 cdef class Corrector:
     """The compiled Newton corrector of one :class:`~flutterlab.hbm.residual.HBMProblem` (small models only).
 
@@ -109,7 +165,24 @@ cdef class Corrector:
     cdef bint q_valid
     cdef object q_arrays  # the model's own arrays (callback path) of the speed qV
     # condensation, per harmonic k = 0..H
-    cdef double complex* Y    # (K, n, m)
+    cdef double complex* Y    # (K, n, m); at the harmonics condensed through Q's Hessenberg form (hess_k) in its basis
+    cdef double complex* Yo   # (K, n, m) Y in the model's state basis (_state_Y)
+    cdef bint use_hess        # n >= HESSENBERG_MIN: condense through Q = U Hs U^T (_condense_hessenberg)
+    cdef int* hess_k          # (K,) 1 where harmonic k was condensed through the Hessenberg form
+    cdef double* Hs           # (n, n) Hessenberg form of Q(qV)
+    cdef double* U            # (n, n) its orthogonal basis, Q = U Hs U^T
+    cdef double* Uq           # (n, m) U^T q_n
+    cdef double* EU           # (m, n) E_v U
+    cdef double* dQh          # (n, n) U^T dQ/dV U
+    cdef double* dqnh         # (n, m) U^T dq_n/dV
+    cdef double* hw           # (n,) Householder vector / work
+    cdef double hscale        # max row sum of |Hs|
+    cdef double complex* hA   # (n, n) LU of i k omega I - Hs
+    cdef double complex* hl   # (n,) its multipliers
+    cdef int* hsw             # (n,) its row swaps
+    cdef double complex* hz   # (n, m)
+    cdef double complex* hx   # (n, m)
+    cdef double complex* hy   # (n, m)
     cdef double complex* W    # (K, m, m)
     cdef double complex* dWo  # (K, m, m)
     cdef double complex* dWV  # (K, m, m)
@@ -122,7 +195,8 @@ cdef class Corrector:
     cdef double* x            # (m, nt)
     cdef double* f            # (m, nt)
     cdef double* df           # (m, m, nt)
-    cdef double* tmp          # (nt, R)
+    cdef double* cs_table     # (2 (2H+1), nt) cos(q theta_t) / nt, sin(q theta_t) / nt, q = 0..2H (_galerkin_block)
+    cdef double* cq           # (2 (2H+1),) the Fourier coefficients of one block's df samples
     cdef double* dF           # (M, M)
     cdef double* Rv           # (M,)
     cdef double* J            # (M, M + 2)
@@ -146,7 +220,10 @@ cdef class Corrector:
         self.E = self.P = self.Q = self.dQ = self.qn = self.dqn = NULL
         self.nl_rows = self.piv = NULL
         self.Y = self.W = self.dWo = self.dWV = self.B = self.col = self.Bn = self.rhs = NULL
-        self.x = self.f = self.df = self.tmp = self.dF = self.Rv = self.J = self.A = self.bv = NULL
+        self.Yo = self.hA = self.hl = self.hz = self.hx = self.hy = NULL
+        self.Hs = self.U = self.Uq = self.EU = self.dQh = self.dqnh = self.hw = NULL
+        self.hess_k = self.hsw = NULL
+        self.x = self.f = self.df = self.cs_table = self.cq = self.dF = self.Rv = self.J = self.A = self.bv = NULL
         self.pc = self.Qc = self.dQc = NULL
 
     def __dealloc__(self):
@@ -154,7 +231,10 @@ cdef class Corrector:
         free(self.nl_rows); free(self.piv)
         free(self.Y); free(self.W); free(self.dWo); free(self.dWV); free(self.B); free(self.col); free(self.Bn)
         free(self.rhs)
-        free(self.x); free(self.f); free(self.df); free(self.tmp); free(self.dF); free(self.Rv); free(self.J)
+        free(self.Yo); free(self.hA); free(self.hl); free(self.hz); free(self.hx); free(self.hy)
+        free(self.Hs); free(self.U); free(self.Uq); free(self.EU); free(self.dQh); free(self.dqnh); free(self.hw)
+        free(self.hess_k); free(self.hsw)
+        free(self.x); free(self.f); free(self.df); free(self.cs_table); free(self.cq); free(self.dF); free(self.Rv); free(self.J)
         free(self.A); free(self.bv)
         free(self.pc); free(self.Qc); free(self.dQc)
 
@@ -183,9 +263,27 @@ cdef class Corrector:
         self.Q, self.dQ = _dalloc(n * n), _dalloc(n * n)
         self.qn, self.dqn = _dalloc(n * m), _dalloc(n * m)
         self.Y, self.W = _zalloc(K * n * m), _zalloc(K * m * m)
+        self.Yo = _zalloc(K * n * m)
+        self.use_hess = n >= HESSENBERG_MIN
+        self.hess_k = <int*> malloc(K * sizeof(int))
+        self.hsw = <int*> malloc(n * sizeof(int))
+        if self.hess_k == NULL or self.hsw == NULL:
+            raise MemoryError()
+        for j in range(K):
+            self.hess_k[j] = 0
+        self.Hs, self.U, self.dQh = _dalloc(n * n), _dalloc(n * n), _dalloc(n * n)
+        self.Uq, self.EU, self.dqnh, self.hw = _dalloc(n * m), _dalloc(m * n), _dalloc(n * m), _dalloc(n)
+        self.hA, self.hl, self.hz, self.hx = _zalloc(n * n), _zalloc(n), _zalloc(n * m), _zalloc(n * m)
+        self.hy = _zalloc(n * m)
         self.dWo, self.dWV = _zalloc(K * m * m), _zalloc(K * m * m)
         self.B, self.col, self.Bn, self.rhs = _zalloc(nb * nb), _zalloc(nb), _zalloc(m * n), _zalloc(n * m)
-        self.x, self.f, self.df, self.tmp = _dalloc(m * nt), _dalloc(m * nt), _dalloc(m * m * nt), _dalloc(nt * R)
+        self.x, self.f, self.df = _dalloc(m * nt), _dalloc(m * nt), _dalloc(m * m * nt)
+        theta = 2.0 * np.pi * np.arange(nt) / nt
+        if not np.allclose(E[:, 1:2], np.cos(theta)[:, None], atol=1e-12):  # the tables below assume the uniform grid
+            raise ValueError("the compiled corrector needs the uniform time grid of fourier_basis")
+        qs = np.arange(2 * H + 1)[:, None]
+        self.cs_table, self.cq = _dalloc(2 * (2 * H + 1) * nt), _dalloc(2 * (2 * H + 1))
+        _dcopy(np.concatenate([np.cos(qs * theta), np.sin(qs * theta)]) / nt, self.cs_table)
         self.dF, self.Rv, self.J = _dalloc(M * M), _dalloc(M), _dalloc(M * (M + 2))
         self.A, self.bv = _dalloc((M + 2) * (M + 2)), _dalloc(M + 2)
         self.q_valid = False
@@ -246,7 +344,273 @@ cdef class Corrector:
             self.q_arrays = (Qa, dQa, qna, dqna)
         self.qV = V
         self.q_valid = True
+        if self.use_hess:
+            self._hessenberg()
         return 0
+
+    cdef void _hessenberg(self) noexcept nogil:
+        """``Q = U Hs U^T`` by Householder reflections (Golub & Van Loan, Algorithm 7.4.2), and the condensation's
+        pieces in its basis: ``U^T q_n``, ``E_v U``, ``U^T dQ/dV U``, ``U^T dq_n/dV``.  About 14/3 n^3 operations a
+        speed, against 2/3 (n + m)^3 a harmonic for the bordered LUs."""
+        cdef int n = self.n, m = self.m, i, j, k, q
+        cdef double* A = self.Hs
+        cdef double* U = self.U
+        cdef double* v = self.hw
+        cdef double nrm, alpha, dot, beta
+        for i in range(n * n):
+            A[i] = self.Q[i]
+            U[i] = 0.0
+        for i in range(n):
+            U[i * n + i] = 1.0
+        for k in range(n - 2):
+            nrm = 0.0
+            for i in range(k + 1, n):
+                nrm += A[i * n + k] * A[i * n + k]
+            nrm = sqrt(nrm)
+            if nrm == 0.0:
+                continue
+            alpha = -nrm if A[(k + 1) * n + k] >= 0.0 else nrm
+            for i in range(k + 1, n):
+                v[i] = A[i * n + k]
+            v[k + 1] -= alpha
+            beta = 0.0
+            for i in range(k + 1, n):
+                beta += v[i] * v[i]
+            if beta == 0.0:
+                continue
+            beta = 2.0 / beta
+            # A <- P A P with P = I - beta v v^T (v zero above k + 1)
+            for j in range(k, n):
+                dot = 0.0
+                for i in range(k + 1, n):
+                    dot += v[i] * A[i * n + j]
+                dot *= beta
+                for i in range(k + 1, n):
+                    A[i * n + j] -= dot * v[i]
+            for i in range(n):
+                dot = 0.0
+                for j in range(k + 1, n):
+                    dot += A[i * n + j] * v[j]
+                dot *= beta
+                for j in range(k + 1, n):
+                    A[i * n + j] -= dot * v[j]
+                dot = 0.0
+                for j in range(k + 1, n):
+                    dot += U[i * n + j] * v[j]
+                dot *= beta
+                for j in range(k + 1, n):
+                    U[i * n + j] -= dot * v[j]
+            for i in range(k + 2, n):
+                A[i * n + k] = 0.0
+        self.hscale = 0.0
+        for i in range(n):
+            dot = 0.0
+            for j in range(n):
+                dot += fabs(A[i * n + j])
+            if dot > self.hscale:
+                self.hscale = dot
+        if self.hscale == 0.0:
+            self.hscale = 1.0
+        for i in range(n):
+            for j in range(m):
+                dot = 0.0
+                beta = 0.0
+                for q in range(n):
+                    dot += U[q * n + i] * self.qn[q * m + j]
+                    if self.has_dqn:
+                        beta += U[q * n + i] * self.dqn[q * m + j]
+                self.Uq[i * m + j] = dot
+                self.dqnh[i * m + j] = beta
+        for j in range(m):
+            for i in range(n):
+                self.EU[j * n + i] = U[self.nl_rows[j] * n + i]
+        # U^T dQ U, through hA's memory as a real (n, n) work array (dQ U)
+        cdef double* T = <double*> self.hA
+        for i in range(n):
+            for j in range(n):
+                dot = 0.0
+                for q in range(n):
+                    dot += self.dQ[i * n + q] * U[q * n + j]
+                T[i * n + j] = dot
+        for i in range(n):
+            for j in range(n):
+                dot = 0.0
+                for q in range(n):
+                    dot += U[q * n + i] * T[q * n + j]
+                self.dQh[i * n + j] = dot
+
+    cdef int _condense_hessenberg(self, int k, double omega) noexcept nogil:
+        """Harmonic k's ``W_k``, ``Y_k`` (in the Hessenberg basis), dW/domega and dW/dV through ``A_k = i k omega I -
+        Q = U (i k omega I - Hs) U^T`` (the Schur complement of the bordered matrix on ``A_k``, as
+        HBMProblem._condense_hessenberg): ``R_k = E_v A_k^-1 q_n``, ``W_k = R_k^-1``, ``Y_k = A_k^-1 q_n W_k``,
+        ``B_k^-1[n:, :n] = -W_k E_v A_k^-1``.  The shifted Hessenberg matrix has one subdiagonal, so its LU (partial
+        pivoting between neighbouring rows, ``|Re| + |Im|`` pivots) and its two solves cost O(n^2).  Returns 1 (the
+        caller then factorises the bordered matrix) at a zero pivot, or when ``|A_k^-1 U^T q_n|`` exceeds
+        HESSENBERG_COND times ``|U^T q_n| / |Hs|``: a nearly singular shift (at k = 1 next to the Hopf point, where
+        ``i omega`` is almost an eigenvalue of Q; at k = 0 with a structural zero), where the bordered form stays
+        regular and this one would lose digits.  Work arrays hold one right-hand side per row (``z[a n + i]``)."""
+        cdef int n = self.n, m = self.m, i, j, q, a
+        cdef double complex* A = self.hA
+        cdef double complex* L = self.hl
+        cdef int* sw = self.hsw
+        cdef double complex* z = self.hz      # (m, n): (s I - Hs)^-1 U^T q_n, then Y_h^T
+        cdef double complex* x = self.hx      # (m, n): (s I - Hs)^-T (E_v U)^T
+        cdef double complex* Bnh = self.Bn    # (m, n)
+        cdef double complex* rhs = self.rhs   # (m, n)
+        cdef double complex* yt               # (m, n) Y_h^T
+        cdef double complex t, l, acc, prod, xi
+        cdef double complex s = 1j * (k * omega)
+        cdef double zmax = 0.0, qmax = 0.0, d, ar, ai
+        cdef double complex Rk[MAXM * MAXM]
+        cdef double complex Wl[MAXM * MAXM]
+        cdef double complex Wk[MAXM * MAXM]
+        cdef int piv[MAXM]
+        cdef double* Hs = self.Hs
+        cdef double* zd
+        cdef double* yd
+        if m > MAXM:
+            return 1
+        yt = self.hy
+        for i in range(n):
+            for j in range(n):
+                A[i * n + j] = 0.0
+            for j in range(i - 1 if i > 0 else 0, n):
+                A[i * n + j] = -Hs[i * n + j]
+            A[i * n + i] += s
+        # LU: at column j only rows j and j + 1 are nonzero below the diagonal
+        for j in range(n):
+            if j + 1 < n and cabs1(A[(j + 1) * n + j]) > cabs1(A[j * n + j]):
+                sw[j] = 1
+                for q in range(j, n):
+                    t = A[j * n + q]
+                    A[j * n + q] = A[(j + 1) * n + q]
+                    A[(j + 1) * n + q] = t
+            else:
+                sw[j] = 0
+            if A[j * n + j] == 0:
+                return 1
+            if j + 1 < n:
+                l = A[(j + 1) * n + j] / A[j * n + j]
+                L[j] = l
+                if l != 0:
+                    for q in range(j + 1, n):
+                        A[(j + 1) * n + q] -= l * A[j * n + q]
+        # z = (s I - Hs)^-1 U^T q_n: the eliminations, then the back substitution (rows of A contiguous)
+        for a in range(m):
+            for i in range(n):
+                z[a * n + i] = self.Uq[i * m + a]
+                if fabs(self.Uq[i * m + a]) > qmax:
+                    qmax = fabs(self.Uq[i * m + a])
+            for j in range(n - 1):
+                if sw[j]:
+                    t = z[a * n + j]
+                    z[a * n + j] = z[a * n + j + 1]
+                    z[a * n + j + 1] = t
+                z[a * n + j + 1] -= L[j] * z[a * n + j]
+            for i in range(n - 1, -1, -1):
+                t = z[a * n + i]
+                for q in range(i + 1, n):
+                    t -= A[i * n + q] * z[a * n + q]
+                t = t / A[i * n + i]
+                z[a * n + i] = t
+                if cabs1(t) > zmax:
+                    zmax = cabs1(t)
+        if not isfinite(zmax) or zmax * self.hscale > HESSENBERG_COND * (qmax if qmax > 0 else 1.0):
+            return 1
+        # x = (s I - Hs)^-T (E_v U)^T: U_f^T y = e column-oriented (rows of A contiguous), then the eliminations
+        # transposed in reverse order
+        for a in range(m):
+            for i in range(n):
+                x[a * n + i] = self.EU[a * n + i]
+            for i in range(n):
+                xi = x[a * n + i] / A[i * n + i]
+                x[a * n + i] = xi
+                for q in range(i + 1, n):
+                    x[a * n + q] -= A[i * n + q] * xi
+            for j in range(n - 2, -1, -1):
+                x[a * n + j] -= L[j] * x[a * n + j + 1]
+                if sw[j]:
+                    t = x[a * n + j]
+                    x[a * n + j] = x[a * n + j + 1]
+                    x[a * n + j + 1] = t
+        # R_k = E_v U z (real times complex), W_k = R_k^-1
+        for i in range(m):
+            for j in range(m):
+                zd = <double*> &z[j * n]
+                ar = 0.0
+                ai = 0.0
+                for q in range(n):
+                    d = self.EU[i * n + q]
+                    ar += d * zd[2 * q]
+                    ai += d * zd[2 * q + 1]
+                Rk[i * m + j] = ar + 1j * ai
+        if lu_complex(Rk, m, piv):
+            return 1
+        for j in range(m):
+            for i in range(m):
+                Wl[i] = 1.0 if i == j else 0.0
+            lu_solve_complex(Rk, m, piv, Wl)
+            for i in range(m):
+                Wk[i * m + j] = Wl[i]
+                self.W[(k * m + i) * m + j] = Wl[i]
+        # Y_h^T (m, n) = (z^T W)^T, Bn_h = -W x
+        for j in range(m):
+            for q in range(n):
+                acc = 0
+                for a in range(m):
+                    acc += z[a * n + q] * Wk[a * m + j]
+                yt[j * n + q] = acc
+                self.Y[(k * n + q) * m + j] = acc
+        for i in range(m):
+            for q in range(n):
+                acc = 0
+                for a in range(m):
+                    acc += Wk[i * m + a] * x[a * n + q]
+                Bnh[i * n + q] = -acc
+        # dW/domega = -i k Bn_h Y_h ; dW/dV = Bn_h (dQ_h Y_h + dq_n,h W)  (dQ_h real: two real dot products)
+        for j in range(m):
+            yd = <double*> &yt[j * n]
+            for i in range(n):
+                ar = 0.0
+                ai = 0.0
+                for q in range(n):
+                    d = self.dQh[i * n + q]
+                    ar += d * yd[2 * q]
+                    ai += d * yd[2 * q + 1]
+                acc = ar + 1j * ai
+                if self.has_dqn:
+                    for q in range(m):
+                        acc += self.dqnh[i * m + q] * Wk[q * m + j]
+                rhs[j * n + i] = acc
+        for i in range(m):
+            for j in range(m):
+                acc = 0
+                prod = 0
+                for q in range(n):
+                    acc += Bnh[i * n + q] * yt[j * n + q]
+                    prod += Bnh[i * n + q] * rhs[j * n + q]
+                self.dWo[(k * m + i) * m + j] = (-1j * k) * acc
+                self.dWV[(k * m + i) * m + j] = prod
+        return 0
+
+    cdef void _state_Y(self) noexcept nogil:
+        """``Yo``: Y in the model's state basis (``U Y_k`` at the harmonics condensed through the Hessenberg form)."""
+        cdef int n = self.n, m = self.m, K = self.H + 1, k, i, j, q
+        cdef double complex acc
+        for k in range(K):
+            for i in range(n):
+                for j in range(m):
+                    if self.hess_k[k]:
+                        acc = 0
+                        for q in range(n):
+                            acc += self.U[i * n + q] * self.Y[(k * n + q) * m + j]
+                        self.Yo[(k * n + i) * m + j] = acc
+                    else:
+                        self.Yo[(k * n + i) * m + j] = self.Y[(k * n + i) * m + j]
+
+    def hessenberg_harmonics(self):
+        """The harmonics the last residual condensed through Q's Hessenberg form (the others by the bordered LU)."""
+        return [k for k in range(self.H + 1) if self.use_hess and self.hess_k[k]]
 
     def last_matrices(self):
         """``(V, (Q, dQ/dV, q_n, None))`` of the last converged point when Q(V) is evaluated here (HBMProblem's cache
@@ -278,6 +642,10 @@ cdef class Corrector:
         cdef double complex* dWV = self.dWV
         # ---- the bordered condensation of every harmonic: B_k = [[i k omega I - Q, -q_n], [E_v, 0]]
         for k in range(H + 1):
+            if self.use_hess and self._condense_hessenberg(k, omega) == 0:
+                self.hess_k[k] = 1
+                continue
+            self.hess_k[k] = 0
             for i in range(nb * nb):
                 B[i] = 0
             for i in range(n):
@@ -361,20 +729,24 @@ cdef class Corrector:
             _dcopy(np.ascontiguousarray(f_, dtype=float), f)
             _dcopy(np.ascontiguousarray(df_, dtype=float), df)
             self.df_cb = df_
-        cdef double* tmp = self.tmp
+        # dF = P diag(df_ij) E block by block, from the discrete Fourier coefficients C_q, S_q (q = 0..2H) of the samples
+        # of df_ij (_galerkin_block): the same sums as the matrix product, in 2 (2H+1) nt + (2H+1)^2 operations against
+        # (2H+1)^2 nt; a block whose samples are all zero (the uncoupled DoFs of a diagonal force) is zero
         cdef double* dF = self.dF
+        cdef bint nonzero
         for i in range(m):
             for j in range(m):
+                nonzero = False
                 for t in range(nt):
-                    s = df[(i * m + j) * nt + t]
-                    for c in range(R):
-                        tmp[t * R + c] = s * E[t * R + c]
-                for r in range(R):
-                    for c in range(R):
-                        s = 0.0
-                        for t in range(nt):
-                            s += P[r * nt + t] * tmp[t * R + c]
-                        dF[(r * m + i) * M + c * m + j] = s
+                    if df[(i * m + j) * nt + t] != 0.0:
+                        nonzero = True
+                        break
+                if nonzero:
+                    _galerkin_block(&df[(i * m + j) * nt], self.cs_table, nt, H, self.cq, dF, M, m, i, j)
+                else:
+                    for r in range(R):
+                        for c in range(R):
+                            dF[(r * m + i) * M + c * m + j] = 0.0
 
         # ---- residual R = W ahat - F and Jacobian [W - dF, dW/domega ahat, dW/dV ahat] in real form
         cdef double* Rv = self.Rv
@@ -431,7 +803,8 @@ cdef class Corrector:
         _dcopy_out(self.J, J_)
         _dcopy_out(self.dF, dF_)
         _dcopy_out(self.Rv, R_)
-        _zcopy_out(self.Y, Y_)
+        self._state_Y()
+        _zcopy_out(self.Yo, Y_)
         _zcopy_out(self.W, W_)
         _zcopy_out(self.dWo, dWo_)
         _zcopy_out(self.dWV, dWV_)
@@ -604,7 +977,7 @@ cdef class Corrector:
             for i in range(n):
                 acc = 0
                 for j in range(m):
-                    acc += self.Y[(k * n + i) * m + j] * _ahat(&z[0], k, j, m)
+                    acc += self.Yo[(k * n + i) * m + j] * _ahat(&z[0], k, j, m)  # (_arrays made Yo)
                 if k == 0:
                     X[0, i] = acc.real
                 else:
