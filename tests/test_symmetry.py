@@ -126,7 +126,13 @@ def _tr9_branch(monkeypatch, split: bool, family: bool = True, compiled_on: bool
 def _same_branch(a, b):
     assert a.status == b.status and len(a.points) == len(b.points)
     assert [q.kind for q in a.points] == [q.kind for q in b.points]
-    assert [q.stable for q in a.points] == [q.stable for q in b.points]
+    # a refined stability change sits on the unit circle to the refinement's tolerance: its verdict is rounding's
+    # choice (seen: mu_max 1 + 1.2e-14 against 1 - 3.9e-14), so there both must be on the circle
+    for p, q in zip(a.points, b.points):
+        if p.kind == "stability-change":
+            assert abs(p.mu_max - 1.0) <= 1e-9 and abs(q.mu_max - 1.0) <= 1e-9
+        else:
+            assert p.stable == q.stable
     for attr in ("V", "omega"):
         x, y = np.array([getattr(q, attr) for q in a.points]), np.array([getattr(q, attr) for q in b.points])
         assert np.allclose(x, y, rtol=1e-9, atol=0)

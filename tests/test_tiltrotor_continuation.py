@@ -651,9 +651,10 @@ def test_copies_at_two_omega_in_the_separation_cut_the_whirl_branch_dense_fallba
     """TR9's whirl branch at H = 8 (omega = 24 rad/s, modes up to 50 rad/s): copies s_j +- 2 i omega of other
     classes lie next to the central strip, and iterates that are not kept from them wander (stalled, unconverged
     tracks, then the dense method).  With them in the Aberth separation (SEPARATION_COPIES = 2; not the default, see
-    hill_tracking.SEPARATION_COPIES) the dense fallbacks drop (measured 14 -> 6), and the multipliers stay the dense
-    method's at every point (mu_max to 1e-6: the tracker's tolerance at the fold's double root, measured 2.6e-8; the
-    same verdicts away from mu = 1)."""
+    hill_tracking.SEPARATION_COPIES) the dense fallbacks drop (measured 14 -> 6 before the predictor kept the roots
+    whose conjugate structure changed within its history, hill_tracking.structure_changed; 3 and 3 since: no more),
+    and the multipliers stay the dense method's at every point (mu_max to 1e-6: the tracker's tolerance at the fold's
+    double root, measured 2.6e-8; the same verdicts away from mu = 1)."""
     from flutterlab.stability import hill_tracking
     from flutterlab.stability.hill import hill_stability
 
@@ -673,4 +674,4 @@ def test_copies_at_two_omega_in_the_separation_cut_the_whirl_branch_dense_fallba
                 assert abs(ref.mu_max - q.mu_max) <= 1e-6
                 if abs(ref.mu_max - 1.0) > 1e-6:
                     assert (ref.mu_max < 1.0) == (q.mu_max < 1.0)
-    assert dense[2] < dense[1]
+    assert dense[2] <= dense[1] <= 3  # measured 3 and 3 (see the docstring)

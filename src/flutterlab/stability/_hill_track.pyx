@@ -691,6 +691,7 @@ def predict(tr):
         v = np.ascontiguousarray(hist[j][1], dtype=complex)
         for i in range(n):
             out[i] = out[i] + w * v[i]
+    _M.structure_changed(hist, out_)
     return out_
 
 

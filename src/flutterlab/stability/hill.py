@@ -140,6 +140,7 @@ def hill_exponents(problem, dF: np.ndarray, omega: float, V: float, hill: np.nda
         lam = np.concatenate([np.linalg.eigvals(hill[np.ix_(b, b)]) for b in blocks]) if len(blocks) > 1 \
             else np.linalg.eigvals(hill)
         pick = select_exponents(lam, -np.abs(lam.imag), omega, problem.n)
+        pick = _edge_classes(lam, pick, omega, problem.n, float(np.trace(hill)) / (2 * problem.harmonics + 1))
     else:
         raise ParameterError(f"Hill sorting must be 'hybrid', 'weight' or 'imag', got {sorting!r}")
     if families is None:
@@ -223,13 +224,16 @@ def _pair_member(lam: np.ndarray, i: int, j: int, scale: float) -> bool:
     return bool(near.any())
 
 
-def select_exponents(lam: np.ndarray, weights: np.ndarray, omega: float, n: int) -> np.ndarray:
+def select_exponents(lam: np.ndarray, weights: np.ndarray, omega: float, n: int,
+                     edge_tol_re: float | None = None) -> np.ndarray:
     """Indices of the n Floquet exponents: largest central weight first, one per class mod i omega.
 
     Eigenvalues ``lambda + i k omega`` of the truncated Hill matrix are copies of one exponent.
     The trivial exponent's eigenvector (the LCO's time derivative) has *no* constant harmonic,
     so its copies at ``+- i omega`` outweigh it; taking one representative per class keeps a
     copy from displacing a genuine exponent (the multiplier ``exp(lambda T)`` is the same).
+    ``edge_tol_re`` (relative to omega): the class test's tolerance on the real part for two eigenvalues that both lie
+    within CLASS_TOL_IM omega of the strip's edge |Im| = omega / 2 (CLASS_TOL_RE elsewhere; see _edge_classes).
     """
     order = np.argsort(-weights, kind="stable")
     chosen: list[int] = []
@@ -239,7 +243,11 @@ def select_exponents(lam: np.ndarray, weights: np.ndarray, omega: float, n: int)
         dup = False
         for j in chosen:
             d = (li - lam[j]) / scale
-            if abs(d.real) < CLASS_TOL_RE and abs(d.imag - round(d.imag)) < CLASS_TOL_IM and round(d.imag) != 0:
+            tol_re = CLASS_TOL_RE
+            if edge_tol_re is not None and max(abs(abs(li.imag) / scale - 0.5), abs(abs(lam[j].imag) / scale - 0.5)) \
+                    < CLASS_TOL_IM:
+                tol_re = edge_tol_re
+            if abs(d.real) < tol_re and abs(d.imag - round(d.imag)) < CLASS_TOL_IM and round(d.imag) != 0:
                 if abs(li - np.conj(lam[j])) <= CONJUGATE_TOL * scale and _pair_member(lam, i, j, scale):
                     continue
                 dup = True
@@ -249,6 +257,38 @@ def select_exponents(lam: np.ndarray, weights: np.ndarray, omega: float, n: int)
             if len(chosen) == n:
                 break
     return np.array(chosen, dtype=int)
+
+
+#: the dense "imag" selection is checked against Liouville's formula (the 2N exponents sum to the mean trace of the
+#: periodic Jacobian, which is the Hill matrix's trace over 2H+1): when its sum misses it by more than LIOUVILLE_SELECT
+#: relative to ``sum |Re| + omega``, the selection with the strip edge's looser class test (_edge_classes) is taken if
+#: it misses by less than a tenth as much.  The truncation error of the sum is 1e-4 to 7e-4 of that scale on TR9's
+#: whirl branch at H = 8; a class taken twice and one dropped misses by their distance (0.3 there)
+LIOUVILLE_SELECT = 1e-2
+
+
+def _edge_classes(lam: np.ndarray, pick: np.ndarray, omega: float, n: int, trace: float) -> np.ndarray:
+    """``pick``, or the "imag" selection with the strip edge's class test when that one keeps Liouville's formula and
+    ``pick`` does not (see LIOUVILLE_SELECT).
+
+    At the strip's edge (|Im| near omega / 2) the copies ``lambda + i k omega`` of one class are the least converged of
+    the truncated spectrum: on TR9's whirl branch at H = 8 (345.3 m/s) a deep conjugate pair (|mu| = 1.5e-6) and the
+    copies of its conjugate differ by 1.6e-3 omega in the real part, beyond CLASS_TOL_RE, so the selection took that
+    class twice (two pairs at -50.95 and -50.99 1/s) and dropped the pair at -5.0 +- 12.3i (|mu| = 0.27) whose |Im| is
+    larger: its sum then missed the mean trace by 92 1/s.  The second selection counts two eigenvalues near the edge as
+    copies when their real parts agree to PAIR_COPY_TOL (the edge's measured truncation error, as _pair_member)."""
+    scale = max(omega, 1e-300)
+
+    def miss(p):
+        return abs(float(np.sum(lam[p].real)) - trace) / (float(np.sum(np.abs(lam[p].real))) + scale)
+
+    m0 = miss(pick)
+    if not m0 > LIOUVILLE_SELECT:
+        return pick
+    alt = select_exponents(lam, -np.abs(lam.imag), omega, n, edge_tol_re=PAIR_COPY_TOL)
+    if len(alt) == len(pick) and miss(alt) < 0.1 * m0:
+        return alt
+    return pick
 
 
 def koopman_monodromy(problem, dF: np.ndarray, omega: float, V: float, hill: np.ndarray | None = None) -> np.ndarray:

@@ -215,6 +215,23 @@ def _eig_real(Q):
     return nu.astype(complex, copy=False), Phi.astype(complex, copy=False)
 
 
+def structure_changed(hist, pred):
+    """Keep the last tracked value, in place of the extrapolation ``pred``, of every root that is real at some points of
+    the history ``hist`` ((s, exponents) pairs) and complex at others: a conjugate pair that has just split into two real
+    exponents, or two real ones that have just merged into a pair.  Such a root moves as a square root of the distance
+    to the collision, which a polynomial in arclength does not follow: measured on TR9's whirl branch at H = 8, the
+    extrapolation of two real exponents 1.8 1/s apart (a pair split two points before) came out as two complex values
+    off the axis and not each other's conjugates, both iterates then converged onto the same real root, the other one
+    was pushed away by the separation (to -133 1/s) and the track failed ("moved") at 3 of the branch's 6 dense
+    fallbacks.  Returns the number of roots kept."""
+    ex = np.array([h[1] for h in hist])
+    real = np.abs(ex.imag) <= 1e-8 * np.maximum(np.abs(ex), 1.0)
+    changed = real.any(axis=0) & ~real.all(axis=0)
+    if changed.any():
+        pred[changed] = ex[-1][changed]
+    return int(changed.sum())
+
+
 class HillTracker:
     """Floquet exponents by Hill's method, tracked from point to point (see module docstring)."""
 
@@ -765,7 +782,10 @@ class HillTracker:
             if self._lam_prev is not None and self._s is None:
                 return 2 * self._lam - self._lam_prev
             return None
-        return lagrange_extrapolate([h[0] for h in hist], [h[1] for h in hist], self._s)
+        pred = lagrange_extrapolate([h[0] for h in hist], [h[1] for h in hist], self._s)
+        if pred is not None:
+            structure_changed(hist, pred)
+        return pred
 
     @staticmethod
     def _conjugate_structure(lam, active, scale):
