@@ -17,7 +17,7 @@ import math
 
 import numpy as np
 
-from libc.math cimport M_PI, fabs, hypot, isfinite, log, rint
+from libc.math cimport M_PI, exp, fabs, hypot, isfinite, log, rint
 
 
 cdef extern from "complex.h" nogil:
@@ -403,7 +403,7 @@ cdef bint deep(list lam, const unsigned char* done, const double* last, int n, d
 def iterate(list lam, int fixed, list evaluate, set real, list mirror, TG, base, Cm, Bm, double omega,
             double tol_abs, int max_iter, bint stall, bint loose, bint split_pairs, bint merge_reals,
             int stall_after, double stall_ratio, double rescue_mu, double deep_mu, double fold_near=0.0,
-            bint split=False, int n_copies=1, fam=None, bint give_up=True):
+            bint split=False, int n_copies=1, fam=None, bint give_up=True, double deep_tol=1.0):
     """The iteration of HillTracker._track from ``done = ...`` to the end of its loop.
 
     ``lam`` (list of complex), ``evaluate``, ``real`` and ``mirror`` are changed in place as there.  Returns
@@ -437,7 +437,8 @@ def iterate(list lam, int fixed, list evaluate, set real, list mirror, TG, base,
     cdef int i, j, c, it, iterations = 0, n_split = 0, n_merged = 0, n_rescued = 0, status = STATUS_OK, n_eval = 0
     cdef int n_fold = 0
     cdef bint at_trivial
-    cdef double half = 0.5 * omega, a_st, d_i, cross, dz, near = 0.1 * omega
+    cdef double half = 0.5 * omega, a_st, d_i, cross, dz, near = 0.1 * omega, tol_i
+    cdef double T = 2 * M_PI / omega, log_deep_tol = log(deep_tol) if deep_tol > 1.0 else 0.0
     cdef double complex g, sep, diff, st, li, cp
     cdef bint rescued, all_done, broke = False
     cdef list idx
@@ -502,10 +503,14 @@ def iterate(list lam, int fixed, list evaluate, set real, list mirror, TG, base,
             # convergence (see HillTracker._track)
             for i in idx:
                 a_st = last[i]
-                if a_st < tol_abs:
+                li = Z[i]
+                # hill_tracking.deep_factor: the multiplier's accuracy, not the exponent's
+                tol_i = -li.real * T
+                tol_i = tol_abs if tol_i <= 0.0 else (tol_abs * deep_tol if tol_i >= log_deep_tol
+                                                       else tol_abs * exp(tol_i))
+                if a_st < tol_i:
                     done[i] = 1
                     continue
-                li = Z[i]
                 d_i, cross = half, 0.0
                 for j in range(n):
                     if j != i:
@@ -518,7 +523,7 @@ def iterate(list lam, int fixed, list evaluate, set real, list mirror, TG, base,
                         cross += last[j] / (dz * dz)
                 if broke:
                     break
-                if a_st * a_st * (1.0 / d_i + cross) < 0.1 * tol_abs:
+                if a_st * a_st * (1.0 / d_i + cross) < 0.1 * tol_i:
                     done[i] = 1
             if broke:
                 break
@@ -806,7 +811,7 @@ def track(tr, a, double omega, double V, bint symmetric=True, bint predict_=True
         lam, fx, evaluate, real, mirror, TG, base, Cm, Bm, omega, tol_abs,
         tr.max_iter if symmetric else _M.ASYM_ITER * tr.max_iter, stall, loose, split_pairs, tr.merge_reals,
         _M.STALL_AFTER, _M.STALL_RATIO, _M.RESCUE_MU, _M.DEEP_MU, fold_near, tr._families is not None, tr.n_copies,
-        fam if _M.FAMILY_ITERATION else None, _M.STALL_GIVES_UP)
+        fam if _M.FAMILY_ITERATION else None, _M.STALL_GIVES_UP, _M.DEEP_TOL)
     tr.iterations = iterations
     tr.n_fold_rescued += n_fold
     tr.n_logderiv += n_eval

@@ -164,6 +164,22 @@ STALL_RATIO = 0.5
 #: and the deep rescue keep their early exits
 STALL_GIVES_UP = False
 
+#: the convergence test of a tracked exponent asks for its multiplier to the accuracy it asks of a multiplier on the
+#: unit circle: the tolerance ``tol max(omega, 1)`` on the exponent is scaled by ``1 / |mu|`` (up to DEEP_TOL) for
+#: ``|mu| < 1``, since an exponent error d moves the multiplier by ``|mu| T d``.  Measured on TR9 at H = 8 (issue #13,
+#: 2026-12-25): p'/p evaluations 3046 -> 2760 on the whirl branch, 2033 -> 1974 on beta_0; every multiplier against
+#: the dense method's and mu_max the same as with DEEP_TOL = 1 to 1e-10
+DEEP_TOL = 1e4
+
+
+def deep_factor(re_lam: float, T: float) -> float:
+    """``min(DEEP_TOL, max(1, 1 / |mu|))`` with ``|mu| = exp(Re lambda T)`` (see DEEP_TOL)."""
+    x = -re_lam * T
+    if x <= 0.0:
+        return 1.0
+    return DEEP_TOL if x >= math.log(DEEP_TOL) else math.exp(x)
+
+
 #: the compiled track (flutterlab.stability._hill_track) runs on Hill problems with m (2H+1) <= its MAX_BLOCK, at most its
 #: MAX_NONLINEAR nonlinear DoFs and at most this many states: its small dense LU of the eigenvectors (unblocked C) would cost more than LAPACK's on large models
 COMPILED_MAX_STATE = 60
@@ -926,7 +942,7 @@ class HillTracker:
         return True
 
     @staticmethod
-    def _converged_arrays(idx, lam, last, done, half, tol_abs):
+    def _converged_arrays(idx, lam, last, done, half, tol_abs, T):
         """The convergence test of :meth:`_track` for many roots at once (marks ``done`` in place)."""
         Z = np.array(lam)
         L = np.array(last)
@@ -936,7 +952,8 @@ class HillTracker:
         d = np.minimum(half, D.min(axis=1))
         cross = (L[None, :] / (D * D)).sum(axis=1)
         a_st = L[ii]
-        ok = (a_st < tol_abs) | (a_st * a_st * (1.0 / d + cross) < 0.1 * tol_abs)
+        tol = tol_abs * np.exp(np.clip(-Z[ii].real * T, 0.0, math.log(DEEP_TOL)))  # deep_factor
+        ok = (a_st < tol) | (a_st * a_st * (1.0 / d + cross) < 0.1 * tol)
         for i in ii[ok].tolist():
             done[i] = True
 
@@ -995,6 +1012,7 @@ class HillTracker:
         stall = symmetric and not loose
         split_pairs = symmetric and self.split_pairs
         tol_abs = self.tol * scale
+        T_period = 2 * math.pi / omega
         fold_near = FOLD_NEAR * omega if at_fold and fixed is not None else 0.0
         fold_rescued = False
         done = [i == fixed for i in range(n)]
@@ -1049,21 +1067,22 @@ class HillTracker:
                 # is close enough to it for that to matter (measured on TR9: trivial exponent
                 # 9e-9 1/s, critical 3e-5 1/s)
                 if n > VECTOR_N:  # the same test on arrays (large models: n^2 Python steps otherwise)
-                    self._converged_arrays(idx, lam, last, done, half, tol_abs)
+                    self._converged_arrays(idx, lam, last, done, half, tol_abs, T_period)
                 else:
                     for i in idx:
                         a_st = last[i]
-                        if a_st < tol_abs:
+                        li = lam[i]
+                        tol_i = tol_abs * deep_factor(li.real, T_period)
+                        if a_st < tol_i:
                             done[i] = True
                             continue
-                        li = lam[i]
                         d_i, cross = half, 0.0
                         for j in range(n):
                             if j != i:
                                 dz = abs(li - lam[j])
                                 d_i = min(d_i, dz)
                                 cross += last[j] / (dz * dz)
-                        if a_st * a_st * (1.0 / d_i + cross) < 0.1 * tol_abs:
+                        if a_st * a_st * (1.0 / d_i + cross) < 0.1 * tol_i:
                             done[i] = True
                 rescued = False
                 if stall and self.iterations >= STALL_AFTER and any(
