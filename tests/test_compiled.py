@@ -198,3 +198,39 @@ def test_the_refined_fold_is_tracked_not_solved_densely(compiled_on):
     fold = [p for p in br.points if p.kind == "fold"]
     assert len(fold) == 1 and abs(fold[0].mu_max - 1.0) < 1e-6
     assert "approximate" not in br.message
+
+
+def test_lapack_comes_from_scipy_without_importing_scipy_linalg():
+    """flutterlab._lapack reads zgetrf/zgetri/dgetrf/dgetrs from scipy's cython_lapack capsules: in a fresh process
+    a TR9 corrector takes them (18 states >= LAPACK_STATE) and scipy.linalg's package is not imported (0.35 s here);
+    a rig corrector (6 states) does not load them at all."""
+    import subprocess
+    import sys
+
+    code = ("import sys\n"
+            "from flutterlab import get_model\n"
+            "from flutterlab.hbm import compiled\n"
+            "from flutterlab.hbm.residual import HBMProblem\n"
+            "c = compiled.corrector_for(HBMProblem(get_model('rig-cfg1-lee'), 8))\n"
+            "print(c.use_lapack, 'scipy.linalg.cython_lapack' in sys.modules)\n"
+            "c = compiled.corrector_for(HBMProblem(get_model('tr9'), 8))\n"
+            "print(c.use_lapack, 'scipy.linalg' in sys.modules)\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
+    assert out == ["False", "False", "True", "False"]
+
+
+def test_the_lapack_newton_solve_gives_the_loops_branch():
+    """TR9's beta_0 branch at H = 5 with the corrector's Newton matrix (53 rows) solved by LAPACK and by the loops:
+    the same branch to the tolerances of the module docstring."""
+    kw = dict(v_min=150.0, v_max=400.0, amplitude_max=0.6, check_stability_changes=False)
+    runs = []
+    for lapack in (True, False):
+        cont = Continuation(get_model("tr9"), 5, "hill", **kw)
+        cont._corrector.use_lapack = lapack
+        runs.append(cont.run())
+    a, b = runs
+    assert a.status == b.status and len(a.points) == len(b.points)
+    for attr in ("V", "omega"):
+        x, y = np.array([getattr(q, attr) for q in a.points]), np.array([getattr(q, attr) for q in b.points])
+        assert np.allclose(x, y, rtol=1e-9, atol=0)
+    assert np.allclose([q.mu_max for q in a.points], [q.mu_max for q in b.points], rtol=0, atol=1e-8)

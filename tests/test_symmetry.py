@@ -163,13 +163,17 @@ def test_a_symmetric_tr9_branch_tracked_by_harmonic_family_is_the_whole_one(monk
 def test_the_compiled_family_iteration_decides_as_the_python_one(monkeypatch):
     """The family-by-family root iteration, compiled (flutterlab.stability._hill_track) against the Python reference
     (HillTracker._track) on TR9's beta_0 branch at H = 8: the same decisions at the same points (dense fallbacks,
-    failures by reason, repairs, p'/p evaluations) and the same branch."""
+    failures by reason, repairs) and the same branch.  The p'/p evaluations agree to 0.5 %: the compiled blocks are
+    inverted by LAPACK's zgetri (flutterlab._lapack), the Python ones by numpy's batched solve, and where a root's
+    estimated error sits at the convergence threshold the rounding decides whether it takes one more step (measured
+    2218 against 2216)."""
     a, ta = _tr9_branch(monkeypatch, True)
     b, tb = _tr9_branch(monkeypatch, True, compiled_on=False)
     assert ta._compiled and not tb._compiled
     _same_branch(a, b)
-    counts = lambda t: (t.n_dense, t.n_tracked, t.n_split, t.n_merged, t.n_rescued, t.n_logderiv)  # noqa: E731
+    counts = lambda t: (t.n_dense, t.n_tracked, t.n_split, t.n_merged, t.n_rescued)  # noqa: E731
     assert counts(ta) == counts(tb) and ta.failures == tb.failures
+    assert abs(ta.n_logderiv - tb.n_logderiv) <= 0.005 * tb.n_logderiv
     assert np.array_equal(ta._fam, tb._fam)
 
 
@@ -216,3 +220,23 @@ def test_each_tracked_exponent_is_a_root_of_its_familys_factor(monkeypatch):
     assert np.all(np.abs(own[keep]) >= 1e6), np.abs(own)
     assert np.all(np.abs(other[keep]) * 1e3 <= np.abs(own[keep])), (np.abs(own), np.abs(other))
     assert set(tr._fam.tolist()) == {0, 1}
+
+
+def test_the_lapack_inverse_gives_the_loops_log_derivatives(tr9_orbit):
+    """The compiled p'/p with its 24- and 27-row family blocks inverted by LAPACK's zgetri against the same by the
+    kernel's own LU and triangular inverses, at random points of the complex plane: to 1e-10 relative (two
+    factorisations of the same matrix; measured 3e-14)."""
+    _hill_track = pytest.importorskip("flutterlab.stability._hill_track")
+
+    p, a, omega, V = tr9_orbit
+    p.residual(a, omega, V)
+    tr = hill_tracking.HillTracker(p)
+    assert tr._lapack
+    TG, base, Cm, Bm, _ = tr._setup_new(a, omega, V)
+    rng = np.random.default_rng(5)
+    s = rng.normal(size=8) * 5.0 + 1j * rng.normal(size=8) * 10.0
+    fams = rng.integers(0, 2, size=8)
+    loops = _hill_track.logderivs(s, TG, base, Cm, Bm, True, fams, False)
+    lapack = _hill_track.logderivs(s, TG, base, Cm, Bm, True, fams, True)
+    assert np.abs(lapack - loops).max() <= 1e-10 * np.abs(loops).max()
+

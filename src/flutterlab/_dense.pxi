@@ -5,6 +5,12 @@
 #
 # Needs from libc.math: fabs, hypot, isfinite.
 
+#: matrices of at least this many rows are factorised by LAPACK when it is set (set_lapack): measured under callgrind,
+#: a 27-row complex inverse 215 000 instructions against 363 000 for the loops, a 53-row real solve 231 000 against
+#: 682 000; the rig's 17-row blocks keep the loops (the call's fixed cost)
+cdef enum:
+    LAPACK_MIN_ROWS = 20
+
 
 cdef inline double cabs(double complex x) noexcept nogil:
     return hypot(x.real, x.imag)
@@ -135,3 +141,61 @@ cdef int solve_real(double* A, int n, double* b, int* piv) noexcept nogil:
             t -= A[i * n + j] * b[j]
         b[i] = t / A[i * n + i]
     return 0
+
+
+# LAPACK through function pointers (flutterlab._lapack: read from scipy's cython_lapack capsules, without importing
+# scipy.linalg), set by set_lapack; NULL: the loops above.  Row-major buffers are the transposes of LAPACK's
+# column-major ones: getrf/getri of a row-major A leave A^-1 row-major, getrs with 'T' solves A x = b.
+ctypedef void (*_zgetrf_t)(int*, int*, double complex*, int*, int*, int*) noexcept nogil
+ctypedef void (*_zgetri_t)(int*, double complex*, int*, int*, double complex*, int*, int*) noexcept nogil
+ctypedef void (*_dgetrf_t)(int*, int*, double*, int*, int*, int*) noexcept nogil
+ctypedef void (*_dgetrs_t)(char*, int*, int*, double*, int*, int*, double*, int*, int*) noexcept nogil
+cdef _zgetrf_t _zgetrf = NULL
+cdef _zgetri_t _zgetri = NULL
+cdef _dgetrf_t _dgetrf = NULL
+cdef _dgetrs_t _dgetrs = NULL
+
+
+def set_lapack(ptrs):
+    """Take LAPACK's ``zgetrf``, ``zgetri``, ``dgetrf``, ``dgetrs`` (a dict of addresses, flutterlab._lapack.pointers)
+    for the matrices of at least LAPACK_MIN_ROWS rows of the callers that ask for it (their ``use`` flag: the models
+    of flutterlab.hbm.compiled.LAPACK_STATE states and more, so that a model's results do not depend on what ran
+    before in the process); None: the loops everywhere."""
+    global _zgetrf, _zgetri, _dgetrf, _dgetrs
+    if ptrs is None:
+        _zgetrf, _zgetri, _dgetrf, _dgetrs = NULL, NULL, NULL, NULL
+        return
+    _zgetrf = <_zgetrf_t> <size_t> ptrs["zgetrf"]
+    _zgetri = <_zgetri_t> <size_t> ptrs["zgetri"]
+    _dgetrf = <_dgetrf_t> <size_t> ptrs["dgetrf"]
+    _dgetrs = <_dgetrs_t> <size_t> ptrs["dgetrs"]
+
+
+def lapack_enabled():
+    """Whether LAPACK is set (set_lapack)."""
+    return _zgetrf != NULL
+
+
+cdef int solve_real_lapack(double* A, int n, double* b, int* piv, bint use) noexcept nogil:
+    """:func:`solve_real` by LAPACK's dgetrf/dgetrs (same return convention) when ``use``, LAPACK is set and
+    ``n >= LAPACK_MIN_ROWS``, else by the loops."""
+    cdef int info = 0, nn = n, one = 1
+    cdef char tr = b'T'
+    if not use or _dgetrf == NULL or n < LAPACK_MIN_ROWS:
+        return solve_real(A, n, b, piv)
+    _dgetrf(&nn, &nn, A, &nn, piv, &info)
+    if info != 0:
+        return info if info > 0 else 1
+    _dgetrs(&tr, &nn, &one, A, &nn, piv, b, &nn, &info)
+    return 0 if info == 0 else 1
+
+
+cdef int inverse_lapack(double complex* A, int n, int* piv, double complex* work, int lwork) noexcept nogil:
+    """``A`` (row-major n x n) replaced by ``A^-1`` by LAPACK's zgetrf/zgetri (LAPACK set, see set_lapack).  Returns 0,
+    or 1 when A is singular."""
+    cdef int info = 0, nn = n, lw = lwork
+    _zgetrf(&nn, &nn, A, &nn, piv, &info)
+    if info != 0:
+        return 1
+    _zgetri(&nn, A, &nn, piv, work, &lw, &info)
+    return 0 if info == 0 else 1

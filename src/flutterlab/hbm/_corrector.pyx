@@ -168,6 +168,7 @@ cdef class Corrector:
     cdef double complex* Y    # (K, n, m); at the harmonics condensed through Q's Hessenberg form (hess_k) in its basis
     cdef double complex* Yo   # (K, n, m) Y in the model's state basis (_state_Y)
     cdef bint use_hess        # n >= HESSENBERG_MIN: condense through Q = U Hs U^T (_condense_hessenberg)
+    cdef public bint use_lapack  # the Newton matrix by LAPACK (set_lapack, flutterlab.hbm.compiled.LAPACK_STATE)
     cdef int* hess_k          # (K,) 1 where harmonic k was condensed through the Hessenberg form
     cdef double* Hs           # (n, n) Hessenberg form of Q(qV)
     cdef double* U            # (n, n) its orthogonal basis, Q = U Hs U^T
@@ -238,8 +239,9 @@ cdef class Corrector:
         free(self.A); free(self.bv)
         free(self.pc); free(self.Qc); free(self.dQc)
 
-    def __init__(self, problem):
+    def __init__(self, problem, bint lapack=False):
         self.problem = problem
+        self.use_lapack = lapack
         sys_ = problem.system
         self.fdf = sys_.f_and_df_nl
         cdef int n = problem.n, m = problem.m, H = problem.harmonics, j
@@ -867,7 +869,7 @@ cdef class Corrector:
                 return self._result(z_, it - 1)
             if not isfinite(tot):
                 raise ConvergenceError("singular Newton matrix: non-finite entries")
-            info = solve_real(A, N2, b, self.piv)
+            info = solve_real_lapack(A, N2, b, self.piv, self.use_lapack)
             self.newton_solves += 1
             if info != 0:
                 raise ConvergenceError("singular Newton matrix")
@@ -1020,7 +1022,7 @@ cdef class Corrector:
         if not isfinite(tot):
             raise ConvergenceError("singular Newton matrix: non-finite entries")
         t[N2 - 1] = 1.0
-        info = solve_real(A, N2, &t[0], self.piv)
+        info = solve_real_lapack(A, N2, &t[0], self.piv, self.use_lapack)
         self.newton_solves += 1
         if info != 0:
             raise ConvergenceError("singular Newton matrix")

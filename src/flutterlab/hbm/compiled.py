@@ -19,7 +19,12 @@ try:  # built by `pip install` from _corrector.pyx (setup.py); optional
 except ImportError:  # pragma: no cover - an install without a C compiler
     _Corrector = None
 
-__all__ = ["AVAILABLE", "corrector_for"]
+__all__ = ["AVAILABLE", "LAPACK_STATE", "corrector_for", "use_lapack"]
+
+#: models with at least this many states let the compiled kernels factorise their matrices of 20 rows and more with
+#: LAPACK (flutterlab._lapack: 50 ms once per process to load it; TR9, 18 states, and larger).  The rig and the
+#: aerofoils keep the loops whatever ran before in the process, so that their results do not depend on it
+LAPACK_STATE = 12
 
 #: the compiled corrector is importable and not turned off
 AVAILABLE = _Corrector is not None and os.environ.get("FLUTTERLAB_PURE_PYTHON", "") not in ("1", "true", "yes")
@@ -33,4 +38,26 @@ def corrector_for(problem):
     n, m = problem.n, problem.m
     if n + m > LARGE_STATE or n >= HESSENBERG_STATE:
         return None
-    return _Corrector(problem)
+    return _Corrector(problem, use_lapack(problem))
+
+
+def use_lapack(problem) -> bool:
+    """Whether the compiled kernels of ``problem`` take LAPACK (models of at least LAPACK_STATE states, when its routines
+    can be had, see flutterlab._lapack); loads and hands it to both kernels on the first such model."""
+    if not AVAILABLE or problem.n < LAPACK_STATE:
+        return False
+    from .. import _lapack
+
+    ptrs = _lapack.pointers()
+    if ptrs is None:
+        return False
+    from . import _corrector
+
+    _corrector.set_lapack(ptrs)
+    try:
+        from ..stability import _hill_track
+    except ImportError:  # pragma: no cover - built together
+        pass
+    else:
+        _hill_track.set_lapack(ptrs)
+    return True

@@ -43,13 +43,21 @@ include "../_dense.pxi"
 
 
 cdef int inverse_diagonal_blocks(double complex* A, int n, int m, double complex* D, double complex* Linv,
-                                 int* piv, int* perm) noexcept nogil:
+                                 int* piv, int* perm, bint use_lapack=False) noexcept nogil:
     """The diagonal m x m blocks of ``A^-1`` (row-major n x n, n a multiple of m): ``D[(k m + a) m + b] =
     (A^-1)[k m + a, k m + b]``.  ``A`` is overwritten by its LU (partial pivoting, ``|Re| + |Im|`` pivots as LAPACK's
     ``zgetrf``), then by ``U^-1`` in its upper triangle; ``Linv`` receives ``L^-1``.  With ``PA = LU``,
     ``A^-1 = U^-1 L^-1 P``: 2/3 n^3 operations against the full inverse's 4/3.  Returns 0, or 1 when A is singular."""
     cdef int i, j, k, q, r, a, b, c0
     cdef double complex t, l
+    if use_lapack and _zgetrf != NULL and n >= LAPACK_MIN_ROWS:  # LAPACK's inverse (_dense.pxi), its diagonal blocks
+        if inverse_lapack(A, n, piv, Linv, n * n):
+            return 1
+        for k in range(n // m):
+            for a in range(m):
+                for b in range(m):
+                    D[(k * m + a) * m + b] = A[(k * m + a) * n + k * m + b]
+        return 0
     if lu_complex(A, n, piv):
         return 1
     # perm[r] = the row of A that is row r of PA
@@ -108,9 +116,11 @@ cdef class _Work:
     cdef int* fam                # (K,) harmonic positions of one family (all K, or the even / odd ones: split)
     cdef int* ks                 # (K,) harmonic positions of the terms of p'/p (all K, or one family's)
     cdef double complex* Df      # (K, m, m) diagonal blocks of one family's inverse
+    cdef bint lapack             # invert A by LAPACK (set_lapack) where it is large enough
 
-    def __cinit__(self, int K, int nq, int m):
+    def __cinit__(self, int K, int nq, int m, bint lapack=False):
         cdef int M = K * m
+        self.lapack = lapack
         self.inv = <double complex*> malloc(K * nq * sizeof(double complex))
         self.R = <double complex*> malloc(K * m * m * sizeof(double complex))
         self.dR = <double complex*> malloc(K * m * m * sizeof(double complex))
@@ -201,7 +211,7 @@ cdef int logderiv(double complex s, const double complex[:, ::1] TG, const doubl
                             acc += TG[i, j * m + b] * w.R[(j * m + b) * m + c]
                         w.A[(p * m + a) * Mf + q * m + c] = -acc
                 w.A[(p * m + a) * Mf + p * m + a] += 1.0
-        if inverse_diagonal_blocks(w.A, Mf, m, w.Df, w.Linv, w.piv, w.perm):
+        if inverse_diagonal_blocks(w.A, Mf, m, w.Df, w.Linv, w.piv, w.perm, w.lapack):
             return 1
         for p in range(nf):
             for r in range(m * m):
@@ -370,7 +380,7 @@ def setup(df_, Q_, qn_, nu_, Phi_, nl_rows_, fourier_, double omega, int H, doub
     return TG_, base_, Cm_, Bm_, liou, split
 
 
-def logderivs(svals, TG, base, Cm, Bm, bint split=False, fams=None):
+def logderivs(svals, TG, base, Cm, Bm, bint split=False, fams=None, bint lapack=False):
     """p'/p at each of ``svals`` (for the tests: HillTracker._logderiv's arguments; ``split`` as HillTracker._families
     is not None; ``fams`` the family of each value, as there); raises FloatingPointError where the Python version raises
     a numerical error."""
@@ -378,7 +388,7 @@ def logderivs(svals, TG, base, Cm, Bm, bint split=False, fams=None):
     cdef const double complex[:, ::1] bs = np.ascontiguousarray(base, dtype=complex)
     cdef const double complex[:, ::1] cm = np.ascontiguousarray(Cm, dtype=complex)
     cdef const double complex[:, ::1] bm = np.ascontiguousarray(Bm, dtype=complex)
-    w = _Work(bs.shape[0], bs.shape[1], cm.shape[0])
+    w = _Work(bs.shape[0], bs.shape[1], cm.shape[0], lapack)
     out = np.empty(len(svals), dtype=complex)
     cdef double complex g
     for q, s in enumerate(svals):
@@ -403,7 +413,7 @@ cdef bint deep(list lam, const unsigned char* done, const double* last, int n, d
 def iterate(list lam, int fixed, list evaluate, set real, list mirror, TG, base, Cm, Bm, double omega,
             double tol_abs, int max_iter, bint stall, bint loose, bint split_pairs, bint merge_reals,
             int stall_after, double stall_ratio, double rescue_mu, double deep_mu, double fold_near=0.0,
-            bint split=False, int n_copies=1, fam=None, bint give_up=True, double deep_tol=1.0):
+            bint split=False, int n_copies=1, fam=None, bint give_up=True, double deep_tol=1.0, bint lapack=False):
     """The iteration of HillTracker._track from ``done = ...`` to the end of its loop.
 
     ``lam`` (list of complex), ``evaluate``, ``real`` and ``mirror`` are changed in place as there.  Returns
@@ -420,7 +430,7 @@ def iterate(list lam, int fixed, list evaluate, set real, list mirror, TG, base,
     cdef const double complex[:, ::1] cm = np.ascontiguousarray(Cm, dtype=complex)
     cdef const double complex[:, ::1] bm = np.ascontiguousarray(Bm, dtype=complex)
     cdef int n = len(lam)
-    w = _Work(bs.shape[0], bs.shape[1], cm.shape[0])
+    w = _Work(bs.shape[0], bs.shape[1], cm.shape[0], lapack)
     cdef unsigned char* done = <unsigned char*> malloc(n)
     cdef double* last = <double*> malloc(n * sizeof(double))
     cdef double* last1 = <double*> malloc(n * sizeof(double))
@@ -811,7 +821,7 @@ def track(tr, a, double omega, double V, bint symmetric=True, bint predict_=True
         lam, fx, evaluate, real, mirror, TG, base, Cm, Bm, omega, tol_abs,
         tr.max_iter if symmetric else _M.ASYM_ITER * tr.max_iter, stall, loose, split_pairs, tr.merge_reals,
         _M.STALL_AFTER, _M.STALL_RATIO, _M.RESCUE_MU, _M.DEEP_MU, fold_near, tr._families is not None, tr.n_copies,
-        fam if _M.FAMILY_ITERATION else None, _M.STALL_GIVES_UP, _M.DEEP_TOL)
+        fam if _M.FAMILY_ITERATION else None, _M.STALL_GIVES_UP, _M.DEEP_TOL, tr._lapack)
     tr.iterations = iterations
     tr.n_fold_rescued += n_fold
     tr.n_logderiv += n_eval

@@ -349,6 +349,12 @@ class HillTracker:
         self._compiled = (_compiled_track is not None and _compiled_enabled() and m <= _COMPILED_MAX_NONLINEAR
                           and m * (H + 1) <= _COMPILED_MAX_BLOCK and problem.n <= COMPILED_MAX_STATE)
         self._compiled_full = self._compiled and m * (2 * H + 1) <= _COMPILED_MAX_BLOCK
+        #: the compiled p'/p inverts its blocks of 20 rows and more by LAPACK (flutterlab.hbm.compiled.use_lapack)
+        self._lapack = False
+        if self._compiled:
+            from ..hbm.compiled import use_lapack
+
+            self._lapack = use_lapack(problem)
 
     def reset(self):
         """Forget the tracked exponents: the next point is solved densely and seeds the tracking again."""
