@@ -541,8 +541,13 @@ class Continuation:
         z2 = st.z.copy()
         z2[:M].reshape(a.shape)[self._even_rows] = 0.0
         omega, V = float(st.z[M]), float(st.z[M + 1])
-        r0 = float(np.max(np.abs(p.residual(st.z[:M], omega, V, jacobian=False)[0] * self._rfac)))
-        R2, _, cond, dF = p.residual(z2[:M], omega, V)  # dF of the projection, for its stability
+        if self._corrector is not None:  # the same residuals, compiled (tests/test_compiled.py)
+            r0 = float(np.max(np.abs(self._corrector.residual(st.z)[0] * self._rfac)))
+            R2, _, (Y, W, dWo, dWV), dF = self._corrector.residual(z2)
+            cond = Condensation(omega, V, Y, W, dWo, dWV)
+        else:
+            r0 = float(np.max(np.abs(p.residual(st.z[:M], omega, V, jacobian=False)[0] * self._rfac)))
+            R2, _, cond, dF = p.residual(z2[:M], omega, V)  # dF of the projection, for its stability
         r2 = float(np.max(np.abs(R2 * self._rfac)))
         if not math.isfinite(r2) or r2 > max(r0, 0.1 * self.options.newton_tol):
             self._snap = False

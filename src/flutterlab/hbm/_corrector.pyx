@@ -207,6 +207,9 @@ cdef class Corrector:
     cdef object df_cb         # the callback's df samples of the last AFT (callback path)
     # polynomial forces evaluated here (every nonlinearity a Polynomial on one DoF): dense coefficients (m, deg+1)
     cdef bint poly
+    cdef public bint flap     # TR9's AveragedFlapSpring, evaluated here (_flap_spring)
+    cdef double flap_k2, flap_k3
+    cdef double flap_scale[3]
     cdef int deg
     cdef double* pc
     # Q(V) = sum_j V^j Qc[j] evaluated here when the model gives its coefficients and q_n is constant
@@ -293,6 +296,17 @@ cdef class Corrector:
 
         nls = list(sys_.nonlinearities)
         self.poly = bool(nls) and all(type(nl) is Polynomial for nl in nls)
+        from ..models.tiltrotor import AveragedFlapSpring
+
+        # TR9's averaged flap spring (one nonlinearity on the three multiblade flap DoFs, in order): its force and
+        # Jacobian at the samples in C (_flap_spring) instead of the Python callback (numpy on 3 x nt arrays: 0.1 ms a
+        # residual here, a tenth of the corrector's time on TR9)
+        self.flap = (not self.poly and m == 3 and len(nls) == 1 and type(nls[0]) is AveragedFlapSpring
+                     and bool(sys_._single_nonlinearity))
+        if self.flap:
+            self.flap_k2, self.flap_k3 = float(nls[0].Kb2), float(nls[0].Kb3)
+            for j in range(3):
+                self.flap_scale[j] = float(nls[0].row_scale[j])
         if self.poly:
             deg = max(nl.degree for nl in nls)
             pc = np.zeros((m, deg + 1))
@@ -595,6 +609,42 @@ cdef class Corrector:
                 self.dWV[(k * m + i) * m + j] = prod
         return 0
 
+    cdef void _flap_spring(self) noexcept nogil:
+        """``f`` (3, nt) and ``df`` (3, 3, nt) of flutterlab.models.tiltrotor.AveragedFlapSpring at the samples ``x``
+        (its _terms, _force and _jacobian: the same formulas, term by term)."""
+        cdef int nt = self.nt, t, i, j
+        cdef double c, s_, b, s2, b2, P, f0, dP_ds2, dP_db, df0_ds2, df0_db, sc
+        cdef double k2 = self.flap_k2, k3 = self.flap_k3
+        cdef double J[3][3]
+        for t in range(nt):
+            c = self.x[t]
+            s_ = self.x[nt + t]
+            b = self.x[2 * nt + t]
+            s2 = c * c + s_ * s_
+            b2 = b * b
+            P = k2 * (3.0 * b2 + 0.75 * s2) + k3 * (5.0 * b2 * b2 + 7.5 * b2 * s2 + 0.625 * s2 * s2)
+            f0 = k2 * (b2 * b + 1.5 * b * s2) + k3 * (b2 * b2 * b + 5.0 * b2 * b * s2 + 1.875 * b * s2 * s2)
+            self.f[t] = self.flap_scale[0] * (c * P)
+            self.f[nt + t] = self.flap_scale[1] * (s_ * P)
+            self.f[2 * nt + t] = self.flap_scale[2] * f0
+            dP_ds2 = 0.75 * k2 + k3 * (7.5 * b2 + 1.25 * s2)
+            dP_db = k2 * 6.0 * b + k3 * (20.0 * b2 * b + 15.0 * b * s2)
+            df0_ds2 = 1.5 * k2 * b + k3 * (5.0 * b2 * b + 3.75 * b * s2)
+            df0_db = k2 * (3.0 * b2 + 1.5 * s2) + k3 * (5.0 * b2 * b2 + 15.0 * b2 * s2 + 1.875 * s2 * s2)
+            J[0][0] = P + 2.0 * c * c * dP_ds2
+            J[0][1] = 2.0 * c * s_ * dP_ds2
+            J[0][2] = c * dP_db
+            J[1][0] = J[0][1]
+            J[1][1] = P + 2.0 * s_ * s_ * dP_ds2
+            J[1][2] = s_ * dP_db
+            J[2][0] = 2.0 * c * df0_ds2
+            J[2][1] = 2.0 * s_ * df0_ds2
+            J[2][2] = df0_db
+            for i in range(3):
+                sc = self.flap_scale[i]
+                for j in range(3):
+                    self.df[(i * 3 + j) * nt + t] = sc * J[i][j]
+
     cdef void _state_Y(self) noexcept nogil:
         """``Yo``: Y in the model's state basis (``U Y_k`` at the harmonics condensed through the Hessenberg form)."""
         cdef int n = self.n, m = self.m, K = self.H + 1, k, i, j, q
@@ -710,7 +760,9 @@ cdef class Corrector:
                     sx += E[t * R + r] * z[r * m + j]
                 x[j * nt + t] = sx
         cdef int deg = self.deg
-        if self.poly:  # Horner on each DoF's dense coefficients (Polynomial.force and .jacobian)
+        if self.flap:
+            self._flap_spring()
+        elif self.poly:  # Horner on each DoF's dense coefficients (Polynomial.force and .jacobian)
             for i in range(m * m * nt):
                 df[i] = 0.0
             for j in range(m):
@@ -985,7 +1037,7 @@ cdef class Corrector:
                 else:
                     X[2 * k - 1, i] = acc.real
                     X[2 * k, i] = -acc.imag
-        if self.poly:
+        if self.poly or self.flap:
             df_ = np.empty((m, m, self.nt))
             _dcopy_out(self.df, df_)
         else:
