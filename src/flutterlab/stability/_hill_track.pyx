@@ -117,10 +117,18 @@ cdef class _Work:
     cdef int* ks                 # (K,) harmonic positions of the terms of p'/p (all K, or one family's)
     cdef double complex* Df      # (K, m, m) diagonal blocks of one family's inverse
     cdef bint lapack             # invert A by LAPACK (set_lapack) where it is large enough
+    cdef double complex* CB      # (m, m, nq) modal residues Cm[a, i] Bm[i, b] of the receptance
+    cdef bint have_cb
+    cdef int nq, m
 
     def __cinit__(self, int K, int nq, int m, bint lapack=False):
         cdef int M = K * m
         self.lapack = lapack
+        self.nq, self.m = nq, m
+        self.have_cb = False
+        self.CB = <double complex*> malloc(m * m * nq * sizeof(double complex))
+        if not self.CB:
+            raise MemoryError()
         self.inv = <double complex*> malloc(K * nq * sizeof(double complex))
         self.R = <double complex*> malloc(K * m * m * sizeof(double complex))
         self.dR = <double complex*> malloc(K * m * m * sizeof(double complex))
@@ -136,7 +144,17 @@ cdef class _Work:
                 and self.fam and self.ks and self.Df):
             raise MemoryError()
 
+    cdef void residues(self, const double complex[:, ::1] Cm, const double complex[:, ::1] Bm) noexcept:
+        """CB[(a m + b) nq + i] = Cm[a, i] Bm[i, b] (the receptance's residues: R(s) = sum_i CB_i / (s - nu_i))."""
+        cdef int a, b, i, m = self.m, nq = self.nq
+        for a in range(m):
+            for b in range(m):
+                for i in range(nq):
+                    self.CB[(a * m + b) * nq + i] = Cm[a, i] * Bm[i, b]
+        self.have_cb = True
+
     def __dealloc__(self):
+        free(self.CB)
         free(self.inv); free(self.R); free(self.dR); free(self.A); free(self.Linv); free(self.D); free(self.piv)
         free(self.perm); free(self.fam); free(self.ks); free(self.Df)
 
@@ -159,6 +177,11 @@ cdef int logderiv(double complex s, const double complex[:, ::1] TG, const doubl
     cdef double complex tot = 0, x, acc, dacc
     cdef double complex RdR[3][3]
     cdef double complex ri[3][3]
+    cdef const double complex* tgrow
+    cdef const double complex* tgj
+    cdef double complex* arow
+    cdef double complex* rj
+    cdef double complex g0, g1, g2
     if family >= 0 and not split:
         return 1
     # the harmonic positions k of the terms: all K, or those of the family (harmonic k - H of its parity)
@@ -176,19 +199,27 @@ cdef int logderiv(double complex s, const double complex[:, ::1] TG, const doubl
             x = 1.0 / x
             w.inv[k * nq + i] = x
             tot += x
-    # receptances R_k = E_v (s_k I - Q)^-1 q_n and their derivatives, from the modal residues
+    # receptances R_k = E_v (s_k I - Q)^-1 q_n and their derivatives, from the modal residues CB = Cm[a, i] Bm[i, b]
+    # (formed once a track, _Work.residues)
+    cdef double complex* cb
+    cdef double complex* iv
+    cdef double complex y
+    if not w.have_cb:
+        w.residues(Cm, Bm)
     for kk in range(nk):
         k = w.ks[kk]
-        for a in range(m):
-            for b in range(m):
-                acc = 0
-                dacc = 0
-                for i in range(nq):
-                    x = Cm[a, i] * w.inv[k * nq + i] * Bm[i, b]
-                    acc += x
-                    dacc -= x * w.inv[k * nq + i]
-                w.R[(k * m + a) * m + b] = acc
-                w.dR[(k * m + a) * m + b] = dacc
+        iv = &w.inv[k * nq]
+        for a in range(m * m):
+            cb = &w.CB[a * nq]
+            acc = 0
+            dacc = 0
+            for i in range(nq):
+                y = iv[i]
+                x = cb[i] * y
+                acc += x
+                dacc -= x * y
+            w.R[k * m * m + a] = acc
+            w.dR[k * m * m + a] = dacc
     # A = I - T_G D_R: block (k, j) = delta_kj I - G_{k-j} R_j, assembled and inverted family by family: one family of
     # all K harmonics, or (split) the harmonics k - H even and odd, in which A is block diagonal
     for par in range(2 if split else 1):
@@ -203,14 +234,26 @@ cdef int logderiv(double complex s, const double complex[:, ::1] TG, const doubl
         for p in range(nf):
             for a in range(m):
                 i = w.fam[p] * m + a
+                tgrow = &TG[i, 0]
+                arow = &w.A[(p * m + a) * Mf]
                 for q in range(nf):
                     j = w.fam[q]
-                    for c in range(m):
-                        acc = 0
-                        for b in range(m):
-                            acc += TG[i, j * m + b] * w.R[(j * m + b) * m + c]
-                        w.A[(p * m + a) * Mf + q * m + c] = -acc
-                w.A[(p * m + a) * Mf + p * m + a] += 1.0
+                    rj = &w.R[j * m * m]
+                    tgj = &tgrow[j * m]
+                    if m == 3:  # TR9's three flap DoFs, unrolled
+                        g0 = tgj[0]
+                        g1 = tgj[1]
+                        g2 = tgj[2]
+                        arow[q * 3] = -(g0 * rj[0] + g1 * rj[3] + g2 * rj[6])
+                        arow[q * 3 + 1] = -(g0 * rj[1] + g1 * rj[4] + g2 * rj[7])
+                        arow[q * 3 + 2] = -(g0 * rj[2] + g1 * rj[5] + g2 * rj[8])
+                    else:
+                        for c in range(m):
+                            acc = 0
+                            for b in range(m):
+                                acc += tgj[b] * rj[b * m + c]
+                            arow[q * m + c] = -acc
+                arow[p * m + a] += 1.0
         if inverse_diagonal_blocks(w.A, Mf, m, w.Df, w.Linv, w.piv, w.perm, w.lapack):
             return 1
         for p in range(nf):
