@@ -73,7 +73,7 @@ def canonical_json(obj, digits: int = _SIG_DIGITS) -> str:
 #: Revision of the numerical results of the engine: bump it with any change that alters what a
 #: stored run holds (HBM residual, continuation, stability, branch features), so that a store
 #: never serves runs computed by older code.  Part of every run key with the package version.
-RESULTS_REVISION = 1
+RESULTS_REVISION = 2  # 2: issue #13 (2026-12-25): Hessenberg condensation, LAPACK kernels, Hill predictor and selection
 
 
 def engine_version() -> str:

@@ -43,7 +43,8 @@ def corrector_for(problem):
 
 def use_lapack(problem) -> bool:
     """Whether the compiled kernels of ``problem`` take LAPACK (models of at least LAPACK_STATE states, when its routines
-    can be had, see flutterlab._lapack); loads and hands it to both kernels on the first such model."""
+    can be had, see flutterlab._lapack); loads it and hands it to the corrector on the first such model (the Hill
+    tracker hands it to its own kernel, flutterlab.stability.hill_tracking)."""
     if not AVAILABLE or problem.n < LAPACK_STATE:
         return False
     from .. import _lapack
@@ -54,10 +55,4 @@ def use_lapack(problem) -> bool:
     from . import _corrector
 
     _corrector.set_lapack(ptrs)
-    try:
-        from ..stability import _hill_track
-    except ImportError:  # pragma: no cover - built together
-        pass
-    else:
-        _hill_track.set_lapack(ptrs)
     return True

@@ -81,8 +81,12 @@ def pseudo_data(system, k: int = 8, noise: float = 0.05, rng=None, dof: str = "h
     br = cont.run()
     amp = br.measure(measure, dof)
     kk = monotone_prefix(amp)
-    # only points whose stability was computed: a point without multipliers is no label (Branch.stable says False)
-    keep = np.flatnonzero(br.stable_known[:kk])
+    # only points whose stability was computed: a point without multipliers is no label (Branch.stable says False);
+    # nor a refined fold or stability change: it sits on the unit circle (mu_max = 1 to the refinement's tolerance),
+    # so rounding picks its verdict (seen on the rig at H = 5: 1 + 7.7e-10 against 1 - 3.7e-10 after a change of the
+    # AFT's summation order), which would move the stability change the data are drawn about
+    decided = np.array([p.kind not in ("fold", "stability-change") for p in br.points], dtype=bool)
+    keep = np.flatnonzero(br.stable_known[:kk] & decided[:kk])
     if keep.size < 2:
         raise ParameterError(f"the stability of the branch of {sysm.name!r} was computed at {keep.size} of its first "
                              f"{kk} points: pseudo data need stability labels")

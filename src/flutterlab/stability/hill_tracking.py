@@ -352,9 +352,13 @@ class HillTracker:
         #: the compiled p'/p inverts its blocks of 20 rows and more by LAPACK (flutterlab.hbm.compiled.use_lapack)
         self._lapack = False
         if self._compiled:
+            from .._lapack import pointers
             from ..hbm.compiled import use_lapack
+            from . import _hill_track
 
             self._lapack = use_lapack(problem)
+            if self._lapack:
+                _hill_track.set_lapack(pointers())
 
     def reset(self):
         """Forget the tracked exponents: the next point is solved densely and seeds the tracking again."""
