@@ -76,6 +76,18 @@ roots): sdb, idb, pidb and arclength by at most 3.3e-11 relative (the bands' sta
 evidence 6e-13); pidb_mirror's full posterior, whose mirrored samples cancel, by 7e-8 absolute in its mean (about 0)
 and 3e-5 in the samples' sum, 8e-10 relative in its intervals.  idb_two_modes is unchanged.
 
+All re-recorded (2026-12-25, issue #13) for a change of the pseudo data: ``pseudo_data`` no longer takes the stability
+label of a refined fold or stability change (it sits on the unit circle, so rounding picks its verdict: on the rig at
+H = 5 the fold's mu_max went from 1 + 7.7e-10 to 1 - 3.7e-10 with this stop's AFT Jacobian, which moved the stability
+change the data are drawn about and with it every observation by up to 0.35 m/s).  The rig cases' data therefore
+changed.  The numerical changes of the stop (the AFT Jacobian from Fourier coefficients, the Hessenberg condensation,
+LAPACK in the compiled kernels, the Hill predictor and the dense selection's Liouville check, the multiplier-relative
+convergence test) were measured apart from it, with the new pseudo data in both trees (b775131 and this one): sdb, idb
+and arclength by at most 8.3e-12 relative outside the bands and 9.8e-12 in them, idb_two_modes unchanged,
+pidb_mirror rounding noise in its mirror-symmetric means, pidb's first iteration by 1e-12 but its second by 8e-4
+(its SMC kept 3997 samples instead of 3998: one sample at a threshold) and tr9_auto by 3e-5 (posterior weights; its
+training history to 2e-13).
+
 All re-recorded for their summaries only (2026-12-24, before the above): the default ``max_extensions`` is 4 (was 2) and the summaries
 carry new warnings (a parameter whose posterior sd is above 70 % of its prior's, the sampler's own warnings such as
 importance and tempering evidence that disagree).  No number changed: the comparison with the earlier record differs in
