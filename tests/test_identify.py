@@ -411,11 +411,13 @@ def test_dask_executor_gives_the_same_identification(pseudo_obs, tmp_path):
 
 def test_a_box_that_truncates_the_posterior_is_not_reported_as_converged(tmp_path, capsys):
     """PIDB on the README's test budget with ``max_extensions=0`` (rig-cfg1 pseudo data, seed 5): its first iteration
-    narrows the box to Ka2 [899, 1183], Ka3 [7083, 1e4], which excludes the truth (751.6, 5006.7); the second
+    narrows the box to Ka2 [902, 1173], Ka3 [7182, 1e4], which excludes the truth (751.6, 5006.7); the second
     validates its surrogate inside that box and the posterior sits pressed into the box's low corner.  That must not
     read 'completed' (it did, exit 0, with 95 % intervals 4 posterior sd from an exact grid posterior's mean): the
     pressed edges are checked with max_extensions = 0 too, the status is 'not converged' (exit 3) and a warning names
-    them.  Whatever the scheme does, a 'completed' result must hold the truth in its 95 % intervals here."""
+    them.  Whatever the scheme does, a 'completed' result must hold the truth in its 95 % intervals here.  (Which low
+    edge the posterior presses hardest depends on the data's draw: Ka2 with the pseudo data before 2026-12-25, Ka3 since
+    pseudo_data leaves the refined fold's label out.)"""
     from flutterlab.cli import main
 
     data = tmp_path / "ps5.csv"
@@ -430,7 +432,8 @@ def test_a_box_that_truncates_the_posterior_is_not_reported_as_converged(tmp_pat
     held = all(p["ci95"][0] <= abs(truth[n]) <= p["ci95"][1] for n, p in summ["parameters"].items())
     assert summ["status"] != "completed" or held
     assert rc == 3 and summ["status"] == "not converged"
-    assert any(w.startswith("BOX TRUNCATES THE POSTERIOR") and "Ka2 low" in w for w in summ["warnings"])
+    assert any(w.startswith("BOX TRUNCATES THE POSTERIOR") and ("Ka2 low" in w or "Ka3 low" in w)
+               for w in summ["warnings"])
     assert "BOX TRUNCATES" in capsys.readouterr().out
 
 
