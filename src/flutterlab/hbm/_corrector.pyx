@@ -93,6 +93,17 @@ cdef enum:
     MAXM = 8  # most nonlinear DoFs of the Hessenberg condensation's fixed-size work arrays (more: the bordered LU)
 
 
+cdef inline void _reflect_row(double* row, const double* v, int lo, int n, double beta) noexcept nogil:
+    """``row <- row (I - beta v v^T)`` for a Householder vector ``v`` that is zero below index ``lo``."""
+    cdef int j
+    cdef double dot = 0.0
+    for j in range(lo, n):
+        dot += row[j] * v[j]
+    dot *= beta
+    for j in range(lo, n):
+        row[j] -= dot * v[j]
+
+
 cdef void _galerkin_block(const double* g, const double* cs, int nt, int H, double* cq, double* dF, int M, int m,
                           int i, int j) noexcept nogil:
     """Block (i, j) of the AFT Jacobian ``dF = P diag(g) E`` (real harmonic-major layout, row ``r * m + i``, column
@@ -403,19 +414,9 @@ cdef class Corrector:
                 dot *= beta
                 for i in range(k + 1, n):
                     A[i * n + j] -= dot * v[i]
-            for i in range(n):
-                dot = 0.0
-                for j in range(k + 1, n):
-                    dot += A[i * n + j] * v[j]
-                dot *= beta
-                for j in range(k + 1, n):
-                    A[i * n + j] -= dot * v[j]
-                dot = 0.0
-                for j in range(k + 1, n):
-                    dot += U[i * n + j] * v[j]
-                dot *= beta
-                for j in range(k + 1, n):
-                    U[i * n + j] -= dot * v[j]
+            for i in range(n):  # A <- A P and U <- U P, row by row
+                _reflect_row(&A[i * n], v, k + 1, n, beta)
+                _reflect_row(&U[i * n], v, k + 1, n, beta)
             for i in range(k + 2, n):
                 A[i * n + k] = 0.0
         self.hscale = 0.0
