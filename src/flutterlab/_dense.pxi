@@ -171,11 +171,6 @@ def set_lapack(ptrs):
     _dgetrs = <_dgetrs_t> <size_t> ptrs["dgetrs"]
 
 
-def lapack_enabled():
-    """Whether LAPACK is set (set_lapack)."""
-    return _zgetrf != NULL
-
-
 cdef int solve_real_lapack(double* A, int n, double* b, int* piv, bint use) noexcept nogil:
     """:func:`solve_real` by LAPACK's dgetrf/dgetrs (same return convention) when ``use``, LAPACK is set and
     ``n >= LAPACK_MIN_ROWS``, else by the loops."""

@@ -118,17 +118,21 @@ cdef class _Work:
     cdef double complex* Df      # (K, m, m) diagonal blocks of one family's inverse
     cdef bint lapack             # invert A by LAPACK (set_lapack) where it is large enough
     cdef double complex* CB      # (m, m, nq) modal residues Cm[a, i] Bm[i, b] of the receptance
-    cdef bint have_cb
     cdef int nq, m
 
-    def __cinit__(self, int K, int nq, int m, bint lapack=False):
-        cdef int M = K * m
+    def __cinit__(self, int K, const double complex[:, ::1] Cm, const double complex[:, ::1] Bm, bint lapack=False):
+        cdef int nq = Cm.shape[1], m = Cm.shape[0]
+        cdef int M = K * m, a, b, i
         self.lapack = lapack
         self.nq, self.m = nq, m
-        self.have_cb = False
+        # CB[(a m + b) nq + i] = Cm[a, i] Bm[i, b]: the receptance's residues, R(s) = sum_i CB_i / (s - nu_i)
         self.CB = <double complex*> malloc(m * m * nq * sizeof(double complex))
         if not self.CB:
             raise MemoryError()
+        for a in range(m):
+            for b in range(m):
+                for i in range(nq):
+                    self.CB[(a * m + b) * nq + i] = Cm[a, i] * Bm[i, b]
         self.inv = <double complex*> malloc(K * nq * sizeof(double complex))
         self.R = <double complex*> malloc(K * m * m * sizeof(double complex))
         self.dR = <double complex*> malloc(K * m * m * sizeof(double complex))
@@ -144,15 +148,6 @@ cdef class _Work:
                 and self.fam and self.ks and self.Df):
             raise MemoryError()
 
-    cdef void residues(self, const double complex[:, ::1] Cm, const double complex[:, ::1] Bm) noexcept:
-        """CB[(a m + b) nq + i] = Cm[a, i] Bm[i, b] (the receptance's residues: R(s) = sum_i CB_i / (s - nu_i))."""
-        cdef int a, b, i, m = self.m, nq = self.nq
-        for a in range(m):
-            for b in range(m):
-                for i in range(nq):
-                    self.CB[(a * m + b) * nq + i] = Cm[a, i] * Bm[i, b]
-        self.have_cb = True
-
     def __dealloc__(self):
         free(self.CB)
         free(self.inv); free(self.R); free(self.dR); free(self.A); free(self.Linv); free(self.D); free(self.piv)
@@ -164,14 +159,13 @@ cdef inline int harmonic_parity(int k, int K) noexcept nogil:
     return (k + (K - 1) // 2) & 1
 
 
-cdef int logderiv(double complex s, const double complex[:, ::1] TG, const double complex[:, ::1] base,
-                  const double complex[:, ::1] Cm, const double complex[:, ::1] Bm, _Work w,
+cdef int logderiv(double complex s, const double complex[:, ::1] TG, const double complex[:, ::1] base, _Work w,
                   double complex* out, bint split=False, int family=-1) noexcept:
     """``p'(s)/p(s)`` (HillTracker._logderiv for one s).  Returns 0, or 1 on a numerical failure.  ``split``: the
     even and the odd harmonics are decoupled (a symmetric orbit, HillTracker._families_of), and ``A`` is inverted
     family by family (two LUs of about M / 2 rows instead of one of M).  ``family`` 0 or 1 (with ``split``):
     ``p_f'/p_f`` of that family's factor of p alone (hill_tracking.FAMILY_ITERATION), -1: the whole p'/p."""
-    cdef int K = base.shape[0], nq = base.shape[1], m = Cm.shape[0]
+    cdef int K = base.shape[0], nq = base.shape[1], m = w.m
     cdef int M = K * m
     cdef int k, i, a, b, c, j, q, par, nf, Mf, p, r, kk, nk
     cdef double complex tot = 0, x, acc, dacc
@@ -200,12 +194,10 @@ cdef int logderiv(double complex s, const double complex[:, ::1] TG, const doubl
             w.inv[k * nq + i] = x
             tot += x
     # receptances R_k = E_v (s_k I - Q)^-1 q_n and their derivatives, from the modal residues CB = Cm[a, i] Bm[i, b]
-    # (formed once a track, _Work.residues)
+    # (formed once a track, with the _Work)
     cdef double complex* cb
     cdef double complex* iv
     cdef double complex y
-    if not w.have_cb:
-        w.residues(Cm, Bm)
     for kk in range(nk):
         k = w.ks[kk]
         iv = &w.inv[k * nq]
@@ -431,11 +423,11 @@ def logderivs(svals, TG, base, Cm, Bm, bint split=False, fams=None, bint lapack=
     cdef const double complex[:, ::1] bs = np.ascontiguousarray(base, dtype=complex)
     cdef const double complex[:, ::1] cm = np.ascontiguousarray(Cm, dtype=complex)
     cdef const double complex[:, ::1] bm = np.ascontiguousarray(Bm, dtype=complex)
-    w = _Work(bs.shape[0], bs.shape[1], cm.shape[0], lapack)
+    w = _Work(bs.shape[0], cm, bm, lapack)
     out = np.empty(len(svals), dtype=complex)
     cdef double complex g
     for q, s in enumerate(svals):
-        if logderiv(complex(s), tg, bs, cm, bm, w, &g, split, -1 if fams is None else <int> fams[q]):
+        if logderiv(complex(s), tg, bs, w, &g, split, -1 if fams is None else <int> fams[q]):
             raise FloatingPointError("numerical failure in p'/p")
         out[q] = g
     return out
@@ -473,7 +465,7 @@ def iterate(list lam, int fixed, list evaluate, set real, list mirror, TG, base,
     cdef const double complex[:, ::1] cm = np.ascontiguousarray(Cm, dtype=complex)
     cdef const double complex[:, ::1] bm = np.ascontiguousarray(Bm, dtype=complex)
     cdef int n = len(lam)
-    w = _Work(bs.shape[0], bs.shape[1], cm.shape[0], lapack)
+    w = _Work(bs.shape[0], cm, bm, lapack)
     cdef unsigned char* done = <unsigned char*> malloc(n)
     cdef double* last = <double*> malloc(n * sizeof(double))
     cdef double* last1 = <double*> malloc(n * sizeof(double))
@@ -510,7 +502,7 @@ def iterate(list lam, int fixed, list evaluate, set real, list mirror, TG, base,
             for i in idx:
                 li = Z[i]
                 n_eval += 1
-                if logderiv(li, tg, bs, cm, bm, w, &g, split, F[i]):
+                if logderiv(li, tg, bs, w, &g, split, F[i]):
                     status = STATUS_ERROR
                     broke = True
                     break
