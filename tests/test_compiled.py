@@ -229,6 +229,7 @@ def test_the_lapack_newton_solve_gives_the_loops_branch():
     runs = []
     for lapack in (True, False):
         cont = Continuation(get_model("tr9"), 5, "hill", **kw)
+        assert cont._corrector.use_lapack  # 18 states: the corrector was made with LAPACK, the loops are the switch-off
         cont._corrector.use_lapack = lapack
         runs.append(cont.run())
     a, b = runs

@@ -675,3 +675,33 @@ def test_copies_at_two_omega_in_the_separation_cut_the_whirl_branch_dense_fallba
                 if abs(ref.mu_max - 1.0) > 1e-6:
                     assert (ref.mu_max < 1.0) == (q.mu_max < 1.0)
     assert dense[2] <= dense[1] <= 3  # measured 3 and 3 (see the docstring)
+
+
+def test_the_dense_selection_keeps_liouvilles_sum_at_the_strip_edge(monkeypatch):
+    """TR9's whirl branch at H = 8, 345.3 m/s: a deep conjugate pair (|mu| ~ 1.5e-6) sits at the strip's edge, where its
+    copies differ by 1.6e-3 omega in the real part.  The plain "imag" selection takes that class twice and drops the
+    pair near -5 +- 12.3i (|mu| ~ 0.27), so the exponents' sum misses the mean trace of the periodic Jacobian (the Hill
+    matrix's trace over 2H+1, Liouville's formula) by ~90 1/s; the selection checked against it (hill._edge_classes)
+    keeps the sum to its truncation error (measured 0.02 1/s) and has the -5 pair.  Tolerances: 1 1/s for the sum
+    (a class taken twice misses by ~90), the pair's real part within 0.5 of -5.0 1/s."""
+    from flutterlab.stability import hill
+    from flutterlab.stability.hill import hill_exponents, hill_matrix
+
+    sysm = get_model("tr9", Kb2=-20.04, Kb3=379.0)
+    hopf = linear_analysis(sysm, 150.0, 450.0).onsets[1]
+    cont = Continuation(sysm, 8, "none", hopf=hopf, v_min=150.0, v_max=350.0, amplitude_max=1.0,
+                        check_stability_changes=False)
+    cont.run()
+    (pt,) = cont.points_at_speed(345.3)
+    p = cont.problem
+    dF = p.aft(pt.coefficients)[1]
+    trace = float(np.trace(hill_matrix(p, dF, pt.omega, pt.V))) / (2 * p.harmonics + 1)
+
+    def exponents():
+        return hill_exponents(p, dF, pt.omega, pt.V)[0]
+
+    lam = exponents()
+    assert abs(lam.real.sum() - trace) < 1.0
+    assert np.any((np.abs(lam.real + 5.0) < 0.5) & (np.abs(lam.imag) > 10.0))
+    monkeypatch.setattr(hill, "LIOUVILLE_SELECT", np.inf)  # the plain selection: the case the check repairs
+    assert abs(exponents().real.sum() - trace) > 10.0
