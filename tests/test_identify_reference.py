@@ -88,6 +88,13 @@ pidb_mirror rounding noise in its mirror-symmetric means, pidb's first iteration
 (its SMC kept 3997 samples instead of 3998: one sample at a threshold) and tr9_auto by 3e-5 (posterior weights; its
 training history to 2e-13).
 
+pidb_mirror and tr9_auto re-recorded (2026-12-25, issue #13): Liouville's test of the Hill root tracker allows the
+exponents at the strip's edge their split copies (hill_tracking.EDGE_REACH), and the dense selection has a third
+candidate that keeps an edge pair about to meet on the negative real axis (hill._edge_classes); a few points keep
+their tracked exponents instead of the dense ones.  tr9_auto by at most 5.2e-13 relative outside the bands' stability
+probabilities and 7.5e-10 in them; pidb_mirror by 7.2e-14 outside its mirror-symmetric full-posterior means and
+sample sums (rounding noise about 0: 1e-12 against -3.8e-13); the other five cases are unchanged.
+
 All re-recorded for their summaries only (2026-12-24, before the above): the default ``max_extensions`` is 4 (was 2) and the summaries
 carry new warnings (a parameter whose posterior sd is above 70 % of its prior's, the sampler's own warnings such as
 importance and tempering evidence that disagree).  No number changed: the comparison with the earlier record differs in

@@ -350,8 +350,10 @@ def test_checks_tracked_at_the_higher_order_give_the_dense_verdicts(tr9, tr9_h8,
         for t, d in zip(tracked, dense):
             assert (t.confirmed, t.stable) == (d.confirmed, d.stable)
             assert np.allclose(t.mu_max, d.mu_max, rtol=0, atol=1e-10), (t.mu_max, d.mu_max)
-    # the whirl's first orbits without the order's allowance: Liouville's test rejects the tracks from H = 8
+    # the whirl's first orbits without the order's allowance (nor the strip edge's, EDGE_REACH, which also covers
+    # these moves of 0.1-0.2 1/s where an exponent lies at the edge): Liouville's test rejects the tracks from H = 8
     monkeypatch.setattr(hill_tracking, "ORDER_LIOUVILLE_TOL", 0.0)
+    monkeypatch.setattr(hill_tracking, "EDGE_REACH", 0.0)
     monkeypatch.setattr(resolution, "TRACK_CHECKS", True)
     br = whirl_h8.branch
     for c in br.stability_changes:
@@ -654,7 +656,8 @@ def test_copies_at_two_omega_in_the_separation_cut_the_whirl_branch_dense_fallba
     hill_tracking.SEPARATION_COPIES) the dense fallbacks drop (measured 14 -> 6 before the predictor kept the roots
     whose conjugate structure changed within its history, hill_tracking.structure_changed; 3 and 3 since: no more),
     and the multipliers stay the dense method's at every point (mu_max to 1e-6: the tracker's tolerance at the fold's
-    double root, measured 2.6e-8; the same verdicts away from mu = 1)."""
+    double root, measured 2.6e-8; the same verdicts away from mu = 1).  Since Liouville's test allows for the strip
+    edge's split copies (hill_tracking.EDGE_REACH) there are none left with either setting (0 and 0)."""
     from flutterlab.stability import hill_tracking
     from flutterlab.stability.hill import hill_stability
 
@@ -705,3 +708,63 @@ def test_the_dense_selection_keeps_liouvilles_sum_at_the_strip_edge(monkeypatch)
     assert np.any((np.abs(lam.real + 5.0) < 0.5) & (np.abs(lam.imag) > 10.0))
     monkeypatch.setattr(hill, "LIOUVILLE_SELECT", np.inf)  # the plain selection: the case the check repairs
     assert abs(exponents().real.sum() - trace) > 10.0
+
+
+def test_the_dense_selection_keeps_an_edge_pair_about_to_meet_on_the_negative_axis(monkeypatch):
+    """TR9's whirl branch at H = 8, 347.86 m/s (its Neimark-Sacker point): the pair -5.08 +- 12.01i (|mu| ~ 0.26) lies
+    0.009 omega from its conjugate's copies with no copy of its own class next to its conjugate, so the plain and the
+    edge's selections count its conjugate as a copy (one self-conjugate class) and take a deep class three times:
+    the sum misses the mean trace by 46.5 1/s.  hill._edge_classes' third selection, which counts exact conjugates as
+    pair members, keeps it to the truncation error (measured 0.017 1/s) with both members of the -5.08 pair.
+    Tolerances as the test above: 1 1/s for the sum, 10 1/s for the miss without the third selection."""
+    from flutterlab.stability import hill
+    from flutterlab.stability.hill import hill_exponents, hill_matrix
+
+    sysm = get_model("tr9", Kb2=-20.04, Kb3=379.0)
+    cont = Continuation(sysm, 8, "none", hopf=whirl_hopf(sysm), v_min=150.0, v_max=350.0, amplitude_max=1.0,
+                        check_stability_changes=False)
+    cont.run()
+    (pt,) = cont.points_at_speed(347.86)
+    p = cont.problem
+    dF = p.aft(pt.coefficients)[1]
+    trace = float(np.trace(hill_matrix(p, dF, pt.omega, pt.V)).real) / (2 * p.harmonics + 1)
+    lam = hill_exponents(p, dF, pt.omega, pt.V)[0]
+    assert abs(lam.real.sum() - trace) < 1.0
+    pair = lam[(np.abs(lam.real + 5.08) < 0.1) & (np.abs(lam.imag) > 10.0)]
+    assert len(pair) == 2 and abs(pair[0] - pair[1].conjugate()) < 1e-6
+    select = hill.select_exponents
+    monkeypatch.setattr(hill, "select_exponents", lambda *a, conjugate_members=False, **k: select(*a, **k))
+    assert abs(hill_exponents(p, dF, pt.omega, pt.V)[0].real.sum() - trace) > 10.0
+
+
+def test_tracks_that_follow_the_other_copy_of_an_edge_pair_pass_liouvilles_test(monkeypatch):
+    """TR9's whirl branch at H = 8: near 345-349 m/s a conjugate pair at the strip's edge (-5.0 +- 12.3i, |mu| ~ 0.27,
+    and a deep one) comes within 0.011-0.021 omega of its conjugate's copies, which the truncation splits from it by up
+    to 1.7e-3 omega in the real part.  A track that follows the other copy keeps the multipliers (conjugates of each
+    other in exact arithmetic) but moves Liouville's sum by 0.03-0.08 1/s, beyond liouville_tol (0.03 1/s there):
+    without the edge's allowance (hill_tracking.EDGE_REACH = 0) the three such points are solved densely, and with it
+    none.  At every point of the branch the tracked multipliers are the dense method's: mu_max to 1e-6 (the refined
+    fold's double root, measured 7.1e-7) and the sorted moduli to 5e-3 (the edge copies' truncation error in the real
+    part, measured 2.2e-3; a lost or doubled multiplier moves a modulus by 0.01 or more there, 0.26 at 347.86 m/s
+    before the dense selection's third candidate, hill._edge_classes)."""
+    from flutterlab.stability import hill_tracking
+    from flutterlab.stability.hill import hill_stability
+
+    sysm = get_model("tr9", Kb2=-20.04, Kb3=379.0)
+    opts = dict(hopf=whirl_hopf(sysm), v_min=150.0, v_max=350.0, amplitude_max=1.0, check_stability_changes=False)
+    monkeypatch.setattr(hill_tracking, "EDGE_REACH", 0.0)
+    off = Continuation(sysm, 8, "hill", **opts)
+    off.run()
+    assert off._tracker.n_dense == 3 and off._tracker.failures == {"liouville": 3}
+    monkeypatch.undo()
+    cont = Continuation(sysm, 8, "hill", **opts)
+    br = cont.run()
+    assert cont._tracker.n_dense == 0 and not cont._tracker.failures
+    p = cont.problem
+    for q in br.points:
+        ref = hill_stability(p, p.aft(q.coefficients)[1], q.omega, q.V)
+        assert abs(ref.mu_max - q.mu_max) <= 1e-6, q.V
+        if abs(ref.mu_max - 1.0) > 1e-6:
+            assert (ref.mu_max < 1.0) == (q.mu_max < 1.0), q.V
+        np.testing.assert_allclose(np.sort(np.abs(q.floquet.multipliers)), np.sort(np.abs(ref.multipliers)),
+                                   rtol=0, atol=5e-3, err_msg=f"V = {q.V}")

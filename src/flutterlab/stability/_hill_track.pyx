@@ -882,6 +882,7 @@ def track(tr, a, double omega, double V, bint symmetric=True, bint predict_=True
             return tr._fail("moved")
         s_re += z.real
         abs_re += fabs(z.real)
+    loose_err += _M.edge_allowance(lam, omega)  # the strip edge's split copies (hill_tracking.EDGE_REACH)
     if (not tr.liouville_suspended
             and fabs(s_re - (liou + tr._liou_offset)) > tr.liouville_tol * (abs_re + scale) + loose_err + tr._liou_err):
         if predict_:

@@ -225,7 +225,7 @@ def _pair_member(lam: np.ndarray, i: int, j: int, scale: float) -> bool:
 
 
 def select_exponents(lam: np.ndarray, weights: np.ndarray, omega: float, n: int,
-                     edge_tol_re: float | None = None) -> np.ndarray:
+                     edge_tol_re: float | None = None, conjugate_members: bool = False) -> np.ndarray:
     """Indices of the n Floquet exponents: largest central weight first, one per class mod i omega.
 
     Eigenvalues ``lambda + i k omega`` of the truncated Hill matrix are copies of one exponent.
@@ -234,6 +234,8 @@ def select_exponents(lam: np.ndarray, weights: np.ndarray, omega: float, n: int,
     copy from displacing a genuine exponent (the multiplier ``exp(lambda T)`` is the same).
     ``edge_tol_re`` (relative to omega): the class test's tolerance on the real part for two eigenvalues that both lie
     within CLASS_TOL_IM omega of the strip's edge |Im| = omega / 2 (CLASS_TOL_RE elsewhere; see _edge_classes).
+    ``conjugate_members``: the exact conjugate of a chosen eigenvalue is always the other member of a pair, never a
+    copy of its class (the last of _edge_classes' selections).
     """
     order = np.argsort(-weights, kind="stable")
     chosen: list[int] = []
@@ -248,7 +250,8 @@ def select_exponents(lam: np.ndarray, weights: np.ndarray, omega: float, n: int,
                     < CLASS_TOL_IM:
                 tol_re = edge_tol_re
             if abs(d.real) < tol_re and abs(d.imag - round(d.imag)) < CLASS_TOL_IM and round(d.imag) != 0:
-                if abs(li - np.conj(lam[j])) <= CONJUGATE_TOL * scale and _pair_member(lam, i, j, scale):
+                if abs(li - np.conj(lam[j])) <= CONJUGATE_TOL * scale and (conjugate_members
+                                                                          or _pair_member(lam, i, j, scale)):
                     continue
                 dup = True
                 break
@@ -276,7 +279,14 @@ def _edge_classes(lam: np.ndarray, pick: np.ndarray, omega: float, n: int, trace
     copies of its conjugate differ by 1.6e-3 omega in the real part, beyond CLASS_TOL_RE, so the selection took that
     class twice (two pairs at -50.95 and -50.99 1/s) and dropped the pair at -5.0 +- 12.3i (|mu| = 0.27) whose |Im| is
     larger: its sum then missed the mean trace by 92 1/s.  The second selection counts two eigenvalues near the edge as
-    copies when their real parts agree to PAIR_COPY_TOL (the edge's measured truncation error, as _pair_member)."""
+    copies when their real parts agree to PAIR_COPY_TOL (the edge's measured truncation error, as _pair_member).
+    When that one misses too, the third counts the exact conjugate of a chosen eigenvalue as the other member of its
+    pair (never a copy of its class): at 347.86 m/s on the same branch the pair -5.08 +- 12.01i lies within 0.009 omega
+    of its conjugate's copies (a pair about to meet on the negative real axis) with no copy of its own class next to
+    its conjugate (what _pair_member looks for), so both selections took it as one self-conjugate class and a deep
+    class thrice (its edge copies 0.04 1/s apart): a miss of 46.5 1/s.  A class that is closed under conjugation (a
+    negative real multiplier) taken twice misses by its real part, so this selection is taken only when it keeps the
+    sum."""
     scale = max(omega, 1e-300)
 
     def miss(p):
@@ -285,9 +295,10 @@ def _edge_classes(lam: np.ndarray, pick: np.ndarray, omega: float, n: int, trace
     m0 = miss(pick)
     if not m0 > LIOUVILLE_SELECT:
         return pick
-    alt = select_exponents(lam, -np.abs(lam.imag), omega, n, edge_tol_re=PAIR_COPY_TOL)
-    if len(alt) == len(pick) and miss(alt) < 0.1 * m0:
-        return alt
+    for members in (False, True):
+        alt = select_exponents(lam, -np.abs(lam.imag), omega, n, edge_tol_re=PAIR_COPY_TOL, conjugate_members=members)
+        if len(alt) == len(pick) and miss(alt) < 0.1 * m0:
+            return alt
     return pick
 
 

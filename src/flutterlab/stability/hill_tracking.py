@@ -68,6 +68,7 @@ from .floquet import Floquet, from_exponents, multiplier_order
 from .hill import (
     CLASS_TOL_IM,
     CLASS_TOL_RE,
+    PAIR_COPY_TOL,
     SYMMETRY_TOL,
     block_rows,
     hill_exponents,
@@ -133,6 +134,32 @@ APPROXIMATE_ABOVE = 1000
 #: off the 203 dense fallbacks fell to 39 and every multiplier stayed that of the dense method (to 1.2e-10)
 LIOUVILLE_FALSE_ALARMS = 2
 LIOUVILLE_VERIFY = 10
+
+#: Liouville's test allows each exponent near the strip's edge (|Im| within EDGE_REACH omega of an odd multiple of
+#: omega / 2, where the conjugate's copy lambda* + i k omega comes within 2 EDGE_REACH omega of it) an error of
+#: PAIR_COPY_TOL omega in its real part (:func:`edge_allowance`): such a root and its conjugate's copy are two roots of
+#: the truncated Hill determinant, equal in exact arithmetic, that the truncation splits, and the track may follow
+#: either.  Measured on TR9's whirl branch at H = 8 (issue #13, 2026-12-25): the three dense fallbacks left were
+#: Liouville rejections at 345.3, 347.0 and 348.75 m/s of tracks that had followed the other copy of an edge pair
+#: (0.011-0.021 omega from the edge), real parts 7e-4 to 1.7e-3 omega from the dense method's, sums 0.026-0.080 1/s off
+#: against a tolerance of 0.03; at every other point the tracked exponents within 0.01-0.02 omega of the edge were
+#: within 1e-3 omega of the dense ones, those further out within 1.1e-7.  PAIR_COPY_TOL is the dense selection's own
+#: bound of the edge's truncation error (6.5e-3 omega measured at H = 5).  A lost root moves the sum by the distance
+#: between two classes (1 to 50 1/s there), and the class test (one exponent per class) stays
+EDGE_REACH = 0.03
+
+
+def edge_allowance(lam, omega: float) -> float:
+    """Liouville's allowance (1/s) for the exponents ``lam`` (1/s) near the strip's edge: PAIR_COPY_TOL omega for each
+    one whose ``|Im|`` is within EDGE_REACH omega of an odd multiple of ``omega / 2`` (see EDGE_REACH)."""
+    scale = max(float(omega), 1e-300)
+    n = 0
+    for z in lam:
+        f = abs(z.imag) / scale
+        if abs(f - math.floor(f) - 0.5) < EDGE_REACH:
+            n += 1
+    return n * PAIR_COPY_TOL * scale
+
 
 #: a track from the exponents of another harmonic order (:meth:`HillTracker.track_from` without ``offset``: the first
 #: orbit of a stability change's check at H', continuation/resolution.py) keeps the seeds' sum of exponents to
@@ -624,8 +651,9 @@ class HillTracker:
         except _TRACK_ERRORS:
             return None
         self._liou_offset = float(np.sum(seeds.real)) - liou if offset is None else float(offset)
+        self._liou_err = edge_allowance(seeds, omega)  # the seeds may be the edge's other copies (EDGE_REACH)
         if offset is None:  # seeds from another order: its truncation error of the sum may differ (ORDER_LIOUVILLE_TOL)
-            self._liou_err = ORDER_LIOUVILLE_TOL * (float(np.sum(np.abs(seeds.real))) + max(omega, 1.0))
+            self._liou_err += ORDER_LIOUVILLE_TOL * (float(np.sum(np.abs(seeds.real))) + max(omega, 1.0))
         lam = self._try_track(a, omega, V, predict=False)
         self.reset()
         if lam is None:
@@ -716,7 +744,7 @@ class HillTracker:
         if self.exact_trivial:  # snap it to its exact value (the copy the sorting reported)
             lam[self._itriv] = 1j * omega * np.round(lam[self._itriv].imag / omega)
         self._liou_offset = float(np.sum(lam.real)) - liou
-        self._liou_err = 0.0
+        self._liou_err = edge_allowance(lam, omega)  # the next track may follow the edge's other copies
         self._lam = lam
         self._fam = fam
         self._flags = None
@@ -1144,6 +1172,7 @@ class HillTracker:
                 return self._fail("moved")
             s_re += z.real
             abs_re += abs(z.real)
+        loose_err += edge_allowance(lam, omega)  # the strip edge's split copies (EDGE_REACH)
         if (not self.liouville_suspended
                 and abs(s_re - (liou + self._liou_offset)) > self.liouville_tol * (abs_re + scale) + loose_err + self._liou_err):
             if predict:  # kept for the dense fallback to judge (a false alarm when it finds the same exponents)
