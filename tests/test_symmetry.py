@@ -222,9 +222,10 @@ def test_each_tracked_exponent_is_a_root_of_its_familys_factor(monkeypatch):
     assert set(tr._fam.tolist()) == {0, 1}
 
 
-def test_the_lapack_inverse_gives_the_loops_log_derivatives(tr9_orbit):
-    """The compiled p'/p with its 24- and 27-row family blocks inverted by LAPACK's zgetri against the same by the
-    kernel's own LU and triangular inverses, at random points of the complex plane: to 1e-10 relative (two
+def test_the_three_inverse_kernels_give_the_same_log_derivatives(tr9_orbit):
+    """The compiled p'/p with its 24- and 27-row family blocks' diagonal blocks of A^-1 from the kernel on split real
+    and imaginary parts (the default, _hill_track.diagonal_blocks_split), from LAPACK's zgetrf/zgetri and from the
+    kernel's own complex LU and triangular inverses, at random points of the complex plane: to 1e-10 relative (three
     factorisations of the same matrix; measured 3e-14)."""
     _hill_track = pytest.importorskip("flutterlab.stability._hill_track")
 
@@ -236,7 +237,14 @@ def test_the_lapack_inverse_gives_the_loops_log_derivatives(tr9_orbit):
     rng = np.random.default_rng(5)
     s = rng.normal(size=8) * 5.0 + 1j * rng.normal(size=8) * 10.0
     fams = rng.integers(0, 2, size=8)
-    loops = _hill_track.logderivs(s, TG, base, Cm, Bm, True, fams, False)
-    lapack = _hill_track.logderivs(s, TG, base, Cm, Bm, True, fams, True)
+    split = _hill_track.logderivs(s, TG, base, Cm, Bm, True, fams, False)
+    old = _hill_track.use_split_kernel(False)
+    try:
+        assert old is True  # the default
+        loops = _hill_track.logderivs(s, TG, base, Cm, Bm, True, fams, False)
+        lapack = _hill_track.logderivs(s, TG, base, Cm, Bm, True, fams, True)
+    finally:
+        _hill_track.use_split_kernel(old)
     assert np.abs(lapack - loops).max() <= 1e-10 * np.abs(loops).max()
+    assert np.abs(split - loops).max() <= 1e-10 * np.abs(loops).max()
 

@@ -41,6 +41,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import ConvergenceError, FlutterlabError
+from ..hbm.compiled import corrector_for
 from ..hbm.residual import HBMProblem
 from ..stability.hill import hill_stability
 from ..stability.hill_tracking import DENSE_HILL_MAX, HillTracker
@@ -99,12 +100,22 @@ def orbit_at_speed(problem: HBMProblem, a0: np.ndarray, omega: float, V: float, 
     H, M = problem.harmonics, problem.size
     a0 = np.asarray(a0, dtype=float).reshape(2 * H + 1, problem.m)
     phase = phase_condition_row(a0, H)
+    cor = corrector_for(problem)  # the same residual and Jacobian, compiled (tests/test_compiled.py), or None
+    zV = np.empty(M + 2)
+    zV[M + 1] = V
+
+    def residual(z):
+        if cor is None:
+            return problem.residual(z[:M], z[M], V)
+        zV[: M + 1] = z
+        return cor.residual(zV)
+
     z = np.concatenate([a0.ravel(), [float(omega)]])
     scale = max(float(np.abs(a0).max()), 1e-12)
     A = np.empty((M + 1, M + 1))
     b = np.empty(M + 1)
     for _ in range(max_iter):
-        R, J, _, dF = problem.residual(z[:M], z[M], V)
+        R, J, _, dF = residual(z)
         if not np.all(np.isfinite(R)):
             raise ConvergenceError(f"non-finite residual at H = {H}, V = {V:g} m/s")
         A[:M] = J[:, : M + 1]
@@ -118,7 +129,7 @@ def orbit_at_speed(problem: HBMProblem, a0: np.ndarray, omega: float, V: float, 
         if not np.all(np.isfinite(z)) or z[M] <= 0:
             raise ConvergenceError(f"Newton diverged at H = {H}, V = {V:g} m/s")
         if float(np.abs(dz[:M]).max()) < tol * scale and abs(float(dz[M])) < tol * z[M]:
-            _, _, _, dF = problem.residual(z[:M], z[M], V)
+            _, _, _, dF = residual(z)
             return z[:M].reshape(2 * H + 1, problem.m), float(z[M]), dF
     raise ConvergenceError(f"Newton did not converge at H = {H}, V = {V:g} m/s")
 

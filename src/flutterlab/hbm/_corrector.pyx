@@ -866,7 +866,8 @@ cdef class Corrector:
         return R_, J_, dF_, Y_, W_, dWo_, dWV_
 
     def residual(self, z):
-        """``(R, J, (Y, W, dW/domega, dW/dV), dF)`` at ``z = [a.ravel(), omega, V]`` (for the tests)."""
+        """``(R, J, (Y, W, dW/domega, dW/dV), dF)`` at ``z = [a.ravel(), omega, V]`` (HBMProblem.residual with its
+        Jacobian; the orbits at a fixed speed of continuation/resolution.py, the symmetric snap, the tests)."""
         zz = np.ascontiguousarray(z, dtype=float)
         cdef const double[::1] zv = zz
         self._residual(&zv[0])
