@@ -50,9 +50,11 @@ def test_compiled_residual_equals_the_python_one(name, H):
         assert np.abs(dF2 - dF).max() <= 1e-12 * max(np.abs(dF).max(), 1.0)
         for got, ref in ((Y, cond.Y), (W, cond.W), (dWo, cond.dW_domega), (dWV, cond.dW_dV)):
             assert np.abs(got - ref).max() <= 1e-12 * np.abs(ref).max()
-        # TR9 (18 states) is condensed through Q's Hessenberg form and its flap spring evaluated in C, so this compares
-        # those paths; the rig and the aerofoil (6 and 4 states) keep the bordered LU and the Polynomial path
+        # TR9 (18 states) is condensed through Q's Hessenberg form, its flap spring and its Q(V) evaluated in C, so this
+        # compares those paths (the two speeds 15 and 180 m/s: lambda = V / (Omega R) from 0.08 to 1); the rig and the
+        # aerofoil (6 and 4 states) keep the bordered LU, the Polynomial path and their polynomial Q(V)
         assert bool(c.hessenberg_harmonics()) == (name == "tr9") and c.flap == (name == "tr9")
+        assert c.tr9q == (name == "tr9")
 
 
 def _run(name, H, compiled_on, stability="hill", corrector_on=None, **kw):

@@ -229,7 +229,19 @@ cdef class Corrector:
     cdef double* Qc           # (nQc, n, n)
     cdef double* dQc          # (ndQc, n, n)
     cdef object qn_const
-    cdef object mats  # (V, (Q, dQ, q_n, None)) of the last converged point (qpoly)
+    cdef object mats  # (V, (Q, dQ, q_n, None)) of the last converged point (qpoly, tr9q)
+    # TR9's Q(V) evaluated here (models/tiltrotor.py, _Evaluator._Q_dQ): the 18 radial moments of U = sqrt(r^2 +
+    # lambda^2) at the Gauss points, mapped onto the coefficients of a fixed basis of Q and dQ/dV
+    cdef public bint tr9q
+    cdef int t_ng, t_nk, t_nb
+    cdef double t_OR
+    cdef double* t_r2         # (ng,) r^2 at the Gauss points
+    cdef double* t_rpow       # (ng, 6) w r^j
+    cdef double* t_W          # (5 4 nk, 18) the moment map
+    cdef double* t_basis      # (2 nk + 2, n n)
+    cdef double* t_QdQ0       # (2, n n)
+    cdef double* t_c          # (2, 2 nk + 2) the coefficients at one speed
+    cdef double* t_u          # (4 nk,)
 
     def __cinit__(self):
         self.E = self.P = self.Q = self.dQ = self.qn = self.dqn = NULL
@@ -238,6 +250,7 @@ cdef class Corrector:
         self.Yo = self.hA = self.hl = self.hz = self.hx = self.hy = NULL
         self.Hs = self.U = self.Uq = self.EU = self.dQh = self.dqnh = self.hw = NULL
         self.hess_k = self.hsw = NULL
+        self.t_r2 = self.t_rpow = self.t_W = self.t_basis = self.t_QdQ0 = self.t_c = self.t_u = NULL
         self.x = self.f = self.df = self.cs_table = self.cq = self.dF = self.Rv = self.J = self.A = self.bv = NULL
         self.pc = self.Qc = self.dQc = NULL
 
@@ -252,6 +265,8 @@ cdef class Corrector:
         free(self.x); free(self.f); free(self.df); free(self.cs_table); free(self.cq); free(self.dF); free(self.Rv); free(self.J)
         free(self.A); free(self.bv)
         free(self.pc); free(self.Qc); free(self.dQc)
+        free(self.t_r2); free(self.t_rpow); free(self.t_W); free(self.t_basis); free(self.t_QdQ0); free(self.t_c)
+        free(self.t_u)
 
     def __init__(self, problem, bint lapack=False):
         self.problem = problem
@@ -340,7 +355,73 @@ cdef class Corrector:
             self.qn_const = np.ascontiguousarray(sys_.q_n_const, dtype=float)
             _dcopy(self.qn_const, self.qn)
             self.has_dqn = False
+        from ..models.tiltrotor import TR9System
+
+        ev = getattr(sys_, "evaluator", None)
+        self.tr9q = (not self.qpoly and type(sys_) is TR9System and ev is not None and problem._qn_const
+                     and ev._Qbasis.shape[1] == n * n)
+        if self.tr9q:
+            self.t_ng, self.t_nk, self.t_OR = ev._r2.size, ev._nk, ev._OR
+            self.t_nb = ev._Qbasis.shape[0]
+            self.t_r2, self.t_rpow, self.t_W = _dalloc(self.t_ng), _dalloc(6 * self.t_ng), _dalloc(ev._W.size)
+            self.t_basis, self.t_QdQ0 = _dalloc(ev._Qbasis.size), _dalloc(2 * n * n)
+            self.t_c, self.t_u = _dalloc(2 * self.t_nb), _dalloc(4 * self.t_nk)
+            _dcopy(np.ascontiguousarray(ev._r2, dtype=float), self.t_r2)
+            _dcopy(np.ascontiguousarray(ev._rpow, dtype=float), self.t_rpow)
+            _dcopy(np.ascontiguousarray(ev._W, dtype=float), self.t_W)
+            _dcopy(np.ascontiguousarray(ev._Qbasis, dtype=float), self.t_basis)
+            _dcopy(np.ascontiguousarray(ev._QdQ0, dtype=float), self.t_QdQ0)
+            self.qn_const = np.ascontiguousarray(sys_.q_n_const, dtype=float)
+            _dcopy(self.qn_const, self.qn)
+            self.has_dqn = False
         self.mats = None
+
+    cdef void _tr9_matrices(self, double V) noexcept nogil:
+        """TR9's ``Q(V)`` and ``dQ/dV`` into the buffers: the arithmetic of ``_Evaluator._Q_dQ`` (models/tiltrotor.py)
+        in loops, without its dozen numpy calls (58 us a speed here against about 4 us)."""
+        cdef int ng = self.t_ng, nk = self.t_nk, nb = self.t_nb, nn = self.n * self.n, g, j, p, q, b, i
+        cdef double lam = V / self.t_OR, u, iu, iu3, w, acc, x, lp, c0, c1
+        cdef double mom[18]
+        cdef double* row
+        for j in range(18):
+            mom[j] = 0.0
+        for g in range(ng):
+            u = sqrt(self.t_r2[g] + lam * lam)
+            iu = 1.0 / u
+            iu3 = iu * iu * iu
+            for j in range(6):
+                w = self.t_rpow[g * 6 + j]
+                mom[j] += u * w
+                mom[6 + j] += iu * w
+                mom[12 + j] += iu3 * w
+        for q in range(4 * nk):
+            acc = 0.0
+            lp = 1.0
+            for p in range(5):
+                row = &self.t_W[(p * 4 * nk + q) * 18]
+                x = 0.0
+                for j in range(18):
+                    x += row[j] * mom[j]
+                acc += lp * x
+                lp *= lam
+            self.t_u[q] = acc
+        for q in range(2 * nk):
+            self.t_c[q] = self.t_u[q]
+            self.t_c[nb + q] = self.t_u[2 * nk + q]
+        self.t_c[2 * nk] = V
+        self.t_c[2 * nk + 1] = V * V
+        self.t_c[nb + 2 * nk] = 1.0
+        self.t_c[nb + 2 * nk + 1] = 2.0 * V
+        for i in range(nn):
+            self.Q[i] = self.t_QdQ0[i]
+            self.dQ[i] = self.t_QdQ0[nn + i]
+        for b in range(nb):
+            c0 = self.t_c[b]
+            c1 = self.t_c[nb + b]
+            row = &self.t_basis[b * nn]
+            for i in range(nn):
+                self.Q[i] += c0 * row[i]
+                self.dQ[i] += c1 * row[i]
 
     cdef int _matrices(self, double V) except -1:
         """Q(V), dQ/dV, q_n, dq_n/dV into the buffers (HBMProblem.matrices; from the coefficients of Q(V) when the
@@ -359,6 +440,9 @@ cdef class Corrector:
                     if q < self.ndQc:
                         self.dQ[i] += self.dQc[q * n * n + i] * pw
                 pw *= V
+            self.q_arrays = None
+        elif self.tr9q:
+            self._tr9_matrices(V)
             self.q_arrays = None
         else:
             Qa, dQa, qna, dqna = self.problem.matrices(V)
@@ -1044,7 +1128,7 @@ cdef class Corrector:
             _dcopy_out(self.df, df_)
         else:
             df_ = self.df_cb
-        if self.qpoly:  # HBMProblem.matrices at this speed, for its cache
+        if self.qpoly or self.tr9q:  # HBMProblem.matrices at this speed, for its cache
             Qn = np.empty((n, n))
             dQn = np.empty((n, n))
             _dcopy_out(self.Q, Qn)
