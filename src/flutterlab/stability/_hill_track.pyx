@@ -254,7 +254,6 @@ cdef int diagonal_blocks_split(const double complex* A, int n, int m, double com
 
 cdef class _Work:
     """Work arrays of one log-derivative evaluation."""
-    cdef double complex* inv     # (K, nq) 1 / (s + base)
     cdef double complex* R       # (K, m, m)
     cdef double complex* dR      # (K, m, m)
     cdef double complex* A       # (M, M)
@@ -266,7 +265,7 @@ cdef class _Work:
     cdef int* ks                 # (K,) harmonic positions of the terms of p'/p (all K, or one family's)
     cdef double complex* Df      # (K, m, m) diagonal blocks of one family's inverse
     cdef bint lapack             # invert A by LAPACK (set_lapack) where it is large enough
-    cdef double complex* CB      # (m, m, nq) modal residues Cm[a, i] Bm[i, b] of the receptance
+    cdef double complex* CB      # (nq, m, m) modal residues Cm[a, i] Bm[i, b] of the receptance
     cdef double* tv              # (2 M,) a row's real and imaginary parts (diagonal_blocks_split)
     cdef int nq, m
 
@@ -275,15 +274,14 @@ cdef class _Work:
         cdef int M = K * m, a, b, i
         self.lapack = lapack
         self.nq, self.m = nq, m
-        # CB[(a m + b) nq + i] = Cm[a, i] Bm[i, b]: the receptance's residues, R(s) = sum_i CB_i / (s - nu_i)
+        # CB[i m m + a m + b] = Cm[a, i] Bm[i, b]: the receptance's residues, R(s) = sum_i CB_i / (s - nu_i)
         self.CB = <double complex*> malloc(m * m * nq * sizeof(double complex))
         if not self.CB:
             raise MemoryError()
         for a in range(m):
             for b in range(m):
                 for i in range(nq):
-                    self.CB[(a * m + b) * nq + i] = Cm[a, i] * Bm[i, b]
-        self.inv = <double complex*> malloc(K * nq * sizeof(double complex))
+                    self.CB[i * m * m + a * m + b] = Cm[a, i] * Bm[i, b]
         self.R = <double complex*> malloc(K * m * m * sizeof(double complex))
         self.dR = <double complex*> malloc(K * m * m * sizeof(double complex))
         self.A = <double complex*> malloc(M * M * sizeof(double complex))
@@ -295,13 +293,13 @@ cdef class _Work:
         self.ks = <int*> malloc(K * sizeof(int))
         self.Df = <double complex*> malloc(K * m * m * sizeof(double complex))
         self.tv = <double*> malloc(2 * M * sizeof(double))
-        if not (self.inv and self.R and self.dR and self.A and self.Linv and self.D and self.piv and self.perm
+        if not (self.R and self.dR and self.A and self.Linv and self.D and self.piv and self.perm
                 and self.fam and self.ks and self.Df and self.tv):
             raise MemoryError()
 
     def __dealloc__(self):
         free(self.CB)
-        free(self.inv); free(self.R); free(self.dR); free(self.A); free(self.Linv); free(self.D); free(self.piv)
+        free(self.R); free(self.dR); free(self.A); free(self.Linv); free(self.D); free(self.piv)
         free(self.perm); free(self.fam); free(self.ks); free(self.Df); free(self.tv)
 
 
@@ -335,34 +333,47 @@ cdef int logderiv(double complex s, const double complex[:, ::1] TG, const doubl
         if family < 0 or harmonic_parity(k, K) == family:
             w.ks[nk] = k
             nk += 1
+    # the resolvent's poles and the receptances R_k = E_v (s_k I - Q)^-1 q_n with their derivatives, from the modal
+    # residues CB_i = Cm[:, i] Bm[i, :] (formed once a track, with the _Work): R_k = sum_i CB_i y_i, dR_k/ds =
+    # -sum_i CB_i y_i^2, y_i = 1 / (s + base[k, i]); the m^2 entries of each term in one loop (real and imaginary parts
+    # apart: no complex reduction in the inner loop)
+    cdef int mm = m * m
+    cdef double yr, yi, y2r, y2i, cr, ci
+    cdef double Rr[9]
+    cdef double Ri[9]
+    cdef double dRr[9]
+    cdef double dRi[9]
+    cdef const double* cbd
+    if mm > 9:
+        return 1
     for kk in range(nk):
         k = w.ks[kk]
+        for a in range(mm):
+            Rr[a] = 0.0
+            Ri[a] = 0.0
+            dRr[a] = 0.0
+            dRi[a] = 0.0
         for i in range(nq):
             x = s + base[k, i]
             if x == 0:
                 return 1
             x = 1.0 / x
-            w.inv[k * nq + i] = x
             tot += x
-    # receptances R_k = E_v (s_k I - Q)^-1 q_n and their derivatives, from the modal residues CB = Cm[a, i] Bm[i, b]
-    # (formed once a track, with the _Work)
-    cdef double complex* cb
-    cdef double complex* iv
-    cdef double complex y
-    for kk in range(nk):
-        k = w.ks[kk]
-        iv = &w.inv[k * nq]
-        for a in range(m * m):
-            cb = &w.CB[a * nq]
-            acc = 0
-            dacc = 0
-            for i in range(nq):
-                y = iv[i]
-                x = cb[i] * y
-                acc += x
-                dacc -= x * y
-            w.R[k * m * m + a] = acc
-            w.dR[k * m * m + a] = dacc
+            yr = x.real
+            yi = x.imag
+            y2r = yr * yr - yi * yi
+            y2i = 2.0 * yr * yi
+            cbd = <const double*> &w.CB[i * mm]
+            for a in range(mm):
+                cr = cbd[2 * a]
+                ci = cbd[2 * a + 1]
+                Rr[a] += cr * yr - ci * yi
+                Ri[a] += cr * yi + ci * yr
+                dRr[a] -= cr * y2r - ci * y2i
+                dRi[a] -= cr * y2i + ci * y2r
+        for a in range(mm):
+            w.R[k * mm + a] = Rr[a] + 1j * Ri[a]
+            w.dR[k * mm + a] = dRr[a] + 1j * dRi[a]
     # A = I - T_G D_R: block (k, j) = delta_kj I - G_{k-j} R_j, assembled and inverted family by family: one family of
     # all K harmonics, or (split) the harmonics k - H even and odd, in which A is block diagonal
     for par in range(2 if split else 1):
