@@ -31,7 +31,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -752,7 +752,11 @@ class Continuation:
                 g0, g1 = math.log(max(prev_pt.mu_max, 1e-300)), math.log(max(new_pt.mu_max, 1e-300))
                 sc = self._refine(st, ds, lambda s_, pt_: math.log(max(pt_.mu_max, 1e-300)), g0, g1, need_point=True)
                 if sc is not None:
-                    spt = self._make_point(sc, "stability-change")
+                    # the refinement's last trial point is this state's point (a trial is evaluated from the tracker's
+                    # state without moving it, as the special point is): not evaluated twice
+                    last = self._refine_point
+                    spt = (replace(last[1], kind="stability-change") if last is not None and last[0] is sc
+                           else self._make_point(sc, "stability-change"))
                     rec = br.special_point(spt)
                     crit = spt.floquet.critical
                     kind = classify_crossing(crit)
@@ -859,6 +863,7 @@ class Continuation:
         br = IllinoisBracket(0.0, ds, g0, g1)
         best = None
         V_last = None
+        self._refine_point = None  # (state, its trial point) of the last iterate (need_point)
         t0, stab0 = time.perf_counter(), self._t_stab
         for _ in range(60):
             sigma = br.trial()
@@ -869,6 +874,7 @@ class Continuation:
             pt = self._make_point(cand, trial=True) if need_point else None
             gv = g(cand, pt)
             best = cand
+            self._refine_point = (cand, pt) if need_point else None
             V = cand.z[M + 1]
             if g_tol is not None:
                 converged = abs(gv) < g_tol
