@@ -91,9 +91,13 @@ training history to 2e-13).
 pidb_mirror and tr9_auto re-recorded (2026-12-25, issue #13): Liouville's test of the Hill root tracker allows the
 exponents at the strip's edge their split copies (hill_tracking.EDGE_REACH), and the dense selection has a third
 candidate that keeps an edge pair about to meet on the negative real axis (hill._edge_classes); a few points keep
-their tracked exponents instead of the dense ones.  tr9_auto by at most 5.2e-13 relative outside the bands' stability
-probabilities and 7.5e-10 in them; pidb_mirror by 7.2e-14 outside its mirror-symmetric full-posterior means and
-sample sums (rounding noise about 0: 1e-12 against -3.8e-13); the other five cases are unchanged.
+their tracked exponents instead of the dense ones (alone, this moved tr9_auto by at most 5.2e-13 relative outside the
+bands' stability probabilities and 7.5e-10 in them, pidb_mirror by 7.2e-14).  Then the compiled p'/p's diagonal blocks
+of A^-1 on split real and imaginary parts (_hill_track.diagonal_blocks_split) and its receptances term by term, and
+TR9's Q(V) in the compiled corrector: the same equations in another order, rounding that the identification
+amplifies.  Against the record before both: tr9_auto by at most 3.4e-8 relative (the ellipse bands; posterior and
+evidence 1e-10) and 3.2e-6 in the bands' normal-tail stability probabilities, pidb_mirror by 2.1e-10 outside its
+mirror-symmetric full-posterior means and sample sums (rounding noise about 0); the other five cases are unchanged.
 
 All re-recorded for their summaries only (2026-12-24, before the above): the default ``max_extensions`` is 4 (was 2) and the summaries
 carry new warnings (a parameter whose posterior sd is above 70 % of its prior's, the sampler's own warnings such as
