@@ -665,7 +665,7 @@ class Continuation:
             if np.sign(ga) == np.sign(gb):
                 continue
             ds = b.s - a.s
-            st = self._refine(a, ds, lambda s_, pt_: s_.z[M + 1] - V, ga, gb, tol=1e-13)
+            st, _ = self._refine(a, ds, lambda s_, pt_: s_.z[M + 1] - V, ga, gb, tol=1e-13)
             if st is not None:
                 out.append(self._make_point(st))
         return out
@@ -730,7 +730,7 @@ class Continuation:
             # special points inside the step (refined points are inserted before the new one)
             specials = []
             if o.locate_folds and np.sign(st.t[M + 1]) != np.sign(new.t[M + 1]) and st.t[M + 1] != 0:
-                fold = self._refine(st, ds, lambda s_, pt_: s_.t[M + 1], st.t[M + 1], new.t[M + 1], g_tol=1e-9)
+                fold, _ = self._refine(st, ds, lambda s_, pt_: s_.t[M + 1], st.t[M + 1], new.t[M + 1], g_tol=1e-9)
                 if fold is not None:
                     fpt = self._make_point(fold, "fold")
                     br.folds.append(br.special_point(fpt))
@@ -750,13 +750,12 @@ class Continuation:
                 changed = False
             if changed:
                 g0, g1 = math.log(max(prev_pt.mu_max, 1e-300)), math.log(max(new_pt.mu_max, 1e-300))
-                sc = self._refine(st, ds, lambda s_, pt_: math.log(max(pt_.mu_max, 1e-300)), g0, g1, need_point=True)
+                sc, trial = self._refine(st, ds, lambda s_, pt_: math.log(max(pt_.mu_max, 1e-300)), g0, g1,
+                                         need_point=True)
                 if sc is not None:
                     # the refinement's last trial point is this state's point (a trial is evaluated from the tracker's
                     # state without moving it, as the special point is): not evaluated twice
-                    last = self._refine_point
-                    spt = (replace(last[1], kind="stability-change") if last is not None and last[0] is sc
-                           else self._make_point(sc, "stability-change"))
+                    spt = replace(trial, kind="stability-change")
                     rec = br.special_point(spt)
                     crit = spt.floquet.critical
                     kind = classify_crossing(crit)
@@ -857,13 +856,13 @@ class Continuation:
             self._notes.append(f"{where} could not be checked at H = {H2}: {chk.reason}")
 
     def _refine(self, st: ContinuationState, ds: float, g, g0: float, g1: float, need_point=False, tol=None, g_tol=None):
-        """Illinois root of g along the step from ``st`` (sigma in (0, ds)); a converged ContinuationState or None."""
+        """Illinois root of g along the step from ``st`` (sigma in (0, ds)): ``(state, point)``, the converged
+        ContinuationState or None and, with ``need_point``, its trial point (else None)."""
         tol = self.options.rel_tol_special if tol is None else tol
         M = self.problem.size
         br = IllinoisBracket(0.0, ds, g0, g1)
-        best = None
+        best = best_pt = None
         V_last = None
-        self._refine_point = None  # (state, its trial point) of the last iterate (need_point)
         t0, stab0 = time.perf_counter(), self._t_stab
         for _ in range(60):
             sigma = br.trial()
@@ -873,8 +872,7 @@ class Continuation:
                 break
             pt = self._make_point(cand, trial=True) if need_point else None
             gv = g(cand, pt)
-            best = cand
-            self._refine_point = (cand, pt) if need_point else None
+            best, best_pt = cand, pt
             V = cand.z[M + 1]
             if g_tol is not None:
                 converged = abs(gv) < g_tol
@@ -886,7 +884,7 @@ class Continuation:
             br.update(sigma, gv)
         # trial points' stability is already counted in _t_stab
         self._t_cont += time.perf_counter() - t0 - (self._t_stab - stab0)
-        return best
+        return best, best_pt
 
 
 _THREADPOOLS = []  # one threadpoolctl controller per process: its scan of the loaded libraries costs 1.4 ms

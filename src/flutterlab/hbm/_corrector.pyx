@@ -352,14 +352,13 @@ cdef class Corrector:
             self.Qc, self.dQc = _dalloc(Qc.size), _dalloc(dQc.size)
             _dcopy(Qc, self.Qc)
             _dcopy(dQc, self.dQc)
-            self.qn_const = np.ascontiguousarray(sys_.q_n_const, dtype=float)
-            _dcopy(self.qn_const, self.qn)
-            self.has_dqn = False
         from ..models.tiltrotor import TR9System
 
         ev = getattr(sys_, "evaluator", None)
+        # (_tr9_matrices assumes _Evaluator's layout: 18 moments of 3 kinds and 6 powers, 5 powers of lambda)
         self.tr9q = (not self.qpoly and type(sys_) is TR9System and ev is not None and problem._qn_const
-                     and ev._Qbasis.shape[1] == n * n)
+                     and ev._Qbasis.shape[1] == n * n and ev._rpow.shape[1] == 6
+                     and ev._W.shape == (20 * ev._nk, 18) and ev._Qbasis.shape[0] == 2 * ev._nk + 2)
         if self.tr9q:
             self.t_ng, self.t_nk, self.t_OR = ev._r2.size, ev._nk, ev._OR
             self.t_nb = ev._Qbasis.shape[0]
@@ -371,6 +370,7 @@ cdef class Corrector:
             _dcopy(np.ascontiguousarray(ev._W, dtype=float), self.t_W)
             _dcopy(np.ascontiguousarray(ev._Qbasis, dtype=float), self.t_basis)
             _dcopy(np.ascontiguousarray(ev._QdQ0, dtype=float), self.t_QdQ0)
+        if self.qpoly or self.tr9q:  # Q(V) evaluated here: q_n is constant
             self.qn_const = np.ascontiguousarray(sys_.q_n_const, dtype=float)
             _dcopy(self.qn_const, self.qn)
             self.has_dqn = False

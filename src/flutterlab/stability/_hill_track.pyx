@@ -427,9 +427,7 @@ cdef int logderiv(double complex s, const double complex[:, ::1] TG, const doubl
                 return 1
             tot -= (w.D[k] - 1.0) * (w.dR[k] / x)
             continue
-        if m > 3:
-            return 1
-        if _small_inverse(&w.R[k * m * m], m, ri):
+        if _small_inverse(&w.R[k * m * m], m, ri):  # (m <= 3: checked with the receptances above)
             return 1
         for a in range(m):
             for b in range(m):
