@@ -13,16 +13,19 @@ import numpy as np
 import pytest
 
 from flutterlab._assignment import min_cost_assignment
-from flutterlab._roots import illinois_root
+from flutterlab._roots import IllinoisBracket, SecantBracket, illinois_root
 
 
-@pytest.mark.parametrize("f, a, b, root", [
+ROOT_CASES = [
     (lambda x: x * x - 2.0, 0.0, 2.0, math.sqrt(2.0)),
     (lambda x: math.cos(x) - x, 0.0, 1.0, 0.7390851332151607),  # the Dottie number
     (lambda x: math.exp(x) - 10.0, -5.0, 10.0, math.log(10.0)),
     (lambda x: (x - 17.9572650) ** 3 + 1e-3 * (x - 17.9572650), 10.0, 30.0, 17.9572650),  # flat, odd
     (lambda x: math.tanh(50 * (x - 0.3)), -1.0, 1.0, 0.3),  # steep, nearly a step
-])
+]
+
+
+@pytest.mark.parametrize("f, a, b, root", ROOT_CASES)
 def test_illinois_root_to_rounding(f, a, b, root):
     """The root to a few ulp (tolerance 8 ulp of the root: the method stops at rounding, not at a tolerance)."""
     x = illinois_root(f, a, b)
@@ -33,6 +36,42 @@ def test_illinois_root_needs_a_bracket():
     with pytest.raises(ValueError, match="bracket"):
         illinois_root(lambda x: x * x + 1.0, -1.0, 1.0)
     assert illinois_root(lambda x: x, 0.0, 1.0) == 0.0  # an end that is the root
+
+
+def _evaluations_to(bracket_type, f, a, b, root, rel=1e-12, max_eval=200):
+    """Trials of a bracket method until one lies within ``rel`` of ``root`` (relative to max(1, |root|)); every trial
+    must lie strictly inside the current bracket, which must keep the sign change."""
+    br = bracket_type(a, b, f(a), f(b))
+    for k in range(1, max_eval + 1):
+        x = br.trial()
+        assert br.lo < x < br.hi
+        if abs(x - root) <= rel * max(1.0, abs(root)):
+            return k
+        br.update(x, f(x))
+        assert (br.glo > 0) != (br.ghi > 0) and br.lo <= root <= br.hi
+    raise AssertionError(f"{bracket_type.__name__}: no trial within {rel:g} of the root in {max_eval} evaluations")
+
+
+@pytest.mark.parametrize("case", range(len(ROOT_CASES)))
+def test_secant_bracket_converges_and_is_not_slower_than_illinois(case):
+    """The refinements' secant (SecantBracket) reaches 1e-12 of each closed-form root, inside its bracket at every
+    trial, in no more evaluations than Illinois at the simple roots (measured 7, 5, 20, 11 against 8, 7, 20, 11; the
+    steep near-step needs its Illinois fallback).  At the nearly triple root (the flat odd cubic) the secant converges
+    only linearly, like regula falsi: 25 evaluations against 23, allowed up to 3 more."""
+    f, a, b, root = ROOT_CASES[case]
+    n_sec = _evaluations_to(SecantBracket, f, a, b, root)
+    n_ill = _evaluations_to(IllinoisBracket, f, a, b, root)
+    assert n_sec <= n_ill + (3 if case == 3 else 0), (n_sec, n_ill)
+
+
+def test_secant_predicted_change_is_the_newton_estimate_of_the_distance_to_the_root():
+    """On a linear g and a speed linear in the same variable the estimate is exact; equal g give no estimate."""
+    g = lambda s: 3.0 * (s - 0.25)
+    V = lambda s: 300.0 + 40.0 * s
+    s1, s2 = 0.1, 0.2
+    est = SecantBracket.predicted_change(g(s1), g(s2), V(s1), V(s2))
+    assert est == pytest.approx(abs(V(s2) - V(0.25)), rel=1e-12)
+    assert SecantBracket.predicted_change(1.0, 1.0, 300.0, 301.0) == math.inf
 
 
 def _brute(c):

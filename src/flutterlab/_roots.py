@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 
-__all__ = ["IllinoisBracket", "illinois_root"]
+__all__ = ["IllinoisBracket", "SecantBracket", "illinois_root"]
 
 
 def _sign(x: float) -> int:
@@ -52,6 +52,46 @@ class IllinoisBracket:
             if self.side == +1:
                 self.glo *= 0.5
             self.side = +1
+
+
+class SecantBracket(IllinoisBracket):
+    """A bracket of a sign change of ``g`` narrowed by secant steps through the two latest iterates.
+
+    The secant (order about 1.62 on a smooth ``g``, against 1.44 for Illinois) is taken while its point
+    lies strictly inside the bracket and the latest iterate reduced ``|g|`` at least twofold; otherwise the
+    Illinois trial of the bracket (:class:`IllinoisBracket`), so the bracket still guarantees convergence.
+    Regula falsi with a stale end converges one-sidedly, and Illinois's halving then alternates the sign of
+    ``g`` between trials (seen on the refinements of TR9's stability changes: ``g`` = +1.1e-7, -1.1e-7,
+    then 2e-13); the secant through the latest two iterates goes to ``|g|`` ~ 1e-11 in one step from there.
+
+    :meth:`predicted_change` is the secant's estimate of the distance of the latest iterate from the root
+    in another quantity that varies smoothly along the bracket (a refinement's speed V): the stop rule of
+    the refinements (:meth:`flutterlab.continuation.solver.Continuation._refine`).
+    """
+
+    def __init__(self, lo: float, hi: float, glo: float, ghi: float):
+        super().__init__(lo, hi, glo, ghi)
+        self._last = [(lo, glo), (hi, ghi)]  # the two latest evaluated points, the newest last
+        self._fast = True
+
+    def trial(self) -> float:
+        (x1, g1), (x2, g2) = self._last
+        if self._fast and g2 != g1:
+            x = x2 - g2 * (x2 - x1) / (g2 - g1)
+            if self.lo < x < self.hi:
+                return x
+        return super().trial()
+
+    def update(self, x: float, gx: float) -> None:
+        self._fast = abs(gx) <= 0.5 * abs(self._last[1][1])
+        self._last = [self._last[1], (x, gx)]
+        super().update(x, gx)
+
+    @staticmethod
+    def predicted_change(g1: float, g2: float, y1: float, y2: float) -> float:
+        """``|y|``'s secant step from the latest iterate (g2, y2) given the one before (g1, y1): ``g2 (y2 - y1) /
+        (g2 - g1)`` in absolute value (infinite where the two ``g`` are equal)."""
+        return abs(g2 * (y2 - y1) / (g2 - g1)) if g2 != g1 else math.inf
 
 
 def illinois_root(f, a: float, b: float, fa: float | None = None, fb: float | None = None,

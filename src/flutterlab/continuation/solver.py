@@ -20,9 +20,12 @@ orientation carries through folds in either direction.  The step length adapts t
 iteration count and to the angle between successive tangents; a failed corrector halves it.
 
 Special points.  A fold (turning point in V) is a sign change of the tangent's V component;
-a stability change a sign change of ``log mu_max``.  Both are refined by the Illinois
-(modified regula falsi) method on the arclength inside the step, each trial point converged
-by Newton, until the speed changes by less than ``rel_tol_special * V`` (1e-8 by default).
+a stability change a sign change of ``log mu_max``.  Both are refined on the arclength inside
+the step by safeguarded secant steps (:class:`flutterlab._roots.SecantBracket`: the secant
+through the two latest trials while it stays in the bracket and halves ``|g|``, else Illinois),
+each trial point converged by Newton: a fold until the tangent's V component is below 1e-9, a
+stability change until the speed changes by less than ``rel_tol_special * V`` (1e-8 by
+default) or the secant puts the latest trial within ``PREDICT_TOL`` of that of the root.
 
 Units: V in m/s, omega in rad/s, coefficients in the DoFs' units (m, rad).
 """
@@ -45,7 +48,7 @@ from ..stability.floquet import classify_crossing
 from ..stability.hill import SYMMETRY_TOL
 from ..stability.methods import HILL_SORTINGS
 from .._lagrange import lagrange_extrapolate
-from .._roots import IllinoisBracket
+from .._roots import SecantBracket
 from .branch import Branch, BranchPoint, LazyMeasures
 from ..defaults import HARMONICS
 
@@ -161,6 +164,15 @@ TRUNCATION_NOTE = 0.02
 #: not.  Below SYMMETRIC_SNAP the content is far from what a non-odd force gives an orbit (a quadratic term: 1e-2)
 SYMMETRIC_SNAP = 1e-5
 
+
+#: the refinements of stability changes (:meth:`Continuation._refine`) stop when the secant's estimate of the latest
+#: trial's distance from the root, in speed, is below PREDICT_TOL times their speed tolerance (``rel_tol_special |V|``,
+#: so 1e-11 relative by default): with a superlinear secant the next trial would only confirm it.  Measured on TR9 at
+#: H = 8: the refinements took 19 trials on the whirl branch and 11 on beta_0, against 23 and 13 with Illinois and the
+#: speed test alone, and end at |log mu_max| <= 2.5e-12 (Illinois: up to 2.9e-8, i.e. the Neimark-Sacker point at
+#: 347.857 m/s 4.8e-9 relative from its root); the recorded branches of tests/test_branch_reference.py keep their
+#: refined speeds to 6.4e-12
+PREDICT_TOL = 1e-3
 
 def phase_condition_row(a_ref: np.ndarray, harmonics: int, n_extra: int = 0) -> np.ndarray:
     """Row of the integral phase condition (thesis Eq 3.29) against reference coefficients ``a_ref`` (2H+1, m),
@@ -650,7 +662,7 @@ class Continuation:
     def points_at_speed(self, V: float) -> list:
         """LCOs of the continued branch at speed ``V`` (m/s), converged to solver tolerance.
 
-        Every step of the branch that brackets ``V`` is refined (Illinois on the arclength,
+        Every step of the branch that brackets ``V`` is refined (secant steps on the arclength,
         Newton at each trial), so coexisting LCOs (unstable and stable) are all returned.
         """
         V = check_finite("V", V)
@@ -856,13 +868,19 @@ class Continuation:
             self._notes.append(f"{where} could not be checked at H = {H2}: {chk.reason}")
 
     def _refine(self, st: ContinuationState, ds: float, g, g0: float, g1: float, need_point=False, tol=None, g_tol=None):
-        """Illinois root of g along the step from ``st`` (sigma in (0, ds)): ``(state, point)``, the converged
-        ContinuationState or None and, with ``need_point``, its trial point (else None)."""
+        """Root of g along the step from ``st`` (sigma in (0, ds)): ``(state, point)``, the converged
+        ContinuationState or None and, with ``need_point``, its trial point (else None).
+
+        Safeguarded secant steps on the arclength (:class:`~flutterlab._roots.SecantBracket`), each trial a corrected
+        branch state.  Stops at ``|g| < g_tol`` when given; otherwise when the speed moved by less than ``tol |V|``
+        between two trials, or when the secant's estimate of the latest trial's distance from the root, in speed, is
+        below ``PREDICT_TOL tol |V|`` (the trial that would confirm it is not computed).
+        """
         tol = self.options.rel_tol_special if tol is None else tol
         M = self.problem.size
-        br = IllinoisBracket(0.0, ds, g0, g1)
+        br = SecantBracket(0.0, ds, g0, g1)
         best = best_pt = None
-        V_last = None
+        V_last = g_last = None
         t0, stab0 = time.perf_counter(), self._t_stab
         for _ in range(60):
             sigma = br.trial()
@@ -877,10 +895,12 @@ class Continuation:
             if g_tol is not None:
                 converged = abs(gv) < g_tol
             else:
-                converged = V_last is not None and abs(V - V_last) < tol * abs(V)
+                converged = V_last is not None and (
+                    abs(V - V_last) < tol * abs(V)
+                    or SecantBracket.predicted_change(g_last, gv, V_last, V) < PREDICT_TOL * tol * abs(V))
             if gv == 0 or converged or br.width < 1e-14:
                 break
-            V_last = V
+            V_last, g_last = V, gv
             br.update(sigma, gv)
         # trial points' stability is already counted in _t_stab
         self._t_cont += time.perf_counter() - t0 - (self._t_stab - stab0)

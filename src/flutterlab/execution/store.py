@@ -73,9 +73,11 @@ def canonical_json(obj, digits: int = _SIG_DIGITS) -> str:
 #: Revision of the numerical results of the engine: bump it with any change that alters what a
 #: stored run holds (HBM residual, continuation, stability, branch features), so that a store
 #: never serves runs computed by older code.  Part of every run key with the package version.
-RESULTS_REVISION = 3  # 2: issue #13 (2026-12-25): Hessenberg condensation, LAPACK kernels, Hill predictor and selection;
+RESULTS_REVISION = 4  # 2: issue #13 (2026-12-25): Hessenberg condensation, LAPACK kernels, Hill predictor and selection;
 #: 3: issue #13 (2026-12-25): Liouville's allowance at the strip's edge, the dense selection's third candidate, the split
-#: p'/p kernel, TR9's Q(V) in C (multipliers at the strip's edge move by up to 2e-3, everything else by rounding)
+#: p'/p kernel, TR9's Q(V) in C (multipliers at the strip's edge move by up to 2e-3, everything else by rounding);
+#: 4: issue #13 (2026-12-25): secant refinement of special points (refined speeds move by up to 5e-9 relative, closer
+#: to the root)
 
 
 def engine_version() -> str:
