@@ -190,6 +190,26 @@ def test_continued_eigenpairs_are_lapacks():
     assert eig_continue(np.diag([1.0, 1.0, 2.0]), np.array([1.0, 1.1, 2.0]), np.eye(3, dtype=complex)) is None
 
 
+def test_the_trackers_eigenpairs_are_numpys_and_bad_matrices_are_refused():
+    """_eig_real (numpy's geev kernel without np.linalg.eig's wrapper) gives np.linalg.eig's eigenpairs bit for bit on
+    the models' Q(V) (TR9's 18 states, the rig's 6) and a matrix with a complex spectrum; a non-finite entry raises
+    LinAlgError as np.linalg.eig does."""
+    from flutterlab.stability.hill_tracking import _eig_real
+
+    mats = [get_model("tr9").Q(250.0), get_model("rig-cfg1-lee").Q(15.0),
+            np.random.default_rng(3).standard_normal((18, 18))]
+    for Q in mats:
+        nu, Phi = _eig_real(Q)
+        nu0, Phi0 = np.linalg.eig(Q)
+        assert nu.dtype == Phi.dtype == np.complex128
+        assert np.array_equal(nu, nu0.astype(complex)) and np.array_equal(Phi, Phi0.astype(complex))
+    for bad in (np.nan, np.inf):
+        Q = mats[0].copy()
+        Q[3, 4] = bad
+        with pytest.raises(np.linalg.LinAlgError):
+            _eig_real(Q)
+
+
 @pytest.mark.parametrize("compiled_on", [True, False])
 def test_the_refined_fold_is_tracked_not_solved_densely(compiled_on):
     """At a refined fold the critical exponent meets the fixed trivial one (a double root of the Hill determinant):

@@ -251,9 +251,25 @@ FAMILY_ITERATION = True
 VECTOR_N = 24
 
 
+try:  # numpy's own geev kernel, the one np.linalg.eig calls after its checks and conversions
+    from numpy.linalg._umath_linalg import eig as _geev_gufunc
+except ImportError:  # pragma: no cover - another numpy layout: np.linalg.eig
+    _geev_gufunc = None
+
+
 def _eig_real(Q):
     """Eigenvalues and right eigenvectors of a real matrix (LAPACK geev through numpy; scipy.linalg is
-    not imported on a branch's path, its import alone costs 0.19 s)."""
+    not imported on a branch's path, its import alone costs 0.19 s).
+
+    A finite real Q goes straight to numpy's geev kernel (the gufunc behind ``np.linalg.eig``, with the complex
+    output it gives a real matrix): the same results bit for bit, without the wrapper's type checks and
+    conversions (measured interleaved at TR9's 18 states: 153 against 189 us; 131 calls on the whirl branch at
+    H = 8).  A matrix with a non-finite entry (its sum is then not finite), or a result that is not finite (geev did
+    not converge), goes through ``np.linalg.eig``, which raises ``LinAlgError`` where it should."""
+    if _geev_gufunc is not None and Q.dtype == np.float64 and Q.ndim == 2 and math.isfinite(float(Q.sum())):
+        nu, Phi = _geev_gufunc(Q, signature="d->DD")
+        if math.isfinite(float(nu.sum().real)):
+            return nu, Phi
     nu, Phi = np.linalg.eig(Q)
     return nu.astype(complex, copy=False), Phi.astype(complex, copy=False)
 
