@@ -217,12 +217,23 @@ def test_the_refined_fold_is_tracked_not_solved_densely(compiled_on):
     the only unconverged exponents lie within FOLD_NEAR * omega of the trivial one (hill_tracking.FOLD_NEAR), on both
     paths: the rig diagram at H = 8 then needs no dense Hill matrix at all, and the fold's multiplier is 1 to the
     accuracy any method has there (the dense method's own value moves by 1e-7 between two evaluations of the same
-    point: a double root's square-root sensitivity to rounding)."""
-    br, tr = _run("rig-cfg1-lee", 8, compiled_on, v_max=22.0, max_step=0.013)
-    assert tr.n_fold_rescued == 1 and tr.n_dense == 0 and tr.n_approximate == 0
-    fold = [p for p in br.points if p.kind == "fold"]
-    assert len(fold) == 1 and abs(fold[0].mu_max - 1.0) < 1e-6
-    assert "approximate" not in br.message
+    point: a double root's square-root sensitivity to rounding).
+
+    The rescue is seen when the fold's track starts from the last branch point's exponents; since transient points
+    start from the interpolation of the tracked history (HillTracker._interpolate) the fold's track converges without
+    it (measured mu_max 1 - 1.09e-7 on both paths).  Both are checked."""
+    saved = hill_tracking.HillTracker._interpolate
+    for interpolated in (False, True):
+        if not interpolated:
+            hill_tracking.HillTracker._interpolate = lambda self, s: None
+        try:
+            br, tr = _run("rig-cfg1-lee", 8, compiled_on, v_max=22.0, max_step=0.013)
+        finally:
+            hill_tracking.HillTracker._interpolate = saved
+        assert tr.n_fold_rescued == (0 if interpolated else 1) and tr.n_dense == 0 and tr.n_approximate == 0
+        fold = [p for p in br.points if p.kind == "fold"]
+        assert len(fold) == 1 and abs(fold[0].mu_max - 1.0) < 1e-6
+        assert "approximate" not in br.message
 
 
 def test_lapack_comes_from_scipy_without_importing_scipy_linalg():

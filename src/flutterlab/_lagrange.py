@@ -6,7 +6,7 @@ tracker (the Floquet exponents against pseudo-arclength).
 
 from __future__ import annotations
 
-__all__ = ["lagrange_extrapolate"]
+__all__ = ["lagrange_extrapolate", "lagrange_interpolate"]
 
 
 def lagrange_extrapolate(nodes, values, x):
@@ -18,6 +18,20 @@ def lagrange_extrapolate(nodes, values, x):
     nodes = list(nodes)
     if len(nodes) < 2 or any(b <= a for a, b in zip(nodes, nodes[1:])) or x <= nodes[-1]:
         return None
+    return _value(nodes, values, x)
+
+
+def lagrange_interpolate(nodes, values, x):
+    """Value at ``x`` of the Lagrange polynomial through ``(nodes[j], values[j])`` where ``x`` lies strictly between
+    the first and the last node (a point inside the last steps of a branch: the trial points of a refinement);
+    otherwise None.  ``nodes`` must increase strictly."""
+    nodes = list(nodes)
+    if len(nodes) < 2 or any(b <= a for a, b in zip(nodes, nodes[1:])) or not nodes[0] < x < nodes[-1]:
+        return None
+    return _value(nodes, values, x)
+
+
+def _value(nodes, values, x):
     out = 0.0
     for j, (sj, vj) in enumerate(zip(nodes, values)):
         w = 1.0

@@ -971,7 +971,7 @@ def track(tr, a, double omega, double V, bint symmetric=True, bint predict_=True
     TG, base, Cm, Bm, liou_ = tr._setup(a, omega, V)
     cdef double liou = liou_
     start = tr._lam
-    pred = predict(tr) if predict_ else None
+    pred = predict(tr) if predict_ else tr._transient_start  # (HillTracker._interpolate for a transient point)
     cdef int n = len(start), i, q
     cdef const double complex[::1] st0 = np.ascontiguousarray(start, dtype=complex)
     cdef const double complex[::1] pr

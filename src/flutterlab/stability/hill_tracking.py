@@ -63,7 +63,7 @@ import sys
 import numpy as np
 
 from .._assignment import min_cost_assignment
-from .._lagrange import lagrange_extrapolate
+from .._lagrange import lagrange_extrapolate, lagrange_interpolate
 from .floquet import Floquet, from_exponents, multiplier_order
 from .hill import (
     CLASS_TOL_IM,
@@ -363,6 +363,7 @@ class HillTracker:
         #: refined folds whose stalled track was accepted (FOLD_NEAR), and the flag that the next point is one
         self.n_fold_rescued = 0
         self._fold_next = False
+        self._transient_start = None  # the interpolated start of a transient point (_interpolate), while it is tracked
         H, m = problem.harmonics, problem.m
         deg = problem.system.polynomial_degree
         #: the trivial exponent is exact (see module docstring): deflate it instead of tracking it
@@ -579,7 +580,13 @@ class HillTracker:
         """
         at_fold, self._fold_next = self._fold_next, False
         if transient:
-            lam = self._try_track(a, omega, V, predict=False, at_fold=at_fold) if self._lam is not None else None
+            lam = None
+            if self._lam is not None:
+                self._transient_start = self._interpolate(s)
+                try:
+                    lam = self._try_track(a, omega, V, predict=False, at_fold=at_fold)
+                finally:
+                    self._transient_start = None
             if lam is None:
                 if not self.dense_allowed:
                     self.n_skipped += 1
@@ -844,6 +851,21 @@ class HillTracker:
         self._lam = self._lam - shift_full
         return out, cols
 
+    def _interpolate(self, s):
+        """The start of a transient point at arclength ``s`` inside the tracked history (a refinement's trial point
+        or refined special point, between the last branch points): the Lagrange polynomial through the last (up to 4)
+        tracked points, evaluated inside them, or None (then the track starts from the last point's exponents, as
+        it did before).  Measured on TR9 at H = 8: 18.6 p'/p evaluations a transient point on the whirl branch (17 of
+        them) and 18.7 on beta_0 (9), against 33.4 and 25.4 from the last point's exponents; a regular point takes
+        19.7."""
+        hist = self._hist
+        if s is None or len(hist) < 2 or any(h[0] is None for h in hist):
+            return None
+        pred = lagrange_interpolate([h[0] for h in hist], [h[1] for h in hist], s)
+        if pred is not None:
+            structure_changed(hist, pred)
+        return pred
+
     def _predict(self):
         """Lagrange extrapolation in arclength from the last (up to 4) tracked points (cubic: measured
         7.0 root evaluations per point on the rig against 9.2 with 3 points)."""
@@ -1021,7 +1043,7 @@ class HillTracker:
                 return _compiled_track(self, a, omega, V, symmetric, predict, at_fold)
         TG, base, Cm, Bm, liou = self._setup(a, omega, V)
         start = self._lam
-        pred = self._predict() if predict else None
+        pred = self._predict() if predict else self._transient_start
         if pred is not None:  # root by root: an extrapolation that moves a root far is not trusted
             lam = [complex(q if abs(q - z) < 0.1 * omega else z) for q, z in zip(pred, start)]
         else:

@@ -116,7 +116,7 @@ class _Tracked:
         self.tracker = tracker
 
     def __call__(self, a, omega, V, dF=None, states=None, s=None, transient=False):
-        return self.tracker(a, omega, V, dF=dF, s=None if transient else s, transient=transient)
+        return self.tracker(a, omega, V, dF=dF, s=s, transient=transient)
 
 
 class TrackedHill(DenseHill):
