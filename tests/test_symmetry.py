@@ -222,6 +222,36 @@ def test_each_tracked_exponent_is_a_root_of_its_familys_factor(monkeypatch):
     assert set(tr._fam.tolist()) == {0, 1}
 
 
+def test_a_points_floquet_record_carries_the_families_to_the_check_at_the_higher_order(monkeypatch):
+    """A tracked point's Floquet record carries each exponent's family (Floquet.families, in the record's order: the
+    tracker's labels), and the check of a stability change at H' = 10 tracks from them, each exponent on its family's
+    factor (HillTracker.track_from with ``families``): at the last point of TR9's beta_0 branch at H = 8 that track
+    gives the exponents of the track on the whole p'/p to 1e-9 omega (both converge to 1e-10 omega) and mu_max of the
+    dense Hill method at H' to 1e-10, with half the LU work per evaluation."""
+    from flutterlab.continuation.resolution import orbit_at_speed
+    from flutterlab.hbm.residual import HBMProblem
+    from flutterlab.stability.hill_tracking import HillTracker
+
+    br, tr = _tr9_branch(monkeypatch, True)
+    last = br.points[-1]
+    fl = last.floquet
+    assert fl.families is not None and fl.families.shape == fl.exponents.shape
+    for z, f in zip(fl.exponents, fl.families):
+        i = int(np.argmin(np.abs(tr._lam - z)))
+        assert tr._lam[i] == z and tr._fam[i] == f
+    p10 = HBMProblem(get_model("tr9"), 10)
+    a0 = np.zeros((21, p10.m))
+    a0[: last.coefficients.shape[0]] = last.coefficients
+    a, w, dF = orbit_at_speed(p10, a0, last.omega, last.V)
+    by_family, whole = HillTracker(p10), HillTracker(p10)
+    f1 = by_family.track_from(a, w, last.V, fl.exponents, families=fl.families)
+    f2 = whole.track_from(a, w, last.V, fl.exponents)
+    assert f1 is not None and f2 is not None
+    assert np.abs(np.sort_complex(f1.exponents) - np.sort_complex(f2.exponents)).max() <= 1e-9 * w
+    dense = hill.hill_stability(p10, dF, w, last.V)
+    assert abs(f1.mu_max - dense.mu_max) <= 1e-10 and abs(f2.mu_max - dense.mu_max) <= 1e-10
+
+
 def test_the_three_inverse_kernels_give_the_same_log_derivatives(tr9_orbit):
     """The compiled p'/p with its 24- and 27-row family blocks' diagonal blocks of A^-1 from the kernel on split real
     and imaginary parts (the default, _hill_track.diagonal_blocks_split), from LAPACK's zgetrf/zgetri and from the

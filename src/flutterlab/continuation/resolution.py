@@ -8,8 +8,9 @@ stability change is therefore checked the way a convergence study would check it
 points only: each orbit is re-converged at ``H' = H + max(2, ceil(H / 4))`` harmonics at its own speed (Newton on
 the padded coefficients and the frequency, integral phase condition, thesis Eq 3.29), and its multipliers are
 those of Hill's method at H': tracked as roots of the Hill determinant at H'
-(:meth:`flutterlab.stability.hill_tracking.HillTracker.track_from`), the first orbit's from its point's exponents
-at H (Liouville's test: the sum of the exponents must be that at H), the second's first from the first orbit's at H'
+(:meth:`flutterlab.stability.hill_tracking.HillTracker.track_from`; on a symmetric orbit each exponent on its
+harmonic family's factor of the determinant, the family its point's record carries, :attr:`Floquet.families`), the
+first orbit's from its point's exponents at H (Liouville's test: the sum of the exponents must be that at H), the second's first from the first orbit's at H'
 (Liouville's offset kept, as from point to point along a branch), or, when the tracks fail any of the tracker's
 tests, the dense eigenvalues of the Hill matrix.  The change is *confirmed* when the verdicts at H' are those at H on both
 sides, *not confirmed* otherwise (the stability between the two points is then not resolved at H), and *unknown*
@@ -24,8 +25,9 @@ verdict at H, never past a neighbouring stability change and never further than 
 speed from it.  The change is confirmed when a bracket within that window has the verdicts of H on both sides:
 it moves by less than the window with H.
 
-The check costs two small Newton solves and two tracks (or dense Hill eigenproblems of 2N(2H'+1) rows: TR9 at
-H = 8, 0.05-0.1 s each) per stability change, and up to three more per side for a widened one; folds are not
+The check costs two small Newton solves and two tracks (TR9 at H = 8: 1.7-2.1 ms per orbit and 1.7-2.9 ms per track
+on the families' factors, 2.8-5.2 ms on the whole determinant; or dense Hill eigenproblems of 2N(2H'+1) rows,
+0.05-0.1 s each) per stability change, and up to three more per side for a widened one; folds are not
 checked (their multiplier +1 is structural).  On the TR9 beta_0 branch at H = 8 all four verdicts are tracked, with
 mu_max equal to the dense method's to 4e-12; on the whirl branch all six, with mu_max equal to the dense method's to
 7e-12: there the sum of the exponents moves by 0.1-0.2 1/s from H = 8 to 10 (the truncation error that the check is
@@ -157,8 +159,8 @@ def _verdict(problem: HBMProblem, point, sorting: str, tracker=None):
 
 
 def _verdict_and_seed(problem: HBMProblem, point, sorting: str, tracker=None, seed=None):
-    """The verdict of :func:`_verdict` and the orbit's ``(exponents, offset, dense)`` at H' (the seed of the other
-    side's verdict; None without a tracker or an orbit).
+    """The verdict of :func:`_verdict` and the orbit's ``(exponents, offset, dense, families)`` at H' (the seed of the
+    other side's verdict; None without a tracker or an orbit).
 
     With a ``tracker`` (a :class:`~flutterlab.stability.hill_tracking.HillTracker` of the problem), the exponents are
     tracked (:meth:`~flutterlab.stability.hill_tracking.HillTracker.track_from`) from the point's own exponents at H
@@ -175,19 +177,19 @@ def _verdict_and_seed(problem: HBMProblem, point, sorting: str, tracker=None, se
         a, w, dF = orbit_at_speed(problem, a0, point.omega, point.V)
         fl = None
         if tracker is not None:
-            tries = [(getattr(point.floquet, "exponents", None), None)]
+            tries = [(getattr(point.floquet, "exponents", None), None, getattr(point.floquet, "families", None))]
             if seed is not None:  # first when the other side's own track failed: so will this one, likely
-                tries.insert(0 if seed[2] else 1, seed[:2])
-            for exps, offset in tries:
+                tries.insert(0 if seed[2] else 1, (seed[0], seed[1], seed[3]))
+            for exps, offset, fams in tries:  # each exponent on its family's factor where the seeds have families
                 if fl is None and exps is not None:
-                    fl = tracker.track_from(a, w, point.V, exps, offset=offset)
+                    fl = tracker.track_from(a, w, point.V, exps, offset=offset, families=fams)
         dense = fl is None
         if dense:
             fl = hill_stability(problem, dF, w, point.V, sorting=sorting)
         out_seed = None
         if tracker is not None:
             offset = tracker.liouville_offset(a, w, point.V, fl.exponents) if dense else tracker.last_offset
-            out_seed = (np.asarray(fl.exponents, dtype=complex), offset, dense)
+            out_seed = (np.asarray(fl.exponents, dtype=complex), offset, dense, fl.families)
     except (ConvergenceError, np.linalg.LinAlgError, FloatingPointError) as exc:
         return (None, math.nan, f"the orbit at V = {point.V:.6g} m/s: {exc}"), None  # the error names H' and V
     return (bool(fl.stable), float(fl.mu_max), ""), out_seed

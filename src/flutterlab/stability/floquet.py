@@ -29,12 +29,18 @@ class Floquet:
         ``"hill"``, ``"koopman"`` or ``"time"``.
     exponents
         Floquet exponents ``log(mu) / T`` in 1/s where the method gives them (Hill), else None.
+    families
+        ``(2N,)`` int8, the harmonic family of each exponent (0: its Hill eigenvector lies on the even harmonics, 1: on
+        the odd ones) where the orbit is symmetric and the Hill root tracker iterated each exponent on its family's
+        factor of the Hill determinant (:data:`flutterlab.stability.hill_tracking.FAMILY_ITERATION`), else None.  The
+        checks of a stability change at a higher order track from them (continuation/resolution.py).
     """
 
     multipliers: np.ndarray
     trivial_index: int
     method: str
     exponents: np.ndarray | None = None
+    families: np.ndarray | None = None
 
     @property
     def nontrivial(self) -> np.ndarray:

@@ -58,6 +58,7 @@ At a symmetric orbit (odd harmonics only, odd nonlinearity: TR9) the Fourier coe
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 import sys
 
 import numpy as np
@@ -598,7 +599,7 @@ class HillTracker:
             self.n_tracked += 1
             if self._approximate_next:
                 self.n_approximate += 1
-            return self._floquet(lam, omega)
+            return self._floquet(lam, omega, self._fam_next)
         self._s = s
         if self._lam is None and self.exact_trivial:
             fl = self._seed_linear(a, omega, V)
@@ -639,9 +640,10 @@ class HillTracker:
         self._hist = self._hist[-4:]
         self._since_dense += 1
         self.n_tracked += 1
-        return self._floquet(lam, omega)
+        return self._floquet(lam, omega, self._fam)
 
-    def track_from(self, a, omega: float, V: float, exponents, offset: float | None = None) -> Floquet | None:
+    def track_from(self, a, omega: float, V: float, exponents, offset: float | None = None,
+                   families=None) -> Floquet | None:
         """The multipliers at the orbit ``a`` (omega rad/s, V m/s) by one track from ``exponents`` (1/s), the 2N
         Floquet exponents of a nearby orbit: the same LCO at a lower harmonic order, or a neighbouring orbit at this
         order (the checks of a stability change at H', continuation/resolution.py).  None when the track fails any of
@@ -657,6 +659,11 @@ class HillTracker:
         resolved).
         :attr:`last_offset` is then this orbit's own offset.  The tracker forgets any state it had: it is meant for
         one-shot use.
+
+        ``families`` (the seeds' :attr:`Floquet.families`, in their order): each exponent is then iterated on its own
+        family's factor of the Hill determinant, as along a branch (FAMILY_ITERATION; where this orbit's Hill matrix
+        splits), half the work of an evaluation of p'/p.  A family does not change with the harmonic order: it is the
+        parity of the harmonics the Hill eigenvector lies on.
         """
         seeds = np.asarray(exponents, dtype=complex).ravel().copy()
         if seeds.shape != (self.problem.n,) or not np.all(np.isfinite(seeds)):
@@ -667,6 +674,8 @@ class HillTracker:
             seeds[itriv] = 1j * omega * np.round(seeds[itriv].imag / omega)
         self.reset()
         self._lam, self._itriv, self._s = seeds, itriv, None
+        if families is not None and np.shape(families) == seeds.shape:
+            self._fam = np.asarray(families, dtype=np.int8).copy()
         self._flags = self._shift = None
         self._liou_err, self._liou_rejected = 0.0, None
         try:
@@ -683,22 +692,33 @@ class HillTracker:
             return None
         self.last_offset = self._liou_next
         self.n_tracked += 1
-        return self._floquet(lam, omega)
+        return self._floquet(lam, omega, self._fam_next)
 
     def liouville_offset(self, a, omega: float, V: float, exponents) -> float:
         """The truncation error of the sum of ``exponents`` (1/s) at the orbit ``a``: ``sum Re(exponents)`` minus
         Liouville's mean trace (the offset :meth:`track_from` takes)."""
         return float(np.sum(np.asarray(exponents, dtype=complex).real)) - self._setup(a, omega, V)[4]
 
-    def _floquet(self, lam, omega):
-        """The Floquet record of tracked exponents (from_exponents; compiled, with its mu_max, on small problems)."""
+    def _floquet(self, lam, omega, fam=None):
+        """The Floquet record of tracked exponents (from_exponents; compiled, with its mu_max, on small problems), with
+        the harmonic family of each (``fam``, in the order of ``lam``) when this orbit's Hill matrix splits into the
+        two families (:attr:`Floquet.families`)."""
         T = 2 * np.pi / omega
         if not self._compiled:
-            return from_exponents(lam, T, "hill")
-        mu, trivial, ex, mu_max = _compiled_from_exponents(lam, T)
-        fl = Floquet(mu, trivial, "hill", ex)
-        fl.__dict__["mu_max"] = mu_max  # the cached property, computed on the way
-        return fl
+            fl = from_exponents(lam, T, "hill")
+        else:
+            mu, trivial, ex, mu_max = _compiled_from_exponents(lam, T)
+            fl = Floquet(mu, trivial, "hill", ex)
+            fl.__dict__["mu_max"] = mu_max  # the cached property, computed on the way
+        if fam is None or self._families is None or len(fam) != len(lam):
+            return fl
+        lam = np.asarray(lam, dtype=complex)
+        # the record's exponents are lam reordered (by decreasing |mu|): each one's index in lam, by equality
+        where = np.argmax(fl.exponents[:, None] == lam[None, :], axis=1)
+        out = replace(fl, families=np.asarray(fam, dtype=np.int8)[where])
+        if "mu_max" in fl.__dict__:
+            out.__dict__["mu_max"] = fl.__dict__["mu_max"]
+        return out
 
     @property
     def hill_rows(self) -> int:
@@ -821,7 +841,7 @@ class HillTracker:
         self._hist = [(self._s, lam)]
         self._since_dense = 0
         self.n_tracked += 1
-        return self._floquet(lam, omega)
+        return self._floquet(lam, omega, self._fam)
 
     def _continue_history(self, lam, omega):
         """The dense exponents ordered (``(lam[order], order)``) and the history shifted (by multiples of i omega) to
