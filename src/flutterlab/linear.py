@@ -313,18 +313,28 @@ def _tracked_eigenvalues(system, Vs: np.ndarray, Qs: np.ndarray | None = None) -
     Qs = _Q_stack(system, Vs) if Qs is None else Qs
     raw = np.linalg.eigvals(Qs)  # one batched call
     out = np.empty((n, system.n_state), dtype=complex)
+    N = system.n_state
+    Vl = np.asarray(Vs, dtype=float).tolist()
     for i in range(n):
         lam = raw[i]
         if i == 0:
             out[i] = lam[np.lexsort((-lam.imag, -lam.real))]
             continue
         if i >= 2:
-            h0 = Vs[i - 1] - Vs[i - 2]
-            h1 = Vs[i] - Vs[i - 1]
+            h0 = Vl[i - 1] - Vl[i - 2]
+            h1 = Vl[i] - Vl[i - 1]
             pred = out[i - 1] + (out[i - 1] - out[i - 2]) * (h1 / h0)
         else:
             pred = out[i - 1]
-        out[i] = _track(out[i - 1], pred, lam)
+        # _track's assignment, its common case inline: when the nearest eigenvalue of every predicted one is a
+        # different one, that permutation is the optimal assignment (min_cost_assignment), found without the cost
+        # matrix's scaling and checks (measured on the rig: 60 -> 30 us a speed, 89 speeds a Hopf search)
+        d = np.abs(pred[:, None] - lam[None, :])
+        nearest = d.argmin(axis=1)
+        if len(set(nearest.tolist())) == N and math.isfinite(d.sum()):
+            out[i] = lam[nearest]
+        else:
+            out[i] = _track(out[i - 1], pred, lam)
     return out
 
 
@@ -438,16 +448,20 @@ def _sign_changes(re: np.ndarray, zero: np.ndarray, max_gap: int = 2, neutral: n
     out = []
     last = None
     gap = 0
-    for k in range(len(re)):
-        if zero[k]:
+    re_l = np.asarray(re, dtype=float).tolist()  # plain floats: this loop runs over every speed of every mode
+    zero_l = np.asarray(zero, dtype=bool).tolist()
+    neutral_l = None if neutral is None else np.asarray(neutral, dtype=bool).tolist()
+    sign = [(x > 0.0) - (x < 0.0) for x in re_l]  # np.sign of the (finite) real parts
+    for k in range(len(re_l)):
+        if zero_l[k]:
             gap += 1
             if gap > max_gap:
                 last = None
             continue
         gap = 0
-        if neutral is not None and neutral[k]:
+        if neutral_l is not None and neutral_l[k]:
             continue
-        if last is not None and np.sign(re[k]) != np.sign(re[last]) and re[k] != 0.0:
+        if last is not None and sign[k] != sign[last] and re_l[k] != 0.0:
             out.append((last, k))
         last = k
     return out

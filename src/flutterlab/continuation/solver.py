@@ -794,14 +794,15 @@ class Continuation:
         """A note when the branch's highest harmonics are not small (option ``check_truncation``)."""
         H = self.problem.harmonics
         worst, at = 0.0, None
-        for pt in self.branch.points:
-            a = np.asarray(pt.coefficients)
-            a1 = math.sqrt(float((a[1:3] ** 2).sum()))
-            if a1 <= 0 or pt.kind == "hopf-start":
-                continue
-            top = math.sqrt(float((a[max(3, 2 * H - 3):] ** 2).sum()))  # harmonics H-1 and H, never the first
-            if top / a1 > worst:
-                worst, at = top / a1, pt.V
+        pts = [pt for pt in self.branch.points if pt.kind != "hopf-start"]
+        if pts:  # every point at once: (points, 2H+1, m)
+            A = np.array([pt.coefficients for pt in pts], dtype=float)
+            a1 = np.sqrt((A[:, 1:3] ** 2).sum(axis=(1, 2)))
+            top = np.sqrt((A[:, max(3, 2 * H - 3):] ** 2).sum(axis=(1, 2)))  # harmonics H-1 and H, never the first
+            ratio = np.where(a1 > 0, top / np.where(a1 > 0, a1, 1.0), 0.0)
+            k = int(np.argmax(ratio))
+            if ratio[k] > 0:
+                worst, at = float(ratio[k]), pts[k].V
         if H == 1:
             self._notes.append("H = 1 is the single-harmonic (describing-function) approximation: check folds and "
                                "amplitudes at higher H (flutterlab convergence)")

@@ -363,6 +363,20 @@ class System:
             return _laurent(self.Q_terms, V, "Q")
         return self._Q_general(V)[0]
 
+    def Q_many(self, Vs) -> np.ndarray:
+        """Q(V) at every speed of ``Vs`` (m/s), shape (len(Vs), 2N, 2N): for polynomial coefficients Horner's rule on
+        all speeds at once, the same products and sums as :meth:`Q` at each speed (equal bit for bit); otherwise
+        :meth:`Q` speed by speed."""
+        Vs = np.asarray(Vs, dtype=float).ravel()
+        if self.Q_coeffs is None:
+            return np.array([self.Q(float(V)) for V in Vs])
+        c = self.Q_coeffs
+        out = np.repeat(np.asarray(c[-1], dtype=float)[None], Vs.size, axis=0)
+        w = Vs[:, None, None]
+        for ck in reversed(c[:-1]):
+            out = out * w + ck
+        return out
+
     def dQ_dV(self, V: float) -> np.ndarray:
         """Derivative dQ/dV, shape (2N, 2N), in 1/m."""
         if self.Q_coeffs is not None:
