@@ -650,7 +650,8 @@ class Continuation:
             return "v_max reached", f"branch left the speed range at {self._v(pt.V)} > v_max = {o.v_max:g}"
         if o.v_min is not None and pt.V < o.v_min:
             return "v_min reached", f"branch left the speed range at {self._v(pt.V)} < v_min = {o.v_min:g}"
-        a1 = float(np.hypot(pt.coefficients[1], pt.coefficients[2]).max())
+        c = pt.coefficients
+        a1 = max(map(math.hypot, c[1].tolist(), c[2].tolist()))  # the largest first-harmonic amplitude (one per DoF)
         if a1 > o.amplitude_max:
             return "amplitude limit", f"first-harmonic amplitude {a1:.6g} exceeds amplitude_max = {o.amplitude_max:g}"
         if len(self.branch.points) > 3 and a1 < 0.5 * self._eps and not self._dead:

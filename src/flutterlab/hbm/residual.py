@@ -357,7 +357,7 @@ class HBMProblem:
         """
         a = self.split(a)
         last = self._df_last
-        if last is not None and last[0].shape == a.shape and np.array_equal(last[0], a):
+        if last is not None and last[0].shape == a.shape and last[0].tobytes() == a.tobytes():  # bit for bit
             return last[1]
         return self.system.df_nl((self.basis.E @ a).T)
 

@@ -283,7 +283,21 @@ def structure_changed(hist, pred):
     extrapolation of two real exponents 1.8 1/s apart (a pair split two points before) came out as two complex values
     off the axis and not each other's conjugates, both iterates then converged onto the same real root, the other one
     was pushed away by the separation (to -133 1/s) and the track failed ("moved") at 3 of the branch's 6 dense
-    fallbacks.  Returns the number of roots kept."""
+    fallbacks.  Returns the number of roots kept.
+
+    Up to VECTOR_N roots the test runs on Python complex numbers (the same comparisons: ``abs`` of a complex is
+    ``hypot`` in both): it is asked at every point, and numpy's calls on arrays this small cost more than the work
+    (measured on the rig, 6 exponents: 7 % of a diagram)."""
+    n = len(pred)
+    if n <= VECTOR_N:
+        rows = [h[1].tolist() if isinstance(h[1], np.ndarray) else list(h[1]) for h in hist]
+        kept = 0
+        for i in range(n):
+            flags = [abs(r[i].imag) <= 1e-8 * max(abs(r[i]), 1.0) for r in rows]
+            if any(flags) and not all(flags):
+                pred[i] = rows[-1][i]
+                kept += 1
+        return kept
     ex = np.array([h[1] for h in hist])
     real = np.abs(ex.imag) <= 1e-8 * np.maximum(np.abs(ex), 1.0)
     changed = real.any(axis=0) & ~real.all(axis=0)
@@ -419,7 +433,8 @@ class HillTracker:
         large model's step: 0.09 s at 400 states)."""
         key = (float(omega), float(V))
         last = self._setup_last
-        if last is not None and last[0] == key and np.array_equal(last[1], a):
+        if last is not None and last[0] == key and last[1].shape == np.shape(a) and last[1].tobytes() == \
+                np.asarray(a, dtype=float).tobytes():  # the same orbit, bit for bit
             return last[2]
         out = self._setup_new(a, omega, V)
         self._setup_last = (key, np.array(a, copy=True), out)
