@@ -58,6 +58,7 @@ At a symmetric orbit (odd harmonics only, odd nonlinearity: TR9) the Fourier coe
 from __future__ import annotations
 
 import math
+import weakref
 from dataclasses import replace
 import sys
 
@@ -275,6 +276,25 @@ def _eig_real(Q):
     return nu.astype(complex, copy=False), Phi.astype(complex, copy=False)
 
 
+_REAL_MASKS: dict = {}  # id(exponents) -> (weak reference, mask): each history entry's test is made once
+
+
+def _real_mask(lam) -> tuple:
+    """Which of the exponents ``lam`` are real (``|Im| <= 1e-8 max(|z|, 1)``), as a tuple of bools; cached for the
+    arrays of a tracker's history, which are tested again at each of the next points."""
+    key = id(lam)
+    hit = _REAL_MASKS.get(key)
+    if hit is not None and hit[0]() is lam:
+        return hit[1]
+    mask = tuple(abs(z.imag) <= 1e-8 * max(abs(z), 1.0) for z in np.asarray(lam, dtype=complex).tolist())
+    if isinstance(lam, np.ndarray):
+        if len(_REAL_MASKS) > 64:
+            for k in [k for k, v in _REAL_MASKS.items() if v[0]() is None] or list(_REAL_MASKS):
+                del _REAL_MASKS[k]
+        _REAL_MASKS[key] = (weakref.ref(lam), mask)
+    return mask
+
+
 def structure_changed(hist, pred):
     """Keep the last tracked value, in place of the extrapolation ``pred``, of every root that is real at some points of
     the history ``hist`` ((s, exponents) pairs) and complex at others: a conjugate pair that has just split into two real
@@ -290,12 +310,11 @@ def structure_changed(hist, pred):
     (measured on the rig, 6 exponents: 7 % of a diagram)."""
     n = len(pred)
     if n <= VECTOR_N:
-        rows = [h[1].tolist() if isinstance(h[1], np.ndarray) else list(h[1]) for h in hist]
+        masks = [_real_mask(h[1]) for h in hist]
         kept = 0
-        for i in range(n):
-            flags = [abs(r[i].imag) <= 1e-8 * max(abs(r[i]), 1.0) for r in rows]
+        for i, flags in enumerate(zip(*masks)):
             if any(flags) and not all(flags):
-                pred[i] = rows[-1][i]
+                pred[i] = complex(hist[-1][1][i])
                 kept += 1
         return kept
     ex = np.array([h[1] for h in hist])
