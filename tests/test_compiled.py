@@ -190,6 +190,23 @@ def test_continued_eigenpairs_are_lapacks():
     assert eig_continue(np.diag([1.0, 1.0, 2.0]), np.array([1.0, 1.1, 2.0]), np.eye(3, dtype=complex)) is None
 
 
+def test_the_compiled_edge_allowance_is_the_python_one(monkeypatch):
+    """The compiled track's Liouville allowance at the strip's edge (_hill_track.edge_allowance) equals
+    hill_tracking.edge_allowance exactly, on exponents spread over several strips and on ones placed at the edge of
+    EDGE_REACH, and follows a change of EDGE_REACH (the tests set it to 0)."""
+    from flutterlab.stability._hill_track import edge_allowance_of
+
+    rng = np.random.default_rng(5)
+    omega = 37.3
+    lam = list(rng.normal(0, 5, 40) + 1j * rng.uniform(-3 * omega, 3 * omega, 40))
+    lam += [1j * omega * (0.5 + d) for d in (-0.0300001, -0.0299999, 0.0, 0.0299999, 0.0300001)]
+    lam += [-2.0 - 1j * omega * 1.49, 3.0 + 0.0j]
+    for reach in (hill_tracking.EDGE_REACH, 0.0, 0.2):
+        monkeypatch.setattr(hill_tracking, "EDGE_REACH", reach)
+        assert edge_allowance_of(lam, omega) == hill_tracking.edge_allowance(lam, omega)
+    assert hill_tracking.edge_allowance(lam, omega) > 0
+
+
 def test_the_trackers_eigenpairs_are_numpys_and_bad_matrices_are_refused():
     """_eig_real (numpy's geev kernel without np.linalg.eig's wrapper) gives np.linalg.eig's eigenpairs bit for bit on
     the models' Q(V) (TR9's 18 states, the rig's 6) and a matrix with a complex spectrum; a non-finite entry raises

@@ -341,6 +341,7 @@ class Continuation:
         #: the Hill root tracker of a tracked Hill method (None otherwise)
         self._tracker = getattr(self._stability_eval, "tracker", None)
         self._states: list[ContinuationState] = []  # converged states of the regular points (for points_at_speed)
+        self._ring = None  # (arclengths (4,), states (4, M+2)) of the last four of them: the compiled predictor's nodes
 
     # ------------------------------------------------------------------ api
     def cancel(self):
@@ -499,10 +500,8 @@ class Continuation:
         along_branch = t_dir is None
         t_dir = prev.t if t_dir is None else t_dir
         if self._corrector is not None and along_branch:  # the same step, compiled (predictor included)
-            hist = self._states[-4:]
-            use = len(hist) == 4 and hist[-1] is prev
-            nodes = np.array([h.s for h in hist]) if use else None
-            values = np.array([h.z for h in hist]) if use else None
+            use = len(self._states) >= 4 and self._states[-1] is prev
+            nodes, values = self._ring if use else (None, None)  # the last four states (_emit)
             z, it, J, dF, (Y, W, dWo, dWV), df, states, t = self._corrector.correct(
                 prev.z, t_dir, sigma, nodes, values, sc, self._jfac, self._rfac, self.options.newton_tol,
                 self.options.max_newton)
@@ -686,6 +685,11 @@ class Continuation:
     def _emit(self, pt: BranchPoint, state=None):
         if state is not None:
             self._states.append(state)
+            if self._ring is None:
+                self._ring = (np.zeros(4), np.zeros((4, state.z.size)))
+            nodes, values = self._ring
+            nodes[:-1], values[:-1] = nodes[1:].copy(), values[1:].copy()
+            nodes[-1], values[-1] = state.s, state.z
         self.branch.points.append(pt)
         if self.progress is not None:  # the engine's convention: progress(fraction, message)
             n = len(self.branch.points)

@@ -17,7 +17,7 @@ import math
 
 import numpy as np
 
-from libc.math cimport M_PI, exp, fabs, hypot, isfinite, log, rint
+from libc.math cimport M_PI, exp, fabs, floor, hypot, isfinite, log, rint
 
 
 cdef extern from "complex.h" nogil:
@@ -944,6 +944,25 @@ cdef tuple conjugate_structure(list lam, list active, double scale):
     return evaluate, real, mirror
 
 
+cdef double edge_allowance(list lam, double omega):
+    """hill_tracking.edge_allowance, on the list of exponents (the same arithmetic: ``math.floor``'s integer is exact
+    as a double here); EDGE_REACH and PAIR_COPY_TOL read from the module at each call, as there."""
+    cdef double scale = max(omega, 1e-300), reach = _M.EDGE_REACH, f
+    cdef int n = 0
+    cdef double complex z
+    for zz in lam:
+        z = zz
+        f = fabs(z.imag) / scale
+        if fabs(f - floor(f) - 0.5) < reach:
+            n += 1
+    return n * <double> _M.PAIR_COPY_TOL * scale
+
+
+def edge_allowance_of(lam, double omega):
+    """:func:`edge_allowance` from Python (tests/test_compiled.py compares it with hill_tracking.edge_allowance)."""
+    return edge_allowance([complex(z) for z in lam], omega)
+
+
 cdef object class_pairs(list lam, double omega, bint distinct, object skip):
     """HillTracker._class_pairs (loop form): frozenset of pairs in one class mod i omega, or None if two coincide."""
     cdef int n = len(lam), i, j, sk = -1 if skip is None else <int> skip
@@ -1046,7 +1065,7 @@ def track(tr, a, double omega, double V, bint symmetric=True, bint predict_=True
             return tr._fail("moved")
         s_re += z.real
         abs_re += fabs(z.real)
-    loose_err += _M.edge_allowance(lam, omega)  # the strip edge's split copies (hill_tracking.EDGE_REACH)
+    loose_err += edge_allowance(lam, omega)  # the strip edge's split copies (hill_tracking.EDGE_REACH)
     if (not tr.liouville_suspended
             and fabs(s_re - (liou + tr._liou_offset)) > tr.liouville_tol * (abs_re + scale) + loose_err + tr._liou_err):
         if predict_:
