@@ -32,6 +32,13 @@ def main():
     ap.add_argument("--out", default=str(Path(__file__).resolve().parents[1] / "src/flutterlab/identify/data/shipped_runs.json.gz"))
     ap.add_argument("--result", default=str(Path(__file__).resolve().parent / "results/shipped_runs.json"))
     a = ap.parse_args()
+    # a fresh store: one left by an earlier run of this script holds that engine's runs, which the identification would
+    # reuse and export again (the engine revision names the engine, not every change of a session's work)
+    for suffix in ("", "-wal", "-shm"):
+        old = Path(a.store + suffix)
+        if old.exists():
+            old.unlink()
+            print(f"removed the old store {old}", flush=True)
 
     from flutterlab.execution import LocalExecutor, RunStore, engine_version
     from flutterlab.identify import Identification
