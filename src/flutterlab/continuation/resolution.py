@@ -10,8 +10,8 @@ the padded coefficients and the frequency, integral phase condition, thesis Eq 3
 those of Hill's method at H': tracked as roots of the Hill determinant at H'
 (:meth:`flutterlab.stability.hill_tracking.HillTracker.track_from`; on a symmetric orbit each exponent on its
 harmonic family's factor of the determinant, the family its point's record carries, :attr:`Floquet.families`), the
-first orbit's from its point's exponents at H (Liouville's test: the sum of the exponents must be that at H), the second's first from the first orbit's at H'
-(Liouville's offset kept, as from point to point along a branch), or, when the tracks fail any of the tracker's
+first orbit's from its point's exponents at H (Liouville's test: the sum of the exponents must be that at H), the
+second's first from the first orbit's at H' (Liouville's offset kept, as from point to point along a branch), or, when the tracks fail any of the tracker's
 tests, the dense eigenvalues of the Hill matrix.  The change is *confirmed* when the verdicts at H' are those at H on both
 sides, *not confirmed* otherwise (the stability between the two points is then not resolved at H), and *unknown*
 when a check could not be made (no convergence at H', or a Hill matrix above the dense limit).

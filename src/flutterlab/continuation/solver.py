@@ -174,6 +174,7 @@ SYMMETRIC_SNAP = 1e-5
 #: refined speeds to 6.4e-12
 PREDICT_TOL = 1e-3
 
+
 def phase_condition_row(a_ref: np.ndarray, harmonics: int, n_extra: int = 0) -> np.ndarray:
     """Row of the integral phase condition (thesis Eq 3.29) against reference coefficients ``a_ref`` (2H+1, m),
     over the coefficients followed by ``n_extra`` zeros (omega, V: unknowns it does not involve); unit length."""

@@ -58,9 +58,9 @@ At a symmetric orbit (odd harmonics only, odd nonlinearity: TR9) the Fourier coe
 from __future__ import annotations
 
 import math
+import sys
 import weakref
 from dataclasses import replace
-import sys
 
 import numpy as np
 
@@ -281,7 +281,8 @@ _REAL_MASKS: dict = {}  # id(exponents) -> (weak reference, mask): each history 
 
 def _real_mask(lam) -> tuple:
     """Which of the exponents ``lam`` are real (``|Im| <= 1e-8 max(|z|, 1)``), as a tuple of bools; cached for the
-    arrays of a tracker's history, which are tested again at each of the next points."""
+    arrays of a tracker's history, which are tested again at each of the next points (a history entry is a new array,
+    never changed in place once the tracker has stored it: a shift makes new arrays)."""
     key = id(lam)
     hit = _REAL_MASKS.get(key)
     if hit is not None and hit[0]() is lam:
