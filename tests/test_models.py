@@ -108,3 +108,15 @@ def test_bad_parameters_raise():
         System.from_first_order("bad", ("h",), [np.zeros((3, 3))], np.zeros(2))
     with pytest.raises(ParameterError):
         System.from_first_order("bad", ("h",), [np.array([[0, 1], [np.inf, 0]])], np.zeros(2))
+
+
+@pytest.mark.parametrize("name", ["rig-cfg1-lee", "rig-cfg1-lee-2dof", "aerofoil-r1"])
+def test_q_many_is_q_speed_by_speed(name):
+    """System.Q_many (the linear analysis's stack of Q(V): Horner's rule on all speeds at once for polynomial Q)
+    equals Q at each speed bit for bit, so the speed scan's eigenvalues are those of Q(V)."""
+    s = get_model(name)
+    assert s.Q_coeffs is not None  # the polynomial path is the one under test
+    Vs = np.linspace(1.0, 30.0, 17)
+    many = s.Q_many(Vs)
+    assert many.shape == (Vs.size, s.n_state, s.n_state)
+    assert np.array_equal(many, np.array([s.Q(float(V)) for V in Vs]))

@@ -294,10 +294,17 @@ def eigenvalues(system, V) -> np.ndarray:
 
 
 def _track(prev: np.ndarray, pred: np.ndarray, new: np.ndarray) -> np.ndarray:
-    """Reorder ``new`` to match the predicted eigenvalues ``pred`` (optimal assignment)."""
+    """Reorder ``new`` to match the predicted eigenvalues ``pred`` (optimal assignment).
+
+    The common case first, as min_cost_assignment has it but without its copies and checks (this runs at every speed
+    of a scan: measured on the rig, 60 -> 30 us a speed): when the nearest eigenvalue of every predicted one is a
+    different one, that permutation is the optimal assignment (the distances' scale does not change it)."""
+    dist = np.abs(pred[:, None] - new[None, :])
+    nearest = dist.argmin(axis=1)
+    if len(set(nearest.tolist())) == new.size and math.isfinite(dist.sum()):
+        return new[nearest]
     scale = max(1.0, float(np.max(np.abs(prev))))
-    cost = np.abs(pred[:, None] - new[None, :]) / scale
-    return new[min_cost_assignment(cost)]
+    return new[min_cost_assignment(dist / scale)]
 
 
 def _Q_stack(system, Vs: np.ndarray) -> np.ndarray:
@@ -309,33 +316,9 @@ def _Q_stack(system, Vs: np.ndarray) -> np.ndarray:
 
 
 def _tracked_eigenvalues(system, Vs: np.ndarray, Qs: np.ndarray | None = None) -> np.ndarray:
-    n = len(Vs)
     Qs = _Q_stack(system, Vs) if Qs is None else Qs
     raw = np.linalg.eigvals(Qs)  # one batched call
-    out = np.empty((n, system.n_state), dtype=complex)
-    N = system.n_state
-    Vl = np.asarray(Vs, dtype=float).tolist()
-    for i in range(n):
-        lam = raw[i]
-        if i == 0:
-            out[i] = lam[np.lexsort((-lam.imag, -lam.real))]
-            continue
-        if i >= 2:
-            h0 = Vl[i - 1] - Vl[i - 2]
-            h1 = Vl[i] - Vl[i - 1]
-            pred = out[i - 1] + (out[i - 1] - out[i - 2]) * (h1 / h0)
-        else:
-            pred = out[i - 1]
-        # _track's assignment, its common case inline: when the nearest eigenvalue of every predicted one is a
-        # different one, that permutation is the optimal assignment (min_cost_assignment), found without the cost
-        # matrix's scaling and checks (measured on the rig: 60 -> 30 us a speed, 89 speeds a Hopf search)
-        d = np.abs(pred[:, None] - lam[None, :])
-        nearest = d.argmin(axis=1)
-        if len(set(nearest.tolist())) == N and math.isfinite(d.sum()):
-            out[i] = lam[nearest]
-        else:
-            out[i] = _track(out[i - 1], pred, lam)
-    return out
+    return _track_list(np.asarray(Vs, dtype=float).tolist(), raw)
 
 
 def _zero_mask(system, Vs, lam, zero_tol, Qs: np.ndarray | None = None) -> np.ndarray:

@@ -370,12 +370,8 @@ class System:
         Vs = np.asarray(Vs, dtype=float).ravel()
         if self.Q_coeffs is None:
             return np.array([self.Q(float(V)) for V in Vs])
-        c = self.Q_coeffs
-        out = np.repeat(np.asarray(c[-1], dtype=float)[None], Vs.size, axis=0)
-        w = Vs[:, None, None]
-        for ck in reversed(c[:-1]):
-            out = out * w + ck
-        return out
+        out = _polyval(self.Q_coeffs, Vs[:, None, None])  # (a constant Q: one matrix for every speed)
+        return np.array(np.broadcast_to(out, (Vs.size,) + out.shape[-2:]))
 
     def dQ_dV(self, V: float) -> np.ndarray:
         """Derivative dQ/dV, shape (2N, 2N), in 1/m."""

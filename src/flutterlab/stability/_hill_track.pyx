@@ -984,13 +984,13 @@ cdef object class_pairs(list lam, double omega, bint distinct, object skip):
     return frozenset(out)
 
 
-def track(tr, a, double omega, double V, bint symmetric=True, bint predict_=True, bint at_fold=False):
+def track(tr, a, double omega, double V, bint symmetric=True, bint predict_=True, bint at_fold=False, interpolated=None):
     """HillTracker._track, compiled: the tracked exponents at this orbit (complex array), or None after
     ``tr._fail(reason)``; raises FloatingPointError on a numerical failure (as the Python one's numpy errors)."""
     TG, base, Cm, Bm, liou_ = tr._setup(a, omega, V)
     cdef double liou = liou_
     start = tr._lam
-    pred = predict(tr) if predict_ else tr._transient_start  # (HillTracker._interpolate for a transient point)
+    pred = predict(tr) if predict_ else interpolated  # (HillTracker._interpolate for a transient point)
     cdef int n = len(start), i, q
     cdef const double complex[::1] st0 = np.ascontiguousarray(start, dtype=complex)
     cdef const double complex[::1] pr

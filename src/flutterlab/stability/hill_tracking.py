@@ -57,6 +57,7 @@ At a symmetric orbit (odd harmonics only, odd nonlinearity: TR9) the Fourier coe
 
 from __future__ import annotations
 
+import cmath
 import math
 import sys
 import weakref
@@ -270,7 +271,7 @@ def _eig_real(Q):
     not converge), goes through ``np.linalg.eig``, which raises ``LinAlgError`` where it should."""
     if _geev_gufunc is not None and Q.dtype == np.float64 and Q.ndim == 2 and math.isfinite(float(Q.sum())):
         nu, Phi = _geev_gufunc(Q, signature="d->DD")
-        if math.isfinite(float(nu.sum().real)):
+        if cmath.isfinite(complex(nu.sum())):
             return nu, Phi
     nu, Phi = np.linalg.eig(Q)
     return nu.astype(complex, copy=False), Phi.astype(complex, copy=False)
@@ -398,7 +399,6 @@ class HillTracker:
         #: refined folds whose stalled track was accepted (FOLD_NEAR), and the flag that the next point is one
         self.n_fold_rescued = 0
         self._fold_next = False
-        self._transient_start = None  # the interpolated start of a transient point (_interpolate), while it is tracked
         H, m = problem.harmonics, problem.m
         deg = problem.system.polynomial_degree
         #: the trivial exponent is exact (see module docstring): deflate it instead of tracking it
@@ -618,11 +618,8 @@ class HillTracker:
         if transient:
             lam = None
             if self._lam is not None:
-                self._transient_start = self._interpolate(s)
-                try:
-                    lam = self._try_track(a, omega, V, predict=False, at_fold=at_fold)
-                finally:
-                    self._transient_start = None
+                lam = self._try_track(a, omega, V, predict=False, at_fold=at_fold,
+                                       interpolated=self._interpolate(s))
             if lam is None:
                 if not self.dense_allowed:
                     self.n_skipped += 1
@@ -739,21 +736,19 @@ class HillTracker:
         the harmonic family of each (``fam``, in the order of ``lam``) when this orbit's Hill matrix splits into the
         two families (:attr:`Floquet.families`)."""
         T = 2 * np.pi / omega
+        split = fam is not None and self._families is not None and len(fam) == len(lam)
+
+        def families(ex):  # the record's exponents are lam reordered (by decreasing |mu|): each one's index in lam
+            where = np.argmax(ex[:, None] == np.asarray(lam, dtype=complex)[None, :], axis=1)
+            return np.asarray(fam, dtype=np.int8)[where]
+
         if not self._compiled:
             fl = from_exponents(lam, T, "hill")
-        else:
-            mu, trivial, ex, mu_max = _compiled_from_exponents(lam, T)
-            fl = Floquet(mu, trivial, "hill", ex)
-            fl.__dict__["mu_max"] = mu_max  # the cached property, computed on the way
-        if fam is None or self._families is None or len(fam) != len(lam):
-            return fl
-        lam = np.asarray(lam, dtype=complex)
-        # the record's exponents are lam reordered (by decreasing |mu|): each one's index in lam, by equality
-        where = np.argmax(fl.exponents[:, None] == lam[None, :], axis=1)
-        out = replace(fl, families=np.asarray(fam, dtype=np.int8)[where])
-        if "mu_max" in fl.__dict__:
-            out.__dict__["mu_max"] = fl.__dict__["mu_max"]
-        return out
+            return replace(fl, families=families(fl.exponents)) if split else fl
+        mu, trivial, ex, mu_max = _compiled_from_exponents(lam, T)
+        fl = Floquet(mu, trivial, "hill", ex, families(ex) if split else None)
+        fl.__dict__["mu_max"] = mu_max  # the cached property, computed on the way
+        return fl
 
     @property
     def hill_rows(self) -> int:
@@ -1088,17 +1083,17 @@ class HillTracker:
         for i in ii[ok].tolist():
             done[i] = True
 
-    def _track(self, a, omega, V, symmetric: bool = True, predict: bool = True, at_fold: bool = False):
+    def _track(self, a, omega, V, symmetric: bool = True, predict: bool = True, at_fold: bool = False, interpolated=None):
         # the same track, compiled (flutterlab.stability._hill_track.track), where its blocks are small: always, or at
         # the symmetric orbits (the setup says which; it is cached, and the track asks for the same pieces)
         if self._compiled:
             if not self._compiled_full:
                 self._setup(a, omega, V)
             if self._compiled_full or self._families is not None:
-                return _compiled_track(self, a, omega, V, symmetric, predict, at_fold)
+                return _compiled_track(self, a, omega, V, symmetric, predict, at_fold, interpolated)
         TG, base, Cm, Bm, liou = self._setup(a, omega, V)
         start = self._lam
-        pred = self._predict() if predict else self._transient_start
+        pred = self._predict() if predict else interpolated  # a transient point's start (_interpolate), or None
         if pred is not None:  # root by root: an extrapolation that moves a root far is not trusted
             lam = [complex(q if abs(q - z) < 0.1 * omega else z) for q, z in zip(pred, start)]
         else:
