@@ -1145,7 +1145,12 @@ def eig_continue(Q_, nu_prev_, Phi_prev_):
     Each pair solves ``(Q - nu I) phi = 0`` with ``w^T phi = 1``, ``w = conj(phi_prev) / |phi_prev|^2``, by Newton on the
     bordered (n+1)-square system; from the previous speed's pair it converges quadratically.  The Hill tracker needs
     the eigenvalues and the products ``E_v Phi`` and ``Phi^-1 q_n``, which do not depend on how each eigenvector is
-    scaled."""
+    scaled.
+
+    A pair whose start is the exact complex conjugate of an earlier pair's (as LAPACK gives them for a real matrix, and
+    as this continuation keeps them) is that pair's conjugate: every operation of the iteration commutes with complex
+    conjugation (products, quotients, |.|, the pivots by |Re| + |Im|), so iterating it would give those bits again.
+    On the rig (two complex pairs and two real eigenvalues) this saves a third of the work."""
     cdef const double[:, ::1] Q = np.ascontiguousarray(Q_, dtype=float)
     cdef const double complex[::1] nu_prev = np.ascontiguousarray(nu_prev_, dtype=complex)
     cdef const double complex[:, ::1] Pp = np.ascontiguousarray(Phi_prev_, dtype=complex)
@@ -1161,10 +1166,29 @@ def eig_continue(Q_, nu_prev_, Phi_prev_):
     cdef double complex* phi = <double complex*> malloc(n * sizeof(double complex))
     cdef double complex* w = <double complex*> malloc(n * sizeof(double complex))
     cdef int* piv = <int*> malloc(nb * sizeof(int))
+    cdef int* mate = <int*> malloc(n * sizeof(int))
     cdef double qnorm = 0.0, colsum, pn, res, scale = 0.0, dmin
     cdef double complex lam, acc
-    cdef bint ok = True, conv
+    cdef bint ok = True, conv, same
+    if not (A and b and phi and w and piv and mate):
+        free(A); free(b); free(phi); free(w); free(piv); free(mate)
+        raise MemoryError()
     try:
+        # mate[e]: the earlier pair whose start is the exact conjugate of pair e's, or -1
+        for e in range(n):
+            mate[e] = -1
+            if nu_prev[e].imag == 0.0:
+                continue
+            for j in range(e):
+                if mate[j] < 0 and nu_prev[j] == nu_prev[e].conjugate():
+                    same = True
+                    for i in range(n):
+                        if Pp[i, j] != Pp[i, e].conjugate():
+                            same = False
+                            break
+                    if same:
+                        mate[e] = j
+                        break
         for j in range(n):
             colsum = 0.0
             for i in range(n):
@@ -1172,6 +1196,11 @@ def eig_continue(Q_, nu_prev_, Phi_prev_):
             if colsum > qnorm:
                 qnorm = colsum
         for e in range(n):
+            if mate[e] >= 0:  # the conjugate of an earlier pair, already continued
+                nu[e] = nu[mate[e]].conjugate()
+                for i in range(n):
+                    Phi[i, e] = Phi[i, mate[e]].conjugate()
+                continue
             lam = nu_prev[e]
             pn = 0.0
             for i in range(n):
@@ -1237,7 +1266,7 @@ def eig_continue(Q_, nu_prev_, Phi_prev_):
                     if cabs(nu[i] - nu[j]) <= dmin:
                         ok = False
     finally:
-        free(A); free(b); free(phi); free(w); free(piv)
+        free(A); free(b); free(phi); free(w); free(piv); free(mate)
     if not ok:
         return None
     return nu_, Phi_
