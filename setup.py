@@ -19,7 +19,8 @@ else:
         [Extension("flutterlab.hbm._corrector", ["src/flutterlab/hbm/_corrector.pyx"],
                    extra_compile_args=COMPILE_ARGS, optional=True),
          Extension("flutterlab.stability._hill_track", ["src/flutterlab/stability/_hill_track.pyx"],
-                   extra_compile_args=COMPILE_ARGS, optional=True)],
+                   extra_compile_args=COMPILE_ARGS, optional=True),
+         Extension("flutterlab._scan", ["src/flutterlab/_scan.pyx"], extra_compile_args=COMPILE_ARGS, optional=True)],
         language_level=3,
     )
 

@@ -8,6 +8,7 @@ to 1e-8 m/s.
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -214,3 +215,44 @@ def test_first_flutter_raises_when_none_in_range():
     assert la.flutter == [] and la.onsets == []
     with pytest.raises(NoHopfError, match="no flutter"):
         la.first_flutter()
+
+
+def _python_track_list(Vs, raws):
+    """The scan's tracking without the compiled rows (flutterlab.linear._track_list's numpy loop)."""
+    import flutterlab.linear as lin
+
+    saved, lin._track_rows = lin._track_rows, None
+    try:
+        return lin._track_list(Vs, raws)
+    finally:
+        lin._track_rows = saved
+
+
+def test_the_compiled_scan_tracking_is_the_numpy_one_bit_for_bit():
+    """flutterlab._scan.track_rows (the common case of the speed scan's eigenvalue tracking) gives the numpy loop's
+    ordering exactly: on the rig, TR9 and the quasi-steady aerofoil over their scans (with uneven steps), and on
+    eigenvalues that cross (the nearest ones are then not a permutation and the optimal assignment decides) or are not
+    finite (refused on both paths)."""
+    import flutterlab.linear as lin
+    from flutterlab.models.modelfile import load_model
+
+    if lin._track_rows is None:
+        pytest.skip("compiled kernels not built")
+    example = Path(__file__).resolve().parents[1] / "assets" / "example_model.toml"
+    rng = np.random.default_rng(3)
+    for sys_, v_max in ((get_model("rig-cfg1-lee"), 22.0), (get_model("tr9"), 450.0), (load_model(example), 60.0)):
+        Vs = np.sort(np.concatenate([[0.0, v_max], rng.uniform(0.0, v_max, 150)])).tolist()
+        raws = np.linalg.eigvals(lin._Q_stack(sys_, np.array(Vs)))
+        got = lin._track_list(Vs, raws)
+        assert np.array_equal(got, _python_track_list(Vs, raws))
+        assert not np.array_equal(got, raws)  # the tracking reorders
+    # two eigenvalues that pass each other: at the crossing both predictions are nearest to one of them
+    Vs = np.linspace(0.0, 1.0, 41).tolist()
+    raws = [np.array([complex(v, 1.0), complex(1.0 - v, 1.0), -2.0 + 0.0j])[rng.permutation(3)] for v in Vs]
+    got = lin._track_list(Vs, raws)
+    assert np.array_equal(got, _python_track_list(Vs, raws))
+    bad = [r.copy() for r in raws]
+    bad[7][1] = complex(np.nan, 0.0)
+    for track in (_python_track_list, lin._track_list):  # both hand the row to the assignment, which refuses it
+        with pytest.raises(ValueError, match="non-finite"):
+            track(Vs, bad)

@@ -41,6 +41,7 @@ Units: V in m/s, eigenvalues in 1/s (rad/s for the imaginary part), ``dRe/dV`` i
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -48,6 +49,13 @@ import numpy as np
 from ._assignment import min_cost_assignment
 from ._roots import illinois_root
 from .errors import NoHopfError, ParameterError, check_finite
+
+try:  # built by `pip install` (setup.py); optional, see flutterlab.hbm.compiled (FLUTTERLAB_PURE_PYTHON=1 turns it off)
+    from ._scan import track_rows as _track_rows
+except ImportError:  # pragma: no cover - an install without a C compiler
+    _track_rows = None
+if os.environ.get("FLUTTERLAB_PURE_PYTHON", "") in ("1", "true", "yes"):
+    _track_rows = None
 
 __all__ = [
     "Crossing",
@@ -628,7 +636,26 @@ def _adaptive_scan(system, v_min, v_max, zero_tol, n_start=7, max_depth=6):
 
 
 def _track_list(Vs, raws) -> np.ndarray:
+    """The eigenvalues ``raws`` (one array per speed of ``Vs``, m/s) in the order of continuity, shape (speeds, 2N): the
+    first speed's sorted by decreasing real, then imaginary part; then at every speed the assignment to the prediction
+    through the last two speeds that is nearest in sum (:func:`_track`).  The common case (each prediction's nearest
+    eigenvalue a different one) runs compiled where it is built (:mod:`flutterlab._scan`, the same bits), the rest
+    here."""
     out = np.empty((len(Vs), raws[0].size), dtype=complex)
+    if _track_rows is not None and len(Vs) > 1:
+        raw = np.ascontiguousarray(np.asarray(raws, dtype=complex))
+        V = np.ascontiguousarray(Vs, dtype=float)
+        lam = raw[0]
+        out[0] = lam[np.lexsort((-lam.imag, -lam.real))]
+        i = 1
+        while i < len(V):
+            i = _track_rows(V, raw, out, i)
+            if i < len(V):  # a row the nearest distances do not order: the optimal assignment
+                pred = out[i - 1] + (out[i - 1] - out[i - 2]) * ((V[i] - V[i - 1]) / (V[i - 1] - V[i - 2])) \
+                    if i >= 2 else out[i - 1]
+                out[i] = _track(out[i - 1], pred, raw[i])
+                i += 1
+        return out
     for i, lam in enumerate(raws):
         if i == 0:
             out[i] = lam[np.lexsort((-lam.imag, -lam.real))]
