@@ -346,8 +346,33 @@ cdef int logderiv(double complex s, const double complex[:, ::1] TG, const doubl
     cdef const double* cbd
     if mm > 9:
         return 1
+    cdef double r0r, r0i, d0r, d0i
     for kk in range(nk):
         k = w.ks[kk]
+        if mm == 1:  # one nonlinear DoF (the rig, the aerofoils): the same sums on scalars
+            r0r = 0.0
+            r0i = 0.0
+            d0r = 0.0
+            d0i = 0.0
+            for i in range(nq):
+                x = s + base[k, i]
+                if x == 0:
+                    return 1
+                x = 1.0 / x
+                tot += x
+                yr = x.real
+                yi = x.imag
+                y2r = yr * yr - yi * yi
+                y2i = 2.0 * yr * yi
+                cr = (<const double*> &w.CB[i])[0]
+                ci = (<const double*> &w.CB[i])[1]
+                r0r += cr * yr - ci * yi
+                r0i += cr * yi + ci * yr
+                d0r -= cr * y2r - ci * y2i
+                d0i -= cr * y2i + ci * y2r
+            w.R[k] = r0r + 1j * r0i
+            w.dR[k] = d0r + 1j * d0i
+            continue
         for a in range(mm):
             Rr[a] = 0.0
             Ri[a] = 0.0
@@ -385,7 +410,17 @@ cdef int logderiv(double complex s, const double complex[:, ::1] TG, const doubl
                 w.fam[nf] = k
                 nf += 1
         Mf = nf * m
-        for p in range(nf):
+        if m == 1:  # one nonlinear DoF: A[p, q] = delta_pq - G_{k_p - k_q} R_{k_q}, the general loop's arithmetic
+            for p in range(nf):
+                tgrow = &TG[w.fam[p], 0]
+                arow = &w.A[p * Mf]
+                for q in range(nf):
+                    j = w.fam[q]
+                    acc = 0
+                    acc += tgrow[j] * w.R[j]
+                    arow[q] = -acc
+                arow[p] += 1.0
+        for p in range(nf if m > 1 else 0):
             for a in range(m):
                 i = w.fam[p] * m + a
                 tgrow = &TG[i, 0]
