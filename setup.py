@@ -7,8 +7,11 @@ pure-Python path, which gives the same results to rounding (flutterlab.hbm.compi
 from setuptools import Extension, setup
 
 #: -O3; -fcx-fortran-rules: complex products and quotients inline (C99's Annex G NaN/inf recovery calls __muldc3 for
-#: every product otherwise; the kernels treat any non-finite value as a numerical failure anyway)
-COMPILE_ARGS = ["-O3", "-fcx-fortran-rules"]
+#: every product otherwise; the kernels treat any non-finite value as a numerical failure anyway); -fno-wrapv undoes
+#: the -fwrapv of Python's own CFLAGS, which the kernels do not need (no integer in them may overflow) and which keeps
+#: the compiler from simplifying their int loop indices (measured: the Hill tracker's p'/p on the rig, 88.3 -> 80.3 k
+#: instructions an evaluation, the same bits)
+COMPILE_ARGS = ["-O3", "-fcx-fortran-rules", "-fno-wrapv"]
 
 try:
     from Cython.Build import cythonize

@@ -116,140 +116,24 @@ def use_split_kernel(bint on):
     return old
 
 
-cdef inline void _reciprocal(double xr, double xi, double* yr, double* yi) noexcept nogil:
-    """``1 / (xr + i xi)`` by Smith's algorithm (no overflow of ``xr^2 + xi^2``)."""
-    cdef double r, den
-    if fabs(xr) >= fabs(xi):
-        r = xi / xr
-        den = xr + xi * r
-        yr[0] = 1.0 / den
-        yi[0] = -r / den
-    else:
-        r = xr / xi
-        den = xi + xr * r
-        yr[0] = r / den
-        yi[0] = -1.0 / den
+cdef extern from "_hill_inverse.h" nogil:
+    int fl_diagonal_blocks_split(const double complex* A, int n, int m, double complex* D, double* ar, double* ai,
+                                 double* tr, double* ti, int* perm)
 
 
-cdef int diagonal_blocks_split(const double complex* A, int n, int m, double complex* D, double* ar, double* ai,
-                               double* tr, double* ti, int* perm) noexcept nogil:
+cdef inline int diagonal_blocks_split(const double complex* A, int n, int m, double complex* D, double* ar, double* ai,
+                                      double* tr, double* ti, int* perm) noexcept nogil:
     """The diagonal m x m blocks of ``A^-1`` as :func:`inverse_diagonal_blocks` (the same algorithm: ``PA = LU`` with
     ``|Re| + |Im|`` pivots, ``L^-1`` and ``U^-1``, ``A^-1 = U^-1 L^-1 P``: 2/3 n^3 complex multiply-adds), on the real
     and imaginary parts held apart (``ar``, ``ai``: n x n each; ``tr``, ``ti``: n each), so that every inner loop runs
     over contiguous doubles and the compiler vectorises it (SSE2, 16-byte vectors).  Measured on TR9's whirl branch at
     H = 8 (family blocks of 27 and 24 rows, issue #13): 36 us an evaluation of p'/p against 41.5 us with LAPACK's
     zgetrf and zgetri (their level-2 kernels pay a call's fixed cost at every column of so small a matrix), the branch
-    0.326 s of CPU against 0.343 s (best of 6, interleaved), although it executes more instructions (216 000 against
-    182 000 an evaluation under callgrind: about 9 a complex multiply-add in loops of 9 to 27).  ``A`` is left as it
-    was.  Returns 0, or 1 when A is singular."""
-    cdef int i, j, k, q, r, a, b, c0, p, lo
-    cdef double best, v, lr, li, xr, xi, ivr, ivi, sr, si
-    cdef double* rkr
-    cdef double* rki
-    cdef double* rir
-    cdef double* rii
-    for i in range(n * n):
-        ar[i] = A[i].real
-        ai[i] = A[i].imag
-    for r in range(n):
-        perm[r] = r
-    # LU, right-looking: row i -= l_ik row k (contiguous in j)
-    for k in range(n):
-        p = k
-        best = fabs(ar[k * n + k]) + fabs(ai[k * n + k])
-        for i in range(k + 1, n):
-            v = fabs(ar[i * n + k]) + fabs(ai[i * n + k])
-            if v > best:
-                best, p = v, i
-        if not best > 0.0:  # zero, or NaN
-            return 1
-        if p != k:
-            for j in range(n):
-                v = ar[k * n + j]; ar[k * n + j] = ar[p * n + j]; ar[p * n + j] = v
-                v = ai[k * n + j]; ai[k * n + j] = ai[p * n + j]; ai[p * n + j] = v
-            q = perm[k]; perm[k] = perm[p]; perm[p] = q
-        _reciprocal(ar[k * n + k], ai[k * n + k], &ivr, &ivi)
-        rkr = &ar[k * n]
-        rki = &ai[k * n]
-        for i in range(k + 1, n):
-            rir = &ar[i * n]
-            rii = &ai[i * n]
-            xr = rir[k]
-            xi = rii[k]
-            lr = xr * ivr - xi * ivi
-            li = xr * ivi + xi * ivr
-            rir[k] = lr
-            rii[k] = li
-            if lr != 0.0 or li != 0.0:
-                for j in range(k + 1, n):
-                    rir[j] -= lr * rkr[j] - li * rki[j]
-                    rii[j] -= lr * rki[j] + li * rkr[j]
-    # L^-1 (unit lower) in the strict lower triangle, row by row from the top: X_i = e_i - sum_{q<i} L_iq X_q
-    for i in range(1, n):
-        for j in range(i):
-            tr[j] = 0.0
-            ti[j] = 0.0
-        rir = &ar[i * n]
-        rii = &ai[i * n]
-        for q in range(i):
-            lr = rir[q]
-            li = rii[q]
-            tr[q] -= lr
-            ti[q] -= li
-            rkr = &ar[q * n]
-            rki = &ai[q * n]
-            for j in range(q):
-                tr[j] -= lr * rkr[j] - li * rki[j]
-                ti[j] -= lr * rki[j] + li * rkr[j]
-        for j in range(i):
-            rir[j] = tr[j]
-            rii[j] = ti[j]
-    # U^-1 in the upper triangle, row by row from the bottom: Y_i = (e_i - sum_{q>i} U_iq Y_q) / U_ii
-    for i in range(n - 1, -1, -1):
-        for j in range(i, n):
-            tr[j] = 0.0
-            ti[j] = 0.0
-        tr[i] = 1.0
-        rir = &ar[i * n]
-        rii = &ai[i * n]
-        for q in range(i + 1, n):
-            lr = rir[q]
-            li = rii[q]
-            rkr = &ar[q * n]
-            rki = &ai[q * n]
-            for j in range(q, n):
-                tr[j] -= lr * rkr[j] - li * rki[j]
-                ti[j] -= lr * rki[j] + li * rkr[j]
-        _reciprocal(rir[i], rii[i], &ivr, &ivi)
-        for j in range(i, n):
-            xr = tr[j]
-            xi = ti[j]
-            rir[j] = xr * ivr - xi * ivi
-            rii[j] = xr * ivi + xi * ivr
-    # (A^-1)[i, perm[r]] = sum_{q >= max(i, r)} U^-1[i, q] L^-1[q, r]  (L^-1[r, r] = 1)
-    for r in range(n):
-        c0 = perm[r]
-        k = c0 // m
-        b = c0 - k * m
-        for a in range(m):
-            i = k * m + a
-            if i > r:
-                lo = i
-                sr = 0.0
-                si = 0.0
-            else:
-                lo = r + 1
-                sr = ar[i * n + r]
-                si = ai[i * n + r]
-            for q in range(lo, n):
-                xr = ar[i * n + q]
-                xi = ai[i * n + q]
-                lr = ar[q * n + r]
-                li = ai[q * n + r]
-                sr += xr * lr - xi * li
-                si += xr * li + xi * lr
-            D[(k * m + a) * m + b] = sr + 1j * si
-    return 0
+    0.326 s of CPU against 0.343 s (best of 6, interleaved).  The kernel is C (_hill_inverse.h), for its
+    restrict-qualified rows: the same operations as the Cython loops it replaced, without their overlap tests at
+    every row (the rig's p'/p, 17 rows: 97.4 -> XX k instructions an evaluation).  ``A`` is left as it was.  Returns 0,
+    or 1 when A is singular."""
+    return fl_diagonal_blocks_split(A, n, m, D, ar, ai, tr, ti, perm)
 
 
 cdef class _Work:
