@@ -131,8 +131,8 @@ cdef inline int diagonal_blocks_split(const double complex* A, int n, int m, dou
     zgetrf and zgetri (their level-2 kernels pay a call's fixed cost at every column of so small a matrix), the branch
     0.326 s of CPU against 0.343 s (best of 6, interleaved).  The kernel is C (_hill_inverse.h), for its
     restrict-qualified rows: the same operations as the Cython loops it replaced, without their overlap tests at
-    every row (the rig's p'/p, 17 rows: 97.4 -> XX k instructions an evaluation).  ``A`` is left as it was.  Returns 0,
-    or 1 when A is singular."""
+    every row (the rig's p'/p, 17 rows: 97.4 -> 88.3 k instructions an evaluation; 80.3 k with setup.py's
+    -fno-wrapv).  ``A`` is left as it was.  Returns 0, or 1 when A is singular."""
     return fl_diagonal_blocks_split(A, n, m, D, ar, ai, tr, ti, perm)
 
 
