@@ -288,3 +288,41 @@ def test_the_lapack_newton_solve_gives_the_loops_branch():
         x, y = np.array([getattr(q, attr) for q in a.points]), np.array([getattr(q, attr) for q in b.points])
         assert np.allclose(x, y, rtol=1e-9, atol=0)
     assert np.allclose([q.mu_max for q in a.points], [q.mu_max for q in b.points], rtol=0, atol=1e-8)
+
+
+def test_the_compiled_prediction_is_the_python_one_with_its_structure_test(monkeypatch):
+    """_hill_track.predict (the compiled track's start: the Lagrange extrapolation of the tracked exponents, then
+    hill_tracking.structure_changed's test in C) equals HillTracker._predict bit for bit at every point of TR9's whirl
+    branch at H = 8, whose pairs split into real exponents and merge again (the test keeps roots at some points)."""
+    from flutterlab.linear import linear_analysis
+    from flutterlab.stability import _hill_track
+
+    kept = []
+    orig = hill_tracking.structure_changed
+
+    def counting(hist, pred):
+        k = orig(hist, pred)
+        kept.append(k)
+        return k
+
+    compared = []
+    orig_track = hill_tracking.HillTracker._track
+
+    def checked(self, a, omega, V, symmetric=True, predict=True, **kw):
+        if predict and self._compiled and self._lam is not None:
+            got = _hill_track.predict(self)
+            want = self._predict()
+            if want is None:
+                assert got is None
+            else:
+                assert np.array_equal(got, want)
+                compared.append(1)
+        return orig_track(self, a, omega, V, symmetric, predict, **kw)
+
+    monkeypatch.setattr(hill_tracking, "structure_changed", counting)
+    monkeypatch.setattr(hill_tracking.HillTracker, "_track", checked)
+    s = get_model("tr9", Kb2=-20.04, Kb3=379.0)
+    on = linear_analysis(s, 150.0, 450.0).onsets
+    br = Continuation(s, 8, "hill", hopf=on[1], v_min=150.0, v_max=350.0, amplitude_max=1.0).run()
+    assert len(br) > 50 and len(compared) > 50
+    assert sum(kept) > 0  # roots whose structure changed were kept at some points

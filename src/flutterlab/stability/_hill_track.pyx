@@ -815,16 +815,41 @@ def predict(tr):
     out_ = np.zeros(n, dtype=complex)
     cdef double complex[::1] out = out_
     cdef const double complex[::1] v
-    for j in range(nn):
-        sj = nodes[j]
-        w = 1.0
-        for k in range(nn):
-            if k != j:
-                w *= (x - <double> nodes[k]) / (sj - <double> nodes[k])
-        v = np.ascontiguousarray(hist[j][1], dtype=complex)
+    # the real-root test of hill_tracking.structure_changed, entry by entry: any_real[i] / all_real[i] over the history
+    cdef unsigned char* any_real = <unsigned char*> malloc(n)
+    cdef unsigned char* all_real = <unsigned char*> malloc(n)
+    cdef bint real_i
+    cdef double complex z
+    if not (any_real and all_real):
+        free(any_real); free(all_real)
+        raise MemoryError()
+    try:
         for i in range(n):
-            out[i] = out[i] + w * v[i]
-    _M.structure_changed(hist, out_)
+            any_real[i] = 0
+            all_real[i] = 1
+        for j in range(nn):
+            sj = nodes[j]
+            w = 1.0
+            for k in range(nn):
+                if k != j:
+                    w *= (x - <double> nodes[k]) / (sj - <double> nodes[k])
+            v = np.ascontiguousarray(hist[j][1], dtype=complex)
+            for i in range(n):
+                z = v[i]
+                out[i] = out[i] + w * z
+                real_i = fabs(z.imag) <= 1e-8 * max(cabs(z), 1.0)
+                if real_i:
+                    any_real[i] = 1
+                else:
+                    all_real[i] = 0
+        # hill_tracking.structure_changed: a root real at some points of the history and complex at others keeps its
+        # last tracked value (the same test, in C)
+        v = np.ascontiguousarray(hist[nn - 1][1], dtype=complex)
+        for i in range(n):
+            if any_real[i] and not all_real[i]:
+                out[i] = v[i]
+    finally:
+        free(any_real); free(all_real)
     return out_
 
 
