@@ -23,6 +23,8 @@ import numpy as np
 
 from libc.math cimport fabs, hypot, isfinite, sqrt
 from libc.stdlib cimport free, malloc
+from libc.string cimport memcpy
+from cpython.buffer cimport PyBUF_C_CONTIGUOUS, PyBUF_WRITABLE, PyBuffer_Release, PyObject_GetBuffer
 
 from ..errors import ConvergenceError
 
@@ -52,19 +54,26 @@ cdef void _dcopy(arr, double* dst) except *:
         dst[i] = v[i]
 
 
-cdef void _dcopy_out(const double* src, arr) except *:
+cdef void _copy_out(const void* src, arr) except *:
+    """Copy a buffer into ``arr``, a new C-contiguous numpy array (of the buffer's size in bytes): through the buffer
+    protocol, without a memoryview (measured: 0.44 against 1.57 us a 64-double array with np.empty, a difference that
+    the dozen arrays of each converged point repeat)."""
+    cdef Py_buffer view
+    PyObject_GetBuffer(arr, &view, PyBUF_WRITABLE | PyBUF_C_CONTIGUOUS)
+    try:
+        memcpy(view.buf, src, view.len)
+    finally:
+        PyBuffer_Release(&view)
+
+
+cdef inline void _dcopy_out(const double* src, arr) except *:
     """Copy a buffer into a new C-contiguous float64 array (of the buffer's size)."""
-    cdef double[::1] v = arr.reshape(-1)
-    cdef Py_ssize_t i
-    for i in range(v.shape[0]):
-        v[i] = src[i]
+    _copy_out(src, arr)
 
 
-cdef void _zcopy_out(const double complex* src, arr) except *:
-    cdef double complex[::1] v = arr.reshape(-1)
-    cdef Py_ssize_t i
-    for i in range(v.shape[0]):
-        v[i] = src[i]
+cdef inline void _zcopy_out(const double complex* src, arr) except *:
+    """Copy a buffer into a new C-contiguous complex128 array (of the buffer's size)."""
+    _copy_out(src, arr)
 
 
 cdef inline double complex _ahat(const double* z, int k, int j, int m) noexcept nogil:
@@ -964,18 +973,20 @@ cdef class Corrector:
 
         Returns ``(z, iterations, J, dF, (Y, W, dW/domega, dW/dV), df_samples, states)`` at the converged point
         (``states``: the full-state coefficients, see :meth:`_result`)."""
+        return self._newton_c(np.array(z0, dtype=float), np.ascontiguousarray(rows, dtype=float),
+                              np.ascontiguousarray(zeta_prev, dtype=float), np.ascontiguousarray(offset, dtype=float),
+                              np.ascontiguousarray(sc, dtype=float), np.ascontiguousarray(jfac, dtype=float),
+                              np.ascontiguousarray(rfac, dtype=float), tol, max_iter)
+
+    cdef _newton_c(self, z_, const double[:, ::1] rw, const double[::1] zp, const double[::1] off,
+                   const double[::1] scv, const double[:, ::1] jf, const double[::1] rf, double tol, int max_iter):
+        """:meth:`newton` on typed arguments (``z_`` a new float64 array, changed in place and returned): what
+        :meth:`correct` calls, without converting its arrays again."""
         cdef int M = self.M, N2 = self.M + 2
         cdef int i, j, it, info
         cdef double nrm, prev_norm = math.inf, bmax, s, tot
-        z_ = np.array(z0, dtype=float)
         cdef double[::1] zv = z_
         cdef double* z = &zv[0]
-        cdef const double[:, ::1] rw = np.ascontiguousarray(rows, dtype=float)
-        cdef const double[::1] zp = np.ascontiguousarray(zeta_prev, dtype=float)
-        cdef const double[::1] off = np.ascontiguousarray(offset, dtype=float)
-        cdef const double[::1] scv = np.ascontiguousarray(sc, dtype=float)
-        cdef const double[:, ::1] jf = np.ascontiguousarray(jfac, dtype=float)
-        cdef const double[::1] rf = np.ascontiguousarray(rfac, dtype=float)
         cdef double* A = self.A
         cdef double* b = self.bv
         cdef double* J = self.J
@@ -1094,15 +1105,17 @@ cdef class Corrector:
                 rows[0, i] /= nrm
         for i in range(N2):
             rows[1, i] = td[i]
-        offset = np.array([0.0, sigma])
+        cdef const double[::1] off = np.array([0.0, sigma])
+        cdef const double[:, ::1] jf = np.ascontiguousarray(jfac, dtype=float)
+        cdef const double[::1] rf = np.ascontiguousarray(rfac, dtype=float)
         if z_pred_ is not None:
             try:
-                out = self.newton(z_pred_, rows_, zeta_prev_, offset, sc, jfac, rfac, tol, max_iter)
-                return out + (self.tangent(out[2], jfac, rows_[0], t_dir),)
+                out = self._newton_c(z_pred_, rows, zeta_prev, off, scv, jf, rf, tol, max_iter)
+                return out + (self._tangent_c(self.J, jf, &rows[0, 0], &td[0]),)
             except ConvergenceError:
                 pass
-        out = self.newton(z_tan_, rows_, zeta_prev_, offset, sc, jfac, rfac, tol, max_iter)
-        return out + (self.tangent(out[2], jfac, rows_[0], t_dir),)
+        out = self._newton_c(z_tan_, rows, zeta_prev, off, scv, jf, rf, tol, max_iter)
+        return out + (self._tangent_c(self.J, jf, &rows[0, 0], &td[0]),)
 
     cdef _result(self, z_, int it):
         """The converged point's record (numpy copies of the buffers), with its full-state coefficients
@@ -1140,18 +1153,24 @@ cdef class Corrector:
 
     def tangent(self, J, jfac, phase_row, t_prev):
         """Unit tangent: ``[J jfac; phase_row; t_prev] t = e_last``, normalised (as :meth:`Continuation._tangent`)."""
-        cdef int M = self.M, N2 = self.M + 2, i, j, info
         cdef const double[:, ::1] Jv = np.ascontiguousarray(J, dtype=float)
-        cdef const double[:, ::1] jf = np.ascontiguousarray(jfac, dtype=float)
         cdef const double[::1] ph = np.ascontiguousarray(phase_row, dtype=float)
         cdef const double[::1] tp = np.ascontiguousarray(t_prev, dtype=float)
+        if Jv.shape[0] != self.M or Jv.shape[1] != self.M + 2 or ph.shape[0] != self.M + 2 or tp.shape[0] != self.M + 2:
+            raise ValueError("tangent: J must be (M, M + 2), phase_row and t_prev (M + 2,)")
+        return self._tangent_c(&Jv[0, 0], np.ascontiguousarray(jfac, dtype=float), &ph[0], &tp[0])
+
+    cdef _tangent_c(self, const double* Jv, const double[:, ::1] jf, const double* ph, const double* tp):
+        """:meth:`tangent` on C arrays (``Jv`` M x (M + 2) row-major; ``ph``, ``tp`` M + 2): :meth:`correct` passes
+        the converged residual's own Jacobian buffer, of which the point's ``J`` is the copy."""
+        cdef int M = self.M, N2 = self.M + 2, i, j, info
         cdef double* A = self.A
         t_ = np.zeros(N2)
         cdef double[::1] t = t_
         cdef double tot = 0.0, nrm = 0.0
         for i in range(M):
             for j in range(N2):
-                A[i * N2 + j] = Jv[i, j] * jf[i, j]
+                A[i * N2 + j] = Jv[i * N2 + j] * jf[i, j]
                 tot += A[i * N2 + j]
         for j in range(N2):
             A[M * N2 + j] = ph[j]
