@@ -528,7 +528,7 @@ cdef bint deep(list lam, const unsigned char* done, const double* last, int n, d
     return True
 
 
-def iterate(list lam, int fixed, list evaluate, set real, list mirror, TG, base, Cm, Bm, double omega,
+cdef tuple iterate(list lam, int fixed, list evaluate, set real, list mirror, TG, base, Cm, Bm, double omega,
             double tol_abs, int max_iter, bint stall, bint loose, bint split_pairs, bint merge_reals,
             int stall_after, double stall_ratio, double rescue_mu, double deep_mu, double fold_near=0.0,
             bint split=False, int n_copies=1, fam=None, bint give_up=True, double deep_tol=1.0, bint lapack=False):
