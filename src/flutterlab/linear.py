@@ -40,6 +40,7 @@ Units: V in m/s, eigenvalues in 1/s (rad/s for the imaginary part), ``dRe/dV`` i
 
 from __future__ import annotations
 
+import cmath
 import math
 import os
 from dataclasses import dataclass, field
@@ -362,6 +363,24 @@ def eig_left_right(A: np.ndarray):
     return w, vl, vr.astype(complex, copy=False)
 
 
+try:  # numpy's geev kernel for eigenvalues, the gufunc behind np.linalg.eigvals
+    from numpy.linalg._umath_linalg import eigvals as _geev_eigvals
+except ImportError:  # pragma: no cover - another numpy layout: np.linalg.eigvals
+    _geev_eigvals = None
+
+
+def _eigvals(Q: np.ndarray) -> np.ndarray:
+    """Eigenvalues of a real matrix (complex), as ``np.linalg.eigvals`` computes them, without its wrapper's checks
+    for a finite float64 matrix (the refinement of a crossing asks at every trial: 33 against 52 us at the rig's 6
+    states).  Anything else, or a result that is not finite (geev did not converge), goes through
+    ``np.linalg.eigvals``, which raises ``LinAlgError`` where it should."""
+    if _geev_eigvals is not None and Q.dtype == np.float64 and Q.ndim == 2 and math.isfinite(float(Q.sum())):
+        lam = _geev_eigvals(Q, signature="d->D")
+        if cmath.isfinite(complex(lam.sum())):
+            return lam
+    return np.linalg.eigvals(Q).astype(complex, copy=False)
+
+
 def _nearest(lam: np.ndarray, target: complex, upper: bool) -> complex:
     cand = lam[lam.imag > 0] if upper and np.any(lam.imag > 0) else lam
     return complex(cand[np.argmin(np.abs(cand - target))])
@@ -400,7 +419,7 @@ def _refine(system, kind, Va, Vb, la, lb, tol, direction) -> Crossing:
     def lam_at(V):
         s = (V - Va) / (Vb - Va)
         target = la + s * (lb - la)
-        return _nearest(np.linalg.eigvals(system.Q(V)), target, upper)
+        return _nearest(_eigvals(system.Q(V)), target, upper)
 
     fa, fb = la.real, lb.real
     if fa == 0.0:
@@ -456,6 +475,24 @@ def _sign_changes(re: np.ndarray, zero: np.ndarray, max_gap: int = 2, neutral: n
             out.append((last, k))
         last = k
     return out
+
+
+def _two_norms_where_needed(Qs, lam, zero_tol, neutral_tol):
+    """``||Q(V)||_2`` (1/s) of the stack ``Qs`` at the speeds where the structural-zero or the neutral threshold could
+    depend on it, and the Frobenius norm, an upper bound, elsewhere: there every eigenvalue ``lam`` is above both
+    thresholds even with the bound (raised by 1e-12 for its rounding), so it is above them with the 2-norm as well, and
+    the masks built from these norms are those built from the 2-norms at every speed.  The 2-norm is an SVD a speed
+    (0.7 ms of the rig's 6.5 ms scan), the bound one pass over the matrices."""
+    fro = np.sqrt(np.einsum("vij,vij->v", Qs, Qs))
+    big = np.maximum(1.0, fro * (1.0 + 1e-12))[:, None]
+    alam = np.abs(lam)
+    could = (alam < zero_tol * big) | (np.abs(lam.real) <= np.maximum(neutral_tol * alam,
+                                                                      100 * np.finfo(float).eps * big))
+    need = np.flatnonzero(could.any(axis=1) | ~np.isfinite(fro))
+    norms = fro
+    if need.size:
+        norms[need] = np.linalg.norm(Qs[need], 2, axis=(1, 2))
+    return norms
 
 
 def _neutral_mask(Vs, lam, zero, norms, neutral_tol):
@@ -731,7 +768,7 @@ def linear_analysis(
             Vs[-1] = v_max
         Qs = _Q_stack(system, Vs)
         lam = _tracked_eigenvalues(system, Vs, Qs)
-        norms = np.linalg.norm(Qs, 2, axis=(1, 2))
+        norms = _two_norms_where_needed(Qs, lam, zero_tol, neutral_tol)
         zero = np.abs(lam) < zero_tol * np.maximum(1.0, norms)[:, None]
         del Qs
         refine = _refine
