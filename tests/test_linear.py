@@ -256,3 +256,42 @@ def test_the_compiled_scan_tracking_is_the_numpy_one_bit_for_bit():
     for track in (_python_track_list, lin._track_list):  # both hand the row to the assignment, which refuses it
         with pytest.raises(ValueError, match="non-finite"):
             track(Vs, bad)
+
+
+def test_the_scan_masks_from_the_norms_where_needed_are_those_of_the_two_norms():
+    """linear._two_norms_where_needed (the SVD only where a threshold could depend on it) gives the structural-zero
+    and neutral masks of the 2-norms at every speed, on models with structural zeros (freeplay), undamped samples
+    (V = 0) and neither; the helper's eigenvalues are np.linalg.eigvals' bit for bit, and a non-finite matrix is
+    refused as there."""
+    import flutterlab.linear as lin
+
+    for name, v_max in (("aerofoil-r1-freeplay", 60.0), ("rig-cfg1-lee", 22.0), ("tr9", 450.0), ("rig-cfg2-lee-2dof", 40.0)):
+        sys_ = get_model(name)
+        Vs = np.linspace(0.0, v_max, 121)
+        Qs = lin._Q_stack(sys_, Vs)
+        lam = lin._tracked_eigenvalues(sys_, Vs, Qs)
+        masks = []
+        for norms in (np.linalg.norm(Qs, 2, axis=(1, 2)), lin._two_norms_where_needed(Qs, lam, lin.ZERO_TOL,
+                                                                                        lin.NEUTRAL_TOL)):
+            zero = np.abs(lam) < lin.ZERO_TOL * np.maximum(1.0, norms)[:, None]
+            masks.append((zero, lin._neutral_mask(Vs, lam, zero, norms, lin.NEUTRAL_TOL)))
+        assert np.array_equal(masks[0][0], masks[1][0]) and np.array_equal(masks[0][1], masks[1][1])
+        Q = sys_.Q(0.5 * v_max)
+        assert np.array_equal(lin._eigvals(Q), np.linalg.eigvals(Q).astype(complex))
+    # synthetic speeds with an undamped pair (neutral), a structural zero and damped modes, at several scales of Q
+    rng = np.random.default_rng(5)
+    Qs = []
+    for v in np.linspace(0.1, 3.0, 30):
+        k = 10.0 ** rng.uniform(-3, 6)
+        Qs.append(np.array([[0.0, 1.0, 0, 0, 0], [-k, 0.0, 0, 0, 0], [0, 0, 0.0, 0, 0], [0, 0, 0, -v, 1.0],
+                            [0, 0, 0, -1.0, -v]]))
+    Qs = np.array(Qs)
+    lam = np.linalg.eigvals(Qs)
+    got, want = lin._two_norms_where_needed(Qs, lam, lin.ZERO_TOL, lin.NEUTRAL_TOL), np.linalg.norm(Qs, 2, axis=(1, 2))
+    for norms in (got, want):
+        zero = np.abs(lam) < lin.ZERO_TOL * np.maximum(1.0, norms)[:, None]
+        masks.append((zero, lin._neutral_mask(None, lam, zero, norms, lin.NEUTRAL_TOL)))
+    assert masks[-1][0].any() and masks[-1][1].any()  # the synthetic speeds exercise both thresholds
+    assert np.array_equal(masks[-1][0], masks[-2][0]) and np.array_equal(masks[-1][1], masks[-2][1])
+    with pytest.raises(np.linalg.LinAlgError):
+        lin._eigvals(np.array([[1.0, np.nan], [0.0, 1.0]]))
