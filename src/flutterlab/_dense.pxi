@@ -5,11 +5,26 @@
 #
 # Needs from libc.math: fabs, hypot, isfinite.
 
+from libc.string cimport memcpy
+from cpython.buffer cimport PyBUF_C_CONTIGUOUS, PyBUF_WRITABLE, PyBuffer_Release, PyObject_GetBuffer
+
 #: matrices of at least this many rows are factorised by LAPACK when it is set (set_lapack): measured under callgrind,
 #: a 27-row complex inverse 215 000 instructions against 363 000 for the loops, a 53-row real solve 231 000 against
 #: 682 000; the rig's 17-row blocks keep the loops (the call's fixed cost)
 cdef enum:
     LAPACK_MIN_ROWS = 20
+
+
+cdef void _copy_out(const void* src, arr) except *:
+    """Copy a buffer into ``arr``, a new C-contiguous numpy array (of the buffer's size in bytes): through the buffer
+    protocol, without a memoryview (measured: 0.44 against 1.57 us a 64-double array with np.empty, a difference that
+    the dozen arrays of each converged point repeat)."""
+    cdef Py_buffer view
+    PyObject_GetBuffer(arr, &view, PyBUF_WRITABLE | PyBUF_C_CONTIGUOUS)
+    try:
+        memcpy(view.buf, src, view.len)
+    finally:
+        PyBuffer_Release(&view)
 
 
 cdef inline double cabs(double complex x) noexcept nogil:

@@ -23,8 +23,6 @@ import numpy as np
 
 from libc.math cimport fabs, hypot, isfinite, sqrt
 from libc.stdlib cimport free, malloc
-from libc.string cimport memcpy
-from cpython.buffer cimport PyBUF_C_CONTIGUOUS, PyBUF_WRITABLE, PyBuffer_Release, PyObject_GetBuffer
 
 from ..errors import ConvergenceError
 
@@ -52,18 +50,6 @@ cdef void _dcopy(arr, double* dst) except *:
     cdef Py_ssize_t i
     for i in range(v.shape[0]):
         dst[i] = v[i]
-
-
-cdef void _copy_out(const void* src, arr) except *:
-    """Copy a buffer into ``arr``, a new C-contiguous numpy array (of the buffer's size in bytes): through the buffer
-    protocol, without a memoryview (measured: 0.44 against 1.57 us a 64-double array with np.empty, a difference that
-    the dozen arrays of each converged point repeat)."""
-    cdef Py_buffer view
-    PyObject_GetBuffer(arr, &view, PyBUF_WRITABLE | PyBUF_C_CONTIGUOUS)
-    try:
-        memcpy(view.buf, src, view.len)
-    finally:
-        PyBuffer_Release(&view)
 
 
 cdef inline void _dcopy_out(const double* src, arr) except *:

@@ -425,50 +425,50 @@ def setup(df_, Q_, qn_, nu_, Phi_, nl_rows_, fourier_, double omega, int H, doub
     cdef int m = df.shape[0], nt = df.shape[2], n = Q.shape[0], K = 2 * H + 1, L = 4 * H + 1
     cdef int M = m * K, a, b, l, t, k, j, i
     cdef double complex acc
-    G_ = np.empty((L, m, m), dtype=complex)
-    cdef double complex[:, :, ::1] G = G_
-    for l in range(L):
-        for a in range(m):
-            for b in range(m):
-                acc = 0
-                for t in range(nt):
-                    acc += F[l, t] * df[a, b, t]
-                G[l, a, b] = acc
-    cdef double big = 0.0, odd = 0.0, g
-    for l in range(L):
-        for a in range(m):
-            for b in range(m):
-                g = cabs(G[l, a, b])
-                if g > big:
-                    big = g
-                if (l & 1) and g > odd:  # l - 2H odd
-                    odd = g
-    cdef bint split = sym_tol >= 0.0 and odd <= sym_tol * big
-    if split:
-        for l in range(1, L, 2):
-            for a in range(m):
-                for b in range(m):
-                    G[l, a, b] = 0
-    TG_ = np.empty((M, M), dtype=complex)
-    cdef double complex[:, ::1] TG = TG_
-    for k in range(K):
-        for j in range(K):
-            for a in range(m):
-                for b in range(m):
-                    TG[k * m + a, j * m + b] = G[k - j + 2 * H, a, b]
-    Cm_ = np.empty((m, n), dtype=complex)
-    cdef double complex[:, ::1] Cm = Cm_
-    for a in range(m):
-        for i in range(n):
-            Cm[a, i] = Phi[rows[a], i]
-    # Bm = Phi^-1 q_n: LU of Phi (partial pivoting), m solves
+    # the pieces in C buffers, copied into their arrays at the end (_copy_out: no memoryview of a new array)
+    cdef double complex* G = <double complex*> malloc(L * m * m * sizeof(double complex))  # (L, m, m)
+    cdef double complex* TG = <double complex*> malloc(M * M * sizeof(double complex))
+    cdef double complex* Cm = <double complex*> malloc(m * n * sizeof(double complex))
+    cdef double complex* Bm = <double complex*> malloc(n * m * sizeof(double complex))
+    cdef double complex* base = <double complex*> malloc(K * n * sizeof(double complex))
     cdef double complex* LU = <double complex*> malloc(n * n * sizeof(double complex))
     cdef double complex* x = <double complex*> malloc(n * sizeof(double complex))
     cdef int* piv = <int*> malloc(n * sizeof(int))
-    Bm_ = np.empty((n, m), dtype=complex)
-    cdef double complex[:, ::1] Bm = Bm_
-    cdef bint singular = False
+    cdef double big = 0.0, odd = 0.0, g, liou = 0.0
+    cdef bint split = False, singular = False
     try:
+        if not (G and TG and Cm and Bm and base and LU and x and piv):
+            raise MemoryError()
+        for l in range(L):
+            for a in range(m):
+                for b in range(m):
+                    acc = 0
+                    for t in range(nt):
+                        acc += F[l, t] * df[a, b, t]
+                    G[(l * m + a) * m + b] = acc
+        for l in range(L):
+            for a in range(m):
+                for b in range(m):
+                    g = cabs(G[(l * m + a) * m + b])
+                    if g > big:
+                        big = g
+                    if (l & 1) and g > odd:  # l - 2H odd
+                        odd = g
+        split = sym_tol >= 0.0 and odd <= sym_tol * big
+        if split:
+            for l in range(1, L, 2):
+                for a in range(m):
+                    for b in range(m):
+                        G[(l * m + a) * m + b] = 0
+        for k in range(K):
+            for j in range(K):
+                for a in range(m):
+                    for b in range(m):
+                        TG[(k * m + a) * M + j * m + b] = G[((k - j + 2 * H) * m + a) * m + b]
+        for a in range(m):
+            for i in range(n):
+                Cm[a * n + i] = Phi[rows[a], i]
+        # Bm = Phi^-1 q_n: LU of Phi (partial pivoting), m solves
         for i in range(n):
             for j in range(n):
                 LU[i * n + j] = Phi[i, j]
@@ -479,22 +479,27 @@ def setup(df_, Q_, qn_, nu_, Phi_, nl_rows_, fourier_, double omega, int H, doub
                     x[i] = qn[i, b]
                 lu_solve_complex(LU, n, piv, x)
                 for i in range(n):
-                    Bm[i, b] = x[i]
+                    Bm[i * m + b] = x[i]
+            for i in range(n):
+                liou += Q[i, i]
+            for a in range(m):
+                for b in range(m):
+                    liou += G[(2 * H * m + a) * m + b].real * qn[rows[b], a]
+            for k in range(K):
+                for i in range(n):
+                    base[k * n + i] = 1j * omega * (k - H) - nu[i]
+            TG_ = np.empty((M, M), dtype=complex)
+            Cm_ = np.empty((m, n), dtype=complex)
+            Bm_ = np.empty((n, m), dtype=complex)
+            base_ = np.empty((K, n), dtype=complex)
+            _copy_out(TG, TG_)
+            _copy_out(Cm, Cm_)
+            _copy_out(Bm, Bm_)
+            _copy_out(base, base_)
     finally:
-        free(LU); free(x); free(piv)
+        free(G); free(TG); free(Cm); free(Bm); free(base); free(LU); free(x); free(piv)
     if singular:
         raise np.linalg.LinAlgError("Q(V) is not diagonalisable")
-    cdef double liou = 0.0
-    for i in range(n):
-        liou += Q[i, i]
-    for a in range(m):
-        for b in range(m):
-            liou += G[2 * H, a, b].real * qn[rows[b], a]
-    base_ = np.empty((K, n), dtype=complex)
-    cdef double complex[:, ::1] base = base_
-    for k in range(K):
-        for i in range(n):
-            base[k, i] = 1j * omega * (k - H) - nu[i]
     return TG_, base_, Cm_, Bm_, liou, split
 
 
