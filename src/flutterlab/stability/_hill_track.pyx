@@ -1106,10 +1106,9 @@ def eig_continue(Q_, nu_prev_, Phi_prev_):
     cdef int n = Q.shape[0], nb = n + 1, e, it, i, j
     if nu_prev.shape[0] != n or Pp.shape[0] != n or Pp.shape[1] != n:
         return None
-    nu_ = np.empty(n, dtype=complex)
-    Phi_ = np.empty((n, n), dtype=complex)
-    cdef double complex[::1] nu = nu_
-    cdef double complex[:, ::1] Phi = Phi_
+    # the pairs in C buffers, copied into their arrays when they all converged (_copy_out)
+    cdef double complex* nu = <double complex*> malloc(n * sizeof(double complex))
+    cdef double complex* Phi = <double complex*> malloc(n * n * sizeof(double complex))
     cdef double complex* A = <double complex*> malloc(nb * nb * sizeof(double complex))
     cdef double complex* b = <double complex*> malloc(nb * sizeof(double complex))
     cdef double complex* phi = <double complex*> malloc(n * sizeof(double complex))
@@ -1119,8 +1118,8 @@ def eig_continue(Q_, nu_prev_, Phi_prev_):
     cdef double qnorm = 0.0, colsum, pn, res, scale = 0.0, dmin
     cdef double complex lam, acc
     cdef bint ok = True, conv, same
-    if not (A and b and phi and w and piv and mate):
-        free(A); free(b); free(phi); free(w); free(piv); free(mate)
+    if not (A and b and phi and w and piv and mate and nu and Phi):
+        free(A); free(b); free(phi); free(w); free(piv); free(mate); free(nu); free(Phi)
         raise MemoryError()
     try:
         # mate[e]: the earlier pair whose start is the exact conjugate of pair e's, or -1
@@ -1148,7 +1147,7 @@ def eig_continue(Q_, nu_prev_, Phi_prev_):
             if mate[e] >= 0:  # the conjugate of an earlier pair, already continued
                 nu[e] = nu[mate[e]].conjugate()
                 for i in range(n):
-                    Phi[i, e] = Phi[i, mate[e]].conjugate()
+                    Phi[i * n + e] = Phi[i * n + mate[e]].conjugate()
                 continue
             lam = nu_prev[e]
             pn = 0.0
@@ -1206,7 +1205,7 @@ def eig_continue(Q_, nu_prev_, Phi_prev_):
                 break
             nu[e] = lam
             for i in range(n):
-                Phi[i, e] = phi[i]
+                Phi[i * n + e] = phi[i]
             scale = max(scale, cabs(lam))
         if ok:  # distinct eigenvalues: the n pairs are the whole spectrum
             dmin = 1e-8 * max(scale, qnorm, 1e-300)
@@ -1214,8 +1213,13 @@ def eig_continue(Q_, nu_prev_, Phi_prev_):
                 for j in range(i + 1, n):
                     if cabs(nu[i] - nu[j]) <= dmin:
                         ok = False
+        if ok:
+            nu_ = np.empty(n, dtype=complex)
+            Phi_ = np.empty((n, n), dtype=complex)
+            _copy_out(nu, nu_)
+            _copy_out(Phi, Phi_)
     finally:
-        free(A); free(b); free(phi); free(w); free(piv); free(mate)
+        free(A); free(b); free(phi); free(w); free(piv); free(mate); free(nu); free(Phi)
     if not ok:
         return None
     return nu_, Phi_
