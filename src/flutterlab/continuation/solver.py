@@ -689,7 +689,7 @@ class Continuation:
             if self._ring is None:
                 self._ring = (np.zeros(4), np.zeros((4, state.z.size)))
             nodes, values = self._ring
-            nodes[:-1], values[:-1] = nodes[1:].copy(), values[1:].copy()
+            nodes[:-1], values[:-1] = nodes[1:], values[1:]  # (numpy buffers an overlapping assignment)
             nodes[-1], values[-1] = state.s, state.z
         self.branch.points.append(pt)
         if self.progress is not None:  # the engine's convention: progress(fraction, message)
@@ -747,7 +747,8 @@ class Continuation:
             new_pt = self._make_point(new)
             # special points inside the step (refined points are inserted before the new one)
             specials = []
-            if o.locate_folds and np.sign(st.t[M + 1]) != np.sign(new.t[M + 1]) and st.t[M + 1] != 0:
+            tv0, tv1 = float(st.t[M + 1]), float(new.t[M + 1])
+            if o.locate_folds and (tv0 > 0.0) - (tv0 < 0.0) != (tv1 > 0.0) - (tv1 < 0.0) and tv0 != 0:  # np.sign's
                 fold, _ = self._refine(st, ds, lambda s_, pt_: s_.t[M + 1], st.t[M + 1], new.t[M + 1], g_tol=1e-9)
                 if fold is not None:
                     fpt = self._make_point(fold, "fold")
