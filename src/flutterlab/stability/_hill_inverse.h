@@ -18,6 +18,17 @@
 #include <complex.h>
 #include <math.h>
 
+/* GCC on x86-64 Linux: an AVX2 clone of the kernel beside the baseline one, chosen at load time by the CPU (ifunc).
+ * AVX2 without FMA (which it does not imply): the same operations, so the same bits, on 4-double vectors; measured
+ * under callgrind on the rig's p'/p, 80.3 -> 66.9 k instructions an evaluation.  Elsewhere the baseline alone. */
+#if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__) && defined(__linux__)
+#define FL_CLONES __attribute__((target_clones("avx2", "default")))
+#define FL_INLINE __attribute__((always_inline))
+#else
+#define FL_CLONES
+#define FL_INLINE
+#endif
+
 static inline void fl_reciprocal(double xr, double xi, double *yr, double *yi)
 {
     /* 1 / (xr + i xi) by Smith's algorithm (no overflow of xr^2 + xi^2) */
@@ -36,7 +47,7 @@ static inline void fl_reciprocal(double xr, double xi, double *yr, double *yi)
 }
 
 /* row -= l * pivot row over [lo, n): the LU's update, and the triangular inverses' */
-static inline void fl_row_update(double *restrict xr, double *restrict xi, const double *restrict pr,
+static inline FL_INLINE void fl_row_update(double *restrict xr, double *restrict xi, const double *restrict pr,
                                  const double *restrict pi, double lr, double li, int lo, int n)
 {
     for (int j = lo; j < n; j++) {
@@ -45,6 +56,7 @@ static inline void fl_row_update(double *restrict xr, double *restrict xi, const
     }
 }
 
+FL_CLONES
 static int fl_diagonal_blocks_split(const double complex *A, int n, int m, double complex *D, double *ar, double *ai,
                                     double *tr, double *ti, int *perm)
 {
