@@ -170,6 +170,14 @@ cdef class Corrector:
     cdef double qV
     cdef bint q_valid
     cdef object q_arrays  # the model's own arrays (callback path) of the speed qV
+    # correct()'s arguments that are the same arrays at every step (the continuation's scales and its predictor ring),
+    # viewed once: an identity test instead of a conversion and a memoryview at every call; and its work rows
+    cdef object _sc_obj, _jf_obj, _rf_obj, _nd_obj, _vals_obj
+    cdef const double[::1] _scv, _rfv, _ndv
+    cdef const double[:, ::1] _jfv, _valsv
+    cdef double[::1] _zeta_w, _off_w
+    cdef double[:, ::1] _rows_w
+    cdef bint _work_ready
     # condensation, per harmonic k = 0..H
     cdef double complex* Y    # (K, n, m); at the harmonics condensed through Q's Hessenberg form (hess_k) in its basis
     cdef double complex* Yo   # (K, n, m) Y in the model's state basis (_state_Y)
@@ -1034,10 +1042,28 @@ cdef class Corrector:
         cdef int M = self.M, N2 = self.M + 2, H = self.H, m = self.m, i, j, k, q, nn
         cdef const double[::1] zp = np.ascontiguousarray(prev_z, dtype=float)
         cdef const double[::1] td = np.ascontiguousarray(t_dir, dtype=float)
-        cdef const double[::1] scv = np.ascontiguousarray(sc, dtype=float)
-        zeta_prev_ = np.empty(N2)
+        if sc is not self._sc_obj:
+            arr = np.ascontiguousarray(sc, dtype=float)
+            self._scv = arr
+            self._sc_obj = sc if arr is sc else None  # a copy is not kept: it would not see the array change
+        if jfac is not self._jf_obj:
+            arr = np.ascontiguousarray(jfac, dtype=float)
+            self._jfv = arr
+            self._jf_obj = jfac if arr is jfac else None
+        if rfac is not self._rf_obj:
+            arr = np.ascontiguousarray(rfac, dtype=float)
+            self._rfv = arr
+            self._rf_obj = rfac if arr is rfac else None
+        cdef const double[::1] scv = self._scv
+        cdef const double[:, ::1] jf = self._jfv
+        cdef const double[::1] rf = self._rfv
+        if not self._work_ready:
+            self._work_ready = True
+            self._zeta_w = np.empty(N2)
+            self._rows_w = np.empty((2, N2))
+            self._off_w = np.empty(2)
         z_tan_ = np.empty(N2)
-        cdef double[::1] zeta_prev = zeta_prev_, z_tan = z_tan_
+        cdef double[::1] zeta_prev = self._zeta_w, z_tan = z_tan_
         for i in range(N2):
             zeta_prev[i] = zp[i] / scv[i]
             z_tan[i] = (zeta_prev[i] + sigma * td[i]) * scv[i]
@@ -1047,8 +1073,16 @@ cdef class Corrector:
         cdef double x, wgt, dev, v
         cdef double[::1] zpred
         if nodes is not None:  # lagrange_extrapolate(nodes, values, s_prev + sigma), then the deviation test
-            nd = np.ascontiguousarray(nodes, dtype=float)
-            vals = np.ascontiguousarray(values, dtype=float)
+            if nodes is not self._nd_obj:
+                arr = np.ascontiguousarray(nodes, dtype=float)
+                self._ndv = arr
+                self._nd_obj = nodes if arr is nodes else None
+            if values is not self._vals_obj:
+                arr = np.ascontiguousarray(values, dtype=float)
+                self._valsv = arr
+                self._vals_obj = values if arr is values else None
+            nd = self._ndv
+            vals = self._valsv
             nn = nd.shape[0]
             x = nd[nn - 1] + sigma
             ok = nn >= 2 and x > nd[nn - 1]
@@ -1076,8 +1110,9 @@ cdef class Corrector:
                 if dev > 0.1 * sigma:
                     z_pred_ = None
         # the phase condition row against prev (phase_condition_row: unit length) and the tangent row
-        rows_ = np.zeros((2, N2))
-        cdef double[:, ::1] rows = rows_
+        cdef double[:, ::1] rows = self._rows_w
+        for i in range(N2):
+            rows[0, i] = 0.0
         cdef double nrm = 0.0
         for k in range(1, H + 1):
             for q in range(m):
@@ -1091,9 +1126,9 @@ cdef class Corrector:
                 rows[0, i] /= nrm
         for i in range(N2):
             rows[1, i] = td[i]
-        cdef const double[::1] off = np.array([0.0, sigma])
-        cdef const double[:, ::1] jf = np.ascontiguousarray(jfac, dtype=float)
-        cdef const double[::1] rf = np.ascontiguousarray(rfac, dtype=float)
+        cdef double[::1] off = self._off_w
+        off[0] = 0.0
+        off[1] = sigma
         if z_pred_ is not None:
             try:
                 out = self._newton_c(z_pred_, rows, zeta_prev, off, scv, jf, rf, tol, max_iter)
