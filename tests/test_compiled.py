@@ -190,6 +190,23 @@ def test_continued_eigenpairs_are_lapacks():
     assert eig_continue(np.diag([1.0, 1.0, 2.0]), np.array([1.0, 1.1, 2.0]), np.eye(3, dtype=complex)) is None
 
 
+def test_continued_conjugate_pairs_are_the_bits_of_their_own_iteration():
+    """eig_continue sets a pair whose start is the exact conjugate of an earlier one to that pair's conjugate: the same
+    bits as iterating it (every operation commutes with conjugation), checked by reversing the order of the start, so
+    that the other member of each complex pair is the one iterated."""
+    from flutterlab.stability._hill_track import eig_continue
+
+    for name, V0, V1 in (("rig-cfg1-lee", 15.0, 15.02), ("tr9", 250.0, 250.5)):
+        sys_ = get_model(name)
+        nu0, P0 = np.linalg.eig(sys_.Q(V0))
+        assert np.any(nu0.imag != 0)
+        Q1 = sys_.Q(V1)
+        nu, Phi = eig_continue(Q1, nu0, P0.astype(complex))
+        rev = np.arange(len(nu0))[::-1]
+        nu_r, Phi_r = eig_continue(Q1, nu0[rev], P0[:, rev].astype(complex))
+        assert np.array_equal(nu_r, nu[rev]) and np.array_equal(Phi_r, Phi[:, rev])
+
+
 def test_the_compiled_edge_allowance_is_the_python_one(monkeypatch):
     """The compiled track's Liouville allowance at the strip's edge (_hill_track.edge_allowance) equals
     hill_tracking.edge_allowance exactly, on exponents spread over several strips and on ones placed at the edge of
