@@ -295,3 +295,26 @@ def test_the_scan_masks_from_the_norms_where_needed_are_those_of_the_two_norms()
     assert np.array_equal(masks[-1][0], masks[-2][0]) and np.array_equal(masks[-1][1], masks[-2][1])
     with pytest.raises(np.linalg.LinAlgError):
         lin._eigvals(np.array([[1.0, np.nan], [0.0, 1.0]]))
+
+
+def test_the_compiled_sign_changes_are_the_python_ones():
+    """flutterlab._scan.sign_changes equals linear._sign_changes' Python loop on random real parts with runs of
+    structural zeros (longer and shorter than max_gap), neutral samples and exact zeros."""
+    import flutterlab.linear as lin
+
+    if lin._sign_changes_c is None:
+        pytest.skip("compiled kernels not built")
+    rng = np.random.default_rng(11)
+    for _ in range(300):
+        n = int(rng.integers(1, 60))
+        re = rng.normal(size=n) * (rng.random(n) < 0.9)  # some exact zeros
+        zero = rng.random(n) < rng.uniform(0.0, 0.5)
+        neutral = rng.random(n) < rng.uniform(0.0, 0.3) if rng.random() < 0.7 else None
+        gap = int(rng.integers(0, 4))
+        got = lin._sign_changes(re, zero, gap, neutral)
+        saved, lin._sign_changes_c = lin._sign_changes_c, None
+        try:
+            want = lin._sign_changes(re, zero, gap, neutral)
+        finally:
+            lin._sign_changes_c = saved
+        assert got == want

@@ -69,3 +69,32 @@ def track_rows(const double[::1] Vs, const double complex[:, ::1] raw, double co
     finally:
         free(near); free(used)
     return stop
+
+
+def sign_changes(const double[::1] re, const unsigned char[::1] zero, int max_gap, const unsigned char[::1] neutral):
+    """:func:`flutterlab.linear._sign_changes` compiled (the same loop and tests): index pairs ``(i, j)``, ``i < j``,
+    between which ``re`` (one eigenvalue's real parts over the scan, 1/s) changes sign, structural zeros (``zero``)
+    skipped, more than ``max_gap`` of them in a row separating the segments, neutral samples (``neutral``; an empty
+    array for none) skipped without separating them."""
+    cdef Py_ssize_t n = re.shape[0], k
+    cdef Py_ssize_t last = -1
+    cdef int gap = 0, sk, sl = 0
+    cdef bint has_neutral = neutral.shape[0] > 0
+    if zero.shape[0] != n or (has_neutral and neutral.shape[0] != n):
+        raise ValueError("sign_changes: re, zero and neutral must have one entry a speed")
+    out = []
+    for k in range(n):
+        if zero[k]:
+            gap += 1
+            if gap > max_gap:
+                last = -1
+            continue
+        gap = 0
+        if has_neutral and neutral[k]:
+            continue
+        sk = (re[k] > 0.0) - (re[k] < 0.0)
+        if last >= 0 and sk != sl and re[k] != 0.0:
+            out.append((last, k))
+        last = k
+        sl = sk
+    return out

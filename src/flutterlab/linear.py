@@ -52,11 +52,12 @@ from ._roots import illinois_root
 from .errors import NoHopfError, ParameterError, check_finite
 
 try:  # built by `pip install` (setup.py); optional, see flutterlab.hbm.compiled (FLUTTERLAB_PURE_PYTHON=1 turns it off)
+    from ._scan import sign_changes as _sign_changes_c
     from ._scan import track_rows as _track_rows
 except ImportError:  # pragma: no cover - an install without a C compiler
-    _track_rows = None
+    _track_rows = _sign_changes_c = None
 if os.environ.get("FLUTTERLAB_PURE_PYTHON", "") in ("1", "true", "yes"):
-    _track_rows = None
+    _track_rows = _sign_changes_c = None
 
 __all__ = [
     "Crossing",
@@ -455,6 +456,10 @@ def _sign_changes(re: np.ndarray, zero: np.ndarray, max_gap: int = 2, neutral: n
     (``Re ~ 0``) are skipped without separating segments: a crossing needs a non-neutral
     sample of each sign.
     """
+    if _sign_changes_c is not None:  # the same loop, compiled (flutterlab._scan.sign_changes)
+        return _sign_changes_c(np.ascontiguousarray(re, dtype=float), np.ascontiguousarray(zero, dtype=np.uint8),
+                               int(max_gap), np.ascontiguousarray(neutral, dtype=np.uint8) if neutral is not None
+                               else np.zeros(0, dtype=np.uint8))
     out = []
     last = None
     gap = 0
