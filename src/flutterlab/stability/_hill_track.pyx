@@ -1087,9 +1087,9 @@ def from_exponents(lam_, double period):
 def eig_continue(Q_, nu_prev_, Phi_prev_):
     """The eigenpairs of the real matrix ``Q`` (n x n) continued by Newton from those of a nearby matrix
     (``nu_prev`` (n,), right eigenvectors ``Phi_prev`` (n, n) in columns): ``(nu, Phi)``, or None when a pair does not
-    reach a residual ``|Q phi - nu phi| <= 1e-13 |Q|_1 |phi|`` in 9 iterations (one more step is then taken: Newton
-    squares the error, so the pair is at rounding) or two eigenvalues come closer
-    than 1e-8 of the spectrum's scale (the caller then asks LAPACK).
+    reach a residual ``|Q phi - nu phi| <= 1e-13 |Q|_1 |phi|`` (max norms, compared on their squares: no hypot) in 9
+    iterations (one more step is then taken: Newton squares the error, so the pair is at rounding) or two eigenvalues
+    come closer than 1e-8 of the spectrum's scale (the caller then asks LAPACK).
 
     Each pair solves ``(Q - nu I) phi = 0`` with ``w^T phi = 1``, ``w = conj(phi_prev) / |phi_prev|^2``, by Newton on the
     bordered (n+1)-square system; from the previous speed's pair it converges quadratically.  The Hill tracker needs
@@ -1168,17 +1168,18 @@ def eig_continue(Q_, nu_prev_, Phi_prev_):
                     for j in range(n):
                         acc += Q[i, j] * phi[j]
                     b[i] = -acc
-                    res = max(res, cabs(acc))
+                    res = max(res, acc.real * acc.real + acc.imag * acc.imag)  # |.|^2: no hypot
                 acc = -1.0
                 for i in range(n):
                     acc += w[i] * phi[i]
                 b[n] = -acc
                 pn = 0.0
                 for i in range(n):
-                    pn = max(pn, cabs(phi[i]))
+                    pn = max(pn, phi[i].real * phi[i].real + phi[i].imag * phi[i].imag)
                 if conv:  # the step after the residual fell below 1e-13: quadratic, so at rounding now
                     break
-                if res <= 1e-13 * qnorm * pn and cabs(acc) <= 1e-13:
+                # |r| <= 1e-13 |Q|_1 max|phi| and |w^T phi - 1| <= 1e-13, on the squares (res, pn and acc's)
+                if res <= 1e-26 * qnorm * qnorm * pn and acc.real * acc.real + acc.imag * acc.imag <= 1e-26:
                     conv = True
                 # bordered Jacobian [[Q - lam I, -phi], [w^T, 0]]
                 for i in range(n):
@@ -1211,7 +1212,8 @@ def eig_continue(Q_, nu_prev_, Phi_prev_):
             dmin = 1e-8 * max(scale, qnorm, 1e-300)
             for i in range(n):
                 for j in range(i + 1, n):
-                    if cabs(nu[i] - nu[j]) <= dmin:
+                    lam = nu[i] - nu[j]
+                    if lam.real * lam.real + lam.imag * lam.imag <= dmin * dmin:
                         ok = False
         if ok:
             nu_ = np.empty(n, dtype=complex)
