@@ -439,13 +439,19 @@ def setup(df_, Q_, qn_, nu_, Phi_, nl_rows_, fourier_, double omega, int H, doub
     try:
         if not (G and TG and Cm and Bm and base and LU and x and piv):
             raise MemoryError()
-        for l in range(L):
+        # l >= 0 by the sums; G_-l = conj(G_l) (df is real, and the tracker's fourier rows -l are the conjugates of
+        # rows l to the bit: cos and sin are even and odd, exactly), so the other half costs no products
+        for l in range(2 * H, L):
             for a in range(m):
                 for b in range(m):
                     acc = 0
                     for t in range(nt):
                         acc += F[l, t] * df[a, b, t]
                     G[(l * m + a) * m + b] = acc
+        for l in range(2 * H):
+            for a in range(m):
+                for b in range(m):
+                    G[(l * m + a) * m + b] = G[((L - 1 - l) * m + a) * m + b].conjugate()
         for l in range(L):
             for a in range(m):
                 for b in range(m):
