@@ -34,6 +34,11 @@ pytestmark = pytest.mark.skipif(not compiled.AVAILABLE and os.environ.get("FLUTT
 def test_the_compiled_corrector_is_built_by_the_install():
     # `pip install -e .` (the README's set-up) compiles it; an install without it would silently be 3x slower
     assert compiled.AVAILABLE, "flutterlab.hbm._corrector is not built: run pip install -e . with a C compiler"
+    import flutterlab.linear as lin
+    from flutterlab.stability import hill_tracking as ht
+
+    assert lin._track_rows is not None and lin._sign_changes_c is not None, "flutterlab._scan is not built"
+    assert ht._compiled_track is not None, "flutterlab.stability._hill_track is not built"
 
 
 @pytest.mark.parametrize("name, H", [("rig-cfg1-lee", 8), ("tr9", 8), ("aerofoil-r1", 5)])
