@@ -27,6 +27,53 @@ cdef void _copy_out(const void* src, arr) except *:
         PyBuffer_Release(&view)
 
 
+# Views of array arguments: the array itself when it is already C-contiguous of the type (no numpy call), else
+# np.ascontiguousarray's copy (the including module imports numpy as np)
+cdef const double[::1] view_d1(obj) except *:
+    cdef const double[::1] v
+    try:
+        v = obj
+    except (ValueError, TypeError):
+        v = np.ascontiguousarray(obj, dtype=float)
+    return v
+
+
+cdef const double[:, ::1] view_d2(obj) except *:
+    cdef const double[:, ::1] v
+    try:
+        v = obj
+    except (ValueError, TypeError):
+        v = np.ascontiguousarray(obj, dtype=float)
+    return v
+
+
+cdef const double[:, :, ::1] view_d3(obj) except *:
+    cdef const double[:, :, ::1] v
+    try:
+        v = obj
+    except (ValueError, TypeError):
+        v = np.ascontiguousarray(obj, dtype=float)
+    return v
+
+
+cdef const double complex[::1] view_z1(obj) except *:
+    cdef const double complex[::1] v
+    try:
+        v = obj
+    except (ValueError, TypeError):
+        v = np.ascontiguousarray(obj, dtype=complex)
+    return v
+
+
+cdef const double complex[:, ::1] view_z2(obj) except *:
+    cdef const double complex[:, ::1] v
+    try:
+        v = obj
+    except (ValueError, TypeError):
+        v = np.ascontiguousarray(obj, dtype=complex)
+    return v
+
+
 cdef inline double cabs(double complex x) noexcept nogil:
     return hypot(x.real, x.imag)
 

@@ -1040,16 +1040,8 @@ cdef class Corrector:
         Returns ``(z, iterations, J, dF, (Y, W, dW/domega, dW/dV), df_samples, states, t)``; raises
         ConvergenceError."""
         cdef int M = self.M, N2 = self.M + 2, H = self.H, m = self.m, i, j, k, q, nn
-        cdef const double[::1] zp
-        try:  # the array itself when it is already C-contiguous of this type (no numpy call)
-            zp = prev_z
-        except (ValueError, TypeError):
-            zp = np.ascontiguousarray(prev_z, dtype=float)
-        cdef const double[::1] td
-        try:  # the array itself when it is already C-contiguous of this type (no numpy call)
-            td = t_dir
-        except (ValueError, TypeError):
-            td = np.ascontiguousarray(t_dir, dtype=float)
+        cdef const double[::1] zp = view_d1(prev_z)
+        cdef const double[::1] td = view_d1(t_dir)
         if sc is not self._sc_obj:
             arr = np.ascontiguousarray(sc, dtype=float)
             self._scv = arr

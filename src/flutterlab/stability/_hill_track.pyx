@@ -415,31 +415,11 @@ def setup(df_, Q_, qn_, nu_, Phi_, nl_rows_, fourier_, double omega, int H, doub
     ``TG`` the block-Toeplitz matrix ``[G_{k-j}]`` (m(2H+1) square), ``Cm = E_v Phi``, ``Bm = Phi^-1 q_n`` (an LU of
     Phi; np.linalg.LinAlgError "Q(V) is not diagonalisable" when it is singular), ``base = i k omega - nu`` and
     Liouville's sum ``tr Q + sum Re(G_0) * q_n[nl_rows].T``."""
-    cdef const double[:, :, ::1] df
-    try:  # the array itself when it is already C-contiguous of this type (no numpy call)
-        df = df_
-    except (ValueError, TypeError):
-        df = np.ascontiguousarray(df_, dtype=float)
-    cdef const double[:, ::1] Q
-    try:  # the array itself when it is already C-contiguous of this type (no numpy call)
-        Q = Q_
-    except (ValueError, TypeError):
-        Q = np.ascontiguousarray(Q_, dtype=float)
-    cdef const double[:, ::1] qn
-    try:  # the array itself when it is already C-contiguous of this type (no numpy call)
-        qn = qn_
-    except (ValueError, TypeError):
-        qn = np.ascontiguousarray(qn_, dtype=float)
-    cdef const double complex[::1] nu
-    try:  # the array itself when it is already C-contiguous of this type (no numpy call)
-        nu = nu_
-    except (ValueError, TypeError):
-        nu = np.ascontiguousarray(nu_, dtype=complex)
-    cdef const double complex[:, ::1] Phi
-    try:  # the array itself when it is already C-contiguous of this type (no numpy call)
-        Phi = Phi_
-    except (ValueError, TypeError):
-        Phi = np.ascontiguousarray(Phi_, dtype=complex)
+    cdef const double[:, :, ::1] df = view_d3(df_)
+    cdef const double[:, ::1] Q = view_d2(Q_)
+    cdef const double[:, ::1] qn = view_d2(qn_)
+    cdef const double complex[::1] nu = view_z1(nu_)
+    cdef const double complex[:, ::1] Phi = view_z2(Phi_)
     cdef const long[::1] rows
     try:  # the array itself when it is already C-contiguous of this type (no numpy call)
         rows = nl_rows_
@@ -537,26 +517,10 @@ def logderivs(svals, TG, base, Cm, Bm, bint split=False, fams=None, bint lapack=
     """p'/p at each of ``svals`` (for the tests: HillTracker._logderiv's arguments; ``split`` as HillTracker._families
     is not None; ``fams`` the family of each value, as there); raises FloatingPointError where the Python version raises
     a numerical error."""
-    cdef const double complex[:, ::1] tg
-    try:  # the array itself when it is already C-contiguous of this type (no numpy call)
-        tg = TG
-    except (ValueError, TypeError):
-        tg = np.ascontiguousarray(TG, dtype=complex)
-    cdef const double complex[:, ::1] bs
-    try:  # the array itself when it is already C-contiguous of this type (no numpy call)
-        bs = base
-    except (ValueError, TypeError):
-        bs = np.ascontiguousarray(base, dtype=complex)
-    cdef const double complex[:, ::1] cm
-    try:  # the array itself when it is already C-contiguous of this type (no numpy call)
-        cm = Cm
-    except (ValueError, TypeError):
-        cm = np.ascontiguousarray(Cm, dtype=complex)
-    cdef const double complex[:, ::1] bm
-    try:  # the array itself when it is already C-contiguous of this type (no numpy call)
-        bm = Bm
-    except (ValueError, TypeError):
-        bm = np.ascontiguousarray(Bm, dtype=complex)
+    cdef const double complex[:, ::1] tg = view_z2(TG)
+    cdef const double complex[:, ::1] bs = view_z2(base)
+    cdef const double complex[:, ::1] cm = view_z2(Cm)
+    cdef const double complex[:, ::1] bm = view_z2(Bm)
     w = _Work(bs.shape[0], cm, bm, lapack)
     out = np.empty(len(svals), dtype=complex)
     cdef double complex g
@@ -594,26 +558,10 @@ cdef tuple iterate(list lam, int fixed, list evaluate, set real, list mirror, TG
     (hill_tracking.FAMILY_ITERATION), or None.  ``give_up``: a stall that neither rescue applies to ends the track
     ("stalled"); otherwise it iterates on (hill_tracking.STALL_GIVES_UP).
     """
-    cdef const double complex[:, ::1] tg
-    try:  # the array itself when it is already C-contiguous of this type (no numpy call)
-        tg = TG
-    except (ValueError, TypeError):
-        tg = np.ascontiguousarray(TG, dtype=complex)
-    cdef const double complex[:, ::1] bs
-    try:  # the array itself when it is already C-contiguous of this type (no numpy call)
-        bs = base
-    except (ValueError, TypeError):
-        bs = np.ascontiguousarray(base, dtype=complex)
-    cdef const double complex[:, ::1] cm
-    try:  # the array itself when it is already C-contiguous of this type (no numpy call)
-        cm = Cm
-    except (ValueError, TypeError):
-        cm = np.ascontiguousarray(Cm, dtype=complex)
-    cdef const double complex[:, ::1] bm
-    try:  # the array itself when it is already C-contiguous of this type (no numpy call)
-        bm = Bm
-    except (ValueError, TypeError):
-        bm = np.ascontiguousarray(Bm, dtype=complex)
+    cdef const double complex[:, ::1] tg = view_z2(TG)
+    cdef const double complex[:, ::1] bs = view_z2(base)
+    cdef const double complex[:, ::1] cm = view_z2(Cm)
+    cdef const double complex[:, ::1] bm = view_z2(Bm)
     cdef int n = len(lam)
     w = _Work(bs.shape[0], cm, bm, lapack)
     cdef unsigned char* done = <unsigned char*> malloc(n)
@@ -900,10 +848,7 @@ def predict(tr):
             for k in range(nn):
                 if k != j:
                     w *= (x - <double> nodes[k]) / (sj - <double> nodes[k])
-            try:  # the array itself when it is already C-contiguous of this type (no numpy call)
-                v = hist[j][1]
-            except (ValueError, TypeError):
-                v = np.ascontiguousarray(hist[j][1], dtype=complex)
+            v = view_z1(hist[j][1])
             for i in range(n):
                 z = v[i]
                 out[i] = out[i] + w * z
@@ -914,10 +859,7 @@ def predict(tr):
                     all_real[i] = 0
         # hill_tracking.structure_changed: a root real at some points of the history and complex at others keeps its
         # last tracked value (the same test, in C)
-        try:  # the array itself when it is already C-contiguous of this type (no numpy call)
-            v = hist[nn - 1][1]
-        except (ValueError, TypeError):
-            v = np.ascontiguousarray(hist[nn - 1][1], dtype=complex)
+        v = view_z1(hist[nn - 1][1])
         for i in range(n):
             if any_real[i] and not all_real[i]:
                 out[i] = v[i]
@@ -1009,18 +951,11 @@ def track(tr, a, double omega, double V, bint symmetric=True, bint predict_=True
     start = tr._lam
     pred = predict(tr) if predict_ else interpolated  # (HillTracker._interpolate for a transient point)
     cdef int n = len(start), i, q
-    cdef const double complex[::1] st0
-    try:  # the array itself when it is already C-contiguous of this type (no numpy call)
-        st0 = start
-    except (ValueError, TypeError):
-        st0 = np.ascontiguousarray(start, dtype=complex)
+    cdef const double complex[::1] st0 = view_z1(start)
     cdef const double complex[::1] pr
     cdef list lam
     if pred is not None:  # root by root: an extrapolation that moves a root far is not trusted
-        try:  # the array itself when it is already C-contiguous of this type (no numpy call)
-            pr = pred
-        except (ValueError, TypeError):
-            pr = np.ascontiguousarray(pred, dtype=complex)
+        pr = view_z1(pred)
         lam = [complex(pr[i] if cabs(pr[i] - st0[i]) < 0.1 * omega else st0[i]) for i in range(n)]
     else:
         lam = [complex(st0[i]) for i in range(n)]
@@ -1119,11 +1054,7 @@ def track(tr, a, double omega, double V, bint symmetric=True, bint predict_=True
 def from_exponents(lam_, double period):
     """flutterlab.stability.floquet.from_exponents(lam, period, "hill"), with mu_max computed on the way:
     ``(multipliers, trivial_index, exponents, mu_max)``, multipliers sorted by decreasing modulus (stable)."""
-    cdef const double complex[::1] lam
-    try:  # the array itself when it is already C-contiguous of this type (no numpy call)
-        lam = lam_
-    except (ValueError, TypeError):
-        lam = np.ascontiguousarray(lam_, dtype=complex)
+    cdef const double complex[::1] lam = view_z1(lam_)
     cdef int n = lam.shape[0], i, j, key
     mu_ = np.empty(n, dtype=complex)
     ex_ = np.empty(n, dtype=complex)
@@ -1179,21 +1110,9 @@ def eig_continue(Q_, nu_prev_, Phi_prev_):
     as this continuation keeps them) is that pair's conjugate: every operation of the iteration commutes with complex
     conjugation (products, quotients, |.|, the pivots by |Re| + |Im|), so iterating it would give those bits again.
     On the rig (two complex pairs and two real eigenvalues) this saves a third of the work."""
-    cdef const double[:, ::1] Q
-    try:  # the array itself when it is already C-contiguous of this type (no numpy call)
-        Q = Q_
-    except (ValueError, TypeError):
-        Q = np.ascontiguousarray(Q_, dtype=float)
-    cdef const double complex[::1] nu_prev
-    try:  # the array itself when it is already C-contiguous of this type (no numpy call)
-        nu_prev = nu_prev_
-    except (ValueError, TypeError):
-        nu_prev = np.ascontiguousarray(nu_prev_, dtype=complex)
-    cdef const double complex[:, ::1] Pp
-    try:  # the array itself when it is already C-contiguous of this type (no numpy call)
-        Pp = Phi_prev_
-    except (ValueError, TypeError):
-        Pp = np.ascontiguousarray(Phi_prev_, dtype=complex)
+    cdef const double[:, ::1] Q = view_d2(Q_)
+    cdef const double complex[::1] nu_prev = view_z1(nu_prev_)
+    cdef const double complex[:, ::1] Pp = view_z2(Phi_prev_)
     cdef int n = Q.shape[0], nb = n + 1, e, it, i, j
     if nu_prev.shape[0] != n or Pp.shape[0] != n or Pp.shape[1] != n:
         return None
