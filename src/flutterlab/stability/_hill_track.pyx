@@ -192,6 +192,21 @@ cdef inline int harmonic_parity(int k, int K) noexcept nogil:
     return (k + (K - 1) // 2) & 1
 
 
+cdef inline int _pole(double complex x, double complex* tot, double* yr, double* yi, double* y2r,
+                      double* y2i) noexcept nogil:
+    """One pole term of p'/p: ``y = 1 / x`` (x = s + i k omega - nu_i) added to ``tot``, with y and y^2 in real and
+    imaginary parts for the receptance sums; 1 when x is zero."""
+    if x == 0:
+        return 1
+    x = 1.0 / x
+    tot[0] += x
+    yr[0] = x.real
+    yi[0] = x.imag
+    y2r[0] = yr[0] * yr[0] - yi[0] * yi[0]
+    y2i[0] = 2.0 * yr[0] * yi[0]
+    return 0
+
+
 cdef int logderiv(double complex s, const double complex[:, ::1] TG, const double complex[:, ::1] base, _Work w,
                   double complex* out, bint split=False, int family=-1) noexcept:
     """``p'(s)/p(s)`` (HillTracker._logderiv for one s).  Returns 0, or 1 on a numerical failure.  ``split``: the
@@ -239,15 +254,8 @@ cdef int logderiv(double complex s, const double complex[:, ::1] TG, const doubl
             d0r = 0.0
             d0i = 0.0
             for i in range(nq):
-                x = s + base[k, i]
-                if x == 0:
+                if _pole(s + base[k, i], &tot, &yr, &yi, &y2r, &y2i):
                     return 1
-                x = 1.0 / x
-                tot += x
-                yr = x.real
-                yi = x.imag
-                y2r = yr * yr - yi * yi
-                y2i = 2.0 * yr * yi
                 cr = (<const double*> &w.CB[i])[0]
                 ci = (<const double*> &w.CB[i])[1]
                 r0r += cr * yr - ci * yi
@@ -263,15 +271,8 @@ cdef int logderiv(double complex s, const double complex[:, ::1] TG, const doubl
             dRr[a] = 0.0
             dRi[a] = 0.0
         for i in range(nq):
-            x = s + base[k, i]
-            if x == 0:
+            if _pole(s + base[k, i], &tot, &yr, &yi, &y2r, &y2i):
                 return 1
-            x = 1.0 / x
-            tot += x
-            yr = x.real
-            yi = x.imag
-            y2r = yr * yr - yi * yi
-            y2i = 2.0 * yr * yi
             cbd = <const double*> &w.CB[i * mm]
             for a in range(mm):
                 cr = cbd[2 * a]
