@@ -364,18 +364,38 @@ def eig_left_right(A: np.ndarray):
     return w, vl, vr.astype(complex, copy=False)
 
 
-try:  # numpy's geev kernel for eigenvalues, the gufunc behind np.linalg.eigvals
+try:  # numpy's own geev kernels, the gufuncs np.linalg.eig and np.linalg.eigvals call after their checks
+    from numpy.linalg._umath_linalg import eig as _geev_eig
     from numpy.linalg._umath_linalg import eigvals as _geev_eigvals
-except ImportError:  # pragma: no cover - another numpy layout: np.linalg.eigvals
-    _geev_eigvals = None
+except ImportError:  # pragma: no cover - another numpy layout: np.linalg's wrappers
+    _geev_eig = _geev_eigvals = None
+
+
+def _finite_real(Q: np.ndarray) -> bool:
+    """Whether ``Q`` may go straight to a geev kernel: a finite float64 matrix (its sum is finite)."""
+    return _geev_eig is not None and Q.dtype == np.float64 and Q.ndim == 2 and math.isfinite(float(Q.sum()))
+
+
+def _eig_real(Q: np.ndarray):
+    """Eigenvalues and right eigenvectors (complex) of a real matrix, as ``np.linalg.eig`` computes them (LAPACK geev;
+    scipy.linalg is not imported on a branch's path, its import alone costs 0.19 s).
+
+    A finite float64 Q goes straight to numpy's geev kernel: the same results bit for bit, without the wrapper's type
+    checks and conversions (measured interleaved at TR9's 18 states: 153 against 189 us; the Hill tracker asks at
+    every point of a large model).  A matrix with a non-finite entry, or a result that is not finite (geev did not
+    converge), goes through ``np.linalg.eig``, which raises ``LinAlgError`` where it should."""
+    if _finite_real(Q):
+        nu, Phi = _geev_eig(Q, signature="d->DD")
+        if cmath.isfinite(complex(nu.sum())):
+            return nu, Phi
+    nu, Phi = np.linalg.eig(Q)
+    return nu.astype(complex, copy=False), Phi.astype(complex, copy=False)
 
 
 def _eigvals(Q: np.ndarray) -> np.ndarray:
-    """Eigenvalues of a real matrix (complex), as ``np.linalg.eigvals`` computes them, without its wrapper's checks
-    for a finite float64 matrix (the refinement of a crossing asks at every trial: 33 against 52 us at the rig's 6
-    states).  Anything else, or a result that is not finite (geev did not converge), goes through
-    ``np.linalg.eigvals``, which raises ``LinAlgError`` where it should."""
-    if _geev_eigvals is not None and Q.dtype == np.float64 and Q.ndim == 2 and math.isfinite(float(Q.sum())):
+    """Eigenvalues (complex) of a real matrix, as ``np.linalg.eigvals`` computes them, by :func:`_eig_real`'s rule
+    (the refinement of a crossing asks at every trial: 33 against 52 us at the rig's 6 states)."""
+    if _finite_real(Q):
         lam = _geev_eigvals(Q, signature="d->D")
         if cmath.isfinite(complex(lam.sum())):
             return lam
@@ -489,10 +509,9 @@ def _two_norms_where_needed(Qs, lam, zero_tol, neutral_tol):
     the masks built from these norms are those built from the 2-norms at every speed.  The 2-norm is an SVD a speed
     (0.7 ms of the rig's 6.5 ms scan), the bound one pass over the matrices."""
     fro = np.sqrt(np.einsum("vij,vij->v", Qs, Qs))
-    big = np.maximum(1.0, fro * (1.0 + 1e-12))[:, None]
-    alam = np.abs(lam)
-    could = (alam < zero_tol * big) | (np.abs(lam.real) <= np.maximum(neutral_tol * alam,
-                                                                      100 * np.finfo(float).eps * big))
+    bound = fro * (1.0 + 1e-12)
+    zero = np.abs(lam) < zero_tol * np.maximum(1.0, bound)[:, None]  # the masks of linear_analysis, with the bound
+    could = zero | _neutral_mask(None, lam, zero, bound, neutral_tol)
     need = np.flatnonzero(could.any(axis=1) | ~np.isfinite(fro))
     norms = fro
     if need.size:

@@ -146,6 +146,34 @@ cdef void _galerkin_block(const double* g, const double* cs, int nt, int H, doub
             dF[((2 * k) * m + i) * M + (2 * l) * m + j] = cd - C[k + l]
 
 
+cdef class _Held1:
+    """A 1-D float64 view of an argument that is the same array at every call (the continuation's scales, weights and
+    predictor ring): converted on the first call, then an identity test.  A conversion that copied (the argument was not
+    C-contiguous float64) is made again at each call, as the copy would not see the array change."""
+    cdef object obj
+    cdef const double[::1] v
+
+    cdef const double[::1] of(self, x) except *:
+        if x is not self.obj:
+            arr = np.ascontiguousarray(x, dtype=float)
+            self.v = arr
+            self.obj = x if arr is x else None
+        return self.v
+
+
+cdef class _Held2:
+    """:class:`_Held1` for a 2-D argument."""
+    cdef object obj
+    cdef const double[:, ::1] v
+
+    cdef const double[:, ::1] of(self, x) except *:
+        if x is not self.obj:
+            arr = np.ascontiguousarray(x, dtype=float)
+            self.v = arr
+            self.obj = x if arr is x else None
+        return self.v
+
+
 cdef class Corrector:
     """The compiled Newton corrector of one :class:`~flutterlab.hbm.residual.HBMProblem` (small models only).
 
@@ -170,11 +198,9 @@ cdef class Corrector:
     cdef double qV
     cdef bint q_valid
     cdef object q_arrays  # the model's own arrays (callback path) of the speed qV
-    # correct()'s arguments that are the same arrays at every step (the continuation's scales and its predictor ring),
-    # viewed once: an identity test instead of a conversion and a memoryview at every call; and its work rows
-    cdef object _sc_obj, _jf_obj, _rf_obj, _nd_obj, _vals_obj
-    cdef const double[::1] _scv, _rfv, _ndv
-    cdef const double[:, ::1] _jfv, _valsv
+    # correct()'s arguments that are the same arrays at every step, viewed once (_Held1, _Held2); and its work rows
+    cdef _Held1 _sc, _rf, _nd
+    cdef _Held2 _jf, _vals
     cdef double[::1] _zeta_w, _off_w
     cdef double[:, ::1] _rows_w
     cdef bint _work_ready
@@ -272,6 +298,8 @@ cdef class Corrector:
         free(self.t_u)
 
     def __init__(self, problem, bint lapack=False):
+        self._sc, self._rf, self._nd = _Held1(), _Held1(), _Held1()
+        self._jf, self._vals = _Held2(), _Held2()
         self.problem = problem
         self.use_lapack = lapack
         sys_ = problem.system
@@ -1042,21 +1070,9 @@ cdef class Corrector:
         cdef int M = self.M, N2 = self.M + 2, H = self.H, m = self.m, i, j, k, q, nn
         cdef const double[::1] zp = view_d1(prev_z)
         cdef const double[::1] td = view_d1(t_dir)
-        if sc is not self._sc_obj:
-            arr = np.ascontiguousarray(sc, dtype=float)
-            self._scv = arr
-            self._sc_obj = sc if arr is sc else None  # a copy is not kept: it would not see the array change
-        if jfac is not self._jf_obj:
-            arr = np.ascontiguousarray(jfac, dtype=float)
-            self._jfv = arr
-            self._jf_obj = jfac if arr is jfac else None
-        if rfac is not self._rf_obj:
-            arr = np.ascontiguousarray(rfac, dtype=float)
-            self._rfv = arr
-            self._rf_obj = rfac if arr is rfac else None
-        cdef const double[::1] scv = self._scv
-        cdef const double[:, ::1] jf = self._jfv
-        cdef const double[::1] rf = self._rfv
+        cdef const double[::1] scv = self._sc.of(sc)
+        cdef const double[:, ::1] jf = self._jf.of(jfac)
+        cdef const double[::1] rf = self._rf.of(rfac)
         if not self._work_ready:
             self._work_ready = True
             self._zeta_w = np.empty(N2)
@@ -1073,16 +1089,8 @@ cdef class Corrector:
         cdef double x, wgt, dev, v
         cdef double[::1] zpred
         if nodes is not None:  # lagrange_extrapolate(nodes, values, s_prev + sigma), then the deviation test
-            if nodes is not self._nd_obj:
-                arr = np.ascontiguousarray(nodes, dtype=float)
-                self._ndv = arr
-                self._nd_obj = nodes if arr is nodes else None
-            if values is not self._vals_obj:
-                arr = np.ascontiguousarray(values, dtype=float)
-                self._valsv = arr
-                self._vals_obj = values if arr is values else None
-            nd = self._ndv
-            vals = self._valsv
+            nd = self._nd.of(nodes)
+            vals = self._vals.of(values)
             nn = nd.shape[0]
             x = nd[nn - 1] + sigma
             ok = nn >= 2 and x > nd[nn - 1]

@@ -57,16 +57,15 @@ At a symmetric orbit (odd harmonics only, odd nonlinearity: TR9) the Fourier coe
 
 from __future__ import annotations
 
-import cmath
 import math
 import sys
-import weakref
 from dataclasses import replace
 
 import numpy as np
 
 from .._assignment import min_cost_assignment
 from .._lagrange import lagrange_extrapolate, lagrange_interpolate
+from ..linear import _eig_real
 from .floquet import Floquet, from_exponents, multiplier_order
 from .hill import (
     CLASS_TOL_IM,
@@ -254,49 +253,6 @@ FAMILY_ITERATION = True
 VECTOR_N = 24
 
 
-try:  # numpy's own geev kernel, the one np.linalg.eig calls after its checks and conversions
-    from numpy.linalg._umath_linalg import eig as _geev_gufunc
-except ImportError:  # pragma: no cover - another numpy layout: np.linalg.eig
-    _geev_gufunc = None
-
-
-def _eig_real(Q):
-    """Eigenvalues and right eigenvectors of a real matrix (LAPACK geev through numpy; scipy.linalg is
-    not imported on a branch's path, its import alone costs 0.19 s).
-
-    A finite real Q goes straight to numpy's geev kernel (the gufunc behind ``np.linalg.eig``, with the complex
-    output it gives a real matrix): the same results bit for bit, without the wrapper's type checks and
-    conversions (measured interleaved at TR9's 18 states: 153 against 189 us; 131 calls on the whirl branch at
-    H = 8).  A matrix with a non-finite entry (its sum is then not finite), or a result that is not finite (geev did
-    not converge), goes through ``np.linalg.eig``, which raises ``LinAlgError`` where it should."""
-    if _geev_gufunc is not None and Q.dtype == np.float64 and Q.ndim == 2 and math.isfinite(float(Q.sum())):
-        nu, Phi = _geev_gufunc(Q, signature="d->DD")
-        if cmath.isfinite(complex(nu.sum())):
-            return nu, Phi
-    nu, Phi = np.linalg.eig(Q)
-    return nu.astype(complex, copy=False), Phi.astype(complex, copy=False)
-
-
-_REAL_MASKS: dict = {}  # id(exponents) -> (weak reference, mask): each history entry's test is made once
-
-
-def _real_mask(lam) -> tuple:
-    """Which of the exponents ``lam`` are real (``|Im| <= 1e-8 max(|z|, 1)``), as a tuple of bools; cached for the
-    arrays of a tracker's history, which are tested again at each of the next points (a history entry is a new array,
-    never changed in place once the tracker has stored it: a shift makes new arrays)."""
-    key = id(lam)
-    hit = _REAL_MASKS.get(key)
-    if hit is not None and hit[0]() is lam:
-        return hit[1]
-    mask = tuple(abs(z.imag) <= 1e-8 * max(abs(z), 1.0) for z in np.asarray(lam, dtype=complex).tolist())
-    if isinstance(lam, np.ndarray):
-        if len(_REAL_MASKS) > 64:
-            for k in [k for k, v in _REAL_MASKS.items() if v[0]() is None] or list(_REAL_MASKS):
-                del _REAL_MASKS[k]
-        _REAL_MASKS[key] = (weakref.ref(lam), mask)
-    return mask
-
-
 def structure_changed(hist, pred):
     """Keep the last tracked value, in place of the extrapolation ``pred``, of every root that is real at some points of
     the history ``hist`` ((s, exponents) pairs) and complex at others: a conjugate pair that has just split into two real
@@ -308,11 +264,13 @@ def structure_changed(hist, pred):
     fallbacks.  Returns the number of roots kept.
 
     Up to VECTOR_N roots the test runs on Python complex numbers (the same comparisons: ``abs`` of a complex is
-    ``hypot`` in both): it is asked at every point, and numpy's calls on arrays this small cost more than the work
-    (measured on the rig, 6 exponents: 7 % of a diagram)."""
+    ``hypot`` in both; numpy's calls on arrays this small cost more than the work).  The compiled track makes the same
+    test in its prediction (flutterlab.stability._hill_track.predict); this one serves the Python path and the
+    transient points' interpolated starts."""
     n = len(pred)
     if n <= VECTOR_N:
-        masks = [_real_mask(h[1]) for h in hist]
+        masks = [[abs(z.imag) <= 1e-8 * max(abs(z), 1.0) for z in np.asarray(h[1], dtype=complex).tolist()]
+                 for h in hist]
         kept = 0
         for i, flags in enumerate(zip(*masks)):
             if any(flags) and not all(flags):
