@@ -64,6 +64,7 @@ from dataclasses import replace
 import numpy as np
 
 from .._assignment import min_cost_assignment
+from .._eigen_continuation import EigenContinuation
 from .._lagrange import lagrange_extrapolate, lagrange_interpolate
 from ..linear import _eig_real
 from .floquet import Floquet, from_exponents, multiplier_order
@@ -226,6 +227,14 @@ FOLD_NEAR = 1e-6
 EIG_CONTINUATION = True
 EIG_CONTINUE_MAX_STATE = 8
 
+#: from this many states on, the eigen-decomposition of Q(V) is continued from point to point by Newton's method on
+#: all eigenpairs at once, in BLAS-3 products (flutterlab._eigen_continuation; LAPACK's geev at the first point and
+#: wherever the continuation declines).  Measured with one Newton step against geev with the solve for Phi^-1 q_n:
+#: 0.54 against 1.43 ms at 48 states, 2.3 against 9.9 at 100, 53 against 209 at 400 (at 30 states 0.37 against 0.50,
+#: too close to be worth the change of path).  The eigenvalues agree with LAPACK's to rounding (about 1e-14 of the
+#: largest), not to the bit.
+EIG_NEWTON_MIN_STATE = 48
+
 #: the separation sum of the Aberth step includes the copies s_j + i k omega, |k| <= SEPARATION_COPIES (and <= H), of
 #: every tracked root: they are roots of p too (to the truncation error), and an iterate that is not kept from them can
 #: slide onto the copy of another class.  The fixed points stay the exact roots of p whatever the set; it only shapes
@@ -311,6 +320,9 @@ class HillTracker:
         self._liou_err_next = 0.0
         self._setup_last = None
         self._eig_last = None  # (eigenvalues, eigenvectors) of the last Q(V) (the compiled setup continues them)
+        #: the eigen-decomposition of Q(V) continued by Newton's method on large models (EIG_NEWTON_MIN_STATE), or None
+        self.eigen_continuation = EigenContinuation() if EIG_CONTINUATION and problem.n >= EIG_NEWTON_MIN_STATE \
+            else None
         self.problem = problem
         self.verify_every = int(verify_every)
         self.tol = tol
@@ -428,7 +440,9 @@ class HillTracker:
             last = self._eig_last if EIG_CONTINUATION and p.n <= EIG_CONTINUE_MAX_STATE else None
             eig = None if last is None else _compiled_eig_continue(Q, *last)
             if eig is None:
-                eig = _eig_real(Q)
+                nu, Phi, Xr = self._eigen_decomposition(Q, V)
+                eig = (nu, Phi) if Xr is None else (nu, EigenContinuation.complex_vectors(
+                    Xr, *self.eigen_continuation.structure))
             self._eig_last = eig
             TG, base, Cm, Bm, liou, split = _compiled_setup(df, Q, qn, eig[0], eig[1], self._nl_rows, self._fourier,
                                                             float(omega), H, SYMMETRY_TOL)
@@ -445,15 +459,32 @@ class HillTracker:
             TG = G[self._toep_idx]  # (2H+1, 2H+1, m, m): block (k, j) = G_{k-j}
             TG = TG.transpose(0, 2, 1, 3).reshape((2 * H + 1) * m, (2 * H + 1) * m)
             G0 = G[2 * H]
-        nu, Phi = _eig_real(Q)
-        Cm = Phi[self._nl_rows]  # E_v Phi (m, n)
-        try:
-            Bm = np.linalg.solve(Phi, qn.astype(complex))  # Phi^-1 q_n (n, m)
-        except np.linalg.LinAlgError:
-            raise np.linalg.LinAlgError("Q(V) is not diagonalisable") from None
+        nu, Phi, Xr = self._eigen_decomposition(Q, V)
+        if Xr is not None:  # continued (EIG_NEWTON_MIN_STATE): the modal pieces from its real form
+            Cm, Bm = EigenContinuation.modal(Xr, *self.eigen_continuation.structure, self._nl_rows, qn)
+        else:
+            Cm = Phi[self._nl_rows]  # E_v Phi (m, n)
+            try:
+                Bm = np.linalg.solve(Phi, qn.astype(complex))  # Phi^-1 q_n (n, m)
+            except np.linalg.LinAlgError:
+                raise np.linalg.LinAlgError("Q(V) is not diagonalisable") from None
         liou = self._liouville(Q, qn, G0)
         base = 1j * omega * self._kc[:, None] - nu[None, :]  # (K, n): 1/(s + base) is the resolvent
         return TG, base, Cm, Bm, liou
+
+    def _eigen_decomposition(self, Q, V):
+        """``(nu, Phi, Xr)``: the eigenvalues of Q(V) with either their eigenvectors ``Phi`` (LAPACK's geev; ``Xr``
+        None) or the real form ``Xr`` of the decomposition continued from the last speed (``Phi`` None; large
+        models, EIG_NEWTON_MIN_STATE; its structure is :attr:`eigen_continuation`'s)."""
+        ec = self.eigen_continuation
+        if ec is not None:
+            out = ec(Q, V)
+            if out is not None:
+                return out[0], None, out[1]
+        nu, Phi = _eig_real(Q)
+        if ec is not None:
+            ec.start(V, nu, Phi)
+        return nu, Phi, None
 
     def _families_of(self, G):
         """The Fourier coefficients ``G_l`` (l = -2H..2H) with the odd ones set to zero when they are at most
