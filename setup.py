@@ -23,6 +23,8 @@ else:
                    extra_compile_args=COMPILE_ARGS, optional=True),
          Extension("flutterlab.stability._hill_track", ["src/flutterlab/stability/_hill_track.pyx"],
                    extra_compile_args=COMPILE_ARGS, optional=True),
+         Extension("flutterlab.hbm._hessenberg", ["src/flutterlab/hbm/_hessenberg.pyx"],
+                   extra_compile_args=COMPILE_ARGS, optional=True),
          Extension("flutterlab._scan", ["src/flutterlab/_scan.pyx"], extra_compile_args=COMPILE_ARGS, optional=True)],
         language_level=3,
     )

@@ -39,6 +39,9 @@ def test_the_compiled_corrector_is_built_by_the_install():
 
     assert lin._track_rows is not None and lin._sign_changes_c is not None, "flutterlab._scan is not built"
     assert ht._compiled_track is not None, "flutterlab.stability._hill_track is not built"
+    import importlib.util
+
+    assert importlib.util.find_spec("flutterlab.hbm._hessenberg") is not None, "flutterlab.hbm._hessenberg is not built"
 
 
 @pytest.mark.parametrize("name, H", [("rig-cfg1-lee", 8), ("tr9", 8), ("aerofoil-r1", 5)])

@@ -55,6 +55,33 @@ def test_hessenberg_condensation_equals_the_bordered_lu(monkeypatch):
             assert np.abs(a - b).max() <= 1e-11 * np.abs(b).max(), name
 
 
+def test_the_compiled_shifted_solves_are_lapacks_banded_ones():
+    """flutterlab.hbm._hessenberg's O(n^2) LU of each shifted Hessenberg matrix against LAPACK's banded zgbtrf and
+    zgbtrs (the pure-Python path) at 400 states: the same solutions to 1e-11 relative (both backward stable, with
+    the same row interchanges; the shifted matrices' condition numbers reach 5e5 near the Hopf frequency;
+    measured 1.5e-13)."""
+    import scipy.linalg
+
+    from flutterlab.hbm._hessenberg import shifted_solves
+
+    s = random_model.random_second_order(200, seed=0)
+    p = HBMProblem(s, 8)
+    Q, _, qn, _ = p.matrices(52.0)
+    Hs, U = scipy.linalg.hessenberg(Q, calc_q=True)
+    Uq, EU = U.T @ qn, U[s.nl_state_index]
+    for omega in (12.1, 3.3):
+        Z, X = shifted_solves(Hs, omega, p.harmonics + 1, Uq, np.ascontiguousarray(EU.T))
+        Zb, Xb = p._shifted_solves_banded(Hs, omega, Uq, EU)
+        for a, b in ((Z, Zb), (X, Xb)):
+            assert np.abs(a - b).max(axis=(1, 2)).max() <= 1e-11 * np.abs(b).max()
+            assert (np.abs(a - b).max(axis=(1, 2)) <= 1e-11 * np.abs(b).max(axis=(1, 2))).all()
+    # a singular shift (k = 0 with a zero row and column: an exact zero pivot) is reported, not divided by
+    Hz = Hs.copy()
+    Hz[:, 0] = 0.0
+    Hz[0, :] = 0.0
+    assert shifted_solves(Hz, 1.0, 3, Uq, np.ascontiguousarray(EU.T)) is None
+
+
 def test_hessenberg_condensation_falls_back_at_a_singular_shift():
     """At the Hopf point i omega_H is an eigenvalue of Q: the shifted matrix of k = 1 is singular, the
     Hessenberg path declines and the bordered form (regular there) is used."""

@@ -37,12 +37,17 @@ rad/s, V in m/s, coefficients in the units of the DoFs (m, rad).
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from ..errors import ParameterError, ShapeError
 from .fourier import FourierBasis, default_time_samples, fourier_basis, to_complex, to_real
+
+#: the compiled shifted Hessenberg solves (flutterlab.hbm._hessenberg, large models) run unless FLUTTERLAB_PURE_PYTHON=1
+#: (as flutterlab.hbm.compiled's switch); LAPACK's banded LU otherwise (HBMProblem._shifted_solves_banded)
+_COMPILED = os.environ.get("FLUTTERLAB_PURE_PYTHON", "") not in ("1", "true", "yes")
 
 __all__ = ["HBMProblem", "Condensation"]
 
@@ -225,49 +230,79 @@ class HBMProblem:
         With ``A_k = i k omega I - Q`` the bordered inverse is (Schur complement on ``A_k``)
         ``W_k = R_k^-1``, ``Y_k = A_k^-1 q_n W_k`` and ``B_k^-1[n:, :n] = -W_k E_v A_k^-1``, the receptance
         being ``R_k = E_v A_k^-1 q_n``.  ``A_k^-1 = U (i k omega I - Hs)^-1 U^T`` and the shifted
-        Hessenberg matrix is banded (one subdiagonal), so its LU with partial pivoting (LAPACK gbtrf) and
-        the two solves (``A_k^-1 q_n`` and ``E_v A_k^-1`` by the transposed solve) cost O(n^2).  Returns
-        None (the caller then uses the bordered LU) when a shifted matrix is singular or so nearly
-        singular that the Schur form would lose digits the bordered one keeps (a structural zero at k = 0).
+        Hessenberg matrix has one subdiagonal, so its LU with partial pivoting and the two solves (``A_k^-1 q_n``
+        and ``E_v A_k^-1`` by the transposed solve) cost O(n^2): compiled (:mod:`flutterlab.hbm._hessenberg`), or
+        LAPACK's banded zgbtrf when it is not built (the same row interchanges).  Returns None (the caller then uses
+        the bordered LU) when a shifted matrix is singular or so nearly singular that the Schur form would lose
+        digits the bordered one keeps (a structural zero at k = 0).
         """
         import scipy.linalg  # lazy: large models only
-        from scipy.linalg.lapack import zgbtrf, zgbtrs
+
+        try:  # built by `pip install` (setup.py); optional
+            from ._hessenberg import shifted_solves as _shifted_solves
+        except ImportError:  # pragma: no cover - an install without a C compiler
+            _shifted_solves = None
 
         n, m, K = self.n, self.m, self.harmonics + 1
         Hs, U = scipy.linalg.hessenberg(Q, calc_q=True)
+        Uq = U.T @ qn  # (n, m)
+        EU = U[self.system.nl_state_index]  # E_v U (m, n)
+        if _shifted_solves is not None and _COMPILED:
+            out = _shifted_solves(Hs, float(omega), K, Uq, np.ascontiguousarray(EU.T))
+            if out is None:
+                return None
+            Z, X = out  # (K, n, m): (i k omega I - Hs)^-1 U^T q_n and (i k omega I - Hs)^-T (E_v U)^T
+        else:
+            Z, X = self._shifted_solves_banded(Hs, omega, Uq, EU)
+            if Z is None:
+                return None
+        if not np.isfinite(Z).all() or not np.isfinite(X).all():
+            return None
+        scale = float(np.abs(Hs).sum(axis=1).max()) or 1.0
+        if float(np.abs(Z).max()) * scale > 1e10 * float(np.abs(Uq).max() or 1.0):
+            return None  # nearly singular shift: the bordered form stays regular, this one does not
+        R = EU @ Z  # receptances (K, m, m)
+        try:
+            W = np.linalg.inv(R)
+        except np.linalg.LinAlgError:
+            return None
+        # U z_k and U x_k of every harmonic in one real product: [Re Z, Im Z, Re X, Im X] as (n, 4 K m) columns
+        km = K * m
+        S = np.empty((n, 4 * km))
+        Zt, Xt = Z.transpose(1, 0, 2).reshape(n, km), X.transpose(1, 0, 2).reshape(n, km)
+        S[:, :km], S[:, km:2 * km], S[:, 2 * km:3 * km], S[:, 3 * km:] = Zt.real, Zt.imag, Xt.real, Xt.imag
+        P = U @ S
+        UZ = (P[:, :km] + 1j * P[:, km:2 * km]).reshape(n, K, m).transpose(1, 0, 2)  # (K, n, m)
+        UX = (P[:, 2 * km:3 * km] + 1j * P[:, 3 * km:]).reshape(n, K, m).transpose(1, 0, 2)
+        Y = UZ @ W
+        Bn = -W @ UX.transpose(0, 2, 1)
+        return Y, W, Bn
+
+    def _shifted_solves_banded(self, Hs, omega, Uq, EU):
+        """:func:`flutterlab.hbm._hessenberg.shifted_solves` by LAPACK's banded LU (zgbtrf, kl = 1, ku = n - 1) when
+        the kernel is not built: ``(Z, X)`` (K, n, m), or ``(None, None)`` at a singular shift."""
+        from scipy.linalg.lapack import zgbtrf, zgbtrs
+
+        n, m, K = self.n, self.m, self.harmonics + 1
         if self._band is None:  # positions of the Hessenberg entries (i <= j + 1), once per problem
             self._band = np.nonzero(np.triu(np.ones((n, n), dtype=bool), -1))
         i, j = self._band
-        ab0 = np.zeros((n + 2, n), dtype=complex)  # LAPACK band storage, kl = 1, ku = n - 1
+        ab0 = np.zeros((n + 2, n), dtype=complex)  # LAPACK band storage
         ab0[n + i - j, j] = -Hs[i, j]
-        Uq = (U.T @ qn).astype(complex)  # (n, m)
-        EU = U[self.system.nl_state_index]  # E_v U (m, n)
-        EUt = EU.T.astype(complex)
-        scale = float(np.abs(Hs).sum(axis=1).max()) or 1.0
-        Y = np.empty((K, n, m), dtype=complex)
-        W = np.empty((K, m, m), dtype=complex)
-        Bn = np.empty((K, m, n), dtype=complex)
+        Uqc, EUt = Uq.astype(complex), EU.T.astype(complex)
+        Z = np.empty((K, n, m), dtype=complex)
+        X = np.empty((K, n, m), dtype=complex)
         for k in range(K):
             ab = ab0.copy()
             ab[n] += 1j * k * omega
             lu, piv, info = zgbtrf(ab, 1, n - 1)
             if info != 0:
-                return None
-            z, info1 = zgbtrs(lu, 1, n - 1, Uq, piv)  # (i k omega I - Hs)^-1 U^T q_n
-            x, info2 = zgbtrs(lu, 1, n - 1, EUt, piv, trans=1)  # (i k omega I - Hs)^-T (E_v U)^T
-            if info1 or info2 or not np.isfinite(z).all():
-                return None
-            if float(np.abs(z).max()) * scale > 1e10 * float(np.abs(Uq).max() or 1.0):
-                return None  # nearly singular shift: the bordered form stays regular, this one does not
-            R = EU @ z  # receptance (m, m)
-            try:
-                Wk = np.linalg.inv(R)
-            except np.linalg.LinAlgError:
-                return None
-            W[k] = Wk
-            Y[k] = (U @ z) @ Wk
-            Bn[k] = -Wk @ (x.T @ U.T)
-        return Y, W, Bn
+                return None, None
+            Z[k], info1 = zgbtrs(lu, 1, n - 1, Uqc, piv)
+            X[k], info2 = zgbtrs(lu, 1, n - 1, EUt, piv, trans=1)
+            if info1 or info2:
+                return None, None
+        return Z, X
 
     def _real_operator(self, Wc: np.ndarray) -> np.ndarray:
         """Real (M x M) matrix of the complex harmonic blocks ``Wc`` (H+1, m, m).
