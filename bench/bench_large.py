@@ -81,7 +81,8 @@ def _run(path, what, H=8, npts=40, stab="hill"):
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sizes", default="10,20,50,100,200,300,500")
-    ap.add_argument("--branches", default="10:hill,50:hill,100:hill,200:hill,10:none,50:none,100:none,200:none",
+    ap.add_argument("--branches", default="10:hill,20:hill,50:hill,100:hill,200:hill,300:hill,500:hill,"
+                                          "10:none,50:none,100:none,200:none,500:none",
                     help="comma-separated DOFS:STABILITY cases of an LCO branch at H = 8")
     ap.add_argument("--branch-points", type=int, default=40)
     args = ap.parse_args(argv)
@@ -148,9 +149,15 @@ def main(argv=None):
         ax[0].set_xlabel("DoFs")
         ax[0].set_ylabel("time [s]")
         ax[0].legend(fontsize=7)
-        ax[1].loglog(ns, [r["flutter"]["peak_rss_MB"] for r in rows if "t_flutter" in r.get("flutter", {})], "o-")
+        ax[1].loglog(ns, [r["flutter"]["peak_rss_MB"] for r in rows if "t_flutter" in r.get("flutter", {})], "o-",
+                     label="flutter")
+        bn = [r["n_dof"] for r in rows if "t_branch" in r.get("branch_hill", {})]
+        if bn:
+            ax[1].loglog(bn, [r["branch_hill"]["peak_rss_MB"] for r in rows if "t_branch" in r.get("branch_hill", {})],
+                         "^-", label="LCO branch (hill)")
         ax[1].set_xlabel("DoFs")
-        ax[1].set_ylabel("peak RSS [MB] (flutter process)")
+        ax[1].set_ylabel("peak RSS of the process [MB]")
+        ax[1].legend(fontsize=7)
         fig.tight_layout()
         fig.savefig(RESULTS / "large.png", dpi=110)
     except ImportError:

@@ -55,43 +55,76 @@ def test_hessenberg_condensation_equals_the_bordered_lu(monkeypatch):
             assert np.abs(a - b).max() <= 1e-11 * np.abs(b).max(), name
 
 
-def test_the_compiled_shifted_solves_are_lapacks_banded_ones():
-    """flutterlab.hbm._hessenberg's O(n^2) LU of each shifted Hessenberg matrix against LAPACK's banded zgbtrf and
-    zgbtrs (the pure-Python path) at 400 states: the same solutions to 1e-11 relative (both backward stable, with
-    the same row interchanges; the shifted matrices' condition numbers reach 5e5 near the Hopf frequency;
-    measured 1.5e-13)."""
+def _bordered(Hs, sigma, b, c):
+    n, m = b.shape
+    B = np.zeros((n + m, n + m), dtype=complex)
+    B[:n, :n] = sigma * np.eye(n) - np.triu(Hs, -1)
+    B[:n, n:] = -b
+    B[n:, :n] = c.T
+    return B
+
+
+@pytest.mark.skipif(not hbm_residual._COMPILED, reason="compiled path turned off by FLUTTERLAB_PURE_PYTHON")
+def test_the_compiled_bordered_hessenberg_solves_are_dense_ones():
+    """flutterlab.hbm._hessenberg's O(n^2) LU of each bordered Hessenberg matrix against numpy's dense solves of the
+    same matrices: at 400 states at the Hopf point (where the shifted matrix of k = 1 is singular and the bordered one
+    has condition numbers up to 4e7) and away from it, and on a random Hessenberg matrix with two border rows.
+    Tolerance 1e-11 relative: both are backward stable, so they agree to the condition number times the rounding
+    (measured 7.9e-13 at the Hopf point, 1e-13 elsewhere)."""
     import scipy.linalg
 
-    from flutterlab.hbm._hessenberg import shifted_solves
+    from flutterlab.hbm._hessenberg import bordered_solves
+    from flutterlab.linear import linear_analysis
 
     s = random_model.random_second_order(200, seed=0)
-    p = HBMProblem(s, 8)
-    Q, _, qn, _ = p.matrices(52.0)
+    hopf = linear_analysis(s).first_flutter()
+    Q = s.Q(hopf.V)
     Hs, U = scipy.linalg.hessenberg(Q, calc_q=True)
-    Uq, EU = U.T @ qn, U[s.nl_state_index]
-    for omega in (12.1, 3.3):
-        Z, X = shifted_solves(Hs, omega, p.harmonics + 1, Uq, np.ascontiguousarray(EU.T))
-        Zb, Xb = p._shifted_solves_banded(Hs, omega, Uq, EU)
-        for a, b in ((Z, Zb), (X, Xb)):
-            assert np.abs(a - b).max(axis=(1, 2)).max() <= 1e-11 * np.abs(b).max()
-            assert (np.abs(a - b).max(axis=(1, 2)) <= 1e-11 * np.abs(b).max(axis=(1, 2))).all()
-    # a singular shift (k = 0 with a zero row and column: an exact zero pivot) is reported, not divided by
-    Hz = Hs.copy()
+    cases = [(Hs, U.T @ s.q_n(hopf.V), np.ascontiguousarray(U[s.nl_state_index].T), w) for w in (hopf.omega, 3.3)]
+    rng = np.random.default_rng(0)
+    cases.append((np.triu(rng.standard_normal((50, 50)), -1), rng.standard_normal((50, 2)),
+                  rng.standard_normal((50, 2)), 0.7))
+    for H_, b, c, omega in cases:
+        n, m = b.shape
+        y, x = bordered_solves(H_, omega, 9, b, c)
+        e = np.zeros((n + m, m))
+        e[n:] = np.eye(m)
+        for k in range(9):
+            B = _bordered(H_, 1j * k * omega, b, c)
+            for got, ref in ((y[k], np.linalg.solve(B, e)), (x[k], np.linalg.solve(B.T, e))):
+                assert np.abs(got - ref).max() <= 1e-11 * np.abs(ref).max(), (n, k)
+    # a singular bordered matrix (a zero row and column in Hs and in the border: an exact zero pivot) is reported
+    Hz, bz, cz = Hs.copy(), cases[0][1].copy(), cases[0][2].copy()
     Hz[:, 0] = 0.0
     Hz[0, :] = 0.0
-    assert shifted_solves(Hz, 1.0, 3, Uq, np.ascontiguousarray(EU.T)) is None
+    bz[0] = 0.0
+    cz[0] = 0.0
+    assert bordered_solves(Hz, 1.0, 3, bz, cz) is None
 
 
-def test_hessenberg_condensation_falls_back_at_a_singular_shift():
-    """At the Hopf point i omega_H is an eigenvalue of Q: the shifted matrix of k = 1 is singular, the
-    Hessenberg path declines and the bordered form (regular there) is used."""
+def test_hessenberg_condensation_at_the_hopf_point():
+    """At the Hopf point i omega_H is an eigenvalue of Q: the shifted matrix of k = 1 is singular.  The compiled
+    bordered Hessenberg route stays regular there and must give the dense bordered inverse's condensation (1e-11, as
+    above); the banded Schur route (pure Python) declines, and the dense bordered LU is used."""
     from flutterlab.linear import linear_analysis
 
     s = random_model.random_second_order(70, seed=1)
     c = linear_analysis(s).first_flutter()
     p = HBMProblem(s, 4)
     Q, _, qn, _ = p.matrices(c.V)
-    assert p._condense_hessenberg(c.omega, Q, qn) is None
+    hess = p._condense_hessenberg(c.omega, Q, qn)
+    if not hbm_residual._COMPILED:
+        assert hess is None
+    else:
+        Y, W, Bn = hess
+        n, K = p.n, p.harmonics + 1
+        B = np.zeros((K, n + p.m, n + p.m), dtype=complex)
+        B[:, :n, :n] = 1j * c.omega * np.arange(K)[:, None, None] * np.eye(n) - Q
+        B[:, :n, n:] = -qn
+        B[:, n:, :n] = p._Ev
+        Binv = np.linalg.inv(B)
+        for got, ref in ((Y, Binv[:, :n, n:]), (W, Binv[:, n:, n:]), (Bn, Binv[:, n:, :n])):
+            assert np.abs(got - ref).max() <= 1e-11 * np.abs(ref).max()
     cond = p.condense(c.omega, c.V)
     assert np.isfinite(cond.W).all()
 

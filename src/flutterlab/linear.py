@@ -635,6 +635,22 @@ def _refine_newton(system, kind, Va, Vb, la, lb, tol, direction) -> Crossing:
                     dRe_dV=float(np.real(dlam)))
 
 
+#: the adaptive scan of a model with at least SCAN_THREADS_MIN_STATE states computes the eigenvalues of its speeds on
+#: up to SCAN_THREADS threads at once (each a single-threaded LAPACK geev; measured at 400 states on the 2-core
+#: machine: the 7 speeds of the 200-DoF bench model's scan in TODO against TODO s one after the other).  The results
+#: are the same bits: each speed's geev is the same call on the same matrix.
+SCAN_THREADS = 2
+SCAN_THREADS_MIN_STATE = 128
+
+
+def _cpus() -> int:
+    """The CPUs this process may run on."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):  # pragma: no cover - not Linux
+        return os.cpu_count() or 1
+
+
 def _adaptive_scan(system, v_min, v_max, zero_tol, n_start=7, max_depth=6):
     """Tracked eigenvalues of a large model at adaptively chosen speeds (module docstring).
 
@@ -649,8 +665,25 @@ def _adaptive_scan(system, v_min, v_max, zero_tol, n_start=7, max_depth=6):
             cache[V] = (np.linalg.eigvals(Q), _fro(Q))
         return cache[V]
 
+    def fill(speeds):
+        """The eigenvalues at every new speed of ``speeds``: on SCAN_THREADS threads for a model of at least
+        SCAN_THREADS_MIN_STATE states (LAPACK's geev releases the GIL; Q(V) is formed here, one speed after
+        the other, so that a model's own Q need not be thread-safe)."""
+        todo = [V for V in dict.fromkeys(speeds) if V not in cache]
+        workers = min(SCAN_THREADS, len(todo), _cpus())
+        if workers < 2 or system.n_state < SCAN_THREADS_MIN_STATE:
+            return
+        from concurrent.futures import ThreadPoolExecutor
+
+        Qs = [system.Q(float(V)) for V in todo]
+        with ThreadPoolExecutor(max_workers=workers) as pool:
+            lams = list(pool.map(np.linalg.eigvals, Qs))
+        for V, Q, lam_ in zip(todo, Qs, lams):
+            cache[V] = (lam_, _fro(Q))
+
     Vs = list(np.linspace(v_min, v_max, n_start))
     min_h = (v_max - v_min) / (n_start - 1) / 2 ** max_depth
+    fill(Vs)
     lam = _track_list(Vs, [at(V)[0] for V in Vs])
     for _ in range(max_depth + 1):
         norms = np.array([at(V)[1] for V in Vs])
@@ -691,6 +724,7 @@ def _adaptive_scan(system, v_min, v_max, zero_tol, n_start=7, max_depth=6):
         if not bad:
             break
         Vs = sorted(Vs + [0.5 * (Vs[i] + Vs[i + 1]) for i in bad])
+        fill(Vs)
         lam = _track_list(Vs, [at(V)[0] for V in Vs])
     norms = np.array([at(V)[1] for V in Vs])
     return np.array(Vs), lam, norms

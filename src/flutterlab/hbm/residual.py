@@ -227,45 +227,51 @@ class HBMProblem:
     def _condense_hessenberg(self, omega: float, Q: np.ndarray, qn: np.ndarray):
         """``Y, W, B_k^-1[n:, :n]`` of every harmonic from one Hessenberg reduction ``Q = U Hs U^T``.
 
-        With ``A_k = i k omega I - Q`` the bordered inverse is (Schur complement on ``A_k``)
-        ``W_k = R_k^-1``, ``Y_k = A_k^-1 q_n W_k`` and ``B_k^-1[n:, :n] = -W_k E_v A_k^-1``, the receptance
-        being ``R_k = E_v A_k^-1 q_n``.  ``A_k^-1 = U (i k omega I - Hs)^-1 U^T`` and the shifted
-        Hessenberg matrix has one subdiagonal, so its LU with partial pivoting and the two solves (``A_k^-1 q_n``
-        and ``E_v A_k^-1`` by the transposed solve) cost O(n^2): compiled (:mod:`flutterlab.hbm._hessenberg`), or
-        LAPACK's banded zgbtrf when it is not built (the same row interchanges).  Returns None (the caller then uses
-        the bordered LU) when a shifted matrix is singular or so nearly singular that the Schur form would lose
-        digits the bordered one keeps (a structural zero at k = 0).
+        The bordered matrix is ``B_k = diag(U, I) Bh_k diag(U^T, I)`` with ``Bh_k = [[i k omega I - Hs, -U^T q_n],
+        [E_v U, 0]]``, whose columns have their nonzeros on the diagonal, the subdiagonal and the m border rows: its
+        LU with partial pivoting and the solves for the last m columns of ``Bh_k^-1`` and ``Bh_k^-T`` cost O(n^2)
+        (compiled, :mod:`flutterlab.hbm._hessenberg`), and ``Y = U Bh^-1[:n, n:]``, ``W = Bh^-1[n:, n:]``,
+        ``B_k^-1[n:, :n] = Bh^-1[n:, :n] U^T``.
+
+        Without the kernel, the Schur complement on ``A_k = i k omega I - Q``: ``W_k = R_k^-1``, ``Y_k = A_k^-1 q_n
+        W_k`` and ``B_k^-1[n:, :n] = -W_k E_v A_k^-1`` with the receptance ``R_k = E_v A_k^-1 q_n``, from LAPACK's
+        banded LU of the shifted Hessenberg matrices (:meth:`_shifted_solves_banded`); that route returns None (the
+        caller then uses the dense bordered LU) when a shifted matrix is singular or so nearly singular that it would
+        lose digits the bordered form keeps (the Hopf point's k = 1, a structural zero at k = 0).  The compiled
+        bordered route returns None only where the bordered matrix itself is singular.
         """
         import scipy.linalg  # lazy: large models only
 
         try:  # built by `pip install` (setup.py); optional
-            from ._hessenberg import shifted_solves as _shifted_solves
+            from ._hessenberg import bordered_solves
         except ImportError:  # pragma: no cover - an install without a C compiler
-            _shifted_solves = None
+            bordered_solves = None
 
         n, m, K = self.n, self.m, self.harmonics + 1
         Hs, U = scipy.linalg.hessenberg(Q, calc_q=True)
         Uq = U.T @ qn  # (n, m)
         EU = U[self.system.nl_state_index]  # E_v U (m, n)
-        if _shifted_solves is not None and _COMPILED:
-            out = _shifted_solves(Hs, float(omega), K, Uq, np.ascontiguousarray(EU.T))
+        bordered = bordered_solves is not None and _COMPILED
+        if bordered:
+            out = bordered_solves(Hs, float(omega), K, Uq, np.ascontiguousarray(EU.T))
             if out is None:
                 return None
-            Z, X = out  # (K, n, m): (i k omega I - Hs)^-1 U^T q_n and (i k omega I - Hs)^-T (E_v U)^T
+            Yh, Xh = out  # (K, n + m, m): the last m columns of Bh^-1 and of Bh^-T
+            if not (np.isfinite(Yh).all() and np.isfinite(Xh).all()):
+                return None
+            W = Yh[:, n:, :]
+            Z, X = Yh[:, :n, :], Xh[:, :n, :]
         else:
             Z, X = self._shifted_solves_banded(Hs, omega, Uq, EU)
-            if Z is None:
+            if Z is None or not (np.isfinite(Z).all() and np.isfinite(X).all()):
                 return None
-        if not np.isfinite(Z).all() or not np.isfinite(X).all():
-            return None
-        scale = float(np.abs(Hs).sum(axis=1).max()) or 1.0
-        if float(np.abs(Z).max()) * scale > 1e10 * float(np.abs(Uq).max() or 1.0):
-            return None  # nearly singular shift: the bordered form stays regular, this one does not
-        R = EU @ Z  # receptances (K, m, m)
-        try:
-            W = np.linalg.inv(R)
-        except np.linalg.LinAlgError:
-            return None
+            scale = float(np.abs(Hs).sum(axis=1).max()) or 1.0
+            if float(np.abs(Z).max()) * scale > 1e10 * float(np.abs(Uq).max() or 1.0):
+                return None  # nearly singular shift: the bordered form stays regular, this one does not
+            try:
+                W = np.linalg.inv(EU @ Z)  # the inverse receptances (K, m, m)
+            except np.linalg.LinAlgError:
+                return None
         # U z_k and U x_k of every harmonic in one real product: [Re Z, Im Z, Re X, Im X] as (n, 4 K m) columns
         km = K * m
         S = np.empty((n, 4 * km))
@@ -274,13 +280,14 @@ class HBMProblem:
         P = U @ S
         UZ = (P[:, :km] + 1j * P[:, km:2 * km]).reshape(n, K, m).transpose(1, 0, 2)  # (K, n, m)
         UX = (P[:, 2 * km:3 * km] + 1j * P[:, 3 * km:]).reshape(n, K, m).transpose(1, 0, 2)
-        Y = UZ @ W
-        Bn = -W @ UX.transpose(0, 2, 1)
-        return Y, W, Bn
+        if bordered:
+            return UZ, W, UX.transpose(0, 2, 1)
+        return UZ @ W, W, -W @ UX.transpose(0, 2, 1)
 
     def _shifted_solves_banded(self, Hs, omega, Uq, EU):
-        """:func:`flutterlab.hbm._hessenberg.shifted_solves` by LAPACK's banded LU (zgbtrf, kl = 1, ku = n - 1) when
-        the kernel is not built: ``(Z, X)`` (K, n, m), or ``(None, None)`` at a singular shift."""
+        """``(Z, X)`` (K, n, m): the solutions of ``(i k omega I - Hs) z_k = U^T q_n`` and ``(i k omega I - Hs)^T x_k =
+        (E_v U)^T`` by LAPACK's banded LU (zgbtrf, kl = 1, ku = n - 1; the path without the compiled kernel), or
+        ``(None, None)`` at a singular shift."""
         from scipy.linalg.lapack import zgbtrf, zgbtrs
 
         n, m, K = self.n, self.m, self.harmonics + 1
