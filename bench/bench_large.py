@@ -81,8 +81,8 @@ def _run(path, what, H=8, npts=40, stab="hill"):
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sizes", default="10,20,50,100,200,300,500")
-    ap.add_argument("--branches", default="10:hill,20:hill,50:hill,100:hill,200:hill,300:hill,500:hill,"
-                                          "10:none,50:none,100:none,200:none,500:none",
+    ap.add_argument("--branches", default=("10:hill,20:hill,50:hill,100:hill,200:hill,300:hill,500:hill,"
+                                           "10:none,50:none,100:none,200:none,500:none"),
                     help="comma-separated DOFS:STABILITY cases of an LCO branch at H = 8")
     ap.add_argument("--branch-points", type=int, default=40)
     args = ap.parse_args(argv)

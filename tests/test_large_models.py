@@ -72,8 +72,8 @@ def test_the_compiled_bordered_hessenberg_solves_are_dense_ones():
     Tolerance 1e-11 relative: both are backward stable, so they agree to the condition number times the rounding
     (measured 7.9e-13 at the Hopf point, 1e-13 elsewhere)."""
     import scipy.linalg
-
     from flutterlab.hbm._hessenberg import bordered_solves
+
     from flutterlab.linear import linear_analysis
 
     s = random_model.random_second_order(200, seed=0)
