@@ -318,3 +318,46 @@ def test_the_compiled_sign_changes_are_the_python_ones():
         finally:
             lin._sign_changes_c = saved
         assert got == want
+
+
+def test_the_nogil_eigenvalues_are_numpys_to_rounding():
+    """flutterlab._scan.eigvals (LAPACK's dgeev with the GIL released, for the threaded scan of large models) against
+    numpy's eigvals (dgeev too, another build): the same spectrum to 1e-12 of the largest modulus (rounding; the
+    matrices' eigenvalue condition numbers are modest), and None, not garbage, for a non-finite matrix."""
+    from flutterlab import linear as lin
+
+    ev = lin._nogil_eigvals()
+    if ev is None:
+        pytest.skip("flutterlab._scan or LAPACK's pointers are not available")
+    rng = np.random.default_rng(4)
+    for n in (1, 7, 150):
+        Q = rng.standard_normal((n, n))
+        got, ref = np.sort_complex(ev(Q)), np.sort_complex(np.linalg.eigvals(Q))
+        assert np.abs(got - ref).max() <= 1e-12 * np.abs(ref).max()
+    Q[3, 4] = np.nan
+    assert ev(Q) is None
+
+
+def test_the_threaded_scan_finds_the_serial_scans_flutter_speeds(monkeypatch):
+    """The adaptive scan of a 140-state model (above SCAN_THREADS_MIN_STATE) on two threads and on one: the same
+    flutter and divergence speeds (both are refined by Newton to rounding; tolerance 1e-10 relative) and the same
+    crossings."""
+    import importlib.util
+
+    from flutterlab import linear as lin
+
+    spec = importlib.util.spec_from_file_location("random_model", Path(__file__).resolve().parents[1] / "bench" /
+                                                  "random_model.py")
+    rm = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(rm)
+    s = rm.random_second_order(70, seed=1)
+    assert s.n_state >= lin.SCAN_THREADS_MIN_STATE
+    runs = {}
+    for threads in (1, 2):
+        monkeypatch.setattr(lin, "SCAN_THREADS", threads)
+        runs[threads] = linear_analysis(s)
+    a, b = runs[1], runs[2]
+    assert len(a.flutter) == len(b.flutter) >= 1 and len(a.divergence) == len(b.divergence)
+    for x, y in zip(a.flutter + a.divergence, b.flutter + b.divergence):
+        assert y.V == pytest.approx(x.V, rel=1e-10) and y.omega == pytest.approx(x.omega, rel=1e-10, abs=1e-12)
+        assert y.direction == x.direction

@@ -22,8 +22,8 @@ import sys
 
 __all__ = ["pointers"]
 
-#: the LAPACK routines the kernels take
-NAMES = ("zgetrf", "zgetri", "dgetrf", "dgetrs")
+#: the LAPACK routines the kernels take (dgeev: the linear analysis' scan of large models, flutterlab._scan.eigvals)
+NAMES = ("zgetrf", "zgetri", "dgetrf", "dgetrs", "dgeev")
 
 _cache: dict | None = None
 _failed = False

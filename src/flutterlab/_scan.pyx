@@ -98,3 +98,70 @@ def sign_changes(const double[::1] re, const unsigned char[::1] zero, int max_ga
         last = k
         sl = sk
     return out
+
+
+# ------------------------------------------------------------------ eigenvalues without the GIL (large models' scan)
+ctypedef void (*_dgeev_t)(char*, char*, int*, double*, int*, double*, double*, double*, int*, double*, int*,
+                          double*, int*, int*) noexcept nogil
+cdef _dgeev_t _dgeev = NULL
+
+
+def set_dgeev(size_t address):
+    """Hand LAPACK's dgeev (its address, :func:`flutterlab._lapack.pointers`) to :func:`eigvals`."""
+    global _dgeev
+    _dgeev = <_dgeev_t> address
+
+
+def eigvals(const double[:, ::1] Q):
+    """The eigenvalues (complex, n) of the real square matrix ``Q`` by LAPACK's dgeev (balanced, no eigenvectors:
+    the routine numpy's ``eigvals`` calls), with the GIL released, so that the linear analysis' scan can compute
+    several speeds on several threads (numpy's own call holds it: measured, two threads gave no gain).  None when
+    dgeev was not handed over, ``Q`` has a non-finite entry, or dgeev fails (the caller then takes numpy's)."""
+    cdef int n = Q.shape[0], lda, lwork = -1, info = 0, i, j, ldv = 1
+    if _dgeev == NULL or Q.shape[1] != n or n < 1:
+        return None
+    cdef double* a = <double*> malloc(<size_t> n * n * sizeof(double))
+    cdef double* wr = <double*> malloc(n * sizeof(double))
+    cdef double* wi = <double*> malloc(n * sizeof(double))
+    cdef double* work = NULL
+    cdef double query = 0.0, dummy = 0.0
+    cdef char N = b'N'
+    cdef bint ok = True
+    if a == NULL or wr == NULL or wi == NULL:
+        free(a)
+        free(wr)
+        free(wi)
+        raise MemoryError()
+    lda = n
+    try:
+        with nogil:
+            for i in range(n):  # column-major: a[i + j n] = Q[i, j]
+                for j in range(n):
+                    if not isfinite(Q[i, j]):
+                        ok = False
+                    a[i + j * n] = Q[i, j]
+            if ok:
+                _dgeev(&N, &N, &n, a, &lda, wr, wi, &dummy, &ldv, &dummy, &ldv, &query, &lwork, &info)
+                ok = info == 0
+            if ok:
+                lwork = <int> query
+                if lwork < 4 * n:
+                    lwork = 4 * n
+                work = <double*> malloc(<size_t> lwork * sizeof(double))
+                ok = work != NULL
+            if ok:
+                _dgeev(&N, &N, &n, a, &lda, wr, wi, &dummy, &ldv, &dummy, &ldv, work, &lwork, &info)
+                ok = info == 0
+        if not ok:
+            return None
+        import numpy as np
+
+        out = np.empty(n, dtype=complex)
+        for i in range(n):
+            out[i] = complex(wr[i], wi[i])
+        return out
+    finally:
+        free(a)
+        free(wr)
+        free(wi)
+        free(work)

@@ -636,11 +636,29 @@ def _refine_newton(system, kind, Va, Vb, la, lb, tol, direction) -> Crossing:
 
 
 #: the adaptive scan of a model with at least SCAN_THREADS_MIN_STATE states computes the eigenvalues of its speeds on
-#: up to SCAN_THREADS threads at once (each a single-threaded LAPACK geev; measured at 400 states on the 2-core
-#: machine: the 7 speeds of the 200-DoF bench model's scan in TODO against TODO s one after the other).  The results
-#: are the same bits: each speed's geev is the same call on the same matrix.
+#: up to SCAN_THREADS threads at once: LAPACK's dgeev (scipy's, flutterlab._scan.eigvals) with the GIL released, as
+#: numpy's eigvals does not release it (measured: two threads of numpy's eigvals at 400 states no faster than one).
+#: The eigenvalues are dgeev's, as numpy's are, to rounding (another build of the same routine).  Measured on the
+#: 200-DoF bench model (400 states, 7 scan speeds), interleaved, best of 5: linear_analysis 0.627 against 0.955 s.
 SCAN_THREADS = 2
 SCAN_THREADS_MIN_STATE = 128
+_NOGIL = None
+
+
+def _nogil_eigvals():
+    """:func:`flutterlab._scan.eigvals` with LAPACK's dgeev handed over (flutterlab._lapack), or None (not built, no
+    LAPACK pointers, or FLUTTERLAB_PURE_PYTHON=1)."""
+    global _NOGIL
+    if _NOGIL is None:
+        _NOGIL = False
+        if _track_rows is not None:
+            from . import _lapack, _scan
+
+            ptrs = _lapack.pointers()
+            if ptrs is not None:
+                _scan.set_dgeev(ptrs["dgeev"])
+                _NOGIL = _scan.eigvals
+    return _NOGIL or None
 
 
 def _cpus() -> int:
@@ -673,11 +691,18 @@ def _adaptive_scan(system, v_min, v_max, zero_tol, n_start=7, max_depth=6):
         workers = min(SCAN_THREADS, len(todo), _cpus())
         if workers < 2 or system.n_state < SCAN_THREADS_MIN_STATE:
             return
+        ev = _nogil_eigvals()
+        if ev is None:
+            return
         from concurrent.futures import ThreadPoolExecutor
+
+        def one(Q):
+            lam_ = ev(np.ascontiguousarray(Q, dtype=float))
+            return np.linalg.eigvals(Q) if lam_ is None else lam_
 
         Qs = [system.Q(float(V)) for V in todo]
         with ThreadPoolExecutor(max_workers=workers) as pool:
-            lams = list(pool.map(np.linalg.eigvals, Qs))
+            lams = list(pool.map(one, Qs))
         for V, Q, lam_ in zip(todo, Qs, lams):
             cache[V] = (lam_, _fro(Q))
 
