@@ -1,7 +1,8 @@
 """Large linear parts (#13 item 4, #16): time and memory of `flutterlab flutter` on random physical
 second-order model files from 10 to 500 DoFs, and of an LCO branch at H = 8.
 
-Each case runs in its own process (peak RSS = ru_maxrss of that process, imports included; the
+The linear analysis (`flutter`) is timed ``--flutter-repeat`` times (10) in one process: best and median.  Each
+case runs in its own process (peak RSS = ru_maxrss of that process, imports included; the
 baseline of an empty run is reported too).  The models are
 :func:`random_model.random_second_order` (bench/random_model.py) (seed 0, one cubic DoF),
 written as version-2 model files.
@@ -47,12 +48,13 @@ rss0 = hwm_MB()
 t = time.perf_counter(); s = load_model(path); t_load = time.perf_counter() - t
 out = {"n_dof": s.n_dof, "t_import": t_import, "t_load": t_load, "rss_after_import_MB": rss0}
 if what == "flutter":
-    best = None
-    for _ in range(3):
-        t = time.perf_counter(); la = linear_analysis(s); dt = time.perf_counter() - t
-        best = dt if best is None else min(best, dt)
-    out.update(t_flutter=best, flutter=[[c.V, c.omega, c.direction] for c in la.flutter],
-               n_speeds=int(la.locus.V.size))
+    times = []
+    for _ in range(int(sys.argv[6])):
+        t = time.perf_counter(); la = linear_analysis(s); times.append(time.perf_counter() - t)
+    times.sort()
+    out.update(t_flutter=times[0], t_flutter_median=times[len(times) // 2] if len(times) % 2 else
+               0.5 * (times[len(times) // 2 - 1] + times[len(times) // 2]), flutter_repeat=len(times),
+               flutter=[[c.V, c.omega, c.direction] for c in la.flutter], n_speeds=int(la.locus.V.size))
 else:
     from flutterlab.continuation import Continuation
     t = time.perf_counter()
@@ -65,10 +67,10 @@ print(json.dumps(out))
 """
 
 
-def _run(path, what, H=8, npts=40, stab="hill"):
+def _run(path, what, H=8, npts=40, stab="hill", repeat=10):
     env = dict(os.environ, OPENBLAS_NUM_THREADS=os.environ.get("OPENBLAS_NUM_THREADS", "1"))
     t = time.perf_counter()
-    r = subprocess.run([sys.executable, "-c", CHILD, str(path), what, str(H), str(npts), stab],
+    r = subprocess.run([sys.executable, "-c", CHILD, str(path), what, str(H), str(npts), stab, str(repeat)],
                        capture_output=True, text=True, env=env, timeout=3600)
     wall = time.perf_counter() - t
     if r.returncode:
@@ -85,6 +87,7 @@ def main(argv=None):
                                            "10:none,50:none,100:none,200:none,500:none"),
                     help="comma-separated DOFS:STABILITY cases of an LCO branch at H = 8")
     ap.add_argument("--branch-points", type=int, default=40)
+    ap.add_argument("--flutter-repeat", type=int, default=10, help="linear analyses per size (best and median)")
     args = ap.parse_args(argv)
     sys.path.insert(0, str(Path(__file__).resolve().parent))
     from random_model import random_second_order, second_order_text
@@ -100,7 +103,7 @@ def main(argv=None):
             size_MB = path.stat().st_size / 2 ** 20
             row = {"n_dof": n, "file_MB": size_MB}
             if n in sizes:
-                row["flutter"] = _run(path, "flutter")
+                row["flutter"] = _run(path, "flutter", repeat=args.flutter_repeat)
             for m, stab in cases:
                 if m == n:
                     row[f"branch_{stab}"] = _run(path, "branch", 8, args.branch_points, stab)
@@ -109,19 +112,22 @@ def main(argv=None):
     load = os.getloadavg()
     RESULTS.mkdir(exist_ok=True)
     meta = {"load_average": load, "OPENBLAS_NUM_THREADS": os.environ.get("OPENBLAS_NUM_THREADS"),
+            "flutter_repeat": args.flutter_repeat,
             "branch": {"H": 8, "points": args.branch_points, "cases": args.branches}}
     (RESULTS / "large.json").write_text(json.dumps({"meta": meta, "rows": rows}, indent=2))
     lines = ["# Large linear parts: `flutter` and an LCO branch on random second-order model files", "",
              f"load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}; OPENBLAS_NUM_THREADS="
-             f"{meta['OPENBLAS_NUM_THREADS']}; flutter: best of 3 in one process; peak RSS of the process", "",
-             "| DoFs | file MB | load s | flutter s | speeds | peak MB | flutter V (m/s) | branch s (H=8, "
+             f"{meta['OPENBLAS_NUM_THREADS']}; flutter: best (median) of {args.flutter_repeat} in one process; "
+             "peak RSS of the process", "",
+             "| DoFs | file MB | load s | flutter s (median) | speeds | peak MB | flutter V (m/s) | branch s (H=8, "
              f"{args.branch_points} pts, Hill) | branch s (no stability) | branch peak MB |",
              "|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         f, b, bn = r.get("flutter", {}), r.get("branch_hill", {}), r.get("branch_none", {})
         fv = ", ".join(f"{v[0]:.4f}" for v in f.get("flutter", [])) if "flutter" in f else f.get("error", "")
         lines.append(f"| {r['n_dof']} | {r['file_MB']:.2f} | {f.get('t_load', float('nan')):.3f} | "
-                     f"{f.get('t_flutter', float('nan')):.3f} | {f.get('n_speeds', '')} | "
+                     f"{f.get('t_flutter', float('nan')):.3f} ({f.get('t_flutter_median', float('nan')):.3f}) | "
+                     f"{f.get('n_speeds', '')} | "
                      f"{f.get('peak_rss_MB', float('nan')):.0f} | {fv} | "
                      f"{b.get('t_branch', float('nan')):.2f} ({b.get('n_points', b.get('error', ''))}) | "
                      f"{bn.get('t_branch', float('nan')):.2f} ({bn.get('n_points', bn.get('error', ''))}) | "
