@@ -4,8 +4,8 @@ geev at every speed (the independent solution).
 * Along a speed sweep of a 140-state random model every continued eigenvalue must equal geev's to 1e-12 of the
   largest modulus, and the receptance residues ``(E_v x_i)(y_i^T q_n)`` to 1e-11 of the largest: both are
   rounding-level agreements for a matrix whose eigenvector matrix has condition number of order 10^2 (measured
-  at 400 states: 1.1e-14 and 1.4e-13).  The residual ``|Q Xc - Xc diag(nu)|`` must be at most 1e-12 of
-  ``|Q| |Xc|`` (backward stable to rounding; geev's is of order 1e-15).
+  at 400 states: 1.1e-14 and 1.4e-13).  The largest entry of the residual ``Q Xc - Xc diag(nu)`` must be at most
+  1e-14 of the largest entries of Q and Xc (rounding; measured 2.1e-17 here, geev's own 1.3e-16).
 * Where two real eigenvalues meet and leave as a conjugate pair, the continuation cannot follow (its real form
   has a fixed number of pairs): it must decline there, and wherever it does answer, the answer must be geev's.
 """
@@ -52,7 +52,7 @@ def test_the_continued_decomposition_is_geevs_along_a_sweep():
         j = _matched(nu, ref)
         big = np.abs(ref).max()
         assert np.abs(nu - ref[j]).max() <= 1e-12 * big
-        assert np.abs(Q @ Xc - Xc * nu).max() <= 1e-12 * np.abs(Q).max() * np.abs(Xc).max() * len(nu)
+        assert np.abs(Q @ Xc - Xc * nu).max() <= 1e-14 * np.abs(Q).max() * np.abs(Xc).max()
         Cm, Bm = EigenContinuation.modal(Xr, r, p, rows, qn)
         res = Cm[0] * Bm[:, 0]
         res_ref = Phi[rows[0]] * np.linalg.solve(Phi, qn[:, 0])
@@ -91,7 +91,7 @@ def test_it_declines_where_two_real_eigenvalues_meet_and_answers_right_elsewhere
         assert np.abs(nu - ref[j]).max() <= 1e-10 * np.abs(ref).max()
     assert declined[0] == ts[0]  # nothing to continue from
     assert any(abs(t) < 0.01 for t in declined[1:]), "no decline near the meeting point"
-    assert answered >= 12
+    assert answered >= 8  # far from the meeting point (DECLINE_LIMIT declines in a row pause it for a few speeds)
 
 
 def test_the_real_form_needs_exact_conjugate_pairs():
@@ -124,3 +124,28 @@ def test_the_tracker_continues_the_decomposition_on_large_models(dofs):
     pt = b.points[-1]
     fl = hill_stability(p, p.aft(pt.coefficients)[1], pt.omega, pt.V)
     assert pt.mu_max == pytest.approx(fl.mu_max, rel=1e-9)
+
+
+def test_repeated_eigenvalues_decline_and_then_pause():
+    """A matrix whose eigenvalues are all double (two identical subsystems) cannot be continued (F divides by a zero
+    gap): every try declines, and after DECLINE_LIMIT declines in a row the next DECLINE_PAUSE speeds are left to
+    LAPACK without Newton steps spent in vain."""
+    from flutterlab import _eigen_continuation as mod
+
+    rng = np.random.default_rng(5)
+    A = rng.standard_normal((20, 20))
+    S = rng.standard_normal((40, 40)) + 40 * np.eye(40)
+    ec = EigenContinuation()
+    steps, nones = [], 0
+    for k in range(mod.DECLINE_LIMIT + mod.DECLINE_PAUSE):
+        D = np.kron(np.eye(2), A + 0.001 * k * np.eye(20))
+        Q = S @ D @ np.linalg.inv(S)
+        before = ec.n_steps
+        out = ec(Q, float(k))
+        steps.append(ec.n_steps - before)
+        if out is None:
+            nones += 1
+            ec.start(float(k), *np.linalg.eig(Q))
+    assert nones == len(steps)  # never a continued answer
+    assert ec.n_declined == mod.DECLINE_LIMIT  # then paused: no more tries
+    assert sum(steps[mod.DECLINE_LIMIT + 1:]) == 0

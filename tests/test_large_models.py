@@ -38,7 +38,11 @@ def model30():
     return random_model.random_second_order(30, seed=0)
 
 
-def test_hessenberg_condensation_equals_the_bordered_lu(monkeypatch):
+@pytest.mark.parametrize("compiled", [True, False], ids=["bordered-kernel", "banded-lapack"])
+def test_hessenberg_condensation_equals_the_bordered_lu(monkeypatch, compiled):
+    if compiled and not hbm_residual._COMPILED:
+        pytest.skip("compiled path turned off by FLUTTERLAB_PURE_PYTHON")
+    monkeypatch.setattr(hbm_residual, "_COMPILED", compiled)  # False: the banded Schur route of a C-less install
     s = random_model.random_second_order(70, seed=1)  # 140 states: above HESSENBERG_STATE
     p = HBMProblem(s, 6)
     assert p.n >= hbm_residual.HESSENBERG_STATE

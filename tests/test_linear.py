@@ -339,25 +339,36 @@ def test_the_nogil_eigenvalues_are_numpys_to_rounding():
 
 
 def test_the_threaded_scan_finds_the_serial_scans_flutter_speeds(monkeypatch):
-    """The adaptive scan of a 140-state model (above SCAN_THREADS_MIN_STATE) on two threads and on one: the same
-    flutter and divergence speeds (both are refined by Newton to rounding; tolerance 1e-10 relative) and the same
-    crossings."""
+    """The adaptive scan of a 140-state model (above SCAN_THREADS_MIN_STATE) on two threads and on one: both take
+    flutterlab._scan.eigvals at every scan speed, so the flutter and divergence speeds must be the same bits."""
     import importlib.util
 
     from flutterlab import linear as lin
 
+    ev = lin._nogil_eigvals()
+    if ev is None:
+        pytest.skip("flutterlab._scan or LAPACK's pointers are not available")
     spec = importlib.util.spec_from_file_location("random_model", Path(__file__).resolve().parents[1] / "bench" /
                                                   "random_model.py")
     rm = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(rm)
     s = rm.random_second_order(70, seed=1)
     assert s.n_state >= lin.SCAN_THREADS_MIN_STATE
+    calls = []
+
+    def counted(Q):
+        calls.append(1)
+        return ev(Q)
+
+    monkeypatch.setattr(lin, "_NOGIL", counted)
+    monkeypatch.setattr(lin, "_cpus", lambda: 2)
     runs = {}
     for threads in (1, 2):
         monkeypatch.setattr(lin, "SCAN_THREADS", threads)
+        calls.clear()
         runs[threads] = linear_analysis(s)
+        assert len(calls) == runs[threads].locus.V.size >= 7  # every scan speed through the GIL-free routine
     a, b = runs[1], runs[2]
     assert len(a.flutter) == len(b.flutter) >= 1 and len(a.divergence) == len(b.divergence)
     for x, y in zip(a.flutter + a.divergence, b.flutter + b.divergence):
-        assert y.V == pytest.approx(x.V, rel=1e-10) and y.omega == pytest.approx(x.omega, rel=1e-10, abs=1e-12)
-        assert y.direction == x.direction
+        assert (y.V, y.omega, y.direction) == (x.V, x.omega, x.direction)

@@ -29,7 +29,8 @@ The continued decomposition is declined (None: the caller takes LAPACK's) whenev
 * a correction ``max|F| > F_MAX`` (the start is too far, or two eigenvalues are close: a pair about to meet
   on the real axis, a double root), a non-finite one, one that does not shrink by ``CONTRACTION`` per step,
   or more than ``MAX_ITER`` steps;
-* an eigenvector matrix whose reciprocal condition number is below ``RCOND_MIN``.
+* an eigenvector matrix whose reciprocal condition number is below ``RCOND_MIN``;
+* the DECLINE_PAUSE speeds after DECLINE_LIMIT declines in a row (repeated eigenvalues would decline at every one).
 
 Accepted when the last correction is at most ``TOL`` (1e-7): the update then leaves an error of the order of
 ``TOL^2`` relative, below the 1e-10 to which the tracker converges the Floquet exponents (measured on the
@@ -58,6 +59,10 @@ MAX_ITER = 4
 RCOND_MIN = 1e-10
 #: decompositions kept for the extrapolation of the start (a polynomial of degree HISTORY - 1 in V)
 HISTORY = 3
+#: after this many declines in a row (a model with repeated eigenvalues declines at every speed, each try costing up
+#: to MAX_ITER Newton steps on top of LAPACK's decomposition), the next DECLINE_PAUSE speeds go to LAPACK directly
+DECLINE_LIMIT = 3
+DECLINE_PAUSE = 10
 
 
 def real_form(nu: np.ndarray, Phi: np.ndarray):
@@ -92,6 +97,7 @@ def real_form(nu: np.ndarray, Phi: np.ndarray):
     return Xr, r, p
 
 
+@np.errstate(divide="ignore", invalid="ignore", over="ignore")  # a zero gap gives inf or NaN: the caller declines
 def _correction(Br: np.ndarray, r: int, p: int):
     """Newton's correction of the real form from ``Br = Xr^-1 Q Xr``: ``(Fr, nu, fmax)``.
 
@@ -111,22 +117,19 @@ def _correction(Br: np.ndarray, r: int, p: int):
     S = 0.5 * ((Br[A, A] - Br[Bs, Bs]) - 1j * (Br[A, Bs] + Br[Bs, A]))
     dr = RR.diagonal().copy()
     dv = P.diagonal().copy()
-    with np.errstate(divide="ignore", invalid="ignore"):
-        gap = dr[None, :] - dr[:, None]
-        np.fill_diagonal(gap, 1.0)
-        F_RR = RR / gap
-        np.fill_diagonal(F_RR, 0.0)
-        F_RV = RV / (dv[None, :] - dr[:, None])
-        F_VR = VR / (dr[None, :] - dv[:, None])
-        gap = dv[None, :] - dv[:, None]
-        np.fill_diagonal(gap, 1.0)
-        F_VV = P / gap
-        np.fill_diagonal(F_VV, 0.0)
-        F_VC = S / (dv.conjugate()[None, :] - dv[:, None])  # its diagonal couples each v with conj(v)
-    fmax = 0.0
-    for F in (F_RR, F_RV, F_VR, F_VV, F_VC):
-        if F.size:
-            fmax = max(fmax, float(np.abs(F).max()))
+    gap = dr[None, :] - dr[:, None]
+    np.fill_diagonal(gap, 1.0)
+    F_RR = RR / gap
+    np.fill_diagonal(F_RR, 0.0)
+    F_RV = RV / (dv[None, :] - dr[:, None])
+    F_VR = VR / (dr[None, :] - dv[:, None])
+    gap = dv[None, :] - dv[:, None]
+    np.fill_diagonal(gap, 1.0)
+    F_VV = P / gap
+    np.fill_diagonal(F_VV, 0.0)
+    F_VC = S / (dv.conjugate()[None, :] - dv[:, None])  # its diagonal couples each v with conj(v)
+    # the largest correction; NaN when any is not a number (numpy's max keeps a NaN, Python's max would drop it)
+    fmax = float(np.max([np.abs(F).max() for F in (F_RR, F_RV, F_VR, F_VV, F_VC) if F.size] or [0.0]))
     # second order: nu_i = d_i + sum_j E_ij F_ji (the diagonals of RR, P are not in E; F_RR, F_VV's are zero)
     nu_R = dr + np.sum(RR * F_RR.T, axis=1) + 2.0 * np.sum(RV * F_VR.T, axis=1).real
     nu_V = dv + np.sum(VR * F_RV.T, axis=1) + np.sum(P * F_VV.T, axis=1) + np.sum(S * F_VC.conjugate().T, axis=1)
@@ -170,6 +173,8 @@ class EigenContinuation:
         self.max_iter = int(max_iter)
         self._hist = []  # [(V, Xr)], the latest last
         self._rp = None
+        self._declines = 0  # declines in a row
+        self._pause = 0  # speeds still to leave to LAPACK after DECLINE_LIMIT declines in a row
         self.n_continued = self.n_declined = self.n_steps = 0
         #: the last accepted step's correction max|F| (the error left is of its square's order)
         self.last_correction = float("nan")
@@ -186,10 +191,8 @@ class EigenContinuation:
             self.reset()
             return False
         Xr, r, p = rf
-        if self._rp != (r, p):
-            self._hist = []
         self._rp = (r, p)
-        self._hist = [h for h in self._hist if h[0] != V][-(HISTORY - 1):] + [(float(V), Xr)]
+        self._hist = [(float(V), Xr)]  # LAPACK's columns are scaled and ordered otherwise: no extrapolation across
         return True
 
     def _first_guess(self, V: float):
@@ -210,6 +213,9 @@ class EigenContinuation:
         ``nu`` (n,) complex in the order ``[nu_R, nu_V, conj(nu_V)]`` of the real form ``Xr``."""
         if not self._hist:
             return None
+        if self._pause > 0:  # declined DECLINE_LIMIT times in a row: LAPACK for the next few speeds
+            self._pause -= 1
+            return None
         import scipy.linalg  # lazy: large models only
         from scipy.linalg.lapack import dgecon
 
@@ -223,8 +229,13 @@ class EigenContinuation:
                 nu, X = out
                 self._hist = [h for h in self._hist if h[0] != V][-(HISTORY - 1):] + [(float(V), X)]
                 self.n_continued += 1
+                self._declines = 0
                 return nu, X
         self.n_declined += 1
+        self._declines += 1
+        if self._declines >= DECLINE_LIMIT:  # e.g. repeated eigenvalues: every try would cost Newton steps in vain
+            self._declines = 0
+            self._pause = DECLINE_PAUSE
         return None
 
     def _newton(self, Q, X, r, p, linalg, dgecon):

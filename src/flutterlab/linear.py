@@ -684,25 +684,30 @@ def _adaptive_scan(system, v_min, v_max, zero_tol, n_start=7, max_depth=6):
         return cache[V]
 
     def fill(speeds):
-        """The eigenvalues at every new speed of ``speeds``: on SCAN_THREADS threads for a model of at least
-        SCAN_THREADS_MIN_STATE states (LAPACK's geev releases the GIL; Q(V) is formed here, one speed after
-        the other, so that a model's own Q need not be thread-safe)."""
+        """The eigenvalues at every new speed of ``speeds`` for a model of at least SCAN_THREADS_MIN_STATE states:
+        flutterlab._scan.eigvals on SCAN_THREADS threads (one when the process has one CPU: the same routine, so
+        the same eigenvalues); Q(V) is formed here, one speed after the other, so that a model's own Q need not be
+        thread-safe.  Smaller models, or no compiled kernel: numpy's eigvals in ``at``."""
         todo = [V for V in dict.fromkeys(speeds) if V not in cache]
-        workers = min(SCAN_THREADS, len(todo), _cpus())
-        if workers < 2 or system.n_state < SCAN_THREADS_MIN_STATE:
+        if not todo or system.n_state < SCAN_THREADS_MIN_STATE:
             return
         ev = _nogil_eigvals()
         if ev is None:
             return
-        from concurrent.futures import ThreadPoolExecutor
 
         def one(Q):
             lam_ = ev(np.ascontiguousarray(Q, dtype=float))
             return np.linalg.eigvals(Q) if lam_ is None else lam_
 
         Qs = [system.Q(float(V)) for V in todo]
-        with ThreadPoolExecutor(max_workers=workers) as pool:
-            lams = list(pool.map(one, Qs))
+        workers = min(SCAN_THREADS, len(todo), _cpus())
+        if workers < 2:  # the same routine one speed after the other: the eigenvalues do not depend on the threads
+            lams = [one(Q) for Q in Qs]
+        else:
+            from concurrent.futures import ThreadPoolExecutor
+
+            with ThreadPoolExecutor(max_workers=workers) as pool:
+                lams = list(pool.map(one, Qs))
         for V, Q, lam_ in zip(todo, Qs, lams):
             cache[V] = (lam_, _fro(Q))
 
