@@ -48,6 +48,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ._assignment import min_cost_assignment
+from ._pure_python import PURE_PYTHON
 from ._roots import illinois_root
 from .errors import NoHopfError, ParameterError, check_finite
 
@@ -56,7 +57,7 @@ try:  # built by `pip install` (setup.py); optional, see flutterlab.hbm.compiled
     from ._scan import track_rows as _track_rows
 except ImportError:  # pragma: no cover - an install without a C compiler
     _track_rows = _sign_changes_c = None
-if os.environ.get("FLUTTERLAB_PURE_PYTHON", "") in ("1", "true", "yes"):
+if PURE_PYTHON:
     _track_rows = _sign_changes_c = None
 
 __all__ = [

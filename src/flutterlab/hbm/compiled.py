@@ -10,8 +10,7 @@ variable ``FLUTTERLAB_PURE_PYTHON=1`` before the import turns the compiled path 
 
 from __future__ import annotations
 
-import os
-
+from .._pure_python import PURE_PYTHON
 from .residual import HESSENBERG_STATE, LARGE_STATE
 
 try:  # built by `pip install` from _corrector.pyx (setup.py); optional
@@ -27,7 +26,7 @@ __all__ = ["AVAILABLE", "LAPACK_STATE", "corrector_for", "use_lapack"]
 LAPACK_STATE = 12
 
 #: the compiled corrector is importable and not turned off
-AVAILABLE = _Corrector is not None and os.environ.get("FLUTTERLAB_PURE_PYTHON", "") not in ("1", "true", "yes")
+AVAILABLE = _Corrector is not None and not PURE_PYTHON
 
 
 def corrector_for(problem):

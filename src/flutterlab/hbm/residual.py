@@ -37,17 +37,17 @@ rad/s, V in m/s, coefficients in the units of the DoFs (m, rad).
 
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from .._pure_python import PURE_PYTHON
 from ..errors import ParameterError, ShapeError
 from .fourier import FourierBasis, default_time_samples, fourier_basis, to_complex, to_real
 
 #: the compiled shifted Hessenberg solves (flutterlab.hbm._hessenberg, large models) run unless FLUTTERLAB_PURE_PYTHON=1
 #: (as flutterlab.hbm.compiled's switch); LAPACK's banded LU otherwise (HBMProblem._shifted_solves_banded)
-_COMPILED = os.environ.get("FLUTTERLAB_PURE_PYTHON", "") not in ("1", "true", "yes")
+_COMPILED = not PURE_PYTHON
 
 __all__ = ["HBMProblem", "Condensation"]
 
