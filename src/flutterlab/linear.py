@@ -677,40 +677,35 @@ def _adaptive_scan(system, v_min, v_max, zero_tol, n_start=7, max_depth=6):
     of Q (an upper bound of the 2-norm, used for the zero and neutral thresholds).
     """
     cache: dict[float, tuple[np.ndarray, float]] = {}
+    # a model of at least SCAN_THREADS_MIN_STATE states: flutterlab._scan.eigvals at every speed, on SCAN_THREADS threads
+    # (one when the process has one CPU: the same routine, so the same eigenvalues); smaller ones, or no kernel: numpy's
+    ev = _nogil_eigvals() if system.n_state >= SCAN_THREADS_MIN_STATE else None
 
-    def at(V):
-        if V not in cache:
-            Q = system.Q(float(V))
-            cache[V] = (np.linalg.eigvals(Q), _fro(Q))
-        return cache[V]
+    def eigvals(Q):
+        lam_ = None if ev is None else ev(np.ascontiguousarray(Q, dtype=float))
+        return np.linalg.eigvals(Q) if lam_ is None else lam_
 
     def fill(speeds):
-        """The eigenvalues at every new speed of ``speeds`` for a model of at least SCAN_THREADS_MIN_STATE states:
-        flutterlab._scan.eigvals on SCAN_THREADS threads (one when the process has one CPU: the same routine, so
-        the same eigenvalues); Q(V) is formed here, one speed after the other, so that a model's own Q need not be
-        thread-safe.  Smaller models, or no compiled kernel: numpy's eigvals in ``at``."""
+        """The eigenvalues and the norm of Q(V) at every new speed of ``speeds``; Q(V) is formed here, one speed after
+        the other, so that a model's own Q need not be thread-safe."""
         todo = [V for V in dict.fromkeys(speeds) if V not in cache]
-        if not todo or system.n_state < SCAN_THREADS_MIN_STATE:
+        if not todo:
             return
-        ev = _nogil_eigvals()
-        if ev is None:
-            return
-
-        def one(Q):
-            lam_ = ev(np.ascontiguousarray(Q, dtype=float))
-            return np.linalg.eigvals(Q) if lam_ is None else lam_
-
         Qs = [system.Q(float(V)) for V in todo]
-        workers = min(SCAN_THREADS, len(todo), _cpus())
-        if workers < 2:  # the same routine one speed after the other: the eigenvalues do not depend on the threads
-            lams = [one(Q) for Q in Qs]
+        workers = 1 if ev is None else min(SCAN_THREADS, len(todo), _cpus())
+        if workers < 2:
+            lams = [eigvals(Q) for Q in Qs]
         else:
             from concurrent.futures import ThreadPoolExecutor
 
             with ThreadPoolExecutor(max_workers=workers) as pool:
-                lams = list(pool.map(one, Qs))
+                lams = list(pool.map(eigvals, Qs))
         for V, Q, lam_ in zip(todo, Qs, lams):
             cache[V] = (lam_, _fro(Q))
+
+    def at(V):
+        fill([V])
+        return cache[V]
 
     Vs = list(np.linspace(v_min, v_max, n_start))
     min_h = (v_max - v_min) / (n_start - 1) / 2 ** max_depth
