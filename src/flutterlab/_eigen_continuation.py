@@ -45,6 +45,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ._lagrange import lagrange_value
+
 __all__ = ["EigenContinuation", "real_form"]
 
 #: accepted when the last Newton correction max|F_ij| is at most this (the error left is of order TOL^2)
@@ -149,18 +151,6 @@ def _correction(Br: np.ndarray, r: int, p: int):
     return Fr, nu, fmax
 
 
-def _weights(nodes, x):
-    """Lagrange weights at ``x`` of the polynomial through ``nodes`` (distinct)."""
-    w = []
-    for j, sj in enumerate(nodes):
-        c = 1.0
-        for k, sk in enumerate(nodes):
-            if k != j:
-                c *= (x - sk) / (sj - sk)
-        w.append(c)
-    return w
-
-
 class EigenContinuation:
     """The eigen-decomposition of Q(V) (n x n real) continued along a branch (module docstring).
 
@@ -195,17 +185,13 @@ class EigenContinuation:
         self._hist = [(float(V), Xr)]  # LAPACK's columns are scaled and ordered otherwise: no extrapolation across
         return True
 
-    def _first_guess(self, V: float):
-        hist = self._hist
-        Vs = [h[0] for h in hist]
-        span = max(Vs) - min(Vs) if len(Vs) > 1 else 0.0
-        if len(hist) >= 2 and abs(V - Vs[-1]) <= 2.0 * span and len(set(Vs)) == len(Vs):
-            w = _weights(Vs, V)
-            X = w[0] * hist[0][1]
-            for wj, (_, Xj) in zip(w[1:], hist[1:]):
-                X += wj * Xj
-            return X
-        return hist[-1][1].copy()
+    def _extrapolated(self, V: float):
+        """The start at V extrapolated through the kept decompositions (their speeds are distinct: each new one
+        replaces an old one of its speed), or None when there is one only or V lies more than twice their span away."""
+        Vs = [h[0] for h in self._hist]
+        if len(Vs) < 2 or abs(V - Vs[-1]) > 2.0 * (max(Vs) - min(Vs)):
+            return None
+        return lagrange_value(Vs, [h[1] for h in self._hist], V)
 
     def __call__(self, Q: np.ndarray, V: float):
         """``(nu, Xr)`` of Q (at speed V [m/s]) continued from the last decomposition, or None (declined).
@@ -220,9 +206,8 @@ class EigenContinuation:
         from scipy.linalg.lapack import dgecon
 
         r, p = self._rp
-        starts = [self._first_guess(V)]
-        if len(self._hist) > 1:
-            starts.append(self._hist[-1][1])  # the last decomposition itself, when the extrapolation fails
+        # the extrapolated start, then the last decomposition itself (Newton makes new arrays: it stays as it is)
+        starts = [X for X in (self._extrapolated(V), self._hist[-1][1]) if X is not None]
         for X in starts:
             out = self._newton(Q, X, r, p, scipy.linalg, dgecon)
             if out is not None:
@@ -269,16 +254,16 @@ class EigenContinuation:
         (``rows`` the state indices of the nonlinear DoFs, ``q_n`` (n, m) real)."""
         import scipy.linalg
 
-        C = Xr[rows]  # (m, n)
+        Cm = EigenContinuation.complex_vectors(Xr[rows], r, p)  # the same columns, of E_v Xr (m, n)
         w = scipy.linalg.solve(Xr, qn, check_finite=False)  # (n, m)
         A, Bs = slice(r, r + p), slice(r + p, r + 2 * p)
-        Cm = np.concatenate([C[:, :r], C[:, A] + 1j * C[:, Bs], C[:, A] - 1j * C[:, Bs]], axis=1)
         Bm = np.concatenate([w[:r], 0.5 * (w[A] - 1j * w[Bs]), 0.5 * (w[A] + 1j * w[Bs])], axis=0)
         return Cm, Bm.astype(complex, copy=False)
 
     @staticmethod
     def complex_vectors(Xr: np.ndarray, r: int, p: int) -> np.ndarray:
-        """The complex eigenvectors ``Xc = Xr T`` (n, n) in the order of the real form's eigenvalues."""
+        """The complex eigenvectors ``Xc = Xr T`` (n, n) in the order of the real form's eigenvalues (or the same
+        columns of any rows of the real form, ``Xr`` (k, n))."""
         A, Bs = slice(r, r + p), slice(r + p, r + 2 * p)
         return np.concatenate([Xr[:, :r], Xr[:, A] + 1j * Xr[:, Bs], Xr[:, A] - 1j * Xr[:, Bs]], axis=1)
 

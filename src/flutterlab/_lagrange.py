@@ -6,7 +6,7 @@ tracker (the Floquet exponents against pseudo-arclength).
 
 from __future__ import annotations
 
-__all__ = ["lagrange_extrapolate", "lagrange_interpolate"]
+__all__ = ["lagrange_extrapolate", "lagrange_interpolate", "lagrange_value"]
 
 
 def lagrange_extrapolate(nodes, values, x):
@@ -18,7 +18,7 @@ def lagrange_extrapolate(nodes, values, x):
     nodes = list(nodes)
     if len(nodes) < 2 or any(b <= a for a, b in zip(nodes, nodes[1:])) or x <= nodes[-1]:
         return None
-    return _value(nodes, values, x)
+    return lagrange_value(nodes, values, x)
 
 
 def lagrange_interpolate(nodes, values, x):
@@ -28,10 +28,12 @@ def lagrange_interpolate(nodes, values, x):
     nodes = list(nodes)
     if len(nodes) < 2 or any(b <= a for a, b in zip(nodes, nodes[1:])) or not nodes[0] < x < nodes[-1]:
         return None
-    return _value(nodes, values, x)
+    return lagrange_value(nodes, values, x)
 
 
-def _value(nodes, values, x):
+def lagrange_value(nodes, values, x):
+    """Value at ``x`` of the Lagrange polynomial through ``(nodes[j], values[j])``, nodes distinct in any order (the
+    eigen-decomposition continued against the speed, which may turn back at a fold); no checks."""
     out = 0.0
     for j, (sj, vj) in enumerate(zip(nodes, values)):
         w = 1.0
